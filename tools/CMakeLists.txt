@@ -1,0 +1,7 @@
+file(GLOB MOCAPDB_TOOL_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/*.cpp)
+if(MOCAPDB_TOOL_SOURCES)
+  add_executable(mocapdb_cli ${MOCAPDB_TOOL_SOURCES})
+  set_target_properties(mocapdb_cli PROPERTIES OUTPUT_NAME mocapdb)
+  target_link_libraries(mocapdb_cli PRIVATE mocapdb_db mocapdb_warnings CLI11::CLI11 nlohmann_json::nlohmann_json)
+  install(TARGETS mocapdb_cli RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+endif()
