@@ -106,6 +106,7 @@ target_include_directories(mocapdb PUBLIC
 set_target_properties(mocapdb PROPERTIES VERSION ${PROJECT_VERSION} SOVERSION ${PROJECT_VERSION_MAJOR})
 
 add_subdirectory(tools)
+add_subdirectory(bench)
 if(MOCAPDB_BUILD_TESTS)
   enable_testing()
   add_subdirectory(tests)
