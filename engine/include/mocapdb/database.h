@@ -1,0 +1,152 @@
+// mocapdb::Database — the embedded motion-retrieval database.
+//
+// One database is one file (plus LMDB's "<file>-lock"). Transactions follow
+// LMDB: one writer at a time (across threads and processes), any number of
+// readers beside it, each reader on a consistent snapshot (MVCC).
+//
+// Thread-safety: a Database may be shared by threads; every const method may
+// run concurrently with each other and with one write. Writes (import, write,
+// remove, build) serialise among themselves.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <memory>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "mocapdb/clip.h"
+#include "mocapdb/options.h"
+#include "mocapdb/query.h"
+#include "mocapdb/status.h"
+
+namespace mocapdb {
+
+class Database;
+
+// The write side of one transaction. Obtained only inside Database::write;
+// valid until the callback returns. Not thread-safe (one thread).
+class WriteBatch {
+ public:
+  virtual ~WriteBatch() = default;
+  // Reads, maps, embeds (when a model exists) and indexes (when an index
+  // exists) one motion file. Returns AlreadyExists for a file whose content
+  // is already stored, InvalidArgument ("file:line: problem") for bad input.
+  virtual Result<ClipId> insert_file(const std::filesystem::path& file, const ImportOptions& options) = 0;
+  // Removes the clip from every table, its tags and the index. NotFound if absent.
+  virtual Status remove(ClipId id) = 0;
+  // Sets (or with an empty value removes) one tag.
+  virtual Status set_tag(ClipId id, const std::string& key, const std::string& value) = 0;
+};
+
+struct TableStats {
+  std::string name;
+  std::uint64_t entries = 0, depth = 0, branch_pages = 0, leaf_pages = 0, overflow_pages = 0, bytes = 0;
+};
+
+struct DatabaseStats {
+  std::uint64_t clips = 0, frames = 0;
+  double seconds_of_motion = 0;
+  std::uint64_t generation = 0;
+  std::uint32_t model_version = 0, index_version = 0;
+  std::uint64_t clips_since_index = 0;
+  std::string distance;
+  std::uint64_t file_bytes = 0, map_bytes = 0;
+  std::vector<TableStats> tables;
+  std::map<std::string, std::map<std::string, std::uint64_t>> tag_counts;  // key -> value -> clips
+  // Drift: extension residual distribution over embedded clips.
+  double residual_p50 = 0, residual_p95 = 0, residual_max = 0;
+  std::string drift_advice;  // empty, or why a retrain is advisable
+  // Index shape.
+  std::uint32_t references = 0;
+  double mean_far_size = 0, mean_near_size = 0;
+  double index_slack = 0;
+};
+
+struct VerifyReport {
+  std::uint64_t records_checked = 0;
+  std::vector<std::string> problems;  // "table/key: what is wrong"
+  bool ok() const { return problems.empty(); }
+};
+
+struct DumpOptions {
+  std::string table;   // "" = every table
+  bool raw = false;    // hex bytes instead of decoded JSON
+};
+
+struct EvalOptions {
+  std::string tag = "content";  // relevance = same value of this tag
+  std::size_t k = 10;
+  double range = -1;            // > 0: also evaluate a range query of this radius
+  std::size_t sample = 0;       // 0 = every clip; else a seeded sample of queries
+  std::uint64_t seed = 1;
+  QueryParams params;
+};
+
+struct EvalClassScores {
+  std::size_t queries = 0;
+  double precision_at_1 = 0, precision_at_k = 0, r_precision = 0, mean_average_precision = 0, recall_at_k = 0;
+  double range_precision = 0, range_recall = 0;
+};
+
+struct EvalReport {
+  EvalClassScores overall;
+  EvalClassScores overall_large_classes;  // queries whose class has >= k other clips
+  std::map<std::string, EvalClassScores> per_class;
+  double mean_query_seconds = 0, p95_query_seconds = 0;
+  double mean_distances_computed = 0;
+  // Recall of the chosen path against the exact scan (same k), when the path
+  // is not exact: fraction of exact top-k ids also returned.
+  double recall_vs_exact = 1.0;
+  std::string path;
+};
+
+class Database {
+ public:
+  // Opens (or, with create_if_missing, creates) the database file.
+  // Errors: NotFound (no file and !create_if_missing), NotSupported (format
+  // version this build cannot read), Corruption, IOError, Busy.
+  [[nodiscard]] static Result<std::unique_ptr<Database>> open(const std::filesystem::path& file,
+                                                              const Options& options);
+  virtual ~Database() = default;
+
+  // Imports files (folders are expanded by the caller, see tools/). Parsing
+  // runs on `jobs` threads outside any transaction; writing is one
+  // transaction per batch, or one for everything when strict.
+  virtual Result<ImportReport> import(std::span<const std::filesystem::path> files,
+                                      const ImportOptions& options, const ProgressFn& progress = {}) = 0;
+
+  // All or nothing: `fn`'s changes commit together, or not at all when it
+  // returns non-OK. `fn` may be run more than once (the map grows and the
+  // transaction is retried), so it must have no effects outside `batch`.
+  virtual Status write(const std::function<Status(WriteBatch& batch)>& fn) = 0;
+  virtual Status remove(ClipId id) = 0;
+
+  virtual Result<ClipInfo> clip(ClipId id) const = 0;
+  // Clips having all the given tags (all clips for an empty filter), by id.
+  virtual Result<std::vector<ClipInfo>> clips(const std::map<std::string, std::string>& tag_filter = {}) const = 0;
+  // BVH text reproducing the stored hierarchy and channel values.
+  virtual Result<std::string> export_bvh(ClipId id) const = 0;
+
+  // Trains the embedding model (if none or options.retrain), embeds every
+  // clip, and builds the reference index — in one write transaction that
+  // readers never see half done.
+  virtual Result<BuildReport> build(const BuildOptions& options) = 0;
+
+  // k nearest neighbours / all clips within eps. FailedPrecondition before a
+  // model exists (run build first).
+  virtual Result<QueryResult> knn(const QueryInput& query, std::size_t k, const QueryParams& params) const = 0;
+  virtual Result<QueryResult> range(const QueryInput& query, double eps, const QueryParams& params) const = 0;
+
+  virtual Result<DatabaseStats> stats() const = 0;
+  virtual Result<VerifyReport> verify() const = 0;
+  // One JSON object per record: {"table":..,"key":..,"value":..}.
+  virtual Status dump(const DumpOptions& options, const std::function<void(std::string_view)>& line) const = 0;
+  virtual Result<EvalReport> evaluate(const EvalOptions& options) const = 0;
+};
+
+}  // namespace mocapdb

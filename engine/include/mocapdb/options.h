@@ -1,0 +1,112 @@
+// Options for opening, importing, building and querying. Every field states
+// its default, unit and whether it can change after the database is created.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <functional>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace mocapdb {
+
+struct Options {
+  // Create the file when it does not exist. Default true.
+  bool create_if_missing = true;
+  // Open with MDB_RDONLY: queries only; writes return FailedPrecondition.
+  bool read_only = false;
+  // Initial LMDB map size in bytes; grows automatically (doubling) when full,
+  // up to max_map_size. Cheap: the file is sparse until written.
+  std::uint64_t initial_map_size = 256ull << 20;
+  std::uint64_t max_map_size = 1ull << 40;
+  // Threads for import parsing, embedding and scans. 0 = hardware threads.
+  int threads = 0;
+  // Skip fsync on commit (tests and bulk loads only: a crash may lose the
+  // last transactions, never corrupt older ones). Default false.
+  bool no_sync = false;
+};
+
+// How tags are derived for imported clips (all optional, combined).
+struct TagRules {
+  std::map<std::string, std::string> fixed;  // --tag key=value on every clip
+  // File-stem pattern with {field} placeholders, e.g. the Bandai preset
+  // "dataset-{dataset}_{content}_{style}_{id}". A placeholder matches a
+  // non-empty run of characters (shortest first) and the whole stem must
+  // match; a stem that does not match gets no pattern tags (not an error).
+  std::string name_pattern;
+  // CSV manifest: header row "file,key1,key2,..."; rows keyed by file stem
+  // or file name. Missing file -> NotFound; malformed row -> InvalidArgument.
+  std::optional<std::filesystem::path> manifest;
+};
+
+struct ImportOptions {
+  TagRules tags;
+  // ASF to pair with every AMC (default: the longest-prefix rule in its folder).
+  std::optional<std::filesystem::path> asf;
+  // JSON mapping file canonical joint -> source joint name, for skeletons the
+  // built-in tables do not know.
+  std::optional<std::filesystem::path> mapping_file;
+  // true: any bad file aborts the whole import with the database unchanged.
+  // false (default): bad files are skipped and reported, good ones land.
+  bool strict = false;
+  // Parallel parsing threads (0 = Options::threads).
+  int jobs = 0;
+  // Files per write transaction when not strict (bounds memory). Default 256.
+  std::size_t batch = 256;
+};
+
+struct ImportProgress {
+  std::size_t done = 0, total = 0;
+};
+using ProgressFn = std::function<void(const ImportProgress&)>;
+
+struct ImportReport {
+  struct Failure {
+    std::string file;
+    std::string error;  // "file:line: problem"
+  };
+  std::vector<std::uint64_t> inserted;       // new clip ids
+  std::vector<std::string> duplicates;       // files already in the database (same checksum)
+  std::vector<Failure> failures;
+  std::uint64_t bytes_parsed = 0;
+  double seconds_parse = 0, seconds_total = 0;
+  std::size_t embedded = 0;                  // clips embedded with the stored model
+  std::size_t indexed = 0;                   // clips added to the reference index
+};
+
+// Parameters of `build`: the embedding model and the reference index.
+// Stored in the database; changing them needs build --retrain / --reindex.
+struct BuildOptions {
+  bool retrain = false;       // make a new model version even if one exists
+  bool reindex = false;       // re-select references even if an index exists
+  bool index_only = false;    // keep the model, (re)build only the index
+  bool skip_index = false;    // train/embed only
+  // Embedding.
+  std::string method = "isomap";     // "isomap" | "pca" | "raw" (raw = standardised features, no reduction)
+  std::size_t sample_frames = 3000;  // Isomap training frames (n)
+  int neighbors = 10;                // Isomap k
+  int dims = 8;                      // d
+  double fps = 10.0;                 // feature frame rate (Hz)
+  float position_weight = 1.0f, angle_weight = 1.0f, velocity_weight = 1.0f;
+  std::uint64_t seed = 1;
+  // Distance stored as the database default: "dtw" | "erp" | "twed" | "euclidean".
+  std::string distance = "dtw";
+  double band = 0.1;                 // DTW Sakoe-Chiba band, fraction of length
+  // Index (double-reference index).
+  std::uint32_t references = 32;     // M
+  std::uint32_t per_clip_refs = 8;   // m_s
+  double omega = -1;                 // < 0: index default (fraction of median distance)
+  double recall_target = 0.99;       // for non-metric distances: slack calibrated to this
+};
+
+struct BuildReport {
+  std::uint32_t model_version = 0, index_version = 0;
+  std::size_t training_frames = 0, clips_embedded = 0, references = 0;
+  double seconds_train = 0, seconds_embed = 0, seconds_index = 0;
+  double slack = 0;
+  std::vector<double> eigenvalues;
+};
+
+}  // namespace mocapdb

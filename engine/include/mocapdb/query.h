@@ -1,0 +1,68 @@
+// Query parameters and results. Plain values.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <limits>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "mocapdb/clip.h"
+
+namespace mocapdb {
+
+// What to search with: a stored clip (by id) or a new file (embedded through
+// the stored model's out-of-sample extension; never stored).
+struct QueryInput {
+  std::optional<ClipId> id;
+  std::filesystem::path file;
+  std::optional<std::filesystem::path> asf;  // for an .amc query file
+};
+
+struct QueryParams {
+  // "": the database default. "dtw" | "erp" | "twed" | "euclidean".
+  std::string distance;
+  double band = -1;              // < 0: the database default
+  // Search path. "auto": the reference index when one exists and the
+  // distance matches it, else the exact scan. "exact": the cascaded exact
+  // scan (lower bounds + early abandoning; the oracle). "naive": full distance
+  // to every clip (benchmark baseline). "one_way": LB/UB over all references,
+  // no FAR/NEAR sets (benchmark baseline). "dri": the index, error if none.
+  std::string mode = "auto";
+  bool include_self = false;     // a query by id excludes that clip unless set
+  std::map<std::string, std::string> tag_filter;  // only clips with all these tags
+  double slack = -1;             // DTW reference-bound slack; < 0: the index's calibrated value
+  bool exact_distance_for_ub_hits = true;  // distances for hits the upper bound accepted
+};
+
+struct Hit {
+  ClipId id = 0;
+  std::string name;
+  double distance = 0;
+  std::map<std::string, std::string> tags;
+  // How the hit was decided: "distance" (computed) or "upper_bound" (accepted
+  // by the reference upper bound without computing it; distance then = UB).
+  std::string decided_by = "distance";
+};
+
+struct QueryStats {
+  std::string path;              // "exact_scan" | "dri" | "naive_scan" | "one_way"
+  std::uint64_t clips = 0;
+  std::uint64_t reference_distances = 0;
+  std::uint64_t dropped_by_sets = 0;
+  std::uint64_t dropped_by_lower_bound = 0;
+  std::uint64_t accepted_by_upper_bound = 0;
+  std::uint64_t distances_computed = 0;
+  std::uint64_t distances_abandoned = 0;
+  double seconds_embed = 0, seconds_search = 0, seconds_total = 0;
+  float residual = 0;            // query's extension residual (new clips)
+};
+
+struct QueryResult {
+  std::vector<Hit> hits;         // ascending distance, ties by id
+  QueryStats stats;
+};
+
+}  // namespace mocapdb
