@@ -1,0 +1,65 @@
+// Tags for imported clips: fixed key=value pairs, a file-stem pattern with
+// {field} placeholders, and a CSV manifest. Pure functions, no storage.
+#pragma once
+
+#include <map>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "mocapdb/options.h"
+#include "mocapdb/status.h"
+
+namespace mocapdb::db {
+
+using TagMap = std::map<std::string, std::string>;
+
+// A compiled name pattern: literal pieces between {field} placeholders.
+// "dataset-{dataset}_{content}_{style}_{id}" -> fields dataset, content, style, id.
+class NamePattern {
+ public:
+  // InvalidArgument for an unbalanced brace, an empty or repeated field name,
+  // or two placeholders with no literal between them (ambiguous).
+  static Result<NamePattern> compile(std::string_view pattern);
+  // Tags when the whole stem matches (placeholders take the shortest
+  // non-empty text that lets the rest match); empty map when it does not.
+  TagMap match(std::string_view stem) const;
+  bool empty() const { return fields_.empty() && literals_.empty(); }
+
+ private:
+  std::vector<std::string> literals_;  // literals_.size() == fields_.size() + 1
+  std::vector<std::string> fields_;
+};
+
+// "key=value" -> pair; InvalidArgument naming the text otherwise. Keys are
+// [A-Za-z0-9_.-]+; values any text without newlines.
+Result<std::pair<std::string, std::string>> parse_tag(std::string_view text);
+
+// CSV manifest: header "file,key1,key2,...", one row per clip; the file
+// column matches a clip's file name or stem. Quoted fields ("a,b", "say ""x""")
+// are supported. Errors name the manifest and the line.
+class Manifest {
+ public:
+  static Result<Manifest> parse(std::string_view text, std::string_view source_name);
+  static Result<Manifest> load(const std::filesystem::path& file);
+  // Tags for a file (looked up by file name, then by stem); empty if absent.
+  TagMap lookup(const std::filesystem::path& file) const;
+  std::size_t size() const { return rows_.size(); }
+
+ private:
+  std::map<std::string, TagMap> rows_;
+};
+
+// All rules combined, in order fixed < pattern < manifest (later wins).
+class TagRulesCompiled {
+ public:
+  static Result<TagRulesCompiled> compile(const TagRules& rules);
+  TagMap tags_for(const std::filesystem::path& file) const;
+
+ private:
+  TagMap fixed_;
+  NamePattern pattern_;
+  std::optional<Manifest> manifest_;
+};
+
+}  // namespace mocapdb::db
