@@ -1,0 +1,67 @@
+// Shared pieces of the mocapdb command-line tool. The tool uses only the
+// public API (mocapdb/...): it parses arguments, calls the library, prints.
+#pragma once
+
+#include <CLI/CLI.hpp>
+#include <nlohmann/json.hpp>
+
+#include <filesystem>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "mocapdb/database.h"
+
+namespace mocapdb::cli {
+
+using json = nlohmann::ordered_json;
+
+// Thrown inside a command to end with one clear line and exit code `code`.
+struct CommandError {
+  std::string message;
+  int code = 1;
+};
+
+// Opens the database or throws CommandError with the status text.
+std::unique_ptr<Database> open_or_fail(const std::string& path, const Options& options);
+// value or CommandError.
+template <typename T>
+T take(Result<T> r, const std::string& what) {
+  if (!r.ok()) throw CommandError{what + ": " + r.status().ToString()};
+  return std::move(r).value();
+}
+void check(const Status& s, const std::string& what);
+
+// Files to import: plain files as given; folders walked recursively for
+// .bvh and .amc files (sorted, so imports are deterministic).
+std::vector<std::filesystem::path> expand_inputs(const std::vector<std::string>& inputs);
+
+// key=value arguments into a map (CommandError on a malformed one).
+std::map<std::string, std::string> parse_tags(const std::vector<std::string>& tags);
+
+json to_json(const ClipInfo& c);
+json to_json(const Hit& h);
+json to_json(const QueryStats& s);
+json to_json(const EvalClassScores& s);
+
+// A progress line on stderr when it is a terminal; nothing otherwise.
+class Progress {
+ public:
+  explicit Progress(std::string label);
+  void update(std::size_t done, std::size_t total);
+  void finish();
+
+ private:
+  std::string label_;
+  bool enabled_;
+  std::size_t last_percent_ = 101;
+};
+
+// Command registration, one function per command group.
+void add_admin_commands(CLI::App& app);   // init, ls, show, stats, export, dump, verify, rm, tag
+void add_import_command(CLI::App& app);
+void add_build_command(CLI::App& app);
+void add_query_commands(CLI::App& app);   // query, eval
+void add_bench_commands(CLI::App& app);   // bench import|query
+
+}  // namespace mocapdb::cli

@@ -1,0 +1,123 @@
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdio>
+
+#include "cli.h"
+
+namespace mocapdb::cli {
+
+std::unique_ptr<Database> open_or_fail(const std::string& path, const Options& options) {
+  auto db = Database::open(path, options);
+  if (!db.ok()) throw CommandError{path + ": " + db.status().ToString()};
+  return std::move(db).value();
+}
+
+void check(const Status& s, const std::string& what) {
+  if (!s.ok()) throw CommandError{what + ": " + s.ToString()};
+}
+
+std::vector<std::filesystem::path> expand_inputs(const std::vector<std::string>& inputs) {
+  namespace fs = std::filesystem;
+  std::vector<fs::path> out;
+  for (const auto& in : inputs) {
+    std::error_code ec;
+    if (fs::is_directory(in, ec)) {
+      std::vector<fs::path> found;
+      for (auto it = fs::recursive_directory_iterator(in, fs::directory_options::skip_permission_denied, ec);
+           !ec && it != fs::recursive_directory_iterator(); it.increment(ec)) {
+        if (!it->is_regular_file()) continue;
+        auto ext = it->path().extension().string();
+        std::transform(ext.begin(), ext.end(), ext.begin(), ::tolower);
+        if (ext == ".bvh" || ext == ".amc") found.push_back(it->path());
+      }
+      if (ec) throw CommandError{in + ": " + ec.message()};
+      std::sort(found.begin(), found.end());
+      out.insert(out.end(), found.begin(), found.end());
+    } else if (fs::exists(in, ec)) {
+      out.emplace_back(in);
+    } else {
+      throw CommandError{in + ": no such file or folder"};
+    }
+  }
+  return out;
+}
+
+std::map<std::string, std::string> parse_tags(const std::vector<std::string>& tags) {
+  std::map<std::string, std::string> out;
+  for (const auto& t : tags) {
+    auto eq = t.find('=');
+    if (eq == std::string::npos || eq == 0) throw CommandError{"tag '" + t + "': expected key=value", 2};
+    out[t.substr(0, eq)] = t.substr(eq + 1);
+  }
+  return out;
+}
+
+json to_json(const ClipInfo& c) {
+  json j;
+  j["id"] = c.id;
+  j["name"] = c.name;
+  j["source"] = c.source;
+  j["format"] = c.format;
+  j["fps"] = c.fps;
+  j["frames"] = c.frames;
+  j["joints"] = c.joints;
+  j["convention"] = c.convention;
+  j["height_m"] = c.height_m;
+  j["checksum"] = c.checksum;
+  j["tags"] = c.tags;
+  j["model_version"] = c.model_version;
+  j["embedded_frames"] = c.embedded_frames;
+  j["residual"] = c.residual_mean;
+  return j;
+}
+
+json to_json(const Hit& h) {
+  return json{{"id", h.id}, {"name", h.name}, {"distance", h.distance}, {"decided_by", h.decided_by},
+              {"tags", h.tags}};
+}
+
+json to_json(const QueryStats& s) {
+  return json{{"path", s.path},
+              {"clips", s.clips},
+              {"reference_distances", s.reference_distances},
+              {"dropped_by_sets", s.dropped_by_sets},
+              {"dropped_by_lower_bound", s.dropped_by_lower_bound},
+              {"accepted_by_upper_bound", s.accepted_by_upper_bound},
+              {"distances_computed", s.distances_computed},
+              {"distances_abandoned", s.distances_abandoned},
+              {"seconds_embed", s.seconds_embed},
+              {"seconds_search", s.seconds_search},
+              {"seconds_total", s.seconds_total},
+              {"residual", s.residual}};
+}
+
+json to_json(const EvalClassScores& s) {
+  return json{{"queries", s.queries},
+              {"precision_at_1", s.precision_at_1},
+              {"precision_at_k", s.precision_at_k},
+              {"r_precision", s.r_precision},
+              {"map", s.mean_average_precision},
+              {"recall_at_k", s.recall_at_k},
+              {"range_precision", s.range_precision},
+              {"range_recall", s.range_recall}};
+}
+
+Progress::Progress(std::string label) : label_(std::move(label)), enabled_(isatty(STDERR_FILENO) != 0) {}
+
+void Progress::update(std::size_t done, std::size_t total) {
+  if (!enabled_ || total == 0) return;
+  std::size_t percent = done * 100 / total;
+  if (percent == last_percent_) return;
+  last_percent_ = percent;
+  int bar = static_cast<int>(percent / 4);
+  std::fprintf(stderr, "\r%s [%-25.*s] %3zu%% %zu/%zu", label_.c_str(), bar, "#########################",
+               percent, done, total);
+  std::fflush(stderr);
+}
+
+void Progress::finish() {
+  if (enabled_ && last_percent_ != 101) std::fprintf(stderr, "\n");
+}
+
+}  // namespace mocapdb::cli

@@ -1,0 +1,238 @@
+// init, ls, show, stats, export, dump, verify, rm, tag.
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+
+#include "cli.h"
+
+namespace mocapdb::cli {
+namespace {
+
+struct AdminArgs {
+  std::string db;
+  bool json_out = false;
+  std::vector<std::string> tags;
+  std::vector<ClipId> ids;
+  std::string out;
+  std::string table;
+  bool raw = false;
+  std::string key, value;
+};
+
+Options read_only_options() {
+  Options o;
+  o.create_if_missing = false;
+  o.read_only = true;
+  return o;
+}
+
+Options writable_existing() {
+  Options o;
+  o.create_if_missing = false;
+  return o;
+}
+
+void print_clip_line(const ClipInfo& c) {
+  std::string tags;
+  for (const auto& [k, v] : c.tags) tags += (tags.empty() ? "" : " ") + k + "=" + v;
+  std::printf("%6llu  %-40s %6llu fr @%5.1f fps  %s\n", static_cast<unsigned long long>(c.id), c.name.c_str(),
+              static_cast<unsigned long long>(c.frames), c.fps, tags.c_str());
+}
+
+void cmd_ls(const AdminArgs& a) {
+  auto db = open_or_fail(a.db, read_only_options());
+  auto clips = take(db->clips(parse_tags(a.tags)), "ls");
+  for (const auto& c : clips) {
+    if (a.json_out)
+      std::cout << to_json(c).dump() << "\n";
+    else
+      print_clip_line(c);
+  }
+  if (!a.json_out) std::printf("%zu clips\n", clips.size());
+}
+
+void cmd_show(const AdminArgs& a) {
+  auto db = open_or_fail(a.db, read_only_options());
+  for (ClipId id : a.ids) {
+    auto c = take(db->clip(id), "show " + std::to_string(id));
+    std::cout << to_json(c).dump(a.json_out ? -1 : 2) << "\n";
+  }
+}
+
+void cmd_stats(const AdminArgs& a) {
+  auto db = open_or_fail(a.db, read_only_options());
+  auto s = take(db->stats(), "stats");
+  json j;
+  j["clips"] = s.clips;
+  j["frames"] = s.frames;
+  j["seconds_of_motion"] = s.seconds_of_motion;
+  j["generation"] = s.generation;
+  j["model_version"] = s.model_version;
+  j["index_version"] = s.index_version;
+  j["clips_since_index"] = s.clips_since_index;
+  j["distance"] = s.distance;
+  j["file_bytes"] = s.file_bytes;
+  j["map_bytes"] = s.map_bytes;
+  j["residual"] = {{"p50", s.residual_p50}, {"p95", s.residual_p95}, {"max", s.residual_max}};
+  j["drift_advice"] = s.drift_advice;
+  j["index"] = {{"references", s.references}, {"mean_far", s.mean_far_size}, {"mean_near", s.mean_near_size},
+                {"slack", s.index_slack}};
+  json tables = json::array();
+  for (const auto& t : s.tables)
+    tables.push_back({{"table", t.name}, {"entries", t.entries}, {"depth", t.depth},
+                      {"branch_pages", t.branch_pages}, {"leaf_pages", t.leaf_pages},
+                      {"overflow_pages", t.overflow_pages}, {"bytes", t.bytes}});
+  j["tables"] = tables;
+  j["tags"] = s.tag_counts;
+  if (a.json_out) {
+    std::cout << j.dump() << "\n";
+    return;
+  }
+  std::printf("clips %llu, frames %llu, %.1f s of motion, file %.1f MiB (map %.1f MiB), generation %llu\n",
+              static_cast<unsigned long long>(s.clips), static_cast<unsigned long long>(s.frames),
+              s.seconds_of_motion, s.file_bytes / 1048576.0, s.map_bytes / 1048576.0,
+              static_cast<unsigned long long>(s.generation));
+  std::printf("model v%u, index v%u (%u references, mean FAR %.1f, NEAR %.1f, slack %.4g), %llu clips since index, "
+              "distance %s\n",
+              s.model_version, s.index_version, s.references, s.mean_far_size, s.mean_near_size, s.index_slack,
+              static_cast<unsigned long long>(s.clips_since_index), s.distance.c_str());
+  std::printf("extension residual p50 %.3f, p95 %.3f, max %.3f%s%s\n", s.residual_p50, s.residual_p95,
+              s.residual_max, s.drift_advice.empty() ? "" : " — ", s.drift_advice.c_str());
+  std::printf("%-12s %10s %6s %8s %8s %9s %12s\n", "table", "entries", "depth", "branch", "leaf", "overflow",
+              "bytes");
+  for (const auto& t : s.tables)
+    std::printf("%-12s %10llu %6llu %8llu %8llu %9llu %12llu\n", t.name.c_str(),
+                static_cast<unsigned long long>(t.entries), static_cast<unsigned long long>(t.depth),
+                static_cast<unsigned long long>(t.branch_pages), static_cast<unsigned long long>(t.leaf_pages),
+                static_cast<unsigned long long>(t.overflow_pages), static_cast<unsigned long long>(t.bytes));
+  for (const auto& [key, values] : s.tag_counts) {
+    std::printf("tag %s:", key.c_str());
+    int shown = 0;
+    for (const auto& [v, n] : values) {
+      if (++shown > 40) {
+        std::printf(" …");
+        break;
+      }
+      std::printf(" %s(%llu)", v.c_str(), static_cast<unsigned long long>(n));
+    }
+    std::printf("\n");
+  }
+}
+
+void cmd_export(const AdminArgs& a) {
+  auto db = open_or_fail(a.db, read_only_options());
+  if (a.ids.size() != 1) throw CommandError{"export takes exactly one clip id", 2};
+  std::string text = take(db->export_bvh(a.ids[0]), "export " + std::to_string(a.ids[0]));
+  if (a.out.empty() || a.out == "-") {
+    std::fwrite(text.data(), 1, text.size(), stdout);
+    return;
+  }
+  // Written exactly where the user said: the clip's name never forms the path.
+  std::ofstream f(a.out, std::ios::binary | std::ios::trunc);
+  if (!f) throw CommandError{a.out + ": cannot write"};
+  f.write(text.data(), static_cast<std::streamsize>(text.size()));
+  if (!f) throw CommandError{a.out + ": write failed"};
+}
+
+void cmd_dump(const AdminArgs& a) {
+  auto db = open_or_fail(a.db, read_only_options());
+  DumpOptions opts;
+  opts.table = a.table;
+  opts.raw = a.raw;
+  check(db->dump(opts, [](std::string_view line) { std::cout << line << "\n"; }), "dump");
+}
+
+void cmd_verify(const AdminArgs& a) {
+  auto db = open_or_fail(a.db, read_only_options());
+  auto r = take(db->verify(), "verify");
+  if (a.json_out) {
+    std::cout << json{{"records_checked", r.records_checked}, {"problems", r.problems}, {"ok", r.ok()}}.dump()
+              << "\n";
+  } else {
+    for (const auto& p : r.problems) std::printf("problem: %s\n", p.c_str());
+    std::printf("%s: %llu records checked, %zu problems\n", r.ok() ? "ok" : "FAILED",
+                static_cast<unsigned long long>(r.records_checked), r.problems.size());
+  }
+  if (!r.ok()) throw CommandError{std::to_string(r.problems.size()) + " problems found", 3};
+}
+
+void cmd_rm(const AdminArgs& a) {
+  auto db = open_or_fail(a.db, writable_existing());
+  check(db->write([&](WriteBatch& b) {
+    for (ClipId id : a.ids) MOCAPDB_RETURN_IF_ERROR(b.remove(id));
+    return Status::OK();
+  }),
+        "rm");
+  std::printf("removed %zu clips\n", a.ids.size());
+}
+
+void cmd_tag(const AdminArgs& a) {
+  auto db = open_or_fail(a.db, writable_existing());
+  auto tags = parse_tags(a.tags);
+  check(db->write([&](WriteBatch& b) {
+    for (ClipId id : a.ids)
+      for (const auto& [k, v] : tags) MOCAPDB_RETURN_IF_ERROR(b.set_tag(id, k, v));
+    return Status::OK();
+  }),
+        "tag");
+}
+
+}  // namespace
+
+void add_admin_commands(CLI::App& app) {
+  auto args = std::make_shared<AdminArgs>();
+  auto* init = app.add_subcommand("init", "Create an empty database file");
+  init->add_option("db", args->db, "database file")->required();
+  init->callback([args] {
+    Options o;
+    auto db = open_or_fail(args->db, o);
+    std::printf("created %s\n", args->db.c_str());
+  });
+
+  auto* ls = app.add_subcommand("ls", "List clips (optionally those with given tags)");
+  ls->add_option("db", args->db)->required();
+  ls->add_option("--tag", args->tags, "key=value filter (repeatable)");
+  ls->add_flag("--json", args->json_out, "one JSON object per clip");
+  ls->callback([args] { cmd_ls(*args); });
+
+  auto* show = app.add_subcommand("show", "Show clips by id");
+  show->add_option("db", args->db)->required();
+  show->add_option("ids", args->ids)->required();
+  show->add_flag("--json", args->json_out);
+  show->callback([args] { cmd_show(*args); });
+
+  auto* stats = app.add_subcommand("stats", "Counts, sizes, model, index and drift");
+  stats->add_option("db", args->db)->required();
+  stats->add_flag("--json", args->json_out);
+  stats->callback([args] { cmd_stats(*args); });
+
+  auto* exp = app.add_subcommand("export", "Write a clip back as BVH");
+  exp->add_option("db", args->db)->required();
+  exp->add_option("id", args->ids)->required();
+  exp->add_option("-o,--output", args->out, "output file (default: stdout)");
+  exp->callback([args] { cmd_export(*args); });
+
+  auto* dump = app.add_subcommand("dump", "Every record as JSON lines");
+  dump->add_option("db", args->db)->required();
+  dump->add_option("--table", args->table, "only this table");
+  dump->add_flag("--raw", args->raw, "hex bytes instead of decoded records");
+  dump->callback([args] { cmd_dump(*args); });
+
+  auto* verify = app.add_subcommand("verify", "Decode every record and check invariants (exit 3 on problems)");
+  verify->add_option("db", args->db)->required();
+  verify->add_flag("--json", args->json_out);
+  verify->callback([args] { cmd_verify(*args); });
+
+  auto* rm = app.add_subcommand("rm", "Remove clips (one transaction)");
+  rm->add_option("db", args->db)->required();
+  rm->add_option("ids", args->ids)->required();
+  rm->callback([args] { cmd_rm(*args); });
+
+  auto* tag = app.add_subcommand("tag", "Set tags on clips (empty value removes)");
+  tag->add_option("db", args->db)->required();
+  tag->add_option("ids", args->ids)->required();
+  tag->add_option("--tag", args->tags, "key=value")->required();
+  tag->callback([args] { cmd_tag(*args); });
+}
+
+}  // namespace mocapdb::cli

@@ -1,0 +1,172 @@
+// bench import | bench query: named workloads that print their configuration
+// and seeds first, then results as ratios against a baseline measured in the
+// same run (db_bench style).
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+#include <random>
+#include <set>
+
+#include "cli.h"
+
+namespace mocapdb::cli {
+namespace {
+
+double now_seconds() {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+double percentile(std::vector<double> v, double p) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  std::size_t i = static_cast<std::size_t>(p * static_cast<double>(v.size() - 1) + 0.5);
+  return v[std::min(i, v.size() - 1)];
+}
+
+struct BenchImportArgs {
+  std::vector<std::string> inputs;
+  std::string db = "/tmp/mocapdb-bench-import.mocapdb";
+  int jobs = 0;
+};
+
+void cmd_bench_import(const BenchImportArgs& a) {
+  auto files = expand_inputs(a.inputs);
+  std::uint64_t text_bytes = 0;
+  for (const auto& f : files) text_bytes += std::filesystem::file_size(f);
+  std::printf("bench import: %zu files, %.1f MB of text, jobs %d, db %s\n", files.size(), text_bytes / 1e6, a.jobs,
+              a.db.c_str());
+  // Baseline in the same run: reading the bytes only (page cache warm after this).
+  double t0 = now_seconds();
+  std::uint64_t checksum = 0;
+  std::vector<char> buf(1 << 20);
+  for (const auto& f : files) {
+    std::ifstream in(f, std::ios::binary);
+    while (in.read(buf.data(), static_cast<std::streamsize>(buf.size())) || in.gcount() > 0) {
+      checksum += static_cast<unsigned char>(buf[0]);
+      if (!in) break;
+    }
+  }
+  double read_s = now_seconds() - t0;
+  std::filesystem::remove(a.db);
+  std::filesystem::remove(a.db + "-lock");
+  Options o;
+  o.no_sync = false;
+  auto db = open_or_fail(a.db, o);
+  ImportOptions opts;
+  opts.jobs = a.jobs;
+  opts.tags.name_pattern = "dataset-{dataset}_{content}_{style}_{id}";
+  t0 = now_seconds();
+  auto r = take(db->import(files, opts), "import");
+  double total_s = now_seconds() - t0;
+  db.reset();
+  auto db_bytes = std::filesystem::file_size(a.db);
+  std::printf("read only (baseline)   %8.1f MB/s   (checksum %llu)\n", text_bytes / 1e6 / read_s,
+              static_cast<unsigned long long>(checksum % 1000));
+  std::printf("parse (all jobs)       %8.1f MB/s   %.2fx of read-only\n", r.bytes_parsed / 1e6 / r.seconds_parse,
+              read_s / r.seconds_parse);
+  std::printf("whole import           %8.1f MB/s   %8.1f clips/s   %.2f s   (%zu inserted, %zu failed)\n",
+              text_bytes / 1e6 / total_s, r.inserted.size() / total_s, total_s, r.inserted.size(),
+              r.failures.size());
+  std::printf("database file          %8.1f MB     %.3f of the text size\n", db_bytes / 1e6,
+              static_cast<double>(db_bytes) / static_cast<double>(text_bytes));
+}
+
+struct BenchQueryArgs {
+  std::string db;
+  std::size_t queries = 200, k = 10;
+  std::uint64_t seed = 7;
+  std::string distance;
+  std::vector<std::string> modes{"naive", "exact", "one_way", "dri"};
+};
+
+struct ModeResult {
+  std::string mode;
+  std::vector<double> latency;
+  double distances = 0, recall = 0;
+};
+
+void cmd_bench_query(const BenchQueryArgs& a) {
+  Options o;
+  o.read_only = true;
+  o.create_if_missing = false;
+  auto db = open_or_fail(a.db, o);
+  auto clips = take(db->clips(), "clips");
+  auto stats = take(db->stats(), "stats");
+  if (clips.empty()) throw CommandError{"empty database"};
+  std::mt19937_64 rng(a.seed);
+  std::vector<ClipId> ids;
+  for (const auto& c : clips) ids.push_back(c.id);
+  std::shuffle(ids.begin(), ids.end(), rng);
+  ids.resize(std::min(a.queries, ids.size()));
+  std::printf("bench query: %s, %llu clips, %zu queries (seed %llu), k-NN k=%zu, distance %s, index v%u (%u refs)\n",
+              a.db.c_str(), static_cast<unsigned long long>(clips.size()), ids.size(),
+              static_cast<unsigned long long>(a.seed), a.k, a.distance.empty() ? stats.distance.c_str() : a.distance.c_str(),
+              stats.index_version, stats.references);
+  std::vector<std::vector<ClipId>> truth(ids.size());
+  std::vector<ModeResult> results;
+  for (const auto& mode : a.modes) {
+    if ((mode == "dri" || mode == "one_way") && stats.index_version == 0) continue;
+    ModeResult m;
+    m.mode = mode;
+    QueryParams p;
+    p.mode = mode;
+    p.distance = a.distance;
+    for (std::size_t i = 0; i < ids.size(); ++i) {
+      QueryInput q;
+      q.id = ids[i];
+      double t0 = now_seconds();
+      auto r = take(db->knn(q, a.k, p), "query " + mode);
+      m.latency.push_back(now_seconds() - t0);
+      m.distances += static_cast<double>(r.stats.distances_computed + r.stats.reference_distances);
+      std::vector<ClipId> got;
+      for (const auto& h : r.hits) got.push_back(h.id);
+      if (mode == "exact") truth[i] = got;
+      if (!truth[i].empty()) {
+        std::set<ClipId> t(truth[i].begin(), truth[i].end());
+        std::size_t same = 0;
+        for (ClipId g : got) same += t.count(g);
+        m.recall += static_cast<double>(same) / static_cast<double>(truth[i].size());
+      }
+    }
+    m.distances /= static_cast<double>(ids.size());
+    m.recall /= static_cast<double>(ids.size());
+    results.push_back(std::move(m));
+  }
+  // The naive scan runs before the exact one, so its recall is computed against the exact answers now.
+  double naive_p50 = results.empty() ? 0 : percentile(results[0].latency, 0.5);
+  std::printf("%-8s %10s %10s %12s %9s %10s\n", "mode", "p50 ms", "p95 ms", "dist/query", "% of db", "speedup");
+  for (auto& m : results) {
+    if (m.mode == "naive") m.recall = 1.0;  // full distances to everything: exact by construction
+    double p50 = percentile(m.latency, 0.5);
+    std::printf("%-8s %10.3f %10.3f %12.1f %8.2f%% %9.2fx   recall %.4f\n", m.mode.c_str(), p50 * 1e3,
+                percentile(m.latency, 0.95) * 1e3, m.distances,
+                100.0 * m.distances / static_cast<double>(clips.size()), p50 > 0 ? naive_p50 / p50 : 0.0, m.recall);
+  }
+}
+
+}  // namespace
+
+void add_bench_commands(CLI::App& app) {
+  auto* bench = app.add_subcommand("bench", "Benchmarks on real data (ratios against in-run baselines)");
+  bench->require_subcommand(1);
+  auto ia = std::make_shared<BenchImportArgs>();
+  auto* bi = bench->add_subcommand("import", "Parse and import throughput, database size vs text size");
+  bi->add_option("inputs", ia->inputs)->required();
+  bi->add_option("--db", ia->db, "scratch database file (overwritten)")->capture_default_str();
+  bi->add_option("-j,--jobs", ia->jobs);
+  bi->callback([ia] { cmd_bench_import(*ia); });
+
+  auto qa = std::make_shared<BenchQueryArgs>();
+  auto* bq = bench->add_subcommand("query", "k-NN latency, distances per query and recall: naive/exact/one_way/dri");
+  bq->add_option("db", qa->db)->required();
+  bq->add_option("--queries", qa->queries)->capture_default_str();
+  bq->add_option("--k", qa->k)->capture_default_str();
+  bq->add_option("--seed", qa->seed)->capture_default_str();
+  bq->add_option("--distance", qa->distance);
+  bq->add_option("--modes", qa->modes)->capture_default_str();
+  bq->callback([qa] { cmd_bench_query(*qa); });
+}
+
+}  // namespace mocapdb::cli

@@ -1,0 +1,141 @@
+// import and build.
+#include <cstdio>
+#include <iostream>
+
+#include "cli.h"
+
+namespace mocapdb::cli {
+namespace {
+
+// Built-in name patterns, so users need not type them.
+std::string preset_pattern(const std::string& name) {
+  if (name == "bandai") return "dataset-{dataset}_{content}_{style}_{id}";
+  if (name == "cmu") return "{subject}_{take}";
+  return name;  // not a preset: the pattern itself
+}
+
+struct ImportArgs {
+  std::string db;
+  std::vector<std::string> inputs;
+  std::vector<std::string> tags;
+  std::string name_pattern, manifest, asf, mapping;
+  bool strict = false, json_out = false;
+  int jobs = 0;
+};
+
+void cmd_import(const ImportArgs& a) {
+  auto files = expand_inputs(a.inputs);
+  if (files.empty()) throw CommandError{"no .bvh or .amc files in the given inputs"};
+  Options o;
+  o.create_if_missing = true;
+  auto db = open_or_fail(a.db, o);
+  ImportOptions opts;
+  opts.tags.fixed = parse_tags(a.tags);
+  if (!a.name_pattern.empty()) opts.tags.name_pattern = preset_pattern(a.name_pattern);
+  if (!a.manifest.empty()) opts.tags.manifest = a.manifest;
+  if (!a.asf.empty()) opts.asf = a.asf;
+  if (!a.mapping.empty()) opts.mapping_file = a.mapping;
+  opts.strict = a.strict;
+  opts.jobs = a.jobs;
+  Progress progress("import");
+  auto report = db->import(files, opts, [&](const ImportProgress& p) { progress.update(p.done, p.total); });
+  progress.finish();
+  auto r = take(std::move(report), "import");
+  for (const auto& f : r.failures) std::fprintf(stderr, "skipped: %s\n", f.error.c_str());
+  if (a.json_out) {
+    json fails = json::array();
+    for (const auto& f : r.failures) fails.push_back({{"file", f.file}, {"error", f.error}});
+    std::cout << json{{"files", files.size()},       {"inserted", r.inserted.size()},
+                      {"duplicates", r.duplicates},   {"failures", fails},
+                      {"bytes", r.bytes_parsed},      {"seconds_parse", r.seconds_parse},
+                      {"seconds_total", r.seconds_total}, {"embedded", r.embedded},
+                      {"indexed", r.indexed}}
+                     .dump()
+              << "\n";
+  } else {
+    std::printf("imported %zu of %zu files (%zu duplicates, %zu failed), %.1f MB in %.2f s (%.1f MB/s parse)",
+                r.inserted.size(), files.size(), r.duplicates.size(), r.failures.size(), r.bytes_parsed / 1e6,
+                r.seconds_total, r.seconds_parse > 0 ? r.bytes_parsed / 1e6 / r.seconds_parse : 0.0);
+    if (r.embedded) std::printf(", %zu embedded", r.embedded);
+    if (r.indexed) std::printf(", %zu indexed", r.indexed);
+    std::printf("\n");
+  }
+  if (!r.failures.empty() && a.strict) throw CommandError{"strict import failed; database unchanged"};
+}
+
+struct BuildArgs {
+  std::string db;
+  BuildOptions opts;
+  bool json_out = false;
+};
+
+void cmd_build(const BuildArgs& a) {
+  Options o;
+  o.create_if_missing = false;
+  auto db = open_or_fail(a.db, o);
+  auto r = take(db->build(a.opts), "build");
+  if (a.json_out) {
+    std::cout << json{{"model_version", r.model_version}, {"index_version", r.index_version},
+                      {"training_frames", r.training_frames}, {"clips_embedded", r.clips_embedded},
+                      {"references", r.references},        {"seconds_train", r.seconds_train},
+                      {"seconds_embed", r.seconds_embed},  {"seconds_index", r.seconds_index},
+                      {"slack", r.slack},                  {"eigenvalues", r.eigenvalues}}
+                     .dump()
+              << "\n";
+    return;
+  }
+  std::printf("model v%u: %zu training frames, train %.2f s; %zu clips embedded in %.2f s\n", r.model_version,
+              r.training_frames, r.seconds_train, r.clips_embedded, r.seconds_embed);
+  if (r.index_version)
+    std::printf("index v%u: %zu references, slack %.4g, built in %.2f s\n", r.index_version, r.references, r.slack,
+                r.seconds_index);
+}
+
+}  // namespace
+
+void add_import_command(CLI::App& app) {
+  auto a = std::make_shared<ImportArgs>();
+  auto* c = app.add_subcommand("import", "Import .bvh / .amc files and folders (recursive)");
+  c->add_option("db", a->db, "database file (created if missing)")->required();
+  c->add_option("inputs", a->inputs, "files or folders")->required();
+  c->add_option("--tag", a->tags, "key=value on every clip (repeatable)");
+  c->add_option("--tags-from-name", a->name_pattern,
+                "file-stem pattern with {field} placeholders, or a preset: bandai, cmu");
+  c->add_option("--manifest", a->manifest, "CSV: file,key1,key2,...");
+  c->add_option("--asf", a->asf, "ASF skeleton for every .amc (default: longest-prefix .asf beside it)");
+  c->add_option("--mapping", a->mapping, "JSON joint mapping canonical -> source name");
+  c->add_flag("--strict", a->strict, "abort on the first bad file, database unchanged");
+  c->add_option("-j,--jobs", a->jobs, "parsing threads (default: all cores)");
+  c->add_flag("--json", a->json_out, "summary as JSON");
+  c->callback([a] { cmd_import(*a); });
+}
+
+void add_build_command(CLI::App& app) {
+  auto a = std::make_shared<BuildArgs>();
+  auto& o = a->opts;
+  auto* c = app.add_subcommand("build", "Train the embedding, embed all clips, build the reference index");
+  c->add_option("db", a->db)->required();
+  c->add_flag("--retrain", o.retrain, "new model version even if one exists");
+  c->add_flag("--reindex", o.reindex, "re-select references even if an index exists");
+  c->add_flag("--index-only", o.index_only, "keep the model; (re)build the index");
+  c->add_flag("--no-index", o.skip_index, "train and embed only");
+  c->add_option("--method", o.method, "isomap | pca | raw")->capture_default_str();
+  c->add_option("--sample-frames", o.sample_frames, "Isomap training frames n")->capture_default_str();
+  c->add_option("--neighbors", o.neighbors, "Isomap k")->capture_default_str();
+  c->add_option("--dims", o.dims, "embedding dimension d")->capture_default_str();
+  c->add_option("--fps", o.fps, "feature frame rate")->capture_default_str();
+  c->add_option("--position-weight", o.position_weight)->capture_default_str();
+  c->add_option("--angle-weight", o.angle_weight)->capture_default_str();
+  c->add_option("--velocity-weight", o.velocity_weight)->capture_default_str();
+  c->add_option("--seed", o.seed)->capture_default_str();
+  c->add_option("--distance", o.distance, "dtw | erp | twed | euclidean")->capture_default_str();
+  c->add_option("--band", o.band, "DTW Sakoe-Chiba band (fraction of length)")->capture_default_str();
+  c->add_option("--references", o.references, "index references M")->capture_default_str();
+  c->add_option("--per-clip-refs", o.per_clip_refs, "references per clip m_s")->capture_default_str();
+  c->add_option("--omega", o.omega, "FAR/NEAR margin (<0: default)")->capture_default_str();
+  c->add_option("--recall-target", o.recall_target, "DTW slack calibration target")->capture_default_str();
+  c->add_flag("--json", a->json_out);
+  c->callback([a] { cmd_build(*a); });
+}
+
+}  // namespace mocapdb::cli

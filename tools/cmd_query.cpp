@@ -1,0 +1,190 @@
+// query and eval.
+#include <cstdio>
+#include <fstream>
+#include <iostream>
+
+#include "cli.h"
+
+namespace mocapdb::cli {
+namespace {
+
+struct QueryArgs {
+  std::string db;
+  std::vector<std::string> files;
+  std::vector<ClipId> ids;
+  std::string ids_from;
+  std::size_t k = 0;
+  double range = -1;
+  std::vector<std::string> tags;
+  std::string asf;
+  bool exact = false, include_self = false, json_out = false;
+  QueryParams params;
+};
+
+std::vector<QueryInput> collect_queries(const QueryArgs& a) {
+  std::vector<QueryInput> qs;
+  for (const auto& f : a.files) {
+    QueryInput q;
+    q.file = f;
+    if (!a.asf.empty()) q.asf = a.asf;
+    qs.push_back(q);
+  }
+  std::vector<ClipId> ids = a.ids;
+  if (!a.ids_from.empty()) {
+    std::ifstream in(a.ids_from);
+    if (!in) throw CommandError{a.ids_from + ": cannot open"};
+    std::string line;
+    std::size_t n = 0;
+    while (std::getline(in, line)) {
+      ++n;
+      if (line.empty() || line[0] == '#') continue;
+      try {
+        std::size_t used = 0;
+        ids.push_back(std::stoull(line, &used));
+        if (used != line.size() && line.find_first_not_of(" \t\r", used) != std::string::npos) throw 0;
+      } catch (...) {
+        throw CommandError{a.ids_from + ":" + std::to_string(n) + ": not a clip id", 2};
+      }
+    }
+  }
+  for (ClipId id : ids) {
+    QueryInput q;
+    q.id = id;
+    qs.push_back(q);
+  }
+  return qs;
+}
+
+json query_json(const QueryInput& q) {
+  return q.id ? json{{"id", *q.id}} : json{{"file", q.file.string()}};
+}
+
+void cmd_query(QueryArgs& a) {
+  if ((a.k == 0) == (a.range < 0)) throw CommandError{"give exactly one of --k K or --range EPS", 2};
+  auto queries = collect_queries(a);
+  if (queries.empty()) throw CommandError{"no queries: give files, --id or --ids-from", 2};
+  Options o;
+  o.read_only = true;
+  o.create_if_missing = false;
+  auto db = open_or_fail(a.db, o);
+  a.params.tag_filter = parse_tags(a.tags);
+  a.params.include_self = a.include_self;
+  if (a.exact) a.params.mode = "exact";
+  int failures = 0;
+  for (const auto& q : queries) {
+    auto r = a.k ? db->knn(q, a.k, a.params) : db->range(q, a.range, a.params);
+    if (!r.ok()) {
+      ++failures;
+      if (a.json_out)
+        std::cout << json{{"query", query_json(q)}, {"error", r.status().ToString()}}.dump() << "\n";
+      else
+        std::fprintf(stderr, "mocapdb: query %s: %s\n", query_json(q).dump().c_str(), r.status().ToString().c_str());
+      continue;
+    }
+    if (a.json_out) {
+      json hits = json::array();
+      for (const auto& h : r->hits) hits.push_back(to_json(h));
+      std::cout << json{{"query", query_json(q)}, {"hits", hits}, {"stats", to_json(r->stats)}}.dump() << "\n";
+      continue;
+    }
+    std::printf("query %s: %zu hits (%s, %llu distances, %.2f ms)\n", query_json(q).dump().c_str(), r->hits.size(),
+                r->stats.path.c_str(), static_cast<unsigned long long>(r->stats.distances_computed),
+                r->stats.seconds_total * 1e3);
+    for (const auto& h : r->hits) {
+      std::string tags;
+      for (const auto& [k, v] : h.tags) tags += (tags.empty() ? "" : " ") + k + "=" + v;
+      std::printf("  %6llu  %10.4f  %-40s %s\n", static_cast<unsigned long long>(h.id), h.distance, h.name.c_str(),
+                  tags.c_str());
+    }
+  }
+  if (failures) throw CommandError{std::to_string(failures) + " of " + std::to_string(queries.size()) + " queries failed"};
+}
+
+struct EvalArgs {
+  std::string db;
+  EvalOptions opts;
+  bool exact = false, json_out = false, per_class = false;
+};
+
+void cmd_eval(EvalArgs& a) {
+  Options o;
+  o.read_only = true;
+  o.create_if_missing = false;
+  auto db = open_or_fail(a.db, o);
+  if (a.exact) a.opts.params.mode = "exact";
+  auto r = take(db->evaluate(a.opts), "eval");
+  if (a.json_out) {
+    json classes = json::object();
+    for (const auto& [name, s] : r.per_class) classes[name] = to_json(s);
+    std::cout << json{{"tag", a.opts.tag},
+                      {"k", a.opts.k},
+                      {"path", r.path},
+                      {"overall", to_json(r.overall)},
+                      {"overall_large_classes", to_json(r.overall_large_classes)},
+                      {"per_class", classes},
+                      {"mean_query_seconds", r.mean_query_seconds},
+                      {"p95_query_seconds", r.p95_query_seconds},
+                      {"mean_distances_computed", r.mean_distances_computed},
+                      {"recall_vs_exact", r.recall_vs_exact}}
+                     .dump()
+              << "\n";
+    return;
+  }
+  auto line = [&](const std::string& name, const EvalClassScores& s) {
+    std::printf("%-28s %5zu  %6.3f %6.3f %6.3f %6.3f %6.3f", name.c_str(), s.queries, s.precision_at_1,
+                s.precision_at_k, s.r_precision, s.mean_average_precision, s.recall_at_k);
+    if (a.opts.range > 0) std::printf("  %6.3f %6.3f", s.range_precision, s.range_recall);
+    std::printf("\n");
+  };
+  std::printf("%-28s %5s  %6s %6s %6s %6s %6s\n", a.opts.tag.c_str(), "n", "P@1", "P@k", "R-P", "mAP", "R@k");
+  if (a.per_class)
+    for (const auto& [name, s] : r.per_class) line(name, s);
+  line("overall", r.overall);
+  line("overall (class >= k others)", r.overall_large_classes);
+  std::printf("path %s: %.3f ms/query mean, %.3f ms p95, %.1f distances/query, recall vs exact %.4f\n",
+              r.path.c_str(), r.mean_query_seconds * 1e3, r.p95_query_seconds * 1e3, r.mean_distances_computed,
+              r.recall_vs_exact);
+}
+
+void add_query_params(CLI::App* c, QueryParams& p) {
+  c->add_option("--distance", p.distance, "dtw | erp | twed | euclidean (default: the database's)");
+  c->add_option("--band", p.band, "DTW band fraction (default: the database's)");
+  c->add_option("--mode", p.mode, "auto | exact | naive | one_way | dri")->capture_default_str();
+  c->add_option("--slack", p.slack, "DTW reference-bound slack (default: calibrated)");
+}
+
+}  // namespace
+
+void add_query_commands(CLI::App& app) {
+  auto a = std::make_shared<QueryArgs>();
+  auto* q = app.add_subcommand("query", "k-NN or range queries by example (files or stored clip ids)");
+  q->add_option("db", a->db)->required();
+  q->add_option("files", a->files, "query motion files (not stored)");
+  q->add_option("--id", a->ids, "stored clip ids (repeatable)");
+  q->add_option("--ids-from", a->ids_from, "file with one clip id per line");
+  q->add_option("--k", a->k, "k nearest neighbours");
+  q->add_option("--range", a->range, "all clips within this distance");
+  q->add_option("--tag", a->tags, "key=value filter (repeatable)");
+  q->add_option("--asf", a->asf, "ASF for .amc query files");
+  q->add_flag("--exact", a->exact, "exact scan (the oracle), same as --mode exact");
+  q->add_flag("--include-self", a->include_self, "a query by id may return itself");
+  q->add_flag("--json", a->json_out, "one JSON object per query: {query, hits, stats}");
+  add_query_params(q, a->params);
+  q->callback([a] { cmd_query(*a); });
+
+  auto e = std::make_shared<EvalArgs>();
+  auto* ev = app.add_subcommand("eval", "Leave-one-out retrieval quality against a class tag");
+  ev->add_option("db", e->db)->required();
+  ev->add_option("--tag", e->opts.tag, "relevance = same value of this tag (a,b = both)")->capture_default_str();
+  ev->add_option("--k", e->opts.k)->capture_default_str();
+  ev->add_option("--range", e->opts.range, "also evaluate range queries of this radius");
+  ev->add_option("--sample", e->opts.sample, "evaluate a seeded sample of N queries (0 = all)");
+  ev->add_option("--seed", e->opts.seed)->capture_default_str();
+  ev->add_flag("--exact", e->exact);
+  ev->add_flag("--per-class", e->per_class, "print every class");
+  ev->add_flag("--json", e->json_out);
+  add_query_params(ev, e->opts.params);
+  ev->callback([e] { cmd_eval(*e); });
+}
+
+}  // namespace mocapdb::cli
