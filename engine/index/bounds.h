@@ -1,0 +1,64 @@
+// Reference bounds (METHOD.md §4) over stored float distances. Internal.
+//
+// Stored distances are floats (half the index size); every bound is widened
+// by kRoundingMargin, relative, far above float rounding (2^-24), so that
+// with a metric distance rounding can never prune a true result or accept a
+// false one. The slack for non-metric distances is applied by the callers.
+#pragma once
+
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+#include <limits>
+
+#include "engine/index/dri.h"
+
+namespace mocapdb::index {
+
+inline constexpr double kRoundingMargin = 1e-6;
+
+// Lower bound on d(q, s) from d(q, r) and d(r, s): |d(q,r) - d(r,s)|.
+inline double lb_term(double q, double s) { return std::fabs(q - s) - kRoundingMargin * (q + s); }
+// Upper bound on d(q, s): d(q,r) + d(r,s).
+inline double ub_term(double q, double s) { return (q + s) * (1 + kRoundingMargin); }
+
+struct Bounds {
+  double lb = -std::numeric_limits<double>::infinity();
+  double ub = std::numeric_limits<double>::infinity();
+};
+
+// Bounds over the references named in `list` (a clip's M_s).
+inline Bounds bounds_over_list(const float* query, const float* row, const uint16_t* list, size_t n) {
+  Bounds b;
+  for (size_t i = 0; i < n; ++i) {
+    const double q = query[list[i]], s = row[list[i]];
+    b.lb = std::fmax(b.lb, lb_term(q, s));
+    b.ub = std::fmin(b.ub, ub_term(q, s));
+  }
+  return b;
+}
+
+// Bounds over every reference (the one-way LAESA/Omni index).
+inline Bounds bounds_over_all(const float* query, const float* row, size_t m) {
+  Bounds b;
+  for (size_t j = 0; j < m; ++j) {
+    const double q = query[j], s = row[j];
+    b.lb = std::fmax(b.lb, lb_term(q, s));
+    b.ub = std::fmin(b.ub, ub_term(q, s));
+  }
+  return b;
+}
+
+// §4 step 2. True when every clip of FAR_r (stored d(r,s) > mu + omega) has
+// lb_term(qd, d(r,s)) - slack > eps, so the whole set can be dropped.
+inline bool far_set_prunable(const Reference& r, double qd, double eps, double slack) {
+  const double t = r.mu + r.omega;
+  return t * (1 - kRoundingMargin) - qd * (1 + kRoundingMargin) - slack >= eps;
+}
+// Likewise for NEAR_r (stored d(r,s) < mu - omega).
+inline bool near_set_prunable(const Reference& r, double qd, double eps, double slack) {
+  const double t = r.mu - r.omega;
+  return t > 0 && qd * (1 - kRoundingMargin) - t * (1 + kRoundingMargin) - slack >= eps;
+}
+
+}  // namespace mocapdb::index

@@ -1,0 +1,77 @@
+// Queries over a DriIndex (METHOD.md §4): range and k-NN through both
+// directions of the index, the one-way reference baseline (LAESA/Omni: bounds
+// over all M references, no FAR/NEAR sets) and the exact scans that check them.
+//
+// Contract shared by every query:
+// - `query_ref_dist[j]` = d(q, r_j) for every reference j of the index,
+//   computed by the caller with the same distance as `dist` (M calls;
+//   reference_distances in the stats). It is also used as an exact distance
+//   to the reference clips to seed the k-NN radius.
+// - Answers are sorted by (distance, clip id); k-NN keeps the k smallest
+//   (distance, clip id) pairs, so ties are broken by clip id.
+// - With a metric distance and slack 0 every answer equals the exact scan's
+//   exactly (same ids, same distances). Slack s loosens the bounds
+//   additively: LB - s and UB + s, also in the FAR/NEAR set test.
+// - Queries only read the index; several may run at once on one index.
+// Errors: InvalidArgument for a query_ref_dist of the wrong size or with
+// NaN/inf/negative values, a negative or NaN eps, or a negative slack.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <functional>
+#include <span>
+#include <vector>
+
+#include "engine/index/dri.h"
+
+namespace mocapdb::index {
+
+struct QueryStats {
+  uint64_t clips = 0;                    // indexed clips
+  uint64_t reference_distances = 0;      // d(q, r_j) the caller computed (M)
+  uint64_t dropped_by_sets = 0;          // removed by FAR/NEAR set algebra, never looked at
+  uint64_t dropped_by_lower_bound = 0;   // LB - slack > eps (or > the k-NN radius)
+  uint64_t accepted_by_upper_bound = 0;  // UB + slack <= eps (range queries)
+  uint64_t distances_computed = 0;       // oracle calls made by the query
+  uint64_t distances_abandoned = 0;      // of those, returned +inf
+  double seconds = 0;
+};
+
+struct Hit {
+  ClipId clip = kNoClip;
+  double distance = 0;   // exact, or the upper bound when by_upper_bound and not recomputed
+  bool by_upper_bound = false;
+};
+
+struct QueryOptions {
+  // Range queries: compute the exact distance of UB-accepted hits (and drop
+  // them if a non-metric distance exceeds eps). k-NN always computes them.
+  bool exact_distance_for_upper_bound_hits = true;
+  double slack = -1;                    // < 0: the index's params.slack
+  std::function<bool(ClipId)> filter;   // optional: only clips it accepts are answers
+  ClipId exclude = kNoClip;             // never an answer (e.g. the query clip itself)
+};
+
+// §4 steps 1-4: all clips with d(q, s) <= eps.
+Result<std::vector<Hit>> range_query(const DriIndex& idx, std::span<const float> query_ref_dist, double eps,
+                                     const QueryDistance& dist, const QueryOptions& options, QueryStats* stats);
+
+// k nearest: best-first by lower bound with a shrinking radius, FAR/NEAR
+// pruning re-applied as the radius shrinks. Fewer than k when fewer eligible clips.
+Result<std::vector<Hit>> knn_query(const DriIndex& idx, std::span<const float> query_ref_dist, size_t k,
+                                   const QueryDistance& dist, const QueryOptions& options, QueryStats* stats);
+
+// The one-way reference index baseline over the same references.
+Result<std::vector<Hit>> range_query_one_way(const DriIndex& idx, std::span<const float> query_ref_dist, double eps,
+                                             const QueryDistance& dist, const QueryOptions& options, QueryStats* stats);
+Result<std::vector<Hit>> knn_query_one_way(const DriIndex& idx, std::span<const float> query_ref_dist, size_t k,
+                                           const QueryDistance& dist, const QueryOptions& options, QueryStats* stats);
+
+// Exact mode: the early-abandoning scan over every indexed clip (no bounds).
+Result<std::vector<Hit>> range_scan(const DriIndex& idx, double eps, const QueryDistance& dist,
+                                    const QueryOptions& options, QueryStats* stats);
+Result<std::vector<Hit>> knn_scan(const DriIndex& idx, size_t k, const QueryDistance& dist,
+                                  const QueryOptions& options, QueryStats* stats);
+
+}  // namespace mocapdb::index

@@ -1,0 +1,183 @@
+// knn_query and knn_query_one_way (see dri_query.h).
+//
+// Plan: (1) a first radius from the query's own distances to the k nearest
+// live reference clips; (2) FAR/NEAR sets at that radius; (3) bounds for the
+// survivors, radius tightened to the k-th smallest upper bound, sets again;
+// (4) candidates in increasing lower bound, exact distances abandoned at the
+// radius, which shrinks to the k-th best and re-applies the sets.
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <optional>
+
+#include "engine/index/bounds.h"
+#include "engine/index/query_common.h"
+#include "engine/index/set_pruning.h"
+
+namespace mocapdb::index {
+
+namespace {
+
+enum class Mode { kDoubleReference, kOneWay };
+
+struct Candidate {
+  double lb, ub;
+  size_t row;
+};
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+// k-th smallest value, +inf when there are fewer than k.
+double kth_smallest(std::vector<double>& values, size_t k) {
+  if (values.size() < k) return kInf;
+  std::nth_element(values.begin(), values.begin() + static_cast<std::ptrdiff_t>(k - 1), values.end());
+  return values[k - 1];
+}
+
+// Upper bound on the k-th neighbour distance from the references that are
+// themselves live, eligible clips: d(q, r_j) is known (float-rounded, hence
+// the margin) before any per-clip work.
+double seed_radius(const DriIndex& idx, std::span<const float> qd, size_t k, const QueryOptions& options) {
+  std::vector<double> known;
+  for (size_t j = 0; j < idx.references.size(); ++j) {
+    const ClipId clip = idx.references[j].clip;
+    if (find_row(idx, clip) != nullptr && eligible(options, clip)) known.push_back(qd[j] * (1 + kRoundingMargin));
+  }
+  return kth_smallest(known, k);
+}
+
+// Max-heap on (distance, clip): the front is the current k-th best.
+class BestK {
+ public:
+  explicit BestK(size_t k) : k_(k) {}
+  bool full() const { return hits_.size() == k_; }
+  double worst() const { return hits_.front().distance; }
+  void offer(ClipId clip, double d) {
+    hits_.push_back({clip, d, false});
+    std::push_heap(hits_.begin(), hits_.end(), hit_less);
+    if (hits_.size() > k_) {
+      std::pop_heap(hits_.begin(), hits_.end(), hit_less);
+      hits_.pop_back();
+    }
+  }
+  std::vector<Hit> sorted() && {
+    sort_hits(hits_);
+    return std::move(hits_);
+  }
+
+ private:
+  size_t k_;
+  std::vector<Hit> hits_;
+};
+
+class KnnSearch {
+ public:
+  KnnSearch(Mode mode, const DriIndex& idx, std::span<const float> qd, size_t k, double slack,
+            const QueryDistance& dist, const QueryOptions& options)
+      : mode_(mode), idx_(idx), qd_(qd), k_(k), slack_(slack), dist_(dist), options_(options), best_(k) {
+    if (mode == Mode::kDoubleReference) sets_.emplace(idx, qd, slack);
+  }
+
+  std::vector<Hit> run(QueryStats& st) {
+    radius_ = seed_radius(idx_, qd_, k_, options_);
+    st.dropped_by_sets = shrink_sets();
+    collect_candidates(st);
+    std::vector<double> ubs;
+    ubs.reserve(candidates_.size());
+    for (const Candidate& c : candidates_) ubs.push_back(c.ub);
+    radius_ = std::min(radius_, kth_smallest(ubs, k_));
+    shrink_sets();  // clips it drops are counted when their candidate is skipped
+    std::sort(candidates_.begin(), candidates_.end(), [](const Candidate& a, const Candidate& b) {
+      return a.lb != b.lb ? a.lb < b.lb : a.row < b.row;
+    });
+    visit_candidates(st);
+    return std::move(best_).sorted();
+  }
+
+ private:
+  // Drops the sets prunable at the current radius; returns the clips newly dropped.
+  uint64_t shrink_sets() { return sets_ && std::isfinite(radius_) ? sets_->apply(radius_) : 0; }
+
+  void collect_candidates(QueryStats& st) {
+    const size_t m = idx_.references.size();
+    for (size_t i = 0; i < idx_.rows.size(); ++i) {
+      if (sets_ && sets_->dropped(i)) continue;
+      const ClipRow& row = idx_.rows[i];
+      const Bounds b = mode_ == Mode::kDoubleReference
+                           ? bounds_over_list(qd_.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size())
+                           : bounds_over_all(qd_.data(), row.ref_dist.data(), m);
+      if (b.lb - slack_ > radius_) {
+        ++st.dropped_by_lower_bound;
+        continue;
+      }
+      if (!eligible(options_, row.clip)) continue;
+      candidates_.push_back({b.lb - slack_, b.ub + slack_, i});
+    }
+  }
+
+  void visit_candidates(QueryStats& st) {
+    for (size_t c = 0; c < candidates_.size(); ++c) {
+      const Candidate& cand = candidates_[c];
+      if (sets_ && sets_->dropped(cand.row)) {
+        ++st.dropped_by_sets;
+        continue;
+      }
+      if (cand.lb > radius_) {
+        st.dropped_by_lower_bound += candidates_.size() - c;  // the rest, in increasing lb
+        return;
+      }
+      const ClipId clip = idx_.rows[cand.row].clip;
+      const double d = dist_(clip, radius_);
+      ++st.distances_computed;
+      if (std::isinf(d)) ++st.distances_abandoned;
+      if (!(d <= radius_)) continue;
+      best_.offer(clip, d);
+      if (best_.full() && best_.worst() < radius_) {
+        radius_ = best_.worst();
+        shrink_sets();
+      }
+    }
+  }
+
+  Mode mode_;
+  const DriIndex& idx_;
+  std::span<const float> qd_;
+  size_t k_;
+  double slack_;
+  const QueryDistance& dist_;
+  const QueryOptions& options_;
+  BestK best_;
+  std::optional<SetPruner> sets_;
+  std::vector<Candidate> candidates_;
+  double radius_ = kInf;
+};
+
+Result<std::vector<Hit>> knn_impl(Mode mode, const DriIndex& idx, std::span<const float> qd, size_t k,
+                                  const QueryDistance& dist, const QueryOptions& options, QueryStats* stats) {
+  QueryTimer timer(stats);
+  MOCAPDB_RETURN_IF_ERROR(validate_query(idx, qd));
+  Result<double> slack = effective_slack(idx, options);
+  if (!slack.ok()) return slack.status();
+  QueryStats st;
+  st.clips = idx.rows.size();
+  st.reference_distances = qd.size();
+  std::vector<Hit> hits;
+  if (k > 0 && !idx.rows.empty()) hits = KnnSearch(mode, idx, qd, k, *slack, dist, options).run(st);
+  if (stats) *stats = st;
+  return hits;
+}
+
+}  // namespace
+
+Result<std::vector<Hit>> knn_query(const DriIndex& idx, std::span<const float> query_ref_dist, size_t k,
+                                   const QueryDistance& dist, const QueryOptions& options, QueryStats* stats) {
+  return knn_impl(Mode::kDoubleReference, idx, query_ref_dist, k, dist, options, stats);
+}
+
+Result<std::vector<Hit>> knn_query_one_way(const DriIndex& idx, std::span<const float> query_ref_dist, size_t k,
+                                           const QueryDistance& dist, const QueryOptions& options,
+                                           QueryStats* stats) {
+  return knn_impl(Mode::kOneWay, idx, query_ref_dist, k, dist, options, stats);
+}
+
+}  // namespace mocapdb::index

@@ -1,0 +1,65 @@
+// Shared pieces of the query paths: validation, eligibility, result order,
+// timing. Internal to engine/index.
+#pragma once
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "engine/index/dri_query.h"
+
+namespace mocapdb::index {
+
+inline Status validate_query(const DriIndex& idx, std::span<const float> query_ref_dist) {
+  if (query_ref_dist.size() != idx.references.size()) {
+    return Status::InvalidArgument("query has " + std::to_string(query_ref_dist.size()) +
+                                   " reference distances, index has " + std::to_string(idx.references.size()));
+  }
+  for (float d : query_ref_dist) {
+    if (!std::isfinite(d) || d < 0) {
+      return Status::InvalidArgument("query reference distance " + std::to_string(d) + " (must be finite, >= 0)");
+    }
+  }
+  return Status::OK();
+}
+
+inline Status validate_radius(double eps) {
+  if (!(eps >= 0)) return Status::InvalidArgument("query radius must be >= 0, got " + std::to_string(eps));
+  return Status::OK();
+}
+
+inline Result<double> effective_slack(const DriIndex& idx, const QueryOptions& options) {
+  const double slack = options.slack < 0 ? idx.params.slack : options.slack;
+  if (!std::isfinite(slack)) return Status::InvalidArgument("slack must be finite");
+  return slack;
+}
+
+inline bool eligible(const QueryOptions& options, ClipId clip) {
+  return clip != options.exclude && (!options.filter || options.filter(clip));
+}
+
+inline bool hit_less(const Hit& a, const Hit& b) {
+  return a.distance != b.distance ? a.distance < b.distance : a.clip < b.clip;
+}
+
+inline void sort_hits(std::vector<Hit>& hits) { std::sort(hits.begin(), hits.end(), hit_less); }
+
+// Fills stats->seconds on destruction when stats is non-null.
+class QueryTimer {
+ public:
+  explicit QueryTimer(QueryStats* stats) : stats_(stats), start_(std::chrono::steady_clock::now()) {}
+  ~QueryTimer() {
+    if (stats_) stats_->seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  }
+  QueryTimer(const QueryTimer&) = delete;
+  QueryTimer& operator=(const QueryTimer&) = delete;
+
+ private:
+  QueryStats* stats_;
+  std::chrono::steady_clock::time_point start_;
+};
+
+}  // namespace mocapdb::index
