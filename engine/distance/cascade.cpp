@@ -1,0 +1,97 @@
+#include "engine/distance/cascade.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "engine/distance/dtw.h"
+#include "engine/distance/lower_bounds.h"
+#include "engine/distance/metric_distances.h"
+
+namespace mocapdb::distance {
+
+Cascade::Cascade(const SequenceSet& set, SeqView q, const DistanceParams& params,
+                 BoundCascade bounds)
+    : set_(set), q_(q), params_(params), bounds_(bounds), q_summary_(summarize(q, params)) {}
+
+double Cascade::lower_bound(size_t i, double threshold, Workspace& ws) const {
+  const SeqView s = set_.view(i);
+  const SeqSummary& ss = set_.summary(i);
+  switch (params_.kind) {
+    case DistanceKind::kDtw: {
+      if (bounds_ == BoundCascade::kNone) return 0.0;
+      const double kim = lb_kim_sq(q_, s);
+      if (kim > abandon_threshold_sq(threshold)) return std::sqrt(kim);
+      const double keogh = lb_keogh_sq(q_, s.frames, ss.upper.data(), ss.lower.data(),
+                                       ss.envelope_radius, params_.band, nullptr);
+      return std::sqrt(std::max(kim, keogh));
+    }
+    case DistanceKind::kErp: return erp_lower_bound(q_summary_, ss);
+    case DistanceKind::kTwed:
+    case DistanceKind::kEuclidean: return 0.0;
+  }
+  return 0.0;
+}
+
+double Cascade::evaluate(size_t i, double threshold, Workspace& ws,
+                         CascadeCounters& counters) const {
+  const SeqView s = set_.view(i);
+  double d = kInfinity;
+  switch (params_.kind) {
+    case DistanceKind::kDtw: return evaluate_dtw(i, threshold, ws, counters);
+    case DistanceKind::kErp:
+      if (threshold < kInfinity &&
+          erp_lower_bound(q_summary_, set_.summary(i)) > threshold * (1.0 + kBoundSlack)) {
+        ++counters.pruned;
+        return kInfinity;
+      }
+      d = erp(q_, s, threshold, ws);
+      break;
+    case DistanceKind::kTwed:
+      d = twed(q_, s, params_.twed_nu, params_.twed_lambda, threshold, ws);
+      break;
+    case DistanceKind::kEuclidean:
+      d = euclidean_resampled(q_, s, params_.euclidean_length, threshold, ws);
+      break;
+  }
+  ++counters.computed;
+  if (d == kInfinity) ++counters.abandoned;
+  return d;
+}
+
+// LB_Kim, LB_Keogh (its per-row terms become the suffix bound that lets the
+// DTW abandon earlier), optionally LB_Improved, then the DTW itself.
+double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
+                             CascadeCounters& counters) const {
+  const SeqView s = set_.view(i);
+  const SeqSummary& ss = set_.summary(i);
+  const double thr_sq = abandon_threshold_sq(threshold);
+  const double* suffix = nullptr;
+  if (thr_sq < kInfinity && bounds_ != BoundCascade::kNone) {
+    if (lb_kim_sq(q_, s) > thr_sq) {
+      ++counters.pruned;
+      return kInfinity;
+    }
+    if (ws.lb_suffix.size() < q_.frames + 1) ws.lb_suffix.resize(q_.frames + 1);
+    double* rows = ws.lb_suffix.data();
+    const double keogh = bounds_ == BoundCascade::kKimKeoghImproved
+                             ? lb_improved_sq(q_, s, ss, params_.band, rows, ws)
+                             : lb_keogh_sq(q_, s.frames, ss.upper.data(), ss.lower.data(),
+                                           ss.envelope_radius, params_.band, rows);
+    if (keogh > thr_sq) {
+      ++counters.pruned;
+      return kInfinity;
+    }
+    rows[q_.frames] = 0.0;
+    for (uint32_t r = q_.frames; r-- > 0;) rows[r] += rows[r + 1];
+    suffix = rows;
+  }
+  ++counters.computed;
+  const double sq = dtw_squared(q_, s, params_.band, thr_sq, suffix, ws);
+  if (sq == kInfinity) {
+    ++counters.abandoned;
+    return kInfinity;
+  }
+  return std::sqrt(sq);
+}
+
+}  // namespace mocapdb::distance

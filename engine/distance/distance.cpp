@@ -1,0 +1,146 @@
+#include "engine/distance/distance.h"
+
+#include <algorithm>
+#include <cmath>
+#include <string>
+
+#include "engine/distance/dtw.h"
+#include "engine/distance/lower_bounds.h"
+#include "engine/distance/metric_distances.h"
+
+namespace mocapdb::distance {
+
+std::string_view distance_name(DistanceKind kind) {
+  switch (kind) {
+    case DistanceKind::kDtw: return "dtw";
+    case DistanceKind::kErp: return "erp";
+    case DistanceKind::kTwed: return "twed";
+    case DistanceKind::kEuclidean: return "euclidean";
+  }
+  return "unknown";
+}
+
+Result<DistanceKind> parse_distance_name(std::string_view name) {
+  for (DistanceKind k : {DistanceKind::kDtw, DistanceKind::kErp, DistanceKind::kTwed,
+                         DistanceKind::kEuclidean}) {
+    if (name == distance_name(k)) return k;
+  }
+  return Status::InvalidArgument("unknown distance '" + std::string(name) +
+                                 "' (expected dtw, erp, twed or euclidean)");
+}
+
+bool is_metric(DistanceKind kind) { return kind != DistanceKind::kDtw; }
+
+Status check_sequence(SeqView seq) {
+  if (seq.data == nullptr) return Status::InvalidArgument("sequence has no data");
+  if (seq.frames == 0 || seq.frames > kMaxFrames) {
+    return Status::InvalidArgument("sequence has " + std::to_string(seq.frames) +
+                                   " frames (allowed 1.." + std::to_string(kMaxFrames) + ")");
+  }
+  if (seq.dims == 0 || seq.dims > kMaxDims) {
+    return Status::InvalidArgument("sequence has " + std::to_string(seq.dims) +
+                                   " dims (allowed 1.." + std::to_string(kMaxDims) + ")");
+  }
+  const size_t count = static_cast<size_t>(seq.frames) * seq.dims;
+  for (size_t i = 0; i < count; ++i) {
+    if (!std::isfinite(seq.data[i])) {
+      return Status::InvalidArgument("non-finite value at frame " + std::to_string(i / seq.dims) +
+                                     ", dim " + std::to_string(i % seq.dims));
+    }
+  }
+  return Status::OK();
+}
+
+Status check_params(const DistanceParams& p) {
+  if (!std::isfinite(p.band) || p.band < 0) {
+    return Status::InvalidArgument("band must be a finite fraction >= 0");
+  }
+  if (!std::isfinite(p.twed_nu) || p.twed_nu <= 0) {
+    return Status::InvalidArgument("twed_nu must be > 0 (TWED is a metric only then)");
+  }
+  if (!std::isfinite(p.twed_lambda) || p.twed_lambda < 0) {
+    return Status::InvalidArgument("twed_lambda must be >= 0");
+  }
+  if (p.euclidean_length < 2 || p.euclidean_length > kMaxFrames) {
+    return Status::InvalidArgument("euclidean_length must be in 2.." + std::to_string(kMaxFrames));
+  }
+  return Status::OK();
+}
+
+namespace {
+
+// Fills frame_sum and norm_sum (the ERP part of a summary).
+void add_sums(SeqView seq, SeqSummary& s) {
+  std::vector<double> sum(seq.dims, 0.0);
+  double norms = 0.0;
+  for (uint32_t i = 0; i < seq.frames; ++i) {
+    const float* f = seq.frame(i);
+    double sq = 0.0;
+    for (uint32_t k = 0; k < seq.dims; ++k) {
+      sum[k] += f[k];
+      sq += double{f[k]} * f[k];
+    }
+    norms += std::sqrt(sq);
+  }
+  s.frame_sum.assign(sum.begin(), sum.end());
+  s.norm_sum = static_cast<float>(norms);
+}
+
+}  // namespace
+
+SeqSummary summarize(SeqView seq, const DistanceParams& params) {
+  SeqSummary s;
+  const size_t count = static_cast<size_t>(seq.frames) * seq.dims;
+  const double radius = std::ceil(std::max(0.0, params.band) * (seq.frames - 1.0));
+  s.envelope_radius = static_cast<uint32_t>(std::clamp(radius, 1.0, double(kMaxFrames)));
+  s.upper.resize(count);
+  s.lower.resize(count);
+  Workspace ws;
+  envelope(seq, s.envelope_radius, s.upper.data(), s.lower.data(), ws);
+  add_sums(seq, s);
+  return s;
+}
+
+double compute(SeqView a, SeqView b, const DistanceParams& params, double abandon_above,
+               Workspace& ws) {
+  switch (params.kind) {
+    case DistanceKind::kDtw: {
+      const double sq = dtw_squared(a, b, params.band, abandon_threshold_sq(abandon_above),
+                                    nullptr, ws);
+      return sq < kInfinity ? std::sqrt(sq) : kInfinity;
+    }
+    case DistanceKind::kErp: return erp(a, b, abandon_above, ws);
+    case DistanceKind::kTwed:
+      return twed(a, b, params.twed_nu, params.twed_lambda, abandon_above, ws);
+    case DistanceKind::kEuclidean:
+      return euclidean_resampled(a, b, params.euclidean_length, abandon_above, ws);
+  }
+  return kInfinity;
+}
+
+// The public bound is shrunk by 1e-12 relative so double rounding of the
+// bound's sum (fewer, differently ordered terms than the path sum) can
+// never put it above the distance.
+double lower_bound(SeqView a, SeqView b, const SeqSummary& b_summary,
+                   const DistanceParams& params, double abandon_above) {
+  constexpr double kShrink = 1.0 - 1e-12;
+  switch (params.kind) {
+    case DistanceKind::kDtw: {
+      const double kim = lb_kim_sq(a, b);
+      if (kim > abandon_threshold_sq(abandon_above)) return std::sqrt(kim) * kShrink;
+      const double keogh = lb_keogh_sq(a, b.frames, b_summary.upper.data(), b_summary.lower.data(),
+                                       b_summary.envelope_radius, params.band, nullptr);
+      return std::sqrt(std::max(kim, keogh)) * kShrink;
+    }
+    case DistanceKind::kErp: {
+      SeqSummary a_summary;
+      add_sums(a, a_summary);
+      return erp_lower_bound(a_summary, b_summary) * kShrink;
+    }
+    case DistanceKind::kTwed:
+    case DistanceKind::kEuclidean: return 0.0;
+  }
+  return 0.0;
+}
+
+}  // namespace mocapdb::distance

@@ -1,0 +1,105 @@
+#include "engine/distance/dtw.h"
+
+#include <algorithm>
+
+#include "engine/distance/band.h"
+
+namespace mocapdb::distance {
+namespace {
+
+void grow(std::vector<double>& v, size_t n) {
+  if (v.size() < n) v.resize(n);
+}
+void grow(std::vector<float>& v, size_t n) {
+  if (v.size() < n) v.resize(n);
+}
+
+// cost[j - lo] = ||a_i - b_j||^2 for j in [lo, hi], b row-major.
+void cost_row_major(const float* ai, SeqView b, uint32_t lo, uint32_t hi, float* cost) {
+  const uint32_t d = b.dims;
+  for (uint32_t j = lo; j <= hi; ++j) cost[j - lo] = frame_sq_dist(ai, b.frame(j), d);
+}
+
+// Same sums from b stored dims x frames: the inner loop runs over columns
+// and vectorises; the per-cell summation order (dimension 0 first) matches
+// frame_sq_dist, so the results are bit-identical.
+void cost_transposed(const float* ai, const float* bt, uint32_t m, uint32_t d, uint32_t lo,
+                     uint32_t hi, float* __restrict cost) {
+  const uint32_t w = hi - lo + 1;
+  for (uint32_t j = 0; j < w; ++j) cost[j] = 0.0f;
+  for (uint32_t k = 0; k < d; ++k) {
+    const float ak = ai[k];
+    const float* __restrict bk = bt + static_cast<size_t>(k) * m + lo;
+    for (uint32_t j = 0; j < w; ++j) {
+      const float t = ak - bk[j];
+      cost[j] += t * t;
+    }
+  }
+}
+
+void transpose(SeqView b, float* out) {
+  for (uint32_t j = 0; j < b.frames; ++j) {
+    const float* f = b.frame(j);
+    for (uint32_t k = 0; k < b.dims; ++k) out[static_cast<size_t>(k) * b.frames + j] = f[k];
+  }
+}
+
+// One DP row: cur[j+1] = cost + min(D(i-1,j-1), D(i-1,j), D(i,j-1)).
+// Returns the row minimum.
+double dp_row(const double* __restrict prev, double* __restrict cur, const float* cost, uint32_t lo,
+              uint32_t hi) {
+  double left = kInfinity;  // D(i, lo-1): outside the band
+  cur[lo] = kInfinity;
+  double row_min = kInfinity;
+  for (uint32_t j = lo; j <= hi; ++j) {
+    const double best = std::min(std::min(prev[j], prev[j + 1]), left);
+    left = best + static_cast<double>(cost[j - lo]);
+    cur[j + 1] = left;
+    row_min = std::min(row_min, left);
+  }
+  return row_min;
+}
+
+}  // namespace
+
+double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const double* lb_suffix,
+                   Workspace& ws, CostLayout layout) {
+  const uint32_t n = a.frames, m = b.frames;
+  const Band window(n, m, band);
+  grow(ws.row_prev, m + 1);
+  grow(ws.row_cur, m + 1);
+  grow(ws.cost_row, m);
+  double* prev = ws.row_prev.data();
+  double* cur = ws.row_cur.data();
+  std::fill(prev, prev + m + 1, kInfinity);
+  std::fill(cur, cur + m + 1, kInfinity);
+  prev[0] = 0.0;  // D(-1, -1): the path starts at (0, 0)
+  const float* bt = nullptr;
+  if (layout == CostLayout::kTransposed) {
+    grow(ws.transposed, static_cast<size_t>(m) * b.dims);
+    transpose(b, ws.transposed.data());
+    bt = ws.transposed.data();
+  }
+  float* cost = ws.cost_row.data();
+  uint64_t cells = 0;
+  for (uint32_t i = 0; i < n; ++i) {
+    const uint32_t lo = window.lo(i), hi = window.hi(i);
+    if (bt != nullptr) {
+      cost_transposed(a.frame(i), bt, m, b.dims, lo, hi, cost);
+    } else {
+      cost_row_major(a.frame(i), b, lo, hi, cost);
+    }
+    const double row_min = dp_row(prev, cur, cost, lo, hi);
+    cells += hi - lo + 1;
+    const double rest = lb_suffix != nullptr ? lb_suffix[i + 1] : 0.0;
+    if (row_min + rest > abandon_sq) {
+      ws.cells_ += cells;
+      return kInfinity;
+    }
+    std::swap(prev, cur);
+  }
+  ws.cells_ += cells;
+  return prev[m];
+}
+
+}  // namespace mocapdb::distance

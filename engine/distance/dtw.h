@@ -1,0 +1,41 @@
+// Banded DTW kernel (squared form). Internal to engine/distance.
+#pragma once
+
+#include "engine/distance/distance.h"
+
+namespace mocapdb::distance {
+
+// How the per-row local costs are computed; both give bit-identical sums
+// (same summation order per cell). kTransposed copies b to dims x frames
+// once per call so the cost pass vectorises across columns.
+enum class CostLayout : uint8_t { kRowMajor, kTransposed };
+
+// Squared-Euclidean DTW path sum under the band rule of distance.h, or +inf
+// once a row minimum (+ lb_suffix[i+1] when given) exceeds abandon_sq.
+// lb_suffix, when non-null, has a.frames+1 entries with lb_suffix[a.frames] == 0
+// and lb_suffix[i] a lower bound on the cost of rows i.. of any band path.
+// Memory: two rows of b.frames+1 doubles in ws; no allocation once ws has grown.
+double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const double* lb_suffix,
+                   Workspace& ws, CostLayout layout = CostLayout::kTransposed);
+
+// Squared Euclidean distance between two frames of `dims` floats, summed in
+// dimension order (the order every kernel and bound in this folder uses).
+inline float frame_sq_dist(const float* x, const float* y, uint32_t dims) {
+  float s = 0.0f;
+  for (uint32_t k = 0; k < dims; ++k) {
+    const float t = x[k] - y[k];
+    s += t * t;
+  }
+  return s;
+}
+
+// The relative slack used when comparing a bound or partial sum against a
+// threshold, so rounding in a bound never discards a candidate whose exact
+// distance ties the threshold.
+inline constexpr double kBoundSlack = 1e-9;
+inline double abandon_threshold_sq(double abandon_above) {
+  if (!(abandon_above < kInfinity)) return kInfinity;
+  return abandon_above * abandon_above * (1.0 + kBoundSlack) + 1e-300;
+}
+
+}  // namespace mocapdb::distance

@@ -1,0 +1,171 @@
+#include "engine/distance/lower_bounds.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "engine/distance/band.h"
+#include "engine/distance/dtw.h"
+
+namespace mocapdb::distance {
+namespace {
+
+void grow(std::vector<uint32_t>& v, size_t n) {
+  if (v.size() < n) v.resize(n);
+}
+void grow(std::vector<float>& v, size_t n) {
+  if (v.size() < n) v.resize(n);
+}
+
+// Sliding max and min of dimension k of `s` over monotone windows
+// [lo(t), hi(t)], t = 0..outputs-1 (Lemire's streaming deques).
+template <typename WindowFn>
+void monotone_envelope(SeqView s, uint32_t outputs, WindowFn window, float* upper, float* lower,
+                       Workspace& ws) {
+  grow(ws.deque_max, s.frames);
+  grow(ws.deque_min, s.frames);
+  uint32_t* qmax = ws.deque_max.data();
+  uint32_t* qmin = ws.deque_min.data();
+  const uint32_t d = s.dims;
+  for (uint32_t k = 0; k < d; ++k) {
+    uint32_t max_head = 0, max_tail = 0, min_head = 0, min_tail = 0, next = 0;
+    auto value = [&](uint32_t i) { return s.data[static_cast<size_t>(i) * d + k]; };
+    for (uint32_t t = 0; t < outputs; ++t) {
+      const uint32_t lo = window.lo(t), hi = window.hi(t);
+      for (; next <= hi; ++next) {
+        const float v = value(next);
+        while (max_tail > max_head && value(qmax[max_tail - 1]) <= v) --max_tail;
+        qmax[max_tail++] = next;
+        while (min_tail > min_head && value(qmin[min_tail - 1]) >= v) --min_tail;
+        qmin[min_tail++] = next;
+      }
+      while (qmax[max_head] < lo) ++max_head;
+      while (qmin[min_head] < lo) ++min_head;
+      upper[static_cast<size_t>(t) * d + k] = value(qmax[max_head]);
+      lower[static_cast<size_t>(t) * d + k] = value(qmin[min_head]);
+    }
+  }
+}
+
+struct FixedWindow {
+  uint32_t radius, last;
+  uint32_t lo(uint32_t t) const { return t > radius ? t - radius : 0; }
+  uint32_t hi(uint32_t t) const { return std::min(last, t + radius); }
+};
+
+// Squared distance from frame x to the box [lower, upper], summed in
+// dimension order; never exceeds frame_sq_dist(x, y) for y in the box.
+float box_sq_dist(const float* x, const float* upper, const float* lower, uint32_t d) {
+  float s = 0.0f;
+  for (uint32_t k = 0; k < d; ++k) {
+    float t = 0.0f;
+    if (x[k] > upper[k]) {
+      t = x[k] - upper[k];
+    } else if (x[k] < lower[k]) {
+      t = lower[k] - x[k];
+    }
+    s += t * t;
+  }
+  return s;
+}
+
+// The envelope frame whose window covers columns [lo, hi], or -1 if none
+// does (window wider than the envelope).
+int64_t covering_frame(uint32_t lo, uint32_t hi, uint32_t radius) {
+  if (hi - lo > 2 * static_cast<uint64_t>(radius)) return -1;
+  const int64_t mid = (int64_t{lo} + hi) / 2;
+  return std::clamp<int64_t>(mid, int64_t{hi} - radius, int64_t{lo} + radius);
+}
+
+}  // namespace
+
+void envelope(SeqView s, uint32_t radius, float* upper, float* lower, Workspace& ws) {
+  monotone_envelope(s, s.frames, FixedWindow{radius, s.frames - 1}, upper, lower, ws);
+}
+
+double lb_kim_sq(SeqView a, SeqView b) {
+  const uint32_t n = a.frames, m = b.frames, d = a.dims;
+  auto c = [&](uint32_t i, uint32_t j) {
+    return static_cast<double>(frame_sq_dist(a.frame(i), b.frame(j), d));
+  };
+  if (n == 1 && m == 1) return c(0, 0);
+  double lb = c(0, 0) + c(n - 1, m - 1);
+  if (n >= 4 && m >= 4) {
+    lb += std::min({c(1, 0), c(0, 1), c(1, 1)});
+    lb += std::min({c(n - 2, m - 1), c(n - 1, m - 2), c(n - 2, m - 2)});
+  }
+  return lb;
+}
+
+double lb_keogh_sq(SeqView x, uint32_t y_frames, const float* y_upper, const float* y_lower,
+                   uint32_t y_radius, double band, double* per_row) {
+  const Band window(x.frames, y_frames, band);
+  const uint32_t d = x.dims;
+  double sum = 0.0;
+  for (uint32_t i = 0; i < x.frames; ++i) {
+    const int64_t k = covering_frame(window.lo(i), window.hi(i), y_radius);
+    double term = 0.0;
+    if (k >= 0) {
+      const size_t off = static_cast<size_t>(k) * d;
+      term = box_sq_dist(x.frame(i), y_upper + off, y_lower + off, d);
+    }
+    if (per_row != nullptr) per_row[i] = term;
+    sum += term;
+  }
+  return sum;
+}
+
+double lb_improved_sq(SeqView a, SeqView b, const SeqSummary& bs, double band, double* per_row,
+                      Workspace& ws) {
+  const uint32_t n = a.frames, d = a.dims;
+  const Band window(n, b.frames, band);
+  grow(ws.projection, static_cast<size_t>(n) * d);
+  float* h = ws.projection.data();
+  double first = 0.0;
+  for (uint32_t i = 0; i < n; ++i) {
+    const float* ai = a.frame(i);
+    float* hi_row = h + static_cast<size_t>(i) * d;
+    const int64_t k = covering_frame(window.lo(i), window.hi(i), bs.envelope_radius);
+    double term = 0.0;
+    if (k < 0) {
+      std::copy(ai, ai + d, hi_row);  // no box: project onto itself (term 0)
+    } else {
+      const size_t off = static_cast<size_t>(k) * d;
+      term = box_sq_dist(ai, bs.upper.data() + off, bs.lower.data() + off, d);
+      for (uint32_t c = 0; c < d; ++c) hi_row[c] = std::clamp(ai[c], bs.lower[off + c], bs.upper[off + c]);
+    }
+    if (per_row != nullptr) per_row[i] = term;
+    first += term;
+  }
+  // Envelope of the projection over each column's exact window of rows.
+  const Band columns(b.frames, n, band);
+  grow(ws.proj_upper, static_cast<size_t>(b.frames) * d);
+  grow(ws.proj_lower, static_cast<size_t>(b.frames) * d);
+  monotone_envelope(SeqView{h, n, d}, b.frames, columns, ws.proj_upper.data(), ws.proj_lower.data(), ws);
+  double second = 0.0;
+  for (uint32_t j = 0; j < b.frames; ++j) {
+    const size_t off = static_cast<size_t>(j) * d;
+    second += box_sq_dist(b.frame(j), ws.proj_upper.data() + off, ws.proj_lower.data() + off, d);
+  }
+  // The split |a-b|^2 >= |a-h|^2 + |h-b|^2 holds exactly in real numbers but
+  // float rounding of the three costs can break it by a few ulps per
+  // dimension: shrink by a margin far above that error.
+  const double margin = 1.0 - std::min(0.5, std::ldexp(static_cast<double>(d) + 2.0, -20));
+  return std::max(first, (first + second) * margin);
+}
+
+double erp_lower_bound(const SeqSummary& a, const SeqSummary& b) {
+  double diff_sq = 0.0, magnitude = 0.0;
+  for (size_t k = 0; k < a.frame_sum.size() && k < b.frame_sum.size(); ++k) {
+    const double t = double{a.frame_sum[k]} - double{b.frame_sum[k]};
+    diff_sq += t * t;
+    magnitude += std::fabs(double{a.frame_sum[k]}) + std::fabs(double{b.frame_sum[k]});
+  }
+  // Stored sums are floats (relative error <= 2^-24 each, plus summation):
+  // subtract a generous 2^-16 of their magnitude so the bound stays exact.
+  const double by_sum = std::sqrt(diff_sq) - std::ldexp(magnitude, -16);
+  const double norms = std::fabs(double{a.norm_sum} - double{b.norm_sum}) -
+                       std::ldexp(double{a.norm_sum} + double{b.norm_sum}, -16);
+  return std::max({0.0, by_sum, norms});
+}
+
+}  // namespace mocapdb::distance

@@ -1,0 +1,40 @@
+// Exact lower bounds for DTW (squared form) and ERP. Internal.
+//
+// All DTW bounds here are in squared units (compare with dtw_squared) and
+// hold for any pair of lengths under the band rule of distance.h.
+#pragma once
+
+#include "engine/distance/distance.h"
+
+namespace mocapdb::distance {
+
+// Max/min envelope of `s` per dimension over the fixed window
+// [k - radius, k + radius] (clipped), for every frame k.
+// REQUIRES: upper/lower hold s.frames*s.dims floats.
+void envelope(SeqView s, uint32_t radius, float* upper, float* lower, Workspace& ws);
+
+// LB_Kim-style endpoint bound: the first and last cells are on every path;
+// for sequences of >= 4 frames the cheapest second and second-to-last cells
+// are added too.
+double lb_kim_sq(SeqView a, SeqView b);
+
+// Multivariate LB_Keogh of the rows of `x` against `y`'s envelope (built with
+// radius `y_radius`; upper/lower as in SeqSummary), with the band windows of
+// Band(x.frames, y_frames, band). A row whose window is wider than the
+// envelope contributes 0 (still a bound). When per_row is non-null it
+// receives each row's contribution (x.frames doubles).
+double lb_keogh_sq(SeqView x, uint32_t y_frames, const float* y_upper, const float* y_lower,
+                   uint32_t y_radius, double band, double* per_row);
+
+// LB_Improved (Lemire 2009) second pass: given a's rows projected onto b's
+// envelope (as lb_keogh_sq does), adds LB_Keogh of b against the envelope of
+// that projection. Returns LB_Keogh(a, env b) + second term; fills per_row
+// like lb_keogh_sq for the first term only.
+double lb_improved_sq(SeqView a, SeqView b, const SeqSummary& b_summary, double band,
+                      double* per_row, Workspace& ws);
+
+// ERP bound from summaries: max(||sum(a) - sum(b)||, |norms(a) - norms(b)|),
+// less a slack covering float rounding of the stored sums.
+double erp_lower_bound(const SeqSummary& a, const SeqSummary& b);
+
+}  // namespace mocapdb::distance

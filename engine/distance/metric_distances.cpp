@@ -1,0 +1,151 @@
+#include "engine/distance/metric_distances.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include "engine/distance/dtw.h"
+
+namespace mocapdb::distance {
+namespace {
+
+template <typename T>
+void grow(std::vector<T>& v, size_t n) {
+  if (v.size() < n) v.resize(n);
+}
+
+float frame_norm(const float* x, uint32_t d) {
+  float s = 0.0f;
+  for (uint32_t k = 0; k < d; ++k) s += x[k] * x[k];
+  return std::sqrt(s);
+}
+
+float frame_dist(const float* x, const float* y, uint32_t d) {
+  return std::sqrt(frame_sq_dist(x, y, d));
+}
+
+double safe_threshold(double abandon_above) {
+  return abandon_above < kInfinity ? abandon_above * (1.0 + kBoundSlack) + 1e-300 : kInfinity;
+}
+
+}  // namespace
+
+double erp(SeqView a, SeqView b, double abandon_above, Workspace& ws) {
+  const uint32_t n = a.frames, m = b.frames, d = a.dims;
+  grow(ws.row_prev, m + 1);
+  grow(ws.row_cur, m + 1);
+  grow(ws.frame_norms, m);
+  grow(ws.cost_row, m);
+  double* prev = ws.row_prev.data();
+  double* cur = ws.row_cur.data();
+  float* norm_b = ws.frame_norms.data();
+  float* cost = ws.cost_row.data();
+  prev[0] = 0.0;
+  for (uint32_t j = 0; j < m; ++j) {
+    norm_b[j] = frame_norm(b.frame(j), d);
+    prev[j + 1] = prev[j] + norm_b[j];  // b against gaps only
+  }
+  const double threshold = safe_threshold(abandon_above);
+  for (uint32_t i = 0; i < n; ++i) {
+    const float* ai = a.frame(i);
+    const double gap_a = frame_norm(ai, d);
+    for (uint32_t j = 0; j < m; ++j) cost[j] = frame_dist(ai, b.frame(j), d);
+    cur[0] = prev[0] + gap_a;
+    double row_min = cur[0];
+    for (uint32_t j = 0; j < m; ++j) {
+      const double match = prev[j] + cost[j];
+      const double skip_a = prev[j + 1] + gap_a;
+      const double skip_b = cur[j] + norm_b[j];
+      cur[j + 1] = std::min({match, skip_a, skip_b});
+      row_min = std::min(row_min, cur[j + 1]);
+    }
+    ws.cells_ += m;
+    if (row_min > threshold) return kInfinity;
+    std::swap(prev, cur);
+  }
+  return prev[m];
+}
+
+double twed(SeqView a, SeqView b, double nu, double lambda, double abandon_above, Workspace& ws) {
+  const uint32_t n = a.frames, m = b.frames, d = a.dims;
+  grow(ws.row_prev, m + 1);
+  grow(ws.row_cur, m + 1);
+  grow(ws.frame_norms, m + 1);
+  grow(ws.dist_prev, m + 1);
+  grow(ws.dist_cur, m + 1);
+  double* prev = ws.row_prev.data();
+  double* cur = ws.row_cur.data();
+  float* delete_b = ws.frame_norms.data();  // cost of deleting b_j (1-based)
+  float* e_prev = ws.dist_prev.data();      // ||x_{i-1} - y_j||, x_0 = y_0 = 0
+  float* e_cur = ws.dist_cur.data();
+  const double step = nu + lambda;  // time stamps advance by one frame
+  e_prev[0] = 0.0f;
+  for (uint32_t j = 1; j <= m; ++j) {
+    const float* y = b.frame(j - 1);
+    delete_b[j] = j == 1 ? frame_norm(y, d) : frame_dist(y, b.frame(j - 2), d);
+    e_prev[j] = frame_norm(y, d);
+  }
+  prev[0] = 0.0;
+  for (uint32_t j = 1; j <= m; ++j) prev[j] = kInfinity;
+  const double threshold = safe_threshold(abandon_above);
+  for (uint32_t i = 1; i <= n; ++i) {
+    const float* x = a.frame(i - 1);
+    const double delete_a = (i == 1 ? frame_norm(x, d) : frame_dist(x, a.frame(i - 2), d)) + step;
+    e_cur[0] = frame_norm(x, d);
+    for (uint32_t j = 1; j <= m; ++j) e_cur[j] = frame_dist(x, b.frame(j - 1), d);
+    cur[0] = kInfinity;
+    double row_min = kInfinity;
+    for (uint32_t j = 1; j <= m; ++j) {
+      const double lag = std::fabs(double(i) - double(j));
+      const double match = prev[j - 1] + double{e_cur[j]} + double{e_prev[j - 1]} + 2.0 * nu * lag;
+      const double del_a = prev[j] + delete_a;
+      const double del_b = cur[j - 1] + double{delete_b[j]} + step;
+      cur[j] = std::min({match, del_a, del_b});
+      row_min = std::min(row_min, cur[j]);
+    }
+    ws.cells_ += m;
+    if (row_min > threshold) return kInfinity;
+    std::swap(prev, cur);
+    std::swap(e_prev, e_cur);
+  }
+  return prev[m];
+}
+
+void resample_linear(SeqView s, uint32_t length, float* out) {
+  const uint32_t d = s.dims;
+  const double scale = s.frames > 1 ? double(s.frames - 1) / double(length - 1) : 0.0;
+  for (uint32_t k = 0; k < length; ++k) {
+    const double pos = k * scale;
+    const uint32_t i0 = std::min(static_cast<uint32_t>(pos), s.frames - 1);
+    const uint32_t i1 = std::min(i0 + 1, s.frames - 1);
+    const double f = pos - i0;
+    const float* x0 = s.frame(i0);
+    const float* x1 = s.frame(i1);
+    for (uint32_t c = 0; c < d; ++c) {
+      out[static_cast<size_t>(k) * d + c] = static_cast<float>(x0[c] * (1.0 - f) + x1[c] * f);
+    }
+  }
+}
+
+double euclidean_resampled(SeqView a, SeqView b, uint32_t length, double abandon_above,
+                           Workspace& ws) {
+  const uint32_t d = a.dims;
+  const size_t size = static_cast<size_t>(length) * d;
+  grow(ws.resample_a, size);
+  grow(ws.resample_b, size);
+  resample_linear(a, length, ws.resample_a.data());
+  resample_linear(b, length, ws.resample_b.data());
+  const double threshold_sq = abandon_threshold_sq(abandon_above);
+  double sum = 0.0;
+  for (uint32_t k = 0; k < length; ++k) {
+    const size_t off = static_cast<size_t>(k) * d;
+    sum += frame_sq_dist(ws.resample_a.data() + off, ws.resample_b.data() + off, d);
+    if (sum > threshold_sq) {
+      ws.cells_ += k + 1;
+      return kInfinity;
+    }
+  }
+  ws.cells_ += length;
+  return std::sqrt(sum);
+}
+
+}  // namespace mocapdb::distance

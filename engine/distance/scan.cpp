@@ -1,0 +1,226 @@
+#include "engine/distance/scan.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <mutex>
+#include <thread>
+
+#include "engine/distance/cascade.h"
+
+namespace mocapdb::distance {
+namespace {
+
+bool hit_less(const ScanHit& x, const ScanHit& y) {
+  return x.distance < y.distance || (x.distance == y.distance && x.id < y.id);
+}
+
+std::vector<uint32_t> eligible_indices(const SequenceSet& set, const ScanOptions& o) {
+  std::vector<uint32_t> out;
+  out.reserve(set.size());
+  for (size_t i = 0; i < set.size(); ++i) {
+    if (o.mask != nullptr && (i >= o.mask->size() || (*o.mask)[i] == 0)) continue;
+    if (set.id(i) == o.exclude_id) continue;
+    out.push_back(static_cast<uint32_t>(i));
+  }
+  return out;
+}
+
+int thread_count(const ScanOptions& o, size_t work) {
+  int t = o.threads > 0 ? o.threads : static_cast<int>(std::thread::hardware_concurrency());
+  const size_t useful = (work + 63) / 64;  // not worth a thread below ~64 candidates
+  return static_cast<int>(std::clamp<size_t>(useful, 1, static_cast<size_t>(std::max(t, 1))));
+}
+
+// Runs body(worker) on n threads (the calling thread is worker 0).
+template <typename Body>
+void run_workers(int n, Body body) {
+  std::vector<std::thread> pool;
+  for (int w = 1; w < n; ++w) pool.emplace_back(body, w);
+  body(0);
+  for (auto& t : pool) t.join();
+}
+
+// Lowers `bound` to `value` if smaller (shared k-th distance across threads).
+void lower_to(std::atomic<double>& bound, double value) {
+  double cur = bound.load(std::memory_order_relaxed);
+  while (value < cur && !bound.compare_exchange_weak(cur, value, std::memory_order_relaxed)) {
+  }
+}
+
+// The best k hits seen by one worker: a max-heap by (distance, id).
+class TopK {
+ public:
+  explicit TopK(size_t k) : k_(k) { heap_.reserve(k + 1); }
+  bool full() const { return heap_.size() == k_; }
+  double kth() const { return full() ? heap_.front().distance : kInfinity; }
+  // Returns true when the hit entered the top k.
+  bool offer(ScanHit h) {
+    if (full() && !hit_less(h, heap_.front())) return false;
+    heap_.push_back(h);
+    std::push_heap(heap_.begin(), heap_.end(), hit_less);
+    if (heap_.size() > k_) {
+      std::pop_heap(heap_.begin(), heap_.end(), hit_less);
+      heap_.pop_back();
+    }
+    return true;
+  }
+  const std::vector<ScanHit>& hits() const { return heap_; }
+
+ private:
+  size_t k_;
+  std::vector<ScanHit> heap_;
+};
+
+struct WorkerState {
+  Workspace ws;
+  CascadeCounters counters;
+  std::vector<ScanHit> hits;
+};
+
+void finish_stats(const std::vector<WorkerState>& workers, uint64_t candidates,
+                  std::chrono::steady_clock::time_point start, ScanStats* stats) {
+  if (stats == nullptr) return;
+  *stats = ScanStats{};
+  stats->candidates = candidates;
+  for (const WorkerState& w : workers) {
+    stats->pruned_by_lower_bound += w.counters.pruned;
+    stats->distances_computed += w.counters.computed;
+    stats->distances_abandoned += w.counters.abandoned;
+    stats->cells += w.ws.cells();
+  }
+  stats->seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+}
+
+std::vector<ScanHit> merge_sorted(std::vector<WorkerState>& workers, size_t limit) {
+  std::vector<ScanHit> all;
+  for (WorkerState& w : workers) all.insert(all.end(), w.hits.begin(), w.hits.end());
+  std::sort(all.begin(), all.end(), hit_less);
+  if (all.size() > limit) all.resize(limit);
+  return all;
+}
+
+// Candidates as (bound, index), sorted by bound then index.
+std::vector<std::pair<double, uint32_t>> order_by_bound(const Cascade& cascade,
+                                                        const std::vector<uint32_t>& eligible,
+                                                        Workspace& ws) {
+  std::vector<std::pair<double, uint32_t>> order;
+  order.reserve(eligible.size());
+  for (uint32_t i : eligible) order.emplace_back(cascade.lower_bound(i, kInfinity, ws), i);
+  std::sort(order.begin(), order.end());
+  return order;
+}
+
+constexpr size_t kBlock = 16;  // candidates claimed per atomic fetch
+
+}  // namespace
+
+std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
+                              const DistanceParams& params, const ScanOptions& options,
+                              ScanStats* stats) {
+  const auto start = std::chrono::steady_clock::now();
+  if (k == 0 || q.dims != set.dims()) {
+    if (stats != nullptr) *stats = ScanStats{};
+    return {};
+  }
+  const std::vector<uint32_t> eligible = eligible_indices(set, options);
+  const Cascade cascade(set, q, params, options.cascade);
+  std::vector<WorkerState> workers(thread_count(options, eligible.size()));
+  std::vector<std::pair<double, uint32_t>> ordered;
+  if (options.order_by_lower_bound) ordered = order_by_bound(cascade, eligible, workers[0].ws);
+  std::atomic<double> bound{kInfinity};
+  std::atomic<size_t> next{0};
+  run_workers(static_cast<int>(workers.size()), [&](int w) {
+    WorkerState& me = workers[w];
+    TopK top(k);
+    for (size_t b = next.fetch_add(kBlock); b < eligible.size(); b = next.fetch_add(kBlock)) {
+      for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {
+        const double threshold = std::min(top.kth(), bound.load(std::memory_order_relaxed));
+        uint32_t i = eligible[c];
+        if (!ordered.empty()) {
+          // Sorted by bound: everything from here on is provably too far.
+          if (ordered[c].first > threshold * (1.0 + 1e-9)) {
+            me.counters.pruned += 1;
+            continue;
+          }
+          i = ordered[c].second;
+        }
+        const double d = cascade.evaluate(i, threshold, me.ws, me.counters);
+        if (d < kInfinity && top.offer(ScanHit{set.id(i), d}) && top.full()) {
+          lower_to(bound, top.kth());
+        }
+      }
+    }
+    me.hits = top.hits();
+  });
+  std::vector<ScanHit> result = merge_sorted(workers, k);
+  finish_stats(workers, eligible.size(), start, stats);
+  return result;
+}
+
+std::vector<ScanHit> range_scan(const SequenceSet& set, SeqView q, double eps,
+                                const DistanceParams& params, const ScanOptions& options,
+                                ScanStats* stats) {
+  const auto start = std::chrono::steady_clock::now();
+  if (q.dims != set.dims() || !(eps >= 0)) {
+    if (stats != nullptr) *stats = ScanStats{};
+    return {};
+  }
+  const std::vector<uint32_t> eligible = eligible_indices(set, options);
+  const Cascade cascade(set, q, params, options.cascade);
+  std::vector<WorkerState> workers(thread_count(options, eligible.size()));
+  std::atomic<size_t> next{0};
+  run_workers(static_cast<int>(workers.size()), [&](int w) {
+    WorkerState& me = workers[w];
+    for (size_t b = next.fetch_add(kBlock); b < eligible.size(); b = next.fetch_add(kBlock)) {
+      for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {
+        const uint32_t i = eligible[c];
+        const double d = cascade.evaluate(i, eps, me.ws, me.counters);
+        if (d <= eps) me.hits.push_back(ScanHit{set.id(i), d});
+      }
+    }
+  });
+  std::vector<ScanHit> result = merge_sorted(workers, SIZE_MAX);
+  finish_stats(workers, eligible.size(), start, stats);
+  return result;
+}
+
+namespace {
+
+// Every eligible candidate's full distance, in index order, one thread.
+std::vector<ScanHit> all_distances(const SequenceSet& set, SeqView q, const DistanceParams& params,
+                                   const ScanOptions& options, ScanStats* stats) {
+  const auto start = std::chrono::steady_clock::now();
+  std::vector<WorkerState> workers(1);
+  std::vector<ScanHit> hits;
+  if (q.dims != set.dims()) return hits;
+  const std::vector<uint32_t> eligible = eligible_indices(set, options);
+  for (uint32_t i : eligible) {
+    hits.push_back(ScanHit{set.id(i), compute(q, set.view(i), params, kInfinity, workers[0].ws)});
+  }
+  workers[0].counters.computed = eligible.size();
+  finish_stats(workers, eligible.size(), start, stats);
+  std::sort(hits.begin(), hits.end(), hit_less);
+  return hits;
+}
+
+}  // namespace
+
+std::vector<ScanHit> naive_knn_scan(const SequenceSet& set, SeqView q, size_t k,
+                                    const DistanceParams& params, const ScanOptions& options,
+                                    ScanStats* stats) {
+  std::vector<ScanHit> hits = all_distances(set, q, params, options, stats);
+  if (hits.size() > k) hits.resize(k);
+  return hits;
+}
+
+std::vector<ScanHit> naive_range_scan(const SequenceSet& set, SeqView q, double eps,
+                                      const DistanceParams& params, const ScanOptions& options,
+                                      ScanStats* stats) {
+  std::vector<ScanHit> hits = all_distances(set, q, params, options, stats);
+  hits.erase(std::remove_if(hits.begin(), hits.end(), [&](const ScanHit& h) { return !(h.distance <= eps); }),
+             hits.end());
+  return hits;
+}
+
+}  // namespace mocapdb::distance

@@ -1,0 +1,76 @@
+// The exact scan: k-nearest-neighbour and range search over a SequenceSet.
+// It is the oracle every faster path (the reference index) is tested against.
+//
+// Results are exact and deterministic: identical (ids and distances, bit for
+// bit) to the naive scans for any thread count, sorted by (distance, id).
+//
+// Thread-safety: the scans only read the set; several scans may run on one
+// set concurrently. They start their own threads (options.threads).
+#pragma once
+
+#include <cstdint>
+#include <vector>
+
+#include "engine/distance/distance.h"
+#include "engine/distance/sequence_set.h"
+
+namespace mocapdb::distance {
+
+struct ScanHit {
+  uint64_t id;
+  double distance;
+  bool operator==(const ScanHit&) const = default;
+};
+
+struct ScanStats {
+  uint64_t candidates = 0;             // eligible sequences (mask, exclude_id)
+  uint64_t pruned_by_lower_bound = 0;  // skipped without a distance computation
+  uint64_t distances_computed = 0;     // distance computations started
+  uint64_t distances_abandoned = 0;    // of those, stopped early (provably too far)
+  uint64_t cells = 0;                  // DP cells evaluated
+  double seconds = 0;                  // wall time of the scan
+};
+
+// Which bounds run before a DTW (the ERP bound is always used for kErp).
+enum class BoundCascade : uint8_t {
+  kNone,        // no bounds: early abandoning only
+  kKimKeogh,    // LB_Kim, then LB_Keogh (query vs stored envelope)
+  kKimKeoghImproved,  // ... then LB_Improved's second pass
+};
+
+struct ScanOptions {
+  int threads = 0;  // 0 = std::thread::hardware_concurrency()
+  // Eligibility by index (1 = eligible); REQUIRES size() == set.size() when
+  // set (indices past its end count as ineligible).
+  const std::vector<uint8_t>* mask = nullptr;
+  uint64_t exclude_id = UINT64_MAX;  // e.g. the query's own id
+  BoundCascade cascade = BoundCascade::kKimKeogh;
+  // kNN only: compute every candidate's bound first and visit them in
+  // increasing bound order, stopping at the first bound above the k-th
+  // distance. Off by default (measured: see bench/distance_bench.cpp).
+  bool order_by_lower_bound = false;
+};
+
+// The k nearest eligible sequences to q (fewer if fewer are eligible).
+// Returns an empty vector when k == 0 or q.dims != set.dims().
+// REQUIRES: q passes check_sequence, params pass check_params, every stored
+// summary was made by summarize(). stats may be null.
+std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
+                              const DistanceParams& params, const ScanOptions& options,
+                              ScanStats* stats);
+
+// Every eligible sequence within distance eps of q (inclusive).
+std::vector<ScanHit> range_scan(const SequenceSet& set, SeqView q, double eps,
+                                const DistanceParams& params, const ScanOptions& options,
+                                ScanStats* stats);
+
+// Baselines: the full distance to every eligible candidate, no bounds, no
+// abandoning, one thread (options.threads and cascade are ignored).
+std::vector<ScanHit> naive_knn_scan(const SequenceSet& set, SeqView q, size_t k,
+                                    const DistanceParams& params, const ScanOptions& options,
+                                    ScanStats* stats);
+std::vector<ScanHit> naive_range_scan(const SequenceSet& set, SeqView q, double eps,
+                                      const DistanceParams& params, const ScanOptions& options,
+                                      ScanStats* stats);
+
+}  // namespace mocapdb::distance
