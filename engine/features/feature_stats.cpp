@@ -1,0 +1,42 @@
+#include <cmath>
+
+#include "engine/features/features.h"
+
+namespace mocapdb::features {
+
+FeatureStats fit_feature_stats(const float* rows, std::size_t n_rows, const FeatureOptions& options) {
+  std::array<double, kFeatureDim> sum{}, sum_sq{};
+  for (std::size_t r = 0; r < n_rows; ++r) {
+    const float* row = rows + r * kFeatureDim;
+    for (int i = 0; i < kFeatureDim; ++i) sum[i] += row[i];
+  }
+  FeatureStats stats;
+  const double n = static_cast<double>(n_rows);
+  for (int i = 0; i < kFeatureDim; ++i) stats.mean[i] = n_rows ? static_cast<float>(sum[i] / n) : 0.0f;
+  // Second pass about the mean: numerically safer than E[x^2] - E[x]^2.
+  for (std::size_t r = 0; r < n_rows; ++r) {
+    const float* row = rows + r * kFeatureDim;
+    for (int i = 0; i < kFeatureDim; ++i) {
+      const double d = static_cast<double>(row[i]) - stats.mean[i];
+      sum_sq[i] += d * d;
+    }
+  }
+  const float weights[3] = {options.position_weight, options.angle_weight, options.velocity_weight};
+  for (int g = 0; g < 3; ++g) {
+    double variance = 0;
+    for (int i = g * kGroupDim; i < (g + 1) * kGroupDim; ++i) variance += n_rows ? sum_sq[i] / n : 0.0;
+    const double rms_std = std::sqrt(variance / kGroupDim);
+    const double inv = rms_std > 1e-12 && std::isfinite(rms_std) ? weights[g] / rms_std : weights[g];
+    for (int i = g * kGroupDim; i < (g + 1) * kGroupDim; ++i) stats.inv_scale[i] = static_cast<float>(inv);
+  }
+  return stats;
+}
+
+void standardize(const FeatureStats& stats, float* rows, std::size_t n_rows) {
+  for (std::size_t r = 0; r < n_rows; ++r) {
+    float* row = rows + r * kFeatureDim;
+    for (int i = 0; i < kFeatureDim; ++i) row[i] = (row[i] - stats.mean[i]) * stats.inv_scale[i];
+  }
+}
+
+}  // namespace mocapdb::features

@@ -1,0 +1,120 @@
+// Per-frame feature vectors of a clip (METHOD.md §1): the paper's three
+// groups — joint positions, joint angles, joint velocities — for the 16
+// canonical joints, after normalisation.
+//
+// Normalisation, in order:
+//  1. Resample to options.fps by linear interpolation of the canonical joint
+//     positions (output frame k is time k / fps; frames = floor(duration * fps)
+//     + 1). Positions, not rotations, because every feature below is built from
+//     positions, and interpolating positions needs no per-convention rotation
+//     handling.
+//  2. Rotate to Y-up (skeleton::BodyScale) and divide every length by the
+//     estimated standing height in file units: features are unit-free, so a
+//     child and an adult, or a cm and an inch file, doing the same motion
+//     compare.
+//  3. Heading frame per frame: facing = (left - right across the hips and the
+//     shoulders, horizontal) x up; the frame rotates world vectors about the
+//     vertical so that facing is +Z and the character's left is +X. Facing from
+//     positions rather than from the root rotation because root rest frames
+//     differ between conventions (Bandai's hips are rolled by ~90°). When the
+//     across vector is degenerate (lying flat), the previous frame's heading
+//     is kept (the first valid one for leading frames, 0 if none).
+//  4. Root-relative positions in the heading frame remove yaw and horizontal
+//     translation.
+//
+// Layout of one row (kFeatureDim floats, group-major so that groups are
+// contiguous for standardisation): value[g * 48 + joint * 3 + axis],
+// g = 0 positions, 1 angles, 2 velocities; joint in CanonicalJoint order;
+// axis x (left), y (up), z (forward) of the heading frame.
+//  positions   joint != root: (p_joint - p_root) / H in the heading frame.
+//              root: (root height above the floor / H, lower ankle's height
+//              above the floor / H (contact vs. airborne), trunk uprightness:
+//              the up component of the unit root->neck vector).
+//  angles      joint != root: unit direction of the bone from the canonical
+//              parent to the joint, in the heading frame (zero for a bone of
+//              zero length). Bone directions rather than exponential maps of
+//              local rotations, because local rotations depend on each
+//              convention's rest pose (T-pose, A-pose, rolled bones) while
+//              directions mean the same thing for every skeleton.
+//              root: unit trunk normal, (across x (neck - root)), in the heading
+//              frame — captures bowing, leaning back, lying and flips.
+//  velocities  joint != root: time derivative of the joint's position feature
+//              (heights per second; the pose's own motion, not the body's).
+//              root: (lateral, yaw rate, forward): horizontal root velocity in
+//              the heading frame in heights per second (x, z) and the heading's
+//              rate in radians per second (y, positive turning left, i.e.
+//              counter-clockwise seen from above). These separate walk,
+//              walk-back, side steps and turns.
+//              Central differences; one-sided at the ends; zeros for a 1-frame
+//              clip.
+// Mirroring the clip (x -> -x) swaps left and right joints and negates every
+// x component — and the root's yaw rate (slot y of the root velocity).
+//
+// No NaN or inf is ever produced: inputs with non-finite positions are
+// rejected, zero-length vectors give zeros.
+//
+// Thread-safety: pure functions; distinct calls may run in parallel.
+#pragma once
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <vector>
+
+#include "engine/io/motion.h"
+#include "engine/skeleton/joint_mapping.h"
+#include "mocapdb/status.h"
+
+namespace mocapdb::features {
+
+constexpr int kFeatureDim = 144;  // 16 joints x (3 position + 3 angle + 3 velocity)
+constexpr int kGroupDim = 48;     // one group: 16 joints x 3
+constexpr int kPositionOffset = 0, kAngleOffset = 48, kVelocityOffset = 96;
+
+struct FeatureOptions {
+  double fps = 10.0;           // output frame rate, (0, 1000]
+  float position_weight = 1;   // applied by FeatureStats (see fit_feature_stats)
+  float angle_weight = 1;
+  float velocity_weight = 1;
+};
+
+struct ClipFeatures {
+  std::uint32_t frames = 0;    // after resampling to options.fps
+  std::vector<float> values;   // frames x kFeatureDim, row-major, contiguous, RAW (not standardised)
+  double height_m = 0;         // estimated standing height in metres
+  double metres_per_unit = 0;  // file units -> metres, as inferred (or as the file stated)
+};
+
+// Features of a whole clip. Errors (InvalidArgument): invalid motion
+// (skeleton::validate_motion), invalid mapping (skeleton::check_mapping),
+// fps outside (0, 1000], an output longer than 1 000 000 frames or 16x the
+// input, non-finite joint positions (naming the first bad frame).
+Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::JointMapping& mapping,
+                                      const FeatureOptions& options);
+
+// The normalisation and features from canonical joint positions already
+// resampled and Y-up: positions[frames x 16 x 3], file units; height_units > 0;
+// fps > 0. Writes frames x kFeatureDim floats to out. Exposed so that the
+// invariances (yaw, translation, mirror) can be tested on exact inputs.
+// REQUIRES: all positions finite, frames >= 1.
+void features_from_positions(const double* positions, std::uint32_t frames, double fps, double height_units,
+                             float* out);
+
+// Standardisation: x' = (x - mean[i]) * inv_scale[i]. mean is per dimension;
+// the scale is one per group, the root-mean-square standard deviation over
+// the group's 48 dimensions (so a group's internal proportions are kept and
+// each group contributes comparably), and inv_scale = group weight / scale.
+// A group with zero spread gets inv_scale = weight.
+struct FeatureStats {
+  std::array<float, kFeatureDim> mean;
+  std::array<float, kFeatureDim> inv_scale;  // includes the group weight
+};
+
+// Fits on n_rows rows of kFeatureDim floats (a training sample); n_rows = 0
+// gives mean 0 and inv_scale = weight. Accumulates in double.
+FeatureStats fit_feature_stats(const float* rows, std::size_t n_rows, const FeatureOptions& options);
+
+// In place on n_rows rows of kFeatureDim floats.
+void standardize(const FeatureStats& stats, float* rows, std::size_t n_rows);
+
+}  // namespace mocapdb::features

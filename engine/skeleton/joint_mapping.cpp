@@ -1,0 +1,186 @@
+#include "engine/skeleton/joint_mapping.h"
+
+#include <algorithm>
+#include <cctype>
+#include <vector>
+
+namespace mocapdb::skeleton {
+namespace {
+
+// Up to four alternative names per canonical joint, most specific first; empty
+// strings end the list.
+using Alternatives = std::array<std::string_view, 4>;
+struct NameTable {
+  std::string_view convention;
+  bool strip_mixamo_prefix;
+  std::array<Alternatives, kCanonicalJointCount> names;
+};
+
+// Order of the rows follows CanonicalJoint.
+constexpr NameTable kTables[] = {
+    {"cmu_bvh", false,
+     {{{"Hips"}, {"Chest2", "Spine1", "Chest", "Spine"}, {"Neck", "Neck1"}, {"Head"},
+       {"LeftArm", "LeftShoulder"}, {"LeftForeArm", "LeftElbow"}, {"LeftWrist", "LeftHand"},
+       {"RightArm", "RightShoulder"}, {"RightForeArm", "RightElbow"}, {"RightWrist", "RightHand"},
+       {"LeftUpLeg", "LeftHip"}, {"LeftLeg", "LeftKnee"}, {"LeftAnkle", "LeftFoot"},
+       {"RightUpLeg", "RightHip"}, {"RightLeg", "RightKnee"}, {"RightAnkle", "RightFoot"}}}},
+    {"cmu_asf", false,
+     {{{"root"}, {"thorax", "upperback"}, {"upperneck", "lowerneck"}, {"head"},
+       {"lhumerus"}, {"lradius"}, {"lwrist"}, {"rhumerus"}, {"rradius"}, {"rwrist"},
+       {"lfemur"}, {"ltibia"}, {"lfoot"}, {"rfemur"}, {"rtibia"}, {"rfoot"}}}},
+    {"bandai", false,
+     {{{"Hips"}, {"Chest", "Spine"}, {"Neck"}, {"Head"},
+       {"UpperArm_L"}, {"LowerArm_L"}, {"Hand_L"}, {"UpperArm_R"}, {"LowerArm_R"}, {"Hand_R"},
+       {"UpperLeg_L"}, {"LowerLeg_L"}, {"Foot_L"}, {"UpperLeg_R"}, {"LowerLeg_R"}, {"Foot_R"}}}},
+    {"mixamo", true,
+     {{{"Hips"}, {"Spine2", "Spine1", "Spine"}, {"Neck"}, {"Head"},
+       {"LeftArm"}, {"LeftForeArm"}, {"LeftHand"}, {"RightArm"}, {"RightForeArm"}, {"RightHand"},
+       {"LeftUpLeg"}, {"LeftLeg"}, {"LeftFoot"}, {"RightUpLeg"}, {"RightLeg"}, {"RightFoot"}}}},
+    {"unreal", false,
+     {{{"pelvis"}, {"spine_03", "spine_02"}, {"neck_01"}, {"head"},
+       {"upperarm_l"}, {"lowerarm_l"}, {"hand_l"}, {"upperarm_r"}, {"lowerarm_r"}, {"hand_r"},
+       {"thigh_l"}, {"calf_l"}, {"foot_l"}, {"thigh_r"}, {"calf_r"}, {"foot_r"}}}},
+};
+
+bool iequals(std::string_view a, std::string_view b) {
+  if (a.size() != b.size()) return false;
+  for (size_t i = 0; i < a.size(); ++i) {
+    if (std::tolower(static_cast<unsigned char>(a[i])) != std::tolower(static_cast<unsigned char>(b[i]))) return false;
+  }
+  return true;
+}
+
+// "mixamorig:Hips", "mixamorig1:Hips", "mixamorig_Hips" -> "Hips"; other names unchanged.
+std::string_view strip_mixamo(std::string_view name) {
+  constexpr std::string_view kPrefix = "mixamorig";
+  if (name.size() <= kPrefix.size() || !iequals(name.substr(0, kPrefix.size()), kPrefix)) return name;
+  size_t i = kPrefix.size();
+  while (i < name.size() && std::isdigit(static_cast<unsigned char>(name[i]))) ++i;
+  if (i < name.size() && (name[i] == ':' || name[i] == '_')) return name.substr(i + 1);
+  return name;
+}
+
+bool is_descendant(const io::Motion& motion, int32_t joint, int32_t ancestor) {
+  // Parents-first storage bounds the walk; the guard also survives bad input.
+  for (int32_t j = motion.joints[joint].parent, steps = 0; j >= 0 && steps < static_cast<int32_t>(motion.joints.size());
+       j = motion.joints[j].parent, ++steps) {
+    if (j == ancestor) return true;
+  }
+  return false;
+}
+
+// The first joint with `name` (after prefix stripping) that sits below
+// `ancestor` (or anywhere when ancestor < 0); -1 when none.
+int32_t find_joint(const io::Motion& motion, std::string_view name, bool strip, int32_t ancestor) {
+  for (size_t j = 0; j < motion.joints.size(); ++j) {
+    std::string_view have = motion.joints[j].name;
+    if (strip) have = strip_mixamo(have);
+    if (!iequals(have, name)) continue;
+    if (ancestor < 0 || is_descendant(motion, static_cast<int32_t>(j), ancestor)) return static_cast<int32_t>(j);
+  }
+  return -1;
+}
+
+struct TableAttempt {
+  JointMapping mapping;
+  int mapped = 0;
+  std::string unmapped;  // "left_wrist (tried Hand_L), ..."
+};
+
+TableAttempt try_table(const io::Motion& motion, const NameTable& table) {
+  TableAttempt attempt;
+  attempt.mapping.convention = std::string(table.convention);
+  for (int c = 0; c < kCanonicalJointCount; ++c) {
+    const int parent_slot = index_of(canonical_parent(joint_at(c)));
+    const int32_t ancestor = c == 0 ? -1 : attempt.mapping.joint_index[parent_slot];
+    int32_t found = -1;
+    std::string tried;
+    for (std::string_view name : table.names[c]) {
+      if (name.empty()) break;
+      tried += (tried.empty() ? "" : "|") + std::string(name);
+      if (ancestor < -1) break;  // parent unmapped: nothing below it can be checked
+      found = find_joint(motion, name, table.strip_mixamo_prefix, ancestor);
+      if (found >= 0) break;
+    }
+    attempt.mapping.joint_index[c] = found >= 0 ? found : -2;
+    if (found >= 0) {
+      ++attempt.mapped;
+    } else {
+      attempt.unmapped += (attempt.unmapped.empty() ? "" : ", ") + std::string(canonical_name(joint_at(c))) +
+                          " (tried " + tried + ")";
+    }
+  }
+  return attempt;
+}
+
+Result<JointMapping> map_with_user(const io::Motion& motion, std::string_view source_name, const UserMapping& user) {
+  JointMapping mapping;
+  mapping.convention = "user";
+  for (int c = 0; c < kCanonicalJointCount; ++c) {
+    const std::string& want = user.source_names[c];
+    auto exact = std::find_if(motion.joints.begin(), motion.joints.end(),
+                              [&](const io::JointDef& j) { return j.name == want; });
+    int32_t found = exact != motion.joints.end() ? static_cast<int32_t>(exact - motion.joints.begin())
+                                                 : find_joint(motion, want, false, -1);
+    if (found < 0) {
+      return Status::InvalidArgument(std::string(source_name) + ": mapping names joint \"" + want + "\" for \"" +
+                                     std::string(canonical_name(joint_at(c))) + "\" but the skeleton has no such joint");
+    }
+    mapping.joint_index[c] = found;
+  }
+  MOCAPDB_RETURN_IF_ERROR(check_mapping(motion, mapping, source_name));
+  return mapping;
+}
+
+}  // namespace
+
+Status check_mapping(const io::Motion& motion, const JointMapping& mapping, std::string_view source_name) {
+  const auto n = static_cast<int32_t>(motion.joints.size());
+  for (int c = 0; c < kCanonicalJointCount; ++c) {
+    const int32_t j = mapping.joint_index[c];
+    const std::string role(canonical_name(joint_at(c)));
+    if (j < 0 || j >= n) {
+      return Status::InvalidArgument(std::string(source_name) + ": canonical joint " + role + " maps to joint index " +
+                                     std::to_string(j) + ", skeleton has " + std::to_string(n));
+    }
+    for (int other = 0; other < c; ++other) {
+      if (mapping.joint_index[other] == j) {
+        return Status::InvalidArgument(std::string(source_name) + ": joint \"" + motion.joints[j].name +
+                                       "\" mapped to both " + std::string(canonical_name(joint_at(other))) +
+                                       " and " + role);
+      }
+    }
+    if (c == 0) continue;
+    const CanonicalJoint parent = canonical_parent(joint_at(c));
+    const int32_t pj = mapping.joint_index[index_of(parent)];
+    if (pj >= 0 && pj < n && !is_descendant(motion, j, pj)) {
+      return Status::InvalidArgument(std::string(source_name) + ": " + role + " joint \"" + motion.joints[j].name +
+                                     "\" is not below " + std::string(canonical_name(parent)) + " joint \"" +
+                                     motion.joints[pj].name + "\" in the hierarchy");
+    }
+  }
+  return Status::OK();
+}
+
+Result<JointMapping> map_to_canonical(const io::Motion& motion, std::string_view source_name, const UserMapping* user) {
+  if (motion.joints.empty()) return Status::InvalidArgument(std::string(source_name) + ": skeleton has no joints");
+  if (user) return map_with_user(motion, source_name, *user);
+  TableAttempt best;
+  best.mapped = -1;
+  for (const NameTable& table : kTables) {
+    TableAttempt attempt = try_table(motion, table);
+    if (attempt.mapped == kCanonicalJointCount) {
+      Status checked = check_mapping(motion, attempt.mapping, source_name);
+      if (checked.ok()) return std::move(attempt.mapping);
+      attempt.mapped = kCanonicalJointCount - 1;  // complete by name, rejected by the hierarchy
+      attempt.unmapped = checked.message();
+    }
+    if (attempt.mapped > best.mapped) best = std::move(attempt);
+  }
+  return Status::InvalidArgument(std::string(source_name) +
+                                 ": cannot map the skeleton onto the 16 canonical joints with any built-in name table;"
+                                 " closest is \"" + best.mapping.convention + "\", which has no joint for: " +
+                                 best.unmapped + " (give a mapping file)");
+}
+
+}  // namespace mocapdb::skeleton

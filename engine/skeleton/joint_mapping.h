@@ -1,0 +1,65 @@
+// Which joint of a Motion plays each canonical role (METHOD.md §1).
+//
+// Built-in name tables, tried in this order, first complete match wins:
+//   "cmu_bvh"  Hips, Chest2|Spine1|Chest|Spine, Neck|Neck1, Head,
+//              LeftArm|LeftShoulder, LeftForeArm|LeftElbow, LeftWrist|LeftHand,
+//              LeftUpLeg|LeftHip, LeftLeg|LeftKnee, LeftAnkle|LeftFoot, Right...
+//              (both CMU BVH conversions: the bvh11 one with LeftCollar/
+//              LeftShoulder/LeftElbow and the cgspeed one with LeftArm/...)
+//   "cmu_asf"  root, thorax|upperback, upperneck|lowerneck, head, lhumerus,
+//              lradius, lwrist, lfemur, ltibia, lfoot, r...
+//   "bandai"   Hips, Chest|Spine, Neck, Head, UpperArm_L, LowerArm_L, Hand_L,
+//              UpperLeg_L, LowerLeg_L, Foot_L, ..._R
+//   "mixamo"   mixamorig:Hips, Spine2|Spine1|Spine, Neck, Head, LeftArm,
+//              LeftForeArm, LeftHand, LeftUpLeg, LeftLeg, LeftFoot (the prefix
+//              may also be "mixamorigN:" or "mixamorig_")
+//   "unreal"   pelvis, spine_03|spine_02, neck_01, head, upperarm_l, lowerarm_l,
+//              hand_l, thigh_l, calf_l, foot_l, ..._r
+// Names compare case-insensitively. Where a table lists alternatives, the
+// first one present that also sits below the joint already chosen for the
+// canonical parent wins (e.g. cmu_bvh picks LeftArm over LeftShoulder because
+// in the cgspeed naming LeftShoulder is the clavicle, and picks LeftShoulder
+// when the hierarchy shows it is the upper arm below LeftCollar).
+//
+// The canonical joint is the one whose *position* is at the anatomical point:
+// "left_shoulder" is the upper-arm joint (shoulder socket), not the clavicle.
+//
+// Every mapping, built-in or user, is checked against the hierarchy: each
+// canonical joint must be a proper descendant of its canonical parent's joint
+// (knee below hip, wrist below elbow...). This rejects wrong guesses instead
+// of producing silent nonsense.
+//
+// Thread-safety: pure functions.
+#pragma once
+
+#include <array>
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include "engine/io/motion.h"
+#include "engine/skeleton/canonical.h"
+#include "mocapdb/status.h"
+
+namespace mocapdb::skeleton {
+
+struct JointMapping {
+  // Index into Motion::joints for each CanonicalJoint; all distinct, all valid.
+  std::array<std::int32_t, kCanonicalJointCount> joint_index{};
+  // "cmu_bvh", "cmu_asf", "bandai", "mixamo", "unreal" or "user".
+  std::string convention;
+};
+
+// Maps `motion` with `user` when given (every named joint must exist), else
+// with the first built-in table that maps all 16 joints.
+// Errors: InvalidArgument prefixed with `source_name` that names the canonical
+// joints that could not be mapped and the source names tried (for the closest
+// table), or the user mapping's missing joint, or the hierarchy violation.
+Result<JointMapping> map_to_canonical(const io::Motion& motion, std::string_view source_name,
+                                      const UserMapping* user = nullptr);
+
+// Checks that `mapping` refers to 16 distinct valid joints of `motion` and
+// respects the hierarchy rule above. Used on mappings read back from storage.
+Status check_mapping(const io::Motion& motion, const JointMapping& mapping, std::string_view source_name);
+
+}  // namespace mocapdb::skeleton
