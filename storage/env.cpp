@@ -1,0 +1,279 @@
+// Environment: open/close, the process-wide open-file registry, and the
+// write path with map growth. Tables, stats and copies: env_tables.cpp.
+#include "storage/env.h"
+
+#include <lmdb.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <set>
+
+#include "storage/lmdb_status.h"
+
+namespace mocapdb::storage {
+
+namespace {
+
+// Environments of this process whose write() is running on this thread.
+thread_local const Environment* tl_writing_env = nullptr;
+
+constexpr uint64_t kMinMapSize = 32ull << 10;
+constexpr int kMaxWriteAttempts = 80;  // > doublings from 32 KiB to 2^64
+
+// LMDB forbids opening one file twice in a process (closing the second
+// handle drops the first one's locks). Keys are "pid:canonical path" so a
+// forked child, which starts with a copy of the parent's set, may open.
+struct OpenRegistry {
+  std::mutex mu;
+  std::set<std::string> open;
+};
+
+OpenRegistry& registry() {
+  static OpenRegistry r;
+  return r;
+}
+
+uint64_t os_page_size() {
+  static const uint64_t page = static_cast<uint64_t>(::sysconf(_SC_PAGESIZE));
+  return page;
+}
+
+uint64_t round_up_to_page(uint64_t bytes) {
+  return (bytes + os_page_size() - 1) / os_page_size() * os_page_size();
+}
+
+Status validate(const EnvOptions& o) {
+  if (o.initial_map_size < kMinMapSize) {
+    return Status::InvalidArgument("initial_map_size must be at least 32 KiB");
+  }
+  if (o.max_map_size < o.initial_map_size) {
+    return Status::InvalidArgument("max_map_size is smaller than initial_map_size");
+  }
+  if (o.max_tables == 0 || o.max_readers == 0) {
+    return Status::InvalidArgument("max_tables and max_readers must be positive");
+  }
+  if (o.no_lock && !o.read_only) return Status::InvalidArgument("no_lock requires read_only");
+  return Status::OK();
+}
+
+Result<std::unique_ptr<FaultInjector>> faults_from_environment() {
+  const char* script = std::getenv("MOCAPDB_FAULT");
+  if (script == nullptr || *script == '\0') return std::unique_ptr<FaultInjector>();
+  Result<std::unique_ptr<ScriptedFaults>> parsed = ScriptedFaults::parse(script);
+  if (!parsed.ok()) return parsed.status();
+  return std::unique_ptr<FaultInjector>(std::move(parsed).value());
+}
+
+unsigned int env_flags(const EnvOptions& o) {
+  unsigned int flags = MDB_NOSUBDIR | MDB_NOTLS;
+  if (o.read_only) flags |= MDB_RDONLY;
+  if (o.no_sync) flags |= MDB_NOSYNC;
+  if (o.no_lock) flags |= MDB_NOLOCK;
+  return flags;
+}
+
+// Creates and opens the LMDB handle; closes it again on any failure.
+Result<MDB_env*> open_lmdb(const std::filesystem::path& file, const EnvOptions& o, bool exists) {
+  MDB_env* env = nullptr;
+  int rc = mdb_env_create(&env);
+  if (rc != 0) return lmdb_status(rc, "create LMDB environment");
+  rc = mdb_env_set_maxdbs(env, o.max_tables);
+  if (rc == 0) rc = mdb_env_set_maxreaders(env, o.max_readers);
+  // An existing file keeps its recorded map size (LMDB reads it when none is set).
+  if (rc == 0 && !exists) rc = mdb_env_set_mapsize(env, round_up_to_page(o.initial_map_size));
+  if (rc == 0) rc = mdb_env_open(env, file.c_str(), env_flags(o), 0664);
+  if (rc != 0) {
+    mdb_env_close(env);
+    return lmdb_status(rc, "open " + file.string());
+  }
+  return env;
+}
+
+}  // namespace
+
+Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::path& file,
+                                                       const EnvOptions& options) {
+  MOCAPDB_RETURN_IF_ERROR(validate(options));
+  Result<std::unique_ptr<FaultInjector>> env_faults = faults_from_environment();
+  if (!env_faults.ok()) return env_faults.status();
+  std::error_code ec;
+  bool exists = std::filesystem::exists(file, ec);
+  if (!exists && (options.read_only || !options.create_if_missing)) {
+    return Status::NotFound(file.string() + ": no such database file");
+  }
+  std::filesystem::path canonical = std::filesystem::weakly_canonical(file, ec);
+  if (ec) canonical = std::filesystem::absolute(file);
+  std::string key = std::to_string(::getpid()) + ":" + canonical.string();
+
+  OpenRegistry& reg = registry();
+  std::lock_guard<std::mutex> lock(reg.mu);
+  if (reg.open.count(key) != 0) {
+    return Status::Busy(file.string() + ": already open in this process (share the Environment)");
+  }
+  Result<MDB_env*> lmdb = open_lmdb(file, options, exists);
+  if (!lmdb.ok()) return lmdb.status();
+  std::unique_ptr<Environment> env(new Environment(*lmdb, file, options));
+  env->registry_key_ = key;
+  reg.open.insert(key);
+  if (options.faults == nullptr) {
+    env->owned_faults_ = std::move(env_faults).value();
+    env->faults_ = env->owned_faults_.get();
+  }
+  MOCAPDB_RETURN_IF_ERROR(env->finish_open());
+  return env;
+}
+
+Environment::Environment(MDB_env* env, std::filesystem::path path, const EnvOptions& options)
+    : env_(env), path_(std::move(path)), options_(options), faults_(options.faults) {
+  options_.max_map_size = std::max(round_up_to_page(options.initial_map_size),
+                                   options.max_map_size / os_page_size() * os_page_size());
+}
+
+Status Environment::finish_open() {
+  if (!options_.no_lock) {
+    int dead = 0;
+    int rc = mdb_reader_check(env_, &dead);
+    if (rc != 0) return lmdb_status(rc, "check stale readers of " + path_.string());
+    stale_readers_cleared_ = dead;
+  }
+  MDB_envinfo info;
+  mdb_env_info(env_, &info);
+  uint64_t wanted = round_up_to_page(options_.initial_map_size);
+  if (!options_.read_only && info.me_mapsize < wanted) {
+    int rc = mdb_env_set_mapsize(env_, wanted);
+    if (rc != 0) return lmdb_status(rc, "set map size of " + path_.string());
+    mdb_env_info(env_, &info);
+  }
+  mapped_size_.store(info.me_mapsize);
+  return open_main_dbi();
+}
+
+Environment::~Environment() {
+  mdb_env_close(env_);
+  OpenRegistry& reg = registry();
+  std::lock_guard<std::mutex> lock(reg.mu);
+  reg.open.erase(registry_key_);
+}
+
+bool Environment::writing_on_this_thread() const { return tl_writing_env == this; }
+
+uint64_t Environment::map_size() const { return mapped_size_.load(); }
+
+Status Environment::begin_raw(bool write, detail::TxnState& state) const {
+  for (int attempt = 0;; ++attempt) {
+    gate_.enter_shared();
+    MDB_txn* txn = nullptr;
+    int rc = mdb_txn_begin(env_, nullptr, write ? 0 : MDB_RDONLY, &txn);
+    if (rc == 0) {
+      state.txn = txn;
+      state.write = write;
+      return Status::OK();
+    }
+    gate_.leave_shared();
+    // Another process grew the map beyond ours: adopt its size and retry.
+    if (rc != MDB_MAP_RESIZED || attempt >= 3) {
+      return lmdb_status(rc, write ? "begin write transaction" : "begin read transaction");
+    }
+    MOCAPDB_RETURN_IF_ERROR(adopt_resized_map());
+  }
+}
+
+void Environment::end_txn(detail::TxnState& state) const {
+  if (state.txn == nullptr) return;
+  for (MDB_cursor* c : state.cursors) mdb_cursor_close(c);
+  state.cursors.clear();
+  mdb_txn_abort(state.txn);
+  state.txn = nullptr;
+  gate_.leave_shared();
+}
+
+int Environment::commit_txn(detail::TxnState& state) const {
+  for (MDB_cursor* c : state.cursors) mdb_cursor_close(c);
+  state.cursors.clear();
+  int rc = mdb_txn_commit(state.txn);  // frees the txn even when it fails
+  state.txn = nullptr;
+  gate_.leave_shared();
+  return rc;
+}
+
+Status Environment::adopt_resized_map() const {
+  return gate_.exclusive([this]() -> Status {
+    int rc = mdb_env_set_mapsize(env_, 0);
+    if (rc != 0) return lmdb_status(rc, "adopt the map size another process set");
+    MDB_envinfo info;
+    mdb_env_info(env_, &info);
+    mapped_size_.store(info.me_mapsize);
+    return Status::OK();
+  });
+}
+
+Status Environment::grow_map(uint64_t seen_size) {
+  return gate_.exclusive([&]() -> Status {
+    uint64_t current = mapped_size_.load();
+    if (current != seen_size) return Status::OK();  // another thread grew it meanwhile
+    if (current >= options_.max_map_size) {
+      return Status::ResourceExhausted(path_.string() + ": database map is full at " +
+                                       std::to_string(current) + " bytes (max_map_size)");
+    }
+    uint64_t next = std::min(options_.max_map_size, round_up_to_page(current * 2));
+    int rc = mdb_env_set_mapsize(env_, next);
+    if (rc != 0) return lmdb_status(rc, "grow the map of " + path_.string());
+    MDB_envinfo info;
+    mdb_env_info(env_, &info);
+    mapped_size_.store(info.me_mapsize);
+    return Status::OK();
+  });
+}
+
+Status Environment::write(const std::function<Status(WriteTxn&)>& fn) {
+  if (options_.read_only) return Status::NotSupported(path_.string() + " is open read-only");
+  if (tl_writing_env == this) {
+    return Status::FailedPrecondition("write() called inside write(): nested transactions are not supported");
+  }
+  for (int attempt = 0; attempt < kMaxWriteAttempts; ++attempt) {
+    uint64_t seen = map_size();
+    Status result;
+    if (write_once(fn, result) == Attempt::kDone) return result;
+    MOCAPDB_RETURN_IF_ERROR(grow_map(seen));
+  }
+  return Status::ResourceExhausted("transaction still reported a full map after " +
+                                   std::to_string(kMaxWriteAttempts) + " attempts");
+}
+
+Environment::Attempt Environment::write_once(const std::function<Status(WriteTxn&)>& fn,
+                                             Status& result) {
+  auto state = std::make_shared<detail::TxnState>();
+  result = begin_raw(true, *state);
+  if (!result.ok()) return Attempt::kDone;
+  WriteTxn txn(this, state);
+  struct WritingScope {
+    explicit WritingScope(const Environment* e) { tl_writing_env = e; }
+    ~WritingScope() { tl_writing_env = nullptr; }
+  };
+  Status fn_status;
+  {
+    WritingScope scope(this);
+    fn_status = fn(txn);  // if fn throws, ~WriteTxn aborts
+  }
+  if (txn.map_full()) {
+    end_txn(*state);
+    return Attempt::kMapFull;
+  }
+  if (fn_status.ok() && state->txn == nullptr) {
+    fn_status = Status::FailedPrecondition("the write transaction was ended inside fn");
+  }
+  if (fn_status.ok() && faults_ != nullptr) fn_status = faults_->before_commit();
+  if (!fn_status.ok()) {
+    end_txn(*state);
+    result = fn_status;
+    return Attempt::kDone;
+  }
+  int rc = commit_txn(*state);
+  if (rc == MDB_MAP_FULL) return Attempt::kMapFull;
+  result = lmdb_status(rc, "commit to " + path_.string());
+  if (result.ok() && faults_ != nullptr) faults_->after_commit();
+  return Attempt::kDone;
+}
+
+}  // namespace mocapdb::storage

@@ -1,0 +1,247 @@
+// Environment: named tables, statistics, compacting copy, reader slots.
+#include <fcntl.h>
+#include <lmdb.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+
+#include "storage/env.h"
+#include "storage/lmdb_status.h"
+
+namespace mocapdb::storage {
+
+namespace {
+
+constexpr unsigned int kPersistentFlags = MDB_DUPSORT | MDB_DUPFIXED;
+
+unsigned int to_lmdb(TableFlags f) {
+  unsigned int out = 0;
+  if (has_flag(f, TableFlags::kDupSort)) out |= MDB_DUPSORT;
+  if (has_flag(f, TableFlags::kDupFixed)) out |= MDB_DUPSORT | MDB_DUPFIXED;
+  return out;
+}
+
+TableFlags from_lmdb(unsigned int f) {
+  TableFlags out = TableFlags::kNone;
+  if (f & MDB_DUPSORT) out = out | TableFlags::kDupSort;
+  if (f & MDB_DUPFIXED) out = out | TableFlags::kDupFixed;
+  return out;
+}
+
+TableFlags normalise(TableFlags f) {
+  return has_flag(f, TableFlags::kDupFixed) ? f | TableFlags::kDupSort : f;
+}
+
+std::string flag_names(TableFlags f) {
+  if (f == TableFlags::kNone) return "none";
+  return has_flag(f, TableFlags::kDupFixed) ? "dupsort|dupfixed" : "dupsort";
+}
+
+}  // namespace
+
+Status Environment::open_main_dbi() {
+  detail::TxnState state;
+  MOCAPDB_RETURN_IF_ERROR(begin_raw(false, state));
+  int rc = mdb_dbi_open(state.txn, nullptr, 0, &main_dbi_);
+  if (rc != 0) {
+    end_txn(state);
+    return lmdb_status(rc, "open the table list of " + path_.string());
+  }
+  return lmdb_status(commit_txn(state), "open the table list of " + path_.string());
+}
+
+Result<Table> Environment::table(std::string_view name, TableFlags flags) {
+  if (name.empty() || name.find('\0') != std::string_view::npos || name.size() > 255) {
+    return Status::InvalidArgument("table name must be 1-255 bytes without NUL");
+  }
+  if (writing_on_this_thread()) {
+    return Status::FailedPrecondition("table('" + std::string(name) +
+                                      "') called inside write(); open tables before writing");
+  }
+  flags = normalise(flags);
+  std::lock_guard<std::mutex> lock(tables_mu_);
+  return open_table_locked(std::string(name), &flags, !options_.read_only);
+}
+
+Result<Table> Environment::open_table_locked(const std::string& name, const TableFlags* wanted,
+                                             bool create) {
+  auto it = tables_.find(name);
+  if (it == tables_.end()) {
+    // Creating a table writes a page, so a full map is possible: grow, retry.
+    for (int attempt = 0;; ++attempt) {
+      uint64_t seen = map_size();
+      Result<Table> opened = open_table_once(name, wanted, create);
+      if (opened.ok() || opened.status().code() != Status::Code::kResourceExhausted ||
+          !create || attempt > 40) {
+        return opened;
+      }
+      MOCAPDB_RETURN_IF_ERROR(grow_map(seen));
+    }
+  }
+  const TableEntry& e = *it->second;
+  if (wanted != nullptr && *wanted != e.flags) {
+    return Status::InvalidArgument("table '" + name + "' has flags " + flag_names(e.flags) +
+                                   ", asked for " + flag_names(*wanted));
+  }
+  return Table(this, e.dbi, e.name, e.flags);
+}
+
+Result<Table> Environment::open_table_once(const std::string& name, const TableFlags* wanted,
+                                           bool create) {
+  detail::TxnState state;
+  MOCAPDB_RETURN_IF_ERROR(begin_raw(create, state));
+  unsigned int open_flags = create ? MDB_CREATE | to_lmdb(*wanted) : 0;
+  MDB_dbi dbi = 0;
+  int rc = mdb_dbi_open(state.txn, name.c_str(), open_flags, &dbi);
+  unsigned int stored = 0;
+  if (rc == 0) rc = mdb_dbi_flags(state.txn, dbi, &stored);
+  if (rc != 0) {
+    end_txn(state);
+    if (rc == MDB_NOTFOUND) return Status::NotFound("table '" + name + "' does not exist in " + path_.string());
+    return lmdb_status(rc, "open table '" + name + "'");
+  }
+  TableFlags stored_flags = from_lmdb(stored & kPersistentFlags);
+  if (wanted != nullptr && stored_flags != *wanted) {
+    end_txn(state);  // aborting closes the handle again
+    return Status::InvalidArgument("table '" + name + "' was created with flags " + flag_names(stored_flags) +
+                                   ", asked for " + flag_names(*wanted));
+  }
+  rc = commit_txn(state);
+  if (rc != 0) return lmdb_status(rc, "create table '" + name + "'");
+  auto entry = std::make_unique<TableEntry>(TableEntry{name, dbi, stored_flags});
+  Table t(this, entry->dbi, entry->name, entry->flags);
+  tables_.emplace(name, std::move(entry));
+  return t;
+}
+
+Result<std::vector<std::string>> Environment::table_names() const {
+  detail::TxnState state;
+  MOCAPDB_RETURN_IF_ERROR(begin_raw(false, state));
+  MDB_cursor* cursor = nullptr;
+  int rc = mdb_cursor_open(state.txn, main_dbi_, &cursor);
+  std::vector<std::string> names;
+  MDB_val k, v;
+  if (rc == 0) {
+    for (rc = mdb_cursor_get(cursor, &k, &v, MDB_FIRST); rc == 0;
+         rc = mdb_cursor_get(cursor, &k, &v, MDB_NEXT)) {
+      names.emplace_back(static_cast<const char*>(k.mv_data), k.mv_size);
+    }
+    mdb_cursor_close(cursor);
+  }
+  end_txn(state);
+  if (rc != MDB_NOTFOUND) return lmdb_status(rc, "list tables of " + path_.string());
+  return names;
+}
+
+namespace {
+
+// Sums the page counts on LMDB's free list (dbi 0), as mdb_stat -f does.
+Result<uint64_t> count_free_pages(MDB_txn* txn) {
+  MDB_cursor* cursor = nullptr;
+  int rc = mdb_cursor_open(txn, 0, &cursor);
+  if (rc != 0) return lmdb_status(rc, "open the free list");
+  uint64_t pages = 0;
+  MDB_val k, v;
+  for (rc = mdb_cursor_get(cursor, &k, &v, MDB_FIRST); rc == 0;
+       rc = mdb_cursor_get(cursor, &k, &v, MDB_NEXT)) {
+    if (v.mv_size >= sizeof(size_t)) {
+      size_t n = 0;
+      std::memcpy(&n, v.mv_data, sizeof n);
+      pages += n;
+    }
+  }
+  mdb_cursor_close(cursor);
+  if (rc != MDB_NOTFOUND) return lmdb_status(rc, "read the free list");
+  return pages;
+}
+
+int count_reader_line(const char* msg, void* ctx) {
+  // mdb_reader_list prints a header line, then one line per live reader.
+  if (std::strstr(msg, "pid") == nullptr && std::strstr(msg, "no active") == nullptr) {
+    ++*static_cast<uint32_t*>(ctx);
+  }
+  return 0;
+}
+
+}  // namespace
+
+Result<EnvStats> Environment::stats() const {
+  Result<std::vector<std::string>> names = table_names();
+  if (!names.ok()) return names.status();
+  std::vector<Table> tables;
+  {
+    std::lock_guard<std::mutex> lock(tables_mu_);
+    auto* self = const_cast<Environment*>(this);  // the cache is logically const
+    for (const std::string& name : *names) {
+      Result<Table> t = self->open_table_locked(name, nullptr, false);
+      if (t.ok()) tables.push_back(*t);
+      else if (t.status().code() != Status::Code::kInvalidArgument) return t.status();
+    }
+  }
+  detail::TxnState state;
+  MOCAPDB_RETURN_IF_ERROR(begin_raw(false, state));
+  EnvStats out;
+  Status s;
+  for (const Table& t : tables) {
+    MDB_stat st;
+    int rc = mdb_stat(state.txn, t.dbi(), &st);
+    if (rc != 0) {
+      s = lmdb_status(rc, "stat table '" + std::string(t.name()) + "'");
+      break;
+    }
+    out.page_size = st.ms_psize;
+    out.tables.push_back(TableStats{std::string(t.name()), t.flags(), st.ms_entries, st.ms_depth,
+                                    st.ms_branch_pages, st.ms_leaf_pages, st.ms_overflow_pages,
+                                    (st.ms_branch_pages + st.ms_leaf_pages + st.ms_overflow_pages) *
+                                        uint64_t{st.ms_psize}});
+  }
+  Result<uint64_t> free_pages = s.ok() ? count_free_pages(state.txn) : Result<uint64_t>(s);
+  out.last_txn_id = mdb_txn_id(state.txn);
+  end_txn(state);
+  if (!free_pages.ok()) return free_pages.status();
+  out.free_pages = *free_pages;
+  MDB_envinfo info;
+  mdb_env_info(env_, &info);
+  MDB_stat env_stat;
+  mdb_env_stat(env_, &env_stat);
+  out.page_size = env_stat.ms_psize;
+  out.map_size = info.me_mapsize;
+  out.used_pages = info.me_last_pgno + 1;
+  out.max_readers = info.me_maxreaders;
+  if (!options_.no_lock) mdb_reader_list(env_, count_reader_line, &out.readers_used);
+  out.stale_readers_cleared = stale_readers_cleared_;
+  std::error_code ec;
+  out.file_size = std::filesystem::file_size(path_, ec);
+  return out;
+}
+
+Status Environment::copy_compact(const std::filesystem::path& dest) const {
+  // Created here, not by LMDB (which would use mode 0666 minus umask).
+  int fd = ::open(dest.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
+  if (fd < 0) {
+    int err = errno;
+    if (err == EEXIST) return Status::AlreadyExists(dest.string() + " already exists");
+    return lmdb_status(err, "create " + dest.string());
+  }
+  gate_.enter_shared();
+  int rc = mdb_env_copyfd2(env_, fd, MDB_CP_COMPACT);
+  gate_.leave_shared();
+  if (rc == 0 && ::fsync(fd) != 0) rc = errno;
+  if (::close(fd) != 0 && rc == 0) rc = errno;
+  if (rc != 0) {
+    ::unlink(dest.c_str());
+    return lmdb_status(rc, "compacting copy to " + dest.string());
+  }
+  return Status::OK();
+}
+
+Result<int> Environment::clear_stale_readers() const {
+  if (options_.no_lock) return 0;
+  int dead = 0;
+  int rc = mdb_reader_check(env_, &dead);
+  if (rc != 0) return lmdb_status(rc, "check stale readers");
+  return dead;
+}
+
+}  // namespace mocapdb::storage

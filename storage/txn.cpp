@@ -1,0 +1,139 @@
+#include "storage/txn.h"
+
+#include <lmdb.h>
+
+#include "storage/env.h"
+#include "storage/keys.h"
+#include "storage/lmdb_status.h"
+
+namespace mocapdb::storage {
+
+namespace {
+
+MDB_val to_val(std::string_view s) { return MDB_val{s.size(), const_cast<char*>(s.data())}; }
+
+unsigned int put_flags(PutFlags f) {
+  switch (f) {
+    case PutFlags::kOverwrite: return 0;
+    case PutFlags::kNoOverwrite: return MDB_NOOVERWRITE;
+    case PutFlags::kAppend: return MDB_APPEND;
+    case PutFlags::kNoDupData: return MDB_NODUPDATA;
+    case PutFlags::kAppendDup: return MDB_APPENDDUP;
+  }
+  return 0;
+}
+
+std::string where(std::string_view op, Table table, std::string_view key) {
+  return std::string(op) + " " + describe_key(key) + " in table '" + std::string(table.name()) + "'";
+}
+
+}  // namespace
+
+ReadTxn::ReadTxn(const Environment* env, std::shared_ptr<detail::TxnState> state)
+    : env_(env), state_(std::move(state)) {}
+
+ReadTxn::ReadTxn(ReadTxn&& other) noexcept : env_(other.env_), state_(std::move(other.state_)) {}
+
+ReadTxn& ReadTxn::operator=(ReadTxn&& other) noexcept {
+  if (this != &other) {
+    end();
+    env_ = other.env_;
+    state_ = std::move(other.state_);
+  }
+  return *this;
+}
+
+ReadTxn::~ReadTxn() { end(); }
+
+void ReadTxn::end() {
+  if (state_ && state_->txn != nullptr) env_->end_txn(*state_);
+}
+
+Status ReadTxn::check_usable(Table table) const {
+  if (!active()) return Status::FailedPrecondition("transaction has already ended");
+  if (!table.valid()) return Status::InvalidArgument("invalid (default-constructed) table handle");
+  if (table.owner_ != env_) {
+    return Status::InvalidArgument("table '" + std::string(table.name()) + "' belongs to another database");
+  }
+  return Status::OK();
+}
+
+Result<std::string_view> ReadTxn::get(Table table, std::string_view key) const {
+  MOCAPDB_RETURN_IF_ERROR(check_usable(table));
+  MDB_val k = to_val(key);
+  MDB_val v;
+  int rc = mdb_get(state_->txn, table.dbi(), &k, &v);
+  if (rc != 0) return lmdb_status(rc, where("get", table, key));
+  return std::string_view(static_cast<const char*>(v.mv_data), v.mv_size);
+}
+
+Result<uint64_t> ReadTxn::entries(Table table) const {
+  MOCAPDB_RETURN_IF_ERROR(check_usable(table));
+  MDB_stat st;
+  int rc = mdb_stat(state_->txn, table.dbi(), &st);
+  if (rc != 0) return lmdb_status(rc, "count entries of table '" + std::string(table.name()) + "'");
+  return uint64_t{st.ms_entries};
+}
+
+uint64_t ReadTxn::snapshot_id() const { return active() ? mdb_txn_id(state_->txn) : 0; }
+
+Cursor ReadTxn::cursor(Table table) const {
+  Status s = check_usable(table);
+  if (!s.ok()) return Cursor(nullptr, nullptr, s);
+  MDB_cursor* c = nullptr;
+  int rc = mdb_cursor_open(state_->txn, table.dbi(), &c);
+  if (rc != 0) {
+    return Cursor(nullptr, nullptr, lmdb_status(rc, "open a cursor on table '" + std::string(table.name()) + "'"));
+  }
+  state_->cursors.push_back(c);
+  return Cursor(state_, c, Status::OK());
+}
+
+Status WriteTxn::before_write(Table table, bool is_put) {
+  if (map_full_) return Status::ResourceExhausted("map full; write() retries the transaction");
+  MOCAPDB_RETURN_IF_ERROR(check_usable(table));
+  FaultInjector* faults = env_->faults();
+  if (faults == nullptr) return Status::OK();
+  MOCAPDB_RETURN_IF_ERROR(faults->before_put(table.name()));
+  if (is_put && faults->simulate_map_full(table.name())) {
+    map_full_ = true;
+    return Status::ResourceExhausted("map full (injected); write() retries the transaction");
+  }
+  return Status::OK();
+}
+
+Status WriteTxn::note(int rc, std::string_view what) {
+  if (rc == MDB_MAP_FULL) map_full_ = true;
+  return lmdb_status(rc, what);
+}
+
+Status WriteTxn::put(Table table, std::string_view key, std::string_view value, PutFlags flags) {
+  MOCAPDB_RETURN_IF_ERROR(before_write(table, true));
+  MDB_val k = to_val(key);
+  MDB_val v = to_val(value);
+  int rc = mdb_put(state_->txn, table.dbi(), &k, &v, put_flags(flags));
+  return note(rc, rc == 0 ? std::string_view() : where("put", table, key));
+}
+
+Status WriteTxn::del(Table table, std::string_view key) {
+  MOCAPDB_RETURN_IF_ERROR(before_write(table, false));
+  MDB_val k = to_val(key);
+  int rc = mdb_del(state_->txn, table.dbi(), &k, nullptr);
+  return note(rc, rc == 0 ? std::string_view() : where("delete", table, key));
+}
+
+Status WriteTxn::del_dup(Table table, std::string_view key, std::string_view value) {
+  MOCAPDB_RETURN_IF_ERROR(before_write(table, false));
+  MDB_val k = to_val(key);
+  MDB_val v = to_val(value);
+  int rc = mdb_del(state_->txn, table.dbi(), &k, &v);
+  return note(rc, rc == 0 ? std::string_view() : where("delete a value of", table, key));
+}
+
+Status WriteTxn::clear(Table table) {
+  MOCAPDB_RETURN_IF_ERROR(before_write(table, false));
+  int rc = mdb_drop(state_->txn, table.dbi(), 0);
+  return note(rc, rc == 0 ? std::string_view() : "clear table '" + std::string(table.name()) + "'");
+}
+
+}  // namespace mocapdb::storage

@@ -1,0 +1,161 @@
+// Transactions and cursors over an Environment's tables.
+//
+// Thread-safety: a ReadTxn, WriteTxn or Cursor belongs to the thread that
+// began it; distinct transactions may run in distinct threads at once
+// (readers use MDB_NOTLS). Only one WriteTxn exists at a time.
+//
+// Lifetimes: every std::string_view returned by get(), Cursor::key() and
+// Cursor::value() points into the memory map and is valid until the
+// transaction ends (or, for a WriteTxn, until the next write to that
+// table). A Cursor may outlive its transaction object safely: once the
+// transaction has ended the cursor is invalid and its status() says so.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <string_view>
+#include <vector>
+
+#include "mocapdb/status.h"
+#include "storage/table.h"
+
+struct MDB_txn;
+struct MDB_cursor;
+
+namespace mocapdb::storage {
+
+class Environment;
+class Cursor;
+
+namespace detail {
+// Shared by a transaction and its cursors so cursors can tell the
+// transaction has ended (and never touch a freed LMDB cursor).
+struct TxnState {
+  MDB_txn* txn = nullptr;
+  bool write = false;
+  std::vector<MDB_cursor*> cursors;  // open cursors, closed when the txn ends
+};
+}  // namespace detail
+
+// A read-only snapshot. Move-only; the destructor ends the transaction.
+class ReadTxn {
+ public:
+  ReadTxn(ReadTxn&& other) noexcept;
+  ReadTxn& operator=(ReadTxn&& other) noexcept;
+  ReadTxn(const ReadTxn&) = delete;
+  ReadTxn& operator=(const ReadTxn&) = delete;
+  ~ReadTxn();
+
+  // The value stored under key. NotFound if absent; the view is valid
+  // until the transaction ends.
+  Result<std::string_view> get(Table table, std::string_view key) const;
+  // A cursor over `table`; check Cursor::status() if it is not valid().
+  Cursor cursor(Table table) const;
+  // Number of entries (key/value pairs, counting duplicates).
+  Result<uint64_t> entries(Table table) const;
+  // LMDB's transaction id: the snapshot this transaction sees.
+  uint64_t snapshot_id() const;
+  bool active() const { return state_ && state_->txn != nullptr; }
+  // Ends the transaction now (releases the snapshot); idempotent.
+  void end();
+
+ protected:
+  ReadTxn(const Environment* env, std::shared_ptr<detail::TxnState> state);
+  Status check_usable(Table table) const;
+
+  const Environment* env_ = nullptr;
+  std::shared_ptr<detail::TxnState> state_;
+
+ private:
+  friend class Environment;
+};
+
+enum class PutFlags : uint32_t {
+  kOverwrite = 0,   // replace an existing value (or add a duplicate in a kDupSort table)
+  kNoOverwrite,     // AlreadyExists if the key is present
+  kAppend,          // key must sort after every existing key (fast bulk load); else AlreadyExists
+  kNoDupData,       // kDupSort tables: AlreadyExists if this key/value pair exists
+  kAppendDup,       // kDupSort tables: value must sort after the key's existing values
+};
+
+// The write transaction handed to Environment::write's callback. Not
+// movable; it lives only inside write(), which commits it. A put that fails
+// with AlreadyExists, or a del with NotFound, leaves it usable; after any
+// other failure later operations fail too and fn should return the error.
+// After a full map, write() retries fn from scratch on a larger map.
+class WriteTxn : public ReadTxn {
+ public:
+  WriteTxn(const WriteTxn&) = delete;
+  WriteTxn& operator=(const WriteTxn&) = delete;
+  WriteTxn(WriteTxn&&) = delete;
+  WriteTxn& operator=(WriteTxn&&) = delete;
+
+  Status put(Table table, std::string_view key, std::string_view value,
+             PutFlags flags = PutFlags::kOverwrite);
+  // Deletes the key (all its values in a kDupSort table). NotFound if absent.
+  Status del(Table table, std::string_view key);
+  // Deletes one key/value pair of a kDupSort table. NotFound if absent.
+  Status del_dup(Table table, std::string_view key, std::string_view value);
+  // Removes every entry of the table (the table itself stays).
+  Status clear(Table table);
+
+  // True once an operation hit a full map; write() then retries.
+  bool map_full() const { return map_full_; }
+
+ private:
+  friend class Environment;
+  WriteTxn(const Environment* env, std::shared_ptr<detail::TxnState> state)
+      : ReadTxn(env, std::move(state)) {}
+  Status before_write(Table table, bool is_put);
+  Status note(int rc, std::string_view what);  // maps rc, remembers a full map
+
+  bool map_full_ = false;
+};
+
+// Iterates a table in key order (and values of a key in value order for
+// kDupSort tables). Positioning calls return valid(); at the end, or on an
+// error, the cursor is invalid and status() tells which (OK at the end).
+// Move-only; closing is automatic.
+class Cursor {
+ public:
+  Cursor(Cursor&& other) noexcept;
+  Cursor& operator=(Cursor&& other) noexcept;
+  Cursor(const Cursor&) = delete;
+  Cursor& operator=(const Cursor&) = delete;
+  ~Cursor();
+
+  bool first();
+  bool last();
+  bool next();       // next entry (next duplicate first, in kDupSort tables)
+  bool prev();
+  bool seek(std::string_view key);        // first key >= key (lower bound; "" = first)
+  bool seek_exact(std::string_view key);  // exactly key, else invalid
+  // kDupSort tables:
+  bool next_key();    // first value of the next key
+  bool first_dup();   // first value of the current key
+  bool next_dup();    // next value of the current key; invalid after the last
+  bool seek_dup(std::string_view key, std::string_view value);  // first value >= value of key
+  Result<uint64_t> count_dups() const;    // values of the current key
+
+  bool valid() const { return valid_; }
+  // REQUIRES: valid(). Views valid until the transaction ends.
+  std::string_view key() const { return key_; }
+  std::string_view value() const { return value_; }
+  // OK unless an error (not the end of the table) stopped the cursor.
+  const Status& status() const { return status_; }
+
+ private:
+  friend class ReadTxn;
+  Cursor(std::shared_ptr<detail::TxnState> state, MDB_cursor* cursor, Status status);
+  bool move(int op, std::string_view key = {}, std::string_view value = {});
+  void close();
+
+  std::shared_ptr<detail::TxnState> state_;
+  MDB_cursor* cursor_ = nullptr;
+  std::string_view key_;
+  std::string_view value_;
+  bool valid_ = false;
+  Status status_;
+};
+
+}  // namespace mocapdb::storage
