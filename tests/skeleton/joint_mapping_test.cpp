@@ -1,0 +1,218 @@
+// Built-in name tables, the hierarchy check, user mapping files.
+#include <doctest/doctest.h>
+
+#include <fstream>
+
+#include "engine/skeleton/joint_mapping.h"
+#include "skeleton/motion_builder.h"
+#include "test_support.h"
+
+using namespace mocapdb;
+using namespace mocapdb::testing;
+using skeleton::CanonicalJoint;
+using skeleton::index_of;
+using skeleton::map_to_canonical;
+
+namespace {
+
+std::string mapped_name(const io::Motion& m, const skeleton::JointMapping& map, CanonicalJoint j) {
+  return m.joints[map.joint_index[index_of(j)]].name;
+}
+
+io::Motion bandai_skeleton(const char* left_hand = "Hand_L") {
+  return skeleton_from({{"joint_Root", ""}, {"Hips", "joint_Root"}, {"Spine", "Hips"}, {"Chest", "Spine"},
+                        {"Neck", "Chest"}, {"Head", "Neck"}, {"Shoulder_L", "Chest"}, {"UpperArm_L", "Shoulder_L"},
+                        {"LowerArm_L", "UpperArm_L"}, {left_hand, "LowerArm_L"}, {"Shoulder_R", "Chest"},
+                        {"UpperArm_R", "Shoulder_R"}, {"LowerArm_R", "UpperArm_R"}, {"Hand_R", "LowerArm_R"},
+                        {"UpperLeg_L", "Hips"}, {"LowerLeg_L", "UpperLeg_L"}, {"Foot_L", "LowerLeg_L"},
+                        {"Toes_L", "Foot_L"}, {"UpperLeg_R", "Hips"}, {"LowerLeg_R", "UpperLeg_R"},
+                        {"Foot_R", "LowerLeg_R"}, {"Toes_R", "Foot_R"}});
+}
+
+}  // namespace
+
+TEST_CASE("canonical names round-trip and parents/mirrors are consistent") {
+  CHECK(skeleton::canonical_name(CanonicalJoint::kRoot) == "root");
+  CHECK(skeleton::canonical_name(CanonicalJoint::kLeftShoulder) == "left_shoulder");
+  CHECK(skeleton::canonical_name(CanonicalJoint::kRightAnkle) == "right_ankle");
+  for (int i = 0; i < skeleton::kCanonicalJointCount; ++i) {
+    const auto j = skeleton::joint_at(i);
+    CHECK(skeleton::canonical_from_name(skeleton::canonical_name(j)) == j);
+    CHECK(skeleton::mirror_joint(skeleton::mirror_joint(j)) == j);
+    if (i > 0) CHECK(index_of(skeleton::canonical_parent(j)) < i);
+  }
+  CHECK_FALSE(skeleton::canonical_from_name("pelvis").has_value());
+}
+
+TEST_CASE("cmu_bvh table: the bvh11 naming (LeftCollar > LeftShoulder > LeftElbow > LeftWrist)") {
+  io::Motion m = synthetic_walker({.frames = 1});
+  auto map = map_to_canonical(m, "131_01.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "cmu_bvh");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftShoulder) == "LeftShoulder");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightWrist) == "RightWrist");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftHip) == "LeftHip");
+}
+
+TEST_CASE("cmu_bvh table: the cgspeed naming where LeftShoulder is the clavicle") {
+  io::Motion m = skeleton_from(
+      {{"Hips", ""}, {"LowerBack", "Hips"}, {"Spine", "LowerBack"}, {"Spine1", "Spine"}, {"Neck", "Spine1"},
+       {"Neck1", "Neck"}, {"Head", "Neck1"}, {"LeftShoulder", "Spine1"}, {"LeftArm", "LeftShoulder"},
+       {"LeftForeArm", "LeftArm"}, {"LeftHand", "LeftForeArm"}, {"RightShoulder", "Spine1"},
+       {"RightArm", "RightShoulder"}, {"RightForeArm", "RightArm"}, {"RightHand", "RightForeArm"},
+       {"LHipJoint", "Hips"}, {"LeftUpLeg", "LHipJoint"}, {"LeftLeg", "LeftUpLeg"}, {"LeftFoot", "LeftLeg"},
+       {"RHipJoint", "Hips"}, {"RightUpLeg", "RHipJoint"}, {"RightLeg", "RightUpLeg"}, {"RightFoot", "RightLeg"}});
+  auto map = map_to_canonical(m, "cgspeed.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "cmu_bvh");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "Spine1");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftShoulder) == "LeftArm");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftWrist) == "LeftHand");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftAnkle) == "LeftFoot");
+}
+
+TEST_CASE("cmu_asf table") {
+  io::Motion m = skeleton_from(
+      {{"root", ""}, {"lhipjoint", "root"}, {"lfemur", "lhipjoint"}, {"ltibia", "lfemur"}, {"lfoot", "ltibia"},
+       {"ltoes", "lfoot"}, {"rhipjoint", "root"}, {"rfemur", "rhipjoint"}, {"rtibia", "rfemur"},
+       {"rfoot", "rtibia"}, {"lowerback", "root"}, {"upperback", "lowerback"}, {"thorax", "upperback"},
+       {"lowerneck", "thorax"}, {"upperneck", "lowerneck"}, {"head", "upperneck"}, {"lclavicle", "thorax"},
+       {"lhumerus", "lclavicle"}, {"lradius", "lhumerus"}, {"lwrist", "lradius"}, {"lhand", "lwrist"},
+       {"rclavicle", "thorax"}, {"rhumerus", "rclavicle"}, {"rradius", "rhumerus"}, {"rwrist", "rradius"}});
+  auto map = map_to_canonical(m, "01.asf");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "cmu_asf");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "thorax");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kNeck) == "upperneck");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightKnee) == "rtibia");
+}
+
+TEST_CASE("bandai table (Unity-style _L/_R names; Hips below joint_Root is the root)") {
+  io::Motion m = bandai_skeleton();
+  auto map = map_to_canonical(m, "dataset-1_walk_normal_001.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "bandai");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRoot) == "Hips");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "Chest");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftShoulder) == "UpperArm_L");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightAnkle) == "Foot_R");
+}
+
+TEST_CASE("mixamo table with mixamorig:, mixamorig7: and mixamorig_ prefixes") {
+  for (std::string prefix : {"mixamorig:", "mixamorig7:", "mixamorig_"}) {
+    auto n = [&prefix](const char* s) { return prefix + s; };
+    std::vector<std::string> names = {n("Hips"), n("Spine"), n("Spine1"), n("Spine2"), n("Neck"), n("Head"),
+                                      n("LeftShoulder"), n("LeftArm"), n("LeftForeArm"), n("LeftHand"),
+                                      n("RightShoulder"), n("RightArm"), n("RightForeArm"), n("RightHand"),
+                                      n("LeftUpLeg"), n("LeftLeg"), n("LeftFoot"), n("RightUpLeg"), n("RightLeg"),
+                                      n("RightFoot")};
+    const int parents[] = {-1, 0, 1, 2, 3, 4, 3, 6, 7, 8, 3, 10, 11, 12, 0, 14, 15, 0, 17, 18};
+    MotionBuilder b;
+    for (size_t i = 0; i < names.size(); ++i) b.joint(names[i], parents[i], {0, 1, 0});
+    b.frame({});
+    io::Motion m = b.build();
+    auto map = map_to_canonical(m, "mixamo.bvh");
+    REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+    CHECK(map->convention == "mixamo");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == n("Spine2"));
+    CHECK(mapped_name(m, *map, CanonicalJoint::kLeftShoulder) == n("LeftArm"));
+  }
+}
+
+TEST_CASE("unreal table") {
+  io::Motion m = skeleton_from(
+      {{"root", ""}, {"pelvis", "root"}, {"spine_01", "pelvis"}, {"spine_02", "spine_01"}, {"spine_03", "spine_02"},
+       {"neck_01", "spine_03"}, {"head", "neck_01"}, {"clavicle_l", "spine_03"}, {"upperarm_l", "clavicle_l"},
+       {"lowerarm_l", "upperarm_l"}, {"hand_l", "lowerarm_l"}, {"clavicle_r", "spine_03"},
+       {"upperarm_r", "clavicle_r"}, {"lowerarm_r", "upperarm_r"}, {"hand_r", "lowerarm_r"}, {"thigh_l", "pelvis"},
+       {"calf_l", "thigh_l"}, {"foot_l", "calf_l"}, {"thigh_r", "pelvis"}, {"calf_r", "thigh_r"},
+       {"foot_r", "calf_r"}});
+  auto map = map_to_canonical(m, "ue.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "unreal");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRoot) == "pelvis");
+}
+
+TEST_CASE("an unmappable joint is an error naming the joint, the names tried and the file") {
+  io::Motion m = bandai_skeleton("Paw_L");
+  auto map = map_to_canonical(m, "odd.bvh");
+  REQUIRE_FALSE(map.ok());
+  const std::string msg = map.status().message();
+  CHECK(map.status().IsInvalidArgument());
+  CHECK(msg.find("odd.bvh") != std::string::npos);
+  CHECK(msg.find("left_wrist") != std::string::npos);
+  CHECK(msg.find("Hand_L") != std::string::npos);
+  CHECK(msg.find("bandai") != std::string::npos);
+  CHECK(msg.find("right_wrist") == std::string::npos);  // only the joints that failed
+}
+
+TEST_CASE("names in the wrong place in the hierarchy are not accepted") {
+  // Hand_L hangs off the chest, not below LowerArm_L: the bandai table must not take it.
+  io::Motion m = skeleton_from(
+      {{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"}, {"UpperArm_L", "Chest"},
+       {"LowerArm_L", "UpperArm_L"}, {"Hand_L", "Chest"}, {"UpperArm_R", "Chest"}, {"LowerArm_R", "UpperArm_R"},
+       {"Hand_R", "LowerArm_R"}, {"UpperLeg_L", "Hips"}, {"LowerLeg_L", "UpperLeg_L"}, {"Foot_L", "LowerLeg_L"},
+       {"UpperLeg_R", "Hips"}, {"LowerLeg_R", "UpperLeg_R"}, {"Foot_R", "LowerLeg_R"}});
+  auto map = map_to_canonical(m, "wrong.bvh");
+  REQUIRE_FALSE(map.ok());
+  CHECK(map.status().message().find("left_wrist") != std::string::npos);
+}
+
+TEST_CASE("user mapping JSON: parse, apply, and errors naming file and key") {
+  const std::string good = R"({"root":"joint_Root_not_hips","chest":"Chest","neck":"Neck","head":"Head",
+    "left_shoulder":"UpperArm_L","left_elbow":"LowerArm_L","left_wrist":"Paw_L",
+    "right_shoulder":"UpperArm_R","right_elbow":"LowerArm_R","right_wrist":"Hand_R",
+    "left_hip":"UpperLeg_L","left_knee":"LowerLeg_L","left_ankle":"Foot_L",
+    "right_hip":"UpperLeg_R","right_knee":"LowerLeg_R","right_ankle":"Foot_R"})";
+  auto bad_root = skeleton::parse_mapping_json(good, "map.json");
+  REQUIRE_MESSAGE(bad_root.ok(), bad_root.status().ToString());
+  io::Motion m = bandai_skeleton("Paw_L");
+  auto missing_joint = map_to_canonical(m, "odd.bvh", &*bad_root);
+  REQUIRE_FALSE(missing_joint.ok());
+  CHECK(missing_joint.status().message().find("joint_Root_not_hips") != std::string::npos);
+  CHECK(missing_joint.status().message().find("odd.bvh") != std::string::npos);
+
+  std::string fixed = good;
+  fixed.replace(fixed.find("joint_Root_not_hips"), 19, "Hips");
+  auto user = skeleton::parse_mapping_json(fixed, "map.json");
+  REQUIRE(user.ok());
+  auto map = map_to_canonical(m, "odd.bvh", &*user);
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "user");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftWrist) == "Paw_L");
+
+  auto err = [](std::string_view text) { return skeleton::parse_mapping_json(text, "map.json").status().message(); };
+  CHECK(err("[1,2]").find("map.json") != std::string::npos);
+  CHECK(err("{\"root\": ").find("not valid JSON") != std::string::npos);
+  CHECK(err(R"({"pelvis":"Hips"})").find("\"pelvis\"") != std::string::npos);
+  CHECK(err(R"({"root":"Hips","root":"Hips"})").find("twice") != std::string::npos);
+  CHECK(err(R"({"root":7})").find("\"root\"") != std::string::npos);
+  CHECK(err(R"({"root":""})").find("\"root\"") != std::string::npos);
+  const std::string partial = err(R"({"root":"Hips"})");
+  CHECK(partial.find("missing") != std::string::npos);
+  CHECK(partial.find("right_ankle") != std::string::npos);
+  CHECK(err(R"({"root":"Hips","chest":"Hips"})").find("already used") != std::string::npos);
+
+  // A user mapping that contradicts the hierarchy (knee above hip) is refused.
+  std::string swapped = fixed;
+  swapped.replace(swapped.find("\"UpperLeg_L\""), 12, "\"TMP\"");
+  swapped.replace(swapped.find("\"LowerLeg_L\""), 12, "\"UpperLeg_L\"");
+  swapped.replace(swapped.find("\"TMP\""), 5, "\"LowerLeg_L\"");
+  auto swapped_user = skeleton::parse_mapping_json(swapped, "map.json");
+  REQUIRE(swapped_user.ok());
+  auto swapped_map = map_to_canonical(m, "odd.bvh", &*swapped_user);
+  REQUIRE_FALSE(swapped_map.ok());
+  CHECK(swapped_map.status().message().find("not below") != std::string::npos);
+}
+
+TEST_CASE("load_mapping_file reads a file and reports a missing one") {
+  TempDir dir;
+  {
+    std::ofstream out(dir / "m.json");
+    out << R"({"root":"Hips"})";
+  }
+  auto partial = skeleton::load_mapping_file(dir / "m.json");
+  REQUIRE_FALSE(partial.ok());
+  CHECK(partial.status().message().find((dir / "m.json").string()) != std::string::npos);
+  CHECK(skeleton::load_mapping_file(dir / "absent.json").status().IsNotFound());
+}
