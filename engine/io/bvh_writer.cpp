@@ -1,0 +1,209 @@
+#include "engine/io/bvh_writer.h"
+
+#include <charconv>
+#include <cmath>
+#include <string_view>
+#include <vector>
+
+#include "engine/io/rotation.h"
+
+namespace mocapdb::io {
+namespace {
+
+std::string_view channel_name(Channel c) {
+  static constexpr std::string_view kNames[] = {"Xposition", "Yposition", "Zposition",
+                                                "Xrotation", "Yrotation", "Zrotation"};
+  return kNames[static_cast<int>(c)];
+}
+
+bool is_rotation(Channel c) { return c >= Channel::kXrotation; }
+
+void append_number(std::string* out, double v) {
+  char buf[32];
+  auto [end, ec] = std::to_chars(buf, buf + sizeof buf, v);
+  out->append(buf, end);
+}
+
+Status check_names(const Motion& m) {
+  for (std::size_t j = 0; j < m.joints.size(); ++j) {
+    const std::string& name = m.joints[j].name;
+    bool bad = name.empty();
+    for (char c : name) bad = bad || c == ' ' || c == '\t' || c == '\r' || c == '\n' || c == '{' || c == '}';
+    if (bad) return Status::InvalidArgument("write_bvh: joint " + std::to_string(j) + " has a name BVH cannot hold");
+  }
+  return Status::OK();
+}
+
+Status check_motion(const Motion& m) {
+  if (m.joints.empty()) return Status::InvalidArgument("write_bvh: motion has no joints");
+  for (std::size_t j = 0; j < m.joints.size(); ++j) {
+    std::int32_t p = m.joints[j].parent;
+    if (j > 0 && p == -1) return Status::NotSupported("write_bvh: more than one root joint");
+    if ((j == 0) != (p == -1) || (j > 0 && (p < 0 || static_cast<std::size_t>(p) >= j))) {
+      return Status::InvalidArgument("write_bvh: joint " + std::to_string(j) + " is not after its parent");
+    }
+  }
+  MOCAPDB_RETURN_IF_ERROR(check_names(m));
+  std::vector<bool> covered(m.channel_count, false);
+  for (const JointDef& joint : m.joints) {
+    if (joint.channel_begin > m.channel_count || joint.channels.size() > m.channel_count - joint.channel_begin) {
+      return Status::InvalidArgument("write_bvh: channels of joint '" + joint.name + "' lie outside the row");
+    }
+    for (std::size_t i = 0; i < joint.channels.size(); ++i) {
+      if (covered[joint.channel_begin + i]) return Status::InvalidArgument("write_bvh: overlapping channel columns");
+      covered[joint.channel_begin + i] = true;
+    }
+  }
+  for (bool c : covered) {
+    if (!c) return Status::InvalidArgument("write_bvh: a channel column belongs to no joint");
+  }
+  if (m.channel_count == 0 || m.frame_count == 0) return Status::InvalidArgument("write_bvh: no channels or no frames");
+  if (m.values.size() / m.channel_count != m.frame_count || m.values.size() % m.channel_count != 0) {
+    return Status::InvalidArgument("write_bvh: values size is not frame_count x channel_count");
+  }
+  if (!(m.frame_time > 0) || !std::isfinite(m.frame_time)) return Status::InvalidArgument("write_bvh: frame_time must be > 0");
+  for (double v : m.values) {
+    if (!std::isfinite(v)) return Status::InvalidArgument("write_bvh: non-finite channel value");
+  }
+  return Status::OK();
+}
+
+// How one joint's output columns come from its input columns.
+struct JointPlan {
+  std::uint32_t joint = 0;
+  bool baked = false;
+  std::vector<Channel> out_channels;
+};
+
+class BvhWriter {
+ public:
+  explicit BvhWriter(const Motion& m) : m_(m), children_(m.joints.size()) {
+    for (std::size_t j = 1; j < m.joints.size(); ++j) {
+      children_[static_cast<std::size_t>(m.joints[j].parent)].push_back(static_cast<std::uint32_t>(j));
+    }
+  }
+  std::string run();
+
+ private:
+  void write_joint(std::uint32_t j, int depth);
+  void write_frame(const double* row);
+  void write_baked_rotation(const JointDef& joint, const double* in);
+  void indent(int depth) { out_.append(static_cast<std::size_t>(depth), '\t'); }
+  void write_vector(const std::array<double, 3>& v);
+
+  const Motion& m_;
+  std::vector<std::vector<std::uint32_t>> children_;
+  std::vector<JointPlan> plans_;  // depth-first order = output column order
+  std::string out_;
+};
+
+std::string BvhWriter::run() {
+  out_ = "HIERARCHY\n";
+  write_joint(0, 0);
+  out_ += "MOTION\nFrames: ";
+  out_ += std::to_string(m_.frame_count);
+  out_ += "\nFrame Time: ";
+  append_number(&out_, m_.frame_time);
+  out_ += '\n';
+  out_.reserve(out_.size() + m_.values.size() * 12);
+  for (std::uint64_t f = 0; f < m_.frame_count; ++f) write_frame(m_.frame(f));
+  return std::move(out_);
+}
+
+void BvhWriter::write_vector(const std::array<double, 3>& v) {
+  for (double x : v) {
+    out_ += ' ';
+    append_number(&out_, x);
+  }
+  out_ += '\n';
+}
+
+void BvhWriter::write_joint(std::uint32_t j, int depth) {
+  const JointDef& joint = m_.joints[j];
+  JointPlan plan;
+  plan.joint = j;
+  plan.baked = !is_identity(joint.pre_rotation);
+  bool any_rotation = false;
+  for (Channel c : joint.channels) {
+    any_rotation = any_rotation || is_rotation(c);
+    if (!plan.baked || !is_rotation(c)) plan.out_channels.push_back(c);
+  }
+  if (plan.baked && any_rotation) {
+    for (Channel c : {Channel::kZrotation, Channel::kYrotation, Channel::kXrotation}) plan.out_channels.push_back(c);
+  }
+  indent(depth);
+  out_ += depth == 0 ? "ROOT " : "JOINT ";
+  out_ += joint.name;
+  out_ += '\n';
+  indent(depth);
+  out_ += "{\n";
+  indent(depth + 1);
+  out_ += "OFFSET";
+  write_vector(joint.offset);
+  indent(depth + 1);
+  out_ += "CHANNELS ";
+  out_ += std::to_string(plan.out_channels.size());
+  for (Channel c : plan.out_channels) {
+    out_ += ' ';
+    out_ += channel_name(c);
+  }
+  out_ += '\n';
+  plans_.push_back(std::move(plan));
+  for (std::uint32_t child : children_[j]) write_joint(child, depth + 1);
+  if (joint.has_end_site) {
+    indent(depth + 1);
+    out_ += "End Site\n";
+    indent(depth + 1);
+    out_ += "{\n";
+    indent(depth + 2);
+    out_ += "OFFSET";
+    write_vector(joint.end_site);
+    indent(depth + 1);
+    out_ += "}\n";
+  }
+  indent(depth);
+  out_ += "}\n";
+}
+
+void BvhWriter::write_frame(const double* row) {
+  bool first = true;
+  for (const JointPlan& plan : plans_) {
+    const JointDef& joint = m_.joints[plan.joint];
+    const double* in = row + joint.channel_begin;
+    for (std::size_t i = 0; i < joint.channels.size(); ++i) {
+      if (plan.baked && is_rotation(joint.channels[i])) continue;
+      if (!first) out_ += ' ';
+      first = false;
+      append_number(&out_, in[i]);
+    }
+    if (plan.out_channels.size() > 0 && plan.baked && is_rotation(plan.out_channels.back())) {
+      if (!first) out_ += ' ';
+      first = false;
+      write_baked_rotation(joint, in);
+    }
+  }
+  out_ += '\n';
+}
+
+void BvhWriter::write_baked_rotation(const JointDef& joint, const double* in) {
+  Mat3 r = joint.pre_rotation;
+  for (std::size_t i = 0; i < joint.channels.size(); ++i) {
+    if (is_rotation(joint.channels[i])) r = multiply(r, elementary_rotation(joint.channels[i], in[i]));
+  }
+  r = multiply(r, transpose(joint.pre_rotation));
+  std::array<double, 3> zyx = euler_zyx_degrees(r);
+  append_number(&out_, zyx[0]);
+  out_ += ' ';
+  append_number(&out_, zyx[1]);
+  out_ += ' ';
+  append_number(&out_, zyx[2]);
+}
+
+}  // namespace
+
+Result<std::string> write_bvh(const Motion& motion) {
+  MOCAPDB_RETURN_IF_ERROR(check_motion(motion));
+  return BvhWriter(motion).run();
+}
+
+}  // namespace mocapdb::io

@@ -1,0 +1,48 @@
+#include "engine/io/file_text.h"
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <memory>
+
+namespace mocapdb::io {
+namespace {
+
+struct FileCloser {
+  void operator()(std::FILE* f) const { std::fclose(f); }
+};
+
+Status os_error(const std::filesystem::path& path, std::string_view what, int err) {
+  std::string msg = path.string();
+  msg += ": ";
+  msg += what;
+  msg += ": ";
+  msg += std::strerror(err);
+  return Status::IOError(std::move(msg));
+}
+
+}  // namespace
+
+Result<std::string> read_file_text(const std::filesystem::path& path) {
+  std::error_code ec;
+  if (std::filesystem::is_directory(path, ec)) {
+    return Status::InvalidArgument(path.string() + ": is a directory, not a motion file");
+  }
+  std::unique_ptr<std::FILE, FileCloser> file(std::fopen(path.c_str(), "rb"));
+  if (!file) return os_error(path, "cannot open", errno);
+  std::string text;
+  // Size from the file itself (not from its contents), grown as read so a
+  // file that changes size while being read is still read correctly.
+  auto size = std::filesystem::file_size(path, ec);
+  if (!ec) text.reserve(static_cast<std::size_t>(size));
+  char buffer[1 << 16];
+  for (;;) {
+    std::size_t n = std::fread(buffer, 1, sizeof buffer, file.get());
+    text.append(buffer, n);
+    if (n < sizeof buffer) break;
+  }
+  if (std::ferror(file.get())) return os_error(path, "read failed", errno);
+  return text;
+}
+
+}  // namespace mocapdb::io

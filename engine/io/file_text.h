@@ -1,0 +1,15 @@
+// Reading a whole input file into memory for the text readers.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include "mocapdb/status.h"
+
+namespace mocapdb::io {
+
+// Returns the bytes of `path`. IOError (with the OS's reason and the path)
+// if it cannot be opened or read; InvalidArgument if it is a directory.
+Result<std::string> read_file_text(const std::filesystem::path& path);
+
+}  // namespace mocapdb::io

@@ -1,0 +1,17 @@
+// ReaderLimits: the stated bounds every reader checks before it allocates, so
+// that a number in a hostile file cannot drive a huge allocation. A file that
+// exceeds a limit is rejected with InvalidArgument("<file>:<line>: ...").
+#pragma once
+
+#include <cstdint>
+
+namespace mocapdb::io {
+
+struct ReaderLimits {
+  std::uint32_t max_joints = 1024;          // joints (BVH) / bones + root (ASF)
+  std::uint32_t max_depth = 128;            // nesting depth of the hierarchy
+  std::uint64_t max_frames = 10'000'000;    // frames in one clip
+  std::uint64_t max_values = 400'000'000;   // frames x channels (8 bytes each)
+};
+
+}  // namespace mocapdb::io
