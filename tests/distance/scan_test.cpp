@@ -1,0 +1,147 @@
+// The exact scans equal the naive scans exactly (ids and distances), for
+// every distance, cascade, thread count, mask and exclude_id.
+#include <doctest/doctest.h>
+
+#include "distance/distance_test_util.h"
+#include "engine/distance/scan.h"
+#include "engine/distance/sequence_set.h"
+
+namespace mocapdb::distance {
+namespace {
+
+using testing::OwnedSeq;
+using testing::random_walk;
+
+constexpr uint32_t kDims = 8;
+
+// n random walks of 20-80 frames; every 17th is a duplicate of the previous
+// one under a new id, so ties at the k-th distance occur.
+SequenceSet make_set(std::mt19937_64& rng, size_t n, const DistanceParams& p,
+                     std::vector<OwnedSeq>* keep) {
+  std::uniform_int_distribution<uint32_t> len(20, 80);
+  SequenceSet set(kDims);
+  for (size_t i = 0; i < n; ++i) {
+    if (i % 17 == 16) {
+      keep->push_back(keep->back());
+    } else {
+      keep->push_back(random_walk(rng, len(rng), kDims));
+    }
+  }
+  for (size_t i = 0; i < n; ++i) {
+    const SeqView v = (*keep)[i].view();
+    REQUIRE(set.checked_add(1000 + 7 * i, v, summarize(v, p)).ok());
+  }
+  return set;
+}
+
+void check_same(const std::vector<ScanHit>& got, const std::vector<ScanHit>& want) {
+  REQUIRE(got.size() == want.size());
+  for (size_t i = 0; i < got.size(); ++i) {
+    INFO("rank ", i);
+    CHECK(got[i].id == want[i].id);
+    CHECK(got[i].distance == want[i].distance);  // bit for bit
+  }
+}
+
+TEST_CASE("knn_scan and range_scan equal the naive scans") {
+  std::mt19937_64 rng(2024);
+  for (DistanceKind kind : {DistanceKind::kDtw, DistanceKind::kErp, DistanceKind::kTwed,
+                            DistanceKind::kEuclidean}) {
+    DistanceParams p;
+    p.kind = kind;
+    std::vector<OwnedSeq> store;
+    const SequenceSet set = make_set(rng, kind == DistanceKind::kDtw ? 300 : 150, p, &store);
+    std::vector<uint8_t> mask(set.size());
+    for (size_t i = 0; i < mask.size(); ++i) mask[i] = (i * 2654435761u) % 3 != 0;
+    for (int query = 0; query < 6; ++query) {
+      // Queries: fresh walks, and stored sequences (exclude_id tests).
+      const OwnedSeq fresh = random_walk(rng, 15 + 13 * query, kDims);
+      const bool stored = query % 2 == 1;
+      const size_t self = (query * 37) % set.size();
+      const SeqView q = stored ? set.view(self) : fresh.view();
+      for (int variant = 0; variant < 8; ++variant) {
+        ScanOptions o;
+        o.threads = 1 + variant % 2;
+        o.mask = variant & 2 ? &mask : nullptr;
+        o.exclude_id = stored ? set.id(self) : UINT64_MAX;
+        o.cascade = static_cast<BoundCascade>((variant / 2) % 3);
+        o.order_by_lower_bound = variant >= 4;
+        INFO(distance_name(kind), " query ", query, " variant ", variant);
+        for (size_t k : {size_t{1}, size_t{10}, size_t{1000}}) {
+          ScanStats fast, slow;
+          const auto want = naive_knn_scan(set, q, k, p, o, &slow);
+          const auto got = knn_scan(set, q, k, p, o, &fast);
+          check_same(got, want);
+          CHECK(fast.candidates == slow.candidates);
+          CHECK(fast.pruned_by_lower_bound + fast.distances_computed == fast.candidates);
+          CHECK(fast.distances_abandoned <= fast.distances_computed);
+          if (k == 10 && kind == DistanceKind::kDtw) CHECK(fast.cells < slow.cells);
+        }
+        const auto ten = naive_knn_scan(set, q, 10, p, o, nullptr);
+        REQUIRE(ten.size() == 10);
+        for (double eps : {0.0, ten[0].distance, ten[9].distance, ten[9].distance * 1.5}) {
+          check_same(range_scan(set, q, eps, p, o, nullptr), naive_range_scan(set, q, eps, p, o, nullptr));
+        }
+      }
+    }
+  }
+}
+
+TEST_CASE("knn_scan: exclude_id, masks and ties behave as documented") {
+  std::mt19937_64 rng(11);
+  DistanceParams p;
+  std::vector<OwnedSeq> store;
+  const SequenceSet set = make_set(rng, 120, p, &store);
+  ScanOptions o;
+  o.threads = 2;
+  // A stored sequence finds itself at distance 0 unless excluded.
+  const auto with_self = knn_scan(set, set.view(16), 3, p, o, nullptr);
+  REQUIRE(with_self.size() == 3);
+  // Index 16 duplicates index 15: both at distance 0, smaller id first.
+  CHECK(with_self[0].distance == 0.0);
+  CHECK(with_self[1].distance == 0.0);
+  CHECK(with_self[0].id == set.id(15));
+  CHECK(with_self[1].id == set.id(16));
+  o.exclude_id = set.id(16);
+  const auto without = knn_scan(set, set.view(16), 3, p, o, nullptr);
+  CHECK(without[0].id == set.id(15));
+  for (const ScanHit& h : without) CHECK(h.id != set.id(16));
+  // A mask with nothing eligible gives no hits; a short mask counts as ineligible.
+  std::vector<uint8_t> none(set.size(), 0), short_mask(10, 1);
+  o.mask = &none;
+  CHECK(knn_scan(set, set.view(0), 5, p, o, nullptr).empty());
+  o.mask = &short_mask;
+  o.exclude_id = UINT64_MAX;
+  ScanStats st;
+  CHECK(knn_scan(set, set.view(0), 50, p, o, &st).size() == 10);
+  CHECK(st.candidates == 10);
+  // Degenerate calls.
+  CHECK(knn_scan(set, set.view(0), 0, p, o, nullptr).empty());
+  const std::vector<float> other_dims(3 * 4, 0.0f);
+  CHECK(knn_scan(set, SeqView{other_dims.data(), 3, 4}, 5, p, o, nullptr).empty());
+  CHECK(range_scan(set, set.view(0), -1.0, p, o, nullptr).empty());
+}
+
+TEST_CASE("SequenceSet stores copies contiguously and rejects bad input clearly") {
+  std::mt19937_64 rng(1);
+  DistanceParams p;
+  SequenceSet set(kDims);
+  OwnedSeq a = random_walk(rng, 5, kDims);
+  set.add(42, a.view(), summarize(a.view(), p));
+  const float first = a.data[0];
+  a.data[0] = 1e9f;  // the set holds its own copy
+  CHECK(set.view(0).data[0] == first);
+  CHECK(set.id(0) == 42);
+  CHECK(set.view(0).frames == 5);
+  const OwnedSeq wrong = random_walk(rng, 5, 3);
+  Status s = set.checked_add(7, wrong.view(), summarize(wrong.view(), p));
+  CHECK(s.IsInvalidArgument());
+  CHECK(s.message().find("sequence 7") != std::string::npos);
+  SeqSummary damaged = summarize(a.view(), p);
+  damaged.upper.pop_back();
+  CHECK(set.checked_add(8, a.view(), damaged).IsInvalidArgument());
+  CHECK(set.size() == 1);
+}
+
+}  // namespace
+}  // namespace mocapdb::distance
