@@ -4,7 +4,9 @@
 // live reference clips; (2) FAR/NEAR sets at that radius; (3) bounds for the
 // survivors, radius tightened to the k-th smallest upper bound, sets again;
 // (4) candidates in increasing lower bound, exact distances abandoned at the
-// radius, which shrinks to the k-th best and re-applies the sets.
+// radius, which shrinks to the k-th best and re-applies the sets. A
+// candidate that M_s cannot drop is checked against all M stored reference
+// distances before its exact distance is computed.
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -126,7 +128,13 @@ class KnnSearch {
         st.dropped_by_lower_bound += candidates_.size() - c;  // the rest, in increasing lb
         return;
       }
-      const ClipId clip = idx_.rows[cand.row].clip;
+      const ClipRow& row = idx_.rows[cand.row];
+      if (mode_ == Mode::kDoubleReference &&  // M_s could not drop it: try every stored reference
+          bounds_over_all(qd_.data(), row.ref_dist.data(), qd_.size()).lb - slack_ > radius_) {
+        ++st.dropped_by_lower_bound;
+        continue;
+      }
+      const ClipId clip = row.clip;
       const double d = dist_(clip, radius_);
       ++st.distances_computed;
       if (std::isinf(d)) ++st.distances_abandoned;

@@ -54,9 +54,13 @@ Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<co
   for (size_t i = 0; i < idx.rows.size(); ++i) {
     if (sets && sets->dropped(i)) continue;
     const ClipRow& row = idx.rows[i];
-    const Bounds b = mode == Mode::kDoubleReference
-                         ? bounds_over_list(qd.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size())
-                         : bounds_over_all(qd.data(), row.ref_dist.data(), m);
+    Bounds b = mode == Mode::kDoubleReference
+                   ? bounds_over_list(qd.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size())
+                   : bounds_over_all(qd.data(), row.ref_dist.data(), m);
+    // The clip's own M_s first (cheap); only when it cannot decide, every
+    // stored reference distance (as tight as the one-way index, at its cost).
+    const bool undecided = b.lb - *slack <= eps && b.ub + *slack > eps;
+    if (mode == Mode::kDoubleReference && undecided) b = bounds_over_all(qd.data(), row.ref_dist.data(), m);
     decide_clip(row, b, eps, *slack, dist, options, st, hits);
   }
   sort_hits(hits);

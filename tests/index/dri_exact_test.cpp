@@ -1,0 +1,209 @@
+// With a metric distance and slack 0, every DRI / one-way answer must equal
+// the brute-force answer exactly: same ids, same distances, ties by id.
+#include <doctest/doctest.h>
+
+#include <random>
+#include <string>
+
+#include "engine/index/dri.h"
+#include "engine/index/dri_query.h"
+#include "point_cloud.h"
+
+namespace mocapdb::index {
+namespace {
+
+using testing::brute_force;
+using testing::brute_knn;
+using testing::brute_range;
+using testing::make_cloud;
+using testing::make_query;
+using testing::Metric;
+using testing::Point;
+using testing::PointCloud;
+
+std::string describe(const std::vector<Hit>& hits) {
+  std::string s;
+  for (size_t i = 0; i < hits.size() && i < 12; ++i) s += std::to_string(hits[i].clip) + ":" + std::to_string(hits[i].distance) + " ";
+  return s + (hits.size() > 12 ? "..." : "");
+}
+
+void require_same(const std::vector<Hit>& truth, const Result<std::vector<Hit>>& got, const char* what) {
+  INFO(what);
+  REQUIRE(got.ok());
+  INFO("truth: " << describe(truth));
+  INFO("got:   " << describe(*got));
+  REQUIRE(got->size() == truth.size());
+  for (size_t i = 0; i < truth.size(); ++i) {
+    CHECK(got.value()[i].clip == truth[i].clip);
+    CHECK(got.value()[i].distance == truth[i].distance);
+  }
+}
+
+// Radii that return roughly 0.5 %, 3 % and 15 % of the database, and 0.
+std::vector<double> radii(const std::vector<Hit>& all) {
+  std::vector<double> out{0};
+  for (double f : {0.005, 0.03, 0.15}) out.push_back(all[static_cast<size_t>(f * static_cast<double>(all.size()))].distance);
+  return out;
+}
+
+// Checks every query path against brute force for `queries` random queries
+// (new points, and database clips excluded from their own answer).
+void check_queries(const PointCloud& cloud, const DriIndex& idx, uint64_t seed, size_t queries, bool integer = false) {
+  std::mt19937_64 rng(seed * 7919 + 13);
+  for (size_t t = 0; t < queries; ++t) {
+    QueryOptions options;
+    Point q;
+    if (t % 3 == 2) {
+      options.exclude = idx.rows[rng() % idx.rows.size()].clip;
+      q = cloud.points.at(options.exclude);
+    } else {
+      q = make_query(cloud, rng, integer);
+    }
+    if (t % 5 == 4) options.filter = [](ClipId c) { return (c / 7) % 2 == 0; };
+    INFO("query " << t << (options.filter ? " (filtered)" : "") << " exclude " << options.exclude);
+    const std::vector<float> qd = cloud.ref_dist(idx, q);
+    const std::vector<Hit> all = brute_force(cloud, idx, q, options);
+    const QueryDistance dist = cloud.to(q);
+    for (size_t k : {size_t{1}, size_t{5}, size_t{10}, size_t{40}}) {
+      INFO("k = " << k);
+      require_same(brute_knn(all, k), knn_query(idx, qd, k, dist, options, nullptr), "knn_query");
+      require_same(brute_knn(all, k), knn_query_one_way(idx, qd, k, dist, options, nullptr), "knn_query_one_way");
+      require_same(brute_knn(all, k), knn_scan(idx, k, dist, options, nullptr), "knn_scan");
+    }
+    for (double eps : radii(all)) {
+      INFO("eps = " << eps);
+      require_same(brute_range(all, eps), range_query(idx, qd, eps, dist, options, nullptr), "range_query");
+      require_same(brute_range(all, eps), range_query_one_way(idx, qd, eps, dist, options, nullptr), "range_query_one_way");
+      require_same(brute_range(all, eps), range_scan(idx, eps, dist, options, nullptr), "range_scan");
+    }
+  }
+}
+
+DriParams small_params(uint64_t seed) {
+  DriParams p;
+  p.references = 16;
+  p.per_clip_refs = 4;
+  p.cluster_sample = 24;
+  p.sample_queries = 32;
+  p.seed = seed;
+  return p;
+}
+
+TEST_CASE("DRI range and k-NN equal brute force exactly with Euclidean and L1") {
+  for (uint64_t seed = 1; seed <= 4; ++seed) {
+    const Metric metric = seed % 2 ? Metric::kEuclidean : Metric::kL1;
+    CAPTURE(seed);
+    const PointCloud cloud = make_cloud(seed, 700, 8, 9, metric);
+    auto idx = build_dri(cloud.ids, cloud.pair(), small_params(seed));
+    REQUIRE(idx.ok());
+    REQUIRE(check_invariants(*idx).ok());
+    check_queries(cloud, *idx, seed, 12);
+  }
+}
+
+TEST_CASE("k-NN ties at the k-th distance are broken by clip id") {
+  // Integer points under L1: many equal distances and duplicate points.
+  for (uint64_t seed = 11; seed <= 13; ++seed) {
+    CAPTURE(seed);
+    const PointCloud cloud = make_cloud(seed, 500, 3, 4, Metric::kL1, /*integer=*/true);
+    auto idx = build_dri(cloud.ids, cloud.pair(), small_params(seed));
+    REQUIRE(idx.ok());
+    check_queries(cloud, *idx, seed, 12, /*integer=*/true);
+  }
+}
+
+TEST_CASE("Incremental inserts and removes answer exactly like a rebuilt index") {
+  for (uint64_t seed = 21; seed <= 23; ++seed) {
+    CAPTURE(seed);
+    const PointCloud cloud = make_cloud(seed, 600, 6, 7, Metric::kEuclidean);
+    const std::span<const ClipId> all(cloud.ids);
+    auto built = build_dri(all.first(200), cloud.pair(), small_params(seed));
+    REQUIRE(built.ok());
+    DriIndex idx = std::move(built.value());
+    std::mt19937_64 rng(seed);
+    std::vector<ClipId> live(all.begin(), all.begin() + 200);
+    for (size_t i = 200; i < all.size(); ++i) {
+      const Point& p = cloud.points.at(all[i]);
+      auto row = make_row(idx, all[i], cloud.ref_dist(idx, p));
+      REQUIRE(row.ok());
+      REQUIRE(insert(idx, std::move(row.value())).ok());
+      live.push_back(all[i]);
+      if (i % 3 == 0) {  // remove a random live clip; every third time a reference's clip
+        ClipId victim = live[rng() % live.size()];
+        if (i % 9 == 0) victim = idx.references[rng() % idx.references.size()].clip;
+        if (auto it = std::find(live.begin(), live.end(), victim); it != live.end()) {
+          REQUIRE(remove(idx, victim).ok());
+          live.erase(it);
+        }
+      }
+      if (i % 50 == 0) REQUIRE(check_invariants(idx).ok());
+    }
+    REQUIRE(check_invariants(idx).ok());
+    CHECK(idx.rows.size() == live.size());
+    CHECK(idx.inserted_since_build == 400);
+    CHECK(std::any_of(idx.references.begin(), idx.references.end(), [](const Reference& r) { return !r.active; }));
+    check_queries(cloud, idx, seed, 10);
+    auto rebuilt = build_dri(live, cloud.pair(), small_params(seed + 100));
+    REQUIRE(rebuilt.ok());
+    check_queries(cloud, *rebuilt, seed, 10);
+  }
+}
+
+TEST_CASE("UB-accepted hits without recomputation report a bound and the right ids") {
+  const PointCloud cloud = make_cloud(31, 600, 4, 3, Metric::kEuclidean);
+  auto idx = build_dri(cloud.ids, cloud.pair(), small_params(31));
+  REQUIRE(idx.ok());
+  std::mt19937_64 rng(31);
+  uint64_t accepted = 0;
+  for (int t = 0; t < 20; ++t) {
+    const Point q = make_query(cloud, rng);
+    const std::vector<Hit> all = brute_force(cloud, *idx, q);
+    const double eps = all[all.size() / 4].distance;  // wide: upper bounds get to accept
+    QueryOptions options;
+    options.exact_distance_for_upper_bound_hits = false;
+    QueryStats st;
+    auto got = range_query(*idx, cloud.ref_dist(*idx, q), eps, cloud.to(q), options, &st);
+    REQUIRE(got.ok());
+    std::vector<Hit> truth = brute_range(all, eps);
+    REQUIRE(got->size() == truth.size());
+    for (const Hit& h : *got) {
+      CHECK(h.distance <= eps);
+      CHECK(h.distance >= cloud.exact(q, h.clip));
+      CHECK(std::any_of(truth.begin(), truth.end(), [&](const Hit& t2) { return t2.clip == h.clip; }));
+    }
+    accepted += st.accepted_by_upper_bound;
+    CHECK(st.distances_computed + st.accepted_by_upper_bound >= truth.size());
+  }
+  CHECK(accepted > 0);
+}
+
+TEST_CASE("The index prunes: k-NN computes few distances on clustered data") {
+  const PointCloud cloud = make_cloud(41, 3000, 8, 30, Metric::kEuclidean);
+  DriParams p;
+  p.seed = 41;
+  auto idx = build_dri(cloud.ids, cloud.pair(), p);
+  REQUIRE(idx.ok());
+  std::mt19937_64 rng(41);
+  uint64_t computed = 0, by_sets = 0, one_way = 0;
+  const int queries = 20;
+  for (int t = 0; t < queries; ++t) {
+    const Point q = make_query(cloud, rng);
+    QueryStats st, st1;
+    REQUIRE(knn_query(*idx, cloud.ref_dist(*idx, q), 10, cloud.to(q), {}, &st).ok());
+    REQUIRE(knn_query_one_way(*idx, cloud.ref_dist(*idx, q), 10, cloud.to(q), {}, &st1).ok());
+    CHECK(st.clips == 3000);
+    CHECK(st.dropped_by_sets + st.dropped_by_lower_bound + st.distances_computed <= st.clips);
+    computed += st.distances_computed;
+    by_sets += st.dropped_by_sets;
+    one_way += st1.distances_computed;
+  }
+  MESSAGE("k-NN(10) over 3000 clustered points: DRI " << computed / queries << " distances/query, one-way "
+          << one_way / queries << ", dropped by sets " << by_sets / queries);
+  CHECK(computed / queries < 3000 / 5);
+  // Two-stage bounds (M_s, then all M) prune as well as the one-way index.
+  CHECK(computed <= one_way + one_way / 20);
+  CHECK(by_sets > 0);
+}
+
+}  // namespace
+}  // namespace mocapdb::index

@@ -1,0 +1,101 @@
+// Non-metric distance (squared Euclidean breaks the triangle inequality):
+// slack 0 loses true results, the calibrated slack restores the target recall.
+#include <doctest/doctest.h>
+
+#include <random>
+
+#include "engine/index/dri.h"
+#include "engine/index/dri_query.h"
+#include "engine/index/slack_calibration.h"
+#include "point_cloud.h"
+
+namespace mocapdb::index {
+namespace {
+
+using testing::brute_force;
+using testing::brute_knn;
+using testing::brute_range;
+using testing::make_cloud;
+using testing::make_query;
+using testing::Metric;
+using testing::Point;
+using testing::PointCloud;
+
+struct Recall {
+  double knn = 0, range = 0;
+  uint64_t knn_distances = 0;
+};
+
+// Mean recall over held-out queries (not the index's sample queries).
+Recall measure(const PointCloud& cloud, const DriIndex& idx, double slack, uint64_t seed, int queries) {
+  std::mt19937_64 rng(seed + 999);
+  Recall r;
+  QueryOptions options;
+  options.slack = slack;
+  for (int t = 0; t < queries; ++t) {
+    const Point q = make_query(cloud, rng);
+    const std::vector<float> qd = cloud.ref_dist(idx, q);
+    const std::vector<Hit> all = brute_force(cloud, idx, q);
+    QueryStats st;
+    auto knn = knn_query(idx, qd, 10, cloud.to(q), options, &st);
+    REQUIRE(knn.ok());
+    r.knn += testing::recall(brute_knn(all, 10), *knn);
+    r.knn_distances += st.distances_computed;
+    const double eps = all[10].distance;
+    auto range = range_query(idx, qd, eps, cloud.to(q), options, nullptr);
+    REQUIRE(range.ok());
+    r.range += testing::recall(brute_range(all, eps), *range);
+  }
+  r.knn /= queries;
+  r.range /= queries;
+  r.knn_distances /= static_cast<uint64_t>(queries);
+  return r;
+}
+
+TEST_CASE("Non-metric distance: slack 0 loses recall, calibrated slack keeps the target") {
+  const int queries = 60;
+  double worst_zero = 1;
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    CAPTURE(seed);
+    const PointCloud cloud = make_cloud(seed, 1500, 6, 15, Metric::kSquaredEuclidean);
+    DriParams p;
+    p.seed = seed;
+    p.sample_queries = 128;
+    auto idx = build_dri(cloud.ids, cloud.pair(), p);
+    REQUIRE(idx.ok());
+    const Recall zero = measure(cloud, *idx, 0, seed, queries);
+    auto cal = calibrate_slack(*idx, cloud.pair(), 0.99);
+    REQUIRE(cal.ok());
+    CHECK(cal->recall_at_slack >= 0.99);
+    CHECK(cal->pairs == 128 * 10);
+    const Recall tuned = measure(cloud, *idx, cal->slack, seed, queries);
+    MESSAGE("seed " << seed << ": slack 0 recall knn " << zero.knn << " range " << zero.range << " ("
+            << zero.knn_distances << " distances/query); calibrated slack " << cal->slack << " (scale "
+            << idx->scale << ", sample recall at 0: " << cal->recall_at_zero << ") recall knn " << tuned.knn
+            << " range " << tuned.range << " (" << tuned.knn_distances << " distances/query)");
+    worst_zero = std::min(worst_zero, zero.knn);
+    // Held-out queries: the target holds up to sampling noise (stated floor).
+    CHECK(tuned.knn >= 0.98);
+    CHECK(tuned.range >= 0.98);
+    CHECK(tuned.knn >= zero.knn);
+  }
+  CHECK(worst_zero < 1.0);  // the paper's bounds are not safe here
+}
+
+TEST_CASE("Calibration on a metric needs no slack, and rejects bad targets") {
+  const PointCloud cloud = make_cloud(7, 500, 5, 5, Metric::kEuclidean);
+  auto idx = build_dri(cloud.ids, cloud.pair(), DriParams{});
+  REQUIRE(idx.ok());
+  auto cal = calibrate_slack(*idx, cloud.pair(), 1.0);
+  REQUIRE(cal.ok());
+  CHECK(cal->slack == 0);
+  CHECK(cal->recall_at_zero == 1.0);
+  CHECK(calibrate_slack(*idx, cloud.pair(), 0).status().IsInvalidArgument());
+  CHECK(calibrate_slack(*idx, cloud.pair(), 1.5).status().IsInvalidArgument());
+  SlackCalibrationOptions none;
+  none.k = 0;
+  CHECK(calibrate_slack(*idx, cloud.pair(), 0.9, none).status().IsInvalidArgument());
+}
+
+}  // namespace
+}  // namespace mocapdb::index
