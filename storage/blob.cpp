@@ -17,6 +17,7 @@ constexpr char kMagic[4] = {'M', 'B', 'L', 'B'};
 constexpr size_t kMinCompressSize = 64;
 // Refuse frames that ask for windows beyond 128 MiB (bounded decoder memory).
 constexpr int kMaxWindowLog = 27;
+constexpr uint64_t kZstdMaxBlock = 128 << 10;
 
 struct CCtxDeleter { void operator()(ZSTD_CCtx* c) const { ZSTD_freeCCtx(c); } };
 struct DCtxDeleter { void operator()(ZSTD_DCtx* d) const { ZSTD_freeDCtx(d); } };
@@ -66,19 +67,29 @@ Status corrupt(std::string_view context, const std::string& problem) {
   return Status::Corruption(std::move(msg));
 }
 
-Status decode_zstd(std::string_view payload, std::span<std::byte> dst, std::string_view context) {
+// Checks the zstd frame against the header before anything is allocated.
+Status check_zstd_frame(std::string_view payload, uint64_t raw_size, std::string_view context) {
   unsigned long long content = ZSTD_getFrameContentSize(payload.data(), payload.size());
   if (content == ZSTD_CONTENTSIZE_ERROR || content == ZSTD_CONTENTSIZE_UNKNOWN) {
     return corrupt(context, "has no valid zstd frame header");
   }
-  if (content != dst.size()) {
+  if (content != raw_size) {
     return corrupt(context, "zstd frame holds " + std::to_string(content) + " bytes, header says " +
-                                std::to_string(dst.size()));
+                                std::to_string(raw_size));
   }
   size_t frame = ZSTD_findFrameCompressedSize(payload.data(), payload.size());
   if (ZSTD_isError(frame) || frame != payload.size()) {
     return corrupt(context, "zstd frame is truncated or followed by extra bytes");
   }
+  // Each zstd block yields at most 128 KiB and costs at least 4 bytes, so a
+  // larger claim cannot be honest; refusing it bounds the allocation.
+  if (raw_size / kZstdMaxBlock > payload.size() / 4 + 1) {
+    return corrupt(context, "claims more bytes than its zstd frame can hold");
+  }
+  return Status::OK();
+}
+
+Status decode_zstd(std::string_view payload, std::span<std::byte> dst, std::string_view context) {
   ZSTD_DCtx* dctx = thread_dctx();
   if (dctx == nullptr) return Status::ResourceExhausted(std::string(context) + ": no memory for zstd");
   size_t n = ZSTD_decompressDCtx(dctx, dst.data(), dst.size(), payload.data(), payload.size());
@@ -121,6 +132,12 @@ Result<BlobHeader> read_blob_header(std::string_view stored, uint64_t max_raw,
     return corrupt(context, "claims " + std::to_string(h.raw_size) + " bytes, more than the limit of " +
                                 std::to_string(max_raw));
   }
+  std::string_view payload = stored.substr(kBlobHeaderSize);
+  if (h.codec == BlobCodec::kRaw && payload.size() != h.raw_size) {
+    return corrupt(context, "payload is " + std::to_string(payload.size()) + " bytes, header says " +
+                                std::to_string(h.raw_size));
+  }
+  if (h.codec == BlobCodec::kZstd) MOCAPDB_RETURN_IF_ERROR(check_zstd_frame(payload, h.raw_size, context));
   return h;
 }
 
@@ -131,10 +148,7 @@ Status decode_blob_into(std::string_view stored, const BlobHeader& header,
   }
   std::string_view payload = stored.substr(kBlobHeaderSize);
   if (header.codec == BlobCodec::kRaw) {
-    if (payload.size() != header.raw_size) {
-      return corrupt(context, "payload is " + std::to_string(payload.size()) + " bytes, header says " +
-                                  std::to_string(header.raw_size));
-    }
+    if (payload.size() != dst.size()) return corrupt(context, "payload size changed");
     if (!dst.empty()) std::memcpy(dst.data(), payload.data(), dst.size());
   } else {
     MOCAPDB_RETURN_IF_ERROR(decode_zstd(payload, dst, context));

@@ -42,8 +42,10 @@ struct BlobHeader {
 // shrink (or are tiny) are stored with codec kRaw.
 std::string encode_blob(std::span<const std::byte> raw, int zstd_level = 3);
 
-// Parses and checks the header only. Corruption if too short, bad magic,
-// unknown codec, or raw_size > max_raw.
+// Parses and checks the header against the payload without decompressing:
+// Corruption if too short, bad magic, unknown codec, raw_size > max_raw, or
+// a payload that cannot hold raw_size bytes (so callers may allocate
+// raw_size bytes after this succeeds).
 Result<BlobHeader> read_blob_header(std::string_view stored, uint64_t max_raw,
                                     std::string_view context);
 

@@ -179,6 +179,12 @@ Status Environment::begin_raw(bool write, detail::TxnState& state) const {
   }
 }
 
+Result<ReadTxn> Environment::begin_read() const {
+  auto state = std::make_shared<detail::TxnState>();
+  MOCAPDB_RETURN_IF_ERROR(begin_raw(false, *state));
+  return ReadTxn(this, std::move(state));
+}
+
 void Environment::end_txn(detail::TxnState& state) const {
   if (state.txn == nullptr) return;
   for (MDB_cursor* c : state.cursors) mdb_cursor_close(c);
