@@ -57,25 +57,53 @@ double median(std::vector<double> v) {
   return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
-void choose_up_axis(const double* positions, size_t frames, BodyScale* scale) {
-  double up[3] = {0, 0, 0};
+// Signed direction index: 0 +X, 1 -X, 2 +Y, 3 -Y, 4 +Z, 5 -Z.
+double along(const double* p, int direction) { return (direction % 2 ? -1 : 1) * p[direction / 2]; }
+
+// The floor plane of the file is up = 0: nothing goes clearly below it and
+// something comes near it (a foot, or a body lying down).
+bool floor_consistent(const double* positions, size_t frames, int direction, double height) {
+  double lowest = 1e300;
+  for (size_t i = 0; i < frames * kCanonicalJointCount; ++i) lowest = std::min(lowest, along(positions + i * 3, direction));
+  return lowest >= -0.05 * height && lowest <= 0.25 * height;
+}
+
+// See the header: +Y when the floor is consistent with it, else the
+// floor-consistent direction the body extends along most, else the head
+// direction with a 1.5x preference for Y.
+int choose_up_direction(const double* positions, size_t frames, double height) {
+  double extent[6] = {0, 0, 0, 0, 0, 0};  // mean (head - mid-ankle) along each direction
   for (size_t f = 0; f < frames; ++f) {
     const double* pose = positions + f * kCanonicalJointCount * 3;
-    for (int k = 0; k < 3; ++k) {
-      up[k] += at(pose, J::kHead)[k] - 0.5 * (at(pose, J::kLeftAnkle)[k] + at(pose, J::kRightAnkle)[k]);
+    for (int d = 0; d < 6; ++d) {
+      extent[d] += (along(at(pose, J::kHead), d) -
+                    0.5 * (along(at(pose, J::kLeftAnkle), d) + along(at(pose, J::kRightAnkle), d))) / frames;
     }
   }
-  const int other = std::abs(up[0]) > std::abs(up[2]) ? 0 : 2;
-  const int axis = std::abs(up[other]) > 1.5 * std::abs(up[1]) ? other : 1;
-  const bool negative = up[axis] < 0;
-  // Proper rotations (det +1) taking the detected up direction to +Y.
-  static constexpr std::array<double, 9> kPosY{1, 0, 0, 0, 1, 0, 0, 0, 1}, kNegY{-1, 0, 0, 0, -1, 0, 0, 0, 1},
-      kPosZ{1, 0, 0, 0, 0, 1, 0, -1, 0}, kNegZ{1, 0, 0, 0, 0, -1, 0, 1, 0}, kPosX{0, -1, 0, 1, 0, 0, 0, 0, 1},
-      kNegX{0, 1, 0, -1, 0, 0, 0, 0, 1};
-  const char* names[3][2] = {{"+X", "-X"}, {"+Y", "-Y"}, {"+Z", "-Z"}};
-  const std::array<double, 9>* rotations[3][2] = {{&kPosX, &kNegX}, {&kPosY, &kNegY}, {&kPosZ, &kNegZ}};
-  scale->to_y_up = *rotations[axis][negative];
-  std::memcpy(scale->up_axis_name, names[axis][negative], 3);
+  if (floor_consistent(positions, frames, 2, height)) return 2;
+  int best = -1;
+  for (int d = 0; d < 6; ++d) {
+    if (extent[d] > 0.3 * height && floor_consistent(positions, frames, d, height) &&
+        (best < 0 || extent[d] > extent[best])) {
+      best = d;
+    }
+  }
+  if (best >= 0) return best;
+  const int other = std::abs(extent[0]) > std::abs(extent[4]) ? 0 : 4;
+  const int axis = std::abs(extent[other]) > 1.5 * std::abs(extent[2]) ? other : 2;
+  return extent[axis] >= 0 ? axis : axis + 1;
+}
+
+void choose_up_axis(const double* positions, size_t frames, double height, BodyScale* scale) {
+  // Proper rotations (det +1) taking each direction to +Y.
+  static constexpr std::array<double, 9> kRotations[6] = {
+      {0, -1, 0, 1, 0, 0, 0, 0, 1}, {0, 1, 0, -1, 0, 0, 0, 0, 1},  // +X, -X
+      {1, 0, 0, 0, 1, 0, 0, 0, 1},  {-1, 0, 0, 0, -1, 0, 0, 0, 1}, // +Y, -Y
+      {1, 0, 0, 0, 0, 1, 0, -1, 0}, {1, 0, 0, 0, 0, -1, 0, 1, 0}}; // +Z, -Z
+  static constexpr const char* kNames[6] = {"+X", "-X", "+Y", "-Y", "+Z", "-Z"};
+  const int direction = choose_up_direction(positions, frames, height);
+  scale->to_y_up = kRotations[direction];
+  std::memcpy(scale->up_axis_name, kNames[direction], 3);
 }
 
 void choose_units(double height_units, double file_metres_per_unit, BodyScale* scale) {
@@ -125,7 +153,7 @@ Result<BodyScale> estimate_body_scale_from_samples(const double* positions, size
     return Status::InvalidArgument(std::string(source_name) + ": skeleton has zero size (canonical joints coincide)");
   }
   BodyScale scale;
-  choose_up_axis(positions, frames, &scale);
+  choose_up_axis(positions, frames, height_units, &scale);
   choose_units(height_units, file_metres_per_unit, &scale);
   return scale;
 }

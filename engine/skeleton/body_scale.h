@@ -18,11 +18,15 @@
 // divide lengths by the height in file units, so this choice only affects the
 // reported metres, never the features.
 //
-// Up axis. The mean of (head - mid-ankle) over the sampled frames. +Y is kept
-// unless another axis is clearly larger (1.5x), so a clip that lies down for a
-// while does not flip a Y-up file; Z-up and X-up files are rotated to Y-up.
-// The floor is taken to be the plane up = 0 of the file, as in BVH and ASF
-// data from CMU and Bandai.
+// Up axis. BVH and ASF are Y-up by convention, and a clip's geometry alone
+// cannot tell "lying in a Y-up file" from "standing in a Z-up file"; the floor
+// can. The floor is the plane up = 0 of the file (as in the CMU and Bandai
+// data), so a direction is floor-consistent when, over the sampled frames,
+// no canonical joint is below -0.05 H and the lowest is under 0.25 H.
+// +Y is used when it is floor-consistent; otherwise the floor-consistent
+// direction along which head - mid-ankle extends most (at least 0.3 H);
+// otherwise (floor not at 0) the head direction, +Y unless another axis is
+// 1.5x larger. Z-up and X-up files are rotated to Y-up.
 //
 // Thread-safety: pure functions.
 #pragma once

@@ -1,0 +1,56 @@
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <random>
+
+#include "engine/features/features.h"
+
+using namespace mocapdb::features;
+
+TEST_CASE("fit_feature_stats: per-dimension mean, one RMS scale per group, weights applied") {
+  std::mt19937 rng(7);
+  std::normal_distribution<float> noise(0, 1);
+  const size_t n = 4000;
+  std::vector<float> rows(n * kFeatureDim);
+  for (size_t r = 0; r < n; ++r) {
+    for (int i = 0; i < kFeatureDim; ++i) {
+      const float group_scale = i < 48 ? 0.5f : i < 96 ? 3.0f : 10.0f;
+      rows[r * kFeatureDim + i] = 5.0f + i * 0.1f + group_scale * (i % 2 ? 2.0f : 1.0f) * noise(rng);
+    }
+  }
+  FeatureOptions options;
+  options.angle_weight = 2;
+  const FeatureStats stats = fit_feature_stats(rows.data(), n, options);
+  CHECK(stats.mean[10] == doctest::Approx(6.0).epsilon(0.02));
+  // One scale per group: the same inv_scale for every dimension of a group.
+  CHECK(stats.inv_scale[0] == stats.inv_scale[47]);
+  CHECK(stats.inv_scale[48] == stats.inv_scale[95]);
+  standardize(stats, rows.data(), n);
+  for (int g = 0; g < 3; ++g) {
+    double sum_sq = 0, sum = 0;
+    for (size_t r = 0; r < n; ++r) {
+      for (int i = g * 48; i < (g + 1) * 48; ++i) sum_sq += double(rows[r * kFeatureDim + i]) * rows[r * kFeatureDim + i],
+                                                   sum += rows[r * kFeatureDim + i];
+    }
+    const double rms = std::sqrt(sum_sq / (n * 48.0));
+    CHECK(rms == doctest::Approx(g == 1 ? 2.0 : 1.0).epsilon(1e-3));
+    CHECK(std::abs(sum / (n * 48.0)) < 1e-4);
+  }
+  // Within a group the 1:2 proportion between even and odd dimensions is kept.
+  double even = 0, odd = 0;
+  for (size_t r = 0; r < n; ++r) even += std::abs(rows[r * kFeatureDim + 100]), odd += std::abs(rows[r * kFeatureDim + 101]);
+  CHECK(odd / even == doctest::Approx(2.0).epsilon(0.05));
+}
+
+TEST_CASE("fit_feature_stats with no rows or constant rows is finite") {
+  FeatureOptions options;
+  options.velocity_weight = 0.5f;
+  const FeatureStats empty = fit_feature_stats(nullptr, 0, options);
+  CHECK(empty.mean[0] == 0);
+  CHECK(empty.inv_scale[120] == 0.5f);
+  std::vector<float> constant(3 * kFeatureDim, 4.0f);
+  const FeatureStats flat = fit_feature_stats(constant.data(), 3, options);
+  CHECK(flat.inv_scale[0] == 1.0f);
+  standardize(flat, constant.data(), 3);
+  for (float v : constant) CHECK(v == 0.0f);
+}
