@@ -106,6 +106,11 @@ TEST_CASE("features are invariant to the clip's yaw and horizontal position") {
     const auto moved = features_of(with_rigid_transform(walk, yaw, 350, -120));
     check_all_close(base, moved, 2e-5);
   }
+  // Control: the comparison does see a real change (a slightly faster turn).
+  const auto other = features_of(synthetic_walker({.frames = 90, .speed = 110, .yaw_rate = 25}));
+  double worst = 0;
+  for (size_t i = 0; i < base.values.size(); ++i) worst = std::max(worst, std::abs(double(base.values[i]) - other.values[i]));
+  CHECK(worst > 1e-2);
 }
 
 TEST_CASE("features are invariant to body size (x0.8) and the length unit") {

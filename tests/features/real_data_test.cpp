@@ -12,6 +12,7 @@
 #include "engine/features/features.h"
 #include "engine/io/motion_reader.h"
 #include "engine/skeleton/skeleton.h"
+#include "skeleton/motion_builder.h"
 #include "test_support.h"
 
 using namespace mocapdb;
@@ -139,4 +140,30 @@ TEST_CASE("real data: CMU BVH and ASF/AMC features are finite at 10 fps; walks g
     }
   }
   CHECK(clips == 3 + 6);
+}
+
+TEST_CASE("real data: rotating a clip's yaw by 90 degrees and moving it leaves its features unchanged") {
+  const fs::path data = testing::require_data_dir();
+  const fs::path files[] = {data / "bandai/dataset-2/dataset-2_walk-turn-left_active_001.bvh",
+                            data / "bandai/dataset-1/dataset-1_kick_normal_001.bvh",
+                            data / "cmu/bvh/131_03.bvh", data / "cmu/asf-amc/pirouette.amc"};
+  for (const fs::path& file : files) {
+    auto motion = io::read_motion_file(file);
+    REQUIRE_MESSAGE(motion.ok(), motion.status().ToString());
+    auto map = skeleton::map_to_canonical(*motion, file.string());
+    REQUIRE(map.ok());
+    auto base = features::compute_features(*motion, *map, {});
+    REQUIRE(base.ok());
+    for (double yaw : {90.0, 37.0}) {  // 90 is nearly exact in double; 37 exercises rounding
+      const io::Motion turned = testing::with_rigid_transform(*motion, yaw, 250, -400);
+      auto turned_map = skeleton::map_to_canonical(turned, file.string());
+      REQUIRE(turned_map.ok());
+      auto moved = features::compute_features(turned, *turned_map, {});
+      REQUIRE(moved.ok());
+      REQUIRE(moved->frames == base->frames);
+      float worst = 0;
+      for (size_t i = 0; i < base->values.size(); ++i) worst = std::max(worst, std::abs(base->values[i] - moved->values[i]));
+      CHECK_MESSAGE(worst < 1e-3, file.filename().string() << " yaw " << yaw << " worst difference " << worst);
+    }
+  }
 }
