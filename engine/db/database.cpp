@@ -1,0 +1,335 @@
+// Database::open, the write path (state record, insert, remove, tags), clip
+// reads and the model / search-state caches.
+#include <algorithm>
+#include <ctime>
+#include <thread>
+
+#include "engine/db/database_impl.h"
+#include "engine/db/format.h"
+#include "engine/distance/distance.h"
+#include "engine/io/bvh_writer.h"
+#include "storage/keys.h"
+
+namespace mocapdb {
+
+Result<std::unique_ptr<Database>> Database::open(const std::filesystem::path& file, const Options& options) {
+  return db::DatabaseImpl::open_impl(file, options);
+}
+
+namespace db {
+using storage::encode_u64;
+
+Result<std::unique_ptr<Database>> DatabaseImpl::open_impl(const std::filesystem::path& file, const Options& options) {
+  storage::EnvOptions eo;
+  eo.read_only = options.read_only;
+  eo.create_if_missing = options.create_if_missing && !options.read_only;
+  eo.initial_map_size = options.initial_map_size;
+  eo.max_map_size = options.max_map_size;
+  eo.no_sync = options.no_sync;
+  auto env = storage::Environment::open(file, eo);
+  if (!env.ok()) return env.status();
+  std::unique_ptr<DatabaseImpl> db(new DatabaseImpl());
+  db->env_ = std::move(env).value();
+  db->options_ = options;
+  MOCAPDB_RETURN_IF_ERROR(db->init_or_check(options.read_only));
+  return std::unique_ptr<Database>(std::move(db));
+}
+
+Status DatabaseImpl::init_or_check(bool read_only) {
+  auto tables = Tables::open(*env_);
+  if (!tables.ok()) {
+    if (read_only && tables.status().IsNotFound())
+      return Status::NotSupported(env_->path().string() + ": not a mocapdb database (tables missing)");
+    return tables.status();
+  }
+  t_ = *tables;
+  auto txn = env_->begin_read();
+  if (!txn.ok()) return txn.status();
+  auto f = txn->get(t_.meta, kMetaFormat);
+  if (f.ok()) {
+    auto v = decode_format(*f);
+    if (!v.ok()) return v.status();
+    if (*v != kFormatVersion)
+      return Status::NotSupported("database format " + std::to_string(*v) + ", this build reads format " +
+                                  std::to_string(kFormatVersion));
+    auto st = txn->get(t_.meta, kMetaState);
+    if (!st.ok()) return st.status().IsNotFound() ? Status::Corruption("meta/state missing") : st.status();
+    return decode_state(*st).status();
+  }
+  if (!f.status().IsNotFound()) return f.status();
+  txn->end();
+  if (read_only) return Status::NotSupported(env_->path().string() + ": not initialised as a mocapdb database");
+  return env_->write([&](storage::WriteTxn& w) -> Status {
+    if (w.get(t_.meta, kMetaFormat).ok()) return Status::OK();  // another process initialised it
+    MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaFormat, encode_format(kFormatVersion)));
+    MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaState, encode_state(StateRec{})));
+    return w.put(t_.meta, kMetaParams, encode_params(ParamsRec{}));
+  });
+}
+
+int DatabaseImpl::threads() const {
+  if (options_.threads > 0) return options_.threads;
+  return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+}
+
+Status DatabaseImpl::write_with_state(const std::function<Status(storage::WriteTxn&, StateRec&)>& fn) {
+  if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
+  std::lock_guard<std::mutex> lock(write_mu_);
+  return env_->write([&](storage::WriteTxn& txn) -> Status {
+    auto bytes = txn.get(t_.meta, kMetaState);
+    if (!bytes.ok()) return bytes.status().WithContext("meta/state");
+    auto state = decode_state(*bytes);
+    if (!state.ok()) return state.status();
+    StateRec s = *state;
+    MOCAPDB_RETURN_IF_ERROR(fn(txn, s));
+    s.generation = state->generation + 1;
+    return txn.put(t_.meta, kMetaState, encode_state(s));
+  });
+}
+
+Result<std::shared_ptr<const EmbeddingModel>> DatabaseImpl::model(const storage::ReadTxn& txn,
+                                                                   std::uint32_t version) const {
+  {
+    std::lock_guard<std::mutex> lock(cache_mu_);
+    if (model_cache_ && model_cache_->version() == version) return model_cache_;
+  }
+  auto bytes = txn.get(t_.models, storage::encode_u32(version));
+  if (!bytes.ok())
+    return bytes.status().IsNotFound() ? Status::Corruption("models/" + std::to_string(version) + ": missing")
+                                       : bytes.status();
+  auto m = EmbeddingModel::decode(*bytes, "models/" + std::to_string(version), threads());
+  if (!m.ok()) return m.status();
+  std::lock_guard<std::mutex> lock(cache_mu_);
+  model_cache_ = *m;
+  return *m;
+}
+
+Result<std::shared_ptr<const SearchState>> DatabaseImpl::search_state(const storage::ReadTxn& txn) const {
+  auto bytes = txn.get(t_.meta, kMetaState);
+  if (!bytes.ok()) return bytes.status().WithContext("meta/state");
+  auto state = decode_state(*bytes);
+  if (!state.ok()) return state.status();
+  {
+    std::lock_guard<std::mutex> lock(cache_mu_);
+    if (search_cache_ && search_cache_->state.generation == state->generation) return search_cache_;
+  }
+  std::shared_ptr<const EmbeddingModel> m;
+  if (state->model_version != 0) {
+    auto got = model(txn, state->model_version);
+    if (!got.ok()) return got.status();
+    m = *got;
+  }
+  auto s = load_search_state(txn, t_, *state, m);
+  if (!s.ok()) return s.status();
+  std::lock_guard<std::mutex> lock(cache_mu_);
+  if (!search_cache_ || search_cache_->state.generation <= state->generation) search_cache_ = *s;
+  return *s;
+}
+
+namespace {
+
+std::string tag_key(const std::string& k, const std::string& v) { return k + "=" + v; }
+
+}  // namespace
+
+Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, const PreparedClip& p, ClipId* out) {
+  std::string sum = encode_u64(p.info.checksum);
+  if (auto dup = txn.get(t_.checksums, sum); dup.ok()) {
+    auto other = storage::decode_u64(*dup);
+    return Status::AlreadyExists(p.path.string() + ": already imported as clip " +
+                                 (other.ok() ? std::to_string(*other) : std::string("?")));
+  } else if (!dup.status().IsNotFound()) {
+    return dup.status();
+  }
+  ClipInfo info = p.info;
+  info.id = state.next_clip_id++;
+  info.imported_unix = static_cast<std::int64_t>(std::time(nullptr));
+  std::string key = encode_u64(info.id);
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t_.clips, key, encode_clip(info, p.format), storage::PutFlags::kNoOverwrite));
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t_.checksums, sum, key));
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t_.motion, key, encode_motion(p.motion)));
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t_.features, key, encode_features(p.features)));
+  for (const auto& [k, v] : info.tags) MOCAPDB_RETURN_IF_ERROR(txn.put(t_.tags, tag_key(k, v), key));
+  if (state.model_version != 0) {
+    auto m = model(txn, state.model_version);
+    if (!m.ok()) return m.status();
+    Embedded e;
+    if (p.embedded && p.embedded_with == state.model_version) {
+      e = *p.embedded;
+    } else {
+      if (p.features.fps != (*m)->spec().features.fps)
+        return Status::FailedPrecondition(p.path.string() + ": features at " + std::to_string(p.features.fps) +
+                                          " fps, the model wants " + std::to_string((*m)->spec().features.fps));
+      auto got = (*m)->embed(p.features.values.data(), p.features.frames);
+      if (!got.ok()) return got.status().WithContext(p.path.string());
+      e = std::move(got).value();
+    }
+    FramesRec rec;
+    rec.frames = e.frames;
+    rec.dims = e.dims;
+    rec.model_version = state.model_version;
+    rec.residual_mean = e.residual_mean;
+    rec.residual_max = e.residual_max;
+    rec.values = e.values;
+    MOCAPDB_RETURN_IF_ERROR(txn.put(t_.embeddings, key, encode_embedding(rec)));
+    if (state.index_version != 0) {
+      IndexState idx;
+      MOCAPDB_RETURN_IF_ERROR(load_index_header(txn, t_, idx));
+      if (idx.model_version == state.model_version) {
+        distance::Workspace ws;
+        distance::SeqView view{rec.values.data(), rec.frames, rec.dims};
+        std::vector<float> dists(idx.refs.size());
+        for (std::size_t j = 0; j < idx.refs.size(); ++j)
+          dists[j] = static_cast<float>(distance::compute(view, idx.refs[j].view(), idx.dparams, distance::kInfinity, ws));
+        auto row = index::make_row(idx.dri, info.id, std::move(dists));
+        if (!row.ok()) return row.status();
+        MOCAPDB_RETURN_IF_ERROR(index_insert_row(txn, t_, idx, *row));
+        ++state.clips_since_index;
+      }
+    }
+  }
+  ++state.clip_count;
+  if (out) *out = info.id;
+  return Status::OK();
+}
+
+Status DatabaseImpl::remove_in(storage::WriteTxn& txn, StateRec& state, ClipId id) {
+  std::string key = encode_u64(id);
+  auto bytes = txn.get(t_.clips, key);
+  if (!bytes.ok()) return bytes.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : bytes.status();
+  auto info = decode_clip(*bytes, "clips/" + std::to_string(id));
+  if (!info.ok()) return info.status();
+  for (const auto& [k, v] : info->tags) {
+    Status s = txn.del_dup(t_.tags, tag_key(k, v), key);
+    if (!s.ok() && !s.IsNotFound()) return s;
+  }
+  Status s = txn.del(t_.checksums, encode_u64(info->checksum));
+  if (!s.ok() && !s.IsNotFound()) return s;
+  for (auto table : {t_.clips, t_.motion, t_.features, t_.embeddings}) {
+    Status d = txn.del(table, key);
+    if (!d.ok() && !d.IsNotFound()) return d;
+  }
+  if (state.index_version != 0) {
+    IndexState idx;
+    Status h = load_index_header(txn, t_, idx);
+    if (h.ok()) {
+      MOCAPDB_RETURN_IF_ERROR(index_remove_row(txn, t_, idx, id));
+    } else if (!h.IsNotFound()) {
+      return h;
+    }
+  }
+  if (state.clip_count > 0) --state.clip_count;
+  return Status::OK();
+}
+
+Status DatabaseImpl::set_tag_in(storage::WriteTxn& txn, ClipId id, const std::string& key, const std::string& value) {
+  auto tag = parse_tag(key + "=" + value);
+  if (!tag.ok() && !value.empty()) return tag.status();
+  std::string k = encode_u64(id);
+  auto bytes = txn.get(t_.clips, k);
+  if (!bytes.ok()) return bytes.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : bytes.status();
+  auto info = decode_clip(*bytes, "clips/" + std::to_string(id));
+  if (!info.ok()) return info.status();
+  auto it = info->tags.find(key);
+  if (it != info->tags.end()) {
+    Status s = txn.del_dup(t_.tags, tag_key(key, it->second), k);
+    if (!s.ok() && !s.IsNotFound()) return s;
+    info->tags.erase(it);
+  }
+  if (!value.empty()) {
+    info->tags[key] = value;
+    MOCAPDB_RETURN_IF_ERROR(txn.put(t_.tags, tag_key(key, value), k));
+  }
+  auto motion = txn.get(t_.motion, k);
+  std::uint8_t format = 0;
+  if (motion.ok()) {
+    auto m = decode_motion(*motion, "motion/" + std::to_string(id));
+    if (m.ok()) format = static_cast<std::uint8_t>(m->format);
+  }
+  return txn.put(t_.clips, k, encode_clip(*info, info->format == "asf/amc" ? 1 : format));
+}
+
+namespace {
+
+class WriteBatchImpl final : public WriteBatch {
+ public:
+  WriteBatchImpl(DatabaseImpl& db, storage::WriteTxn& txn, StateRec& state) : db_(db), txn_(txn), state_(state) {}
+  Result<ClipId> insert_file(const std::filesystem::path& file, const ImportOptions& options) override {
+    std::shared_ptr<const EmbeddingModel> m;
+    if (state_.model_version) {
+      auto got = db_.model(txn_, state_.model_version);
+      if (!got.ok()) return got.status();
+      m = *got;
+    }
+    auto ctx = make_prepare_context(options, m ? m->spec().features.fps : features::FeatureOptions{}.fps, m);
+    if (!ctx.ok()) return ctx.status();
+    auto p = prepare_clip(file, *ctx);
+    if (!p.ok()) return p.status();
+    ClipId id = 0;
+    MOCAPDB_RETURN_IF_ERROR(db_.insert_prepared(txn_, state_, *p, &id));
+    return id;
+  }
+  Status remove(ClipId id) override { return db_.remove_in(txn_, state_, id); }
+  Status set_tag(ClipId id, const std::string& key, const std::string& value) override {
+    return db_.set_tag_in(txn_, id, key, value);
+  }
+
+ private:
+  DatabaseImpl& db_;
+  storage::WriteTxn& txn_;
+  StateRec& state_;
+};
+
+}  // namespace
+
+Status DatabaseImpl::write(const std::function<Status(WriteBatch& batch)>& fn) {
+  return write_with_state([&](storage::WriteTxn& txn, StateRec& state) {
+    WriteBatchImpl batch(*this, txn, state);
+    return fn(batch);
+  });
+}
+
+Status DatabaseImpl::remove(ClipId id) {
+  return write_with_state([&](storage::WriteTxn& txn, StateRec& state) { return remove_in(txn, state, id); });
+}
+
+Result<ClipInfo> DatabaseImpl::clip(ClipId id) const {
+  auto txn = env_->begin_read();
+  if (!txn.ok()) return txn.status();
+  auto s = search_state(*txn);
+  if (!s.ok()) return s.status();
+  auto it = (*s)->clips.find(id);
+  if (it == (*s)->clips.end()) return Status::NotFound("clip " + std::to_string(id));
+  return it->second;
+}
+
+Result<std::vector<ClipInfo>> DatabaseImpl::clips(const std::map<std::string, std::string>& filter) const {
+  auto txn = env_->begin_read();
+  if (!txn.ok()) return txn.status();
+  auto s = search_state(*txn);
+  if (!s.ok()) return s.status();
+  std::vector<ClipInfo> out;
+  for (const auto& [id, info] : (*s)->clips) {
+    bool keep = true;
+    for (const auto& [k, v] : filter) {
+      auto it = info.tags.find(k);
+      if (it == info.tags.end() || it->second != v) keep = false;
+    }
+    if (keep) out.push_back(info);
+  }
+  std::sort(out.begin(), out.end(), [](const ClipInfo& a, const ClipInfo& b) { return a.id < b.id; });
+  return out;
+}
+
+Result<std::string> DatabaseImpl::export_bvh(ClipId id) const {
+  auto txn = env_->begin_read();
+  if (!txn.ok()) return txn.status();
+  auto bytes = txn->get(t_.motion, encode_u64(id));
+  if (!bytes.ok()) return bytes.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : bytes.status();
+  auto m = decode_motion(*bytes, "motion/" + std::to_string(id));
+  if (!m.ok()) return m.status();
+  return io::write_bvh(*m);
+}
+
+}  // namespace db
+}  // namespace mocapdb

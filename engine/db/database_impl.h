@@ -1,0 +1,105 @@
+// The Database implementation: the facade over storage/, the pipeline
+// (io -> skeleton -> features -> embed) and the search paths (distance/,
+// index/). Internal; the API is mocapdb/database.h.
+#pragma once
+
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "engine/db/embedding_model.h"
+#include "engine/db/index_store.h"
+#include "engine/db/records.h"
+#include "engine/db/tables.h"
+#include "engine/db/tag_rules.h"
+#include "engine/io/motion.h"
+#include "engine/skeleton/canonical.h"
+#include "mocapdb/database.h"
+#include "storage/env.h"
+
+namespace mocapdb::db {
+
+// One parsed, mapped, featurised (and possibly embedded) input file, ready
+// to be written. Built outside any transaction, on worker threads.
+struct PreparedClip {
+  std::filesystem::path path;
+  ClipInfo info;
+  std::uint8_t format = 0;
+  io::Motion motion;
+  FramesRec features;
+  std::optional<Embedded> embedded;
+  std::uint32_t embedded_with = 0;  // model version of `embedded` (0 = none)
+  std::uint64_t bytes = 0;
+};
+
+struct PrepareContext {
+  TagRulesCompiled tags;
+  std::optional<skeleton::UserMapping> mapping;
+  std::optional<std::filesystem::path> asf;
+  features::FeatureOptions features;
+  std::shared_ptr<const EmbeddingModel> model;  // null before the first build
+};
+Result<PrepareContext> make_prepare_context(const ImportOptions& options, double fps,
+                                            std::shared_ptr<const EmbeddingModel> model);
+// Reads, checksums, maps and featurises one file (and embeds it when the
+// context has a model). Errors carry "file:line: problem".
+Result<PreparedClip> prepare_clip(const std::filesystem::path& file, const PrepareContext& ctx);
+// 64-bit FNV-1a of the bytes (content identity for re-import detection; not
+// a security hash).
+std::uint64_t content_hash(std::string_view bytes, std::uint64_t seed = 1469598103934665603ull);
+
+class DatabaseImpl final : public Database {
+ public:
+  static Result<std::unique_ptr<Database>> open_impl(const std::filesystem::path& file, const Options& options);
+
+  Result<ImportReport> import(std::span<const std::filesystem::path> files, const ImportOptions& options,
+                              const ProgressFn& progress) override;
+  Status write(const std::function<Status(WriteBatch& batch)>& fn) override;
+  Status remove(ClipId id) override;
+  Result<ClipInfo> clip(ClipId id) const override;
+  Result<std::vector<ClipInfo>> clips(const std::map<std::string, std::string>& tag_filter) const override;
+  Result<std::string> export_bvh(ClipId id) const override;
+  Result<BuildReport> build(const BuildOptions& options) override;
+  Result<QueryResult> knn(const QueryInput& query, std::size_t k, const QueryParams& params) const override;
+  Result<QueryResult> range(const QueryInput& query, double eps, const QueryParams& params) const override;
+  Result<DatabaseStats> stats() const override;
+  Result<VerifyReport> verify() const override;
+  Status dump(const DumpOptions& options, const std::function<void(std::string_view)>& line) const override;
+  Result<EvalReport> evaluate(const EvalOptions& options) const override;
+
+  // --- internals shared by the implementation files ---
+  // Inside a write transaction: stores one prepared clip everywhere (clip,
+  // motion, features, tags, checksum; embedding when a model exists; index
+  // row and FAR/NEAR sets when an index exists). AlreadyExists for a
+  // duplicate checksum.
+  Status insert_prepared(storage::WriteTxn& txn, StateRec& state, const PreparedClip& clip, ClipId* id);
+  Status remove_in(storage::WriteTxn& txn, StateRec& state, ClipId id);
+  Status set_tag_in(storage::WriteTxn& txn, ClipId id, const std::string& key, const std::string& value);
+  // The model of `version` (cached; decoded once).
+  Result<std::shared_ptr<const EmbeddingModel>> model(const storage::ReadTxn& txn, std::uint32_t version) const;
+  // The in-memory search state for the txn's snapshot (cached per generation).
+  Result<std::shared_ptr<const SearchState>> search_state(const storage::ReadTxn& txn) const;
+  // write() plus the state record: fn gets the state, changes are committed with generation+1.
+  Status write_with_state(const std::function<Status(storage::WriteTxn&, StateRec&)>& fn);
+  int threads() const;
+  const Tables& tables() const { return t_; }
+  storage::Environment& env() const { return *env_; }
+
+ private:
+  DatabaseImpl() = default;
+  Status init_or_check(bool read_only);
+  Result<QueryResult> run_query(const QueryInput& query, std::size_t k, double eps, const QueryParams& params) const;
+  Status import_batch(std::vector<PreparedClip>& prepared, ImportReport& report, bool strict);
+
+  std::unique_ptr<storage::Environment> env_;
+  Tables t_;
+  Options options_;
+  std::mutex write_mu_;
+  mutable std::mutex cache_mu_;
+  mutable std::shared_ptr<const SearchState> search_cache_;
+  mutable std::shared_ptr<const EmbeddingModel> model_cache_;
+};
+
+}  // namespace mocapdb::db

@@ -1,0 +1,255 @@
+#include "engine/db/embedding_model.h"
+
+#include <Eigen/Dense>
+#include <flatbuffers/flatbuffers.h>
+
+#include <algorithm>
+#include <cmath>
+#include <ctime>
+
+#include "schema/mocapdb_generated.h"
+#include "storage/blob.h"
+
+namespace mocapdb::db {
+namespace fbs = mocapdb::schema;
+using features::kFeatureDim;
+
+Result<EmbedMethod> parse_embed_method(const std::string& name) {
+  if (name == "isomap") return EmbedMethod::kIsomap;
+  if (name == "pca") return EmbedMethod::kPca;
+  if (name == "raw") return EmbedMethod::kRaw;
+  return Status::InvalidArgument("unknown embedding method '" + name + "' (isomap, pca, raw)");
+}
+
+std::string embed_method_name(EmbedMethod m) {
+  switch (m) {
+    case EmbedMethod::kIsomap: return "isomap";
+    case EmbedMethod::kPca: return "pca";
+    case EmbedMethod::kRaw: return "raw";
+  }
+  return "?";
+}
+
+std::uint32_t EmbeddingModel::dims() const {
+  return spec_.method == EmbedMethod::kRaw ? static_cast<std::uint32_t>(kFeatureDim)
+                                           : static_cast<std::uint32_t>(spec_.dims);
+}
+
+namespace {
+
+// PCA by the eigenvectors of the 144x144 covariance of the standardised rows.
+void fit_pca(const std::vector<float>& rows, std::size_t n, int dims, std::vector<float>& mean,
+             std::vector<float>& components) {
+  Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> X(rows.data(),
+                                                                                           static_cast<long>(n),
+                                                                                           kFeatureDim);
+  Eigen::RowVectorXd mu = X.cast<double>().colwise().mean();
+  Eigen::MatrixXd centred = X.cast<double>().rowwise() - mu;
+  Eigen::MatrixXd cov = (centred.transpose() * centred) / std::max<double>(1.0, static_cast<double>(n) - 1);
+  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(cov);
+  mean.assign(kFeatureDim, 0);
+  for (int j = 0; j < kFeatureDim; ++j) mean[j] = static_cast<float>(mu(j));
+  components.assign(static_cast<std::size_t>(dims) * kFeatureDim, 0);
+  for (int k = 0; k < dims; ++k) {
+    const auto v = eig.eigenvectors().col(kFeatureDim - 1 - k);  // descending eigenvalues
+    // Deterministic sign: largest-magnitude entry positive.
+    Eigen::Index arg = 0;
+    v.cwiseAbs().maxCoeff(&arg);
+    double sign = v(arg) < 0 ? -1.0 : 1.0;
+    for (int j = 0; j < kFeatureDim; ++j) components[k * kFeatureDim + j] = static_cast<float>(sign * v(j));
+  }
+}
+
+}  // namespace
+
+Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<float> raw_rows, std::size_t n,
+                                                                    const TrainSpec& spec, std::uint32_t version) {
+  if (n < 2 || raw_rows.size() != n * kFeatureDim)
+    return Status::InvalidArgument("embedding: need at least 2 training frames");
+  auto model = std::make_shared<EmbeddingModel>();
+  model->version_ = version;
+  model->spec_ = spec;
+  model->training_rows_ = n;
+  model->stats_ = features::fit_feature_stats(raw_rows.data(), n, spec.features);
+  features::standardize(model->stats_, raw_rows.data(), n);
+  if (spec.method == EmbedMethod::kIsomap) {
+    embed::IsomapParams p;
+    p.n_neighbors = spec.neighbors;
+    p.dims = spec.dims;
+    p.threads = spec.threads;
+    auto iso = embed::IsomapModel::train(raw_rows.data(), n, kFeatureDim, p);
+    if (!iso.ok()) return iso.status().WithContext("isomap");
+    model->isomap_.emplace(std::move(iso).value());
+  } else if (spec.method == EmbedMethod::kPca) {
+    if (spec.dims < 1 || spec.dims > kFeatureDim)
+      return Status::InvalidArgument("pca: dims must be in [1, " + std::to_string(kFeatureDim) + "]");
+    fit_pca(raw_rows, n, spec.dims, model->pca_mean_, model->pca_components_);
+  }
+  return std::shared_ptr<const EmbeddingModel>(std::move(model));
+}
+
+Result<Embedded> EmbeddingModel::embed(const float* raw, std::uint32_t frames) const {
+  Embedded e;
+  e.frames = frames;
+  e.dims = dims();
+  std::vector<float> rows(raw, raw + static_cast<std::size_t>(frames) * kFeatureDim);
+  features::standardize(stats_, rows.data(), frames);
+  if (spec_.method == EmbedMethod::kRaw) {
+    e.values = std::move(rows);
+    return e;
+  }
+  e.values.assign(static_cast<std::size_t>(frames) * e.dims, 0.f);
+  if (spec_.method == EmbedMethod::kPca) {
+    for (std::uint32_t t = 0; t < frames; ++t)
+      for (std::uint32_t k = 0; k < e.dims; ++k) {
+        float acc = 0;
+        const float* row = rows.data() + static_cast<std::size_t>(t) * kFeatureDim;
+        const float* comp = pca_components_.data() + static_cast<std::size_t>(k) * kFeatureDim;
+        for (int j = 0; j < kFeatureDim; ++j) acc += (row[j] - pca_mean_[j]) * comp[j];
+        e.values[static_cast<std::size_t>(t) * e.dims + k] = acc;
+      }
+    return e;
+  }
+  std::vector<float> residual(frames, 0.f);
+  MOCAPDB_RETURN_IF_ERROR(isomap_->extend(rows.data(), frames, e.values.data(), residual.data()));
+  double sum = 0;
+  for (float r : residual) {
+    sum += r;
+    e.residual_max = std::max(e.residual_max, r);
+  }
+  e.residual_mean = frames ? static_cast<float>(sum / frames) : 0.f;
+  return e;
+}
+
+std::string EmbeddingModel::encode() const {
+  flatbuffers::FlatBufferBuilder fb(1 << 20);
+  auto blob = [&](const std::string& bytes) {
+    return fb.CreateVector(reinterpret_cast<const std::uint8_t*>(bytes.data()), bytes.size());
+  };
+  auto mean = fb.CreateVector(stats_.mean.data(), stats_.mean.size());
+  auto inv = fb.CreateVector(stats_.inv_scale.data(), stats_.inv_scale.size());
+  flatbuffers::Offset<flatbuffers::Vector<std::uint8_t>> training, geodesic, eigvecs, emb, pca_comp;
+  flatbuffers::Offset<flatbuffers::Vector<double>> eigvals, colmean;
+  flatbuffers::Offset<flatbuffers::Vector<float>> pca_mean;
+  std::uint32_t n = 0;
+  double radius = 0;
+  if (isomap_) {
+    n = static_cast<std::uint32_t>(isomap_->n());
+    radius = isomap_->knn_radius();
+    training = blob(storage::encode_array<float>(isomap_->training(), 1));
+    geodesic = blob(storage::encode_array<float>(isomap_->geodesic(), 1));
+    eigvecs = blob(storage::encode_array<double>(isomap_->eigenvectors(), 1));
+    emb = blob(storage::encode_array<float>(isomap_->training_embedding(), 1));
+    eigvals = fb.CreateVector(isomap_->eigenvalues().data(), isomap_->eigenvalues().size());
+    colmean = fb.CreateVector(isomap_->column_mean_sq().data(), isomap_->column_mean_sq().size());
+  }
+  if (!pca_components_.empty()) {
+    pca_mean = fb.CreateVector(pca_mean_);
+    pca_comp = blob(storage::encode_array<float>(pca_components_, 3));
+  }
+  fbs::ModelRecordBuilder b(fb);
+  b.add_version(version_);
+  b.add_kind(static_cast<std::uint8_t>(spec_.method));
+  b.add_n(n);
+  b.add_input_dims(kFeatureDim);
+  b.add_dims(dims());
+  b.add_n_neighbors(spec_.neighbors);
+  b.add_knn_radius(radius);
+  b.add_feature_fps(spec_.features.fps);
+  b.add_position_weight(spec_.features.position_weight);
+  b.add_angle_weight(spec_.features.angle_weight);
+  b.add_velocity_weight(spec_.features.velocity_weight);
+  b.add_feature_mean(mean);
+  b.add_feature_inv_scale(inv);
+  if (isomap_) {
+    b.add_training_blob(training);
+    b.add_geodesic_blob(geodesic);
+    b.add_eigenvalues(eigvals);
+    b.add_eigenvectors_blob(eigvecs);
+    b.add_column_mean_sq(colmean);
+    b.add_training_embedding_blob(emb);
+  }
+  b.add_seed(spec_.seed);
+  b.add_created_unix(static_cast<std::int64_t>(std::time(nullptr)));
+  if (!pca_components_.empty()) {
+    b.add_pca_mean(pca_mean);
+    b.add_pca_components_blob(pca_comp);
+  }
+  fb.Finish(b.Finish());
+  return std::string(reinterpret_cast<const char*>(fb.GetBufferPointer()), fb.GetSize());
+}
+
+namespace {
+
+std::string_view view(const flatbuffers::Vector<std::uint8_t>* v) {
+  return v ? std::string_view(reinterpret_cast<const char*>(v->data()), v->size()) : std::string_view();
+}
+
+template <typename T>
+std::vector<T> copy_vec(const flatbuffers::Vector<T>* v) {
+  return v ? std::vector<T>(v->begin(), v->end()) : std::vector<T>();
+}
+
+}  // namespace
+
+Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string_view bytes,
+                                                                     std::string_view context, int threads) {
+  auto bad = [&](const std::string& what) { return Status::Corruption(std::string(context) + ": " + what); };
+  flatbuffers::Verifier v(reinterpret_cast<const std::uint8_t*>(bytes.data()), bytes.size());
+  if (bytes.size() < 8 || !v.VerifyBuffer<fbs::ModelRecord>(nullptr)) return bad("record failed verification");
+  const auto* r = flatbuffers::GetRoot<fbs::ModelRecord>(bytes.data());
+  auto model = std::make_shared<EmbeddingModel>();
+  model->version_ = r->version();
+  if (r->kind() > 2) return bad("unknown model kind");
+  model->spec_.method = static_cast<EmbedMethod>(r->kind());
+  model->spec_.neighbors = r->n_neighbors();
+  model->spec_.dims = static_cast<int>(r->dims());
+  model->spec_.threads = threads;
+  model->spec_.seed = r->seed();
+  model->spec_.features.fps = r->feature_fps();
+  model->spec_.features.position_weight = r->position_weight();
+  model->spec_.features.angle_weight = r->angle_weight();
+  model->spec_.features.velocity_weight = r->velocity_weight();
+  if (r->input_dims() != kFeatureDim) return bad("input dims " + std::to_string(r->input_dims()));
+  if (!(model->spec_.features.fps > 0 && model->spec_.features.fps <= 1000)) return bad("feature fps");
+  auto mean = copy_vec(r->feature_mean()), inv = copy_vec(r->feature_inv_scale());
+  if (mean.size() != kFeatureDim || inv.size() != kFeatureDim) return bad("feature statistics size");
+  for (int j = 0; j < kFeatureDim; ++j) {
+    if (!std::isfinite(mean[j]) || !std::isfinite(inv[j])) return bad("non-finite feature statistics");
+    model->stats_.mean[j] = mean[j];
+    model->stats_.inv_scale[j] = inv[j];
+  }
+  if (model->spec_.method == EmbedMethod::kIsomap) {
+    std::size_t n = r->n();
+    if (n < 2 || n > embed::IsomapModel::kMaxTrainingRows) return bad("training rows " + std::to_string(n));
+    std::size_t d = r->dims();
+    if (d < 1 || d >= n) return bad("dims");
+    std::vector<float> training, geodesic, emb;
+    std::vector<double> eigvecs;
+    MOCAPDB_RETURN_IF_ERROR(storage::decode_array<float>(view(r->training_blob()), n * kFeatureDim, training, context));
+    MOCAPDB_RETURN_IF_ERROR(storage::decode_array<float>(view(r->geodesic_blob()), n * n, geodesic, context));
+    MOCAPDB_RETURN_IF_ERROR(storage::decode_array<double>(view(r->eigenvectors_blob()), n * d, eigvecs, context));
+    MOCAPDB_RETURN_IF_ERROR(storage::decode_array<float>(view(r->training_embedding_blob()), n * d, emb, context));
+    auto eigvals = copy_vec(r->eigenvalues()), colmean = copy_vec(r->column_mean_sq());
+    embed::IsomapParams p;
+    p.n_neighbors = r->n_neighbors();
+    p.dims = static_cast<int>(d);
+    p.threads = threads;
+    auto iso = embed::IsomapModel::from_arrays(p, n, kFeatureDim, training, geodesic, eigvals, eigvecs, colmean,
+                                               r->knn_radius(), emb);
+    if (!iso.ok()) return iso.status().WithContext(context);
+    model->training_rows_ = n;
+    model->isomap_.emplace(std::move(iso).value());
+  } else if (model->spec_.method == EmbedMethod::kPca) {
+    std::size_t d = r->dims();
+    if (d < 1 || d > kFeatureDim) return bad("pca dims");
+    model->pca_mean_ = copy_vec(r->pca_mean());
+    MOCAPDB_RETURN_IF_ERROR(
+        storage::decode_array<float>(view(r->pca_components_blob()), d * kFeatureDim, model->pca_components_, context));
+    if (model->pca_mean_.size() != kFeatureDim || model->pca_components_.size() != d * kFeatureDim)
+      return bad("pca arrays");
+  }
+  return std::shared_ptr<const EmbeddingModel>(std::move(model));
+}
+
+}  // namespace mocapdb::db

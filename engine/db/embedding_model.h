@@ -1,0 +1,66 @@
+// EmbeddingModel: the stored model that turns a clip's raw features into its
+// embedded sequence — feature standardisation + Isomap (or PCA, or none),
+// versioned, with its (de)serialisation to a ModelRecord.
+//
+// Thread-safety: immutable after construction; embed() may run concurrently.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "engine/embed/isomap.h"
+#include "engine/features/features.h"
+#include "mocapdb/status.h"
+
+namespace mocapdb::db {
+
+enum class EmbedMethod : std::uint8_t { kIsomap = 0, kPca = 1, kRaw = 2 };
+Result<EmbedMethod> parse_embed_method(const std::string& name);
+std::string embed_method_name(EmbedMethod);
+
+struct Embedded {
+  std::vector<float> values;  // frames x dims
+  std::uint32_t frames = 0, dims = 0;
+  float residual_mean = 0, residual_max = 0;
+};
+
+class EmbeddingModel {
+ public:
+  struct TrainSpec {
+    EmbedMethod method = EmbedMethod::kIsomap;
+    features::FeatureOptions features;
+    int neighbors = 10, dims = 8, threads = 0;
+    std::uint64_t seed = 1;
+  };
+  // Trains on the given RAW feature rows (n x kFeatureDim): fits the
+  // standardisation, then the reduction. `version` is stored with the model.
+  static Result<std::shared_ptr<const EmbeddingModel>> train(std::vector<float> raw_rows, std::size_t n,
+                                                             const TrainSpec& spec, std::uint32_t version);
+  static Result<std::shared_ptr<const EmbeddingModel>> decode(std::string_view bytes, std::string_view context,
+                                                              int threads);
+  std::string encode() const;
+
+  // Raw features (frames x kFeatureDim) -> embedded sequence.
+  Result<Embedded> embed(const float* raw, std::uint32_t frames) const;
+
+  std::uint32_t version() const { return version_; }
+  std::uint32_t dims() const;
+  EmbedMethod method() const { return spec_.method; }
+  const TrainSpec& spec() const { return spec_; }
+  const features::FeatureStats& stats() const { return stats_; }
+  const embed::IsomapModel* isomap() const { return isomap_ ? &*isomap_ : nullptr; }
+  std::size_t training_rows() const { return training_rows_; }
+
+ private:
+  std::uint32_t version_ = 0;
+  TrainSpec spec_;
+  features::FeatureStats stats_{};
+  std::optional<embed::IsomapModel> isomap_;
+  std::vector<float> pca_mean_, pca_components_;  // dims x kFeatureDim
+  std::size_t training_rows_ = 0;
+};
+
+}  // namespace mocapdb::db

@@ -1,0 +1,39 @@
+// The on-disk layout of a mocapdb file: format version and table names.
+// docs/FORMAT.md describes every table; schema/mocapdb.fbs every record.
+#pragma once
+
+#include <cstdint>
+#include <string_view>
+
+namespace mocapdb::db {
+
+// Bumped when a build can no longer read older files (or older builds the new ones).
+inline constexpr std::uint32_t kFormatVersion = 1;
+
+namespace table {
+inline constexpr std::string_view kMeta = "meta";            // "format", "state", "params"
+inline constexpr std::string_view kClips = "clips";          // u64 id -> ClipRecord
+inline constexpr std::string_view kChecksums = "checksums";  // u64 checksum -> u64 id
+inline constexpr std::string_view kMotion = "motion";        // u64 id -> MotionRecord
+inline constexpr std::string_view kFeatures = "features";    // u64 id -> FeatureRecord
+inline constexpr std::string_view kEmbeddings = "embeddings";// u64 id -> EmbeddingRecord
+inline constexpr std::string_view kModels = "models";        // u32 version -> ModelRecord
+inline constexpr std::string_view kIndex = "index";          // "current" -> IndexRecord
+inline constexpr std::string_view kRefDist = "refdist";      // u64 id -> RefRowRecord
+inline constexpr std::string_view kFar = "far";              // u32 ref -> u64 ids (DUPSORT, DUPFIXED)
+inline constexpr std::string_view kNear = "near";            // u32 ref -> u64 ids (DUPSORT, DUPFIXED)
+inline constexpr std::string_view kRefSeq = "refseq";        // u32 ref -> RefSeqRecord
+inline constexpr std::string_view kTags = "tags";            // "key=value" -> u64 ids (DUPSORT, DUPFIXED)
+}  // namespace table
+
+inline constexpr std::string_view kMetaFormat = "format";
+inline constexpr std::string_view kMetaState = "state";
+inline constexpr std::string_view kMetaParams = "params";
+inline constexpr std::string_view kIndexCurrent = "current";
+
+// Bounds applied when decoding stored records (a damaged length never drives
+// a huge allocation).
+inline constexpr std::uint64_t kMaxStoredValues = 1ull << 31;   // doubles in one motion
+inline constexpr std::uint64_t kMaxStoredFloats = 1ull << 31;
+
+}  // namespace mocapdb::db

@@ -1,0 +1,203 @@
+// The import pipeline: parallel parse -> map -> features (-> embed) outside
+// any transaction, then batched write transactions.
+#include <atomic>
+#include <chrono>
+#include <fstream>
+#include <sstream>
+#include <thread>
+
+#include "engine/db/database_impl.h"
+#include "engine/features/features.h"
+#include "engine/io/asf_amc_reader.h"
+#include "engine/io/motion_reader.h"
+#include "engine/skeleton/joint_mapping.h"
+
+namespace mocapdb::db {
+namespace {
+
+double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+Result<std::string> read_bytes(const std::filesystem::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  if (!in) return Status::IOError(file.string() + ": cannot open");
+  std::ostringstream ss;
+  ss << in.rdbuf();
+  if (in.bad()) return Status::IOError(file.string() + ": read failed");
+  return ss.str();
+}
+
+std::string lower_ext(const std::filesystem::path& p) {
+  std::string e = p.extension().string();
+  for (auto& c : e) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  return e;
+}
+
+}  // namespace
+
+std::uint64_t content_hash(std::string_view bytes, std::uint64_t seed) {
+  std::uint64_t h = seed;
+  for (unsigned char c : bytes) {
+    h ^= c;
+    h *= 1099511628211ull;
+  }
+  return h;
+}
+
+Result<PrepareContext> make_prepare_context(const ImportOptions& options, double fps,
+                                            std::shared_ptr<const EmbeddingModel> model) {
+  PrepareContext ctx;
+  auto tags = TagRulesCompiled::compile(options.tags);
+  if (!tags.ok()) return tags.status();
+  ctx.tags = std::move(tags).value();
+  if (options.mapping_file) {
+    auto m = skeleton::load_mapping_file(*options.mapping_file);
+    if (!m.ok()) return m.status();
+    ctx.mapping = *m;
+  }
+  ctx.asf = options.asf;
+  ctx.features.fps = fps;
+  if (model) ctx.features = model->spec().features;
+  ctx.model = std::move(model);
+  return ctx;
+}
+
+Result<PreparedClip> prepare_clip(const std::filesystem::path& file, const PrepareContext& ctx) {
+  PreparedClip p;
+  p.path = file;
+  auto bytes = read_bytes(file);
+  if (!bytes.ok()) return bytes.status();
+  p.bytes = bytes->size();
+  std::uint64_t hash = content_hash(*bytes);
+  auto motion = io::read_motion_file(file, ctx.asf);
+  if (!motion.ok()) return motion.status();
+  p.motion = std::move(motion).value();
+  if (lower_ext(file) == ".amc") {
+    // The skeleton is part of the clip's identity: hash the ASF too.
+    auto asf = ctx.asf ? Result<std::filesystem::path>(*ctx.asf) : io::find_asf_for_amc(file);
+    if (asf.ok()) {
+      auto asf_bytes = read_bytes(*asf);
+      if (asf_bytes.ok()) hash = content_hash(*asf_bytes, hash);
+    }
+  }
+  auto mapping = skeleton::map_to_canonical(p.motion, file.string(), ctx.mapping ? &*ctx.mapping : nullptr);
+  if (!mapping.ok()) return mapping.status();
+  auto feats = features::compute_features(p.motion, *mapping, ctx.features);
+  if (!feats.ok()) return feats.status().WithContext(file.string());
+  if (feats->frames == 0) return Status::InvalidArgument(file.string() + ": clip has no frames after resampling");
+  p.features.frames = feats->frames;
+  p.features.dims = features::kFeatureDim;
+  p.features.fps = ctx.features.fps;
+  p.features.values = std::move(feats->values);
+  p.format = static_cast<std::uint8_t>(p.motion.format);
+  ClipInfo& info = p.info;
+  info.name = file.stem().string();
+  info.source = file.string();
+  info.format = p.motion.format == io::SourceFormat::kAsfAmc ? "asf/amc" : "bvh";
+  info.fps = p.motion.fps();
+  info.frames = p.motion.frame_count;
+  info.joints = static_cast<std::uint32_t>(p.motion.joints.size());
+  info.checksum = hash;
+  info.convention = mapping->convention;
+  info.height_m = feats->height_m;
+  info.tags = ctx.tags.tags_for(file);
+  if (ctx.model) {
+    auto e = ctx.model->embed(p.features.values.data(), p.features.frames);
+    if (!e.ok()) return e.status().WithContext(file.string());
+    p.embedded = std::move(e).value();
+    p.embedded_with = ctx.model->version();
+  }
+  return p;
+}
+
+Status DatabaseImpl::import_batch(std::vector<PreparedClip>& prepared, ImportReport& report, bool strict) {
+  std::vector<ClipId> ids;
+  std::vector<std::string> dups;
+  std::size_t embedded = 0, indexed = 0;
+  Status s = write_with_state([&](storage::WriteTxn& txn, StateRec& state) -> Status {
+    ids.clear();  // the callback may be re-run after map growth
+    dups.clear();
+    embedded = indexed = 0;
+    for (const auto& p : prepared) {
+      ClipId id = 0;
+      Status one = insert_prepared(txn, state, p, &id);
+      if (one.code() == Status::Code::kAlreadyExists) {
+        if (strict) return one;
+        dups.push_back(p.path.string());
+        continue;
+      }
+      MOCAPDB_RETURN_IF_ERROR(one);
+      ids.push_back(id);
+      if (state.model_version) ++embedded;
+      if (state.index_version) ++indexed;
+    }
+    return Status::OK();
+  });
+  if (!s.ok()) return s;
+  report.inserted.insert(report.inserted.end(), ids.begin(), ids.end());
+  report.duplicates.insert(report.duplicates.end(), dups.begin(), dups.end());
+  report.embedded += embedded;
+  report.indexed += indexed;
+  return Status::OK();
+}
+
+Result<ImportReport> DatabaseImpl::import(std::span<const std::filesystem::path> files, const ImportOptions& options,
+                                          const ProgressFn& progress) {
+  if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
+  const double t0 = now();
+  ImportReport report;
+  std::shared_ptr<const EmbeddingModel> m;
+  {
+    auto txn = env_->begin_read();
+    if (!txn.ok()) return txn.status();
+    auto st = search_state(*txn);
+    if (!st.ok()) return st.status();
+    m = (*st)->model;
+  }
+  auto ctx = make_prepare_context(options, features::FeatureOptions{}.fps, m);
+  if (!ctx.ok()) return ctx.status();
+  const int jobs = options.jobs > 0 ? options.jobs : threads();
+  const std::size_t batch = options.strict ? files.size() : std::max<std::size_t>(1, options.batch);
+  std::atomic<std::size_t> done{0};
+  double parse_seconds = 0;
+  for (std::size_t begin = 0; begin < files.size(); begin += batch) {
+    const std::size_t end = std::min(files.size(), begin + batch);
+    std::vector<std::optional<Result<PreparedClip>>> slots(end - begin);
+    std::atomic<std::size_t> next{begin};
+    const double tp = now();
+    auto worker = [&] {
+      for (std::size_t i; (i = next.fetch_add(1)) < end;) {
+        slots[i - begin].emplace(prepare_clip(files[i], *ctx));
+        std::size_t d = ++done;
+        (void)d;
+      }
+    };
+    std::vector<std::thread> pool;
+    for (int j = 1; j < jobs; ++j) pool.emplace_back(worker);
+    worker();
+    for (auto& t : pool) t.join();
+    parse_seconds += now() - tp;
+    if (progress) progress(ImportProgress{done.load(), files.size()});
+    std::vector<PreparedClip> good;
+    for (std::size_t i = 0; i < slots.size(); ++i) {
+      auto& r = *slots[i];
+      if (r.ok()) {
+        report.bytes_parsed += r->bytes;
+        good.push_back(std::move(r).value());
+      } else {
+        report.failures.push_back({files[begin + i].string(), r.status().message()});
+      }
+    }
+    if (options.strict && !report.failures.empty()) {
+      report.seconds_parse = parse_seconds;
+      report.seconds_total = now() - t0;
+      return Status::InvalidArgument(report.failures.front().error + " (strict: nothing imported)");
+    }
+    Status s = import_batch(good, report, options.strict);
+    if (!s.ok()) return s;
+  }
+  report.seconds_parse = parse_seconds;
+  report.seconds_total = now() - t0;
+  return report;
+}
+
+}  // namespace mocapdb::db

@@ -1,0 +1,82 @@
+// Persistence of the double-reference index (index::DriIndex) in LMDB:
+//   index/"current"  IndexRecord: parameters, references (mu, omega, benefit,
+//                    active), sample queries with their reference distances
+//   refdist/<clip>   RefRowRecord: the clip's M reference distances and M_s
+//   far/<ref>, near/<ref>  DUPSORT sets of clip ids
+//   refseq/<ref>     the reference's embedded sequence (kept while in use,
+//                    even after its clip is removed)
+// and the in-memory search state the query paths run on.
+#pragma once
+
+#include <cstdint>
+#include <memory>
+#include <optional>
+#include <unordered_map>
+#include <vector>
+
+#include "engine/db/embedding_model.h"
+#include "engine/db/records.h"
+#include "engine/db/tables.h"
+#include "engine/distance/distance.h"
+#include "engine/distance/sequence_set.h"
+#include "engine/index/dri.h"
+#include "mocapdb/clip.h"
+#include "storage/txn.h"
+
+namespace mocapdb::db {
+
+struct RefSeq {
+  ClipId clip = 0;
+  std::uint32_t frames = 0, dims = 0;
+  std::vector<float> values;
+  distance::SeqView view() const { return {values.data(), frames, dims}; }
+};
+
+// The index without per-clip data (what an insert needs), or with it (what
+// a query needs, rows/far/near filled).
+struct IndexState {
+  std::uint32_t version = 0, model_version = 0;
+  distance::DistanceKind kind = distance::DistanceKind::kDtw;
+  distance::DistanceParams dparams;
+  index::DriIndex dri;
+  std::vector<RefSeq> refs;
+  std::uint64_t build_clip_count = 0;
+  std::int64_t built_unix = 0;
+};
+
+std::string encode_index_record(const IndexState& s);
+Status decode_index_record(std::string_view bytes, IndexState& out);
+std::string encode_refrow(std::uint32_t index_version, const index::ClipRow& row);
+Status decode_refrow(std::string_view bytes, std::size_t references, std::string_view context,
+                     std::uint32_t* index_version, index::ClipRow& row);
+std::string encode_refseq(const RefSeq& r);
+Status decode_refseq(std::string_view bytes, std::string_view context, RefSeq& out);
+
+// Loads index/"current" and every refseq. NotFound when there is no index.
+Status load_index_header(const storage::ReadTxn& txn, const Tables& t, IndexState& out);
+// Also loads every refdist row and the FAR/NEAR sets into out.dri.
+Status load_index_full(const storage::ReadTxn& txn, const Tables& t, IndexState& out);
+// Replaces the whole stored index by `s` (rows/far/near from s.dri).
+Status write_index(storage::WriteTxn& txn, const Tables& t, const IndexState& s);
+// Adds one clip (row + FAR/NEAR membership) / removes it.
+Status index_insert_row(storage::WriteTxn& txn, const Tables& t, const IndexState& s, const index::ClipRow& row);
+Status index_remove_row(storage::WriteTxn& txn, const Tables& t, IndexState& s, ClipId clip);
+
+// The in-memory state every query runs on, built from one read snapshot and
+// cached by its generation.
+struct SearchState {
+  StateRec state;
+  ParamsRec params;
+  std::shared_ptr<const EmbeddingModel> model;
+  distance::SequenceSet seqs{1};                    // every embedded clip (current model)
+  std::unordered_map<ClipId, std::size_t> position; // id -> index in seqs
+  std::unordered_map<ClipId, ClipInfo> clips;       // every clip (names, tags)
+  std::optional<IndexState> index;                  // when an index of the current model exists
+};
+Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
+                                                             const StateRec& state,
+                                                             std::shared_ptr<const EmbeddingModel> model);
+
+distance::DistanceParams to_distance_params(const ParamsRec& p, double band_override = -1);
+
+}  // namespace mocapdb::db

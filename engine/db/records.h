@@ -1,0 +1,66 @@
+// Encoding and decoding of every stored record (FlatBuffers + storage blobs).
+// Decoders verify the FlatBuffer, bound every count and check blob
+// checksums; a failure is Corruption naming `context` (e.g. "clips/42").
+// Pure functions over bytes: no transactions here.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "engine/io/motion.h"
+#include "mocapdb/clip.h"
+#include "mocapdb/status.h"
+
+namespace mocapdb::db {
+
+struct StateRec {
+  std::uint64_t next_clip_id = 1, clip_count = 0, generation = 0;
+  std::uint32_t model_version = 0, index_version = 0;
+  std::uint64_t clips_since_index = 0;
+};
+std::string encode_state(const StateRec&);
+Result<StateRec> decode_state(std::string_view bytes);
+
+struct ParamsRec {
+  std::uint8_t distance = 0;  // distance::DistanceKind
+  double band = 0.1, twed_nu = 0.001, twed_lambda = 1.0;
+  std::uint32_t euclidean_length = 32;
+};
+std::string encode_params(const ParamsRec&);
+Result<ParamsRec> decode_params(std::string_view bytes);
+
+std::string encode_format(std::uint32_t version);
+Result<std::uint32_t> decode_format(std::string_view bytes);
+
+// ClipRecord <-> ClipInfo (model_version/embedded_frames/residual are not in
+// the clip record; they come from the embedding).
+std::string encode_clip(const ClipInfo&, std::uint8_t format);
+Result<ClipInfo> decode_clip(std::string_view bytes, std::string_view context);
+
+std::string encode_motion(const io::Motion&);
+Result<io::Motion> decode_motion(std::string_view bytes, std::string_view context);
+
+struct FramesRec {            // features or embeddings: frames x dims float32
+  std::uint32_t frames = 0, dims = 0;
+  double fps = 0;             // features only
+  std::uint32_t model_version = 0;  // embeddings only
+  float residual_mean = 0, residual_max = 0;  // embeddings only
+  std::vector<float> values;
+};
+std::string encode_features(const FramesRec&);
+Result<FramesRec> decode_features(std::string_view bytes, std::string_view context);
+std::string encode_embedding(const FramesRec&);
+Result<FramesRec> decode_embedding(std::string_view bytes, std::string_view context);
+// Header fields only (no blob decode): for verify/stats.
+Result<FramesRec> peek_embedding(std::string_view bytes, std::string_view context);
+
+// Byte transposition of 8-byte values (all first bytes, then all second
+// bytes, ...): makes float64 channel data compress ~2x better with zstd.
+std::vector<std::byte> shuffle8(std::span<const double> values);
+void unshuffle8(std::span<const std::byte> bytes, std::span<double> out);
+
+}  // namespace mocapdb::db

@@ -1,0 +1,40 @@
+#include "engine/db/tables.h"
+
+#include "engine/db/format.h"
+
+namespace mocapdb::db {
+
+Result<Tables> Tables::open(storage::Environment& env) {
+  using storage::TableFlags;
+  Tables t;
+  const TableFlags set = TableFlags::kDupSort | TableFlags::kDupFixed;
+  struct Spec {
+    std::string_view name;
+    storage::Table* handle;
+    TableFlags flags;
+  } specs[] = {
+      {table::kMeta, &t.meta, TableFlags::kNone},         {table::kClips, &t.clips, TableFlags::kNone},
+      {table::kChecksums, &t.checksums, TableFlags::kNone}, {table::kMotion, &t.motion, TableFlags::kNone},
+      {table::kFeatures, &t.features, TableFlags::kNone}, {table::kEmbeddings, &t.embeddings, TableFlags::kNone},
+      {table::kModels, &t.models, TableFlags::kNone},     {table::kIndex, &t.index, TableFlags::kNone},
+      {table::kRefDist, &t.refdist, TableFlags::kNone},   {table::kFar, &t.far, set},
+      {table::kNear, &t.near, set},                       {table::kRefSeq, &t.refseq, TableFlags::kNone},
+      {table::kTags, &t.tags, set},
+  };
+  for (auto& s : specs) {
+    auto h = env.table(s.name, s.flags);
+    if (!h.ok()) return h.status().WithContext("table " + std::string(s.name));
+    *s.handle = *h;
+  }
+  return t;
+}
+
+std::vector<std::pair<std::string_view, storage::Table>> Tables::all() const {
+  return {{table::kMeta, meta},       {table::kClips, clips},     {table::kChecksums, checksums},
+          {table::kMotion, motion},   {table::kFeatures, features}, {table::kEmbeddings, embeddings},
+          {table::kModels, models},   {table::kIndex, index},     {table::kRefDist, refdist},
+          {table::kFar, far},         {table::kNear, near},       {table::kRefSeq, refseq},
+          {table::kTags, tags}};
+}
+
+}  // namespace mocapdb::db
