@@ -6,6 +6,7 @@
 #include <vector>
 
 #include "engine/io/rotation.h"
+#include "engine/io/text_cursor.h"
 
 namespace mocapdb::io {
 namespace {
@@ -27,8 +28,8 @@ void append_number(std::string* out, double v) {
 Status check_names(const Motion& m) {
   for (std::size_t j = 0; j < m.joints.size(); ++j) {
     const std::string& name = m.joints[j].name;
-    bool bad = name.empty();
-    for (char c : name) bad = bad || c == ' ' || c == '\t' || c == '\r' || c == '\n' || c == '{' || c == '}';
+    bool bad = name.empty() || name == "{" || name == "}";
+    for (char c : name) bad = bad || is_space(c);
     if (bad) return Status::InvalidArgument("write_bvh: joint " + std::to_string(j) + " has a name BVH cannot hold");
   }
   return Status::OK();
@@ -87,7 +88,7 @@ class BvhWriter {
  private:
   void write_joint(std::uint32_t j, int depth);
   void write_frame(const double* row);
-  void write_baked_rotation(const JointDef& joint, const double* in);
+  static std::array<double, 3> baked_rotation(const JointDef& joint, const double* in);
   void indent(int depth) { out_.append(static_cast<std::size_t>(depth), '\t'); }
   void write_vector(const std::array<double, 3>& v);
 
@@ -95,6 +96,7 @@ class BvhWriter {
   std::vector<std::vector<std::uint32_t>> children_;
   std::vector<JointPlan> plans_;  // depth-first order = output column order
   std::string out_;
+  std::size_t row_capacity_ = 0;
 };
 
 std::string BvhWriter::run() {
@@ -105,6 +107,9 @@ std::string BvhWriter::run() {
   out_ += "\nFrame Time: ";
   append_number(&out_, m_.frame_time);
   out_ += '\n';
+  std::size_t columns = 0;
+  for (const JointPlan& plan : plans_) columns += plan.out_channels.size();
+  row_capacity_ = columns * 25 + 1;
   out_.reserve(out_.size() + m_.values.size() * 12);
   for (std::uint64_t f = 0; f < m_.frame_count; ++f) write_frame(m_.frame(f));
   return std::move(out_);
@@ -165,38 +170,38 @@ void BvhWriter::write_joint(std::uint32_t j, int depth) {
   out_ += "}\n";
 }
 
+// Formats straight into the output buffer: a row needs at most 25 bytes per
+// value (24 for the longest shortest-form double, 1 separator) plus '\n'.
 void BvhWriter::write_frame(const double* row) {
-  bool first = true;
+  const std::size_t old_size = out_.size();
+  out_.resize(old_size + row_capacity_);
+  char* p = out_.data() + old_size;
+  char* const limit = out_.data() + out_.size();
+  auto put = [&](double v) {
+    p = std::to_chars(p, limit, v).ptr;
+    *p++ = ' ';
+  };
   for (const JointPlan& plan : plans_) {
     const JointDef& joint = m_.joints[plan.joint];
     const double* in = row + joint.channel_begin;
     for (std::size_t i = 0; i < joint.channels.size(); ++i) {
-      if (plan.baked && is_rotation(joint.channels[i])) continue;
-      if (!first) out_ += ' ';
-      first = false;
-      append_number(&out_, in[i]);
+      if (!plan.baked || !is_rotation(joint.channels[i])) put(in[i]);
     }
-    if (plan.out_channels.size() > 0 && plan.baked && is_rotation(plan.out_channels.back())) {
-      if (!first) out_ += ' ';
-      first = false;
-      write_baked_rotation(joint, in);
+    if (plan.baked && !plan.out_channels.empty() && is_rotation(plan.out_channels.back())) {
+      for (double angle : baked_rotation(joint, in)) put(angle);
     }
   }
-  out_ += '\n';
+  if (p == out_.data() + old_size) *p++ = ' ';  // unreachable: check_motion wants a channel
+  p[-1] = '\n';  // replaces the last separator
+  out_.resize(static_cast<std::size_t>(p - out_.data()));
 }
 
-void BvhWriter::write_baked_rotation(const JointDef& joint, const double* in) {
+std::array<double, 3> BvhWriter::baked_rotation(const JointDef& joint, const double* in) {
   Mat3 r = joint.pre_rotation;
   for (std::size_t i = 0; i < joint.channels.size(); ++i) {
     if (is_rotation(joint.channels[i])) r = multiply(r, elementary_rotation(joint.channels[i], in[i]));
   }
-  r = multiply(r, transpose(joint.pre_rotation));
-  std::array<double, 3> zyx = euler_zyx_degrees(r);
-  append_number(&out_, zyx[0]);
-  out_ += ' ';
-  append_number(&out_, zyx[1]);
-  out_ += ' ';
-  append_number(&out_, zyx[2]);
+  return euler_zyx_degrees(multiply(r, transpose(joint.pre_rotation)));
 }
 
 }  // namespace

@@ -16,7 +16,7 @@
 //
 // Errors: InvalidArgument for an inconsistent Motion (parents not before
 // children, channel columns not tiling the row, values size, non-finite
-// values, joint names that are empty or contain whitespace or braces,
+// values, joint names that are empty, contain whitespace or are a brace,
 // frame_time <= 0); NotSupported for more than one root.
 // Thread-safety: reentrant.
 #pragma once
