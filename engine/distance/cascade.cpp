@@ -76,7 +76,7 @@ double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
     const double keogh = bounds_ == BoundCascade::kKimKeoghImproved
                              ? lb_improved_sq(q_, s, ss, params_.band, rows, ws)
                              : lb_keogh_sq(q_, s.frames, ss.upper.data(), ss.lower.data(),
-                                           ss.envelope_radius, params_.band, rows);
+                                           ss.envelope_radius, params_.band, rows, thr_sq);
     if (keogh > thr_sq) {
       ++counters.pruned;
       return kInfinity;

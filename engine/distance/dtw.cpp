@@ -14,10 +14,27 @@ void grow(std::vector<float>& v, size_t n) {
   if (v.size() < n) v.resize(n);
 }
 
-// cost[j - lo] = ||a_i - b_j||^2 for j in [lo, hi], b row-major.
-void cost_row_major(const float* ai, SeqView b, uint32_t lo, uint32_t hi, float* cost) {
-  const uint32_t d = b.dims;
-  for (uint32_t j = lo; j <= hi; ++j) cost[j - lo] = frame_sq_dist(ai, b.frame(j), d);
+// cost[j - lo] = ||a_i - b_j||^2 for j in [lo, hi], b row-major. kDims > 0
+// fixes the dimension at compile time (fully unrolled); 0 = runtime b.dims.
+template <uint32_t kDims>
+void cost_row_major(const float* __restrict ai, SeqView b, uint32_t lo, uint32_t hi,
+                    float* __restrict cost) {
+  const uint32_t d = kDims > 0 ? kDims : b.dims;
+  const float* __restrict bj = b.data + static_cast<size_t>(lo) * d;
+  for (uint32_t j = lo; j <= hi; ++j, bj += d) cost[j - lo] = frame_sq_dist(ai, bj, d);
+}
+
+using CostFn = void (*)(const float*, SeqView, uint32_t, uint32_t, float*);
+CostFn row_major_kernel(uint32_t dims) {
+  switch (dims) {
+    case 4: return cost_row_major<4>;
+    case 6: return cost_row_major<6>;
+    case 8: return cost_row_major<8>;
+    case 10: return cost_row_major<10>;
+    case 12: return cost_row_major<12>;
+    case 16: return cost_row_major<16>;
+    default: return cost_row_major<0>;
+  }
 }
 
 // Same sums from b stored dims x frames: the inner loop runs over columns
@@ -65,7 +82,7 @@ double dp_row(const double* __restrict prev, double* __restrict cur, const float
 double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const double* lb_suffix,
                    Workspace& ws, CostLayout layout) {
   const uint32_t n = a.frames, m = b.frames;
-  const Band window(n, m, band);
+  BandRows window(Band(n, m, band));
   grow(ws.row_prev, m + 1);
   grow(ws.row_cur, m + 1);
   grow(ws.cost_row, m);
@@ -81,13 +98,14 @@ double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const d
     bt = ws.transposed.data();
   }
   float* cost = ws.cost_row.data();
+  const CostFn row_major = row_major_kernel(b.dims);
   uint64_t cells = 0;
-  for (uint32_t i = 0; i < n; ++i) {
-    const uint32_t lo = window.lo(i), hi = window.hi(i);
+  for (uint32_t i = 0; i < n; ++i, window.next()) {
+    const uint32_t lo = window.lo(), hi = window.hi();
     if (bt != nullptr) {
       cost_transposed(a.frame(i), bt, m, b.dims, lo, hi, cost);
     } else {
-      cost_row_major(a.frame(i), b, lo, hi, cost);
+      row_major(a.frame(i), b, lo, hi, cost);
     }
     const double row_min = dp_row(prev, cur, cost, lo, hi);
     cells += hi - lo + 1;

@@ -6,8 +6,12 @@
 namespace mocapdb::distance {
 
 // How the per-row local costs are computed; both give bit-identical sums
-// (same summation order per cell). kTransposed copies b to dims x frames
-// once per call so the cost pass vectorises across columns.
+// (same summation order per cell). kRowMajor (the default) reads b as
+// stored; GCC vectorises the per-frame subtract/multiply (SLP) when dims is
+// one of the compiled-in sizes (4, 6, 8, 10, 12, 16). kTransposed copies b
+// to dims x frames once per call so the cost pass vectorises across
+// columns; measured slower (bench/distance_bench.cpp: 7.3 vs 3.5 ns/cell at
+// d = 8, ~470 cells per pair), kept for the benchmark.
 enum class CostLayout : uint8_t { kRowMajor, kTransposed };
 
 // Squared-Euclidean DTW path sum under the band rule of distance.h, or +inf
@@ -16,7 +20,7 @@ enum class CostLayout : uint8_t { kRowMajor, kTransposed };
 // and lb_suffix[i] a lower bound on the cost of rows i.. of any band path.
 // Memory: two rows of b.frames+1 doubles in ws; no allocation once ws has grown.
 double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const double* lb_suffix,
-                   Workspace& ws, CostLayout layout = CostLayout::kTransposed);
+                   Workspace& ws, CostLayout layout = CostLayout::kRowMajor);
 
 // Squared Euclidean distance between two frames of `dims` floats, summed in
 // dimension order (the order every kernel and bound in this folder uses).

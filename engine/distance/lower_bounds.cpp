@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <type_traits>
 
 #include "engine/distance/band.h"
 #include "engine/distance/dtw.h"
@@ -16,10 +17,26 @@ void grow(std::vector<float>& v, size_t n) {
   if (v.size() < n) v.resize(n);
 }
 
+// Calls fn(std::integral_constant<uint32_t, D>) with D = dims for the
+// compiled-in sizes (loops fully unrolled and vectorised), else D = 0.
+template <typename Fn>
+auto with_fixed_dims(uint32_t dims, Fn fn) {
+  switch (dims) {
+    case 4: return fn(std::integral_constant<uint32_t, 4>{});
+    case 6: return fn(std::integral_constant<uint32_t, 6>{});
+    case 8: return fn(std::integral_constant<uint32_t, 8>{});
+    case 10: return fn(std::integral_constant<uint32_t, 10>{});
+    case 12: return fn(std::integral_constant<uint32_t, 12>{});
+    case 16: return fn(std::integral_constant<uint32_t, 16>{});
+    default: return fn(std::integral_constant<uint32_t, 0>{});
+  }
+}
+
 // Sliding max and min of dimension k of `s` over monotone windows
-// [lo(t), hi(t)], t = 0..outputs-1 (Lemire's streaming deques).
-template <typename WindowFn>
-void monotone_envelope(SeqView s, uint32_t outputs, WindowFn window, float* upper, float* lower,
+// [lo, hi] produced by a fresh copy of `rows` (lo()/hi()/next(), as BandRows),
+// t = 0..outputs-1 (Lemire's streaming deques).
+template <typename Rows>
+void monotone_envelope(SeqView s, uint32_t outputs, const Rows& rows, float* upper, float* lower,
                        Workspace& ws) {
   grow(ws.deque_max, s.frames);
   grow(ws.deque_min, s.frames);
@@ -29,8 +46,9 @@ void monotone_envelope(SeqView s, uint32_t outputs, WindowFn window, float* uppe
   for (uint32_t k = 0; k < d; ++k) {
     uint32_t max_head = 0, max_tail = 0, min_head = 0, min_tail = 0, next = 0;
     auto value = [&](uint32_t i) { return s.data[static_cast<size_t>(i) * d + k]; };
-    for (uint32_t t = 0; t < outputs; ++t) {
-      const uint32_t lo = window.lo(t), hi = window.hi(t);
+    Rows window = rows;
+    for (uint32_t t = 0; t < outputs; ++t, window.next()) {
+      const uint32_t lo = window.lo(), hi = window.hi();
       for (; next <= hi; ++next) {
         const float v = value(next);
         while (max_tail > max_head && value(qmax[max_tail - 1]) <= v) --max_tail;
@@ -46,23 +64,47 @@ void monotone_envelope(SeqView s, uint32_t outputs, WindowFn window, float* uppe
   }
 }
 
+// The same envelope by direct min/max over each window, dimensions in the
+// inner loop (vectorised for the compiled-in sizes). Faster than the deques
+// when windows are a few frames wide, as LB_Improved's are.
+template <uint32_t kDims, typename Rows>
+void direct_envelope(SeqView s, uint32_t outputs, Rows window, float* upper, float* lower) {
+  const uint32_t d = kDims > 0 ? kDims : s.dims;
+  for (uint32_t t = 0; t < outputs; ++t, window.next()) {
+    float* __restrict up = upper + static_cast<size_t>(t) * d;
+    float* __restrict lo = lower + static_cast<size_t>(t) * d;
+    const float* first = s.frame(window.lo());
+    for (uint32_t k = 0; k < d; ++k) up[k] = lo[k] = first[k];
+    for (uint32_t i = window.lo() + 1; i <= window.hi(); ++i) {
+      const float* __restrict x = s.data + static_cast<size_t>(i) * d;
+      for (uint32_t k = 0; k < d; ++k) {
+        up[k] = x[k] > up[k] ? x[k] : up[k];
+        lo[k] = x[k] < lo[k] ? x[k] : lo[k];
+      }
+    }
+  }
+}
+
 struct FixedWindow {
-  uint32_t radius, last;
-  uint32_t lo(uint32_t t) const { return t > radius ? t - radius : 0; }
-  uint32_t hi(uint32_t t) const { return std::min(last, t + radius); }
+  uint32_t radius, last, t = 0;
+  uint32_t lo() const { return t > radius ? t - radius : 0; }
+  uint32_t hi() const { return std::min(last, t + radius); }
+  void next() { ++t; }
 };
 
 // Squared distance from frame x to the box [lower, upper], summed in
 // dimension order; never exceeds frame_sq_dist(x, y) for y in the box.
-float box_sq_dist(const float* x, const float* upper, const float* lower, uint32_t d) {
+// kDims > 0 fixes the dimension at compile time (unrolled).
+template <uint32_t kDims = 0>
+inline float box_sq_dist(const float* x, const float* upper, const float* lower, uint32_t dims) {
+  const uint32_t d = kDims > 0 ? kDims : dims;
+  // Branch-free: at most one of the two terms is positive (lower <= upper),
+  // so t is exactly x - upper, lower - x or 0.
   float s = 0.0f;
   for (uint32_t k = 0; k < d; ++k) {
-    float t = 0.0f;
-    if (x[k] > upper[k]) {
-      t = x[k] - upper[k];
-    } else if (x[k] < lower[k]) {
-      t = lower[k] - x[k];
-    }
+    const float above = x[k] - upper[k], below = lower[k] - x[k];
+    // Written as selects so the compiler emits maxss, not a branch.
+    const float t = (above > 0.0f ? above : 0.0f) + (below > 0.0f ? below : 0.0f);
     s += t * t;
   }
   return s;
@@ -96,61 +138,90 @@ double lb_kim_sq(SeqView a, SeqView b) {
   return lb;
 }
 
-double lb_keogh_sq(SeqView x, uint32_t y_frames, const float* y_upper, const float* y_lower,
-                   uint32_t y_radius, double band, double* per_row) {
-  const Band window(x.frames, y_frames, band);
-  const uint32_t d = x.dims;
+namespace {
+
+template <uint32_t kDims>
+double lb_keogh_fixed(SeqView x, uint32_t y_frames, const float* y_upper, const float* y_lower,
+                      uint32_t y_radius, double band, double* per_row, double stop_above) {
+  BandRows window(Band(x.frames, y_frames, band));
+  const uint32_t d = kDims > 0 ? kDims : x.dims;
   double sum = 0.0;
-  for (uint32_t i = 0; i < x.frames; ++i) {
-    const int64_t k = covering_frame(window.lo(i), window.hi(i), y_radius);
+  for (uint32_t i = 0; i < x.frames; ++i, window.next()) {
+    const int64_t k = covering_frame(window.lo(), window.hi(), y_radius);
     double term = 0.0;
     if (k >= 0) {
       const size_t off = static_cast<size_t>(k) * d;
-      term = box_sq_dist(x.frame(i), y_upper + off, y_lower + off, d);
+      term = box_sq_dist<kDims>(x.frame(i), y_upper + off, y_lower + off, d);
     }
     if (per_row != nullptr) per_row[i] = term;
     sum += term;
+    if (sum > stop_above) return sum;
   }
   return sum;
 }
 
-double lb_improved_sq(SeqView a, SeqView b, const SeqSummary& bs, double band, double* per_row,
-                      Workspace& ws) {
-  const uint32_t n = a.frames, d = a.dims;
-  const Band window(n, b.frames, band);
+}  // namespace
+
+double lb_keogh_sq(SeqView x, uint32_t y_frames, const float* y_upper, const float* y_lower,
+                   uint32_t y_radius, double band, double* per_row, double stop_above) {
+  return with_fixed_dims(x.dims, [&](auto dims) {
+    return lb_keogh_fixed<decltype(dims)::value>(x, y_frames, y_upper, y_lower, y_radius, band, per_row,
+                                                 stop_above);
+  });
+}
+
+namespace {
+
+template <uint32_t kDims>
+double lb_improved_fixed(SeqView a, SeqView b, const SeqSummary& bs, double band, double* per_row,
+                         Workspace& ws) {
+  const uint32_t n = a.frames, d = kDims > 0 ? kDims : a.dims;
+  BandRows window(Band(n, b.frames, band));
   grow(ws.projection, static_cast<size_t>(n) * d);
   float* h = ws.projection.data();
   double first = 0.0;
-  for (uint32_t i = 0; i < n; ++i) {
+  for (uint32_t i = 0; i < n; ++i, window.next()) {
     const float* ai = a.frame(i);
     float* hi_row = h + static_cast<size_t>(i) * d;
-    const int64_t k = covering_frame(window.lo(i), window.hi(i), bs.envelope_radius);
+    const int64_t k = covering_frame(window.lo(), window.hi(), bs.envelope_radius);
     double term = 0.0;
     if (k < 0) {
       std::copy(ai, ai + d, hi_row);  // no box: project onto itself (term 0)
     } else {
       const size_t off = static_cast<size_t>(k) * d;
-      term = box_sq_dist(ai, bs.upper.data() + off, bs.lower.data() + off, d);
-      for (uint32_t c = 0; c < d; ++c) hi_row[c] = std::clamp(ai[c], bs.lower[off + c], bs.upper[off + c]);
+      term = box_sq_dist<kDims>(ai, bs.upper.data() + off, bs.lower.data() + off, d);
+      for (uint32_t c = 0; c < d; ++c) {
+        const float lo = bs.lower[off + c], up = bs.upper[off + c];
+        hi_row[c] = ai[c] > up ? up : (ai[c] < lo ? lo : ai[c]);
+      }
     }
     if (per_row != nullptr) per_row[i] = term;
     first += term;
   }
   // Envelope of the projection over each column's exact window of rows.
-  const Band columns(b.frames, n, band);
+  const BandRows columns(Band(b.frames, n, band));
   grow(ws.proj_upper, static_cast<size_t>(b.frames) * d);
   grow(ws.proj_lower, static_cast<size_t>(b.frames) * d);
-  monotone_envelope(SeqView{h, n, d}, b.frames, columns, ws.proj_upper.data(), ws.proj_lower.data(), ws);
+  direct_envelope<kDims>(SeqView{h, n, d}, b.frames, columns, ws.proj_upper.data(), ws.proj_lower.data());
   double second = 0.0;
   for (uint32_t j = 0; j < b.frames; ++j) {
     const size_t off = static_cast<size_t>(j) * d;
-    second += box_sq_dist(b.frame(j), ws.proj_upper.data() + off, ws.proj_lower.data() + off, d);
+    second += box_sq_dist<kDims>(b.frame(j), ws.proj_upper.data() + off, ws.proj_lower.data() + off, d);
   }
   // The split |a-b|^2 >= |a-h|^2 + |h-b|^2 holds exactly in real numbers but
   // float rounding of the three costs can break it by a few ulps per
   // dimension: shrink by a margin far above that error.
   const double margin = 1.0 - std::min(0.5, std::ldexp(static_cast<double>(d) + 2.0, -20));
   return std::max(first, (first + second) * margin);
+}
+
+}  // namespace
+
+double lb_improved_sq(SeqView a, SeqView b, const SeqSummary& bs, double band, double* per_row,
+                      Workspace& ws) {
+  return with_fixed_dims(a.dims, [&](auto dims) {
+    return lb_improved_fixed<decltype(dims)::value>(a, b, bs, band, per_row, ws);
+  });
 }
 
 double erp_lower_bound(const SeqSummary& a, const SeqSummary& b) {

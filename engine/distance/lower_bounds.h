@@ -22,9 +22,12 @@ double lb_kim_sq(SeqView a, SeqView b);
 // radius `y_radius`; upper/lower as in SeqSummary), with the band windows of
 // Band(x.frames, y_frames, band). A row whose window is wider than the
 // envelope contributes 0 (still a bound). When per_row is non-null it
-// receives each row's contribution (x.frames doubles).
+// receives each row's contribution (x.frames doubles). Stops early (returning
+// the partial sum, still a bound) once the sum exceeds stop_above; per_row
+// is then incomplete.
 double lb_keogh_sq(SeqView x, uint32_t y_frames, const float* y_upper, const float* y_lower,
-                   uint32_t y_radius, double band, double* per_row);
+                   uint32_t y_radius, double band, double* per_row,
+                   double stop_above = kInfinity);
 
 // LB_Improved (Lemire 2009) second pass: given a's rows projected onto b's
 // envelope (as lb_keogh_sq does), adds LB_Keogh of b against the envelope of

@@ -20,10 +20,13 @@ TEST_CASE("band rule: windows match the definition, are monotone and connect the
     for (uint32_t m : kLengths) {
       for (double b : kBands) {
         const Band band(n, m, b);
+        BandRows rows(band);
         uint32_t prev_lo = 0, prev_hi = 0;
-        for (uint32_t i = 0; i < n; ++i) {
+        for (uint32_t i = 0; i < n; ++i, rows.next()) {
           const uint32_t lo = band.lo(i), hi = band.hi(i);
           REQUIRE(lo <= hi);
+          CHECK(rows.lo() == lo);  // the division-free iterator agrees
+          CHECK(rows.hi() == hi);
           for (uint32_t j = 0; j < m; ++j) {
             CHECK((j >= lo && j <= hi) == testing::reference_in_band(i, j, n, m, b));
             CHECK(band.contains(i, j) == Band(m, n, b).contains(j, i));  // symmetric
