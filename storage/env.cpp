@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cstdlib>
 #include <set>
 
@@ -85,7 +86,11 @@ Result<MDB_env*> open_lmdb(const std::filesystem::path& file, const EnvOptions& 
   if (rc == 0) rc = mdb_env_open(env, file.c_str(), env_flags(o), 0664);
   if (rc != 0) {
     mdb_env_close(env);
-    return lmdb_status(rc, "open " + file.string());
+    Status s = lmdb_status(rc, "open " + file.string());
+    if (o.read_only && (rc == EACCES || rc == EROFS)) {
+      s = s.WithContext("read-only open needs a writable lock file beside the database, or no_lock");
+    }
+    return s;
   }
   return env;
 }

@@ -106,7 +106,8 @@ class Environment {
   // Runs fn in a write transaction and commits. On a full map (in a put or
   // in the commit) the transaction is aborted, the map doubled (up to
   // max_map_size) and fn run again from scratch, so fn must be re-runnable
-  // (no side effects outside the transaction). A non-OK Status from fn
+  // (no side effects outside the transaction). Growing waits until every
+  // transaction of this process has ended. A non-OK Status from fn
   // aborts (nothing written) and is returned. Errors: NotSupported when
   // read_only; ResourceExhausted when max_map_size is reached;
   // FailedPrecondition if the map must grow while this thread holds a
@@ -125,6 +126,7 @@ class Environment {
   Result<Table> table(std::string_view name, TableFlags flags = TableFlags::kNone);
 
   // mdb_stat-style figures for every table and the file.
+  // REQUIRES: not called from inside write() (FailedPrecondition).
   Result<EnvStats> stats() const;
 
   // Writes a compacted copy (free pages omitted) to dest, which must not

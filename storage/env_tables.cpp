@@ -167,6 +167,7 @@ int count_reader_line(const char* msg, void* ctx) {
 }  // namespace
 
 Result<EnvStats> Environment::stats() const {
+  if (writing_on_this_thread()) return Status::FailedPrecondition("stats() called inside write()");
   Result<std::vector<std::string>> names = table_names();
   if (!names.ok()) return names.status();
   std::vector<Table> tables;
