@@ -86,6 +86,10 @@ Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::
   result.frames = *frames;
   result.values.resize(std::size_t{*frames} * kFeatureDim);
   features_from_positions(positions.data(), *frames, options.fps, scale->height_units, result.values.data());
+  // Finite positions can still overflow once differenced (|p| near 1e308).
+  for (float v : result.values) {
+    if (!std::isfinite(v)) return Status::InvalidArgument("features: joint positions too large to normalise");
+  }
   result.height_m = scale->height_m;
   result.metres_per_unit = scale->metres_per_unit;
   return result;

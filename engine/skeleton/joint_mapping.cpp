@@ -7,9 +7,9 @@
 namespace mocapdb::skeleton {
 namespace {
 
-// Up to four alternative names per canonical joint, most specific first; empty
+// Up to five alternative names per canonical joint, most specific first; empty
 // strings end the list.
-using Alternatives = std::array<std::string_view, 4>;
+using Alternatives = std::array<std::string_view, 5>;
 struct NameTable {
   std::string_view convention;
   bool strip_mixamo_prefix;
@@ -19,7 +19,7 @@ struct NameTable {
 // Order of the rows follows CanonicalJoint.
 constexpr NameTable kTables[] = {
     {"cmu_bvh", false,
-     {{{"Hips"}, {"Chest2", "Spine1", "Chest", "Spine"}, {"Neck", "Neck1"}, {"Head"},
+     {{{"Hips"}, {"Chest2", "Spine2", "Spine1", "Chest", "Spine"}, {"Neck", "Neck1"}, {"Head"},
        {"LeftArm", "LeftShoulder"}, {"LeftForeArm", "LeftElbow"}, {"LeftWrist", "LeftHand"},
        {"RightArm", "RightShoulder"}, {"RightForeArm", "RightElbow"}, {"RightWrist", "RightHand"},
        {"LeftUpLeg", "LeftHip"}, {"LeftLeg", "LeftKnee"}, {"LeftAnkle", "LeftFoot"},
@@ -60,10 +60,24 @@ std::string_view strip_mixamo(std::string_view name) {
   return name;
 }
 
+// Parents-first order (root 0, parent < own index) is what makes the walks
+// below terminate and stay in bounds; checked before any of them.
+Status check_hierarchy(const io::Motion& motion, std::string_view source_name) {
+  if (motion.joints.empty()) return Status::InvalidArgument(std::string(source_name) + ": skeleton has no joints");
+  for (size_t j = 0; j < motion.joints.size(); ++j) {
+    const int32_t parent = motion.joints[j].parent;
+    if (j == 0 ? parent != -1 : (parent < 0 || parent >= static_cast<int32_t>(j))) {
+      return Status::InvalidArgument(std::string(source_name) + ": joint \"" + motion.joints[j].name +
+                                     "\" has parent index " + std::to_string(parent) +
+                                     ", breaking parents-first order");
+    }
+  }
+  return Status::OK();
+}
+
+// REQUIRES: check_hierarchy passed.
 bool is_descendant(const io::Motion& motion, int32_t joint, int32_t ancestor) {
-  // Parents-first storage bounds the walk; the guard also survives bad input.
-  for (int32_t j = motion.joints[joint].parent, steps = 0; j >= 0 && steps < static_cast<int32_t>(motion.joints.size());
-       j = motion.joints[j].parent, ++steps) {
+  for (int32_t j = motion.joints[joint].parent; j >= 0; j = motion.joints[j].parent) {
     if (j == ancestor) return true;
   }
   return false;
@@ -135,6 +149,7 @@ Result<JointMapping> map_with_user(const io::Motion& motion, std::string_view so
 }  // namespace
 
 Status check_mapping(const io::Motion& motion, const JointMapping& mapping, std::string_view source_name) {
+  MOCAPDB_RETURN_IF_ERROR(check_hierarchy(motion, source_name));
   const auto n = static_cast<int32_t>(motion.joints.size());
   for (int c = 0; c < kCanonicalJointCount; ++c) {
     const int32_t j = mapping.joint_index[c];
@@ -163,7 +178,7 @@ Status check_mapping(const io::Motion& motion, const JointMapping& mapping, std:
 }
 
 Result<JointMapping> map_to_canonical(const io::Motion& motion, std::string_view source_name, const UserMapping* user) {
-  if (motion.joints.empty()) return Status::InvalidArgument(std::string(source_name) + ": skeleton has no joints");
+  MOCAPDB_RETURN_IF_ERROR(check_hierarchy(motion, source_name));
   if (user) return map_with_user(motion, source_name, *user);
   TableAttempt best;
   best.mapped = -1;

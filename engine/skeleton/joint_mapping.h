@@ -1,7 +1,7 @@
 // Which joint of a Motion plays each canonical role (METHOD.md §1).
 //
 // Built-in name tables, tried in this order, first complete match wins:
-//   "cmu_bvh"  Hips, Chest2|Spine1|Chest|Spine, Neck|Neck1, Head,
+//   "cmu_bvh"  Hips, Chest2|Spine2|Spine1|Chest|Spine, Neck|Neck1, Head,
 //              LeftArm|LeftShoulder, LeftForeArm|LeftElbow, LeftWrist|LeftHand,
 //              LeftUpLeg|LeftHip, LeftLeg|LeftKnee, LeftAnkle|LeftFoot, Right...
 //              (both CMU BVH conversions: the bvh11 one with LeftCollar/

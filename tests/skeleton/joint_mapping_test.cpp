@@ -216,3 +216,14 @@ TEST_CASE("load_mapping_file reads a file and reports a missing one") {
   CHECK(partial.status().message().find((dir / "m.json").string()) != std::string::npos);
   CHECK(skeleton::load_mapping_file(dir / "absent.json").status().IsNotFound());
 }
+
+TEST_CASE("regression: map_to_canonical on a parent index out of range is an error, not a crash") {
+  io::Motion m = synthetic_walker({.frames = 1});
+  m.joints[16].parent = 37;
+  auto map = map_to_canonical(m, "broken.bvh");
+  REQUIRE_FALSE(map.ok());
+  CHECK(map.status().message().find("broken.bvh") != std::string::npos);
+  CHECK(map.status().message().find("parent index 37") != std::string::npos);
+  m.joints[16].parent = 16;  // a cycle onto itself
+  CHECK(map_to_canonical(m, "broken.bvh").status().IsInvalidArgument());
+}
