@@ -87,7 +87,7 @@ struct ClipFeatures {
 
 // Features of a whole clip. Errors (InvalidArgument): invalid motion
 // (skeleton::validate_motion), invalid mapping (skeleton::check_mapping),
-// fps outside (0, 1000], an output longer than 1 000 000 frames or 16x the
+// fps outside (0, 1000], a weight that is negative or not finite, an output longer than 1 000 000 frames or 16x the
 // input, non-finite joint positions (naming the first bad frame).
 Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::JointMapping& mapping,
                                       const FeatureOptions& options);
@@ -112,6 +112,7 @@ struct FeatureStats {
 
 // Fits on n_rows rows of kFeatureDim floats (a training sample); n_rows = 0
 // gives mean 0 and inv_scale = weight. Accumulates in double.
+// REQUIRES: the options' weights finite and >= 0 (compute_features checks).
 FeatureStats fit_feature_stats(const float* rows, std::size_t n_rows, const FeatureOptions& options);
 
 // In place on n_rows rows of kFeatureDim floats.

@@ -252,6 +252,11 @@ TEST_CASE("compute_features rejects bad input with a clear error") {
   options.fps = 1e9;
   CHECK(features::compute_features(walk, *map, options).status().IsInvalidArgument());
   options.fps = 10;
+  options.angle_weight = -1;
+  CHECK(features::compute_features(walk, *map, options).status().IsInvalidArgument());
+  options.angle_weight = std::nanf("");
+  CHECK(features::compute_features(walk, *map, options).status().IsInvalidArgument());
+  options.angle_weight = 1;
 
   io::Motion nan_value = walk;
   nan_value.values[5 * nan_value.channel_count + 7] = std::nan("");
