@@ -89,6 +89,11 @@ class KnnSearch {
     for (const Candidate& c : candidates_) ubs.push_back(c.ub);
     radius_ = std::min(radius_, kth_smallest(ubs, k_));
     shrink_sets();  // clips it drops are counted when their candidate is skipped
+    // Sort only what the tightened radius leaves (usually a small fraction).
+    const double r = radius_;
+    auto kept = std::partition(candidates_.begin(), candidates_.end(), [r](const Candidate& c) { return c.lb <= r; });
+    st.dropped_by_lower_bound += static_cast<uint64_t>(candidates_.end() - kept);
+    candidates_.erase(kept, candidates_.end());
     std::sort(candidates_.begin(), candidates_.end(), [](const Candidate& a, const Candidate& b) {
       return a.lb != b.lb ? a.lb < b.lb : a.row < b.row;
     });
