@@ -11,7 +11,42 @@ namespace mocapdb::distance {
 
 Cascade::Cascade(const SequenceSet& set, SeqView q, const DistanceParams& params,
                  BoundCascade bounds)
-    : set_(set), q_(q), params_(params), bounds_(bounds), q_summary_(summarize(q, params)) {}
+    : set_(set), q_(q), params_(params), bounds_(bounds) {
+  if (params.kind == DistanceKind::kErp) q_summary_ = summarize(q, params);
+  if (params.kind == DistanceKind::kDtw && bounds != BoundCascade::kNone) build_cover_tables();
+}
+
+void Cascade::build_cover_tables() {
+  uint32_t longest = 0;
+  for (size_t i = 0; i < set_.size(); ++i) longest = std::max(longest, set_.view(i).frames);
+  cover_.assign(longest + 1, {});
+  cover_radius_.assign(longest + 1, 0);
+  for (size_t i = 0; i < set_.size(); ++i) {
+    const uint32_t m = set_.view(i).frames;
+    if (!cover_[m].empty()) continue;
+    cover_radius_[m] = set_.summary(i).envelope_radius;
+    cover_[m].resize(q_.frames);
+    covering_frames(q_.frames, m, cover_radius_[m], params_.band, cover_[m].data());
+  }
+}
+
+const int32_t* Cascade::cover_for(uint32_t m, uint32_t radius) const {
+  if (m >= cover_.size() || cover_[m].empty() || cover_radius_[m] != radius) return nullptr;
+  return cover_[m].data();
+}
+
+void Cascade::prefetch(size_t i) const {
+  const SeqView s = set_.view(i);
+  const SeqSummary& ss = set_.summary(i);
+  __builtin_prefetch(s.data);
+  __builtin_prefetch(s.frame(s.frames - 1));
+  if (params_.kind == DistanceKind::kDtw && bounds_ != BoundCascade::kNone) {
+    for (size_t off = 0; off < ss.upper.size() && off < 64; off += 16) {
+      __builtin_prefetch(ss.upper.data() + off);
+      __builtin_prefetch(ss.lower.data() + off);
+    }
+  }
+}
 
 double Cascade::lower_bound(size_t i, double threshold, Workspace& ws) const {
   const SeqView s = set_.view(i);
@@ -21,8 +56,12 @@ double Cascade::lower_bound(size_t i, double threshold, Workspace& ws) const {
       if (bounds_ == BoundCascade::kNone) return 0.0;
       const double kim = lb_kim_sq(q_, s);
       if (kim > abandon_threshold_sq(threshold)) return std::sqrt(kim);
-      const double keogh = lb_keogh_sq(q_, s.frames, ss.upper.data(), ss.lower.data(),
-                                       ss.envelope_radius, params_.band, nullptr);
+      const int32_t* cover = cover_for(s.frames, ss.envelope_radius);
+      const double keogh =
+          cover != nullptr
+              ? lb_keogh_cover_sq(q_, cover, ss.upper.data(), ss.lower.data(), nullptr)
+              : lb_keogh_sq(q_, s.frames, ss.upper.data(), ss.lower.data(), ss.envelope_radius,
+                            params_.band, nullptr);
       return std::sqrt(std::max(kim, keogh));
     }
     case DistanceKind::kErp: return erp_lower_bound(q_summary_, ss);
@@ -73,10 +112,16 @@ double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
     }
     if (ws.lb_suffix.size() < q_.frames + 1) ws.lb_suffix.resize(q_.frames + 1);
     double* rows = ws.lb_suffix.data();
-    const double keogh = bounds_ == BoundCascade::kKimKeoghImproved
-                             ? lb_improved_sq(q_, s, ss, params_.band, rows, ws)
-                             : lb_keogh_sq(q_, s.frames, ss.upper.data(), ss.lower.data(),
-                                           ss.envelope_radius, params_.band, rows, thr_sq);
+    const int32_t* cover = cover_for(s.frames, ss.envelope_radius);
+    double keogh;
+    if (bounds_ == BoundCascade::kKimKeoghImproved) {
+      keogh = lb_improved_sq(q_, s, ss, params_.band, rows, ws);
+    } else if (cover != nullptr) {
+      keogh = lb_keogh_cover_sq(q_, cover, ss.upper.data(), ss.lower.data(), rows, thr_sq);
+    } else {
+      keogh = lb_keogh_sq(q_, s.frames, ss.upper.data(), ss.lower.data(), ss.envelope_radius,
+                          params_.band, rows, thr_sq);
+    }
     if (keogh > thr_sq) {
       ++counters.pruned;
       return kInfinity;

@@ -26,14 +26,25 @@ class Cascade {
   // compute(q, view(i), params, inf) bit for bit.
   double evaluate(size_t i, double threshold, Workspace& ws, CascadeCounters& counters) const;
 
+  // Hints the cache to load what the bounds read first for candidate i
+  // (the set is larger than the caches; the bounds are memory bound).
+  void prefetch(size_t i) const;
+
  private:
   double evaluate_dtw(size_t i, double threshold, Workspace& ws, CascadeCounters& counters) const;
+
+  // LB_Keogh's envelope frame per query row, for candidates of m frames
+  // whose envelope radius is cover_radius_[m] (empty when not built).
+  const int32_t* cover_for(uint32_t m, uint32_t radius) const;
+  void build_cover_tables();
 
   const SequenceSet& set_;
   SeqView q_;
   DistanceParams params_;
   BoundCascade bounds_;
-  SeqSummary q_summary_;
+  SeqSummary q_summary_;  // ERP only: frame sums of the query
+  std::vector<std::vector<int32_t>> cover_;
+  std::vector<uint32_t> cover_radius_;
 };
 
 }  // namespace mocapdb::distance

@@ -124,10 +124,14 @@ void envelope(SeqView s, uint32_t radius, float* upper, float* lower, Workspace&
   monotone_envelope(s, s.frames, FixedWindow{radius, s.frames - 1}, upper, lower, ws);
 }
 
-double lb_kim_sq(SeqView a, SeqView b) {
-  const uint32_t n = a.frames, m = b.frames, d = a.dims;
+namespace {
+
+template <uint32_t kDims>
+double lb_kim_fixed(SeqView a, SeqView b) {
+  const uint32_t n = a.frames, m = b.frames, d = kDims > 0 ? kDims : a.dims;
   auto c = [&](uint32_t i, uint32_t j) {
-    return static_cast<double>(frame_sq_dist(a.frame(i), b.frame(j), d));
+    return static_cast<double>(frame_sq_dist(a.data + static_cast<size_t>(i) * d,
+                                             b.data + static_cast<size_t>(j) * d, d));
   };
   if (n == 1 && m == 1) return c(0, 0);
   double lb = c(0, 0) + c(n - 1, m - 1);
@@ -136,6 +140,48 @@ double lb_kim_sq(SeqView a, SeqView b) {
     lb += std::min({c(n - 2, m - 1), c(n - 1, m - 2), c(n - 2, m - 2)});
   }
   return lb;
+}
+
+}  // namespace
+
+double lb_kim_sq(SeqView a, SeqView b) {
+  return with_fixed_dims(a.dims, [&](auto dims) { return lb_kim_fixed<decltype(dims)::value>(a, b); });
+}
+
+void covering_frames(uint32_t n, uint32_t m, uint32_t radius, double band, int32_t* out) {
+  BandRows window(Band(n, m, band));
+  for (uint32_t i = 0; i < n; ++i, window.next()) {
+    out[i] = static_cast<int32_t>(covering_frame(window.lo(), window.hi(), radius));
+  }
+}
+
+namespace {
+
+template <uint32_t kDims>
+double lb_keogh_cover_fixed(SeqView x, const int32_t* cover, const float* y_upper,
+                            const float* y_lower, double* per_row, double stop_above) {
+  const uint32_t d = kDims > 0 ? kDims : x.dims;
+  double sum = 0.0;
+  for (uint32_t i = 0; i < x.frames; ++i) {
+    double term = 0.0;
+    if (cover[i] >= 0) {
+      const size_t off = static_cast<size_t>(cover[i]) * d;
+      term = box_sq_dist<kDims>(x.data + static_cast<size_t>(i) * d, y_upper + off, y_lower + off, d);
+    }
+    if (per_row != nullptr) per_row[i] = term;
+    sum += term;
+    if (sum > stop_above) return sum;
+  }
+  return sum;
+}
+
+}  // namespace
+
+double lb_keogh_cover_sq(SeqView x, const int32_t* cover, const float* y_upper, const float* y_lower,
+                         double* per_row, double stop_above) {
+  return with_fixed_dims(x.dims, [&](auto dims) {
+    return lb_keogh_cover_fixed<decltype(dims)::value>(x, cover, y_upper, y_lower, per_row, stop_above);
+  });
 }
 
 namespace {

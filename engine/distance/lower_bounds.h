@@ -29,6 +29,15 @@ double lb_keogh_sq(SeqView x, uint32_t y_frames, const float* y_upper, const flo
                    uint32_t y_radius, double band, double* per_row,
                    double stop_above = kInfinity);
 
+// The envelope frame LB_Keogh uses for each of n rows against a sequence of
+// m frames whose envelope has `radius` (-1: the row's window is wider than
+// the envelope, the row contributes 0). out holds n entries. Depends only on
+// (n, m, radius, band), so a scan computes it once per candidate length.
+void covering_frames(uint32_t n, uint32_t m, uint32_t radius, double band, int32_t* out);
+// lb_keogh_sq with the covering frames precomputed; the same value bit for bit.
+double lb_keogh_cover_sq(SeqView x, const int32_t* cover, const float* y_upper, const float* y_lower,
+                         double* per_row, double stop_above = kInfinity);
+
 // LB_Improved (Lemire 2009) second pass: given a's rows projected onto b's
 // envelope (as lb_keogh_sq does), adds LB_Keogh of b against the envelope of
 // that projection. Returns LB_Keogh(a, env b) + second term; fills per_row

@@ -145,6 +145,7 @@ std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
           }
           i = ordered[c].second;
         }
+        if (c + 1 < eligible.size()) cascade.prefetch(ordered.empty() ? eligible[c + 1] : ordered[c + 1].second);
         const double d = cascade.evaluate(i, threshold, me.ws, me.counters);
         if (d < kInfinity && top.offer(ScanHit{set.id(i), d}) && top.full()) {
           lower_to(bound, top.kth());

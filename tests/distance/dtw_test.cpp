@@ -140,6 +140,9 @@ TEST_CASE("lower bounds never exceed the distance, for any pair of lengths") {
     const double keogh = lb_keogh_sq(x.view(), y.frames, ys.upper.data(), ys.lower.data(),
                                      ys.envelope_radius, p.band, nullptr);
     const double improved = lb_improved_sq(x.view(), y.view(), ys, p.band, nullptr, ws);
+    std::vector<int32_t> cover(x.frames);
+    covering_frames(x.frames, y.frames, ys.envelope_radius, p.band, cover.data());
+    CHECK(lb_keogh_cover_sq(x.view(), cover.data(), ys.upper.data(), ys.lower.data(), nullptr) == keogh);
     INFO("n=", x.frames, " m=", y.frames, " band=", p.band);
     CHECK(lb <= std::sqrt(exact_sq));
     CHECK(kim <= exact_sq);

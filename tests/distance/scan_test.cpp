@@ -87,6 +87,33 @@ TEST_CASE("knn_scan and range_scan equal the naive scans") {
   }
 }
 
+TEST_CASE("scans stay exact when stored summaries were built with other bands") {
+  std::mt19937_64 rng(77);
+  std::uniform_int_distribution<uint32_t> len(20, 40);
+  std::vector<OwnedSeq> store;
+  SequenceSet set(kDims);
+  const double summary_bands[] = {0.0, 0.1, 0.3};
+  for (size_t i = 0; i < 200; ++i) store.push_back(random_walk(rng, len(rng), kDims));
+  for (size_t i = 0; i < store.size(); ++i) {
+    DistanceParams sp;
+    sp.band = summary_bands[i % 3];
+    set.add(i, store[i].view(), summarize(store[i].view(), sp));
+  }
+  for (double band : {0.05, 0.1, 0.2}) {
+    DistanceParams p;
+    p.band = band;
+    for (int query = 0; query < 5; ++query) {
+      const OwnedSeq q = random_walk(rng, 10 + 9 * query, kDims);
+      ScanOptions o;
+      o.threads = 2;
+      for (BoundCascade c : {BoundCascade::kKimKeogh, BoundCascade::kKimKeoghImproved}) {
+        o.cascade = c;
+        check_same(knn_scan(set, q.view(), 7, p, o, nullptr), naive_knn_scan(set, q.view(), 7, p, o, nullptr));
+      }
+    }
+  }
+}
+
 TEST_CASE("knn_scan: exclude_id, masks and ties behave as documented") {
   std::mt19937_64 rng(11);
   DistanceParams p;
