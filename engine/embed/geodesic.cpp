@@ -1,5 +1,6 @@
 #include "engine/embed/geodesic.h"
 
+#include <algorithm>
 #include <atomic>
 #include <cmath>
 #include <limits>
@@ -10,12 +11,12 @@
 namespace mocapdb::embed {
 namespace {
 
-// Indexed binary min-heap over node ids keyed by dist[]; supports
-// decrease-key, so the heap never holds more than n entries and nothing is
-// allocated per relaxation.
+// Indexed 4-ary min-heap of (distance, node) with decrease-key: keys sit in
+// the heap array itself (contiguous children, no indirection), the heap never
+// holds more than n entries, and nothing is allocated per relaxation.
 class DijkstraWorkspace {
  public:
-  explicit DijkstraWorkspace(size_t n) : dist_(n), heap_(n), pos_(n, kAbsent) {}
+  explicit DijkstraWorkspace(size_t n) : dist_(n), heap_(n), pos_(n) {}
 
   // Distances from source into dist(); returns the number of nodes reached.
   size_t run(const NeighborGraph& g, uint32_t source) {
@@ -23,18 +24,17 @@ class DijkstraWorkspace {
     std::fill(pos_.begin(), pos_.end(), kAbsent);
     dist_[source] = 0;
     size_ = 0;
-    push(source);
+    push({0.0, source});
     size_t reached = 0;
     while (size_ > 0) {
-      uint32_t u = pop();
+      const Entry top = pop();
       ++reached;
-      const double du = dist_[u];
-      for (size_t p = g.offsets[u]; p < g.offsets[u + 1]; ++p) {
-        uint32_t v = g.targets[p];
-        double alt = du + g.weights[p];
+      for (size_t p = g.offsets[top.node]; p < g.offsets[top.node + 1]; ++p) {
+        const uint32_t v = g.targets[p];
+        const double alt = top.dist + g.weights[p];
         if (alt < dist_[v]) {
           dist_[v] = alt;
-          if (pos_[v] == kAbsent) push(v); else sift_up(pos_[v]);
+          if (pos_[v] == kAbsent) push({alt, v}); else sift_up(pos_[v], {alt, v});
         }
       }
     }
@@ -43,54 +43,54 @@ class DijkstraWorkspace {
   const std::vector<double>& dist() const { return dist_; }
 
  private:
+  struct Entry {
+    double dist;
+    uint32_t node;
+  };
   static constexpr uint32_t kAbsent = UINT32_MAX;
   static constexpr uint32_t kDone = UINT32_MAX - 1;
+  static constexpr size_t kArity = 4;
 
-  void push(uint32_t v) {
-    heap_[size_] = v;
-    pos_[v] = static_cast<uint32_t>(size_);
-    sift_up(size_++);
-  }
-  uint32_t pop() {
-    uint32_t top = heap_[0];
-    pos_[top] = kDone;
-    if (--size_ > 0) {
-      heap_[0] = heap_[size_];
-      pos_[heap_[0]] = 0;
-      sift_down(0);
-    }
+  void push(Entry e) { sift_up(size_++, e); }
+  Entry pop() {
+    Entry top = heap_[0];
+    pos_[top.node] = kDone;
+    if (--size_ > 0) sift_down(heap_[size_]);
     return top;
   }
-  void sift_up(size_t i) {
-    uint32_t v = heap_[i];
+  // Moves e up from slot i (a free slot or e's current one).
+  void sift_up(size_t i, Entry e) {
     while (i > 0) {
-      size_t parent = (i - 1) / 2;
-      if (!(dist_[v] < dist_[heap_[parent]])) break;
+      size_t parent = (i - 1) / kArity;
+      if (!(e.dist < heap_[parent].dist)) break;
       place(i, heap_[parent]);
       i = parent;
     }
-    place(i, v);
+    place(i, e);
   }
-  void sift_down(size_t i) {
-    uint32_t v = heap_[i];
+  // Places e, taken from the end, starting at the root.
+  void sift_down(Entry e) {
+    size_t i = 0;
     for (;;) {
-      size_t child = 2 * i + 1;
-      if (child >= size_) break;
-      if (child + 1 < size_ && dist_[heap_[child + 1]] < dist_[heap_[child]]) ++child;
-      if (!(dist_[heap_[child]] < dist_[v])) break;
-      place(i, heap_[child]);
-      i = child;
+      size_t first = kArity * i + 1;
+      if (first >= size_) break;
+      size_t last = std::min(first + kArity, size_), best = first;
+      for (size_t c = first + 1; c < last; ++c)
+        if (heap_[c].dist < heap_[best].dist) best = c;
+      if (!(heap_[best].dist < e.dist)) break;
+      place(i, heap_[best]);
+      i = best;
     }
-    place(i, v);
+    place(i, e);
   }
-  void place(size_t i, uint32_t v) {
-    heap_[i] = v;
-    pos_[v] = static_cast<uint32_t>(i);
+  void place(size_t i, Entry e) {
+    heap_[i] = e;
+    pos_[e.node] = static_cast<uint32_t>(i);
   }
 
   std::vector<double> dist_;
-  std::vector<uint32_t> heap_;
-  std::vector<uint32_t> pos_;  // index in heap_, kAbsent (never seen) or kDone (settled)
+  std::vector<Entry> heap_;
+  std::vector<uint32_t> pos_;  // slot in heap_, kAbsent (never seen) or kDone (settled)
   size_t size_ = 0;
 };
 

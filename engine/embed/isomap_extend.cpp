@@ -26,12 +26,12 @@ struct ExtendScratch {
 // neighbours. The first neighbour initialises; a training row's own row
 // enters with distance exactly 0.
 void geodesic_through_neighbours(const float* geodesic, size_t n, const uint32_t* idx,
-                                 const double* dist, size_t k, float* tilde) {
+                                 const double* dist, size_t k, float* __restrict tilde) {
   const float* g0 = geodesic + static_cast<size_t>(idx[0]) * n;
   const float d0 = static_cast<float>(dist[0]);
   for (size_t i = 0; i < n; ++i) tilde[i] = d0 + g0[i];
   for (size_t p = 1; p < k; ++p) {
-    const float* g = geodesic + static_cast<size_t>(idx[p]) * n;
+    const float* __restrict g = geodesic + static_cast<size_t>(idx[p]) * n;
     const float dp = static_cast<float>(dist[p]);
     for (size_t i = 0; i < n; ++i) tilde[i] = std::min(tilde[i], dp + g[i]);
   }
