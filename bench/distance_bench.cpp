@@ -12,12 +12,15 @@
 //    closer to real motion classes).
 // 3. the same for ERP and TWED (the metric distances the index relies on).
 // 4. triangle-inequality violations of DTW (root and squared form).
+// Times: wall p50/p95 per query, and process CPU time per query (all
+// threads), whose mean gives the speed-up column (robust on a shared box).
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <ctime>
 #include <random>
 #include <string>
 #include <vector>
@@ -48,6 +51,14 @@ struct Seq {
 
 double now() {
   return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
+}
+
+// CPU seconds of the whole process (all threads): robust when other jobs
+// share the cores, which wall time is not.
+double cpu_now() {
+  timespec ts{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
+  return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
 }
 
 Seq random_walk(std::mt19937_64& rng, uint32_t frames, uint32_t dims) {
@@ -125,11 +136,11 @@ void bench_kernel(const Config& cfg, const std::vector<Seq>& seqs) {
   auto run = [&](auto fn) {
     double sink = 0, best = 1e30;
     for (int rep = 0; rep < 3; ++rep) {
-      const double t0 = now();
+      const double t0 = cpu_now();
       for (size_t p = 0; p < pairs; ++p) {
         sink += fn(seqs[p % seqs.size()].view(cfg.dims), seqs[(p * 7 + 1) % seqs.size()].view(cfg.dims));
       }
-      best = std::min(best, now() - t0);
+      best = std::min(best, cpu_now() - t0);
     }
     return std::make_pair(best * 1e9 / static_cast<double>(cells), sink);
   };
@@ -142,7 +153,7 @@ void bench_kernel(const Config& cfg, const std::vector<Seq>& seqs) {
   const auto soa = run([&](SeqView a, SeqView b) {
     return std::sqrt(dtw_squared(a, b, cfg.band, kInfinity, nullptr, ws, CostLayout::kTransposed));
   });
-  std::printf("\n[kernel] %zu pairs, %.0f band cells per pair (best of 3)\n", pairs,
+  std::printf("\n[kernel] %zu pairs, %.0f band cells per pair (CPU time, best of 3)\n", pairs,
               double(cells) / double(pairs));
   std::printf("  %-34s %7.2f ns/cell  1.00x\n", "reference full matrix (scalar)", ref.first);
   std::printf("  %-34s %7.2f ns/cell  %.2fx faster\n", "kernel, row-major cost pass", row.first,
@@ -158,31 +169,34 @@ double percentile(std::vector<double> v, double q) {
 }
 
 struct ScanResult {
-  double p50_ms, p95_ms, mean_ms, computed, cells, pruned;
+  double p50_ms, p95_ms, cpu_p50_ms, cpu_mean_ms, computed, cells, pruned;
 };
 
 template <typename Fn>
 ScanResult time_queries(const std::vector<Seq>& queries, uint32_t dims, Fn scan) {
-  std::vector<double> ms;
+  std::vector<double> ms, cpu_ms;
   double computed = 0, cells = 0, pruned = 0;
   for (const Seq& q : queries) {
     ScanStats st;
-    const double t0 = now();
+    const double t0 = now(), c0 = cpu_now();
     scan(q.view(dims), &st);
     ms.push_back((now() - t0) * 1e3);
+    cpu_ms.push_back((cpu_now() - c0) * 1e3);
     computed += double(st.distances_computed);
     cells += double(st.cells);
     pruned += double(st.pruned_by_lower_bound);
   }
   double mean = 0;
-  for (double x : ms) mean += x;
+  for (double x : cpu_ms) mean += x;
   const double nq = double(queries.size());
-  return {percentile(ms, 0.5), percentile(ms, 0.95), mean / nq, computed / nq, cells / nq, pruned / nq};
+  return {percentile(ms, 0.5),      percentile(ms, 0.95), percentile(cpu_ms, 0.5), mean / nq,
+          computed / nq,            cells / nq,           pruned / nq};
 }
 
 void print_row(const char* name, const ScanResult& r, const ScanResult& base) {
-  std::printf("  %-30s p50 %7.3f ms  p95 %7.3f ms  %5.2fx  dist %7.1f  pruned %7.1f  cells %5.1f%%\n", name,
-              r.p50_ms, r.p95_ms, base.mean_ms / r.mean_ms, r.computed, r.pruned, 100.0 * r.cells / base.cells);
+  std::printf("  %-30s wall p50 %7.3f p95 %7.3f ms | cpu p50 %7.3f ms %5.2fx | dist %6.1f pruned %6.1f cells %5.1f%%\n",
+              name, r.p50_ms, r.p95_ms, r.cpu_p50_ms, base.cpu_mean_ms / r.cpu_mean_ms, r.computed, r.pruned,
+              100.0 * r.cells / base.cells);
 }
 
 void bench_scan(const Config& cfg, const char* workload, const std::vector<Seq>& seqs,
@@ -223,7 +237,7 @@ void bench_scan(const Config& cfg, const char* workload, const std::vector<Seq>&
   }
   for (const Variant& v : variants) {
     o.cascade = v.cascade;
-    o.order_by_lower_bound = v.ordered;
+    o.order = v.ordered ? ScanOptions::VisitOrder::kByLowerBound : ScanOptions::VisitOrder::kAsStored;
     o.threads = v.threads;
     const ScanResult r = time_queries(qs, cfg.dims, [&](SeqView q, ScanStats* st) {
       return knn_scan(set, q, 10, p, o, st);

@@ -113,6 +113,15 @@ std::vector<std::pair<double, uint32_t>> order_by_bound(const Cascade& cascade,
 
 constexpr size_t kBlock = 16;  // candidates claimed per atomic fetch
 
+bool visit_by_bound(const ScanOptions& o, const DistanceParams& p) {
+  switch (o.order) {
+    case ScanOptions::VisitOrder::kAsStored: return false;
+    case ScanOptions::VisitOrder::kByLowerBound: return true;
+    case ScanOptions::VisitOrder::kAuto: break;
+  }
+  return p.kind == DistanceKind::kErp;
+}
+
 }  // namespace
 
 std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
@@ -127,7 +136,7 @@ std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
   const Cascade cascade(set, q, params, options.cascade);
   std::vector<WorkerState> workers(thread_count(options, eligible.size()));
   std::vector<std::pair<double, uint32_t>> ordered;
-  if (options.order_by_lower_bound) ordered = order_by_bound(cascade, eligible, workers[0].ws);
+  if (visit_by_bound(options, params)) ordered = order_by_bound(cascade, eligible, workers[0].ws);
   std::atomic<double> bound{kInfinity};
   std::atomic<size_t> next{0};
   run_workers(static_cast<int>(workers.size()), [&](int w) {
@@ -188,20 +197,29 @@ std::vector<ScanHit> range_scan(const SequenceSet& set, SeqView q, double eps,
 
 namespace {
 
-// Every eligible candidate's full distance, in index order, one thread.
+// Every eligible candidate's full distance, sorted by (distance, id).
 std::vector<ScanHit> all_distances(const SequenceSet& set, SeqView q, const DistanceParams& params,
                                    const ScanOptions& options, ScanStats* stats) {
   const auto start = std::chrono::steady_clock::now();
-  std::vector<WorkerState> workers(1);
-  std::vector<ScanHit> hits;
-  if (q.dims != set.dims()) return hits;
-  const std::vector<uint32_t> eligible = eligible_indices(set, options);
-  for (uint32_t i : eligible) {
-    hits.push_back(ScanHit{set.id(i), compute(q, set.view(i), params, kInfinity, workers[0].ws)});
+  if (q.dims != set.dims()) {
+    if (stats != nullptr) *stats = ScanStats{};
+    return {};
   }
-  workers[0].counters.computed = eligible.size();
+  const std::vector<uint32_t> eligible = eligible_indices(set, options);
+  std::vector<WorkerState> workers(thread_count(options, eligible.size()));
+  std::atomic<size_t> next{0};
+  run_workers(static_cast<int>(workers.size()), [&](int w) {
+    WorkerState& me = workers[w];
+    for (size_t b = next.fetch_add(kBlock); b < eligible.size(); b = next.fetch_add(kBlock)) {
+      for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {
+        const uint32_t i = eligible[c];
+        me.hits.push_back(ScanHit{set.id(i), compute(q, set.view(i), params, kInfinity, me.ws)});
+        ++me.counters.computed;
+      }
+    }
+  });
+  std::vector<ScanHit> hits = merge_sorted(workers, SIZE_MAX);
   finish_stats(workers, eligible.size(), start, stats);
-  std::sort(hits.begin(), hits.end(), hit_less);
   return hits;
 }
 

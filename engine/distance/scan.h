@@ -45,10 +45,14 @@ struct ScanOptions {
   const std::vector<uint8_t>* mask = nullptr;
   uint64_t exclude_id = UINT64_MAX;  // e.g. the query's own id
   BoundCascade cascade = BoundCascade::kKimKeogh;
-  // kNN only: compute every candidate's bound first and visit them in
-  // increasing bound order, stopping at the first bound above the k-th
-  // distance. Off by default (measured: see bench/distance_bench.cpp).
-  bool order_by_lower_bound = false;
+  // kNN only: the order candidates are visited in. kByLowerBound computes
+  // every candidate's bound first and visits them in increasing bound order
+  // (stopping at the first bound above the k-th distance); kAsStored visits
+  // them in set order. kAuto picks by measurement (bench/distance_bench.cpp):
+  // by bound for ERP (an O(d) bound, sorting pays), as stored otherwise
+  // (for DTW the full LB_Keogh of every candidate costs more than it saves).
+  enum class VisitOrder : uint8_t { kAuto, kAsStored, kByLowerBound };
+  VisitOrder order = VisitOrder::kAuto;
 };
 
 // The k nearest eligible sequences to q (fewer if fewer are eligible).
@@ -65,7 +69,8 @@ std::vector<ScanHit> range_scan(const SequenceSet& set, SeqView q, double eps,
                                 ScanStats* stats);
 
 // Baselines: the full distance to every eligible candidate, no bounds, no
-// abandoning, one thread (options.threads and cascade are ignored).
+// abandoning (options.cascade and options.order are ignored; options.threads
+// is honoured, the answer does not depend on it).
 std::vector<ScanHit> naive_knn_scan(const SequenceSet& set, SeqView q, size_t k,
                                     const DistanceParams& params, const ScanOptions& options,
                                     ScanStats* stats);

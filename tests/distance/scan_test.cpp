@@ -65,11 +65,16 @@ TEST_CASE("knn_scan and range_scan equal the naive scans") {
         o.mask = variant & 2 ? &mask : nullptr;
         o.exclude_id = stored ? set.id(self) : UINT64_MAX;
         o.cascade = static_cast<BoundCascade>((variant / 2) % 3);
-        o.order_by_lower_bound = variant >= 4;
+        o.order = variant >= 4        ? ScanOptions::VisitOrder::kByLowerBound
+                  : variant % 4 == 0 ? ScanOptions::VisitOrder::kAuto
+                                     : ScanOptions::VisitOrder::kAsStored;
         INFO(distance_name(kind), " query ", query, " variant ", variant);
         for (size_t k : {size_t{1}, size_t{10}, size_t{1000}}) {
           ScanStats fast, slow;
           const auto want = naive_knn_scan(set, q, k, p, o, &slow);
+          ScanOptions one_thread = o;
+          one_thread.threads = 1;
+          check_same(naive_knn_scan(set, q, k, p, one_thread, nullptr), want);
           const auto got = knn_scan(set, q, k, p, o, &fast);
           check_same(got, want);
           CHECK(fast.candidates == slow.candidates);
