@@ -17,8 +17,9 @@
 //     vertical so that facing is +Z and the character's left is +X. Facing from
 //     positions rather than from the root rotation because root rest frames
 //     differ between conventions (Bandai's hips are rolled by ~90°). When the
-//     across vector is degenerate (lying flat), the previous frame's heading
-//     is kept (the first valid one for leading frames, 0 if none).
+//     across vector has no horizontal part (lying on one side, hips and
+//     shoulders stacked vertically), the previous frame's heading is kept
+//     (the first valid one for leading frames, 0 if none).
 //  4. Root-relative positions in the heading frame remove yaw and horizontal
 //     translation.
 //

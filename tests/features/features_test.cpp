@@ -242,6 +242,19 @@ TEST_CASE("degenerate input stays finite: one frame, zero-length bones, lying fl
   CHECK(slot(flat, 3, features::kAngleOffset, J::kRoot, 1) == doctest::Approx(1.0).epsilon(1e-4));
 }
 
+TEST_CASE("a heading that cannot be measured is carried over from the neighbouring frames") {
+  // Frames 10-19 lie on the left side (root Zrotation 90): left-right is vertical.
+  io::Motion m = synthetic_walker({.frames = 30, .fps = 10, .speed = 0, .stride_hz = 0});
+  for (uint64_t f = 10; f < 20; ++f) {
+    m.values[f * m.channel_count + 1] = 20;
+    m.values[f * m.channel_count + 3] = 90;
+  }
+  const auto f = features_of(m, 10);
+  CHECK(all_finite(f));
+  // No heading change is invented: the yaw rate stays zero throughout.
+  for (uint32_t t = 0; t < f.frames; ++t) CHECK(slot(f, t, features::kVelocityOffset, J::kRoot, 1) == 0.0f);
+}
+
 TEST_CASE("compute_features rejects bad input with a clear error") {
   io::Motion walk = synthetic_walker({.frames = 10});
   auto map = skeleton::map_to_canonical(walk, "walk");
