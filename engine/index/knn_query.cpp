@@ -4,9 +4,10 @@
 // live reference clips; (2) FAR/NEAR sets at that radius; (3) bounds for the
 // survivors, radius tightened to the k-th smallest upper bound, sets again;
 // (4) candidates in increasing lower bound, exact distances abandoned at the
-// radius, which shrinks to the k-th best and re-applies the sets. A
-// candidate that M_s cannot drop is checked against all M stored reference
-// distances before its exact distance is computed.
+// radius, which shrinks to the k-th best. A candidate that M_s cannot drop is
+// checked against all M stored reference distances (at the current radius)
+// before its exact distance: that subsumes re-applying the sets, which would
+// cost a pass over each newly prunable set for clips already in hand.
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -145,10 +146,9 @@ class KnnSearch {
       if (std::isinf(d)) ++st.distances_abandoned;
       if (!(d <= radius_)) continue;
       best_.offer(clip, d);
-      if (best_.full() && best_.worst() < radius_) {
-        radius_ = best_.worst();
-        shrink_sets();
-      }
+      // Sets are not re-applied here: each candidate's check against all M
+      // stored distances above already drops every clip a set would.
+      if (best_.full() && best_.worst() < radius_) radius_ = best_.worst();
     }
   }
 

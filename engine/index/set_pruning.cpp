@@ -12,7 +12,10 @@ SetPruner::SetPruner(const DriIndex& idx, std::span<const float> query_ref_dist,
       slack_(slack),
       bits_((idx.rows.size() + 63) / 64, 0),
       far_done_(idx.references.size(), 0),
-      near_done_(idx.references.size(), 0) {}
+      near_done_(idx.references.size(), 0) {
+  row_ids_.reserve(idx.rows.size());
+  for (const ClipRow& row : idx.rows) row_ids_.push_back(row.clip);
+}
 
 uint64_t SetPruner::apply(double eps) {
   uint64_t dropped_now = 0;
@@ -32,22 +35,19 @@ uint64_t SetPruner::apply(double eps) {
 }
 
 uint64_t SetPruner::mark(const std::vector<ClipId>& set) {
-  const std::vector<ClipRow>& rows = idx_.rows;
-  const size_t n = rows.size();
-  auto less = [](const ClipRow& row, ClipId id) { return row.clip < id; };
+  const ClipId* ids = row_ids_.data();
+  const size_t n = row_ids_.size();
   uint64_t newly = 0;
   size_t pos = 0;
   for (ClipId id : set) {
     if (pos >= n) break;
     // Gallop: every row before pos is < id, as the set is sorted.
     size_t lo = pos, step = 1;
-    while (lo + step < n && rows[lo + step].clip < id) lo += step, step *= 2;
+    while (lo + step < n && ids[lo + step] < id) lo += step, step *= 2;
     const size_t hi = std::min(lo + step + 1, n);
-    size_t at = static_cast<size_t>(std::lower_bound(rows.begin() + static_cast<std::ptrdiff_t>(lo),
-                                                     rows.begin() + static_cast<std::ptrdiff_t>(hi), id, less) -
-                                    rows.begin());
+    const size_t at = static_cast<size_t>(std::lower_bound(ids + lo, ids + hi, id) - ids);
     pos = at;
-    if (at < n && rows[at].clip == id) {
+    if (at < n && ids[at] == id) {
       uint64_t& word = bits_[at / 64];
       const uint64_t bit = uint64_t{1} << (at % 64);
       newly += (word & bit) == 0;

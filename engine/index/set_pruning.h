@@ -1,7 +1,8 @@
 // §4 step 2 as set algebra: the FAR/NEAR sets a query can drop at a radius are
 // marked in a bitmap over row positions; dropped clips are never read again.
-// Clip ids are mapped to row positions by galloping through the sorted rows,
-// so marking a set of F ids costs O(F log(N/F)), not O(F log N). Internal.
+// Clip ids are mapped to row positions by galloping through a contiguous copy
+// of the rows' sorted ids (made once per query, O(N) sequential), so marking a
+// set of F ids costs O(F log(N/F)), not O(F log N) scattered reads. Internal.
 #pragma once
 
 #include <cstddef>
@@ -29,6 +30,7 @@ class SetPruner {
   const DriIndex& idx_;
   std::span<const float> query_;
   double slack_;
+  std::vector<ClipId> row_ids_;  // row_ids_[i] = idx.rows[i].clip
   std::vector<uint64_t> bits_;
   std::vector<char> far_done_, near_done_;
 };

@@ -194,11 +194,14 @@ TEST_CASE("The index prunes: k-NN computes few distances on clustered data") {
     CHECK(st.clips == 3000);
     CHECK(st.dropped_by_sets + st.dropped_by_lower_bound + st.distances_computed <= st.clips);
     computed += st.distances_computed;
-    by_sets += st.dropped_by_sets;
+    QueryStats sr;  // a range query returning ~10 clips: the sets do drop clips
+    const auto all = testing::brute_force(cloud, *idx, q);
+    REQUIRE(range_query(*idx, cloud.ref_dist(*idx, q), all[10].distance, cloud.to(q), {}, &sr).ok());
+    by_sets += sr.dropped_by_sets;
     one_way += st1.distances_computed;
   }
   MESSAGE("k-NN(10) over 3000 clustered points: DRI " << computed / queries << " distances/query, one-way "
-          << one_way / queries << ", dropped by sets " << by_sets / queries);
+          << one_way / queries << "; range(~10 hits) dropped by sets " << by_sets / queries);
   CHECK(computed / queries < 3000 / 5);
   // Two-stage bounds (M_s, then all M) prune as well as the one-way index.
   CHECK(computed <= one_way + one_way / 20);
