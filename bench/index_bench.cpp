@@ -3,6 +3,7 @@
 //
 //   bench_index [--sizes 1000,5000,50000] [--queries Q] [--k K] [--seed S]
 //               [--refs M] [--per-clip M_s] [--omega W] [--kinds erp,dtw] [--target R]
+//               [--workloads structured,noisy]
 //
 // Workload: clustered sequences like motion classes (30 prototype random
 // walks in d = 8, members are time-warped noisy copies of 15-35 frames) and
@@ -51,6 +52,7 @@ struct Config {
   uint64_t seed = 20261213;
   index::DriParams dri;
   double target = 0.99;
+  std::vector<bool> structured{true, false};
 };
 
 double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
@@ -72,10 +74,19 @@ Seq random_walk(std::mt19937_64& rng, uint32_t frames) {
 }
 
 // A class member: the prototype under a random smooth time warp, plus noise.
-Seq warped_copy(std::mt19937_64& rng, const Seq& proto, uint32_t frames) {
-  std::uniform_real_distribution<double> bend(-0.15, 0.15);
-  std::normal_distribution<double> noise(0.0, 0.08);
+// "structured" members also vary along a few continuous factors, as
+// performances of one motion by different actors do (amplitude, a posture
+// offset) with less frame noise; "noisy" members are noise balls (hardest for
+// any pivot index: all in-class distances concentrate).
+Seq warped_copy(std::mt19937_64& rng, const Seq& proto, uint32_t frames, bool structured) {
+  std::uniform_real_distribution<double> bend(-0.15, 0.15), amplitude(0.75, 1.25);
+  std::normal_distribution<double> noise(0.0, structured ? 0.03 : 0.08), offset(0.0, 0.4);
   const double a = bend(rng);
+  const double gain = structured ? amplitude(rng) : 1.0;
+  double shift[kDims] = {};
+  if (structured) {
+    for (double& x : shift) x = offset(rng);
+  }
   Seq s{std::vector<float>(static_cast<size_t>(frames) * kDims), frames};
   for (uint32_t t = 0; t < frames; ++t) {
     const double u = frames > 1 ? double(t) / (frames - 1) : 0.0;
@@ -84,7 +95,7 @@ Seq warped_copy(std::mt19937_64& rng, const Seq& proto, uint32_t frames) {
     const double f = w - i0;
     for (uint32_t c = 0; c < kDims; ++c) {
       const double v = proto.data[i0 * kDims + c] * (1 - f) + proto.data[i1 * kDims + c] * f;
-      s.data[t * kDims + c] = static_cast<float>(v + noise(rng));
+      s.data[t * kDims + c] = static_cast<float>(gain * v + shift[c] + noise(rng));
     }
   }
   return s;
@@ -95,7 +106,7 @@ struct Workload {
   std::vector<Seq> queries, inserts;
 };
 
-Workload make_workload(uint64_t seed, size_t n, size_t queries, const DistanceParams& params) {
+Workload make_workload(uint64_t seed, size_t n, size_t queries, bool structured, const DistanceParams& params) {
   std::mt19937_64 rng(seed);
   std::uniform_int_distribution<uint32_t> len(15, 35);
   std::vector<Seq> protos;
@@ -103,11 +114,11 @@ Workload make_workload(uint64_t seed, size_t n, size_t queries, const DistancePa
   Workload w;
   w.set.reserve(n, n * 25);
   for (size_t i = 0; i < n; ++i) {
-    const Seq s = warped_copy(rng, protos[rng() % protos.size()], len(rng));
+    const Seq s = warped_copy(rng, protos[rng() % protos.size()], len(rng), structured);
     w.set.add(i, s.view(), distance::summarize(s.view(), params));
   }
-  for (size_t i = 0; i < queries; ++i) w.queries.push_back(warped_copy(rng, protos[rng() % protos.size()], len(rng)));
-  for (size_t i = 0; i < 50; ++i) w.inserts.push_back(warped_copy(rng, protos[rng() % protos.size()], len(rng)));
+  for (size_t i = 0; i < queries; ++i) w.queries.push_back(warped_copy(rng, protos[rng() % protos.size()], len(rng), structured));
+  for (size_t i = 0; i < 50; ++i) w.inserts.push_back(warped_copy(rng, protos[rng() % protos.size()], len(rng), structured));
   return w;
 }
 
@@ -168,10 +179,10 @@ std::vector<Hit> to_hits(const std::vector<distance::ScanHit>& hits) {
   return out;
 }
 
-void run_size_kind(const Config& cfg, size_t n, DistanceKind kind) {
+void run_size_kind(const Config& cfg, size_t n, DistanceKind kind, bool structured) {
   DistanceParams params;
   params.kind = kind;
-  const Workload w = make_workload(cfg.seed + n, n, cfg.queries, params);
+  const Workload w = make_workload(cfg.seed + n, n, cfg.queries, structured, params);
   Workspace ws;
   index::PairDistance pair = [&](ClipId a, ClipId b, double above) {
     return distance::compute(w.set.view(a), w.set.view(b), params, above, ws);
@@ -197,8 +208,8 @@ void run_size_kind(const Config& cfg, size_t n, DistanceKind kind) {
   }
   double avg_far = 0, avg_near = 0;
   for (size_t j = 0; j < idx.references.size(); ++j) avg_far += idx.far[j].size(), avg_near += idx.near[j].size();
-  std::printf("N=%zu %s: build %.2f s, M=%zu refs, scale %.4g, avg |FAR| %.0f |NEAR| %.0f\n", n,
-              std::string(distance::distance_name(kind)).c_str(), build_s, idx.references.size(), idx.scale,
+  std::printf("N=%zu %s %s: build %.2f s, M=%zu refs, scale %.4g, avg |FAR| %.0f |NEAR| %.0f\n", n,
+              std::string(distance::distance_name(kind)).c_str(), structured ? "structured" : "noisy", build_s, idx.references.size(), idx.scale,
               avg_far / idx.references.size(), avg_near / idx.references.size());
 
   Measure naive, scan, one_way, dri, r_scan, r_one_way, r_dri;
@@ -300,6 +311,12 @@ bool parse(int argc, char** argv, Config& cfg) {
         if (!kind.ok()) return false;
         cfg.kinds.push_back(*kind);
       }
+    } else if (flag == "--workloads") {
+      cfg.structured.clear();
+      for (const auto& s : split(value)) {
+        if (s != "structured" && s != "noisy") return false;
+        cfg.structured.push_back(s == "structured");
+      }
     } else if (flag == "--queries") cfg.queries = std::strtoull(value.c_str(), nullptr, 10);
     else if (flag == "--k") cfg.k = std::strtoull(value.c_str(), nullptr, 10);
     else if (flag == "--seed") cfg.seed = std::strtoull(value.c_str(), nullptr, 10);
@@ -320,7 +337,8 @@ int main(int argc, char** argv) {
   mocapdb::Config cfg;
   if (!mocapdb::parse(argc, argv, cfg)) {
     std::fprintf(stderr, "usage: bench_index [--sizes 1000,5000,50000] [--kinds erp,dtw] [--queries Q] [--k K] "
-                         "[--seed S] [--refs M] [--per-clip M_s] [--omega W] [--benefit-eps E] [--target R]\n");
+                         "[--seed S] [--refs M] [--per-clip M_s] [--omega W] [--benefit-eps E] [--target R] "
+                         "[--workloads structured,noisy]\n");
     return 2;
   }
   std::printf("bench_index: seed %llu, queries %zu, k %zu, M %u, m_s %u, omega %.3g, benefit_eps %.3g, |S'| %u, "
@@ -328,7 +346,9 @@ int main(int argc, char** argv) {
               static_cast<unsigned long long>(cfg.seed), cfg.queries, cfg.k, cfg.dri.references, cfg.dri.per_clip_refs,
               cfg.dri.omega, cfg.dri.benefit_eps, cfg.dri.cluster_sample, cfg.dri.sample_queries, cfg.target);
   for (size_t n : cfg.sizes) {
-    for (auto kind : cfg.kinds) mocapdb::run_size_kind(cfg, n, kind);
+    for (bool structured : cfg.structured) {
+      for (auto kind : cfg.kinds) mocapdb::run_size_kind(cfg, n, kind, structured);
+    }
   }
   return 0;
 }

@@ -4,10 +4,10 @@
 // live reference clips; (2) FAR/NEAR sets at that radius; (3) bounds for the
 // survivors, radius tightened to the k-th smallest upper bound, sets again;
 // (4) candidates in increasing lower bound, exact distances abandoned at the
-// radius, which shrinks to the k-th best. A candidate that M_s cannot drop is
-// checked against all M stored reference distances (at the current radius)
-// before its exact distance: that subsumes re-applying the sets, which would
-// cost a pass over each newly prunable set for clips already in hand.
+// radius, which shrinks to the k-th best. A clip that its M_s cannot drop gets
+// its bounds over all M stored reference distances, which order the visit
+// and subsume re-applying the sets as the radius shrinks (that would cost a
+// pass over each newly prunable set for clips already in hand).
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -111,14 +111,18 @@ class KnnSearch {
     for (size_t i = 0; i < idx_.rows.size(); ++i) {
       if (sets_ && sets_->dropped(i)) continue;
       const ClipRow& row = idx_.rows[i];
-      const Bounds b = mode_ == Mode::kDoubleReference
-                           ? bounds_over_list(qd_.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size())
-                           : bounds_over_all(qd_.data(), row.ref_dist.data(), m);
+      Bounds b = mode_ == Mode::kDoubleReference
+                     ? bounds_over_list(qd_.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size())
+                     : bounds_over_all(qd_.data(), row.ref_dist.data(), m);
       if (b.lb - slack_ > radius_) {
         ++st.dropped_by_lower_bound;
         continue;
       }
       if (!eligible(options_, row.clip)) continue;
+      // A survivor of its M_s gets the bounds over all M stored distances:
+      // the tightest lower bound orders the visit best (near clips first, so
+      // the radius shrinks early and later distances abandon sooner).
+      if (mode_ == Mode::kDoubleReference) b = bounds_over_all(qd_.data(), row.ref_dist.data(), m);
       candidates_.push_back({b.lb - slack_, b.ub + slack_, i});
     }
   }
@@ -134,20 +138,14 @@ class KnnSearch {
         st.dropped_by_lower_bound += candidates_.size() - c;  // the rest, in increasing lb
         return;
       }
-      const ClipRow& row = idx_.rows[cand.row];
-      if (mode_ == Mode::kDoubleReference &&  // M_s could not drop it: try every stored reference
-          bounds_over_all(qd_.data(), row.ref_dist.data(), qd_.size()).lb - slack_ > radius_) {
-        ++st.dropped_by_lower_bound;
-        continue;
-      }
-      const ClipId clip = row.clip;
+      const ClipId clip = idx_.rows[cand.row].clip;
       const double d = dist_(clip, radius_);
       ++st.distances_computed;
       if (std::isinf(d)) ++st.distances_abandoned;
       if (!(d <= radius_)) continue;
       best_.offer(clip, d);
-      // Sets are not re-applied here: each candidate's check against all M
-      // stored distances above already drops every clip a set would.
+      // Sets are not re-applied here: each candidate's lower bound over all M
+      // stored distances already drops every clip a set would.
       if (best_.full() && best_.worst() < radius_) radius_ = best_.worst();
     }
   }
