@@ -66,6 +66,7 @@ double Cascade::lower_bound(size_t i, double threshold, Workspace& ws) const {
     }
     case DistanceKind::kErp: return erp_lower_bound(q_summary_, ss);
     case DistanceKind::kTwed:
+      return twed_length_bound(q_.frames, s.frames, params_.twed_nu, params_.twed_lambda);
     case DistanceKind::kEuclidean: return 0.0;
   }
   return 0.0;
@@ -86,6 +87,12 @@ double Cascade::evaluate(size_t i, double threshold, Workspace& ws,
       d = erp(q_, s, threshold, ws);
       break;
     case DistanceKind::kTwed:
+      if (threshold < kInfinity &&
+          twed_length_bound(q_.frames, s.frames, params_.twed_nu, params_.twed_lambda) >
+              threshold * (1.0 + kBoundSlack)) {
+        ++counters.pruned;
+        return kInfinity;
+      }
       d = twed(q_, s, params_.twed_nu, params_.twed_lambda, threshold, ws);
       break;
     case DistanceKind::kEuclidean:

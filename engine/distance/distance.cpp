@@ -138,6 +138,7 @@ double lower_bound(SeqView a, SeqView b, const SeqSummary& b_summary,
       return erp_lower_bound(a_summary, b_summary) * kShrink;
     }
     case DistanceKind::kTwed:
+      return twed_length_bound(a.frames, b.frames, params.twed_nu, params.twed_lambda) * kShrink;
     case DistanceKind::kEuclidean: return 0.0;
   }
   return 0.0;

@@ -130,8 +130,9 @@ double compute(SeqView a, SeqView b, const DistanceParams& params, double abando
 
 // A cheap exact lower bound on compute(a, b): DTW uses LB_Kim (endpoints)
 // then, unless that already exceeds `abandon_above`, multivariate LB_Keogh of
-// a against b's envelope. ERP uses ||sum(a) - sum(b)||. TWED and Euclidean
-// return 0 (no bound used). Never exceeds compute(a, b, params, inf).
+// a against b's envelope. ERP uses max(||sum(a) - sum(b)||, |sum ||a_t|| -
+// sum ||b_t|| |). TWED uses |n - m| * (nu + lambda) (the deletions any
+// alignment needs). Euclidean returns 0. Never exceeds compute(a, b, params, inf).
 // REQUIRES: b_summary == summarize(b, any params); as for compute().
 double lower_bound(SeqView a, SeqView b, const SeqSummary& b_summary,
                    const DistanceParams& params, double abandon_above);

@@ -1,6 +1,10 @@
 #include "engine/distance/dtw.h"
 
 #include <algorithm>
+#include <cmath>
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
 
 #include "engine/distance/band.h"
 
@@ -78,6 +82,18 @@ double dp_row(const double* __restrict prev, double* __restrict cur, const float
 }
 
 }  // namespace
+
+void sq_dist_row(const float* ai, SeqView b, uint32_t lo, uint32_t hi, float* out) {
+  row_major_kernel(b.dims)(ai, b, lo, hi, out);
+}
+
+void sqrt_in_place(float* v, uint32_t count) {
+  uint32_t t = 0;
+#if defined(__SSE__)
+  for (; t + 4 <= count; t += 4) _mm_storeu_ps(v + t, _mm_sqrt_ps(_mm_loadu_ps(v + t)));
+#endif
+  for (; t < count; ++t) v[t] = std::sqrt(v[t]);
+}
 
 double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const double* lb_suffix,
                    Workspace& ws, CostLayout layout) {

@@ -22,6 +22,15 @@ enum class CostLayout : uint8_t { kRowMajor, kTransposed };
 double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const double* lb_suffix,
                    Workspace& ws, CostLayout layout = CostLayout::kRowMajor);
 
+// out[j - lo] = frame_sq_dist(ai, b_j) for j in [lo, hi] (vectorised for the
+// compiled-in dims). Used by every DP kernel in this folder.
+void sq_dist_row(const float* ai, SeqView b, uint32_t lo, uint32_t hi, float* out);
+
+// v[t] = sqrt(v[t]) for t < count, correctly rounded (bit-identical to
+// std::sqrt), four lanes at a time where SSE is available: std::sqrt alone
+// does not vectorise while errno semantics are on (-fmath-errno, the default).
+void sqrt_in_place(float* v, uint32_t count);
+
 // Squared Euclidean distance between two frames of `dims` floats, summed in
 // dimension order (the order every kernel and bound in this folder uses).
 inline float frame_sq_dist(const float* x, const float* y, uint32_t dims) {

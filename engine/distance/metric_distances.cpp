@@ -29,37 +29,58 @@ double safe_threshold(double abandon_above) {
 
 }  // namespace
 
+// Abandoning uses, besides the row minimum, a bound on the rest of the
+// path: from (i, j) the remaining cost is ERP(a after i, b after j), which by
+// the triangle inequality through the empty sequence is at least
+// |sum of the remaining ||a_t|| - sum of the remaining ||b_t|| |. Float
+// rounding of the norms and distances can break that by a few ulps per
+// term, so the bound gives up 2^-16 of the remaining norm mass.
 double erp(SeqView a, SeqView b, double abandon_above, Workspace& ws) {
   const uint32_t n = a.frames, m = b.frames, d = a.dims;
   grow(ws.row_prev, m + 1);
   grow(ws.row_cur, m + 1);
   grow(ws.frame_norms, m);
   grow(ws.cost_row, m);
+  grow(ws.lb_suffix, m + 1);
   double* prev = ws.row_prev.data();
   double* cur = ws.row_cur.data();
   float* norm_b = ws.frame_norms.data();
   float* cost = ws.cost_row.data();
+  double* rest_b = ws.lb_suffix.data();  // rest_b[j] = sum of ||b_t|| for t >= j
   prev[0] = 0.0;
   for (uint32_t j = 0; j < m; ++j) {
     norm_b[j] = frame_norm(b.frame(j), d);
     prev[j + 1] = prev[j] + norm_b[j];  // b against gaps only
   }
+  rest_b[m] = 0.0;
+  for (uint32_t j = m; j-- > 0;) rest_b[j] = rest_b[j + 1] + norm_b[j];
+  double rest_a = 0.0;  // sum of ||a_t|| for t > i
+  for (uint32_t i = 0; i < n; ++i) rest_a += frame_norm(a.frame(i), d);
   const double threshold = safe_threshold(abandon_above);
+  const bool abandoning = threshold < kInfinity;
   for (uint32_t i = 0; i < n; ++i) {
     const float* ai = a.frame(i);
     const double gap_a = frame_norm(ai, d);
-    for (uint32_t j = 0; j < m; ++j) cost[j] = frame_dist(ai, b.frame(j), d);
+    rest_a -= gap_a;
+    sq_dist_row(ai, b, 0, m - 1, cost);
+    sqrt_in_place(cost, m);
     cur[0] = prev[0] + gap_a;
-    double row_min = cur[0];
     for (uint32_t j = 0; j < m; ++j) {
       const double match = prev[j] + cost[j];
       const double skip_a = prev[j + 1] + gap_a;
       const double skip_b = cur[j] + norm_b[j];
       cur[j + 1] = std::min({match, skip_a, skip_b});
-      row_min = std::min(row_min, cur[j + 1]);
     }
     ws.cells_ += m;
-    if (row_min > threshold) return kInfinity;
+    if (abandoning) {
+      const double ra = std::max(rest_a, 0.0);
+      double row_min = kInfinity;
+      for (uint32_t j = 0; j <= m; ++j) {
+        const double rest = std::fabs(ra - rest_b[j]) - std::ldexp(ra + rest_b[j], -16);
+        row_min = std::min(row_min, cur[j] + std::max(rest, 0.0));
+      }
+      if (row_min > threshold) return kInfinity;
+    }
     std::swap(prev, cur);
   }
   return prev[m];
@@ -91,16 +112,21 @@ double twed(SeqView a, SeqView b, double nu, double lambda, double abandon_above
     const float* x = a.frame(i - 1);
     const double delete_a = (i == 1 ? frame_norm(x, d) : frame_dist(x, a.frame(i - 2), d)) + step;
     e_cur[0] = frame_norm(x, d);
-    for (uint32_t j = 1; j <= m; ++j) e_cur[j] = frame_dist(x, b.frame(j - 1), d);
+    sq_dist_row(x, b, 0, m - 1, e_cur + 1);
+    sqrt_in_place(e_cur + 1, m);
     cur[0] = kInfinity;
+    // Abandon bound: from (i, j) a path needs at least |(n-i) - (m-j)|
+    // deletions to reach (n, m), each costing at least nu + lambda.
     double row_min = kInfinity;
+    const double rows_left = double(n) - double(i);
     for (uint32_t j = 1; j <= m; ++j) {
       const double lag = std::fabs(double(i) - double(j));
       const double match = prev[j - 1] + double{e_cur[j]} + double{e_prev[j - 1]} + 2.0 * nu * lag;
       const double del_a = prev[j] + delete_a;
       const double del_b = cur[j - 1] + double{delete_b[j]} + step;
       cur[j] = std::min({match, del_a, del_b});
-      row_min = std::min(row_min, cur[j]);
+      const double to_finish = std::fabs(rows_left - (double(m) - double(j))) * step;
+      row_min = std::min(row_min, cur[j] + to_finish);
     }
     ws.cells_ += m;
     if (row_min > threshold) return kInfinity;

@@ -31,7 +31,7 @@ struct ScanStats {
   double seconds = 0;                  // wall time of the scan
 };
 
-// Which bounds run before a DTW (the ERP bound is always used for kErp).
+// Which bounds run before a DTW (ERP's and TWED's O(d) bounds always run).
 enum class BoundCascade : uint8_t {
   kNone,        // no bounds: early abandoning only
   kKimKeogh,    // LB_Kim, then LB_Keogh (query vs stored envelope)
@@ -49,8 +49,9 @@ struct ScanOptions {
   // every candidate's bound first and visits them in increasing bound order
   // (stopping at the first bound above the k-th distance); kAsStored visits
   // them in set order. kAuto picks by measurement (bench/distance_bench.cpp):
-  // by bound for ERP (an O(d) bound, sorting pays), as stored otherwise
-  // (for DTW the full LB_Keogh of every candidate costs more than it saves).
+  // by bound for ERP (an O(d) bound, sorting pays), as stored otherwise (for
+  // DTW the full LB_Keogh of every candidate costs more than it saves; TWED's
+  // length bound orders by length, not similarity, and loses).
   enum class VisitOrder : uint8_t { kAuto, kAsStored, kByLowerBound };
   VisitOrder order = VisitOrder::kAuto;
 };

@@ -171,6 +171,20 @@ TEST_CASE("ERP lower bound never exceeds ERP and is often useful") {
   CHECK(bound_total > 0.1 * erp_total);
 }
 
+TEST_CASE("TWED length bound never exceeds TWED") {
+  std::mt19937_64 rng(67);
+  std::uniform_int_distribution<uint32_t> len(1, 60);
+  Workspace ws;
+  DistanceParams p = with_kind(DistanceKind::kTwed);
+  for (int trial = 0; trial < 200; ++trial) {
+    p.twed_lambda = trial % 2 ? 1.0 : 0.0;
+    const OwnedSeq x = random_walk(rng, len(rng), 8), y = random_walk(rng, len(rng), 8);
+    const double lb = lower_bound(x.view(), y.view(), summarize(y.view(), p), p, kInfinity);
+    CHECK(lb <= compute(x.view(), y.view(), p, kInfinity, ws));
+    if (x.frames != y.frames && p.twed_lambda > 0) CHECK(lb > 0);
+  }
+}
+
 TEST_CASE("distance names round-trip; bad names and parameters are clear errors") {
   for (DistanceKind kind : {DistanceKind::kDtw, DistanceKind::kErp, DistanceKind::kTwed,
                             DistanceKind::kEuclidean}) {
