@@ -101,8 +101,20 @@ SeqSummary summarize(SeqView seq, const DistanceParams& params) {
   return s;
 }
 
+namespace {
+
+// The shape part of the REQUIRES of compute(): cheap enough for every call,
+// and what keeps a caller's mistake from reading out of bounds.
+bool comparable(SeqView a, SeqView b) {
+  return a.data != nullptr && b.data != nullptr && a.dims == b.dims && a.dims > 0 &&
+         a.frames > 0 && b.frames > 0 && a.frames <= kMaxFrames && b.frames <= kMaxFrames;
+}
+
+}  // namespace
+
 double compute(SeqView a, SeqView b, const DistanceParams& params, double abandon_above,
                Workspace& ws) {
+  if (!comparable(a, b)) return kInfinity;
   switch (params.kind) {
     case DistanceKind::kDtw: {
       const double sq = dtw_squared(a, b, params.band, abandon_threshold_sq(abandon_above),
@@ -124,6 +136,10 @@ double compute(SeqView a, SeqView b, const DistanceParams& params, double abando
 double lower_bound(SeqView a, SeqView b, const SeqSummary& b_summary,
                    const DistanceParams& params, double abandon_above) {
   constexpr double kShrink = 1.0 - 1e-12;
+  if (!comparable(a, b) || b_summary.upper.size() != size_t{b.frames} * b.dims ||
+      b_summary.lower.size() != b_summary.upper.size() || b_summary.frame_sum.size() != b.dims) {
+    return 0.0;
+  }
   switch (params.kind) {
     case DistanceKind::kDtw: {
       const double kim = lb_kim_sq(a, b);

@@ -123,6 +123,9 @@ inline constexpr double kInfinity = std::numeric_limits<double>::infinity();
 // root of the squared-Euclidean path sum; ERP, TWED and Euclidean use the
 // Euclidean frame norm.
 // REQUIRES: a.dims == b.dims, both pass check_sequence, params pass check_params.
+// A shape violation (dims differ, no frames, > kMaxFrames, null data)
+// returns +inf rather than reading out of bounds; non-finite values are
+// not checked here (check_sequence does that once, at insert).
 // Symmetric up to rounding (compute(a,b) and compute(b,a) may differ in the
 // last bits); scans always pass the query as `a`.
 double compute(SeqView a, SeqView b, const DistanceParams& params, double abandon_above,
@@ -133,7 +136,8 @@ double compute(SeqView a, SeqView b, const DistanceParams& params, double abando
 // a against b's envelope. ERP uses max(||sum(a) - sum(b)||, |sum ||a_t|| -
 // sum ||b_t|| |). TWED uses |n - m| * (nu + lambda) (the deletions any
 // alignment needs). Euclidean returns 0. Never exceeds compute(a, b, params, inf).
-// REQUIRES: b_summary == summarize(b, any params); as for compute().
+// REQUIRES: b_summary == summarize(b, any params); as for compute(). Returns
+// 0 (a valid, useless bound) when shapes or summary sizes do not match.
 double lower_bound(SeqView a, SeqView b, const SeqSummary& b_summary,
                    const DistanceParams& params, double abandon_above);
 

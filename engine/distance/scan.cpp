@@ -128,7 +128,7 @@ std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
                               const DistanceParams& params, const ScanOptions& options,
                               ScanStats* stats) {
   const auto start = std::chrono::steady_clock::now();
-  if (k == 0 || q.dims != set.dims()) {
+  if (k == 0 || q.dims != set.dims() || !check_sequence(q).ok()) {
     if (stats != nullptr) *stats = ScanStats{};
     return {};
   }
@@ -172,7 +172,7 @@ std::vector<ScanHit> range_scan(const SequenceSet& set, SeqView q, double eps,
                                 const DistanceParams& params, const ScanOptions& options,
                                 ScanStats* stats) {
   const auto start = std::chrono::steady_clock::now();
-  if (q.dims != set.dims() || !(eps >= 0)) {
+  if (q.dims != set.dims() || !(eps >= 0) || !check_sequence(q).ok()) {
     if (stats != nullptr) *stats = ScanStats{};
     return {};
   }
@@ -201,7 +201,7 @@ namespace {
 std::vector<ScanHit> all_distances(const SequenceSet& set, SeqView q, const DistanceParams& params,
                                    const ScanOptions& options, ScanStats* stats) {
   const auto start = std::chrono::steady_clock::now();
-  if (q.dims != set.dims()) {
+  if (q.dims != set.dims() || !check_sequence(q).ok()) {
     if (stats != nullptr) *stats = ScanStats{};
     return {};
   }

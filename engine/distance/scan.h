@@ -57,14 +57,17 @@ struct ScanOptions {
 };
 
 // The k nearest eligible sequences to q (fewer if fewer are eligible).
-// Returns an empty vector when k == 0 or q.dims != set.dims().
-// REQUIRES: q passes check_sequence, params pass check_params, every stored
-// summary was made by summarize(). stats may be null.
+// Returns an empty vector (and zeroed stats) when k == 0, q.dims !=
+// set.dims() or q fails check_sequence; callers that need the reason call
+// check_sequence(q) themselves.
+// REQUIRES: params pass check_params, every stored summary was made by
+// summarize() (checked_add verifies its sizes). stats may be null.
 std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
                               const DistanceParams& params, const ScanOptions& options,
                               ScanStats* stats);
 
-// Every eligible sequence within distance eps of q (inclusive).
+// Every eligible sequence within distance eps of q (inclusive); empty for a
+// negative or NaN eps, and as for knn_scan.
 std::vector<ScanHit> range_scan(const SequenceSet& set, SeqView q, double eps,
                                 const DistanceParams& params, const ScanOptions& options,
                                 ScanStats* stats);

@@ -152,6 +152,15 @@ TEST_CASE("knn_scan: exclude_id, masks and ties behave as documented") {
   const std::vector<float> other_dims(3 * 4, 0.0f);
   CHECK(knn_scan(set, SeqView{other_dims.data(), 3, 4}, 5, p, o, nullptr).empty());
   CHECK(range_scan(set, set.view(0), -1.0, p, o, nullptr).empty());
+  CHECK(knn_scan(set, SeqView{other_dims.data(), 0, kDims}, 5, p, o, nullptr).empty());
+  std::vector<float> nan_query(2 * kDims, 0.0f);
+  nan_query[3] = std::numeric_limits<float>::quiet_NaN();
+  CHECK(knn_scan(set, SeqView{nan_query.data(), 2, kDims}, 5, p, o, nullptr).empty());
+  CHECK(naive_knn_scan(set, SeqView{nan_query.data(), 2, kDims}, 5, p, o, nullptr).empty());
+  // compute() refuses mismatched shapes instead of reading out of bounds.
+  Workspace ws;
+  CHECK(compute(set.view(0), SeqView{other_dims.data(), 3, 4}, p, kInfinity, ws) == kInfinity);
+  CHECK(compute(set.view(0), SeqView{other_dims.data(), 0, kDims}, p, kInfinity, ws) == kInfinity);
 }
 
 TEST_CASE("SequenceSet stores copies contiguously and rejects bad input clearly") {
