@@ -29,6 +29,9 @@ FeatureStats fit_feature_stats(const float* rows, std::size_t n_rows, const Feat
     const double inv = rms_std > 1e-12 && std::isfinite(rms_std) ? weights[g] / rms_std : weights[g];
     for (int i = g * kGroupDim; i < (g + 1) * kGroupDim; ++i) stats.inv_scale[i] = static_cast<float>(inv);
   }
+  for (int offset : {kPositionOffset, kVelocityOffset}) {
+    for (int i = offset; i < offset + 3; ++i) stats.inv_scale[i] *= options.root_weight;
+  }
   return stats;
 }
 

@@ -75,7 +75,7 @@ Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::
   if (!(options.fps > 0 && options.fps <= kMaxFps)) {
     return Status::InvalidArgument("features: fps must be in (0, 1000], got " + std::to_string(options.fps));
   }
-  for (float weight : {options.position_weight, options.angle_weight, options.velocity_weight}) {
+  for (float weight : {options.position_weight, options.angle_weight, options.velocity_weight, options.root_weight}) {
     if (!(weight >= 0 && std::isfinite(weight))) {
       return Status::InvalidArgument("features: group weights must be finite and >= 0");
     }

@@ -77,6 +77,15 @@ struct FeatureOptions {
   float position_weight = 1;   // applied by FeatureStats (see fit_feature_stats)
   float angle_weight = 1;
   float velocity_weight = 1;
+  // Extra factor on the root's 3 position slots (heights, uprightness) and 3
+  // velocity slots (lateral, yaw rate, forward), on top of their group weight.
+  // They are 6 of 144 numbers but carry what separates walk / walk-back /
+  // walk-left / turns / run. Measured (1-NN and precision@5 of content, DTW on
+  // standardised features, leave-one-out): Bandai dataset-1 (174 clips, 17
+  // contents x 10 styles) 1: 0.575 / 0.569, 3: 0.684 / 0.631, 5: 0.707 / 0.670,
+  // 8: 0.730 / 0.679; Bandai dataset-2 (175-clip subset) 1: 1.0 / 0.925,
+  // 3: 1.0 / 0.957, 5: 1.0 / 0.958. 5 is the default; 1 disables it.
+  float root_weight = 5;
 };
 
 struct ClipFeatures {
@@ -88,7 +97,7 @@ struct ClipFeatures {
 
 // Features of a whole clip. Errors (InvalidArgument): invalid motion
 // (skeleton::validate_motion), invalid mapping (skeleton::check_mapping),
-// fps outside (0, 1000], a weight that is negative or not finite, an output longer than 1 000 000 frames or 16x the
+// fps outside (0, 1000], a weight (root_weight too) negative or not finite, an output longer than 1 000 000 frames or 16x the
 // input, non-finite joint positions (naming the first bad frame).
 Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::JointMapping& mapping,
                                       const FeatureOptions& options);
@@ -104,8 +113,9 @@ void features_from_positions(const double* positions, std::uint32_t frames, doub
 // Standardisation: x' = (x - mean[i]) * inv_scale[i]. mean is per dimension;
 // the scale is one per group, the root-mean-square standard deviation over
 // the group's 48 dimensions (so a group's internal proportions are kept and
-// each group contributes comparably), and inv_scale = group weight / scale.
-// A group with zero spread gets inv_scale = weight.
+// each group contributes comparably), and inv_scale = group weight / scale,
+// times root_weight for the root's position and velocity slots (dimensions
+// 0-2 and 96-98). A group with zero spread gets inv_scale = weight.
 struct FeatureStats {
   std::array<float, kFeatureDim> mean;
   std::array<float, kFeatureDim> inv_scale;  // includes the group weight

@@ -20,11 +20,19 @@ TEST_CASE("fit_feature_stats: per-dimension mean, one RMS scale per group, weigh
   }
   FeatureOptions options;
   options.angle_weight = 2;
+  options.root_weight = 1;
   const FeatureStats stats = fit_feature_stats(rows.data(), n, options);
   CHECK(stats.mean[10] == doctest::Approx(6.0).epsilon(0.02));
   // One scale per group: the same inv_scale for every dimension of a group.
   CHECK(stats.inv_scale[0] == stats.inv_scale[47]);
   CHECK(stats.inv_scale[48] == stats.inv_scale[95]);
+  // root_weight multiplies only the root's position and velocity slots.
+  options.root_weight = 5;
+  const FeatureStats rooted = fit_feature_stats(rows.data(), n, options);
+  for (int i = 0; i < kFeatureDim; ++i) {
+    const bool root_slot = i < 3 || (i >= 96 && i < 99);
+    CHECK(rooted.inv_scale[i] == doctest::Approx(stats.inv_scale[i] * (root_slot ? 5.0f : 1.0f)));
+  }
   standardize(stats, rows.data(), n);
   for (int g = 0; g < 3; ++g) {
     double sum_sq = 0, sum = 0;
@@ -45,6 +53,7 @@ TEST_CASE("fit_feature_stats: per-dimension mean, one RMS scale per group, weigh
 TEST_CASE("fit_feature_stats with no rows or constant rows is finite") {
   FeatureOptions options;
   options.velocity_weight = 0.5f;
+  options.root_weight = 1;
   const FeatureStats empty = fit_feature_stats(nullptr, 0, options);
   CHECK(empty.mean[0] == 0);
   CHECK(empty.inv_scale[120] == 0.5f);
