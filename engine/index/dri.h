@@ -40,7 +40,10 @@ using QueryDistance = std::function<double(ClipId clip, double abandon_above)>;
 struct DriParams {
   uint32_t references = 32;      // M: references chosen (fewer if ω-exclusion exhausts the candidates)
   uint32_t per_clip_refs = 8;    // m_s: length of each clip's reference list M_s
-  double omega = 0.05;           // ω, as a fraction of DriIndex::scale (FAR/NEAR margin, ω-exclusion)
+  // ω, a fraction of DriIndex::scale: the FAR/NEAR margin and the ω-exclusion
+  // radius. 0.5 measured best (bench_index: k-NN distances 6.5% -> 1.7% of N
+  // against 0.05), mostly by spreading the references over the classes.
+  double omega = 0.5;
   uint32_t cluster_sample = 64;  // |S'|: clusters (medoids) of §3.1 step 1
   uint32_t cluster_pool = 4096;  // clips drawn at random for the clustering (bounds build cost)
   uint32_t sample_queries = 64;  // |Q|: stored sample queries (database clips) for §3.2

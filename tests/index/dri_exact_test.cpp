@@ -202,7 +202,7 @@ TEST_CASE("The index prunes: k-NN computes few distances on clustered data") {
   }
   MESSAGE("k-NN(10) over 3000 clustered points: DRI " << computed / queries << " distances/query, one-way "
           << one_way / queries << "; range(~10 hits) dropped by sets " << by_sets / queries);
-  CHECK(computed / queries < 3000 / 5);
+  CHECK(computed / queries < 3000 / 10);
   // Two-stage bounds (M_s, then all M) prune as well as the one-way index.
   CHECK(computed <= one_way + one_way / 20);
   CHECK(by_sets > 0);
