@@ -14,7 +14,10 @@ Status corrupt(const std::string& what) { return Status::Corruption("DRI index: 
 Status check_row(const DriIndex& idx, const ClipRow& row) {
   const size_t m = idx.references.size();
   const std::string name = "clip " + std::to_string(row.clip);
-  if (row.ref_dist.size() != m) return corrupt(name + " has " + std::to_string(row.ref_dist.size()) + " reference distances, expected " + std::to_string(m));
+  if (row.ref_dist.size() != m) {
+    return corrupt(name + " has " + std::to_string(row.ref_dist.size()) + " reference distances, expected " +
+                   std::to_string(m));
+  }
   for (float d : row.ref_dist) {
     if (!std::isfinite(d) || d < 0) return corrupt(name + " has reference distance " + std::to_string(d));
   }
@@ -23,7 +26,7 @@ Status check_row(const DriIndex& idx, const ClipRow& row) {
   }
   std::vector<char> seen(m, 0);
   for (uint16_t j : row.ref_list) {
-    if (j >= m || seen[j]) return corrupt(name + " lists reference " + std::to_string(j) + " (unknown or twice)");
+    if (j >= m || seen[j]) return corrupt(name + " lists reference " + std::to_string(j) + " unknown or twice");
     seen[j] = 1;
   }
   return Status::OK();
@@ -31,17 +34,19 @@ Status check_row(const DriIndex& idx, const ClipRow& row) {
 
 // The set must be exactly the rows whose stored distance satisfies `member`.
 template <typename Member>
-Status check_set(const DriIndex& idx, size_t j, const std::vector<ClipId>& set, const char* kind, Member member) {
+Status check_set(const DriIndex& idx, size_t j, const std::vector<ClipId>& set, const char* kind,
+                 Member member) {
+  const std::string name = std::string(kind) + " set of reference " + std::to_string(j);
   size_t next = 0;
   for (const ClipRow& row : idx.rows) {
     if (!member(idx.references[j], row.ref_dist[j])) continue;
     if (next >= set.size() || set[next] != row.clip) {
-      return corrupt(std::string(kind) + " set of reference " + std::to_string(j) + " lacks clip " + std::to_string(row.clip));
+      return corrupt(name + " lacks clip " + std::to_string(row.clip));
     }
     ++next;
   }
   if (next != set.size()) {
-    return corrupt(std::string(kind) + " set of reference " + std::to_string(j) + " holds clip " + std::to_string(set[next]) + " wrongly");
+    return corrupt(name + " holds clip " + std::to_string(set[next]) + " wrongly");
   }
   return Status::OK();
 }
@@ -52,7 +57,9 @@ Status check_invariants(const DriIndex& idx) {
   const size_t m = idx.references.size();
   if (m == 0) return corrupt("no references");
   for (size_t i = 0; i < idx.rows.size(); ++i) {
-    if (i > 0 && idx.rows[i - 1].clip >= idx.rows[i].clip) return corrupt("rows not sorted/unique at clip " + std::to_string(idx.rows[i].clip));
+    if (i > 0 && idx.rows[i - 1].clip >= idx.rows[i].clip) {
+      return corrupt("rows not sorted and unique at clip " + std::to_string(idx.rows[i].clip));
+    }
     MOCAPDB_RETURN_IF_ERROR(check_row(idx, idx.rows[i]));
   }
   for (const SampleQuery& q : idx.samples) {
@@ -61,10 +68,15 @@ Status check_invariants(const DriIndex& idx) {
   if (idx.far.size() != m || idx.near.size() != m) return corrupt("FAR/NEAR set count differs from reference count");
   for (size_t j = 0; j < m; ++j) {
     const Reference& r = idx.references[j];
-    if (!std::isfinite(r.mu) || !std::isfinite(r.omega) || r.omega < 0) return corrupt("reference " + std::to_string(j) + " has bad mu/omega");
-    if (r.active && find_row(idx, r.clip) == nullptr) return corrupt("active reference " + std::to_string(j) + " names missing clip " + std::to_string(r.clip));
-    MOCAPDB_RETURN_IF_ERROR(check_set(idx, j, idx.far[j], "FAR", [](const Reference& ref, float d) { return in_far(ref, d); }));
-    MOCAPDB_RETURN_IF_ERROR(check_set(idx, j, idx.near[j], "NEAR", [](const Reference& ref, float d) { return in_near(ref, d); }));
+    const std::string name = "reference " + std::to_string(j);
+    if (!std::isfinite(r.mu) || !std::isfinite(r.omega) || r.omega < 0) return corrupt(name + " has bad mu/omega");
+    if (r.active && find_row(idx, r.clip) == nullptr) {
+      return corrupt("active " + name + " names missing clip " + std::to_string(r.clip));
+    }
+    auto far = [](const Reference& ref, float d) { return in_far(ref, d); };
+    auto near = [](const Reference& ref, float d) { return in_near(ref, d); };
+    MOCAPDB_RETURN_IF_ERROR(check_set(idx, j, idx.far[j], "FAR", far));
+    MOCAPDB_RETURN_IF_ERROR(check_set(idx, j, idx.near[j], "NEAR", near));
   }
   return Status::OK();
 }
