@@ -10,9 +10,10 @@
 // held-out queries drawn the same way. Distances are the real kernels of
 // engine/distance: ERP (a metric: the index must be exact) and DTW (not a
 // metric: the index runs with the slack calibrated for the target recall).
-// For k-NN(k) and for a range query returning ~k clips, per method:
-// distances per query (% of N), p50/p95 latency including the M reference
-// distances, recall against the exact scan. Then the build time and the cost
+// For k-NN(k) and for a range query returning ~k clips, per method: distance
+// kernel runs per query (% of N; for the indexes including the M reference
+// distances, and, like the exact scan, not counting candidates the cheap
+// distance lower bound rejects), p50/p95 latency, recall against the exact scan. Then the build time and the cost
 // of one insert. One thread throughout.
 #include <algorithm>
 #include <chrono>
@@ -154,15 +155,19 @@ void print(const char* what, const char* method, const Measure& m, size_t n, dou
               baseline_p50 / p50, m.recall / q);
 }
 
-// Query-side distance: the cheap exact lower bound, then the kernel.
+// Query-side distance: the cheap exact lower bound, then the kernel (the
+// same cascade as the exact scan; `kernels` counts the kernel runs, which is
+// what the exact scan's distances_computed counts too).
 struct QueryOracle {
   const SequenceSet& set;
   const DistanceParams& params;
   SeqView q;
   Workspace& ws;
+  uint64_t* kernels;
   double operator()(ClipId c, double above) const {
     const size_t i = static_cast<size_t>(c);
     if (distance::lower_bound(q, set.view(i), set.summary(i), params, above) > above) return distance::kInfinity;
+    ++*kernels;
     return distance::compute(q, set.view(i), params, above, ws);
   }
 };
@@ -229,33 +234,38 @@ void run_size_kind(const Config& cfg, size_t n, DistanceKind kind, bool structur
   index::QueryOptions qopt;
   qopt.slack = slack;
   for (size_t t = 0; t < w.queries.size(); ++t) {
-    const QueryOracle oracle{w.set, params, w.queries[t].view(), ws};
+    uint64_t kernels = 0;
+    const QueryOracle oracle{w.set, params, w.queries[t].view(), ws, &kernels};
     t0 = now();  // naive: every distance in full
     double best = 0;
     for (size_t i = 0; i < n; ++i) best += distance::compute(oracle.q, w.set.view(i), params, distance::kInfinity, ws);
     naive.add(now() - t0, n, 0, best > 0 ? 1 : 0);
     index::QueryStats st;
+    kernels = 0;
     t0 = now();
     std::vector<float> qd = reference_distances(idx, oracle);
     auto hits = index::knn_query_one_way(idx, qd, cfg.k, oracle, qopt, &st);
-    one_way.add(now() - t0, st.distances_computed + qd.size(), 0, recall_of(truth_knn[t], *hits));
+    one_way.add(now() - t0, kernels, 0, recall_of(truth_knn[t], *hits));
+    kernels = 0;
     t0 = now();
     qd = reference_distances(idx, oracle);
     hits = index::knn_query(idx, qd, cfg.k, oracle, qopt, &st);
-    dri.add(now() - t0, st.distances_computed + qd.size(), st.dropped_by_sets, recall_of(truth_knn[t], *hits));
+    dri.add(now() - t0, kernels, st.dropped_by_sets, recall_of(truth_knn[t], *hits));
 
     distance::ScanStats sst;
     t0 = now();
     const auto truth_range = to_hits(distance::range_scan(w.set, oracle.q, eps, params, scan_options, &sst));
     r_scan.add(now() - t0, sst.distances_computed, 0, 1);
+    kernels = 0;
     t0 = now();
     qd = reference_distances(idx, oracle);
     hits = index::range_query_one_way(idx, qd, eps, oracle, qopt, &st);
-    r_one_way.add(now() - t0, st.distances_computed + qd.size(), 0, recall_of(truth_range, *hits));
+    r_one_way.add(now() - t0, kernels, 0, recall_of(truth_range, *hits));
+    kernels = 0;
     t0 = now();
     qd = reference_distances(idx, oracle);
     hits = index::range_query(idx, qd, eps, oracle, qopt, &st);
-    r_dri.add(now() - t0, st.distances_computed + qd.size(), st.dropped_by_sets, recall_of(truth_range, *hits));
+    r_dri.add(now() - t0, kernels, st.dropped_by_sets, recall_of(truth_range, *hits));
   }
   const double base = percentile(naive.seconds, 0.5);
   print("knn", "naive scan", naive, n, base);
