@@ -4,6 +4,7 @@
 
 #include <random>
 #include <string>
+#include <thread>
 
 #include "engine/index/dri.h"
 #include "engine/index/dri_query.h"
@@ -206,6 +207,40 @@ TEST_CASE("The index prunes: k-NN computes few distances on clustered data") {
   // Two-stage bounds (M_s, then all M) prune as well as the one-way index.
   CHECK(computed <= one_way + one_way / 20);
   CHECK(by_sets > 0);
+}
+
+}  // namespace
+}  // namespace mocapdb::index
+
+namespace mocapdb::index {
+namespace {
+
+TEST_CASE("Concurrent queries on one index give the single-threaded answers") {
+  const testing::PointCloud cloud = testing::make_cloud(51, 1500, 6, 12, testing::Metric::kEuclidean);
+  auto idx = build_dri(cloud.ids, cloud.pair(), DriParams{});
+  REQUIRE(idx.ok());
+  std::mt19937_64 rng(51);
+  std::vector<testing::Point> queries;
+  for (int t = 0; t < 16; ++t) queries.push_back(testing::make_query(cloud, rng));
+  auto answer = [&](const testing::Point& q) {
+    return *knn_query(*idx, cloud.ref_dist(*idx, q), 10, cloud.to(q), {}, nullptr);
+  };
+  std::vector<std::vector<Hit>> expected, got(queries.size());
+  for (const auto& q : queries) expected.push_back(answer(q));
+  std::vector<std::thread> threads;
+  for (size_t th = 0; th < 2; ++th) {
+    threads.emplace_back([&, th] {
+      for (size_t t = th; t < queries.size(); t += 2) got[t] = answer(queries[t]);
+    });
+  }
+  for (auto& th : threads) th.join();
+  for (size_t t = 0; t < queries.size(); ++t) {
+    REQUIRE(got[t].size() == expected[t].size());
+    for (size_t i = 0; i < got[t].size(); ++i) {
+      CHECK(got[t][i].clip == expected[t][i].clip);
+      CHECK(got[t][i].distance == expected[t][i].distance);
+    }
+  }
 }
 
 }  // namespace
