@@ -100,8 +100,12 @@ Status decode_zstd(std::string_view payload, std::span<std::byte> dst, std::stri
 
 }  // namespace
 
-std::string encode_blob(std::span<const std::byte> raw, int zstd_level) {
-  uint32_t crc = crc32c(raw.data(), raw.size());
+static uint32_t blob_crc(std::span<const std::byte> raw, std::string_view bound_key) {
+  return crc32c(raw.data(), raw.size(), crc32c(bound_key.data(), bound_key.size()));
+}
+
+std::string encode_blob(std::span<const std::byte> raw, int zstd_level, std::string_view bound_key) {
+  uint32_t crc = blob_crc(raw, bound_key);
   ZSTD_CCtx* cctx = thread_cctx();
   if (raw.size() < kMinCompressSize || cctx == nullptr) return encode_raw(raw, crc);
   zstd_level = std::clamp(zstd_level, ZSTD_minCLevel(), ZSTD_maxCLevel());
@@ -142,7 +146,7 @@ Result<BlobHeader> read_blob_header(std::string_view stored, uint64_t max_raw,
 }
 
 Status decode_blob_into(std::string_view stored, const BlobHeader& header,
-                        std::span<std::byte> dst, std::string_view context) {
+                        std::span<std::byte> dst, std::string_view context, std::string_view bound_key) {
   if (dst.size() != header.raw_size) {
     return Status::InvalidArgument(std::string(context) + ": destination size differs from raw_size");
   }
@@ -153,17 +157,19 @@ Status decode_blob_into(std::string_view stored, const BlobHeader& header,
   } else {
     MOCAPDB_RETURN_IF_ERROR(decode_zstd(payload, dst, context));
   }
-  if (crc32c(dst.data(), dst.size()) != header.crc) return corrupt(context, "checksum mismatch");
+  if (blob_crc(dst, bound_key) != header.crc) {
+    return corrupt(context, bound_key.empty() ? "checksum mismatch" : "checksum mismatch (or stored under another key)");
+  }
   return Status::OK();
 }
 
 Status decode_blob(std::string_view stored, uint64_t max_raw, std::vector<std::byte>& out,
-                   std::string_view context) {
+                   std::string_view context, std::string_view bound_key) {
   out.clear();
   Result<BlobHeader> header = read_blob_header(stored, max_raw, context);
   if (!header.ok()) return header.status();
   out.resize(header->raw_size);
-  Status s = decode_blob_into(stored, *header, out, context);
+  Status s = decode_blob_into(stored, *header, out, context, bound_key);
   if (!s.ok()) out.clear();
   return s;
 }

@@ -111,16 +111,20 @@ Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::pa
   if (ec) canonical = std::filesystem::absolute(file);
   std::string key = std::to_string(::getpid()) + ":" + canonical.string();
 
-  OpenRegistry& reg = registry();
-  std::lock_guard<std::mutex> lock(reg.mu);
-  if (reg.open.count(key) != 0) {
-    return Status::Busy(file.string() + ": already open in this process (share the Environment)");
+  std::unique_ptr<Environment> env;
+  {
+    OpenRegistry& reg = registry();
+    std::lock_guard<std::mutex> lock(reg.mu);
+    if (reg.open.count(key) != 0) {
+      return Status::Busy(file.string() + ": already open in this process (share the Environment)");
+    }
+    Result<MDB_env*> lmdb = open_lmdb(file, options, exists);
+    if (!lmdb.ok()) return lmdb.status();
+    env.reset(new Environment(*lmdb, file, options));
+    env->registry_key_ = key;
+    reg.open.insert(key);
   }
-  Result<MDB_env*> lmdb = open_lmdb(file, options, exists);
-  if (!lmdb.ok()) return lmdb.status();
-  std::unique_ptr<Environment> env(new Environment(*lmdb, file, options));
-  env->registry_key_ = key;
-  reg.open.insert(key);
+  // From here on a failure destroys env, which leaves the registry itself.
   if (options.faults == nullptr) {
     env->owned_faults_ = std::move(env_faults).value();
     env->faults_ = env->owned_faults_.get();
@@ -144,6 +148,7 @@ Status Environment::finish_open() {
   }
   MDB_envinfo info;
   mdb_env_info(env_, &info);
+  MOCAPDB_RETURN_IF_ERROR(check_not_truncated(info));
   uint64_t wanted = round_up_to_page(options_.initial_map_size);
   if (!options_.read_only && info.me_mapsize < wanted) {
     int rc = mdb_env_set_mapsize(env_, wanted);
@@ -152,6 +157,24 @@ Status Environment::finish_open() {
   }
   mapped_size_.store(info.me_mapsize);
   return open_main_dbi();
+}
+
+// LMDB maps the file and would die of SIGBUS reading a page past its end;
+// a file shorter than its last committed page is refused up front.
+Status Environment::check_not_truncated(const MDB_envinfo& info) const {
+  MDB_stat st;
+  int rc = mdb_env_stat(env_, &st);
+  if (rc != 0) return lmdb_status(rc, "stat " + path_.string());
+  std::error_code ec;
+  uint64_t file_size = std::filesystem::file_size(path_, ec);
+  if (ec) return Status::IOError(path_.string() + ": " + ec.message());
+  uint64_t needed = (uint64_t{info.me_last_pgno} + 1) * st.ms_psize;
+  if (file_size < needed) {
+    return Status::Corruption(path_.string() + ": file is " + std::to_string(file_size) +
+                              " bytes but its last committed page ends at " + std::to_string(needed) +
+                              " (truncated)");
+  }
+  return Status::OK();
 }
 
 Environment::~Environment() {

@@ -31,6 +31,7 @@
 #include "storage/txn.h"
 
 struct MDB_env;
+struct MDB_envinfo;
 
 namespace mocapdb::storage {
 
@@ -153,6 +154,7 @@ class Environment {
 
   Environment(MDB_env* env, std::filesystem::path path, const EnvOptions& options);
   Status finish_open();
+  Status check_not_truncated(const MDB_envinfo& info) const;
   bool writing_on_this_thread() const;
   Status open_main_dbi();
   Status begin_raw(bool write, detail::TxnState& state) const;

@@ -7,6 +7,7 @@
 #include <vector>
 
 #include "storage/blob.h"
+#include "storage/crc32c.h"
 
 using namespace mocapdb::storage;
 using mocapdb::Status;
@@ -133,4 +134,21 @@ TEST_CASE("random garbage never decodes") {
     if (trial % 2 == 0 && junk.size() >= 5) std::memcpy(junk.data(), "MBLB\x01", 5);
     CHECK(decode_blob(junk, 1 << 16, out, "junk").IsCorruption());
   }
+}
+
+TEST_CASE("a blob bound to its key decodes only under that key") {
+  std::vector<float> f = smooth_signal(500);
+  std::string stored = encode_array<float>(f, 3, "clip-7");
+  std::vector<float> out;
+  CHECK(decode_array<float>(stored, f.size(), out, "c", "clip-7").ok());
+  CHECK(out == f);
+  Status s = decode_array<float>(stored, f.size(), out, "c", "clip-8");
+  CHECK(s.IsCorruption());
+  CHECK(s.message().find("another key") != std::string::npos);
+  CHECK(decode_array<float>(stored, f.size(), out, "c").IsCorruption());
+  // Unbound blobs keep the plain CRC-32C of the raw bytes.
+  std::string plain = encode_array<float>(f);
+  uint32_t crc = 0;
+  for (int i = 3; i >= 0; --i) crc = (crc << 8) | static_cast<unsigned char>(plain[13 + i]);
+  CHECK(crc == crc32c(f.data(), f.size() * sizeof(float)));
 }
