@@ -7,6 +7,7 @@
 #include "engine/embed/isomap.h"
 #include "engine/embed/knn.h"
 #include "engine/embed/parallel.h"
+#include "engine/embed/screen_kernel.h"
 
 namespace mocapdb::embed {
 namespace {
@@ -15,27 +16,13 @@ using RowMatrixD = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::
 
 struct ExtendScratch {
   KnnScratch knn;
-  std::vector<uint32_t> index;  // block x k
-  std::vector<double> dist;     // block x k
-  std::vector<float> tilde;     // n: D~(x, .) for one row
-  RowMatrixD squared;           // block x n: D~^2
-  RowMatrixD projected;         // block x dims
+  std::vector<uint32_t> index;       // block x k
+  std::vector<double> dist;          // block x k
+  std::vector<const float*> rows;    // k geodesic rows of one query's neighbours
+  std::vector<float> row_dist;       // k neighbour distances (float, as added to the rows)
+  RowMatrixD squared;                // block x n: D~^2
+  RowMatrixD projected;              // block x dims
 };
-
-// tilde_i = min_p ( dist_p + G(idx_p, i) ): the geodesic through the
-// neighbours. The first neighbour initialises; a training row's own row
-// enters with distance exactly 0.
-void geodesic_through_neighbours(const float* geodesic, size_t n, const uint32_t* idx,
-                                 const double* dist, size_t k, float* __restrict tilde) {
-  const float* g0 = geodesic + static_cast<size_t>(idx[0]) * n;
-  const float d0 = static_cast<float>(dist[0]);
-  for (size_t i = 0; i < n; ++i) tilde[i] = d0 + g0[i];
-  for (size_t p = 1; p < k; ++p) {
-    const float* __restrict g = geodesic + static_cast<size_t>(idx[p]) * n;
-    const float dp = static_cast<float>(dist[p]);
-    for (size_t i = 0; i < n; ++i) tilde[i] = std::min(tilde[i], dp + g[i]);
-  }
-}
 
 }  // namespace
 
@@ -58,14 +45,18 @@ Status IsomapModel::extend(const float* X, size_t m, float* out, float* residual
     const size_t mb = end - begin;
     s.index.resize(mb * k);
     s.dist.resize(mb * k);
-    s.tilde.resize(n_);
+    s.rows.resize(k);
+    s.row_dist.resize(k);
     s.squared.resize(static_cast<Eigen::Index>(mb), static_cast<Eigen::Index>(n_));
     searcher_->search(X + begin * D, mb, k, KnnExclusion{}, s.index.data(), s.dist.data(), s.knn);
     for (size_t r = 0; r < mb; ++r) {
-      geodesic_through_neighbours(geodesic_.data(), n_, s.index.data() + r * k, s.dist.data() + r * k,
-                                  k, s.tilde.data());
-      double* sq = s.squared.data() + r * n_;
-      for (size_t i = 0; i < n_; ++i) sq[i] = static_cast<double>(s.tilde[i]) * s.tilde[i];
+      // D~(x, .) = min over neighbours p of (|x - x_p| + D_G(x_p, .)); a
+      // training row's own geodesic row enters with distance exactly 0.
+      for (size_t p = 0; p < k; ++p) {
+        s.rows[p] = geodesic_.data() + static_cast<size_t>(s.index[r * k + p]) * n_;
+        s.row_dist[p] = static_cast<float>(s.dist[r * k + p]);
+      }
+      min_plus_squared(s.rows.data(), s.row_dist.data(), k, n_, s.squared.data() + r * n_);
       if (residual != nullptr) residual[begin + r] = static_cast<float>(s.dist[r * k] / knn_radius_);
     }
     s.projected.noalias() = s.squared * vectors;

@@ -1,5 +1,7 @@
 #include "engine/embed/knn.h"
 
+#include "engine/embed/screen_kernel.h"
+
 #include <Eigen/Core>
 #include <algorithm>
 #include <cmath>
@@ -61,7 +63,7 @@ void write_result(const std::pair<double, uint32_t>* best, size_t found, size_t 
 
 }  // namespace
 
-KnnSearcher::KnnSearcher(const float* base, size_t n, size_t dims)
+KnnSearcher::KnnSearcher(const float* base, size_t n, size_t dims, bool allow_simd)
     : base_(base), n_(n), dims_(dims), mean_(dims, 0.0f), centred_(n * dims), norms_(n) {
   std::vector<double> sum(dims, 0.0);
   for (size_t j = 0; j < n; ++j)
@@ -77,6 +79,8 @@ KnnSearcher::KnnSearcher(const float* base, size_t n, size_t dims)
     norms_[j] = static_cast<float>(norm);
     max_norm_ = std::max(max_norm_, norms_[j]);
   }
+  static_assert(kBaseBlock % kPanelRows == 0, "base blocks must be whole panels");
+  if (allow_simd && screen_kernel_available()) packed_ = pack_panels(centred_.data(), n, dims);
 }
 
 double KnnSearcher::exact_distance(const float* q, size_t j) const {
@@ -113,16 +117,23 @@ void KnnSearcher::screen_block(size_t m, size_t base_begin, size_t base_end,
                                size_t capacity, KnnScratch& s) const {
   std::vector<size_t>& heap_size = s.heap_size;
   const size_t nb = base_end - base_begin;
-  Eigen::Map<const RowMatrixF> q(s.queries.data(), static_cast<Eigen::Index>(m),
-                                 static_cast<Eigen::Index>(dims_));
-  Eigen::Map<const RowMatrixF> b(centred_.data() + base_begin * dims_,
-                                 static_cast<Eigen::Index>(nb), static_cast<Eigen::Index>(dims_));
-  Eigen::Map<RowMatrixF> g(s.screen.data(), static_cast<Eigen::Index>(m),
-                           static_cast<Eigen::Index>(nb));
-  g.noalias() = q * b.transpose();
+  size_t ld = nb;
+  if (!packed_.empty()) {
+    ld = kBaseBlock;
+    screen_dot_avx2(s.queries.data(), m, dims_, packed_.data(), base_begin / kPanelRows,
+                    (base_end + kPanelRows - 1) / kPanelRows, s.screen.data(), ld);
+  } else {
+    Eigen::Map<const RowMatrixF> q(s.queries.data(), static_cast<Eigen::Index>(m),
+                                   static_cast<Eigen::Index>(dims_));
+    Eigen::Map<const RowMatrixF> b(centred_.data() + base_begin * dims_,
+                                   static_cast<Eigen::Index>(nb), static_cast<Eigen::Index>(dims_));
+    Eigen::Map<RowMatrixF> g(s.screen.data(), static_cast<Eigen::Index>(m),
+                             static_cast<Eigen::Index>(nb));
+    g.noalias() = q * b.transpose();
+  }
   const float* bn = norms_.data() + base_begin;
   for (size_t r = 0; r < m; ++r) {
-    const float* row = s.screen.data() + r * nb;
+    const float* row = s.screen.data() + r * ld;
     float* key = s.heap_key.data() + r * capacity;
     uint32_t* id = s.heap_id.data() + r * capacity;
     const float qn = s.query_norms[r];

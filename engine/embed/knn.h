@@ -46,7 +46,11 @@ class KnnSearcher {
   static constexpr size_t kScreenMargin = 16;
 
   // base: n x dims row-major, borrowed (must outlive the searcher), finite.
-  KnnSearcher(const float* base, size_t n, size_t dims);
+  // allow_simd = false forces the portable Eigen screen (tests run both).
+  KnnSearcher(const float* base, size_t n, size_t dims, bool allow_simd = true);
+
+  // True if the screen runs the AVX2+FMA kernel.
+  bool uses_simd_kernel() const { return !packed_.empty(); }
 
   size_t n() const { return n_; }
   size_t dims() const { return dims_; }
@@ -77,6 +81,7 @@ class KnnSearcher {
   std::vector<float> mean_;          // column means of base
   std::vector<float> centred_;       // base - mean, n x dims
   std::vector<float> norms_;         // |base_j - mean|^2
+  std::vector<float> packed_;        // centred_ in kernel panels; empty = Eigen screen
   float max_norm_ = 0;
 };
 

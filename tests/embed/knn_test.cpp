@@ -32,8 +32,9 @@ std::vector<std::pair<double, uint32_t>> brute_force(const std::vector<float>& b
 }
 
 void check_against_brute_force(const std::vector<float>& base, size_t n, size_t dims,
-                               const std::vector<float>& queries, size_t m, size_t k, size_t* exact_scans) {
-  KnnSearcher searcher(base.data(), n, dims);
+                               const std::vector<float>& queries, size_t m, size_t k, size_t* exact_scans,
+                               bool simd) {
+  KnnSearcher searcher(base.data(), n, dims, simd);
   KnnScratch scratch;
   std::vector<uint32_t> idx(m * k);
   std::vector<double> dist(m * k);
@@ -57,9 +58,11 @@ TEST_CASE("kNN equals brute force on continuous data, across query and base bloc
   std::vector<float> base(n * dims), queries(m * dims);
   for (float& v : base) v = 3.0f + normal(rng);
   for (float& v : queries) v = 3.0f + normal(rng);
-  size_t scans = 0;
-  check_against_brute_force(base, n, dims, queries, m, k, &scans);
-  CHECK(scans == 0);  // the float screen settles well-separated data by itself
+  for (bool simd : {false, true}) {
+    size_t scans = 0;
+    check_against_brute_force(base, n, dims, queries, m, k, &scans, simd);
+    CHECK(scans == 0);  // the float screen settles well-separated data by itself
+  }
 }
 
 TEST_CASE("kNN breaks ties by index and stays exact on integer grids and duplicates") {
@@ -70,9 +73,11 @@ TEST_CASE("kNN breaks ties by index and stays exact on integer grids and duplica
   std::vector<float> base(n * dims), queries(m * dims);
   for (float& v : base) v = static_cast<float>(coord(rng));
   for (float& v : queries) v = static_cast<float>(coord(rng));
-  size_t scans = 0;
-  check_against_brute_force(base, n, dims, queries, m, k, &scans);
-  CHECK(scans > 0);  // ties the screen cannot separate go to the exact scan
+  for (bool simd : {false, true}) {
+    size_t scans = 0;
+    check_against_brute_force(base, n, dims, queries, m, k, &scans, simd);
+    CHECK(scans > 0);  // ties the screen cannot separate go to the exact scan
+  }
 }
 
 TEST_CASE("kNN separates near-duplicates below float screening precision") {
@@ -89,8 +94,10 @@ TEST_CASE("kNN separates near-duplicates below float screening precision") {
       for (size_t d = 0; d < dims; ++d) base[(c * per + p) * dims + d] = centre[d] + 1e-4f * normal(rng);
   }
   std::vector<float> queries(base.begin(), base.begin() + 50 * dims);
-  size_t scans = 0;
-  check_against_brute_force(base, n, dims, queries, 50, k, &scans);
+  for (bool simd : {false, true}) {
+    size_t scans = 0;
+    check_against_brute_force(base, n, dims, queries, 50, k, &scans, simd);
+  }
 }
 
 TEST_CASE("kNN exclusion skips rows of the query's own group") {
@@ -110,6 +117,14 @@ TEST_CASE("kNN exclusion skips rows of the query's own group") {
     auto want = brute_force(base, n, dims, base.data() + r * dims, k, -1, group.data(), group[r]);
     for (size_t p = 0; p < k; ++p) CHECK(idx[r * k + p] == want[p].second);
   }
+}
+
+TEST_CASE("the SIMD screen is used where the CPU has it") {
+  std::vector<float> base(40 * 3, 1.0f);
+  KnnSearcher portable(base.data(), 40, 3, false);
+  CHECK_FALSE(portable.uses_simd_kernel());
+  KnnSearcher fast(base.data(), 40, 3, true);
+  MESSAGE("SIMD screen kernel: " << (fast.uses_simd_kernel() ? "AVX2+FMA" : "not available"));
 }
 
 TEST_CASE("kNN pads with UINT32_MAX and infinity when fewer rows are allowed") {
