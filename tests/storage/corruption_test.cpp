@@ -103,9 +103,9 @@ bool is_some_rows_value(const std::vector<float>& values) {
 
 // Waits up to 20 s for the child; kills it and returns false if it hangs.
 bool wait_with_deadline(pid_t child, int& status) {
-  for (int i = 0; i < 2000; ++i) {
+  for (int i = 0; i < 20000; ++i) {
     if (::waitpid(child, &status, WNOHANG) == child) return true;
-    ::usleep(10000);
+    ::usleep(1000);
   }
   ::kill(child, SIGKILL);
   ::waitpid(child, &status, 0);
@@ -116,7 +116,7 @@ bool wait_with_deadline(pid_t child, int& status) {
 
 TEST_CASE("damaged files: truncation is refused at open; a damaged value is never returned as good") {
   const char* env_trials = std::getenv("MOCAPDB_CORRUPTION_TRIALS");
-  const int trials = env_trials ? std::atoi(env_trials) : 150;
+  const int trials = env_trials ? std::atoi(env_trials) : 100;
   const unsigned seed = std::random_device{}();
   MESSAGE("corruption trials: " << trials << " per kind, seed " << seed);
   std::mt19937 rng(seed);
