@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <vector>
 
 #include "engine/io/file_text.h"
 #include "engine/io/text_cursor.h"
@@ -45,9 +46,14 @@ class BvhParser {
   Result<Motion> run();
 
  private:
+  struct OpenJoint {
+    std::size_t index;
+    bool have_offset;
+    bool have_channels;
+  };
   Status parse_hierarchy();
-  Status parse_joint(std::int32_t parent, std::string_view name, std::uint32_t depth);
-  Status parse_joint_body(std::size_t index, std::uint32_t depth);
+  Status parse_joints();
+  Status open_joint(std::int32_t parent, std::vector<OpenJoint>* open);
   Status parse_vector(std::string_view what, std::array<double, 3>* out);
   Status parse_channels(std::size_t index);
   Status parse_end_site(std::size_t index);
@@ -85,8 +91,7 @@ Status BvhParser::parse_hierarchy() {
   if (first.empty() && cur_.at_end()) return cur_.error("empty file (expected HIERARCHY)");
   if (first != "HIERARCHY") return cur_.error("expected HIERARCHY at the start of a BVH file, got " + quote_token(first));
   MOCAPDB_RETURN_IF_ERROR(expect("ROOT", "after HIERARCHY"));
-  std::string_view name = cur_.next_token();
-  MOCAPDB_RETURN_IF_ERROR(parse_joint(-1, name, 1));
+  MOCAPDB_RETURN_IF_ERROR(parse_joints());
   std::string_view tok = cur_.next_token();
   if (tok == "MOTION") return Status::OK();
   if (tok.empty()) return cur_.error("missing MOTION section (the file ends after the hierarchy)");
@@ -94,10 +99,13 @@ Status BvhParser::parse_hierarchy() {
   return cur_.error("expected MOTION after the hierarchy, got " + quote_token(tok));
 }
 
-Status BvhParser::parse_joint(std::int32_t parent, std::string_view name, std::uint32_t depth) {
+// Appends the joint named by the next token, reads its '{' and pushes it on
+// `open` (the joints whose '}' is still to come).
+Status BvhParser::open_joint(std::int32_t parent, std::vector<OpenJoint>* open) {
+  std::string_view name = cur_.next_token();
   if (name.empty()) return cur_.error("unexpected end of file: expected a joint name");
   if (name == "{" || name == "}") return cur_.error("joint without a name");
-  if (depth > limits_.max_depth) {
+  if (open->size() + 1 > limits_.max_depth) {
     return cur_.error("hierarchy deeper than the limit of " + std::to_string(limits_.max_depth));
   }
   if (motion_.joints.size() >= limits_.max_joints) {
@@ -108,45 +116,45 @@ Status BvhParser::parse_joint(std::int32_t parent, std::string_view name, std::u
   joint.parent = parent;
   joint.channel_begin = motion_.channel_count;
   motion_.joints.push_back(std::move(joint));
-  std::size_t index = motion_.joints.size() - 1;
   MOCAPDB_RETURN_IF_ERROR(expect("{", "after the joint name " + quote_token(name)));
-  return parse_joint_body(index, depth);
+  open->push_back({motion_.joints.size() - 1, false, false});
+  return Status::OK();
 }
 
-// Reads the joint's items up to and including its closing brace. Indexes
-// into motion_.joints (not references): recursion may reallocate it.
-Status BvhParser::parse_joint_body(std::size_t index, std::uint32_t depth) {
-  bool have_offset = false;
-  bool have_channels = false;
-  for (;;) {
+// The whole ROOT ... } block, iteratively (a hostile file may nest deeply).
+Status BvhParser::parse_joints() {
+  std::vector<OpenJoint> open;
+  MOCAPDB_RETURN_IF_ERROR(open_joint(-1, &open));
+  while (!open.empty()) {
+    OpenJoint& top = open.back();
+    const std::size_t index = top.index;
+    const std::string& name = motion_.joints[index].name;
     std::string_view tok = cur_.next_token();
-    if (tok == "}") return Status::OK();
-    if (tok.empty()) {
-      return cur_.error("unexpected end of file inside joint " + quote_token(motion_.joints[index].name) +
-                        " (missing '}')");
-    }
-    if (tok == "OFFSET") {
-      if (have_offset) return cur_.error("second OFFSET in joint " + quote_token(motion_.joints[index].name));
-      have_offset = true;
+    if (tok == "}") {
+      open.pop_back();
+    } else if (tok.empty()) {
+      return cur_.error("unexpected end of file inside joint " + quote_token(name) + " (missing '}')");
+    } else if (tok == "OFFSET") {
+      if (top.have_offset) return cur_.error("second OFFSET in joint " + quote_token(name));
+      top.have_offset = true;
       MOCAPDB_RETURN_IF_ERROR(parse_vector("OFFSET", &motion_.joints[index].offset));
     } else if (tok == "CHANNELS") {
-      if (have_channels) return cur_.error("second CHANNELS in joint " + quote_token(motion_.joints[index].name));
+      if (top.have_channels) return cur_.error("second CHANNELS in joint " + quote_token(name));
       if (motion_.joints.size() != index + 1) return cur_.error("CHANNELS after a child joint");
-      have_channels = true;
+      top.have_channels = true;
       MOCAPDB_RETURN_IF_ERROR(parse_channels(index));
     } else if (tok == "JOINT") {
-      std::string_view name = cur_.next_token();
-      MOCAPDB_RETURN_IF_ERROR(parse_joint(static_cast<std::int32_t>(index), name, depth + 1));
+      MOCAPDB_RETURN_IF_ERROR(open_joint(static_cast<std::int32_t>(index), &open));
     } else if (tok == "End") {
       MOCAPDB_RETURN_IF_ERROR(expect("Site", "after 'End'"));
       MOCAPDB_RETURN_IF_ERROR(parse_end_site(index));
     } else if (tok == "ROOT" || tok == "MOTION") {
-      return cur_.error("unbalanced braces: " + std::string(tok) + " inside joint " +
-                        quote_token(motion_.joints[index].name));
+      return cur_.error("unbalanced braces: " + std::string(tok) + " inside joint " + quote_token(name));
     } else {
-      return cur_.error("unexpected " + quote_token(tok) + " in joint " + quote_token(motion_.joints[index].name));
+      return cur_.error("unexpected " + quote_token(tok) + " in joint " + quote_token(name));
     }
   }
+  return Status::OK();
 }
 
 Status BvhParser::parse_vector(std::string_view what, std::array<double, 3>* out) {

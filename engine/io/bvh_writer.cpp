@@ -1,5 +1,6 @@
 #include "engine/io/bvh_writer.h"
 
+#include <algorithm>
 #include <charconv>
 #include <cmath>
 #include <string_view>
@@ -86,10 +87,13 @@ class BvhWriter {
   std::string run();
 
  private:
-  void write_joint(std::uint32_t j, int depth);
+  void write_hierarchy();
+  void open_joint(std::uint32_t j, int depth);
+  void close_joint(std::uint32_t j, int depth);
   void write_frame(const double* row);
   static std::array<double, 3> baked_rotation(const JointDef& joint, const double* in);
-  void indent(int depth) { out_.append(static_cast<std::size_t>(depth), '\t'); }
+  // Capped so that a deeply nested skeleton does not give quadratic output.
+  void indent(int depth) { out_.append(static_cast<std::size_t>(std::min(depth, 32)), '\t'); }
   void write_vector(const std::array<double, 3>& v);
 
   const Motion& m_;
@@ -101,7 +105,7 @@ class BvhWriter {
 
 std::string BvhWriter::run() {
   out_ = "HIERARCHY\n";
-  write_joint(0, 0);
+  write_hierarchy();
   out_ += "MOTION\nFrames: ";
   out_ += std::to_string(m_.frame_count);
   out_ += "\nFrame Time: ";
@@ -123,7 +127,30 @@ void BvhWriter::write_vector(const std::array<double, 3>& v) {
   out_ += '\n';
 }
 
-void BvhWriter::write_joint(std::uint32_t j, int depth) {
+// Depth-first without recursion (a Motion may nest deeply): each joint is
+// visited twice, once to open it and once, after its children, to close it.
+void BvhWriter::write_hierarchy() {
+  struct Step {
+    std::uint32_t joint;
+    int depth;
+    bool close;
+  };
+  std::vector<Step> stack = {{0, 0, false}};
+  while (!stack.empty()) {
+    Step step = stack.back();
+    stack.pop_back();
+    if (step.close) {
+      close_joint(step.joint, step.depth);
+      continue;
+    }
+    open_joint(step.joint, step.depth);
+    stack.push_back({step.joint, step.depth, true});
+    const auto& kids = children_[step.joint];
+    for (auto it = kids.rbegin(); it != kids.rend(); ++it) stack.push_back({*it, step.depth + 1, false});
+  }
+}
+
+void BvhWriter::open_joint(std::uint32_t j, int depth) {
   const JointDef& joint = m_.joints[j];
   JointPlan plan;
   plan.joint = j;
@@ -154,7 +181,10 @@ void BvhWriter::write_joint(std::uint32_t j, int depth) {
   }
   out_ += '\n';
   plans_.push_back(std::move(plan));
-  for (std::uint32_t child : children_[j]) write_joint(child, depth + 1);
+}
+
+void BvhWriter::close_joint(std::uint32_t j, int depth) {
+  const JointDef& joint = m_.joints[j];
   if (joint.has_end_site) {
     indent(depth + 1);
     out_ += "End Site\n";

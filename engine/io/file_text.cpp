@@ -25,8 +25,13 @@ Status os_error(const std::filesystem::path& path, std::string_view what, int er
 
 Result<std::string> read_file_text(const std::filesystem::path& path) {
   std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) {
+  auto type = std::filesystem::status(path, ec).type();
+  if (type == std::filesystem::file_type::directory) {
     return Status::InvalidArgument(path.string() + ": is a directory, not a motion file");
+  }
+  // A FIFO or device (/dev/zero) could be read forever.
+  if (!ec && type != std::filesystem::file_type::regular) {
+    return Status::InvalidArgument(path.string() + ": not a regular file");
   }
   std::unique_ptr<std::FILE, FileCloser> file(std::fopen(path.c_str(), "rb"));
   if (!file) return os_error(path, "cannot open", errno);

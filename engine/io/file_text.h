@@ -9,7 +9,8 @@
 namespace mocapdb::io {
 
 // Returns the bytes of `path`. IOError (with the OS's reason and the path)
-// if it cannot be opened or read; InvalidArgument if it is a directory.
+// if it cannot be opened or read; InvalidArgument if it is a directory or
+// another non-regular file (FIFO, device).
 Result<std::string> read_file_text(const std::filesystem::path& path);
 
 }  // namespace mocapdb::io

@@ -7,6 +7,7 @@
 #include <cmath>
 
 #include "engine/io/asf_amc_reader.h"
+#include "engine/io/bvh_reader.h"
 #include "engine/io/motion_reader.h"
 #include "io_test_util.h"
 #include "test_support.h"
@@ -239,6 +240,10 @@ TEST_CASE("read_motion_file dispatches on the extension") {
   Result<Motion> absent = read_motion_file(fixture("bad/no_such_file.bvh"));
   CHECK(absent.status().code() == Status::Code::kIOError);
   CHECK(absent.status().message().find("no_such_file.bvh: cannot open: No such file or directory") != std::string::npos);
+  CHECK(read_motion_file("/dev/null.bvh").status().code() == Status::Code::kIOError);
+  CHECK(read_motion_file(fixture("bad")).status().code() == Status::Code::kNotSupported);
+  CHECK(read_bvh_file("/dev/zero").status().message() == "/dev/zero: not a regular file");
+  CHECK(read_bvh_file(fixture("bad")).status().message() == fixture("bad").string() + ": is a directory, not a motion file");
   CHECK(is_motion_file("a/B.BVH"));
   CHECK(is_motion_file("x.amc"));
   CHECK_FALSE(is_motion_file("x.asf"));

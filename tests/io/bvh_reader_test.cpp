@@ -5,6 +5,7 @@
 #include <limits>
 
 #include "engine/io/bvh_reader.h"
+#include "engine/io/bvh_writer.h"
 #include "io_test_util.h"
 #include "test_support.h"
 
@@ -148,6 +149,16 @@ TEST_CASE("bvh: joint count and depth limits") {
   CHECK(error_of(chain(100), limits) == "mem.bvh:42: more joints than the limit of 10");
   // The default depth limit stops a hostile 100 000-deep file before the stack.
   CHECK(error_of(chain(100000)).find("hierarchy deeper than the limit of 128") != std::string::npos);
+  // With the limits lifted, 100 000 levels parse: the reader does not recurse.
+  limits = {};
+  limits.max_depth = std::numeric_limits<std::uint32_t>::max();
+  limits.max_joints = std::numeric_limits<std::uint32_t>::max();
+  Result<Motion> deep = parse_bvh(chain(100000), "deep.bvh", limits);
+  REQUIRE_MESSAGE(deep.ok(), deep.status().ToString());
+  CHECK(deep->joints.back().parent == 99998);
+  Result<std::string> written = write_bvh(*deep);  // the writer does not recurse either
+  REQUIRE(written.ok());
+  CHECK(parse_bvh(*written, "deep2.bvh", limits)->joints.size() == 100000);
 }
 
 TEST_CASE("bvh: structural errors") {
