@@ -3,7 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <mutex>
+#include <system_error>
 #include <thread>
 
 #include "engine/distance/cascade.h"
@@ -32,11 +32,19 @@ int thread_count(const ScanOptions& o, size_t work) {
   return static_cast<int>(std::clamp<size_t>(useful, 1, static_cast<size_t>(std::max(t, 1))));
 }
 
-// Runs body(worker) on n threads (the calling thread is worker 0).
+// Runs body(worker) on up to n threads (the calling thread is worker 0).
+// Workers claim blocks from a shared counter, so if the system refuses a
+// thread the others still do all the work (and no exception escapes).
 template <typename Body>
 void run_workers(int n, Body body) {
   std::vector<std::thread> pool;
-  for (int w = 1; w < n; ++w) pool.emplace_back(body, w);
+  for (int w = 1; w < n; ++w) {
+    try {
+      pool.emplace_back(body, w);
+    } catch (const std::system_error&) {
+      break;
+    }
+  }
   body(0);
   for (auto& t : pool) t.join();
 }
@@ -141,7 +149,7 @@ std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
   std::atomic<size_t> next{0};
   run_workers(static_cast<int>(workers.size()), [&](int w) {
     WorkerState& me = workers[w];
-    TopK top(k);
+    TopK top(std::max<size_t>(1, std::min(k, eligible.size())));
     for (size_t b = next.fetch_add(kBlock); b < eligible.size(); b = next.fetch_add(kBlock)) {
       for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {
         const double threshold = std::min(top.kth(), bound.load(std::memory_order_relaxed));
