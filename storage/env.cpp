@@ -3,6 +3,8 @@
 #include "storage/env.h"
 
 #include <lmdb.h>
+#include <sys/resource.h>
+#include <sys/statvfs.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -184,6 +186,31 @@ Environment::~Environment() {
   reg.open.erase(registry_key_);
 }
 
+// LMDB reports a short write as EIO, which is what a full disk or a file
+// size limit usually produce; say so when that is the likely cause.
+Status Environment::explain_write_failure(int rc, const std::string& what) const {
+  Status s = lmdb_status(rc, what);
+  if (rc != EIO && rc != ENOSPC && rc != EFBIG && rc != EDQUOT) return s;
+  std::error_code ec;
+  uint64_t file_size = std::filesystem::file_size(path_, ec);
+  struct rlimit limit;
+  if (!ec && ::getrlimit(RLIMIT_FSIZE, &limit) == 0 && limit.rlim_cur != RLIM_INFINITY &&
+      file_size + (1u << 20) > limit.rlim_cur) {
+    return Status::ResourceExhausted(what + ": file size limit of " + std::to_string(limit.rlim_cur) +
+                                     " bytes reached (" + s.message() + ")");
+  }
+  struct statvfs fs;
+  std::filesystem::path dir = path_.has_parent_path() ? path_.parent_path() : std::filesystem::path(".");
+  if (::statvfs(dir.c_str(), &fs) == 0) {
+    uint64_t free_bytes = uint64_t{fs.f_bavail} * fs.f_frsize;
+    if (free_bytes < (16u << 20)) {
+      return Status::ResourceExhausted(what + ": disk full, " + std::to_string(free_bytes) + " bytes free (" +
+                                       s.message() + ")");
+    }
+  }
+  return s;
+}
+
 bool Environment::writing_on_this_thread() const { return tl_writing_env == this; }
 
 uint64_t Environment::map_size() const { return mapped_size_.load(); }
@@ -305,7 +332,7 @@ Environment::Attempt Environment::write_once(const std::function<Status(WriteTxn
   }
   int rc = commit_txn(*state);
   if (rc == MDB_MAP_FULL) return Attempt::kMapFull;
-  result = lmdb_status(rc, "commit to " + path_.string());
+  result = rc == 0 ? Status::OK() : explain_write_failure(rc, "commit to " + path_.string());
   if (result.ok() && faults_ != nullptr) faults_->after_commit();
   return Attempt::kDone;
 }

@@ -112,7 +112,8 @@ class Environment {
   // aborts (nothing written) and is returned. Errors: NotSupported when
   // read_only; ResourceExhausted when max_map_size is reached;
   // FailedPrecondition if the map must grow while this thread holds a
-  // ReadTxn (end it first); what fn or the commit returned.
+  // ReadTxn (end it first); ResourceExhausted when the disk is full or the
+  // file size limit is reached; what fn or the commit returned.
   Status write(const std::function<Status(WriteTxn&)>& fn);
 
   // A snapshot of the last committed state. ResourceExhausted when all
@@ -156,6 +157,7 @@ class Environment {
   Status finish_open();
   Status check_not_truncated(const MDB_envinfo& info) const;
   bool writing_on_this_thread() const;
+  Status explain_write_failure(int rc, const std::string& what) const;
   Status open_main_dbi();
   Status begin_raw(bool write, detail::TxnState& state) const;
   void end_txn(detail::TxnState& state) const;        // abort, release the gate

@@ -41,6 +41,8 @@ Status lmdb_status(int rc, std::string_view what) {
     case MDB_CURSOR_FULL:
     case MDB_PAGE_FULL:
     case ENOSPC:
+    case EFBIG:   // file size limit (RLIMIT_FSIZE, file system maximum)
+    case EDQUOT:
     case ENOMEM:
       return Status::ResourceExhausted(describe(rc, what));
     case MDB_INCOMPATIBLE:

@@ -17,7 +17,8 @@ namespace mocapdb::storage {
 //   MDB_CORRUPTED, MDB_PAGE_NOTFOUND,
 //   MDB_INVALID                       -> Corruption
 //   MDB_VERSION_MISMATCH              -> NotSupported
-//   MDB_MAP_FULL, *_FULL, ENOSPC      -> ResourceExhausted
+//   MDB_MAP_FULL, *_FULL, ENOSPC,
+//   EFBIG, EDQUOT, ENOMEM             -> ResourceExhausted
 //   MDB_INCOMPATIBLE, MDB_BAD_*,
 //   EINVAL                            -> InvalidArgument
 //   EAGAIN, EBUSY                     -> Busy
