@@ -96,9 +96,11 @@ double Cascade::evaluate(size_t i, double threshold, Workspace& ws,
       d = twed(q_, s, params_.twed_nu, params_.twed_lambda, threshold, ws);
       break;
     case DistanceKind::kEuclidean:
-      d = euclidean_resampled(q_, s, params_.euclidean_length, threshold, ws);
+      d = euclidean_resampled(q_, s, std::clamp(params_.euclidean_length, 2u, kMaxResampleLength),
+                              threshold, ws);
       break;
   }
+  if (std::isnan(d)) d = kInfinity;  // as compute(): only from rejected parameters
   ++counters.computed;
   if (d == kInfinity) ++counters.abandoned;
   return d;

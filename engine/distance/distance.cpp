@@ -61,8 +61,8 @@ Status check_params(const DistanceParams& p) {
   if (!std::isfinite(p.twed_lambda) || p.twed_lambda < 0) {
     return Status::InvalidArgument("twed_lambda must be >= 0");
   }
-  if (p.euclidean_length < 2 || p.euclidean_length > kMaxFrames) {
-    return Status::InvalidArgument("euclidean_length must be in 2.." + std::to_string(kMaxFrames));
+  if (p.euclidean_length < 2 || p.euclidean_length > kMaxResampleLength) {
+    return Status::InvalidArgument("euclidean_length must be in 2.." + std::to_string(kMaxResampleLength));
   }
   return Status::OK();
 }
@@ -112,9 +112,8 @@ bool comparable(SeqView a, SeqView b) {
 
 }  // namespace
 
-double compute(SeqView a, SeqView b, const DistanceParams& params, double abandon_above,
-               Workspace& ws) {
-  if (!comparable(a, b)) return kInfinity;
+static double compute_kind(SeqView a, SeqView b, const DistanceParams& params, double abandon_above,
+                    Workspace& ws) {
   switch (params.kind) {
     case DistanceKind::kDtw: {
       const double sq = dtw_squared(a, b, params.band, abandon_threshold_sq(abandon_above),
@@ -125,9 +124,17 @@ double compute(SeqView a, SeqView b, const DistanceParams& params, double abando
     case DistanceKind::kTwed:
       return twed(a, b, params.twed_nu, params.twed_lambda, abandon_above, ws);
     case DistanceKind::kEuclidean:
-      return euclidean_resampled(a, b, params.euclidean_length, abandon_above, ws);
+      return euclidean_resampled(a, b, std::clamp(params.euclidean_length, 2u, kMaxResampleLength),
+                                 abandon_above, ws);
   }
   return kInfinity;
+}
+
+double compute(SeqView a, SeqView b, const DistanceParams& params, double abandon_above,
+               Workspace& ws) {
+  if (!comparable(a, b)) return kInfinity;
+  const double d = compute_kind(a, b, params, abandon_above, ws);
+  return std::isnan(d) ? kInfinity : d;  // NaN only from parameters check_params rejects
 }
 
 // The public bound is shrunk by 1e-12 relative so double rounding of the

@@ -44,6 +44,7 @@ struct SeqView {
 // bounds memory and keeps the band arithmetic inside 64-bit integers.
 inline constexpr uint32_t kMaxFrames = 1u << 20;
 inline constexpr uint32_t kMaxDims = 1024;
+inline constexpr uint32_t kMaxResampleLength = 4096;
 
 // Returns InvalidArgument unless 1 <= frames <= kMaxFrames, 1 <= dims <=
 // kMaxDims, data != nullptr, and every value is finite.
@@ -67,12 +68,16 @@ struct DistanceParams {
   // TWED stiffness (per frame of time difference) and deletion penalty.
   // TWED is a metric for twed_nu > 0 and twed_lambda >= 0.
   double twed_nu = 0.001, twed_lambda = 1.0;
-  // kEuclidean resamples both sequences to this many frames (>= 2).
+  // kEuclidean resamples both sequences to this many frames
+  // (2..kMaxResampleLength; compute() clamps values outside).
   uint32_t euclidean_length = 32;
 };
 
 // Returns InvalidArgument for a negative or non-finite band, twed_nu <= 0,
-// twed_lambda < 0, or euclidean_length < 2.
+// twed_lambda < 0, or euclidean_length outside 2..kMaxResampleLength.
+// Parameters read from storage should pass through here first; compute()
+// never crashes on bad ones (NaN band = 0, length clamped) but their
+// distances are meaningless.
 Status check_params(const DistanceParams& params);
 
 // Per-sequence precomputation stored with each clip. All fields are plain

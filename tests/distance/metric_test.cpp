@@ -214,5 +214,25 @@ TEST_CASE("distance names round-trip; bad names and parameters are clear errors"
   CHECK(check_sequence(SeqView{nan_frame, 1, 1}).ok());
 }
 
+TEST_CASE("parameters that check_params rejects never crash compute or the scans") {
+  std::mt19937_64 rng(9);
+  const OwnedSeq x = random_walk(rng, 12, 4), y = random_walk(rng, 30, 4);
+  Workspace ws;
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (DistanceKind kind : {DistanceKind::kDtw, DistanceKind::kErp, DistanceKind::kTwed,
+                            DistanceKind::kEuclidean}) {
+    DistanceParams p = with_kind(kind);
+    p.band = nan;
+    p.twed_nu = nan;
+    p.twed_lambda = -5;
+    p.euclidean_length = 0;
+    CHECK_FALSE(check_params(p).ok());
+    const double d = compute(x.view(), y.view(), p, kInfinity, ws);
+    CHECK_FALSE(std::isnan(d));
+    p.euclidean_length = 4000000000u;
+    CHECK_FALSE(std::isnan(compute(x.view(), y.view(), p, kInfinity, ws)));
+  }
+}
+
 }  // namespace
 }  // namespace mocapdb::distance
