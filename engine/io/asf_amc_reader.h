@@ -8,7 +8,8 @@
 // `:units length`.
 //
 // AMC rules: header lines (`#` comments, :FULLY-SPECIFIED, :DEGREES,
-// :RADIANS, optional :SAMPLES-PER-SECOND n) then frames: a line holding the
+// :RADIANS -- without either, the ASF's `:units angle` -- and an optional
+// :SAMPLES-PER-SECOND n) then frames: a line holding the
 // frame number (each one more than the previous), followed by one line per
 // bone with dofs, "<bone> v1 .. vk", bones in any order. Every bone with
 // dofs must appear exactly once per frame with exactly its dof count of
