@@ -1,0 +1,280 @@
+// build: train the embedding model, embed every clip, build the reference
+// index. Everything is computed from one read snapshot outside any write
+// transaction, then written in ONE write transaction (readers see the old
+// model and index until it commits, then the new ones).
+#include <atomic>
+#include <chrono>
+#include <thread>
+
+#include "engine/db/database_impl.h"
+#include "engine/db/format.h"
+#include "engine/embed/sampling.h"
+#include "engine/index/slack_calibration.h"
+#include "engine/skeleton/joint_mapping.h"
+#include "storage/keys.h"
+
+namespace mocapdb::db {
+namespace {
+
+double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+struct ClipData {
+  ClipId id = 0;
+  FramesRec features;
+  bool features_recomputed = false;
+  Embedded embedded;
+};
+
+Status validate(const BuildOptions& o) {
+  if (o.sample_frames < 2) return Status::InvalidArgument("--sample-frames must be at least 2");
+  if (o.neighbors < 1) return Status::InvalidArgument("--neighbors must be at least 1");
+  if (o.dims < 1) return Status::InvalidArgument("--dims must be at least 1");
+  if (!(o.fps > 0 && o.fps <= 1000)) return Status::InvalidArgument("--fps must be in (0, 1000]");
+  if (!(o.band >= 0 && o.band <= 1)) return Status::InvalidArgument("--band must be in [0, 1]");
+  if (o.references < 1) return Status::InvalidArgument("--references must be at least 1");
+  if (o.per_clip_refs < 1) return Status::InvalidArgument("--per-clip-refs must be at least 1");
+  if (!(o.recall_target > 0 && o.recall_target <= 1)) return Status::InvalidArgument("--recall-target in (0, 1]");
+  return Status::OK();
+}
+
+// Reads every clip's features, recomputing them from the stored motion when
+// they were made at another frame rate than `fps`.
+Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, std::vector<ClipData>& out) {
+  auto c = txn.cursor(t.features);
+  for (bool ok = c.first(); ok; ok = c.next()) {
+    auto id = storage::decode_u64(c.key());
+    if (!id.ok()) return Status::Corruption("features: bad key");
+    std::string context = "features/" + std::to_string(*id);
+    auto f = decode_features(c.value(), context);
+    if (!f.ok()) return f.status();
+    ClipData d;
+    d.id = *id;
+    d.features = std::move(f).value();
+    if (d.features.fps != fps) {
+      auto mb = txn.get(t.motion, storage::encode_u64(*id));
+      if (!mb.ok()) return mb.status().WithContext("motion/" + std::to_string(*id));
+      auto m = decode_motion(*mb, "motion/" + std::to_string(*id));
+      if (!m.ok()) return m.status();
+      auto mapping = skeleton::map_to_canonical(*m, "clip " + std::to_string(*id));
+      if (!mapping.ok()) return mapping.status();
+      features::FeatureOptions fo;
+      fo.fps = fps;
+      auto cf = features::compute_features(*m, *mapping, fo);
+      if (!cf.ok()) return cf.status().WithContext("clip " + std::to_string(*id));
+      d.features.frames = cf->frames;
+      d.features.fps = fps;
+      d.features.values = std::move(cf->values);
+      d.features_recomputed = true;
+    }
+    out.push_back(std::move(d));
+  }
+  return c.status();
+}
+
+Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<ClipData>& clips, const BuildOptions& o,
+                                                          EmbedMethod method, std::uint32_t version, int threads) {
+  std::vector<std::uint32_t> frames;
+  std::size_t total = 0;
+  for (const auto& c : clips) {
+    frames.push_back(c.features.frames);
+    total += c.features.frames;
+  }
+  std::size_t n = std::min<std::size_t>(o.sample_frames, total);
+  if (method == EmbedMethod::kIsomap && o.sample_frames > total)
+    return Status::InvalidArgument("--sample-frames " + std::to_string(o.sample_frames) + " exceeds the " +
+                                   std::to_string(total) + " frames in the database");
+  auto sample = embed::sample_frames(frames, n, o.seed);
+  if (!sample.ok()) return sample.status();
+  std::vector<float> rows;
+  rows.reserve(sample->size() * features::kFeatureDim);
+  for (const auto& ref : *sample) {
+    const float* row = clips[ref.clip].features.values.data() + std::size_t{ref.frame} * features::kFeatureDim;
+    rows.insert(rows.end(), row, row + features::kFeatureDim);
+  }
+  EmbeddingModel::TrainSpec spec;
+  spec.method = method;
+  spec.features.fps = o.fps;
+  spec.features.position_weight = o.position_weight;
+  spec.features.angle_weight = o.angle_weight;
+  spec.features.velocity_weight = o.velocity_weight;
+  spec.neighbors = o.neighbors;
+  spec.dims = o.dims;
+  spec.threads = threads;
+  spec.seed = o.seed;
+  return EmbeddingModel::train(std::move(rows), sample->size(), spec, version);
+}
+
+Status embed_all(const EmbeddingModel& model, std::vector<ClipData>& clips, int threads) {
+  std::atomic<std::size_t> next{0};
+  std::vector<Status> errors(static_cast<std::size_t>(threads));
+  auto worker = [&](int w) {
+    for (std::size_t i; (i = next.fetch_add(1)) < clips.size();) {
+      auto e = model.embed(clips[i].features.values.data(), clips[i].features.frames);
+      if (!e.ok()) {
+        errors[static_cast<std::size_t>(w)] = e.status().WithContext("clip " + std::to_string(clips[i].id));
+        return;
+      }
+      clips[i].embedded = std::move(e).value();
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int w = 1; w < threads; ++w) pool.emplace_back(worker, w);
+  worker(0);
+  for (auto& t : pool) t.join();
+  for (auto& s : errors) MOCAPDB_RETURN_IF_ERROR(s);
+  return Status::OK();
+}
+
+Result<IndexState> build_index(const std::vector<ClipData>& clips, const BuildOptions& o,
+                               const distance::DistanceParams& dp, std::uint32_t version, std::uint32_t model_version,
+                               double* slack_out) {
+  IndexState s;
+  s.version = version;
+  s.model_version = model_version;
+  s.kind = dp.kind;
+  s.dparams = dp;
+  std::unordered_map<ClipId, std::size_t> pos;
+  std::vector<ClipId> ids;
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    pos[clips[i].id] = i;
+    ids.push_back(clips[i].id);
+  }
+  auto view = [&](ClipId id) {
+    const auto& e = clips[pos.at(id)].embedded;
+    return distance::SeqView{e.values.data(), e.frames, e.dims};
+  };
+  index::PairDistance pair = [&](ClipId a, ClipId b, double abandon) {
+    thread_local distance::Workspace ws;
+    return distance::compute(view(a), view(b), dp, abandon, ws);
+  };
+  index::DriParams p;
+  p.references = std::min<std::uint32_t>(o.references, static_cast<std::uint32_t>(clips.size()));
+  p.per_clip_refs = std::min(o.per_clip_refs, p.references);
+  if (o.omega >= 0) p.omega = o.omega;
+  p.seed = o.seed;
+  auto dri = index::build_dri(ids, pair, p);
+  if (!dri.ok()) return dri.status();
+  s.dri = std::move(dri).value();
+  *slack_out = 0;
+  if (!distance::is_metric(dp.kind)) {
+    auto cal = index::calibrate_slack(s.dri, pair, o.recall_target);
+    if (!cal.ok()) return cal.status();
+    s.dri.params.slack = cal->slack;
+    *slack_out = cal->slack;
+  }
+  for (const auto& r : s.dri.references) {
+    RefSeq rs;
+    rs.clip = r.clip;
+    const auto& e = clips[pos.at(r.clip)].embedded;
+    rs.frames = e.frames;
+    rs.dims = e.dims;
+    rs.values = e.values;
+    s.refs.push_back(std::move(rs));
+  }
+  s.build_clip_count = clips.size();
+  s.built_unix = static_cast<std::int64_t>(std::time(nullptr));
+  return s;
+}
+
+}  // namespace
+
+Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
+  if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
+  MOCAPDB_RETURN_IF_ERROR(validate(o));
+  auto method = parse_embed_method(o.method);
+  if (!method.ok()) return method.status();
+  auto kind = distance::parse_distance_name(o.distance);
+  if (!kind.ok()) return kind.status();
+  BuildReport report;
+  StateRec state;
+  std::vector<ClipData> clips;
+  std::shared_ptr<const EmbeddingModel> mdl;
+  bool new_model = false;
+  {
+    auto txn = env_->begin_read();
+    if (!txn.ok()) return txn.status();
+    auto sb = txn->get(t_.meta, kMetaState);
+    if (!sb.ok()) return sb.status();
+    auto st = decode_state(*sb);
+    if (!st.ok()) return st.status();
+    state = *st;
+    if (state.clip_count == 0) return Status::FailedPrecondition("the database holds no clips: import first");
+    new_model = state.model_version == 0 || o.retrain;
+    if (o.index_only && state.model_version == 0)
+      return Status::FailedPrecondition("--index-only needs a model: run build first");
+    if (!new_model) {
+      auto m = model(*txn, state.model_version);
+      if (!m.ok()) return m.status();
+      mdl = *m;
+    }
+    double fps = new_model ? o.fps : mdl->spec().features.fps;
+    MOCAPDB_RETURN_IF_ERROR(load_features(*txn, t_, fps, clips));
+  }
+  const double t0 = now();
+  if (new_model) {
+    auto m = train_model(clips, o, *method, state.model_version + 1, threads());
+    if (!m.ok()) return m.status();
+    mdl = *m;
+  }
+  const double t1 = now();
+  MOCAPDB_RETURN_IF_ERROR(embed_all(*mdl, clips, threads()));
+  const double t2 = now();
+  ParamsRec params;
+  params.distance = static_cast<std::uint8_t>(*kind);
+  params.band = o.band;
+  distance::DistanceParams dp = to_distance_params(params);
+  std::optional<IndexState> idx;
+  bool want_index = !o.skip_index && (new_model || o.reindex || o.index_only || state.index_version == 0);
+  if (want_index) {
+    auto built = build_index(clips, o, dp, state.index_version + 1, mdl->version(), &report.slack);
+    if (!built.ok()) return built.status().WithContext("index");
+    idx = std::move(built).value();
+  }
+  const double t3 = now();
+  const std::uint64_t seen_generation = state.generation;
+  Status written = write_with_state([&](storage::WriteTxn& txn, StateRec& s) -> Status {
+    if (s.generation != seen_generation)
+      return Status::Aborted("the database changed while building; run build again");
+    if (new_model) {
+      MOCAPDB_RETURN_IF_ERROR(txn.put(t_.models, storage::encode_u32(mdl->version()), mdl->encode()));
+      s.model_version = mdl->version();
+    }
+    MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaParams, encode_params(params)));
+    for (const auto& c : clips) {
+      std::string key = storage::encode_u64(c.id);
+      if (c.features_recomputed) MOCAPDB_RETURN_IF_ERROR(txn.put(t_.features, key, encode_features(c.features)));
+      FramesRec rec;
+      rec.frames = c.embedded.frames;
+      rec.dims = c.embedded.dims;
+      rec.model_version = mdl->version();
+      rec.residual_mean = c.embedded.residual_mean;
+      rec.residual_max = c.embedded.residual_max;
+      rec.values = c.embedded.values;
+      MOCAPDB_RETURN_IF_ERROR(txn.put(t_.embeddings, key, encode_embedding(rec)));
+    }
+    if (idx) {
+      MOCAPDB_RETURN_IF_ERROR(write_index(txn, t_, *idx));
+      s.index_version = idx->version;
+      s.clips_since_index = 0;
+    } else if (new_model || o.skip_index) {
+      // An index over another model's embeddings would answer wrongly: drop it.
+      for (auto table : {t_.refdist, t_.far, t_.near, t_.refseq, t_.index}) MOCAPDB_RETURN_IF_ERROR(txn.clear(table));
+      s.index_version = 0;
+    }
+    return Status::OK();
+  });
+  MOCAPDB_RETURN_IF_ERROR(written);
+  report.model_version = mdl->version();
+  report.index_version = idx ? idx->version : 0;
+  report.training_frames = new_model ? mdl->training_rows() : 0;
+  report.clips_embedded = clips.size();
+  report.references = idx ? idx->dri.references.size() : 0;
+  report.seconds_train = t1 - t0;
+  report.seconds_embed = t2 - t1;
+  report.seconds_index = t3 - t2;
+  if (mdl->isomap())
+    report.eigenvalues.assign(mdl->isomap()->eigenvalues().begin(), mdl->isomap()->eigenvalues().end());
+  return report;
+}
+
+}  // namespace mocapdb::db
