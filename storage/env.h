@@ -169,6 +169,7 @@ class Environment {
   Result<Table> open_table_locked(const std::string& name, const TableFlags* wanted, bool create);
   Result<Table> open_table_once(const std::string& name, const TableFlags* wanted, bool create);
   Result<std::vector<std::string>> table_names() const;
+  Result<std::vector<Table>> all_tables() const;  // every table in the file, opened
 
   MDB_env* env_;
   std::filesystem::path path_;

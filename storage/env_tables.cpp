@@ -166,44 +166,53 @@ int count_reader_line(const char* msg, void* ctx) {
 
 }  // namespace
 
-Result<EnvStats> Environment::stats() const {
-  if (writing_on_this_thread()) return Status::FailedPrecondition("stats() called inside write()");
+Result<std::vector<Table>> Environment::all_tables() const {
   Result<std::vector<std::string>> names = table_names();
   if (!names.ok()) return names.status();
   std::vector<Table> tables;
-  {
-    std::lock_guard<std::mutex> lock(tables_mu_);
-    auto* self = const_cast<Environment*>(this);  // the cache is logically const
-    for (const std::string& name : *names) {
-      Result<Table> t = self->open_table_locked(name, nullptr, false);
-      if (t.ok()) tables.push_back(*t);
-      else if (t.status().code() != Status::Code::kInvalidArgument) return t.status();
-    }
+  std::lock_guard<std::mutex> lock(tables_mu_);
+  auto* self = const_cast<Environment*>(this);  // the cache is logically const
+  for (const std::string& name : *names) {
+    Result<Table> t = self->open_table_locked(name, nullptr, false);
+    if (t.ok()) tables.push_back(*t);
+    else if (t.status().code() != Status::Code::kInvalidArgument) return t.status();  // skips non-tables
   }
-  detail::TxnState state;
-  MOCAPDB_RETURN_IF_ERROR(begin_raw(false, state));
-  EnvStats out;
-  Status s;
+  return tables;
+}
+
+namespace {
+
+Status add_table_stats(MDB_txn* txn, const std::vector<Table>& tables, EnvStats& out) {
   for (const Table& t : tables) {
     MDB_stat st;
-    int rc = mdb_stat(state.txn, t.dbi(), &st);
-    if (rc != 0) {
-      s = lmdb_status(rc, "stat table '" + std::string(t.name()) + "'");
-      break;
-    }
-    out.page_size = st.ms_psize;
+    int rc = mdb_stat(txn, t.dbi(), &st);
+    if (rc != 0) return lmdb_status(rc, "stat table '" + std::string(t.name()) + "'");
+    uint64_t pages = st.ms_branch_pages + st.ms_leaf_pages + st.ms_overflow_pages;
     out.tables.push_back(TableStats{std::string(t.name()), t.flags(), st.ms_entries, st.ms_depth,
                                     st.ms_branch_pages, st.ms_leaf_pages, st.ms_overflow_pages,
-                                    (st.ms_branch_pages + st.ms_leaf_pages + st.ms_overflow_pages) *
-                                        uint64_t{st.ms_psize}});
+                                    pages * st.ms_psize});
   }
-  Result<uint64_t> free_pages = s.ok() ? count_free_pages(state.txn) : Result<uint64_t>(s);
-  out.last_txn_id = mdb_txn_id(state.txn);
-  end_txn(state);
+  Result<uint64_t> free_pages = count_free_pages(txn);
   if (!free_pages.ok()) return free_pages.status();
   out.free_pages = *free_pages;
+  out.last_txn_id = mdb_txn_id(txn);
+  return Status::OK();
+}
+
+}  // namespace
+
+Result<EnvStats> Environment::stats() const {
+  if (writing_on_this_thread()) return Status::FailedPrecondition("stats() called inside write()");
+  Result<std::vector<Table>> tables = all_tables();
+  if (!tables.ok()) return tables.status();
+  EnvStats out;
+  detail::TxnState state;
+  MOCAPDB_RETURN_IF_ERROR(begin_raw(false, state));
+  Status s = add_table_stats(state.txn, *tables, out);
   MDB_envinfo info;
-  mdb_env_info(env_, &info);
+  mdb_env_info(env_, &info);  // under the gate: the map is not being resized
+  end_txn(state);
+  MOCAPDB_RETURN_IF_ERROR(s);
   MDB_stat env_stat;
   mdb_env_stat(env_, &env_stat);
   out.page_size = env_stat.ms_psize;
