@@ -11,7 +11,7 @@ DB=${DB:-demo.mocapdb}
 rm -f "$DB" "$DB-lock"
 $MOCAPDB init "$DB"
 $MOCAPDB import "$DB" tests/fixtures/cmu --tag source=cmu
-$MOCAPDB build "$DB" --sample-frames 1500 --references 4 --per-clip-refs 2
+$MOCAPDB build "$DB" --sample-frames 600 --references 4 --per-clip-refs 2
 $MOCAPDB ls "$DB"
 $MOCAPDB query "$DB" tests/fixtures/cmu/bvh/131_01.bvh --k 3
 $MOCAPDB stats "$DB"
