@@ -6,6 +6,7 @@
 // false one. The slack for non-metric distances is applied by the callers.
 #pragma once
 
+#include <algorithm>
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
@@ -30,23 +31,33 @@ struct Bounds {
 // Bounds over the references named in `list` (a clip's M_s).
 inline Bounds bounds_over_list(const float* query, const float* row, const uint16_t* list, size_t n) {
   Bounds b;
+  double lb = b.lb, ub = b.ub;  // locals: keeps the accumulators in registers
   for (size_t i = 0; i < n; ++i) {
     const double q = query[list[i]], s = row[list[i]];
-    b.lb = std::fmax(b.lb, lb_term(q, s));
-    b.ub = std::fmin(b.ub, ub_term(q, s));
+    lb = std::max(lb, lb_term(q, s));  // not fmax: no NaN here (inputs validated),
+    ub = std::min(ub, ub_term(q, s));  // and std::max compiles to maxsd, fmax to a call
   }
-  return b;
+  return {lb, ub};
 }
 
-// Bounds over every reference (the one-way LAESA/Omni index).
+// Bounds over every reference (the one-way LAESA/Omni index; DRI survivors).
+// Two independent accumulator pairs halve the loop-carried latency.
 inline Bounds bounds_over_all(const float* query, const float* row, size_t m) {
   Bounds b;
-  for (size_t j = 0; j < m; ++j) {
-    const double q = query[j], s = row[j];
-    b.lb = std::fmax(b.lb, lb_term(q, s));
-    b.ub = std::fmin(b.ub, ub_term(q, s));
+  double lb0 = b.lb, lb1 = b.lb, ub0 = b.ub, ub1 = b.ub;
+  size_t j = 0;
+  for (; j + 2 <= m; j += 2) {
+    const double q0 = query[j], s0 = row[j], q1 = query[j + 1], s1 = row[j + 1];
+    lb0 = std::max(lb0, lb_term(q0, s0));
+    lb1 = std::max(lb1, lb_term(q1, s1));
+    ub0 = std::min(ub0, ub_term(q0, s0));
+    ub1 = std::min(ub1, ub_term(q1, s1));
   }
-  return b;
+  if (j < m) {
+    lb0 = std::max(lb0, lb_term(query[j], row[j]));
+    ub0 = std::min(ub0, ub_term(query[j], row[j]));
+  }
+  return {std::max(lb0, lb1), std::min(ub0, ub1)};
 }
 
 // §4 step 2. True when every clip of FAR_r (stored d(r,s) > mu + omega) has

@@ -90,14 +90,13 @@ class KnnSearch {
     for (const Candidate& c : candidates_) ubs.push_back(c.ub);
     radius_ = std::min(radius_, kth_smallest(ubs, k_));
     shrink_sets();  // clips it drops are counted when their candidate is skipped
-    // Sort only what the tightened radius leaves (usually a small fraction).
+    // Drop what the tightened radius excludes, then visit lazily through a
+    // min-heap: only the few candidates visited pay the log n.
     const double r = radius_;
     auto kept = std::partition(candidates_.begin(), candidates_.end(), [r](const Candidate& c) { return c.lb <= r; });
     st.dropped_by_lower_bound += static_cast<uint64_t>(candidates_.end() - kept);
     candidates_.erase(kept, candidates_.end());
-    std::sort(candidates_.begin(), candidates_.end(), [](const Candidate& a, const Candidate& b) {
-      return a.lb != b.lb ? a.lb < b.lb : a.row < b.row;
-    });
+    std::make_heap(candidates_.begin(), candidates_.end(), later);
     visit_candidates(st);
     return std::move(best_).sorted();
   }
@@ -127,15 +126,20 @@ class KnnSearch {
     }
   }
 
+  // Heap order: the front is the candidate with the smallest (lb, row).
+  static bool later(const Candidate& a, const Candidate& b) { return a.lb != b.lb ? a.lb > b.lb : a.row > b.row; }
+
   void visit_candidates(QueryStats& st) {
-    for (size_t c = 0; c < candidates_.size(); ++c) {
-      const Candidate& cand = candidates_[c];
+    while (!candidates_.empty()) {
+      std::pop_heap(candidates_.begin(), candidates_.end(), later);
+      const Candidate cand = candidates_.back();
+      candidates_.pop_back();
       if (sets_ && sets_->dropped(cand.row)) {
         ++st.dropped_by_sets;
         continue;
       }
       if (cand.lb > radius_) {
-        st.dropped_by_lower_bound += candidates_.size() - c;  // the rest, in increasing lb
+        st.dropped_by_lower_bound += candidates_.size() + 1;  // the rest, in increasing lb
         return;
       }
       const ClipId clip = idx_.rows[cand.row].clip;
