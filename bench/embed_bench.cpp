@@ -204,6 +204,7 @@ int run_size(const Config& cfg, const Corpus& corpus, size_t n, std::FILE* json,
   if (!pca.ok() || !pca->extend(queries.data(), cfg.queries, pca_out.data()).ok()) return 1;
   double pca_extend_s = now() - t0;
 
+  std::printf("# n=%zu: %zu undirected edges, %zu eigensolver products\n", n, info.edges, info.mds_matvecs);
   std::printf("%6zu %6zu %5zu %4zu | %7.3f %7.3f %7.3f %8.3f %8.3f | %10.0f %10.0f | %9.2e | %5.2f %5.2f | %7.4f %10.0f\n", n,
               model->n(), info.components, info.exact_scans, info.seconds_knn, info.seconds_geodesic,
               info.seconds_mds, train_s, train_cpu, cfg.queries / extend_s, cfg.queries / extend_cpu,

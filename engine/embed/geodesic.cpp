@@ -29,9 +29,11 @@ class DijkstraWorkspace {
     while (size_ > 0) {
       const Entry top = pop();
       ++reached;
-      for (size_t p = g.offsets[top.node]; p < g.offsets[top.node + 1]; ++p) {
-        const uint32_t v = g.targets[p];
-        const double alt = top.dist + g.weights[p];
+      const Arc* arc = g.arcs.data() + g.offsets[top.node];
+      const Arc* end = g.arcs.data() + g.offsets[top.node + 1];
+      for (; arc != end; ++arc) {
+        const uint32_t v = arc->target;
+        const double alt = top.dist + arc->weight;
         if (alt < dist_[v]) {
           dist_[v] = alt;
           if (pos_[v] == kAbsent) push({alt, v}); else sift_up(pos_[v], {alt, v});

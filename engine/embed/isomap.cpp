@@ -117,6 +117,7 @@ Result<IsomapModel> IsomapModel::train(const float* X, size_t n, size_t D,
   info->components = graph_info.components;
   info->bridges = graph_info.bridges;
   info->exact_scans = graph_info.exact_scans;
+  info->edges = graph.arcs.size() / 2;
   model.knn_radius_ = graph_info.knn_radius;
   info->seconds_knn = seconds_since(t0);
 
@@ -133,6 +134,7 @@ Result<IsomapModel> IsomapModel::train(const float* X, size_t n, size_t D,
   model.eigenvalues_ = std::move(spectrum->eigenvalues);
   model.eigenvectors_ = std::move(spectrum->eigenvectors);
   model.column_mean_sq_ = std::move(spectrum->column_mean_sq);
+  info->mds_matvecs = spectrum->matvecs;
   info->seconds_mds = seconds_since(t0);
 
   const size_t d = model.dims();

@@ -44,6 +44,8 @@ struct IsomapTrainInfo {
   size_t components = 1;        // of the kNN graph before joining
   size_t bridges = 0;           // edges added to join components
   size_t exact_scans = 0;       // kNN queries settled by the exact fallback
+  size_t edges = 0;             // undirected edges of the joined graph
+  size_t mds_matvecs = 0;       // eigensolver products with the n x n kernel
   double seconds_knn = 0, seconds_geodesic = 0, seconds_mds = 0;
 };
 

@@ -69,6 +69,7 @@ Result<MdsSpectrum> classical_mds(const float* geodesic, size_t n, size_t dims, 
     Spectra::SymEigsSolver<Spectra::DenseSymMatProd<double>> eigs(op, nev, ncv);
     eigs.init();
     eigs.compute(Spectra::SortRule::LargestAlge, 2000, 1e-11, Spectra::SortRule::LargestAlge);
+    out.matvecs += static_cast<size_t>(eigs.num_operations());
     if (eigs.info() == Spectra::CompInfo::Successful) {
       values = eigs.eigenvalues();
       vectors = eigs.eigenvectors();

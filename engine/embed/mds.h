@@ -26,6 +26,7 @@ struct MdsSpectrum {
   std::vector<double> eigenvectors;    // n x dims row-major, unit columns; each column's
                                        // largest-magnitude entry is positive
   std::vector<double> column_mean_sq;  // c_i = (1/n) sum_j D(j,i)^2
+  size_t matvecs = 0;                  // products with the n x n kernel (cost statistic)
 };
 
 // c_i of a symmetric n x n geodesic matrix, in double.

@@ -103,26 +103,16 @@ NeighborGraph to_csr(size_t n, const std::vector<Edge>& edges) {
     ++g.offsets[e.b + 1];
   }
   for (size_t i = 0; i < n; ++i) g.offsets[i + 1] += g.offsets[i];
-  g.targets.resize(g.offsets[n]);
-  g.weights.resize(g.offsets[n]);
+  g.arcs.resize(g.offsets[n]);
   std::vector<size_t> fill(g.offsets.begin(), g.offsets.end() - 1);
-  for (const Edge& e : edges) {  // edges sorted by (a, b): lists come out sorted
-    g.targets[fill[e.a]] = e.b;
-    g.weights[fill[e.a]++] = e.w;
-  }
   for (const Edge& e : edges) {
-    g.targets[fill[e.b]] = e.a;
-    g.weights[fill[e.b]++] = e.w;
+    g.arcs[fill[e.a]++] = {e.b, static_cast<float>(e.w)};
+    g.arcs[fill[e.b]++] = {e.a, static_cast<float>(e.w)};
   }
-  for (size_t i = 0; i < n; ++i) {
-    std::vector<std::pair<uint32_t, double>> adj;
-    for (size_t p = g.offsets[i]; p < g.offsets[i + 1]; ++p) adj.emplace_back(g.targets[p], g.weights[p]);
-    std::sort(adj.begin(), adj.end());
-    for (size_t p = g.offsets[i], q = 0; p < g.offsets[i + 1]; ++p, ++q) {
-      g.targets[p] = adj[q].first;
-      g.weights[p] = adj[q].second;
-    }
-  }
+  for (size_t i = 0; i < n; ++i)
+    std::sort(g.arcs.begin() + static_cast<std::ptrdiff_t>(g.offsets[i]),
+              g.arcs.begin() + static_cast<std::ptrdiff_t>(g.offsets[i + 1]),
+              [](const Arc& x, const Arc& y) { return x.target < y.target; });
   return g;
 }
 

@@ -13,13 +13,20 @@
 
 namespace mocapdb::embed {
 
+// One directed half of an edge. The weight is the exact Euclidean distance
+// rounded to float: geodesics are stored as float32 anyway, and 8-byte arcs
+// keep Dijkstra's adjacency scans dense in cache.
+struct Arc {
+  uint32_t target;
+  float weight;
+};
+
 // Undirected graph in CSR form; each edge is stored in both directions and
 // each adjacency list is sorted by target.
 struct NeighborGraph {
   size_t n = 0;
   std::vector<size_t> offsets;    // n + 1
-  std::vector<uint32_t> targets;
-  std::vector<double> weights;    // exact Euclidean distances, >= 0
+  std::vector<Arc> arcs;
 };
 
 struct NeighborGraphInfo {

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <random>
+#include <string>
 
 #include "engine/embed/knn.h"
 
@@ -124,7 +125,7 @@ TEST_CASE("the SIMD screen is used where the CPU has it") {
   KnnSearcher portable(base.data(), 40, 3, false);
   CHECK_FALSE(portable.uses_simd_kernel());
   KnnSearcher fast(base.data(), 40, 3, true);
-  MESSAGE("SIMD screen kernel: " << (fast.uses_simd_kernel() ? "AVX2+FMA" : "not available"));
+  MESSAGE("SIMD screen kernel: " << std::string(fast.uses_simd_kernel() ? "AVX2+FMA" : "not available"));
 }
 
 TEST_CASE("kNN pads with UINT32_MAX and infinity when fewer rows are allowed") {
