@@ -6,8 +6,8 @@
 //
 // Lifetimes: every std::string_view returned by get(), Cursor::key() and
 // Cursor::value() points into the memory map and is valid until the
-// transaction ends (or, for a WriteTxn, until the next write to that
-// table). A Cursor may outlive its transaction object safely: once the
+// transaction ends (in a WriteTxn: until its next put/del/clear, LMDB's
+// rule). A Cursor may outlive its transaction object safely: once the
 // transaction has ended the cursor is invalid and its status() says so.
 #pragma once
 
