@@ -1,7 +1,8 @@
 // Geodesic distances of Isomap: Dijkstra from every node of the neighbour
 // graph, parallel over sources.
 //
-// Paths are accumulated in double and stored as float32: the inputs are
+// Edge weights are float (see Arc); paths are accumulated in double and
+// stored as float32: the inputs are
 // float32 features, so a float32 geodesic (relative precision 6e-8) carries
 // all the information they have, and it halves the largest array of the model
 // (n x n) and the memory traffic of every extension (k geodesic rows per new
