@@ -7,6 +7,7 @@
 #include <cmath>
 #include <ctime>
 
+#include "engine/db/records.h"
 #include "schema/mocapdb_generated.h"
 #include "storage/blob.h"
 
@@ -192,8 +193,10 @@ std::vector<T> copy_vec(const flatbuffers::Vector<T>* v) {
 
 }  // namespace
 
-Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string_view bytes,
+Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string_view raw_bytes,
                                                                      std::string_view context, int threads) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   auto bad = [&](const std::string& what) { return Status::Corruption(std::string(context) + ": " + what); };
   flatbuffers::Verifier v(reinterpret_cast<const std::uint8_t*>(bytes.data()), bytes.size());
   if (bytes.size() < 8 || !v.VerifyBuffer<fbs::ModelRecord>(nullptr)) return bad("record failed verification");

@@ -76,7 +76,9 @@ std::string encode_index_record(const IndexState& s) {
   return finish(fb);
 }
 
-Status decode_index_record(std::string_view bytes, IndexState& s) {
+Status decode_index_record(std::string_view raw_bytes, IndexState& s) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   auto bad = [](const std::string& what) { return Status::Corruption("index/current: " + what); };
   const auto* r = verify_root<fbs::IndexRecord>(bytes);
   if (!r) return bad("record failed FlatBuffers verification");
@@ -137,18 +139,20 @@ std::string encode_refrow(std::uint32_t index_version, const index::ClipRow& row
   return finish(fb);
 }
 
-Status decode_refrow(std::string_view bytes, std::size_t references, std::string_view context,
+Status decode_refrow(std::string_view raw_bytes, std::size_t references, std::string_view context,
                      std::uint32_t* index_version, index::ClipRow& row) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   const auto* r = verify_root<fbs::RefRowRecord>(bytes);
   if (!r) return Status::Corruption(std::string(context) + ": record failed FlatBuffers verification");
-  if (!r->ref_dist() || r->ref_dist()->size() != references)
+  if (!r->ref_dist() || (references != 0 && r->ref_dist()->size() != references))
     return Status::Corruption(std::string(context) + ": expected " + std::to_string(references) +
                               " reference distances");
   row.ref_dist.assign(r->ref_dist()->begin(), r->ref_dist()->end());
   row.ref_list.clear();
   if (r->ref_list())
     for (auto j : *r->ref_list()) {
-      if (j >= references) return Status::Corruption(std::string(context) + ": reference list names a missing reference");
+      if (j >= r->ref_dist()->size()) return Status::Corruption(std::string(context) + ": reference list names a missing reference");
       row.ref_list.push_back(j);
     }
   if (index_version) *index_version = r->index_version();
@@ -163,7 +167,9 @@ std::string encode_refseq(const RefSeq& r) {
   return finish(fb);
 }
 
-Status decode_refseq(std::string_view bytes, std::string_view context, RefSeq& out) {
+Status decode_refseq(std::string_view raw_bytes, std::string_view context, RefSeq& out) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   const auto* r = verify_root<fbs::RefSeqRecord>(bytes);
   if (!r) return Status::Corruption(std::string(context) + ": record failed FlatBuffers verification");
   out.clip = r->clip();

@@ -47,6 +47,7 @@ struct IndexState {
 std::string encode_index_record(const IndexState& s);
 Status decode_index_record(std::string_view bytes, IndexState& out);
 std::string encode_refrow(std::uint32_t index_version, const index::ClipRow& row);
+// references == 0: do not check the row's width (dump).
 Status decode_refrow(std::string_view bytes, std::size_t references, std::string_view context,
                      std::uint32_t* index_version, index::ClipRow& row);
 std::string encode_refseq(const RefSeq& r);

@@ -10,6 +10,7 @@ namespace mocapdb::db {
 namespace fbs = mocapdb::schema;
 namespace {
 
+// REQUIRES: bytes 8-byte aligned (see AlignedBytes).
 template <typename T>
 Result<const T*> verified(std::string_view bytes, std::string_view context) {
   flatbuffers::Verifier::Options opts;
@@ -51,7 +52,9 @@ std::string encode_state(const StateRec& s) {
   return finish(fb);
 }
 
-Result<StateRec> decode_state(std::string_view bytes) {
+Result<StateRec> decode_state(std::string_view raw_bytes) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   auto r = verified<fbs::StateRecord>(bytes, "meta/state");
   if (!r.ok()) return r.status();
   const auto* p = *r;
@@ -72,7 +75,9 @@ std::string encode_params(const ParamsRec& p) {
   return finish(fb);
 }
 
-Result<ParamsRec> decode_params(std::string_view bytes) {
+Result<ParamsRec> decode_params(std::string_view raw_bytes) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   auto r = verified<fbs::ParamsRecord>(bytes, "meta/params");
   if (!r.ok()) return r.status();
   ParamsRec p;
@@ -93,7 +98,9 @@ std::string encode_format(std::uint32_t version) {
   return finish(fb);
 }
 
-Result<std::uint32_t> decode_format(std::string_view bytes) {
+Result<std::uint32_t> decode_format(std::string_view raw_bytes) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   auto r = verified<fbs::FormatRecord>(bytes, "meta/format");
   if (!r.ok()) return r.status();
   return (*r)->version();
@@ -108,7 +115,9 @@ std::string encode_clip(const ClipInfo& c, std::uint8_t format) {
   return finish(fb);
 }
 
-Result<ClipInfo> decode_clip(std::string_view bytes, std::string_view context) {
+Result<ClipInfo> decode_clip(std::string_view raw_bytes, std::string_view context) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   auto r = verified<fbs::ClipRecord>(bytes, context);
   if (!r.ok()) return r.status();
   const auto* p = *r;
@@ -168,7 +177,9 @@ std::string encode_motion(const io::Motion& m) {
   return finish(fb);
 }
 
-Result<io::Motion> decode_motion(std::string_view bytes, std::string_view context) {
+Result<io::Motion> decode_motion(std::string_view raw_bytes, std::string_view context) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   auto r = verified<fbs::MotionRecord>(bytes, context);
   if (!r.ok()) return r.status();
   const auto* p = *r;
@@ -240,7 +251,9 @@ std::string encode_features(const FramesRec& f) {
   return finish(fb);
 }
 
-Result<FramesRec> decode_features(std::string_view bytes, std::string_view context) {
+Result<FramesRec> decode_features(std::string_view raw_bytes, std::string_view context) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   auto r = verified<fbs::FeatureRecord>(bytes, context);
   if (!r.ok()) return r.status();
   auto f = frames_common((*r)->frames(), (*r)->dims(), (*r)->values_blob(), context, true);
@@ -256,7 +269,9 @@ std::string encode_embedding(const FramesRec& f) {
   return finish(fb);
 }
 
-static Result<FramesRec> embedding_impl(std::string_view bytes, std::string_view context, bool values) {
+static Result<FramesRec> embedding_impl(std::string_view raw_bytes, std::string_view context, bool values) {
+  AlignedBytes aligned(raw_bytes);
+  std::string_view bytes = aligned.view();
   auto r = verified<fbs::EmbeddingRecord>(bytes, context);
   if (!r.ok()) return r.status();
   auto f = frames_common((*r)->frames(), (*r)->dims(), (*r)->values_blob(), context, values);

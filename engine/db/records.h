@@ -6,6 +6,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <span>
 #include <string>
 #include <string_view>
@@ -16,6 +17,27 @@
 #include "mocapdb/status.h"
 
 namespace mocapdb::db {
+
+// LMDB hands out values only 2-byte aligned; FlatBuffers (and the doubles
+// inside) need 8. Holds `bytes` as given when aligned, else an aligned copy,
+// for the duration of one decode.
+class AlignedBytes {
+ public:
+  explicit AlignedBytes(std::string_view bytes) {
+    if (reinterpret_cast<std::uintptr_t>(bytes.data()) % 8 == 0) {
+      view_ = bytes;
+      return;
+    }
+    copy_.resize((bytes.size() + 7) / 8);
+    std::memcpy(copy_.data(), bytes.data(), bytes.size());
+    view_ = std::string_view(reinterpret_cast<const char*>(copy_.data()), bytes.size());
+  }
+  std::string_view view() const { return view_; }
+
+ private:
+  std::vector<std::uint64_t> copy_;
+  std::string_view view_;
+};
 
 struct StateRec {
   std::uint64_t next_clip_id = 1, clip_count = 0, generation = 0;

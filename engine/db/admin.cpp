@@ -1,0 +1,220 @@
+// stats, verify, dump: the administrator's views of the stored records.
+#include <nlohmann/json.hpp>
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <set>
+
+#include "engine/db/database_impl.h"
+#include "engine/db/format.h"
+#include "storage/keys.h"
+
+namespace mocapdb::db {
+using json = nlohmann::ordered_json;
+namespace {
+
+std::string hex(std::string_view bytes, std::size_t max = 4096) {
+  static const char* digits = "0123456789abcdef";
+  std::string out;
+  for (std::size_t i = 0; i < bytes.size() && i < max; ++i) {
+    auto c = static_cast<unsigned char>(bytes[i]);
+    out += digits[c >> 4];
+    out += digits[c & 15];
+  }
+  if (bytes.size() > max) out += "...";
+  return out;
+}
+
+// Keys shown as numbers for the numeric tables, else as text.
+json key_json(std::string_view table, std::string_view key) {
+  if (key.size() == 8 && table != table::kMeta && table != table::kTags) return storage::load_u64_be(key);
+  if (key.size() == 4 && table != table::kMeta && table != table::kTags) return storage::load_u32_be(key);
+  return json(std::string(key));
+}
+
+json clip_json(const ClipInfo& c) {
+  return json{{"id", c.id},          {"name", c.name},       {"source", c.source},   {"format", c.format},
+              {"fps", c.fps},        {"frames", c.frames},   {"joints", c.joints},   {"checksum", c.checksum},
+              {"convention", c.convention}, {"height_m", c.height_m}, {"imported_unix", c.imported_unix},
+              {"tags", c.tags}};
+}
+
+// Decodes one record to JSON (bulk arrays summarised, not printed).
+Result<json> decode_value(std::string_view table, std::string_view key, std::string_view value) {
+  std::string ctx = std::string(table) + "/" + key_json(table, key).dump();
+  if (table == table::kMeta) {
+    if (key == kMetaFormat) {
+      auto v = decode_format(value);
+      if (!v.ok()) return v.status();
+      return json{{"version", *v}};
+    }
+    if (key == kMetaState) {
+      auto s = decode_state(value);
+      if (!s.ok()) return s.status();
+      return json{{"next_clip_id", s->next_clip_id}, {"clip_count", s->clip_count}, {"generation", s->generation},
+                  {"model_version", s->model_version}, {"index_version", s->index_version},
+                  {"clips_since_index", s->clips_since_index}};
+    }
+    if (key == kMetaParams) {
+      auto p = decode_params(value);
+      if (!p.ok()) return p.status();
+      return json{{"distance", distance::distance_name(static_cast<distance::DistanceKind>(p->distance))},
+                  {"band", p->band}, {"twed_nu", p->twed_nu}, {"twed_lambda", p->twed_lambda},
+                  {"euclidean_length", p->euclidean_length}};
+    }
+    return Status::Corruption(ctx + ": unknown meta key");
+  }
+  if (table == table::kClips) {
+    auto c = decode_clip(value, ctx);
+    if (!c.ok()) return c.status();
+    return clip_json(*c);
+  }
+  if (table == table::kChecksums || table == table::kFar || table == table::kNear || table == table::kTags) {
+    auto id = storage::decode_u64(value);
+    if (!id.ok()) return Status::Corruption(ctx + ": value is not a clip id");
+    return json(*id);
+  }
+  if (table == table::kMotion) {
+    auto m = decode_motion(value, ctx);
+    if (!m.ok()) return m.status();
+    json joints = json::array();
+    for (const auto& j : m->joints) joints.push_back({{"name", j.name}, {"parent", j.parent}, {"channels", j.channels.size()}});
+    return json{{"format", m->format == io::SourceFormat::kBvh ? "bvh" : "asf/amc"}, {"frames", m->frame_count},
+                {"frame_time", m->frame_time}, {"channels", m->channel_count}, {"joints", joints},
+                {"values", m->values.size()}};
+  }
+  if (table == table::kFeatures) {
+    auto f = decode_features(value, ctx);
+    if (!f.ok()) return f.status();
+    return json{{"frames", f->frames}, {"dims", f->dims}, {"fps", f->fps}};
+  }
+  if (table == table::kEmbeddings) {
+    auto e = decode_embedding(value, ctx);
+    if (!e.ok()) return e.status();
+    return json{{"model_version", e->model_version}, {"frames", e->frames}, {"dims", e->dims},
+                {"residual_mean", e->residual_mean}, {"residual_max", e->residual_max},
+                {"first_frame", std::vector<float>(e->values.begin(), e->values.begin() + e->dims)}};
+  }
+  if (table == table::kModels) {
+    auto m = EmbeddingModel::decode(value, ctx, 1);
+    if (!m.ok()) return m.status();
+    json j{{"version", (*m)->version()}, {"method", embed_method_name((*m)->method())}, {"dims", (*m)->dims()},
+           {"neighbors", (*m)->spec().neighbors}, {"training_rows", (*m)->training_rows()},
+           {"fps", (*m)->spec().features.fps}};
+    if ((*m)->isomap()) {
+      j["eigenvalues"] = std::vector<double>((*m)->isomap()->eigenvalues().begin(), (*m)->isomap()->eigenvalues().end());
+      j["knn_radius"] = (*m)->isomap()->knn_radius();
+    }
+    return j;
+  }
+  if (table == table::kIndex) {
+    IndexState s;
+    MOCAPDB_RETURN_IF_ERROR(decode_index_record(value, s));
+    json refs = json::array();
+    for (const auto& r : s.dri.references)
+      refs.push_back({{"clip", r.clip}, {"mu", r.mu}, {"omega", r.omega}, {"benefit", r.benefit}, {"active", r.active}});
+    return json{{"version", s.version}, {"model_version", s.model_version},
+                {"distance", distance::distance_name(s.kind)}, {"band", s.dparams.band},
+                {"per_clip_refs", s.dri.params.per_clip_refs}, {"slack", s.dri.params.slack}, {"scale", s.dri.scale},
+                {"samples", s.dri.samples.size()}, {"references", refs}};
+  }
+  if (table == table::kRefDist) {
+    index::ClipRow row;
+    std::uint32_t version = 0;
+    MOCAPDB_RETURN_IF_ERROR(decode_refrow(value, 0, ctx, &version, row));
+    return json{{"index_version", version}, {"ref_dist", row.ref_dist}, {"ref_list", row.ref_list}};
+  }
+  if (table == table::kRefSeq) {
+    RefSeq r;
+    MOCAPDB_RETURN_IF_ERROR(decode_refseq(value, ctx, r));
+    return json{{"clip", r.clip}, {"frames", r.frames}, {"dims", r.dims}};
+  }
+  return Status::NotFound("unknown table " + std::string(table));
+}
+
+}  // namespace
+
+Status DatabaseImpl::dump(const DumpOptions& options, const std::function<void(std::string_view)>& line) const {
+  auto txn = env_->begin_read();
+  if (!txn.ok()) return txn.status();
+  bool any = false;
+  for (const auto& [name, table] : t_.all()) {
+    if (!options.table.empty() && options.table != name) continue;
+    any = true;
+    auto c = txn->cursor(table);
+    for (bool ok = c.first(); ok; ok = c.next()) {
+      json j{{"table", name}, {"key", key_json(name, c.key())}};
+      if (options.raw) {
+        j["value"] = hex(c.value());
+      } else {
+        auto v = decode_value(name, c.key(), c.value());
+        if (v.ok())
+          j["value"] = *v;
+        else
+          j["error"] = v.status().ToString();
+      }
+      line(j.dump(-1, ' ', false, json::error_handler_t::replace));
+    }
+    MOCAPDB_RETURN_IF_ERROR(c.status());
+  }
+  if (!any) return Status::NotFound("no table named '" + options.table + "'");
+  return Status::OK();
+}
+
+Result<DatabaseStats> DatabaseImpl::stats() const {
+  DatabaseStats out;
+  auto env_stats = env_->stats();
+  if (!env_stats.ok()) return env_stats.status();
+  out.file_bytes = env_stats->file_size;
+  out.map_bytes = env_stats->map_size;
+  for (const auto& t : env_stats->tables)
+    out.tables.push_back({t.name, t.entries, t.depth, t.branch_pages, t.leaf_pages, t.overflow_pages, t.bytes});
+  auto txn = env_->begin_read();
+  if (!txn.ok()) return txn.status();
+  auto st = search_state(*txn);
+  if (!st.ok()) return st.status();
+  const SearchState& s = **st;
+  out.clips = s.clips.size();
+  out.generation = s.state.generation;
+  out.model_version = s.state.model_version;
+  out.index_version = s.state.index_version;
+  out.clips_since_index = s.state.clips_since_index;
+  out.distance = std::string(distance::distance_name(static_cast<distance::DistanceKind>(s.params.distance)));
+  std::vector<double> residuals;
+  for (const auto& [id, c] : s.clips) {
+    out.frames += c.frames;
+    if (c.fps > 0) out.seconds_of_motion += static_cast<double>(c.frames) / c.fps;
+    for (const auto& [k, v] : c.tags) ++out.tag_counts[k][v];
+    if (c.model_version) residuals.push_back(c.residual_mean);
+  }
+  if (!residuals.empty()) {
+    std::sort(residuals.begin(), residuals.end());
+    auto at = [&](double q) { return residuals[static_cast<std::size_t>(q * static_cast<double>(residuals.size() - 1))]; };
+    out.residual_p50 = at(0.5);
+    out.residual_p95 = at(0.95);
+    out.residual_max = residuals.back();
+    // Residual = nearest-training-frame distance / training kNN radius: ~1 on
+    // the training manifold. Far above it, the model no longer covers the data.
+    if (out.residual_p95 > 3.0)
+      out.drift_advice = "5% of clips lie over 3x the training kNN radius from the model: run build --retrain";
+    else if (out.clips_since_index > out.clips / 2 && out.index_version)
+      out.drift_advice = "over half the clips were added since the index was built: consider build --reindex";
+  }
+  if (s.index) {
+    out.references = static_cast<std::uint32_t>(s.index->dri.references.size());
+    out.index_slack = s.index->dri.params.slack;
+    double far = 0, near = 0;
+    for (std::size_t j = 0; j < s.index->dri.far.size(); ++j) {
+      far += static_cast<double>(s.index->dri.far[j].size());
+      near += static_cast<double>(s.index->dri.near[j].size());
+    }
+    if (out.references) {
+      out.mean_far_size = far / out.references;
+      out.mean_near_size = near / out.references;
+    }
+  }
+  return out;
+}
+
+}  // namespace mocapdb::db

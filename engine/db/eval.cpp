@@ -1,0 +1,187 @@
+// evaluate: leave-one-out retrieval quality against a class tag.
+//
+// For every query clip (all clips having the tag, or a seeded sample):
+//  * the chosen path (params.mode) answers k-NN(k): P@1, P@k, recall@k and
+//    its recall against the exact scan's k-NN; time per query;
+//  * the exact full ranking (every distance) gives R-precision and average
+//    precision (mAP), so those measure the distance itself, not the path;
+//  * with range > 0, a range query on the chosen path: precision and recall.
+// Relevant = another clip with the same value of the tag ("a,b": all of them).
+#include <algorithm>
+#include <chrono>
+#include <numeric>
+#include <random>
+#include <set>
+#include <sstream>
+
+#include "engine/db/database_impl.h"
+#include "engine/distance/scan.h"
+
+namespace mocapdb::db {
+namespace {
+
+double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+std::vector<std::string> split_keys(const std::string& tag) {
+  std::vector<std::string> keys;
+  std::stringstream ss(tag);
+  for (std::string k; std::getline(ss, k, ',');)
+    if (!k.empty()) keys.push_back(k);
+  return keys;
+}
+
+// The class of a clip, or "" when it lacks one of the keys.
+std::string class_of(const ClipInfo& c, const std::vector<std::string>& keys) {
+  std::string out;
+  for (const auto& k : keys) {
+    auto it = c.tags.find(k);
+    if (it == c.tags.end()) return "";
+    out += (out.empty() ? "" : "/") + it->second;
+  }
+  return out;
+}
+
+struct Acc {
+  EvalClassScores s;
+  void add(double p1, double pk, double rp, double ap, double rk, double rangep, double ranger) {
+    ++s.queries;
+    s.precision_at_1 += p1;
+    s.precision_at_k += pk;
+    s.r_precision += rp;
+    s.mean_average_precision += ap;
+    s.recall_at_k += rk;
+    s.range_precision += rangep;
+    s.range_recall += ranger;
+  }
+  EvalClassScores mean() const {
+    EvalClassScores m = s;
+    if (!s.queries) return m;
+    double n = static_cast<double>(s.queries);
+    m.precision_at_1 /= n;
+    m.precision_at_k /= n;
+    m.r_precision /= n;
+    m.mean_average_precision /= n;
+    m.recall_at_k /= n;
+    m.range_precision /= n;
+    m.range_recall /= n;
+    return m;
+  }
+};
+
+}  // namespace
+
+Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
+  if (o.k == 0) return Status::InvalidArgument("k must be at least 1");
+  auto keys = split_keys(o.tag);
+  if (keys.empty()) return Status::InvalidArgument("eval needs --tag KEY");
+  auto txn = env_->begin_read();
+  if (!txn.ok()) return txn.status();
+  auto got = search_state(*txn);
+  if (!got.ok()) return got.status();
+  txn->end();
+  const SearchState& st = **got;
+  if (!st.model) return Status::FailedPrecondition("no embedding model yet: run `mocapdb build` first");
+
+  std::unordered_map<ClipId, std::string> cls;
+  std::map<std::string, std::size_t> class_size;
+  std::vector<ClipId> queries;
+  for (std::size_t i = 0; i < st.seqs.size(); ++i) {
+    ClipId id = st.seqs.id(i);
+    auto c = class_of(st.clips.at(id), keys);
+    if (c.empty()) continue;
+    cls[id] = c;
+    ++class_size[c];
+    queries.push_back(id);
+  }
+  if (queries.empty()) return Status::FailedPrecondition("no embedded clip has the tag '" + o.tag + "'");
+  if (o.sample && o.sample < queries.size()) {
+    std::mt19937_64 rng(o.seed);
+    std::shuffle(queries.begin(), queries.end(), rng);
+    queries.resize(o.sample);
+    std::sort(queries.begin(), queries.end());
+  }
+  ParamsRec p = st.params;
+  if (!o.params.distance.empty()) {
+    auto kind = distance::parse_distance_name(o.params.distance);
+    if (!kind.ok()) return kind.status();
+    p.distance = static_cast<std::uint8_t>(*kind);
+  }
+  const distance::DistanceParams dp = to_distance_params(p, o.params.band);
+
+  EvalReport report;
+  Acc overall, large;
+  std::map<std::string, Acc> per;
+  std::vector<double> times;
+  double recall_vs_exact = 0, distances = 0;
+  for (ClipId q : queries) {
+    const std::string& c = cls[q];
+    const std::size_t relevant = class_size[c] - 1;
+    if (relevant == 0) continue;
+    QueryInput in;
+    in.id = q;
+    QueryParams qp = o.params;
+    qp.include_self = false;
+    double t0 = now();
+    auto r = knn(in, o.k, qp);
+    times.push_back(now() - t0);
+    if (!r.ok()) return r.status();
+    report.path = r->stats.path;
+    distances += static_cast<double>(r->stats.distances_computed + r->stats.reference_distances);
+    // Exact full ranking (all distances, no pruning) for R-precision, AP and the path's recall.
+    distance::ScanOptions so;
+    so.threads = threads();
+    so.exclude_id = q;
+    auto ranking = distance::naive_knn_scan(st.seqs, st.seqs.view(st.position.at(q)), st.seqs.size(), dp, so, nullptr);
+    auto is_rel = [&](ClipId id) {
+      auto it = cls.find(id);
+      return it != cls.end() && it->second == c;
+    };
+    double p1 = !r->hits.empty() && is_rel(r->hits[0].id) ? 1 : 0;
+    std::size_t hits_k = 0;
+    for (const auto& h : r->hits) hits_k += is_rel(h.id);
+    double pk = static_cast<double>(hits_k) / static_cast<double>(o.k);
+    double rk = static_cast<double>(hits_k) / static_cast<double>(relevant);
+    std::size_t seen = 0, rel_seen = 0, rel_in_r = 0;
+    double ap = 0;
+    for (const auto& h : ranking) {
+      ++seen;
+      if (is_rel(h.id)) {
+        ++rel_seen;
+        ap += static_cast<double>(rel_seen) / static_cast<double>(seen);
+      }
+      if (seen == relevant) rel_in_r = rel_seen;
+    }
+    ap /= static_cast<double>(relevant);
+    double rp = static_cast<double>(rel_in_r) / static_cast<double>(relevant);
+    std::set<ClipId> exact_k;
+    for (std::size_t i = 0; i < ranking.size() && i < o.k; ++i) exact_k.insert(ranking[i].id);
+    std::size_t agree = 0;
+    for (const auto& h : r->hits) agree += exact_k.count(h.id);
+    recall_vs_exact += exact_k.empty() ? 1.0 : static_cast<double>(agree) / static_cast<double>(exact_k.size());
+    double rangep = 0, ranger = 0;
+    if (o.range > 0) {
+      auto rr = range(in, o.range, qp);
+      if (!rr.ok()) return rr.status();
+      std::size_t rel = 0;
+      for (const auto& h : rr->hits) rel += is_rel(h.id);
+      rangep = rr->hits.empty() ? 1.0 : static_cast<double>(rel) / static_cast<double>(rr->hits.size());
+      ranger = static_cast<double>(rel) / static_cast<double>(relevant);
+    }
+    overall.add(p1, pk, rp, ap, rk, rangep, ranger);
+    per[c].add(p1, pk, rp, ap, rk, rangep, ranger);
+    if (relevant >= o.k) large.add(p1, pk, rp, ap, rk, rangep, ranger);
+  }
+  report.overall = overall.mean();
+  report.overall_large_classes = large.mean();
+  for (const auto& [c, a] : per) report.per_class[c] = a.mean();
+  if (!times.empty()) {
+    report.mean_query_seconds = std::accumulate(times.begin(), times.end(), 0.0) / static_cast<double>(times.size());
+    std::sort(times.begin(), times.end());
+    report.p95_query_seconds = times[static_cast<std::size_t>(0.95 * static_cast<double>(times.size() - 1))];
+    report.mean_distances_computed = distances / static_cast<double>(times.size());
+    report.recall_vs_exact = recall_vs_exact / static_cast<double>(times.size());
+  }
+  return report;
+}
+
+}  // namespace mocapdb::db

@@ -1,0 +1,196 @@
+// knn / range: embed the query (stored clip or new file), then one of the
+// search paths: the index (DRI), the one-way reference baseline, the cascaded
+// exact scan (the oracle) or the naive scan.
+#include <chrono>
+#include <cmath>
+
+#include "engine/db/database_impl.h"
+#include "engine/distance/scan.h"
+#include "engine/index/dri_query.h"
+
+namespace mocapdb::db {
+namespace {
+
+double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+enum class Path { kExact, kNaive, kDri, kOneWay };
+
+Result<Path> choose_path(const std::string& mode, bool index_usable) {
+  if (mode == "auto") return index_usable ? Path::kDri : Path::kExact;
+  if (mode == "exact") return Path::kExact;
+  if (mode == "naive") return Path::kNaive;
+  if (mode == "dri" || mode == "one_way") {
+    if (!index_usable)
+      return Status::FailedPrecondition("mode " + mode +
+                                        " needs a reference index built for this model and distance: run build");
+    return mode == "dri" ? Path::kDri : Path::kOneWay;
+  }
+  return Status::InvalidArgument("unknown query mode '" + mode + "' (auto, exact, naive, dri, one_way)");
+}
+
+const char* path_name(Path p) {
+  switch (p) {
+    case Path::kExact: return "exact_scan";
+    case Path::kNaive: return "naive_scan";
+    case Path::kDri: return "dri";
+    case Path::kOneWay: return "one_way";
+  }
+  return "?";
+}
+
+bool tags_match(const ClipInfo& c, const std::map<std::string, std::string>& filter) {
+  for (const auto& [k, v] : filter) {
+    auto it = c.tags.find(k);
+    if (it == c.tags.end() || it->second != v) return false;
+  }
+  return true;
+}
+
+}  // namespace
+
+Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, double eps,
+                                            const QueryParams& params) const {
+  const double t0 = now();
+  QueryResult result;
+  auto txn = env_->begin_read();
+  if (!txn.ok()) return txn.status();
+  auto got = search_state(*txn);
+  if (!got.ok()) return got.status();
+  txn->end();  // the cached state is self-contained
+  const SearchState& st = **got;
+  if (!st.model) return Status::FailedPrecondition("no embedding model yet: run `mocapdb build` first");
+  ParamsRec p = st.params;
+  if (!params.distance.empty()) {
+    auto kind = distance::parse_distance_name(params.distance);
+    if (!kind.ok()) return kind.status();
+    p.distance = static_cast<std::uint8_t>(*kind);
+  }
+  if (params.band > 1) return Status::InvalidArgument("band must be in [0, 1]");
+  const distance::DistanceParams dp = to_distance_params(p, params.band);
+
+  // The query sequence.
+  std::vector<float> owned;
+  distance::SeqView qv;
+  ClipId exclude = index::kNoClip;
+  if (q.id) {
+    auto it = st.position.find(*q.id);
+    if (it == st.position.end())
+      return st.clips.count(*q.id) ? Status::FailedPrecondition("clip " + std::to_string(*q.id) + " has no embedding")
+                                   : Status::NotFound("clip " + std::to_string(*q.id));
+    qv = st.seqs.view(it->second);
+    if (!params.include_self) exclude = *q.id;
+  } else {
+    ImportOptions io;
+    io.asf = q.asf;
+    auto ctx = make_prepare_context(io, st.model->spec().features.fps, st.model);
+    if (!ctx.ok()) return ctx.status();
+    auto prepared = prepare_clip(q.file, *ctx);
+    if (!prepared.ok()) return prepared.status();
+    owned = std::move(prepared->embedded->values);
+    qv = distance::SeqView{owned.data(), prepared->embedded->frames, prepared->embedded->dims};
+    result.stats.residual = prepared->embedded->residual_mean;
+  }
+  const double t1 = now();
+  result.stats.seconds_embed = t1 - t0;
+
+  std::vector<std::uint8_t> mask;
+  if (!params.tag_filter.empty()) {
+    mask.assign(st.seqs.size(), 0);
+    for (std::size_t i = 0; i < st.seqs.size(); ++i) {
+      auto it = st.clips.find(st.seqs.id(i));
+      mask[i] = it != st.clips.end() && tags_match(it->second, params.tag_filter);
+    }
+  }
+  const bool index_usable = st.index && st.index->kind == dp.kind &&
+                            (dp.kind != distance::DistanceKind::kDtw || st.index->dparams.band == dp.band);
+  auto path = choose_path(params.mode, index_usable);
+  if (!path.ok()) return path.status();
+  result.stats.path = path_name(*path);
+  result.stats.clips = st.seqs.size();
+
+  std::vector<std::pair<ClipId, double>> found;
+  std::vector<bool> by_ub;
+  if (*path == Path::kExact || *path == Path::kNaive) {
+    distance::ScanOptions so;
+    so.threads = threads();
+    so.mask = mask.empty() ? nullptr : &mask;
+    so.exclude_id = exclude;
+    distance::ScanStats ss;
+    std::vector<distance::ScanHit> hits;
+    if (*path == Path::kExact)
+      hits = k ? distance::knn_scan(st.seqs, qv, k, dp, so, &ss) : distance::range_scan(st.seqs, qv, eps, dp, so, &ss);
+    else
+      hits = k ? distance::naive_knn_scan(st.seqs, qv, k, dp, so, &ss)
+               : distance::naive_range_scan(st.seqs, qv, eps, dp, so, &ss);
+    for (const auto& h : hits) found.emplace_back(h.id, h.distance);
+    by_ub.assign(found.size(), false);
+    result.stats.dropped_by_lower_bound = ss.pruned_by_lower_bound;
+    result.stats.distances_computed = ss.distances_computed;
+    result.stats.distances_abandoned = ss.distances_abandoned;
+  } else {
+    const IndexState& idx = *st.index;
+    distance::Workspace ws;
+    std::vector<float> qref(idx.refs.size());
+    for (std::size_t j = 0; j < idx.refs.size(); ++j)
+      qref[j] = static_cast<float>(distance::compute(qv, idx.refs[j].view(), dp, distance::kInfinity, ws));
+    index::QueryDistance qd = [&](ClipId c, double abandon) {
+      auto it = st.position.find(c);
+      if (it == st.position.end()) return distance::kInfinity;
+      return distance::compute(qv, st.seqs.view(it->second), dp, abandon, ws);
+    };
+    index::QueryOptions qo;
+    qo.exact_distance_for_upper_bound_hits = params.exact_distance_for_ub_hits;
+    qo.slack = params.slack;
+    qo.exclude = exclude;
+    if (!params.tag_filter.empty())
+      qo.filter = [&](ClipId c) {
+        auto it = st.clips.find(c);
+        return it != st.clips.end() && tags_match(it->second, params.tag_filter);
+      };
+    index::QueryStats qs;
+    Result<std::vector<index::Hit>> hits = Status::Aborted("unset");
+    if (*path == Path::kDri)
+      hits = k ? index::knn_query(idx.dri, qref, k, qd, qo, &qs) : index::range_query(idx.dri, qref, eps, qd, qo, &qs);
+    else
+      hits = k ? index::knn_query_one_way(idx.dri, qref, k, qd, qo, &qs)
+               : index::range_query_one_way(idx.dri, qref, eps, qd, qo, &qs);
+    if (!hits.ok()) return hits.status();
+    for (const auto& h : *hits) {
+      found.emplace_back(h.clip, h.distance);
+      by_ub.push_back(h.by_upper_bound);
+    }
+    result.stats.reference_distances = idx.refs.size();
+    result.stats.dropped_by_sets = qs.dropped_by_sets;
+    result.stats.dropped_by_lower_bound = qs.dropped_by_lower_bound;
+    result.stats.accepted_by_upper_bound = qs.accepted_by_upper_bound;
+    result.stats.distances_computed = qs.distances_computed;
+    result.stats.distances_abandoned = qs.distances_abandoned;
+  }
+  for (std::size_t i = 0; i < found.size(); ++i) {
+    Hit h;
+    h.id = found[i].first;
+    h.distance = found[i].second;
+    h.decided_by = by_ub[i] && !params.exact_distance_for_ub_hits ? "upper_bound" : "distance";
+    if (auto it = st.clips.find(h.id); it != st.clips.end()) {
+      h.name = it->second.name;
+      h.tags = it->second.tags;
+    }
+    result.hits.push_back(std::move(h));
+  }
+  const double t2 = now();
+  result.stats.seconds_search = t2 - t1;
+  result.stats.seconds_total = t2 - t0;
+  return result;
+}
+
+Result<QueryResult> DatabaseImpl::knn(const QueryInput& q, std::size_t k, const QueryParams& params) const {
+  if (k == 0) return Status::InvalidArgument("k must be at least 1");
+  return run_query(q, k, 0, params);
+}
+
+Result<QueryResult> DatabaseImpl::range(const QueryInput& q, double eps, const QueryParams& params) const {
+  if (!(eps >= 0) || !std::isfinite(eps)) return Status::InvalidArgument("range must be a finite number >= 0");
+  return run_query(q, 0, eps, params);
+}
+
+}  // namespace mocapdb::db

@@ -1,0 +1,197 @@
+// verify: decode every record and check the cross-table invariants.
+#include <set>
+#include <unordered_map>
+#include <unordered_set>
+
+#include "engine/db/database_impl.h"
+#include "engine/db/format.h"
+#include "storage/keys.h"
+
+namespace mocapdb::db {
+namespace {
+
+struct Checker {
+  VerifyReport& report;
+  void problem(const std::string& what) {
+    if (report.problems.size() < 10000) report.problems.push_back(what);
+  }
+  void status(const Status& s) {
+    if (!s.ok()) problem(s.ToString());
+  }
+};
+
+// Visits every entry of a table; `fn(key, value)` returns a Status that is
+// recorded as a problem when not OK.
+template <typename Fn>
+void each(const storage::ReadTxn& txn, storage::Table table, std::string_view name, Checker& ck, Fn fn) {
+  auto c = txn.cursor(table);
+  for (bool ok = c.first(); ok; ok = c.next()) {
+    ++ck.report.records_checked;
+    ck.status(fn(c.key(), c.value()));
+  }
+  if (!c.status().ok()) ck.problem(std::string(name) + ": " + c.status().ToString());
+}
+
+std::string k64(std::string_view name, std::string_view key) {
+  return std::string(name) + "/" + (key.size() == 8 ? std::to_string(storage::load_u64_be(key)) : std::string("?"));
+}
+
+}  // namespace
+
+Result<VerifyReport> DatabaseImpl::verify() const {
+  VerifyReport report;
+  Checker ck{report};
+  auto txn = env_->begin_read();
+  if (!txn.ok()) return txn.status();
+  auto sb = txn->get(t_.meta, kMetaState);
+  if (!sb.ok()) return sb.status().WithContext("meta/state");
+  auto state = decode_state(*sb);
+  if (!state.ok()) return state.status();
+  for (auto key : {kMetaFormat, kMetaParams}) {
+    auto v = txn->get(t_.meta, key);
+    ++report.records_checked;
+    if (!v.ok()) ck.problem("meta/" + std::string(key) + ": " + v.status().ToString());
+    else if (key == kMetaParams) ck.status(decode_params(*v).status());
+    else ck.status(decode_format(*v).status());
+  }
+
+  std::unordered_map<ClipId, ClipInfo> clips;
+  ClipId max_id = 0;
+  each(*txn, t_.clips, table::kClips, ck, [&](std::string_view k, std::string_view v) -> Status {
+    auto id = storage::decode_u64(k);
+    if (!id.ok()) return Status::Corruption("clips: key is not a clip id");
+    auto c = decode_clip(v, k64(table::kClips, k));
+    if (!c.ok()) return c.status();
+    if (c->id != *id) return Status::Corruption(k64(table::kClips, k) + ": record names clip " + std::to_string(c->id));
+    max_id = std::max(max_id, *id);
+    clips.emplace(*id, std::move(c).value());
+    return Status::OK();
+  });
+  if (clips.size() != state->clip_count)
+    ck.problem("meta/state: clip_count " + std::to_string(state->clip_count) + " but " + std::to_string(clips.size()) +
+               " clip records");
+  if (state->next_clip_id <= max_id) ck.problem("meta/state: next_clip_id would reuse clip " + std::to_string(max_id));
+
+  // Per-clip tables: decodable, no orphans, none missing.
+  auto per_clip = [&](storage::Table table, std::string_view name, bool required,
+                      const std::function<Status(ClipId, std::string_view)>& decode) {
+    std::unordered_set<ClipId> seen;
+    each(*txn, table, name, ck, [&](std::string_view k, std::string_view v) -> Status {
+      auto id = storage::decode_u64(k);
+      if (!id.ok()) return Status::Corruption(std::string(name) + ": key is not a clip id");
+      seen.insert(*id);
+      if (!clips.count(*id)) return Status::Corruption(k64(name, k) + ": no such clip (orphan)");
+      return decode(*id, v);
+    });
+    if (required)
+      for (const auto& [id, c] : clips)
+        if (!seen.count(id)) ck.problem(std::string(name) + "/" + std::to_string(id) + ": missing");
+  };
+  per_clip(t_.motion, table::kMotion, true, [&](ClipId id, std::string_view v) {
+    auto m = decode_motion(v, "motion/" + std::to_string(id));
+    if (!m.ok()) return m.status();
+    if (m->frame_count != clips[id].frames)
+      return Status::Corruption("motion/" + std::to_string(id) + ": frame count disagrees with the clip record");
+    return Status::OK();
+  });
+  per_clip(t_.features, table::kFeatures, true,
+           [&](ClipId id, std::string_view v) { return decode_features(v, "features/" + std::to_string(id)).status(); });
+  per_clip(t_.embeddings, table::kEmbeddings, state->model_version != 0, [&](ClipId id, std::string_view v) {
+    auto e = decode_embedding(v, "embeddings/" + std::to_string(id));
+    if (!e.ok()) return e.status();
+    if (e->model_version != state->model_version)
+      return Status::Corruption("embeddings/" + std::to_string(id) + ": model version " +
+                                std::to_string(e->model_version) + ", current is " +
+                                std::to_string(state->model_version));
+    return Status::OK();
+  });
+
+  // Checksums and tags both ways.
+  std::unordered_map<ClipId, std::uint64_t> checksum_of;
+  each(*txn, t_.checksums, table::kChecksums, ck, [&](std::string_view k, std::string_view v) -> Status {
+    auto sum = storage::decode_u64(k);
+    auto id = storage::decode_u64(v);
+    if (!sum.ok() || !id.ok()) return Status::Corruption("checksums: bad entry");
+    auto it = clips.find(*id);
+    if (it == clips.end()) return Status::Corruption("checksums/" + std::to_string(*sum) + ": names missing clip");
+    if (it->second.checksum != *sum) return Status::Corruption("checksums/" + std::to_string(*sum) + ": clip disagrees");
+    checksum_of[*id] = *sum;
+    return Status::OK();
+  });
+  std::set<std::pair<std::string, ClipId>> tag_entries;
+  each(*txn, t_.tags, table::kTags, ck, [&](std::string_view k, std::string_view v) -> Status {
+    auto id = storage::decode_u64(v);
+    if (!id.ok()) return Status::Corruption("tags/" + std::string(k) + ": value is not a clip id");
+    tag_entries.emplace(std::string(k), *id);
+    auto it = clips.find(*id);
+    if (it == clips.end()) return Status::Corruption("tags/" + std::string(k) + ": names missing clip " + std::to_string(*id));
+    auto eq = k.find('=');
+    std::string key(k.substr(0, eq)), value(eq == std::string_view::npos ? "" : k.substr(eq + 1));
+    auto t = it->second.tags.find(key);
+    if (t == it->second.tags.end() || t->second != value)
+      return Status::Corruption("tags/" + std::string(k) + ": clip " + std::to_string(*id) + " lacks the tag");
+    return Status::OK();
+  });
+  for (const auto& [id, c] : clips) {
+    if (!checksum_of.count(id)) ck.problem("checksums: clip " + std::to_string(id) + " not indexed by checksum");
+    for (const auto& [k, v] : c.tags)
+      if (!tag_entries.count({k + "=" + v, id}))
+        ck.problem("tags/" + k + "=" + v + ": clip " + std::to_string(id) + " not indexed");
+  }
+
+  // Models.
+  each(*txn, t_.models, table::kModels, ck, [&](std::string_view k, std::string_view v) -> Status {
+    return EmbeddingModel::decode(v, "models/" + std::to_string(storage::load_u32_be(k)), 1).status();
+  });
+  if (state->model_version && !txn->get(t_.models, storage::encode_u32(state->model_version)).ok())
+    ck.problem("models/" + std::to_string(state->model_version) + ": the current model is missing");
+
+  // Index.
+  if (state->index_version) {
+    IndexState idx;
+    Status s = load_index_full(*txn, t_, idx);
+    report.records_checked += idx.refs.size() + 1;
+    if (!s.ok()) {
+      ck.problem("index: " + s.ToString());
+    } else {
+      if (idx.version != state->index_version) ck.problem("index/current: version disagrees with meta/state");
+      std::unordered_set<ClipId> rows;
+      for (const auto& row : idx.dri.rows) rows.insert(row.clip);
+      each(*txn, t_.refdist, table::kRefDist, ck, [&](std::string_view k, std::string_view v) -> Status {
+        auto id = storage::decode_u64(k);
+        if (!id.ok() || !clips.count(*id)) return Status::Corruption(k64(table::kRefDist, k) + ": orphan row");
+        std::uint32_t version = 0;
+        index::ClipRow row;
+        MOCAPDB_RETURN_IF_ERROR(decode_refrow(v, idx.refs.size(), k64(table::kRefDist, k), &version, row));
+        if (version != idx.version)
+          return Status::Corruption(k64(table::kRefDist, k) + ": row of index version " + std::to_string(version));
+        return Status::OK();
+      });
+      if (idx.model_version == state->model_version)
+        for (const auto& [id, c] : clips)
+          if (!rows.count(id)) ck.problem("refdist/" + std::to_string(id) + ": clip missing from the index");
+      for (std::size_t j = 0; j < idx.dri.references.size(); ++j) {
+        const auto& ref = idx.dri.references[j];
+        std::set<ClipId> far(idx.dri.far[j].begin(), idx.dri.far[j].end());
+        std::set<ClipId> near(idx.dri.near[j].begin(), idx.dri.near[j].end());
+        report.records_checked += far.size() + near.size();
+        for (const auto& row : idx.dri.rows) {
+          double d = row.ref_dist[j];
+          if (index::in_far(ref, d) != (far.count(row.clip) > 0))
+            ck.problem("far/" + std::to_string(j) + ": clip " + std::to_string(row.clip) + " membership disagrees with d=" +
+                       std::to_string(d) + ", mu+omega=" + std::to_string(ref.mu + ref.omega));
+          if (index::in_near(ref, d) != (near.count(row.clip) > 0))
+            ck.problem("near/" + std::to_string(j) + ": clip " + std::to_string(row.clip) + " membership disagrees with d=" +
+                       std::to_string(d) + ", mu-omega=" + std::to_string(ref.mu - ref.omega));
+          far.erase(row.clip);
+          near.erase(row.clip);
+        }
+        for (ClipId c : far) ck.problem("far/" + std::to_string(j) + ": names clip " + std::to_string(c) + " without a row");
+        for (ClipId c : near) ck.problem("near/" + std::to_string(j) + ": names clip " + std::to_string(c) + " without a row");
+      }
+    }
+  }
+  return report;
+}
+
+}  // namespace mocapdb::db

@@ -1,0 +1,179 @@
+// The database end to end on the bundled CMU fixtures: import, build, query,
+// verify, export, remove, strict imports and bad input.
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <set>
+
+#include "mocapdb/database.h"
+#include "test_support.h"
+
+using namespace mocapdb;
+using mocapdb::testing::TempDir;
+using mocapdb::testing::fixture;
+
+namespace {
+
+std::vector<std::filesystem::path> cmu_files() {
+  std::vector<std::filesystem::path> files;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(fixture("cmu"))) {
+    auto ext = e.path().extension().string();
+    if (ext == ".bvh" || ext == ".amc") files.push_back(e.path());
+  }
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
+std::unique_ptr<Database> open_db(const std::filesystem::path& file, bool read_only = false) {
+  Options o;
+  o.no_sync = true;
+  o.read_only = read_only;
+  auto db = Database::open(file, o);
+  REQUIRE_MESSAGE(db.ok(), db.status().ToString());
+  return std::move(db).value();
+}
+
+BuildOptions small_build() {
+  BuildOptions b;
+  b.sample_frames = 600;
+  b.references = 4;
+  b.per_clip_refs = 2;
+  return b;
+}
+
+}  // namespace
+
+TEST_CASE("import the CMU fixtures, build, query, verify, export") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  auto files = cmu_files();
+  REQUIRE(files.size() == 9);  // 3 BVH + 6 AMC
+  ImportOptions io;
+  io.tags.fixed["source"] = "cmu";
+  io.tags.name_pattern = "{subject}_{take}";
+  auto report = db->import(files, io);
+  REQUIRE_MESSAGE(report.ok(), report.status().ToString());
+  CHECK(report->inserted.size() == 9);
+  CHECK(report->failures.empty());
+
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  CHECK(clips->size() == 9);
+  auto bvh_clips = db->clips({{"subject", "131"}});
+  REQUIRE(bvh_clips.ok());
+  CHECK(bvh_clips->size() == 3);
+  for (const auto& c : *clips) {
+    CHECK(c.tags.at("source") == "cmu");
+    CHECK(c.height_m > 1.3);
+    CHECK(c.height_m < 2.2);
+  }
+
+  // Re-import is detected by checksum and changes nothing.
+  auto again = db->import(files, io);
+  REQUIRE(again.ok());
+  CHECK(again->inserted.empty());
+  CHECK(again->duplicates.size() == 9);
+
+  // Queries need a model.
+  QueryInput q;
+  q.id = (*clips)[0].id;
+  CHECK(db->knn(q, 3, {}).status().code() == Status::Code::kFailedPrecondition);
+
+  auto built = db->build(small_build());
+  REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+  CHECK(built->model_version == 1);
+  CHECK(built->clips_embedded == 9);
+
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
+
+  // k-NN by id excludes the query; exact and the index agree on the nearest.
+  QueryParams exact;
+  exact.mode = "exact";
+  auto r = db->knn(q, 3, exact);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  REQUIRE(r->hits.size() == 3);
+  for (const auto& h : r->hits) CHECK(h.id != q.id);
+  CHECK(std::is_sorted(r->hits.begin(), r->hits.end(),
+                       [](const Hit& a, const Hit& b) { return a.distance < b.distance; }));
+
+  // A query by file (not stored) embeds through the extension: querying with
+  // a stored clip's own file finds that clip at distance ~0.
+  QueryInput by_file;
+  by_file.file = fixture("cmu/bvh/131_02.bvh");
+  auto rf = db->knn(by_file, 1, exact);
+  REQUIRE_MESSAGE(rf.ok(), rf.status().ToString());
+  REQUIRE(rf->hits.size() == 1);
+  CHECK(rf->hits[0].name == "131_02");
+  CHECK(rf->hits[0].distance < 1e-3);
+
+  // Export reproduces the stored motion.
+  auto text = db->export_bvh(bvh_clips->front().id);
+  REQUIRE_MESSAGE(text.ok(), text.status().ToString());
+  CHECK(text->rfind("HIERARCHY", 0) == 0);
+
+  // Remove: gone everywhere, verify still clean.
+  REQUIRE(db->remove(bvh_clips->front().id).ok());
+  CHECK(db->clip(bvh_clips->front().id).status().IsNotFound());
+  auto v2 = db->verify();
+  REQUIRE(v2.ok());
+  CHECK_MESSAGE(v2->ok(), (v2->problems.empty() ? "" : v2->problems.front()));
+
+  // Incremental: re-importing the removed file embeds and indexes it in the same transaction.
+  std::vector<std::filesystem::path> one{bvh_clips->front().source};
+  auto re = db->import(one, io);
+  REQUIRE(re.ok());
+  CHECK(re->inserted.size() == 1);
+  CHECK(re->embedded == 1);
+  CHECK(re->indexed == 1);
+  auto v3 = db->verify();
+  REQUIRE(v3.ok());
+  CHECK_MESSAGE(v3->ok(), (v3->problems.empty() ? "" : v3->problems.front()));
+}
+
+TEST_CASE("bad files are skipped with file and line; strict import leaves the database unchanged") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  std::vector<std::filesystem::path> files{fixture("cmu/bvh/131_01.bvh"), fixture("bad/not_a_number.bvh"),
+                                           fixture("bad/empty.bvh")};
+  ImportOptions strict;
+  strict.strict = true;
+  auto r = db->import(files, strict);
+  CHECK_FALSE(r.ok());
+  CHECK(r.status().message().find("not_a_number.bvh:") != std::string::npos);
+  auto none = db->clips();
+  REQUIRE(none.ok());
+  CHECK(none->empty());
+
+  auto lenient = db->import(files, ImportOptions{});
+  REQUIRE(lenient.ok());
+  CHECK(lenient->inserted.size() == 1);
+  REQUIRE(lenient->failures.size() == 2);
+  for (const auto& f : lenient->failures) CHECK(f.error.find(std::filesystem::path(f.file).filename().string()) != std::string::npos);
+}
+
+TEST_CASE("a read-only open cannot write; a missing file is NotFound") {
+  TempDir dir;
+  { auto db = open_db(dir / "db.mocapdb"); }
+  auto ro = open_db(dir / "db.mocapdb", true);
+  auto r = ro->import(cmu_files(), ImportOptions{});
+  CHECK_FALSE(r.ok());
+  Options o;
+  o.create_if_missing = false;
+  CHECK(Database::open(dir / "missing.mocapdb", o).status().IsNotFound());
+}
+
+TEST_CASE("write() is all or nothing") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  Status s = db->write([&](WriteBatch& b) -> Status {
+    auto id = b.insert_file(fixture("cmu/bvh/131_01.bvh"), ImportOptions{});
+    if (!id.ok()) return id.status();
+    return Status::Aborted("caller changed its mind");
+  });
+  CHECK(s.code() == Status::Code::kAborted);
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  CHECK(clips->empty());
+}

@@ -1,0 +1,205 @@
+// The database on the real dev data (../shared/data, read in place, never
+// copied): every Bandai and CMU clip imports with its tags, verify is clean,
+// the model embeds every clip, the index answers exactly like the exact scan
+// under the metric distance (ERP), and with calibrated slack under DTW keeps
+// its recall floor.
+//
+// MOCAPDB_QUICK=1 (the sanitizer job) imports only Bandai dataset 1 + CMU.
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <cstdlib>
+#include <fstream>
+#include <memory>
+#include <random>
+#include <set>
+
+#include "mocapdb/database.h"
+#include "test_support.h"
+
+using namespace mocapdb;
+using mocapdb::testing::TempDir;
+
+namespace {
+
+bool quick() {
+  const char* q = std::getenv("MOCAPDB_QUICK");
+  return q && *q && *q != '0';
+}
+
+std::vector<std::filesystem::path> motion_files(const std::filesystem::path& dir) {
+  std::vector<std::filesystem::path> files;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir)) {
+    auto ext = e.path().extension().string();
+    if (ext == ".bvh" || ext == ".amc") files.push_back(e.path());
+  }
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
+struct RealDb {
+  TempDir dir;
+  std::unique_ptr<Database> db;
+  std::size_t bandai = 0, cmu = 0;
+};
+
+RealDb& real_db() {
+  static std::unique_ptr<RealDb> r = [] {
+    auto holder = std::make_unique<RealDb>();
+    RealDb& x = *holder;
+    auto data = mocapdb::testing::require_data_dir();
+    Options o;
+    o.no_sync = true;
+    auto db = Database::open(x.dir / "real.mocapdb", o);
+    REQUIRE_MESSAGE(db.ok(), db.status().ToString());
+    x.db = std::move(db).value();
+    std::vector<std::filesystem::path> bandai = motion_files(data / "bandai" / "dataset-1");
+    if (!quick()) {
+      auto d2 = motion_files(data / "bandai" / "dataset-2");
+      bandai.insert(bandai.end(), d2.begin(), d2.end());
+    }
+    ImportOptions io;
+    io.tags.name_pattern = "dataset-{dataset}_{content}_{style}_{id}";
+    auto rb = x.db->import(bandai, io);
+    REQUIRE_MESSAGE(rb.ok(), rb.status().ToString());
+    REQUIRE_MESSAGE(rb->failures.empty(), (rb->failures.empty() ? "" : rb->failures.front().error));
+    x.bandai = rb->inserted.size();
+    ImportOptions cmu;
+    cmu.tags.fixed["source"] = "cmu";
+    auto rc = x.db->import(motion_files(data / "cmu"), cmu);
+    REQUIRE_MESSAGE(rc.ok(), rc.status().ToString());
+    REQUIRE_MESSAGE(rc->failures.empty(), (rc->failures.empty() ? "" : rc->failures.front().error));
+    x.cmu = rc->inserted.size();
+    BuildOptions b;
+    b.distance = "dtw";
+    b.sample_frames = quick() ? 1200 : 3000;
+    auto built = x.db->build(b);
+    REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+    return holder;
+  }();
+  return *r;
+}
+
+std::vector<ClipId> sample_ids(Database& db, std::size_t n, std::uint64_t seed) {
+  auto clips = db.clips();
+  REQUIRE(clips.ok());
+  std::vector<ClipId> ids;
+  for (const auto& c : *clips)
+    if (c.tags.count("content")) ids.push_back(c.id);
+  std::mt19937_64 rng(seed);
+  std::shuffle(ids.begin(), ids.end(), rng);
+  ids.resize(std::min(n, ids.size()));
+  return ids;
+}
+
+}  // namespace
+
+TEST_CASE("real data: every clip imports with its tags and verify is clean") {
+  auto& r = real_db();
+  CHECK(r.bandai == (quick() ? 174u : 174u + 1049u));
+  CHECK(r.cmu == 9u);
+  auto walk = r.db->clips({{"dataset", "1"}, {"content", "walk"}});
+  REQUIRE(walk.ok());
+  CHECK(walk->size() > 5);
+  auto stats = r.db->stats();
+  REQUIRE(stats.ok());
+  CHECK(stats->model_version == 1);
+  CHECK(stats->index_version == 1);
+  CHECK(stats->tag_counts["dataset"].size() == (quick() ? 1u : 2u));
+  auto v = r.db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
+}
+
+TEST_CASE("real data: export reproduces the imported file's channels") {
+  auto& r = real_db();
+  auto clips = r.db->clips({{"content", "kick"}});
+  REQUIRE(clips.ok());
+  REQUIRE_FALSE(clips->empty());
+  auto text = r.db->export_bvh(clips->front().id);
+  REQUIRE_MESSAGE(text.ok(), text.status().ToString());
+  TempDir dir;
+  auto out = dir / "roundtrip.bvh";
+  {
+    std::ofstream f(out);
+    f << *text;
+  }
+  Options o;
+  o.no_sync = true;
+  auto db2 = Database::open(dir / "rt.mocapdb", o);
+  REQUIRE(db2.ok());
+  std::vector<std::filesystem::path> files{out};
+  auto imp = (*db2)->import(files, ImportOptions{});
+  REQUIRE(imp.ok());
+  REQUIRE(imp->inserted.size() == 1);
+  auto again = (*db2)->export_bvh(imp->inserted[0]);
+  REQUIRE(again.ok());
+  CHECK(*again == *text);  // write(parse(write(m))) == write(m): values round-trip exactly
+}
+
+TEST_CASE("real data: with ERP (a metric) the index answers exactly like the exact scan") {
+  auto& r = real_db();
+  BuildOptions b;
+  b.distance = "erp";
+  b.index_only = true;
+  auto built = r.db->build(b);
+  REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+  QueryParams exact, dri;
+  exact.mode = "exact";
+  dri.mode = "dri";
+  std::size_t compared = 0;
+  for (ClipId id : sample_ids(*r.db, quick() ? 10 : 30, 11)) {
+    QueryInput q;
+    q.id = id;
+    auto a = r.db->knn(q, 10, exact);
+    auto d = r.db->knn(q, 10, dri);
+    REQUIRE_MESSAGE(a.ok(), a.status().ToString());
+    REQUIRE_MESSAGE(d.ok(), d.status().ToString());
+    REQUIRE(a->hits.size() == d->hits.size());
+    for (std::size_t i = 0; i < a->hits.size(); ++i) {
+      CHECK(a->hits[i].id == d->hits[i].id);
+      CHECK(a->hits[i].distance == doctest::Approx(d->hits[i].distance).epsilon(1e-9));
+    }
+    // Range at the 10th distance: the same set.
+    double eps = a->hits.back().distance;
+    auto ra = r.db->range(q, eps, exact);
+    auto rd = r.db->range(q, eps, dri);
+    REQUIRE(ra.ok());
+    REQUIRE(rd.ok());
+    std::set<ClipId> sa, sd;
+    for (const auto& h : ra->hits) sa.insert(h.id);
+    for (const auto& h : rd->hits) sd.insert(h.id);
+    CHECK(sa == sd);
+    ++compared;
+  }
+  CHECK(compared > 0);
+  // Back to DTW (the other tests expect it).
+  b.distance = "dtw";
+  REQUIRE(r.db->build(b).ok());
+}
+
+TEST_CASE("real data: DTW index with calibrated slack keeps recall >= 0.95 of the exact k-NN") {
+  auto& r = real_db();
+  QueryParams exact, dri;
+  exact.mode = "exact";
+  dri.mode = "dri";
+  double recall = 0;
+  std::size_t n = 0;
+  for (ClipId id : sample_ids(*r.db, quick() ? 10 : 60, 5)) {
+    QueryInput q;
+    q.id = id;
+    auto a = r.db->knn(q, 10, exact);
+    auto d = r.db->knn(q, 10, dri);
+    REQUIRE(a.ok());
+    REQUIRE(d.ok());
+    std::set<ClipId> truth;
+    for (const auto& h : a->hits) truth.insert(h.id);
+    std::size_t same = 0;
+    for (const auto& h : d->hits) same += truth.count(h.id);
+    recall += static_cast<double>(same) / static_cast<double>(truth.size());
+    ++n;
+  }
+  recall /= static_cast<double>(n);
+  MESSAGE("DTW DRI recall@10 vs exact: " << recall);
+  CHECK(recall >= 0.95);
+}
