@@ -34,8 +34,8 @@ find_path(SPECTRA_INCLUDE_DIR Spectra/SymEigsSolver.h REQUIRED)
 find_program(FLATC flatc REQUIRED)
 
 add_library(mocapdb_warnings INTERFACE)
-target_compile_options(mocapdb_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow=local
-  -Wno-unused-parameter $<$<BOOL:${MOCAPDB_WERROR}>:-Werror>)
+target_compile_options(mocapdb_warnings INTERFACE -Wall -Wextra -Wpedantic
+  $<$<CXX_COMPILER_ID:GNU>:-Wshadow=local> -Wno-unused-parameter $<$<BOOL:${MOCAPDB_WERROR}>:-Werror>)
 if(MOCAPDB_NATIVE)
   add_compile_options(-march=native)
 endif()

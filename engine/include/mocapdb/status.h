@@ -90,9 +90,14 @@ class [[nodiscard]] Result {
 
 }  // namespace mocapdb
 
-// Internal convenience; not part of the API contract.
-#define MOCAPDB_RETURN_IF_ERROR(expr)              \
-  do {                                             \
-    ::mocapdb::Status _mocapdb_s = (expr);         \
-    if (!_mocapdb_s.ok()) return _mocapdb_s;       \
+// Internal convenience; not part of the API contract. The local's name
+// carries the line number so nested uses (a lambda inside the expression)
+// do not shadow each other.
+#define MOCAPDB_STATUS_CONCAT_INNER(a, b) a##b
+#define MOCAPDB_STATUS_CONCAT(a, b) MOCAPDB_STATUS_CONCAT_INNER(a, b)
+#define MOCAPDB_RETURN_IF_ERROR(expr)                                                   \
+  do {                                                                                  \
+    ::mocapdb::Status MOCAPDB_STATUS_CONCAT(mocapdb_status_, __LINE__) = (expr);        \
+    if (!MOCAPDB_STATUS_CONCAT(mocapdb_status_, __LINE__).ok())                         \
+      return MOCAPDB_STATUS_CONCAT(mocapdb_status_, __LINE__);                          \
   } while (0)
