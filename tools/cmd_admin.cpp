@@ -15,7 +15,7 @@ struct AdminArgs {
   std::vector<ClipId> ids;
   std::string out;
   std::string table;
-  bool raw = false;
+  bool raw = false, stat = false;
   std::string key, value;
 };
 
@@ -136,6 +136,18 @@ void cmd_export(const AdminArgs& a) {
 
 void cmd_dump(const AdminArgs& a) {
   auto db = open_or_fail(a.db, read_only_options());
+  if (a.stat) {  // mdb_stat-style sizes and counts, one JSON line per table
+    auto s = take(db->stats(), "dump --stat");
+    for (const auto& t : s.tables)
+      if (a.table.empty() || a.table == t.name)
+        std::cout << json{{"table", t.name}, {"entries", t.entries}, {"depth", t.depth},
+                          {"branch_pages", t.branch_pages}, {"leaf_pages", t.leaf_pages},
+                          {"overflow_pages", t.overflow_pages}, {"bytes", t.bytes}}
+                         .dump()
+                  << "\n";
+    std::cout << json{{"file_bytes", s.file_bytes}, {"map_bytes", s.map_bytes}}.dump() << "\n";
+    return;
+  }
   DumpOptions opts;
   opts.table = a.table;
   opts.raw = a.raw;
@@ -216,6 +228,7 @@ void add_admin_commands(CLI::App& app) {
   dump->add_option("db", args->db)->required();
   dump->add_option("--table", args->table, "only this table");
   dump->add_flag("--raw", args->raw, "hex bytes instead of decoded records");
+  dump->add_flag("--stat", args->stat, "mdb_stat-style sizes and counts per table instead of records");
   dump->callback([args] { cmd_dump(*args); });
 
   auto* verify = app.add_subcommand("verify", "Decode every record and check invariants (exit 3 on problems)");

@@ -1,6 +1,5 @@
 #include "engine/db/embedding_model.h"
 
-#include <Eigen/Dense>
 #include <flatbuffers/flatbuffers.h>
 
 #include <algorithm>
@@ -36,32 +35,6 @@ std::uint32_t EmbeddingModel::dims() const {
                                            : static_cast<std::uint32_t>(spec_.dims);
 }
 
-namespace {
-
-// PCA by the eigenvectors of the 144x144 covariance of the standardised rows.
-void fit_pca(const std::vector<float>& rows, std::size_t n, int dims, std::vector<float>& mean,
-             std::vector<float>& components) {
-  Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> X(rows.data(),
-                                                                                           static_cast<long>(n),
-                                                                                           kFeatureDim);
-  Eigen::RowVectorXd mu = X.cast<double>().colwise().mean();
-  Eigen::MatrixXd centred = X.cast<double>().rowwise() - mu;
-  Eigen::MatrixXd cov = (centred.transpose() * centred) / std::max<double>(1.0, static_cast<double>(n) - 1);
-  Eigen::SelfAdjointEigenSolver<Eigen::MatrixXd> eig(cov);
-  mean.assign(kFeatureDim, 0);
-  for (int j = 0; j < kFeatureDim; ++j) mean[j] = static_cast<float>(mu(j));
-  components.assign(static_cast<std::size_t>(dims) * kFeatureDim, 0);
-  for (int k = 0; k < dims; ++k) {
-    const auto v = eig.eigenvectors().col(kFeatureDim - 1 - k);  // descending eigenvalues
-    // Deterministic sign: largest-magnitude entry positive.
-    Eigen::Index arg = 0;
-    v.cwiseAbs().maxCoeff(&arg);
-    double sign = v(arg) < 0 ? -1.0 : 1.0;
-    for (int j = 0; j < kFeatureDim; ++j) components[k * kFeatureDim + j] = static_cast<float>(sign * v(j));
-  }
-}
-
-}  // namespace
 
 Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<float> raw_rows, std::size_t n,
                                                                     const TrainSpec& spec, std::uint32_t version) {
@@ -82,9 +55,9 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
     if (!iso.ok()) return iso.status().WithContext("isomap");
     model->isomap_.emplace(std::move(iso).value());
   } else if (spec.method == EmbedMethod::kPca) {
-    if (spec.dims < 1 || spec.dims > kFeatureDim)
-      return Status::InvalidArgument("pca: dims must be in [1, " + std::to_string(kFeatureDim) + "]");
-    fit_pca(raw_rows, n, spec.dims, model->pca_mean_, model->pca_components_);
+    auto pca = embed::PcaModel::train(raw_rows.data(), n, kFeatureDim, spec.dims);
+    if (!pca.ok()) return pca.status().WithContext("pca");
+    model->pca_.emplace(std::move(pca).value());
   }
   return std::shared_ptr<const EmbeddingModel>(std::move(model));
 }
@@ -101,14 +74,7 @@ Result<Embedded> EmbeddingModel::embed(const float* raw, std::uint32_t frames) c
   }
   e.values.assign(static_cast<std::size_t>(frames) * e.dims, 0.f);
   if (spec_.method == EmbedMethod::kPca) {
-    for (std::uint32_t t = 0; t < frames; ++t)
-      for (std::uint32_t k = 0; k < e.dims; ++k) {
-        float acc = 0;
-        const float* row = rows.data() + static_cast<std::size_t>(t) * kFeatureDim;
-        const float* comp = pca_components_.data() + static_cast<std::size_t>(k) * kFeatureDim;
-        for (int j = 0; j < kFeatureDim; ++j) acc += (row[j] - pca_mean_[j]) * comp[j];
-        e.values[static_cast<std::size_t>(t) * e.dims + k] = acc;
-      }
+    MOCAPDB_RETURN_IF_ERROR(pca_->extend(rows.data(), frames, e.values.data()));
     return e;
   }
   std::vector<float> residual(frames, 0.f);
@@ -130,8 +96,7 @@ std::string EmbeddingModel::encode() const {
   auto mean = fb.CreateVector(stats_.mean.data(), stats_.mean.size());
   auto inv = fb.CreateVector(stats_.inv_scale.data(), stats_.inv_scale.size());
   flatbuffers::Offset<flatbuffers::Vector<std::uint8_t>> training, geodesic, eigvecs, emb, pca_comp;
-  flatbuffers::Offset<flatbuffers::Vector<double>> eigvals, colmean;
-  flatbuffers::Offset<flatbuffers::Vector<float>> pca_mean;
+  flatbuffers::Offset<flatbuffers::Vector<double>> eigvals, colmean, pca_mean, pca_var;
   std::uint32_t n = 0;
   double radius = 0;
   if (isomap_) {
@@ -144,9 +109,10 @@ std::string EmbeddingModel::encode() const {
     eigvals = fb.CreateVector(isomap_->eigenvalues().data(), isomap_->eigenvalues().size());
     colmean = fb.CreateVector(isomap_->column_mean_sq().data(), isomap_->column_mean_sq().size());
   }
-  if (!pca_components_.empty()) {
-    pca_mean = fb.CreateVector(pca_mean_);
-    pca_comp = blob(storage::encode_array<float>(pca_components_, 3));
+  if (pca_) {
+    pca_mean = fb.CreateVector(pca_->mean().data(), pca_->mean().size());
+    pca_var = fb.CreateVector(pca_->variances().data(), pca_->variances().size());
+    pca_comp = blob(storage::encode_array<double>(pca_->components(), 3));
   }
   fbs::ModelRecordBuilder b(fb);
   b.add_version(version_);
@@ -172,9 +138,10 @@ std::string EmbeddingModel::encode() const {
   }
   b.add_seed(spec_.seed);
   b.add_created_unix(static_cast<std::int64_t>(std::time(nullptr)));
-  if (!pca_components_.empty()) {
-    b.add_pca_mean(pca_mean);
-    b.add_pca_components_blob(pca_comp);
+  if (pca_) {
+    b.add_pca_mean64(pca_mean);
+    b.add_pca_components64_blob(pca_comp);
+    b.add_pca_variances(pca_var);
   }
   fb.Finish(b.Finish());
   return std::string(reinterpret_cast<const char*>(fb.GetBufferPointer()), fb.GetSize());
@@ -246,11 +213,13 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
   } else if (model->spec_.method == EmbedMethod::kPca) {
     std::size_t d = r->dims();
     if (d < 1 || d > kFeatureDim) return bad("pca dims");
-    model->pca_mean_ = copy_vec(r->pca_mean());
+    std::vector<double> components;
     MOCAPDB_RETURN_IF_ERROR(
-        storage::decode_array<float>(view(r->pca_components_blob()), d * kFeatureDim, model->pca_components_, context));
-    if (model->pca_mean_.size() != kFeatureDim || model->pca_components_.size() != d * kFeatureDim)
-      return bad("pca arrays");
+        storage::decode_array<double>(view(r->pca_components64_blob()), d * kFeatureDim, components, context));
+    auto mean = copy_vec(r->pca_mean64()), variances = copy_vec(r->pca_variances());
+    auto pca = embed::PcaModel::from_arrays(kFeatureDim, static_cast<int>(d), mean, components, variances);
+    if (!pca.ok()) return pca.status().WithContext(context);
+    model->pca_.emplace(std::move(pca).value());
   }
   return std::shared_ptr<const EmbeddingModel>(std::move(model));
 }

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "engine/embed/isomap.h"
+#include "engine/embed/pca.h"
 #include "engine/features/features.h"
 #include "mocapdb/status.h"
 
@@ -59,7 +60,7 @@ class EmbeddingModel {
   TrainSpec spec_;
   features::FeatureStats stats_{};
   std::optional<embed::IsomapModel> isomap_;
-  std::vector<float> pca_mean_, pca_components_;  // dims x kFeatureDim
+  std::optional<embed::PcaModel> pca_;
   std::size_t training_rows_ = 0;
 };
 

@@ -177,6 +177,10 @@ Result<Motion> parse_asf_amc(std::string_view asf_text, std::string_view amc_tex
                              std::string_view amc_name, const ReaderLimits& limits) {
   Result<AsfSkeleton> skeleton = parse_asf(asf_text, asf_name, limits);
   if (!skeleton.ok()) return skeleton.status();
+  // Like the BVH reader: a skeleton without a single degree of freedom has
+  // no motion to store (and no BVH to export).
+  if (skeleton->motion.channel_count == 0)
+    return Status::InvalidArgument(std::string(asf_name) + ": the skeleton declares no degrees of freedom");
   MOCAPDB_RETURN_IF_ERROR(AmcParser(&skeleton.value(), amc_text, amc_name, asf_name, limits).run());
   return std::move(skeleton.value().motion);
 }

@@ -177,3 +177,48 @@ TEST_CASE("write() is all or nothing") {
   REQUIRE(clips.ok());
   CHECK(clips->empty());
 }
+
+TEST_CASE("build --method pca and raw store a model that queries and survives a reopen") {
+  TempDir dir;
+  auto path = dir / "db.mocapdb";
+  {
+    auto db = open_db(path);
+    REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+    BuildOptions b = small_build();
+    b.method = "pca";
+    auto built = db->build(b);
+    REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+  }
+  auto db = open_db(path, true);
+  QueryInput q;
+  q.file = fixture("cmu/bvh/131_03.bvh");
+  QueryParams exact;
+  exact.mode = "exact";
+  auto r = db->knn(q, 1, exact);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  REQUIRE(r->hits.size() == 1);
+  CHECK(r->hits[0].name == "131_03");
+  CHECK(r->hits[0].distance < 1e-3);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK(v->ok());
+}
+
+TEST_CASE("build rejects impossible parameters with clear errors") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  CHECK(db->build(small_build()).status().code() == Status::Code::kFailedPrecondition);  // empty database
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  BuildOptions b = small_build();
+  b.sample_frames = 1000000;
+  CHECK(db->build(b).status().IsInvalidArgument());
+  b = small_build();
+  b.neighbors = 0;
+  CHECK(db->build(b).status().IsInvalidArgument());
+  b = small_build();
+  b.method = "tsne";
+  CHECK(db->build(b).status().IsInvalidArgument());
+  b = small_build();
+  b.distance = "cosine";
+  CHECK(db->build(b).status().IsInvalidArgument());
+}

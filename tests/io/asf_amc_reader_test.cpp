@@ -5,6 +5,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <fstream>
+#include <iterator>
+#include <string>
 
 #include "engine/io/asf_amc_reader.h"
 #include "engine/io/bvh_reader.h"
@@ -251,3 +254,17 @@ TEST_CASE("read_motion_file dispatches on the extension") {
 
 }  // namespace
 }  // namespace mocapdb::io
+
+// Regression (fuzz_asf, CI): a skeleton with no degrees of freedom parsed,
+// then write_bvh refused it. Now the reader rejects it like the BVH reader.
+TEST_CASE("fuzz regression: an ASF without any degree of freedom is rejected") {
+  std::ifstream f(std::string(MOCAPDB_SOURCE_DIR) + "/fuzz/regressions/asf/no_dof_skeleton.bin", std::ios::binary);
+  REQUIRE(f.good());
+  std::string input((std::istreambuf_iterator<char>(f)), std::istreambuf_iterator<char>());
+  auto nul = input.find('\0');
+  REQUIRE(nul != std::string::npos);
+  auto m = mocapdb::io::parse_asf_amc(input.substr(0, nul), input.substr(nul + 1), "fuzz.asf", "fuzz.amc");
+  REQUIRE_FALSE(m.ok());
+  CHECK(m.status().IsInvalidArgument());
+  CHECK(m.status().message().find("fuzz.asf") != std::string::npos);
+}
