@@ -216,8 +216,8 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
     std::vector<double> components;
     MOCAPDB_RETURN_IF_ERROR(
         storage::decode_array<double>(view(r->pca_components64_blob()), d * kFeatureDim, components, context));
-    auto mean = copy_vec(r->pca_mean64()), variances = copy_vec(r->pca_variances());
-    auto pca = embed::PcaModel::from_arrays(kFeatureDim, static_cast<int>(d), mean, components, variances);
+    auto pca_mean = copy_vec(r->pca_mean64()), variances = copy_vec(r->pca_variances());
+    auto pca = embed::PcaModel::from_arrays(kFeatureDim, static_cast<int>(d), pca_mean, components, variances);
     if (!pca.ok()) return pca.status().WithContext(context);
     model->pca_.emplace(std::move(pca).value());
   }
