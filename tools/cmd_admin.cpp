@@ -32,6 +32,10 @@ Options writable_existing() {
   return o;
 }
 
+// Names, sources and tags are input bytes: invalid UTF-8 is replaced
+// (U+FFFD) rather than thrown on, so --json output never aborts.
+std::string text(const json& j, int indent = -1) { return j.dump(indent, ' ', false, json::error_handler_t::replace); }
+
 void print_clip_line(const ClipInfo& c) {
   std::string tags;
   for (const auto& [k, v] : c.tags) tags += (tags.empty() ? "" : " ") + k + "=" + v;
@@ -44,7 +48,7 @@ void cmd_ls(const AdminArgs& a) {
   auto clips = take(db->clips(parse_tags(a.tags)), "ls");
   for (const auto& c : clips) {
     if (a.json_out)
-      std::cout << to_json(c).dump() << "\n";
+      std::cout << text(to_json(c)) << "\n";
     else
       print_clip_line(c);
   }
@@ -55,7 +59,7 @@ void cmd_show(const AdminArgs& a) {
   auto db = open_or_fail(a.db, read_only_options());
   for (ClipId id : a.ids) {
     auto c = take(db->clip(id), "show " + std::to_string(id));
-    std::cout << to_json(c).dump(a.json_out ? -1 : 2) << "\n";
+    std::cout << text(to_json(c), a.json_out ? -1 : 2) << "\n";
   }
 }
 
@@ -85,7 +89,7 @@ void cmd_stats(const AdminArgs& a) {
   j["tables"] = tables;
   j["tags"] = s.tag_counts;
   if (a.json_out) {
-    std::cout << j.dump() << "\n";
+    std::cout << text(j) << "\n";
     return;
   }
   std::printf("clips %llu, frames %llu, %.1f s of motion, file %.1f MiB (map %.1f MiB), generation %llu\n",
@@ -158,7 +162,7 @@ void cmd_verify(const AdminArgs& a) {
   auto db = open_or_fail(a.db, read_only_options());
   auto r = take(db->verify(), "verify");
   if (a.json_out) {
-    std::cout << json{{"records_checked", r.records_checked}, {"problems", r.problems}, {"ok", r.ok()}}.dump()
+    std::cout << text(json{{"records_checked", r.records_checked}, {"problems", r.problems}, {"ok", r.ok()}})
               << "\n";
   } else {
     for (const auto& p : r.problems) std::printf("problem: %s\n", p.c_str());

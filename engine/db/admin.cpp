@@ -42,7 +42,8 @@ json clip_json(const ClipInfo& c) {
 
 // Decodes one record to JSON (bulk arrays summarised, not printed).
 Result<json> decode_value(std::string_view table, std::string_view key, std::string_view value) {
-  std::string ctx = std::string(table) + "/" + key_json(table, key).dump();
+  // Keys are input text (tags): invalid UTF-8 is replaced, never thrown on.
+  std::string ctx = std::string(table) + "/" + key_json(table, key).dump(-1, ' ', false, json::error_handler_t::replace);
   if (table == table::kMeta) {
     if (key == kMetaFormat) {
       auto v = decode_format(value);

@@ -1,0 +1,175 @@
+// Names and tags from input are data: a clip named "..", tags holding
+// "../", "/", quotes, control characters and invalid UTF-8 never form a
+// path and come out JSON-escaped. export and dump write exactly where they
+// are told (or to stdout) and nowhere else. New files respect the umask.
+#include <doctest/doctest.h>
+
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <nlohmann/json.hpp>
+
+#include <cstdio>
+#include <set>
+
+#include "db_test_util.h"
+
+using namespace mocapdb;
+using namespace mocapdb::dbtest;
+using mocapdb::testing::TempDir;
+
+namespace {
+
+const std::string kHostileValue = std::string("../../escape/\"quoted\"\\ back\ttab\x01\x7f end \xff\xfe");
+
+// Every file below `root`, relative.
+std::set<std::string> tree(const std::filesystem::path& root) {
+  std::set<std::string> out;
+  for (const auto& e : std::filesystem::recursive_directory_iterator(root))
+    out.insert(std::filesystem::relative(e.path(), root).string());
+  return out;
+}
+
+// A database holding one clip from a file named "...bvh" (stem ".."),
+// tagged with hostile text through a manifest.
+std::filesystem::path hostile_database(const TempDir& dir, ClipId* id) {
+  auto src = dir / "input";
+  std::filesystem::create_directories(src);
+  auto clip = src / "...bvh";
+  std::filesystem::copy_file(generate_clips(dir / "gen", 1, 5).front(), clip);
+  write_file(src / "manifest.csv", "file,path,quote\n...bvh,\"" + std::string("../../etc/passwd") + "\",\"" +
+                                       std::string("a \"\"b\"\" /c") + "\"\n");
+  auto file = dir / "db.mocapdb";
+  auto db = open_db(file);
+  ImportOptions io;
+  io.tags.manifest = src / "manifest.csv";
+  io.tags.fixed["hostile"] = kHostileValue;
+  auto rep = db->import(std::vector<std::filesystem::path>{clip}, io);
+  REQUIRE_MESSAGE(rep.ok(), rep.status().ToString());
+  REQUIRE(rep->inserted.size() == 1);
+  *id = rep->inserted[0];
+  auto info = db->clip(*id);
+  REQUIRE(info.ok());
+  CHECK(info->name == "..");
+  CHECK(info->tags.at("path") == "../../etc/passwd");
+  CHECK(info->tags.at("quote") == "a \"b\" /c");
+  CHECK(info->tags.at("hostile") == kHostileValue);
+  return file;
+}
+
+// The CLI binary beside this test binary's build tree, if built.
+std::filesystem::path cli_binary() {
+  std::error_code ec;
+  auto self = std::filesystem::read_symlink("/proc/self/exe", ec);
+  return ec ? std::filesystem::path() : self.parent_path().parent_path() / "tools" / "mocapdb";
+}
+
+// Runs the CLI with `args` in `cwd`; returns the exit code, stdout in `out`.
+int run_cli(const std::filesystem::path& cwd, const std::vector<std::string>& args, std::string& out) {
+  auto capture = cwd / ".." / "cli-stdout";
+  std::fflush(nullptr);
+  pid_t pid = ::fork();
+  REQUIRE(pid >= 0);
+  if (pid == 0) {
+    if (::chdir(cwd.c_str()) != 0) ::_exit(120);
+    if (!std::freopen(capture.c_str(), "w", stdout)) ::_exit(121);
+    std::vector<char*> argv;
+    std::string bin = cli_binary().string();
+    argv.push_back(bin.data());
+    std::vector<std::string> copy = args;
+    for (auto& a : copy) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    ::execv(bin.c_str(), argv.data());
+    ::_exit(122);
+  }
+  int status = 0;
+  REQUIRE(::waitpid(pid, &status, 0) == pid);
+  out = read_file(capture);
+  std::filesystem::remove(capture);
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+}  // namespace
+
+TEST_CASE("security: hostile clip names and tags are data in dump and export") {
+  TempDir dir;
+  ClipId id = 0;
+  auto file = hostile_database(dir, &id);
+  auto db = open_db(file, true, true);
+  auto text = db->export_bvh(id);
+  REQUIRE(text.ok());
+  CHECK(text->rfind("HIERARCHY", 0) == 0);
+  // Every dump line is one JSON object; the hostile text is escaped inside it.
+  std::size_t lines = 0;
+  bool found = false;
+  Status s = db->dump(DumpOptions{}, [&](std::string_view line) {
+    ++lines;
+    CHECK(line.find('\n') == std::string_view::npos);
+    auto j = nlohmann::json::parse(line, nullptr, false);
+    REQUIRE_FALSE(j.is_discarded());
+    if (j["table"] == "clips") {
+      found = true;
+      CHECK(j["value"]["name"] == "..");
+      CHECK(j["value"]["tags"]["path"] == "../../etc/passwd");
+      // Invalid UTF-8 is replaced (U+FFFD), the rest kept verbatim.
+      std::string hostile = j["value"]["tags"]["hostile"];
+      CHECK(hostile.rfind("../../escape/\"quoted\"\\ back\ttab\x01\x7f end ", 0) == 0);
+    }
+  });
+  REQUIRE(s.ok());
+  CHECK(found);
+  CHECK(lines > 5);
+}
+
+TEST_CASE("security: the CLI's export and dump write only where told; --json output is escaped") {
+  auto cli = cli_binary();
+  if (!std::filesystem::exists(cli)) {
+    WARN_MESSAGE(false, "CLI not built at " << cli.string() << " (build target mocapdb_cli): CLI part skipped");
+    return;
+  }
+  TempDir dir;
+  ClipId id = 0;
+  auto file = hostile_database(dir, &id);
+  auto work = dir / "work";
+  std::filesystem::create_directories(work / "out");
+  const auto before = tree(dir.path());
+  std::string out;
+  CHECK(run_cli(work, {"export", file.string(), std::to_string(id), "-o", "out/clip.bvh"}, out) == 0);
+  CHECK(run_cli(work, {"export", file.string(), std::to_string(id)}, out) == 0);
+  CHECK(out.rfind("HIERARCHY", 0) == 0);
+  CHECK(run_cli(work, {"dump", file.string()}, out) == 0);
+  CHECK(out.find("../../etc/passwd") != std::string::npos);
+  auto after = tree(dir.path());
+  std::set<std::string> created;
+  for (const auto& p : after)
+    if (!before.count(p)) created.insert(p);
+  CHECK(created == std::set<std::string>{"work/out/clip.bvh"});
+  // ls --json / show --json: one parseable object per line.
+  for (const auto& cmd : {std::vector<std::string>{"ls", file.string(), "--json"},
+                          std::vector<std::string>{"show", file.string(), std::to_string(id), "--json"}}) {
+    int code = run_cli(work, cmd, out);
+    CHECK_MESSAGE(code == 0, cmd[0] << " exit code " << code);
+    std::istringstream in(out);
+    std::string line;
+    std::size_t parsed = 0;
+    while (std::getline(in, line)) {
+      auto j = nlohmann::json::parse(line, nullptr, false);
+      CHECK_MESSAGE(!j.is_discarded(), cmd[0] << ": not JSON: " << line);
+      parsed += !j.is_discarded();
+    }
+    CHECK(parsed >= 1);
+  }
+}
+
+TEST_CASE("security: a new database file respects the umask") {
+  TempDir dir;
+  mode_t old = ::umask(027);
+  { auto db = open_db(dir / "db.mocapdb"); }
+  ::umask(old);
+  struct stat st {};
+  REQUIRE(::stat((dir / "db.mocapdb").c_str(), &st) == 0);
+  CHECK((st.st_mode & 027) == 0);
+  REQUIRE(::stat((dir / "db.mocapdb-lock").c_str(), &st) == 0);
+  CHECK((st.st_mode & 002) == 0);
+}
