@@ -1,0 +1,442 @@
+// Engine-level crash harness: a child process imports (embeds + indexes),
+// removes and rebuilds while the parent SIGKILLs it at a random moment.
+// After every kill the database must open, verify clean, hold every clip
+// whose commit returned (same checksum, same exported BVH) and none that was
+// removed; the one operation in flight is all or nothing.
+//
+// MOCAPDB_CRASH_TRIALS=N (default 100) and MOCAPDB_CRASH_SEED=S (default:
+// random, printed) select the run; a failure message names seed and trial.
+#include <doctest/doctest.h>
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <map>
+#include <set>
+#include <thread>
+
+#include "db_test_util.h"
+#include "engine/db/tables.h"
+#include "storage/env.h"
+#include "storage/keys.h"
+
+using namespace mocapdb;
+using namespace mocapdb::dbtest;
+using mocapdb::testing::TempDir;
+
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+std::uint64_t env_u64(const char* name, std::uint64_t fallback) {
+  const char* v = std::getenv(name);
+  return v && *v ? std::strtoull(v, nullptr, 10) : fallback;
+}
+
+// Append-only operation log written by the child. "B <op> <arg>" before an
+// operation, "C <op> <arg> <value>" once its commit returned (fsynced).
+class OpLog {
+ public:
+  explicit OpLog(const std::filesystem::path& file)
+      : fd_(::open(file.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644)) {}
+  bool ok() const { return fd_ >= 0; }
+  void line(const std::string& text, bool sync) {
+    std::string l = text + "\n";
+    if (::write(fd_, l.data(), l.size()) != static_cast<ssize_t>(l.size())) ::_exit(30);
+    if (sync && ::fdatasync(fd_) != 0) ::_exit(31);
+  }
+
+ private:
+  int fd_;
+};
+
+struct ChildPlan {
+  std::filesystem::path db, log;
+  const std::vector<std::filesystem::path>* pool = nullptr;
+  std::uint64_t seed = 0;
+  bool builds = false;      // also retrain / reindex in this trial
+  std::string fault;        // MOCAPDB_FAULT script, or empty
+};
+
+std::string name_of(const std::filesystem::path& p) { return p.stem().string(); }
+
+[[noreturn]] void child_main(const ChildPlan& plan) {
+  if (!plan.fault.empty()) ::setenv("MOCAPDB_FAULT", plan.fault.c_str(), 1);
+  OpLog log(plan.log);
+  if (!log.ok()) ::_exit(20);
+  Options o;
+  o.no_sync = false;  // the durability claim needs fsync on commit
+  o.threads = 1;
+  auto opened = Database::open(plan.db, o);
+  if (!opened.ok()) ::_exit(21);
+  Database& db = **opened;
+  auto listed = db.clips();
+  if (!listed.ok()) ::_exit(22);
+  std::map<std::string, ClipId> present;  // generated clips only
+  for (const auto& c : *listed)
+    if (c.name.rfind("gen_", 0) == 0) present[c.name] = c.id;
+  log.line("S", false);
+  std::mt19937_64 rng(plan.seed);
+  ImportOptions io;
+  io.jobs = 1;
+  io.tags.fixed["origin"] = "generated";
+  io.tags.name_pattern = "gen_{n}";
+  const auto& pool = *plan.pool;
+  for (int op = 0; op < 1000; ++op) {
+    std::uint64_t r = rng() % 100;
+    if (plan.builds && r < 6) {
+      BuildOptions b = small_build();
+      const bool retrain = r < 3;
+      b.retrain = retrain;
+      b.reindex = !retrain;
+      b.index_only = !retrain;
+      const char* tag = retrain ? "T" : "X";
+      log.line(std::string("B ") + tag + " -", false);
+      auto built = db.build(b);
+      if (!built.ok()) ::_exit(23);
+      log.line(std::string("C ") + tag + " - " +
+                   std::to_string(retrain ? built->model_version : built->index_version), true);
+    } else if (r < 25 && !present.empty()) {
+      auto it = std::next(present.begin(), static_cast<long>(rng() % present.size()));
+      log.line("B R " + it->first, false);
+      if (!db.remove(it->second).ok()) ::_exit(24);
+      log.line("C R " + it->first + " 0", true);
+      present.erase(it);
+    } else {
+      const auto& file = pool[rng() % pool.size()];
+      if (present.count(name_of(file))) continue;
+      log.line("B I " + name_of(file), false);
+      std::vector<std::filesystem::path> one{file};
+      auto rep = db.import(one, io);
+      if (!rep.ok() || rep->inserted.size() != 1) ::_exit(25);
+      log.line("C I " + name_of(file) + " " + std::to_string(rep->inserted[0]), true);
+      present[name_of(file)] = rep->inserted[0];
+    }
+  }
+  ::_exit(0);
+}
+
+struct LoggedOp {
+  char phase = 0, op = 0;
+  std::string arg;
+  std::uint64_t value = 0;
+};
+
+std::vector<LoggedOp> read_log(const std::filesystem::path& file) {
+  std::vector<LoggedOp> ops;
+  std::istringstream in(read_file(file));
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line == "S" || line.size() < 4) continue;
+    LoggedOp op;
+    op.phase = line[0];
+    op.op = line[2];
+    std::istringstream fields(line.substr(4));
+    fields >> op.arg >> op.value;
+    ops.push_back(op);
+  }
+  return ops;
+}
+
+// What the parent knows: which generated clips must exist, the model and
+// index versions, and the expected export of each clip (from a reference
+// database that imported the same file without any crash).
+struct Expectation {
+  std::map<std::string, bool> present;  // name -> must exist
+  std::uint32_t model_version = 0, index_version = 0;
+  std::map<std::string, std::uint64_t> export_hash;
+};
+
+class Reference {
+ public:
+  explicit Reference(const std::filesystem::path& file) : db_(open_db(file)) {}
+  std::uint64_t export_hash(const std::filesystem::path& clip, Expectation& e) {
+    auto it = e.export_hash.find(name_of(clip));
+    if (it != e.export_hash.end()) return it->second;
+    std::vector<std::filesystem::path> one{clip};
+    auto rep = db_->import(one, ImportOptions{});
+    REQUIRE_MESSAGE(rep.ok(), rep.status().ToString());
+    REQUIRE(rep->inserted.size() == 1);
+    auto text = db_->export_bvh(rep->inserted[0]);
+    REQUIRE_MESSAGE(text.ok(), text.status().ToString());
+    return e.export_hash[name_of(clip)] = fnv1a(*text);
+  }
+
+ private:
+  std::unique_ptr<Database> db_;
+};
+
+struct TrialOutcome {
+  std::string failure;  // empty when the trial passed
+  bool killed_mid_op = false;
+  char in_flight_op = 0;  // 'I', 'R', 'T', 'X' when killed inside one
+  std::size_t committed = 0;
+};
+
+#define TRIAL_CHECK(cond, what)          \
+  do {                                   \
+    if (!(cond)) {                       \
+      out.failure = std::string(what);   \
+      return out;                        \
+    }                                    \
+  } while (0)
+
+TrialOutcome check_after_kill(const std::filesystem::path& file, const std::vector<LoggedOp>& ops,
+                              const std::map<std::string, std::filesystem::path>& by_name, Reference& ref,
+                              Expectation& e) {
+  TrialOutcome out;
+  const LoggedOp* in_flight = nullptr;
+  std::set<std::string> touched;
+  for (const auto& op : ops) {
+    if (op.phase == 'B') {
+      in_flight = &op;
+      continue;
+    }
+    in_flight = nullptr;
+    ++out.committed;
+    if (op.op == 'I' || op.op == 'R') {
+      e.present[op.arg] = op.op == 'I';
+      touched.insert(op.arg);
+    }
+    if (op.op == 'T') e.model_version = static_cast<std::uint32_t>(op.value);
+    if (op.op == 'X') e.index_version = static_cast<std::uint32_t>(op.value);
+  }
+  out.killed_mid_op = in_flight != nullptr;
+  if (in_flight) out.in_flight_op = in_flight->op;
+  Options o;
+  o.no_sync = false;
+  o.threads = 1;
+  auto opened = Database::open(file, o);
+  TRIAL_CHECK(opened.ok(), "open: " + opened.status().ToString());
+  Database& db = **opened;
+  auto v = db.verify();
+  TRIAL_CHECK(v.ok(), "verify: " + v.status().ToString());
+  TRIAL_CHECK(v->ok(), "verify: " + first_problem(*v) + " (" + std::to_string(v->problems.size()) + " problems)");
+  auto st = db.stats();
+  TRIAL_CHECK(st.ok(), "stats: " + st.status().ToString());
+  const bool build_in_flight = in_flight && (in_flight->op == 'T' || in_flight->op == 'X');
+  TRIAL_CHECK(st->model_version == e.model_version || (build_in_flight && st->model_version > e.model_version),
+              "model version " + std::to_string(st->model_version) + ", committed " +
+                  std::to_string(e.model_version));
+  e.model_version = st->model_version;
+  e.index_version = st->index_version;
+  auto clips = db.clips();
+  TRIAL_CHECK(clips.ok(), "clips: " + clips.status().ToString());
+  std::map<std::string, const ClipInfo*> seen;
+  for (const auto& c : *clips) seen[c.name] = &c;
+  for (const auto& [name, path] : by_name) {
+    const bool is = seen.count(name) > 0;
+    const bool flight = in_flight && in_flight->arg == name;
+    const bool want = e.present.count(name) ? e.present[name] : false;
+    TRIAL_CHECK(is == want || flight, name + (is ? " present but not committed" : " committed but missing"));
+    e.present[name] = is;
+    if (!is) continue;
+    const ClipInfo& c = *seen[name];
+    TRIAL_CHECK(c.checksum == fnv1a(read_file(path)), name + ": checksum differs from the file");
+    TRIAL_CHECK(c.model_version == e.model_version, name + ": not embedded with the current model");
+    if (touched.count(name) || flight) {
+      auto text = db.export_bvh(c.id);
+      TRIAL_CHECK(text.ok(), name + " export: " + text.status().ToString());
+      TRIAL_CHECK(fnv1a(*text) == ref.export_hash(path, e), name + ": exported BVH differs");
+    }
+  }
+  // The index answers and only names existing clips.
+  QueryInput q;
+  q.id = clips->front().id;
+  auto hits = db.knn(q, 5, QueryParams{});
+  TRIAL_CHECK(hits.ok(), "knn: " + hits.status().ToString());
+  for (const auto& h : hits->hits) TRIAL_CHECK(seen.count(h.name), "knn names a missing clip " + h.name);
+  return out;
+}
+
+std::filesystem::path make_base(const TempDir& dir, std::vector<std::filesystem::path>& pool) {
+  pool = generate_clips(dir / "pool", 160, 7);
+  auto base = dir / "base.mocapdb";
+  auto db = open_db(base);
+  auto rep = db->import(cmu_files(), ImportOptions{});
+  REQUIRE_MESSAGE(rep.ok(), rep.status().ToString());
+  auto built = db->build(small_build());
+  REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+  return base;
+}
+
+// Forks the child, kills it after `delay`, reaps it. Returns true when the
+// signal (ours or the fault script's) ended it, false when it exited.
+bool run_child(const ChildPlan& plan, std::chrono::microseconds delay, int* exit_code) {
+  std::fflush(nullptr);
+  pid_t pid = ::fork();
+  REQUIRE(pid >= 0);
+  if (pid == 0) child_main(plan);
+  std::this_thread::sleep_for(delay);
+  ::kill(pid, SIGKILL);
+  int status = 0;
+  REQUIRE(::waitpid(pid, &status, 0) == pid);
+  *exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  return WIFSIGNALED(status);
+}
+
+}  // namespace
+
+TEST_CASE("crash: SIGKILL during import, remove and rebuild leaves only whole committed clips") {
+  const std::uint64_t trials = env_u64("MOCAPDB_CRASH_TRIALS", 100);
+  const std::uint64_t seed = env_u64("MOCAPDB_CRASH_SEED", std::random_device{}());
+  TempDir dir;
+  std::vector<std::filesystem::path> pool;
+  auto file = make_base(dir, pool);
+  std::map<std::string, std::filesystem::path> by_name;
+  for (const auto& p : pool) by_name[name_of(p)] = p;
+  Reference ref(dir / "reference.mocapdb");
+  Expectation e;
+  {
+    auto db = open_db(file);
+    auto st = db->stats();
+    REQUIRE(st.ok());
+    e.model_version = st->model_version;
+    e.index_version = st->index_version;
+  }
+  std::mt19937_64 rng(seed);
+  std::size_t failures = 0, mid_op = 0, committed = 0, exited = 0;
+  std::map<char, int> mid_by_op;
+  const auto t0 = Clock::now();
+  for (std::uint64_t t = 0; t < trials; ++t) {
+    ChildPlan plan;
+    plan.db = file;
+    plan.log = dir / ("log_" + std::to_string(t));
+    plan.pool = &pool;
+    plan.seed = rng();
+    plan.builds = t % 4 == 3;
+    if (t % 10 == 7) plan.fault = (rng() % 2 ? "kill_after_commit=" : "kill_before_commit=") + std::to_string(1 + rng() % 4);
+    // Open costs ~20 ms, an insert ~10-40 ms, a rebuild longer: the kill lands
+    // anywhere from the open to several operations in.
+    auto delay = std::chrono::microseconds(rng() % (plan.builds ? 900000 : 300000));
+    int code = 0;
+    if (!run_child(plan, delay, &code)) {
+      ++exited;
+      if (code != 0) {
+        ++failures;
+        MESSAGE("seed " << seed << " trial " << t << ": child failed with exit code " << code);
+        continue;
+      }
+    }
+    TrialOutcome o = check_after_kill(file, read_log(plan.log), by_name, ref, e);
+    mid_op += o.killed_mid_op;
+    if (o.killed_mid_op) ++mid_by_op[o.in_flight_op];
+    committed += o.committed;
+    if (!o.failure.empty()) {
+      ++failures;
+      MESSAGE("seed " << seed << " trial " << t << ": " << o.failure);
+    }
+  }
+  const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  std::string by_op;
+  for (const auto& [op, n] : mid_by_op) by_op += std::string(1, op) + ":" + std::to_string(n) + " ";
+  MESSAGE("crash harness: " << trials << " trials, " << failures << " failures, seed " << seed << ", " << committed
+                            << " commits logged, " << mid_op << " kills inside an operation (" << by_op
+                            << "; I insert, R remove, T retrain, X reindex), " << exited
+                            << " children exited, " << seconds << " s");
+  CHECK_MESSAGE(failures == 0, "seed " << seed);
+}
+
+namespace {
+
+// A database with a model and an index whose file the test then edits
+// through the raw storage layer, planting a half-inserted clip.
+struct Planted {
+  TempDir dir;
+  std::filesystem::path file = dir / "db.mocapdb";
+  ClipId victim = 0;
+  Planted() {
+    auto db = open_db(file);
+    auto rep = db->import(generate_clips(dir / "clips", 8, 3), ImportOptions{});
+    REQUIRE(rep.ok());
+    BuildOptions b = small_build();
+    b.sample_frames = 100;
+    auto built = db->build(b);
+    REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+    victim = rep->inserted[3];
+    auto v = db->verify();
+    REQUIRE(v.ok());
+    REQUIRE(v->ok());
+  }
+  // Runs `edit` in one raw write transaction on the closed database.
+  void edit(const std::function<Status(storage::WriteTxn&, const db::Tables&)>& fn) {
+    auto env = storage::Environment::open(file, storage::EnvOptions{});
+    REQUIRE(env.ok());
+    auto t = db::Tables::open(**env);
+    REQUIRE(t.ok());
+    Status s = (*env)->write([&](storage::WriteTxn& w) { return fn(w, *t); });
+    REQUIRE_MESSAGE(s.ok(), s.ToString());
+  }
+  // verify's problems, which must name `expected`.
+  void expect_problem(const std::string& expected) {
+    auto db = open_db(file);
+    auto v = db->verify();
+    REQUIRE(v.ok());
+    bool named = false;
+    for (const auto& p : v->problems) named |= p.find(expected) != std::string::npos;
+    CHECK_MESSAGE(named, "expected a problem naming '" << expected << "', got: " << first_problem(*v));
+  }
+};
+
+}  // namespace
+
+TEST_CASE("crash: verify names every kind of half-inserted clip") {
+  const auto id_key = [](ClipId id) { return storage::encode_u64(id); };
+  SUBCASE("clip without motion") {
+    Planted p;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) { return w.del(t.motion, id_key(p.victim)); });
+    p.expect_problem("motion/" + std::to_string(p.victim) + ": missing");
+  }
+  SUBCASE("clip without features") {
+    Planted p;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) { return w.del(t.features, id_key(p.victim)); });
+    p.expect_problem("features/" + std::to_string(p.victim) + ": missing");
+  }
+  SUBCASE("clip without embedding") {
+    Planted p;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) { return w.del(t.embeddings, id_key(p.victim)); });
+    p.expect_problem("embeddings/" + std::to_string(p.victim) + ": missing");
+  }
+  SUBCASE("clip without index row") {
+    Planted p;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) { return w.del(t.refdist, id_key(p.victim)); });
+    p.expect_problem("refdist/" + std::to_string(p.victim));
+  }
+  SUBCASE("motion, embedding and index row without their clip record") {
+    Planted p;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) { return w.del(t.clips, id_key(p.victim)); });
+    p.expect_problem("motion/" + std::to_string(p.victim) + ": no such clip");
+    p.expect_problem("embeddings/" + std::to_string(p.victim) + ": no such clip");
+    p.expect_problem("refdist/" + std::to_string(p.victim));
+    p.expect_problem("clip_count");
+  }
+  SUBCASE("clip missing from its checksum and tag entries") {
+    Planted p;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) -> Status {
+      auto c = w.cursor(t.checksums);
+      std::string key;
+      for (bool ok = c.first(); ok; ok = c.next())
+        if (storage::load_u64_be(c.value()) == p.victim) key = std::string(c.key());
+      if (key.empty()) return Status::NotFound("no checksum entry");
+      return w.del(t.checksums, key);
+    });
+    p.expect_problem("checksums: clip " + std::to_string(p.victim));
+  }
+  SUBCASE("a FAR/NEAR set entry for a clip that has no row") {
+    Planted p;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) -> Status {
+      MOCAPDB_RETURN_IF_ERROR(w.del(t.refdist, id_key(p.victim)));
+      for (std::uint32_t ref = 0; ref < 4; ++ref) {
+        Status s = w.put(t.far, storage::encode_u32(ref), id_key(p.victim));
+        if (!s.ok() && s.code() != Status::Code::kAlreadyExists) return s;
+      }
+      return Status::OK();
+    });
+    p.expect_problem("far");  // the index refuses to load: "index: Corruption: far: bad entry"
+  }
+}
