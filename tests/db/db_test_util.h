@@ -117,9 +117,11 @@ inline std::unique_ptr<Database> open_db(const std::filesystem::path& file, bool
   return std::move(db).value();
 }
 
-inline BuildOptions small_build() {
+// sample_frames must not exceed the feature frames stored (~10-30 per
+// generated clip).
+inline BuildOptions small_build(std::size_t sample_frames = 400) {
   BuildOptions b;
-  b.sample_frames = 400;
+  b.sample_frames = sample_frames;
   b.references = 4;
   b.per_clip_refs = 2;
   return b;
