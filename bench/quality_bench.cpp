@@ -1,0 +1,391 @@
+// bench_quality: leave-one-out retrieval quality of many configurations in
+// one process. Features are computed once per feature configuration; every
+// variant then trains the real embedding model (db::EmbeddingModel: the
+// standardisation + Isomap/PCA code the database uses), embeds every clip,
+// and ranks all other clips with the real distance (distance::naive_knn_scan,
+// the exact full ranking `mocapdb eval` uses for mAP).
+//
+//   bench_quality [--data DIR] [--threads T] [--classes] VARIANT...
+//   VARIANT = "name key=value key=value ..."   (keys below, defaults = the
+//             database defaults)
+//
+// Keys: method (isomap|pca|raw), dims, k (Isomap neighbours), n (training
+// frames), seed, fps, pos / ang / vel (group weights), root (root slots),
+// dist (dtw|erp|twed|euclidean), band, norm (none|len: divide the distance by
+// sqrt(n + m), a per-pair constant, evaluated on the ranking).
+//
+// Relevance and metrics follow `mocapdb eval --tag dataset,content --k 10`:
+// queries are the Bandai clips (class = dataset/content from the file name
+// dataset-{dataset}_{content}_{style}_{id}); CMU clips stay in the database
+// as unlabelled distractors; classes with one clip are not queried; "large"
+// = queries whose class has at least 10 other clips. Only the exact ranking
+// is measured here (the index path's recall and time come from `mocapdb
+// eval`).
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "engine/db/embedding_model.h"
+#include "engine/distance/distance.h"
+#include "engine/distance/scan.h"
+#include "engine/distance/sequence_set.h"
+#include "engine/embed/sampling.h"
+#include "engine/features/features.h"
+#include "engine/io/motion_reader.h"
+#include "engine/skeleton/joint_mapping.h"
+
+namespace mocapdb::bench {
+namespace {
+
+namespace fs = std::filesystem;
+using features::kFeatureDim;
+
+double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+struct Variant {
+  std::string name;
+  std::string method = "isomap";
+  int dims = 8, neighbors = 10;
+  std::size_t sample = 3000;
+  std::uint64_t seed = 1;
+  features::FeatureOptions features;
+  distance::DistanceParams distance;
+  bool length_norm = false;
+  bool train_half = false;  // train on the even-numbered clips only (the odd ones are "unseen")
+  int center = 0;  // experiment: subtract each clip's mean of 1 positions, 2 angles, 3 both (root slots kept)
+};
+
+struct Clip {
+  std::string name;
+  std::string dataset, klass;  // klass = "dataset/content", "" for CMU
+  std::string style;
+  features::ClipFeatures features;
+};
+
+// Runs fn(i) for i in [0, n) on `threads` threads.
+template <typename Fn>
+void parallel_for(std::size_t n, int threads, Fn fn) {
+  std::atomic<std::size_t> next{0};
+  auto worker = [&] {
+    for (std::size_t i; (i = next.fetch_add(1)) < n;) fn(i);
+  };
+  std::vector<std::thread> pool;
+  for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
+  worker();
+  for (auto& t : pool) t.join();
+}
+
+std::vector<fs::path> motion_files(const fs::path& root) {
+  std::vector<fs::path> files;
+  for (const auto& e : fs::recursive_directory_iterator(root))
+    if (e.is_regular_file() && io::is_motion_file(e.path())) files.push_back(e.path());
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
+void label(Clip& c) {
+  std::vector<std::string> parts;
+  std::stringstream ss(c.name);
+  for (std::string p; std::getline(ss, p, '_');) parts.push_back(p);
+  if (parts.size() == 4 && parts[0].rfind("dataset-", 0) == 0) {
+    c.dataset = parts[0];
+    c.klass = parts[0] + "/" + parts[1];
+    c.style = parts[2];
+  }
+}
+
+std::vector<Clip> load(const std::vector<fs::path>& files, const features::FeatureOptions& fo, int threads) {
+  std::vector<Clip> clips(files.size());
+  std::vector<std::string> errors(files.size());
+  parallel_for(files.size(), threads, [&](std::size_t i) {
+    clips[i].name = files[i].stem().string();
+    label(clips[i]);
+    auto m = io::read_motion_file(files[i]);
+    if (!m.ok()) return void(errors[i] = m.status().ToString());
+    auto mapping = skeleton::map_to_canonical(*m, files[i].string());
+    if (!mapping.ok()) return void(errors[i] = mapping.status().ToString());
+    auto f = features::compute_features(*m, *mapping, fo);
+    if (!f.ok()) return void(errors[i] = f.status().ToString());
+    clips[i].features = std::move(f).value();
+  });
+  for (std::size_t i = 0; i < files.size(); ++i)
+    if (!errors[i].empty()) std::fprintf(stderr, "skip %s: %s\n", files[i].c_str(), errors[i].c_str());
+  std::erase_if(clips, [](const Clip& c) { return c.features.frames == 0; });
+  return clips;
+}
+
+void center_clip(Clip& c, int groups) {
+  for (int g = 0; g < 2; ++g) {
+    if (!(groups & (1 << g))) continue;
+    for (int i = g * features::kGroupDim + 3; i < (g + 1) * features::kGroupDim; ++i) {
+      double mean = 0;
+      for (std::uint32_t t = 0; t < c.features.frames; ++t) mean += c.features.values[std::size_t{t} * kFeatureDim + i];
+      mean /= c.features.frames;
+      for (std::uint32_t t = 0; t < c.features.frames; ++t)
+        c.features.values[std::size_t{t} * kFeatureDim + i] -= static_cast<float>(mean);
+    }
+  }
+}
+
+Result<std::shared_ptr<const db::EmbeddingModel>> train(const std::vector<Clip>& clips, const Variant& v,
+                                                        int threads) {
+  std::vector<std::uint32_t> frames;
+  std::vector<std::size_t> used;
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    if (v.train_half && i % 2) continue;
+    frames.push_back(clips[i].features.frames);
+    used.push_back(i);
+  }
+  auto sample = embed::sample_frames(frames, v.sample, v.seed);
+  if (!sample.ok()) return sample.status();
+  std::vector<float> rows;
+  rows.reserve(sample->size() * kFeatureDim);
+  for (const auto& ref : *sample) {
+    const float* row = clips[used[ref.clip]].features.values.data() + std::size_t{ref.frame} * kFeatureDim;
+    rows.insert(rows.end(), row, row + kFeatureDim);
+  }
+  db::EmbeddingModel::TrainSpec spec;
+  auto method = db::parse_embed_method(v.method);
+  if (!method.ok()) return method.status();
+  spec.method = *method;
+  spec.features = v.features;
+  spec.neighbors = v.neighbors;
+  spec.dims = v.dims;
+  spec.threads = threads;
+  spec.seed = v.seed;
+  return db::EmbeddingModel::train(std::move(rows), sample->size(), spec, 1);
+}
+
+struct Scores {
+  double n = 0, p1 = 0, pk = 0, ap = 0, rp = 0;
+  void add(double a, double b, double c, double d) { n += 1, p1 += a, pk += b, ap += c, rp += d; }
+  std::string str() const {
+    char buf[96];
+    std::snprintf(buf, sizeof buf, "%.3f %.3f %.3f", p1 / n, pk / n, ap / n);
+    return buf;
+  }
+};
+
+struct Report {
+  Scores all, large;
+  std::map<std::string, Scores> per_dataset, per_class;
+  std::map<std::string, std::map<std::string, int>> confusion;  // class -> top-1 class -> count
+  int wrong_top1 = 0, wrong_top1_same_style = 0;                 // dataset-1 queries
+  int wrong_top1_other_dataset = 0;                              // all queries
+  Scores within_dataset;  // dataset-1 queries ranked against dataset-1 clips only
+};
+
+// Full exact ranking of every other clip for query q (sorted by distance, id).
+std::vector<distance::ScanHit> ranking(const distance::SequenceSet& set, std::size_t q,
+                                       const std::vector<std::uint32_t>& frames, const Variant& v) {
+  distance::ScanOptions so;
+  so.threads = 1;
+  so.exclude_id = q;
+  auto r = distance::naive_knn_scan(set, set.view(q), set.size(), v.distance, so, nullptr);
+  if (v.length_norm) {
+    for (auto& h : r) h.distance /= std::sqrt(static_cast<double>(frames[q] + frames[h.id]));
+    std::sort(r.begin(), r.end(), [](const auto& a, const auto& b) {
+      return a.distance < b.distance || (a.distance == b.distance && a.id < b.id);
+    });
+  }
+  return r;
+}
+
+Report evaluate(const std::vector<Clip>& clips, const distance::SequenceSet& set, const Variant& v, int threads,
+                std::size_t k) {
+  std::map<std::string, std::size_t> class_size;
+  std::vector<std::uint32_t> frames;
+  for (const auto& c : clips) {
+    if (!c.klass.empty()) ++class_size[c.klass];
+    frames.push_back(c.features.frames);
+  }
+  std::vector<std::vector<distance::ScanHit>> ranks(clips.size());
+  parallel_for(clips.size(), threads, [&](std::size_t q) {
+    if (!clips[q].klass.empty() && class_size[clips[q].klass] > 1) ranks[q] = ranking(set, q, frames, v);
+  });
+  Report rep;
+  for (std::size_t q = 0; q < clips.size(); ++q) {
+    if (ranks[q].empty()) continue;
+    const std::string& c = clips[q].klass;
+    const std::size_t relevant = class_size.at(c) - 1;
+    std::size_t seen = 0, rel_seen = 0, rel_in_k = 0, rel_in_r = 0;
+    double ap = 0;
+    for (const auto& h : ranks[q]) {
+      ++seen;
+      if (clips[h.id].klass == c) ++rel_seen, ap += static_cast<double>(rel_seen) / static_cast<double>(seen);
+      if (seen == k) rel_in_k = rel_seen;
+      if (seen == relevant) rel_in_r = rel_seen;
+    }
+    const double p1 = clips[ranks[q][0].id].klass == c ? 1 : 0;
+    const double pk = static_cast<double>(rel_in_k) / static_cast<double>(k);
+    const double rp = static_cast<double>(rel_in_r) / static_cast<double>(relevant);
+    ap /= static_cast<double>(relevant);
+    rep.all.add(p1, pk, ap, rp);
+    if (relevant >= k) rep.large.add(p1, pk, ap, rp);
+    rep.per_dataset[clips[q].dataset].add(p1, pk, ap, rp);
+    rep.per_class[c].add(p1, pk, ap, rp);
+    const std::string& top = clips[ranks[q][0].id].klass;
+    ++rep.confusion[c][top.empty() ? clips[ranks[q][0].id].name : top];
+    if (p1 == 0 && clips[ranks[q][0].id].dataset != clips[q].dataset) ++rep.wrong_top1_other_dataset;
+    if (clips[q].dataset == "dataset-1") {
+      std::size_t s_seen = 0, s_rel = 0, s_rel_k = 0;
+      double s_ap = 0, s_p1 = -1;
+      for (const auto& h : ranks[q]) {
+        if (clips[h.id].dataset != clips[q].dataset) continue;
+        const bool rel = clips[h.id].klass == c;
+        if (s_p1 < 0) s_p1 = rel ? 1 : 0;
+        ++s_seen;
+        if (rel) ++s_rel, s_ap += static_cast<double>(s_rel) / static_cast<double>(s_seen);
+        if (s_seen == k) s_rel_k = s_rel;
+      }
+      rep.within_dataset.add(s_p1, static_cast<double>(s_rel_k) / static_cast<double>(k),
+                             s_ap / static_cast<double>(relevant), 0);
+    }
+    if (p1 == 0 && clips[q].dataset == "dataset-1") {
+      ++rep.wrong_top1;
+      rep.wrong_top1_same_style += clips[ranks[q][0].id].style == clips[q].style;
+    }
+  }
+  return rep;
+}
+
+bool parse_variant(const std::string& text, Variant* v, std::string* error) {
+  std::stringstream ss(text);
+  ss >> v->name;
+  for (std::string kv; ss >> kv;) {
+    const auto eq = kv.find('=');
+    if (eq == std::string::npos) return *error = "expected key=value: " + kv, false;
+    const std::string key = kv.substr(0, eq), val = kv.substr(eq + 1);
+    const double x = std::atof(val.c_str());
+    if (key == "method") v->method = val;
+    else if (key == "dims") v->dims = static_cast<int>(x);
+    else if (key == "k") v->neighbors = static_cast<int>(x);
+    else if (key == "n") v->sample = static_cast<std::size_t>(x);
+    else if (key == "seed") v->seed = static_cast<std::uint64_t>(x);
+    else if (key == "fps") v->features.fps = x;
+    else if (key == "pos") v->features.position_weight = static_cast<float>(x);
+    else if (key == "ang") v->features.angle_weight = static_cast<float>(x);
+    else if (key == "vel") v->features.velocity_weight = static_cast<float>(x);
+    else if (key == "root") v->features.root_weight = static_cast<float>(x);
+    else if (key == "perdim") v->features.per_dimension_scale = static_cast<float>(x);
+    else if (key == "band") v->distance.band = x;
+    else if (key == "norm") v->length_norm = val == "len";
+    else if (key == "center") v->center = static_cast<int>(x);
+    else if (key == "half") v->train_half = x != 0;
+    else if (key == "dist") {
+      auto kind = distance::parse_distance_name(val);
+      if (!kind.ok()) return *error = kind.status().ToString(), false;
+      v->distance.kind = *kind;
+    } else {
+      return *error = "unknown key " + key, false;
+    }
+  }
+  return true;
+}
+
+// Raw features depend only on these options; variants sharing them share a load.
+std::string feature_key(const features::FeatureOptions& f, int center) {
+  char buf[64];
+  std::snprintf(buf, sizeof buf, "fps=%g center=%d", f.fps, center);
+  return buf;
+}
+
+void print_classes(const Report& rep) {
+  std::printf("    dataset-1 wrong top-1: %d, of which the same style: %d\n", rep.wrong_top1, rep.wrong_top1_same_style);
+  for (const auto& [c, s] : rep.per_class) {
+    std::printf("    %-32s n=%3.0f P@1/P@10/mAP %s  top-1:", c.c_str(), s.n, s.str().c_str());
+    for (const auto& [other, count] : rep.confusion.at(c))
+      if (other != c) std::printf(" %s x%d", other.c_str(), count);
+    std::printf("\n");
+  }
+}
+
+// Per clip: mean lateral and forward root speed (heights/s) and total turn (rad).
+void print_root_motion(const std::vector<Clip>& clips, double fps) {
+  for (const auto& c : clips) {
+    if (c.dataset.empty()) continue;
+    double lateral = 0, forward = 0, turn = 0;
+    for (std::uint32_t t = 0; t < c.features.frames; ++t) {
+      const float* row = c.features.values.data() + std::size_t{t} * kFeatureDim + features::kVelocityOffset;
+      lateral += row[0], turn += row[1] / fps, forward += row[2];
+    }
+    const float* first = c.features.values.data();
+    std::printf("root %-44s frames %4u lateral %6.2f forward %6.2f turn %6.2f height %.3f root-y0 %.3f\n",
+                c.name.c_str(), c.features.frames, lateral / c.features.frames, forward / c.features.frames, turn,
+                c.features.height_m, first[0]);
+  }
+}
+
+int run(int argc, char** argv) {
+  fs::path data = std::getenv("MOCAPDB_DATA") ? std::getenv("MOCAPDB_DATA") : "/work/shared/data";
+  int threads = 2;
+  bool classes = false, root_motion = false;
+  std::vector<Variant> variants;
+  for (int i = 1; i < argc; ++i) {
+    const std::string a = argv[i];
+    if (a == "--data" && i + 1 < argc) data = argv[++i];
+    else if (a == "--threads" && i + 1 < argc) threads = std::max(1, std::atoi(argv[++i]));
+    else if (a == "--classes") classes = true;
+    else if (a == "--root-motion") root_motion = true;
+    else {
+      Variant v;
+      std::string error;
+      if (!parse_variant(a, &v, &error)) return std::fprintf(stderr, "%s\n", error.c_str()), 2;
+      variants.push_back(v);
+    }
+  }
+  if (variants.empty()) {
+    variants.emplace_back();
+    variants.back().name = "default";
+  }
+  const auto files = motion_files(data);
+  std::printf("data %s: %zu files, threads %d\n", data.c_str(), files.size(), threads);
+  std::printf("%-28s %-17s %-17s %-17s %-17s %s\n", "variant", "P@1 P@10 mAP", "large P@1 P@10", "dataset-1",
+              "dataset-2", "seconds");
+  std::map<std::string, std::vector<Clip>> cache;
+  for (const auto& v : variants) {
+    const double t0 = now();
+    auto& clips = cache[feature_key(v.features, v.center)];
+    if (clips.empty()) {
+      clips = load(files, v.features, threads);
+      for (auto& c : clips) center_clip(c, v.center);
+    }
+    if (root_motion) print_root_motion(clips, v.features.fps);
+    auto model = train(clips, v, threads);
+    if (!model.ok()) return std::fprintf(stderr, "%s: %s\n", v.name.c_str(), model.status().ToString().c_str()), 1;
+    std::vector<Result<db::Embedded>> embedded(clips.size(), Status::Aborted("not embedded"));
+    parallel_for(clips.size(), threads, [&](std::size_t i) {
+      embedded[i] = (*model)->embed(clips[i].features.values.data(), clips[i].features.frames);
+    });
+    distance::SequenceSet set((*model)->dims());
+    for (std::size_t i = 0; i < clips.size(); ++i) {
+      const auto& e = embedded[i];
+      if (!e.ok()) return std::fprintf(stderr, "%s\n", e.status().ToString().c_str()), 1;
+      distance::SeqView view{e->values.data(), e->frames, e->dims};
+      set.add(i, view, distance::summarize(view, v.distance));
+    }
+    const Report rep = evaluate(clips, set, v, threads, 10);
+    std::printf("%-28s %s | %.3f %.3f | %s | %s | %5.1f | d1-only %s, top-1 in the other dataset %d\n",
+                v.name.c_str(), rep.all.str().c_str(), rep.large.p1 / rep.large.n, rep.large.pk / rep.large.n,
+                rep.per_dataset.at("dataset-1").str().c_str(), rep.per_dataset.at("dataset-2").str().c_str(),
+                now() - t0, rep.within_dataset.str().c_str(), rep.wrong_top1_other_dataset);
+    if (classes) print_classes(rep);
+    std::fflush(stdout);
+  }
+  return 0;
+}
+
+}  // namespace
+}  // namespace mocapdb::bench
+
+int main(int argc, char** argv) { return mocapdb::bench::run(argc, argv); }
