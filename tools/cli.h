@@ -62,6 +62,7 @@ void add_admin_commands(CLI::App& app);   // init, ls, show, stats, export, dump
 void add_import_command(CLI::App& app);
 void add_build_command(CLI::App& app);
 void add_query_commands(CLI::App& app);   // query, eval
-void add_bench_commands(CLI::App& app);   // bench import|query
+void add_bench_commands(CLI::App& app);   // bench import|query|augment
+void add_bench_augment_command(CLI::App& bench);
 
 }  // namespace mocapdb::cli

@@ -84,7 +84,7 @@ struct BenchQueryArgs {
 struct ModeResult {
   std::string mode;
   std::vector<double> latency;
-  double distances = 0, recall = 0;
+  double distances = 0, recall = 0, by_sets = 0, by_bounds = 0;
 };
 
 void cmd_bench_query(const BenchQueryArgs& a) {
@@ -120,6 +120,8 @@ void cmd_bench_query(const BenchQueryArgs& a) {
       auto r = take(db->knn(q, a.k, p), "query " + mode);
       m.latency.push_back(now_seconds() - t0);
       m.distances += static_cast<double>(r.stats.distances_computed + r.stats.reference_distances);
+      m.by_sets += static_cast<double>(r.stats.dropped_by_sets);
+      m.by_bounds += static_cast<double>(r.stats.dropped_by_lower_bound);
       std::vector<ClipId> got;
       for (const auto& h : r.hits) got.push_back(h.id);
       if (mode == "exact") truth[i] = got;
@@ -131,18 +133,22 @@ void cmd_bench_query(const BenchQueryArgs& a) {
       }
     }
     m.distances /= static_cast<double>(ids.size());
+    m.by_sets /= static_cast<double>(ids.size());
+    m.by_bounds /= static_cast<double>(ids.size());
     m.recall /= static_cast<double>(ids.size());
     results.push_back(std::move(m));
   }
   // The naive scan runs before the exact one, so its recall is computed against the exact answers now.
   double naive_p50 = results.empty() ? 0 : percentile(results[0].latency, 0.5);
-  std::printf("%-8s %10s %10s %12s %9s %10s\n", "mode", "p50 ms", "p95 ms", "dist/query", "% of db", "speedup");
+  std::printf("%-8s %10s %10s %12s %9s %10s %9s %9s %8s\n", "mode", "p50 ms", "p95 ms", "dist/query", "% of db",
+              "speedup", "by sets", "by LB", "recall");
   for (auto& m : results) {
     if (m.mode == "naive") m.recall = 1.0;  // full distances to everything: exact by construction
     double p50 = percentile(m.latency, 0.5);
-    std::printf("%-8s %10.3f %10.3f %12.1f %8.2f%% %9.2fx   recall %.4f\n", m.mode.c_str(), p50 * 1e3,
+    std::printf("%-8s %10.3f %10.3f %12.1f %8.2f%% %9.2fx %9.1f %9.1f %8.4f\n", m.mode.c_str(), p50 * 1e3,
                 percentile(m.latency, 0.95) * 1e3, m.distances,
-                100.0 * m.distances / static_cast<double>(clips.size()), p50 > 0 ? naive_p50 / p50 : 0.0, m.recall);
+                100.0 * m.distances / static_cast<double>(clips.size()), p50 > 0 ? naive_p50 / p50 : 0.0, m.by_sets,
+                m.by_bounds, m.recall);
   }
 }
 
@@ -167,6 +173,7 @@ void add_bench_commands(CLI::App& app) {
   bq->add_option("--distance", qa->distance);
   bq->add_option("--modes", qa->modes)->capture_default_str();
   bq->callback([qa] { cmd_bench_query(*qa); });
+  add_bench_augment_command(*bench);
 }
 
 }  // namespace mocapdb::cli

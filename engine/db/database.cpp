@@ -255,19 +255,14 @@ class WriteBatchImpl final : public WriteBatch {
  public:
   WriteBatchImpl(DatabaseImpl& db, storage::WriteTxn& txn, StateRec& state) : db_(db), txn_(txn), state_(state) {}
   Result<ClipId> insert_file(const std::filesystem::path& file, const ImportOptions& options) override {
-    std::shared_ptr<const EmbeddingModel> m;
-    if (state_.model_version) {
-      auto got = db_.model(txn_, state_.model_version);
-      if (!got.ok()) return got.status();
-      m = *got;
-    }
-    auto ctx = make_prepare_context(options, m ? m->spec().features.fps : features::FeatureOptions{}.fps, m);
+    auto ctx = context(options);
     if (!ctx.ok()) return ctx.status();
-    auto p = prepare_clip(file, *ctx);
-    if (!p.ok()) return p.status();
-    ClipId id = 0;
-    MOCAPDB_RETURN_IF_ERROR(db_.insert_prepared(txn_, state_, *p, &id));
-    return id;
+    return insert(prepare_clip(file, *ctx));
+  }
+  Result<ClipId> insert_bvh_text(std::string_view text, const std::string& name, const ImportOptions& options) override {
+    auto ctx = context(options);
+    if (!ctx.ok()) return ctx.status();
+    return insert(prepare_bvh_text(text, name, *ctx));
   }
   Status remove(ClipId id) override { return db_.remove_in(txn_, state_, id); }
   Status set_tag(ClipId id, const std::string& key, const std::string& value) override {
@@ -275,6 +270,22 @@ class WriteBatchImpl final : public WriteBatch {
   }
 
  private:
+  Result<PrepareContext> context(const ImportOptions& options) {
+    std::shared_ptr<const EmbeddingModel> m;
+    if (state_.model_version) {
+      auto got = db_.model(txn_, state_.model_version);
+      if (!got.ok()) return got.status();
+      m = *got;
+    }
+    return make_prepare_context(options, m ? m->spec().features.fps : features::FeatureOptions{}.fps, m);
+  }
+  Result<ClipId> insert(Result<PreparedClip> p) {
+    if (!p.ok()) return p.status();
+    ClipId id = 0;
+    MOCAPDB_RETURN_IF_ERROR(db_.insert_prepared(txn_, state_, *p, &id));
+    return id;
+  }
+
   DatabaseImpl& db_;
   storage::WriteTxn& txn_;
   StateRec& state_;

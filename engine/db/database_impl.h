@@ -46,6 +46,9 @@ Result<PrepareContext> make_prepare_context(const ImportOptions& options, double
 // Reads, checksums, maps and featurises one file (and embeds it when the
 // context has a model). Errors carry "file:line: problem".
 Result<PreparedClip> prepare_clip(const std::filesystem::path& file, const PrepareContext& ctx);
+// The same for BVH text held in memory; `name` is the source in errors and
+// tags (its stem is the clip name). Errors carry "name:line: problem".
+Result<PreparedClip> prepare_bvh_text(std::string_view text, const std::string& name, const PrepareContext& ctx);
 // 64-bit FNV-1a of the bytes (content identity for re-import detection; not
 // a security hash).
 std::uint64_t content_hash(std::string_view bytes, std::uint64_t seed = 1469598103934665603ull);

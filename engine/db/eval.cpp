@@ -131,7 +131,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     distance::ScanOptions so;
     so.threads = threads();
     so.exclude_id = q;
-    auto ranking = distance::naive_knn_scan(st.seqs, st.seqs.view(st.position.at(q)), st.seqs.size(), dp, so, nullptr);
+    auto ranking = distance::naive_knn_scan(st.seqs, st.seqs.view(st.seq_of(q)), st.seqs.size(), dp, so, nullptr);
     auto is_rel = [&](ClipId id) {
       auto it = cls.find(id);
       return it != cls.end() && it->second == c;

@@ -9,6 +9,7 @@
 #include "engine/db/database_impl.h"
 #include "engine/features/features.h"
 #include "engine/io/asf_amc_reader.h"
+#include "engine/io/bvh_reader.h"
 #include "engine/io/motion_reader.h"
 #include "engine/skeleton/joint_mapping.h"
 
@@ -61,6 +62,44 @@ Result<PrepareContext> make_prepare_context(const ImportOptions& options, double
   return ctx;
 }
 
+namespace {
+
+// Everything after parsing: mapping, features, metadata, tags, embedding.
+// `source` names the clip in errors and in ClipInfo::source.
+Result<PreparedClip> finish_prepare(PreparedClip p, std::uint64_t hash, const std::string& name,
+                                    const std::string& source, const PrepareContext& ctx) {
+  auto mapping = skeleton::map_to_canonical(p.motion, source, ctx.mapping ? &*ctx.mapping : nullptr);
+  if (!mapping.ok()) return mapping.status();
+  auto feats = features::compute_features(p.motion, *mapping, ctx.features);
+  if (!feats.ok()) return feats.status().WithContext(source);
+  if (feats->frames == 0) return Status::InvalidArgument(source + ": clip has no frames after resampling");
+  p.features.frames = feats->frames;
+  p.features.dims = features::kFeatureDim;
+  p.features.fps = ctx.features.fps;
+  p.features.values = std::move(feats->values);
+  p.format = static_cast<std::uint8_t>(p.motion.format);
+  ClipInfo& info = p.info;
+  info.name = name;
+  info.source = source;
+  info.format = p.motion.format == io::SourceFormat::kAsfAmc ? "asf/amc" : "bvh";
+  info.fps = p.motion.fps();
+  info.frames = p.motion.frame_count;
+  info.joints = static_cast<std::uint32_t>(p.motion.joints.size());
+  info.checksum = hash;
+  info.convention = mapping->convention;
+  info.height_m = feats->height_m;
+  info.tags = ctx.tags.tags_for(std::filesystem::path(source));
+  if (ctx.model) {
+    auto e = ctx.model->embed(p.features.values.data(), p.features.frames);
+    if (!e.ok()) return e.status().WithContext(source);
+    p.embedded = std::move(e).value();
+    p.embedded_with = ctx.model->version();
+  }
+  return p;
+}
+
+}  // namespace
+
 Result<PreparedClip> prepare_clip(const std::filesystem::path& file, const PrepareContext& ctx) {
   PreparedClip p;
   p.path = file;
@@ -79,34 +118,18 @@ Result<PreparedClip> prepare_clip(const std::filesystem::path& file, const Prepa
       if (asf_bytes.ok()) hash = content_hash(*asf_bytes, hash);
     }
   }
-  auto mapping = skeleton::map_to_canonical(p.motion, file.string(), ctx.mapping ? &*ctx.mapping : nullptr);
-  if (!mapping.ok()) return mapping.status();
-  auto feats = features::compute_features(p.motion, *mapping, ctx.features);
-  if (!feats.ok()) return feats.status().WithContext(file.string());
-  if (feats->frames == 0) return Status::InvalidArgument(file.string() + ": clip has no frames after resampling");
-  p.features.frames = feats->frames;
-  p.features.dims = features::kFeatureDim;
-  p.features.fps = ctx.features.fps;
-  p.features.values = std::move(feats->values);
-  p.format = static_cast<std::uint8_t>(p.motion.format);
-  ClipInfo& info = p.info;
-  info.name = file.stem().string();
-  info.source = file.string();
-  info.format = p.motion.format == io::SourceFormat::kAsfAmc ? "asf/amc" : "bvh";
-  info.fps = p.motion.fps();
-  info.frames = p.motion.frame_count;
-  info.joints = static_cast<std::uint32_t>(p.motion.joints.size());
-  info.checksum = hash;
-  info.convention = mapping->convention;
-  info.height_m = feats->height_m;
-  info.tags = ctx.tags.tags_for(file);
-  if (ctx.model) {
-    auto e = ctx.model->embed(p.features.values.data(), p.features.frames);
-    if (!e.ok()) return e.status().WithContext(file.string());
-    p.embedded = std::move(e).value();
-    p.embedded_with = ctx.model->version();
-  }
-  return p;
+  return finish_prepare(std::move(p), hash, file.stem().string(), file.string(), ctx);
+}
+
+Result<PreparedClip> prepare_bvh_text(std::string_view text, const std::string& name, const PrepareContext& ctx) {
+  if (name.empty()) return Status::InvalidArgument("insert_bvh_text: the clip needs a name");
+  PreparedClip p;
+  p.path = name;
+  p.bytes = text.size();
+  auto motion = io::parse_bvh(text, name);
+  if (!motion.ok()) return motion.status();
+  p.motion = std::move(motion).value();
+  return finish_prepare(std::move(p), content_hash(text), std::filesystem::path(name).stem().string(), name, ctx);
 }
 
 Status DatabaseImpl::import_batch(std::vector<PreparedClip>& prepared, ImportReport& report, bool strict) {

@@ -70,7 +70,12 @@ struct SearchState {
   ParamsRec params;
   std::shared_ptr<const EmbeddingModel> model;
   distance::SequenceSet seqs{1};                    // every embedded clip (current model)
-  std::unordered_map<ClipId, std::size_t> position; // id -> index in seqs
+  // id -> index in seqs, flat (ids are dense: assigned in order, never
+  // reused) so that the per-candidate lookup in queries is one load.
+  std::vector<std::uint32_t> seq_by_id;
+  static constexpr std::uint32_t kNoSeq = 0xFFFFFFFFu;
+  // Index in seqs of clip `id`, or kNoSeq when it has no current embedding.
+  std::uint32_t seq_of(ClipId id) const { return id < seq_by_id.size() ? seq_by_id[id] : kNoSeq; }
   std::unordered_map<ClipId, ClipInfo> clips;       // every clip (names, tags)
   std::optional<IndexState> index;                  // when an index of the current model exists
 };

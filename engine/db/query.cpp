@@ -73,11 +73,11 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   distance::SeqView qv;
   ClipId exclude = index::kNoClip;
   if (q.id) {
-    auto it = st.position.find(*q.id);
-    if (it == st.position.end())
+    const std::uint32_t pos = st.seq_of(*q.id);
+    if (pos == SearchState::kNoSeq)
       return st.clips.count(*q.id) ? Status::FailedPrecondition("clip " + std::to_string(*q.id) + " has no embedding")
                                    : Status::NotFound("clip " + std::to_string(*q.id));
-    qv = st.seqs.view(it->second);
+    qv = st.seqs.view(pos);
     if (!params.include_self) exclude = *q.id;
   } else {
     ImportOptions io;
@@ -133,10 +133,20 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     std::vector<float> qref(idx.refs.size());
     for (std::size_t j = 0; j < idx.refs.size(); ++j)
       qref[j] = static_cast<float>(distance::compute(qv, idx.refs[j].view(), dp, distance::kInfinity, ws));
+    // The candidate's distance through the same cascade as the exact scan:
+    // its stored envelope's lower bound first, then the abandoning distance.
+    // Clips the bound rejects are counted as dropped by a lower bound, not
+    // as distances computed.
+    std::uint64_t cascade_pruned = 0;
     index::QueryDistance qd = [&](ClipId c, double abandon) {
-      auto it = st.position.find(c);
-      if (it == st.position.end()) return distance::kInfinity;
-      return distance::compute(qv, st.seqs.view(it->second), dp, abandon, ws);
+      const std::uint32_t pos = st.seq_of(c);
+      if (pos == SearchState::kNoSeq) return distance::kInfinity;
+      const distance::SeqView cv = st.seqs.view(pos);
+      if (std::isfinite(abandon) && distance::lower_bound(qv, cv, st.seqs.summary(pos), dp, abandon) > abandon) {
+        ++cascade_pruned;
+        return distance::kInfinity;
+      }
+      return distance::compute(qv, cv, dp, abandon, ws);
     };
     index::QueryOptions qo;
     qo.exact_distance_for_upper_bound_hits = params.exact_distance_for_ub_hits;
@@ -161,10 +171,10 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     }
     result.stats.reference_distances = idx.refs.size();
     result.stats.dropped_by_sets = qs.dropped_by_sets;
-    result.stats.dropped_by_lower_bound = qs.dropped_by_lower_bound;
+    result.stats.dropped_by_lower_bound = qs.dropped_by_lower_bound + cascade_pruned;
     result.stats.accepted_by_upper_bound = qs.accepted_by_upper_bound;
-    result.stats.distances_computed = qs.distances_computed;
-    result.stats.distances_abandoned = qs.distances_abandoned;
+    result.stats.distances_computed = qs.distances_computed - cascade_pruned;
+    result.stats.distances_abandoned = qs.distances_abandoned - cascade_pruned;
   }
   for (std::size_t i = 0; i < found.size(); ++i) {
     Hit h;

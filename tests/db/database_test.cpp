@@ -222,3 +222,56 @@ TEST_CASE("build rejects impossible parameters with clear errors") {
   b.distance = "cosine";
   CHECK(db->build(b).status().IsInvalidArgument());
 }
+
+TEST_CASE("insert_bvh_text stores in-memory motion like a file, embeds and indexes it, and names bad text") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  auto files = cmu_files();
+  REQUIRE(db->import(files, ImportOptions{}).ok());
+  REQUIRE(db->build(small_build()).ok());
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  const ClipInfo& src = clips->front();
+  auto text = db->export_bvh(src.id);
+  REQUIRE(text.ok());
+  // One byte more: new content (an identical text would be AlreadyExists
+  // when the source clip was itself imported from this BVH).
+  std::string changed = *text + "\n";
+  ImportOptions io;
+  io.tags.fixed["origin"] = "memory";
+  ClipId id = 0;
+  Status s = db->write([&](WriteBatch& b) -> Status {
+    auto got = b.insert_bvh_text(changed, "generated/take_7.bvh", io);
+    if (!got.ok()) return got.status();
+    id = *got;
+    return Status::OK();
+  });
+  REQUIRE_MESSAGE(s.ok(), s.ToString());
+  auto info = db->clip(id);
+  REQUIRE(info.ok());
+  CHECK(info->name == "take_7");
+  CHECK(info->source == "generated/take_7.bvh");
+  CHECK(info->tags.at("origin") == "memory");
+  CHECK(info->model_version != 0);  // embedded in the insert's transaction
+  CHECK(info->frames == src.frames);
+  // It is indexed: a DRI query by its id finds the clip it was exported from first.
+  QueryInput q;
+  q.id = id;
+  QueryParams p;
+  p.mode = "dri";
+  auto r = db->knn(q, 1, p);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  REQUIRE(r->hits.size() == 1);
+  CHECK(r->hits[0].id == src.id);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems[0]));
+  // Bad text: error names the given name and line; nothing is stored.
+  const auto before = db->clips()->size();
+  s = db->write([&](WriteBatch& b) -> Status {
+    return b.insert_bvh_text("HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n", "broken.bvh", io).status();
+  });
+  CHECK(s.IsInvalidArgument());
+  CHECK_MESSAGE(s.ToString().find("broken.bvh:5: unexpected end of file") != std::string::npos, s.ToString());
+  CHECK(db->clips()->size() == before);
+}

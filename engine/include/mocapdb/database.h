@@ -37,6 +37,11 @@ class WriteBatch {
   // exists) one motion file. Returns AlreadyExists for a file whose content
   // is already stored, InvalidArgument ("file:line: problem") for bad input.
   virtual Result<ClipId> insert_file(const std::filesystem::path& file, const ImportOptions& options) = 0;
+  // The same for BVH text held in memory (an application that records or
+  // generates motion). `name` stands for the file: its stem is the clip
+  // name, it is matched by options.tags, and errors read "name:line: problem".
+  virtual Result<ClipId> insert_bvh_text(std::string_view text, const std::string& name,
+                                         const ImportOptions& options) = 0;
   // Removes the clip from every table, its tags and the index. NotFound if absent.
   virtual Status remove(ClipId id) = 0;
   // Sets (or with an empty value removes) one tag.
