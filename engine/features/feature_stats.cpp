@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <cmath>
 
 #include "engine/features/features.h"
@@ -22,12 +23,17 @@ FeatureStats fit_feature_stats(const float* rows, std::size_t n_rows, const Feat
     }
   }
   const float weights[3] = {options.position_weight, options.angle_weight, options.velocity_weight};
+  const double mix = std::clamp(static_cast<double>(options.per_dimension_scale), 0.0, 1.0);
   for (int g = 0; g < 3; ++g) {
     double variance = 0;
     for (int i = g * kGroupDim; i < (g + 1) * kGroupDim; ++i) variance += n_rows ? sum_sq[i] / n : 0.0;
     const double rms_std = std::sqrt(variance / kGroupDim);
-    const double inv = rms_std > 1e-12 && std::isfinite(rms_std) ? weights[g] / rms_std : weights[g];
-    for (int i = g * kGroupDim; i < (g + 1) * kGroupDim; ++i) stats.inv_scale[i] = static_cast<float>(inv);
+    for (int i = g * kGroupDim; i < (g + 1) * kGroupDim; ++i) {
+      const double own_std = n_rows ? std::sqrt(sum_sq[i] / n) : 0.0;
+      const double scale = std::pow(rms_std, 1.0 - mix) * std::pow(own_std, mix);
+      const double inv = scale > 1e-12 && std::isfinite(scale) ? weights[g] / scale : weights[g];
+      stats.inv_scale[i] = static_cast<float>(inv);
+    }
   }
   for (int offset : {kPositionOffset, kVelocityOffset}) {
     for (int i = offset; i < offset + 3; ++i) stats.inv_scale[i] *= options.root_weight;

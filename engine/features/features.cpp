@@ -80,6 +80,9 @@ Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::
       return Status::InvalidArgument("features: group weights must be finite and >= 0");
     }
   }
+  if (!(options.per_dimension_scale >= 0 && options.per_dimension_scale <= 1)) {
+    return Status::InvalidArgument("features: per_dimension_scale must be in [0, 1]");
+  }
   auto frames = output_frame_count(motion, options.fps);
   if (!frames.ok()) return frames.status().WithContext(kWhere);
   auto scale = skeleton::estimate_body_scale(motion, mapping, kWhere);

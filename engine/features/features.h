@@ -76,7 +76,9 @@ struct FeatureOptions {
   double fps = 10.0;           // output frame rate, (0, 1000]
   float position_weight = 1;   // applied by FeatureStats (see fit_feature_stats)
   float angle_weight = 1;
-  float velocity_weight = 1;
+  // 2: the database default (mocapdb/options.h BuildOptions), measured in
+  // docs/DEFAULTS.md — velocities separate contents, poses also carry style.
+  float velocity_weight = 2;
   // Extra factor on the root's 3 position slots (heights, uprightness) and 3
   // velocity slots (lateral, yaw rate, forward), on top of their group weight.
   // They are 6 of 144 numbers but carry what separates walk / walk-back /
@@ -86,6 +88,11 @@ struct FeatureOptions {
   // 8: 0.730 / 0.679; Bandai dataset-2 (175-clip subset) 1: 1.0 / 0.925,
   // 3: 1.0 / 0.957, 5: 1.0 / 0.958. 5 is the default; 1 disables it.
   float root_weight = 5;
+  // How the standardisation scale is shared (fit_feature_stats): 0 = one
+  // scale per group (the group's RMS standard deviation), 1 = every
+  // dimension its own standard deviation, in between the geometric blend
+  // rms^(1 - a) * std_i^a. In [0, 1].
+  float per_dimension_scale = 0;
 };
 
 struct ClipFeatures {
@@ -97,7 +104,8 @@ struct ClipFeatures {
 
 // Features of a whole clip. Errors (InvalidArgument): invalid motion
 // (skeleton::validate_motion), invalid mapping (skeleton::check_mapping),
-// fps outside (0, 1000], a weight (root_weight too) negative or not finite, an output longer than 1 000 000 frames or 16x the
+// fps outside (0, 1000], a weight (root_weight too) negative or not finite,
+// per_dimension_scale outside [0, 1], an output longer than 1 000 000 frames or 16x the
 // input, non-finite joint positions (naming the first bad frame).
 Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::JointMapping& mapping,
                                       const FeatureOptions& options);
@@ -116,6 +124,9 @@ void features_from_positions(const double* positions, std::uint32_t frames, doub
 // each group contributes comparably), and inv_scale = group weight / scale,
 // times root_weight for the root's position and velocity slots (dimensions
 // 0-2 and 96-98). A group with zero spread gets inv_scale = weight.
+// per_dimension_scale = a > 0 replaces the group scale by
+// rms^(1 - a) * std_i^a (clamped to [0, 1] here; compute_features rejects
+// values outside). Measured worse on the dev data (docs/DEFAULTS.md): 0.
 struct FeatureStats {
   std::array<float, kFeatureDim> mean;
   std::array<float, kFeatureDim> inv_scale;  // includes the group weight

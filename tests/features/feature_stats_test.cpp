@@ -20,6 +20,7 @@ TEST_CASE("fit_feature_stats: per-dimension mean, one RMS scale per group, weigh
   }
   FeatureOptions options;
   options.angle_weight = 2;
+  options.velocity_weight = 1;
   options.root_weight = 1;
   const FeatureStats stats = fit_feature_stats(rows.data(), n, options);
   CHECK(stats.mean[10] == doctest::Approx(6.0).epsilon(0.02));
@@ -62,4 +63,34 @@ TEST_CASE("fit_feature_stats with no rows or constant rows is finite") {
   CHECK(flat.inv_scale[0] == 1.0f);
   standardize(flat, constant.data(), 3);
   for (float v : constant) CHECK(v == 0.0f);
+}
+
+TEST_CASE("fit_feature_stats: per_dimension_scale blends the group scale with each dimension's own") {
+  std::mt19937 rng(11);
+  std::normal_distribution<float> noise(0, 1);
+  const size_t n = 4000;
+  std::vector<float> rows(n * kFeatureDim);
+  // Within every group, odd dimensions spread 4x as much as even ones.
+  for (size_t r = 0; r < n; ++r)
+    for (int i = 0; i < kFeatureDim; ++i) rows[r * kFeatureDim + i] = (i % 2 ? 4.0f : 1.0f) * noise(rng);
+  FeatureOptions options;
+  options.position_weight = options.angle_weight = options.velocity_weight = 1;
+  options.root_weight = 1;
+  const FeatureStats group = fit_feature_stats(rows.data(), n, options);
+  options.per_dimension_scale = 1;
+  const FeatureStats own = fit_feature_stats(rows.data(), n, options);
+  options.per_dimension_scale = 0.5f;
+  const FeatureStats half = fit_feature_stats(rows.data(), n, options);
+  for (int i : {10, 11, 60, 61, 120, 121}) {
+    // 1: every dimension scaled by its own standard deviation (1 or 4).
+    CHECK(own.inv_scale[i] == doctest::Approx(i % 2 ? 0.25 : 1.0).epsilon(0.03));
+    // 0: the group's RMS std, sqrt((1 + 16) / 2), for both.
+    CHECK(group.inv_scale[i] == doctest::Approx(1.0 / std::sqrt(8.5)).epsilon(0.03));
+    // 0.5: the geometric mean of the two.
+    CHECK(half.inv_scale[i] == doctest::Approx(std::sqrt(own.inv_scale[i] * group.inv_scale[i])).epsilon(1e-4));
+  }
+  // Weights still multiply (velocity slot 121, weight 3).
+  options.per_dimension_scale = 1;
+  options.velocity_weight = 3;
+  CHECK(fit_feature_stats(rows.data(), n, options).inv_scale[121] == doctest::Approx(3 * own.inv_scale[121]));
 }

@@ -75,3 +75,23 @@ TEST_CASE("randomly damaged motions give finite features or an error") {
   CHECK(accepted > 20);
   CHECK(rejected > 20);
 }
+
+TEST_CASE("bad weights and per_dimension_scale are clear errors") {
+  const io::Motion m = testing::synthetic_walker({.frames = 12, .yaw_rate = 0});
+  auto map = skeleton::map_to_canonical(m, "walker");
+  REQUIRE(map.ok());
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  for (float bad : {-0.5f, 1.5f, nan}) {
+    features::FeatureOptions options;
+    options.per_dimension_scale = bad;
+    auto f = features::compute_features(m, *map, options);
+    REQUIRE_FALSE(f.ok());
+    CHECK(f.status().message().find("per_dimension_scale") != std::string::npos);
+  }
+  features::FeatureOptions negative;
+  negative.velocity_weight = -1;
+  CHECK(features::compute_features(m, *map, negative).status().IsInvalidArgument());
+  features::FeatureOptions fine;
+  fine.per_dimension_scale = 1;
+  CHECK(features::compute_features(m, *map, fine).ok());
+}

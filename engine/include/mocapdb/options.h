@@ -83,17 +83,21 @@ struct BuildOptions {
   bool reindex = false;       // re-select references even if an index exists
   bool index_only = false;    // keep the model, (re)build only the index
   bool skip_index = false;    // train/embed only
-  // Embedding.
-  std::string method = "isomap";     // "isomap" | "pca" | "raw" (raw = standardised features, no reduction)
-  std::size_t sample_frames = 3000;  // Isomap training frames (n)
+  // Embedding. Defaults chosen by leave-one-out precision on the dev data
+  // (docs/DEFAULTS.md): PCA d12 beat Isomap d8..16 by 1.5-2 points of P@1
+  // and P@10 and varied less with the training sample; velocities weighted 2
+  // (a plateau from 1.5 to 3) separate contents better than poses, which
+  // also carry the style.
+  std::string method = "pca";        // "isomap" | "pca" | "raw" (raw = standardised features, no reduction)
+  std::size_t sample_frames = 3000;  // training frames (n)
   int neighbors = 10;                // Isomap k
-  int dims = 8;                      // d
+  int dims = 12;                     // d
   double fps = 10.0;                 // feature frame rate (Hz)
-  float position_weight = 1.0f, angle_weight = 1.0f, velocity_weight = 1.0f;
+  float position_weight = 1.0f, angle_weight = 1.0f, velocity_weight = 2.0f;
   std::uint64_t seed = 1;
   // Distance stored as the database default: "dtw" | "erp" | "twed" | "euclidean".
   std::string distance = "dtw";
-  double band = 0.1;                 // DTW Sakoe-Chiba band, fraction of length
+  double band = 0.2;                 // DTW Sakoe-Chiba band, fraction of length
   // Index (double-reference index).
   std::uint32_t references = 32;     // M
   std::uint32_t per_clip_refs = 8;   // m_s
