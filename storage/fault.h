@@ -24,10 +24,10 @@ class FaultInjector {
   virtual ~FaultInjector() = default;
   // Before every put/del/del_dup/clear. A non-OK Status is returned by that
   // operation unchanged (the transaction stays usable; fn decides).
-  virtual Status before_put(std::string_view table) { return Status::OK(); }
+  virtual Status before_put(std::string_view /*table*/) { return Status::OK(); }
   // Before every put. true makes the put behave exactly like LMDB's
   // MDB_MAP_FULL: write() aborts, grows the map and reruns fn.
-  virtual bool simulate_map_full(std::string_view table) { return false; }
+  virtual bool simulate_map_full(std::string_view /*table*/) { return false; }
   // After fn returned OK, just before mdb_txn_commit. Non-OK aborts the
   // transaction and write() returns it.
   virtual Status before_commit() { return Status::OK(); }
