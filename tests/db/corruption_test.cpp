@@ -13,7 +13,7 @@
 // damaged blob is always detected and named by key; queries on a damaged
 // file either fail with Corruption or answer exactly as on the undamaged
 // file, unless verify reports the damage. MOCAPDB_CORRUPTION_TRIALS=N
-// (default 180) and MOCAPDB_CORRUPTION_SEED=S (default 1) select the run.
+// (default 180, 60 with MOCAPDB_QUICK) and MOCAPDB_CORRUPTION_SEED=S (default 1) select the run.
 //
 // Measured limitation (printed as "silent"): a flip in a FlatBuffer scalar
 // outside the checksummed blobs -- clip metadata (fps, height), the motion
@@ -330,7 +330,7 @@ std::filesystem::path build_survey_database(const TempDir& dir) {
 }  // namespace
 
 TEST_CASE("corruption: damaged database files never crash the engine's readers silently or return changed answers") {
-  const std::uint64_t trials = env_u64("MOCAPDB_CORRUPTION_TRIALS", 180);
+  const std::uint64_t trials = env_u64("MOCAPDB_CORRUPTION_TRIALS", std::getenv("MOCAPDB_QUICK") ? 60 : 180);
   // A fixed default seed keeps CI repeatable: unchecksummed FlatBuffer
   // scalars make a rare silent change possible (reported, not asserted).
   const std::uint64_t seed = env_u64("MOCAPDB_CORRUPTION_SEED", 1);

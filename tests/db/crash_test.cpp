@@ -4,7 +4,7 @@
 // whose commit returned (same checksum, same exported BVH) and none that was
 // removed; the one operation in flight is all or nothing.
 //
-// MOCAPDB_CRASH_TRIALS=N (default 100) and MOCAPDB_CRASH_SEED=S (default:
+// MOCAPDB_CRASH_TRIALS=N (default 100; 30 with MOCAPDB_QUICK) and MOCAPDB_CRASH_SEED=S (default:
 // random, printed) select the run; a failure message names seed and trial.
 #include <doctest/doctest.h>
 
@@ -283,7 +283,8 @@ bool run_child(const ChildPlan& plan, std::chrono::microseconds delay, int* exit
 }  // namespace
 
 TEST_CASE("crash: SIGKILL during import, remove and rebuild leaves only whole committed clips") {
-  const std::uint64_t trials = env_u64("MOCAPDB_CRASH_TRIALS", 100);
+  // MOCAPDB_QUICK (the sanitizer CI job, ~5x slower): 30; the release job runs 100.
+  const std::uint64_t trials = env_u64("MOCAPDB_CRASH_TRIALS", std::getenv("MOCAPDB_QUICK") ? 30 : 100);
   const std::uint64_t seed = env_u64("MOCAPDB_CRASH_SEED", std::random_device{}());
   TempDir dir;
   std::vector<std::filesystem::path> pool;
