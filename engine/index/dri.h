@@ -6,12 +6,13 @@
 //
 // The index never computes a distance itself: it calls an oracle. It is
 // generic over the distance; with a metric and slack 0 every query answer is
-// exact, with a non-metric distance (DTW) the bounds are loosened by `slack`.
+// exact, with a non-metric distance (DTW) the bounds are loosened by `slack`
+// (a relaxed triangle inequality, see engine/index/bounds.h).
 //
 // Units: every distance is in the oracle's unit. `DriParams::omega` and
 // `DriParams::benefit_eps` are fractions of `DriIndex::scale`, the median
 // distance between a clip and the cluster sample S' measured at build time,
-// so that the defaults fit any data set. `slack` is absolute.
+// so that the defaults fit any data set. `slack` is relative, in [0, 1).
 //
 // Thread-safety: the structs are plain values. Concurrent const use (queries)
 // is safe; insert/remove need exclusive access.
@@ -48,7 +49,9 @@ struct DriParams {
   uint32_t cluster_pool = 4096;  // clips drawn at random for the clustering (bounds build cost)
   uint32_t sample_queries = 64;  // |Q|: stored sample queries (database clips) for §3.2
   double benefit_eps = 0.25;     // ε of §3.2's benefit count, a fraction of DriIndex::scale
-  double slack = 0;              // absolute margin: bounds become LB - slack, UB + slack (0 = paper)
+  // s in [0, 1): bounds of d(x,z) <= (d(x,y) + d(y,z)) / (1 - s), i.e.
+  // LB = |a - b| - s max(a, b), UB = (a + b) / (1 - s). 0 = the paper's.
+  double slack = 0;
   double min_benefit = 1.0;      // drop references abandoning fewer clips per sample query than this
   uint64_t seed = 1;
 };

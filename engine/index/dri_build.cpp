@@ -21,7 +21,7 @@ Status validate_params(const DriParams& p) {
   if (p.cluster_sample == 0 || p.cluster_pool == 0) return bad("cluster_sample and cluster_pool must be >= 1");
   if (!(p.omega >= 0) || !std::isfinite(p.omega)) return bad("omega must be finite and >= 0");
   if (!(p.benefit_eps >= 0) || !std::isfinite(p.benefit_eps)) return bad("benefit_eps must be finite and >= 0");
-  if (!(p.slack >= 0) || !std::isfinite(p.slack)) return bad("slack must be finite and >= 0");
+  if (!(p.slack >= 0 && p.slack < 1)) return bad("slack must be in [0, 1)");
   if (!(p.min_benefit >= 0) || !std::isfinite(p.min_benefit)) return bad("min_benefit must be finite and >= 0");
   return Status::OK();
 }

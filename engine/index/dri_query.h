@@ -10,11 +10,12 @@
 // - Answers are sorted by (distance, clip id); k-NN keeps the k smallest
 //   (distance, clip id) pairs, so ties are broken by clip id.
 // - With a metric distance and slack 0 every answer equals the exact scan's
-//   exactly (same ids, same distances). Slack s loosens the bounds
-//   additively: LB - s and UB + s, also in the FAR/NEAR set test.
+//   exactly (same ids, same distances). Slack s in [0, 1) loosens every
+//   bound (also the FAR/NEAR set test) to the relaxed triangle inequality
+//   d(x,z) <= (d(x,y) + d(y,z)) / (1 - s) (engine/index/bounds.h).
 // - Queries only read the index; several may run at once on one index.
 // Errors: InvalidArgument for a query_ref_dist of the wrong size or with
-// NaN/inf/negative values, a negative or NaN eps, or a negative slack.
+// NaN/inf/negative values, a negative or NaN eps, or a slack outside [0, 1).
 #pragma once
 
 #include <cstddef>
@@ -31,8 +32,8 @@ struct QueryStats {
   uint64_t clips = 0;                    // indexed clips
   uint64_t reference_distances = 0;      // d(q, r_j) the caller computed (M)
   uint64_t dropped_by_sets = 0;          // removed by FAR/NEAR set algebra, never looked at
-  uint64_t dropped_by_lower_bound = 0;   // LB - slack > eps (or > the k-NN radius)
-  uint64_t accepted_by_upper_bound = 0;  // UB + slack <= eps (range queries)
+  uint64_t dropped_by_lower_bound = 0;   // LB > eps (or > the k-NN radius), slack included
+  uint64_t accepted_by_upper_bound = 0;  // UB <= eps (range queries), slack included
   uint64_t distances_computed = 0;       // oracle calls made by the query
   uint64_t distances_abandoned = 0;      // of those, returned +inf
   double seconds = 0;

@@ -111,9 +111,9 @@ class KnnSearch {
       if (sets_ && sets_->dropped(i)) continue;
       const ClipRow& row = idx_.rows[i];
       Bounds b = mode_ == Mode::kDoubleReference
-                     ? bounds_over_list(qd_.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size())
-                     : bounds_over_all(qd_.data(), row.ref_dist.data(), m);
-      if (b.lb - slack_ > radius_) {
+                     ? bounds_over_list(qd_.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size(), slack_)
+                     : bounds_over_all(qd_.data(), row.ref_dist.data(), m, slack_);
+      if (b.lb > radius_) {
         ++st.dropped_by_lower_bound;
         continue;
       }
@@ -121,8 +121,8 @@ class KnnSearch {
       // A survivor of its M_s gets the bounds over all M stored distances:
       // the tightest lower bound orders the visit best (near clips first, so
       // the radius shrinks early and later distances abandon sooner).
-      if (mode_ == Mode::kDoubleReference) b = bounds_over_all(qd_.data(), row.ref_dist.data(), m);
-      candidates_.push_back({b.lb - slack_, b.ub + slack_, i});
+      if (mode_ == Mode::kDoubleReference) b = bounds_over_all(qd_.data(), row.ref_dist.data(), m, slack_);
+      candidates_.push_back({b.lb, b.ub, i});
     }
   }
 

@@ -33,7 +33,9 @@ inline Status validate_radius(double eps) {
 
 inline Result<double> effective_slack(const DriIndex& idx, const QueryOptions& options) {
   const double slack = options.slack < 0 ? idx.params.slack : options.slack;
-  if (!std::isfinite(slack)) return Status::InvalidArgument("slack must be finite");
+  if (!(slack >= 0 && slack < 1))
+    return Status::InvalidArgument("slack must be in [0, 1) (relative; rebuild an index made before v0.2 with build --reindex), got " +
+                                   std::to_string(slack));
   return slack;
 }
 

@@ -13,18 +13,18 @@ namespace {
 enum class Mode { kDoubleReference, kOneWay };
 
 // Steps 3-4 for one clip that survived the sets.
-void decide_clip(const ClipRow& row, const Bounds& b, double eps, double slack, const QueryDistance& dist,
+void decide_clip(const ClipRow& row, const Bounds& b, double eps, const QueryDistance& dist,
                  const QueryOptions& options, QueryStats& st, std::vector<Hit>& hits) {
-  if (b.lb - slack > eps) {
+  if (b.lb > eps) {
     ++st.dropped_by_lower_bound;
     return;
   }
   if (!eligible(options, row.clip)) return;
-  const bool by_upper_bound = b.ub + slack <= eps;
+  const bool by_upper_bound = b.ub <= eps;
   if (by_upper_bound) {
     ++st.accepted_by_upper_bound;
     if (!options.exact_distance_for_upper_bound_hits) {
-      hits.push_back({row.clip, b.ub + slack, true});
+      hits.push_back({row.clip, b.ub, true});
       return;
     }
   }
@@ -55,13 +55,13 @@ Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<co
     if (sets && sets->dropped(i)) continue;
     const ClipRow& row = idx.rows[i];
     Bounds b = mode == Mode::kDoubleReference
-                   ? bounds_over_list(qd.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size())
-                   : bounds_over_all(qd.data(), row.ref_dist.data(), m);
+                   ? bounds_over_list(qd.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size(), *slack)
+                   : bounds_over_all(qd.data(), row.ref_dist.data(), m, *slack);
     // The clip's own M_s first (cheap); only when it cannot decide, every
     // stored reference distance (as tight as the one-way index, at its cost).
-    const bool undecided = b.lb - *slack <= eps && b.ub + *slack > eps;
-    if (mode == Mode::kDoubleReference && undecided) b = bounds_over_all(qd.data(), row.ref_dist.data(), m);
-    decide_clip(row, b, eps, *slack, dist, options, st, hits);
+    const bool undecided = b.lb <= eps && b.ub > eps;
+    if (mode == Mode::kDoubleReference && undecided) b = bounds_over_all(qd.data(), row.ref_dist.data(), m, *slack);
+    decide_clip(row, b, eps, dist, options, st, hits);
   }
   sort_hits(hits);
   if (stats) *stats = st;

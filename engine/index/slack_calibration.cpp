@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <random>
 #include <string>
 
 #include "engine/index/bounds.h"
@@ -12,8 +13,8 @@ namespace mocapdb::index {
 
 namespace {
 
-// The slack each true neighbour of one sample query needs (see the header).
-void required_slacks(const DriIndex& idx, const SampleQuery& q, const PairDistance& dist, size_t k,
+// The slack each true neighbour of one query clip needs (see the header).
+void required_slacks(const DriIndex& idx, const ClipRow& q, const PairDistance& dist, size_t k,
                      SlackCalibration& out, std::vector<double>& required) {
   QueryOptions options;
   options.exclude = q.clip;
@@ -22,20 +23,24 @@ void required_slacks(const DriIndex& idx, const SampleQuery& q, const PairDistan
   out.distance_calls += st.distances_computed;
   if (!neighbours.ok() || neighbours->empty()) return;
 
+  const size_t m = idx.references.size();
   std::vector<double> ubs;
   ubs.reserve(idx.rows.size());
-  for (const ClipRow& row : idx.rows) {
-    if (row.clip == q.clip) continue;
-    ubs.push_back(bounds_over_list(q.ref_dist.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size()).ub);
-  }
+  for (const ClipRow& row : idx.rows)
+    if (row.clip != q.clip) ubs.push_back(bounds_over_all(q.ref_dist.data(), row.ref_dist.data(), m, 0).ub);
   const size_t kk = std::min(k, ubs.size());
   std::nth_element(ubs.begin(), ubs.begin() + static_cast<std::ptrdiff_t>(kk - 1), ubs.end());
   const double ub_k = ubs[kk - 1];
 
   for (const Hit& h : *neighbours) {
     const ClipRow* row = find_row(idx, h.clip);
-    const double lb = bounds_over_all(q.ref_dist.data(), row->ref_dist.data(), idx.references.size()).lb;
-    required.push_back(std::max({0.0, lb - h.distance, h.distance - ub_k}));
+    double need = h.distance > 0 ? 1 - ub_k / h.distance : 0;
+    for (size_t j = 0; j < m; ++j) {
+      const double a = q.ref_dist[j], b = row->ref_dist[j];
+      const double over = std::fabs(a - b) - kRoundingMargin * (a + b) - h.distance;
+      if (over > 0) need = std::max(need, over / std::max(a, b));
+    }
+    required.push_back(std::max(0.0, need));
   }
   ++out.queries;
 }
@@ -48,14 +53,16 @@ Result<SlackCalibration> calibrate_slack(const DriIndex& idx, const PairDistance
     return Status::InvalidArgument("calibrate_slack: target recall must be in (0, 1], got " + std::to_string(target_recall));
   }
   if (options.k == 0) return Status::InvalidArgument("calibrate_slack: k must be >= 1");
+  if (idx.rows.size() < 2) return Status::FailedPrecondition("calibrate_slack: the index needs at least 2 clips");
+  std::vector<size_t> order(idx.rows.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  std::mt19937_64 rng(options.seed);
+  std::shuffle(order.begin(), order.end(), rng);
+  if (options.max_queries != 0 && order.size() > options.max_queries) order.resize(options.max_queries);
   SlackCalibration out;
   std::vector<double> required;
-  for (const SampleQuery& q : idx.samples) {
-    if (options.max_queries != 0 && out.queries >= options.max_queries) break;
-    if (q.ref_dist.size() != idx.references.size() || find_row(idx, q.clip) == nullptr) continue;
-    required_slacks(idx, q, dist, options.k, out, required);
-  }
-  if (required.empty()) return Status::FailedPrecondition("calibrate_slack: no indexed sample query has neighbours");
+  for (size_t i : order) required_slacks(idx, idx.rows[i], dist, options.k, out, required);
+  if (required.empty()) return Status::FailedPrecondition("calibrate_slack: no query clip has neighbours");
   std::sort(required.begin(), required.end());
   out.pairs = required.size();
   const auto count_kept = [&](double slack) {
@@ -63,9 +70,10 @@ Result<SlackCalibration> calibrate_slack(const DriIndex& idx, const PairDistance
   };
   const double pairs = static_cast<double>(required.size());
   const size_t rank = static_cast<size_t>(std::ceil(target_recall * pairs - 1e-9));
-  // A relative hair above the measured need, so rounding in the query's own
-  // bound arithmetic cannot undo it.
-  out.slack = required[std::max<size_t>(rank, 1) - 1] * (1 + 1e-9);
+  // A hair above the measured need, so rounding in the query's own bound
+  // arithmetic cannot undo it; below 1, where the bounds would vanish.
+  out.slack = std::min(required[std::max<size_t>(rank, 1) - 1] * (1 + 1e-9) + 1e-12, 0.999);
+  if (required[std::max<size_t>(rank, 1) - 1] == 0) out.slack = 0;
   out.recall_at_zero = count_kept(0) / pairs;
   out.recall_at_slack = count_kept(out.slack) / pairs;
   return out;

@@ -1,7 +1,9 @@
 // Slack calibration for non-metric distances (METHOD.md §3 (d)): measures, on
-// the index's stored sample queries, how far the reference bounds overshoot
-// the true distances of each query's true nearest neighbours, and returns the
-// smallest additive slack that keeps `target_recall` of those neighbours.
+// a seeded sample of indexed clips used as queries (their stored reference
+// distances are their query distances), how far the reference bounds
+// overshoot the true distances of each query's true nearest neighbours, and
+// returns the smallest relative slack (engine/index/bounds.h) that keeps
+// `target_recall` of those neighbours.
 #pragma once
 
 #include <cstddef>
@@ -13,25 +15,29 @@ namespace mocapdb::index {
 
 struct SlackCalibrationOptions {
   size_t k = 10;            // neighbours per sample query whose survival is required
-  size_t max_queries = 0;   // sample queries used (0: all whose clip is still indexed)
+  size_t max_queries = 256; // clips used as queries (fewer when the index has fewer); 0 = every clip
+  uint64_t seed = 1;
 };
 
 struct SlackCalibration {
-  double slack = 0;            // absolute; put it in DriParams::slack / QueryOptions::slack
+  double slack = 0;            // relative, [0, 1); put it in DriParams::slack / QueryOptions::slack
   double recall_at_zero = 1;   // fraction of the sampled neighbours slack 0 keeps
   double recall_at_slack = 1;  // fraction `slack` keeps (>= target_recall)
   uint64_t pairs = 0;          // (sample query, true neighbour) pairs measured
-  uint64_t queries = 0;        // sample queries used
+  uint64_t queries = 0;        // clips used as queries
   uint64_t distance_calls = 0; // oracle calls made
 };
 
-// A neighbour s of sample query q survives every query path (range at any
-// eps >= d(q,s), k-NN) when slack >= max(LB_all(q,s) - d(q,s), d(q,s) - UB_k(q)),
-// where LB_all is the bound over all M references (it covers FAR/NEAR sets and
-// M_s) and UB_k the k-th smallest upper bound (the k-NN radius tightening).
-// Cost: one early-abandoning k-NN scan (N oracle calls) per sample query.
+// A neighbour s of query q survives every query path (range at any
+// eps >= d(q,s), k-NN) when, with a = d(q,r_j), b = d(r_j,s),
+//   slack >= max_j (|a - b| - d(q,s)) / max(a, b)   (no reference bound excludes it;
+//                                                     covers FAR/NEAR and M_s)
+//   slack >= 1 - U_k / d(q,s)                        (the k-NN radius tightening
+//                                                     by the k-th smallest upper bound,
+//                                                     U_k that of slack 0).
+// Cost: one early-abandoning k-NN scan (N oracle calls) per query.
 // Errors: InvalidArgument if target_recall is not in (0, 1] or k == 0;
-// FailedPrecondition if no sample query's clip is indexed.
+// FailedPrecondition if the index has fewer than 2 clips.
 Result<SlackCalibration> calibrate_slack(const DriIndex& idx, const PairDistance& dist, double target_recall,
                                          const SlackCalibrationOptions& options = {});
 

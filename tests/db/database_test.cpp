@@ -210,9 +210,11 @@ TEST_CASE("build rejects impossible parameters with clear errors") {
   CHECK(db->build(small_build()).status().code() == Status::Code::kFailedPrecondition);  // empty database
   REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
   BuildOptions b = small_build();
+  b.method = "isomap";
   b.sample_frames = 1000000;
   CHECK(db->build(b).status().IsInvalidArgument());
   b = small_build();
+  b.method = "isomap";
   b.neighbors = 0;
   CHECK(db->build(b).status().IsInvalidArgument());
   b = small_build();

@@ -67,7 +67,8 @@ TEST_CASE("Non-metric distance: slack 0 loses recall, calibrated slack keeps the
     auto cal = calibrate_slack(*idx, cloud.pair(), 0.99);
     REQUIRE(cal.ok());
     CHECK(cal->recall_at_slack >= 0.99);
-    CHECK(cal->pairs == 128 * 10);
+    CHECK(cal->queries == 256);  // SlackCalibrationOptions::max_queries
+    CHECK(cal->pairs == 256 * 10);
     const Recall tuned = measure(cloud, *idx, cal->slack, seed, queries);
     MESSAGE("seed " << seed << ": slack 0 recall knn " << zero.knn << " range " << zero.range << " ("
             << zero.knn_distances << " distances/query); calibrated slack " << cal->slack << " (scale "
@@ -80,6 +81,47 @@ TEST_CASE("Non-metric distance: slack 0 loses recall, calibrated slack keeps the
     CHECK(tuned.knn >= zero.knn);
   }
   CHECK(worst_zero < 1.0);  // the paper's bounds are not safe here
+}
+
+TEST_CASE("Slack 1/2 is exact for squared Euclidean, which obeys d(x,z) <= 2 (d(x,y) + d(y,z))") {
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    CAPTURE(seed);
+    const PointCloud cloud = make_cloud(seed, 800, 5, 10, Metric::kSquaredEuclidean);
+    DriParams p;
+    p.seed = seed;
+    auto idx = build_dri(cloud.ids, cloud.pair(), p);
+    REQUIRE(idx.ok());
+    std::mt19937_64 rng(seed + 5);
+    QueryOptions exact_enough;
+    exact_enough.slack = 0.5;
+    QueryOptions unsafe;
+    unsafe.slack = 0;
+    double recall_unsafe = 0;
+    for (int t = 0; t < 40; ++t) {
+      const Point q = make_query(cloud, rng);
+      const std::vector<float> qd = cloud.ref_dist(idx.value(), q);
+      const std::vector<Hit> all = brute_force(cloud, *idx, q);
+      auto knn = knn_query(*idx, qd, 10, cloud.to(q), exact_enough, nullptr);
+      REQUIRE(knn.ok());
+      CHECK(testing::recall(brute_knn(all, 10), *knn) == 1.0);
+      const double eps = all[15].distance;
+      auto range = range_query(*idx, qd, eps, cloud.to(q), exact_enough, nullptr);
+      REQUIRE(range.ok());
+      CHECK(testing::recall(brute_range(all, eps), *range) == 1.0);
+      auto loose = knn_query(*idx, qd, 10, cloud.to(q), unsafe, nullptr);
+      REQUIRE(loose.ok());
+      recall_unsafe += testing::recall(brute_knn(all, 10), *loose) / 40;
+    }
+    MESSAGE("seed " << seed << ": k-NN recall at slack 0: " << recall_unsafe);
+  }
+  QueryOptions bad;
+  bad.slack = 1.0;
+  const PointCloud cloud = make_cloud(1, 100, 3, 3, Metric::kEuclidean);
+  auto idx = build_dri(cloud.ids, cloud.pair(), DriParams{});
+  REQUIRE(idx.ok());
+  std::mt19937_64 rng(1);
+  const Point q = make_query(cloud, rng);
+  CHECK(knn_query(*idx, cloud.ref_dist(*idx, q), 3, cloud.to(q), bad, nullptr).status().IsInvalidArgument());
 }
 
 TEST_CASE("Calibration on a metric needs no slack, and rejects bad targets") {

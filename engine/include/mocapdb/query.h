@@ -33,7 +33,7 @@ struct QueryParams {
   std::string mode = "auto";
   bool include_self = false;     // a query by id excludes that clip unless set
   std::map<std::string, std::string> tag_filter;  // only clips with all these tags
-  double slack = -1;             // DTW reference-bound slack; < 0: the index's calibrated value
+  double slack = -1;             // DTW reference-bound slack in [0, 1) (relative, see engine/index/bounds.h); < 0: the index's calibrated value
   bool exact_distance_for_ub_hits = true;  // distances for hits the upper bound accepted
 };
 
