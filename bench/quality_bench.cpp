@@ -282,6 +282,7 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
     else if (key == "norm") v->length_norm = val == "len";
     else if (key == "center") v->center = static_cast<int>(x);
     else if (key == "half") v->train_half = x != 0;
+    else if (key == "smooth") v->features.smooth = x != 0;
     else if (key == "dist") {
       auto kind = distance::parse_distance_name(val);
       if (!kind.ok()) return *error = kind.status().ToString(), false;
@@ -296,7 +297,7 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
 // Raw features depend only on these options; variants sharing them share a load.
 std::string feature_key(const features::FeatureOptions& f, int center) {
   char buf[64];
-  std::snprintf(buf, sizeof buf, "fps=%g center=%d", f.fps, center);
+  std::snprintf(buf, sizeof buf, "fps=%g center=%d smooth=%d", f.fps, center, f.smooth ? 1 : 0);
   return buf;
 }
 

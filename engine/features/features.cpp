@@ -65,6 +65,42 @@ Status resample_positions(const io::Motion& motion, const skeleton::JointMapping
   return Status::OK();
 }
 
+// Anti-aliased variant (FeatureOptions::smooth): output frame k is the mean
+// of the source frames within half an output period of its time k / fps
+// (a box filter one output period wide; at least the nearest frame), so
+// motion faster than the output rate is averaged out rather than aliased.
+// Memory: one pose per source frame, proportional to the motion itself.
+Status box_resample_positions(const io::Motion& motion, const skeleton::JointMapping& mapping, double fps,
+                              const std::array<double, 9>& to_y_up, std::uint32_t frames, double* out) {
+  const std::uint64_t n = motion.frame_count;
+  std::vector<double> world(motion.joints.size() * 3), source(n * kPoseStride);
+  for (std::uint64_t s = 0; s < n; ++s) skeleton::canonical_positions(motion, mapping, s, world.data(), &source[s * kPoseStride]);
+  const double source_per_output = 1.0 / (fps * motion.frame_time);
+  const double last = static_cast<double>(n - 1);
+  for (std::uint32_t k = 0; k < frames; ++k) {
+    const double centre = std::min(k * source_per_output, last);
+    const double lo_t = std::clamp(std::ceil(centre - 0.5 * source_per_output), 0.0, last);
+    const double hi_t = std::clamp(std::floor(centre + 0.5 * source_per_output), 0.0, last);
+    auto lo = static_cast<std::uint64_t>(lo_t), hi = static_cast<std::uint64_t>(hi_t);
+    if (lo > hi) lo = hi = static_cast<std::uint64_t>(std::llround(centre));
+    double mean[kPoseStride] = {};
+    for (std::uint64_t s = lo; s <= hi; ++s)
+      for (int c = 0; c < kPoseStride; ++c) mean[c] += source[s * kPoseStride + c];
+    const double inv = 1.0 / static_cast<double>(hi - lo + 1);
+    double* pose = out + std::size_t{k} * kPoseStride;
+    for (int j = 0; j < skeleton::kCanonicalJointCount; ++j) {
+      const double* p = mean + j * 3;
+      for (int r = 0; r < 3; ++r) {
+        pose[j * 3 + r] = inv * (to_y_up[r * 3] * p[0] + to_y_up[r * 3 + 1] * p[1] + to_y_up[r * 3 + 2] * p[2]);
+        if (!std::isfinite(pose[j * 3 + r])) {
+          return Status::InvalidArgument("joint positions are not finite near source frame " + std::to_string(lo));
+        }
+      }
+    }
+  }
+  return Status::OK();
+}
+
 }  // namespace
 
 Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::JointMapping& mapping,
@@ -88,7 +124,10 @@ Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::
   auto scale = skeleton::estimate_body_scale(motion, mapping, kWhere);
   if (!scale.ok()) return scale.status();
   std::vector<double> positions(std::size_t{*frames} * kPoseStride);
-  Status resampled = resample_positions(motion, mapping, options.fps, scale->to_y_up, *frames, positions.data());
+  Status resampled =
+      options.smooth
+          ? box_resample_positions(motion, mapping, options.fps, scale->to_y_up, *frames, positions.data())
+          : resample_positions(motion, mapping, options.fps, scale->to_y_up, *frames, positions.data());
   if (!resampled.ok()) return resampled.WithContext(kWhere);
   ClipFeatures result;
   result.frames = *frames;

@@ -7,7 +7,8 @@
 //     positions (output frame k is time k / fps; frames = floor(duration * fps)
 //     + 1). Positions, not rotations, because every feature below is built from
 //     positions, and interpolating positions needs no per-convention rotation
-//     handling.
+//     handling. With options.smooth, the mean of the source frames within
+//     half an output period instead (anti-aliasing; off by default).
 //  2. Rotate to Y-up (skeleton::BodyScale) and divide every length by the
 //     estimated standing height in file units: features are unit-free, so a
 //     child and an adult, or a cm and an inch file, doing the same motion
@@ -93,6 +94,12 @@ struct FeatureOptions {
   // dimension its own standard deviation, in between the geometric blend
   // rms^(1 - a) * std_i^a. In [0, 1].
   float per_dimension_scale = 0;
+  // Resampling: false = linear interpolation at each output time (step 1
+  // above); true = the mean of the source frames within half an output
+  // period of it (anti-aliasing before velocities are differenced).
+  // Measured (docs/DEFAULTS.md): same P@1 / P@10, mAP +0.011. Off because
+  // it changes the stored raw features, which carry no version yet.
+  bool smooth = false;
 };
 
 struct ClipFeatures {

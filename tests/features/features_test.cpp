@@ -289,3 +289,46 @@ TEST_CASE("compute_features rejects bad input with a clear error") {
   for (auto& joint : point.joints) joint.offset = {0, 0, 0};
   CHECK(features::compute_features(point, *map, options).status().IsInvalidArgument());
 }
+
+namespace {
+
+// Range (max - min) over the clip of one feature slot.
+float slot_range(const features::ClipFeatures& f, int slot) {
+  float lo = INFINITY, hi = -INFINITY;
+  for (uint32_t t = 0; t < f.frames; ++t) {
+    lo = std::min(lo, f.values[size_t{t} * kFeatureDim + slot]);
+    hi = std::max(hi, f.values[size_t{t} * kFeatureDim + slot]);
+  }
+  return hi - lo;
+}
+
+features::ClipFeatures features_with(const io::Motion& m, bool smooth) {
+  auto map = skeleton::map_to_canonical(m, "synthetic");
+  REQUIRE(map.ok());
+  features::FeatureOptions options;
+  options.fps = 10;
+  options.smooth = smooth;
+  auto f = features::compute_features(m, *map, options);
+  REQUIRE_MESSAGE(f.ok(), f.status().ToString());
+  return std::move(f).value();
+}
+
+}  // namespace
+
+TEST_CASE("smooth: box resampling averages out motion faster than the output rate") {
+  // Ankle forward position, root-relative.
+  const int slot = features::kPositionOffset + skeleton::index_of(J::kLeftAnkle) * 3 + 2;
+  // A 7.5 Hz leg swing sampled at 30 fps (4 frames per period) read at 10 fps:
+  // point sampling aliases it to a full-amplitude 2.5 Hz swing; the 3-frame
+  // box keeps a third of it (phases -90, 0, +90 degrees).
+  const io::Motion fast = synthetic_walker({.frames = 90, .stride_hz = 7.5});
+  const features::ClipFeatures point = features_with(fast, false), box = features_with(fast, true);
+  REQUIRE(point.frames == box.frames);
+  CHECK(box.frames == 30);
+  CHECK(slot_range(point, slot) > 0.05f);
+  CHECK(slot_range(box, slot) < 0.5f * slot_range(point, slot));
+  // A 1 Hz swing passes nearly unchanged.
+  const io::Motion slow = synthetic_walker({.frames = 90, .stride_hz = 1.0});
+  const float slow_point = slot_range(features_with(slow, false), slot);
+  CHECK(slot_range(features_with(slow, true), slot) == doctest::Approx(slow_point).epsilon(0.1));
+}
