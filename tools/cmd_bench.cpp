@@ -78,6 +78,7 @@ struct BenchQueryArgs {
   std::size_t queries = 200, k = 10;
   std::uint64_t seed = 7;
   std::string distance;
+  int threads = 0;
   std::vector<std::string> modes{"naive", "exact", "one_way", "dri"};
 };
 
@@ -91,6 +92,7 @@ void cmd_bench_query(const BenchQueryArgs& a) {
   Options o;
   o.read_only = true;
   o.create_if_missing = false;
+  o.threads = a.threads;
   auto db = open_or_fail(a.db, o);
   auto clips = take(db->clips(), "clips");
   auto stats = take(db->stats(), "stats");
@@ -100,10 +102,11 @@ void cmd_bench_query(const BenchQueryArgs& a) {
   for (const auto& c : clips) ids.push_back(c.id);
   std::shuffle(ids.begin(), ids.end(), rng);
   ids.resize(std::min(a.queries, ids.size()));
-  std::printf("bench query: %s, %llu clips, %zu queries (seed %llu), k-NN k=%zu, distance %s, index v%u (%u refs)\n",
+  std::printf("bench query: %s, %llu clips, %zu queries (seed %llu), k-NN k=%zu, distance %s, index v%u (%u refs), "
+              "threads %s\n",
               a.db.c_str(), static_cast<unsigned long long>(clips.size()), ids.size(),
               static_cast<unsigned long long>(a.seed), a.k, a.distance.empty() ? stats.distance.c_str() : a.distance.c_str(),
-              stats.index_version, stats.references);
+              stats.index_version, stats.references, a.threads > 0 ? std::to_string(a.threads).c_str() : "all");
   std::vector<std::vector<ClipId>> truth(ids.size());
   std::vector<ModeResult> results;
   for (const auto& mode : a.modes) {
@@ -172,6 +175,8 @@ void add_bench_commands(CLI::App& app) {
   bq->add_option("--seed", qa->seed)->capture_default_str();
   bq->add_option("--distance", qa->distance);
   bq->add_option("--modes", qa->modes)->capture_default_str();
+  bq->add_option("--threads", qa->threads, "threads per query (0 = all cores); 1 gives the per-core cost")
+      ->capture_default_str();
   bq->callback([qa] { cmd_bench_query(*qa); });
   add_bench_augment_command(*bench);
 }

@@ -6,6 +6,7 @@
 
 #include "engine/db/database_impl.h"
 #include "engine/distance/scan.h"
+#include "engine/embed/parallel.h"
 #include "engine/index/dri_query.h"
 
 namespace mocapdb::db {
@@ -129,10 +130,16 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     result.stats.distances_abandoned = ss.distances_abandoned;
   } else {
     const IndexState& idx = *st.index;
-    distance::Workspace ws;
+    // d(q, r_j) for every reference: full distances (nothing to abandon
+    // against), the largest fixed cost of an index query, so spread over the
+    // cores like the exact scan's work.
     std::vector<float> qref(idx.refs.size());
-    for (std::size_t j = 0; j < idx.refs.size(); ++j)
-      qref[j] = static_cast<float>(distance::compute(qv, idx.refs[j].view(), dp, distance::kInfinity, ws));
+    embed::parallel_for(idx.refs.size(), 4, threads(), [&](std::size_t begin, std::size_t end, std::size_t) {
+      distance::Workspace ref_ws;
+      for (std::size_t j = begin; j < end; ++j)
+        qref[j] = static_cast<float>(distance::compute(qv, idx.refs[j].view(), dp, distance::kInfinity, ref_ws));
+    });
+    distance::Workspace ws;
     // The candidate's distance through the same cascade as the exact scan:
     // its stored envelope's lower bound first, then the abandoning distance.
     // Clips the bound rejects are counted as dropped by a lower bound, not
