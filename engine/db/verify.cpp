@@ -1,4 +1,6 @@
 // verify: decode every record and check the cross-table invariants.
+#include <algorithm>
+#include <cmath>
 #include <set>
 #include <unordered_map>
 #include <unordered_set>
@@ -34,6 +36,29 @@ void each(const storage::ReadTxn& txn, storage::Table table, std::string_view na
 
 std::string k64(std::string_view name, std::string_view key) {
   return std::string(name) + "/" + (key.size() == 8 ? std::to_string(storage::load_u64_be(key)) : std::string("?"));
+}
+
+// A row's stored reference distances are plain floats (no blob checksum):
+// recompute them from the clip's embedding and the reference sequences, so
+// a damaged row -- which would prune true hits silently -- is reported.
+// Cost: M distance computations per clip (what an insert pays).
+Status check_ref_distances(const storage::ReadTxn& txn, const Tables& t, const IndexState& idx, ClipId id,
+                           const index::ClipRow& row, const std::string& context, distance::Workspace& ws) {
+  if (row.ref_dist.size() != idx.refs.size()) return Status::OK();  // decode_refrow reports the width
+  auto bytes = txn.get(t.embeddings, storage::encode_u64(id));
+  if (!bytes.ok()) return Status::OK();  // the embeddings check reports it
+  auto e = decode_embedding(*bytes, "embeddings/" + std::to_string(id));
+  if (!e.ok()) return Status::OK();
+  distance::SeqView view{e->values.data(), e->frames, e->dims};
+  for (std::size_t j = 0; j < idx.refs.size(); ++j) {
+    const double want = distance::compute(view, idx.refs[j].view(), idx.dparams, distance::kInfinity, ws);
+    const double got = row.ref_dist[j];
+    // Stored as float(want): allow float rounding only.
+    if (!(std::abs(got - want) <= 1e-6 * std::max(1.0, std::abs(want))))
+      return Status::Corruption(context + ": distance to reference " + std::to_string(j) + " is " +
+                                std::to_string(got) + ", recomputed " + std::to_string(want));
+  }
+  return Status::OK();
 }
 
 }  // namespace
@@ -90,8 +115,15 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   per_clip(t_.motion, table::kMotion, true, [&](ClipId id, std::string_view v) {
     auto m = decode_motion(v, "motion/" + std::to_string(id));
     if (!m.ok()) return m.status();
-    if (m->frame_count != clips[id].frames)
-      return Status::Corruption("motion/" + std::to_string(id) + ": frame count disagrees with the clip record");
+    const ClipInfo& c = clips[id];
+    const std::string ctx = "motion/" + std::to_string(id);
+    if (m->frame_count != c.frames) return Status::Corruption(ctx + ": frame count disagrees with the clip record");
+    // The clip record's scalars are not checksummed: cross-check what the motion knows.
+    if (m->joints.size() != c.joints) return Status::Corruption(ctx + ": joint count disagrees with clips/" + std::to_string(id));
+    if (c.format != (m->format == io::SourceFormat::kAsfAmc ? "asf/amc" : "bvh"))
+      return Status::Corruption(ctx + ": source format disagrees with clips/" + std::to_string(id));
+    if (!(std::abs(m->fps() - c.fps) <= 1e-9 * std::max(1.0, c.fps)))
+      return Status::Corruption(ctx + ": frame rate disagrees with clips/" + std::to_string(id));
     return Status::OK();
   });
   per_clip(t_.features, table::kFeatures, true,
@@ -157,6 +189,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
       if (idx.version != state->index_version) ck.problem("index/current: version disagrees with meta/state");
       std::unordered_set<ClipId> rows;
       for (const auto& row : idx.dri.rows) rows.insert(row.clip);
+      distance::Workspace ws;
       each(*txn, t_.refdist, table::kRefDist, ck, [&](std::string_view k, std::string_view v) -> Status {
         auto id = storage::decode_u64(k);
         if (!id.ok() || !clips.count(*id)) return Status::Corruption(k64(table::kRefDist, k) + ": orphan row");
@@ -165,6 +198,8 @@ Result<VerifyReport> DatabaseImpl::verify() const {
         MOCAPDB_RETURN_IF_ERROR(decode_refrow(v, idx.refs.size(), k64(table::kRefDist, k), &version, row));
         if (version != idx.version)
           return Status::Corruption(k64(table::kRefDist, k) + ": row of index version " + std::to_string(version));
+        if (idx.model_version == state->model_version)
+          return check_ref_distances(*txn, t_, idx, *id, row, k64(table::kRefDist, k), ws);
         return Status::OK();
       });
       if (idx.model_version == state->model_version)

@@ -21,6 +21,8 @@
 #include <thread>
 
 #include "db_test_util.h"
+#include "engine/db/index_store.h"
+#include "engine/db/records.h"
 #include "engine/db/tables.h"
 #include "storage/env.h"
 #include "storage/keys.h"
@@ -439,5 +441,30 @@ TEST_CASE("crash: verify names every kind of half-inserted clip") {
       return Status::OK();
     });
     p.expect_problem("far");  // the index refuses to load: "index: Corruption: far: bad entry"
+  }
+  SUBCASE("an index row whose stored reference distance changed") {
+    Planted p;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) -> Status {
+      auto bytes = w.get(t.refdist, id_key(p.victim));
+      if (!bytes.ok()) return bytes.status();
+      std::uint32_t version = 0;
+      index::ClipRow row;
+      MOCAPDB_RETURN_IF_ERROR(db::decode_refrow(*bytes, 0, "refdist", &version, row));
+      row.ref_dist[0] *= 1.5f;
+      return w.put(t.refdist, id_key(p.victim), db::encode_refrow(version, row));
+    });
+    p.expect_problem("refdist/" + std::to_string(p.victim) + ": distance to reference 0");
+  }
+  SUBCASE("a clip record whose joint count or frame rate disagrees with its motion") {
+    Planted p;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) -> Status {
+      auto bytes = w.get(t.clips, id_key(p.victim));
+      if (!bytes.ok()) return bytes.status();
+      auto c = db::decode_clip(*bytes, "clips");
+      if (!c.ok()) return c.status();
+      c->joints += 1;
+      return w.put(t.clips, id_key(p.victim), db::encode_clip(*c, 0));
+    });
+    p.expect_problem("motion/" + std::to_string(p.victim) + ": joint count disagrees");
   }
 }
