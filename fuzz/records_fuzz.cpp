@@ -56,7 +56,8 @@ void fuzz_one(unsigned selector, std::string_view v) {
     case 4:
       if (auto m = decode_motion(v, "fuzz"); m.ok()) {
         auto back = decode_motion(encode_motion(*m), "fuzz");
-        require(back.ok() && back->values.size() == m->values.size());
+        require(back.ok() && back->values.size() == m->values.size() && back->joints.size() == m->joints.size());
+        for (std::size_t j = 0; j < m->joints.size(); ++j) require(back->joints[j].name == m->joints[j].name);
       }
       break;
     case 5: fuzz_frames(v, false); break;

@@ -108,10 +108,15 @@ Result<std::uint32_t> decode_format(std::string_view raw_bytes) {
 
 std::string encode_clip(const ClipInfo& c, std::uint8_t format) {
   flatbuffers::FlatBufferBuilder fb(512);
+  // Strings by length, not c_str(): names and tags are input bytes and may
+  // hold a NUL, which the *Direct helpers would silently cut (fuzz finding).
   std::vector<flatbuffers::Offset<fbs::Tag>> tags;
-  for (const auto& [k, v] : c.tags) tags.push_back(fbs::CreateTagDirect(fb, k.c_str(), v.c_str()));
-  fb.Finish(fbs::CreateClipRecordDirect(fb, c.id, c.name.c_str(), c.source.c_str(), format, c.fps, c.frames, c.joints,
-                                        c.checksum, &tags, c.convention.c_str(), c.height_m, c.imported_unix));
+  for (const auto& [k, v] : c.tags) tags.push_back(fbs::CreateTag(fb, fb.CreateString(k), fb.CreateString(v)));
+  auto name = fb.CreateString(c.name), source = fb.CreateString(c.source);
+  auto tag_vector = fb.CreateVector(tags);
+  auto convention = fb.CreateString(c.convention);
+  fb.Finish(fbs::CreateClipRecord(fb, c.id, name, source, format, c.fps, c.frames, c.joints, c.checksum, tag_vector,
+                                  convention, c.height_m, c.imported_unix));
   return finish(fb);
 }
 
@@ -165,8 +170,9 @@ std::string encode_motion(const io::Motion& m) {
     for (auto c : j.channels) ch.push_back(static_cast<std::uint8_t>(c));
     std::vector<double> off(j.offset.begin(), j.offset.end()), pre(j.pre_rotation.begin(), j.pre_rotation.end()),
         end(j.end_site.begin(), j.end_site.end());
-    joints.push_back(fbs::CreateJointRecordDirect(fb, j.name.c_str(), j.parent, &off, &pre, &ch, j.channel_begin,
-                                                  j.has_end_site, &end));
+    auto name = fb.CreateString(j.name);  // by length: a NUL in a name is kept
+    joints.push_back(fbs::CreateJointRecord(fb, name, j.parent, fb.CreateVector(off), fb.CreateVector(pre),
+                                            fb.CreateVector(ch), j.channel_begin, j.has_end_site, fb.CreateVector(end)));
   }
   auto shuffled = shuffle8(std::span<const double>(m.values));
   std::string values = storage::encode_blob(shuffled, 3);

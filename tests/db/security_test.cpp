@@ -14,6 +14,7 @@
 #include <set>
 
 #include "db_test_util.h"
+#include "engine/db/records.h"
 
 using namespace mocapdb;
 using namespace mocapdb::dbtest;
@@ -172,4 +173,25 @@ TEST_CASE("security: a new database file respects the umask") {
   CHECK((st.st_mode & 027) == 0);
   REQUIRE(::stat((dir / "db.mocapdb-lock").c_str(), &st) == 0);
   CHECK((st.st_mode & 002) == 0);
+}
+
+TEST_CASE("security: clip and joint names holding NUL bytes survive encode/decode whole") {
+  ClipInfo c;
+  c.id = 7;
+  c.name = std::string("a\0b", 3);
+  c.source = std::string("dir/\0x.bvh", 10);
+  c.tags[std::string("k\0", 2)] = std::string("v\0w", 3);
+  auto back = db::decode_clip(db::encode_clip(c, 0), "clips/7");
+  REQUIRE_MESSAGE(back.ok(), back.status().ToString());
+  CHECK(back->name == c.name);
+  CHECK(back->source == c.source);
+  CHECK(back->tags == c.tags);
+  io::Motion m;
+  m.joints.resize(1);
+  m.joints[0].name = std::string("Hips\0evil", 9);
+  m.frame_time = 0.01;
+  auto mb = db::decode_motion(db::encode_motion(m), "motion/7");
+  REQUIRE_MESSAGE(mb.ok(), mb.status().ToString());
+  REQUIRE(mb->joints.size() == 1);
+  CHECK(mb->joints[0].name == m.joints[0].name);
 }
