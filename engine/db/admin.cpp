@@ -195,10 +195,11 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
     out.residual_p50 = at(0.5);
     out.residual_p95 = at(0.95);
     out.residual_max = residuals.back();
-    // Residual = nearest-training-frame distance / training kNN radius: ~1 on
-    // the training manifold. Far above it, the model no longer covers the data.
+    // Residual ~1 for frames like the training ones (Isomap: nearest training
+    // frame / training kNN radius; PCA: reconstruction error / its training
+    // RMS). Far above it, the model no longer covers the data.
     if (out.residual_p95 > 3.0)
-      out.drift_advice = "5% of clips lie over 3x the training kNN radius from the model: run build --retrain";
+      out.drift_advice = "5% of clips lie over 3x the model's training residual: run build --retrain";
     else if (out.clips_since_index > out.clips / 2 && out.index_version)
       out.drift_advice = "over half the clips were added since the index was built: consider build --reindex";
   }

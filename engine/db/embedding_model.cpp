@@ -73,12 +73,11 @@ Result<Embedded> EmbeddingModel::embed(const float* raw, std::uint32_t frames) c
     return e;
   }
   e.values.assign(static_cast<std::size_t>(frames) * e.dims, 0.f);
-  if (spec_.method == EmbedMethod::kPca) {
-    MOCAPDB_RETURN_IF_ERROR(pca_->extend(rows.data(), frames, e.values.data()));
-    return e;
-  }
   std::vector<float> residual(frames, 0.f);
-  MOCAPDB_RETURN_IF_ERROR(isomap_->extend(rows.data(), frames, e.values.data(), residual.data()));
+  if (spec_.method == EmbedMethod::kPca)
+    MOCAPDB_RETURN_IF_ERROR(pca_->extend(rows.data(), frames, e.values.data(), residual.data()));
+  else
+    MOCAPDB_RETURN_IF_ERROR(isomap_->extend(rows.data(), frames, e.values.data(), residual.data()));
   double sum = 0;
   for (float r : residual) {
     sum += r;
@@ -142,6 +141,7 @@ std::string EmbeddingModel::encode() const {
     b.add_pca_mean64(pca_mean);
     b.add_pca_components64_blob(pca_comp);
     b.add_pca_variances(pca_var);
+    b.add_pca_residual_rms(pca_->residual_rms());
   }
   fb.Finish(b.Finish());
   return std::string(reinterpret_cast<const char*>(fb.GetBufferPointer()), fb.GetSize());
@@ -217,7 +217,8 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
     MOCAPDB_RETURN_IF_ERROR(
         storage::decode_array<double>(view(r->pca_components64_blob()), d * kFeatureDim, components, context));
     auto pca_mean = copy_vec(r->pca_mean64()), variances = copy_vec(r->pca_variances());
-    auto pca = embed::PcaModel::from_arrays(kFeatureDim, static_cast<int>(d), pca_mean, components, variances);
+    auto pca = embed::PcaModel::from_arrays(kFeatureDim, static_cast<int>(d), pca_mean, components, variances,
+                                            r->pca_residual_rms());
     if (!pca.ok()) return pca.status().WithContext(context);
     model->pca_.emplace(std::move(pca).value());
   }

@@ -56,11 +56,18 @@ Result<PcaModel> PcaModel::train(const float* X, size_t n, size_t D, int dims) {
     model.components_.insert(model.components_.end(), axis.data(), axis.data() + D);
     model.variances_.push_back(variance);
   }
+  // Discarded variance = total - kept (sum of the remaining eigenvalues,
+  // clamped: rounding can make tiny ones negative).
+  double discarded = 0;
+  for (Eigen::Index col = 0; col < cols - static_cast<Eigen::Index>(model.dims_); ++col)
+    discarded += std::max(solver.eigenvalues()(col), 0.0);
+  model.residual_rms_ = std::sqrt(discarded);
   return model;
 }
 
 Result<PcaModel> PcaModel::from_arrays(size_t input_dims, int dims, std::span<const double> mean,
-                                       std::span<const double> components, std::span<const double> variances) {
+                                       std::span<const double> components, std::span<const double> variances,
+                                       double residual_rms) {
   auto corrupt = [](const std::string& what) { return Status::Corruption("pca model: " + what); };
   if (input_dims == 0 || input_dims > (size_t{1} << 20)) return corrupt("input_dims out of range");
   if (dims < 1 || static_cast<size_t>(dims) > input_dims) return corrupt("dims out of range");
@@ -70,6 +77,7 @@ Result<PcaModel> PcaModel::from_arrays(size_t input_dims, int dims, std::span<co
   for (auto span : {mean, components, variances})
     for (double v : span)
       if (!std::isfinite(v)) return corrupt("non-finite value");
+  if (!(residual_rms >= 0) || !std::isfinite(residual_rms)) return corrupt("residual_rms not finite and >= 0");
   for (size_t k = 0; k < d; ++k) {
     if (!(variances[k] > 0) || (k > 0 && variances[k] > variances[k - 1])) return corrupt("variances not positive and descending");
     for (size_t l = k; l < d; ++l) {
@@ -84,10 +92,11 @@ Result<PcaModel> PcaModel::from_arrays(size_t input_dims, int dims, std::span<co
   model.mean_.assign(mean.begin(), mean.end());
   model.components_.assign(components.begin(), components.end());
   model.variances_.assign(variances.begin(), variances.end());
+  model.residual_rms_ = residual_rms;
   return model;
 }
 
-Status PcaModel::extend(const float* X, size_t m, float* out) const {
+Status PcaModel::extend(const float* X, size_t m, float* out, float* residual) const {
   if (m == 0) return Status::OK();
   if (X == nullptr || out == nullptr) return Status::InvalidArgument("pca extend: null input or output");
   MOCAPDB_RETURN_IF_ERROR(check_rows(X, m, input_dims_, "pca extend"));
@@ -95,14 +104,23 @@ Status PcaModel::extend(const float* X, size_t m, float* out) const {
   Eigen::Map<const RowMatrixD> w(components_.data(), d, D);
   Eigen::Map<const Eigen::RowVectorXd> mu(mean_.data(), D);
   constexpr size_t kBlock = 256;
-  RowMatrixD block;
+  RowMatrixD block, projected;
   for (size_t r0 = 0; r0 < m; r0 += kBlock) {
     const auto mb = static_cast<Eigen::Index>(std::min(kBlock, m - r0));
     block = Eigen::Map<const Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>>(
                 X + r0 * input_dims_, mb, D).cast<double>();
     block.rowwise() -= mu;
     Eigen::Map<Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>> dst(out + r0 * dims_, mb, d);
-    dst = (block * w.transpose()).cast<float>();
+    projected = block * w.transpose();
+    dst = projected.cast<float>();
+    if (residual != nullptr) {
+      // ||c - W^T W c||^2 = ||c||^2 - ||W c||^2 (rows of W orthonormal).
+      for (Eigen::Index r = 0; r < mb; ++r) {
+        const double left = std::max(block.row(r).squaredNorm() - projected.row(r).squaredNorm(), 0.0);
+        residual[r0 + static_cast<size_t>(r)] =
+            residual_rms_ > 0 ? static_cast<float>(std::sqrt(left) / residual_rms_) : 0.f;
+      }
+    }
   }
   return Status::OK();
 }

@@ -77,3 +77,51 @@ TEST_CASE("PCA errors: bad dims, rank, non-finite input, corrupt arrays") {
   var[0] = -1;
   CHECK(PcaModel::from_arrays(2, 1, mean, comp, var).status().IsCorruption());
 }
+
+TEST_CASE("PCA residual: ~1 on training-like rows, large off the subspace, survives from_arrays") {
+  // A 2-D plane with small isotropic noise in 5-D: the residual is that noise.
+  const size_t n = 2000, D = 5;
+  std::mt19937 rng(4);
+  std::normal_distribution<double> normal;
+  auto row = [&](double off_plane) {
+    std::vector<float> r(D);
+    const double a = 3 * normal(rng), b = 2 * normal(rng);
+    r[0] = static_cast<float>(a);
+    r[1] = static_cast<float>(b);
+    for (size_t c = 2; c < D; ++c) r[c] = static_cast<float>(0.1 * normal(rng) + off_plane);
+    return r;
+  };
+  std::vector<float> train;
+  for (size_t i = 0; i < n; ++i) {
+    auto r = row(0);
+    train.insert(train.end(), r.begin(), r.end());
+  }
+  auto model = PcaModel::train(train.data(), n, D, 2);
+  REQUIRE(model.ok());
+  CHECK(model->residual_rms() == doctest::Approx(std::sqrt(3 * 0.01)).epsilon(0.1));
+  std::vector<float> out(n * 2), residual(n);
+  REQUIRE(model->extend(train.data(), n, out.data(), residual.data()).ok());
+  double ms = 0;
+  for (float r : residual) ms += static_cast<double>(r) * r / n;
+  CHECK(ms == doctest::Approx(1.0).epsilon(0.02));  // RMS over the training rows is 1 by construction
+  // Rows 2 units off the plane: far above 1.
+  std::vector<float> far;
+  for (int i = 0; i < 50; ++i) {
+    auto r = row(2.0);
+    far.insert(far.end(), r.begin(), r.end());
+  }
+  std::vector<float> far_out(100), far_res(50);
+  REQUIRE(model->extend(far.data(), 50, far_out.data(), far_res.data()).ok());
+  CHECK(*std::min_element(far_res.begin(), far_res.end()) > 10);
+  // Stored and reloaded: the same residuals; unknown (0) gives zeros.
+  auto copy = PcaModel::from_arrays(D, 2, model->mean(), model->components(), model->variances(), model->residual_rms());
+  REQUIRE(copy.ok());
+  std::vector<float> again(50);
+  REQUIRE(copy->extend(far.data(), 50, far_out.data(), again.data()).ok());
+  CHECK(again == far_res);
+  auto old = PcaModel::from_arrays(D, 2, model->mean(), model->components(), model->variances());
+  REQUIRE(old.ok());
+  REQUIRE(old->extend(far.data(), 50, far_out.data(), again.data()).ok());
+  CHECK(*std::max_element(again.begin(), again.end()) == 0.f);
+  CHECK(PcaModel::from_arrays(D, 2, model->mean(), model->components(), model->variances(), -1).status().IsCorruption());
+}
