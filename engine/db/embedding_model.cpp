@@ -1,5 +1,6 @@
 #include "engine/db/embedding_model.h"
 
+#include <cstring>
 #include <flatbuffers/flatbuffers.h>
 
 #include <algorithm>
@@ -153,9 +154,14 @@ std::string_view view(const flatbuffers::Vector<std::uint8_t>* v) {
   return v ? std::string_view(reinterpret_cast<const char*>(v->data()), v->size()) : std::string_view();
 }
 
+// memcpy, not typed loads: FlatBuffers 2.0's verifier checks a vector's
+// alignment only to 4 bytes, so a damaged offset can leave a verified
+// [double] misaligned (UBSan; fuzz_records finding). Little-endian host.
 template <typename T>
 std::vector<T> copy_vec(const flatbuffers::Vector<T>* v) {
-  return v ? std::vector<T>(v->begin(), v->end()) : std::vector<T>();
+  std::vector<T> out(v ? v->size() : 0);
+  if (!out.empty()) std::memcpy(out.data(), v->Data(), out.size() * sizeof(T));
+  return out;
 }
 
 }  // namespace

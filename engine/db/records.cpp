@@ -1,5 +1,6 @@
 #include "engine/db/records.h"
 
+#include <cstring>
 #include <flatbuffers/flatbuffers.h>
 
 #include "engine/db/format.h"
@@ -39,7 +40,8 @@ flatbuffers::Offset<flatbuffers::Vector<std::uint8_t>> blob(flatbuffers::FlatBuf
 template <std::size_t N>
 bool copy_fixed(const flatbuffers::Vector<double>* v, std::array<double, N>& out) {
   if (!v || v->size() != N) return false;
-  for (std::size_t i = 0; i < N; ++i) out[i] = v->Get(static_cast<flatbuffers::uoffset_t>(i));
+  // memcpy: the verifier checks vector alignment to 4 bytes only (see embedding_model.cpp).
+  std::memcpy(out.data(), v->Data(), N * sizeof(double));
   return true;
 }
 

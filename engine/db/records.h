@@ -29,7 +29,7 @@ class AlignedBytes {
       return;
     }
     copy_.resize((bytes.size() + 7) / 8);
-    std::memcpy(copy_.data(), bytes.data(), bytes.size());
+    if (!bytes.empty()) std::memcpy(copy_.data(), bytes.data(), bytes.size());  // empty: data() is null
     view_ = std::string_view(reinterpret_cast<const char*>(copy_.data()), bytes.size());
   }
   std::string_view view() const { return view_; }
