@@ -14,6 +14,10 @@
 
 namespace mocapdb::cli {
 
+// Every JSON printed: names and tags come from input files, so invalid UTF-8
+// is replaced (U+FFFD), never fatal: .dump(-1, ' ', false, kJsonReplace).
+inline constexpr auto kJsonReplace = nlohmann::json::error_handler_t::replace;
+
 using json = nlohmann::ordered_json;
 
 // Thrown inside a command to end with one clear line and exit code `code`.

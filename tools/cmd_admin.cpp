@@ -147,9 +147,9 @@ void cmd_dump(const AdminArgs& a) {
         std::cout << json{{"table", t.name}, {"entries", t.entries}, {"depth", t.depth},
                           {"branch_pages", t.branch_pages}, {"leaf_pages", t.leaf_pages},
                           {"overflow_pages", t.overflow_pages}, {"bytes", t.bytes}}
-                         .dump()
+                         .dump(-1, ' ', false, kJsonReplace)
                   << "\n";
-    std::cout << json{{"file_bytes", s.file_bytes}, {"map_bytes", s.map_bytes}}.dump() << "\n";
+    std::cout << json{{"file_bytes", s.file_bytes}, {"map_bytes", s.map_bytes}}.dump(-1, ' ', false, kJsonReplace) << "\n";
     return;
   }
   DumpOptions opts;

@@ -50,7 +50,7 @@ void cmd_import(const ImportArgs& a) {
                       {"bytes", r.bytes_parsed},      {"seconds_parse", r.seconds_parse},
                       {"seconds_total", r.seconds_total}, {"embedded", r.embedded},
                       {"indexed", r.indexed}}
-                     .dump()
+                     .dump(-1, ' ', false, kJsonReplace)
               << "\n";
   } else {
     std::printf("imported %zu of %zu files (%zu duplicates, %zu failed), %.1f MB in %.2f s (%.1f MB/s parse)",
@@ -80,7 +80,7 @@ void cmd_build(const BuildArgs& a) {
                       {"references", r.references},        {"seconds_train", r.seconds_train},
                       {"seconds_embed", r.seconds_embed},  {"seconds_index", r.seconds_index},
                       {"slack", r.slack},                  {"eigenvalues", r.eigenvalues}}
-                     .dump()
+                     .dump(-1, ' ', false, kJsonReplace)
               << "\n";
     return;
   }

@@ -76,18 +76,18 @@ void cmd_query(QueryArgs& a) {
     if (!r.ok()) {
       ++failures;
       if (a.json_out)
-        std::cout << json{{"query", query_json(q)}, {"error", r.status().ToString()}}.dump() << "\n";
+        std::cout << json{{"query", query_json(q)}, {"error", r.status().ToString()}}.dump(-1, ' ', false, kJsonReplace) << "\n";
       else
-        std::fprintf(stderr, "mocapdb: query %s: %s\n", query_json(q).dump().c_str(), r.status().ToString().c_str());
+        std::fprintf(stderr, "mocapdb: query %s: %s\n", query_json(q).dump(-1, ' ', false, kJsonReplace).c_str(), r.status().ToString().c_str());
       continue;
     }
     if (a.json_out) {
       json hits = json::array();
       for (const auto& h : r->hits) hits.push_back(to_json(h));
-      std::cout << json{{"query", query_json(q)}, {"hits", hits}, {"stats", to_json(r->stats)}}.dump() << "\n";
+      std::cout << json{{"query", query_json(q)}, {"hits", hits}, {"stats", to_json(r->stats)}}.dump(-1, ' ', false, kJsonReplace) << "\n";
       continue;
     }
-    std::printf("query %s: %zu hits (%s, %llu distances, %.2f ms)\n", query_json(q).dump().c_str(), r->hits.size(),
+    std::printf("query %s: %zu hits (%s, %llu distances, %.2f ms)\n", query_json(q).dump(-1, ' ', false, kJsonReplace).c_str(), r->hits.size(),
                 r->stats.path.c_str(), static_cast<unsigned long long>(r->stats.distances_computed),
                 r->stats.seconds_total * 1e3);
     for (const auto& h : r->hits) {
@@ -126,7 +126,7 @@ void cmd_eval(EvalArgs& a) {
                       {"p95_query_seconds", r.p95_query_seconds},
                       {"mean_distances_computed", r.mean_distances_computed},
                       {"recall_vs_exact", r.recall_vs_exact}}
-                     .dump()
+                     .dump(-1, ' ', false, kJsonReplace)
               << "\n";
     return;
   }
