@@ -105,6 +105,10 @@ std::vector<Source> load_sources(Database& db) {
 }
 
 void cmd_bench_augment(const AugmentArgs& a) {
+  if (a.jobs < 1) throw CommandError{"--jobs must be at least 1"};
+  std::error_code ec;
+  if (std::filesystem::exists(a.target) && std::filesystem::equivalent(a.source, a.target, ec))
+    throw CommandError{"the scratch database must not be the source database"};
   Options ro;
   ro.read_only = true;
   ro.create_if_missing = false;

@@ -140,8 +140,10 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
         qref[j] = static_cast<float>(distance::compute(qv, idx.refs[j].view(), dp, distance::kInfinity, ref_ws));
     });
     distance::Workspace ws;
-    // The candidate's distance through the same cascade as the exact scan:
-    // its stored envelope's lower bound first, then the abandoning distance.
+    // The candidate's distance after the exact lower bound the scan uses
+    // (LB_Kim, then LB_Keogh against its stored envelope), then the
+    // abandoning distance. (The scan's Cascade also hands LB_Keogh's suffix
+    // to DTW for earlier abandoning; not used here yet.)
     // Clips the bound rejects are counted as dropped by a lower bound, not
     // as distances computed.
     std::uint64_t cascade_pruned = 0;

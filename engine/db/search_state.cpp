@@ -47,7 +47,7 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
       it->second.residual_mean = e->residual_mean;
     }
     distance::SeqView view{e->values.data(), e->frames, e->dims};
-    if (*id >= state.next_clip_id || *id > (std::uint64_t{1} << 32))
+    if (*id >= state.next_clip_id || *id >= SearchState::kNoSeq)
       return Status::Corruption(context + ": clip id beyond the next id " + std::to_string(state.next_clip_id));
     if (s->seq_by_id.size() <= *id) s->seq_by_id.resize(*id + 1, SearchState::kNoSeq);
     s->seq_by_id[*id] = static_cast<std::uint32_t>(s->seqs.size());

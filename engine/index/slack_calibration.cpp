@@ -23,18 +23,23 @@ void required_slacks(const DriIndex& idx, const ClipRow& q, const PairDistance& 
   out.distance_calls += st.distances_computed;
   if (!neighbours.ok() || neighbours->empty()) return;
 
+  // A k-NN query tightens its radius to the k-th smallest upper bound, so the
+  // neighbour of rank r survives every k >= r when d <= U_r / (1 - s): the
+  // r smallest upper bounds (slack 0) are what matter. With fewer than r
+  // other clips a query applies no tightening.
   const size_t m = idx.references.size();
   std::vector<double> ubs;
   ubs.reserve(idx.rows.size());
   for (const ClipRow& row : idx.rows)
     if (row.clip != q.clip) ubs.push_back(bounds_over_all(q.ref_dist.data(), row.ref_dist.data(), m, 0).ub);
   const size_t kk = std::min(k, ubs.size());
-  std::nth_element(ubs.begin(), ubs.begin() + static_cast<std::ptrdiff_t>(kk - 1), ubs.end());
-  const double ub_k = ubs[kk - 1];
+  std::partial_sort(ubs.begin(), ubs.begin() + static_cast<std::ptrdiff_t>(kk), ubs.end());
 
-  for (const Hit& h : *neighbours) {
+  for (size_t rank = 0; rank < neighbours->size(); ++rank) {
+    const Hit& h = (*neighbours)[rank];
     const ClipRow* row = find_row(idx, h.clip);
-    double need = h.distance > 0 ? 1 - ub_k / h.distance : 0;
+    const double ub_r = rank < kk ? ubs[rank] : std::numeric_limits<double>::infinity();
+    double need = h.distance > 0 ? 1 - ub_r / h.distance : 0;
     for (size_t j = 0; j < m; ++j) {
       const double a = q.ref_dist[j], b = row->ref_dist[j];
       const double over = std::fabs(a - b) - kRoundingMargin * (a + b) - h.distance;
@@ -54,8 +59,14 @@ Result<SlackCalibration> calibrate_slack(const DriIndex& idx, const PairDistance
   }
   if (options.k == 0) return Status::InvalidArgument("calibrate_slack: k must be >= 1");
   if (idx.rows.size() < 2) return Status::FailedPrecondition("calibrate_slack: the index needs at least 2 clips");
-  std::vector<size_t> order(idx.rows.size());
-  for (size_t i = 0; i < order.size(); ++i) order[i] = i;
+  // Reference clips are not sampled: their own reference makes their bounds
+  // exact, which would understate the slack other queries need.
+  std::vector<ClipId> refs;
+  for (const Reference& r : idx.references) refs.push_back(r.clip);
+  std::sort(refs.begin(), refs.end());
+  std::vector<size_t> order;
+  for (size_t i = 0; i < idx.rows.size(); ++i)
+    if (!std::binary_search(refs.begin(), refs.end(), idx.rows[i].clip)) order.push_back(i);
   std::mt19937_64 rng(options.seed);
   std::shuffle(order.begin(), order.end(), rng);
   if (options.max_queries != 0 && order.size() > options.max_queries) order.resize(options.max_queries);

@@ -32,9 +32,13 @@ struct SlackCalibration {
 // eps >= d(q,s), k-NN) when, with a = d(q,r_j), b = d(r_j,s),
 //   slack >= max_j (|a - b| - d(q,s)) / max(a, b)   (no reference bound excludes it;
 //                                                     covers FAR/NEAR and M_s)
-//   slack >= 1 - U_k / d(q,s)                        (the k-NN radius tightening
+//   slack >= 1 - U_r / d(q,s)                        (the k-NN radius tightening
 //                                                     by the k-th smallest upper bound,
-//                                                     U_k that of slack 0).
+//                                                     for every k >= r, the rank of s;
+//                                                     U_r that of slack 0).
+// So the slack holds for k-NN queries of any k <= options.k. Reference clips
+// are not used as queries (their own reference makes their bounds exact).
+// recall_at_slack is below the target only when the slack hits its cap 0.999.
 // Cost: one early-abandoning k-NN scan (N oracle calls) per query.
 // Errors: InvalidArgument if target_recall is not in (0, 1] or k == 0;
 // FailedPrecondition if the index has fewer than 2 clips.

@@ -12,6 +12,10 @@ bool is_rotation(Channel c) { return c == Channel::kXrotation || c == Channel::k
 Status check(const Motion& m, const AugmentOptions& o) {
   if (m.frame_count == 0 || m.channel_count == 0 || m.values.size() != m.frame_count * m.channel_count)
     return Status::InvalidArgument("augment: motion has no frames");
+  if (!(m.frame_time > 0) || !std::isfinite(m.frame_time)) return Status::InvalidArgument("augment: frame_time must be > 0");
+  for (const JointDef& j : m.joints)
+    if (j.channel_begin + j.channels.size() > m.channel_count)
+      return Status::InvalidArgument("augment: joint " + j.name + " has channels beyond the frame row");
   if (!(o.min_keep > 0 && o.min_keep <= 1)) return Status::InvalidArgument("augment: min_keep must be in (0, 1]");
   if (!(o.max_tempo >= 1 && o.max_tempo <= 10)) return Status::InvalidArgument("augment: max_tempo must be in [1, 10]");
   if (!(o.posture_deg >= 0 && o.posture_deg <= 90) || !(o.tremor_deg >= 0 && o.tremor_deg <= 90))
