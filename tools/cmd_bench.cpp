@@ -107,51 +107,68 @@ void cmd_bench_query(const BenchQueryArgs& a) {
               a.db.c_str(), static_cast<unsigned long long>(clips.size()), ids.size(),
               static_cast<unsigned long long>(a.seed), a.k, a.distance.empty() ? stats.distance.c_str() : a.distance.c_str(),
               stats.index_version, stats.references, a.threads > 0 ? std::to_string(a.threads).c_str() : "all");
-  std::vector<std::vector<ClipId>> truth(ids.size());
+  // Modes are interleaved per query (in an order that rotates with the
+  // query) so that load from other processes falls on every mode alike.
   std::vector<ModeResult> results;
   for (const auto& mode : a.modes) {
     if ((mode == "dri" || mode == "one_way") && stats.index_version == 0) continue;
-    ModeResult m;
-    m.mode = mode;
-    QueryParams p;
-    p.mode = mode;
-    p.distance = a.distance;
-    for (std::size_t i = 0; i < ids.size(); ++i) {
+    results.push_back({mode, {}, 0, 0, 0, 0});
+  }
+  if (results.empty()) throw CommandError{"no mode to run"};
+  std::vector<std::vector<std::vector<ClipId>>> answers(results.size(), std::vector<std::vector<ClipId>>(ids.size()));
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    for (std::size_t r = 0; r < results.size(); ++r) {
+      const std::size_t mi = (i + r) % results.size();
+      ModeResult& m = results[mi];
+      QueryParams p;
+      p.mode = m.mode;
+      p.distance = a.distance;
       QueryInput q;
       q.id = ids[i];
       double t0 = now_seconds();
-      auto r = take(db->knn(q, a.k, p), "query " + mode);
+      auto res = take(db->knn(q, a.k, p), "query " + m.mode);
       m.latency.push_back(now_seconds() - t0);
-      m.distances += static_cast<double>(r.stats.distances_computed + r.stats.reference_distances);
-      m.by_sets += static_cast<double>(r.stats.dropped_by_sets);
-      m.by_bounds += static_cast<double>(r.stats.dropped_by_lower_bound);
-      std::vector<ClipId> got;
-      for (const auto& h : r.hits) got.push_back(h.id);
-      if (mode == "exact") truth[i] = got;
-      if (!truth[i].empty()) {
-        std::set<ClipId> t(truth[i].begin(), truth[i].end());
-        std::size_t same = 0;
-        for (ClipId g : got) same += t.count(g);
-        m.recall += static_cast<double>(same) / static_cast<double>(truth[i].size());
-      }
+      m.distances += static_cast<double>(res.stats.distances_computed + res.stats.reference_distances);
+      m.by_sets += static_cast<double>(res.stats.dropped_by_sets);
+      m.by_bounds += static_cast<double>(res.stats.dropped_by_lower_bound);
+      for (const auto& h : res.hits) answers[mi][i].push_back(h.id);
     }
-    m.distances /= static_cast<double>(ids.size());
-    m.by_sets /= static_cast<double>(ids.size());
-    m.by_bounds /= static_cast<double>(ids.size());
-    m.recall /= static_cast<double>(ids.size());
-    results.push_back(std::move(m));
   }
-  // The naive scan runs before the exact one, so its recall is computed against the exact answers now.
-  double naive_p50 = results.empty() ? 0 : percentile(results[0].latency, 0.5);
-  std::printf("%-8s %10s %10s %12s %9s %10s %9s %9s %8s\n", "mode", "p50 ms", "p95 ms", "dist/query", "% of db",
-              "speedup", "by sets", "by LB", "recall");
+  // Recall against the exact scan (the naive scan is exact by construction).
+  std::size_t exact_at = results.size();
+  for (std::size_t r = 0; r < results.size(); ++r)
+    if (results[r].mode == "exact" || (exact_at == results.size() && results[r].mode == "naive")) exact_at = r;
+  for (std::size_t r = 0; r < results.size(); ++r) {
+    ModeResult& m = results[r];
+    for (std::size_t i = 0; i < ids.size() && exact_at < results.size(); ++i) {
+      const auto& truth = answers[exact_at][i];
+      if (truth.empty()) continue;
+      std::set<ClipId> t(truth.begin(), truth.end());
+      std::size_t same = 0;
+      for (ClipId g : answers[r][i]) same += t.count(g);
+      m.recall += static_cast<double>(same) / static_cast<double>(truth.size());
+    }
+    const double n = static_cast<double>(ids.size());
+    m.distances /= n;
+    m.by_sets /= n;
+    m.by_bounds /= n;
+    m.recall = exact_at < results.size() ? m.recall / n : std::nan("");
+  }
+  auto p50_of = [&](const char* mode) {
+    for (auto& m : results)
+      if (m.mode == mode) return percentile(m.latency, 0.5);
+    return 0.0;
+  };
+  const double naive_p50 = p50_of("naive"), exact_p50 = p50_of("exact"), one_way_p50 = p50_of("one_way");
+  auto ratio = [](double base, double p50) { return base > 0 && p50 > 0 ? base / p50 : std::nan(""); };
+  std::printf("%-8s %10s %10s %12s %9s %9s %9s %9s %9s %9s %8s\n", "mode", "p50 ms", "p95 ms", "dist/query", "% of db",
+              "vs naive", "vs exact", "vs 1-way", "by sets", "by LB", "recall");
   for (auto& m : results) {
-    if (m.mode == "naive") m.recall = 1.0;  // full distances to everything: exact by construction
     double p50 = percentile(m.latency, 0.5);
-    std::printf("%-8s %10.3f %10.3f %12.1f %8.2f%% %9.2fx %9.1f %9.1f %8.4f\n", m.mode.c_str(), p50 * 1e3,
-                percentile(m.latency, 0.95) * 1e3, m.distances,
-                100.0 * m.distances / static_cast<double>(clips.size()), p50 > 0 ? naive_p50 / p50 : 0.0, m.by_sets,
-                m.by_bounds, m.recall);
+    std::printf("%-8s %10.3f %10.3f %12.1f %8.2f%% %8.2fx %8.2fx %8.2fx %9.1f %9.1f %8.4f\n", m.mode.c_str(),
+                p50 * 1e3, percentile(m.latency, 0.95) * 1e3, m.distances,
+                100.0 * m.distances / static_cast<double>(clips.size()), ratio(naive_p50, p50),
+                ratio(exact_p50, p50), ratio(one_way_p50, p50), m.by_sets, m.by_bounds, m.recall);
   }
 }
 

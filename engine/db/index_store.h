@@ -19,7 +19,7 @@
 #include "engine/db/tables.h"
 #include "engine/distance/distance.h"
 #include "engine/distance/sequence_set.h"
-#include "engine/index/dri.h"
+#include "engine/index/dri_query.h"
 #include "mocapdb/clip.h"
 #include "storage/txn.h"
 
@@ -39,6 +39,7 @@ struct IndexState {
   distance::DistanceKind kind = distance::DistanceKind::kDtw;
   distance::DistanceParams dparams;
   index::DriIndex dri;
+  index::RefColumns columns;  // make_ref_columns(dri), by load_search_state only (queries)
   std::vector<RefSeq> refs;
   std::uint64_t build_clip_count = 0;
   std::int64_t built_unix = 0;

@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include "engine/db/database_impl.h"
+#include "engine/distance/cascade.h"
 #include "engine/distance/scan.h"
 #include "engine/embed/parallel.h"
 #include "engine/index/dri_query.h"
@@ -139,28 +140,27 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
       for (std::size_t j = begin; j < end; ++j)
         qref[j] = static_cast<float>(distance::compute(qv, idx.refs[j].view(), dp, distance::kInfinity, ref_ws));
     });
+    // Each candidate goes through the exact scan's cascade: LB_Kim, LB_Keogh
+    // against its stored envelope (abandoning at the radius, its per-row
+    // terms handed to the DTW as a suffix bound), then the abandoning DTW.
+    // Clips a bound rejects are counted as dropped by a lower bound, not as
+    // distances computed.
+    const distance::Cascade cascade(st.seqs, qv, dp, distance::BoundCascade::kKimKeogh);
+    distance::CascadeCounters cc;
     distance::Workspace ws;
-    // The candidate's distance after the exact lower bound the scan uses
-    // (LB_Kim, then LB_Keogh against its stored envelope), then the
-    // abandoning distance. (The scan's Cascade also hands LB_Keogh's suffix
-    // to DTW for earlier abandoning; not used here yet.)
-    // Clips the bound rejects are counted as dropped by a lower bound, not
-    // as distances computed.
-    std::uint64_t cascade_pruned = 0;
     index::QueryDistance qd = [&](ClipId c, double abandon) {
       const std::uint32_t pos = st.seq_of(c);
       if (pos == SearchState::kNoSeq) return distance::kInfinity;
-      const distance::SeqView cv = st.seqs.view(pos);
-      if (std::isfinite(abandon) && distance::lower_bound(qv, cv, st.seqs.summary(pos), dp, abandon) > abandon) {
-        ++cascade_pruned;
-        return distance::kInfinity;
-      }
-      return distance::compute(qv, cv, dp, abandon, ws);
+      return cascade.evaluate(pos, abandon, ws, cc);
     };
     index::QueryOptions qo;
     qo.exact_distance_for_upper_bound_hits = params.exact_distance_for_ub_hits;
     qo.slack = params.slack;
     qo.exclude = exclude;
+    qo.columns = &idx.columns;
+    qo.prefetch = [&](ClipId c) {
+      if (const std::uint32_t pos = st.seq_of(c); pos != SearchState::kNoSeq) cascade.prefetch(pos);
+    };
     if (!params.tag_filter.empty())
       qo.filter = [&](ClipId c) {
         auto it = st.clips.find(c);
@@ -180,6 +180,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     }
     result.stats.reference_distances = idx.refs.size();
     result.stats.dropped_by_sets = qs.dropped_by_sets;
+    const std::uint64_t cascade_pruned = cc.pruned;
     result.stats.dropped_by_lower_bound = qs.dropped_by_lower_bound + cascade_pruned;
     result.stats.accepted_by_upper_bound = qs.accepted_by_upper_bound;
     result.stats.distances_computed = qs.distances_computed - cascade_pruned;

@@ -57,7 +57,10 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
   if (state.index_version != 0) {
     IndexState idx;
     MOCAPDB_RETURN_IF_ERROR(load_index_full(txn, t, idx));
-    if (idx.model_version == state.model_version) s->index = std::move(idx);
+    if (idx.model_version == state.model_version) {
+      idx.columns = index::make_ref_columns(idx.dri);
+      s->index = std::move(idx);
+    }
   }
   return std::shared_ptr<const SearchState>(std::move(s));
 }

@@ -1,5 +1,5 @@
 // One query against one candidate: bounds, then the abandoning distance.
-// Internal to the scans.
+// Internal to the scans and to the index path of engine/db (its candidates).
 #pragma once
 
 #include "engine/distance/scan.h"

@@ -45,6 +45,22 @@ struct Hit {
   bool by_upper_bound = false;
 };
 
+// Every row's reference distances, column-major, for the queries' bounds:
+// column j holds d(r_j, rows[i].clip) for all rows i contiguously, so the
+// bounds over all M references of a block of rows are elementwise float
+// operations the compiler vectorises (the rows' own vectors are one heap
+// block per clip, read row by row). A derived, query-side copy of
+// DriIndex::rows: make it once per loaded index (make_ref_columns, O(N M)),
+// and pass it with every query on that same, unchanged index.
+struct RefColumns {
+  static constexpr size_t kBlock = 64;  // rows per bound block (= a SetPruner bitmap word)
+  size_t rows = 0, refs = 0;
+  size_t stride = 0;                    // rows rounded up to kBlock; padding holds 0
+  std::vector<ClipId> ids;              // ids[i] = rows[i].clip
+  std::vector<float> dist;              // refs x stride
+};
+RefColumns make_ref_columns(const DriIndex& idx);
+
 struct QueryOptions {
   // Range queries: compute the exact distance of UB-accepted hits (and drop
   // them if a non-metric distance exceeds eps). k-NN always computes them.
@@ -52,6 +68,13 @@ struct QueryOptions {
   double slack = -1;                    // < 0: the index's params.slack
   std::function<bool(ClipId)> filter;   // optional: only clips it accepts are answers
   ClipId exclude = kNoClip;             // never an answer (e.g. the query clip itself)
+  // Optional: make_ref_columns(idx) of this very index (not owned; must
+  // outlive the query). Without it each query builds a temporary copy.
+  // A copy whose sizes disagree with the index is an InvalidArgument.
+  const RefColumns* columns = nullptr;
+  // Optional hint, called with a clip id a few candidates before dist() is
+  // called for it (k-NN), so the caller can start loading its data.
+  std::function<void(ClipId)> prefetch;
 };
 
 // §4 steps 1-4: all clips with d(q, s) <= eps.

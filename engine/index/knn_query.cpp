@@ -1,13 +1,15 @@
 // knn_query and knn_query_one_way (see dri_query.h).
 //
 // Plan: (1) a first radius from the query's own distances to the k nearest
-// live reference clips; (2) FAR/NEAR sets at that radius; (3) bounds for the
-// survivors, radius tightened to the k-th smallest upper bound, sets again;
-// (4) candidates in increasing lower bound, exact distances abandoned at the
-// radius, which shrinks to the k-th best. A clip that its M_s cannot drop gets
-// its bounds over all M stored reference distances, which order the visit
-// and subsume re-applying the sets as the radius shrinks (that would cost a
-// pass over each newly prunable set for clips already in hand).
+// live reference clips; (2) FAR/NEAR sets at that radius; (3) bounds over all
+// M references for the survivors (column copy, vectorised), radius tightened
+// to the k-th smallest upper bound, sets again; (4) candidates in increasing
+// lower bound, exact distances abandoned at the radius, which shrinks to the
+// k-th best. The sets are not re-applied as the radius shrinks: every
+// candidate's all-M lower bound already drops whatever a set would. Each
+// clip's M_s list is not read by queries: in memory the all-M bound of a
+// block of rows costs less than an M_s gather (M_s still serves the build's
+// benefit count and FAR/NEAR maintenance).
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -75,9 +77,9 @@ class BestK {
 
 class KnnSearch {
  public:
-  KnnSearch(Mode mode, const DriIndex& idx, std::span<const float> qd, size_t k, double slack,
-            const QueryDistance& dist, const QueryOptions& options)
-      : mode_(mode), idx_(idx), qd_(qd), k_(k), slack_(slack), dist_(dist), options_(options), best_(k) {
+  KnnSearch(Mode mode, const DriIndex& idx, const RefColumns& cols, std::span<const float> qd, size_t k,
+            double slack, const QueryDistance& dist, const QueryOptions& options)
+      : idx_(idx), cols_(cols), qd_(qd), k_(k), slack_(slack), dist_(dist), options_(options), best_(k) {
     if (mode == Mode::kDoubleReference) sets_.emplace(idx, qd, slack);
   }
 
@@ -90,13 +92,16 @@ class KnnSearch {
     for (const Candidate& c : candidates_) ubs.push_back(c.ub);
     radius_ = std::min(radius_, kth_smallest(ubs, k_));
     shrink_sets();  // clips it drops are counted when their candidate is skipped
-    // Drop what the tightened radius excludes, then visit lazily through a
-    // min-heap: only the few candidates visited pay the log n.
+    // Drop what the tightened radius excludes, then visit in increasing lower
+    // bound. Sorted rather than a lazy heap: most survivors get visited
+    // (measured: ~1 700 of 1 800 at 5 000 clips), and a sorted order lets the
+    // visit prefetch the clips a few places ahead (each candidate's sequence
+    // and envelope are cold; the cascade's first bound is memory-bound).
     const double r = radius_;
     auto kept = std::partition(candidates_.begin(), candidates_.end(), [r](const Candidate& c) { return c.lb <= r; });
     st.dropped_by_lower_bound += static_cast<uint64_t>(candidates_.end() - kept);
     candidates_.erase(kept, candidates_.end());
-    std::make_heap(candidates_.begin(), candidates_.end(), later);
+    std::sort(candidates_.begin(), candidates_.end(), sooner);
     visit_candidates(st);
     return std::move(best_).sorted();
   }
@@ -105,44 +110,49 @@ class KnnSearch {
   // Drops the sets prunable at the current radius; returns the clips newly dropped.
   uint64_t shrink_sets() { return sets_ && std::isfinite(radius_) ? sets_->apply(radius_) : 0; }
 
+  // Bounds over all M references for every row the sets did not drop, a
+  // block of rows at a time from the column copy (elementwise, vectorised):
+  // cheaper than a clip's M_s list through an indirection, and the tightest
+  // lower bound orders the visit best (near clips first, so the radius
+  // shrinks early and later distances abandon sooner).
   void collect_candidates(QueryStats& st) {
-    const size_t m = idx_.references.size();
-    for (size_t i = 0; i < idx_.rows.size(); ++i) {
-      if (sets_ && sets_->dropped(i)) continue;
-      const ClipRow& row = idx_.rows[i];
-      Bounds b = mode_ == Mode::kDoubleReference
-                     ? bounds_over_list(qd_.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size(), slack_)
-                     : bounds_over_all(qd_.data(), row.ref_dist.data(), m, slack_);
-      if (b.lb > radius_) {
-        ++st.dropped_by_lower_bound;
-        continue;
+    constexpr size_t kB = RefColumns::kBlock;
+    float lb[kB], ub[kB];
+    const size_t n = cols_.rows;
+    for (size_t first = 0; first < n; first += kB) {
+      const uint64_t gone = sets_ ? sets_->dropped_word(first / kB) : 0;
+      const size_t count = std::min(kB, n - first);
+      if (gone == (count == kB ? ~uint64_t{0} : (uint64_t{1} << count) - 1)) continue;
+      bounds_block(cols_, qd_.data(), first, slack_, lb, ub);
+      for (size_t b = 0; b < count; ++b) {
+        if ((gone >> b) & 1) continue;
+        if (lb[b] > radius_) {
+          ++st.dropped_by_lower_bound;
+          continue;
+        }
+        if (!eligible(options_, cols_.ids[first + b])) continue;
+        candidates_.push_back({lb[b], ub[b], first + b});
       }
-      if (!eligible(options_, row.clip)) continue;
-      // A survivor of its M_s gets the bounds over all M stored distances:
-      // the tightest lower bound orders the visit best (near clips first, so
-      // the radius shrinks early and later distances abandon sooner).
-      if (mode_ == Mode::kDoubleReference) b = bounds_over_all(qd_.data(), row.ref_dist.data(), m, slack_);
-      candidates_.push_back({b.lb, b.ub, i});
     }
   }
 
-  // Heap order: the front is the candidate with the smallest (lb, row).
-  static bool later(const Candidate& a, const Candidate& b) { return a.lb != b.lb ? a.lb > b.lb : a.row > b.row; }
+  static bool sooner(const Candidate& a, const Candidate& b) { return a.lb != b.lb ? a.lb < b.lb : a.row < b.row; }
 
   void visit_candidates(QueryStats& st) {
-    while (!candidates_.empty()) {
-      std::pop_heap(candidates_.begin(), candidates_.end(), later);
-      const Candidate cand = candidates_.back();
-      candidates_.pop_back();
+    constexpr size_t kAhead = 4;  // prefetch distance, in candidates
+    const size_t n = candidates_.size();
+    for (size_t i = 0; i < n; ++i) {
+      if (options_.prefetch && i + kAhead < n) options_.prefetch(cols_.ids[candidates_[i + kAhead].row]);
+      const Candidate& cand = candidates_[i];
       if (sets_ && sets_->dropped(cand.row)) {
         ++st.dropped_by_sets;
         continue;
       }
       if (cand.lb > radius_) {
-        st.dropped_by_lower_bound += candidates_.size() + 1;  // the rest, in increasing lb
+        st.dropped_by_lower_bound += n - i;  // the rest, in increasing lb
         return;
       }
-      const ClipId clip = idx_.rows[cand.row].clip;
+      const ClipId clip = cols_.ids[cand.row];
       const double d = dist_(clip, radius_);
       ++st.distances_computed;
       if (std::isinf(d)) ++st.distances_abandoned;
@@ -154,8 +164,8 @@ class KnnSearch {
     }
   }
 
-  Mode mode_;
   const DriIndex& idx_;
+  const RefColumns& cols_;
   std::span<const float> qd_;
   size_t k_;
   double slack_;
@@ -173,11 +183,14 @@ Result<std::vector<Hit>> knn_impl(Mode mode, const DriIndex& idx, std::span<cons
   MOCAPDB_RETURN_IF_ERROR(validate_query(idx, qd));
   Result<double> slack = effective_slack(idx, options);
   if (!slack.ok()) return slack.status();
+  RefColumns owned;
+  Result<const RefColumns*> cols = columns_for(idx, options, &owned);
+  if (!cols.ok()) return cols.status();
   QueryStats st;
   st.clips = idx.rows.size();
   st.reference_distances = qd.size();
   std::vector<Hit> hits;
-  if (k > 0 && !idx.rows.empty()) hits = KnnSearch(mode, idx, qd, k, *slack, dist, options).run(st);
+  if (k > 0 && !idx.rows.empty()) hits = KnnSearch(mode, idx, **cols, qd, k, *slack, dist, options).run(st);
   if (stats) *stats = st;
   return hits;
 }

@@ -39,6 +39,19 @@ inline Result<double> effective_slack(const DriIndex& idx, const QueryOptions& o
   return slack;
 }
 
+// InvalidArgument when `c` cannot be make_ref_columns(idx) (sizes disagree).
+Status check_columns(const DriIndex& idx, const RefColumns& c);
+
+// options.columns, or a temporary copy made into *owned.
+inline Result<const RefColumns*> columns_for(const DriIndex& idx, const QueryOptions& options, RefColumns* owned) {
+  if (options.columns == nullptr) {
+    *owned = make_ref_columns(idx);
+    return static_cast<const RefColumns*>(owned);
+  }
+  MOCAPDB_RETURN_IF_ERROR(check_columns(idx, *options.columns));
+  return options.columns;
+}
+
 inline bool eligible(const QueryOptions& options, ClipId clip) {
   return clip != options.exclude && (!options.filter || options.filter(clip));
 }

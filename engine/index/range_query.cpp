@@ -1,4 +1,5 @@
 // range_query and range_query_one_way (see dri_query.h).
+#include <algorithm>
 #include <cmath>
 #include <optional>
 
@@ -13,25 +14,25 @@ namespace {
 enum class Mode { kDoubleReference, kOneWay };
 
 // Steps 3-4 for one clip that survived the sets.
-void decide_clip(const ClipRow& row, const Bounds& b, double eps, const QueryDistance& dist,
+void decide_clip(ClipId clip, const Bounds& b, double eps, const QueryDistance& dist,
                  const QueryOptions& options, QueryStats& st, std::vector<Hit>& hits) {
   if (b.lb > eps) {
     ++st.dropped_by_lower_bound;
     return;
   }
-  if (!eligible(options, row.clip)) return;
+  if (!eligible(options, clip)) return;
   const bool by_upper_bound = b.ub <= eps;
   if (by_upper_bound) {
     ++st.accepted_by_upper_bound;
     if (!options.exact_distance_for_upper_bound_hits) {
-      hits.push_back({row.clip, b.ub, true});
+      hits.push_back({clip, b.ub, true});
       return;
     }
   }
-  const double d = dist(row.clip, eps);
+  const double d = dist(clip, eps);
   ++st.distances_computed;
   if (std::isinf(d)) ++st.distances_abandoned;
-  if (d <= eps) hits.push_back({row.clip, d, by_upper_bound});
+  if (d <= eps) hits.push_back({clip, d, by_upper_bound});
 }
 
 Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<const float> qd, double eps,
@@ -49,19 +50,22 @@ Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<co
     sets.emplace(idx, qd, *slack);
     st.dropped_by_sets = sets->apply(eps);
   }
+  RefColumns owned;
+  Result<const RefColumns*> got = columns_for(idx, options, &owned);
+  if (!got.ok()) return got.status();
+  const RefColumns& cols = **got;
+  // Bounds over all M references, a block of rows at a time from the column
+  // copy (vectorised; cheaper than each clip's M_s through an indirection).
   std::vector<Hit> hits;
-  const size_t m = idx.references.size();
-  for (size_t i = 0; i < idx.rows.size(); ++i) {
-    if (sets && sets->dropped(i)) continue;
-    const ClipRow& row = idx.rows[i];
-    Bounds b = mode == Mode::kDoubleReference
-                   ? bounds_over_list(qd.data(), row.ref_dist.data(), row.ref_list.data(), row.ref_list.size(), *slack)
-                   : bounds_over_all(qd.data(), row.ref_dist.data(), m, *slack);
-    // The clip's own M_s first (cheap); only when it cannot decide, every
-    // stored reference distance (as tight as the one-way index, at its cost).
-    const bool undecided = b.lb <= eps && b.ub > eps;
-    if (mode == Mode::kDoubleReference && undecided) b = bounds_over_all(qd.data(), row.ref_dist.data(), m, *slack);
-    decide_clip(row, b, eps, dist, options, st, hits);
+  constexpr size_t kB = RefColumns::kBlock;
+  float lb[kB], ub[kB];
+  for (size_t first = 0; first < cols.rows; first += kB) {
+    const uint64_t gone = sets ? sets->dropped_word(first / kB) : 0;
+    const size_t count = std::min(kB, cols.rows - first);
+    if (gone == (count == kB ? ~uint64_t{0} : (uint64_t{1} << count) - 1)) continue;
+    bounds_block(cols, qd.data(), first, *slack, lb, ub);
+    for (size_t b = 0; b < count; ++b)
+      if (!((gone >> b) & 1)) decide_clip(cols.ids[first + b], {lb[b], ub[b]}, eps, dist, options, st, hits);
   }
   sort_hits(hits);
   if (stats) *stats = st;

@@ -23,6 +23,8 @@ class SetPruner {
   // Radii may only shrink between calls. Returns the clips newly dropped.
   uint64_t apply(double eps);
   bool dropped(size_t row) const { return (bits_[row / 64] >> (row % 64)) & 1; }
+  // Bit i: row 64 * word + i is dropped (rows past the end read as kept).
+  uint64_t dropped_word(size_t word) const { return bits_[word]; }
 
  private:
   uint64_t mark(const std::vector<ClipId>& set);

@@ -49,10 +49,21 @@ std::vector<double> radii(const std::vector<Hit>& all) {
 
 // Checks every query path against brute force for `queries` random queries
 // (new points, and database clips excluded from their own answer).
+// Every other query runs on a precomputed column copy (the database's path)
+// with a prefetch hint that must only name indexed clips.
 void check_queries(const PointCloud& cloud, const DriIndex& idx, uint64_t seed, size_t queries, bool integer = false) {
   std::mt19937_64 rng(seed * 7919 + 13);
+  const RefColumns columns = make_ref_columns(idx);
+  size_t hints = 0, bad_hints = 0;
   for (size_t t = 0; t < queries; ++t) {
     QueryOptions options;
+    if (t % 2 == 1) {
+      options.columns = &columns;
+      options.prefetch = [&](ClipId c) {
+        ++hints;
+        bad_hints += find_row(idx, c) == nullptr;
+      };
+    }
     Point q;
     if (t % 3 == 2) {
       options.exclude = idx.rows[rng() % idx.rows.size()].clip;
@@ -78,6 +89,8 @@ void check_queries(const PointCloud& cloud, const DriIndex& idx, uint64_t seed, 
       require_same(brute_range(all, eps), range_scan(idx, eps, dist, options, nullptr), "range_scan");
     }
   }
+  CHECK(bad_hints == 0);
+  if (queries >= 4) CHECK(hints > 0);
 }
 
 DriParams small_params(uint64_t seed) {
@@ -100,6 +113,31 @@ TEST_CASE("DRI range and k-NN equal brute force exactly with Euclidean and L1") 
     REQUIRE(check_invariants(*idx).ok());
     check_queries(cloud, *idx, seed, 12);
   }
+}
+
+TEST_CASE("A column copy that does not belong to the index is refused") {
+  const PointCloud cloud = make_cloud(5, 300, 4, 5, Metric::kEuclidean);
+  auto idx = build_dri(cloud.ids, cloud.pair(), small_params(5));
+  REQUIRE(idx.ok());
+  RefColumns columns = make_ref_columns(*idx);
+  CHECK(columns.stride % RefColumns::kBlock == 0);
+  CHECK(columns.stride >= columns.rows);
+  CHECK(columns.ids.size() == idx->rows.size());
+  for (size_t i = 0; i < columns.rows; ++i)
+    for (size_t j = 0; j < columns.refs; ++j) REQUIRE(columns.dist[j * columns.stride + i] == idx->rows[i].ref_dist[j]);
+  const Point q = cloud.points.at(idx->rows[0].clip);
+  const std::vector<float> qd = cloud.ref_dist(*idx, q);
+  REQUIRE(remove(*idx, idx->rows[1].clip).ok());  // the copy is now stale
+  QueryOptions options;
+  options.columns = &columns;
+  auto knn = knn_query(*idx, qd, 5, cloud.to(q), options, nullptr);
+  REQUIRE_FALSE(knn.ok());
+  CHECK(knn.status().IsInvalidArgument());
+  CHECK(knn.status().ToString().find("not made from this index") != std::string::npos);
+  auto range = range_query_one_way(*idx, qd, 1.0, cloud.to(q), options, nullptr);
+  CHECK(range.status().IsInvalidArgument());
+  options.columns = nullptr;  // the index alone still answers
+  CHECK(knn_query(*idx, qd, 5, cloud.to(q), options, nullptr).ok());
 }
 
 TEST_CASE("k-NN ties at the k-th distance are broken by clip id") {
