@@ -52,8 +52,9 @@ struct IsomapTrainInfo {
 class IsomapModel {
  public:
   // Largest number of distinct training rows. Memory: the model keeps n^2
-  // floats (geodesics); training peaks at ~12 n^2 bytes (those floats plus
-  // the n^2 doubles of the centred kernel), e.g. 0.8 GB at n = 8 000.
+  // floats (geodesics); training needs little more (~4 n^2 bytes plus O(n k)
+  // scratch: MDS works on the float matrix in place), e.g. 0.26 GB at
+  // n = 8 000.
   static constexpr size_t kMaxTrainingRows = 32768;
 
   // X: n x D row-major training features.

@@ -1,7 +1,6 @@
 #include "engine/embed/mds.h"
 
 #include <Eigen/Core>
-#include <Spectra/MatOp/DenseSymMatProd.h>
 #include <Spectra/SymEigsSolver.h>
 #include <algorithm>
 #include <cmath>
@@ -12,25 +11,61 @@
 namespace mocapdb::embed {
 namespace {
 
-// Lower triangle of B = -1/2 J D^2 J: B_ij = -1/2 (D_ij^2 - c_i - c_j + t).
-Eigen::MatrixXd centred_kernel(const float* geodesic, size_t n, const std::vector<double>& c,
-                               int threads) {
-  double t = 0;
-  for (double v : c) t += v;
-  t /= static_cast<double>(n);
-  Eigen::MatrixXd b(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(n));
-  parallel_for(n, 32, threads, [&](size_t begin, size_t end, size_t) {
-    for (size_t j = begin; j < end; ++j) {
-      const float* row = geodesic + j * n;  // D symmetric: row j is column j
-      double* col = b.data() + j * n;
-      for (size_t i = j; i < n; ++i) {
-        double d = row[i];
-        col[i] = -0.5 * (d * d - c[i] - c[j] + t);
+// The centred kernel B = -1/2 J S J (S = D o D, J = I - 11^T/n) as an
+// implicit Spectra operator: B x = -1/2 J (S (J x)). One product reads the
+// float geodesic matrix once (4 n^2 bytes, parallel over rows) and never
+// builds an n x n double matrix. Each row's sum runs in a fixed order, so the
+// result does not depend on the thread count.
+class CentredKernelOp {
+ public:
+  using Scalar = double;
+  CentredKernelOp(const float* geodesic, size_t n, int threads)
+      : d_(geodesic), n_(n), threads_(threads), centred_(n), squared_(n) {}
+  Eigen::Index rows() const { return static_cast<Eigen::Index>(n_); }
+  Eigen::Index cols() const { return static_cast<Eigen::Index>(n_); }
+  size_t products() const { return products_; }
+
+  // y = B x.
+  void perform_op(const double* x, double* y) const {
+    centre(x, centred_.data());
+    parallel_for(n_, 64, threads_, [&](size_t begin, size_t end, size_t) {
+      for (size_t i = begin; i < end; ++i) squared_[i] = squared_row_dot(d_ + i * n_, centred_.data(), n_);
+    });
+    centre(squared_.data(), y);
+    for (size_t i = 0; i < n_; ++i) y[i] *= -0.5;
+    ++products_;
+  }
+
+ private:
+  void centre(const double* x, double* out) const {
+    double mean = 0;
+    for (size_t i = 0; i < n_; ++i) mean += x[i];
+    mean /= static_cast<double>(n_);
+    for (size_t i = 0; i < n_; ++i) out[i] = x[i] - mean;
+  }
+  // sum_j row_j^2 x_j in double; four independent partial sums (a fixed
+  // order) let the compiler keep two SIMD accumulators busy.
+  static double squared_row_dot(const float* row, const double* x, size_t n) {
+    double acc[4] = {0, 0, 0, 0};
+    size_t j = 0;
+    for (; j + 4 <= n; j += 4)
+      for (size_t l = 0; l < 4; ++l) {
+        const double d = row[j + l];
+        acc[l] += d * d * x[j + l];
       }
+    for (; j < n; ++j) {
+      const double d = row[j];
+      acc[0] += d * d * x[j];
     }
-  });
-  return b;
-}
+    return (acc[0] + acc[1]) + (acc[2] + acc[3]);
+  }
+
+  const float* d_;
+  size_t n_;
+  int threads_;
+  mutable std::vector<double> centred_, squared_;
+  mutable size_t products_ = 0;
+};
 
 void fix_sign(double* column, size_t n, size_t stride) {
   size_t arg = 0;
@@ -58,15 +93,14 @@ std::vector<double> column_mean_squares(const float* geodesic, size_t n, int thr
 Result<MdsSpectrum> classical_mds(const float* geodesic, size_t n, size_t dims, int threads) {
   MdsSpectrum out;
   out.column_mean_sq = column_mean_squares(geodesic, n, threads);
-  Eigen::MatrixXd b = centred_kernel(geodesic, n, out.column_mean_sq, threads);
-  Spectra::DenseSymMatProd<double> op(b);
+  CentredKernelOp op(geodesic, n, threads);
   const auto nev = static_cast<Eigen::Index>(dims);
   Eigen::Index ncv = std::min<Eigen::Index>(static_cast<Eigen::Index>(n),
                                             std::max<Eigen::Index>(2 * nev + 1, 20));
   Eigen::VectorXd values;
   Eigen::MatrixXd vectors;
   for (int attempt = 0;; ++attempt) {
-    Spectra::SymEigsSolver<Spectra::DenseSymMatProd<double>> eigs(op, nev, ncv);
+    Spectra::SymEigsSolver<CentredKernelOp> eigs(op, nev, ncv);
     eigs.init();
     eigs.compute(Spectra::SortRule::LargestAlge, 2000, 1e-11, Spectra::SortRule::LargestAlge);
     out.matvecs += static_cast<size_t>(eigs.num_operations());

@@ -1,6 +1,9 @@
 // Classical MDS on a geodesic matrix (METHOD.md §2 step 3): double centring
 // of -1/2 D^2 and its top-d eigenpairs with Spectra's Lanczos solver (a
-// partial decomposition, never a full n x n one).
+// partial decomposition, never a full n x n one). The centred kernel is never
+// formed: each Lanczos product computes -1/2 J (D o D) (J x) from the float
+// geodesics (squares and sums in double), parallel over rows, each row summed
+// in a fixed order, so the result is the same for every thread count.
 //
 // Negative and tiny eigenvalues: geodesics are not Euclidean, so the centred
 // kernel has negative eigenvalues; the top-d algebraic eigenvalues are taken
