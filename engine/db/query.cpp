@@ -158,8 +158,9 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     qo.slack = params.slack;
     qo.exclude = exclude;
     qo.columns = &idx.columns;
-    qo.prefetch = [&](ClipId c) {
-      if (const std::uint32_t pos = st.seq_of(c); pos != SearchState::kNoSeq) cascade.prefetch(pos);
+    qo.prefetch = [&](ClipId soon, ClipId later) {
+      if (const std::uint32_t pos = st.seq_of(soon); pos != SearchState::kNoSeq) cascade.prefetch(pos);
+      if (const std::uint32_t pos = st.seq_of(later); pos != SearchState::kNoSeq) cascade.prefetch_entry(pos);
     };
     if (!params.tag_filter.empty())
       qo.filter = [&](ClipId c) {

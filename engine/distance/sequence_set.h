@@ -33,6 +33,15 @@ class SequenceSet {
   }
   uint64_t id(size_t i) const { return ids_[i]; }
   const SeqSummary& summary(size_t i) const { return summaries_[i]; }
+  // Hints the cache to load sequence i's bookkeeping (offset, length,
+  // summary header), what view(i) / summary(i) read before any data: the
+  // first stage of prefetching a candidate visited out of order.
+  void prefetch_entry(size_t i) const {
+    __builtin_prefetch(&offsets_[i]);
+    __builtin_prefetch(&frames_[i]);
+    __builtin_prefetch(&summaries_[i]);
+    __builtin_prefetch(reinterpret_cast<const char*>(&summaries_[i]) + sizeof(SeqSummary) - 1);
+  }
 
  private:
   uint32_t dims_;

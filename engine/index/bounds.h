@@ -97,26 +97,8 @@ namespace mocapdb::index {
 // the end get meaningless values). Float arithmetic: with exact float
 // inputs each term is within a few float ulps (< 3e-7 (q + s)) of the
 // double-precision one, inside kRoundingMargin's 1e-6 (q + s), so a metric
-// still never loses an answer.
-inline void bounds_block(const RefColumns& cols, const float* query, size_t first, double slack, float* lb,
-                         float* ub) {
-  constexpr size_t kB = RefColumns::kBlock;
-  const float s = static_cast<float>(slack), margin = static_cast<float>(kRoundingMargin);
-  const float factor = static_cast<float>(ub_factor(slack));
-  for (size_t i = 0; i < kB; ++i) {
-    lb[i] = -std::numeric_limits<float>::infinity();
-    ub[i] = std::numeric_limits<float>::infinity();
-  }
-  for (size_t j = 0; j < cols.refs; ++j) {
-    const float q = query[j];
-    const float* col = cols.dist.data() + j * cols.stride + first;
-    for (size_t i = 0; i < kB; ++i) {  // fixed trip count: vectorised at -O2
-      const float x = col[i];
-      const float term = std::fabs(q - x) - s * std::max(q, x) - margin * (q + x);
-      lb[i] = std::max(lb[i], term);
-      ub[i] = std::min(ub[i], (q + x) * factor);
-    }
-  }
-}
+// still never loses an answer. Runs an AVX2 build of the same loop where
+// the CPU has it (no FMA: both builds round identically).
+void bounds_block(const RefColumns& cols, const float* query, size_t first, double slack, float* lb, float* ub);
 
 }  // namespace mocapdb::index

@@ -72,9 +72,12 @@ struct QueryOptions {
   // outlive the query). Without it each query builds a temporary copy.
   // A copy whose sizes disagree with the index is an InvalidArgument.
   const RefColumns* columns = nullptr;
-  // Optional hint, called with a clip id a few candidates before dist() is
-  // called for it (k-NN), so the caller can start loading its data.
-  std::function<void(ClipId)> prefetch;
+  // Optional hint (k-NN): called before each distance with the candidates
+  // kPrefetchAhead and 2 kPrefetchAhead places later in the visit (kNoClip
+  // when there is none), so the caller can start loading the nearer one's
+  // data and the farther one's bookkeeping.
+  static constexpr size_t kPrefetchAhead = 4;
+  std::function<void(ClipId soon, ClipId later)> prefetch;
 };
 
 // §4 steps 1-4: all clips with d(q, s) <= eps.

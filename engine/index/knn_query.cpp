@@ -93,15 +93,12 @@ class KnnSearch {
     radius_ = std::min(radius_, kth_smallest(ubs, k_));
     shrink_sets();  // clips it drops are counted when their candidate is skipped
     // Drop what the tightened radius excludes, then visit in increasing lower
-    // bound. Sorted rather than a lazy heap: most survivors get visited
-    // (measured: ~1 700 of 1 800 at 5 000 clips), and a sorted order lets the
-    // visit prefetch the clips a few places ahead (each candidate's sequence
-    // and envelope are cold; the cascade's first bound is memory-bound).
+    // bound, sorted a chunk at a time (the visit usually stops well before
+    // the end; a sorted run lets it prefetch the clips a few places ahead).
     const double r = radius_;
     auto kept = std::partition(candidates_.begin(), candidates_.end(), [r](const Candidate& c) { return c.lb <= r; });
     st.dropped_by_lower_bound += static_cast<uint64_t>(candidates_.end() - kept);
     candidates_.erase(kept, candidates_.end());
-    std::sort(candidates_.begin(), candidates_.end(), sooner);
     visit_candidates(st);
     return std::move(best_).sorted();
   }
@@ -139,10 +136,23 @@ class KnnSearch {
   static bool sooner(const Candidate& a, const Candidate& b) { return a.lb != b.lb ? a.lb < b.lb : a.row < b.row; }
 
   void visit_candidates(QueryStats& st) {
-    constexpr size_t kAhead = 4;  // prefetch distance, in candidates
+    constexpr size_t kAhead = QueryOptions::kPrefetchAhead;
+    constexpr size_t kChunk = 256;  // candidates sorted at a time
     const size_t n = candidates_.size();
+    size_t sorted_end = 0;
+    const auto begin = candidates_.begin();
     for (size_t i = 0; i < n; ++i) {
-      if (options_.prefetch && i + kAhead < n) options_.prefetch(cols_.ids[candidates_[i + kAhead].row]);
+      if (i + 2 * kAhead >= sorted_end && sorted_end < n) {  // order the next chunk: nth_element, then sort it
+        const size_t end = std::min(n, sorted_end + kChunk);
+        if (end < n) std::nth_element(begin + static_cast<std::ptrdiff_t>(sorted_end), begin + static_cast<std::ptrdiff_t>(end),
+                                      candidates_.end(), sooner);
+        std::sort(begin + static_cast<std::ptrdiff_t>(sorted_end), begin + static_cast<std::ptrdiff_t>(end), sooner);
+        sorted_end = end;
+      }
+      if (options_.prefetch) {
+        auto id_at = [&](size_t at) { return at < sorted_end ? cols_.ids[candidates_[at].row] : kNoClip; };
+        options_.prefetch(id_at(i + kAhead), id_at(i + 2 * kAhead));
+      }
       const Candidate& cand = candidates_[i];
       if (sets_ && sets_->dropped(cand.row)) {
         ++st.dropped_by_sets;

@@ -80,7 +80,14 @@ Result<SlackCalibration> calibrate_slack(const DriIndex& idx, const PairDistance
     return static_cast<double>(std::upper_bound(required.begin(), required.end(), slack) - required.begin());
   };
   const double pairs = static_cast<double>(required.size());
-  const size_t rank = static_cast<size_t>(std::ceil(target_recall * pairs - 1e-9));
+  // The sample's recall estimates the database's: allow z = 2 binomial
+  // standard deviations fewer misses than the target's share, so the target
+  // holds beyond the sample (measured at 20 000 clips: the plain quantile gave
+  // 0.986 for a 0.99 target; pairs of one query are correlated, so this is a
+  // margin rather than an exact confidence level).
+  const double allowed_misses =
+      std::max(0.0, (1 - target_recall) * pairs - 2.0 * std::sqrt(pairs * target_recall * (1 - target_recall)));
+  const size_t rank = static_cast<size_t>(std::ceil(pairs - std::floor(allowed_misses) - 1e-9));
   // A hair above the measured need, so rounding in the query's own bound
   // arithmetic cannot undo it; below 1, where the bounds would vanish.
   out.slack = std::min(required[std::max<size_t>(rank, 1) - 1] * (1 + 1e-9) + 1e-12, 0.999);

@@ -3,7 +3,9 @@
 // distances are their query distances), how far the reference bounds
 // overshoot the true distances of each query's true nearest neighbours, and
 // returns the smallest relative slack (engine/index/bounds.h) that keeps
-// `target_recall` of those neighbours.
+// `target_recall` of those neighbours with a margin for sampling: the sample
+// may miss at most (1 - target) pairs - 2 sqrt(pairs target (1 - target))
+// (two binomial standard deviations fewer than the target allows).
 #pragma once
 
 #include <cstddef>
