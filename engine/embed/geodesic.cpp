@@ -106,11 +106,13 @@ class GeodesicWorkspace {
 
   // Same distances from source, guided by the settle order of the last
   // dijkstra() (a nearby source): kHintSweeps branch-free relaxation sweeps in
-  // that order, then a Dijkstra-ordered fix-up from every node whose
-  // distance dropped after it was last relaxed.
+  // that order (skipping nodes whose distance has not changed since they were
+  // last relaxed, which would be no-ops), then a Dijkstra-ordered fix-up from
+  // every node whose distance dropped after it was last relaxed.
   void hinted(const NeighborGraph& g, uint32_t source, float* row) {
     double* dist = dist_.data();
     std::fill(dist, dist + g.n, kInf);
+    std::fill(relaxed_.begin(), relaxed_.end(), kInf);
     dist[source] = 0;
     for (int sweep = 0; sweep < kHintSweeps; ++sweep)
       for (size_t i = 0; i < order_size_; ++i) relax_all(g, order_[i], dist);
@@ -126,6 +128,7 @@ class GeodesicWorkspace {
  private:
   void relax_all(const NeighborGraph& g, uint32_t u, double* dist) {
     const double du = dist[u];
+    if (du == relaxed_[u]) return;  // unreached, or unchanged since: a no-op
     relaxed_[u] = du;
     const Arc* arc = g.arcs.data() + g.offsets[u];
     const Arc* end = g.arcs.data() + g.offsets[u + 1];
