@@ -5,6 +5,10 @@
 #include <limits>
 #include <string>
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
 #include "engine/embed/parallel.h"
 
 namespace mocapdb::embed {
@@ -21,11 +25,12 @@ constexpr int kHintSweeps = 2;
 // heap array itself, never more than n entries, no allocation per run.
 class NodeHeap {
  public:
-  explicit NodeHeap(size_t n) : heap_(n), pos_(n) {}
+  explicit NodeHeap(size_t n) : heap_(n), pos_(n, kAbsent) {}
 
-  void reset() {
-    std::fill(pos_.begin(), pos_.end(), kAbsent);
-    size_ = 0;
+  // After the heap ran empty: forgets the given settled nodes (callers pass
+  // every node they settled, so no per-run O(n) clear is needed).
+  void forget(const uint32_t* nodes, size_t count) {
+    for (size_t i = 0; i < count; ++i) pos_[nodes[i]] = kAbsent;
   }
   bool empty() const { return size_ == 0; }
   bool settled(uint32_t v) const { return pos_[v] == kDone; }
@@ -88,7 +93,7 @@ class NodeHeap {
 // into the caller's float output row.
 class GeodesicWorkspace {
  public:
-  explicit GeodesicWorkspace(size_t n) : heap_(n), order_(n), relaxed_(n), dist_(n) {}
+  explicit GeodesicWorkspace(size_t n) : heap_(n), order_(n), fixed_(n), relaxed_(n), dist_(n) {}
 
   // Dijkstra from source into dist; records the settle order for hinted
   // runs. Returns the number of nodes reached.
@@ -96,10 +101,10 @@ class GeodesicWorkspace {
     double* dist = dist_.data();
     std::fill(dist, dist + g.n, kInf);
     dist[source] = 0;
-    heap_.reset();
     heap_.push_or_lower(0, source);
     order_size_ = 0;
     drain(g, dist, [&](uint32_t u) { order_[order_size_++] = u; });
+    heap_.forget(order_.data(), order_size_);
     for (size_t j = 0; j < g.n; ++j) row[j] = static_cast<float>(dist[j]);
     return order_size_;
   }
@@ -116,12 +121,13 @@ class GeodesicWorkspace {
     dist[source] = 0;
     for (int sweep = 0; sweep < kHintSweeps; ++sweep)
       for (size_t i = 0; i < order_size_; ++i) relax_all(g, order_[i], dist);
-    heap_.reset();
     for (size_t i = 0; i < order_size_; ++i) {
       const uint32_t v = order_[i];
       if (dist[v] < relaxed_[v]) heap_.push_or_lower(dist[v], v);
     }
-    drain(g, dist, [](uint32_t) {});
+    size_t fixed = 0;
+    drain(g, dist, [&](uint32_t u) { fixed_[fixed++] = u; });
+    heap_.forget(fixed_.data(), fixed);
     for (size_t j = 0; j < g.n; ++j) row[j] = static_cast<float>(dist[j]);
   }
 
@@ -161,6 +167,7 @@ class GeodesicWorkspace {
 
   NodeHeap heap_;
   std::vector<uint32_t> order_;  // settle order of the last dijkstra()
+  std::vector<uint32_t> fixed_;  // nodes settled by the last fix-up
   size_t order_size_ = 0;
   std::vector<double> relaxed_;  // distance each node had when last relaxed
   std::vector<double> dist_;
@@ -205,6 +212,22 @@ void cluster_by_centres(const NeighborGraph& g, std::vector<uint32_t>* members,
     if (!centre[u]) (*members)[fill[slot[owner[u]]]++] = static_cast<uint32_t>(u);
 }
 
+// n x n zeros; on Linux the fresh allocation is first offered to
+// transparent huge pages (the matrix is written once, row by row: with 4 KB
+// pages the page faults alone were ~8 % of the geodesic time at n = 8000).
+void allocate_output(std::vector<float>* out, size_t n) {
+  out->clear();
+  out->shrink_to_fit();
+  out->reserve(n * n);
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+  constexpr uintptr_t kPage = 4096;
+  const auto begin = (reinterpret_cast<uintptr_t>(out->data()) + kPage - 1) & ~(kPage - 1);
+  const auto end = (reinterpret_cast<uintptr_t>(out->data() + n * n)) & ~(kPage - 1);
+  if (end > begin) (void)madvise(reinterpret_cast<void*>(begin), end - begin, MADV_HUGEPAGE);  // a hint only
+#endif
+  out->resize(n * n, 0.0f);
+}
+
 // D = min(D, D^T), in tiles for cache locality.
 void symmetrise_min(float* d, size_t n) {
   constexpr size_t kTile = 64;
@@ -222,7 +245,7 @@ void symmetrise_min(float* d, size_t n) {
 
 Status all_pairs_geodesic(const NeighborGraph& graph, int threads, std::vector<float>* out) {
   const size_t n = graph.n;
-  out->assign(n * n, 0.0f);
+  allocate_output(out, n);
   std::vector<uint32_t> members;
   std::vector<size_t> first;
   cluster_by_centres(graph, &members, &first);
