@@ -27,6 +27,7 @@ struct AugmentArgs {
   std::uint64_t seed = 1;
   int jobs = 2;
   std::string distance = "dtw";
+  bool keep = false;  // reuse an existing scratch database: only the timed inserts and queries
 };
 
 struct Source {
@@ -116,44 +117,80 @@ void cmd_bench_augment(const AugmentArgs& a) {
   auto sources = load_sources(*src);
   src.reset();
   std::shuffle(sources.begin(), sources.end(), std::mt19937_64(a.seed));
-  std::filesystem::remove(a.target);
-  std::filesystem::remove(a.target + "-lock");
-  auto db = open_or_fail(a.target, Options{});
-  std::printf("bench augment: %zu source clips -> %s, %zu clips (seed %llu), then build (%s) and %zu timed inserts\n",
-              sources.size(), a.target.c_str(), a.clips, static_cast<unsigned long long>(a.seed), a.distance.c_str(),
-              a.inserts);
-  const auto t_fill = std::chrono::steady_clock::now();
-  const std::size_t batch = 256;
-  for (std::size_t first = 0; first < a.clips; first += batch) {
-    auto takes = make_takes(sources, first, std::min(batch, a.clips - first), a.seed, a.jobs);
-    Status s = db->write([&](WriteBatch& b) { return insert_takes(b, takes); });
-    if (!s.ok()) throw CommandError{"insert: " + s.ToString()};
-    std::fprintf(stderr, "\r%zu / %zu clips", std::min(first + batch, a.clips), a.clips);
+  std::unique_ptr<Database> db;
+  double fill_s = 0, build_s = 0;
+  BuildReport rep;
+  std::size_t first_insert = a.clips;
+  if (a.keep && std::filesystem::exists(a.target)) {
+    db = open_or_fail(a.target, Options{});
+    first_insert = std::max<std::size_t>(a.clips, take(db->stats(), "stats").clips) + a.inserts;
+    std::printf("bench augment: %s kept, %zu timed inserts\n", a.target.c_str(), a.inserts);
+  } else {
+    std::filesystem::remove(a.target);
+    std::filesystem::remove(a.target + "-lock");
+    db = open_or_fail(a.target, Options{});
+    std::printf("bench augment: %zu source clips -> %s, %zu clips (seed %llu), then build (%s) and %zu timed inserts\n",
+                sources.size(), a.target.c_str(), a.clips, static_cast<unsigned long long>(a.seed),
+                a.distance.c_str(), a.inserts);
+    const auto t_fill = std::chrono::steady_clock::now();
+    const std::size_t batch = 256;
+    for (std::size_t first = 0; first < a.clips; first += batch) {
+      auto takes = make_takes(sources, first, std::min(batch, a.clips - first), a.seed, a.jobs);
+      Status s = db->write([&](WriteBatch& b) { return insert_takes(b, takes); });
+      if (!s.ok()) throw CommandError{"insert: " + s.ToString()};
+      std::fprintf(stderr, "\r%zu / %zu clips", std::min(first + batch, a.clips), a.clips);
+    }
+    std::fprintf(stderr, "\n");
+    fill_s = seconds_since(t_fill);
+    BuildOptions bo;
+    bo.distance = a.distance;
+    const auto t_build = std::chrono::steady_clock::now();
+    rep = take(db->build(bo), "build");
+    build_s = seconds_since(t_build);
   }
-  std::fprintf(stderr, "\n");
-  const double fill_s = seconds_since(t_fill);
-  BuildOptions bo;
-  bo.distance = a.distance;
-  const auto t_build = std::chrono::steady_clock::now();
-  auto rep = take(db->build(bo), "build");
-  const double build_s = seconds_since(t_build);
-  // Inserts into the built database, one transaction each (embed + index).
-  auto extra = make_takes(sources, a.clips, a.inserts, a.seed, a.jobs);
-  std::vector<double> insert_ms;
+  // One k-NN query (timed): one after a write derives the search state from
+  // the cached one; the first on a reopened database loads it in full; a
+  // repeat only searches.
+  const ClipId probe = take(db->clips(), "clips").front().id;
+  QueryInput probe_query;
+  probe_query.id = probe;
+  auto timed_query = [&] {
+    const auto t0 = std::chrono::steady_clock::now();
+    take(db->knn(probe_query, 10, QueryParams{}), "query");
+    return seconds_since(t0) * 1e3;
+  };
+  timed_query();  // the state of the built database, loaded
+  // Inserts into the built database, one transaction each (embed + index),
+  // each followed by a query.
+  auto extra = make_takes(sources, first_insert, a.inserts, a.seed, a.jobs);
+  std::vector<double> insert_ms, after_ms;
   for (const Take& t : extra) {
     const auto t0 = std::chrono::steady_clock::now();
     Status s = db->write([&](WriteBatch& b) { return insert_takes(b, {t}); });
     if (!s.ok()) throw CommandError{"insert: " + s.ToString()};
     insert_ms.push_back(seconds_since(t0) * 1e3);
+    after_ms.push_back(timed_query());
   }
   std::sort(insert_ms.begin(), insert_ms.end());
+  std::sort(after_ms.begin(), after_ms.end());
+  db.reset();
+  db = open_or_fail(a.target, Options{});
+  const double full_load_ms = timed_query();
+  const double search_only_ms = timed_query();
   auto st = take(db->stats(), "stats");
-  std::printf("fill (parse+features, no model)  %8.1f s   %8.1f clips/s\n", fill_s, a.clips / fill_s);
-  std::printf("full build                       %8.1f s   (train %.1f s, embed %.1f s, index %.1f s; %zu refs)\n",
-              build_s, rep.seconds_train, rep.seconds_embed, rep.seconds_index, rep.references);
+  if (fill_s > 0) {
+    std::printf("fill (parse+features, no model)  %8.1f s   %8.1f clips/s\n", fill_s, a.clips / fill_s);
+    std::printf("full build                       %8.1f s   (train %.1f s, embed %.1f s, index %.1f s; %zu refs)\n",
+                build_s, rep.seconds_train, rep.seconds_embed, rep.seconds_index, rep.references);
+  }
   if (!insert_ms.empty())
     std::printf("one insert (embed + index, own txn) p50 %.1f ms  max %.1f ms  (%zu inserts)\n",
                 insert_ms[insert_ms.size() / 2], insert_ms.back(), insert_ms.size());
+  if (!after_ms.empty())
+    std::printf("first query after an insert p50 %.1f ms  (search state derived from the cached one; reopened: "
+                "full load + query %.1f ms = %.1fx that, query alone %.1f ms)\n",
+                after_ms[after_ms.size() / 2], full_load_ms, full_load_ms / after_ms[after_ms.size() / 2],
+                search_only_ms);
   std::printf("database: %llu clips, %.1f MB file\n", static_cast<unsigned long long>(st.clips), st.file_bytes / 1e6);
 }
 
@@ -169,6 +206,7 @@ void add_bench_augment_command(CLI::App& bench) {
   c->add_option("--seed", a->seed)->capture_default_str();
   c->add_option("-j,--jobs", a->jobs, "threads generating clips")->capture_default_str();
   c->add_option("--distance", a->distance, "database distance for the build")->capture_default_str();
+  c->add_flag("--keep", a->keep, "reuse the scratch database if it exists: only the timed inserts and queries");
   c->callback([a] { cmd_bench_augment(*a); });
 }
 

@@ -109,9 +109,23 @@ Result<std::shared_ptr<const SearchState>> DatabaseImpl::search_state(const stor
   if (!bytes.ok()) return bytes.status().WithContext("meta/state");
   auto state = decode_state(*bytes);
   if (!state.ok()) return state.status();
+  std::shared_ptr<const SearchState> cached;
   {
     std::lock_guard<std::mutex> lock(cache_mu_);
     if (search_cache_ && search_cache_->state.generation == state->generation) return search_cache_;
+    cached = search_cache_;
+  }
+  // Another generation of the same model and index: derive it from the
+  // cached one (what an insert/remove/tag changes), not from scratch.
+  if (cached) {
+    auto s = refresh_search_state(txn, t_, *cached, *state);
+    if (s.ok()) {
+      std::lock_guard<std::mutex> lock(cache_mu_);
+      if (!search_cache_ || search_cache_->state.generation <= state->generation) search_cache_ = *s;
+      return *s;
+    }
+    // Otherwise (changed model/index/parameters, or an error) the full load
+    // decides, and reports any damage with its own context.
   }
   std::shared_ptr<const EmbeddingModel> m;
   if (state->model_version != 0) {

@@ -79,10 +79,21 @@ struct SearchState {
   std::uint32_t seq_of(ClipId id) const { return id < seq_by_id.size() ? seq_by_id[id] : kNoSeq; }
   std::unordered_map<ClipId, ClipInfo> clips;       // every clip (names, tags)
   std::optional<IndexState> index;                  // when an index of the current model exists
+  bool derived = false;                             // made by refresh_search_state (stats, tests)
 };
 Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
                                                              const StateRec& state,
                                                              std::shared_ptr<const EmbeddingModel> model);
+
+// The state of a newer (or older) snapshot derived from `old`: clip records
+// are re-read (tags change), sequences of clips `old` holds are shared
+// (SequenceSet::add_shared) and their index rows copied, others read: no
+// decoding and no envelope computation for the clips that did not change. Aborted when the model, the index version or the
+// distance parameters differ (the caller then loads in full); other errors
+// as load_search_state. The result equals load_search_state's for the
+// snapshot (tested), given a database that verifies clean.
+Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::ReadTxn& txn, const Tables& t,
+                                                                const SearchState& old, const StateRec& state);
 
 distance::DistanceParams to_distance_params(const ParamsRec& p, double band_override = -1);
 

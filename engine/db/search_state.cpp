@@ -4,30 +4,70 @@
 
 namespace mocapdb::db {
 
+namespace {
+
+Status load_params(const storage::ReadTxn& txn, const Tables& t, ParamsRec& out) {
+  auto p = txn.get(t.meta, kMetaParams);
+  if (p.ok()) {
+    auto params = decode_params(*p);
+    if (!params.ok()) return params.status();
+    out = *params;
+    return Status::OK();
+  }
+  return p.status().IsNotFound() ? Status::OK() : p.status();
+}
+
+// Every clip record; `ids` (optional) gets their ids in ascending order.
+Status load_clips(const storage::ReadTxn& txn, const Tables& t, SearchState& s, std::vector<ClipId>* ids) {
+  auto c = txn.cursor(t.clips);
+  for (bool ok = c.first(); ok; ok = c.next()) {
+    auto id = storage::decode_u64(c.key());
+    if (!id.ok()) return Status::Corruption("clips: bad key");
+    auto info = decode_clip(c.value(), "clips/" + std::to_string(*id));
+    if (!info.ok()) return info.status();
+    s.clips.emplace(*id, std::move(info).value());
+    if (ids) ids->push_back(*id);
+  }
+  return c.status();
+}
+
+// Adds clip `id`'s embedding record to s.seqs (skipped when it belongs to
+// another model version; verify reports those).
+Status add_embedding(SearchState& s, ClipId id, std::string_view bytes, const distance::DistanceParams& dparams) {
+  std::string context = "embeddings/" + std::to_string(id);
+  auto e = decode_embedding(bytes, context);
+  if (!e.ok()) return e.status();
+  if (e->model_version != s.state.model_version) return Status::OK();
+  if (e->dims != s.model->dims()) return Status::Corruption(context + ": dims disagree with the model");
+  auto it = s.clips.find(id);
+  if (it != s.clips.end()) {
+    it->second.model_version = e->model_version;
+    it->second.embedded_frames = e->frames;
+    it->second.residual_mean = e->residual_mean;
+  }
+  distance::SeqView view{e->values.data(), e->frames, e->dims};
+  if (id >= s.state.next_clip_id || id >= SearchState::kNoSeq)
+    return Status::Corruption(context + ": clip id beyond the next id " + std::to_string(s.state.next_clip_id));
+  if (s.seq_by_id.size() <= id) s.seq_by_id.resize(id + 1, SearchState::kNoSeq);
+  s.seq_by_id[id] = static_cast<std::uint32_t>(s.seqs.size());
+  return s.seqs.checked_add(id, view, distance::summarize(view, dparams)).WithContext(context);
+}
+
+bool same_params(const ParamsRec& a, const ParamsRec& b) {
+  return a.distance == b.distance && a.band == b.band && a.twed_nu == b.twed_nu && a.twed_lambda == b.twed_lambda &&
+         a.euclidean_length == b.euclidean_length;
+}
+
+}  // namespace
+
 Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
                                                              const StateRec& state,
                                                              std::shared_ptr<const EmbeddingModel> model) {
   auto s = std::make_shared<SearchState>();
   s->state = state;
   s->model = std::move(model);
-  if (auto p = txn.get(t.meta, kMetaParams); p.ok()) {
-    auto params = decode_params(*p);
-    if (!params.ok()) return params.status();
-    s->params = *params;
-  } else if (!p.status().IsNotFound()) {
-    return p.status();
-  }
-  {
-    auto c = txn.cursor(t.clips);
-    for (bool ok = c.first(); ok; ok = c.next()) {
-      auto id = storage::decode_u64(c.key());
-      if (!id.ok()) return Status::Corruption("clips: bad key");
-      auto info = decode_clip(c.value(), "clips/" + std::to_string(*id));
-      if (!info.ok()) return info.status();
-      s->clips.emplace(*id, std::move(info).value());
-    }
-    MOCAPDB_RETURN_IF_ERROR(c.status());
-  }
+  MOCAPDB_RETURN_IF_ERROR(load_params(txn, t, s->params));
+  MOCAPDB_RETURN_IF_ERROR(load_clips(txn, t, *s, nullptr));
   if (!s->model) return std::shared_ptr<const SearchState>(std::move(s));
   const distance::DistanceParams dparams = to_distance_params(s->params);
   s->seqs = distance::SequenceSet(s->model->dims());
@@ -35,23 +75,7 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
   for (bool ok = c.first(); ok; ok = c.next()) {
     auto id = storage::decode_u64(c.key());
     if (!id.ok()) return Status::Corruption("embeddings: bad key");
-    std::string context = "embeddings/" + std::to_string(*id);
-    auto e = decode_embedding(c.value(), context);
-    if (!e.ok()) return e.status();
-    if (e->model_version != state.model_version) continue;  // verify reports stale embeddings
-    if (e->dims != s->model->dims()) return Status::Corruption(context + ": dims disagree with the model");
-    auto it = s->clips.find(*id);
-    if (it != s->clips.end()) {
-      it->second.model_version = e->model_version;
-      it->second.embedded_frames = e->frames;
-      it->second.residual_mean = e->residual_mean;
-    }
-    distance::SeqView view{e->values.data(), e->frames, e->dims};
-    if (*id >= state.next_clip_id || *id >= SearchState::kNoSeq)
-      return Status::Corruption(context + ": clip id beyond the next id " + std::to_string(state.next_clip_id));
-    if (s->seq_by_id.size() <= *id) s->seq_by_id.resize(*id + 1, SearchState::kNoSeq);
-    s->seq_by_id[*id] = static_cast<std::uint32_t>(s->seqs.size());
-    MOCAPDB_RETURN_IF_ERROR(s->seqs.checked_add(*id, view, distance::summarize(view, dparams)).WithContext(context));
+    MOCAPDB_RETURN_IF_ERROR(add_embedding(*s, *id, c.value(), dparams));
   }
   MOCAPDB_RETURN_IF_ERROR(c.status());
   if (state.index_version != 0) {
@@ -62,6 +86,93 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
       s->index = std::move(idx);
     }
   }
+  return std::shared_ptr<const SearchState>(std::move(s));
+}
+
+namespace {
+
+// The index part of a refresh: rows of clips `old` had are reused (a row is
+// written once per index version and never rewritten), new ones are read,
+// FAR/NEAR sets are recomputed from the rows and mu +- omega (the invariant
+// verify checks against the stored sets).
+Status refresh_index(const storage::ReadTxn& txn, const Tables& t, const IndexState& old,
+                     const std::vector<ClipId>& ids, SearchState& s) {
+  IndexState idx;
+  MOCAPDB_RETURN_IF_ERROR(load_index_header(txn, t, idx));
+  if (idx.version != old.version || idx.model_version != old.model_version)
+    return Status::Aborted("index changed: full reload");
+  const std::size_t m = idx.dri.references.size();
+  idx.dri.rows.reserve(ids.size());
+  for (ClipId id : ids) {
+    if (const index::ClipRow* row = index::find_row(old.dri, id)) {
+      idx.dri.rows.push_back(*row);
+      continue;
+    }
+    auto v = txn.get(t.refdist, storage::encode_u64(id));
+    if (v.status().IsNotFound()) continue;
+    if (!v.ok()) return v.status();
+    index::ClipRow row;
+    row.clip = id;
+    std::uint32_t version = 0;
+    MOCAPDB_RETURN_IF_ERROR(decode_refrow(*v, m, "refdist/" + std::to_string(id), &version, row));
+    if (version == idx.version) idx.dri.rows.push_back(std::move(row));
+  }
+  idx.dri.far.assign(m, {});
+  idx.dri.near.assign(m, {});
+  for (const index::ClipRow& row : idx.dri.rows) {
+    for (std::size_t j = 0; j < m; ++j) {
+      if (index::in_far(idx.dri.references[j], row.ref_dist[j])) idx.dri.far[j].push_back(row.clip);
+      if (index::in_near(idx.dri.references[j], row.ref_dist[j])) idx.dri.near[j].push_back(row.clip);
+    }
+  }
+  idx.columns = index::make_ref_columns(idx.dri);
+  s.index = std::move(idx);
+  return Status::OK();
+}
+
+}  // namespace
+
+Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::ReadTxn& txn, const Tables& t,
+                                                                const SearchState& old, const StateRec& state) {
+  if (!old.model || old.state.model_version != state.model_version || old.state.index_version != state.index_version)
+    return Status::Aborted("model or index changed: full reload");
+  // Each derivation adds a block for the new clips; past this many, a full
+  // load compacts them (and drops the frames of removed clips still held).
+  constexpr std::size_t kMaxBlocks = 64;
+  if (old.seqs.block_count() >= kMaxBlocks) return Status::Aborted("compacting: full reload");
+  auto s = std::make_shared<SearchState>();
+  s->state = state;
+  s->model = old.model;
+  s->derived = true;
+  MOCAPDB_RETURN_IF_ERROR(load_params(txn, t, s->params));
+  if (!same_params(s->params, old.params)) return Status::Aborted("parameters changed: full reload");
+  std::vector<ClipId> ids;
+  MOCAPDB_RETURN_IF_ERROR(load_clips(txn, t, *s, &ids));
+  const distance::DistanceParams dparams = to_distance_params(s->params);
+  s->seqs = distance::SequenceSet(s->model->dims());
+  s->seqs.reserve(ids.size(), 0);
+  for (ClipId id : ids) {
+    const std::uint32_t pos = old.seq_of(id);
+    if (pos == SearchState::kNoSeq) {  // new (or not embedded before): read it
+      auto e = txn.get(t.embeddings, storage::encode_u64(id));
+      if (e.status().IsNotFound()) continue;
+      if (!e.ok()) return e.status();
+      MOCAPDB_RETURN_IF_ERROR(add_embedding(*s, id, *e, dparams));
+      continue;
+    }
+    // An embedding is written once per model version (deterministic), so
+    // the old snapshot's sequence is this one's: shared, not copied.
+    const auto was = old.clips.find(id);
+    if (auto it = s->clips.find(id); it != s->clips.end() && was != old.clips.end()) {
+      it->second.model_version = was->second.model_version;
+      it->second.embedded_frames = was->second.embedded_frames;
+      it->second.residual_mean = was->second.residual_mean;
+    }
+    if (s->seq_by_id.size() <= id) s->seq_by_id.resize(id + 1, SearchState::kNoSeq);
+    s->seq_by_id[id] = static_cast<std::uint32_t>(s->seqs.size());
+    s->seqs.add_shared(old.seqs, pos);
+  }
+  if (old.index) MOCAPDB_RETURN_IF_ERROR(refresh_index(txn, t, *old.index, ids, *s));
   return std::shared_ptr<const SearchState>(std::move(s));
 }
 

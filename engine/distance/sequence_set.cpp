@@ -8,9 +8,29 @@ namespace mocapdb::distance {
 
 SequenceSet::SequenceSet(uint32_t dims) : dims_(dims) {}
 
+SequenceSet::SequenceSet(const SequenceSet& other)
+    : dims_(other.dims_),
+      blocks_(other.blocks_),
+      where_(other.where_),
+      frames_(other.frames_),
+      ids_(other.ids_),
+      summaries_(other.summaries_) {}
+
+SequenceSet& SequenceSet::operator=(const SequenceSet& other) {
+  if (this != &other) *this = SequenceSet(other);
+  return *this;
+}
+
 void SequenceSet::reserve(size_t sequences, size_t total_frames) {
-  data_.reserve(total_frames * dims_);
-  offsets_.reserve(sequences);
+  if (total_frames > 0) {
+    if (!own_) {
+      own_ = std::make_shared<Block>();
+      own_index_ = static_cast<uint32_t>(blocks_.size());
+      blocks_.push_back(own_);
+    }
+    own_->reserve(own_->size() + total_frames * dims_);
+  }
+  where_.reserve(sequences);
   frames_.reserve(sequences);
   ids_.reserve(sequences);
   summaries_.reserve(sequences);
@@ -31,12 +51,36 @@ Status SequenceSet::checked_add(uint64_t id, SeqView seq, SeqSummary summary) {
                                    std::to_string(summary.lower.size()) + " floats, expected " +
                                    std::to_string(count) + ")");
   }
-  offsets_.push_back(data_.size() / dims_);
-  data_.insert(data_.end(), seq.data, seq.data + count);
+  if (!own_) {
+    own_ = std::make_shared<Block>();
+    own_index_ = static_cast<uint32_t>(blocks_.size());
+    blocks_.push_back(own_);
+  }
+  where_.push_back({own_index_, own_->size()});
+  own_->insert(own_->end(), seq.data, seq.data + count);
   frames_.push_back(seq.frames);
   ids_.push_back(id);
-  summaries_.push_back(std::move(summary));
+  summaries_.push_back(std::make_shared<const SeqSummary>(std::move(summary)));
   return Status::OK();
+}
+
+void SequenceSet::add_shared(const SequenceSet& from, size_t i) {
+  assert(from.dims_ == dims_ && i < from.size());
+  if (remap_from_ != &from || remap_.size() != from.blocks_.size()) {
+    remap_from_ = &from;
+    remap_.assign(from.blocks_.size(), UINT32_MAX);
+  }
+  const uint32_t b = from.where_[i].block;
+  if (remap_[b] == UINT32_MAX) {  // first sequence of that block: share it (once)
+    uint32_t at = 0;
+    while (at < blocks_.size() && blocks_[at] != from.blocks_[b]) ++at;
+    if (at == blocks_.size()) blocks_.push_back(from.blocks_[b]);
+    remap_[b] = at;
+  }
+  where_.push_back({remap_[b], from.where_[i].offset});
+  frames_.push_back(from.frames_[i]);
+  ids_.push_back(from.ids_[i]);
+  summaries_.push_back(from.summaries_[i]);
 }
 
 void SequenceSet::add(uint64_t id, SeqView seq, SeqSummary summary) {

@@ -1,4 +1,6 @@
-// SequenceSet: the sequences an exact scan runs over, stored contiguously.
+// SequenceSet: the sequences an exact scan runs over, stored contiguously in
+// blocks (one per set, plus the blocks it shares with the sets it was derived
+// from through add_shared).
 //
 // Thread-safety: const methods may be called from many threads; add() and
 // checked_add() need exclusive access. Views returned by view() and
@@ -6,6 +8,7 @@
 #pragma once
 
 #include <cstdint>
+#include <memory>
 #include <vector>
 
 #include "engine/distance/distance.h"
@@ -15,6 +18,12 @@ namespace mocapdb::distance {
 class SequenceSet {
  public:
   explicit SequenceSet(uint32_t dims);
+  // A copy shares every block with the original (they are immutable once
+  // written) and appends to a block of its own.
+  SequenceSet(const SequenceSet& other);
+  SequenceSet& operator=(const SequenceSet& other);
+  SequenceSet(SequenceSet&&) noexcept = default;
+  SequenceSet& operator=(SequenceSet&&) noexcept = default;
 
   // Appends a copy of seq with its summary (summarize(seq, params)).
   // REQUIRES: checked_add would succeed (asserted in debug builds). Ids
@@ -24,32 +33,50 @@ class SequenceSet {
   // when seq fails check_sequence, has the wrong dims, or the summary's
   // array sizes do not match the sequence (e.g. decoded from damaged bytes).
   Status checked_add(uint64_t id, SeqView seq, SeqSummary summary);
+  // Appends sequence i of `from` (same id, frames and summary) without
+  // copying them: both sets then share the immutable block and summary, and
+  // `from` may be destroyed first. Costs O(1), which is what lets a newer
+  // snapshot's search state be derived from the cached one cheaply.
+  // REQUIRES: from.dims() == dims(), i < from.size().
+  void add_shared(const SequenceSet& from, size_t i);
   void reserve(size_t sequences, size_t total_frames);
 
   uint32_t dims() const { return dims_; }
   size_t size() const { return ids_.size(); }
+  size_t block_count() const { return blocks_.size(); }
   SeqView view(size_t i) const {
-    return SeqView{data_.data() + offsets_[i] * dims_, frames_[i], dims_};
+    return SeqView{blocks_[where_[i].block]->data() + where_[i].offset, frames_[i], dims_};
   }
   uint64_t id(size_t i) const { return ids_[i]; }
-  const SeqSummary& summary(size_t i) const { return summaries_[i]; }
-  // Hints the cache to load sequence i's bookkeeping (offset, length,
-  // summary header), what view(i) / summary(i) read before any data: the
+  const SeqSummary& summary(size_t i) const { return *summaries_[i]; }
+  // Hints the cache to load sequence i's bookkeeping (block and offset,
+  // length, summary), what view(i) / summary(i) read before any data: the
   // first stage of prefetching a candidate visited out of order.
   void prefetch_entry(size_t i) const {
-    __builtin_prefetch(&offsets_[i]);
+    __builtin_prefetch(&where_[i]);
     __builtin_prefetch(&frames_[i]);
-    __builtin_prefetch(&summaries_[i]);
-    __builtin_prefetch(reinterpret_cast<const char*>(&summaries_[i]) + sizeof(SeqSummary) - 1);
+    __builtin_prefetch(summaries_[i].get());
   }
 
  private:
+  struct Where {
+    uint32_t block;  // index into blocks_
+    size_t offset;   // first float of the sequence in that block
+  };
+  // Frames of many sequences back to back, row-major. Only the block this
+  // set appends to (own_) is ever written, and only before the set is shared.
+  using Block = std::vector<float>;
   uint32_t dims_;
-  std::vector<float> data_;       // all frames, row-major, back to back
-  std::vector<size_t> offsets_;   // first frame of sequence i
+  std::vector<std::shared_ptr<const Block>> blocks_;
+  std::shared_ptr<Block> own_;  // == blocks_[own_index_] once created
+  uint32_t own_index_ = 0;
+  std::vector<Where> where_;
   std::vector<uint32_t> frames_;
   std::vector<uint64_t> ids_;
-  std::vector<SeqSummary> summaries_;
+  std::vector<std::shared_ptr<const SeqSummary>> summaries_;
+  // add_shared's map from the source set's block indices to ours.
+  const SequenceSet* remap_from_ = nullptr;
+  std::vector<uint32_t> remap_;
 };
 
 }  // namespace mocapdb::distance

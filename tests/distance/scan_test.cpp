@@ -2,6 +2,9 @@
 // every distance, cascade, thread count, mask and exclude_id.
 #include <doctest/doctest.h>
 
+#include <algorithm>
+#include <memory>
+
 #include "distance/distance_test_util.h"
 #include "engine/distance/scan.h"
 #include "engine/distance/sequence_set.h"
@@ -182,6 +185,44 @@ TEST_CASE("SequenceSet stores copies contiguously and rejects bad input clearly"
   damaged.upper.pop_back();
   CHECK(set.checked_add(8, a.view(), damaged).IsInvalidArgument());
   CHECK(set.size() == 1);
+}
+
+TEST_CASE("SequenceSet::add_shared derives a set that outlives its source and scans the same") {
+  std::mt19937_64 rng(3);
+  DistanceParams p;
+  std::vector<OwnedSeq> store;
+  auto base = std::make_unique<SequenceSet>(make_set(rng, 90, p, &store));
+  // Derived twice, as a snapshot after removing every fifth clip and adding
+  // new ones, then the same again from the derived set (blocks of both kept).
+  auto derive = [&](const SequenceSet& from, size_t extra) {
+    SequenceSet out(kDims);
+    for (size_t i = 0; i < from.size(); ++i)
+      if (i % 5 != 4) out.add_shared(from, i);
+    for (size_t j = 0; j < extra; ++j) {
+      store.push_back(random_walk(rng, 30, kDims));
+      out.add(5000 + store.size(), store.back().view(), summarize(store.back().view(), p));
+    }
+    return out;
+  };
+  SequenceSet once = derive(*base, 7);
+  SequenceSet twice = derive(once, 5);
+  CHECK(once.block_count() == 2);
+  CHECK(twice.block_count() == 3);
+  // The equivalent set built by copying, from the surviving sequences.
+  SequenceSet copied(kDims);
+  for (size_t i = 0; i < twice.size(); ++i) copied.add(twice.id(i), twice.view(i), twice.summary(i));
+  base.reset();  // the derived sets hold what they share (ASan checks the reads below)
+  const SequenceSet derived = std::move(twice);
+  REQUIRE(derived.size() == copied.size());
+  for (size_t i = 0; i < derived.size(); ++i) {
+    CHECK(derived.id(i) == copied.id(i));
+    REQUIRE(derived.view(i).frames == copied.view(i).frames);
+    CHECK(std::equal(derived.view(i).data, derived.view(i).data + derived.view(i).frames * kDims, copied.view(i).data));
+    CHECK(derived.summary(i).upper == copied.summary(i).upper);
+  }
+  const OwnedSeq q = random_walk(rng, 40, kDims);
+  ScanOptions so;
+  for (size_t k : {size_t{1}, size_t{10}}) check_same(knn_scan(derived, q.view(), k, p, so, nullptr), knn_scan(copied, q.view(), k, p, so, nullptr));
 }
 
 }  // namespace

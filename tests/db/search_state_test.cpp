@@ -1,0 +1,159 @@
+// The search state derived from the cached one after a write
+// (refresh_search_state) must equal a full load of the same snapshot, field
+// by field, through inserts, removes (also of reference clips), tag changes,
+// and the full reloads a retrain or reindex forces.
+#include <doctest/doctest.h>
+
+#include <cstring>
+#include <random>
+
+#include "db_test_util.h"
+#include "engine/db/database_impl.h"
+#include "engine/db/format.h"
+#include "engine/db/index_store.h"
+
+namespace mocapdb::dbtest {
+namespace {
+
+void check_same_sequences(const db::SearchState& a, const db::SearchState& b) {
+  REQUIRE(a.seqs.size() == b.seqs.size());
+  for (std::size_t i = 0; i < a.seqs.size(); ++i) {
+    INFO("sequence " << i);
+    REQUIRE(a.seqs.id(i) == b.seqs.id(i));
+    const auto va = a.seqs.view(i), vb = b.seqs.view(i);
+    REQUIRE(va.frames == vb.frames);
+    REQUIRE(va.dims == vb.dims);
+    CHECK(std::memcmp(va.data, vb.data, sizeof(float) * va.frames * va.dims) == 0);
+    const auto &sa = a.seqs.summary(i), &sb = b.seqs.summary(i);
+    CHECK(sa.upper == sb.upper);
+    CHECK(sa.lower == sb.lower);
+    CHECK(sa.envelope_radius == sb.envelope_radius);
+    CHECK(sa.frame_sum == sb.frame_sum);
+    CHECK(sa.norm_sum == sb.norm_sum);
+  }
+  for (ClipId id = 0; id <= a.state.next_clip_id; ++id) CHECK(a.seq_of(id) == b.seq_of(id));
+}
+
+void check_same_index(const db::SearchState& a, const db::SearchState& b) {
+  REQUIRE(a.index.has_value() == b.index.has_value());
+  if (!a.index) return;
+  const auto &x = *a.index, &y = *b.index;
+  CHECK(x.version == y.version);
+  REQUIRE(x.dri.rows.size() == y.dri.rows.size());
+  for (std::size_t i = 0; i < x.dri.rows.size(); ++i) {
+    CHECK(x.dri.rows[i].clip == y.dri.rows[i].clip);
+    CHECK(x.dri.rows[i].ref_dist == y.dri.rows[i].ref_dist);
+    CHECK(x.dri.rows[i].ref_list == y.dri.rows[i].ref_list);
+  }
+  CHECK(x.dri.far == y.dri.far);
+  CHECK(x.dri.near == y.dri.near);
+  REQUIRE(x.dri.references.size() == y.dri.references.size());
+  for (std::size_t j = 0; j < x.dri.references.size(); ++j) {
+    CHECK(x.dri.references[j].clip == y.dri.references[j].clip);
+    CHECK(x.dri.references[j].active == y.dri.references[j].active);
+    CHECK(x.dri.references[j].mu == y.dri.references[j].mu);
+  }
+  REQUIRE(x.dri.samples.size() == y.dri.samples.size());
+  for (std::size_t j = 0; j < x.dri.samples.size(); ++j) CHECK(x.dri.samples[j].clip == y.dri.samples[j].clip);
+  CHECK(x.columns.ids == y.columns.ids);
+  CHECK(x.columns.dist == y.columns.dist);
+  CHECK(x.refs.size() == y.refs.size());
+}
+
+void check_same(const db::SearchState& a, const db::SearchState& b) {
+  CHECK(a.state.generation == b.state.generation);
+  REQUIRE(a.clips.size() == b.clips.size());
+  for (const auto& [id, info] : b.clips) {
+    INFO("clip " << id);
+    auto it = a.clips.find(id);
+    REQUIRE(it != a.clips.end());
+    CHECK(it->second.name == info.name);
+    CHECK(it->second.tags == info.tags);
+    CHECK(it->second.model_version == info.model_version);
+    CHECK(it->second.embedded_frames == info.embedded_frames);
+    CHECK(it->second.residual_mean == info.residual_mean);
+  }
+  check_same_sequences(a, b);
+  check_same_index(a, b);
+}
+
+// The cached (possibly derived) state of the current snapshot, and a full load of it.
+std::pair<std::shared_ptr<const db::SearchState>, std::shared_ptr<const db::SearchState>> both_states(
+    db::DatabaseImpl& impl) {
+  auto txn = impl.env().begin_read();
+  REQUIRE(txn.ok());
+  auto cached = impl.search_state(*txn);
+  REQUIRE_MESSAGE(cached.ok(), cached.status().ToString());
+  auto bytes = txn->get(impl.tables().meta, db::kMetaState);
+  REQUIRE(bytes.ok());
+  auto state = db::decode_state(*bytes);
+  REQUIRE(state.ok());
+  std::shared_ptr<const db::EmbeddingModel> model;
+  if (state->model_version) {
+    auto m = impl.model(*txn, state->model_version);
+    REQUIRE(m.ok());
+    model = *m;
+  }
+  auto full = db::load_search_state(*txn, impl.tables(), *state, model);
+  REQUIRE_MESSAGE(full.ok(), full.status().ToString());
+  return {*cached, *full};
+}
+
+TEST_CASE("a state derived after each write equals a full load of the snapshot") {
+  testing::TempDir dir;
+  const auto clips = generate_clips(dir.path() / "clips", 36, 20261213);
+  auto db = open_db(dir.path() / "s.mocapdb");
+  auto& impl = static_cast<db::DatabaseImpl&>(*db);
+  REQUIRE(db->import(std::span(clips).first(20), {}, {}).ok());
+  REQUIRE(db->build(small_build()).ok());
+  both_states(impl);  // warm the cache
+
+  std::mt19937_64 rng(7);
+  std::size_t next_file = 20, derived = 0;
+  for (int step = 0; step < 14; ++step) {
+    CAPTURE(step);
+    auto listed = db->clips();
+    REQUIRE(listed.ok());
+    const ClipId some = (*listed)[rng() % listed->size()].id;
+    const int op = step == 9 ? 3 : step == 12 ? 4 : static_cast<int>(rng() % 3);
+    if (op == 0 && next_file < clips.size()) {
+      REQUIRE(db->import(std::span(clips).subspan(next_file, 2), {}, {}).ok());
+      next_file += 2;
+    } else if (op == 1) {
+      // Every third removal takes a reference clip: its reference turns inactive.
+      ClipId victim = some;
+      auto st = impl.env().begin_read();
+      REQUIRE(st.ok());
+      auto cur = impl.search_state(*st);
+      REQUIRE(cur.ok());
+      if (step % 3 == 0 && (*cur)->index) {
+        for (const auto& r : (*cur)->index->dri.references)
+          if (r.active) victim = r.clip;
+      }
+      st->end();
+      REQUIRE(db->remove(victim).ok());
+    } else if (op == 2) {
+      REQUIRE(db->write([&](WriteBatch& b) { return b.set_tag(some, "take", std::to_string(step)); }).ok());
+    } else if (op == 3) {
+      BuildOptions b = small_build();
+      b.reindex = true;
+      REQUIRE(db->build(b).ok());
+    } else {
+      BuildOptions b = small_build();
+      b.retrain = true;
+      REQUIRE(db->build(b).ok());
+    }
+    auto [cached, full] = both_states(impl);
+    CHECK_FALSE(full->derived);
+    derived += cached->derived;
+    if (op >= 3) CHECK_FALSE(cached->derived);  // a new index or model: loaded in full
+    check_same(*cached, *full);
+  }
+  CHECK(derived >= 8);
+  auto report = db->verify();
+  REQUIRE(report.ok());
+  CHECK(report->problems.empty());
+}
+
+}  // namespace
+}  // namespace mocapdb::dbtest
