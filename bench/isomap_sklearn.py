@@ -43,7 +43,7 @@ def main(out_dir):
     print(f"BLAS: {[(i['internal_api'], i.get('version')) for i in threadpoolctl.threadpool_info()]}")
     print("wall clock, then process CPU time (all threads; stabler on a loaded machine)")
     print("     n |  sk fit(s)  ours(s)  speedup | sk f/s   ours f/s  speedup |"
-          " cpu: fit speedup  ext speedup | procrustes train  query")
+          " cpu: sk fit(s) ours(s) fit speedup  ext speedup | procrustes train  query")
     for run in cfg["runs"]:
         n, dims_in, m = run["rows"], run["dims_in"], run["queries"]
         p = run["prefix"]
@@ -63,7 +63,8 @@ def main(out_dir):
         fit = procrustes(ours_train, sk_train)
         print(f"{n:6d} | {fit_s:9.2f} {run['train_s']:8.2f} {fit_s / run['train_s']:7.1f}x | "
               f"{m / transform_s:7.0f} {m / run['extend_s']:9.0f} {transform_s / run['extend_s']:7.1f}x | "
-              f"{fit_cpu / run['train_cpu']:15.1f}x {transform_cpu / run['extend_cpu']:11.1f}x | "
+              f"{fit_cpu:14.2f} {run['train_cpu']:7.2f} {fit_cpu / run['train_cpu']:11.1f}x "
+              f"{transform_cpu / run['extend_cpu']:11.1f}x | "
               f"{residual(ours_train, sk_train, fit):16.2e} {residual(ours_query, sk_query, fit):6.2e}",
               flush=True)
 
