@@ -158,9 +158,12 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     qo.slack = params.slack;
     qo.exclude = exclude;
     qo.columns = &idx.columns;
-    qo.prefetch = [&](ClipId soon, ClipId later) {
-      if (const std::uint32_t pos = st.seq_of(soon); pos != SearchState::kNoSeq) cascade.prefetch(pos);
-      if (const std::uint32_t pos = st.seq_of(later); pos != SearchState::kNoSeq) cascade.prefetch_entry(pos);
+    qo.prefetch = [&](ClipId c, int stage) {
+      const std::uint32_t pos = st.seq_of(c);
+      if (pos == SearchState::kNoSeq) return;
+      if (stage == 0) cascade.prefetch_entry(pos);
+      else if (stage == 1) cascade.prefetch_frames(pos);
+      else cascade.prefetch(pos);
     };
     if (!params.tag_filter.empty())
       qo.filter = [&](ClipId c) {

@@ -29,9 +29,10 @@ class Cascade {
   // Hints the cache to load what the bounds read first for candidate i
   // (the set is larger than the caches; the bounds are memory bound).
   void prefetch(size_t i) const;
-  // The stage before prefetch(i) for candidates visited out of order: loads
-  // the set's bookkeeping for i (SequenceSet::prefetch_entry).
+  // The stages before prefetch(i) for candidates visited out of order
+  // (SequenceSet::prefetch_entry, then prefetch_frames).
   void prefetch_entry(size_t i) const { set_.prefetch_entry(i); }
+  void prefetch_frames(size_t i) const { set_.prefetch_frames(i); }
 
  private:
   double evaluate_dtw(size_t i, double threshold, Workspace& ws, CascadeCounters& counters) const;

@@ -49,13 +49,21 @@ class SequenceSet {
   }
   uint64_t id(size_t i) const { return ids_[i]; }
   const SeqSummary& summary(size_t i) const { return *summaries_[i]; }
-  // Hints the cache to load sequence i's bookkeeping (block and offset,
-  // length, summary), what view(i) / summary(i) read before any data: the
-  // first stage of prefetching a candidate visited out of order.
+  // Prefetch stages for a candidate visited out of order, each issued a few
+  // candidates before the next, so that every load finds its address cached:
+  // (1) the bookkeeping (block and offset, length, summary pointer);
   void prefetch_entry(size_t i) const {
     __builtin_prefetch(&where_[i]);
     __builtin_prefetch(&frames_[i]);
+    __builtin_prefetch(&summaries_[i]);
+  }
+  // (2) the summary header and the first and last frames (what LB_Kim reads);
+  // then Cascade::prefetch for the envelope.
+  void prefetch_frames(size_t i) const {
     __builtin_prefetch(summaries_[i].get());
+    const SeqView v = view(i);
+    __builtin_prefetch(v.data);
+    __builtin_prefetch(v.data + static_cast<size_t>(v.frames) * v.dims - 1);
   }
 
  private:

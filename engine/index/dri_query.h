@@ -72,12 +72,12 @@ struct QueryOptions {
   // outlive the query). Without it each query builds a temporary copy.
   // A copy whose sizes disagree with the index is an InvalidArgument.
   const RefColumns* columns = nullptr;
-  // Optional hint (k-NN): called before each distance with the candidates
-  // kPrefetchAhead and 2 kPrefetchAhead places later in the visit (kNoClip
-  // when there is none), so the caller can start loading the nearer one's
-  // data and the farther one's bookkeeping.
+  // Optional hint (k-NN): before each distance, called for the candidates
+  // kPrefetchAhead * (3 - stage) places later in the visit with stage 0, 1
+  // and 2 (far to near), so the caller can load what it needs in dependent
+  // steps (bookkeeping, then headers, then data). Never called with kNoClip.
   static constexpr size_t kPrefetchAhead = 4;
-  std::function<void(ClipId soon, ClipId later)> prefetch;
+  std::function<void(ClipId clip, int stage)> prefetch;
 };
 
 // §4 steps 1-4: all clips with d(q, s) <= eps.

@@ -137,21 +137,22 @@ class KnnSearch {
 
   void visit_candidates(QueryStats& st) {
     constexpr size_t kAhead = QueryOptions::kPrefetchAhead;
-    constexpr size_t kChunk = 256;  // candidates sorted at a time
+    constexpr size_t kFirstChunk = 256;  // candidates sorted at a time, doubling (the visit usually stops early)
     const size_t n = candidates_.size();
     size_t sorted_end = 0;
-    const auto begin = candidates_.begin();
+    const auto at = [this](size_t i) { return candidates_.begin() + static_cast<std::ptrdiff_t>(i); };
     for (size_t i = 0; i < n; ++i) {
-      if (i + 2 * kAhead >= sorted_end && sorted_end < n) {  // order the next chunk: nth_element, then sort it
-        const size_t end = std::min(n, sorted_end + kChunk);
-        if (end < n) std::nth_element(begin + static_cast<std::ptrdiff_t>(sorted_end), begin + static_cast<std::ptrdiff_t>(end),
-                                      candidates_.end(), sooner);
-        std::sort(begin + static_cast<std::ptrdiff_t>(sorted_end), begin + static_cast<std::ptrdiff_t>(end), sooner);
+      if (i + 3 * kAhead >= sorted_end && sorted_end < n) {  // order the next chunk: nth_element, then sort it
+        const size_t end = std::min(n, sorted_end + std::max(kFirstChunk, sorted_end));
+        if (end < n) std::nth_element(at(sorted_end), at(end), candidates_.end(), sooner);
+        std::sort(at(sorted_end), at(end), sooner);
         sorted_end = end;
       }
       if (options_.prefetch) {
-        auto id_at = [&](size_t at) { return at < sorted_end ? cols_.ids[candidates_[at].row] : kNoClip; };
-        options_.prefetch(id_at(i + kAhead), id_at(i + 2 * kAhead));
+        for (int stage = 0; stage < 3; ++stage) {
+          const size_t ahead = i + kAhead * static_cast<size_t>(3 - stage);
+          if (ahead < sorted_end) options_.prefetch(cols_.ids[candidates_[ahead].row], stage);
+        }
       }
       const Candidate& cand = candidates_[i];
       if (sets_ && sets_->dropped(cand.row)) {

@@ -59,12 +59,9 @@ void check_queries(const PointCloud& cloud, const DriIndex& idx, uint64_t seed, 
     QueryOptions options;
     if (t % 2 == 1) {
       options.columns = &columns;
-      options.prefetch = [&](ClipId soon, ClipId later) {
-        for (ClipId c : {soon, later}) {
-          if (c == kNoClip) continue;
-          ++hints;
-          bad_hints += find_row(idx, c) == nullptr;
-        }
+      options.prefetch = [&](ClipId c, int stage) {
+        ++hints;
+        bad_hints += find_row(idx, c) == nullptr || stage < 0 || stage > 2;
       };
     }
     Point q;
