@@ -63,7 +63,9 @@ void check_same_index(const db::SearchState& a, const db::SearchState& b) {
 void check_same(const db::SearchState& a, const db::SearchState& b) {
   CHECK(a.state.generation == b.state.generation);
   REQUIRE(a.clips.size() == b.clips.size());
-  for (const auto& [id, info] : b.clips) {
+  for (const auto& entry : b.clips) {
+    const ClipId id = entry.first;
+    const ClipInfo& info = entry.second;
     INFO("clip " << id);
     auto it = a.clips.find(id);
     REQUIRE(it != a.clips.end());
