@@ -112,6 +112,20 @@ void KnnSearcher::search(const float* queries, size_t m, size_t k, const KnnExcl
   }
 }
 
+namespace {
+
+constexpr size_t kScreenChunk = 16;
+
+// Whether any of kScreenChunk screened keys max(0, qn + bn - 2 dot) is below
+// limit; written without branches so that it vectorises.
+bool chunk_has_candidate(float qn, const float* bn, const float* dot, float limit) {
+  int any = 0;
+  for (size_t j = 0; j < kScreenChunk; ++j) any |= std::max(0.0f, qn + bn[j] - 2.0f * dot[j]) < limit;
+  return any != 0;
+}
+
+}  // namespace
+
 void KnnSearcher::screen_block(size_t m, size_t base_begin, size_t base_end,
                                const uint32_t* query_group, const uint32_t* base_group,
                                size_t capacity, KnnScratch& s) const {
@@ -137,11 +151,19 @@ void KnnSearcher::screen_block(size_t m, size_t base_begin, size_t base_end,
     float* key = s.heap_key.data() + r * capacity;
     uint32_t* id = s.heap_id.data() + r * capacity;
     const float qn = s.query_norms[r];
-    for (size_t j = 0; j < nb; ++j) {
-      if (base_group != nullptr && base_group[base_begin + j] == query_group[r]) continue;
-      float v = std::max(0.0f, qn + bn[j] - 2.0f * row[j]);
-      if (heap_size[r] == capacity && !(v < key[0])) continue;
-      heap_offer(key, id, heap_size[r], capacity, v, static_cast<uint32_t>(base_begin + j));
+    for (size_t j0 = 0; j0 < nb; j0 += kScreenChunk) {
+      const size_t j1 = std::min(nb, j0 + kScreenChunk);
+      // Once the heap is full, most chunks hold no candidate: test the whole
+      // chunk branch-free first (the same test as below, so nothing changes).
+      if (heap_size[r] == capacity && j1 - j0 == kScreenChunk &&
+          !chunk_has_candidate(qn, bn + j0, row + j0, key[0]))
+        continue;
+      for (size_t j = j0; j < j1; ++j) {
+        if (base_group != nullptr && base_group[base_begin + j] == query_group[r]) continue;
+        float v = std::max(0.0f, qn + bn[j] - 2.0f * row[j]);
+        if (heap_size[r] == capacity && !(v < key[0])) continue;
+        heap_offer(key, id, heap_size[r], capacity, v, static_cast<uint32_t>(base_begin + j));
+      }
     }
   }
 }
