@@ -91,6 +91,10 @@ mocapdb_module(embed    engine/embed mocapdb_core Eigen3::Eigen Threads::Threads
 target_include_directories(mocapdb_embed PUBLIC ${SPECTRA_INCLUDE_DIR})
 mocapdb_module(distance engine/distance mocapdb_core Threads::Threads)
 mocapdb_module(index    engine/index mocapdb_distance)
+# The bounds kernel has a generic and an AVX2 build that must round alike
+# (a candidate pruned on one CPU must be pruned on every CPU): no FMA
+# contraction even under MOCAPDB_NATIVE (GCC contracts in C++ by default).
+set_source_files_properties(engine/index/ref_columns.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 mocapdb_module(db       engine/db   mocapdb_storage mocapdb_features mocapdb_embed mocapdb_index nlohmann_json::nlohmann_json)
 
 # The installed library: one shared libmocapdb built from the modules.

@@ -240,6 +240,7 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
       s.model_version = mdl->version();
     }
     MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaParams, encode_params(params)));
+    ++s.embedding_epoch;  // every embedding is rewritten below (even under the same model version)
     for (const auto& c : clips) {
       std::string key = storage::encode_u64(c.id);
       if (c.features_recomputed) MOCAPDB_RETURN_IF_ERROR(txn.put(t_.features, key, encode_features(c.features)));

@@ -39,7 +39,7 @@ struct IndexState {
   distance::DistanceKind kind = distance::DistanceKind::kDtw;
   distance::DistanceParams dparams;
   index::DriIndex dri;
-  index::RefColumns columns;  // make_ref_columns(dri), by load_search_state only (queries)
+  index::RefColumns columns;  // make_ref_columns(dri), for queries (load/refresh_search_state)
   std::vector<RefSeq> refs;
   std::uint64_t build_clip_count = 0;
   std::int64_t built_unix = 0;
@@ -88,8 +88,11 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
 // The state of a newer (or older) snapshot derived from `old`: clip records
 // are re-read (tags change), sequences of clips `old` holds are shared
 // (SequenceSet::add_shared) and their index rows copied, others read: no
-// decoding and no envelope computation for the clips that did not change. Aborted when the model, the index version or the
-// distance parameters differ (the caller then loads in full); other errors
+// decoding and no envelope computation for the clips that did not change.
+// Aborted when the model, the index version, the embedding epoch (a build
+// rewrote the embeddings), or the distance parameters differ, or after 64
+// derivations (a full load compacts the blocks; the caller then loads in
+// full); other errors
 // as load_search_state. The result equals load_search_state's for the
 // snapshot (tested), given a database that verifies clean.
 Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::ReadTxn& txn, const Tables& t,

@@ -50,7 +50,7 @@ bool copy_fixed(const flatbuffers::Vector<double>* v, std::array<double, N>& out
 std::string encode_state(const StateRec& s) {
   flatbuffers::FlatBufferBuilder fb(128);
   fb.Finish(fbs::CreateStateRecord(fb, s.next_clip_id, s.clip_count, s.generation, s.model_version, s.index_version,
-                                   s.clips_since_index));
+                                   s.clips_since_index, s.embedding_epoch));
   return finish(fb);
 }
 
@@ -67,6 +67,7 @@ Result<StateRec> decode_state(std::string_view raw_bytes) {
   s.model_version = p->model_version();
   s.index_version = p->index_version();
   s.clips_since_index = p->clips_since_index();
+  s.embedding_epoch = p->embedding_epoch();
   if (s.next_clip_id == 0) return Status::Corruption("meta/state: next_clip_id is 0");
   return s;
 }

@@ -43,6 +43,7 @@ struct StateRec {
   std::uint64_t next_clip_id = 1, clip_count = 0, generation = 0;
   std::uint32_t model_version = 0, index_version = 0;
   std::uint64_t clips_since_index = 0;
+  std::uint64_t embedding_epoch = 0;  // +1 per build that rewrites embeddings (refresh_search_state)
 };
 std::string encode_state(const StateRec&);
 Result<StateRec> decode_state(std::string_view bytes);

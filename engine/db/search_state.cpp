@@ -134,8 +134,9 @@ Status refresh_index(const storage::ReadTxn& txn, const Tables& t, const IndexSt
 
 Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::ReadTxn& txn, const Tables& t,
                                                                 const SearchState& old, const StateRec& state) {
-  if (!old.model || old.state.model_version != state.model_version || old.state.index_version != state.index_version)
-    return Status::Aborted("model or index changed: full reload");
+  if (!old.model || old.state.model_version != state.model_version ||
+      old.state.index_version != state.index_version || old.state.embedding_epoch != state.embedding_epoch)
+    return Status::Aborted("model, index or embeddings changed: full reload");
   // Each derivation adds a block for the new clips; past this many, a full
   // load compacts them (and drops the frames of removed clips still held).
   constexpr std::size_t kMaxBlocks = 64;

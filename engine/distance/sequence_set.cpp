@@ -21,13 +21,19 @@ SequenceSet& SequenceSet::operator=(const SequenceSet& other) {
   return *this;
 }
 
+// A block another set references (through a copy or add_shared) is never
+// written again: growing it could move the frames under that set's views.
+// own_ and this set's blocks_ entry hold two references; more means shared.
+void SequenceSet::start_own_block_if_shared() {
+  if (own_ && own_.use_count() <= 2) return;
+  own_ = std::make_shared<Block>();
+  own_index_ = static_cast<uint32_t>(blocks_.size());
+  blocks_.push_back(own_);
+}
+
 void SequenceSet::reserve(size_t sequences, size_t total_frames) {
   if (total_frames > 0) {
-    if (!own_) {
-      own_ = std::make_shared<Block>();
-      own_index_ = static_cast<uint32_t>(blocks_.size());
-      blocks_.push_back(own_);
-    }
+    start_own_block_if_shared();
     own_->reserve(own_->size() + total_frames * dims_);
   }
   where_.reserve(sequences);
@@ -51,11 +57,7 @@ Status SequenceSet::checked_add(uint64_t id, SeqView seq, SeqSummary summary) {
                                    std::to_string(summary.lower.size()) + " floats, expected " +
                                    std::to_string(count) + ")");
   }
-  if (!own_) {
-    own_ = std::make_shared<Block>();
-    own_index_ = static_cast<uint32_t>(blocks_.size());
-    blocks_.push_back(own_);
-  }
+  start_own_block_if_shared();
   where_.push_back({own_index_, own_->size()});
   own_->insert(own_->end(), seq.data, seq.data + count);
   frames_.push_back(seq.frames);
@@ -71,7 +73,9 @@ void SequenceSet::add_shared(const SequenceSet& from, size_t i) {
     remap_.assign(from.blocks_.size(), UINT32_MAX);
   }
   const uint32_t b = from.where_[i].block;
-  if (remap_[b] == UINT32_MAX) {  // first sequence of that block: share it (once)
+  // The cache is keyed by the source's address, which a later set may reuse:
+  // an entry counts only if it still names the source's block.
+  if (remap_[b] >= blocks_.size() || blocks_[remap_[b]] != from.blocks_[b]) {
     uint32_t at = 0;
     while (at < blocks_.size() && blocks_[at] != from.blocks_[b]) ++at;
     if (at == blocks_.size()) blocks_.push_back(from.blocks_[b]);

@@ -72,7 +72,8 @@ class SequenceSet {
     size_t offset;   // first float of the sequence in that block
   };
   // Frames of many sequences back to back, row-major. Only the block this
-  // set appends to (own_) is ever written, and only before the set is shared.
+  // set appends to (own_) is ever written, and never once another set
+  // references it (start_own_block_if_shared).
   using Block = std::vector<float>;
   uint32_t dims_;
   std::vector<std::shared_ptr<const Block>> blocks_;
@@ -82,7 +83,9 @@ class SequenceSet {
   std::vector<uint32_t> frames_;
   std::vector<uint64_t> ids_;
   std::vector<std::shared_ptr<const SeqSummary>> summaries_;
-  // add_shared's map from the source set's block indices to ours.
+  void start_own_block_if_shared();
+  // add_shared's map from the source set's block indices to ours (a hint:
+  // each entry is checked against the block it names).
   const SequenceSet* remap_from_ = nullptr;
   std::vector<uint32_t> remap_;
 };

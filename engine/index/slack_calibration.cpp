@@ -85,9 +85,14 @@ Result<SlackCalibration> calibrate_slack(const DriIndex& idx, const PairDistance
   // holds beyond the sample (measured at 20 000 clips: the plain quantile gave
   // 0.986 for a 0.99 target; pairs of one query are correlated, so this is a
   // margin rather than an exact confidence level).
-  const double allowed_misses =
-      std::max(0.0, (1 - target_recall) * pairs - 2.0 * std::sqrt(pairs * target_recall * (1 - target_recall)));
-  const size_t rank = static_cast<size_t>(std::ceil(pairs - std::floor(allowed_misses) - 1e-9));
+  // On a sample too small for that margin to leave a single miss (fewer than
+  // ~4 t / (1 - t) pairs: ~400 at 0.99, a database of a few dozen clips) it
+  // would demand every sampled neighbour and drive the slack to its cap; the
+  // plain quantile is used there instead.
+  const double margin = 2.0 * std::sqrt(pairs * target_recall * (1 - target_recall));
+  const double allowed_misses = (1 - target_recall) * pairs - margin >= 1 ? (1 - target_recall) * pairs - margin
+                                                                          : (1 - target_recall) * pairs;
+  const size_t rank = static_cast<size_t>(std::ceil(pairs - std::floor(allowed_misses + 1e-9) - 1e-9));
   // A hair above the measured need, so rounding in the query's own bound
   // arithmetic cannot undo it; below 1, where the bounds would vanish.
   out.slack = std::min(required[std::max<size_t>(rank, 1) - 1] * (1 + 1e-9) + 1e-12, 0.999);

@@ -81,9 +81,10 @@ void check_same(const db::SearchState& a, const db::SearchState& b) {
 
 // The cached (possibly derived) state of the current snapshot, and a full load of it.
 std::pair<std::shared_ptr<const db::SearchState>, std::shared_ptr<const db::SearchState>> both_states(
-    db::DatabaseImpl& impl) {
-  auto txn = impl.env().begin_read();
-  REQUIRE(txn.ok());
+    db::DatabaseImpl& impl, const storage::ReadTxn* at = nullptr) {
+  auto own = impl.env().begin_read();
+  REQUIRE(own.ok());
+  const storage::ReadTxn* txn = at ? at : &*own;
   auto cached = impl.search_state(*txn);
   REQUIRE_MESSAGE(cached.ok(), cached.status().ToString());
   auto bytes = txn->get(impl.tables().meta, db::kMetaState);
@@ -103,7 +104,7 @@ std::pair<std::shared_ptr<const db::SearchState>, std::shared_ptr<const db::Sear
 
 TEST_CASE("a state derived after each write equals a full load of the snapshot") {
   testing::TempDir dir;
-  const auto clips = generate_clips(dir.path() / "clips", 36, 20261213);
+  const auto clips = generate_clips(dir.path() / "clips", 40, 20261213);
   auto db = open_db(dir.path() / "s.mocapdb");
   auto& impl = static_cast<db::DatabaseImpl&>(*db);
   REQUIRE(db->import(std::span(clips).first(20), {}, {}).ok());
@@ -117,12 +118,12 @@ TEST_CASE("a state derived after each write equals a full load of the snapshot")
     auto listed = db->clips();
     REQUIRE(listed.ok());
     const ClipId some = (*listed)[rng() % listed->size()].id;
-    const int op = step == 9 ? 3 : step == 12 ? 4 : static_cast<int>(rng() % 3);
+    const int op = step == 9 ? 3 : step == 12 ? 4 : step == 6 ? 5 : static_cast<int>(rng() % 3);
     if (op == 0 && next_file < clips.size()) {
       REQUIRE(db->import(std::span(clips).subspan(next_file, 2), {}, {}).ok());
       next_file += 2;
     } else if (op == 1) {
-      // Every third removal takes a reference clip: its reference turns inactive.
+      // A removal on a step divisible by 3 takes a reference clip: its reference turns inactive.
       ClipId victim = some;
       auto st = impl.env().begin_read();
       REQUIRE(st.ok());
@@ -140,18 +141,33 @@ TEST_CASE("a state derived after each write equals a full load of the snapshot")
       BuildOptions b = small_build();
       b.reindex = true;
       REQUIRE(db->build(b).ok());
-    } else {
+    } else if (op == 4) {
       BuildOptions b = small_build();
       b.retrain = true;
       REQUIRE(db->build(b).ok());
+    } else {  // a plain build: same model and index, every embedding rewritten
+      REQUIRE(db->build(small_build()).ok());
     }
     auto [cached, full] = both_states(impl);
     CHECK_FALSE(full->derived);
     derived += cached->derived;
-    if (op >= 3) CHECK_FALSE(cached->derived);  // a new index or model: loaded in full
+    if (op >= 3) CHECK_FALSE(cached->derived);  // a new index or model, or rewritten embeddings: loaded in full
     check_same(*cached, *full);
   }
-  CHECK(derived >= 8);
+  CHECK(derived >= 7);
+
+  // A reader on an older snapshot than the cache: derived backwards from it.
+  REQUIRE(next_file < clips.size());
+  auto old_txn = impl.env().begin_read();
+  REQUIRE(old_txn.ok());
+  REQUIRE(db->import(std::span(clips).subspan(next_file, 1), {}, {}).ok());
+  auto listed = db->clips();
+  REQUIRE(listed.ok());
+  REQUIRE(db->remove(listed->front().id).ok());
+  both_states(impl);  // caches the newest state
+  auto [older, older_full] = both_states(impl, &*old_txn);
+  CHECK(older->derived);
+  check_same(*older, *older_full);
   auto report = db->verify();
   REQUIRE(report.ok());
   CHECK(report->problems.empty());

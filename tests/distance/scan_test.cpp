@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <memory>
+#include <optional>
 
 #include "distance/distance_test_util.h"
 #include "engine/distance/scan.h"
@@ -223,6 +224,44 @@ TEST_CASE("SequenceSet::add_shared derives a set that outlives its source and sc
   const OwnedSeq q = random_walk(rng, 40, kDims);
   ScanOptions so;
   for (size_t k : {size_t{1}, size_t{10}}) check_same(knn_scan(derived, q.view(), k, p, so, nullptr), knn_scan(copied, q.view(), k, p, so, nullptr));
+}
+
+TEST_CASE("SequenceSet sharing: a reused source address and a source that keeps growing") {
+  std::mt19937_64 rng(5);
+  DistanceParams p;
+  std::vector<OwnedSeq> store;
+  for (int i = 0; i < 8; ++i) store.push_back(random_walk(rng, 20 + 5 * i, kDims));
+  auto fill = [&](SequenceSet& set, size_t first, size_t count) {
+    for (size_t i = first; i < first + count; ++i) set.add(i, store[i].view(), summarize(store[i].view(), p));
+  };
+  // The same address for two different sources (std::optional's storage).
+  std::optional<SequenceSet> slot;
+  slot.emplace(kDims);
+  fill(*slot, 0, 2);
+  SequenceSet derived(kDims);
+  derived.add_shared(*slot, 1);
+  slot.reset();
+  slot.emplace(kDims);
+  fill(*slot, 4, 4);
+  derived.add_shared(*slot, 3);  // store[7], not a view into the first source's block
+  REQUIRE(derived.size() == 2);
+  CHECK(derived.block_count() == 2);
+  CHECK(derived.id(1) == 7);
+  REQUIRE(derived.view(1).frames == store[7].view().frames);
+  CHECK(std::equal(store[7].data.begin(), store[7].data.end(), derived.view(1).data));
+  CHECK(std::equal(store[1].data.begin(), store[1].data.end(), derived.view(0).data));
+  // A source that grows after sharing writes to a new block of its own: the
+  // derived set's frames do not move.
+  const float* before = derived.view(1).data;
+  for (int round = 0; round < 40; ++round) fill(*slot, round % 8, 1);
+  CHECK(derived.view(1).data == before);
+  CHECK(std::equal(store[7].data.begin(), store[7].data.end(), derived.view(1).data));
+  // Likewise for a copy.
+  SequenceSet copy = *slot;
+  const float* copied = copy.view(0).data;
+  for (int round = 0; round < 40; ++round) fill(*slot, round % 8, 1);
+  CHECK(copy.view(0).data == copied);
+  CHECK(std::equal(store[4].data.begin(), store[4].data.end(), copy.view(0).data));
 }
 
 }  // namespace
