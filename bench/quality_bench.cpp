@@ -12,7 +12,13 @@
 // Keys: method (isomap|pca|raw), dims, k (Isomap neighbours), n (training
 // frames), seed, fps, pos / ang / vel (group weights), root (root slots),
 // dist (dtw|erp|twed|euclidean), band, norm (none|len: divide the distance by
-// sqrt(n + m), a per-pair constant, evaluated on the ranking).
+// sqrt(n + m), a per-pair constant, evaluated on the ranking); trim / margin /
+// minframes (features::IdleTrimOptions, applied to every clip before training
+// and embedding); deriv (w: append w x the central difference of each
+// embedded dimension); speednorm (1: velocity group divided by the clip's
+// median motion energy); joint-weight factors wrist, elbow, shoulder, ankle,
+// knee, hip, eff (wrists + ankles), head (head + neck), chest, arms, legs
+// (multiplied into FeatureOptions::joint_weights).
 //
 // Relevance and metrics follow `mocapdb eval --tag dataset,content --k 10`:
 // queries are the Bandai clips (class = dataset/content from the file name
@@ -41,6 +47,7 @@
 #include "engine/distance/sequence_set.h"
 #include "engine/embed/sampling.h"
 #include "engine/features/features.h"
+#include "engine/features/idle_trim.h"
 #include "engine/io/motion_reader.h"
 #include "engine/skeleton/joint_mapping.h"
 
@@ -52,17 +59,27 @@ using features::kFeatureDim;
 
 double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
+// The database default distance (mocapdb/options.h BuildOptions: DTW, band 0.2).
+distance::DistanceParams database_distance() {
+  distance::DistanceParams p;
+  p.band = 0.2;
+  return p;
+}
+
 struct Variant {
   std::string name;
-  std::string method = "isomap";
-  int dims = 8, neighbors = 10;
+  std::string method = "pca";
+  int dims = 12, neighbors = 10;
   std::size_t sample = 3000;
   std::uint64_t seed = 1;
   features::FeatureOptions features;
-  distance::DistanceParams distance;
+  distance::DistanceParams distance = database_distance();
   bool length_norm = false;
   bool train_half = false;  // train on the even-numbered clips only (the odd ones are "unseen")
   int center = 0;  // experiment: subtract each clip's mean of 1 positions, 2 angles, 3 both (root slots kept)
+  features::IdleTrimOptions trim;  // idle trimming of every clip (training and embedding alike)
+  double derivative = 0;  // experiment: append derivative * central difference of each embedded dimension
+  bool speed_norm = false;  // experiment: divide each clip's velocity group by its median motion energy
 };
 
 struct Clip {
@@ -137,6 +154,72 @@ void center_clip(Clip& c, int groups) {
   }
 }
 
+void trim_clip(Clip& c, const features::IdleTrimOptions& trim, double fps) {
+  const auto r = features::active_frames(c.features.values.data(), c.features.frames, fps, trim);
+  if (r.begin == 0 && r.end == c.features.frames) return;
+  std::vector<float> kept(c.features.values.begin() + std::ptrdiff_t{r.begin} * kFeatureDim,
+                          c.features.values.begin() + std::ptrdiff_t{r.end} * kFeatureDim);
+  c.features.values = std::move(kept);
+  c.features.frames = r.size();
+}
+
+void speed_normalise(Clip& c) {
+  std::vector<double> energy;
+  for (std::uint32_t t = 0; t < c.features.frames; ++t) {
+    const float* row = c.features.values.data() + std::size_t{t} * kFeatureDim;
+    double sum = 0;
+    for (int i = features::kVelocityOffset + 3; i < kFeatureDim; ++i) sum += double{row[i]} * row[i];
+    energy.push_back(std::sqrt(sum));
+  }
+  std::nth_element(energy.begin(), energy.begin() + static_cast<std::ptrdiff_t>(energy.size() / 2), energy.end());
+  const double median = energy[energy.size() / 2];
+  if (!(median > 1e-6)) return;
+  for (std::uint32_t t = 0; t < c.features.frames; ++t) {
+    float* row = c.features.values.data() + std::size_t{t} * kFeatureDim;
+    for (int i = features::kVelocityOffset + 3; i < kFeatureDim; ++i) row[i] = static_cast<float>(row[i] / median);
+  }
+}
+
+// Appends w * (x[t+1] - x[t-1]) / 2 (one-sided at the ends) per dimension.
+db::Embedded with_derivative(const db::Embedded& e, double w) {
+  db::Embedded out;
+  out.frames = e.frames;
+  out.dims = 2 * e.dims;
+  out.values.resize(std::size_t{out.frames} * out.dims);
+  for (std::uint32_t t = 0; t < e.frames; ++t) {
+    const std::uint32_t lo = t > 0 ? t - 1 : 0, hi = t + 1 < e.frames ? t + 1 : e.frames - 1;
+    const double span = hi > lo ? static_cast<double>(hi - lo) : 1.0;
+    for (std::uint32_t d = 0; d < e.dims; ++d) {
+      out.values[std::size_t{t} * out.dims + d] = e.values[std::size_t{t} * e.dims + d];
+      out.values[std::size_t{t} * out.dims + e.dims + d] = static_cast<float>(
+          w * (e.values[std::size_t{hi} * e.dims + d] - e.values[std::size_t{lo} * e.dims + d]) / span);
+    }
+  }
+  return out;
+}
+
+// Joint-weight shorthands: one key multiplies the weights of several joints.
+bool apply_joint_key(const std::string& key, float x, features::FeatureOptions* f) {
+  using J = skeleton::CanonicalJoint;
+  static const std::map<std::string, std::vector<J>> kGroups = {
+      {"wrist", {J::kLeftWrist, J::kRightWrist}},
+      {"elbow", {J::kLeftElbow, J::kRightElbow}},
+      {"shoulder", {J::kLeftShoulder, J::kRightShoulder}},
+      {"ankle", {J::kLeftAnkle, J::kRightAnkle}},
+      {"knee", {J::kLeftKnee, J::kRightKnee}},
+      {"hip", {J::kLeftHip, J::kRightHip}},
+      {"eff", {J::kLeftWrist, J::kRightWrist, J::kLeftAnkle, J::kRightAnkle}},
+      {"head", {J::kHead, J::kNeck}},
+      {"chest", {J::kChest}},
+      {"arms", {J::kLeftShoulder, J::kLeftElbow, J::kLeftWrist, J::kRightShoulder, J::kRightElbow, J::kRightWrist}},
+      {"legs", {J::kLeftHip, J::kLeftKnee, J::kLeftAnkle, J::kRightHip, J::kRightKnee, J::kRightAnkle}},
+  };
+  auto it = kGroups.find(key);
+  if (it == kGroups.end()) return false;
+  for (J j : it->second) f->joint_weights[static_cast<std::size_t>(skeleton::index_of(j))] *= x;
+  return true;
+}
+
 Result<std::shared_ptr<const db::EmbeddingModel>> train(const std::vector<Clip>& clips, const Variant& v,
                                                         int threads) {
   std::vector<std::uint32_t> frames;
@@ -183,6 +266,7 @@ struct Report {
   int wrong_top1 = 0, wrong_top1_same_style = 0;                 // dataset-1 queries
   int wrong_top1_other_dataset = 0;                              // all queries
   Scores within_dataset;  // dataset-1 queries ranked against dataset-1 clips only
+  std::vector<std::string> errors;  // dataset-1 queries whose top-1 is wrong: "query -> top-1 (rank of first relevant)"
 };
 
 // Full exact ranking of every other clip for query q (sorted by distance, id).
@@ -252,6 +336,10 @@ Report evaluate(const std::vector<Clip>& clips, const distance::SequenceSet& set
                              s_ap / static_cast<double>(relevant), 0);
     }
     if (p1 == 0 && clips[q].dataset == "dataset-1") {
+      std::size_t first_rel = 0;
+      while (first_rel < ranks[q].size() && clips[ranks[q][first_rel].id].klass != c) ++first_rel;
+      rep.errors.push_back(clips[q].name + " -> " + clips[ranks[q][0].id].name + " (first relevant at rank " +
+                           std::to_string(first_rel + 1) + ")");
       ++rep.wrong_top1;
       rep.wrong_top1_same_style += clips[ranks[q][0].id].style == clips[q].style;
     }
@@ -283,6 +371,12 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
     else if (key == "center") v->center = static_cast<int>(x);
     else if (key == "half") v->train_half = x != 0;
     else if (key == "smooth") v->features.smooth = x != 0;
+    else if (key == "trim") v->trim.threshold = static_cast<float>(x);
+    else if (key == "margin") v->trim.margin_seconds = x;
+    else if (key == "minframes") v->trim.min_frames = static_cast<std::uint32_t>(x);
+    else if (key == "deriv") v->derivative = x;
+    else if (key == "speednorm") v->speed_norm = x != 0;
+    else if (apply_joint_key(key, static_cast<float>(x), &v->features)) continue;
     else if (key == "dist") {
       auto kind = distance::parse_distance_name(val);
       if (!kind.ok()) return *error = kind.status().ToString(), false;
@@ -295,14 +389,17 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
 }
 
 // Raw features depend only on these options; variants sharing them share a load.
-std::string feature_key(const features::FeatureOptions& f, int center) {
-  char buf[64];
-  std::snprintf(buf, sizeof buf, "fps=%g center=%d smooth=%d", f.fps, center, f.smooth ? 1 : 0);
+std::string feature_key(const Variant& v) {
+  char buf[160];
+  std::snprintf(buf, sizeof buf, "fps=%g center=%d smooth=%d trim=%g/%g/%u speednorm=%d", v.features.fps, v.center,
+                v.features.smooth ? 1 : 0, v.trim.threshold, v.trim.margin_seconds, v.trim.min_frames,
+                v.speed_norm ? 1 : 0);
   return buf;
 }
 
 void print_classes(const Report& rep) {
   std::printf("    dataset-1 wrong top-1: %d, of which the same style: %d\n", rep.wrong_top1, rep.wrong_top1_same_style);
+  for (const auto& e : rep.errors) std::printf("      %s\n", e.c_str());
   for (const auto& [c, s] : rep.per_class) {
     std::printf("    %-32s n=%3.0f P@1/P@10/mAP %s  top-1:", c.c_str(), s.n, s.str().c_str());
     for (const auto& [other, count] : rep.confusion.at(c))
@@ -356,10 +453,17 @@ int run(int argc, char** argv) {
   std::map<std::string, std::vector<Clip>> cache;
   for (const auto& v : variants) {
     const double t0 = now();
-    auto& clips = cache[feature_key(v.features, v.center)];
+    auto& clips = cache[feature_key(v)];
     if (clips.empty()) {
       clips = load(files, v.features, threads);
-      for (auto& c : clips) center_clip(c, v.center);
+      for (auto& c : clips) {
+        trim_clip(c, v.trim, v.features.fps);
+        if (v.speed_norm) speed_normalise(c);
+        center_clip(c, v.center);
+      }
+      std::size_t total = 0;
+      for (const auto& c : clips) total += c.features.frames;
+      std::printf("  features %s: %zu clips, %zu frames\n", feature_key(v).c_str(), clips.size(), total);
     }
     if (root_motion) print_root_motion(clips, v.features.fps);
     auto model = train(clips, v, threads);
@@ -367,8 +471,9 @@ int run(int argc, char** argv) {
     std::vector<Result<db::Embedded>> embedded(clips.size(), Status::Aborted("not embedded"));
     parallel_for(clips.size(), threads, [&](std::size_t i) {
       embedded[i] = (*model)->embed(clips[i].features.values.data(), clips[i].features.frames);
+      if (v.derivative > 0 && embedded[i].ok()) embedded[i] = with_derivative(*embedded[i], v.derivative);
     });
-    distance::SequenceSet set((*model)->dims());
+    distance::SequenceSet set((*model)->dims() * (v.derivative > 0 ? 2 : 1));
     for (std::size_t i = 0; i < clips.size(); ++i) {
       const auto& e = embedded[i];
       if (!e.ok()) return std::fprintf(stderr, "%s\n", e.status().ToString().c_str()), 1;

@@ -127,6 +127,9 @@ void add_build_command(CLI::App& app) {
   c->add_option("--position-weight", o.position_weight)->capture_default_str();
   c->add_option("--angle-weight", o.angle_weight)->capture_default_str();
   c->add_option("--velocity-weight", o.velocity_weight)->capture_default_str();
+  c->add_option("--idle-trim", o.idle_trim,
+                "skip leading/trailing frames below this fraction of the clip's motion energy (0 = off)")
+      ->capture_default_str();
   c->add_option("--seed", o.seed)->capture_default_str();
   c->add_option("--distance", o.distance, "dtw | erp | twed | euclidean")->capture_default_str();
   c->add_option("--band", o.band, "DTW Sakoe-Chiba band (fraction of length)")->capture_default_str();

@@ -31,6 +31,7 @@ Status validate(const BuildOptions& o) {
   if (o.dims < 1) return Status::InvalidArgument("--dims must be at least 1");
   if (!(o.fps > 0 && o.fps <= 1000)) return Status::InvalidArgument("--fps must be in (0, 1000]");
   if (!(o.band >= 0 && o.band <= 1)) return Status::InvalidArgument("--band must be in [0, 1]");
+  if (!(o.idle_trim >= 0 && o.idle_trim <= 1)) return Status::InvalidArgument("--idle-trim must be in [0, 1]");
   if (o.references < 1) return Status::InvalidArgument("--references must be at least 1");
   if (o.per_clip_refs < 1) return Status::InvalidArgument("--per-clip-refs must be at least 1");
   if (!(o.recall_target > 0 && o.recall_target <= 1)) return Status::InvalidArgument("--recall-target in (0, 1]");
@@ -73,11 +74,25 @@ Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, s
 
 Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<ClipData>& clips, const BuildOptions& o,
                                                           EmbedMethod method, std::uint32_t version, int threads) {
-  std::vector<std::uint32_t> frames;
+  EmbeddingModel::TrainSpec spec;
+  spec.method = method;
+  spec.features.fps = o.fps;
+  spec.features.position_weight = o.position_weight;
+  spec.features.angle_weight = o.angle_weight;
+  spec.features.velocity_weight = o.velocity_weight;
+  spec.trim.threshold = o.idle_trim;
+  spec.neighbors = o.neighbors;
+  spec.dims = o.dims;
+  spec.threads = threads;
+  spec.seed = o.seed;
+  // The training sample comes from the frames embed() keeps (active ranges).
+  std::vector<std::uint32_t> frames, first;
   std::size_t total = 0;
   for (const auto& c : clips) {
-    frames.push_back(c.features.frames);
-    total += c.features.frames;
+    const auto range = features::active_frames(c.features.values.data(), c.features.frames, o.fps, spec.trim);
+    first.push_back(range.begin);
+    frames.push_back(range.size());
+    total += range.size();
   }
   std::size_t n = std::min<std::size_t>(o.sample_frames, total);
   if (method == EmbedMethod::kIsomap && o.sample_frames > total)
@@ -88,19 +103,10 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
   std::vector<float> rows;
   rows.reserve(sample->size() * features::kFeatureDim);
   for (const auto& ref : *sample) {
-    const float* row = clips[ref.clip].features.values.data() + std::size_t{ref.frame} * features::kFeatureDim;
+    const std::size_t frame = std::size_t{first[ref.clip]} + ref.frame;
+    const float* row = clips[ref.clip].features.values.data() + frame * features::kFeatureDim;
     rows.insert(rows.end(), row, row + features::kFeatureDim);
   }
-  EmbeddingModel::TrainSpec spec;
-  spec.method = method;
-  spec.features.fps = o.fps;
-  spec.features.position_weight = o.position_weight;
-  spec.features.angle_weight = o.angle_weight;
-  spec.features.velocity_weight = o.velocity_weight;
-  spec.neighbors = o.neighbors;
-  spec.dims = o.dims;
-  spec.threads = threads;
-  spec.seed = o.seed;
   return EmbeddingModel::train(std::move(rows), sample->size(), spec, version);
 }
 

@@ -63,7 +63,14 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
   return std::shared_ptr<const EmbeddingModel>(std::move(model));
 }
 
-Result<Embedded> EmbeddingModel::embed(const float* raw, std::uint32_t frames) const {
+features::FrameRange EmbeddingModel::active_range(const float* raw, std::uint32_t frames) const {
+  return features::active_frames(raw, frames, spec_.features.fps, spec_.trim);
+}
+
+Result<Embedded> EmbeddingModel::embed(const float* raw, std::uint32_t all_frames) const {
+  const features::FrameRange range = active_range(raw, all_frames);
+  raw += static_cast<std::size_t>(range.begin) * kFeatureDim;
+  const std::uint32_t frames = range.size();
   Embedded e;
   e.frames = frames;
   e.dims = dims();
@@ -144,6 +151,11 @@ std::string EmbeddingModel::encode() const {
     b.add_pca_variances(pca_var);
     b.add_pca_residual_rms(pca_->residual_rms());
   }
+  if (spec_.trim.threshold > 0) {
+    b.add_idle_trim_threshold(spec_.trim.threshold);
+    b.add_idle_trim_margin_seconds(spec_.trim.margin_seconds);
+    b.add_idle_trim_min_frames(spec_.trim.min_frames);
+  }
   fb.Finish(b.Finish());
   return std::string(reinterpret_cast<const char*>(fb.GetBufferPointer()), fb.GetSize());
 }
@@ -186,6 +198,13 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
   model->spec_.features.position_weight = r->position_weight();
   model->spec_.features.angle_weight = r->angle_weight();
   model->spec_.features.velocity_weight = r->velocity_weight();
+  model->spec_.trim.threshold = r->idle_trim_threshold();
+  model->spec_.trim.margin_seconds = r->idle_trim_margin_seconds();
+  model->spec_.trim.min_frames = r->idle_trim_min_frames();
+  if (!(model->spec_.trim.threshold >= 0 && model->spec_.trim.threshold <= 1) ||
+      !(model->spec_.trim.margin_seconds >= 0 && model->spec_.trim.margin_seconds <= 3600) ||
+      model->spec_.trim.min_frames < 1)
+    return bad("idle trim parameters");
   if (r->input_dims() != kFeatureDim) return bad("input dims " + std::to_string(r->input_dims()));
   if (!(model->spec_.features.fps > 0 && model->spec_.features.fps <= 1000)) return bad("feature fps");
   auto mean = copy_vec(r->feature_mean()), inv = copy_vec(r->feature_inv_scale());

@@ -14,6 +14,7 @@
 #include "engine/embed/isomap.h"
 #include "engine/embed/pca.h"
 #include "engine/features/features.h"
+#include "engine/features/idle_trim.h"
 #include "mocapdb/status.h"
 
 namespace mocapdb::db {
@@ -33,6 +34,10 @@ class EmbeddingModel {
   struct TrainSpec {
     EmbedMethod method = EmbedMethod::kIsomap;
     features::FeatureOptions features;
+    // Applied by embed() to every clip (stored or query) before the
+    // reduction; the training rows given to train() should come from the
+    // same active ranges (build's train_model samples them so).
+    features::IdleTrimOptions trim;
     int neighbors = 10, dims = 8, threads = 0;
     std::uint64_t seed = 1;
   };
@@ -44,8 +49,11 @@ class EmbeddingModel {
                                                               int threads);
   std::string encode() const;
 
-  // Raw features (frames x kFeatureDim) -> embedded sequence.
+  // Raw features (frames x kFeatureDim) -> embedded sequence of the clip's
+  // active frames (features::active_frames with spec().trim; every frame
+  // when trimming is off), so Embedded::frames may be < frames.
   Result<Embedded> embed(const float* raw, std::uint32_t frames) const;
+  features::FrameRange active_range(const float* raw, std::uint32_t frames) const;
 
   std::uint32_t version() const { return version_; }
   std::uint32_t dims() const;

@@ -38,6 +38,11 @@ FeatureStats fit_feature_stats(const float* rows, std::size_t n_rows, const Feat
   for (int offset : {kPositionOffset, kVelocityOffset}) {
     for (int i = offset; i < offset + 3; ++i) stats.inv_scale[i] *= options.root_weight;
   }
+  for (int g = 0; g < 3; ++g) {
+    for (int j = 0; j < skeleton::kCanonicalJointCount; ++j) {
+      for (int c = 0; c < 3; ++c) stats.inv_scale[g * kGroupDim + j * 3 + c] *= options.joint_weights[j];
+    }
+  }
   return stats;
 }
 

@@ -116,6 +116,11 @@ Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::
       return Status::InvalidArgument("features: group weights must be finite and >= 0");
     }
   }
+  for (float weight : options.joint_weights) {
+    if (!(weight >= 0 && std::isfinite(weight))) {
+      return Status::InvalidArgument("features: joint weights must be finite and >= 0");
+    }
+  }
   if (!(options.per_dimension_scale >= 0 && options.per_dimension_scale <= 1)) {
     return Status::InvalidArgument("features: per_dimension_scale must be in [0, 1]");
   }

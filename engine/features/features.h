@@ -100,6 +100,10 @@ struct FeatureOptions {
   // Measured (docs/DEFAULTS.md): same P@1 / P@10, mAP +0.011. Off because
   // it changes the stored raw features, which carry no version yet.
   bool smooth = false;
+  // Extra factor per canonical joint (CanonicalJoint order) on the joint's
+  // slots in all three groups (the root's: its 9 root slots), applied by
+  // fit_feature_stats after the group scale. All 1 = off.
+  std::array<float, 16> joint_weights = {1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1};
 };
 
 struct ClipFeatures {
@@ -111,7 +115,7 @@ struct ClipFeatures {
 
 // Features of a whole clip. Errors (InvalidArgument): invalid motion
 // (skeleton::validate_motion), invalid mapping (skeleton::check_mapping),
-// fps outside (0, 1000], a weight (root_weight too) negative or not finite,
+// fps outside (0, 1000], a weight (root_weight and joint_weights too) negative or not finite,
 // per_dimension_scale outside [0, 1], an output longer than 1 000 000 frames or 16x the
 // input, non-finite joint positions (naming the first bad frame).
 Result<ClipFeatures> compute_features(const io::Motion& motion, const skeleton::JointMapping& mapping,
@@ -130,7 +134,8 @@ void features_from_positions(const double* positions, std::uint32_t frames, doub
 // the group's 48 dimensions (so a group's internal proportions are kept and
 // each group contributes comparably), and inv_scale = group weight / scale,
 // times root_weight for the root's position and velocity slots (dimensions
-// 0-2 and 96-98). A group with zero spread gets inv_scale = weight.
+// 0-2 and 96-98), times joint_weights[j] for joint j's slots in every
+// group. A group with zero spread gets inv_scale = weight.
 // per_dimension_scale = a > 0 replaces the group scale by
 // rms^(1 - a) * std_i^a (clamped to [0, 1] here; compute_features rejects
 // values outside). Measured worse on the dev data (docs/DEFAULTS.md): 0.

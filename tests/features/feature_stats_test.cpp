@@ -94,3 +94,22 @@ TEST_CASE("fit_feature_stats: per_dimension_scale blends the group scale with ea
   options.velocity_weight = 3;
   CHECK(fit_feature_stats(rows.data(), n, options).inv_scale[121] == doctest::Approx(3 * own.inv_scale[121]));
 }
+
+TEST_CASE("fit_feature_stats: joint_weights multiply the joint's slots in all three groups") {
+  std::mt19937 rng(3);
+  std::normal_distribution<float> noise(0, 1);
+  const size_t n = 500;
+  std::vector<float> rows(n * kFeatureDim);
+  for (auto& v : rows) v = noise(rng);
+  FeatureOptions options;
+  const FeatureStats plain = fit_feature_stats(rows.data(), n, options);
+  options.joint_weights[6] = 3;    // left wrist
+  options.joint_weights[0] = 0.5;  // root (its 9 slots, on top of root_weight)
+  const FeatureStats weighted = fit_feature_stats(rows.data(), n, options);
+  for (int i = 0; i < kFeatureDim; ++i) {
+    const int joint = (i % 48) / 3;
+    const float factor = joint == 6 ? 3.0f : joint == 0 ? 0.5f : 1.0f;
+    CHECK(weighted.inv_scale[i] == doctest::Approx(plain.inv_scale[i] * factor));
+    CHECK(weighted.mean[i] == plain.mean[i]);
+  }
+}

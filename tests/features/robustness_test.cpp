@@ -91,6 +91,13 @@ TEST_CASE("bad weights and per_dimension_scale are clear errors") {
   features::FeatureOptions negative;
   negative.velocity_weight = -1;
   CHECK(features::compute_features(m, *map, negative).status().IsInvalidArgument());
+  features::FeatureOptions bad_joint;
+  bad_joint.joint_weights[5] = nan;
+  auto f = features::compute_features(m, *map, bad_joint);
+  REQUIRE_FALSE(f.ok());
+  CHECK(f.status().message().find("joint weights") != std::string::npos);
+  bad_joint.joint_weights[5] = -1;
+  CHECK(features::compute_features(m, *map, bad_joint).status().IsInvalidArgument());
   features::FeatureOptions fine;
   fine.per_dimension_scale = 1;
   CHECK(features::compute_features(m, *map, fine).ok());

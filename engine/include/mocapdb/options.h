@@ -94,6 +94,13 @@ struct BuildOptions {
   int dims = 12;                     // d
   double fps = 10.0;                 // feature frame rate (Hz)
   float position_weight = 1.0f, angle_weight = 1.0f, velocity_weight = 2.0f;
+  // Idle trimming (stored in the model; applied to stored and query clips
+  // alike): leading / trailing frames whose motion energy is below this
+  // fraction of the clip's 90th-percentile energy are not embedded (0.3 s
+  // margin kept, never fewer than 8 frames). 0 = off. 0.5 measured +2.4
+  // points of precision@1 on Bandai dataset-1 (a plateau 0.4-0.6),
+  // dataset-2 unchanged (docs/DEFAULTS.md, Round 3).
+  float idle_trim = 0.5f;
   std::uint64_t seed = 1;
   // Distance stored as the database default: "dtw" | "erp" | "twed" | "euclidean".
   std::string distance = "dtw";
