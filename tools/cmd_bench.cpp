@@ -83,7 +83,9 @@ struct BenchQueryArgs {
 };
 
 struct ModeResult {
-  std::string mode;
+  std::string mode;  // as given: a search mode, optionally ":threads" (e.g. dri:1)
+  std::string search_mode;
+  int threads = 0;   // 0: --threads
   std::vector<double> latency;
   double distances = 0, recall = 0, by_sets = 0, by_bounds = 0;
 };
@@ -111,8 +113,19 @@ void cmd_bench_query(const BenchQueryArgs& a) {
   // query) so that load from other processes falls on every mode alike.
   std::vector<ModeResult> results;
   for (const auto& mode : a.modes) {
-    if ((mode == "dri" || mode == "one_way") && stats.index_version == 0) continue;
-    results.push_back({mode, {}, 0, 0, 0, 0});
+    ModeResult m;
+    m.mode = mode;
+    m.search_mode = mode.substr(0, mode.find(':'));
+    if (mode.find(':') != std::string::npos) {
+      try {
+        m.threads = std::stoi(mode.substr(mode.find(':') + 1));
+      } catch (const std::exception&) {
+        m.threads = -1;
+      }
+      if (m.threads < 1) throw CommandError{"mode " + mode + ": threads after ':' must be a number >= 1", 2};
+    }
+    if ((m.search_mode == "dri" || m.search_mode == "one_way") && stats.index_version == 0) continue;
+    results.push_back(std::move(m));
   }
   if (results.empty()) throw CommandError{"no mode to run"};
   std::vector<std::vector<std::vector<ClipId>>> answers(results.size(), std::vector<std::vector<ClipId>>(ids.size()));
@@ -121,7 +134,8 @@ void cmd_bench_query(const BenchQueryArgs& a) {
       const std::size_t mi = (i + r) % results.size();
       ModeResult& m = results[mi];
       QueryParams p;
-      p.mode = m.mode;
+      p.mode = m.search_mode;
+      p.threads = m.threads;
       p.distance = a.distance;
       QueryInput q;
       q.id = ids[i];
@@ -191,7 +205,10 @@ void add_bench_commands(CLI::App& app) {
   bq->add_option("--k", qa->k)->capture_default_str();
   bq->add_option("--seed", qa->seed)->capture_default_str();
   bq->add_option("--distance", qa->distance);
-  bq->add_option("--modes", qa->modes)->capture_default_str();
+  bq->add_option("--modes", qa->modes,
+                 "naive exact one_way dri, each optionally with :THREADS (e.g. dri:1 dri:2); ratios are "
+                 "against the modes without a suffix")
+      ->capture_default_str();
   bq->add_option("--threads", qa->threads, "threads per query (0 = all cores); 1 gives the per-core cost")
       ->capture_default_str();
   bq->callback([qa] { cmd_bench_query(*qa); });

@@ -12,6 +12,7 @@
 #include "engine/db/embedding_model.h"
 #include "engine/db/index_store.h"
 #include "engine/db/records.h"
+#include "engine/db/round_workers.h"
 #include "engine/db/tables.h"
 #include "engine/db/tag_rules.h"
 #include "engine/io/motion.h"
@@ -87,6 +88,8 @@ class DatabaseImpl final : public Database {
   // write() plus the state record: fn gets the state, changes are committed with generation+1.
   Status write_with_state(const std::function<Status(storage::WriteTxn&, StateRec&)>& fn);
   int threads() const;
+  // Workers for one query (QueryWorkerPool: threads kept between queries).
+  QueryWorkerPool::Lease query_workers(int threads) const { return query_workers_.acquire(threads); }
   const Tables& tables() const { return t_; }
   storage::Environment& env() const { return *env_; }
 
@@ -103,6 +106,8 @@ class DatabaseImpl final : public Database {
   mutable std::mutex cache_mu_;
   mutable std::shared_ptr<const SearchState> search_cache_;
   mutable std::shared_ptr<const EmbeddingModel> model_cache_;
+  // Last member: destroyed first, joining idle helpers while the rest is intact.
+  mutable QueryWorkerPool query_workers_;
 };
 
 }  // namespace mocapdb::db

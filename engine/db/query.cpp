@@ -3,11 +3,12 @@
 // exact scan (the oracle) or the naive scan.
 #include <chrono>
 #include <cmath>
+#include <span>
 
 #include "engine/db/database_impl.h"
+#include "engine/db/round_workers.h"
 #include "engine/distance/cascade.h"
 #include "engine/distance/scan.h"
-#include "engine/embed/parallel.h"
 #include "engine/index/dri_query.h"
 
 namespace mocapdb::db {
@@ -68,6 +69,8 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     p.distance = static_cast<std::uint8_t>(*kind);
   }
   if (params.band > 1) return Status::InvalidArgument("band must be in [0, 1]");
+  if (params.threads < 0) return Status::InvalidArgument("threads must be >= 0 (0: the database's setting)");
+  const int query_threads = params.threads > 0 ? params.threads : threads();
   const distance::DistanceParams dp = to_distance_params(p, params.band);
 
   // The query sequence.
@@ -114,7 +117,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   std::vector<bool> by_ub;
   if (*path == Path::kExact || *path == Path::kNaive) {
     distance::ScanOptions so;
-    so.threads = threads();
+    so.threads = query_threads;
     so.mask = mask.empty() ? nullptr : &mask;
     so.exclude_id = exclude;
     distance::ScanStats ss;
@@ -131,14 +134,16 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     result.stats.distances_abandoned = ss.distances_abandoned;
   } else {
     const IndexState& idx = *st.index;
-    // d(q, r_j) for every reference: full distances (nothing to abandon
-    // against), the largest fixed cost of an index query, so spread over the
-    // cores like the exact scan's work.
+    // The query's cores: for the M reference distances (full distances,
+    // nothing to abandon against: the largest fixed cost of an index query)
+    // and for the candidate rounds.
+    const QueryWorkerPool::Lease lease = query_workers(query_threads);
+    RoundWorkers& workers = lease->workers;
+    std::vector<WorkerScratch>& scratch = lease->scratch;
+    for (WorkerScratch& w : scratch) w.counters = {};
     std::vector<float> qref(idx.refs.size());
-    embed::parallel_for(idx.refs.size(), 4, threads(), [&](std::size_t begin, std::size_t end, std::size_t) {
-      distance::Workspace ref_ws;
-      for (std::size_t j = begin; j < end; ++j)
-        qref[j] = static_cast<float>(distance::compute(qv, idx.refs[j].view(), dp, distance::kInfinity, ref_ws));
+    workers.run(idx.refs.size(), [&](std::size_t j, std::size_t w) {
+      qref[j] = static_cast<float>(distance::compute(qv, idx.refs[j].view(), dp, distance::kInfinity, scratch[w].workspace));
     });
     // Each candidate goes through the exact scan's cascade: LB_Kim, LB_Keogh
     // against its stored envelope (abandoning at the radius, its per-row
@@ -146,18 +151,21 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     // Clips a bound rejects are counted as dropped by a lower bound, not as
     // distances computed.
     const distance::Cascade cascade(st.seqs, qv, dp, distance::BoundCascade::kKimKeogh);
-    distance::CascadeCounters cc;
-    distance::Workspace ws;
-    index::QueryDistance qd = [&](ClipId c, double abandon) {
+    const auto candidate_distance = [&](ClipId c, double abandon, std::size_t w) {
       const std::uint32_t pos = st.seq_of(c);
       if (pos == SearchState::kNoSeq) return distance::kInfinity;
-      return cascade.evaluate(pos, abandon, ws, cc);
+      return cascade.evaluate(pos, abandon, scratch[w].workspace, scratch[w].counters);
     };
+    index::QueryDistance qd = [&](ClipId c, double abandon) { return candidate_distance(c, abandon, 0); };
     index::QueryOptions qo;
     qo.exact_distance_for_upper_bound_hits = params.exact_distance_for_ub_hits;
     qo.slack = params.slack;
     qo.exclude = exclude;
     qo.columns = &idx.columns;
+    if (workers.size() > 1)
+      qo.distance_batch = [&](std::span<const ClipId> clips, double abandon, std::span<double> out) {
+        workers.run(clips.size(), [&](std::size_t i, std::size_t w) { out[i] = candidate_distance(clips[i], abandon, w); });
+      };
     qo.prefetch = [&](ClipId c, int stage) {
       const std::uint32_t pos = st.seq_of(c);
       if (pos == SearchState::kNoSeq) return;
@@ -184,7 +192,8 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     }
     result.stats.reference_distances = idx.refs.size();
     result.stats.dropped_by_sets = qs.dropped_by_sets;
-    const std::uint64_t cascade_pruned = cc.pruned;
+    std::uint64_t cascade_pruned = 0;
+    for (const WorkerScratch& w : scratch) cascade_pruned += w.counters.pruned;
     result.stats.dropped_by_lower_bound = qs.dropped_by_lower_bound + cascade_pruned;
     result.stats.accepted_by_upper_bound = qs.accepted_by_upper_bound;
     result.stats.distances_computed = qs.distances_computed - cascade_pruned;

@@ -135,44 +135,106 @@ class KnnSearch {
 
   static bool sooner(const Candidate& a, const Candidate& b) { return a.lb != b.lb ? a.lb < b.lb : a.row < b.row; }
 
-  void visit_candidates(QueryStats& st) {
-    constexpr size_t kAhead = QueryOptions::kPrefetchAhead;
-    constexpr size_t kFirstChunk = 256;  // candidates sorted at a time, doubling (the visit usually stops early)
+  // Sorts candidates_ in increasing lower bound through position i (or the
+  // end), a chunk at a time, doubling: the visit usually stops well before
+  // the end, and a sorted run lets it prefetch the clips a few places ahead.
+  void sort_through(size_t i) {
+    constexpr size_t kFirstChunk = 256;
     const size_t n = candidates_.size();
-    size_t sorted_end = 0;
-    const auto at = [this](size_t i) { return candidates_.begin() + static_cast<std::ptrdiff_t>(i); };
-    for (size_t i = 0; i < n; ++i) {
-      if (i + 3 * kAhead >= sorted_end && sorted_end < n) {  // order the next chunk: nth_element, then sort it
-        const size_t end = std::min(n, sorted_end + std::max(kFirstChunk, sorted_end));
-        if (end < n) std::nth_element(at(sorted_end), at(end), candidates_.end(), sooner);
-        std::sort(at(sorted_end), at(end), sooner);
-        sorted_end = end;
+    const auto at = [this](size_t p) { return candidates_.begin() + static_cast<std::ptrdiff_t>(p); };
+    while (sorted_end_ <= i && sorted_end_ < n) {
+      const size_t end = std::min(n, sorted_end_ + std::max(kFirstChunk, sorted_end_));
+      if (end < n) std::nth_element(at(sorted_end_), at(end), candidates_.end(), sooner);
+      std::sort(at(sorted_end_), at(end), sooner);
+      sorted_end_ = end;
+    }
+  }
+
+  // Rounds of up to kRound candidates, each fixed (sets, lower bound against
+  // the radius at its start) before any of its distances: the answers then
+  // do not depend on how a round is evaluated (dri_query.h, distance_batch).
+  void visit_candidates(QueryStats& st) {
+    constexpr size_t kRound = QueryOptions::kRound;
+    constexpr size_t kRoundsInTurn = 2;
+    const size_t n = candidates_.size();
+    size_t next = 0, rounds = 0;
+    while (next < n) {
+      const double round_radius = radius_;
+      round_.clear();
+      while (round_.size() < kRound && next < n) {
+        sort_through(next);
+        const Candidate& cand = candidates_[next];
+        if (sets_ && sets_->dropped(cand.row)) {
+          ++st.dropped_by_sets;
+          ++next;
+          continue;
+        }
+        if (cand.lb > round_radius) {
+          st.dropped_by_lower_bound += n - next;  // the rest, in increasing lb
+          next = n;
+          break;
+        }
+        round_.push_back(next++);
       }
+      if (round_.empty()) return;
+      // Most queries end within their first rounds, where the radius is
+      // still shrinking fast: those stay in turn; a long visit goes wide.
+      if (options_.distance_batch && round_.size() > 1 && rounds >= kRoundsInTurn)
+        evaluate_round_at_once(round_radius, next, st);
+      else
+        evaluate_round_in_turn(st);
+      ++rounds;
+    }
+  }
+
+  // One distance at a time, each abandoned at the radius as it shrinks.
+  void evaluate_round_in_turn(QueryStats& st) {
+    constexpr size_t kAhead = QueryOptions::kPrefetchAhead;
+    for (size_t pos : round_) {
       if (options_.prefetch) {
+        sort_through(pos + 3 * kAhead);
         for (int stage = 0; stage < 3; ++stage) {
-          const size_t ahead = i + kAhead * static_cast<size_t>(3 - stage);
-          if (ahead < sorted_end) options_.prefetch(cols_.ids[candidates_[ahead].row], stage);
+          const size_t ahead = pos + kAhead * static_cast<size_t>(3 - stage);
+          if (ahead < sorted_end_) options_.prefetch(cols_.ids[candidates_[ahead].row], stage);
         }
       }
-      const Candidate& cand = candidates_[i];
-      if (sets_ && sets_->dropped(cand.row)) {
-        ++st.dropped_by_sets;
-        continue;
-      }
-      if (cand.lb > radius_) {
-        st.dropped_by_lower_bound += n - i;  // the rest, in increasing lb
-        return;
-      }
-      const ClipId clip = cols_.ids[cand.row];
+      const ClipId clip = cols_.ids[candidates_[pos].row];
       const double d = dist_(clip, radius_);
       ++st.distances_computed;
       if (std::isinf(d)) ++st.distances_abandoned;
-      if (!(d <= radius_)) continue;
-      best_.offer(clip, d);
-      // Sets are not re-applied here: each candidate's lower bound over all M
-      // stored distances already drops every clip a set would.
-      if (best_.full() && best_.worst() < radius_) radius_ = best_.worst();
+      take(clip, d);
     }
+  }
+
+  // The whole round through distance_batch at the radius it started with,
+  // then its hits in visit order. `next` = the first candidate after the
+  // round, whose bookkeeping is prefetched meanwhile.
+  void evaluate_round_at_once(double round_radius, size_t next, QueryStats& st) {
+    round_clips_.clear();
+    for (size_t pos : round_) round_clips_.push_back(cols_.ids[candidates_[pos].row]);
+    if (options_.prefetch) {
+      for (int stage = 0; stage < 3; ++stage)
+        for (ClipId clip : round_clips_) options_.prefetch(clip, stage);
+      sort_through(next + QueryOptions::kRound);
+      for (size_t p = next; p < std::min(sorted_end_, next + QueryOptions::kRound); ++p)
+        options_.prefetch(cols_.ids[candidates_[p].row], 0);
+    }
+    round_dist_.assign(round_clips_.size(), kInf);
+    options_.distance_batch(round_clips_, round_radius, round_dist_);
+    for (size_t j = 0; j < round_clips_.size(); ++j) {
+      ++st.distances_computed;
+      if (std::isinf(round_dist_[j])) ++st.distances_abandoned;
+      take(round_clips_[j], round_dist_[j]);
+    }
+  }
+
+  // A distance d(q, clip) <= the radius joins the k best and may shrink the
+  // radius. Sets are not re-applied: each candidate's lower bound over all M
+  // stored distances already drops every clip a set would.
+  void take(ClipId clip, double d) {
+    if (!(d <= radius_)) return;
+    best_.offer(clip, d);
+    if (best_.full() && best_.worst() < radius_) radius_ = best_.worst();
   }
 
   const DriIndex& idx_;
@@ -185,6 +247,10 @@ class KnnSearch {
   BestK best_;
   std::optional<SetPruner> sets_;
   std::vector<Candidate> candidates_;
+  size_t sorted_end_ = 0;             // candidates_[0, sorted_end_) are in visit order
+  std::vector<size_t> round_;         // positions in candidates_ of the current round
+  std::vector<ClipId> round_clips_;
+  std::vector<double> round_dist_;
   double radius_ = kInf;
 };
 

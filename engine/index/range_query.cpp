@@ -1,6 +1,7 @@
 // range_query and range_query_one_way (see dri_query.h).
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <optional>
 
 #include "engine/index/bounds.h"
@@ -13,9 +14,53 @@ namespace {
 
 enum class Mode { kDoubleReference, kOneWay };
 
+// Step 4's distances: pending clips whose bounds did not decide them,
+// computed in turn or, with distance_batch, kRound at a time.
+class PendingDistances {
+ public:
+  PendingDistances(double eps, const QueryDistance& dist, const QueryOptions& options, QueryStats& st,
+                   std::vector<Hit>& hits)
+      : eps_(eps), dist_(dist), options_(options), st_(st), hits_(hits) {}
+
+  void add(ClipId clip, bool by_upper_bound) {
+    if (!options_.distance_batch) {
+      finish(clip, by_upper_bound, dist_(clip, eps_));
+      return;
+    }
+    clips_.push_back(clip);
+    by_ub_.push_back(by_upper_bound);
+    if (clips_.size() == QueryOptions::kRound) flush();
+  }
+
+  void flush() {
+    if (clips_.empty()) return;
+    out_.assign(clips_.size(), std::numeric_limits<double>::infinity());
+    options_.distance_batch(clips_, eps_, out_);
+    for (size_t i = 0; i < clips_.size(); ++i) finish(clips_[i], by_ub_[i], out_[i]);
+    clips_.clear();
+    by_ub_.clear();
+  }
+
+ private:
+  void finish(ClipId clip, bool by_upper_bound, double d) {
+    ++st_.distances_computed;
+    if (std::isinf(d)) ++st_.distances_abandoned;
+    if (d <= eps_) hits_.push_back({clip, d, by_upper_bound});
+  }
+
+  double eps_;
+  const QueryDistance& dist_;
+  const QueryOptions& options_;
+  QueryStats& st_;
+  std::vector<Hit>& hits_;
+  std::vector<ClipId> clips_;
+  std::vector<bool> by_ub_;
+  std::vector<double> out_;
+};
+
 // Steps 3-4 for one clip that survived the sets.
-void decide_clip(ClipId clip, const Bounds& b, double eps, const QueryDistance& dist,
-                 const QueryOptions& options, QueryStats& st, std::vector<Hit>& hits) {
+void decide_clip(ClipId clip, const Bounds& b, double eps, const QueryOptions& options, QueryStats& st,
+                 std::vector<Hit>& hits, PendingDistances& pending) {
   if (b.lb > eps) {
     ++st.dropped_by_lower_bound;
     return;
@@ -29,10 +74,7 @@ void decide_clip(ClipId clip, const Bounds& b, double eps, const QueryDistance& 
       return;
     }
   }
-  const double d = dist(clip, eps);
-  ++st.distances_computed;
-  if (std::isinf(d)) ++st.distances_abandoned;
-  if (d <= eps) hits.push_back({clip, d, by_upper_bound});
+  pending.add(clip, by_upper_bound);
 }
 
 Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<const float> qd, double eps,
@@ -57,6 +99,7 @@ Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<co
   // Bounds over all M references, a block of rows at a time from the column
   // copy (vectorised; cheaper than each clip's M_s through an indirection).
   std::vector<Hit> hits;
+  PendingDistances pending(eps, dist, options, st, hits);
   constexpr size_t kB = RefColumns::kBlock;
   float lb[kB], ub[kB];
   for (size_t first = 0; first < cols.rows; first += kB) {
@@ -65,8 +108,9 @@ Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<co
     if (gone == (count == kB ? ~uint64_t{0} : (uint64_t{1} << count) - 1)) continue;
     bounds_block(cols, qd.data(), first, *slack, lb, ub);
     for (size_t b = 0; b < count; ++b)
-      if (!((gone >> b) & 1)) decide_clip(cols.ids[first + b], {lb[b], ub[b]}, eps, dist, options, st, hits);
+      if (!((gone >> b) & 1)) decide_clip(cols.ids[first + b], {lb[b], ub[b]}, eps, options, st, hits, pending);
   }
+  pending.flush();
   sort_hits(hits);
   if (stats) *stats = st;
   return hits;

@@ -444,16 +444,21 @@ TEST_CASE("crash: verify names every kind of half-inserted clip") {
   }
   SUBCASE("an index row whose stored reference distance changed") {
     Planted p;
+    std::size_t damaged = 0;
     p.edit([&](storage::WriteTxn& w, const db::Tables& t) -> Status {
       auto bytes = w.get(t.refdist, id_key(p.victim));
       if (!bytes.ok()) return bytes.status();
       std::uint32_t version = 0;
       index::ClipRow row;
       MOCAPDB_RETURN_IF_ERROR(db::decode_refrow(*bytes, 0, "refdist", &version, row));
-      row.ref_dist[0] *= 1.5f;
+      // The first reference at a non-zero distance (0 * 1.5 would be no change:
+      // the victim may be a reference, or as near as makes no difference).
+      while (damaged < row.ref_dist.size() && !(row.ref_dist[damaged] > 1e-3f)) ++damaged;
+      if (damaged == row.ref_dist.size()) return Status::FailedPrecondition("no reference at a non-zero distance");
+      row.ref_dist[damaged] *= 1.5f;
       return w.put(t.refdist, id_key(p.victim), db::encode_refrow(version, row));
     });
-    p.expect_problem("refdist/" + std::to_string(p.victim) + ": distance to reference 0");
+    p.expect_problem("refdist/" + std::to_string(p.victim) + ": distance to reference " + std::to_string(damaged));
   }
   SUBCASE("a clip record whose joint count or frame rate disagrees with its motion") {
     Planted p;

@@ -2,7 +2,10 @@
 // slack 0 loses true results, the calibrated slack restores the target recall.
 #include <doctest/doctest.h>
 
+#include <limits>
 #include <random>
+#include <span>
+#include <thread>
 
 #include "engine/index/dri.h"
 #include "engine/index/dri_query.h"
@@ -122,6 +125,79 @@ TEST_CASE("Slack 1/2 is exact for squared Euclidean, which obeys d(x,z) <= 2 (d(
   std::mt19937_64 rng(1);
   const Point q = make_query(cloud, rng);
   CHECK(knn_query(*idx, cloud.ref_dist(*idx, q), 3, cloud.to(q), bad, nullptr).status().IsInvalidArgument());
+}
+
+// A batch evaluator as a query's workers would run it: the round split over
+// `threads` real threads, every distance abandoned (+inf) above the round's
+// radius, as a tight early-abandoning distance would.
+QueryOptions with_batch(QueryOptions o, const QueryDistance& dist, int threads) {
+  o.distance_batch = [&dist, threads](std::span<const ClipId> clips, double abandon, std::span<double> out) {
+    std::vector<std::thread> pool;
+    for (int t = 0; t < threads; ++t)
+      pool.emplace_back([&, t] {
+        for (size_t i = static_cast<size_t>(t); i < clips.size(); i += static_cast<size_t>(threads)) {
+          const double d = dist(clips[i], abandon);
+          out[i] = d <= abandon ? d : std::numeric_limits<double>::infinity();
+        }
+      });
+    for (auto& th : pool) th.join();
+  };
+  return o;
+}
+
+void check_same_hits(const std::vector<Hit>& a, const std::vector<Hit>& b) {
+  REQUIRE(a.size() == b.size());
+  for (size_t i = 0; i < a.size(); ++i) {
+    CHECK(a[i].clip == b[i].clip);
+    CHECK(a[i].distance == b[i].distance);
+    CHECK(a[i].by_upper_bound == b[i].by_upper_bound);
+  }
+}
+
+TEST_CASE("Candidate rounds evaluated at once, on any number of threads, answer like rounds evaluated in turn") {
+  // A calibrated slack on a non-metric distance: the bounds are still wrong
+  // often enough (recall ~0.99) that a visit whose rounds were not fixed in
+  // advance would answer differently.
+  for (uint64_t seed = 1; seed <= 2; ++seed) {
+    CAPTURE(seed);
+    const PointCloud cloud = make_cloud(seed, 1500, 6, 15, Metric::kSquaredEuclidean);
+    DriParams p;
+    p.seed = seed;
+    auto idx = build_dri(cloud.ids, cloud.pair(), p);
+    REQUIRE(idx.ok());
+    auto cal = calibrate_slack(*idx, cloud.pair(), 0.99);
+    REQUIRE(cal.ok());
+    std::mt19937_64 rng(seed + 77);
+    QueryOptions in_turn;
+    in_turn.slack = cal->slack;
+    uint64_t computed = 0;
+    for (int t = 0; t < 30; ++t) {
+      const Point q = make_query(cloud, rng);
+      const std::vector<float> qd = cloud.ref_dist(*idx, q);
+      const QueryDistance dist = cloud.to(q);
+      QueryStats base_stats;
+      auto base = knn_query(*idx, qd, 10, dist, in_turn, &base_stats);
+      REQUIRE(base.ok());
+      REQUIRE(base->size() == 10);
+      const double eps = base->back().distance;
+      auto base_range = range_query(*idx, qd, eps, dist, in_turn, nullptr);
+      REQUIRE(base_range.ok());
+      computed += base_stats.distances_computed;
+      for (int threads : {1, 3}) {
+        CAPTURE(threads);
+        QueryStats st;
+        auto knn = knn_query(*idx, qd, 10, dist, with_batch(in_turn, dist, threads), &st);
+        REQUIRE(knn.ok());
+        check_same_hits(*base, *knn);
+        CHECK(st.distances_computed == base_stats.distances_computed);
+        CHECK(st.dropped_by_lower_bound == base_stats.dropped_by_lower_bound);
+        auto range = range_query(*idx, qd, eps, dist, with_batch(in_turn, dist, threads), nullptr);
+        REQUIRE(range.ok());
+        check_same_hits(*base_range, *range);
+      }
+    }
+    CHECK(computed > 30 * QueryOptions::kRound);  // several rounds per query on average
+  }
 }
 
 TEST_CASE("Calibration on a metric needs no slack, and rejects bad targets") {

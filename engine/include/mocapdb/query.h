@@ -35,6 +35,10 @@ struct QueryParams {
   std::map<std::string, std::string> tag_filter;  // only clips with all these tags
   double slack = -1;             // DTW reference-bound slack in [0, 1) (relative, see engine/index/bounds.h); < 0: the index's calibrated value
   bool exact_distance_for_ub_hits = true;  // distances for hits the upper bound accepted
+  // Cores for this query: 0 = Options::threads of the database. Answers are
+  // the same for every value (the index visits candidates in fixed rounds);
+  // 1 suits an application running many queries at once.
+  int threads = 0;
 };
 
 struct Hit {
