@@ -18,6 +18,7 @@
 #include "engine/db/records.h"
 #include "engine/db/tables.h"
 #include "engine/distance/distance.h"
+#include "engine/distance/lower_bounds.h"
 #include "engine/distance/sequence_set.h"
 #include "engine/index/dri_query.h"
 #include "mocapdb/clip.h"
@@ -40,6 +41,8 @@ struct IndexState {
   distance::DistanceParams dparams;
   index::DriIndex dri;
   index::RefColumns columns;  // make_ref_columns(dri), for queries (load/refresh_search_state)
+  // LB_Kim's frames of every row's sequence, in row order (load/refresh_search_state).
+  distance::EndpointTable endpoints;
   std::vector<RefSeq> refs;
   std::uint64_t build_clip_count = 0;
   std::int64_t built_unix = 0;

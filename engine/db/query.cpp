@@ -8,6 +8,7 @@
 #include "engine/db/database_impl.h"
 #include "engine/db/round_workers.h"
 #include "engine/distance/cascade.h"
+#include "engine/distance/lower_bounds.h"
 #include "engine/distance/scan.h"
 #include "engine/index/dri_query.h"
 
@@ -162,6 +163,13 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     qo.slack = params.slack;
     qo.exclude = exclude;
     qo.columns = &idx.columns;
+    if (dp.kind == distance::DistanceKind::kDtw && idx.endpoints.size() == idx.dri.rows.size())
+      // LB_Kim from the compact table: most of the candidates it drops would
+      // otherwise cost a cache miss each on their scattered sequences. The
+      // factor covers float rounding against the cascade's own Kim test.
+      qo.row_lower_bound = [&](std::size_t row) {
+        return std::sqrt(distance::lb_kim_sq(qv, idx.endpoints, row)) * (1 - 1e-6);
+      };
     if (workers.size() > 1)
       qo.distance_batch = [&](std::span<const ClipId> clips, double abandon, std::span<double> out) {
         workers.run(clips.size(), [&](std::size_t i, std::size_t w) { out[i] = candidate_distance(clips[i], abandon, w); });

@@ -60,6 +60,25 @@ bool same_params(const ParamsRec& a, const ParamsRec& b) {
 
 }  // namespace
 
+namespace {
+
+// The index rows' LB_Kim frames, in row order, from the state's sequences.
+distance::EndpointTable make_endpoint_table(const SearchState& s, const index::DriIndex& dri) {
+  distance::EndpointTable table(s.seqs.dims());
+  table.frames.reserve(dri.rows.size());
+  table.values.reserve(dri.rows.size() * distance::EndpointTable::kSlots * s.seqs.dims());
+  for (const index::ClipRow& row : dri.rows) {
+    const std::uint32_t pos = s.seq_of(row.clip);
+    if (pos == SearchState::kNoSeq)
+      table.append_missing();
+    else
+      table.append(s.seqs.view(pos));
+  }
+  return table;
+}
+
+}  // namespace
+
 Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
                                                              const StateRec& state,
                                                              std::shared_ptr<const EmbeddingModel> model) {
@@ -83,6 +102,7 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
     MOCAPDB_RETURN_IF_ERROR(load_index_full(txn, t, idx));
     if (idx.model_version == state.model_version) {
       idx.columns = index::make_ref_columns(idx.dri);
+      idx.endpoints = make_endpoint_table(*s, idx.dri);
       s->index = std::move(idx);
     }
   }
@@ -126,6 +146,7 @@ Status refresh_index(const storage::ReadTxn& txn, const Tables& t, const IndexSt
     }
   }
   idx.columns = index::make_ref_columns(idx.dri);
+  idx.endpoints = make_endpoint_table(s, idx.dri);
   s.index = std::move(idx);
   return Status::OK();
 }

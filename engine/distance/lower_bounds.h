@@ -4,6 +4,8 @@
 // hold for any pair of lengths under the band rule of distance.h.
 #pragma once
 
+#include <vector>
+
 #include "engine/distance/distance.h"
 
 namespace mocapdb::distance {
@@ -17,6 +19,25 @@ void envelope(SeqView s, uint32_t radius, float* upper, float* lower, Workspace&
 // for sequences of >= 4 frames the cheapest second and second-to-last cells
 // are added too.
 double lb_kim_sq(SeqView a, SeqView b);
+
+// The frames LB_Kim reads of many sequences (0, 1, m-2, m-1, clamped for
+// short ones), contiguous: a query bounds candidates from here without
+// touching their scattered sequences (one cache line or two per entry).
+struct EndpointTable {
+  static constexpr uint32_t kSlots = 4;
+  explicit EndpointTable(uint32_t dims_ = 1) : dims(dims_) {}
+  uint32_t dims;
+  std::vector<uint32_t> frames;  // per entry: its sequence's frame count, 0 = no sequence
+  std::vector<float> values;     // per entry: kSlots x dims floats
+  size_t size() const { return frames.size(); }
+  // REQUIRES: s.dims == dims.
+  void append(SeqView s);
+  void append_missing();  // an entry without a sequence (bound: +inf)
+};
+
+// lb_kim_sq(a, b) for the entry's sequence b, bit for bit; +inf for a
+// missing entry. REQUIRES: a.dims == table.dims, entry < table.size().
+double lb_kim_sq(SeqView a, const EndpointTable& table, size_t entry);
 
 // Multivariate LB_Keogh of the rows of `x` against `y`'s envelope (built with
 // radius `y_radius`; upper/lower as in SeqSummary), with the band windows of

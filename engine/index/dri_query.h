@@ -88,6 +88,11 @@ struct QueryOptions {
   // the abandoned count). k-NN evaluates its first two rounds in turn (most
   // queries end there), then hands each round over; range queries hand it
   // up to kRound clips at a time.
+  // Optional: an exact lower bound on the distance to rows[row].clip that
+  // costs less than the distance (e.g. LB_Kim from a compact table), taken
+  // with the reference bounds before any distance: it drops candidates and
+  // orders the k-NN visit better. No slack is applied to it.
+  std::function<double(size_t row)> row_lower_bound;
   static constexpr size_t kRound = 16;
   std::function<void(std::span<const ClipId> clips, double abandon_above, std::span<double> out)> distance_batch;
 };

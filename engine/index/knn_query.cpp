@@ -96,6 +96,10 @@ class KnnSearch {
     // bound, sorted a chunk at a time (the visit usually stops well before
     // the end; a sorted run lets it prefetch the clips a few places ahead).
     const double r = radius_;
+    if (options_.row_lower_bound) {
+      for (Candidate& c : candidates_)
+        if (c.lb <= r) c.lb = std::max(c.lb, options_.row_lower_bound(c.row));
+    }
     auto kept = std::partition(candidates_.begin(), candidates_.end(), [r](const Candidate& c) { return c.lb <= r; });
     st.dropped_by_lower_bound += static_cast<uint64_t>(candidates_.end() - kept);
     candidates_.erase(kept, candidates_.end());

@@ -59,14 +59,18 @@ class PendingDistances {
 };
 
 // Steps 3-4 for one clip that survived the sets.
-void decide_clip(ClipId clip, const Bounds& b, double eps, const QueryOptions& options, QueryStats& st,
-                 std::vector<Hit>& hits, PendingDistances& pending) {
+void decide_clip(size_t row, ClipId clip, const Bounds& b, double eps, const QueryOptions& options,
+                 QueryStats& st, std::vector<Hit>& hits, PendingDistances& pending) {
   if (b.lb > eps) {
     ++st.dropped_by_lower_bound;
     return;
   }
   if (!eligible(options, clip)) return;
   const bool by_upper_bound = b.ub <= eps;
+  if (!by_upper_bound && options.row_lower_bound && options.row_lower_bound(row) > eps) {
+    ++st.dropped_by_lower_bound;
+    return;
+  }
   if (by_upper_bound) {
     ++st.accepted_by_upper_bound;
     if (!options.exact_distance_for_upper_bound_hits) {
@@ -108,7 +112,8 @@ Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<co
     if (gone == (count == kB ? ~uint64_t{0} : (uint64_t{1} << count) - 1)) continue;
     bounds_block(cols, qd.data(), first, *slack, lb, ub);
     for (size_t b = 0; b < count; ++b)
-      if (!((gone >> b) & 1)) decide_clip(cols.ids[first + b], {lb[b], ub[b]}, eps, options, st, hits, pending);
+      if (!((gone >> b) & 1))
+        decide_clip(first + b, cols.ids[first + b], {lb[b], ub[b]}, eps, options, st, hits, pending);
   }
   pending.flush();
   sort_hits(hits);

@@ -57,6 +57,10 @@ void check_same_index(const db::SearchState& a, const db::SearchState& b) {
   for (std::size_t j = 0; j < x.dri.samples.size(); ++j) CHECK(x.dri.samples[j].clip == y.dri.samples[j].clip);
   CHECK(x.columns.ids == y.columns.ids);
   CHECK(x.columns.dist == y.columns.dist);
+  CHECK(x.endpoints.dims == y.endpoints.dims);
+  CHECK(x.endpoints.frames == y.endpoints.frames);
+  CHECK(x.endpoints.values == y.endpoints.values);
+  CHECK(x.endpoints.size() == x.dri.rows.size());
   CHECK(x.refs.size() == y.refs.size());
 }
 

@@ -158,6 +158,30 @@ TEST_CASE("lower bounds never exceed the distance, for any pair of lengths") {
   CHECK(improved_total > keogh_total);
 }
 
+TEST_CASE("LB_Kim from the endpoint table equals LB_Kim on the sequences, for every length") {
+  std::mt19937_64 rng(77);
+  std::uniform_int_distribution<uint32_t> len(1, 12);
+  for (uint32_t dims : {3u, 12u}) {
+    std::vector<OwnedSeq> seqs;
+    EndpointTable table(dims);
+    for (int i = 0; i < 60; ++i) {
+      seqs.push_back(random_walk(rng, i < 8 ? static_cast<uint32_t>(i % 6 + 1) : len(rng), dims));
+      table.append(seqs.back().view());
+      if (i == 5) table.append_missing();
+    }
+    REQUIRE(table.size() == seqs.size() + 1);
+    for (int t = 0; t < 40; ++t) {
+      const OwnedSeq q = random_walk(rng, t < 6 ? static_cast<uint32_t>(t + 1) : len(rng), dims);
+      for (size_t i = 0, entry = 0; i < seqs.size(); ++i, ++entry) {
+        if (entry == 6) ++entry;  // the missing one
+        CAPTURE(i);
+        CHECK(lb_kim_sq(q.view(), table, entry) == lb_kim_sq(q.view(), seqs[i].view()));
+      }
+      CHECK(lb_kim_sq(q.view(), table, 6) == kInfinity);
+    }
+  }
+}
+
 TEST_CASE("LB_Keogh per-row terms are a valid suffix bound for abandoning") {
   std::mt19937_64 rng(5);
   Workspace ws;

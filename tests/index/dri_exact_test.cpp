@@ -247,6 +247,37 @@ TEST_CASE("The index prunes: k-NN computes few distances on clustered data") {
   CHECK(by_sets > 0);
 }
 
+TEST_CASE("A caller's per-row lower bound keeps the exact answers and saves distances") {
+  const PointCloud cloud = make_cloud(43, 2000, 6, 20, Metric::kEuclidean);
+  DriParams p;
+  p.seed = 43;
+  auto idx = build_dri(cloud.ids, cloud.pair(), p);
+  REQUIRE(idx.ok());
+  std::mt19937_64 rng(43);
+  uint64_t plain = 0, bounded = 0;
+  for (int t = 0; t < 20; ++t) {
+    const Point q = make_query(cloud, rng);
+    const std::vector<float> qd = cloud.ref_dist(*idx, q);
+    const auto all = brute_force(cloud, *idx, q);
+    QueryOptions with_bound;
+    // A valid, non-trivial bound: 90 % of the true distance (a bound that
+    // was too high would drop true answers and fail the comparisons).
+    with_bound.row_lower_bound = [&](size_t row) { return 0.9 * cloud.exact(q, idx->rows[row].clip); };
+    QueryStats st0, st1;
+    require_same(brute_knn(all, 10), knn_query(*idx, qd, 10, cloud.to(q), {}, &st0), "knn plain");
+    require_same(brute_knn(all, 10), knn_query(*idx, qd, 10, cloud.to(q), with_bound, &st1), "knn bounded");
+    const double eps = all[12].distance;
+    QueryStats sr0, sr1;
+    require_same(brute_range(all, eps), range_query(*idx, qd, eps, cloud.to(q), {}, &sr0), "range plain");
+    require_same(brute_range(all, eps), range_query(*idx, qd, eps, cloud.to(q), with_bound, &sr1), "range bounded");
+    CHECK(sr1.distances_computed <= sr0.distances_computed);
+    plain += st0.distances_computed + sr0.distances_computed;
+    bounded += st1.distances_computed + sr1.distances_computed;
+  }
+  MESSAGE("distances with / without the per-row bound: " << bounded << " / " << plain);
+  CHECK(bounded < plain);
+}
+
 }  // namespace
 }  // namespace mocapdb::index
 
