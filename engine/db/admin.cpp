@@ -102,7 +102,14 @@ Result<json> decode_value(std::string_view table, std::string_view key, std::str
     if (!m.ok()) return m.status();
     json j{{"version", (*m)->version()}, {"method", embed_method_name((*m)->method())}, {"dims", (*m)->dims()},
            {"neighbors", (*m)->spec().neighbors}, {"training_rows", (*m)->training_rows()},
-           {"fps", (*m)->spec().features.fps}};
+           {"fps", (*m)->spec().features.fps},
+           {"weights", {{"positions", (*m)->spec().features.position_weight},
+                        {"angles", (*m)->spec().features.angle_weight},
+                        {"velocities", (*m)->spec().features.velocity_weight},
+                        {"root", (*m)->spec().features.root_weight}}},
+           {"idle_trim", {{"threshold", (*m)->spec().trim.threshold},
+                          {"margin_seconds", (*m)->spec().trim.margin_seconds},
+                          {"min_frames", (*m)->spec().trim.min_frames}}}};
     if ((*m)->isomap()) {
       j["eigenvalues"] = std::vector<double>((*m)->isomap()->eigenvalues().begin(), (*m)->isomap()->eigenvalues().end());
       j["knn_radius"] = (*m)->isomap()->knn_radius();

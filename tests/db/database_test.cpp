@@ -3,6 +3,8 @@
 #include <doctest/doctest.h>
 
 #include <algorithm>
+#include <map>
+#include <nlohmann/json.hpp>
 #include <set>
 
 #include "mocapdb/database.h"
@@ -276,4 +278,44 @@ TEST_CASE("insert_bvh_text stores in-memory motion like a file, embeds and index
   CHECK(s.IsInvalidArgument());
   CHECK_MESSAGE(s.ToString().find("broken.bvh:5: unexpected end of file") != std::string::npos, s.ToString());
   CHECK(db->clips()->size() == before);
+}
+
+TEST_CASE("build's idle trimming reaches the stored model and the embeddings, and 0 turns it off") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  const auto model_json = [&] {
+    std::string last;
+    REQUIRE(db->dump(DumpOptions{"models", false}, [&](std::string_view line) { last = std::string(line); }).ok());
+    return nlohmann::json::parse(last)["value"];
+  };
+  const auto embedded_frames = [&] {
+    std::map<ClipId, std::uint32_t> out;
+    auto clips = db->clips();
+    REQUIRE(clips.ok());
+    for (const auto& c : *clips) out[c.id] = c.embedded_frames;
+    return out;
+  };
+  BuildOptions off = small_build();
+  off.idle_trim = 0;
+  REQUIRE(db->build(off).ok());
+  CHECK(model_json()["idle_trim"]["threshold"].get<double>() == 0.0);
+  const auto all_frames = embedded_frames();
+  BuildOptions on = small_build();
+  on.retrain = true;
+  on.idle_trim = 0.5f;
+  REQUIRE(db->build(on).ok());
+  CHECK(model_json()["idle_trim"]["threshold"].get<double>() == doctest::Approx(0.5));
+  const auto trimmed = embedded_frames();
+  REQUIRE(trimmed.size() == all_frames.size());
+  std::size_t shorter = 0;
+  for (const auto& [id, n] : trimmed) {
+    CHECK(n <= all_frames.at(id));
+    CHECK(n >= std::min<std::uint32_t>(8, all_frames.at(id)));
+    shorter += n < all_frames.at(id);
+  }
+  CHECK(shorter > 0);  // the start-walk-stop takes stand still at both ends
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK(v->ok());
 }
