@@ -151,8 +151,9 @@ void add_query_params(CLI::App* c, QueryParams& p) {
   c->add_option("--band", p.band, "DTW band fraction (default: the database's)");
   c->add_option("--mode", p.mode, "auto | exact | naive | one_way | dri")->capture_default_str();
   c->add_option("--slack", p.slack, "DTW reference-bound slack in [0, 1), relative (default: calibrated)");
-  c->add_option("--threads", p.threads, "cores per query (0 = all; answers are the same for any value)")
-      ->check(CLI::NonNegativeNumber)
+  c->add_option("--threads", p.threads,
+                 "cores per query (0 = the database's setting: all cores; answers are the same for any value)")
+      ->check(CLI::Range(0, 256))
       ->capture_default_str();
 }
 

@@ -97,6 +97,8 @@ class DatabaseImpl final : public Database {
   DatabaseImpl() = default;
   Status init_or_check(bool read_only);
   Result<QueryResult> run_query(const QueryInput& query, std::size_t k, double eps, const QueryParams& params) const;
+  Result<QueryResult> run_query_or_status(const QueryInput& query, std::size_t k, double eps,
+                                          const QueryParams& params) const;
   Status import_batch(std::vector<PreparedClip>& prepared, ImportReport& report, bool strict);
 
   std::unique_ptr<storage::Environment> env_;

@@ -3,6 +3,7 @@
 // exact scan (the oracle) or the naive scan.
 #include <chrono>
 #include <cmath>
+#include <new>
 #include <span>
 
 #include "engine/db/database_impl.h"
@@ -70,7 +71,9 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     p.distance = static_cast<std::uint8_t>(*kind);
   }
   if (params.band > 1) return Status::InvalidArgument("band must be in [0, 1]");
-  if (params.threads < 0) return Status::InvalidArgument("threads must be >= 0 (0: the database's setting)");
+  if (params.threads < 0 || params.threads > RoundWorkers::kMaxThreads)
+    return Status::InvalidArgument("threads must be in [0, " + std::to_string(RoundWorkers::kMaxThreads) +
+                                   "] (0: the database's setting), got " + std::to_string(params.threads));
   const int query_threads = params.threads > 0 ? params.threads : threads();
   const distance::DistanceParams dp = to_distance_params(p, params.band);
 
@@ -166,7 +169,8 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     if (dp.kind == distance::DistanceKind::kDtw && idx.endpoints.size() == idx.dri.rows.size())
       // LB_Kim from the compact table: most of the candidates it drops would
       // otherwise cost a cache miss each on their scattered sequences. The
-      // factor covers float rounding against the cascade's own Kim test.
+      // factor covers the DTW's own summation order (and FMA contraction in
+      // a -march=native build) against this float-cost sum.
       qo.row_lower_bound = [&](std::size_t row) {
         return std::sqrt(distance::lb_kim_sq(qv, idx.endpoints, row)) * (1 - 1e-6);
       };
@@ -224,14 +228,26 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   return result;
 }
 
+// Queries allocate per-worker scratch as they go: an allocation that fails
+// (on any worker; RoundWorkers hands it to this thread) is a status, not a
+// crash of the embedding application.
+Result<QueryResult> DatabaseImpl::run_query_or_status(const QueryInput& q, std::size_t k, double eps,
+                                                      const QueryParams& params) const {
+  try {
+    return run_query(q, k, eps, params);
+  } catch (const std::bad_alloc&) {
+    return Status::ResourceExhausted("query: out of memory");
+  }
+}
+
 Result<QueryResult> DatabaseImpl::knn(const QueryInput& q, std::size_t k, const QueryParams& params) const {
   if (k == 0) return Status::InvalidArgument("k must be at least 1");
-  return run_query(q, k, 0, params);
+  return run_query_or_status(q, k, 0, params);
 }
 
 Result<QueryResult> DatabaseImpl::range(const QueryInput& q, double eps, const QueryParams& params) const {
   if (!(eps >= 0) || !std::isfinite(eps)) return Status::InvalidArgument("range must be a finite number >= 0");
-  return run_query(q, 0, eps, params);
+  return run_query_or_status(q, 0, eps, params);
 }
 
 }  // namespace mocapdb::db

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <utility>
 
 #if defined(__x86_64__) || defined(__i386__)
 #include <immintrin.h>
@@ -32,7 +33,8 @@ uint64_t spin_while_equal(uint64_t old, Load load) {
 
 }  // namespace
 
-RoundWorkers::RoundWorkers(int threads) : workers_(static_cast<size_t>(std::max(1, threads))) {}
+RoundWorkers::RoundWorkers(int threads)
+    : workers_(static_cast<size_t>(std::clamp(threads, 1, kMaxThreads))) {}
 
 RoundWorkers::~RoundWorkers() {
   if (helpers_.empty()) return;
@@ -43,8 +45,24 @@ RoundWorkers::~RoundWorkers() {
 }
 
 void RoundWorkers::start() {
-  helpers_.reserve(workers_ - 1);
-  for (size_t w = 1; w < workers_; ++w) helpers_.emplace_back([this, w] { helper_loop(w); });
+  try {
+    helpers_.reserve(workers_ - 1);
+    for (size_t w = 1; w < workers_; ++w) helpers_.emplace_back([this, w] { helper_loop(w); });
+  } catch (const std::exception&) {
+    workers_ = helpers_.size() + 1;  // the threads the system gave us
+  }
+}
+
+// An exception from fn (bad_alloc in a workspace) ends the round for every
+// worker; the owner rethrows the first one once nobody is inside the round.
+void RoundWorkers::work_catching(size_t worker) {
+  try {
+    work(worker);
+  } catch (...) {
+    next_.store(count_, std::memory_order_relaxed);
+    std::lock_guard<std::mutex> lock(failure_mu_);
+    if (!failure_) failure_ = std::current_exception();
+  }
 }
 
 void RoundWorkers::work(size_t worker) {
@@ -77,7 +95,7 @@ void RoundWorkers::helper_loop(size_t worker) {
     seen_round = round;
     if (stop_.load(std::memory_order_relaxed)) return;
     if (!join_round(round)) continue;  // the owner finished it alone
-    work(worker);
+    work_catching(worker);
     const uint64_t after = state_.fetch_sub(1, std::memory_order_acq_rel) - 1;
     if ((after & kClosed) && (after & kJoinedMask) == 0) state_.notify_all();
   }
@@ -90,6 +108,10 @@ void RoundWorkers::run(size_t count, const std::function<void(size_t, size_t)>& 
     return;
   }
   if (helpers_.empty()) start();
+  if (helpers_.empty()) {  // no thread could be started: run alone
+    for (size_t i = 0; i < count; ++i) fn(i, 0);
+    return;
+  }
   // The previous round is closed with nobody in it: nobody reads these now.
   fn_ = &fn;
   count_ = count;
@@ -97,14 +119,22 @@ void RoundWorkers::run(size_t count, const std::function<void(size_t, size_t)>& 
   const uint64_t round = (state_.load(std::memory_order_relaxed) >> kRoundShift) + 1;
   state_.store(round << kRoundShift, std::memory_order_release);  // open, nobody joined
   state_.notify_all();
-  work(0);
-  // Close the round to late helpers, then wait for those still on an item.
+  work_catching(0);
+  // Close the round to late helpers, then wait for those still on an item
+  // (spinning first: they are usually a fraction of an item away).
   uint64_t s = state_.fetch_or(kClosed, std::memory_order_acq_rel) | kClosed;
-  if ((s & kJoinedMask) != 0) s = spin_while_equal(s, [this] { return state_.load(std::memory_order_acquire); });
+  const auto until = std::chrono::steady_clock::now() + kSpinFor;
+  for (int i = 1; (s & kJoinedMask) != 0; ++i) {
+    MOCAPDB_SPIN_PAUSE();
+    s = state_.load(std::memory_order_acquire);
+    if (i % 64 == 0 && std::chrono::steady_clock::now() > until) break;
+  }
   while ((s & kJoinedMask) != 0) {
     state_.wait(s, std::memory_order_acquire);
     s = state_.load(std::memory_order_acquire);
   }
+  fn_ = nullptr;
+  if (failure_) std::rethrow_exception(std::exchange(failure_, nullptr));
 }
 
 QueryWorkerPool::Lease QueryWorkerPool::acquire(int threads) {
@@ -122,10 +152,18 @@ QueryWorkerPool::Lease QueryWorkerPool::acquire(int threads) {
 }
 
 void QueryWorkerPool::give_back(QueryWorkers* w) {
-  std::unique_ptr<QueryWorkers> owned(w);
+  std::unique_ptr<QueryWorkers> owned(w), evicted;  // destroyed (helpers joined) after the lock
   std::lock_guard<std::mutex> lock(mu_);
-  if (idle_.size() < kMaxIdle) idle_.push_back(std::move(owned));
-  // else: destroyed here, its helpers joined (more than kMaxIdle concurrent queries)
+  if (idle_.size() >= kMaxIdle) {
+    // Full: make room by dropping a set of another size if there is one
+    // (the sizes in use changed), else drop this one.
+    auto other = std::find_if(idle_.begin(), idle_.end(),
+                              [&](const auto& x) { return x->workers.size() != owned->workers.size(); });
+    if (other == idle_.end()) return;
+    evicted = std::move(*other);
+    idle_.erase(other);
+  }
+  idle_.push_back(std::move(owned));
 }
 
 }  // namespace mocapdb::db

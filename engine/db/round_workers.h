@@ -7,8 +7,8 @@
 //
 // The caller's thread never waits for a helper that has not joined a round:
 // it takes items itself until none are left, then waits only for helpers
-// still on an item. On a loaded machine a helper that is not scheduled in
-// time costs nothing (the query runs as if single-threaded).
+// that joined (a helper preempted after joining can still hold it for a
+// time slice; one that is not scheduled at all costs nothing).
 //
 // Thread-safety: run() is called by the owning thread only, one at a time;
 // fn runs concurrently on every worker and must write only to state owned by
@@ -18,6 +18,7 @@
 #include <atomic>
 #include <cstddef>
 #include <cstdint>
+#include <exception>
 #include <functional>
 #include <memory>
 #include <mutex>
@@ -31,7 +32,9 @@ namespace mocapdb::db {
 
 class RoundWorkers {
  public:
-  // threads >= 1 workers in all, the caller's thread included.
+  static constexpr int kMaxThreads = 256;
+  // threads workers in all, the caller's thread included, clamped to
+  // [1, kMaxThreads]; fewer if the system cannot start that many threads.
   explicit RoundWorkers(int threads);
   ~RoundWorkers();
   RoundWorkers(const RoundWorkers&) = delete;
@@ -41,6 +44,8 @@ class RoundWorkers {
 
   // fn(item, worker) for every item in [0, count), worker in [0, size());
   // returns when all are done. Items are handed out one at a time, in order.
+  // If fn throws, the remaining items are skipped and the first exception is
+  // rethrown here once no worker is inside the round.
   void run(size_t count, const std::function<void(size_t item, size_t worker)>& fn);
 
  private:
@@ -52,6 +57,7 @@ class RoundWorkers {
   void helper_loop(size_t worker);
   bool join_round(uint64_t round);
   void work(size_t worker);
+  void work_catching(size_t worker);
 
   size_t workers_;
   std::vector<std::thread> helpers_;
@@ -60,6 +66,8 @@ class RoundWorkers {
   std::atomic<size_t> next_{0};
   std::atomic<uint64_t> state_{kClosed};
   std::atomic<bool> stop_{false};
+  std::mutex failure_mu_;
+  std::exception_ptr failure_;
 };
 
 // One worker's scratch, on cache lines of its own: workers write their

@@ -78,6 +78,11 @@ struct QueryOptions {
   // steps (bookkeeping, then headers, then data). Never called with kNoClip.
   static constexpr size_t kPrefetchAhead = 4;
   std::function<void(ClipId clip, int stage)> prefetch;
+  // Optional: an exact lower bound on the distance to rows[row].clip that
+  // costs less than the distance (e.g. LB_Kim from a compact table), taken
+  // with the reference bounds before any distance: it drops candidates and
+  // orders the k-NN visit better. No slack is applied to it.
+  std::function<double(size_t row)> row_lower_bound;
   // Optional: evaluates several candidates at once (e.g. on several cores):
   // out[i] = dist(clips[i], abandon_above) for every i, in any order or
   // concurrently. Without it each distance is computed in turn. k-NN visits
@@ -85,14 +90,10 @@ struct QueryOptions {
   // is fixed before any of its distances, and hits are taken in visit order,
   // so the answers are the same with it, without it and for any number of
   // threads behind it (a distance abandoned at a looser radius changes only
-  // the abandoned count). k-NN evaluates its first two rounds in turn (most
-  // queries end there), then hands each round over; range queries hand it
-  // up to kRound clips at a time.
-  // Optional: an exact lower bound on the distance to rows[row].clip that
-  // costs less than the distance (e.g. LB_Kim from a compact table), taken
-  // with the reference bounds before any distance: it drops candidates and
-  // orders the k-NN visit better. No slack is applied to it.
-  std::function<double(size_t row)> row_lower_bound;
+  // how a rejection is counted: abandoned, or pruned by the caller's
+  // bounds). k-NN evaluates its first two rounds in turn (most queries end
+  // there), then hands each round over; range queries hand it up to kRound
+  // clips at a time.
   static constexpr size_t kRound = 16;
   std::function<void(std::span<const ClipId> clips, double abandon_above, std::span<double> out)> distance_batch;
 };

@@ -216,9 +216,8 @@ class KnnSearch {
   void evaluate_round_at_once(double round_radius, size_t next, QueryStats& st) {
     round_clips_.clear();
     for (size_t pos : round_) round_clips_.push_back(cols_.ids[candidates_[pos].row]);
-    if (options_.prefetch) {
-      for (int stage = 0; stage < 3; ++stage)
-        for (ClipId clip : round_clips_) options_.prefetch(clip, stage);
+    if (options_.prefetch) {  // bookkeeping only: later stages would stall here, before the workers start
+      for (ClipId clip : round_clips_) options_.prefetch(clip, 0);
       sort_through(next + QueryOptions::kRound);
       for (size_t p = next; p < std::min(sorted_end_, next + QueryOptions::kRound); ++p)
         options_.prefetch(cols_.ids[candidates_[p].row], 0);

@@ -244,4 +244,6 @@ TEST_CASE("real data: index answers are the same on one core and on several") {
   QueryInput q;
   q.id = sample_ids(*r.db, 1, 1).front();
   CHECK(r.db->knn(q, 5, bad).status().IsInvalidArgument());
+  bad.threads = 100000;  // would be a thread (and scratch) per unit
+  CHECK(r.db->knn(q, 5, bad).status().IsInvalidArgument());
 }

@@ -4,6 +4,8 @@
 #include <doctest/doctest.h>
 
 #include <atomic>
+#include <stdexcept>
+#include <string>
 #include <set>
 #include <thread>
 #include <vector>
@@ -73,4 +75,30 @@ TEST_CASE("concurrency: the worker pool leases distinct sets to concurrent queri
     });
   for (auto& t : queries) t.join();
   CHECK(total == 4u * 50u * 136u);
+}
+
+TEST_CASE("concurrency: an exception in a round reaches the caller and the workers stay usable") {
+  for (int threads : {1, 3}) {
+    CAPTURE(threads);
+    RoundWorkers workers(threads);
+    for (int rep = 0; rep < 20; ++rep) {
+      std::atomic<int> ran{0};
+      bool thrown = false;
+      try {
+        workers.run(40, [&](size_t item, size_t) {
+          ++ran;
+          if (item == 7) throw std::runtime_error("item 7");
+        });
+      } catch (const std::runtime_error& e) {
+        thrown = std::string(e.what()) == "item 7";
+      }
+      CHECK(thrown);
+      CHECK(ran.load() >= 8);  // items up to 7 ran; the rest may be skipped
+      std::vector<int> seen(30, 0);
+      workers.run(30, [&](size_t item, size_t) { ++seen[item]; });
+      for (int v : seen) CHECK(v == 1);
+    }
+  }
+  RoundWorkers huge(1 << 20);  // clamped, not a million threads
+  CHECK(huge.size() == static_cast<size_t>(RoundWorkers::kMaxThreads));
 }

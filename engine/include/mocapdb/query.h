@@ -35,9 +35,11 @@ struct QueryParams {
   std::map<std::string, std::string> tag_filter;  // only clips with all these tags
   double slack = -1;             // DTW reference-bound slack in [0, 1) (relative, see engine/index/bounds.h); < 0: the index's calibrated value
   bool exact_distance_for_ub_hits = true;  // distances for hits the upper bound accepted
-  // Cores for this query: 0 = Options::threads of the database. Answers are
-  // the same for every value (the index visits candidates in fixed rounds);
-  // 1 suits an application running many queries at once.
+  // Cores for this query, at most 256: 0 = Options::threads of the database.
+  // Hits are the same for every value (the index visits candidates in fixed
+  // rounds); only how rejected candidates split between
+  // dropped_by_lower_bound and distances_computed may differ (their sum does
+  // not). 1 suits an application running many queries at once.
   int threads = 0;
 };
 
