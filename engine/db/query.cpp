@@ -62,6 +62,8 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   auto got = search_state(*txn);
   if (!got.ok()) return got.status();
   txn->end();  // the cached state is self-contained
+  const double t_loaded = now();
+  result.stats.seconds_load = t_loaded - t0;
   const SearchState& st = **got;
   if (!st.model) return Status::FailedPrecondition("no embedding model yet: run `mocapdb build` first");
   ParamsRec p = st.params;
@@ -100,7 +102,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     result.stats.residual = prepared->embedded->residual_mean;
   }
   const double t1 = now();
-  result.stats.seconds_embed = t1 - t0;
+  result.stats.seconds_embed = t1 - t_loaded;
 
   std::vector<std::uint8_t> mask;
   if (!params.tag_filter.empty()) {
@@ -149,12 +151,16 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     workers.run(idx.refs.size(), [&](std::size_t j, std::size_t w) {
       qref[j] = static_cast<float>(distance::compute(qv, idx.refs[j].view(), dp, distance::kInfinity, scratch[w].workspace));
     });
-    // Each candidate goes through the exact scan's cascade: LB_Kim, LB_Keogh
-    // against its stored envelope (abandoning at the radius, its per-row
-    // terms handed to the DTW as a suffix bound), then the abandoning DTW.
-    // Clips a bound rejects are counted as dropped by a lower bound, not as
-    // distances computed.
-    const distance::Cascade cascade(st.seqs, qv, dp, distance::BoundCascade::kKimKeogh);
+    // Each candidate goes through the exact scan's cascade: LB_Kim (unless
+    // the endpoint table below already applied it), LB_Keogh against its
+    // stored envelope (abandoning at the radius, its per-row terms handed to
+    // the DTW as a suffix bound), then the abandoning DTW. Clips a bound
+    // rejects are counted as dropped by a lower bound, not as distances
+    // computed.
+    const bool endpoints_usable =
+        dp.kind == distance::DistanceKind::kDtw && idx.endpoints.size() == idx.dri.rows.size();
+    const distance::Cascade cascade(st.seqs, qv, dp,
+                                    endpoints_usable ? distance::BoundCascade::kKeogh : distance::BoundCascade::kKimKeogh);
     const auto candidate_distance = [&](ClipId c, double abandon, std::size_t w) {
       const std::uint32_t pos = st.seq_of(c);
       if (pos == SearchState::kNoSeq) return distance::kInfinity;
@@ -166,7 +172,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     qo.slack = params.slack;
     qo.exclude = exclude;
     qo.columns = &idx.columns;
-    if (dp.kind == distance::DistanceKind::kDtw && idx.endpoints.size() == idx.dri.rows.size())
+    if (endpoints_usable)
       // LB_Kim from the compact table: most of the candidates it drops would
       // otherwise cost a cache miss each on their scattered sequences. The
       // factor covers the DTW's own summation order (and FMA contraction in

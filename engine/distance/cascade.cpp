@@ -54,7 +54,7 @@ double Cascade::lower_bound(size_t i, double threshold, Workspace& ws) const {
   switch (params_.kind) {
     case DistanceKind::kDtw: {
       if (bounds_ == BoundCascade::kNone) return 0.0;
-      const double kim = lb_kim_sq(q_, s);
+      const double kim = bounds_ == BoundCascade::kKeogh ? 0.0 : lb_kim_sq(q_, s);
       if (kim > abandon_threshold_sq(threshold)) return std::sqrt(kim);
       const int32_t* cover = cover_for(s.frames, ss.envelope_radius);
       const double keogh =
@@ -106,8 +106,9 @@ double Cascade::evaluate(size_t i, double threshold, Workspace& ws,
   return d;
 }
 
-// LB_Kim, LB_Keogh (its per-row terms become the suffix bound that lets the
-// DTW abandon earlier), optionally LB_Improved, then the DTW itself.
+// LB_Kim (unless kKeogh), LB_Keogh (its per-row terms become the suffix
+// bound that lets the DTW abandon earlier), optionally LB_Improved, then the
+// DTW itself.
 double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
                              CascadeCounters& counters) const {
   const SeqView s = set_.view(i);
@@ -115,7 +116,7 @@ double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
   const double thr_sq = abandon_threshold_sq(threshold);
   const double* suffix = nullptr;
   if (thr_sq < kInfinity && bounds_ != BoundCascade::kNone) {
-    if (lb_kim_sq(q_, s) > thr_sq) {
+    if (bounds_ != BoundCascade::kKeogh && lb_kim_sq(q_, s) > thr_sq) {
       ++counters.pruned;
       return kInfinity;
     }

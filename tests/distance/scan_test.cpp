@@ -115,7 +115,7 @@ TEST_CASE("scans stay exact when stored summaries were built with other bands") 
       const OwnedSeq q = random_walk(rng, 10 + 9 * query, kDims);
       ScanOptions o;
       o.threads = 2;
-      for (BoundCascade c : {BoundCascade::kKimKeogh, BoundCascade::kKimKeoghImproved}) {
+      for (BoundCascade c : {BoundCascade::kKimKeogh, BoundCascade::kKimKeoghImproved, BoundCascade::kKeogh}) {
         o.cascade = c;
         check_same(knn_scan(set, q.view(), 7, p, o, nullptr), naive_knn_scan(set, q.view(), 7, p, o, nullptr));
       }
