@@ -86,6 +86,7 @@ json to_json(const QueryStats& s) {
               {"accepted_by_upper_bound", s.accepted_by_upper_bound},
               {"distances_computed", s.distances_computed},
               {"distances_abandoned", s.distances_abandoned},
+              {"seconds_load", s.seconds_load},
               {"seconds_embed", s.seconds_embed},
               {"seconds_search", s.seconds_search},
               {"seconds_total", s.seconds_total},

@@ -109,6 +109,12 @@ TEST_CASE("import the CMU fixtures, build, query, verify, export") {
   REQUIRE(rf->hits.size() == 1);
   CHECK(rf->hits[0].name == "131_02");
   CHECK(rf->hits[0].distance < 1e-3);
+  // Timing stats: the first query after the build loaded the search state;
+  // the next one found it cached and spent its time embedding the file.
+  CHECK(r->stats.seconds_load > 0);
+  CHECK(r->stats.seconds_load + r->stats.seconds_embed + r->stats.seconds_search <= r->stats.seconds_total + 1e-9);
+  CHECK(rf->stats.seconds_embed > rf->stats.seconds_load);
+  CHECK(rf->stats.seconds_load + rf->stats.seconds_embed + rf->stats.seconds_search <= rf->stats.seconds_total + 1e-9);
 
   // Export reproduces the stored motion.
   auto text = db->export_bvh(bvh_clips->front().id);
