@@ -18,7 +18,16 @@
 // embedded dimension); speednorm (1: velocity group divided by the clip's
 // median motion energy); joint-weight factors wrist, elbow, shoulder, ankle,
 // knee, hip, eff (wrists + ankles), head (head + neck), chest, arms, legs
-// (multiplied into FeatureOptions::joint_weights).
+// (multiplied into FeatureOptions::joint_weights); relational features
+// (features/relational.h, round 4): rel (weight of every subset), reldist,
+// relheight, reloff, relflex (one subset's weight), relvel (weight of the
+// velocities of the weighted subsets, or of all when no subset is), relpath
+// (1: take the relational path even with every weight 0, a check that it
+// equals the plain one). Each subset is standardised like a feature group
+// (its RMS standard deviation), appended to the standardised 144-dim row and
+// reduced by the same PCA code (embed::PcaModel) as the database's; pos=0
+// with rel=w replaces the positions group by the relations.
+// trim defaults to 0.5, the database default (trim=0 turns it off).
 //
 // Relevance and metrics follow `mocapdb eval --tag dataset,content --k 10`:
 // queries are the Bandai clips (class = dataset/content from the file name
@@ -28,6 +37,7 @@
 // is measured here (the index path's recall and time come from `mocapdb
 // eval`).
 #include <algorithm>
+#include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
@@ -36,6 +46,7 @@
 #include <filesystem>
 #include <map>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <thread>
@@ -45,9 +56,11 @@
 #include "engine/distance/distance.h"
 #include "engine/distance/scan.h"
 #include "engine/distance/sequence_set.h"
+#include "engine/embed/pca.h"
 #include "engine/embed/sampling.h"
 #include "engine/features/features.h"
 #include "engine/features/idle_trim.h"
+#include "engine/features/relational.h"
 #include "engine/io/motion_reader.h"
 #include "engine/skeleton/joint_mapping.h"
 
@@ -77,9 +90,16 @@ struct Variant {
   bool length_norm = false;
   bool train_half = false;  // train on the even-numbered clips only (the odd ones are "unseen")
   int center = 0;  // experiment: subtract each clip's mean of 1 positions, 2 angles, 3 both (root slots kept)
-  features::IdleTrimOptions trim;  // idle trimming of every clip (training and embedding alike)
+  features::IdleTrimOptions trim = {0.5f, 0.3, 8};  // idle trimming of every clip (training and embedding alike)
   double derivative = 0;  // experiment: append derivative * central difference of each embedded dimension
   bool speed_norm = false;  // experiment: divide each clip's velocity group by its median motion energy
+  std::array<float, features::kRelationalSubsets> rel{};  // relational subset weights (0 = off)
+  float rel_vel = 0;       // weight of the relational velocities
+  bool rel_path = false;   // force the relational path (check: all weights 0 == the plain path)
+  float rel_sigmoid = 0;   // > 0: relational values as soft booleans, sigmoid((x - threshold) / tau)
+  bool relational() const {
+    return rel_path || rel_vel > 0 || std::any_of(rel.begin(), rel.end(), [](float w) { return w > 0; });
+  }
 };
 
 struct Clip {
@@ -87,6 +107,7 @@ struct Clip {
   std::string dataset, klass;  // klass = "dataset/content", "" for CMU
   std::string style;
   features::ClipFeatures features;
+  std::vector<float> relational;  // frames x kRelationalRowDim (features/relational.h)
 };
 
 // Runs fn(i) for i in [0, n) on `threads` threads.
@@ -134,6 +155,9 @@ std::vector<Clip> load(const std::vector<fs::path>& files, const features::Featu
     auto f = features::compute_features(*m, *mapping, fo);
     if (!f.ok()) return void(errors[i] = f.status().ToString());
     clips[i].features = std::move(f).value();
+    const auto& cf = clips[i].features;
+    clips[i].relational.resize(std::size_t{cf.frames} * features::kRelationalRowDim);
+    features::relational_rows(cf.values.data(), cf.frames, fo.fps, clips[i].relational.data());
   });
   for (std::size_t i = 0; i < files.size(); ++i)
     if (!errors[i].empty()) std::fprintf(stderr, "skip %s: %s\n", files[i].c_str(), errors[i].c_str());
@@ -161,6 +185,9 @@ void trim_clip(Clip& c, const features::IdleTrimOptions& trim, double fps) {
                           c.features.values.begin() + std::ptrdiff_t{r.end} * kFeatureDim);
   c.features.values = std::move(kept);
   c.features.frames = r.size();
+  constexpr int kR = features::kRelationalRowDim;
+  c.relational = std::vector<float>(c.relational.begin() + std::ptrdiff_t{r.begin} * kR,
+                                    c.relational.begin() + std::ptrdiff_t{r.end} * kR);
 }
 
 void speed_normalise(Clip& c) {
@@ -247,6 +274,130 @@ Result<std::shared_ptr<const db::EmbeddingModel>> train(const std::vector<Clip>&
   spec.threads = threads;
   spec.seed = v.seed;
   return db::EmbeddingModel::train(std::move(rows), sample->size(), spec, 1);
+}
+
+// The relational path: [standardised 144-dim row | standardised relational
+// row] -> PCA. The 144-dim part uses the database's FeatureStats; each
+// relational subset (values, and separately velocities) gets its own mean per
+// dimension and one scale, its RMS standard deviation, times its weight.
+constexpr int kExtendedDim = kFeatureDim + features::kRelationalRowDim;
+
+// Soft booleans in Müller et al.'s spirit: fixed physical thresholds (body
+// heights; cosines for flexion), "hands close", "hand near the face", "hand
+// above the head / shoulder / hip", "foot lifted", "hand in front", "arm
+// out", "elbow / knee bent", with width tau (heights; 5 tau for cosines).
+constexpr float kSoftThreshold[features::kRelationalDim] = {
+    0.15f, 0.15f, 0.15f, 0.15f, 0.15f, 0.12f, 0.12f, 0.2f, 0.3f, 0.3f,  // distances
+    0, 0, 0, 0, 0, 0, 0.03f, 0.03f,                                      // heights
+    0.15f, 0.15f, 0.2f, 0.2f,                                            // offsets
+    0.5f, 0.5f, 0.5f, 0.5f};                                             // flexion (cos)
+
+void soft_booleans(float tau, float* values) {
+  if (tau <= 0) return;
+  for (int i = 0; i < features::kRelationalDim; ++i) {
+    const double width = i >= features::subset_range(features::RelationalSubset::kFlexion).begin ? 5.0 * tau : tau;
+    values[i] = static_cast<float>(1.0 / (1.0 + std::exp(-(values[i] - kSoftThreshold[i]) / width)));
+  }
+}
+
+struct RelationalModel {
+  features::FeatureStats stats;
+  std::array<float, features::kRelationalRowDim> mean{}, inv_scale{};
+  std::optional<embed::PcaModel> pca;
+  float tau = 0;
+
+  void extended_rows(const Clip& c, std::size_t first, std::size_t count, float* out) const {
+    for (std::size_t t = first; t < first + count; ++t, out += kExtendedDim) {
+      const float* raw = c.features.values.data() + t * kFeatureDim;
+      const float* rel = c.relational.data() + t * features::kRelationalRowDim;
+      for (int i = 0; i < kFeatureDim; ++i) out[i] = (raw[i] - stats.mean[i]) * stats.inv_scale[i];
+      std::array<float, features::kRelationalRowDim> r;
+      std::copy_n(rel, r.size(), r.begin());
+      soft_booleans(tau, r.data());
+      for (int i = 0; i < features::kRelationalRowDim; ++i) out[kFeatureDim + i] = (r[i] - mean[i]) * inv_scale[i];
+    }
+  }
+};
+
+// Fits mean / inv_scale of the relational part on n rows of kExtendedDim
+// whose relational part is still raw.
+void fit_relational(const std::vector<float>& rows, std::size_t n, const Variant& v, RelationalModel* m) {
+  constexpr int kR = features::kRelationalRowDim;
+  std::array<double, kR> sum{}, sum_sq{};
+  for (std::size_t r = 0; r < n; ++r)
+    for (int i = 0; i < kR; ++i) sum[i] += rows[r * kExtendedDim + kFeatureDim + i];
+  for (int i = 0; i < kR; ++i) m->mean[i] = static_cast<float>(sum[i] / static_cast<double>(n));
+  for (std::size_t r = 0; r < n; ++r)
+    for (int i = 0; i < kR; ++i) {
+      const double d = rows[r * kExtendedDim + kFeatureDim + i] - double{m->mean[i]};
+      sum_sq[i] += d * d;
+    }
+  const bool any_value = std::any_of(v.rel.begin(), v.rel.end(), [](float w) { return w > 0; });
+  for (int s = 0; s < features::kRelationalSubsets; ++s) {
+    const auto range = features::subset_range(static_cast<features::RelationalSubset>(s));
+    for (int part = 0; part < 2; ++part) {
+      const int offset = part * features::kRelationalDim;
+      const float w = part == 0 ? v.rel[s] : (v.rel[s] > 0 || !any_value ? v.rel_vel : 0.0f);
+      double variance = 0;
+      for (int i = range.begin; i < range.end; ++i) variance += sum_sq[offset + i] / static_cast<double>(n);
+      const double rms = std::sqrt(variance / (range.end - range.begin));
+      for (int i = range.begin; i < range.end; ++i)
+        m->inv_scale[offset + i] = static_cast<float>(rms > 1e-12 ? w / rms : w);
+    }
+  }
+}
+
+Result<std::shared_ptr<const RelationalModel>> train_relational(const std::vector<Clip>& clips, const Variant& v) {
+  std::vector<std::uint32_t> frames;
+  std::vector<std::size_t> used;
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    if (v.train_half && i % 2) continue;
+    frames.push_back(clips[i].features.frames);
+    used.push_back(i);
+  }
+  auto sample = embed::sample_frames(frames, v.sample, v.seed);
+  if (!sample.ok()) return sample.status();
+  const std::size_t n = sample->size();
+  std::vector<float> raw;
+  raw.reserve(n * kFeatureDim);
+  for (const auto& ref : *sample) {
+    const float* row = clips[used[ref.clip]].features.values.data() + std::size_t{ref.frame} * kFeatureDim;
+    raw.insert(raw.end(), row, row + kFeatureDim);
+  }
+  auto m = std::make_shared<RelationalModel>();
+  m->tau = v.rel_sigmoid;
+  m->stats = features::fit_feature_stats(raw.data(), n, v.features);
+  std::vector<float> rows(n * kExtendedDim);
+  for (std::size_t r = 0; r < n; ++r) {
+    const auto& ref = (*sample)[r];
+    const Clip& c = clips[used[ref.clip]];
+    std::copy_n(c.features.values.data() + std::size_t{ref.frame} * kFeatureDim, kFeatureDim, &rows[r * kExtendedDim]);
+    std::copy_n(c.relational.data() + std::size_t{ref.frame} * features::kRelationalRowDim,
+                features::kRelationalRowDim, &rows[r * kExtendedDim + kFeatureDim]);
+    soft_booleans(v.rel_sigmoid, &rows[r * kExtendedDim + kFeatureDim]);
+  }
+  fit_relational(rows, n, v, m.get());
+  for (std::size_t r = 0; r < n; ++r) {
+    float* row = &rows[r * kExtendedDim];
+    for (int i = 0; i < kFeatureDim; ++i) row[i] = (row[i] - m->stats.mean[i]) * m->stats.inv_scale[i];
+    for (int i = 0; i < features::kRelationalRowDim; ++i)
+      row[kFeatureDim + i] = (row[kFeatureDim + i] - m->mean[i]) * m->inv_scale[i];
+  }
+  auto pca = embed::PcaModel::train(rows.data(), n, kExtendedDim, v.dims);
+  if (!pca.ok()) return pca.status();
+  m->pca.emplace(std::move(pca).value());
+  return std::shared_ptr<const RelationalModel>(std::move(m));
+}
+
+Result<db::Embedded> embed_relational(const RelationalModel& m, const Clip& c) {
+  db::Embedded e;
+  e.frames = c.features.frames;
+  e.dims = static_cast<std::uint32_t>(m.pca->dims());
+  std::vector<float> rows(std::size_t{e.frames} * kExtendedDim);
+  m.extended_rows(c, 0, e.frames, rows.data());
+  e.values.assign(std::size_t{e.frames} * e.dims, 0.f);
+  MOCAPDB_RETURN_IF_ERROR(m.pca->extend(rows.data(), e.frames, e.values.data()));
+  return e;
 }
 
 struct Scores {
@@ -376,6 +527,14 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
     else if (key == "minframes") v->trim.min_frames = static_cast<std::uint32_t>(x);
     else if (key == "deriv") v->derivative = x;
     else if (key == "speednorm") v->speed_norm = x != 0;
+    else if (key == "rel") v->rel.fill(static_cast<float>(x));
+    else if (key == "reldist") v->rel[0] = static_cast<float>(x);
+    else if (key == "relheight") v->rel[1] = static_cast<float>(x);
+    else if (key == "reloff") v->rel[2] = static_cast<float>(x);
+    else if (key == "relflex") v->rel[3] = static_cast<float>(x);
+    else if (key == "relvel") v->rel_vel = static_cast<float>(x);
+    else if (key == "relpath") v->rel_path = x != 0;
+    else if (key == "relsig") v->rel_sigmoid = static_cast<float>(x);
     else if (apply_joint_key(key, static_cast<float>(x), &v->features)) continue;
     else if (key == "dist") {
       auto kind = distance::parse_distance_name(val);
@@ -466,14 +625,26 @@ int run(int argc, char** argv) {
       std::printf("  features %s: %zu clips, %zu frames\n", feature_key(v).c_str(), clips.size(), total);
     }
     if (root_motion) print_root_motion(clips, v.features.fps);
-    auto model = train(clips, v, threads);
-    if (!model.ok()) return std::fprintf(stderr, "%s: %s\n", v.name.c_str(), model.status().ToString().c_str()), 1;
     std::vector<Result<db::Embedded>> embedded(clips.size(), Status::Aborted("not embedded"));
-    parallel_for(clips.size(), threads, [&](std::size_t i) {
-      embedded[i] = (*model)->embed(clips[i].features.values.data(), clips[i].features.frames);
-      if (v.derivative > 0 && embedded[i].ok()) embedded[i] = with_derivative(*embedded[i], v.derivative);
-    });
-    distance::SequenceSet set((*model)->dims() * (v.derivative > 0 ? 2 : 1));
+    std::uint32_t dims = 0;
+    if (v.relational()) {
+      if (v.method != "pca") return std::fprintf(stderr, "%s: relational needs method=pca\n", v.name.c_str()), 2;
+      auto model = train_relational(clips, v);
+      if (!model.ok()) return std::fprintf(stderr, "%s: %s\n", v.name.c_str(), model.status().ToString().c_str()), 1;
+      dims = static_cast<std::uint32_t>((*model)->pca->dims());
+      parallel_for(clips.size(), threads, [&](std::size_t i) { embedded[i] = embed_relational(**model, clips[i]); });
+    } else {
+      auto model = train(clips, v, threads);
+      if (!model.ok()) return std::fprintf(stderr, "%s: %s\n", v.name.c_str(), model.status().ToString().c_str()), 1;
+      dims = (*model)->dims();
+      parallel_for(clips.size(), threads, [&](std::size_t i) {
+        embedded[i] = (*model)->embed(clips[i].features.values.data(), clips[i].features.frames);
+      });
+    }
+    if (v.derivative > 0)
+      for (auto& e : embedded)
+        if (e.ok()) e = with_derivative(*e, v.derivative);
+    distance::SequenceSet set(dims * (v.derivative > 0 ? 2 : 1));
     for (std::size_t i = 0; i < clips.size(); ++i) {
       const auto& e = embedded[i];
       if (!e.ok()) return std::fprintf(stderr, "%s\n", e.status().ToString().c_str()), 1;
