@@ -97,6 +97,8 @@ struct Variant {
   float rel_vel = 0;       // weight of the relational velocities
   bool rel_path = false;   // force the relational path (check: all weights 0 == the plain path)
   float rel_sigmoid = 0;   // > 0: relational values as soft booleans, sigmoid((x - threshold) / tau)
+  bool rel_post = false;   // append the standardised relations after the PCA instead of before it
+  int rel_pca = 0;         // with rel_post: reduce the relations by their own PCA to this many dims (0 = all)
   bool relational() const {
     return rel_path || rel_vel > 0 || std::any_of(rel.begin(), rel.end(), [](float w) { return w > 0; });
   }
@@ -305,6 +307,14 @@ struct RelationalModel {
   std::array<float, features::kRelationalRowDim> mean{}, inv_scale{};
   std::optional<embed::PcaModel> pca;
   float tau = 0;
+  // rel_post: pca reduces the 144-dim part only; the relational part is
+  // appended after it, through rel_pca when set.
+  bool post = false;
+  std::optional<embed::PcaModel> rel_pca;
+  std::uint32_t dims() const {
+    if (!post) return static_cast<std::uint32_t>(pca->dims());
+    return static_cast<std::uint32_t>(pca->dims() + (rel_pca ? rel_pca->dims() : features::kRelationalRowDim));
+  }
 
   void extended_rows(const Clip& c, std::size_t first, std::size_t count, float* out) const {
     for (std::size_t t = first; t < first + count; ++t, out += kExtendedDim) {
@@ -383,6 +393,24 @@ Result<std::shared_ptr<const RelationalModel>> train_relational(const std::vecto
     for (int i = 0; i < features::kRelationalRowDim; ++i)
       row[kFeatureDim + i] = (row[kFeatureDim + i] - m->mean[i]) * m->inv_scale[i];
   }
+  m->post = v.rel_post;
+  if (m->post) {
+    std::vector<float> base(n * kFeatureDim), rel(n * features::kRelationalRowDim);
+    for (std::size_t r = 0; r < n; ++r) {
+      std::copy_n(&rows[r * kExtendedDim], kFeatureDim, &base[r * kFeatureDim]);
+      std::copy_n(&rows[r * kExtendedDim + kFeatureDim], features::kRelationalRowDim,
+                  &rel[r * features::kRelationalRowDim]);
+    }
+    auto pca = embed::PcaModel::train(base.data(), n, kFeatureDim, v.dims);
+    if (!pca.ok()) return pca.status();
+    m->pca.emplace(std::move(pca).value());
+    if (v.rel_pca > 0) {
+      auto rp = embed::PcaModel::train(rel.data(), n, features::kRelationalRowDim, v.rel_pca);
+      if (!rp.ok()) return rp.status();
+      m->rel_pca.emplace(std::move(rp).value());
+    }
+    return std::shared_ptr<const RelationalModel>(std::move(m));
+  }
   auto pca = embed::PcaModel::train(rows.data(), n, kExtendedDim, v.dims);
   if (!pca.ok()) return pca.status();
   m->pca.emplace(std::move(pca).value());
@@ -392,11 +420,29 @@ Result<std::shared_ptr<const RelationalModel>> train_relational(const std::vecto
 Result<db::Embedded> embed_relational(const RelationalModel& m, const Clip& c) {
   db::Embedded e;
   e.frames = c.features.frames;
-  e.dims = static_cast<std::uint32_t>(m.pca->dims());
+  e.dims = m.dims();
   std::vector<float> rows(std::size_t{e.frames} * kExtendedDim);
   m.extended_rows(c, 0, e.frames, rows.data());
   e.values.assign(std::size_t{e.frames} * e.dims, 0.f);
-  MOCAPDB_RETURN_IF_ERROR(m.pca->extend(rows.data(), e.frames, e.values.data()));
+  if (!m.post) {
+    MOCAPDB_RETURN_IF_ERROR(m.pca->extend(rows.data(), e.frames, e.values.data()));
+    return e;
+  }
+  constexpr int kR = features::kRelationalRowDim;
+  const std::size_t d = m.pca->dims(), rd = e.dims - d;
+  std::vector<float> base(std::size_t{e.frames} * kFeatureDim), rel(std::size_t{e.frames} * kR);
+  for (std::size_t t = 0; t < e.frames; ++t) {
+    std::copy_n(&rows[t * kExtendedDim], kFeatureDim, &base[t * kFeatureDim]);
+    std::copy_n(&rows[t * kExtendedDim + kFeatureDim], kR, &rel[t * kR]);
+  }
+  std::vector<float> low(std::size_t{e.frames} * d), rel_low(std::size_t{e.frames} * rd);
+  MOCAPDB_RETURN_IF_ERROR(m.pca->extend(base.data(), e.frames, low.data()));
+  if (m.rel_pca) MOCAPDB_RETURN_IF_ERROR(m.rel_pca->extend(rel.data(), e.frames, rel_low.data()));
+  else rel_low = rel;
+  for (std::size_t t = 0; t < e.frames; ++t) {
+    std::copy_n(&low[t * d], d, &e.values[t * e.dims]);
+    std::copy_n(&rel_low[t * rd], rd, &e.values[t * e.dims + d]);
+  }
   return e;
 }
 
@@ -535,6 +581,8 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
     else if (key == "relvel") v->rel_vel = static_cast<float>(x);
     else if (key == "relpath") v->rel_path = x != 0;
     else if (key == "relsig") v->rel_sigmoid = static_cast<float>(x);
+    else if (key == "relpost") v->rel_post = x != 0;
+    else if (key == "relpca") v->rel_pca = static_cast<int>(x);
     else if (apply_joint_key(key, static_cast<float>(x), &v->features)) continue;
     else if (key == "dist") {
       auto kind = distance::parse_distance_name(val);
@@ -631,7 +679,7 @@ int run(int argc, char** argv) {
       if (v.method != "pca") return std::fprintf(stderr, "%s: relational needs method=pca\n", v.name.c_str()), 2;
       auto model = train_relational(clips, v);
       if (!model.ok()) return std::fprintf(stderr, "%s: %s\n", v.name.c_str(), model.status().ToString().c_str()), 1;
-      dims = static_cast<std::uint32_t>((*model)->pca->dims());
+      dims = (*model)->dims();
       parallel_for(clips.size(), threads, [&](std::size_t i) { embedded[i] = embed_relational(**model, clips[i]); });
     } else {
       auto model = train(clips, v, threads);
