@@ -5,7 +5,7 @@
 // and ranks all other clips with the real distance (distance::naive_knn_scan,
 // the exact full ranking `mocapdb eval` uses for mAP).
 //
-//   bench_quality [--data DIR] [--threads T] [--classes] VARIANT...
+//   bench_quality [--data DIR] [--threads T] [--classes] [--root-motion] [--relations] VARIANT...
 //   VARIANT = "name key=value key=value ..."   (keys below, defaults = the
 //             database defaults)
 //
@@ -631,10 +631,23 @@ void print_root_motion(const std::vector<Clip>& clips, double fps) {
   }
 }
 
+// Per dataset-1 clip: the highest wrist-over-head and wrist-over-shoulder
+// of each hand (heights; features/relational.h values 10-13).
+void print_relations(const std::vector<Clip>& clips) {
+  for (const auto& c : clips) {
+    if (c.dataset != "dataset-1") continue;
+    float top[4] = {-9, -9, -9, -9};
+    for (std::uint32_t t = 0; t < c.features.frames; ++t)
+      for (int i = 0; i < 4; ++i) top[i] = std::max(top[i], c.relational[std::size_t{t} * features::kRelationalRowDim + 10 + i]);
+    std::printf("relations %-44s over-head l %6.3f r %6.3f over-shoulder l %6.3f r %6.3f\n", c.name.c_str(), top[0],
+                top[1], top[2], top[3]);
+  }
+}
+
 int run(int argc, char** argv) {
   fs::path data = std::getenv("MOCAPDB_DATA") ? std::getenv("MOCAPDB_DATA") : "/work/shared/data";
   int threads = 2;
-  bool classes = false, root_motion = false;
+  bool classes = false, root_motion = false, relations = false;
   std::vector<Variant> variants;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -642,6 +655,7 @@ int run(int argc, char** argv) {
     else if (a == "--threads" && i + 1 < argc) threads = std::max(1, std::atoi(argv[++i]));
     else if (a == "--classes") classes = true;
     else if (a == "--root-motion") root_motion = true;
+    else if (a == "--relations") relations = true;
     else {
       Variant v;
       std::string error;
@@ -673,6 +687,7 @@ int run(int argc, char** argv) {
       std::printf("  features %s: %zu clips, %zu frames\n", feature_key(v).c_str(), clips.size(), total);
     }
     if (root_motion) print_root_motion(clips, v.features.fps);
+    if (relations) print_relations(clips);
     std::vector<Result<db::Embedded>> embedded(clips.size(), Status::Aborted("not embedded"));
     std::uint32_t dims = 0;
     if (v.relational()) {
