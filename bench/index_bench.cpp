@@ -26,6 +26,7 @@
 #include <string>
 #include <vector>
 
+#include "engine/distance/cascade.h"
 #include "engine/distance/distance.h"
 #include "engine/distance/scan.h"
 #include "engine/distance/sequence_set.h"
@@ -155,20 +156,24 @@ void print(const char* what, const char* method, const Measure& m, size_t n, dou
               baseline_p50 / p50, m.recall / q);
 }
 
-// Query-side distance: the cheap exact lower bound, then the kernel (the
-// same cascade as the exact scan; `kernels` counts the kernel runs, which is
-// what the exact scan's distances_computed counts too).
+// Query-side distance: the exact scan's cascade (bounds, then the kernel;
+// `kernels` counts the kernel runs, which is what the exact scan's
+// distances_computed counts too).
 struct QueryOracle {
+  QueryOracle(const SequenceSet& set_, const DistanceParams& params_, SeqView q_, Workspace& ws_, uint64_t* kernels_)
+      : set(set_), params(params_), q(q_), ws(ws_), kernels(kernels_),
+        cascade(set_, q_, params_, distance::BoundCascade::kKimKeogh) {}
   const SequenceSet& set;
   const DistanceParams& params;
   SeqView q;
   Workspace& ws;
   uint64_t* kernels;
+  distance::Cascade cascade;
   double operator()(ClipId c, double above) const {
-    const size_t i = static_cast<size_t>(c);
-    if (distance::lower_bound(q, set.view(i), set.summary(i), params, above) > above) return distance::kInfinity;
-    ++*kernels;
-    return distance::compute(q, set.view(i), params, above, ws);
+    distance::CascadeCounters counters;
+    const double d = cascade.evaluate(static_cast<size_t>(c), above, ws, counters);
+    *kernels += counters.computed;
+    return d;
   }
 };
 
@@ -235,7 +240,7 @@ void run_size_kind(const Config& cfg, size_t n, DistanceKind kind, bool structur
   qopt.slack = slack;
   for (size_t t = 0; t < w.queries.size(); ++t) {
     uint64_t kernels = 0;
-    const QueryOracle oracle{w.set, params, w.queries[t].view(), ws, &kernels};
+    const QueryOracle oracle(w.set, params, w.queries[t].view(), ws, &kernels);
     t0 = now();  // naive: every distance in full
     double best = 0;
     for (size_t i = 0; i < n; ++i) best += distance::compute(oracle.q, w.set.view(i), params, distance::kInfinity, ws);

@@ -24,7 +24,7 @@ void Cascade::build_cover_tables() {
   for (size_t i = 0; i < set_.size(); ++i) {
     const uint32_t m = set_.view(i).frames;
     if (!cover_[m].empty()) continue;
-    cover_radius_[m] = set_.summary(i).envelope_radius;
+    cover_radius_[m] = set_.envelope_radius(i);
     cover_[m].resize(q_.frames);
     covering_frames(q_.frames, m, cover_radius_[m], params_.band, cover_[m].data());
   }
@@ -37,34 +37,34 @@ const int32_t* Cascade::cover_for(uint32_t m, uint32_t radius) const {
 
 void Cascade::prefetch(size_t i) const {
   const SeqView s = set_.view(i);
-  const SeqSummary& ss = set_.summary(i);
   __builtin_prefetch(s.data);
   __builtin_prefetch(s.frame(s.frames - 1));
   if (params_.kind == DistanceKind::kDtw && bounds_ != BoundCascade::kNone) {
-    for (size_t off = 0; off < ss.upper.size() && off < 64; off += 16) {
-      __builtin_prefetch(ss.upper.data() + off);
-      __builtin_prefetch(ss.lower.data() + off);
+    const size_t count = static_cast<size_t>(s.frames) * s.dims;
+    const float *upper = set_.upper(i), *lower = set_.lower(i);
+    for (size_t off = 0; off < count && off < 64; off += 16) {
+      __builtin_prefetch(upper + off);
+      __builtin_prefetch(lower + off);
     }
   }
 }
 
 double Cascade::lower_bound(size_t i, double threshold, Workspace& ws) const {
   const SeqView s = set_.view(i);
-  const SeqSummary& ss = set_.summary(i);
   switch (params_.kind) {
     case DistanceKind::kDtw: {
       if (bounds_ == BoundCascade::kNone) return 0.0;
       const double kim = bounds_ == BoundCascade::kKeogh ? 0.0 : lb_kim_sq(q_, s);
       if (kim > abandon_threshold_sq(threshold)) return std::sqrt(kim);
-      const int32_t* cover = cover_for(s.frames, ss.envelope_radius);
+      const uint32_t radius = set_.envelope_radius(i);
+      const int32_t* cover = cover_for(s.frames, radius);
       const double keogh =
           cover != nullptr
-              ? lb_keogh_cover_sq(q_, cover, ss.upper.data(), ss.lower.data(), nullptr)
-              : lb_keogh_sq(q_, s.frames, ss.upper.data(), ss.lower.data(), ss.envelope_radius,
-                            params_.band, nullptr);
+              ? lb_keogh_cover_sq(q_, cover, set_.upper(i), set_.lower(i), nullptr)
+              : lb_keogh_sq(q_, s.frames, set_.upper(i), set_.lower(i), radius, params_.band, nullptr);
       return std::sqrt(std::max(kim, keogh));
     }
-    case DistanceKind::kErp: return erp_lower_bound(q_summary_, ss);
+    case DistanceKind::kErp: return erp_lower_bound(q_summary_, set_.summary(i));
     case DistanceKind::kTwed:
       return twed_length_bound(q_.frames, s.frames, params_.twed_nu, params_.twed_lambda);
     case DistanceKind::kEuclidean: return 0.0;
@@ -112,7 +112,8 @@ double Cascade::evaluate(size_t i, double threshold, Workspace& ws,
 double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
                              CascadeCounters& counters) const {
   const SeqView s = set_.view(i);
-  const SeqSummary& ss = set_.summary(i);
+  const float *upper = set_.upper(i), *lower = set_.lower(i);
+  const uint32_t radius = set_.envelope_radius(i);
   const double thr_sq = abandon_threshold_sq(threshold);
   const double* suffix = nullptr;
   if (thr_sq < kInfinity && bounds_ != BoundCascade::kNone) {
@@ -122,15 +123,14 @@ double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
     }
     if (ws.lb_suffix.size() < q_.frames + 1) ws.lb_suffix.resize(q_.frames + 1);
     double* rows = ws.lb_suffix.data();
-    const int32_t* cover = cover_for(s.frames, ss.envelope_radius);
+    const int32_t* cover = cover_for(s.frames, radius);
     double keogh;
     if (bounds_ == BoundCascade::kKimKeoghImproved) {
-      keogh = lb_improved_sq(q_, s, ss, params_.band, rows, ws);
+      keogh = lb_improved_sq(q_, s, upper, lower, radius, params_.band, rows, ws);
     } else if (cover != nullptr) {
-      keogh = lb_keogh_cover_sq(q_, cover, ss.upper.data(), ss.lower.data(), rows, thr_sq);
+      keogh = lb_keogh_cover_sq(q_, cover, upper, lower, rows, thr_sq);
     } else {
-      keogh = lb_keogh_sq(q_, s.frames, ss.upper.data(), ss.lower.data(), ss.envelope_radius,
-                          params_.band, rows, thr_sq);
+      keogh = lb_keogh_sq(q_, s.frames, upper, lower, radius, params_.band, rows, thr_sq);
     }
     if (keogh > thr_sq) {
       ++counters.pruned;

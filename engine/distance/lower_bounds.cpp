@@ -251,8 +251,8 @@ double lb_keogh_sq(SeqView x, uint32_t y_frames, const float* y_upper, const flo
 namespace {
 
 template <uint32_t kDims>
-double lb_improved_fixed(SeqView a, SeqView b, const SeqSummary& bs, double band, double* per_row,
-                         Workspace& ws) {
+double lb_improved_fixed(SeqView a, SeqView b, const float* b_upper, const float* b_lower, uint32_t b_radius,
+                         double band, double* per_row, Workspace& ws) {
   const uint32_t n = a.frames, d = kDims > 0 ? kDims : a.dims;
   BandRows window(Band(n, b.frames, band));
   grow(ws.projection, static_cast<size_t>(n) * d);
@@ -261,15 +261,15 @@ double lb_improved_fixed(SeqView a, SeqView b, const SeqSummary& bs, double band
   for (uint32_t i = 0; i < n; ++i, window.next()) {
     const float* ai = a.frame(i);
     float* hi_row = h + static_cast<size_t>(i) * d;
-    const int64_t k = covering_frame(window.lo(), window.hi(), bs.envelope_radius);
+    const int64_t k = covering_frame(window.lo(), window.hi(), b_radius);
     double term = 0.0;
     if (k < 0) {
       std::copy(ai, ai + d, hi_row);  // no box: project onto itself (term 0)
     } else {
       const size_t off = static_cast<size_t>(k) * d;
-      term = box_sq_dist<kDims>(ai, bs.upper.data() + off, bs.lower.data() + off, d);
+      term = box_sq_dist<kDims>(ai, b_upper + off, b_lower + off, d);
       for (uint32_t c = 0; c < d; ++c) {
-        const float lo = bs.lower[off + c], up = bs.upper[off + c];
+        const float lo = b_lower[off + c], up = b_upper[off + c];
         hi_row[c] = ai[c] > up ? up : (ai[c] < lo ? lo : ai[c]);
       }
     }
@@ -295,11 +295,16 @@ double lb_improved_fixed(SeqView a, SeqView b, const SeqSummary& bs, double band
 
 }  // namespace
 
+double lb_improved_sq(SeqView a, SeqView b, const float* b_upper, const float* b_lower, uint32_t b_radius,
+                      double band, double* per_row, Workspace& ws) {
+  return with_fixed_dims(a.dims, [&](auto dims) {
+    return lb_improved_fixed<decltype(dims)::value>(a, b, b_upper, b_lower, b_radius, band, per_row, ws);
+  });
+}
+
 double lb_improved_sq(SeqView a, SeqView b, const SeqSummary& bs, double band, double* per_row,
                       Workspace& ws) {
-  return with_fixed_dims(a.dims, [&](auto dims) {
-    return lb_improved_fixed<decltype(dims)::value>(a, b, bs, band, per_row, ws);
-  });
+  return lb_improved_sq(a, b, bs.upper.data(), bs.lower.data(), bs.envelope_radius, band, per_row, ws);
 }
 
 double erp_lower_bound(const SeqSummary& a, const SeqSummary& b) {

@@ -65,6 +65,9 @@ double lb_keogh_cover_sq(SeqView x, const int32_t* cover, const float* y_upper, 
 // like lb_keogh_sq for the first term only.
 double lb_improved_sq(SeqView a, SeqView b, const SeqSummary& b_summary, double band,
                       double* per_row, Workspace& ws);
+// The same with b's envelope given directly (e.g. from a SequenceSet).
+double lb_improved_sq(SeqView a, SeqView b, const float* b_upper, const float* b_lower, uint32_t b_radius,
+                      double band, double* per_row, Workspace& ws);
 
 // ERP bound from summaries: max(||sum(a) - sum(b)||, |norms(a) - norms(b)|),
 // less a slack covering float rounding of the stored sums.

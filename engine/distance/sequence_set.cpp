@@ -13,6 +13,7 @@ SequenceSet::SequenceSet(const SequenceSet& other)
       blocks_(other.blocks_),
       where_(other.where_),
       frames_(other.frames_),
+      radii_(other.radii_),
       ids_(other.ids_),
       summaries_(other.summaries_) {}
 
@@ -34,10 +35,11 @@ void SequenceSet::start_own_block_if_shared() {
 void SequenceSet::reserve(size_t sequences, size_t total_frames) {
   if (total_frames > 0) {
     start_own_block_if_shared();
-    own_->reserve(own_->size() + total_frames * dims_);
+    own_->reserve(own_->size() + 3 * total_frames * dims_);  // frames + envelope
   }
   where_.reserve(sequences);
   frames_.reserve(sequences);
+  radii_.reserve(sequences);
   ids_.reserve(sequences);
   summaries_.reserve(sequences);
 }
@@ -60,10 +62,23 @@ Status SequenceSet::checked_add(uint64_t id, SeqView seq, SeqSummary summary) {
   start_own_block_if_shared();
   where_.push_back({own_index_, own_->size()});
   own_->insert(own_->end(), seq.data, seq.data + count);
+  own_->insert(own_->end(), summary.upper.begin(), summary.upper.end());
+  own_->insert(own_->end(), summary.lower.begin(), summary.lower.end());
   frames_.push_back(seq.frames);
+  radii_.push_back(summary.envelope_radius);
   ids_.push_back(id);
+  summary.upper = {};  // held in the block
+  summary.lower = {};
   summaries_.push_back(std::make_shared<const SeqSummary>(std::move(summary)));
   return Status::OK();
+}
+
+SeqSummary SequenceSet::full_summary(size_t i) const {
+  SeqSummary s = summary(i);
+  const size_t count = static_cast<size_t>(frames_[i]) * dims_;
+  s.upper.assign(upper(i), upper(i) + count);
+  s.lower.assign(lower(i), lower(i) + count);
+  return s;
 }
 
 void SequenceSet::add_shared(const SequenceSet& from, size_t i) {
@@ -83,6 +98,7 @@ void SequenceSet::add_shared(const SequenceSet& from, size_t i) {
   }
   where_.push_back({remap_[b], from.where_[i].offset});
   frames_.push_back(from.frames_[i]);
+  radii_.push_back(from.radii_[i]);
   ids_.push_back(from.ids_[i]);
   summaries_.push_back(from.summaries_[i]);
 }

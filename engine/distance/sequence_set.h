@@ -1,6 +1,9 @@
 // SequenceSet: the sequences an exact scan runs over, stored contiguously in
 // blocks (one per set, plus the blocks it shares with the sets it was derived
-// from through add_shared).
+// from through add_shared). Each sequence's LB_Keogh envelope is stored in
+// the block right after its frames (frames, upper, lower: one contiguous run
+// per sequence), so that a candidate's bound and its DTW read adjacent
+// memory instead of three heap blocks and a summary object.
 //
 // Thread-safety: const methods may be called from many threads; add() and
 // checked_add() need exclusive access. Views returned by view() and
@@ -48,22 +51,32 @@ class SequenceSet {
     return SeqView{blocks_[where_[i].block]->data() + where_[i].offset, frames_[i], dims_};
   }
   uint64_t id(size_t i) const { return ids_[i]; }
+  // The summary given to add() except its envelope: upper and lower are
+  // empty here, the envelope is upper(i) / lower(i) (frames x dims floats
+  // each) with radius envelope_radius(i).
   const SeqSummary& summary(size_t i) const { return *summaries_[i]; }
+  const float* upper(size_t i) const { return view(i).data + static_cast<size_t>(frames_[i]) * dims_; }
+  const float* lower(size_t i) const { return upper(i) + static_cast<size_t>(frames_[i]) * dims_; }
+  uint32_t envelope_radius(size_t i) const { return radii_[i]; }
+  // summary(i) with its envelope copied back (to add the sequence elsewhere).
+  SeqSummary full_summary(size_t i) const;
   // Prefetch stages for a candidate visited out of order, each issued a few
   // candidates before the next, so that every load finds its address cached:
-  // (1) the bookkeeping (block and offset, length, summary pointer);
+  // (1) the bookkeeping (block and offset, length, envelope radius);
   void prefetch_entry(size_t i) const {
     __builtin_prefetch(&where_[i]);
     __builtin_prefetch(&frames_[i]);
-    __builtin_prefetch(&summaries_[i]);
+    __builtin_prefetch(&radii_[i]);
   }
-  // (2) the summary header and the first and last frames (what LB_Kim reads);
-  // then Cascade::prefetch for the envelope.
+  // (2) the first and last frames (what LB_Kim reads) and the start of the
+  // envelope; then Cascade::prefetch for more of the envelope.
   void prefetch_frames(size_t i) const {
-    __builtin_prefetch(summaries_[i].get());
     const SeqView v = view(i);
+    const size_t count = static_cast<size_t>(v.frames) * v.dims;
     __builtin_prefetch(v.data);
-    __builtin_prefetch(v.data + static_cast<size_t>(v.frames) * v.dims - 1);
+    __builtin_prefetch(v.data + count - 1);
+    __builtin_prefetch(v.data + count);
+    __builtin_prefetch(v.data + 2 * count);
   }
 
  private:
@@ -71,7 +84,8 @@ class SequenceSet {
     uint32_t block;  // index into blocks_
     size_t offset;   // first float of the sequence in that block
   };
-  // Frames of many sequences back to back, row-major. Only the block this
+  // Sequences back to back, each as frames, upper, lower (row-major,
+  // frames x dims floats each). Only the block this
   // set appends to (own_) is ever written, and never once another set
   // references it (start_own_block_if_shared).
   using Block = std::vector<float>;
@@ -81,6 +95,7 @@ class SequenceSet {
   uint32_t own_index_ = 0;
   std::vector<Where> where_;
   std::vector<uint32_t> frames_;
+  std::vector<uint32_t> radii_;  // envelope radius per sequence
   std::vector<uint64_t> ids_;
   std::vector<std::shared_ptr<const SeqSummary>> summaries_;
   void start_own_block_if_shared();

@@ -24,7 +24,7 @@ void check_same_sequences(const db::SearchState& a, const db::SearchState& b) {
     REQUIRE(va.frames == vb.frames);
     REQUIRE(va.dims == vb.dims);
     CHECK(std::memcmp(va.data, vb.data, sizeof(float) * va.frames * va.dims) == 0);
-    const auto &sa = a.seqs.summary(i), &sb = b.seqs.summary(i);
+    const auto sa = a.seqs.full_summary(i), sb = b.seqs.full_summary(i);
     CHECK(sa.upper == sb.upper);
     CHECK(sa.lower == sb.lower);
     CHECK(sa.envelope_radius == sb.envelope_radius);

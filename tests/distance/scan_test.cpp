@@ -172,10 +172,22 @@ TEST_CASE("SequenceSet stores copies contiguously and rejects bad input clearly"
   DistanceParams p;
   SequenceSet set(kDims);
   OwnedSeq a = random_walk(rng, 5, kDims);
-  set.add(42, a.view(), summarize(a.view(), p));
+  const SeqSummary given = summarize(a.view(), p);
+  set.add(42, a.view(), given);
   const float first = a.data[0];
   a.data[0] = 1e9f;  // the set holds its own copy
   CHECK(set.view(0).data[0] == first);
+  // The envelope lives in the block after the frames; the summary keeps the rest.
+  CHECK(std::equal(given.upper.begin(), given.upper.end(), set.upper(0)));
+  CHECK(std::equal(given.lower.begin(), given.lower.end(), set.lower(0)));
+  CHECK(set.upper(0) == set.view(0).data + 5 * kDims);
+  CHECK(set.envelope_radius(0) == given.envelope_radius);
+  CHECK(set.summary(0).upper.empty());
+  CHECK(set.summary(0).frame_sum == given.frame_sum);
+  const SeqSummary back = set.full_summary(0);
+  CHECK(back.upper == given.upper);
+  CHECK(back.lower == given.lower);
+  CHECK(back.envelope_radius == given.envelope_radius);
   CHECK(set.id(0) == 42);
   CHECK(set.view(0).frames == 5);
   const OwnedSeq wrong = random_walk(rng, 5, 3);
@@ -211,7 +223,7 @@ TEST_CASE("SequenceSet::add_shared derives a set that outlives its source and sc
   CHECK(twice.block_count() == 3);
   // The equivalent set built by copying, from the surviving sequences.
   SequenceSet copied(kDims);
-  for (size_t i = 0; i < twice.size(); ++i) copied.add(twice.id(i), twice.view(i), twice.summary(i));
+  for (size_t i = 0; i < twice.size(); ++i) copied.add(twice.id(i), twice.view(i), twice.full_summary(i));
   base.reset();  // the derived sets hold what they share (ASan checks the reads below)
   const SequenceSet derived = std::move(twice);
   REQUIRE(derived.size() == copied.size());
@@ -219,7 +231,8 @@ TEST_CASE("SequenceSet::add_shared derives a set that outlives its source and sc
     CHECK(derived.id(i) == copied.id(i));
     REQUIRE(derived.view(i).frames == copied.view(i).frames);
     CHECK(std::equal(derived.view(i).data, derived.view(i).data + derived.view(i).frames * kDims, copied.view(i).data));
-    CHECK(derived.summary(i).upper == copied.summary(i).upper);
+    CHECK(derived.full_summary(i).upper == copied.full_summary(i).upper);
+    CHECK(derived.full_summary(i).lower == copied.full_summary(i).lower);
   }
   const OwnedSeq q = random_walk(rng, 40, kDims);
   ScanOptions so;
