@@ -23,7 +23,9 @@
 // relheight, reloff, relflex (one subset's weight), relvel (weight of the
 // velocities of the weighted subsets, or of all when no subset is), relpath
 // (1: take the relational path even with every weight 0, a check that it
-// equals the plain one). Each subset is standardised like a feature group
+// equals the plain one), relsig (tau: soft booleans), relpost (1: append
+// after the PCA), relpca (with relpost: own PCA to this many dims),
+// relperdim (1: one scale per relation). Each subset is standardised like a feature group
 // (its RMS standard deviation), appended to the standardised 144-dim row and
 // reduced by the same PCA code (embed::PcaModel) as the database's; pos=0
 // with rel=w replaces the positions group by the relations.
@@ -99,6 +101,7 @@ struct Variant {
   float rel_sigmoid = 0;   // > 0: relational values as soft booleans, sigmoid((x - threshold) / tau)
   bool rel_post = false;   // append the standardised relations after the PCA instead of before it
   int rel_pca = 0;         // with rel_post: reduce the relations by their own PCA to this many dims (0 = all)
+  bool rel_per_dim = false;  // each relation scaled by its own standard deviation, not its subset's RMS
   bool relational() const {
     return rel_path || rel_vel > 0 || std::any_of(rel.begin(), rel.end(), [](float w) { return w > 0; });
   }
@@ -351,8 +354,10 @@ void fit_relational(const std::vector<float>& rows, std::size_t n, const Variant
       double variance = 0;
       for (int i = range.begin; i < range.end; ++i) variance += sum_sq[offset + i] / static_cast<double>(n);
       const double rms = std::sqrt(variance / (range.end - range.begin));
-      for (int i = range.begin; i < range.end; ++i)
-        m->inv_scale[offset + i] = static_cast<float>(rms > 1e-12 ? w / rms : w);
+      for (int i = range.begin; i < range.end; ++i) {
+        const double scale = v.rel_per_dim ? std::sqrt(sum_sq[offset + i] / static_cast<double>(n)) : rms;
+        m->inv_scale[offset + i] = static_cast<float>(scale > 1e-12 ? w / scale : w);
+      }
     }
   }
 }
@@ -583,6 +588,7 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
     else if (key == "relsig") v->rel_sigmoid = static_cast<float>(x);
     else if (key == "relpost") v->rel_post = x != 0;
     else if (key == "relpca") v->rel_pca = static_cast<int>(x);
+    else if (key == "relperdim") v->rel_per_dim = x != 0;
     else if (apply_joint_key(key, static_cast<float>(x), &v->features)) continue;
     else if (key == "dist") {
       auto kind = distance::parse_distance_name(val);
