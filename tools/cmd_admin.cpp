@@ -1,5 +1,6 @@
-// init, ls, show, stats, export, dump, verify, rm, tag.
+// init, ls, show, stats, export, dump, verify, rm, tag, compact.
 #include <cstdio>
+#include <filesystem>
 #include <fstream>
 #include <iostream>
 
@@ -172,6 +173,19 @@ void cmd_verify(const AdminArgs& a) {
   if (!r.ok()) throw CommandError{std::to_string(r.problems.size()) + " problems found", 3};
 }
 
+void cmd_compact(const AdminArgs& a) {
+  auto db = open_or_fail(a.db, read_only_options());
+  check(db->copy_compacted(a.out), "compact");
+  std::error_code e1, e2;
+  const auto before = std::filesystem::file_size(a.db, e1), after = std::filesystem::file_size(a.out, e2);
+  if (a.json_out)
+    std::cout << text(json{{"source", a.db}, {"copy", a.out}, {"source_bytes", e1 ? 0 : before},
+                           {"copy_bytes", e2 ? 0 : after}})
+              << "\n";
+  else if (!e1 && !e2)
+    std::printf("compacted copy %s: %.1f MB (source %.1f MB)\n", a.out.c_str(), after / 1e6, before / 1e6);
+}
+
 void cmd_rm(const AdminArgs& a) {
   auto db = open_or_fail(a.db, writable_existing());
   check(db->write([&](WriteBatch& b) {
@@ -239,6 +253,13 @@ void add_admin_commands(CLI::App& app) {
   verify->add_option("db", args->db)->required();
   verify->add_flag("--json", args->json_out);
   verify->callback([args] { cmd_verify(*args); });
+
+  auto* compact = app.add_subcommand(
+      "compact", "Write a compacted copy without free pages (removed clips' space); the source is untouched");
+  compact->add_option("db", args->db)->required();
+  compact->add_option("copy", args->out, "new file to write (must not exist)")->required();
+  compact->add_flag("--json", args->json_out);
+  compact->callback([args] { cmd_compact(*args); });
 
   auto* rm = app.add_subcommand("rm", "Remove clips (one transaction)");
   rm->add_option("db", args->db)->required();

@@ -70,6 +70,7 @@ class DatabaseImpl final : public Database {
   Result<QueryResult> range(const QueryInput& query, double eps, const QueryParams& params) const override;
   Result<DatabaseStats> stats() const override;
   Result<VerifyReport> verify() const override;
+  Status copy_compacted(const std::filesystem::path& dest) const override { return env_->copy_compact(dest); }
   Status dump(const DumpOptions& options, const std::function<void(std::string_view)>& line) const override;
   Result<EvalReport> evaluate(const EvalOptions& options) const override;
 

@@ -325,3 +325,46 @@ TEST_CASE("build's idle trimming reaches the stored model and the embeddings, an
   REQUIRE(v.ok());
   CHECK(v->ok());
 }
+
+TEST_CASE("copy_compacted gives back removed clips' space in a complete copy; the source is untouched") {
+  TempDir dir;
+  const auto source = dir / "db.mocapdb", copy = dir / "copy.mocapdb";
+  auto db = open_db(source);
+  REQUIRE(db->import(cmu_files(), {}).ok());
+  REQUIRE(db->build(small_build()).ok());
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  REQUIRE(clips->size() == 9);
+  for (std::size_t i = 0; i < 4; ++i) REQUIRE(db->remove((*clips)[i].id).ok());
+  const auto source_bytes = std::filesystem::file_size(source);
+
+  REQUIRE(db->copy_compacted(copy).ok());
+  CHECK(std::filesystem::file_size(copy) < source_bytes);
+  CHECK(std::filesystem::file_size(source) == source_bytes);
+  // A second copy to the same file is refused and leaves it as it was.
+  const auto copy_bytes = std::filesystem::file_size(copy);
+  CHECK(db->copy_compacted(copy).code() == Status::Code::kAlreadyExists);
+  CHECK(std::filesystem::file_size(copy) == copy_bytes);
+
+  auto c = open_db(copy, /*read_only=*/true);
+  auto v = c->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
+  auto left = c->clips();
+  REQUIRE(left.ok());
+  REQUIRE(left->size() == 5);
+  QueryInput q;
+  q.id = left->front().id;
+  for (const char* mode : {"exact", "auto"}) {
+    QueryParams p;
+    p.mode = mode;
+    auto a = db->knn(q, 3, p), b = c->knn(q, 3, p);
+    REQUIRE(a.ok());
+    REQUIRE(b.ok());
+    REQUIRE(a->hits.size() == b->hits.size());
+    for (std::size_t i = 0; i < a->hits.size(); ++i) {
+      CHECK(a->hits[i].id == b->hits[i].id);
+      CHECK(a->hits[i].distance == b->hits[i].distance);
+    }
+  }
+}

@@ -152,6 +152,15 @@ class Database {
   // One JSON object per record: {"table":..,"key":..,"value":..}.
   virtual Status dump(const DumpOptions& options, const std::function<void(std::string_view)>& line) const = 0;
   virtual Result<EvalReport> evaluate(const EvalOptions& options) const = 0;
+
+  // Writes the database as of one read snapshot to the new file `dest`
+  // without its free pages (the space of removed clips and superseded
+  // models or indexes is given back), fsynced; the copy is a complete
+  // database. This database is not changed; readers and writers may go on
+  // meanwhile (a write after the snapshot is not in the copy). To compact
+  // in place, copy, then replace the file while nothing has it open.
+  // Errors: AlreadyExists if dest exists (nothing is written), IOError.
+  virtual Status copy_compacted(const std::filesystem::path& dest) const = 0;
 };
 
 }  // namespace mocapdb
