@@ -5,7 +5,7 @@
 // and ranks all other clips with the real distance (distance::naive_knn_scan,
 // the exact full ranking `mocapdb eval` uses for mAP).
 //
-//   bench_quality [--data DIR] [--threads T] [--classes] [--root-motion] [--relations] VARIANT...
+//   bench_quality [--data DIR] [--threads T] [--classes] [--root-motion] [--relations] [--hub] VARIANT...
 //   VARIANT = "name key=value key=value ..."   (keys below, defaults = the
 //             database defaults)
 //
@@ -30,6 +30,11 @@
 // reduced by the same PCA code (embed::PcaModel) as the database's; pos=0
 // with rel=w replaces the positions group by the relations.
 // trim defaults to 0.5, the database default (trim=0 turns it off).
+//
+// --hub (round 5): rank every clip against every other, then also score each
+// hub-reduction re-ranking of the plain ranking (hub_sweep(): CSLS, local
+// scaling, mutual proximity; neighbourhoods exclude the query), with the
+// depth in the plain ranking each re-ranked top-10 comes from.
 //
 // Relevance and metrics follow `mocapdb eval --tag dataset,content --k 10`:
 // queries are the Bandai clips (class = dataset/content from the file name
@@ -487,21 +492,45 @@ std::vector<distance::ScanHit> ranking(const distance::SequenceSet& set, std::si
   return r;
 }
 
-Report evaluate(const std::vector<Clip>& clips, const distance::SequenceSet& set, const Variant& v, int threads,
-                std::size_t k) {
+using Ranking = std::vector<distance::ScanHit>;
+
+std::map<std::string, std::size_t> class_sizes(const std::vector<Clip>& clips) {
   std::map<std::string, std::size_t> class_size;
-  std::vector<std::uint32_t> frames;
-  for (const auto& c : clips) {
+  for (const auto& c : clips)
     if (!c.klass.empty()) ++class_size[c.klass];
-    frames.push_back(c.features.frames);
-  }
-  std::vector<std::vector<distance::ScanHit>> ranks(clips.size());
+  return class_size;
+}
+
+// A query is a labelled clip whose class has another clip.
+std::vector<bool> query_clips(const std::vector<Clip>& clips) {
+  const auto class_size = class_sizes(clips);
+  std::vector<bool> is_query(clips.size());
+  for (std::size_t q = 0; q < clips.size(); ++q)
+    is_query[q] = !clips[q].klass.empty() && class_size.at(clips[q].klass) > 1;
+  return is_query;
+}
+
+// Full exact rankings: of every query, or (every_clip) of every clip, which
+// the hub-reduction schemes need for each stored clip's neighbourhood.
+std::vector<Ranking> rankings(const std::vector<Clip>& clips, const distance::SequenceSet& set, const Variant& v,
+                              int threads, bool every_clip) {
+  std::vector<std::uint32_t> frames;
+  for (const auto& c : clips) frames.push_back(c.features.frames);
+  const auto is_query = query_clips(clips);
+  std::vector<Ranking> ranks(clips.size());
   parallel_for(clips.size(), threads, [&](std::size_t q) {
-    if (!clips[q].klass.empty() && class_size[clips[q].klass] > 1) ranks[q] = ranking(set, q, frames, v);
+    if (every_clip || is_query[q]) ranks[q] = ranking(set, q, frames, v);
   });
+  return ranks;
+}
+
+// Scores the queries' rankings (ranks of other clips are ignored).
+Report evaluate(const std::vector<Clip>& clips, const std::vector<Ranking>& ranks, std::size_t k) {
+  const auto class_size = class_sizes(clips);
+  const auto is_query = query_clips(clips);
   Report rep;
   for (std::size_t q = 0; q < clips.size(); ++q) {
-    if (ranks[q].empty()) continue;
+    if (!is_query[q] || ranks[q].empty()) continue;
     const std::string& c = clips[q].klass;
     const std::size_t relevant = class_size.at(c) - 1;
     std::size_t seen = 0, rel_seen = 0, rel_in_k = 0, rel_in_r = 0;
@@ -547,6 +576,122 @@ Report evaluate(const std::vector<Clip>& clips, const distance::SequenceSet& set
     }
   }
   return rep;
+}
+
+// Hub reduction (round 5): re-rank each query's full plain ranking by a
+// density-corrected distance, from the same exact distances (no labels).
+// Every clip's ranking of every other clip gives its neighbourhood:
+// r_c = mean distance from c to its kr nearest stored clips ("mean"), or
+// the distance to its kr-th nearest ("kth", Zelnik-Manor & Perona's sigma).
+// Leave-one-out: the query q is not a stored clip during its own query, so it
+// is excluded from every c's neighbourhood unless keep_query is set (a check
+// of how much that matters).
+struct HubScheme {
+  enum Kind { kCsls, kLocalScaling, kMutualProximity } kind = kCsls;
+  double alpha = 0;         // CSLS: d - alpha * r_c
+  int kr = 10;              // neighbourhood size
+  bool kth = false;         // r = the kr-th distance instead of the mean of the first kr
+  bool keep_query = false;  // check: leave q in c's neighbourhood
+  std::string name() const {
+    char buf[96];
+    if (kind == kCsls) std::snprintf(buf, sizeof buf, "csls a%.2f kr%d", alpha, kr);
+    else if (kind == kLocalScaling) std::snprintf(buf, sizeof buf, "ls%s kr%d", kth ? "-kth" : "-mean", kr);
+    else std::snprintf(buf, sizeof buf, "mp");
+    return std::string(buf) + (keep_query ? " keepq" : "");
+  }
+};
+
+// Mean of the first kr distances of row (or the kr-th), skipping clip `skip`.
+double neighbourhood_radius(const Ranking& row, int kr, std::uint64_t skip, bool kth) {
+  double sum = 0, last = 0;
+  int taken = 0;
+  for (const auto& h : row) {
+    if (h.id == skip) continue;
+    sum += h.distance, last = h.distance;
+    if (++taken == kr) break;
+  }
+  if (taken == 0) return 1;
+  return kth ? last : sum / taken;
+}
+
+// Number of entries of the ascending row farther than d, not counting `skip`.
+std::size_t farther_than(const Ranking& row, double d, std::uint64_t skip) {
+  auto it = std::upper_bound(row.begin(), row.end(), d, [](double x, const distance::ScanHit& h) { return x < h.distance; });
+  std::size_t n = static_cast<std::size_t>(row.end() - it);
+  for (; it != row.end(); ++it)
+    if (it->id == skip) return n - 1;
+  return n;
+}
+
+// q's plain ranking re-ranked by the scheme; ties by plain distance, then id.
+// ScanHit::distance of the result keeps the plain distance.
+Ranking rerank(const std::vector<Ranking>& rows, std::size_t q, const HubScheme& s) {
+  const Ranking& plain = rows[q];
+  const std::uint64_t skip = s.keep_query ? ~std::uint64_t{0} : q;
+  std::vector<std::pair<double, std::size_t>> key(plain.size());  // (score, position in plain)
+  const std::size_t n = plain.size();
+  for (std::size_t i = 0; i < n; ++i) {
+    const auto& h = plain[i];
+    const Ranking& row = rows[h.id];
+    double score = h.distance;
+    if (s.kind == HubScheme::kCsls) {
+      score = h.distance - s.alpha * neighbourhood_radius(row, s.kr, skip, s.kth);
+    } else if (s.kind == HubScheme::kLocalScaling) {
+      const double rq = neighbourhood_radius(plain, s.kr, ~std::uint64_t{0}, s.kth);
+      const double rc = neighbourhood_radius(row, s.kr, skip, s.kth);
+      score = h.distance / std::sqrt(std::max(rq * rc, 1e-300));
+    } else {
+      // Empirical mutual proximity: P(d(q, .) > d) * P(d(c, .) > d).
+      const double px = static_cast<double>(farther_than(plain, h.distance, ~std::uint64_t{0})) / static_cast<double>(n);
+      const double py = static_cast<double>(farther_than(row, h.distance, skip)) / static_cast<double>(n);
+      score = 1.0 - px * py;
+    }
+    key[i] = {score, i};
+  }
+  std::sort(key.begin(), key.end());  // position breaks ties: plain distance, then id
+  Ranking out(n);
+  for (std::size_t i = 0; i < n; ++i) out[i] = plain[key[i].second];
+  return out;
+}
+
+std::vector<HubScheme> hub_sweep() {
+  std::vector<HubScheme> out;
+  for (int kr : {5, 10, 20})
+    for (double a : {0.25, 0.5, 0.75, 1.0}) out.push_back({HubScheme::kCsls, a, kr, false, false});
+  for (int kr : {5, 10, 20}) out.push_back({HubScheme::kLocalScaling, 0, kr, false, false});
+  for (int kr : {5, 10, 20}) out.push_back({HubScheme::kLocalScaling, 0, kr, true, false});
+  out.push_back({HubScheme::kMutualProximity, 0, 0, false, false});
+  out.push_back({HubScheme::kCsls, 0.5, 10, false, true});
+  out.push_back({HubScheme::kLocalScaling, 0, 10, false, true});
+  out.push_back({HubScheme::kMutualProximity, 0, 0, false, true});
+  return out;
+}
+
+// How deep in the plain ranking a re-ranked top-k comes from: per query, the
+// largest plain rank (1-based) among its top k answers; prints the maximum,
+// the 99th and 90th percentiles over queries, and the share of queries whose
+// top k is reproduced exactly by re-ranking the plain top k' (k' = 20..500).
+void print_depth(const std::vector<Clip>& clips, const std::vector<Ranking>& rows,
+                 const std::vector<Ranking>& reranked, std::size_t k) {
+  const auto is_query = query_clips(clips);
+  std::vector<std::size_t> deepest;
+  for (std::size_t q = 0; q < clips.size(); ++q) {
+    if (!is_query[q]) continue;
+    std::vector<std::size_t> position(clips.size(), 0);
+    for (std::size_t i = 0; i < rows[q].size(); ++i) position[rows[q][i].id] = i + 1;
+    std::size_t worst = 0;
+    for (std::size_t i = 0; i < k && i < reranked[q].size(); ++i) worst = std::max(worst, position[reranked[q][i].id]);
+    deepest.push_back(worst);
+  }
+  std::sort(deepest.begin(), deepest.end());
+  auto pct = [&](double p) { return deepest[std::min(deepest.size() - 1, static_cast<std::size_t>(p * static_cast<double>(deepest.size())))]; };
+  std::printf("    depth of the top-%zu in the plain ranking: max %zu, p99 %zu, p90 %zu, p50 %zu; exact with k'", k,
+              deepest.back(), pct(0.99), pct(0.90), pct(0.50));
+  for (std::size_t kp : {20, 30, 50, 100, 200, 500}) {
+    const auto ok = std::upper_bound(deepest.begin(), deepest.end(), kp) - deepest.begin();
+    std::printf(" %zu: %.3f", kp, static_cast<double>(ok) / static_cast<double>(deepest.size()));
+  }
+  std::printf("\n");
 }
 
 bool parse_variant(const std::string& text, Variant* v, std::string* error) {
@@ -650,10 +795,17 @@ void print_relations(const std::vector<Clip>& clips) {
   }
 }
 
+void print_row(const std::string& name, const Report& rep, double seconds) {
+  std::printf("%-28s %s | %.3f %.3f | %s | %s | %5.1f | d1-only %s, top-1 in the other dataset %d\n", name.c_str(),
+              rep.all.str().c_str(), rep.large.p1 / rep.large.n, rep.large.pk / rep.large.n,
+              rep.per_dataset.at("dataset-1").str().c_str(), rep.per_dataset.at("dataset-2").str().c_str(), seconds,
+              rep.within_dataset.str().c_str(), rep.wrong_top1_other_dataset);
+}
+
 int run(int argc, char** argv) {
   fs::path data = std::getenv("MOCAPDB_DATA") ? std::getenv("MOCAPDB_DATA") : "/work/shared/data";
   int threads = 2;
-  bool classes = false, root_motion = false, relations = false;
+  bool classes = false, root_motion = false, relations = false, hub = false;
   std::vector<Variant> variants;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -662,6 +814,7 @@ int run(int argc, char** argv) {
     else if (a == "--classes") classes = true;
     else if (a == "--root-motion") root_motion = true;
     else if (a == "--relations") relations = true;
+    else if (a == "--hub") hub = true;
     else {
       Variant v;
       std::string error;
@@ -720,12 +873,24 @@ int run(int argc, char** argv) {
       distance::SeqView view{e->values.data(), e->frames, e->dims};
       set.add(i, view, distance::summarize(view, v.distance));
     }
-    const Report rep = evaluate(clips, set, v, threads, 10);
-    std::printf("%-28s %s | %.3f %.3f | %s | %s | %5.1f | d1-only %s, top-1 in the other dataset %d\n",
-                v.name.c_str(), rep.all.str().c_str(), rep.large.p1 / rep.large.n, rep.large.pk / rep.large.n,
-                rep.per_dataset.at("dataset-1").str().c_str(), rep.per_dataset.at("dataset-2").str().c_str(),
-                now() - t0, rep.within_dataset.str().c_str(), rep.wrong_top1_other_dataset);
+    const auto ranks = rankings(clips, set, v, threads, hub);
+    const Report rep = evaluate(clips, ranks, 10);
+    print_row(v.name, rep, now() - t0);
     if (classes) print_classes(rep);
+    if (hub) {
+      for (const auto& scheme : hub_sweep()) {
+        const double t1 = now();
+        std::vector<Ranking> reranked(clips.size());
+        const auto is_query = query_clips(clips);
+        parallel_for(clips.size(), threads, [&](std::size_t q) {
+          if (is_query[q]) reranked[q] = rerank(ranks, q, scheme);
+        });
+        const Report hub_rep = evaluate(clips, reranked, 10);
+        print_row(v.name + " " + scheme.name(), hub_rep, now() - t1);
+        print_depth(clips, ranks, reranked, 10);
+        if (classes) print_classes(hub_rep);
+      }
+    }
     std::fflush(stdout);
   }
   return 0;
