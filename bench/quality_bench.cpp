@@ -592,12 +592,13 @@ struct HubScheme {
   int kr = 10;              // neighbourhood size
   bool kth = false;         // r = the kr-th distance instead of the mean of the first kr
   bool keep_query = false;  // check: leave q in c's neighbourhood
+  std::size_t depth = 0;    // > 0: re-rank only the plain top `depth` (an index k'-NN answer), keep the rest
   std::string name() const {
     char buf[96];
     if (kind == kCsls) std::snprintf(buf, sizeof buf, "csls a%.2f kr%d", alpha, kr);
     else if (kind == kLocalScaling) std::snprintf(buf, sizeof buf, "ls%s kr%d", kth ? "-kth" : "-mean", kr);
     else std::snprintf(buf, sizeof buf, "mp");
-    return std::string(buf) + (keep_query ? " keepq" : "");
+    return std::string(buf) + (keep_query ? " keepq" : "") + (depth ? " k'" + std::to_string(depth) : "");
   }
 };
 
@@ -628,9 +629,10 @@ std::size_t farther_than(const Ranking& row, double d, std::uint64_t skip) {
 Ranking rerank(const std::vector<Ranking>& rows, std::size_t q, const HubScheme& s) {
   const Ranking& plain = rows[q];
   const std::uint64_t skip = s.keep_query ? ~std::uint64_t{0} : q;
-  std::vector<std::pair<double, std::size_t>> key(plain.size());  // (score, position in plain)
-  const std::size_t n = plain.size();
-  for (std::size_t i = 0; i < n; ++i) {
+  const std::size_t n = plain.size(), m = s.depth ? std::min(s.depth, n) : n;
+  std::vector<std::pair<double, std::size_t>> key(n);  // (score, position in plain)
+  for (std::size_t i = m; i < n; ++i) key[i] = {0, i};
+  for (std::size_t i = 0; i < m; ++i) {
     const auto& h = plain[i];
     const Ranking& row = rows[h.id];
     double score = h.distance;
@@ -648,7 +650,7 @@ Ranking rerank(const std::vector<Ranking>& rows, std::size_t q, const HubScheme&
     }
     key[i] = {score, i};
   }
-  std::sort(key.begin(), key.end());  // position breaks ties: plain distance, then id
+  std::sort(key.begin(), key.begin() + static_cast<std::ptrdiff_t>(m));  // position breaks ties: plain distance, id
   Ranking out(n);
   for (std::size_t i = 0; i < n; ++i) out[i] = plain[key[i].second];
   return out;
@@ -664,6 +666,14 @@ std::vector<HubScheme> hub_sweep() {
   out.push_back({HubScheme::kCsls, 0.5, 10, false, true});
   out.push_back({HubScheme::kLocalScaling, 0, 10, false, true});
   out.push_back({HubScheme::kMutualProximity, 0, 0, false, true});
+  for (std::size_t depth : {30, 50, 100, 200}) {
+    out.push_back({HubScheme::kCsls, 0.25, 10, false, false, depth});
+    out.push_back({HubScheme::kCsls, 0.5, 10, false, false, depth});
+    out.push_back({HubScheme::kCsls, 0.5, 20, false, false, depth});
+    out.push_back({HubScheme::kCsls, 0.75, 10, false, false, depth});
+    out.push_back({HubScheme::kLocalScaling, 0, 10, false, false, depth});
+    out.push_back({HubScheme::kMutualProximity, 0, 0, false, false, depth});
+  }
   return out;
 }
 
@@ -675,13 +685,17 @@ void print_depth(const std::vector<Clip>& clips, const std::vector<Ranking>& row
                  const std::vector<Ranking>& reranked, std::size_t k) {
   const auto is_query = query_clips(clips);
   std::vector<std::size_t> deepest;
+  std::size_t deepest_rank = 0;
+  std::string deepest_pair;
   for (std::size_t q = 0; q < clips.size(); ++q) {
     if (!is_query[q]) continue;
     std::vector<std::size_t> position(clips.size(), 0);
     for (std::size_t i = 0; i < rows[q].size(); ++i) position[rows[q][i].id] = i + 1;
-    std::size_t worst = 0;
-    for (std::size_t i = 0; i < k && i < reranked[q].size(); ++i) worst = std::max(worst, position[reranked[q][i].id]);
+    std::size_t worst = 0, worst_id = 0;
+    for (std::size_t i = 0; i < k && i < reranked[q].size(); ++i)
+      if (position[reranked[q][i].id] > worst) worst = position[reranked[q][i].id], worst_id = reranked[q][i].id;
     deepest.push_back(worst);
+    if (worst > deepest_rank) deepest_rank = worst, deepest_pair = clips[q].name + " -> " + clips[worst_id].name;
   }
   std::sort(deepest.begin(), deepest.end());
   auto pct = [&](double p) { return deepest[std::min(deepest.size() - 1, static_cast<std::size_t>(p * static_cast<double>(deepest.size())))]; };
@@ -691,7 +705,7 @@ void print_depth(const std::vector<Clip>& clips, const std::vector<Ranking>& row
     const auto ok = std::upper_bound(deepest.begin(), deepest.end(), kp) - deepest.begin();
     std::printf(" %zu: %.3f", kp, static_cast<double>(ok) / static_cast<double>(deepest.size()));
   }
-  std::printf("\n");
+  std::printf("; deepest: %s\n", deepest_pair.c_str());
 }
 
 bool parse_variant(const std::string& text, Variant* v, std::string* error) {
