@@ -595,7 +595,8 @@ struct HubScheme {
   std::size_t depth = 0;    // > 0: re-rank only the plain top `depth` (an index k'-NN answer), keep the rest
   std::string name() const {
     char buf[96];
-    if (kind == kCsls) std::snprintf(buf, sizeof buf, "csls a%.2f kr%d", alpha, kr);
+    const bool two_digits = std::abs(alpha * 100 - std::round(alpha * 100)) < 1e-9;
+    if (kind == kCsls) std::snprintf(buf, sizeof buf, two_digits ? "csls a%.2f kr%d" : "csls a%.3f kr%d", alpha, kr);
     else if (kind == kLocalScaling) std::snprintf(buf, sizeof buf, "ls%s kr%d", kth ? "-kth" : "-mean", kr);
     else std::snprintf(buf, sizeof buf, "mp");
     return std::string(buf) + (keep_query ? " keepq" : "") + (depth ? " k'" + std::to_string(depth) : "");
@@ -660,6 +661,7 @@ std::vector<HubScheme> hub_sweep() {
   std::vector<HubScheme> out;
   for (int kr : {5, 10, 20})
     for (double a : {0.25, 0.5, 0.75, 1.0}) out.push_back({HubScheme::kCsls, a, kr, false, false});
+  for (int kr : {10, 20}) out.push_back({HubScheme::kCsls, 0.375, kr, false, false});
   for (int kr : {5, 10, 20}) out.push_back({HubScheme::kLocalScaling, 0, kr, false, false});
   for (int kr : {5, 10, 20}) out.push_back({HubScheme::kLocalScaling, 0, kr, true, false});
   out.push_back({HubScheme::kMutualProximity, 0, 0, false, false});
@@ -668,6 +670,7 @@ std::vector<HubScheme> hub_sweep() {
   out.push_back({HubScheme::kMutualProximity, 0, 0, false, true});
   for (std::size_t depth : {30, 50, 100, 200}) {
     out.push_back({HubScheme::kCsls, 0.25, 10, false, false, depth});
+    out.push_back({HubScheme::kCsls, 0.375, 10, false, false, depth});
     out.push_back({HubScheme::kCsls, 0.5, 10, false, false, depth});
     out.push_back({HubScheme::kCsls, 0.5, 20, false, false, depth});
     out.push_back({HubScheme::kCsls, 0.75, 10, false, false, depth});
