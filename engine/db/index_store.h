@@ -83,6 +83,7 @@ struct SearchState {
   std::unordered_map<ClipId, ClipInfo> clips;       // every clip (names, tags)
   std::optional<IndexState> index;                  // when an index of the current model exists
   bool derived = false;                             // made by refresh_search_state (stats, tests)
+  std::uint32_t derivations = 0;                    // refreshes since the last full load
 };
 Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
                                                              const StateRec& state,

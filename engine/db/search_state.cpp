@@ -158,14 +158,15 @@ Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::R
   if (!old.model || old.state.model_version != state.model_version ||
       old.state.index_version != state.index_version || old.state.embedding_epoch != state.embedding_epoch)
     return Status::Aborted("model, index or embeddings changed: full reload");
-  // Each derivation adds a block for the new clips; past this many, a full
+  // Each derivation adds a block for the new clips; after this many, a full
   // load compacts them (and drops the frames of removed clips still held).
-  constexpr std::size_t kMaxBlocks = 64;
-  if (old.seqs.block_count() >= kMaxBlocks) return Status::Aborted("compacting: full reload");
+  constexpr std::uint32_t kMaxDerivations = 64;
+  if (old.derivations >= kMaxDerivations) return Status::Aborted("compacting: full reload");
   auto s = std::make_shared<SearchState>();
   s->state = state;
   s->model = old.model;
   s->derived = true;
+  s->derivations = old.derivations + 1;
   MOCAPDB_RETURN_IF_ERROR(load_params(txn, t, s->params));
   if (!same_params(s->params, old.params)) return Status::Aborted("parameters changed: full reload");
   std::vector<ClipId> ids;

@@ -1,5 +1,6 @@
 #include "engine/distance/sequence_set.h"
 
+#include <algorithm>
 #include <cassert>
 #include <string>
 #include <utility>
@@ -32,10 +33,23 @@ void SequenceSet::start_own_block_if_shared() {
   blocks_.push_back(own_);
 }
 
+void SequenceSet::make_room(size_t floats) {
+  if (own_->capacity() - own_->size() >= floats) return;
+  if (own_->empty()) {
+    own_->reserve(std::max(floats, kFirstBlockFloats));
+    return;
+  }
+  const size_t next = std::max(floats, std::min(kMaxBlockFloats, 2 * own_->capacity()));
+  own_ = std::make_shared<Block>();
+  own_index_ = static_cast<uint32_t>(blocks_.size());
+  blocks_.push_back(own_);
+  own_->reserve(next);
+}
+
 void SequenceSet::reserve(size_t sequences, size_t total_frames) {
   if (total_frames > 0) {
     start_own_block_if_shared();
-    own_->reserve(own_->size() + 3 * total_frames * dims_);  // frames + envelope
+    make_room(3 * total_frames * dims_);  // frames + envelope
   }
   where_.reserve(sequences);
   frames_.reserve(sequences);
@@ -60,6 +74,7 @@ Status SequenceSet::checked_add(uint64_t id, SeqView seq, SeqSummary summary) {
                                    std::to_string(count) + ")");
   }
   start_own_block_if_shared();
+  make_room(3 * count);
   where_.push_back({own_index_, own_->size()});
   own_->insert(own_->end(), seq.data, seq.data + count);
   own_->insert(own_->end(), summary.upper.begin(), summary.upper.end());

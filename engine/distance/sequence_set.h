@@ -99,6 +99,13 @@ class SequenceSet {
   std::vector<uint64_t> ids_;
   std::vector<std::shared_ptr<const SeqSummary>> summaries_;
   void start_own_block_if_shared();
+  // Room for `floats` more in own_ without reallocating it (which would copy
+  // every sequence it holds and touch twice the memory): a block never
+  // grows past its capacity; when it is full a new one, twice as large up to
+  // kMaxBlockFloats, takes the appends.
+  static constexpr size_t kFirstBlockFloats = size_t{1} << 16;  // 256 KiB
+  static constexpr size_t kMaxBlockFloats = size_t{1} << 22;    // 16 MiB
+  void make_room(size_t floats);
   // add_shared's map from the source set's block indices to ours (a hint:
   // each entry is checked against the block it names).
   const SequenceSet* remap_from_ = nullptr;

@@ -200,6 +200,30 @@ TEST_CASE("SequenceSet stores copies contiguously and rejects bad input clearly"
   CHECK(set.size() == 1);
 }
 
+TEST_CASE("SequenceSet chains blocks instead of reallocating: earlier sequences never move") {
+  std::mt19937_64 rng(5);
+  DistanceParams p;
+  SequenceSet set(kDims);
+  std::vector<OwnedSeq> store;
+  std::vector<const float*> where;
+  while (set.block_count() < 3) {  // past two blocks' capacity
+    store.push_back(random_walk(rng, 200, kDims));
+    set.add(store.size(), store.back().view(), summarize(store.back().view(), p));
+    where.push_back(set.view(set.size() - 1).data);
+  }
+  for (size_t i = 0; i < set.size(); ++i) {
+    CHECK(set.view(i).data == where[i]);
+    CHECK(std::equal(store[i].data.begin(), store[i].data.end(), set.view(i).data));
+    const SeqSummary expect = summarize(store[i].view(), p);
+    CHECK(std::equal(expect.upper.begin(), expect.upper.end(), set.upper(i)));
+    CHECK(std::equal(expect.lower.begin(), expect.lower.end(), set.lower(i)));
+  }
+  const OwnedSeq q = random_walk(rng, 150, kDims);
+  ScanOptions o;
+  o.threads = 1;
+  check_same(knn_scan(set, q.view(), 5, p, o, nullptr), naive_knn_scan(set, q.view(), 5, p, o, nullptr));
+}
+
 TEST_CASE("SequenceSet::add_shared derives a set that outlives its source and scans the same") {
   std::mt19937_64 rng(3);
   DistanceParams p;
@@ -219,8 +243,8 @@ TEST_CASE("SequenceSet::add_shared derives a set that outlives its source and sc
   };
   SequenceSet once = derive(*base, 7);
   SequenceSet twice = derive(once, 5);
-  CHECK(once.block_count() == 2);
-  CHECK(twice.block_count() == 3);
+  CHECK(once.block_count() == base->block_count() + 1);  // the base's blocks, shared, and one of its own
+  CHECK(twice.block_count() == base->block_count() + 2);
   // The equivalent set built by copying, from the surviving sequences.
   SequenceSet copied(kDims);
   for (size_t i = 0; i < twice.size(); ++i) copied.add(twice.id(i), twice.view(i), twice.full_summary(i));
