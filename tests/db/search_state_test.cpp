@@ -177,5 +177,28 @@ TEST_CASE("a state derived after each write equals a full load of the snapshot")
   CHECK(report->problems.empty());
 }
 
+
+TEST_CASE("after 64 derivations the next write's state is loaded in full (compaction), then derivation resumes") {
+  testing::TempDir dir;
+  const auto clips = generate_clips(dir.path() / "clips", 8, 20261214);
+  auto db = open_db(dir.path() / "c.mocapdb");
+  auto& impl = static_cast<db::DatabaseImpl&>(*db);
+  REQUIRE(db->import(clips, {}, {}).ok());
+  REQUIRE(db->build(small_build()).ok());
+  both_states(impl);  // the cache: a full load
+  auto listed = db->clips();
+  REQUIRE(listed.ok());
+  const ClipId some = listed->front().id;
+  for (std::uint32_t step = 1; step <= 66; ++step) {
+    CAPTURE(step);
+    REQUIRE(db->write([&](WriteBatch& b) { return b.set_tag(some, "take", std::to_string(step)); }).ok());
+    auto [cached, full] = both_states(impl);
+    const std::uint32_t expect = step <= 64 ? step : step - 65;  // step 65 reloads in full
+    CHECK(cached->derivations == expect);
+    CHECK(cached->derived == (expect > 0));
+    if (step % 16 == 0 || step >= 64) check_same(*cached, *full);
+  }
+}
+
 }  // namespace
 }  // namespace mocapdb::dbtest
