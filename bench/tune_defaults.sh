@@ -4,7 +4,8 @@
 #   bench/tune_defaults.sh DB [TAG]
 # Each line: configuration, then eval's overall JSON. Rebuilds DB in place.
 # The wider sweep (feature weights, scaling, centring, band, d, k, n, seeds,
-# length normalisation) runs in-process: bench_quality (bench/quality_bench.cpp).
+# length normalisation) runs in-process: bench_quality (bench/quality_bench.cpp);
+# its --hub flag adds the round-5 hub-reduction re-rankings (docs/DEFAULTS.md).
 set -euo pipefail
 DB=$1; TAG=${2:-dataset,content}
 M=${MOCAPDB:-./build/tools/mocapdb}
