@@ -132,7 +132,10 @@ class Environment {
   Result<EnvStats> stats() const;
 
   // Writes a compacted copy (free pages omitted) to dest, which must not
-  // exist (AlreadyExists). Runs as a reader: writers are not blocked.
+  // exist (AlreadyExists), then fsyncs it and its directory. Runs as a
+  // reader: writers are not blocked, except that a write of this process
+  // that must grow the map waits for the copy (the resize gate is held
+  // shared throughout), and new transactions wait behind that resize.
   Status copy_compact(const std::filesystem::path& dest) const;
 
   // Clears reader slots left by dead processes; returns how many.

@@ -226,6 +226,20 @@ Result<EnvStats> Environment::stats() const {
   return out;
 }
 
+namespace {
+
+// 0 or an errno.
+int fsync_parent_dir(const std::filesystem::path& file) {
+  const std::filesystem::path parent = file.has_parent_path() ? file.parent_path() : std::filesystem::path(".");
+  const int dir = ::open(parent.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dir < 0) return errno;
+  const int rc = ::fsync(dir) != 0 ? errno : 0;
+  ::close(dir);
+  return rc;
+}
+
+}  // namespace
+
 Status Environment::copy_compact(const std::filesystem::path& dest) const {
   // Created here, not by LMDB (which would use mode 0666 minus umask).
   int fd = ::open(dest.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
@@ -239,6 +253,7 @@ Status Environment::copy_compact(const std::filesystem::path& dest) const {
   gate_.leave_shared();
   if (rc == 0 && ::fsync(fd) != 0) rc = errno;
   if (::close(fd) != 0 && rc == 0) rc = errno;
+  if (rc == 0) rc = fsync_parent_dir(dest);  // the new name survives a crash too
   if (rc != 0) {
     ::unlink(dest.c_str());
     return lmdb_status(rc, "compacting copy to " + dest.string());

@@ -36,10 +36,11 @@ enum class BoundCascade : uint8_t {
   kNone,        // no bounds: early abandoning only
   kKimKeogh,    // LB_Kim, then LB_Keogh (query vs stored envelope)
   kKimKeoghImproved,  // ... then LB_Improved's second pass
-  // LB_Keogh only: for callers that bound every candidate with LB_Kim
-  // themselves before handing it over (the index path, from an
-  // EndpointTable), where a second LB_Kim prunes nothing and costs the first
-  // cache misses on the candidate's frames.
+  // LB_Keogh only: for callers that bound their candidates with LB_Kim
+  // themselves before handing them over (the index path, from an
+  // EndpointTable), where a second LB_Kim at the then smaller radius prunes
+  // almost nothing (8 of 217 602 at 5 020 clips) and costs the first cache
+  // misses on the candidate's frames.
   kKeogh,
 };
 

@@ -6,8 +6,9 @@
 // memory instead of three heap blocks and a summary object.
 //
 // Thread-safety: const methods may be called from many threads; add() and
-// checked_add() need exclusive access. Views returned by view() and
-// references from summary() stay valid until the next add.
+// checked_add() need exclusive access. Views from view(), pointers from
+// upper() / lower() and references from summary() stay valid until the
+// next add (in practice as long as the set: blocks are never reallocated).
 #pragma once
 
 #include <cstdint>

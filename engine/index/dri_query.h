@@ -80,8 +80,9 @@ struct QueryOptions {
   std::function<void(ClipId clip, int stage)> prefetch;
   // Optional: an exact lower bound on the distance to rows[row].clip that
   // costs less than the distance (e.g. LB_Kim from a compact table), taken
-  // with the reference bounds before any distance: it drops candidates and
-  // orders the k-NN visit better. No slack is applied to it.
+  // with the reference bounds before any distance — k-NN: for every
+  // candidate, whose visit it also orders; range: for every candidate whose
+  // distance would be computed. No slack is applied to it.
   std::function<double(size_t row)> row_lower_bound;
   // Optional: evaluates several candidates at once (e.g. on several cores):
   // out[i] = dist(clips[i], abandon_above) for every i, in any order or

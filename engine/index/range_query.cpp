@@ -67,7 +67,10 @@ void decide_clip(size_t row, ClipId clip, const Bounds& b, double eps, const Que
   }
   if (!eligible(options, clip)) return;
   const bool by_upper_bound = b.ub <= eps;
-  if (!by_upper_bound && options.row_lower_bound && options.row_lower_bound(row) > eps) {
+  // The row bound is exact (no slack): it also drops an upper-bound hit whose
+  // distance is to be computed anyway, which a slack-relaxed UB let in.
+  const bool computed = !by_upper_bound || options.exact_distance_for_upper_bound_hits;
+  if (computed && options.row_lower_bound && options.row_lower_bound(row) > eps) {
     ++st.dropped_by_lower_bound;
     return;
   }

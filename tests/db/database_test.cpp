@@ -111,7 +111,7 @@ TEST_CASE("import the CMU fixtures, build, query, verify, export") {
   CHECK(rf->hits[0].distance < 1e-3);
   // Timing stats: the first query after the build loaded the search state;
   // the next one found it cached and spent its time embedding the file.
-  CHECK(r->stats.seconds_load > 0);
+  CHECK(r->stats.seconds_load > rf->stats.seconds_load);
   CHECK(r->stats.seconds_load + r->stats.seconds_embed + r->stats.seconds_search <= r->stats.seconds_total + 1e-9);
   CHECK(rf->stats.seconds_embed > rf->stats.seconds_load);
   CHECK(rf->stats.seconds_load + rf->stats.seconds_embed + rf->stats.seconds_search <= rf->stats.seconds_total + 1e-9);
@@ -355,12 +355,13 @@ TEST_CASE("copy_compacted gives back removed clips' space in a complete copy; th
   REQUIRE(left->size() == 5);
   QueryInput q;
   q.id = left->front().id;
-  for (const char* mode : {"exact", "auto"}) {
+  for (const char* mode : {"exact", "dri"}) {  // dri: the copy's index is there and used
     QueryParams p;
     p.mode = mode;
     auto a = db->knn(q, 3, p), b = c->knn(q, 3, p);
-    REQUIRE(a.ok());
-    REQUIRE(b.ok());
+    REQUIRE_MESSAGE(a.ok(), a.status().ToString());
+    REQUIRE_MESSAGE(b.ok(), b.status().ToString());
+    CHECK(b->stats.path == a->stats.path);
     REQUIRE(a->hits.size() == b->hits.size());
     for (std::size_t i = 0; i < a->hits.size(); ++i) {
       CHECK(a->hits[i].id == b->hits[i].id);

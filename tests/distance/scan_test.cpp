@@ -68,7 +68,7 @@ TEST_CASE("knn_scan and range_scan equal the naive scans") {
         o.threads = 1 + variant % 2;
         o.mask = variant & 2 ? &mask : nullptr;
         o.exclude_id = stored ? set.id(self) : UINT64_MAX;
-        o.cascade = static_cast<BoundCascade>((variant / 2) % 3);
+        o.cascade = static_cast<BoundCascade>((variant / 2) % 4);  // every BoundCascade
         o.order = variant >= 4        ? ScanOptions::VisitOrder::kByLowerBound
                   : variant % 4 == 0 ? ScanOptions::VisitOrder::kAuto
                                      : ScanOptions::VisitOrder::kAsStored;
@@ -121,6 +121,44 @@ TEST_CASE("scans stay exact when stored summaries were built with other bands") 
       }
     }
   }
+}
+
+TEST_CASE("kKeogh skips LB_Kim: it prunes a subset of what kKimKeogh prunes, and fewer where LB_Kim is the tighter bound") {
+  // Ramps: the query and the first stored sequence fall from 10 to 0, the
+  // others rise from 0 to 10. With the full band every envelope box spans
+  // [0, 10], so LB_Keogh of the query against a rising ramp is 0, while LB_Kim
+  // (first and last cells, 10 apart) exceeds the falling ramp's distance.
+  auto ramp = [](bool rising, uint32_t frames, float wobble) {
+    OwnedSeq r{std::vector<float>(static_cast<size_t>(frames) * kDims), frames, kDims};
+    for (uint32_t t = 0; t < frames; ++t) {
+      const float x = 10.0f * static_cast<float>(t) / static_cast<float>(frames - 1);
+      for (uint32_t k = 0; k < kDims; ++k)
+        r.data[static_cast<size_t>(t) * kDims + k] = (rising ? x : 10.0f - x) + wobble * static_cast<float>(k % 3);
+    }
+    return r;
+  };
+  DistanceParams p;
+  p.band = 1.0;
+  SequenceSet set(kDims);
+  std::vector<OwnedSeq> store;
+  store.push_back(ramp(false, 40, 0.01f));
+  for (int i = 0; i < 30; ++i) store.push_back(ramp(true, 30 + i, 0.02f * static_cast<float>(i)));
+  for (size_t i = 0; i < store.size(); ++i) set.add(i, store[i].view(), summarize(store[i].view(), p));
+  const OwnedSeq q = ramp(false, 35, 0.0f);
+  ScanOptions o;
+  o.threads = 1;
+  o.order = ScanOptions::VisitOrder::kAsStored;
+  ScanStats with_kim, without;
+  o.cascade = BoundCascade::kKimKeogh;
+  const auto a = knn_scan(set, q.view(), 1, p, o, &with_kim);
+  o.cascade = BoundCascade::kKeogh;
+  const auto b = knn_scan(set, q.view(), 1, p, o, &without);
+  check_same(b, a);
+  REQUIRE(a.size() == 1);
+  CHECK(a[0].id == 0);
+  CHECK(with_kim.pruned_by_lower_bound == 30);  // every rising ramp, by LB_Kim
+  CHECK(without.pruned_by_lower_bound < with_kim.pruned_by_lower_bound);
+  CHECK(without.distances_computed > with_kim.distances_computed);
 }
 
 TEST_CASE("knn_scan: exclude_id, masks and ties behave as documented") {

@@ -155,11 +155,16 @@ class Database {
 
   // Writes the database as of one read snapshot to the new file `dest`
   // without its free pages (the space of removed clips and superseded
-  // models or indexes is given back), fsynced; the copy is a complete
-  // database. This database is not changed; readers and writers may go on
-  // meanwhile (a write after the snapshot is not in the copy). To compact
-  // in place, copy, then replace the file while nothing has it open.
-  // Errors: AlreadyExists if dest exists (nothing is written), IOError.
+  // models or indexes is given back), fsynced with its directory; the copy
+  // is a complete database. This database is not changed; readers and
+  // writers may go on meanwhile (a write after the snapshot is not in the
+  // copy), except that a write in this process that must grow the map
+  // waits for the copy to finish, and queries started meanwhile wait behind
+  // it. To compact in place, copy, then replace the file while nothing has
+  // it open. A failed copy leaves no file.
+  // Errors: AlreadyExists if dest exists (any file, link or directory;
+  // nothing is written), NotFound if its directory does not exist,
+  // ResourceExhausted (disk full), IOError.
   virtual Status copy_compacted(const std::filesystem::path& dest) const = 0;
 };
 

@@ -64,8 +64,8 @@ struct QueryStats {
   std::uint64_t distances_abandoned = 0;
   // seconds_load: obtaining the database's search state (non-zero when this
   // query loaded or refreshed it: the first query after open or after a
-  // commit); seconds_embed: parsing and embedding a new clip (0 for stored
-  // ids); seconds_total includes both.
+  // commit); seconds_embed: parsing and embedding a new clip (~0 for stored
+  // ids: the lookup); seconds_total includes both.
   double seconds_load = 0, seconds_embed = 0, seconds_search = 0, seconds_total = 0;
   float residual = 0;            // query's extension residual (new clips)
 };
