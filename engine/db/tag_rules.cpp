@@ -16,10 +16,17 @@ bool valid_key(std::string_view key) {
   return true;
 }
 
-// Recursive shortest-first match of fields[i..] against text[pos..].
+// Shortest-first match of fields[field..] against text[pos..]. The answer
+// depends only on (field, pos), so failed pairs are remembered in `failed`
+// ((fields + 1) x (text + 1) flags): without that a stem that does not match
+// tries every split of the text into the fields, exponential in their number.
+// With it: at most fields x positions calls, each scanning <= positions lengths.
 bool match_from(const std::vector<std::string>& literals, const std::vector<std::string>& fields,
-                std::string_view text, std::size_t field, std::size_t pos, TagMap& out) {
+                std::string_view text, std::size_t field, std::size_t pos, std::vector<char>& failed,
+                TagMap& out) {
   if (field == fields.size()) return pos == text.size();
+  char& known_failure = failed[field * (text.size() + 1) + pos];
+  if (known_failure) return false;
   const std::string& next_literal = literals[field + 1];
   bool last = field + 1 == fields.size();
   for (std::size_t len = 1; pos + len <= text.size(); ++len) {
@@ -29,11 +36,12 @@ bool match_from(const std::vector<std::string>& literals, const std::vector<std:
       if (text.size() - after != next_literal.size()) continue;
     }
     if (text.compare(after, next_literal.size(), next_literal) != 0) continue;
-    if (match_from(literals, fields, text, field + 1, after + next_literal.size(), out)) {
+    if (match_from(literals, fields, text, field + 1, after + next_literal.size(), failed, out)) {
       out[fields[field]] = std::string(text.substr(pos, len));
       return true;
     }
   }
+  known_failure = 1;
   return false;
 }
 
@@ -76,7 +84,8 @@ TagMap NamePattern::match(std::string_view stem) const {
   if (fields_.empty()) return out;
   const std::string& head = literals_.front();
   if (stem.compare(0, head.size(), head) != 0) return out;
-  if (!match_from(literals_, fields_, stem, 0, head.size(), out)) out.clear();
+  std::vector<char> failed(fields_.size() * (stem.size() + 1), 0);
+  if (!match_from(literals_, fields_, stem, 0, head.size(), failed, out)) out.clear();
   return out;
 }
 

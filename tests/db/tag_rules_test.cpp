@@ -1,5 +1,7 @@
 #include <doctest/doctest.h>
 
+#include <string>
+
 #include "engine/db/tag_rules.h"
 
 using namespace mocapdb::db;
@@ -30,6 +32,25 @@ TEST_CASE("Name pattern with a trailing literal") {
   auto t = p->match("131_02.clean");
   CHECK(t["subject"] == "131");
   CHECK(t["take"] == "02");
+}
+
+TEST_CASE("Name pattern match is polynomial: a failing stem with many placeholders returns at once") {
+  // 24 fields separated by '_' and a final literal the stem lacks: a plain
+  // backtracking matcher tries every split of 255 characters into 24 parts
+  // (~1e31), which hung the fuzzer. Failed (field, position) pairs are
+  // remembered, so this is at most fields x positions^2 steps.
+  std::string pattern;
+  for (int i = 0; i < 24; ++i) pattern += "{f" + std::to_string(i) + "}_";
+  pattern += "end";
+  auto p = NamePattern::compile(pattern);
+  REQUIRE(p.ok());
+  std::string stem(255, '_');
+  CHECK(p->match(stem).empty());
+  stem.replace(stem.size() - 3, 3, "end");
+  auto tags = p->match(stem);  // now it matches: shortest-first puts one '_' in each field but the last
+  REQUIRE(tags.size() == 24);
+  CHECK(tags["f0"] == "_");
+  CHECK(tags["f23"] == std::string(255 - 3 - 1 - 2 * 23, '_'));
 }
 
 TEST_CASE("parse_tag") {
