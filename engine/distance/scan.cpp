@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <chrono>
 #include <system_error>
 #include <thread>
@@ -12,8 +13,19 @@ namespace mocapdb::distance {
 namespace {
 
 bool hit_less(const ScanHit& x, const ScanHit& y) {
-  return x.distance < y.distance || (x.distance == y.distance && x.id < y.id);
+  return x.score < y.score || (x.score == y.score && x.id < y.id);
 }
+
+// hub_weight * hub[i]: what a k-NN subtracts from sequence i's distance (0 without hub reduction).
+class HubOffsets {
+ public:
+  explicit HubOffsets(const ScanOptions& o) : hub_(o.hub_weight != 0 ? o.hub : nullptr), weight_(o.hub_weight) {}
+  double operator()(uint32_t i) const { return hub_ ? weight_ * static_cast<double>((*hub_)[i]) : 0.0; }
+
+ private:
+  const std::vector<float>* hub_;
+  double weight_;
+};
 
 std::vector<uint32_t> eligible_indices(const SequenceSet& set, const ScanOptions& o) {
   std::vector<uint32_t> out;
@@ -61,7 +73,7 @@ class TopK {
  public:
   explicit TopK(size_t k) : k_(k) { heap_.reserve(k + 1); }
   bool full() const { return heap_.size() == k_; }
-  double kth() const { return full() ? heap_.front().distance : kInfinity; }
+  double kth() const { return full() ? heap_.front().score : kInfinity; }
   // Returns true when the hit entered the top k.
   bool offer(ScanHit h) {
     if (full() && !hit_less(h, heap_.front())) return false;
@@ -108,13 +120,13 @@ std::vector<ScanHit> merge_sorted(std::vector<WorkerState>& workers, size_t limi
   return all;
 }
 
-// Candidates as (bound, index), sorted by bound then index.
+// Candidates as (bound on the score, index), sorted by bound then index.
 std::vector<std::pair<double, uint32_t>> order_by_bound(const Cascade& cascade,
                                                         const std::vector<uint32_t>& eligible,
-                                                        Workspace& ws) {
+                                                        const HubOffsets& offset, Workspace& ws) {
   std::vector<std::pair<double, uint32_t>> order;
   order.reserve(eligible.size());
-  for (uint32_t i : eligible) order.emplace_back(cascade.lower_bound(i, kInfinity, ws), i);
+  for (uint32_t i : eligible) order.emplace_back(cascade.lower_bound(i, kInfinity, ws) - offset(i), i);
   std::sort(order.begin(), order.end());
   return order;
 }
@@ -143,8 +155,9 @@ std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
   const std::vector<uint32_t> eligible = eligible_indices(set, options);
   const Cascade cascade(set, q, params, options.cascade);
   std::vector<WorkerState> workers(thread_count(options, eligible.size()));
+  const HubOffsets offset(options);
   std::vector<std::pair<double, uint32_t>> ordered;
-  if (visit_by_bound(options, params)) ordered = order_by_bound(cascade, eligible, workers[0].ws);
+  if (visit_by_bound(options, params)) ordered = order_by_bound(cascade, eligible, offset, workers[0].ws);
   std::atomic<double> bound{kInfinity};
   std::atomic<size_t> next{0};
   run_workers(static_cast<int>(workers.size()), [&](int w) {
@@ -156,15 +169,19 @@ std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
         uint32_t i = eligible[c];
         if (!ordered.empty()) {
           // Sorted by bound: everything from here on is provably too far.
-          if (ordered[c].first > threshold * (1.0 + 1e-9)) {
+          if (ordered[c].first > threshold + 1e-9 * std::fabs(threshold)) {
             me.counters.pruned += 1;
             continue;
           }
           i = ordered[c].second;
         }
         if (c + 1 < eligible.size()) cascade.prefetch(ordered.empty() ? eligible[c + 1] : ordered[c + 1].second);
-        const double d = cascade.evaluate(i, threshold, me.ws, me.counters);
-        if (d < kInfinity && top.offer(ScanHit{set.id(i), d}) && top.full()) {
+        // Abandon at the score threshold moved by the offset, widened by a
+        // few ulps so a score that rounds to the threshold is still computed.
+        const double off = offset(i);
+        const double abandon = off == 0 ? threshold : threshold + off + 1e-12 * (std::fabs(threshold) + off);
+        const double d = cascade.evaluate(i, abandon, me.ws, me.counters);
+        if (d < kInfinity && top.offer(ScanHit{set.id(i), d, d - off}) && top.full()) {
           lower_to(bound, top.kth());
         }
       }
@@ -194,7 +211,7 @@ std::vector<ScanHit> range_scan(const SequenceSet& set, SeqView q, double eps,
       for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {
         const uint32_t i = eligible[c];
         const double d = cascade.evaluate(i, eps, me.ws, me.counters);
-        if (d <= eps) me.hits.push_back(ScanHit{set.id(i), d});
+        if (d <= eps) me.hits.push_back(ScanHit{set.id(i), d, d});
       }
     }
   });
@@ -205,9 +222,10 @@ std::vector<ScanHit> range_scan(const SequenceSet& set, SeqView q, double eps,
 
 namespace {
 
-// Every eligible candidate's full distance, sorted by (distance, id).
+// Every eligible candidate's full distance, sorted by (score, id); the
+// offsets are options' hub reduction when `hub` (k-NN), else none.
 std::vector<ScanHit> all_distances(const SequenceSet& set, SeqView q, const DistanceParams& params,
-                                   const ScanOptions& options, ScanStats* stats) {
+                                   const ScanOptions& options, bool hub, ScanStats* stats) {
   const auto start = std::chrono::steady_clock::now();
   if (q.dims != set.dims() || !check_sequence(q).ok()) {
     if (stats != nullptr) *stats = ScanStats{};
@@ -215,13 +233,15 @@ std::vector<ScanHit> all_distances(const SequenceSet& set, SeqView q, const Dist
   }
   const std::vector<uint32_t> eligible = eligible_indices(set, options);
   std::vector<WorkerState> workers(thread_count(options, eligible.size()));
+  const HubOffsets offset(hub ? options : ScanOptions{});
   std::atomic<size_t> next{0};
   run_workers(static_cast<int>(workers.size()), [&](int w) {
     WorkerState& me = workers[w];
     for (size_t b = next.fetch_add(kBlock); b < eligible.size(); b = next.fetch_add(kBlock)) {
       for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {
         const uint32_t i = eligible[c];
-        me.hits.push_back(ScanHit{set.id(i), compute(q, set.view(i), params, kInfinity, me.ws)});
+        const double d = compute(q, set.view(i), params, kInfinity, me.ws);
+        me.hits.push_back(ScanHit{set.id(i), d, d - offset(i)});
         ++me.counters.computed;
       }
     }
@@ -236,7 +256,7 @@ std::vector<ScanHit> all_distances(const SequenceSet& set, SeqView q, const Dist
 std::vector<ScanHit> naive_knn_scan(const SequenceSet& set, SeqView q, size_t k,
                                     const DistanceParams& params, const ScanOptions& options,
                                     ScanStats* stats) {
-  std::vector<ScanHit> hits = all_distances(set, q, params, options, stats);
+  std::vector<ScanHit> hits = all_distances(set, q, params, options, true, stats);
   if (hits.size() > k) hits.resize(k);
   return hits;
 }
@@ -244,7 +264,7 @@ std::vector<ScanHit> naive_knn_scan(const SequenceSet& set, SeqView q, size_t k,
 std::vector<ScanHit> naive_range_scan(const SequenceSet& set, SeqView q, double eps,
                                       const DistanceParams& params, const ScanOptions& options,
                                       ScanStats* stats) {
-  std::vector<ScanHit> hits = all_distances(set, q, params, options, stats);
+  std::vector<ScanHit> hits = all_distances(set, q, params, options, false, stats);
   hits.erase(std::remove_if(hits.begin(), hits.end(), [&](const ScanHit& h) { return !(h.distance <= eps); }),
              hits.end());
   return hits;

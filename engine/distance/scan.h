@@ -2,7 +2,8 @@
 // It is the oracle every faster path (the reference index) is tested against.
 //
 // Results are exact and deterministic: identical (ids and distances, bit for
-// bit) to the naive scans for any thread count, sorted by (distance, id).
+// bit) to the naive scans for any thread count, sorted by (score, id), where
+// score = distance unless a k-NN asks for hub reduction (ScanOptions::hub).
 //
 // Thread-safety: the scans only read the set; several scans may run on one
 // set concurrently. They start their own threads (options.threads).
@@ -19,6 +20,7 @@ namespace mocapdb::distance {
 struct ScanHit {
   uint64_t id;
   double distance;
+  double score;  // the ranking key: distance - hub_weight * hub[i] (k-NN), else distance
   bool operator==(const ScanHit&) const = default;
 };
 
@@ -60,6 +62,15 @@ struct ScanOptions {
   // length bound orders by length, not similarity, and loses).
   enum class VisitOrder : uint8_t { kAuto, kAsStored, kByLowerBound };
   VisitOrder order = VisitOrder::kAuto;
+  // kNN only, hub reduction (CSLS): rank by score = d(q, i) - hub_weight *
+  // (*hub)[i] instead of d, where hub[i] >= 0 is sequence i's neighbourhood
+  // radius (mean distance to its nearest stored sequences): a clip in a dense
+  // region ("hub", small radius) loses rank to one in a sparse region. Still
+  // exact: bounds become LB - hub_weight * hub[i] and each distance abandons
+  // at the k-th score + hub_weight * hub[i]. Off when hub is null or
+  // hub_weight is 0. REQUIRES hub->size() == set.size(), finite values >= 0.
+  const std::vector<float>* hub = nullptr;
+  double hub_weight = 0;
 };
 
 // The k nearest eligible sequences to q (fewer if fewer are eligible).

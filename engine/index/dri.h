@@ -68,6 +68,11 @@ struct ClipRow {
   ClipId clip = kNoClip;
   std::vector<float> ref_dist;    // d(r_j, clip) for every reference j (size M)
   std::vector<uint16_t> ref_list; // M_s: distinct indices into references, greedy order
+  // Hub reduction (k-NN ranking by d - w * radius, dri_query.h): the mean
+  // distance from this clip to its DriIndex::hub_neighbors nearest indexed
+  // clips, measured at build; < 0 = not measured (inserted since), then
+  // DriIndex::hub_fill stands in.
+  float hub_radius = -1;
 };
 
 struct SampleQuery {
@@ -87,7 +92,15 @@ struct DriIndex {
   std::vector<ClipRow> rows;             // sorted by clip, unique
   std::vector<std::vector<ClipId>> far;  // per reference: sorted clip ids with d > mu + omega
   std::vector<std::vector<ClipId>> near; // per reference: sorted clip ids with d < mu - omega
+  uint32_t hub_neighbors = 0;            // k_r of the rows' hub_radius; 0 = none measured
+  float hub_fill = 0;                    // radius of rows without one: the median at build
+  double hub_weight = 0;                 // the default hub weight of k-NN queries (0 = plain distance)
 };
+
+// The neighbourhood radius a k-NN's hub reduction uses for `row` (>= 0).
+inline double hub_radius(const DriIndex& idx, const ClipRow& row) {
+  return static_cast<double>(row.hub_radius >= 0 ? row.hub_radius : idx.hub_fill);
+}
 
 // FAR/NEAR membership of a clip at stored distance `d` (pass the stored float
 // value widened to double, so membership agrees with the rows exactly).

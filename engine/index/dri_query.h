@@ -7,8 +7,12 @@
 //   computed by the caller with the same distance as `dist` (M calls;
 //   reference_distances in the stats). It is also used as an exact distance
 //   to the reference clips to seed the k-NN radius.
-// - Answers are sorted by (distance, clip id); k-NN keeps the k smallest
-//   (distance, clip id) pairs, so ties are broken by clip id.
+// - Answers are sorted by (score, clip id); k-NN keeps the k smallest
+//   (score, clip id) pairs, so ties are broken by clip id. score = distance,
+//   except in a k-NN with hub reduction (QueryOptions::hub_weight w != 0):
+//   score = distance - w * hub_radius(clip), still exact (the bounds and
+//   the abandoning move by each clip's offset, the FAR/NEAR sets by the
+//   largest).
 // - With a metric distance and slack 0 every answer equals the exact scan's
 //   exactly (same ids, same distances). Slack s in [0, 1) loosens every
 //   bound (also the FAR/NEAR set test) to the relaxed triangle inequality
@@ -43,6 +47,7 @@ struct Hit {
   ClipId clip = kNoClip;
   double distance = 0;   // exact, or the upper bound when by_upper_bound and not recomputed
   bool by_upper_bound = false;
+  double score = 0;      // the ranking key (see the top): distance unless hub reduction
 };
 
 // Every row's reference distances, column-major, for the queries' bounds:
@@ -58,6 +63,8 @@ struct RefColumns {
   size_t stride = 0;                    // rows rounded up to kBlock; padding holds 0
   std::vector<ClipId> ids;              // ids[i] = rows[i].clip
   std::vector<float> dist;              // refs x stride
+  std::vector<float> hub;               // hub[i] = hub_radius(idx, rows[i]), size rows
+  float hub_max = 0;                    // max of hub (0 when empty)
 };
 RefColumns make_ref_columns(const DriIndex& idx);
 
@@ -96,6 +103,9 @@ struct QueryOptions {
   // there), then hands each round over; range queries hand it up to kRound
   // clips at a time.
   static constexpr size_t kRound = 16;
+  // k-NN only: hub reduction, rank by d - hub_weight * hub_radius(clip)
+  // (finite, >= 0; 0 = plain distance). Range queries ignore it.
+  double hub_weight = 0;
   std::function<void(std::span<const ClipId> clips, double abandon_above, std::span<double> out)> distance_batch;
 };
 

@@ -19,7 +19,7 @@ Result<std::vector<Hit>> range_scan(const DriIndex& idx, double eps, const Query
     const double d = dist(row.clip, eps);
     ++st.distances_computed;
     if (std::isinf(d)) ++st.distances_abandoned;
-    if (d <= eps) hits.push_back({row.clip, d, false});
+    if (d <= eps) hits.push_back({row.clip, d, false, d});
   }
   sort_hits(hits);
   if (stats) *stats = st;
@@ -31,22 +31,24 @@ Result<std::vector<Hit>> knn_scan(const DriIndex& idx, size_t k, const QueryDist
   QueryTimer timer(stats);
   QueryStats st;
   st.clips = idx.rows.size();
-  std::vector<Hit> best;  // max-heap on (distance, clip)
-  double radius = std::numeric_limits<double>::infinity();
+  MOCAPDB_RETURN_IF_ERROR(validate_hub_weight(options));
+  std::vector<Hit> best;  // max-heap on (score, clip)
+  double radius = std::numeric_limits<double>::infinity();  // on the score
   for (const ClipRow& row : idx.rows) {
     if (k == 0) break;
     if (!eligible(options, row.clip)) continue;
-    const double d = dist(row.clip, radius);
+    const double off = options.hub_weight * hub_radius(idx, row);
+    const double d = dist(row.clip, off == 0 ? radius : radius + off + 1e-12 * (std::fabs(radius) + off));
     ++st.distances_computed;
     if (std::isinf(d)) ++st.distances_abandoned;
-    if (!(d <= radius)) continue;
-    best.push_back({row.clip, d, false});
+    if (!(d - off <= radius)) continue;
+    best.push_back({row.clip, d, false, d - off});
     std::push_heap(best.begin(), best.end(), hit_less);
     if (best.size() > k) {
       std::pop_heap(best.begin(), best.end(), hit_less);
       best.pop_back();
     }
-    if (best.size() == k) radius = best.front().distance;
+    if (best.size() == k) radius = best.front().score;
   }
   sort_hits(best);
   if (stats) *stats = st;

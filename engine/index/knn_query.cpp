@@ -10,6 +10,11 @@
 // clip's M_s list is not read by queries: in memory the all-M bound of a
 // block of rows costs less than an M_s gather (M_s still serves the build's
 // benefit count and FAR/NEAR maintenance).
+//
+// Hub reduction (options.hub_weight w > 0) ranks by score = d - w h(c): the
+// radius is on the score, each candidate's bounds move down by its offset
+// w h(c) and its distance abandons at radius + w h(c); the sets, which drop
+// whole groups of clips at once, are applied at radius + w max h.
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -39,26 +44,30 @@ double kth_smallest(std::vector<double>& values, size_t k) {
   return values[k - 1];
 }
 
-// Upper bound on the k-th neighbour distance from the references that are
+// Upper bound on the k-th neighbour score from the references that are
 // themselves live, eligible clips: d(q, r_j) is known (float-rounded, hence
 // the margin) before any per-clip work.
-double seed_radius(const DriIndex& idx, std::span<const float> qd, size_t k, const QueryOptions& options) {
+double seed_radius(const DriIndex& idx, const RefColumns& cols, std::span<const float> qd, size_t k,
+                   const QueryOptions& options) {
   std::vector<double> known;
   for (size_t j = 0; j < idx.references.size(); ++j) {
     const ClipId clip = idx.references[j].clip;
-    if (find_row(idx, clip) != nullptr && eligible(options, clip)) known.push_back(qd[j] * (1 + kRoundingMargin));
+    const ClipRow* row = find_row(idx, clip);
+    if (row == nullptr || !eligible(options, clip)) continue;
+    const double offset = options.hub_weight * cols.hub[static_cast<size_t>(row - idx.rows.data())];
+    known.push_back(qd[j] * (1 + kRoundingMargin) - offset);
   }
   return kth_smallest(known, k);
 }
 
-// Max-heap on (distance, clip): the front is the current k-th best.
+// Max-heap on (score, clip): the front is the current k-th best.
 class BestK {
  public:
   explicit BestK(size_t k) : k_(k) {}
   bool full() const { return hits_.size() == k_; }
-  double worst() const { return hits_.front().distance; }
-  void offer(ClipId clip, double d) {
-    hits_.push_back({clip, d, false});
+  double worst() const { return hits_.front().score; }
+  void offer(ClipId clip, double d, double score) {
+    hits_.push_back({clip, d, false, score});
     std::push_heap(hits_.begin(), hits_.end(), hit_less);
     if (hits_.size() > k_) {
       std::pop_heap(hits_.begin(), hits_.end(), hit_less);
@@ -79,12 +88,13 @@ class KnnSearch {
  public:
   KnnSearch(Mode mode, const DriIndex& idx, const RefColumns& cols, std::span<const float> qd, size_t k,
             double slack, const QueryDistance& dist, const QueryOptions& options)
-      : idx_(idx), cols_(cols), qd_(qd), k_(k), slack_(slack), dist_(dist), options_(options), best_(k) {
+      : idx_(idx), cols_(cols), qd_(qd), k_(k), slack_(slack), dist_(dist), options_(options),
+        hub_weight_(options.hub_weight), max_offset_(hub_weight_ * cols.hub_max), best_(k) {
     if (mode == Mode::kDoubleReference) sets_.emplace(idx, qd, slack);
   }
 
   std::vector<Hit> run(QueryStats& st) {
-    radius_ = seed_radius(idx_, qd_, k_, options_);
+    radius_ = seed_radius(idx_, cols_, qd_, k_, options_);
     st.dropped_by_sets = shrink_sets();
     collect_candidates(st);
     std::vector<double> ubs;
@@ -98,7 +108,7 @@ class KnnSearch {
     const double r = radius_;
     if (options_.row_lower_bound) {
       for (Candidate& c : candidates_)
-        if (c.lb <= r) c.lb = std::max(c.lb, options_.row_lower_bound(c.row));
+        if (c.lb <= r) c.lb = std::max(c.lb, options_.row_lower_bound(c.row) - offset(c.row));
     }
     auto kept = std::partition(candidates_.begin(), candidates_.end(), [r](const Candidate& c) { return c.lb <= r; });
     st.dropped_by_lower_bound += static_cast<uint64_t>(candidates_.end() - kept);
@@ -108,8 +118,19 @@ class KnnSearch {
   }
 
  private:
-  // Drops the sets prunable at the current radius; returns the clips newly dropped.
-  uint64_t shrink_sets() { return sets_ && std::isfinite(radius_) ? sets_->apply(radius_) : 0; }
+  // Drops the sets prunable at the current radius (on the distance: the
+  // score radius plus the largest offset); returns the clips newly dropped.
+  uint64_t shrink_sets() { return sets_ && std::isfinite(radius_) ? sets_->apply(radius_ + max_offset_) : 0; }
+
+  // w h(row): what hub reduction subtracts from the row's distance (0 without).
+  double offset(size_t row) const { return hub_weight_ == 0 ? 0.0 : hub_weight_ * cols_.hub[row]; }
+
+  // The distance above which `row` cannot beat score radius r, a few ulps
+  // wide so that a score rounding to r is still computed.
+  double abandon_at(double r, size_t row) const {
+    const double off = offset(row);
+    return off == 0 ? r : r + off + 1e-12 * (std::fabs(r) + off);
+  }
 
   // Bounds over all M references for every row the sets did not drop, a
   // block of rows at a time from the column copy (elementwise, vectorised):
@@ -127,12 +148,13 @@ class KnnSearch {
       bounds_block(cols_, qd_.data(), first, slack_, lb, ub);
       for (size_t b = 0; b < count; ++b) {
         if ((gone >> b) & 1) continue;
-        if (lb[b] > radius_) {
+        const double off = offset(first + b);
+        if (lb[b] - off > radius_) {
           ++st.dropped_by_lower_bound;
           continue;
         }
         if (!eligible(options_, cols_.ids[first + b])) continue;
-        candidates_.push_back({lb[b], ub[b], first + b});
+        candidates_.push_back({lb[b] - off, ub[b] - off, first + b});
       }
     }
   }
@@ -202,11 +224,12 @@ class KnnSearch {
           if (ahead < sorted_end_) options_.prefetch(cols_.ids[candidates_[ahead].row], stage);
         }
       }
-      const ClipId clip = cols_.ids[candidates_[pos].row];
-      const double d = dist_(clip, radius_);
+      const size_t row = candidates_[pos].row;
+      const ClipId clip = cols_.ids[row];
+      const double d = dist_(clip, abandon_at(radius_, row));
       ++st.distances_computed;
       if (std::isinf(d)) ++st.distances_abandoned;
-      take(clip, d);
+      take(clip, d, d - offset(row));
     }
   }
 
@@ -215,7 +238,11 @@ class KnnSearch {
   // round, whose bookkeeping is prefetched meanwhile.
   void evaluate_round_at_once(double round_radius, size_t next, QueryStats& st) {
     round_clips_.clear();
-    for (size_t pos : round_) round_clips_.push_back(cols_.ids[candidates_[pos].row]);
+    double abandon = round_radius;  // one value for the round: the loosest of its candidates'
+    for (size_t pos : round_) {
+      round_clips_.push_back(cols_.ids[candidates_[pos].row]);
+      abandon = std::max(abandon, abandon_at(round_radius, candidates_[pos].row));
+    }
     if (options_.prefetch) {  // bookkeeping only: later stages would stall here, before the workers start
       for (ClipId clip : round_clips_) options_.prefetch(clip, 0);
       sort_through(next + QueryOptions::kRound);
@@ -223,20 +250,20 @@ class KnnSearch {
         options_.prefetch(cols_.ids[candidates_[p].row], 0);
     }
     round_dist_.assign(round_clips_.size(), kInf);
-    options_.distance_batch(round_clips_, round_radius, round_dist_);
+    options_.distance_batch(round_clips_, abandon, round_dist_);
     for (size_t j = 0; j < round_clips_.size(); ++j) {
       ++st.distances_computed;
       if (std::isinf(round_dist_[j])) ++st.distances_abandoned;
-      take(round_clips_[j], round_dist_[j]);
+      take(round_clips_[j], round_dist_[j], round_dist_[j] - offset(candidates_[round_[j]].row));
     }
   }
 
-  // A distance d(q, clip) <= the radius joins the k best and may shrink the
-  // radius. Sets are not re-applied: each candidate's lower bound over all M
-  // stored distances already drops every clip a set would.
-  void take(ClipId clip, double d) {
-    if (!(d <= radius_)) return;
-    best_.offer(clip, d);
+  // A score <= the radius joins the k best and may shrink the radius. Sets
+  // are not re-applied: each candidate's lower bound over all M stored
+  // distances already drops every clip a set would.
+  void take(ClipId clip, double d, double score) {
+    if (!(score <= radius_)) return;
+    best_.offer(clip, d, score);
     if (best_.full() && best_.worst() < radius_) radius_ = best_.worst();
   }
 
@@ -247,6 +274,7 @@ class KnnSearch {
   double slack_;
   const QueryDistance& dist_;
   const QueryOptions& options_;
+  double hub_weight_, max_offset_;
   BestK best_;
   std::optional<SetPruner> sets_;
   std::vector<Candidate> candidates_;
@@ -261,6 +289,7 @@ Result<std::vector<Hit>> knn_impl(Mode mode, const DriIndex& idx, std::span<cons
                                   const QueryDistance& dist, const QueryOptions& options, QueryStats* stats) {
   QueryTimer timer(stats);
   MOCAPDB_RETURN_IF_ERROR(validate_query(idx, qd));
+  MOCAPDB_RETURN_IF_ERROR(validate_hub_weight(options));
   Result<double> slack = effective_slack(idx, options);
   if (!slack.ok()) return slack.status();
   RefColumns owned;

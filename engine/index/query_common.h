@@ -31,6 +31,12 @@ inline Status validate_radius(double eps) {
   return Status::OK();
 }
 
+inline Status validate_hub_weight(const QueryOptions& options) {
+  if (!(options.hub_weight >= 0) || !std::isfinite(options.hub_weight))
+    return Status::InvalidArgument("hub weight must be finite and >= 0, got " + std::to_string(options.hub_weight));
+  return Status::OK();
+}
+
 inline Result<double> effective_slack(const DriIndex& idx, const QueryOptions& options) {
   const double slack = options.slack < 0 ? idx.params.slack : options.slack;
   if (!(slack >= 0 && slack < 1))
@@ -57,7 +63,7 @@ inline bool eligible(const QueryOptions& options, ClipId clip) {
 }
 
 inline bool hit_less(const Hit& a, const Hit& b) {
-  return a.distance != b.distance ? a.distance < b.distance : a.clip < b.clip;
+  return a.score != b.score ? a.score < b.score : a.clip < b.clip;
 }
 
 inline void sort_hits(std::vector<Hit>& hits) { std::sort(hits.begin(), hits.end(), hit_less); }

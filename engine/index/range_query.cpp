@@ -45,7 +45,7 @@ class PendingDistances {
   void finish(ClipId clip, bool by_upper_bound, double d) {
     ++st_.distances_computed;
     if (std::isinf(d)) ++st_.distances_abandoned;
-    if (d <= eps_) hits_.push_back({clip, d, by_upper_bound});
+    if (d <= eps_) hits_.push_back({clip, d, by_upper_bound, d});
   }
 
   double eps_;
@@ -77,7 +77,7 @@ void decide_clip(size_t row, ClipId clip, const Bounds& b, double eps, const Que
   if (by_upper_bound) {
     ++st.accepted_by_upper_bound;
     if (!options.exact_distance_for_upper_bound_hits) {
-      hits.push_back({clip, b.ub, true});
+      hits.push_back({clip, b.ub, true, b.ub});
       return;
     }
   }

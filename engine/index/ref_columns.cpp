@@ -73,9 +73,12 @@ RefColumns make_ref_columns(const DriIndex& idx) {
   c.stride = (c.rows + RefColumns::kBlock - 1) / RefColumns::kBlock * RefColumns::kBlock;
   c.ids.resize(c.rows);
   c.dist.assign(c.refs * c.stride, 0.0f);
+  c.hub.resize(c.rows);
   for (size_t i = 0; i < c.rows; ++i) {
     const ClipRow& row = idx.rows[i];
     c.ids[i] = row.clip;
+    c.hub[i] = static_cast<float>(hub_radius(idx, row));
+    c.hub_max = std::max(c.hub_max, c.hub[i]);
     const size_t m = std::min(row.ref_dist.size(), c.refs);  // check_invariants: always M
     for (size_t j = 0; j < m; ++j) c.dist[j * c.stride + i] = row.ref_dist[j];
   }
@@ -84,7 +87,8 @@ RefColumns make_ref_columns(const DriIndex& idx) {
 
 Status check_columns(const DriIndex& idx, const RefColumns& c) {
   if (c.rows != idx.rows.size() || c.refs != idx.references.size() || c.ids.size() != c.rows ||
-      c.dist.size() != c.refs * c.stride || c.stride % RefColumns::kBlock != 0 || c.stride < c.rows) {
+      c.dist.size() != c.refs * c.stride || c.stride % RefColumns::kBlock != 0 || c.stride < c.rows ||
+      c.hub.size() != c.rows) {
     return Status::InvalidArgument("reference columns (" + std::to_string(c.rows) + " rows x " +
                                    std::to_string(c.refs) + ") were not made from this index (" +
                                    std::to_string(idx.rows.size()) + " rows x " +

@@ -44,6 +44,7 @@ void check_same(const std::vector<ScanHit>& got, const std::vector<ScanHit>& wan
     INFO("rank ", i);
     CHECK(got[i].id == want[i].id);
     CHECK(got[i].distance == want[i].distance);  // bit for bit
+    CHECK(got[i].score == want[i].score);
   }
 }
 
@@ -93,6 +94,54 @@ TEST_CASE("knn_scan and range_scan equal the naive scans") {
         }
       }
     }
+  }
+}
+
+TEST_CASE("Hub reduction: knn_scan by d - w * hub equals the naive scan and a plain re-ranking") {
+  std::mt19937_64 rng(77);
+  for (DistanceKind kind : {DistanceKind::kDtw, DistanceKind::kErp, DistanceKind::kEuclidean}) {
+    DistanceParams p;
+    p.kind = kind;
+    std::vector<OwnedSeq> store;
+    const SequenceSet set = make_set(rng, 200, p, &store);
+    // Radii on the scale of the distances themselves.
+    const OwnedSeq probe = random_walk(rng, 40, kDims);
+    const auto plain_all = naive_knn_scan(set, probe.view(), set.size(), p, ScanOptions{}, nullptr);
+    std::uniform_real_distribution<float> radius(0.0f, static_cast<float>(plain_all[plain_all.size() / 2].distance));
+    std::vector<float> hub(set.size());
+    for (float& h : hub) h = radius(rng);
+    size_t reordered = 0;
+    for (int query = 0; query < 4; ++query) {
+      const OwnedSeq fresh = random_walk(rng, 20 + 11 * query, kDims);
+      for (double w : {0.5, 3.0}) {
+        // The oracle of the oracle: every plain distance, re-ranked by score.
+        auto ranked = naive_knn_scan(set, fresh.view(), set.size(), p, ScanOptions{}, nullptr);
+        for (ScanHit& h : ranked) h.score = h.distance - w * hub[(h.id - 1000) / 7];
+        std::sort(ranked.begin(), ranked.end(),
+                  [](const ScanHit& a, const ScanHit& b) { return a.score != b.score ? a.score < b.score : a.id < b.id; });
+        for (int variant = 0; variant < 6; ++variant) {
+          ScanOptions o;
+          o.threads = 1 + variant % 2;
+          o.cascade = static_cast<BoundCascade>((variant / 2) % 4);
+          o.order = variant >= 4 ? ScanOptions::VisitOrder::kByLowerBound : ScanOptions::VisitOrder::kAuto;
+          o.hub = &hub;
+          o.hub_weight = w;
+          INFO(distance_name(kind), " query ", query, " w ", w, " variant ", variant);
+          for (size_t k : {size_t{1}, size_t{10}, size_t{60}}) {
+            std::vector<ScanHit> want(ranked.begin(), ranked.begin() + static_cast<std::ptrdiff_t>(k));
+            check_same(naive_knn_scan(set, fresh.view(), k, p, o, nullptr), want);
+            check_same(knn_scan(set, fresh.view(), k, p, o, nullptr), want);
+          }
+          // Range scans ignore the hub: plain distances.
+          const double eps = ranked[5].distance;
+          check_same(range_scan(set, fresh.view(), eps, p, o, nullptr),
+                     naive_range_scan(set, fresh.view(), eps, p, ScanOptions{}, nullptr));
+        }
+        const auto plain = naive_knn_scan(set, fresh.view(), 10, p, ScanOptions{}, nullptr);
+        for (size_t i = 0; i < 10; ++i) reordered += plain[i].id != ranked[i].id;
+      }
+    }
+    CHECK(reordered > 0);
   }
 }
 

@@ -37,6 +37,7 @@ void require_same(const std::vector<Hit>& truth, const Result<std::vector<Hit>>&
   for (size_t i = 0; i < truth.size(); ++i) {
     CHECK(got.value()[i].clip == truth[i].clip);
     CHECK(got.value()[i].distance == truth[i].distance);
+    CHECK(got.value()[i].score == truth[i].score);
   }
 }
 
@@ -276,6 +277,69 @@ TEST_CASE("A caller's per-row lower bound keeps the exact answers and saves dist
   }
   MESSAGE("distances with / without the per-row bound: " << bounded << " / " << plain);
   CHECK(bounded < plain);
+}
+
+TEST_CASE("Hub reduction: k-NN by d - w * hub radius is exact on every path") {
+  // Random radii (some rows unmeasured: the fill stands in), weights from
+  // mild to larger than the distances themselves (negative scores), with and
+  // without the column copy, a caller's row bound and a batch evaluator.
+  for (uint64_t seed = 61; seed <= 64; ++seed) {
+    CAPTURE(seed);
+    const PointCloud cloud = make_cloud(seed, 800, 6, 9, seed % 2 ? Metric::kEuclidean : Metric::kL1);
+    auto built = build_dri(cloud.ids, cloud.pair(), small_params(seed));
+    REQUIRE(built.ok());
+    DriIndex& idx = *built;
+    std::mt19937_64 rng(seed);
+    std::uniform_real_distribution<float> radius(0.0f, 2.0f * static_cast<float>(idx.scale));
+    for (ClipRow& row : idx.rows) row.hub_radius = rng() % 7 == 0 ? -1.0f : radius(rng);
+    idx.hub_neighbors = 10;
+    idx.hub_fill = static_cast<float>(idx.scale);
+    const RefColumns columns = make_ref_columns(idx);
+    for (size_t i = 0; i < columns.rows; ++i) REQUIRE(columns.hub[i] == static_cast<float>(hub_radius(idx, idx.rows[i])));
+    uint64_t reordered = 0;
+    for (int t = 0; t < 12; ++t) {
+      const Point q = make_query(cloud, rng);
+      const std::vector<float> qd = cloud.ref_dist(idx, q);
+      const QueryDistance dist = cloud.to(q);
+      for (double w : {0.0, 0.25, 1.0, 4.0}) {
+        QueryOptions options;
+        options.hub_weight = w;
+        if (t % 2) options.columns = &columns;
+        if (t % 3 == 1) options.row_lower_bound = [&](size_t row) { return 0.9 * cloud.exact(q, idx.rows[row].clip); };
+        if (t % 4 == 3)
+          options.distance_batch = [&](std::span<const ClipId> clips, double abandon, std::span<double> out) {
+            for (size_t i = 0; i < clips.size(); ++i) out[i] = dist(clips[i], abandon);
+          };
+        const std::vector<Hit> all = brute_force(cloud, idx, q, options);
+        INFO("query " << t << " w " << w);
+        for (size_t k : {size_t{1}, size_t{10}, size_t{60}}) {
+          INFO("k = " << k);
+          require_same(brute_knn(all, k), knn_query(idx, qd, k, dist, options, nullptr), "knn_query");
+          require_same(brute_knn(all, k), knn_query_one_way(idx, qd, k, dist, options, nullptr), "knn_query_one_way");
+          require_same(brute_knn(all, k), knn_scan(idx, k, dist, options, nullptr), "knn_scan");
+        }
+        if (w > 0) {
+          QueryOptions plain;
+          reordered += brute_force(cloud, idx, q, plain)[0].clip != all[0].clip;
+        }
+        // Range queries ignore the weight: plain distances, plain order.
+        const double eps = all[all.size() / 50].distance;
+        QueryOptions plain = options;
+        plain.hub_weight = 0;
+        require_same(brute_range(brute_force(cloud, idx, q, plain), eps), range_query(idx, qd, eps, dist, options, nullptr),
+                     "range_query");
+      }
+    }
+    CHECK(reordered > 0);  // the weights do change answers
+  }
+  QueryOptions bad;
+  bad.hub_weight = -1;
+  const PointCloud cloud = make_cloud(5, 200, 4, 5, Metric::kEuclidean);
+  auto idx = build_dri(cloud.ids, cloud.pair(), small_params(5));
+  REQUIRE(idx.ok());
+  const Point q = cloud.points.at(idx->rows[0].clip);
+  CHECK(knn_query(*idx, cloud.ref_dist(*idx, q), 5, cloud.to(q), bad, nullptr).status().IsInvalidArgument());
+  CHECK(knn_scan(*idx, 5, cloud.to(q), bad, nullptr).status().IsInvalidArgument());
 }
 
 }  // namespace

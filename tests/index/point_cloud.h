@@ -108,10 +108,12 @@ inline std::vector<Hit> brute_force(const PointCloud& cloud, const DriIndex& idx
   std::vector<Hit> all;
   for (const ClipRow& row : idx.rows) {
     if (row.clip == options.exclude || (options.filter && !options.filter(row.clip))) continue;
-    all.push_back({row.clip, cloud.exact(q, row.clip), false});
+    const double d = cloud.exact(q, row.clip);
+    all.push_back({row.clip, d, false, d - options.hub_weight * hub_radius(idx, row)});
   }
+  // By score (= distance without hub reduction), ties by clip.
   std::sort(all.begin(), all.end(), [](const Hit& a, const Hit& b) {
-    return a.distance != b.distance ? a.distance < b.distance : a.clip < b.clip;
+    return a.score != b.score ? a.score < b.score : a.clip < b.clip;
   });
   return all;
 }
