@@ -73,8 +73,8 @@ json to_json(const ClipInfo& c) {
 }
 
 json to_json(const Hit& h) {
-  return json{{"id", h.id}, {"name", h.name}, {"distance", h.distance}, {"decided_by", h.decided_by},
-              {"tags", h.tags}};
+  return json{{"id", h.id},         {"name", h.name},   {"distance", h.distance}, {"score", h.score},
+              {"decided_by", h.decided_by}, {"tags", h.tags}};
 }
 
 json to_json(const QueryStats& s) {
@@ -90,7 +90,8 @@ json to_json(const QueryStats& s) {
               {"seconds_embed", s.seconds_embed},
               {"seconds_search", s.seconds_search},
               {"seconds_total", s.seconds_total},
-              {"residual", s.residual}};
+              {"residual", s.residual},
+              {"hub_weight", s.hub_weight}};
 }
 
 json to_json(const EvalClassScores& s) {

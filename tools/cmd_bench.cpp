@@ -79,6 +79,7 @@ struct BenchQueryArgs {
   std::uint64_t seed = 7;
   std::string distance;
   int threads = 0;
+  double hub_weight = -1;  // every mode's QueryParams::hub_weight (< 0: the index's default)
   std::vector<std::string> modes{"naive", "exact", "one_way", "dri"};
 };
 
@@ -105,10 +106,11 @@ void cmd_bench_query(const BenchQueryArgs& a) {
   std::shuffle(ids.begin(), ids.end(), rng);
   ids.resize(std::min(a.queries, ids.size()));
   std::printf("bench query: %s, %llu clips, %zu queries (seed %llu), k-NN k=%zu, distance %s, index v%u (%u refs), "
-              "threads %s\n",
+              "threads %s, hub weight %s\n",
               a.db.c_str(), static_cast<unsigned long long>(clips.size()), ids.size(),
               static_cast<unsigned long long>(a.seed), a.k, a.distance.empty() ? stats.distance.c_str() : a.distance.c_str(),
-              stats.index_version, stats.references, a.threads > 0 ? std::to_string(a.threads).c_str() : "all");
+              stats.index_version, stats.references, a.threads > 0 ? std::to_string(a.threads).c_str() : "all",
+              a.hub_weight < 0 ? "the index's" : std::to_string(a.hub_weight).c_str());
   // Modes are interleaved per query (in an order that rotates with the
   // query) so that load from other processes falls on every mode alike.
   std::vector<ModeResult> results;
@@ -137,6 +139,7 @@ void cmd_bench_query(const BenchQueryArgs& a) {
       p.mode = m.search_mode;
       p.threads = m.threads;
       p.distance = a.distance;
+      p.hub_weight = a.hub_weight;
       QueryInput q;
       q.id = ids[i];
       double t0 = now_seconds();
@@ -210,6 +213,8 @@ void add_bench_commands(CLI::App& app) {
                  "against the modes without a suffix")
       ->capture_default_str();
   bq->add_option("--threads", qa->threads, "threads per query (0 = all cores); 1 gives the per-core cost")
+      ->capture_default_str();
+  bq->add_option("--hub-weight", qa->hub_weight, "k-NN hub reduction weight of every mode (< 0: the index's default)")
       ->capture_default_str();
   bq->callback([qa] { cmd_bench_query(*qa); });
   add_bench_augment_command(*bench);

@@ -79,7 +79,8 @@ void cmd_build(const BuildArgs& a) {
                       {"training_frames", r.training_frames}, {"clips_embedded", r.clips_embedded},
                       {"references", r.references},        {"seconds_train", r.seconds_train},
                       {"seconds_embed", r.seconds_embed},  {"seconds_index", r.seconds_index},
-                      {"slack", r.slack},                  {"eigenvalues", r.eigenvalues}}
+                      {"seconds_hubs", r.seconds_hubs},    {"slack", r.slack},
+                      {"eigenvalues", r.eigenvalues}}
                      .dump(-1, ' ', false, kJsonReplace)
               << "\n";
     return;
@@ -87,8 +88,8 @@ void cmd_build(const BuildArgs& a) {
   std::printf("model v%u: %zu training frames, train %.2f s; %zu clips embedded in %.2f s\n", r.model_version,
               r.training_frames, r.seconds_train, r.clips_embedded, r.seconds_embed);
   if (r.index_version)
-    std::printf("index v%u: %zu references, slack %.4g, built in %.2f s\n", r.index_version, r.references, r.slack,
-                r.seconds_index);
+    std::printf("index v%u: %zu references, slack %.4g, built in %.2f s (hub radii %.2f s)\n", r.index_version,
+                r.references, r.slack, r.seconds_index, r.seconds_hubs);
 }
 
 }  // namespace
@@ -137,6 +138,10 @@ void add_build_command(CLI::App& app) {
   c->add_option("--per-clip-refs", o.per_clip_refs, "references per clip m_s")->capture_default_str();
   c->add_option("--omega", o.omega, "FAR/NEAR margin (<0: default)")->capture_default_str();
   c->add_option("--recall-target", o.recall_target, "DTW slack calibration target")->capture_default_str();
+  c->add_option("--hub-neighbors", o.hub_neighbors,
+                "neighbours of each clip's hub radius, one index k-NN per clip (0 = no hub reduction)")
+      ->capture_default_str();
+  c->add_option("--hub-weight", o.hub_weight, "the queries' default hub reduction weight")->capture_default_str();
   c->add_flag("--json", a->json_out);
   c->callback([a] { cmd_build(*a); });
 }

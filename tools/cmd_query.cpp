@@ -87,14 +87,20 @@ void cmd_query(QueryArgs& a) {
       std::cout << json{{"query", query_json(q)}, {"hits", hits}, {"stats", to_json(r->stats)}}.dump(-1, ' ', false, kJsonReplace) << "\n";
       continue;
     }
-    std::printf("query %s: %zu hits (%s, %llu distances, %.2f ms)\n", query_json(q).dump(-1, ' ', false, kJsonReplace).c_str(), r->hits.size(),
+    const bool hubs = r->stats.hub_weight > 0;
+    std::printf("query %s: %zu hits (%s, %llu distances, %.2f ms%s)\n", query_json(q).dump(-1, ' ', false, kJsonReplace).c_str(), r->hits.size(),
                 r->stats.path.c_str(), static_cast<unsigned long long>(r->stats.distances_computed),
-                r->stats.seconds_total * 1e3);
+                r->stats.seconds_total * 1e3,
+                hubs ? (", ranked by score, hub weight " + std::to_string(r->stats.hub_weight).substr(0, 4)).c_str() : "");
     for (const auto& h : r->hits) {
       std::string tags;
       for (const auto& [k, v] : h.tags) tags += (tags.empty() ? "" : " ") + k + "=" + v;
-      std::printf("  %6llu  %10.4f  %-40s %s\n", static_cast<unsigned long long>(h.id), h.distance, h.name.c_str(),
-                  tags.c_str());
+      if (hubs)
+        std::printf("  %6llu  %10.4f  score %10.4f  %-40s %s\n", static_cast<unsigned long long>(h.id), h.distance,
+                    h.score, h.name.c_str(), tags.c_str());
+      else
+        std::printf("  %6llu  %10.4f  %-40s %s\n", static_cast<unsigned long long>(h.id), h.distance, h.name.c_str(),
+                    tags.c_str());
     }
   }
   if (failures) throw CommandError{std::to_string(failures) + " of " + std::to_string(queries.size()) + " queries failed"};
@@ -125,7 +131,8 @@ void cmd_eval(EvalArgs& a) {
                       {"mean_query_seconds", r.mean_query_seconds},
                       {"p95_query_seconds", r.p95_query_seconds},
                       {"mean_distances_computed", r.mean_distances_computed},
-                      {"recall_vs_exact", r.recall_vs_exact}}
+                      {"recall_vs_exact", r.recall_vs_exact},
+                      {"hub_weight", r.hub_weight}}
                      .dump(-1, ' ', false, kJsonReplace)
               << "\n";
     return;
@@ -141,9 +148,9 @@ void cmd_eval(EvalArgs& a) {
     for (const auto& [name, s] : r.per_class) line(name, s);
   line("overall", r.overall);
   line("overall (class >= k others)", r.overall_large_classes);
-  std::printf("path %s: %.3f ms/query mean, %.3f ms p95, %.1f distances/query, recall vs exact %.4f\n",
+  std::printf("path %s: %.3f ms/query mean, %.3f ms p95, %.1f distances/query, recall vs exact %.4f, hub weight %g\n",
               r.path.c_str(), r.mean_query_seconds * 1e3, r.p95_query_seconds * 1e3, r.mean_distances_computed,
-              r.recall_vs_exact);
+              r.recall_vs_exact, r.hub_weight);
 }
 
 void add_query_params(CLI::App* c, QueryParams& p) {
@@ -151,6 +158,9 @@ void add_query_params(CLI::App* c, QueryParams& p) {
   c->add_option("--band", p.band, "DTW band fraction (default: the database's)");
   c->add_option("--mode", p.mode, "auto | exact | naive | one_way | dri")->capture_default_str();
   c->add_option("--slack", p.slack, "DTW reference-bound slack in [0, 1), relative (default: calibrated)");
+  c->add_option("--hub-weight", p.hub_weight,
+                "k-NN hub reduction: rank by distance - w * the clip's neighbourhood radius (0 = plain distance; "
+                "default: the index's)");
   c->add_option("--threads", p.threads,
                  "cores per query (0 = the database's setting: all cores; answers are the same for any value)")
       ->check(CLI::Range(0, 256))

@@ -125,13 +125,15 @@ Result<json> decode_value(std::string_view table, std::string_view key, std::str
     return json{{"version", s.version}, {"model_version", s.model_version},
                 {"distance", distance::distance_name(s.kind)}, {"band", s.dparams.band},
                 {"per_clip_refs", s.dri.params.per_clip_refs}, {"slack", s.dri.params.slack}, {"scale", s.dri.scale},
-                {"samples", s.dri.samples.size()}, {"references", refs}};
+                {"samples", s.dri.samples.size()}, {"hub_neighbors", s.dri.hub_neighbors},
+                {"hub_fill", s.dri.hub_fill}, {"hub_weight", s.dri.hub_weight}, {"references", refs}};
   }
   if (table == table::kRefDist) {
     index::ClipRow row;
     std::uint32_t version = 0;
     MOCAPDB_RETURN_IF_ERROR(decode_refrow(value, 0, ctx, &version, row));
-    return json{{"index_version", version}, {"ref_dist", row.ref_dist}, {"ref_list", row.ref_list}};
+    return json{{"index_version", version}, {"ref_dist", row.ref_dist}, {"ref_list", row.ref_list},
+                {"hub_radius", row.hub_radius}};
   }
   if (table == table::kRefSeq) {
     RefSeq r;

@@ -2,12 +2,15 @@
 // index. Everything is computed from one read snapshot outside any write
 // transaction, then written in ONE write transaction (readers see the old
 // model and index until it commits, then the new ones).
+#include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <chrono>
 #include <thread>
 
 #include "engine/db/database_impl.h"
 #include "engine/db/format.h"
+#include "engine/distance/cascade.h"
 #include "engine/embed/sampling.h"
 #include "engine/index/slack_calibration.h"
 #include "engine/skeleton/joint_mapping.h"
@@ -35,6 +38,8 @@ Status validate(const BuildOptions& o) {
   if (o.references < 1) return Status::InvalidArgument("--references must be at least 1");
   if (o.per_clip_refs < 1) return Status::InvalidArgument("--per-clip-refs must be at least 1");
   if (!(o.recall_target > 0 && o.recall_target <= 1)) return Status::InvalidArgument("--recall-target in (0, 1]");
+  if (!(o.hub_weight >= 0 && o.hub_weight < 1)) return Status::InvalidArgument("--hub-weight must be in [0, 1)");
+  if (o.hub_neighbors > 1000) return Status::InvalidArgument("--hub-neighbors must be at most 1000");
   return Status::OK();
 }
 
@@ -131,9 +136,63 @@ Status embed_all(const EmbeddingModel& model, std::vector<ClipData>& clips, int 
   return Status::OK();
 }
 
+// Hub radii (BuildOptions::hub_neighbors): for every row, one index k-NN
+// (the query path's bounds and cascade; the clip itself excluded), radius =
+// the mean of its neighbours' distances. On `threads` threads; the rows are
+// written in place, the fill is their median.
+Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::DistanceParams& dp,
+                         std::uint32_t neighbors, int threads, index::DriIndex& dri) {
+  if (neighbors == 0 || dri.rows.empty() || clips.empty()) return Status::OK();
+  distance::SequenceSet set(clips.front().embedded.dims);
+  std::unordered_map<ClipId, std::uint32_t> seq_of;
+  for (const ClipData& c : clips) {
+    const distance::SeqView v{c.embedded.values.data(), c.embedded.frames, c.embedded.dims};
+    seq_of[c.id] = static_cast<std::uint32_t>(set.size());
+    MOCAPDB_RETURN_IF_ERROR(set.checked_add(c.id, v, distance::summarize(v, dp)).WithContext("clip " + std::to_string(c.id)));
+  }
+  const index::RefColumns columns = index::make_ref_columns(dri);
+  std::vector<float> radius(dri.rows.size(), 0.0f);
+  std::atomic<std::size_t> next{0};
+  std::vector<Status> errors(static_cast<std::size_t>(std::max(threads, 1)));
+  auto worker = [&](int w) {
+    distance::Workspace ws;
+    distance::CascadeCounters counters;
+    for (std::size_t i; (i = next.fetch_add(1)) < dri.rows.size();) {
+      const index::ClipRow& row = dri.rows[i];
+      const distance::Cascade cascade(set, set.view(seq_of.at(row.clip)), dp, distance::BoundCascade::kKimKeogh);
+      const index::QueryDistance dist = [&](ClipId c, double abandon) {
+        return cascade.evaluate(seq_of.at(c), abandon, ws, counters);
+      };
+      index::QueryOptions qo;
+      qo.exclude = row.clip;
+      qo.columns = &columns;
+      // The row's d(r_j, clip) stand for the query's d(clip, r_j) (DTW's band
+      // rule is symmetric, ERP and TWED are metrics).
+      auto hits = index::knn_query(dri, row.ref_dist, neighbors, dist, qo, nullptr);
+      if (!hits.ok()) {
+        errors[static_cast<std::size_t>(w)] = hits.status();
+        return;
+      }
+      double sum = 0;
+      for (const index::Hit& h : *hits) sum += h.distance;
+      radius[i] = hits->empty() ? 0.0f : static_cast<float>(sum / static_cast<double>(hits->size()));
+    }
+  };
+  std::vector<std::thread> pool;
+  for (int w = 1; w < threads; ++w) pool.emplace_back(worker, w);
+  worker(0);
+  for (auto& t : pool) t.join();
+  for (auto& e : errors) MOCAPDB_RETURN_IF_ERROR(e.WithContext("hub radii"));
+  for (std::size_t i = 0; i < dri.rows.size(); ++i) dri.rows[i].hub_radius = radius[i];
+  std::nth_element(radius.begin(), radius.begin() + static_cast<std::ptrdiff_t>(radius.size() / 2), radius.end());
+  dri.hub_fill = radius[radius.size() / 2];
+  dri.hub_neighbors = neighbors;
+  return Status::OK();
+}
+
 Result<IndexState> build_index(const std::vector<ClipData>& clips, const BuildOptions& o,
                                const distance::DistanceParams& dp, std::uint32_t version, std::uint32_t model_version,
-                               double* slack_out) {
+                               int threads, BuildReport& report) {
   IndexState s;
   s.version = version;
   s.model_version = model_version;
@@ -161,13 +220,19 @@ Result<IndexState> build_index(const std::vector<ClipData>& clips, const BuildOp
   auto dri = index::build_dri(ids, pair, p);
   if (!dri.ok()) return dri.status();
   s.dri = std::move(dri).value();
-  *slack_out = 0;
+  report.slack = 0;
   if (!distance::is_metric(dp.kind)) {
     auto cal = index::calibrate_slack(s.dri, pair, o.recall_target);
     if (!cal.ok()) return cal.status();
     s.dri.params.slack = cal->slack;
-    *slack_out = cal->slack;
+    report.slack = cal->slack;
   }
+  if (o.hub_neighbors > 0) {
+    const double t_hubs = now();
+    MOCAPDB_RETURN_IF_ERROR(measure_hub_radii(clips, dp, o.hub_neighbors, threads, s.dri));
+    report.seconds_hubs = now() - t_hubs;
+  }
+  s.dri.hub_weight = o.hub_neighbors > 0 ? o.hub_weight : 0;
   for (const auto& r : s.dri.references) {
     RefSeq rs;
     rs.clip = r.clip;
@@ -232,7 +297,7 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   std::optional<IndexState> idx;
   bool want_index = !o.skip_index && (new_model || o.reindex || o.index_only || state.index_version == 0);
   if (want_index) {
-    auto built = build_index(clips, o, dp, state.index_version + 1, mdl->version(), &report.slack);
+    auto built = build_index(clips, o, dp, state.index_version + 1, mdl->version(), threads(), report);
     if (!built.ok()) return built.status().WithContext("index");
     idx = std::move(built).value();
   }

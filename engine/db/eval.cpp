@@ -4,7 +4,8 @@
 //  * the chosen path (params.mode) answers k-NN(k): P@1, P@k, recall@k and
 //    its recall against the exact scan's k-NN; time per query;
 //  * the exact full ranking (every distance) gives R-precision and average
-//    precision (mAP), so those measure the distance itself, not the path;
+//    precision (mAP), so those measure the distance itself, not the path
+//    (ranked by the k-NN's score when it used hub reduction);
 //  * with range > 0, a range query on the chosen path: precision and recall.
 // Relevant = another clip with the same value of the tag ("a,b": all of them).
 #include <algorithm>
@@ -131,6 +132,11 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     distance::ScanOptions so;
     so.threads = threads();
     so.exclude_id = q;
+    report.hub_weight = r->stats.hub_weight;
+    if (r->stats.hub_weight > 0 && st.index) {  // knn checked the index's radii apply
+      so.hub = &st.index->hub_by_seq;
+      so.hub_weight = r->stats.hub_weight;
+    }
     auto ranking = distance::naive_knn_scan(st.seqs, st.seqs.view(st.seq_of(q)), st.seqs.size(), dp, so, nullptr);
     auto is_rel = [&](ClipId id) {
       auto it = cls.find(id);

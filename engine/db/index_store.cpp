@@ -72,6 +72,9 @@ std::string encode_index_record(const IndexState& s) {
   b.add_twed_nu(s.dparams.twed_nu);
   b.add_twed_lambda(s.dparams.twed_lambda);
   b.add_euclidean_length(s.dparams.euclidean_length);
+  b.add_hub_neighbors(s.dri.hub_neighbors);
+  b.add_hub_fill(s.dri.hub_fill);
+  b.add_hub_weight(static_cast<float>(s.dri.hub_weight));
   fb.Finish(b.Finish());
   return finish(fb);
 }
@@ -105,6 +108,12 @@ Status decode_index_record(std::string_view raw_bytes, IndexState& s) {
   s.dri.scale = r->scale();
   s.built_unix = r->built_unix();
   s.build_clip_count = r->build_clip_count();
+  s.dri.hub_neighbors = r->hub_neighbors();
+  s.dri.hub_fill = r->hub_fill();
+  s.dri.hub_weight = r->hub_weight();
+  if (!(s.dri.hub_fill >= 0) || !std::isfinite(s.dri.hub_fill) || !(s.dri.hub_weight >= 0) ||
+      !std::isfinite(s.dri.hub_weight))
+    return bad("hub fill or weight negative or not finite");
   if (!r->references() || r->references()->size() > kMaxReferences) return bad("references missing or too many");
   const std::size_t m = r->references()->size();
   s.dri.references.clear();
@@ -135,7 +144,7 @@ Status decode_index_record(std::string_view raw_bytes, IndexState& s) {
 
 std::string encode_refrow(std::uint32_t index_version, const index::ClipRow& row) {
   flatbuffers::FlatBufferBuilder fb(256);
-  fb.Finish(fbs::CreateRefRowRecordDirect(fb, index_version, &row.ref_dist, &row.ref_list));
+  fb.Finish(fbs::CreateRefRowRecordDirect(fb, index_version, &row.ref_dist, &row.ref_list, row.hub_radius));
   return finish(fb);
 }
 
@@ -155,6 +164,9 @@ Status decode_refrow(std::string_view raw_bytes, std::size_t references, std::st
       if (j >= r->ref_dist()->size()) return Status::Corruption(std::string(context) + ": reference list names a missing reference");
       row.ref_list.push_back(j);
     }
+  row.hub_radius = r->hub_radius();
+  if (!(row.hub_radius >= 0 || row.hub_radius == -1.0f) || !std::isfinite(row.hub_radius))
+    return Status::Corruption(std::string(context) + ": hub radius neither >= 0 nor -1 (not measured)");
   if (index_version) *index_version = r->index_version();
   return Status::OK();
 }

@@ -43,6 +43,9 @@ struct IndexState {
   index::RefColumns columns;  // make_ref_columns(dri), for queries (load/refresh_search_state)
   // LB_Kim's frames of every row's sequence, in row order (load/refresh_search_state).
   distance::EndpointTable endpoints;
+  // Hub radius of every sequence of the search state, by its position in
+  // SearchState::seqs (the exact scan's hub reduction; load/refresh_search_state).
+  std::vector<float> hub_by_seq;
   std::vector<RefSeq> refs;
   std::uint64_t build_clip_count = 0;
   std::int64_t built_unix = 0;

@@ -116,16 +116,35 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
                             (dp.kind != distance::DistanceKind::kDtw || st.index->dparams.band == dp.band);
   auto path = choose_path(params.mode, index_usable);
   if (!path.ok()) return path.status();
+  // Hub reduction: the stored radii were measured under the index's distance.
+  const bool hubs_usable = index_usable && st.index->dri.hub_neighbors > 0;
+  if (!(params.hub_weight < 1) || std::isnan(params.hub_weight))
+    return Status::InvalidArgument("hub weight must be below 1 (< 0: the index's default), got " +
+                                   std::to_string(params.hub_weight));
+  if (params.hub_weight > 0 && k == 0) return Status::InvalidArgument("hub weight applies to k-NN queries, not range");
+  if (params.hub_weight > 0 && !hubs_usable)
+    return Status::FailedPrecondition(
+        "hub weight needs an index with hub radii for this distance and band: run build (--hub-neighbors > 0)");
+  const double hub_weight = k == 0 || !hubs_usable ? 0.0 : params.hub_weight < 0 ? st.index->dri.hub_weight : params.hub_weight;
+  result.stats.hub_weight = hub_weight;
   result.stats.path = path_name(*path);
   result.stats.clips = st.seqs.size();
 
-  std::vector<std::pair<ClipId, double>> found;
-  std::vector<bool> by_ub;
+  struct Found {
+    ClipId id;
+    double distance, score;
+    bool by_upper_bound;
+  };
+  std::vector<Found> found;
   if (*path == Path::kExact || *path == Path::kNaive) {
     distance::ScanOptions so;
     so.threads = query_threads;
     so.mask = mask.empty() ? nullptr : &mask;
     so.exclude_id = exclude;
+    if (hub_weight > 0) {
+      so.hub = &st.index->hub_by_seq;
+      so.hub_weight = hub_weight;
+    }
     distance::ScanStats ss;
     std::vector<distance::ScanHit> hits;
     if (*path == Path::kExact)
@@ -133,8 +152,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     else
       hits = k ? distance::naive_knn_scan(st.seqs, qv, k, dp, so, &ss)
                : distance::naive_range_scan(st.seqs, qv, eps, dp, so, &ss);
-    for (const auto& h : hits) found.emplace_back(h.id, h.distance);
-    by_ub.assign(found.size(), false);
+    for (const auto& h : hits) found.push_back({h.id, h.distance, h.score, false});
     result.stats.dropped_by_lower_bound = ss.pruned_by_lower_bound;
     result.stats.distances_computed = ss.distances_computed;
     result.stats.distances_abandoned = ss.distances_abandoned;
@@ -172,6 +190,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     qo.slack = params.slack;
     qo.exclude = exclude;
     qo.columns = &idx.columns;
+    qo.hub_weight = hub_weight;
     if (endpoints_usable)
       // LB_Kim from the compact table: most of the candidates it drops would
       // otherwise cost a cache miss each on their scattered sequences. The
@@ -204,10 +223,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
       hits = k ? index::knn_query_one_way(idx.dri, qref, k, qd, qo, &qs)
                : index::range_query_one_way(idx.dri, qref, eps, qd, qo, &qs);
     if (!hits.ok()) return hits.status();
-    for (const auto& h : *hits) {
-      found.emplace_back(h.clip, h.distance);
-      by_ub.push_back(h.by_upper_bound);
-    }
+    for (const auto& h : *hits) found.push_back({h.clip, h.distance, h.score, h.by_upper_bound});
     result.stats.reference_distances = idx.refs.size();
     result.stats.dropped_by_sets = qs.dropped_by_sets;
     std::uint64_t cascade_pruned = 0;
@@ -217,11 +233,12 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     result.stats.distances_computed = qs.distances_computed - cascade_pruned;
     result.stats.distances_abandoned = qs.distances_abandoned - cascade_pruned;
   }
-  for (std::size_t i = 0; i < found.size(); ++i) {
+  for (const Found& f : found) {
     Hit h;
-    h.id = found[i].first;
-    h.distance = found[i].second;
-    h.decided_by = by_ub[i] && !params.exact_distance_for_ub_hits ? "upper_bound" : "distance";
+    h.id = f.id;
+    h.distance = f.distance;
+    h.score = f.score;
+    h.decided_by = f.by_upper_bound && !params.exact_distance_for_ub_hits ? "upper_bound" : "distance";
     if (auto it = st.clips.find(h.id); it != st.clips.end()) {
       h.name = it->second.name;
       h.tags = it->second.tags;

@@ -77,6 +77,17 @@ distance::EndpointTable make_endpoint_table(const SearchState& s, const index::D
   return table;
 }
 
+// Every sequence's hub radius by its position in s.seqs (the exact scan's
+// hub reduction); a sequence without an index row gets the fill.
+std::vector<float> make_hub_by_seq(const SearchState& s, const index::DriIndex& dri, const index::RefColumns& cols) {
+  std::vector<float> hub(s.seqs.size(), dri.hub_fill);
+  for (std::size_t i = 0; i < dri.rows.size(); ++i) {
+    const std::uint32_t pos = s.seq_of(dri.rows[i].clip);
+    if (pos != SearchState::kNoSeq) hub[pos] = cols.hub[i];
+  }
+  return hub;
+}
+
 }  // namespace
 
 Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
@@ -103,6 +114,7 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
     if (idx.model_version == state.model_version) {
       idx.columns = index::make_ref_columns(idx.dri);
       idx.endpoints = make_endpoint_table(*s, idx.dri);
+      idx.hub_by_seq = make_hub_by_seq(*s, idx.dri, idx.columns);
       s->index = std::move(idx);
     }
   }
@@ -147,6 +159,7 @@ Status refresh_index(const storage::ReadTxn& txn, const Tables& t, const IndexSt
   }
   idx.columns = index::make_ref_columns(idx.dri);
   idx.endpoints = make_endpoint_table(s, idx.dri);
+  idx.hub_by_seq = make_hub_by_seq(s, idx.dri, idx.columns);
   s.index = std::move(idx);
   return Status::OK();
 }

@@ -19,8 +19,10 @@ bool hit_less(const ScanHit& x, const ScanHit& y) {
 // hub_weight * hub[i]: what a k-NN subtracts from sequence i's distance (0 without hub reduction).
 class HubOffsets {
  public:
-  explicit HubOffsets(const ScanOptions& o) : hub_(o.hub_weight != 0 ? o.hub : nullptr), weight_(o.hub_weight) {}
+  explicit HubOffsets(const ScanOptions& o)
+      : hub_(o.hub_weight != 0 ? o.hub : nullptr), weight_(hub_ ? o.hub_weight : 0.0) {}
   double operator()(uint32_t i) const { return hub_ ? weight_ * static_cast<double>((*hub_)[i]) : 0.0; }
+  double score(double d, double offset) const { return hub_score(d, offset, weight_); }
 
  private:
   const std::vector<float>* hub_;
@@ -181,7 +183,7 @@ std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
         const double off = offset(i);
         const double abandon = off == 0 ? threshold : threshold + off + 1e-12 * (std::fabs(threshold) + off);
         const double d = cascade.evaluate(i, abandon, me.ws, me.counters);
-        if (d < kInfinity && top.offer(ScanHit{set.id(i), d, d - off}) && top.full()) {
+        if (d < kInfinity && top.offer(ScanHit{set.id(i), d, offset.score(d, off)}) && top.full()) {
           lower_to(bound, top.kth());
         }
       }
@@ -241,7 +243,7 @@ std::vector<ScanHit> all_distances(const SequenceSet& set, SeqView q, const Dist
       for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {
         const uint32_t i = eligible[c];
         const double d = compute(q, set.view(i), params, kInfinity, me.ws);
-        me.hits.push_back(ScanHit{set.id(i), d, d - offset(i)});
+        me.hits.push_back(ScanHit{set.id(i), d, offset.score(d, offset(i))});
         ++me.counters.computed;
       }
     }

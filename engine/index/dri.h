@@ -18,6 +18,7 @@
 // is safe; insert/remove need exclusive access.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <functional>
 #include <limits>
@@ -96,6 +97,10 @@ struct DriIndex {
   float hub_fill = 0;                    // radius of rows without one: the median at build
   double hub_weight = 0;                 // the default hub weight of k-NN queries (0 = plain distance)
 };
+
+// The hub-reduced score of distance d with offset w r (see dri_query.h):
+// d - w r, never below (1 - w) d. == d when w = 0.
+inline double hub_score(double d, double offset, double weight) { return std::max(d - offset, (1 - weight) * d); }
 
 // The neighbourhood radius a k-NN's hub reduction uses for `row` (>= 0).
 inline double hub_radius(const DriIndex& idx, const ClipRow& row) {

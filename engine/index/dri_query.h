@@ -10,9 +10,9 @@
 // - Answers are sorted by (score, clip id); k-NN keeps the k smallest
 //   (score, clip id) pairs, so ties are broken by clip id. score = distance,
 //   except in a k-NN with hub reduction (QueryOptions::hub_weight w != 0):
-//   score = distance - w * hub_radius(clip), still exact (the bounds and
-//   the abandoning move by each clip's offset, the FAR/NEAR sets by the
-//   largest).
+//   score = hub_score(distance, w * hub_radius(clip), w), still exact (the
+//   lower bounds and the abandoning move by each clip's offset, the upper
+//   bounds through hub_score, the FAR/NEAR sets by the largest offset).
 // - With a metric distance and slack 0 every answer equals the exact scan's
 //   exactly (same ids, same distances). Slack s in [0, 1) loosens every
 //   bound (also the FAR/NEAR set test) to the relaxed triangle inequality
@@ -103,8 +103,9 @@ struct QueryOptions {
   // there), then hands each round over; range queries hand it up to kRound
   // clips at a time.
   static constexpr size_t kRound = 16;
-  // k-NN only: hub reduction, rank by d - hub_weight * hub_radius(clip)
-  // (finite, >= 0; 0 = plain distance). Range queries ignore it.
+  // k-NN only: hub reduction, rank by hub_score(d, hub_weight *
+  // hub_radius(clip), hub_weight); in [0, 1), 0 = plain distance. Range
+  // queries ignore it.
   double hub_weight = 0;
   std::function<void(std::span<const ClipId> clips, double abandon_above, std::span<double> out)> distance_batch;
 };

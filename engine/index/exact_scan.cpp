@@ -41,8 +41,9 @@ Result<std::vector<Hit>> knn_scan(const DriIndex& idx, size_t k, const QueryDist
     const double d = dist(row.clip, off == 0 ? radius : radius + off + 1e-12 * (std::fabs(radius) + off));
     ++st.distances_computed;
     if (std::isinf(d)) ++st.distances_abandoned;
-    if (!(d - off <= radius)) continue;
-    best.push_back({row.clip, d, false, d - off});
+    const double score = hub_score(d, off, options.hub_weight);
+    if (!(score <= radius)) continue;
+    best.push_back({row.clip, d, false, score});
     std::push_heap(best.begin(), best.end(), hit_less);
     if (best.size() > k) {
       std::pop_heap(best.begin(), best.end(), hit_less);

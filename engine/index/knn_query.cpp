@@ -11,10 +11,11 @@
 // block of rows costs less than an M_s gather (M_s still serves the build's
 // benefit count and FAR/NEAR maintenance).
 //
-// Hub reduction (options.hub_weight w > 0) ranks by score = d - w h(c): the
-// radius is on the score, each candidate's bounds move down by its offset
-// w h(c) and its distance abandons at radius + w h(c); the sets, which drop
-// whole groups of clips at once, are applied at radius + w max h.
+// Hub reduction (options.hub_weight w > 0) ranks by score = hub_score(d,
+// w h(c), w) >= d - w h(c): the radius is on the score, each candidate's
+// lower bound moves down by its offset w h(c) (upper bounds go through
+// hub_score) and its distance abandons at radius + w h(c); the sets, which
+// drop whole groups of clips at once, are applied at radius + w max h.
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -55,7 +56,7 @@ double seed_radius(const DriIndex& idx, const RefColumns& cols, std::span<const 
     const ClipRow* row = find_row(idx, clip);
     if (row == nullptr || !eligible(options, clip)) continue;
     const double offset = options.hub_weight * cols.hub[static_cast<size_t>(row - idx.rows.data())];
-    known.push_back(qd[j] * (1 + kRoundingMargin) - offset);
+    known.push_back(hub_score(qd[j] * (1 + kRoundingMargin), offset, options.hub_weight));
   }
   return kth_smallest(known, k);
 }
@@ -154,7 +155,7 @@ class KnnSearch {
           continue;
         }
         if (!eligible(options_, cols_.ids[first + b])) continue;
-        candidates_.push_back({lb[b] - off, ub[b] - off, first + b});
+        candidates_.push_back({lb[b] - off, hub_score(ub[b], off, hub_weight_), first + b});
       }
     }
   }
@@ -229,7 +230,7 @@ class KnnSearch {
       const double d = dist_(clip, abandon_at(radius_, row));
       ++st.distances_computed;
       if (std::isinf(d)) ++st.distances_abandoned;
-      take(clip, d, d - offset(row));
+      take(clip, d, hub_score(d, offset(row), hub_weight_));
     }
   }
 
@@ -254,7 +255,7 @@ class KnnSearch {
     for (size_t j = 0; j < round_clips_.size(); ++j) {
       ++st.distances_computed;
       if (std::isinf(round_dist_[j])) ++st.distances_abandoned;
-      take(round_clips_[j], round_dist_[j], round_dist_[j] - offset(candidates_[round_[j]].row));
+      take(round_clips_[j], round_dist_[j], hub_score(round_dist_[j], offset(candidates_[round_[j]].row), hub_weight_));
     }
   }
 

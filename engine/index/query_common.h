@@ -32,8 +32,8 @@ inline Status validate_radius(double eps) {
 }
 
 inline Status validate_hub_weight(const QueryOptions& options) {
-  if (!(options.hub_weight >= 0) || !std::isfinite(options.hub_weight))
-    return Status::InvalidArgument("hub weight must be finite and >= 0, got " + std::to_string(options.hub_weight));
+  if (!(options.hub_weight >= 0 && options.hub_weight < 1))
+    return Status::InvalidArgument("hub weight must be in [0, 1), got " + std::to_string(options.hub_weight));
   return Status::OK();
 }
 

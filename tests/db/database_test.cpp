@@ -3,6 +3,7 @@
 #include <doctest/doctest.h>
 
 #include <algorithm>
+#include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
@@ -368,4 +369,101 @@ TEST_CASE("copy_compacted gives back removed clips' space in a complete copy; th
       CHECK(a->hits[i].distance == b->hits[i].distance);
     }
   }
+}
+
+TEST_CASE("hub reduction: the index's default weight, explicit weights, what is refused, and a build without radii") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  ImportOptions io;
+  auto files = cmu_files();
+  const std::filesystem::path held_back = files.back();
+  files.pop_back();
+  REQUIRE(db->import(files, io).ok());
+  auto built = db->build(small_build());
+  REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+  CHECK(built->seconds_hubs > 0);
+  CHECK(built->seconds_hubs <= built->seconds_index);
+  auto check_scores = [](const QueryResult& r, double w) {
+    CHECK(r.stats.hub_weight == doctest::Approx(w));
+    for (std::size_t i = 0; i < r.hits.size(); ++i) {
+      CHECK(r.hits[i].score <= r.hits[i].distance);
+      CHECK(r.hits[i].score >= (1 - w) * r.hits[i].distance - 1e-12);
+      if (i > 0) CHECK(r.hits[i - 1].score <= r.hits[i].score);
+    }
+  };
+  auto same_answers = [](const QueryResult& a, const QueryResult& b) {
+    REQUIRE(a.hits.size() == b.hits.size());
+    for (std::size_t i = 0; i < a.hits.size(); ++i) {
+      CHECK(a.hits[i].id == b.hits[i].id);
+      CHECK(a.hits[i].score == doctest::Approx(b.hits[i].score).epsilon(1e-9));
+    }
+  };
+  // A file query (new clip) and the held-back file inserted later (its radius is the fill).
+  QueryInput q;
+  q.file = fixture("cmu/bvh/131_02.bvh");
+  QueryParams exact, by_default, plain, strong;
+  exact.mode = "exact";
+  plain.hub_weight = 0;
+  strong.hub_weight = 0.9;
+  for (int round = 0; round < 2; ++round) {
+    CAPTURE(round);
+    auto d = db->knn(q, 5, by_default);
+    REQUIRE_MESSAGE(d.ok(), d.status().ToString());
+    CHECK(d->stats.path == "dri");
+    check_scores(*d, BuildOptions{}.hub_weight);
+    auto e = db->knn(q, 5, exact);
+    REQUIRE(e.ok());
+    same_answers(*d, *e);
+    // The clip's own file is its duplicate: still first at any weight.
+    CHECK(d->hits[0].name == "131_02");
+    auto s = db->knn(q, 5, strong);
+    REQUIRE(s.ok());
+    check_scores(*s, 0.9);
+    CHECK(s->hits[0].name == "131_02");
+    auto p = db->knn(q, 5, plain);
+    REQUIRE(p.ok());
+    check_scores(*p, 0);
+    for (const Hit& h : p->hits) CHECK(h.score == h.distance);
+    if (round == 0) {
+      std::vector<std::filesystem::path> one{held_back};
+      auto re = db->import(one, io);
+      REQUIRE(re.ok());
+      CHECK(re->indexed == 1);
+    }
+  }
+  // What is refused, by name.
+  QueryParams bad = by_default;
+  for (double w : {1.0, 1.5, std::numeric_limits<double>::quiet_NaN()}) {
+    bad.hub_weight = w;
+    CHECK(db->knn(q, 3, bad).status().IsInvalidArgument());
+  }
+  bad.hub_weight = 0.5;
+  auto ranged = db->range(q, 1.0, bad);
+  CHECK(ranged.status().IsInvalidArgument());
+  CHECK(ranged.status().ToString().find("k-NN") != std::string::npos);
+  QueryParams erp;
+  erp.distance = "erp";  // not the index's distance: its radii do not apply
+  auto plain_erp = db->knn(q, 3, erp);
+  REQUIRE(plain_erp.ok());
+  CHECK(plain_erp->stats.hub_weight == 0);
+  erp.hub_weight = 0.3;
+  CHECK(db->knn(q, 3, erp).status().code() == Status::Code::kFailedPrecondition);
+  BuildOptions bad_build = small_build();
+  bad_build.index_only = true;
+  bad_build.hub_weight = 1;
+  CHECK(db->build(bad_build).status().IsInvalidArgument());
+  // An index built without radii: no hub reduction by default, refused when asked.
+  BuildOptions no_hubs = small_build();
+  no_hubs.index_only = true;
+  no_hubs.hub_neighbors = 0;
+  auto rebuilt = db->build(no_hubs);
+  REQUIRE(rebuilt.ok());
+  CHECK(rebuilt->seconds_hubs == 0);
+  auto unreduced = db->knn(q, 3, by_default);
+  REQUIRE(unreduced.ok());
+  check_scores(*unreduced, 0);
+  CHECK(db->knn(q, 3, strong).status().code() == Status::Code::kFailedPrecondition);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
 }

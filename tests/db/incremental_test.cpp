@@ -115,9 +115,14 @@ TEST_CASE("incremental growth under ERP: verify clean at every step, index answe
   TempDir dir;
   const auto files = dataset1_files();
   auto db = grow(dir / "erp.mocapdb", files, files.size() / 3, "erp");
-  QueryParams exact, dri;
+  QueryParams exact, dri, naive, one_way, plain;
   exact.mode = "exact";
   dri.mode = "dri";
+  naive.mode = "naive";
+  one_way.mode = "one_way";
+  plain.mode = "dri";
+  plain.hub_weight = 0;
+  std::size_t reranked = 0;
   for (ClipId id : some_ids(*db, quick() ? 8 : 25)) {
     CAPTURE(id);
     QueryInput q;
@@ -131,6 +136,32 @@ TEST_CASE("incremental growth under ERP: verify clean at every step, index answe
       CHECK(a->hits[i].id == d->hits[i].id);
       CHECK(a->hits[i].distance == doctest::Approx(d->hits[i].distance).epsilon(1e-9));
     }
+    // Hub reduction is on by default (BuildOptions::hub_weight) and every
+    // path ranks by the same score, also over the clips inserted after the
+    // build (their radius is the fill); weight 0 is the plain ranking.
+    CHECK(d->stats.hub_weight == doctest::Approx(BuildOptions{}.hub_weight));
+    CHECK(a->stats.hub_weight == d->stats.hub_weight);
+    for (const QueryParams* other : {&naive, &one_way}) {
+      auto o = db->knn(q, 10, *other);
+      REQUIRE(o.ok());
+      REQUIRE(o->hits.size() == a->hits.size());
+      for (std::size_t i = 0; i < a->hits.size(); ++i) {
+        CHECK(o->hits[i].id == a->hits[i].id);
+        CHECK(o->hits[i].score == doctest::Approx(a->hits[i].score).epsilon(1e-9));
+      }
+    }
+    for (std::size_t i = 0; i < d->hits.size(); ++i) {
+      CHECK(d->hits[i].score < d->hits[i].distance);  // every radius > 0 here
+      if (i > 0) CHECK(d->hits[i - 1].score <= d->hits[i].score);
+    }
+    auto p = db->knn(q, 10, plain);
+    REQUIRE(p.ok());
+    CHECK(p->stats.hub_weight == 0);
+    for (std::size_t i = 0; i < p->hits.size(); ++i) {
+      CHECK(p->hits[i].score == p->hits[i].distance);
+      if (i > 0) CHECK(p->hits[i - 1].distance <= p->hits[i].distance);
+      reranked += p->hits[i].id != d->hits[i].id;
+    }
     const double eps = a->hits.back().distance;
     auto ra = db->range(q, eps, exact);
     auto rd = db->range(q, eps, dri);
@@ -140,7 +171,9 @@ TEST_CASE("incremental growth under ERP: verify clean at every step, index answe
     for (const auto& h : ra->hits) sa.insert(h.id);
     for (const auto& h : rd->hits) sd.insert(h.id);
     CHECK(sa == sd);
+    for (const auto& h : rd->hits) CHECK(h.score == h.distance);  // range queries: plain distances
   }
+  CHECK(reranked > 0);  // the weight changes some answers
 }
 
 TEST_CASE("incremental growth under DTW keeps the recall floor of a bulk-built index") {

@@ -44,7 +44,15 @@ void check_same_index(const db::SearchState& a, const db::SearchState& b) {
     CHECK(x.dri.rows[i].clip == y.dri.rows[i].clip);
     CHECK(x.dri.rows[i].ref_dist == y.dri.rows[i].ref_dist);
     CHECK(x.dri.rows[i].ref_list == y.dri.rows[i].ref_list);
+    CHECK(x.dri.rows[i].hub_radius == y.dri.rows[i].hub_radius);
   }
+  CHECK(x.dri.hub_neighbors == y.dri.hub_neighbors);
+  CHECK(x.dri.hub_fill == y.dri.hub_fill);
+  CHECK(x.dri.hub_weight == y.dri.hub_weight);
+  CHECK(x.columns.hub == y.columns.hub);
+  CHECK(x.columns.hub_max == y.columns.hub_max);
+  CHECK(x.hub_by_seq == y.hub_by_seq);
+  CHECK(x.hub_by_seq.size() == a.seqs.size());
   CHECK(x.dri.far == y.dri.far);
   CHECK(x.dri.near == y.dri.near);
   REQUIRE(x.dri.references.size() == y.dri.references.size());

@@ -97,7 +97,7 @@ TEST_CASE("knn_scan and range_scan equal the naive scans") {
   }
 }
 
-TEST_CASE("Hub reduction: knn_scan by d - w * hub equals the naive scan and a plain re-ranking") {
+TEST_CASE("Hub reduction: knn_scan by max(d - w hub, (1 - w) d) equals the naive scan and a plain re-ranking") {
   std::mt19937_64 rng(77);
   for (DistanceKind kind : {DistanceKind::kDtw, DistanceKind::kErp, DistanceKind::kEuclidean}) {
     DistanceParams p;
@@ -113,10 +113,10 @@ TEST_CASE("Hub reduction: knn_scan by d - w * hub equals the naive scan and a pl
     size_t reordered = 0;
     for (int query = 0; query < 4; ++query) {
       const OwnedSeq fresh = random_walk(rng, 20 + 11 * query, kDims);
-      for (double w : {0.5, 3.0}) {
+      for (double w : {0.5, 0.9}) {
         // The oracle of the oracle: every plain distance, re-ranked by score.
         auto ranked = naive_knn_scan(set, fresh.view(), set.size(), p, ScanOptions{}, nullptr);
-        for (ScanHit& h : ranked) h.score = h.distance - w * hub[(h.id - 1000) / 7];
+        for (ScanHit& h : ranked) h.score = std::max(h.distance - w * hub[(h.id - 1000) / 7], (1 - w) * h.distance);
         std::sort(ranked.begin(), ranked.end(),
                   [](const ScanHit& a, const ScanHit& b) { return a.score != b.score ? a.score < b.score : a.id < b.id; });
         for (int variant = 0; variant < 6; ++variant) {

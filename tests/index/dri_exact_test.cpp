@@ -2,6 +2,7 @@
 // the brute-force answer exactly: same ids, same distances, ties by id.
 #include <doctest/doctest.h>
 
+#include <limits>
 #include <random>
 #include <string>
 #include <thread>
@@ -279,10 +280,10 @@ TEST_CASE("A caller's per-row lower bound keeps the exact answers and saves dist
   CHECK(bounded < plain);
 }
 
-TEST_CASE("Hub reduction: k-NN by d - w * hub radius is exact on every path") {
-  // Random radii (some rows unmeasured: the fill stands in), weights from
-  // mild to larger than the distances themselves (negative scores), with and
-  // without the column copy, a caller's row bound and a batch evaluator.
+TEST_CASE("Hub reduction: k-NN by max(d - w r, (1 - w) d) is exact on every path") {
+  // Random radii (some rows unmeasured: the fill stands in), weights from 0
+  // to nearly 1, with and without the column copy, a caller's row bound and
+  // a batch evaluator.
   for (uint64_t seed = 61; seed <= 64; ++seed) {
     CAPTURE(seed);
     const PointCloud cloud = make_cloud(seed, 800, 6, 9, seed % 2 ? Metric::kEuclidean : Metric::kL1);
@@ -290,8 +291,11 @@ TEST_CASE("Hub reduction: k-NN by d - w * hub radius is exact on every path") {
     REQUIRE(built.ok());
     DriIndex& idx = *built;
     std::mt19937_64 rng(seed);
-    std::uniform_real_distribution<float> radius(0.0f, 2.0f * static_cast<float>(idx.scale));
-    for (ClipRow& row : idx.rows) row.hub_radius = rng() % 7 == 0 ? -1.0f : radius(rng);
+    // Half the radii below the near neighbours' distances (d - w r decides),
+    // half up to twice the scale (the (1 - w) d floor decides).
+    std::uniform_real_distribution<float> small(0.0f, 0.2f * static_cast<float>(idx.scale));
+    std::uniform_real_distribution<float> large(0.0f, 2.0f * static_cast<float>(idx.scale));
+    for (ClipRow& row : idx.rows) row.hub_radius = rng() % 7 == 0 ? -1.0f : rng() % 2 ? small(rng) : large(rng);
     idx.hub_neighbors = 10;
     idx.hub_fill = static_cast<float>(idx.scale);
     const RefColumns columns = make_ref_columns(idx);
@@ -301,7 +305,7 @@ TEST_CASE("Hub reduction: k-NN by d - w * hub radius is exact on every path") {
       const Point q = make_query(cloud, rng);
       const std::vector<float> qd = cloud.ref_dist(idx, q);
       const QueryDistance dist = cloud.to(q);
-      for (double w : {0.0, 0.25, 1.0, 4.0}) {
+      for (double w : {0.0, 0.25, 0.6, 0.95}) {
         QueryOptions options;
         options.hub_weight = w;
         if (t % 2) options.columns = &columns;
@@ -332,14 +336,16 @@ TEST_CASE("Hub reduction: k-NN by d - w * hub radius is exact on every path") {
     }
     CHECK(reordered > 0);  // the weights do change answers
   }
-  QueryOptions bad;
-  bad.hub_weight = -1;
   const PointCloud cloud = make_cloud(5, 200, 4, 5, Metric::kEuclidean);
   auto idx = build_dri(cloud.ids, cloud.pair(), small_params(5));
   REQUIRE(idx.ok());
   const Point q = cloud.points.at(idx->rows[0].clip);
-  CHECK(knn_query(*idx, cloud.ref_dist(*idx, q), 5, cloud.to(q), bad, nullptr).status().IsInvalidArgument());
-  CHECK(knn_scan(*idx, 5, cloud.to(q), bad, nullptr).status().IsInvalidArgument());
+  for (double w : {-0.5, 1.0, 2.0, std::numeric_limits<double>::quiet_NaN()}) {
+    QueryOptions bad;
+    bad.hub_weight = w;
+    CHECK(knn_query(*idx, cloud.ref_dist(*idx, q), 5, cloud.to(q), bad, nullptr).status().IsInvalidArgument());
+    CHECK(knn_scan(*idx, 5, cloud.to(q), bad, nullptr).status().IsInvalidArgument());
+  }
 }
 
 }  // namespace

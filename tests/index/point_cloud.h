@@ -109,7 +109,7 @@ inline std::vector<Hit> brute_force(const PointCloud& cloud, const DriIndex& idx
   for (const ClipRow& row : idx.rows) {
     if (row.clip == options.exclude || (options.filter && !options.filter(row.clip))) continue;
     const double d = cloud.exact(q, row.clip);
-    all.push_back({row.clip, d, false, d - options.hub_weight * hub_radius(idx, row)});
+    all.push_back({row.clip, d, false, hub_score(d, options.hub_weight * hub_radius(idx, row), options.hub_weight)});
   }
   // By score (= distance without hub reduction), ties by clip.
   std::sort(all.begin(), all.end(), [](const Hit& a, const Hit& b) {

@@ -108,6 +108,9 @@ struct EvalReport {
   // is not exact: fraction of exact top-k ids also returned.
   double recall_vs_exact = 1.0;
   std::string path;
+  // The k-NN hub reduction weight the queries used (QueryStats::hub_weight);
+  // the full ranking behind R-precision and mAP ranks by the same score.
+  double hub_weight = 0;
 };
 
 class Database {

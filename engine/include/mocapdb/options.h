@@ -110,12 +110,24 @@ struct BuildOptions {
   std::uint32_t per_clip_refs = 8;   // m_s
   double omega = -1;                 // < 0: index default (fraction of median distance)
   double recall_target = 0.99;       // for non-metric distances: slack calibrated to this
+  // Hub reduction (k-NN ranked by max(d - w r_c, (1 - w) d), r_c = the mean
+  // distance from clip c to its hub_neighbors nearest clips, measured at
+  // index build with one index k-NN per clip; clips inserted later get the
+  // median; w in [0, 1)). It
+  // counters "hubs", clips in dense regions that crowd every answer: on the
+  // dev data it lifts the small-class dataset-1 P@10 by ~6 points and leaves
+  // dataset-2 unchanged (docs/DEFAULTS.md, Round 5). hub_weight is the
+  // queries' default w (QueryParams::hub_weight overrides); hub_neighbors 0
+  // measures nothing (no hub reduction, a faster build).
+  std::uint32_t hub_neighbors = 10;
+  double hub_weight = 0.25;
 };
 
 struct BuildReport {
   std::uint32_t model_version = 0, index_version = 0;
   std::size_t training_frames = 0, clips_embedded = 0, references = 0;
   double seconds_train = 0, seconds_embed = 0, seconds_index = 0;
+  double seconds_hubs = 0;            // of seconds_index: measuring the hub radii
   double slack = 0;
   std::vector<double> eigenvalues;
 };

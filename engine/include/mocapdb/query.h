@@ -35,6 +35,16 @@ struct QueryParams {
   std::map<std::string, std::string> tag_filter;  // only clips with all these tags
   double slack = -1;             // DTW reference-bound slack in [0, 1) (relative, see engine/index/bounds.h); < 0: the index's calibrated value
   bool exact_distance_for_ub_hits = true;  // distances for hits the upper bound accepted
+  // k-NN hub reduction: rank by score = max(distance - w r_c, (1 - w)
+  // distance), w = hub_weight in [0, 1), r_c the stored clip's neighbourhood
+  // radius (BuildOptions::hub_neighbors): a clip gains at most the fraction w
+  // of its distance, so an exact duplicate still ranks first. < 0: the
+  // index's default (BuildOptions::hub_weight) when the query's distance is
+  // the index's, else 0; 0: plain distance. > 0 needs an index with hub
+  // radii for this distance (FailedPrecondition otherwise) and a k-NN
+  // (InvalidArgument for a range query). Every path (dri, one_way, exact,
+  // naive) ranks by the same score, exactly.
+  double hub_weight = -1;
   // Cores for this query, at most 256: 0 = Options::threads of the database.
   // Hits are the same for every value (the index visits candidates in fixed
   // rounds); only how rejected candidates split between
@@ -47,6 +57,10 @@ struct Hit {
   ClipId id = 0;
   std::string name;
   double distance = 0;
+  // The ranking key (QueryParams::hub_weight; QueryStats::hub_weight says
+  // which weight was used): in [(1 - w) distance, distance]; == distance
+  // for range queries and without hub reduction.
+  double score = 0;
   std::map<std::string, std::string> tags;
   // How the hit was decided: "distance" (computed) or "upper_bound" (accepted
   // by the reference upper bound without computing it; distance then = UB).
@@ -68,10 +82,11 @@ struct QueryStats {
   // ids: the lookup); seconds_total includes both.
   double seconds_load = 0, seconds_embed = 0, seconds_search = 0, seconds_total = 0;
   float residual = 0;            // query's extension residual (new clips)
+  double hub_weight = 0;         // the k-NN hub reduction weight used (0: plain distance)
 };
 
 struct QueryResult {
-  std::vector<Hit> hits;         // ascending distance, ties by id
+  std::vector<Hit> hits;         // ascending score (= distance unless hub reduction), ties by id
   QueryStats stats;
 };
 
