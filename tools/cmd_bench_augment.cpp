@@ -180,8 +180,9 @@ void cmd_bench_augment(const AugmentArgs& a) {
   auto st = take(db->stats(), "stats");
   if (fill_s > 0) {
     std::printf("fill (parse+features, no model)  %8.1f s   %8.1f clips/s\n", fill_s, a.clips / fill_s);
-    std::printf("full build                       %8.1f s   (train %.1f s, embed %.1f s, index %.1f s; %zu refs)\n",
-                build_s, rep.seconds_train, rep.seconds_embed, rep.seconds_index, rep.references);
+    std::printf("full build                       %8.1f s   (train %.1f s, embed %.1f s, index %.1f s of which hub radii "
+                "%.1f s; %zu refs)\n",
+                build_s, rep.seconds_train, rep.seconds_embed, rep.seconds_index, rep.seconds_hubs, rep.references);
   }
   if (!insert_ms.empty())
     std::printf("one insert (embed + index, own txn) p50 %.1f ms  max %.1f ms  (%zu inserts)\n",

@@ -11,6 +11,7 @@
 #include "engine/db/database_impl.h"
 #include "engine/db/format.h"
 #include "engine/distance/cascade.h"
+#include "engine/distance/lower_bounds.h"
 #include "engine/embed/sampling.h"
 #include "engine/index/slack_calibration.h"
 #include "engine/skeleton/joint_mapping.h"
@@ -137,8 +138,9 @@ Status embed_all(const EmbeddingModel& model, std::vector<ClipData>& clips, int 
 }
 
 // Hub radii (BuildOptions::hub_neighbors): for every row, one index k-NN
-// (the query path's bounds and cascade; the clip itself excluded), radius =
-// the mean of its neighbours' distances. On `threads` threads; the rows are
+// (the query path's bounds and cascade, LB_Kim from an endpoint table for
+// DTW as in DatabaseImpl::run_query; the clip itself excluded), radius = the
+// mean of its neighbours' distances. On `threads` threads; the rows are
 // written in place, the fill is their median.
 Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::DistanceParams& dp,
                          std::uint32_t neighbors, int threads, index::DriIndex& dri) {
@@ -151,6 +153,10 @@ Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::Dis
     MOCAPDB_RETURN_IF_ERROR(set.checked_add(c.id, v, distance::summarize(v, dp)).WithContext("clip " + std::to_string(c.id)));
   }
   const index::RefColumns columns = index::make_ref_columns(dri);
+  const bool endpoints_usable = dp.kind == distance::DistanceKind::kDtw;
+  distance::EndpointTable endpoints(set.dims());
+  if (endpoints_usable)
+    for (const index::ClipRow& row : dri.rows) endpoints.append(set.view(seq_of.at(row.clip)));
   std::vector<float> radius(dri.rows.size(), 0.0f);
   std::atomic<std::size_t> next{0};
   std::vector<Status> errors(static_cast<std::size_t>(std::max(threads, 1)));
@@ -159,13 +165,17 @@ Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::Dis
     distance::CascadeCounters counters;
     for (std::size_t i; (i = next.fetch_add(1)) < dri.rows.size();) {
       const index::ClipRow& row = dri.rows[i];
-      const distance::Cascade cascade(set, set.view(seq_of.at(row.clip)), dp, distance::BoundCascade::kKimKeogh);
+      const distance::SeqView q = set.view(seq_of.at(row.clip));
+      const distance::Cascade cascade(set, q, dp,
+                                      endpoints_usable ? distance::BoundCascade::kKeogh : distance::BoundCascade::kKimKeogh);
       const index::QueryDistance dist = [&](ClipId c, double abandon) {
         return cascade.evaluate(seq_of.at(c), abandon, ws, counters);
       };
       index::QueryOptions qo;
       qo.exclude = row.clip;
       qo.columns = &columns;
+      if (endpoints_usable)  // the factor: as in run_query (the DTW's summation order)
+        qo.row_lower_bound = [&](std::size_t r) { return std::sqrt(distance::lb_kim_sq(q, endpoints, r)) * (1 - 1e-6); };
       // The row's d(r_j, clip) stand for the query's d(clip, r_j) (DTW's band
       // rule is symmetric, ERP and TWED are metrics).
       auto hits = index::knn_query(dri, row.ref_dist, neighbors, dist, qo, nullptr);

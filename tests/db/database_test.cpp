@@ -383,6 +383,30 @@ TEST_CASE("hub reduction: the index's default weight, explicit weights, what is 
   REQUIRE_MESSAGE(built.ok(), built.status().ToString());
   CHECK(built->seconds_hubs > 0);
   CHECK(built->seconds_hubs <= built->seconds_index);
+  // Each clip's stored radius: the mean distance to its 10 nearest other
+  // clips — here all 7 others (the index's k-NN visits every clip when k
+  // exceeds them), checked against the exact scan's plain distances.
+  std::map<ClipId, double> stored_radius;
+  DumpOptions refdist;
+  refdist.table = "refdist";
+  REQUIRE(db->dump(refdist, [&](std::string_view line) {
+              const auto j = nlohmann::json::parse(line);
+              stored_radius[j.at("key").get<ClipId>()] = j.at("value").at("hub_radius").get<double>();
+            }).ok());
+  REQUIRE(stored_radius.size() == files.size());
+  QueryParams exact_plain;
+  exact_plain.mode = "exact";
+  exact_plain.hub_weight = 0;
+  for (const auto& [id, radius] : stored_radius) {
+    QueryInput by_id;
+    by_id.id = id;
+    auto all = db->knn(by_id, 10, exact_plain);
+    REQUIRE(all.ok());
+    REQUIRE(all->hits.size() == files.size() - 1);
+    double sum = 0;
+    for (const Hit& h : all->hits) sum += h.distance;
+    CHECK(radius == doctest::Approx(sum / static_cast<double>(all->hits.size())).epsilon(1e-6));
+  }
   auto check_scores = [](const QueryResult& r, double w) {
     CHECK(r.stats.hub_weight == doctest::Approx(w));
     for (std::size_t i = 0; i < r.hits.size(); ++i) {
