@@ -16,33 +16,14 @@ bool valid_key(std::string_view key) {
   return true;
 }
 
-// Shortest-first match of fields[field..] against text[pos..]. The answer
-// depends only on (field, pos), so failed pairs are remembered in `failed`
-// ((fields + 1) x (text + 1) flags): without that a stem that does not match
-// tries every split of the text into the fields, exponential in their number.
-// With it: at most fields x positions calls, each scanning <= positions lengths.
-bool match_from(const std::vector<std::string>& literals, const std::vector<std::string>& fields,
-                std::string_view text, std::size_t field, std::size_t pos, std::vector<char>& failed,
-                TagMap& out) {
-  if (field == fields.size()) return pos == text.size();
-  char& known_failure = failed[field * (text.size() + 1) + pos];
-  if (known_failure) return false;
-  const std::string& next_literal = literals[field + 1];
-  bool last = field + 1 == fields.size();
-  for (std::size_t len = 1; pos + len <= text.size(); ++len) {
-    std::size_t after = pos + len;
-    if (last && !next_literal.empty()) {
-      // The final literal must end the text.
-      if (text.size() - after != next_literal.size()) continue;
-    }
-    if (text.compare(after, next_literal.size(), next_literal) != 0) continue;
-    if (match_from(literals, fields, text, field + 1, after + next_literal.size(), failed, out)) {
-      out[fields[field]] = std::string(text.substr(pos, len));
-      return true;
-    }
-  }
-  known_failure = 1;
-  return false;
+// Whether a field can end at `after`: its literal follows there and the
+// fields after it match the rest of the text (`ok_next[q]`: they match from
+// q; null for the last field, which must then end the text).
+bool can_end_at(const std::string& literal, std::string_view text, const char* ok_next, std::size_t after) {
+  std::size_t rest = after + literal.size();
+  if (rest > text.size()) return false;
+  bool rest_ok = ok_next ? ok_next[rest] != 0 : rest == text.size();
+  return rest_ok && text.compare(after, literal.size(), literal) == 0;
 }
 
 }  // namespace
@@ -79,13 +60,41 @@ Result<NamePattern> NamePattern::compile(std::string_view pattern) {
   return p;
 }
 
+// Shortest-first: each placeholder takes the shortest non-empty text that
+// lets the rest match. Worked backwards, one sweep of the stem per field:
+// ok[f][p] says fields f.. match stem[p..]; it holds when some end
+// a in (p, size] has field f's literal at a and ok[f+1] after it. Then the
+// fields are filled forwards, each with its first workable end. Steps:
+// fields x stem length (x literal length for the comparisons), where trying
+// every length at every (field, position) was fields x length^2.
 TagMap NamePattern::match(std::string_view stem) const {
   TagMap out;
   if (fields_.empty()) return out;
   const std::string& head = literals_.front();
   if (stem.compare(0, head.size(), head) != 0) return out;
-  std::vector<char> failed(fields_.size() * (stem.size() + 1), 0);
-  if (!match_from(literals_, fields_, stem, 0, head.size(), failed, out)) out.clear();
+  const std::size_t n = stem.size(), fields = fields_.size();
+  std::vector<char> ok(fields * (n + 1), 0);
+  auto row = [&](std::size_t f) { return f < fields ? ok.data() + f * (n + 1) : nullptr; };
+  for (std::size_t f = fields; f-- > 0;) {
+    char* cur = row(f);
+    const char* next = row(f + 1);
+    const std::string& literal = literals_[f + 1];
+    bool reachable = false;  // some end in (p, n] works
+    for (std::size_t p = n; p-- > 0;) {
+      reachable = reachable || can_end_at(literal, stem, next, p + 1);
+      cur[p] = reachable;
+    }
+  }
+  std::size_t pos = head.size();
+  if (pos >= n || !row(0)[pos]) return out;
+  for (std::size_t f = 0; f < fields; ++f) {
+    const std::string& literal = literals_[f + 1];
+    std::size_t after = pos + 1;  // ok[f][pos] promises an end in (pos, n]
+    while (after <= n && !can_end_at(literal, stem, row(f + 1), after)) ++after;
+    if (after > n) return {};
+    out[fields_[f]] = std::string(stem.substr(pos, after - pos));
+    pos = after + literal.size();
+  }
   return out;
 }
 

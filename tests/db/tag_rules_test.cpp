@@ -1,5 +1,6 @@
 #include <doctest/doctest.h>
 
+#include <chrono>
 #include <string>
 
 #include "engine/db/tag_rules.h"
@@ -34,23 +35,65 @@ TEST_CASE("Name pattern with a trailing literal") {
   CHECK(t["take"] == "02");
 }
 
-TEST_CASE("Name pattern match is polynomial: a failing stem with many placeholders returns at once") {
-  // 24 fields separated by '_' and a final literal the stem lacks: a plain
-  // backtracking matcher tries every split of 255 characters into 24 parts
-  // (~1e31), which hung the fuzzer. Failed (field, position) pairs are
-  // remembered, so this is at most fields x positions^2 steps.
+namespace {
+
+// "{f0}_{f1}_..._{fN-1}_end" against '_' x length: first without the final
+// "end" (no match), then with it (shortest-first puts one '_' in each field
+// but the last). Returns the seconds both matches took.
+double check_underscore_fields(int fields, std::size_t length) {
   std::string pattern;
-  for (int i = 0; i < 24; ++i) pattern += "{f" + std::to_string(i) + "}_";
+  for (int i = 0; i < fields; ++i) pattern += "{f" + std::to_string(i) + "}_";
   pattern += "end";
   auto p = NamePattern::compile(pattern);
   REQUIRE(p.ok());
-  std::string stem(255, '_');
+  std::string stem(length, '_');
+  auto start = std::chrono::steady_clock::now();
   CHECK(p->match(stem).empty());
   stem.replace(stem.size() - 3, 3, "end");
-  auto tags = p->match(stem);  // now it matches: shortest-first puts one '_' in each field but the last
-  REQUIRE(tags.size() == 24);
+  auto tags = p->match(stem);
+  double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  REQUIRE(tags.size() == static_cast<std::size_t>(fields));
   CHECK(tags["f0"] == "_");
-  CHECK(tags["f23"] == std::string(255 - 3 - 1 - 2 * 23, '_'));
+  CHECK(tags["f" + std::to_string(fields - 2)] == "_");
+  CHECK(tags["f" + std::to_string(fields - 1)] == std::string(length - 3 - 1 - 2 * (fields - 1), '_'));
+  return seconds;
+}
+
+}  // namespace
+
+TEST_CASE("Name pattern match is polynomial: a failing stem with many placeholders returns at once") {
+  // 24 fields and a final literal the stem lacks: a plain backtracking
+  // matcher tries every split of 255 characters into 24 parts (~1e31),
+  // which hung the fuzzer.
+  check_underscore_fields(24, 255);
+}
+
+TEST_CASE("Name pattern match is linear in the stem per placeholder: 1000 fields against 2047 characters") {
+  // Remembering failed (field, position) pairs still left fields x
+  // positions^2 steps (each pair tried every length): ~7e8 here (7.5 s in
+  // a release build), and a 1.5 KB fuzz_tags input (200 fields, 255
+  // characters) took 0.4 s under ASan. Matching now works backwards, one
+  // sweep of the stem per field.
+  double seconds = check_underscore_fields(1000, 2047);
+  CHECK_MESSAGE(seconds < 1.0, "two matches took " << seconds << " s");
+}
+
+TEST_CASE("Name pattern: shortest-first choice with repeated literals") {
+  auto p = NamePattern::compile("{a}-{b}-{c}.x");
+  REQUIRE(p.ok());
+  auto t = p->match("1-2-3-4-5.x");
+  CHECK(t["a"] == "1");
+  CHECK(t["b"] == "2");
+  CHECK(t["c"] == "3-4-5");
+  CHECK(p->match("1-2.x").empty());
+  auto dashes = p->match("a-b--c.x");
+  CHECK(dashes["b"] == "b");
+  CHECK(dashes["c"] == "-c");
+  auto head = NamePattern::compile("take{n}");
+  REQUIRE(head.ok());
+  CHECK(head->match("take12")["n"] == "12");
+  CHECK(head->match("take").empty());
+  CHECK(head->match("tak12").empty());
 }
 
 TEST_CASE("parse_tag") {
