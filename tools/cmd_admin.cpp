@@ -81,7 +81,10 @@ void cmd_stats(const AdminArgs& a) {
   j["residual"] = {{"p50", s.residual_p50}, {"p95", s.residual_p95}, {"max", s.residual_max}};
   j["drift_advice"] = s.drift_advice;
   j["index"] = {{"references", s.references}, {"mean_far", s.mean_far_size}, {"mean_near", s.mean_near_size},
-                {"slack", s.index_slack}};
+                {"slack", s.index_slack},
+                {"hub_neighbors", s.hub_neighbors},
+                {"hub_weight", s.hub_weight},
+                {"clips_without_hub_radius", s.clips_without_hub_radius}};
   json tables = json::array();
   for (const auto& t : s.tables)
     tables.push_back({{"table", t.name}, {"entries", t.entries}, {"depth", t.depth},
@@ -101,6 +104,9 @@ void cmd_stats(const AdminArgs& a) {
               "distance %s\n",
               s.model_version, s.index_version, s.references, s.mean_far_size, s.mean_near_size, s.index_slack,
               static_cast<unsigned long long>(s.clips_since_index), s.distance.c_str());
+  if (s.hub_neighbors > 0)
+    std::printf("hub reduction: weight %g, radii from %u neighbours, %llu clips on the median radius (added since)\n",
+                s.hub_weight, s.hub_neighbors, static_cast<unsigned long long>(s.clips_without_hub_radius));
   std::printf("extension residual p50 %.3f, p95 %.3f, max %.3f%s%s\n", s.residual_p50, s.residual_p95,
               s.residual_max, s.drift_advice.empty() ? "" : " — ", s.drift_advice.c_str());
   std::printf("%-12s %10s %6s %8s %8s %9s %12s\n", "table", "entries", "depth", "branch", "leaf", "overflow",

@@ -215,6 +215,10 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
   if (s.index) {
     out.references = static_cast<std::uint32_t>(s.index->dri.references.size());
     out.index_slack = s.index->dri.params.slack;
+    out.hub_neighbors = s.index->dri.hub_neighbors;
+    out.hub_weight = s.index->dri.hub_weight;
+    if (out.hub_neighbors > 0)
+      for (const index::ClipRow& row : s.index->dri.rows) out.clips_without_hub_radius += row.hub_radius < 0;
     double far = 0, near = 0;
     for (std::size_t j = 0; j < s.index->dri.far.size(); ++j) {
       far += static_cast<double>(s.index->dri.far[j].size());

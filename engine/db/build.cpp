@@ -6,6 +6,7 @@
 #include <atomic>
 #include <cmath>
 #include <chrono>
+#include <system_error>
 #include <thread>
 
 #include "engine/db/database_impl.h"
@@ -130,7 +131,13 @@ Status embed_all(const EmbeddingModel& model, std::vector<ClipData>& clips, int 
     }
   };
   std::vector<std::thread> pool;
-  for (int w = 1; w < threads; ++w) pool.emplace_back(worker, w);
+  for (int w = 1; w < threads; ++w) {
+    try {
+      pool.emplace_back(worker, w);
+    } catch (const std::system_error&) {
+      break;  // the workers share one counter: fewer threads still do all the work
+    }
+  }
   worker(0);
   for (auto& t : pool) t.join();
   for (auto& s : errors) MOCAPDB_RETURN_IF_ERROR(s);
@@ -189,7 +196,13 @@ Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::Dis
     }
   };
   std::vector<std::thread> pool;
-  for (int w = 1; w < threads; ++w) pool.emplace_back(worker, w);
+  for (int w = 1; w < threads; ++w) {
+    try {
+      pool.emplace_back(worker, w);
+    } catch (const std::system_error&) {
+      break;  // the workers share one counter: fewer threads still do all the work
+    }
+  }
   worker(0);
   for (auto& t : pool) t.join();
   for (auto& e : errors) MOCAPDB_RETURN_IF_ERROR(e.WithContext("hub radii"));

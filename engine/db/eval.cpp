@@ -166,7 +166,9 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     recall_vs_exact += exact_k.empty() ? 1.0 : static_cast<double>(agree) / static_cast<double>(exact_k.size());
     double rangep = 0, ranger = 0;
     if (o.range > 0) {
-      auto rr = range(in, o.range, qp);
+      QueryParams range_params = qp;
+      range_params.hub_weight = -1;  // range queries rank by plain distance (an explicit weight is refused there)
+      auto rr = range(in, o.range, range_params);
       if (!rr.ok()) return rr.status();
       std::size_t rel = 0;
       for (const auto& h : rr->hits) rel += is_rel(h.id);

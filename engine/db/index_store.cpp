@@ -74,7 +74,7 @@ std::string encode_index_record(const IndexState& s) {
   b.add_euclidean_length(s.dparams.euclidean_length);
   b.add_hub_neighbors(s.dri.hub_neighbors);
   b.add_hub_fill(s.dri.hub_fill);
-  b.add_hub_weight(static_cast<float>(s.dri.hub_weight));
+  b.add_hub_weight(s.dri.hub_weight);
   fb.Finish(b.Finish());
   return finish(fb);
 }
@@ -111,9 +111,8 @@ Status decode_index_record(std::string_view raw_bytes, IndexState& s) {
   s.dri.hub_neighbors = r->hub_neighbors();
   s.dri.hub_fill = r->hub_fill();
   s.dri.hub_weight = r->hub_weight();
-  if (!(s.dri.hub_fill >= 0) || !std::isfinite(s.dri.hub_fill) || !(s.dri.hub_weight >= 0) ||
-      !std::isfinite(s.dri.hub_weight))
-    return bad("hub fill or weight negative or not finite");
+  if (!(s.dri.hub_fill >= 0) || !std::isfinite(s.dri.hub_fill)) return bad("hub fill negative or not finite");
+  if (!(s.dri.hub_weight >= 0 && s.dri.hub_weight < 1)) return bad("hub weight outside [0, 1)");
   if (!r->references() || r->references()->size() > kMaxReferences) return bad("references missing or too many");
   const std::size_t m = r->references()->size();
   s.dri.references.clear();

@@ -23,6 +23,7 @@ class HubOffsets {
       : hub_(o.hub_weight != 0 ? o.hub : nullptr), weight_(hub_ ? o.hub_weight : 0.0) {}
   double operator()(uint32_t i) const { return hub_ ? weight_ * static_cast<double>((*hub_)[i]) : 0.0; }
   double score(double d, double offset) const { return hub_score(d, offset, weight_); }
+  double abandon_at(double radius, double offset) const { return hub_abandon_at(radius, offset, weight_); }
 
  private:
   const std::vector<float>* hub_;
@@ -128,7 +129,7 @@ std::vector<std::pair<double, uint32_t>> order_by_bound(const Cascade& cascade,
                                                         const HubOffsets& offset, Workspace& ws) {
   std::vector<std::pair<double, uint32_t>> order;
   order.reserve(eligible.size());
-  for (uint32_t i : eligible) order.emplace_back(cascade.lower_bound(i, kInfinity, ws) - offset(i), i);
+  for (uint32_t i : eligible) order.emplace_back(offset.score(cascade.lower_bound(i, kInfinity, ws), offset(i)), i);
   std::sort(order.begin(), order.end());
   return order;
 }
@@ -178,10 +179,8 @@ std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
           i = ordered[c].second;
         }
         if (c + 1 < eligible.size()) cascade.prefetch(ordered.empty() ? eligible[c + 1] : ordered[c + 1].second);
-        // Abandon at the score threshold moved by the offset, widened by a
-        // few ulps so a score that rounds to the threshold is still computed.
         const double off = offset(i);
-        const double abandon = off == 0 ? threshold : threshold + off + 1e-12 * (std::fabs(threshold) + off);
+        const double abandon = offset.abandon_at(threshold, off);
         const double d = cascade.evaluate(i, abandon, me.ws, me.counters);
         if (d < kInfinity && top.offer(ScanHit{set.id(i), d, offset.score(d, off)}) && top.full()) {
           lower_to(bound, top.kth());

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "engine/distance/distance.h"
+#include "engine/distance/hub_score.h"
 #include "engine/distance/sequence_set.h"
 
 namespace mocapdb::distance {
@@ -67,19 +68,13 @@ struct ScanOptions {
   // hub_weight * (*hub)[i], hub_weight) instead of d, where hub[i] >= 0 is
   // sequence i's neighbourhood radius (mean distance to its nearest stored
   // sequences): a clip in a dense region ("hub", small radius) loses rank to
-  // one in a sparse region. Still exact: bounds become LB - w hub[i] and each
-  // distance abandons at the k-th score + w hub[i]. Off when hub is null or
+  // one in a sparse region. Still exact: bounds become hub_score(LB) and each
+  // distance abandons at hub_abandon_at(k-th score). Off when hub is null or
   // hub_weight is 0. REQUIRES hub->size() == set.size(), finite values >= 0,
   // 0 <= hub_weight < 1.
   const std::vector<float>* hub = nullptr;
   double hub_weight = 0;
 };
-
-// The hub-reduced score of distance d with offset w r: d - w r, but never
-// below (1 - w) d (a clip gains at most the fraction w of its own distance),
-// so scores are >= 0, an exact duplicate (d = 0) still ranks first, and the
-// score grows with d. == d when w = 0.
-inline double hub_score(double d, double offset, double weight) { return std::max(d - offset, (1 - weight) * d); }
 
 // The k nearest eligible sequences to q (fewer if fewer are eligible).
 // Returns an empty vector (and zeroed stats) when k == 0, q.dims !=

@@ -25,9 +25,13 @@
 #include <span>
 #include <vector>
 
+#include "engine/distance/hub_score.h"
 #include "mocapdb/status.h"
 
 namespace mocapdb::index {
+
+using distance::hub_abandon_at;
+using distance::hub_score;
 
 using ClipId = uint64_t;
 inline constexpr ClipId kNoClip = std::numeric_limits<ClipId>::max();
@@ -97,10 +101,6 @@ struct DriIndex {
   float hub_fill = 0;                    // radius of rows without one: the median at build
   double hub_weight = 0;                 // the default hub weight of k-NN queries (0 = plain distance)
 };
-
-// The hub-reduced score of distance d with offset w r (see dri_query.h):
-// d - w r, never below (1 - w) d. == d when w = 0.
-inline double hub_score(double d, double offset, double weight) { return std::max(d - offset, (1 - weight) * d); }
 
 // The neighbourhood radius a k-NN's hub reduction uses for `row` (>= 0).
 inline double hub_radius(const DriIndex& idx, const ClipRow& row) {

@@ -38,7 +38,7 @@ Result<std::vector<Hit>> knn_scan(const DriIndex& idx, size_t k, const QueryDist
     if (k == 0) break;
     if (!eligible(options, row.clip)) continue;
     const double off = options.hub_weight * hub_radius(idx, row);
-    const double d = dist(row.clip, off == 0 ? radius : radius + off + 1e-12 * (std::fabs(radius) + off));
+    const double d = dist(row.clip, hub_abandon_at(radius, off, options.hub_weight));
     ++st.distances_computed;
     if (std::isinf(d)) ++st.distances_abandoned;
     const double score = hub_score(d, off, options.hub_weight);

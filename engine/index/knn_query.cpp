@@ -12,10 +12,11 @@
 // benefit count and FAR/NEAR maintenance).
 //
 // Hub reduction (options.hub_weight w > 0) ranks by score = hub_score(d,
-// w h(c), w) >= d - w h(c): the radius is on the score, each candidate's
-// lower bound moves down by its offset w h(c) (upper bounds go through
-// hub_score) and its distance abandons at radius + w h(c); the sets, which
-// drop whole groups of clips at once, are applied at radius + w max h.
+// w h(c), w), which never decreases with d: the radius is on the score, each
+// candidate's bounds go through hub_score, its distance abandons at
+// hub_abandon_at(radius); the sets, which drop whole groups of clips at
+// once, are applied at the distance no clip's score can be within the
+// radius beyond: min(radius + w max h, radius / (1 - w)).
 #include <algorithm>
 #include <cmath>
 #include <limits>
@@ -109,7 +110,7 @@ class KnnSearch {
     const double r = radius_;
     if (options_.row_lower_bound) {
       for (Candidate& c : candidates_)
-        if (c.lb <= r) c.lb = std::max(c.lb, options_.row_lower_bound(c.row) - offset(c.row));
+        if (c.lb <= r) c.lb = std::max(c.lb, hub_score(options_.row_lower_bound(c.row), offset(c.row), hub_weight_));
     }
     auto kept = std::partition(candidates_.begin(), candidates_.end(), [r](const Candidate& c) { return c.lb <= r; });
     st.dropped_by_lower_bound += static_cast<uint64_t>(candidates_.end() - kept);
@@ -121,17 +122,16 @@ class KnnSearch {
  private:
   // Drops the sets prunable at the current radius (on the distance: the
   // score radius plus the largest offset); returns the clips newly dropped.
-  uint64_t shrink_sets() { return sets_ && std::isfinite(radius_) ? sets_->apply(radius_ + max_offset_) : 0; }
+  uint64_t shrink_sets() {
+    if (!sets_ || !std::isfinite(radius_)) return 0;
+    return sets_->apply(max_offset_ == 0 ? radius_ : hub_abandon_at(radius_, max_offset_, hub_weight_));
+  }
 
   // w h(row): what hub reduction subtracts from the row's distance (0 without).
   double offset(size_t row) const { return hub_weight_ == 0 ? 0.0 : hub_weight_ * cols_.hub[row]; }
 
-  // The distance above which `row` cannot beat score radius r, a few ulps
-  // wide so that a score rounding to r is still computed.
-  double abandon_at(double r, size_t row) const {
-    const double off = offset(row);
-    return off == 0 ? r : r + off + 1e-12 * (std::fabs(r) + off);
-  }
+  // The distance above which `row` cannot beat score radius r.
+  double abandon_at(double r, size_t row) const { return hub_abandon_at(r, offset(row), hub_weight_); }
 
   // Bounds over all M references for every row the sets did not drop, a
   // block of rows at a time from the column copy (elementwise, vectorised):
@@ -150,12 +150,13 @@ class KnnSearch {
       for (size_t b = 0; b < count; ++b) {
         if ((gone >> b) & 1) continue;
         const double off = offset(first + b);
-        if (lb[b] - off > radius_) {
+        const double lower = hub_score(lb[b], off, hub_weight_);
+        if (lower > radius_) {
           ++st.dropped_by_lower_bound;
           continue;
         }
         if (!eligible(options_, cols_.ids[first + b])) continue;
-        candidates_.push_back({lb[b] - off, hub_score(ub[b], off, hub_weight_), first + b});
+        candidates_.push_back({lower, hub_score(ub[b], off, hub_weight_), first + b});
       }
     }
   }

@@ -375,6 +375,7 @@ TEST_CASE("hub reduction: the index's default weight, explicit weights, what is 
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");
   ImportOptions io;
+  io.tags.fixed["source"] = "cmu";  // one class, for eval
   auto files = cmu_files();
   const std::filesystem::path held_back = files.back();
   files.pop_back();
@@ -455,6 +456,11 @@ TEST_CASE("hub reduction: the index's default weight, explicit weights, what is 
       CHECK(re->indexed == 1);
     }
   }
+  auto st = db->stats();
+  REQUIRE(st.ok());
+  CHECK(st->hub_neighbors == BuildOptions{}.hub_neighbors);
+  CHECK(st->hub_weight == doctest::Approx(BuildOptions{}.hub_weight));
+  CHECK(st->clips_without_hub_radius == 1);  // the held-back file, inserted after the build
   // What is refused, by name.
   QueryParams bad = by_default;
   for (double w : {1.0, 1.5, std::numeric_limits<double>::quiet_NaN()}) {
@@ -472,6 +478,18 @@ TEST_CASE("hub reduction: the index's default weight, explicit weights, what is 
   CHECK(plain_erp->stats.hub_weight == 0);
   erp.hub_weight = 0.3;
   CHECK(db->knn(q, 3, erp).status().code() == Status::Code::kFailedPrecondition);
+  // eval with an explicit weight and a range: its k-NN queries use the
+  // weight, its range queries plain distance (a weight there is refused).
+  EvalOptions eo;
+  eo.tag = "source";
+  eo.k = 3;
+  eo.range = 1e9;  // every clip
+  eo.params.hub_weight = 0.5;
+  auto ev = db->evaluate(eo);
+  REQUIRE_MESSAGE(ev.ok(), ev.status().ToString());
+  CHECK(ev->hub_weight == doctest::Approx(0.5));
+  CHECK(ev->overall.range_recall == doctest::Approx(1.0));
+  CHECK(ev->overall.range_precision == doctest::Approx(1.0));
   BuildOptions bad_build = small_build();
   bad_build.index_only = true;
   bad_build.hub_weight = 1;
@@ -486,6 +504,11 @@ TEST_CASE("hub reduction: the index's default weight, explicit weights, what is 
   auto unreduced = db->knn(q, 3, by_default);
   REQUIRE(unreduced.ok());
   check_scores(*unreduced, 0);
+  auto st0 = db->stats();
+  REQUIRE(st0.ok());
+  CHECK(st0->hub_neighbors == 0);
+  CHECK(st0->hub_weight == 0);
+  CHECK(st0->clips_without_hub_radius == 0);
   CHECK(db->knn(q, 3, strong).status().code() == Status::Code::kFailedPrecondition);
   auto v = db->verify();
   REQUIRE(v.ok());

@@ -70,6 +70,12 @@ struct DatabaseStats {
   std::uint32_t references = 0;
   double mean_far_size = 0, mean_near_size = 0;
   double index_slack = 0;
+  // Hub reduction: k_r of the stored radii (0 = none), the queries' default
+  // weight, and the indexed clips without a radius of their own (inserted
+  // since the build: they use the median until the next build).
+  std::uint32_t hub_neighbors = 0;
+  double hub_weight = 0;
+  std::uint64_t clips_without_hub_radius = 0;
 };
 
 struct VerifyReport {
