@@ -354,6 +354,45 @@ TEST_CASE("Hub reduction: k-NN by max(d - w r, (1 - w) d) is exact on every path
 namespace mocapdb::index {
 namespace {
 
+TEST_CASE("Hub reduction: exact score ties at the k-th place are broken by clip id on every path") {
+  // Integer points under L1 and radii in {0, 2, 4, 6}: with w = 0.5 and 0.25
+  // every offset and every (1 - w) d is exact in binary, so many clips tie
+  // on their score exactly, at the abandoning threshold and the radius.
+  for (uint64_t seed = 71; seed <= 73; ++seed) {
+    CAPTURE(seed);
+    const PointCloud cloud = make_cloud(seed, 500, 3, 4, Metric::kL1, /*integer=*/true);
+    auto built = build_dri(cloud.ids, cloud.pair(), small_params(seed));
+    REQUIRE(built.ok());
+    DriIndex& idx = *built;
+    std::mt19937_64 rng(seed);
+    for (ClipRow& row : idx.rows) row.hub_radius = static_cast<float>(2 * (rng() % 4));
+    idx.hub_neighbors = 10;
+    idx.hub_fill = 2;
+    const RefColumns columns = make_ref_columns(idx);
+    size_t tied = 0;
+    for (int t = 0; t < 12; ++t) {
+      const Point q = make_query(cloud, rng, /*integer=*/true);
+      const std::vector<float> qd = cloud.ref_dist(idx, q);
+      const QueryDistance dist = cloud.to(q);
+      for (double w : {0.25, 0.5}) {
+        QueryOptions options;
+        options.hub_weight = w;
+        if (t % 2) options.columns = &columns;
+        const std::vector<Hit> all = brute_force(cloud, idx, q, options);
+        INFO("query " << t << " w " << w);
+        for (size_t k : {size_t{1}, size_t{5}, size_t{20}}) {
+          INFO("k = " << k);
+          tied += k < all.size() && all[k].score == all[k - 1].score;
+          require_same(brute_knn(all, k), knn_query(idx, qd, k, dist, options, nullptr), "knn_query");
+          require_same(brute_knn(all, k), knn_query_one_way(idx, qd, k, dist, options, nullptr), "knn_query_one_way");
+          require_same(brute_knn(all, k), knn_scan(idx, k, dist, options, nullptr), "knn_scan");
+        }
+      }
+    }
+    CHECK(tied > 10);  // the ties this test is about do happen
+  }
+}
+
 TEST_CASE("Concurrent queries on one index give the single-threaded answers") {
   const testing::PointCloud cloud = testing::make_cloud(51, 1500, 6, 12, testing::Metric::kEuclidean);
   auto idx = build_dri(cloud.ids, cloud.pair(), DriParams{});
