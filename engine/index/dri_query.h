@@ -11,8 +11,9 @@
 //   (score, clip id) pairs, so ties are broken by clip id. score = distance,
 //   except in a k-NN with hub reduction (QueryOptions::hub_weight w != 0):
 //   score = hub_score(distance, w * hub_radius(clip), w), still exact (the
-//   lower bounds and the abandoning move by each clip's offset, the upper
-//   bounds through hub_score, the FAR/NEAR sets by the largest offset).
+//   bounds go through hub_score, each distance abandons at hub_abandon_at
+//   of its clip's offset, the FAR/NEAR sets at that of the largest offset;
+//   engine/distance/hub_score.h).
 // - With a metric distance and slack 0 every answer equals the exact scan's
 //   exactly (same ids, same distances). Slack s in [0, 1) loosens every
 //   bound (also the FAR/NEAR set test) to the relaxed triangle inequality

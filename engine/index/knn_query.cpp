@@ -121,7 +121,8 @@ class KnnSearch {
 
  private:
   // Drops the sets prunable at the current radius (on the distance: the
-  // score radius plus the largest offset); returns the clips newly dropped.
+  // hub_abandon_at of the score radius for the largest offset); returns the
+  // clips newly dropped.
   uint64_t shrink_sets() {
     if (!sets_ || !std::isfinite(radius_)) return 0;
     return sets_->apply(max_offset_ == 0 ? radius_ : hub_abandon_at(radius_, max_offset_, hub_weight_));
