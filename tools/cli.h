@@ -41,6 +41,8 @@ void check(const Status& s, const std::string& what);
 std::vector<std::filesystem::path> expand_inputs(const std::vector<std::string>& inputs);
 
 // key=value arguments into a map (CommandError on a malformed one).
+// "key=value" arguments (CommandError otherwise), in order, repeats kept.
+std::vector<std::pair<std::string, std::string>> parse_tag_list(const std::vector<std::string>& tags);
 std::map<std::string, std::string> parse_tags(const std::vector<std::string>& tags);
 
 json to_json(const ClipInfo& c);

@@ -43,13 +43,19 @@ std::vector<std::filesystem::path> expand_inputs(const std::vector<std::string>&
   return out;
 }
 
-std::map<std::string, std::string> parse_tags(const std::vector<std::string>& tags) {
-  std::map<std::string, std::string> out;
+std::vector<std::pair<std::string, std::string>> parse_tag_list(const std::vector<std::string>& tags) {
+  std::vector<std::pair<std::string, std::string>> out;
   for (const auto& t : tags) {
     auto eq = t.find('=');
     if (eq == std::string::npos || eq == 0) throw CommandError{"tag '" + t + "': expected key=value", 2};
-    out[t.substr(0, eq)] = t.substr(eq + 1);
+    out.emplace_back(t.substr(0, eq), t.substr(eq + 1));
   }
+  return out;
+}
+
+std::map<std::string, std::string> parse_tags(const std::vector<std::string>& tags) {
+  std::map<std::string, std::string> out;
+  for (auto& [k, v] : parse_tag_list(tags)) out[k] = v;
   return out;
 }
 

@@ -15,7 +15,7 @@ struct QueryArgs {
   std::string ids_from;
   std::size_t k = 0;
   double range = -1;
-  std::vector<std::string> tags;
+  std::vector<std::string> tags, not_tags;
   std::string asf;
   bool exact = false, include_self = false, json_out = false;
   QueryParams params;
@@ -68,6 +68,7 @@ void cmd_query(QueryArgs& a) {
   o.create_if_missing = false;
   auto db = open_or_fail(a.db, o);
   a.params.tag_filter = parse_tags(a.tags);
+  a.params.tag_exclude = parse_tag_list(a.not_tags);
   a.params.include_self = a.include_self;
   if (a.exact) a.params.mode = "exact";
   int failures = 0;
@@ -123,6 +124,7 @@ void cmd_eval(EvalArgs& a) {
     json classes = json::object();
     for (const auto& [name, s] : r.per_class) classes[name] = to_json(s);
     std::cout << json{{"tag", a.opts.tag},
+                      {"across", a.opts.across},
                       {"k", a.opts.k},
                       {"path", r.path},
                       {"overall", to_json(r.overall)},
@@ -143,6 +145,7 @@ void cmd_eval(EvalArgs& a) {
     if (a.opts.range > 0) std::printf("  %6.3f %6.3f", s.range_precision, s.range_recall);
     std::printf("\n");
   };
+  if (!a.opts.across.empty()) std::printf("across %s: each query against the other values only\n", a.opts.across.c_str());
   std::printf("%-28s %5s  %6s %6s %6s %6s %6s\n", a.opts.tag.c_str(), "n", "P@1", "P@k", "R-P", "mAP", "R@k");
   if (a.per_class)
     for (const auto& [name, s] : r.per_class) line(name, s);
@@ -179,6 +182,7 @@ void add_query_commands(CLI::App& app) {
   q->add_option("--k", a->k, "k nearest neighbours");
   q->add_option("--range", a->range, "all clips within this distance");
   q->add_option("--tag", a->tags, "key=value filter (repeatable)");
+  q->add_option("--not-tag", a->not_tags, "key=value: never a clip with this tag (repeatable)");
   q->add_option("--asf", a->asf, "ASF for .amc query files");
   q->add_flag("--exact", a->exact, "exact scan (the oracle), same as --mode exact");
   q->add_flag("--include-self", a->include_self, "a query by id may return itself");
@@ -190,6 +194,8 @@ void add_query_commands(CLI::App& app) {
   auto* ev = app.add_subcommand("eval", "Leave-one-out retrieval quality against a class tag");
   ev->add_option("db", e->db)->required();
   ev->add_option("--tag", e->opts.tag, "relevance = same value of this tag (a,b = both)")->capture_default_str();
+  ev->add_option("--across", e->opts.across,
+                 "rank each query only against clips whose value of this tag differs from its own (e.g. style)");
   ev->add_option("--k", e->opts.k)->capture_default_str();
   ev->add_option("--range", e->opts.range, "also evaluate range queries of this radius");
   ev->add_option("--sample", e->opts.sample, "evaluate a seeded sample of N queries (0 = all)");

@@ -8,6 +8,9 @@
 //    (ranked by the k-NN's score when it used hub reduction);
 //  * with range > 0, a range query on the chosen path: precision and recall.
 // Relevant = another clip with the same value of the tag ("a,b": all of them).
+// With `across` every query sees, on every path and in the full ranking, only
+// the clips whose value of that tag differs from its own (QueryParams::
+// tag_exclude), and relevant counts only those.
 #include <algorithm>
 #include <chrono>
 #include <numeric>
@@ -85,6 +88,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
 
   std::unordered_map<ClipId, std::string> cls;
   std::map<std::string, std::size_t> class_size;
+  std::map<std::pair<std::string, std::string>, std::size_t> same_condition;  // (class, across value) -> clips
   std::vector<ClipId> queries;
   for (std::size_t i = 0; i < st.seqs.size(); ++i) {
     ClipId id = st.seqs.id(i);
@@ -92,9 +96,16 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     if (c.empty()) continue;
     cls[id] = c;
     ++class_size[c];
+    if (!o.across.empty()) {
+      auto a = st.clips.at(id).tags.find(o.across);
+      if (a == st.clips.at(id).tags.end()) continue;  // no condition to cross: not a query
+      ++same_condition[{c, a->second}];
+    }
     queries.push_back(id);
   }
-  if (queries.empty()) return Status::FailedPrecondition("no embedded clip has the tag '" + o.tag + "'");
+  if (queries.empty())
+    return Status::FailedPrecondition("no embedded clip has the tag '" + o.tag + "'" +
+                                      (o.across.empty() ? "" : " and the tag '" + o.across + "'"));
   if (o.sample && o.sample < queries.size()) {
     std::mt19937_64 rng(o.seed);
     std::shuffle(queries.begin(), queries.end(), rng);
@@ -114,14 +125,31 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   std::map<std::string, Acc> per;
   std::vector<double> times;
   double recall_vs_exact = 0, distances = 0;
+  std::vector<std::uint8_t> mask;  // with `across`: the clips a query is ranked against
   for (ClipId q : queries) {
     const std::string& c = cls[q];
-    const std::size_t relevant = class_size[c] - 1;
+    QueryParams qp = o.params;
+    qp.include_self = false;
+    std::size_t relevant = class_size[c] - 1;
+    mask.clear();
+    if (!o.across.empty()) {
+      const std::string& condition = st.clips.at(q).tags.at(o.across);
+      relevant = class_size[c] - same_condition[{c, condition}];
+      qp.tag_exclude.emplace_back(o.across, condition);
+      mask.assign(st.seqs.size(), 1);
+      for (std::size_t i = 0; i < st.seqs.size(); ++i) {
+        auto clip = st.clips.find(st.seqs.id(i));
+        if (clip == st.clips.end()) {  // as the query path's filter: unknown clips are no answer
+          mask[i] = 0;
+          continue;
+        }
+        auto a = clip->second.tags.find(o.across);
+        mask[i] = a == clip->second.tags.end() || a->second != condition;
+      }
+    }
     if (relevant == 0) continue;
     QueryInput in;
     in.id = q;
-    QueryParams qp = o.params;
-    qp.include_self = false;
     double t0 = now();
     auto r = knn(in, o.k, qp);
     times.push_back(now() - t0);
@@ -132,6 +160,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     distance::ScanOptions so;
     so.threads = threads();
     so.exclude_id = q;
+    so.mask = mask.empty() ? nullptr : &mask;
     report.hub_weight = r->stats.hub_weight;
     if (r->stats.hub_weight > 0 && st.index) {  // knn checked the index's radii apply
       so.hub = &st.index->hub_by_seq;

@@ -43,10 +43,15 @@ const char* path_name(Path p) {
   return "?";
 }
 
-bool tags_match(const ClipInfo& c, const std::map<std::string, std::string>& filter) {
-  for (const auto& [k, v] : filter) {
+// QueryParams::tag_filter and tag_exclude: every filter tag, no excluded one.
+bool tags_match(const ClipInfo& c, const QueryParams& params) {
+  for (const auto& [k, v] : params.tag_filter) {
     auto it = c.tags.find(k);
     if (it == c.tags.end() || it->second != v) return false;
+  }
+  for (const auto& [k, v] : params.tag_exclude) {
+    auto it = c.tags.find(k);
+    if (it != c.tags.end() && it->second == v) return false;
   }
   return true;
 }
@@ -105,11 +110,11 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   result.stats.seconds_embed = t1 - t_loaded;
 
   std::vector<std::uint8_t> mask;
-  if (!params.tag_filter.empty()) {
+  if (!params.tag_filter.empty() || !params.tag_exclude.empty()) {
     mask.assign(st.seqs.size(), 0);
     for (std::size_t i = 0; i < st.seqs.size(); ++i) {
       auto it = st.clips.find(st.seqs.id(i));
-      mask[i] = it != st.clips.end() && tags_match(it->second, params.tag_filter);
+      mask[i] = it != st.clips.end() && tags_match(it->second, params);
     }
   }
   const bool index_usable = st.index && st.index->kind == dp.kind &&
@@ -210,10 +215,10 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
       else if (stage == 1) cascade.prefetch_frames(pos);
       else cascade.prefetch(pos);
     };
-    if (!params.tag_filter.empty())
+    if (!params.tag_filter.empty() || !params.tag_exclude.empty())
       qo.filter = [&](ClipId c) {
         auto it = st.clips.find(c);
-        return it != st.clips.end() && tags_match(it->second, params.tag_filter);
+        return it != st.clips.end() && tags_match(it->second, params);
       };
     index::QueryStats qs;
     Result<std::vector<index::Hit>> hits = Status::Aborted("unset");

@@ -514,3 +514,105 @@ TEST_CASE("hub reduction: the index's default weight, explicit weights, what is 
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
 }
+
+TEST_CASE("tag_exclude keeps tagged clips out of every path; eval --across ranks each query against other conditions") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  auto files = cmu_files();
+  auto report = db->import(files, {});
+  REQUIRE_MESSAGE(report.ok(), report.status().ToString());
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  REQUIRE(clips->size() == 9);
+  // content: BVH (subject 131) vs AMC; style: alternating, one clip without it.
+  std::map<ClipId, std::string> content, style;
+  REQUIRE(db->write([&](WriteBatch& batch) {
+               for (std::size_t i = 0; i < clips->size(); ++i) {
+                 const ClipInfo& c = (*clips)[i];
+                 content[c.id] = c.format == "bvh" ? "walkish" : "dance";
+                 MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "content", content[c.id]));
+                 if (i == 4) continue;
+                 style[c.id] = i % 2 ? "odd" : "even";
+                 MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "style", style[c.id]));
+               }
+               return Status::OK();
+             })
+              .ok());
+  REQUIRE(db->build(small_build()).ok());
+
+  QueryParams exact;
+  exact.mode = "exact";
+  exact.hub_weight = 0;
+  // Brute force: the exact ranking of every other clip, without one style.
+  auto ranking_without = [&](ClipId id, const std::string& dropped) {
+    QueryInput q;
+    q.id = id;
+    auto all = db->knn(q, 8, exact);
+    REQUIRE(all.ok());
+    std::vector<ClipId> ranking;
+    for (const Hit& h : all->hits)
+      if (!(style.count(h.id) && style[h.id] == dropped)) ranking.push_back(h.id);
+    return ranking;
+  };
+  for (const ClipInfo& query : *clips) {
+    QueryInput q;
+    q.id = query.id;
+    const std::vector<ClipId> want = ranking_without(query.id, "odd");
+    for (const char* mode : {"exact", "naive", "one_way", "dri"}) {
+      CAPTURE(mode);
+      QueryParams p = exact;
+      p.mode = mode;
+      p.slack = 0.9;  // loose bounds: the index paths find the exact answers on 9 clips
+      p.tag_exclude = {{"style", "odd"}};
+      auto r = db->knn(q, 8, p);
+      REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+      std::vector<ClipId> got;
+      for (const Hit& h : r->hits) got.push_back(h.id);
+      CHECK(got == want);
+      // Two exclusions of one key: both values gone, the untagged clip stays.
+      p.tag_exclude.emplace_back("style", "even");
+      auto none = db->knn(q, 8, p);
+      REQUIRE(none.ok());
+      for (const Hit& h : none->hits) CHECK(style.count(h.id) == 0);
+      CHECK(none->hits.size() == (style.count(query.id) ? 1u : 0u));
+    }
+  }
+
+  // eval --across style against the same brute force: each query that has a
+  // style, ranked among the clips of the other style and the untagged one.
+  EvalOptions eo;
+  eo.tag = "content";
+  eo.across = "style";
+  eo.k = 2;
+  eo.params = exact;
+  auto ev = db->evaluate(eo);
+  REQUIRE_MESSAGE(ev.ok(), ev.status().ToString());
+  std::size_t queries = 0;
+  double p1 = 0, ap_sum = 0;
+  for (const ClipInfo& query : *clips) {
+    if (!style.count(query.id)) continue;
+    const std::vector<ClipId> ranking = ranking_without(query.id, style[query.id]);
+    std::size_t relevant = 0;
+    for (ClipId id : ranking) relevant += content[id] == content[query.id];
+    if (relevant == 0) continue;
+    ++queries;
+    p1 += content[ranking.front()] == content[query.id];
+    double ap = 0;
+    std::size_t seen_relevant = 0;
+    for (std::size_t i = 0; i < ranking.size(); ++i)
+      if (content[ranking[i]] == content[query.id]) ap += static_cast<double>(++seen_relevant) / static_cast<double>(i + 1);
+    ap_sum += ap / static_cast<double>(relevant);
+  }
+  REQUIRE(queries > 0);
+  CHECK(ev->overall.queries == queries);
+  CHECK(ev->overall.precision_at_1 == doctest::Approx(p1 / static_cast<double>(queries)));
+  CHECK(ev->overall.mean_average_precision == doctest::Approx(ap_sum / static_cast<double>(queries)));
+  CHECK(ev->recall_vs_exact == doctest::Approx(1.0));
+  // Without --across every clip is a query and sees every other clip.
+  eo.across.clear();
+  auto plain = db->evaluate(eo);
+  REQUIRE(plain.ok());
+  CHECK(plain->overall.queries == 9);
+  eo.across = "no-such-tag";
+  CHECK(db->evaluate(eo).status().code() == Status::Code::kFailedPrecondition);
+}

@@ -91,6 +91,11 @@ struct DumpOptions {
 
 struct EvalOptions {
   std::string tag = "content";  // relevance = same value of this tag
+  // Cross-condition retrieval (e.g. "style"): each query is ranked only
+  // against clips whose value of this tag differs from its own (clips
+  // without the tag stay, as distractors); relevant = its class's clips so
+  // ranked. Queries without the tag are skipped. "" = off.
+  std::string across;
   std::size_t k = 10;
   double range = -1;            // > 0: also evaluate a range query of this radius
   std::size_t sample = 0;       // 0 = every clip; else a seeded sample of queries

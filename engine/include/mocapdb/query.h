@@ -7,6 +7,7 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "mocapdb/clip.h"
@@ -33,6 +34,7 @@ struct QueryParams {
   std::string mode = "auto";
   bool include_self = false;     // a query by id excludes that clip unless set
   std::map<std::string, std::string> tag_filter;  // only clips with all these tags
+  std::vector<std::pair<std::string, std::string>> tag_exclude;  // and none with any of these (key, value)
   double slack = -1;             // DTW reference-bound slack in [0, 1) (relative, see engine/index/bounds.h); < 0: the index's calibrated value
   bool exact_distance_for_ub_hits = true;  // distances for hits the upper bound accepted
   // k-NN hub reduction: rank by score = max(distance - w r_c, (1 - w)
