@@ -13,40 +13,55 @@ namespace mocapdb::index {
 
 namespace {
 
-// The slack each true neighbour of one query clip needs (see the header).
-void required_slacks(const DriIndex& idx, const ClipRow& q, const PairDistance& dist, size_t k,
+// The slack each true neighbour of one query clip needs (see the header):
+// from one exact scan for its k + skip nearest clips, the pairs of the plain
+// query (ranks 0..k-1) and, with skip > 0, those of the query without its
+// `skip` nearest clips (ranks skip..skip+k-1; the skipped clips are neither
+// answers nor upper bounds, as under a filter that excludes them).
+void required_slacks(const DriIndex& idx, const ClipRow& q, const PairDistance& dist, size_t k, size_t skip,
                      SlackCalibration& out, std::vector<double>& required) {
   QueryOptions options;
   options.exclude = q.clip;
   QueryStats st;
-  auto neighbours = knn_scan(idx, k, [&](ClipId s, double above) { return dist(q.clip, s, above); }, options, &st);
+  auto ranked = knn_scan(idx, k + skip, [&](ClipId s, double above) { return dist(q.clip, s, above); }, options, &st);
   out.distance_calls += st.distances_computed;
-  if (!neighbours.ok() || neighbours->empty()) return;
+  if (!ranked.ok() || ranked->empty()) return;
 
   // A k-NN query tightens its radius to the k-th smallest upper bound, so the
   // neighbour of rank r survives every k >= r when d <= U_r / (1 - s): the
-  // r smallest upper bounds (slack 0) are what matter. With fewer than r
-  // other clips a query applies no tightening.
+  // r smallest upper bounds (slack 0) of the eligible clips are what matter.
+  // With fewer than r eligible clips a query applies no tightening.
   const size_t m = idx.references.size();
-  std::vector<double> ubs;
+  std::vector<std::pair<double, ClipId>> ubs;  // (upper bound, clip), the k + skip smallest first
   ubs.reserve(idx.rows.size());
   for (const ClipRow& row : idx.rows)
-    if (row.clip != q.clip) ubs.push_back(bounds_over_all(q.ref_dist.data(), row.ref_dist.data(), m, 0).ub);
-  const size_t kk = std::min(k, ubs.size());
-  std::partial_sort(ubs.begin(), ubs.begin() + static_cast<std::ptrdiff_t>(kk), ubs.end());
+    if (row.clip != q.clip) ubs.emplace_back(bounds_over_all(q.ref_dist.data(), row.ref_dist.data(), m, 0).ub, row.clip);
+  const size_t head = std::min(k + skip, ubs.size());
+  std::partial_sort(ubs.begin(), ubs.begin() + static_cast<std::ptrdiff_t>(head), ubs.end());
 
-  for (size_t rank = 0; rank < neighbours->size(); ++rank) {
-    const Hit& h = (*neighbours)[rank];
-    const ClipRow* row = find_row(idx, h.clip);
-    const double ub_r = rank < kk ? ubs[rank] : std::numeric_limits<double>::infinity();
-    double need = h.distance > 0 ? 1 - ub_r / h.distance : 0;
-    for (size_t j = 0; j < m; ++j) {
-      const double a = q.ref_dist[j], b = row->ref_dist[j];
-      const double over = std::fabs(a - b) - kRoundingMargin * (a + b) - h.distance;
-      if (over > 0) need = std::max(need, over / std::max(a, b));
+  auto measure = [&](size_t first) {
+    std::vector<ClipId> skipped;
+    for (size_t i = 0; i < first; ++i) skipped.push_back((*ranked)[i].clip);
+    std::sort(skipped.begin(), skipped.end());
+    std::vector<double> eligible_ubs;  // the k smallest of the eligible clips
+    for (size_t i = 0; i < head && eligible_ubs.size() < k; ++i)
+      if (!std::binary_search(skipped.begin(), skipped.end(), ubs[i].second)) eligible_ubs.push_back(ubs[i].first);
+    for (size_t rank = first; rank < ranked->size() && rank < first + k; ++rank) {
+      const Hit& h = (*ranked)[rank];
+      const ClipRow* row = find_row(idx, h.clip);
+      const size_t r = rank - first;
+      const double ub_r = r < eligible_ubs.size() ? eligible_ubs[r] : std::numeric_limits<double>::infinity();
+      double need = h.distance > 0 ? 1 - ub_r / h.distance : 0;
+      for (size_t j = 0; j < m; ++j) {
+        const double a = q.ref_dist[j], b = row->ref_dist[j];
+        const double over = std::fabs(a - b) - kRoundingMargin * (a + b) - h.distance;
+        if (over > 0) need = std::max(need, over / std::max(a, b));
+      }
+      required.push_back(std::max(0.0, need));
     }
-    required.push_back(std::max(0.0, need));
-  }
+  };
+  measure(0);
+  if (skip > 0 && ranked->size() > skip) measure(skip);
   ++out.queries;
 }
 
@@ -72,7 +87,9 @@ Result<SlackCalibration> calibrate_slack(const DriIndex& idx, const PairDistance
   if (options.max_queries != 0 && order.size() > options.max_queries) order.resize(options.max_queries);
   SlackCalibration out;
   std::vector<double> required;
-  for (size_t i : order) required_slacks(idx, idx.rows[i], dist, options.k, out, required);
+  // Keep at least half of the other clips eligible in the far measurement.
+  const size_t skip = std::min(options.far_skip, (idx.rows.size() - 1) / 2);
+  for (size_t i : order) required_slacks(idx, idx.rows[i], dist, options.k, skip, out, required);
   if (required.empty()) return Status::FailedPrecondition("calibrate_slack: no query clip has neighbours");
   std::sort(required.begin(), required.end());
   out.pairs = required.size();

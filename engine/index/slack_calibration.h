@@ -18,6 +18,12 @@ namespace mocapdb::index {
 struct SlackCalibrationOptions {
   size_t k = 10;            // neighbours per sample query whose survival is required
   size_t max_queries = 256; // clips used as queries (fewer when the index has fewer); 0 = every clip
+  // Each query is measured twice: as is, and as if its far_skip nearest
+  // clips were not there (at most half the others) — the query of a
+  // condition the database lacks (another style or performer, measured:
+  // eval --across style) or under a tag filter, whose neighbours lie
+  // farther, where DTW's bounds overshoot more. 0 = the plain query only.
+  size_t far_skip = 100;
   uint64_t seed = 1;
 };
 
@@ -41,7 +47,8 @@ struct SlackCalibration {
 // So the slack holds for k-NN queries of any k <= options.k. Reference clips
 // are not used as queries (their own reference makes their bounds exact).
 // recall_at_slack is below the target only when the slack hits its cap 0.999.
-// Cost: one early-abandoning k-NN scan (N oracle calls) per query.
+// Both measurements' pairs form one sample (the target holds over both).
+// Cost: one early-abandoning (k + far_skip)-NN scan (N oracle calls) per query.
 // Errors: InvalidArgument if target_recall is not in (0, 1] or k == 0;
 // FailedPrecondition if the index has fewer than 2 clips.
 Result<SlackCalibration> calibrate_slack(const DriIndex& idx, const PairDistance& dist, double target_recall,

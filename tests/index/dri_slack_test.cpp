@@ -4,6 +4,7 @@
 
 #include <limits>
 #include <random>
+#include <set>
 #include <span>
 #include <thread>
 
@@ -71,7 +72,7 @@ TEST_CASE("Non-metric distance: slack 0 loses recall, calibrated slack keeps the
     REQUIRE(cal.ok());
     CHECK(cal->recall_at_slack >= 0.99);
     CHECK(cal->queries == 256);  // SlackCalibrationOptions::max_queries
-    CHECK(cal->pairs == 256 * 10);
+    CHECK(cal->pairs == 256 * 20);  // k = 10 plain and 10 without the 100 nearest (far_skip)
     const Recall tuned = measure(cloud, *idx, cal->slack, seed, queries);
     MESSAGE("seed " << seed << ": slack 0 recall knn " << zero.knn << " range " << zero.range << " ("
             << zero.knn_distances << " distances/query); calibrated slack " << cal->slack << " (scale "
@@ -84,6 +85,55 @@ TEST_CASE("Non-metric distance: slack 0 loses recall, calibrated slack keeps the
     CHECK(tuned.knn >= zero.knn);
   }
   CHECK(worst_zero < 1.0);  // the paper's bounds are not safe here
+}
+
+// k-NN recall of held-out queries whose `skip` nearest points are filtered
+// out (a query from a condition the index lacks), against brute force.
+double far_recall(const PointCloud& cloud, const DriIndex& idx, double slack, uint64_t seed, int queries, size_t skip) {
+  std::mt19937_64 rng(seed + 4242);
+  double recall = 0;
+  for (int t = 0; t < queries; ++t) {
+    const Point q = make_query(cloud, rng);
+    const std::vector<Hit> all = brute_force(cloud, idx, q);
+    std::set<ClipId> hidden;
+    for (size_t i = 0; i < skip; ++i) hidden.insert(all[i].clip);
+    QueryOptions options;
+    options.slack = slack;
+    options.filter = [&](ClipId c) { return hidden.count(c) == 0; };
+    auto knn = knn_query(idx, cloud.ref_dist(idx, q), 10, cloud.to(q), options, nullptr);
+    REQUIRE(knn.ok());
+    const std::vector<Hit> eligible(all.begin() + static_cast<std::ptrdiff_t>(skip), all.end());
+    recall += testing::recall(brute_knn(eligible, 10), *knn);
+  }
+  return recall / queries;
+}
+
+TEST_CASE("Calibration with far_skip keeps the target for queries whose nearest clips are filtered out") {
+  double plain_worst = 1;
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    CAPTURE(seed);
+    const PointCloud cloud = make_cloud(seed, 1500, 6, 15, Metric::kSquaredEuclidean);
+    DriParams p;
+    p.seed = seed;
+    auto idx = build_dri(cloud.ids, cloud.pair(), p);
+    REQUIRE(idx.ok());
+    SlackCalibrationOptions plain_options;
+    plain_options.far_skip = 0;
+    auto plain = calibrate_slack(*idx, cloud.pair(), 0.99, plain_options);
+    auto far = calibrate_slack(*idx, cloud.pair(), 0.99);
+    REQUIRE(plain.ok());
+    REQUIRE(far.ok());
+    CHECK(plain->pairs == 256 * 10);
+    CHECK(far->slack >= plain->slack);
+    const double plain_recall = far_recall(cloud, *idx, plain->slack, seed, 60, 100);
+    const double far_recall_ = far_recall(cloud, *idx, far->slack, seed, 60, 100);
+    MESSAGE("seed " << seed << ": 100 nearest filtered out: slack " << plain->slack << " (plain) recall " << plain_recall
+            << ", slack " << far->slack << " (far_skip 100) recall " << far_recall_);
+    plain_worst = std::min(plain_worst, plain_recall);
+    CHECK(far_recall_ >= 0.98);
+    CHECK(far_recall_ >= plain_recall);
+  }
+  CHECK(plain_worst < 0.98);  // what far_skip is for: the plain calibration misses them
 }
 
 TEST_CASE("Slack 1/2 is exact for squared Euclidean, which obeys d(x,z) <= 2 (d(x,y) + d(y,z))") {
