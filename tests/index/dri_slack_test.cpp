@@ -87,6 +87,15 @@ TEST_CASE("Non-metric distance: slack 0 loses recall, calibrated slack keeps the
   CHECK(worst_zero < 1.0);  // the paper's bounds are not safe here
 }
 
+// The index over a cloud with the default parameters and the given seed.
+DriIndex seeded_index(const PointCloud& cloud, uint64_t seed) {
+  DriParams p;
+  p.seed = seed;
+  auto idx = build_dri(cloud.ids, cloud.pair(), p);
+  REQUIRE(idx.ok());
+  return std::move(idx).value();
+}
+
 // k-NN recall of held-out queries whose `skip` nearest points are filtered
 // out (a query from a condition the index lacks), against brute force.
 double far_recall(const PointCloud& cloud, const DriIndex& idx, double slack, uint64_t seed, int queries, size_t skip) {
@@ -113,10 +122,8 @@ TEST_CASE("Calibration with far_skip keeps the target for queries whose nearest 
   for (uint64_t seed = 1; seed <= 3; ++seed) {
     CAPTURE(seed);
     const PointCloud cloud = make_cloud(seed, 1500, 6, 15, Metric::kSquaredEuclidean);
-    DriParams p;
-    p.seed = seed;
-    auto idx = build_dri(cloud.ids, cloud.pair(), p);
-    REQUIRE(idx.ok());
+    const DriIndex index = seeded_index(cloud, seed);
+    const DriIndex* idx = &index;
     SlackCalibrationOptions plain_options;
     plain_options.far_skip = 0;
     auto plain = calibrate_slack(*idx, cloud.pair(), 0.99, plain_options);
@@ -140,10 +147,8 @@ TEST_CASE("Slack 1/2 is exact for squared Euclidean, which obeys d(x,z) <= 2 (d(
   for (uint64_t seed = 1; seed <= 3; ++seed) {
     CAPTURE(seed);
     const PointCloud cloud = make_cloud(seed, 800, 5, 10, Metric::kSquaredEuclidean);
-    DriParams p;
-    p.seed = seed;
-    auto idx = build_dri(cloud.ids, cloud.pair(), p);
-    REQUIRE(idx.ok());
+    const DriIndex index = seeded_index(cloud, seed);
+    const DriIndex* idx = &index;
     std::mt19937_64 rng(seed + 5);
     QueryOptions exact_enough;
     exact_enough.slack = 0.5;
@@ -152,7 +157,7 @@ TEST_CASE("Slack 1/2 is exact for squared Euclidean, which obeys d(x,z) <= 2 (d(
     double recall_unsafe = 0;
     for (int t = 0; t < 40; ++t) {
       const Point q = make_query(cloud, rng);
-      const std::vector<float> qd = cloud.ref_dist(idx.value(), q);
+      const std::vector<float> qd = cloud.ref_dist(*idx, q);
       const std::vector<Hit> all = brute_force(cloud, *idx, q);
       auto knn = knn_query(*idx, qd, 10, cloud.to(q), exact_enough, nullptr);
       REQUIRE(knn.ok());
