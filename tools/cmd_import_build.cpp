@@ -139,7 +139,7 @@ void add_build_command(CLI::App& app) {
   c->add_option("--omega", o.omega, "FAR/NEAR margin (<0: default)")->capture_default_str();
   c->add_option("--recall-target", o.recall_target, "DTW slack calibration target")->capture_default_str();
   c->add_option("--hub-neighbors", o.hub_neighbors,
-                "neighbours of each clip's hub radius, one index k-NN per clip (0 = no hub reduction)")
+                "neighbours of each clip's hub radius, one index k-NN per clip (0 = no hub reduction; 10 turns it on)")
       ->capture_default_str();
   c->add_option("--hub-weight", o.hub_weight, "the queries' default hub reduction weight")->capture_default_str();
   c->add_flag("--json", a->json_out);

@@ -77,9 +77,10 @@ struct FeatureOptions {
   double fps = 10.0;           // output frame rate, (0, 1000]
   float position_weight = 1;   // applied by FeatureStats (see fit_feature_stats)
   float angle_weight = 1;
-  // 2: the database default (mocapdb/options.h BuildOptions), measured in
-  // docs/DEFAULTS.md — velocities separate contents, poses also carry style.
-  float velocity_weight = 2;
+  // The database default is 1 (mocapdb/options.h BuildOptions, measured in
+  // docs/DEFAULTS.md Round 7: 2 separates the dev data's contents slightly
+  // better, 1 finds clips of unseen styles far better).
+  float velocity_weight = 1;
   // Extra factor on the root's 3 position slots (heights, uprightness) and 3
   // velocity slots (lateral, yaw rate, forward), on top of their group weight.
   // They are 6 of 144 numbers but carry what separates walk / walk-back /

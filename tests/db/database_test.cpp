@@ -380,7 +380,9 @@ TEST_CASE("hub reduction: the index's default weight, explicit weights, what is 
   const std::filesystem::path held_back = files.back();
   files.pop_back();
   REQUIRE(db->import(files, io).ok());
-  auto built = db->build(small_build());
+  BuildOptions with_hubs = small_build();
+  with_hubs.hub_neighbors = 10;  // off by default
+  auto built = db->build(with_hubs);
   REQUIRE_MESSAGE(built.ok(), built.status().ToString());
   CHECK(built->seconds_hubs > 0);
   CHECK(built->seconds_hubs <= built->seconds_index);
@@ -458,7 +460,7 @@ TEST_CASE("hub reduction: the index's default weight, explicit weights, what is 
   }
   auto st = db->stats();
   REQUIRE(st.ok());
-  CHECK(st->hub_neighbors == BuildOptions{}.hub_neighbors);
+  CHECK(st->hub_neighbors == with_hubs.hub_neighbors);
   CHECK(st->hub_weight == doctest::Approx(BuildOptions{}.hub_weight));
   CHECK(st->clips_without_hub_radius == 1);  // the held-back file, inserted after the build
   // What is refused, by name.

@@ -42,6 +42,7 @@ BuildOptions build_options(const std::string& distance) {
   b.references = 16;
   b.per_clip_refs = 4;
   b.distance = distance;
+  b.hub_neighbors = 10;  // hub reduction on (off by default): every path ranks by its score
   return b;
 }
 
@@ -136,7 +137,7 @@ TEST_CASE("incremental growth under ERP: verify clean at every step, index answe
       CHECK(a->hits[i].id == d->hits[i].id);
       CHECK(a->hits[i].distance == doctest::Approx(d->hits[i].distance).epsilon(1e-9));
     }
-    // Hub reduction is on by default (BuildOptions::hub_weight) and every
+    // Hub reduction (build_options) applies the build's weight by default and every
     // path ranks by the same score, also over the clips inserted after the
     // build (their radius is the fill); weight 0 is the plain ranking.
     CHECK(d->stats.hub_weight == doctest::Approx(BuildOptions{}.hub_weight));

@@ -83,17 +83,19 @@ struct BuildOptions {
   bool reindex = false;       // re-select references even if an index exists
   bool index_only = false;    // keep the model, (re)build only the index
   bool skip_index = false;    // train/embed only
-  // Embedding. Defaults chosen by leave-one-out precision on the dev data
-  // (docs/DEFAULTS.md): PCA d12 beat Isomap d8..16 by 1.5-2 points of P@1
-  // and P@10 and varied less with the training sample; velocities weighted 2
-  // (a plateau from 1.5 to 3) separate contents better than poses, which
-  // also carry the style.
+  // Embedding. Defaults chosen on the dev data (docs/DEFAULTS.md): PCA d12
+  // beat Isomap d8..16 by 1.5-2 points of P@1 and P@10 and varied less with
+  // the training sample; the three groups weighted alike (velocities 1):
+  // clips of styles the database has never seen (Round 7: styles held out,
+  // queried by file) are found at P@1 0.958 vs 0.823 with velocities
+  // weighted 2, which scored 1 point higher leave-one-out (velocities also
+  // carry the style: an active performer moves faster).
   std::string method = "pca";        // "isomap" | "pca" | "raw" (raw = standardised features, no reduction)
   std::size_t sample_frames = 3000;  // training frames (n)
   int neighbors = 10;                // Isomap k
   int dims = 12;                     // d
   double fps = 10.0;                 // feature frame rate (Hz)
-  float position_weight = 1.0f, angle_weight = 1.0f, velocity_weight = 2.0f;
+  float position_weight = 1.0f, angle_weight = 1.0f, velocity_weight = 1.0f;
   // Idle trimming (stored in the model; applied to stored and query clips
   // alike): leading / trailing frames whose motion energy is below this
   // fraction of the clip's 90th-percentile energy are not embedded (0.3 s
@@ -104,7 +106,10 @@ struct BuildOptions {
   std::uint64_t seed = 1;
   // Distance stored as the database default: "dtw" | "erp" | "twed" | "euclidean".
   std::string distance = "dtw";
-  double band = 0.2;                 // DTW Sakoe-Chiba band, fraction of length
+  // DTW Sakoe-Chiba band, fraction of length. 0.1: unseen styles +1.1
+  // points of P@1 over 0.2 (Round 7; 0.05-0.15 a plateau for P@10), and
+  // ~1.5x cheaper per DTW; 0.2 scored 0.3 points higher leave-one-out.
+  double band = 0.1;
   // Index (double-reference index).
   std::uint32_t references = 32;     // M
   std::uint32_t per_clip_refs = 8;   // m_s
@@ -115,11 +120,13 @@ struct BuildOptions {
   // index build with one index k-NN per clip; clips inserted later get the
   // median; w in [0, 1)). It
   // counters "hubs", clips in dense regions that crowd every answer: on the
-  // dev data it lifts the small-class dataset-1 P@10 by ~6 points and leaves
-  // dataset-2 unchanged (docs/DEFAULTS.md, Round 5). hub_weight is the
-  // queries' default w (QueryParams::hub_weight overrides); hub_neighbors 0
-  // measures nothing (no hub reduction, a faster build).
-  std::uint32_t hub_neighbors = 10;
+  // dev data leave-one-out it lifts the small-class dataset-1 P@10 by ~6
+  // points (docs/DEFAULTS.md, Round 5), but queries of a style the database
+  // lacks lose 7-10 points of P@1 (Round 7): the radii reward clips in
+  // sparse regions, where far queries land. Off by default: hub_neighbors 0
+  // measures nothing; set it (10) to measure the radii, and hub_weight is
+  // then the queries' default w (QueryParams::hub_weight overrides).
+  std::uint32_t hub_neighbors = 0;
   double hub_weight = 0.25;
 };
 
