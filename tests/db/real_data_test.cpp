@@ -247,3 +247,73 @@ TEST_CASE("real data: index answers are the same on one core and on several") {
   bad.threads = 100000;  // would be a thread (and scratch) per unit
   CHECK(r.db->knn(q, 5, bad).status().IsInvalidArgument());
 }
+
+// What the defaults were chosen for (docs/DEFAULTS.md, Round 7): clips of a
+// style the database has never seen. A database of six dataset-2 contents
+// performed `normal` (the model trained on them only) is queried with the
+// `active` takes of the same contents, by file through the out-of-sample
+// extension. Measured with the defaults: P@1 0.997, P@10 0.995 over the 365
+// takes; the previous defaults (velocities 2, band 0.2) 0.85 / 0.85.
+TEST_CASE("real data: takes of a style the database lacks find their content, by file, on the index as on the scan") {
+  auto data = mocapdb::testing::require_data_dir();
+  const char* contents[] = {"walk", "run", "wave-left-hand", "wave-right-hand", "raise-up-left-hand", "raise-up-right-hand"};
+  std::vector<std::filesystem::path> stored, queries;
+  for (const auto& f : motion_files(data / "bandai" / "dataset-2")) {
+    const std::string name = f.stem().string();
+    for (const char* c : contents) {
+      const std::string prefix = std::string("dataset-2_") + c + "_";
+      if (name.rfind(prefix + "normal_", 0) == 0) stored.push_back(f);
+      if (name.rfind(prefix + "active_", 0) == 0) queries.push_back(f);
+    }
+  }
+  REQUIRE(stored.size() == 292);
+  REQUIRE(queries.size() == 365);
+  if (quick()) {  // every third take under the sanitizers
+    std::vector<std::filesystem::path> some;
+    for (std::size_t i = 0; i < queries.size(); i += 3) some.push_back(queries[i]);
+    queries.swap(some);
+  }
+  TempDir dir;
+  Options o;
+  o.no_sync = true;
+  auto db = Database::open(dir / "normal.mocapdb", o);
+  REQUIRE_MESSAGE(db.ok(), db.status().ToString());
+  ImportOptions io;
+  io.tags.name_pattern = "dataset-{dataset}_{content}_{style}_{id}";
+  auto imported = (*db)->import(stored, io);
+  REQUIRE_MESSAGE(imported.ok(), imported.status().ToString());
+  REQUIRE(imported->inserted.size() == stored.size());
+  REQUIRE((*db)->build(BuildOptions{}).ok());
+
+  QueryParams exact;
+  exact.mode = "exact";
+  double p1 = 0, p10 = 0, recall = 0;
+  for (const auto& f : queries) {
+    CAPTURE(f);
+    const std::string content = f.stem().string().substr(10, f.stem().string().find("_active_") - 10);
+    QueryInput q;
+    q.file = f;
+    auto r = (*db)->knn(q, 10, {});
+    auto e = (*db)->knn(q, 10, exact);
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    REQUIRE(e.ok());
+    REQUIRE(r->hits.size() == 10);
+    CHECK(r->stats.path == "dri");
+    std::set<ClipId> truth;
+    for (const Hit& h : e->hits) truth.insert(h.id);
+    std::size_t relevant = 0, same = 0;
+    for (const Hit& h : r->hits) {
+      relevant += h.tags.at("content") == content;
+      same += truth.count(h.id);
+    }
+    p1 += r->hits[0].tags.at("content") == content;
+    p10 += static_cast<double>(relevant) / 10;
+    recall += static_cast<double>(same) / 10;
+  }
+  const double n = static_cast<double>(queries.size());
+  MESSAGE("unseen style (active -> normal), " << queries.size() << " takes: P@1 " << p1 / n << ", P@10 " << p10 / n
+                                               << ", index recall vs exact " << recall / n);
+  CHECK(p1 / n >= 0.95);
+  CHECK(p10 / n >= 0.95);
+  CHECK(recall / n >= 0.99);
+}
