@@ -40,9 +40,9 @@ void check(const Status& s, const std::string& what);
 // .bvh and .amc files (sorted, so imports are deterministic).
 std::vector<std::filesystem::path> expand_inputs(const std::vector<std::string>& inputs);
 
-// key=value arguments into a map (CommandError on a malformed one).
 // "key=value" arguments (CommandError otherwise), in order, repeats kept.
 std::vector<std::pair<std::string, std::string>> parse_tag_list(const std::vector<std::string>& tags);
+// The same into a map (CommandError on a malformed one; a repeated key keeps its last value).
 std::map<std::string, std::string> parse_tags(const std::vector<std::string>& tags);
 
 json to_json(const ClipInfo& c);

@@ -141,9 +141,15 @@ void add_build_command(CLI::App& app) {
   c->add_option("--hub-neighbors", o.hub_neighbors,
                 "neighbours of each clip's hub radius, one index k-NN per clip (0 = no hub reduction; 10 turns it on)")
       ->capture_default_str();
-  c->add_option("--hub-weight", o.hub_weight, "the queries' default hub reduction weight")->capture_default_str();
+  auto* hub_weight =
+      c->add_option("--hub-weight", o.hub_weight, "the queries' default hub reduction weight (with --hub-neighbors > 0)")
+          ->capture_default_str();
   c->add_flag("--json", a->json_out);
-  c->callback([a] { cmd_build(*a); });
+  c->callback([a, hub_weight] {
+    if (hub_weight->count() > 0 && a->opts.hub_neighbors == 0)
+      throw CommandError{"--hub-weight needs --hub-neighbors > 0 (the radii it weights; hub reduction is off by default)", 2};
+    cmd_build(*a);
+  });
 }
 
 }  // namespace mocapdb::cli

@@ -284,6 +284,7 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   std::vector<ClipData> clips;
   std::shared_ptr<const EmbeddingModel> mdl;
   bool new_model = false;
+  bool distance_changed = false;
   {
     auto txn = env_->begin_read();
     if (!txn.ok()) return txn.status();
@@ -300,6 +301,14 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
       auto m = model(*txn, state.model_version);
       if (!m.ok()) return m.status();
       mdl = *m;
+    }
+    // An index measured under another distance or band than this build's
+    // would not serve the database's queries (they fall back to the exact
+    // scan): rebuild it with the model.
+    if (!new_model && state.index_version != 0 && !o.skip_index) {
+      IndexState header;
+      MOCAPDB_RETURN_IF_ERROR(load_index_header(*txn, t_, header));
+      distance_changed = header.kind != *kind || (*kind == distance::DistanceKind::kDtw && header.dparams.band != o.band);
     }
     double fps = new_model ? o.fps : mdl->spec().features.fps;
     MOCAPDB_RETURN_IF_ERROR(load_features(*txn, t_, fps, clips));
@@ -318,7 +327,8 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   params.band = o.band;
   distance::DistanceParams dp = to_distance_params(params);
   std::optional<IndexState> idx;
-  bool want_index = !o.skip_index && (new_model || o.reindex || o.index_only || state.index_version == 0);
+  bool want_index =
+      !o.skip_index && (new_model || o.reindex || o.index_only || state.index_version == 0 || distance_changed);
   if (want_index) {
     auto built = build_index(clips, o, dp, state.index_version + 1, mdl->version(), threads(), report);
     if (!built.ok()) return built.status().WithContext("index");

@@ -78,6 +78,12 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   if (o.k == 0) return Status::InvalidArgument("k must be at least 1");
   auto keys = split_keys(o.tag);
   if (keys.empty()) return Status::InvalidArgument("eval needs --tag KEY");
+  if (std::find(keys.begin(), keys.end(), o.across) != keys.end())
+    return Status::InvalidArgument("--across " + o.across + " is part of the class (--tag " + o.tag +
+                                   "): no query would have a relevant clip");
+  // The exact full ranking and the relevant counts follow `across` only.
+  if (!o.params.tag_filter.empty() || !o.params.tag_exclude.empty())
+    return Status::InvalidArgument("eval takes no tag filter (use across)");
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
   auto got = search_state(*txn);
@@ -135,6 +141,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     if (!o.across.empty()) {
       const std::string& condition = st.clips.at(q).tags.at(o.across);
       relevant = class_size[c] - same_condition[{c, condition}];
+      if (relevant == 0) continue;
       qp.tag_exclude.emplace_back(o.across, condition);
       mask.assign(st.seqs.size(), 1);
       for (std::size_t i = 0; i < st.seqs.size(); ++i) {
@@ -208,6 +215,9 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     per[c].add(p1, pk, rp, ap, rk, rangep, ranger);
     if (relevant >= o.k) large.add(p1, pk, rp, ap, rk, rangep, ranger);
   }
+  if (times.empty())
+    return Status::FailedPrecondition("no query has a relevant clip" +
+                                      (o.across.empty() ? std::string() : " of another " + o.across));
   report.overall = overall.mean();
   report.overall_large_classes = large.mean();
   for (const auto& [c, a] : per) report.per_class[c] = a.mean();

@@ -43,12 +43,17 @@ struct SlackCalibration {
 //   slack >= 1 - U_r / d(q,s)                        (the k-NN radius tightening
 //                                                     by the k-th smallest upper bound,
 //                                                     for every k >= r, the rank of s;
-//                                                     U_r that of slack 0).
+//                                                     U_r that of slack 0, over the
+//                                                     eligible clips: in the far
+//                                                     measurement neither the skipped
+//                                                     clips' ranks nor their bounds count).
 // So the slack holds for k-NN queries of any k <= options.k. Reference clips
 // are not used as queries (their own reference makes their bounds exact).
 // recall_at_slack is below the target only when the slack hits its cap 0.999.
-// Both measurements' pairs form one sample (the target holds over both).
-// Cost: one early-abandoning (k + far_skip)-NN scan (N oracle calls) per query.
+// Both measurements' pairs form one sample (the target holds over both; on
+// an index of fewer than 2k + 1 clips a rank may count in both, under its
+// two radii). Cost: one early-abandoning (k + skip)-NN scan (N oracle calls)
+// per query, skip = min(far_skip, (N - 1) / 2).
 // Errors: InvalidArgument if target_recall is not in (0, 1] or k == 0;
 // FailedPrecondition if the index has fewer than 2 clips.
 Result<SlackCalibration> calibrate_slack(const DriIndex& idx, const PairDistance& dist, double target_recall,

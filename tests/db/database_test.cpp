@@ -213,6 +213,37 @@ TEST_CASE("build --method pca and raw store a model that queries and survives a 
   CHECK(v->ok());
 }
 
+TEST_CASE("a build under another distance or band rebuilds the index, so queries keep it") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  BuildOptions b = small_build();
+  b.band = 0.2;
+  auto first = db->build(b);
+  REQUIRE(first.ok());
+  QueryInput q;
+  q.id = db->clips()->front().id;
+  QueryParams dri;
+  dri.mode = "dri";
+  REQUIRE(db->knn(q, 3, dri).ok());
+  auto same = db->build(b);  // nothing changed: the index stays
+  REQUIRE(same.ok());
+  CHECK(same->index_version == 0);
+  b.band = 0.1;  // as a plain `mocapdb build` after the default changed
+  auto again = db->build(b);
+  REQUIRE_MESSAGE(again.ok(), again.status().ToString());
+  CHECK(again->index_version == first->index_version + 1);
+  auto r = db->knn(q, 3, {});
+  REQUIRE(r.ok());
+  CHECK(r->stats.path == "dri");
+  b.distance = "erp";
+  auto erp = db->build(b);
+  REQUIRE(erp.ok());
+  CHECK(erp->index_version == first->index_version + 2);
+  auto re = db->knn(q, 3, dri);
+  REQUIRE_MESSAGE(re.ok(), re.status().ToString());
+}
+
 TEST_CASE("build rejects impossible parameters with clear errors") {
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");
@@ -610,6 +641,23 @@ TEST_CASE("tag_exclude keeps tagged clips out of every path; eval --across ranks
   CHECK(ev->overall.precision_at_1 == doctest::Approx(p1 / static_cast<double>(queries)));
   CHECK(ev->overall.mean_average_precision == doctest::Approx(ap_sum / static_cast<double>(queries)));
   CHECK(ev->recall_vs_exact == doctest::Approx(1.0));
+  // The index path under the same exclusion (loose bounds: exact on 9 clips).
+  EvalOptions on_index = eo;
+  on_index.params.mode = "dri";
+  on_index.params.slack = 0.9;
+  auto evi = db->evaluate(on_index);
+  REQUIRE_MESSAGE(evi.ok(), evi.status().ToString());
+  CHECK(evi->path == "dri");
+  CHECK(evi->overall.queries == queries);
+  CHECK(evi->overall.precision_at_1 == doctest::Approx(p1 / static_cast<double>(queries)));
+  CHECK(evi->recall_vs_exact == doctest::Approx(1.0));
+  // Refused: a class key as the condition, and filters eval cannot follow.
+  EvalOptions bad = eo;
+  bad.across = "content";
+  CHECK(db->evaluate(bad).status().IsInvalidArgument());
+  bad = eo;
+  bad.params.tag_exclude = {{"style", "odd"}};
+  CHECK(db->evaluate(bad).status().IsInvalidArgument());
   // Without --across every clip is a query and sees every other clip.
   eo.across.clear();
   auto plain = db->evaluate(eo);

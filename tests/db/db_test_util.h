@@ -118,12 +118,14 @@ inline std::unique_ptr<Database> open_db(const std::filesystem::path& file, bool
 }
 
 // sample_frames must not exceed the feature frames stored (~10-30 per
-// generated clip).
+// generated clip). With hub radii (off by default), so the tests built on it
+// (search state, crash, corruption) carry and check them too.
 inline BuildOptions small_build(std::size_t sample_frames = 400) {
   BuildOptions b;
   b.sample_frames = sample_frames;
   b.references = 4;
   b.per_clip_refs = 2;
+  b.hub_neighbors = 10;
   return b;
 }
 

@@ -4,7 +4,8 @@
 // under the metric distance (ERP), and with calibrated slack under DTW keeps
 // its recall floor.
 //
-// MOCAPDB_QUICK=1 (the sanitizer job) imports only Bandai dataset 1 + CMU.
+// MOCAPDB_QUICK=1 (the sanitizer job): the shared database holds only Bandai
+// dataset 1 + CMU, and the unseen-style test queries every third take.
 #include <doctest/doctest.h>
 
 #include <algorithm>

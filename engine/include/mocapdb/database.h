@@ -111,7 +111,7 @@ struct EvalClassScores {
 
 struct EvalReport {
   EvalClassScores overall;
-  EvalClassScores overall_large_classes;  // queries whose class has >= k other clips
+  EvalClassScores overall_large_classes;  // queries with >= k relevant clips (class's others; with across, of other values)
   std::map<std::string, EvalClassScores> per_class;
   double mean_query_seconds = 0, p95_query_seconds = 0;
   double mean_distances_computed = 0;

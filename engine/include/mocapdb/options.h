@@ -80,7 +80,10 @@ struct ImportReport {
 // Stored in the database; changing them needs build --retrain / --reindex.
 struct BuildOptions {
   bool retrain = false;       // make a new model version even if one exists
-  bool reindex = false;       // re-select references even if an index exists
+  // Re-select references even if an index exists. Without it an existing
+  // index is kept, unless it was built under another distance or DTW band
+  // than this build's (it is rebuilt then, so the queries keep their index).
+  bool reindex = false;
   bool index_only = false;    // keep the model, (re)build only the index
   bool skip_index = false;    // train/embed only
   // Embedding. Defaults chosen on the dev data (docs/DEFAULTS.md): PCA d12

@@ -41,8 +41,9 @@ struct QueryParams {
   // distance), w = hub_weight in [0, 1), r_c the stored clip's neighbourhood
   // radius (BuildOptions::hub_neighbors): a clip gains at most the fraction w
   // of its distance, so an exact duplicate still ranks first. < 0: the
-  // index's default (BuildOptions::hub_weight) when the query's distance is
-  // the index's, else 0; 0: plain distance. > 0 needs an index with hub
+  // index's default (BuildOptions::hub_weight) when the index was built with
+  // hub radii (hub_neighbors > 0, off by default) and the query's distance
+  // is the index's, else 0; 0: plain distance. > 0 needs an index with hub
   // radii for this distance (FailedPrecondition otherwise) and a k-NN
   // (InvalidArgument for a range query). Every path (dri, one_way, exact,
   // naive) ranks by the same score, exactly.
