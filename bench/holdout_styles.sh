@@ -38,17 +38,17 @@ runs = {}
 for mode in ('auto', 'exact'):
     with open(os.path.join(work, mode + '.jsonl')) as f:
         runs[mode] = [json.loads(line) for line in f]
-exact_by_query = {r['query']['file']: [h['id'] for h in r['hits']] for r in runs['exact']}
+exact_by_query = {r['query']['file']: [h['id'] for h in r.get('hits', [])] for r in runs['exact']}
 for mode, rows in runs.items():
     acc = collections.defaultdict(lambda: [0, 0.0, 0.0])
     recall = 0.0
     for r in rows:
         ds, c = content(r['query']['file'])
-        hits = r['hits']
+        hits = r.get('hits', [])  # a query that failed has an "error" instead (counted as a miss)
         rel = [h.get('tags', {}).get('content') == c for h in hits]
         for key in (ds, 'all'):
             a = acc[key]; a[0] += 1; a[1] += rel[0] if rel else 0; a[2] += sum(rel) / 10
-        want = set(exact_by_query[r['query']['file']])
+        want = set(exact_by_query.get(r['query']['file'], []))
         recall += len(want & {h['id'] for h in hits}) / max(len(want), 1)
     cells = ' | '.join(f"dataset-{k if k != 'all' else 'all'} ({a[0]}) P@1 {a[1]/a[0]:.3f} P@10 {a[2]/a[0]:.3f}"
                        for k, a in sorted(acc.items()))

@@ -79,10 +79,10 @@ using features::kFeatureDim;
 
 double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
-// The database default distance (mocapdb/options.h BuildOptions: DTW, band 0.2).
+// The database default distance (mocapdb/options.h BuildOptions: DTW, band 0.1).
 distance::DistanceParams database_distance() {
   distance::DistanceParams p;
-  p.band = 0.2;
+  p.band = 0.1;
   return p;
 }
 
