@@ -111,7 +111,7 @@ struct BuildOptions {
   std::string distance = "dtw";
   // DTW Sakoe-Chiba band, fraction of length. 0.1: unseen styles +1.1
   // points of P@1 over 0.2 (Round 7; 0.05-0.15 a plateau for P@10), and
-  // ~1.5x cheaper per DTW; 0.2 scored 0.3 points higher leave-one-out.
+  // about half the cells per DTW; 0.2 scored 0.3 points higher leave-one-out.
   double band = 0.1;
   // Index (double-reference index).
   std::uint32_t references = 32;     // M
