@@ -304,11 +304,12 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
     }
     // An index measured under another distance or band than this build's
     // would not serve the database's queries (they fall back to the exact
-    // scan): rebuild it with the model.
-    if (!new_model && state.index_version != 0 && !o.skip_index) {
+    // scan): rebuild it with the model. A header that does not load is
+    // rebuilt too (as --reindex would: write_index replaces every record).
+    if (!new_model && state.index_version != 0 && !o.skip_index && !o.reindex && !o.index_only) {
       IndexState header;
-      MOCAPDB_RETURN_IF_ERROR(load_index_header(*txn, t_, header));
-      distance_changed = header.kind != *kind || (*kind == distance::DistanceKind::kDtw && header.dparams.band != o.band);
+      distance_changed = !load_index_header(*txn, t_, header).ok() || header.kind != *kind ||
+                         (*kind == distance::DistanceKind::kDtw && header.dparams.band != o.band);
     }
     double fps = new_model ? o.fps : mdl->spec().features.fps;
     MOCAPDB_RETURN_IF_ERROR(load_features(*txn, t_, fps, clips));

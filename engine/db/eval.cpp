@@ -112,6 +112,15 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   if (queries.empty())
     return Status::FailedPrecondition("no embedded clip has the tag '" + o.tag + "'" +
                                       (o.across.empty() ? "" : " and the tag '" + o.across + "'"));
+  // Only queries with a relevant clip are evaluated (and sampled).
+  std::erase_if(queries, [&](ClipId q) {
+    const std::string& c = cls[q];
+    if (o.across.empty()) return class_size[c] == 1;
+    return class_size[c] == same_condition[{c, st.clips.at(q).tags.at(o.across)}];
+  });
+  if (queries.empty())
+    return Status::FailedPrecondition("no query has a relevant clip" +
+                                      (o.across.empty() ? std::string() : " of another " + o.across));
   if (o.sample && o.sample < queries.size()) {
     std::mt19937_64 rng(o.seed);
     std::shuffle(queries.begin(), queries.end(), rng);
@@ -215,9 +224,6 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     per[c].add(p1, pk, rp, ap, rk, rangep, ranger);
     if (relevant >= o.k) large.add(p1, pk, rp, ap, rk, rangep, ranger);
   }
-  if (times.empty())
-    return Status::FailedPrecondition("no query has a relevant clip" +
-                                      (o.across.empty() ? std::string() : " of another " + o.across));
   report.overall = overall.mean();
   report.overall_large_classes = large.mean();
   for (const auto& [c, a] : per) report.per_class[c] = a.mean();

@@ -242,6 +242,13 @@ TEST_CASE("a build under another distance or band rebuilds the index, so queries
   CHECK(erp->index_version == first->index_version + 2);
   auto re = db->knn(q, 3, dri);
   REQUIRE_MESSAGE(re.ok(), re.status().ToString());
+  b.band = 0.2;  // ERP is never banded: its index stays
+  auto erp_band = db->build(b);
+  REQUIRE(erp_band.ok());
+  CHECK(erp_band->index_version == 0);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
 }
 
 TEST_CASE("build rejects impossible parameters with clear errors") {
@@ -564,6 +571,7 @@ TEST_CASE("tag_exclude keeps tagged clips out of every path; eval --across ranks
                  const ClipInfo& c = (*clips)[i];
                  content[c.id] = c.format == "bvh" ? "walkish" : "dance";
                  MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "content", content[c.id]));
+                 MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "take", std::to_string(c.id)));  // one clip per value
                  if (i == 4) continue;
                  style[c.id] = i % 2 ? "odd" : "even";
                  MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "style", style[c.id]));
@@ -658,6 +666,12 @@ TEST_CASE("tag_exclude keeps tagged clips out of every path; eval --across ranks
   bad = eo;
   bad.params.tag_exclude = {{"style", "odd"}};
   CHECK(db->evaluate(bad).status().IsInvalidArgument());
+  bad = eo;
+  bad.tag = "take";  // every class a single clip: nothing to find
+  bad.across.clear();
+  CHECK(db->evaluate(bad).status().code() == Status::Code::kFailedPrecondition);
+  bad.sample = 3;
+  CHECK(db->evaluate(bad).status().code() == Status::Code::kFailedPrecondition);
   // Without --across every clip is a query and sees every other clip.
   eo.across.clear();
   auto plain = db->evaluate(eo);

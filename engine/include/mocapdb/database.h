@@ -96,6 +96,10 @@ struct EvalOptions {
   // without the tag stay, as distractors); relevant = its class's clips so
   // ranked. Queries without the tag are skipped. "" = off.
   std::string across;
+  // evaluate() errors: InvalidArgument for k 0, no tag, `across` among the
+  // tag's keys, or a tag filter in params (the full ranking could not follow
+  // it); FailedPrecondition without a model, or when no query has a relevant
+  // clip (sample draws among those that have one).
   std::size_t k = 10;
   double range = -1;            // > 0: also evaluate a range query of this radius
   std::size_t sample = 0;       // 0 = every clip; else a seeded sample of queries

@@ -77,7 +77,8 @@ struct ImportReport {
 };
 
 // Parameters of `build`: the embedding model and the reference index.
-// Stored in the database; changing them needs build --retrain / --reindex.
+// Stored in the database; changing them needs build --retrain / --reindex
+// (a changed distance or DTW band rebuilds the index by itself).
 struct BuildOptions {
   bool retrain = false;       // make a new model version even if one exists
   // Re-select references even if an index exists. Without it an existing
