@@ -26,7 +26,9 @@ xargs -a "$work/kept.txt" -d '\n' "$M" import "$db" --tags-from-name bandai > /d
 "$M" import "$db" "$data/cmu/asf-amc" > /dev/null
 "$M" build "$db" --retrain --reindex "$@" | tail -1
 for mode in auto exact; do
-  xargs -a "$work/queries.txt" -d '\n' "$M" query "$db" --k 10 --json --mode "$mode" > "$work/$mode.jsonl"
+  # a failed query prints its error line and makes query (so xargs: 123) exit non-zero
+  xargs -a "$work/queries.txt" -d '\n' "$M" query "$db" --k 10 --json --mode "$mode" > "$work/$mode.jsonl" ||
+    [ $? -eq 123 ]
 done
 python3 - "$work" <<'PY'
 import json, os, sys, collections
@@ -52,5 +54,5 @@ for mode, rows in runs.items():
         recall += len(want & {h['id'] for h in hits}) / max(len(want), 1)
     cells = ' | '.join(f"dataset-{k if k != 'all' else 'all'} ({a[0]}) P@1 {a[1]/a[0]:.3f} P@10 {a[2]/a[0]:.3f}"
                        for k, a in sorted(acc.items()))
-    print(f"{mode:5s} {cells} | recall vs exact {recall/len(rows):.4f} | path {rows[0]['stats']['path']}")
+    print(f"{mode:5s} {cells} | recall vs exact {recall/len(rows):.4f} | path {next((r['stats']['path'] for r in rows if 'stats' in r), 'none')}")
 PY
