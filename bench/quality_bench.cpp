@@ -5,7 +5,8 @@
 // and ranks all other clips with the real distance (distance::naive_knn_scan,
 // the exact full ranking `mocapdb eval` uses for mAP).
 //
-//   bench_quality [--data DIR] [--threads T] [--classes] [--root-motion] [--relations] [--hub] VARIANT...
+//   bench_quality [--data DIR] [--threads T] [--classes] [--root-motion] [--relations] [--hub] [--holdout]
+//                 VARIANT...
 //   VARIANT = "name key=value key=value ..."   (keys below, defaults = the
 //             database defaults)
 //
@@ -16,7 +17,8 @@
 // minframes (features::IdleTrimOptions, applied to every clip before training
 // and embedding); deriv (w: append w x the central difference of each
 // embedded dimension); speednorm (1: velocity group divided by the clip's
-// median motion energy); joint-weight factors wrist, elbow, shoulder, ankle,
+// median motion energy); whiten (alpha: embedded dimension j scaled by
+// std_j^-alpha); joint-weight factors wrist, elbow, shoulder, ankle,
 // knee, hip, eff (wrists + ankles), head (head + neck), chest, arms, legs
 // (multiplied into FeatureOptions::joint_weights); relational features
 // (features/relational.h, round 4): rel (weight of every subset), reldist,
@@ -35,6 +37,11 @@
 // hub-reduction re-ranking of the plain ranking (hub_sweep(): CSLS, local
 // scaling, mutual proximity; neighbourhoods exclude the query), with the
 // depth in the plain ranking each re-ranked top-10 comes from.
+//
+// --holdout: bench/holdout_styles.sh's instrument on the exact ranking
+// (styles angry / happy / old / proud / tired of dataset-1 and active of
+// dataset-2 are neither trained on nor stored; each is a query against the
+// rest, relevant = same content): P@1 / P@10 overall and per dataset.
 //
 // Relevance and metrics follow `mocapdb eval --tag dataset,content --k 10`:
 // queries are the Bandai clips (class = dataset/content from the file name
@@ -58,6 +65,9 @@
 #include <string>
 #include <thread>
 #include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Eigenvalues>
 
 #include "engine/db/embedding_model.h"
 #include "engine/distance/distance.h"
@@ -107,6 +117,14 @@ struct Variant {
   bool rel_post = false;   // append the standardised relations after the PCA instead of before it
   int rel_pca = 0;         // with rel_post: reduce the relations by their own PCA to this many dims (0 = all)
   bool rel_per_dim = false;  // each relation scaled by its own standard deviation, not its subset's RMS
+  int lda = 0;            // experiment: > 0 = project the embedded frames on this many LDA directions
+  double lda_reg = 0.1;   // LDA: within-class scatter + lda_reg * trace / D * I
+  double lda_pow = 0;     // LDA: direction i scaled by eigenvalue_i^lda_pow
+  bool lda_balanced = false;  // LDA: every class weighted alike (not by frames)
+  bool lda_content = false;  // LDA: class = content alone (not dataset/content)
+  bool lda_raw = false;   // LDA: fitted on (and applied to) the raw standardised 144-dim rows
+  double lda_mix = 0;     // LDA: > 0 = keep the embedded frame and append lda_mix x its LDA projection
+  double whiten = 0;  // experiment: embedded dimension j scaled by std_j^-whiten (std over the training clips)
   bool relational() const {
     return rel_path || rel_vel > 0 || std::any_of(rel.begin(), rel.end(), [](float w) { return w > 0; });
   }
@@ -115,7 +133,8 @@ struct Variant {
 struct Clip {
   std::string name;
   std::string dataset, klass;  // klass = "dataset/content", "" for CMU
-  std::string style;
+  std::string style, content;
+  bool held_out = false;  // --holdout: a style the database and the model never see
   features::ClipFeatures features;
   std::vector<float> relational;  // frames x kRelationalRowDim (features/relational.h)
 };
@@ -149,6 +168,12 @@ void label(Clip& c) {
     c.dataset = parts[0];
     c.klass = parts[0] + "/" + parts[1];
     c.style = parts[2];
+    c.content = parts[1];
+    // bench/holdout_styles.sh's split
+    static const std::vector<std::string> kHeldOutDataset1 = {"angry", "happy", "old", "proud", "tired"};
+    c.held_out = c.dataset == "dataset-1" ? std::find(kHeldOutDataset1.begin(), kHeldOutDataset1.end(), c.style) !=
+                                                kHeldOutDataset1.end()
+                                          : c.style == "active";
   }
 }
 
@@ -258,11 +283,11 @@ bool apply_joint_key(const std::string& key, float x, features::FeatureOptions* 
 }
 
 Result<std::shared_ptr<const db::EmbeddingModel>> train(const std::vector<Clip>& clips, const Variant& v,
-                                                        int threads) {
+                                                        int threads, bool holdout) {
   std::vector<std::uint32_t> frames;
   std::vector<std::size_t> used;
   for (std::size_t i = 0; i < clips.size(); ++i) {
-    if (v.train_half && i % 2) continue;
+    if ((v.train_half && i % 2) || (holdout && clips[i].held_out)) continue;
     frames.push_back(clips[i].features.frames);
     used.push_back(i);
   }
@@ -578,6 +603,146 @@ Report evaluate(const std::vector<Clip>& clips, const std::vector<Ranking>& rank
   return rep;
 }
 
+// Whitening (experiment): dimension j of every embedded clip scaled by
+// std_j^-alpha, the standard deviation over the training clips' frames.
+void whiten(std::vector<Result<db::Embedded>>& embedded, const std::vector<Clip>& clips, double alpha,
+            bool holdout) {
+  if (alpha == 0 || embedded.empty()) return;
+  const std::uint32_t d = embedded[0]->dims;
+  std::vector<double> sum(d), sq(d);
+  double n = 0;
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    if (holdout && clips[i].held_out) continue;
+    const auto& e = *embedded[i];
+    for (std::uint32_t t = 0; t < e.frames; ++t, n += 1)
+      for (std::uint32_t j = 0; j < d; ++j) {
+        const double x = e.values[std::size_t{t} * d + j];
+        sum[j] += x, sq[j] += x * x;
+      }
+  }
+  std::vector<float> scale(d);
+  for (std::uint32_t j = 0; j < d; ++j) {
+    const double var = std::max(sq[j] / n - (sum[j] / n) * (sum[j] / n), 1e-12);
+    scale[j] = static_cast<float>(std::pow(var, -alpha / 2));
+  }
+  for (auto& e : embedded)
+    for (std::size_t x = 0; x < e->values.size(); ++x) e->values[x] *= scale[x % d];
+}
+
+// LDA (experiment): the embedded frames projected on the v.lda leading
+// discriminant directions of the labelled training clips' frames (class =
+// the clip's dataset/content), Sb w = lambda (Sw + reg) w.
+// The directions are fitted on `source` (the same clips embedded another way,
+// e.g. the raw features) when given, else on `embedded` itself.
+void lda_transform(std::vector<Result<db::Embedded>>& embedded, const std::vector<Result<db::Embedded>>* source,
+                   const std::vector<Clip>& clips, const Variant& v, bool holdout) {
+  if (v.lda <= 0 || embedded.empty()) return;
+  const auto& src = source ? *source : embedded;
+  const Eigen::Index D = src[0]->dims;
+  std::map<std::string, std::pair<Eigen::VectorXd, double>> cls;
+  Eigen::VectorXd total = Eigen::VectorXd::Zero(D);
+  double n = 0;
+  auto label = [&](std::size_t i) -> const std::string& { return v.lda_content ? clips[i].content : clips[i].klass; };
+  auto used = [&](std::size_t i) { return !label(i).empty() && !(holdout && clips[i].held_out); };
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    if (!used(i)) continue;
+    auto& [sum, count] = cls.try_emplace(label(i), Eigen::VectorXd::Zero(D), 0.0).first->second;
+    const auto& e = *src[i];
+    for (std::uint32_t t = 0; t < e.frames; ++t) {
+      const Eigen::VectorXd x = Eigen::Map<const Eigen::VectorXf>(&e.values[std::size_t{t} * D], D).cast<double>();
+      sum += x, total += x, count += 1, n += 1;
+    }
+  }
+  Eigen::MatrixXd sw = Eigen::MatrixXd::Zero(D, D), sb = Eigen::MatrixXd::Zero(D, D);
+  const Eigen::VectorXd mu = total / n;
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    if (!used(i)) continue;
+    const auto& [sum, count] = cls.at(label(i));
+    const Eigen::VectorXd mc = sum / count;
+    const double w = v.lda_balanced ? 1.0 / count : 1.0;
+    const auto& e = *src[i];
+    for (std::uint32_t t = 0; t < e.frames; ++t) {
+      const Eigen::VectorXd x = Eigen::Map<const Eigen::VectorXf>(&e.values[std::size_t{t} * D], D).cast<double>() - mc;
+      sw.noalias() += w * x * x.transpose();
+    }
+  }
+  for (const auto& [name, sc] : cls) {
+    const Eigen::VectorXd dm = sc.first / sc.second - mu;
+    sb.noalias() += (v.lda_balanced ? 1.0 : sc.second) * dm * dm.transpose();
+  }
+  sw /= n, sb /= n;  // per frame: an LDA coordinate has within-class variance ~1
+  sw += v.lda_reg * sw.trace() / static_cast<double>(D) * Eigen::MatrixXd::Identity(D, D);
+  Eigen::GeneralizedSelfAdjointEigenSolver<Eigen::MatrixXd> es(sb, sw);
+  const Eigen::Index L = std::min<Eigen::Index>(v.lda, D);
+  Eigen::MatrixXd w(D, L);
+  for (Eigen::Index j = 0; j < L; ++j)
+    w.col(j) = es.eigenvectors().col(D - 1 - j) * std::pow(std::max(es.eigenvalues()(D - 1 - j), 1e-12), v.lda_pow);
+  for (std::size_t i = 0; i < embedded.size(); ++i) {
+    auto& e = *embedded[i];
+    const auto& se = *src[i];
+    const Eigen::Index keep = v.lda_mix > 0 ? e.dims : 0, out_dims = keep + L;
+    const double scale = v.lda_mix > 0 ? v.lda_mix : 1.0;
+    std::vector<float> out(std::size_t{e.frames} * out_dims);
+    for (std::uint32_t t = 0; t < e.frames; ++t) {
+      const Eigen::VectorXd x = Eigen::Map<const Eigen::VectorXf>(&se.values[std::size_t{t} * D], D).cast<double>();
+      float* row = &out[std::size_t{t} * out_dims];
+      std::copy_n(&e.values[std::size_t{t} * keep], keep, row);
+      Eigen::Map<Eigen::VectorXf>(row + keep, L) = (scale * (w.transpose() * x)).cast<float>();
+    }
+    e.values = std::move(out);
+    e.dims = static_cast<std::uint32_t>(out_dims);
+  }
+}
+
+// --holdout (the bench/holdout_styles.sh instrument, exact ranking): the
+// model is trained without the held-out styles; each held-out clip is
+// ranked against the kept clips only; relevant = a kept clip of the same
+// content, whatever its dataset (as the script counts).
+struct HoldoutReport {
+  Scores all;
+  std::map<std::string, Scores> per_dataset;
+};
+
+HoldoutReport evaluate_holdout(const std::vector<Clip>& clips, const std::vector<Result<db::Embedded>>& embedded,
+                               const Variant& v, int threads, std::size_t k) {
+  distance::SequenceSet kept(embedded[0]->dims);
+  std::map<std::string, std::size_t> content_count;
+  std::vector<std::size_t> queries;
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    if (clips[i].held_out) continue;
+    distance::SeqView view{embedded[i]->values.data(), embedded[i]->frames, embedded[i]->dims};
+    kept.add(i, view, distance::summarize(view, v.distance));
+    if (!clips[i].content.empty()) ++content_count[clips[i].content];
+  }
+  for (std::size_t i = 0; i < clips.size(); ++i)
+    if (clips[i].held_out && content_count.count(clips[i].content)) queries.push_back(i);
+  std::vector<std::pair<double, double>> scores(queries.size());
+  parallel_for(queries.size(), threads, [&](std::size_t n) {
+    const auto& e = *embedded[queries[n]];
+    distance::ScanOptions so;
+    so.threads = 1;
+    const auto hits = distance::naive_knn_scan(kept, distance::SeqView{e.values.data(), e.frames, e.dims}, k,
+                                               v.distance, so, nullptr);
+    double rel = 0;
+    for (const auto& h : hits) rel += clips[h.id].content == clips[queries[n]].content;
+    scores[n] = {!hits.empty() && clips[hits[0].id].content == clips[queries[n]].content ? 1.0 : 0.0,
+                 rel / static_cast<double>(k)};
+  });
+  HoldoutReport rep;
+  for (std::size_t n = 0; n < queries.size(); ++n) {
+    rep.all.add(scores[n].first, scores[n].second, 0, 0);
+    rep.per_dataset[clips[queries[n]].dataset].add(scores[n].first, scores[n].second, 0, 0);
+  }
+  return rep;
+}
+
+void print_holdout(const std::string& name, const HoldoutReport& rep, double seconds) {
+  std::printf("%-28s holdout all (%.0f) P@1 %.3f P@10 %.3f", name.c_str(), rep.all.n, rep.all.p1 / rep.all.n,
+              rep.all.pk / rep.all.n);
+  for (const auto& [ds, s] : rep.per_dataset) std::printf(" | %s (%.0f) %.3f / %.3f", ds.c_str(), s.n, s.p1 / s.n, s.pk / s.n);
+  std::printf(" | %5.1f s\n", seconds);
+}
+
 // Hub reduction (round 5): re-rank each query's full plain ranking by a
 // density-corrected distance, from the same exact distances (no labels).
 // Every clip's ranking of every other clip gives its neighbourhood:
@@ -740,6 +905,14 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
     else if (key == "minframes") v->trim.min_frames = static_cast<std::uint32_t>(x);
     else if (key == "deriv") v->derivative = x;
     else if (key == "speednorm") v->speed_norm = x != 0;
+    else if (key == "whiten") v->whiten = x;
+    else if (key == "lda") v->lda = static_cast<int>(x);
+    else if (key == "ldareg") v->lda_reg = x;
+    else if (key == "ldapow") v->lda_pow = x;
+    else if (key == "ldabal") v->lda_balanced = x != 0;
+    else if (key == "ldamix") v->lda_mix = x;
+    else if (key == "ldaraw") v->lda_raw = x != 0;
+    else if (key == "ldacontent") v->lda_content = x != 0;
     else if (key == "rel") v->rel.fill(static_cast<float>(x));
     else if (key == "reldist") v->rel[0] = static_cast<float>(x);
     else if (key == "relheight") v->rel[1] = static_cast<float>(x);
@@ -822,7 +995,7 @@ void print_row(const std::string& name, const Report& rep, double seconds) {
 int run(int argc, char** argv) {
   fs::path data = std::getenv("MOCAPDB_DATA") ? std::getenv("MOCAPDB_DATA") : "/work/shared/data";
   int threads = 2;
-  bool classes = false, root_motion = false, relations = false, hub = false;
+  bool classes = false, root_motion = false, relations = false, hub = false, holdout = false;
   std::vector<Variant> variants;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -832,6 +1005,7 @@ int run(int argc, char** argv) {
     else if (a == "--root-motion") root_motion = true;
     else if (a == "--relations") relations = true;
     else if (a == "--hub") hub = true;
+    else if (a == "--holdout") holdout = true;
     else {
       Variant v;
       std::string error;
@@ -867,13 +1041,14 @@ int run(int argc, char** argv) {
     std::vector<Result<db::Embedded>> embedded(clips.size(), Status::Aborted("not embedded"));
     std::uint32_t dims = 0;
     if (v.relational()) {
+      if (holdout) return std::fprintf(stderr, "%s: --holdout does not take relational variants\n", v.name.c_str()), 2;
       if (v.method != "pca") return std::fprintf(stderr, "%s: relational needs method=pca\n", v.name.c_str()), 2;
       auto model = train_relational(clips, v);
       if (!model.ok()) return std::fprintf(stderr, "%s: %s\n", v.name.c_str(), model.status().ToString().c_str()), 1;
       dims = (*model)->dims();
       parallel_for(clips.size(), threads, [&](std::size_t i) { embedded[i] = embed_relational(**model, clips[i]); });
     } else {
-      auto model = train(clips, v, threads);
+      auto model = train(clips, v, threads, holdout);
       if (!model.ok()) return std::fprintf(stderr, "%s: %s\n", v.name.c_str(), model.status().ToString().c_str()), 1;
       dims = (*model)->dims();
       parallel_for(clips.size(), threads, [&](std::size_t i) {
@@ -883,6 +1058,26 @@ int run(int argc, char** argv) {
     if (v.derivative > 0)
       for (auto& e : embedded)
         if (e.ok()) e = with_derivative(*e, v.derivative);
+    for (const auto& e : embedded)
+      if (!e.ok()) return std::fprintf(stderr, "%s\n", e.status().ToString().c_str()), 1;
+    whiten(embedded, clips, v.whiten, holdout);
+    std::vector<Result<db::Embedded>> lda_source;
+    if (v.lda > 0 && v.lda_raw) {  // LDA directions from the raw standardised features
+      Variant raw = v;
+      raw.method = "raw";
+      auto raw_model = train(clips, raw, threads, holdout);
+      if (!raw_model.ok()) return std::fprintf(stderr, "%s\n", raw_model.status().ToString().c_str()), 1;
+      for (const auto& c : clips) lda_source.push_back((*raw_model)->embed(c.features.values.data(), c.features.frames));
+      for (const auto& e : lda_source)
+        if (!e.ok()) return std::fprintf(stderr, "%s\n", e.status().ToString().c_str()), 1;
+    }
+    lda_transform(embedded, v.lda_raw ? &lda_source : nullptr, clips, v, holdout);
+    if (v.lda > 0) dims = embedded[0]->dims;
+    if (holdout) {
+      print_holdout(v.name, evaluate_holdout(clips, embedded, v, threads, 10), now() - t0);
+      std::fflush(stdout);
+      continue;
+    }
     distance::SequenceSet set(dims * (v.derivative > 0 ? 2 : 1));
     for (std::size_t i = 0; i < clips.size(); ++i) {
       const auto& e = embedded[i];
