@@ -80,13 +80,23 @@ void cmd_build(const BuildArgs& a) {
                       {"references", r.references},        {"seconds_train", r.seconds_train},
                       {"seconds_embed", r.seconds_embed},  {"seconds_index", r.seconds_index},
                       {"seconds_hubs", r.seconds_hubs},    {"slack", r.slack},
-                      {"eigenvalues", r.eigenvalues}}
+                      {"eigenvalues", r.eigenvalues},      {"discriminant_tag", r.discriminant_tag},
+                      {"discriminant_dims", r.discriminant_dims},
+                      {"discriminant_classes", r.discriminant_classes},
+                      {"discriminant_clips", r.discriminant_clips}}
                      .dump(-1, ' ', false, kJsonReplace)
               << "\n";
     return;
   }
   std::printf("model v%u: %zu training frames, train %.2f s; %zu clips embedded in %.2f s\n", r.model_version,
               r.training_frames, r.seconds_train, r.clips_embedded, r.seconds_embed);
+  if (r.discriminant_dims)
+    std::printf("  discriminant: %u dims from %u '%s' classes (%zu tagged clips)\n", r.discriminant_dims,
+                r.discriminant_classes, r.discriminant_tag.c_str(), r.discriminant_clips);
+  else if (r.training_frames && a.opts.discriminant_dims > 0 && !a.opts.discriminant_tag.empty() &&
+           a.opts.discriminant_tag != "none")
+    std::printf("  discriminant: none (fewer than 2 '%s' values with 2+ clips each: the model is unsupervised)\n",
+                a.opts.discriminant_tag.c_str());
   if (r.index_version)
     std::printf("index v%u: %zu references, slack %.4g, built in %.2f s (hub radii %.2f s)\n", r.index_version,
                 r.references, r.slack, r.seconds_index, r.seconds_hubs);
@@ -130,6 +140,17 @@ void add_build_command(CLI::App& app) {
   c->add_option("--velocity-weight", o.velocity_weight)->capture_default_str();
   c->add_option("--idle-trim", o.idle_trim,
                 "skip leading/trailing frames below this fraction of the clip's motion energy (0 = off)")
+      ->capture_default_str();
+  c->add_option("--discriminant-tag", o.discriminant_tag,
+                "tag key(s) whose values train the supervised part of the embedding, e.g. content or dataset,content "
+                "(none = off)")
+      ->capture_default_str();
+  c->add_option("--discriminant-dims", o.discriminant_dims, "its dimensions (at most classes - 1; 0 = off)")
+      ->capture_default_str();
+  c->add_option("--discriminant-weight", o.discriminant_weight, "its weight against the reduction's dimensions")
+      ->capture_default_str();
+  c->add_option("--discriminant-regularization", o.discriminant_regularization,
+                "added to the within-class scatter, as a fraction of its mean variance")
       ->capture_default_str();
   c->add_option("--seed", o.seed)->capture_default_str();
   c->add_option("--distance", o.distance, "dtw | erp | twed | euclidean")->capture_default_str();

@@ -110,6 +110,16 @@ Result<json> decode_value(std::string_view table, std::string_view key, std::str
            {"idle_trim", {{"threshold", (*m)->spec().trim.threshold},
                           {"margin_seconds", (*m)->spec().trim.margin_seconds},
                           {"min_frames", (*m)->spec().trim.min_frames}}}};
+    if (const auto* lda = (*m)->discriminant()) {
+      const auto& d = (*m)->spec().discriminant;
+      j["base_dims"] = (*m)->base_dims();
+      j["discriminant"] = {{"tag", d.tag},
+                           {"dims", lda->dims()},
+                           {"classes", d.classes},
+                           {"weight", lda->weight()},
+                           {"regularization", d.regularization},
+                           {"eigenvalues", std::vector<double>(lda->eigenvalues().begin(), lda->eigenvalues().end())}};
+    }
     if ((*m)->isomap()) {
       j["eigenvalues"] = std::vector<double>((*m)->isomap()->eigenvalues().begin(), (*m)->isomap()->eigenvalues().end());
       j["knn_radius"] = (*m)->isomap()->knn_radius();

@@ -6,11 +6,14 @@
 #include <atomic>
 #include <cmath>
 #include <chrono>
+#include <map>
 #include <system_error>
 #include <thread>
 
 #include "engine/db/database_impl.h"
 #include "engine/db/format.h"
+#include "engine/db/records.h"
+#include "engine/db/tag_rules.h"
 #include "engine/distance/cascade.h"
 #include "engine/distance/lower_bounds.h"
 #include "engine/embed/sampling.h"
@@ -28,6 +31,7 @@ struct ClipData {
   FramesRec features;
   bool features_recomputed = false;
   Embedded embedded;
+  std::string klass;  // its discriminant class ("" = none, or the discriminant is off)
 };
 
 Status validate(const BuildOptions& o) {
@@ -42,6 +46,26 @@ Status validate(const BuildOptions& o) {
   if (!(o.recall_target > 0 && o.recall_target <= 1)) return Status::InvalidArgument("--recall-target in (0, 1]");
   if (!(o.hub_weight >= 0 && o.hub_weight < 1)) return Status::InvalidArgument("--hub-weight must be in [0, 1)");
   if (o.hub_neighbors > 1000) return Status::InvalidArgument("--hub-neighbors must be at most 1000");
+  if (o.discriminant_dims < 0 || o.discriminant_dims > 64)
+    return Status::InvalidArgument("--discriminant-dims must be in [0, 64]");
+  if (!(o.discriminant_weight > 0) || !std::isfinite(o.discriminant_weight))
+    return Status::InvalidArgument("--discriminant-weight must be > 0");
+  if (!(o.discriminant_regularization >= 0) || !std::isfinite(o.discriminant_regularization))
+    return Status::InvalidArgument("--discriminant-regularization must be >= 0");
+  return Status::OK();
+}
+
+// Each clip's class under the discriminant tag keys (ClipData::klass).
+Status load_classes(const storage::ReadTxn& txn, const Tables& t, const std::vector<std::string>& keys,
+                    std::vector<ClipData>& clips) {
+  for (auto& c : clips) {
+    const std::string key = storage::encode_u64(c.id);
+    auto bytes = txn.get(t.clips, key);
+    if (!bytes.ok()) return bytes.status().WithContext("clips/" + std::to_string(c.id));
+    auto info = decode_clip(*bytes, "clips/" + std::to_string(c.id));
+    if (!info.ok()) return info.status();
+    c.klass = tag_class(info->tags, keys);
+  }
   return Status::OK();
 }
 
@@ -80,7 +104,8 @@ Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, s
 }
 
 Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<ClipData>& clips, const BuildOptions& o,
-                                                          EmbedMethod method, std::uint32_t version, int threads) {
+                                                          EmbedMethod method, std::uint32_t version, int threads,
+                                                          BuildReport& report) {
   EmbeddingModel::TrainSpec spec;
   spec.method = method;
   spec.features.fps = o.fps;
@@ -114,7 +139,31 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
     const float* row = clips[ref.clip].features.values.data() + frame * features::kFeatureDim;
     rows.insert(rows.end(), row, row + features::kFeatureDim);
   }
-  return EmbeddingModel::train(std::move(rows), sample->size(), spec, version);
+  // The discriminant part's classes: tag values held by at least 2 clips.
+  std::map<std::string, std::uint32_t> class_size, label;
+  for (const auto& c : clips)
+    if (!c.klass.empty()) ++class_size[c.klass];
+  for (const auto& [k, size] : class_size)
+    if (size >= 2) label.emplace(k, static_cast<std::uint32_t>(label.size()));
+  std::vector<EmbeddingModel::LabelledClip> labelled;
+  if (o.discriminant_dims > 0 && label.size() >= 2) {
+    for (const auto& c : clips) {
+      auto it = label.find(c.klass);
+      if (it != label.end()) labelled.push_back({c.features.values.data(), c.features.frames, it->second});
+    }
+    spec.discriminant.dims = o.discriminant_dims;
+    spec.discriminant.weight = o.discriminant_weight;
+    spec.discriminant.regularization = o.discriminant_regularization;
+    spec.discriminant.tag = o.discriminant_tag;
+  }
+  auto model = EmbeddingModel::train(std::move(rows), sample->size(), spec, version, labelled);
+  if (model.ok() && (*model)->discriminant()) {
+    report.discriminant_dims = static_cast<std::uint32_t>((*model)->discriminant()->dims());
+    report.discriminant_classes = (*model)->spec().discriminant.classes;
+    report.discriminant_clips = labelled.size();
+    report.discriminant_tag = o.discriminant_tag;
+  }
+  return model;
 }
 
 Status embed_all(const EmbeddingModel& model, std::vector<ClipData>& clips, int threads) {
@@ -313,10 +362,13 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
     }
     double fps = new_model ? o.fps : mdl->spec().features.fps;
     MOCAPDB_RETURN_IF_ERROR(load_features(*txn, t_, fps, clips));
+    const auto keys = o.discriminant_tag == "none" ? std::vector<std::string>{} : split_tag_keys(o.discriminant_tag);
+    if (new_model && o.discriminant_dims > 0 && !keys.empty())
+      MOCAPDB_RETURN_IF_ERROR(load_classes(*txn, t_, keys, clips));
   }
   const double t0 = now();
   if (new_model) {
-    auto m = train_model(clips, o, *method, state.model_version + 1, threads());
+    auto m = train_model(clips, o, *method, state.model_version + 1, threads(), report);
     if (!m.ok()) return m.status();
     mdl = *m;
   }

@@ -31,14 +31,19 @@ std::string embed_method_name(EmbedMethod m) {
   return "?";
 }
 
-std::uint32_t EmbeddingModel::dims() const {
+std::uint32_t EmbeddingModel::base_dims() const {
   return spec_.method == EmbedMethod::kRaw ? static_cast<std::uint32_t>(kFeatureDim)
                                            : static_cast<std::uint32_t>(spec_.dims);
 }
 
+std::uint32_t EmbeddingModel::dims() const {
+  return base_dims() + (lda_ ? static_cast<std::uint32_t>(lda_->dims()) : 0u);
+}
+
 
 Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<float> raw_rows, std::size_t n,
-                                                                    const TrainSpec& spec, std::uint32_t version) {
+                                                                    const TrainSpec& spec, std::uint32_t version,
+                                                                    const std::vector<LabelledClip>& labelled) {
   if (n < 2 || raw_rows.size() != n * kFeatureDim)
     return Status::InvalidArgument("embedding: need at least 2 training frames");
   auto model = std::make_shared<EmbeddingModel>();
@@ -60,6 +65,37 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
     if (!pca.ok()) return pca.status().WithContext("pca");
     model->pca_.emplace(std::move(pca).value());
   }
+  if (spec.discriminant.dims > 0) {
+    // The frames embed() keeps (active ranges), standardised like the
+    // training rows; every k-th one beyond kMaxDiscriminantFrames.
+    std::size_t total = 0;
+    std::vector<features::FrameRange> ranges;
+    for (const auto& c : labelled) {
+      ranges.push_back(model->active_range(c.raw, c.frames));
+      total += ranges.back().size();
+    }
+    const std::size_t stride = std::max<std::size_t>(1, (total + kMaxDiscriminantFrames - 1) / kMaxDiscriminantFrames);
+    embed::LdaAccumulator acc(kFeatureDim);
+    std::vector<float> rows;
+    for (std::size_t i = 0; i < labelled.size(); ++i) {
+      rows.clear();
+      for (std::uint32_t t = ranges[i].begin; t < ranges[i].end; t += static_cast<std::uint32_t>(stride)) {
+        const float* row = labelled[i].raw + std::size_t{t} * kFeatureDim;
+        rows.insert(rows.end(), row, row + kFeatureDim);
+      }
+      const std::size_t m = rows.size() / kFeatureDim;
+      features::standardize(model->stats_, rows.data(), m);
+      MOCAPDB_RETURN_IF_ERROR(acc.add(rows.data(), m, labelled[i].label).WithContext("discriminant"));
+    }
+    auto lda = embed::LdaModel::fit(acc, spec.discriminant.dims, spec.discriminant.regularization,
+                                    spec.discriminant.weight);
+    if (!lda.ok()) return lda.status().WithContext("discriminant");
+    model->lda_.emplace(std::move(lda).value());
+    model->spec_.discriminant.dims = static_cast<int>(model->lda_->dims());
+    model->spec_.discriminant.classes = static_cast<std::uint32_t>(acc.classes());
+  } else {
+    model->spec_.discriminant = TrainSpec::Discriminant{};
+  }
   return std::shared_ptr<const EmbeddingModel>(std::move(model));
 }
 
@@ -76,16 +112,29 @@ Result<Embedded> EmbeddingModel::embed(const float* raw, std::uint32_t all_frame
   e.dims = dims();
   std::vector<float> rows(raw, raw + static_cast<std::size_t>(frames) * kFeatureDim);
   features::standardize(stats_, rows.data(), frames);
-  if (spec_.method == EmbedMethod::kRaw) {
+  std::vector<float> residual(frames, 0.f);
+  if (spec_.method == EmbedMethod::kRaw && !lda_) {
     e.values = std::move(rows);
     return e;
   }
-  e.values.assign(static_cast<std::size_t>(frames) * e.dims, 0.f);
-  std::vector<float> residual(frames, 0.f);
-  if (spec_.method == EmbedMethod::kPca)
-    MOCAPDB_RETURN_IF_ERROR(pca_->extend(rows.data(), frames, e.values.data(), residual.data()));
-  else
-    MOCAPDB_RETURN_IF_ERROR(isomap_->extend(rows.data(), frames, e.values.data(), residual.data()));
+  std::vector<float> base;
+  if (spec_.method == EmbedMethod::kRaw) {
+    base = rows;
+  } else {
+    base.assign(static_cast<std::size_t>(frames) * base_dims(), 0.f);
+    if (spec_.method == EmbedMethod::kPca)
+      MOCAPDB_RETURN_IF_ERROR(pca_->extend(rows.data(), frames, base.data(), residual.data()));
+    else
+      MOCAPDB_RETURN_IF_ERROR(isomap_->extend(rows.data(), frames, base.data(), residual.data()));
+  }
+  if (!lda_) {
+    e.values = std::move(base);
+  } else {
+    const std::size_t d = e.dims, bd = base_dims();
+    e.values.assign(static_cast<std::size_t>(frames) * d, 0.f);
+    for (std::size_t t = 0; t < frames; ++t) std::copy_n(&base[t * bd], bd, &e.values[t * d]);
+    MOCAPDB_RETURN_IF_ERROR(lda_->project(rows.data(), frames, e.values.data() + bd, d));
+  }
   double sum = 0;
   for (float r : residual) {
     sum += r;
@@ -102,8 +151,9 @@ std::string EmbeddingModel::encode() const {
   };
   auto mean = fb.CreateVector(stats_.mean.data(), stats_.mean.size());
   auto inv = fb.CreateVector(stats_.inv_scale.data(), stats_.inv_scale.size());
-  flatbuffers::Offset<flatbuffers::Vector<std::uint8_t>> training, geodesic, eigvecs, emb, pca_comp;
-  flatbuffers::Offset<flatbuffers::Vector<double>> eigvals, colmean, pca_mean, pca_var;
+  flatbuffers::Offset<flatbuffers::Vector<std::uint8_t>> training, geodesic, eigvecs, emb, pca_comp, lda_dirs;
+  flatbuffers::Offset<flatbuffers::Vector<double>> eigvals, colmean, pca_mean, pca_var, lda_mean, lda_eig;
+  flatbuffers::Offset<flatbuffers::String> lda_tag;
   std::uint32_t n = 0;
   double radius = 0;
   if (isomap_) {
@@ -121,12 +171,18 @@ std::string EmbeddingModel::encode() const {
     pca_var = fb.CreateVector(pca_->variances().data(), pca_->variances().size());
     pca_comp = blob(storage::encode_array<double>(pca_->components(), 3));
   }
+  if (lda_) {
+    lda_mean = fb.CreateVector(lda_->mean().data(), lda_->mean().size());
+    lda_eig = fb.CreateVector(lda_->eigenvalues().data(), lda_->eigenvalues().size());
+    lda_dirs = blob(storage::encode_array<double>(lda_->directions(), 3));
+    lda_tag = fb.CreateString(spec_.discriminant.tag);
+  }
   fbs::ModelRecordBuilder b(fb);
   b.add_version(version_);
   b.add_kind(static_cast<std::uint8_t>(spec_.method));
   b.add_n(n);
   b.add_input_dims(kFeatureDim);
-  b.add_dims(dims());
+  b.add_dims(base_dims());
   b.add_n_neighbors(spec_.neighbors);
   b.add_knn_radius(radius);
   b.add_feature_fps(spec_.features.fps);
@@ -155,6 +211,16 @@ std::string EmbeddingModel::encode() const {
     b.add_idle_trim_threshold(spec_.trim.threshold);
     b.add_idle_trim_margin_seconds(spec_.trim.margin_seconds);
     b.add_idle_trim_min_frames(spec_.trim.min_frames);
+  }
+  if (lda_) {
+    b.add_lda_dims(static_cast<std::uint32_t>(lda_->dims()));
+    b.add_lda_weight(lda_->weight());
+    b.add_lda_regularization(spec_.discriminant.regularization);
+    b.add_lda_mean64(lda_mean);
+    b.add_lda_directions64_blob(lda_dirs);
+    b.add_lda_eigenvalues(lda_eig);
+    b.add_lda_tag(lda_tag);
+    b.add_lda_classes(spec_.discriminant.classes);
   }
   fb.Finish(b.Finish());
   return std::string(reinterpret_cast<const char*>(fb.GetBufferPointer()), fb.GetSize());
@@ -246,6 +312,23 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
                                             r->pca_residual_rms());
     if (!pca.ok()) return pca.status().WithContext(context);
     model->pca_.emplace(std::move(pca).value());
+  }
+  if (r->lda_dims() > 0) {
+    const std::size_t d = r->lda_dims();
+    if (d > kFeatureDim) return bad("discriminant dims");
+    std::vector<double> directions;
+    MOCAPDB_RETURN_IF_ERROR(
+        storage::decode_array<double>(view(r->lda_directions64_blob()), d * kFeatureDim, directions, context));
+    auto lda_mean = copy_vec(r->lda_mean64()), eigenvalues = copy_vec(r->lda_eigenvalues());
+    auto lda = embed::LdaModel::from_arrays(kFeatureDim, static_cast<int>(d), lda_mean, directions, eigenvalues,
+                                            r->lda_weight());
+    if (!lda.ok()) return lda.status().WithContext(context);
+    model->lda_.emplace(std::move(lda).value());
+    model->spec_.discriminant.dims = static_cast<int>(d);
+    model->spec_.discriminant.weight = r->lda_weight();
+    model->spec_.discriminant.regularization = r->lda_regularization();
+    model->spec_.discriminant.tag = r->lda_tag() ? r->lda_tag()->str() : "";
+    model->spec_.discriminant.classes = r->lda_classes();
   }
   return std::shared_ptr<const EmbeddingModel>(std::move(model));
 }

@@ -1,6 +1,8 @@
 // EmbeddingModel: the stored model that turns a clip's raw features into its
 // embedded sequence — feature standardisation + Isomap (or PCA, or none),
-// versioned, with its (de)serialisation to a ModelRecord.
+// optionally followed by a tag-supervised discriminant part (embed::LdaModel
+// on the standardised rows, appended to each frame), versioned, with its
+// (de)serialisation to a ModelRecord.
 //
 // Thread-safety: immutable after construction; embed() may run concurrently.
 #pragma once
@@ -12,6 +14,7 @@
 #include <vector>
 
 #include "engine/embed/isomap.h"
+#include "engine/embed/lda.h"
 #include "engine/embed/pca.h"
 #include "engine/features/features.h"
 #include "engine/features/idle_trim.h"
@@ -40,11 +43,34 @@ class EmbeddingModel {
     features::IdleTrimOptions trim;
     int neighbors = 10, dims = 8, threads = 0;
     std::uint64_t seed = 1;
+    // Discriminant part: dims 0 = none. Fitted by train() on the labelled
+    // clips' active frames; each embedded frame gets min(dims, classes - 1)
+    // more values, weight x the LDA projection (embed/lda.h).
+    struct Discriminant {
+      int dims = 0;
+      float weight = 4.0f;
+      double regularization = 0.01;
+      std::string tag;            // the tag key(s) the classes came from (stored for reports)
+      std::uint32_t classes = 0;  // set by train()
+    } discriminant;
   };
+  // A clip whose frames train the discriminant part: raw features (frames x
+  // kFeatureDim, not owned, alive during train()) and its class id.
+  struct LabelledClip {
+    const float* raw = nullptr;
+    std::uint32_t frames = 0;
+    std::uint32_t label = 0;
+  };
+  // At most this many labelled frames train the discriminant part (every
+  // k-th active frame beyond it): its cost is O(frames x kFeatureDim^2).
+  static constexpr std::size_t kMaxDiscriminantFrames = 400000;
   // Trains on the given RAW feature rows (n x kFeatureDim): fits the
-  // standardisation, then the reduction. `version` is stored with the model.
+  // standardisation, then the reduction, then (spec.discriminant.dims > 0)
+  // the discriminant part on `labelled` (FailedPrecondition when they hold
+  // fewer than 2 classes). `version` is stored with the model.
   static Result<std::shared_ptr<const EmbeddingModel>> train(std::vector<float> raw_rows, std::size_t n,
-                                                             const TrainSpec& spec, std::uint32_t version);
+                                                             const TrainSpec& spec, std::uint32_t version,
+                                                             const std::vector<LabelledClip>& labelled = {});
   static Result<std::shared_ptr<const EmbeddingModel>> decode(std::string_view bytes, std::string_view context,
                                                               int threads);
   std::string encode() const;
@@ -56,7 +82,9 @@ class EmbeddingModel {
   features::FrameRange active_range(const float* raw, std::uint32_t frames) const;
 
   std::uint32_t version() const { return version_; }
-  std::uint32_t dims() const;
+  std::uint32_t dims() const;       // of an embedded frame: the reduction's + the discriminant's
+  std::uint32_t base_dims() const;  // the reduction's alone
+  const embed::LdaModel* discriminant() const { return lda_ ? &*lda_ : nullptr; }
   EmbedMethod method() const { return spec_.method; }
   const TrainSpec& spec() const { return spec_; }
   const features::FeatureStats& stats() const { return stats_; }
@@ -69,6 +97,7 @@ class EmbeddingModel {
   features::FeatureStats stats_{};
   std::optional<embed::IsomapModel> isomap_;
   std::optional<embed::PcaModel> pca_;
+  std::optional<embed::LdaModel> lda_;
   std::size_t training_rows_ = 0;
 };
 

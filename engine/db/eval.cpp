@@ -19,31 +19,13 @@
 #include <sstream>
 
 #include "engine/db/database_impl.h"
+#include "engine/db/tag_rules.h"
 #include "engine/distance/scan.h"
 
 namespace mocapdb::db {
 namespace {
 
 double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
-
-std::vector<std::string> split_keys(const std::string& tag) {
-  std::vector<std::string> keys;
-  std::stringstream ss(tag);
-  for (std::string k; std::getline(ss, k, ',');)
-    if (!k.empty()) keys.push_back(k);
-  return keys;
-}
-
-// The class of a clip, or "" when it lacks one of the keys.
-std::string class_of(const ClipInfo& c, const std::vector<std::string>& keys) {
-  std::string out;
-  for (const auto& k : keys) {
-    auto it = c.tags.find(k);
-    if (it == c.tags.end()) return "";
-    out += (out.empty() ? "" : "/") + it->second;
-  }
-  return out;
-}
 
 struct Acc {
   EvalClassScores s;
@@ -76,7 +58,7 @@ struct Acc {
 
 Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   if (o.k == 0) return Status::InvalidArgument("k must be at least 1");
-  auto keys = split_keys(o.tag);
+  auto keys = split_tag_keys(o.tag);
   if (keys.empty()) return Status::InvalidArgument("eval needs --tag KEY");
   if (std::find(keys.begin(), keys.end(), o.across) != keys.end())
     return Status::InvalidArgument("--across " + o.across + " is part of the class (--tag " + o.tag +
@@ -98,7 +80,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   std::vector<ClipId> queries;
   for (std::size_t i = 0; i < st.seqs.size(); ++i) {
     ClipId id = st.seqs.id(i);
-    auto c = class_of(st.clips.at(id), keys);
+    auto c = tag_class(st.clips.at(id).tags, keys);
     if (c.empty()) continue;
     cls[id] = c;
     ++class_size[c];

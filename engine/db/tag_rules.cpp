@@ -219,4 +219,22 @@ TagMap TagRulesCompiled::tags_for(const std::filesystem::path& file) const {
   return out;
 }
 
+std::vector<std::string> split_tag_keys(const std::string& keys) {
+  std::vector<std::string> out;
+  std::stringstream ss(keys);
+  for (std::string k; std::getline(ss, k, ',');)
+    if (!k.empty()) out.push_back(k);
+  return out;
+}
+
+std::string tag_class(const TagMap& tags, const std::vector<std::string>& keys) {
+  std::string out;
+  for (const auto& k : keys) {
+    auto it = tags.find(k);
+    if (it == tags.end()) return "";
+    out += (out.empty() ? "" : "/") + it->second;
+  }
+  return out;
+}
+
 }  // namespace mocapdb::db

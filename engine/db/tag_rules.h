@@ -62,4 +62,12 @@ class TagRulesCompiled {
   std::optional<Manifest> manifest_;
 };
 
+// "dataset,content" -> {"dataset", "content"} (empty pieces dropped): the
+// keys of a class, as eval --tag and build's discriminant tag name them.
+std::vector<std::string> split_tag_keys(const std::string& keys);
+
+// A clip's class under those keys: its values joined by '/', or "" when it
+// lacks one of them.
+std::string tag_class(const TagMap& tags, const std::vector<std::string>& keys);
+
 }  // namespace mocapdb::db

@@ -44,6 +44,13 @@ BuildOptions small_build() {
   return b;
 }
 
+// The newest model record, as `dump models` prints it.
+nlohmann::json last_model_json(Database& db) {
+  std::string last;
+  REQUIRE(db.dump(DumpOptions{"models", false}, [&](std::string_view line) { last = std::string(line); }).ok());
+  return nlohmann::json::parse(last)["value"];
+}
+
 }  // namespace
 
 TEST_CASE("import the CMU fixtures, build, query, verify, export") {
@@ -329,11 +336,7 @@ TEST_CASE("build's idle trimming reaches the stored model and the embeddings, an
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");
   REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
-  const auto model_json = [&] {
-    std::string last;
-    REQUIRE(db->dump(DumpOptions{"models", false}, [&](std::string_view line) { last = std::string(line); }).ok());
-    return nlohmann::json::parse(last)["value"];
-  };
+  const auto model_json = [&] { return last_model_json(*db); };
   const auto embedded_frames = [&] {
     std::map<ClipId, std::uint32_t> out;
     auto clips = db->clips();
@@ -679,4 +682,75 @@ TEST_CASE("tag_exclude keeps tagged clips out of every path; eval --across ranks
   CHECK(plain->overall.queries == 9);
   eo.across = "no-such-tag";
   CHECK(db->evaluate(eo).status().code() == Status::Code::kFailedPrecondition);
+}
+
+TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2+ clips, stored, reported, or off") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  const auto model_json = [&] { return last_model_json(*db); };
+  // Off by default; on, but no clip has the tag: the model is unsupervised.
+  auto plain = db->build(small_build());
+  REQUIRE(plain.ok());
+  CHECK(plain->discriminant_dims == 0);
+  BuildOptions o = small_build();
+  o.retrain = true;
+  o.discriminant_tag = "content";
+  auto untagged = db->build(o);
+  REQUIRE(untagged.ok());
+  CHECK(untagged->discriminant_dims == 0);
+  CHECK(model_json()["dims"].get<int>() == 12);
+  CHECK_FALSE(model_json().contains("discriminant"));
+
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  REQUIRE(db->write([&](WriteBatch& batch) {
+               for (const ClipInfo& c : *clips) {
+                 MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "content", c.format == "bvh" ? "walkish" : "dance"));
+                 MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "take", std::to_string(c.id)));  // one clip per value
+               }
+               return Status::OK();
+             })
+              .ok());
+  auto sup = db->build(o);
+  REQUIRE(sup.ok());
+  CHECK(sup->discriminant_dims == 1);  // 2 classes
+  CHECK(sup->discriminant_classes == 2);
+  CHECK(sup->discriminant_clips == clips->size());
+  CHECK(sup->discriminant_tag == "content");
+  auto m = model_json();
+  CHECK(m["dims"].get<int>() == 13);
+  CHECK(m["base_dims"].get<int>() == 12);
+  CHECK(m["discriminant"]["tag"] == "content");
+  CHECK(m["discriminant"]["classes"].get<int>() == 2);
+  // A query by file is embedded with it, and the index answers like the exact scan.
+  QueryInput q;
+  q.file = cmu_files().front();
+  QueryParams exact;
+  exact.mode = "exact";
+  auto a = db->knn(q, 4, QueryParams{}), b = db->knn(q, 4, exact);
+  REQUIRE(a.ok());
+  REQUIRE(b.ok());
+  REQUIRE(a->hits.size() == b->hits.size());
+  for (std::size_t i = 0; i < a->hits.size(); ++i) CHECK(a->hits[i].id == b->hits[i].id);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), (v->problems.empty() ? std::string() : v->problems.front()));
+
+  // A tag whose every value has one clip trains nothing; "none" turns it off.
+  o.discriminant_tag = "take";
+  auto take = db->build(o);
+  REQUIRE(take.ok());
+  CHECK(take->discriminant_dims == 0);
+  o.discriminant_tag = "none";
+  auto none = db->build(o);
+  REQUIRE(none.ok());
+  CHECK(none->discriminant_dims == 0);
+  CHECK(model_json()["dims"].get<int>() == 12);
+  o.discriminant_tag = "content";
+  o.discriminant_weight = 0;
+  CHECK(db->build(o).status().IsInvalidArgument());
+  o.discriminant_weight = 4;
+  o.discriminant_dims = -1;
+  CHECK(db->build(o).status().IsInvalidArgument());
 }

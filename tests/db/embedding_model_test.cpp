@@ -1,6 +1,6 @@
-// EmbeddingModel's idle trimming: embed() drops a clip's idle ends, the
-// setting survives encode/decode, and a record without it (an older
-// database) embeds every frame.
+// EmbeddingModel: idle trimming (embed() drops a clip's idle ends, the
+// setting survives encode/decode, a record without it embeds every frame)
+// and the tag-supervised discriminant part.
 #include <doctest/doctest.h>
 
 #include <random>
@@ -87,4 +87,94 @@ TEST_CASE("EmbeddingModel: a record without idle-trim fields (older database) em
   auto e = (*decoded)->embed(clip.data(), 60);
   REQUIRE(e.ok());
   CHECK(e->frames == 60);
+}
+
+namespace {
+
+// Clips of two classes that differ only in a small offset of one position
+// slot, while every slot carries larger class-independent noise.
+std::vector<std::vector<float>> labelled_clips(std::vector<std::uint32_t>* labels) {
+  std::mt19937 rng(17);
+  std::normal_distribution<float> noise(0, 1);
+  std::vector<std::vector<float>> clips;
+  for (std::uint32_t c = 0; c < 6; ++c) {
+    std::vector<float> rows(40 * kFeatureDim);
+    for (std::size_t t = 0; t < 40; ++t)
+      for (int i = 0; i < kFeatureDim; ++i) rows[t * kFeatureDim + i] = noise(rng) + (i == 10 && c % 2 ? 0.8f : 0.f);
+    clips.push_back(std::move(rows));
+    labels->push_back(c % 2);
+  }
+  return clips;
+}
+
+}  // namespace
+
+TEST_CASE("EmbeddingModel: the discriminant part is appended to each frame and survives encode/decode") {
+  std::vector<std::uint32_t> labels;
+  const auto clips = labelled_clips(&labels);
+  std::vector<db::EmbeddingModel::LabelledClip> labelled;
+  for (std::size_t i = 0; i < clips.size(); ++i) labelled.push_back({clips[i].data(), 40, labels[i]});
+  db::EmbeddingModel::TrainSpec spec;
+  spec.method = db::EmbedMethod::kPca;
+  spec.dims = 6;
+  spec.discriminant.dims = 4;  // 2 classes: 1 direction
+  spec.discriminant.weight = 3;
+  spec.discriminant.tag = "content";
+  auto m = db::EmbeddingModel::train(training_rows(400), 400, spec, 1, labelled);
+  REQUIRE(m.ok());
+  REQUIRE((*m)->discriminant() != nullptr);
+  CHECK((*m)->base_dims() == 6);
+  CHECK((*m)->dims() == 7);
+  CHECK((*m)->spec().discriminant.classes == 2);
+  CHECK((*m)->spec().discriminant.dims == 1);
+
+  // The first 6 values of a frame are the unsupervised model's; the 7th
+  // separates the classes (its class means far apart against the spread).
+  spec.discriminant = {};
+  auto plain = db::EmbeddingModel::train(training_rows(400), 400, spec, 1);
+  REQUIRE(plain.ok());
+  CHECK((*plain)->discriminant() == nullptr);
+  double mean[2] = {0, 0};
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    auto e = (*m)->embed(clips[i].data(), 40);
+    auto p = (*plain)->embed(clips[i].data(), 40);
+    REQUIRE(e.ok());
+    REQUIRE(p.ok());
+    REQUIRE(e->dims == 7);
+    for (std::uint32_t t = 0; t < 40; ++t) {
+      for (std::uint32_t d = 0; d < 6; ++d) CHECK(e->values[t * 7 + d] == p->values[t * 6 + d]);
+      mean[labels[i]] += e->values[t * 7 + 6] / 120.0;
+    }
+  }
+  CHECK(std::abs(mean[1] - mean[0]) > 3 * 1.5);  // > 1.5 within-class spreads (weight 3 x ~1)
+
+  auto decoded = db::EmbeddingModel::decode((*m)->encode(), "model", 1);
+  REQUIRE(decoded.ok());
+  REQUIRE((*decoded)->discriminant() != nullptr);
+  CHECK((*decoded)->dims() == 7);
+  CHECK((*decoded)->spec().discriminant.tag == "content");
+  CHECK((*decoded)->spec().discriminant.classes == 2);
+  CHECK((*decoded)->spec().discriminant.weight == 3);
+  auto a = (*m)->embed(clips[0].data(), 40), b = (*decoded)->embed(clips[0].data(), 40);
+  REQUIRE(a.ok());
+  REQUIRE(b.ok());
+  CHECK(a->values == b->values);
+  // A model without one decodes without one (also every record before the fields).
+  auto none = db::EmbeddingModel::decode((*plain)->encode(), "model", 1);
+  REQUIRE(none.ok());
+  CHECK((*none)->discriminant() == nullptr);
+  CHECK((*none)->dims() == 6);
+}
+
+TEST_CASE("EmbeddingModel: a discriminant part needs two classes") {
+  std::vector<std::uint32_t> labels;
+  const auto clips = labelled_clips(&labels);
+  std::vector<db::EmbeddingModel::LabelledClip> one_class;
+  for (std::size_t i = 0; i < clips.size(); i += 2) one_class.push_back({clips[i].data(), 40, 0});
+  db::EmbeddingModel::TrainSpec spec;
+  spec.method = db::EmbedMethod::kPca;
+  spec.dims = 6;
+  spec.discriminant.dims = 4;
+  auto m = db::EmbeddingModel::train(training_rows(400), 400, spec, 1, one_class);
+  CHECK(m.status().code() == Status::Code::kFailedPrecondition);
 }

@@ -93,6 +93,20 @@ std::vector<ClipId> sample_ids(Database& db, std::size_t n, std::uint64_t seed) 
   return ids;
 }
 
+// A new database in dir holding `files`, tagged from their Bandai names.
+std::unique_ptr<Database> bandai_db(const std::filesystem::path& file, const std::vector<std::filesystem::path>& files) {
+  Options o;
+  o.no_sync = true;
+  auto db = Database::open(file, o);
+  REQUIRE_MESSAGE(db.ok(), db.status().ToString());
+  ImportOptions io;
+  io.tags.name_pattern = "dataset-{dataset}_{content}_{style}_{id}";
+  auto imported = (*db)->import(files, io);
+  REQUIRE_MESSAGE(imported.ok(), imported.status().ToString());
+  REQUIRE(imported->inserted.size() == files.size());
+  return std::move(db).value();
+}
+
 }  // namespace
 
 TEST_CASE("real data: every clip imports with its tags and verify is clean") {
@@ -275,16 +289,8 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
     queries.swap(some);
   }
   TempDir dir;
-  Options o;
-  o.no_sync = true;
-  auto db = Database::open(dir / "normal.mocapdb", o);
-  REQUIRE_MESSAGE(db.ok(), db.status().ToString());
-  ImportOptions io;
-  io.tags.name_pattern = "dataset-{dataset}_{content}_{style}_{id}";
-  auto imported = (*db)->import(stored, io);
-  REQUIRE_MESSAGE(imported.ok(), imported.status().ToString());
-  REQUIRE(imported->inserted.size() == stored.size());
-  REQUIRE((*db)->build(BuildOptions{}).ok());
+  auto db = bandai_db(dir / "normal.mocapdb", stored);
+  REQUIRE(db->build(BuildOptions{}).ok());
 
   QueryParams exact;
   exact.mode = "exact";
@@ -294,8 +300,8 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
     const std::string content = f.stem().string().substr(10, f.stem().string().find("_active_") - 10);
     QueryInput q;
     q.file = f;
-    auto r = (*db)->knn(q, 10, {});
-    auto e = (*db)->knn(q, 10, exact);
+    auto r = db->knn(q, 10, {});
+    auto e = db->knn(q, 10, exact);
     REQUIRE_MESSAGE(r.ok(), r.status().ToString());
     REQUIRE(e.ok());
     REQUIRE(r->hits.size() == 10);
@@ -317,4 +323,56 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
   CHECK(p1 / n >= 0.95);
   CHECK(p10 / n >= 0.95);
   CHECK(recall / n >= 0.99);
+}
+
+// The discriminant part (build --discriminant-tag content) where it should
+// help: Bandai dataset-1 performs each content in 15 styles; stored are 10
+// of them (tagged by file name), queried by file the other 5 (angry, happy,
+// old, proud, tired, as bench/holdout_styles.sh). The tagged clips span many
+// styles, so the discriminant directions are the ones that hold across styles.
+// Measured: P@1 0.800 -> 0.836, P@10 0.553 -> 0.653.
+TEST_CASE("real data: a discriminant part trained on many styles finds more of a new style's content") {
+  auto data = mocapdb::testing::require_data_dir();
+  const std::set<std::string> held_out = {"angry", "happy", "old", "proud", "tired"};
+  std::vector<std::filesystem::path> stored, queries;
+  for (const auto& f : motion_files(data / "bandai" / "dataset-1")) {
+    const std::string name = f.stem().string();  // dataset-1_{content}_{style}_{id}
+    const auto a = name.find('_'), b = name.find('_', a + 1), c = name.find('_', b + 1);
+    (held_out.count(name.substr(b + 1, c - b - 1)) ? queries : stored).push_back(f);
+  }
+  REQUIRE(stored.size() == 119);
+  REQUIRE(queries.size() == 55);
+  TempDir dir;
+  auto db = bandai_db(dir / "styles.mocapdb", stored);
+  auto score = [&](const BuildOptions& b, const std::string& label) {
+    auto built = db->build(b);
+    REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+    double p1 = 0, p10 = 0;
+    for (const auto& f : queries) {
+      const std::string name = f.stem().string();
+      const auto a = name.find('_');
+      const std::string content = name.substr(a + 1, name.find('_', a + 1) - a - 1);
+      QueryInput q;
+      q.file = f;
+      auto r = db->knn(q, 10, {});
+      REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+      REQUIRE(r->hits.size() == 10);
+      std::size_t relevant = 0;
+      for (const Hit& h : r->hits) relevant += h.tags.at("content") == content;
+      p1 += r->hits[0].tags.at("content") == content;
+      p10 += static_cast<double>(relevant) / 10;
+    }
+    const double n = static_cast<double>(queries.size());
+    MESSAGE(label << ": P@1 " << p1 / n << ", P@10 " << p10 / n << " (discriminant dims " << built->discriminant_dims
+                  << ")");
+    return std::pair{p1 / n, p10 / n};
+  };
+  BuildOptions plain;
+  plain.retrain = true;
+  BuildOptions supervised = plain;
+  supervised.discriminant_tag = "content";
+  const auto [p1_plain, p10_plain] = score(plain, "dataset-1 unseen styles, unsupervised");
+  const auto [p1_sup, p10_sup] = score(supervised, "dataset-1 unseen styles, discriminant on content");
+  CHECK(p10_sup >= p10_plain + 0.05);
+  CHECK(p1_sup >= p1_plain - 0.02);
 }

@@ -107,6 +107,22 @@ struct BuildOptions {
   // points of precision@1 on Bandai dataset-1 (a plateau 0.4-0.6),
   // dataset-2 unchanged (docs/DEFAULTS.md, Round 3).
   float idle_trim = 0.5f;
+  // Tag-supervised discriminant part of the embedding (linear discriminant
+  // analysis of the standardised frames, classes = the clips' values of
+  // these tag keys, comma-separated like eval --tag; "" or "none" = off):
+  // each frame gets min(discriminant_dims, classes - 1) more values,
+  // weighted discriminant_weight. Used when at least 2 values have 2 or more
+  // clips each (else the model is unsupervised; BuildReport says which);
+  // clips without the tag are embedded alike but do not train it. Off by
+  // default because it helps only when the tagged clips span the variation
+  // of future queries (docs/DEFAULTS.md, Round 8): with content tags over
+  // many styles, clips of unseen styles P@1 0.969 -> 0.978, P@10 0.939 ->
+  // 0.952; with one style per content stored, queries in another style lose
+  // 3.8 points of P@1 (0.997 -> 0.959). Costs dims more values per frame.
+  std::string discriminant_tag;
+  int discriminant_dims = 8;
+  float discriminant_weight = 2.0f;
+  double discriminant_regularization = 0.01;  // of the within-class scatter's mean variance
   std::uint64_t seed = 1;
   // Distance stored as the database default: "dtw" | "erp" | "twed" | "euclidean".
   std::string distance = "dtw";
@@ -139,6 +155,11 @@ struct BuildReport {
   std::size_t training_frames = 0, clips_embedded = 0, references = 0;
   double seconds_train = 0, seconds_embed = 0, seconds_index = 0;
   double seconds_hubs = 0;            // of seconds_index: measuring the hub radii
+  // A new model's discriminant part: its dims and classes (0 = none), the
+  // labelled clips that trained it, and the tag key(s).
+  std::uint32_t discriminant_dims = 0, discriminant_classes = 0;
+  std::size_t discriminant_clips = 0;
+  std::string discriminant_tag;
   double slack = 0;
   std::vector<double> eigenvalues;
 };
