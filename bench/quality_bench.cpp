@@ -6,7 +6,7 @@
 // the exact full ranking `mocapdb eval` uses for mAP).
 //
 //   bench_quality [--data DIR] [--threads T] [--classes] [--root-motion] [--relations] [--hub] [--holdout]
-//                 VARIANT...
+//                 [--folds K] VARIANT...
 //   VARIANT = "name key=value key=value ..."   (keys below, defaults = the
 //             database defaults)
 //
@@ -42,6 +42,11 @@
 // (styles angry / happy / old / proud / tired of dataset-1 and active of
 // dataset-2 are neither trained on nor stored; each is a query against the
 // rest, relevant = same content): P@1 / P@10 overall and per dataset.
+//
+// --folds K (variants with lda): leave-one-out with the LDA fitted without
+// the query: clip i in fold i % K, each fold's queries ranked under an LDA
+// trained on the other folds (the PCA part stays trained on all clips, as
+// the database's leave-one-out has it).
 //
 // Relevance and metrics follow `mocapdb eval --tag dataset,content --k 10`:
 // queries are the Bandai clips (class = dataset/content from the file name
@@ -996,6 +1001,7 @@ int run(int argc, char** argv) {
   fs::path data = std::getenv("MOCAPDB_DATA") ? std::getenv("MOCAPDB_DATA") : "/work/shared/data";
   int threads = 2;
   bool classes = false, root_motion = false, relations = false, hub = false, holdout = false;
+  int folds = 0;
   std::vector<Variant> variants;
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
@@ -1006,6 +1012,7 @@ int run(int argc, char** argv) {
     else if (a == "--relations") relations = true;
     else if (a == "--hub") hub = true;
     else if (a == "--holdout") holdout = true;
+    else if (a == "--folds" && i + 1 < argc) folds = std::max(2, std::atoi(argv[++i]));
     else {
       Variant v;
       std::string error;
@@ -1039,18 +1046,15 @@ int run(int argc, char** argv) {
     if (root_motion) print_root_motion(clips, v.features.fps);
     if (relations) print_relations(clips);
     std::vector<Result<db::Embedded>> embedded(clips.size(), Status::Aborted("not embedded"));
-    std::uint32_t dims = 0;
     if (v.relational()) {
       if (holdout) return std::fprintf(stderr, "%s: --holdout does not take relational variants\n", v.name.c_str()), 2;
       if (v.method != "pca") return std::fprintf(stderr, "%s: relational needs method=pca\n", v.name.c_str()), 2;
       auto model = train_relational(clips, v);
       if (!model.ok()) return std::fprintf(stderr, "%s: %s\n", v.name.c_str(), model.status().ToString().c_str()), 1;
-      dims = (*model)->dims();
       parallel_for(clips.size(), threads, [&](std::size_t i) { embedded[i] = embed_relational(**model, clips[i]); });
     } else {
       auto model = train(clips, v, threads, holdout);
       if (!model.ok()) return std::fprintf(stderr, "%s: %s\n", v.name.c_str(), model.status().ToString().c_str()), 1;
-      dims = (*model)->dims();
       parallel_for(clips.size(), threads, [&](std::size_t i) {
         embedded[i] = (*model)->embed(clips[i].features.values.data(), clips[i].features.frames);
       });
@@ -1071,14 +1075,44 @@ int run(int argc, char** argv) {
       for (const auto& e : lda_source)
         if (!e.ok()) return std::fprintf(stderr, "%s\n", e.status().ToString().c_str()), 1;
     }
+    if (folds > 0 && v.lda > 0 && !holdout) {
+      // Leave-one-out without the query in the discriminant's training:
+      // clip i is in fold i % folds; each fold's queries rank every other
+      // clip under an LDA fitted without that fold.
+      const std::vector<bool> saved = [&] {
+        std::vector<bool> h;
+        for (const auto& c : clips) h.push_back(c.held_out);
+        return h;
+      }();
+      std::vector<std::uint32_t> frames;
+      for (const auto& c : clips) frames.push_back(c.features.frames);
+      const auto is_query = query_clips(clips);
+      std::vector<Ranking> ranks(clips.size());
+      for (int f = 0; f < folds; ++f) {
+        for (std::size_t i = 0; i < clips.size(); ++i) clips[i].held_out = static_cast<int>(i % folds) == f;
+        auto e = embedded;
+        lda_transform(e, v.lda_raw ? &lda_source : nullptr, clips, v, true);
+        distance::SequenceSet fold_set(e[0]->dims);
+        for (std::size_t i = 0; i < clips.size(); ++i) {
+          distance::SeqView view{e[i]->values.data(), e[i]->frames, e[i]->dims};
+          fold_set.add(i, view, distance::summarize(view, v.distance));
+        }
+        parallel_for(clips.size(), threads, [&](std::size_t q) {
+          if (is_query[q] && static_cast<int>(q % folds) == f) ranks[q] = ranking(fold_set, q, frames, v);
+        });
+      }
+      for (std::size_t i = 0; i < clips.size(); ++i) clips[i].held_out = saved[i];
+      print_row(v.name + " (" + std::to_string(folds) + " folds)", evaluate(clips, ranks, 10), now() - t0);
+      std::fflush(stdout);
+      continue;
+    }
     lda_transform(embedded, v.lda_raw ? &lda_source : nullptr, clips, v, holdout);
-    if (v.lda > 0) dims = embedded[0]->dims;
     if (holdout) {
       print_holdout(v.name, evaluate_holdout(clips, embedded, v, threads, 10), now() - t0);
       std::fflush(stdout);
       continue;
     }
-    distance::SequenceSet set(dims * (v.derivative > 0 ? 2 : 1));
+    distance::SequenceSet set(embedded[0]->dims);
     for (std::size_t i = 0; i < clips.size(); ++i) {
       const auto& e = embedded[i];
       if (!e.ok()) return std::fprintf(stderr, "%s\n", e.status().ToString().c_str()), 1;

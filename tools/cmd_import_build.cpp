@@ -1,6 +1,7 @@
 // import and build.
 #include <cstdio>
 #include <iostream>
+#include <string>
 
 #include "cli.h"
 
@@ -91,12 +92,17 @@ void cmd_build(const BuildArgs& a) {
   std::printf("model v%u: %zu training frames, train %.2f s; %zu clips embedded in %.2f s\n", r.model_version,
               r.training_frames, r.seconds_train, r.clips_embedded, r.seconds_embed);
   if (r.discriminant_dims)
-    std::printf("  discriminant: %u dims from %u '%s' classes (%zu tagged clips)\n", r.discriminant_dims,
-                r.discriminant_classes, r.discriminant_tag.c_str(), r.discriminant_clips);
+    std::printf("  discriminant: %u dims from %u '%s' classes (%s)\n", r.discriminant_dims, r.discriminant_classes,
+                r.discriminant_tag.c_str(),
+                r.discriminant_clips ? (std::to_string(r.discriminant_clips) + " tagged clips").c_str() : "kept model");
   else if (r.training_frames && a.opts.discriminant_dims > 0 && !a.opts.discriminant_tag.empty() &&
            a.opts.discriminant_tag != "none")
     std::printf("  discriminant: none (fewer than 2 '%s' values with 2+ clips each: the model is unsupervised)\n",
                 a.opts.discriminant_tag.c_str());
+  const std::string& asked = a.opts.discriminant_tag;
+  if (!r.training_frames && !asked.empty() && (asked == "none" ? r.discriminant_dims > 0 : asked != r.discriminant_tag))
+    std::printf("  note: --discriminant-tag applies to a new model (add --retrain); the kept model's part: %s\n",
+                r.discriminant_dims ? r.discriminant_tag.c_str() : "none");
   if (r.index_version)
     std::printf("index v%u: %zu references, slack %.4g, built in %.2f s (hub radii %.2f s)\n", r.index_version,
                 r.references, r.slack, r.seconds_index, r.seconds_hubs);

@@ -50,8 +50,9 @@ Status validate(const BuildOptions& o) {
     return Status::InvalidArgument("--discriminant-dims must be in [0, 64]");
   if (!(o.discriminant_weight > 0) || !std::isfinite(o.discriminant_weight))
     return Status::InvalidArgument("--discriminant-weight must be > 0");
-  if (!(o.discriminant_regularization >= 0) || !std::isfinite(o.discriminant_regularization))
-    return Status::InvalidArgument("--discriminant-regularization must be >= 0");
+  if (!(o.discriminant_regularization >= 1e-6 && o.discriminant_regularization <= 1e6))
+    return Status::InvalidArgument("--discriminant-regularization must be in [1e-6, 1e6]");
+  if (!(o.discriminant_weight <= 1e6)) return Status::InvalidArgument("--discriminant-weight must be at most 1e6");
   return Status::OK();
 }
 
@@ -157,12 +158,7 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
     spec.discriminant.tag = o.discriminant_tag;
   }
   auto model = EmbeddingModel::train(std::move(rows), sample->size(), spec, version, labelled);
-  if (model.ok() && (*model)->discriminant()) {
-    report.discriminant_dims = static_cast<std::uint32_t>((*model)->discriminant()->dims());
-    report.discriminant_classes = (*model)->spec().discriminant.classes;
-    report.discriminant_clips = labelled.size();
-    report.discriminant_tag = o.discriminant_tag;
-  }
+  if (model.ok()) report.discriminant_clips = (*model)->discriminant() ? labelled.size() : 0;
   return model;
 }
 
@@ -372,6 +368,11 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
     if (!m.ok()) return m.status();
     mdl = *m;
   }
+  if (const auto* lda = mdl->discriminant()) {  // the new model's, or the kept one's
+    report.discriminant_dims = static_cast<std::uint32_t>(lda->dims());
+    report.discriminant_classes = mdl->spec().discriminant.classes;
+    report.discriminant_tag = mdl->spec().discriminant.tag;
+  }
   const double t1 = now();
   MOCAPDB_RETURN_IF_ERROR(embed_all(*mdl, clips, threads()));
   const double t2 = now();
@@ -394,6 +395,8 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
       return Status::Aborted("the database changed while building; run build again");
     if (new_model) {
       MOCAPDB_RETURN_IF_ERROR(txn.put(t_.models, storage::encode_u32(mdl->version()), mdl->encode()));
+      if (mdl->discriminant())  // format-1 builds must refuse the file rather than drop the part (format.h)
+        MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaFormat, encode_format(kFormatDiscriminant)));
       s.model_version = mdl->version();
     }
     MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaParams, encode_params(params)));

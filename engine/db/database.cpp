@@ -49,9 +49,9 @@ Status DatabaseImpl::init_or_check(bool read_only) {
   if (f.ok()) {
     auto v = decode_format(*f);
     if (!v.ok()) return v.status();
-    if (*v != kFormatVersion)
-      return Status::NotSupported("database format " + std::to_string(*v) + ", this build reads format " +
-                                  std::to_string(kFormatVersion));
+    if (*v < kFormatOldest || *v > kFormatVersion)
+      return Status::NotSupported("database format " + std::to_string(*v) + ", this build reads formats " +
+                                  std::to_string(kFormatOldest) + ".." + std::to_string(kFormatVersion));
     auto st = txn->get(t_.meta, kMetaState);
     if (!st.ok()) return st.status().IsNotFound() ? Status::Corruption("meta/state missing") : st.status();
     return decode_state(*st).status();
@@ -61,7 +61,7 @@ Status DatabaseImpl::init_or_check(bool read_only) {
   if (read_only) return Status::NotSupported(env_->path().string() + ": not initialised as a mocapdb database");
   return env_->write([&](storage::WriteTxn& w) -> Status {
     if (w.get(t_.meta, kMetaFormat).ok()) return Status::OK();  // another process initialised it
-    MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaFormat, encode_format(kFormatVersion)));
+    MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaFormat, encode_format(kFormatCreate)));
     MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaState, encode_state(StateRec{})));
     return w.put(t_.meta, kMetaParams, encode_params(ParamsRec{}));
   });

@@ -76,16 +76,23 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
     }
     const std::size_t stride = std::max<std::size_t>(1, (total + kMaxDiscriminantFrames - 1) / kMaxDiscriminantFrames);
     embed::LdaAccumulator acc(kFeatureDim);
+    constexpr std::size_t kBlock = 4096;  // rows per accumulator update: bounded memory for long clips
     std::vector<float> rows;
-    for (std::size_t i = 0; i < labelled.size(); ++i) {
+    rows.reserve(kBlock * kFeatureDim);
+    auto flush = [&](std::uint32_t label) {
+      const std::size_t m = rows.size() / kFeatureDim;
+      features::standardize(model->stats_, rows.data(), m);
+      Status s = acc.add(rows.data(), m, label);
       rows.clear();
+      return s;
+    };
+    for (std::size_t i = 0; i < labelled.size(); ++i) {
       for (std::uint32_t t = ranges[i].begin; t < ranges[i].end; t += static_cast<std::uint32_t>(stride)) {
         const float* row = labelled[i].raw + std::size_t{t} * kFeatureDim;
         rows.insert(rows.end(), row, row + kFeatureDim);
+        if (rows.size() == kBlock * kFeatureDim) MOCAPDB_RETURN_IF_ERROR(flush(labelled[i].label).WithContext("discriminant"));
       }
-      const std::size_t m = rows.size() / kFeatureDim;
-      features::standardize(model->stats_, rows.data(), m);
-      MOCAPDB_RETURN_IF_ERROR(acc.add(rows.data(), m, labelled[i].label).WithContext("discriminant"));
+      MOCAPDB_RETURN_IF_ERROR(flush(labelled[i].label).WithContext("discriminant"));
     }
     auto lda = embed::LdaModel::fit(acc, spec.discriminant.dims, spec.discriminant.regularization,
                                     spec.discriminant.weight);
@@ -316,6 +323,8 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
   if (r->lda_dims() > 0) {
     const std::size_t d = r->lda_dims();
     if (d > kFeatureDim) return bad("discriminant dims");
+    if (!(r->lda_regularization() >= 0) || !std::isfinite(r->lda_regularization()) || r->lda_classes() < 2)
+      return bad("discriminant parameters");
     std::vector<double> directions;
     MOCAPDB_RETURN_IF_ERROR(
         storage::decode_array<double>(view(r->lda_directions64_blob()), d * kFeatureDim, directions, context));

@@ -48,7 +48,7 @@ class EmbeddingModel {
     // more values, weight x the LDA projection (embed/lda.h).
     struct Discriminant {
       int dims = 0;
-      float weight = 4.0f;
+      float weight = 2.0f;
       double regularization = 0.01;
       std::string tag;            // the tag key(s) the classes came from (stored for reports)
       std::uint32_t classes = 0;  // set by train()

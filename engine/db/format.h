@@ -7,8 +7,16 @@
 
 namespace mocapdb::db {
 
-// Bumped when a build can no longer read older files (or older builds the new ones).
-inline constexpr std::uint32_t kFormatVersion = 1;
+// Bumped when a build can no longer read older files (or older builds the new
+// ones). 1: the original layout, written to every new file. 2: a model record
+// may carry a discriminant part (ModelRecord lda_*), which a format-1 build
+// would silently drop (its embeddings would then disagree with the stored
+// ones): a build writes 2 only when it stores such a model, so other files
+// stay readable by format-1 builds. This build reads both.
+inline constexpr std::uint32_t kFormatVersion = 2;       // the newest this build reads
+inline constexpr std::uint32_t kFormatOldest = 1;        // the oldest it reads
+inline constexpr std::uint32_t kFormatCreate = 1;        // written to a new file
+inline constexpr std::uint32_t kFormatDiscriminant = 2;  // written with a discriminant model
 
 namespace table {
 inline constexpr std::string_view kMeta = "meta";            // "format", "state", "params"

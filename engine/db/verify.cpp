@@ -128,9 +128,20 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   });
   per_clip(t_.features, table::kFeatures, true,
            [&](ClipId id, std::string_view v) { return decode_features(v, "features/" + std::to_string(id)).status(); });
+  // The current model's frame width, which every embedding must have (a
+  // damaged model record is reported under Models below).
+  std::uint32_t model_dims = 0;
+  if (state->model_version) {
+    auto mb = txn->get(t_.models, storage::encode_u32(state->model_version));
+    if (mb.ok())
+      if (auto m = EmbeddingModel::decode(*mb, "models", 1); m.ok()) model_dims = (*m)->dims();
+  }
   per_clip(t_.embeddings, table::kEmbeddings, state->model_version != 0, [&](ClipId id, std::string_view v) {
     auto e = decode_embedding(v, "embeddings/" + std::to_string(id));
     if (!e.ok()) return e.status();
+    if (model_dims && e->dims != model_dims)
+      return Status::Corruption("embeddings/" + std::to_string(id) + ": " + std::to_string(e->dims) +
+                                " values per frame, the model gives " + std::to_string(model_dims));
     if (e->model_version != state->model_version)
       return Status::Corruption("embeddings/" + std::to_string(id) + ": model version " +
                                 std::to_string(e->model_version) + ", current is " +

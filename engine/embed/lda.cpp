@@ -1,6 +1,7 @@
 #include "engine/embed/lda.h"
 
 #include <Eigen/Core>
+#include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
 
 #include <algorithm>
@@ -36,9 +37,9 @@ Status LdaAccumulator::add(const float* rows, std::size_t n, std::uint32_t label
 
 Result<LdaModel> LdaModel::fit(const LdaAccumulator& acc, int dims, double regularization, float weight) {
   if (dims < 1) return Status::InvalidArgument("lda: dims must be at least 1");
-  if (!(regularization >= 0) || !std::isfinite(regularization))
-    return Status::InvalidArgument("lda: regularization must be >= 0");
-  if (!(weight > 0) || !std::isfinite(weight)) return Status::InvalidArgument("lda: weight must be > 0");
+  if (!(regularization > 0) || !std::isfinite(regularization))
+    return Status::InvalidArgument("lda: regularization must be > 0");
+  if (!(weight > 0 && weight <= kMaxWeight)) return Status::InvalidArgument("lda: weight must be in (0, 1e6]");
   if (acc.classes() < 2)
     return Status::FailedPrecondition("lda: needs at least 2 classes, got " + std::to_string(acc.classes()));
   if (acc.rows() <= acc.classes()) return Status::FailedPrecondition("lda: needs more rows than classes");
@@ -61,9 +62,13 @@ Result<LdaModel> LdaModel::fit(const LdaAccumulator& acc, int dims, double regul
   const double trace = within.trace();
   if (!(trace > 1e-12)) return Status::FailedPrecondition("lda: the rows have no within-class variance");
   within.diagonal().array() += regularization * trace / static_cast<double>(D);
+  // The solver does not report a failed Cholesky factor of `within`: check
+  // it here (a regularised scatter is definite unless the values are extreme).
+  if (Eigen::LLT<MatrixD>(within).info() != Eigen::Success)
+    return Status::FailedPrecondition("lda: the within-class scatter is not positive definite");
   Eigen::GeneralizedSelfAdjointEigenSolver<MatrixD> es(between, within);
-  if (es.info() != Eigen::Success) return Status::FailedPrecondition("lda: the scatter matrices are not definite");
-  const auto keep = std::min<Eigen::Index>(dims, static_cast<Eigen::Index>(acc.classes()) - 1);
+  if (es.info() != Eigen::Success) return Status::FailedPrecondition("lda: the eigen solver did not converge");
+  const auto keep = std::min({static_cast<Eigen::Index>(dims), static_cast<Eigen::Index>(acc.classes()) - 1, D});
   LdaModel m;
   m.input_dims_ = acc.input_dims();
   m.dims_ = static_cast<std::size_t>(keep);
@@ -77,6 +82,7 @@ Result<LdaModel> LdaModel::fit(const LdaAccumulator& acc, int dims, double regul
     if (w(arg) < 0) w = -w;  // deterministic sign: the largest-magnitude entry positive
     std::copy(w.data(), w.data() + D, m.directions_.begin() + j * D);
     m.eigenvalues_.push_back(std::max(0.0, es.eigenvalues()(D - 1 - j)));
+    if (!std::isfinite(es.eigenvalues()(D - 1 - j))) return Status::FailedPrecondition("lda: non-finite eigenvalue");
   }
   for (double x : m.directions_)
     if (!std::isfinite(x)) return Status::FailedPrecondition("lda: non-finite direction");
@@ -91,7 +97,7 @@ Result<LdaModel> LdaModel::from_arrays(std::size_t input_dims, int dims, std::sp
   const auto d = static_cast<std::size_t>(dims);
   if (mean.size() != input_dims || directions.size() != d * input_dims || eigenvalues.size() != d)
     return bad("array sizes");
-  if (!(weight > 0) || !std::isfinite(weight)) return bad("weight");
+  if (!(weight > 0 && weight <= kMaxWeight)) return bad("weight");
   for (double x : mean)
     if (!std::isfinite(x)) return bad("non-finite mean");
   for (double x : directions)

@@ -49,14 +49,16 @@ class LdaAccumulator {
 
 class LdaModel {
  public:
+  static constexpr float kMaxWeight = 1e6f;
+
   // FailedPrecondition when fewer than 2 classes (or not more rows than
   // classes) were added, or the rows have no within-class variance;
-  // InvalidArgument for dims < 1, regularization < 0 or a weight that is not
-  // finite and > 0.
+  // InvalidArgument for dims < 1, regularization not > 0 (an unregularised
+  // scatter is singular for constant slots) or a weight outside (0, 1e6].
   static Result<LdaModel> fit(const LdaAccumulator& acc, int dims, double regularization, float weight);
 
-  // Validates shapes, finiteness, weight > 0 and non-negative descending
-  // eigenvalues; Corruption otherwise.
+  // Validates shapes, finiteness, weight in (0, 1e6] and non-negative
+  // descending eigenvalues; Corruption otherwise.
   static Result<LdaModel> from_arrays(std::size_t input_dims, int dims, std::span<const double> mean,
                                       std::span<const double> directions, std::span<const double> eigenvalues,
                                       float weight);

@@ -3,6 +3,7 @@
 #include <doctest/doctest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -687,7 +688,10 @@ TEST_CASE("tag_exclude keeps tagged clips out of every path; eval --across ranks
 TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2+ clips, stored, reported, or off") {
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");
-  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  auto files = cmu_files();
+  const auto later = files.front();  // inserted after the build
+  files.erase(files.begin());
+  REQUIRE(db->import(files, ImportOptions{}).ok());
   const auto model_json = [&] { return last_model_json(*db); };
   // Off by default; on, but no clip has the tag: the model is unsupervised.
   auto plain = db->build(small_build());
@@ -725,7 +729,7 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   CHECK(m["discriminant"]["classes"].get<int>() == 2);
   // A query by file is embedded with it, and the index answers like the exact scan.
   QueryInput q;
-  q.file = cmu_files().front();
+  q.file = later;
   QueryParams exact;
   exact.mode = "exact";
   auto a = db->knn(q, 4, QueryParams{}), b = db->knn(q, 4, exact);
@@ -734,6 +738,44 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   REQUIRE(a->hits.size() == b->hits.size());
   for (std::size_t i = 0; i < a->hits.size(); ++i) CHECK(a->hits[i].id == b->hits[i].id);
   auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), (v->problems.empty() ? std::string() : v->problems.front()));
+  // The file is marked format 2, which format-1 builds refuse (they would drop the part).
+  std::string format;
+  REQUIRE(db->dump(DumpOptions{"meta", false}, [&](std::string_view line) {
+                auto j = nlohmann::json::parse(line);
+                if (j["key"] == "format") format = j["value"].dump();
+              }).ok());
+  CHECK(format == R"({"version":2})");
+
+  // A build without --retrain keeps the model and its part; a clip inserted
+  // later is embedded with it, indexed, and answers by id like the scan.
+  BuildOptions keep = small_build();
+  keep.reindex = true;
+  auto kept = db->build(keep);
+  REQUIRE(kept.ok());
+  CHECK(kept->discriminant_dims == 1);
+  CHECK(kept->discriminant_tag == "content");
+  CHECK(kept->discriminant_clips == 0);  // nothing trained
+  CHECK(model_json()["dims"].get<int>() == 13);
+  Result<ClipId> inserted = Status::Aborted("not inserted");
+  REQUIRE(db->write([&](WriteBatch& batch) {
+               inserted = batch.insert_file(later, ImportOptions{});
+               return inserted.status();
+             })
+              .ok());
+  REQUIRE_MESSAGE(inserted.ok(), inserted.status().ToString());
+  auto info = db->clip(*inserted);
+  REQUIRE(info.ok());
+  CHECK(info->embedded_frames > 0);
+  QueryInput by_id;
+  by_id.id = *inserted;
+  auto ia = db->knn(by_id, 4, QueryParams{}), ib = db->knn(by_id, 4, exact);
+  REQUIRE(ia.ok());
+  REQUIRE(ib.ok());
+  REQUIRE(ia->hits.size() == ib->hits.size());
+  for (std::size_t i = 0; i < ia->hits.size(); ++i) CHECK(ia->hits[i].id == ib->hits[i].id);
+  v = db->verify();
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? std::string() : v->problems.front()));
 
@@ -753,4 +795,11 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   o.discriminant_weight = 4;
   o.discriminant_dims = -1;
   CHECK(db->build(o).status().IsInvalidArgument());
+  o.discriminant_dims = 65;
+  CHECK(db->build(o).status().IsInvalidArgument());
+  o.discriminant_dims = 8;
+  for (double reg : {0.0, -1.0, std::nan("")}) {
+    o.discriminant_regularization = reg;
+    CHECK(db->build(o).status().IsInvalidArgument());
+  }
 }

@@ -178,3 +178,28 @@ TEST_CASE("EmbeddingModel: a discriminant part needs two classes") {
   auto m = db::EmbeddingModel::train(training_rows(400), 400, spec, 1, one_class);
   CHECK(m.status().code() == Status::Code::kFailedPrecondition);
 }
+
+TEST_CASE("EmbeddingModel: with the raw method the part follows the 144 standardised values") {
+  std::vector<std::uint32_t> labels;
+  const auto clips = labelled_clips(&labels);
+  std::vector<db::EmbeddingModel::LabelledClip> labelled;
+  for (std::size_t i = 0; i < clips.size(); ++i) labelled.push_back({clips[i].data(), 40, labels[i]});
+  db::EmbeddingModel::TrainSpec spec;
+  spec.method = db::EmbedMethod::kRaw;
+  auto plain = db::EmbeddingModel::train(training_rows(400), 400, spec, 1);
+  spec.discriminant.dims = 3;
+  auto m = db::EmbeddingModel::train(training_rows(400), 400, spec, 1, labelled);
+  REQUIRE(plain.ok());
+  REQUIRE(m.ok());
+  CHECK((*m)->dims() == kFeatureDim + 1);
+  auto e = (*m)->embed(clips[1].data(), 40), p = (*plain)->embed(clips[1].data(), 40);
+  REQUIRE(e.ok());
+  REQUIRE(p.ok());
+  for (std::uint32_t t = 0; t < 40; ++t)
+    for (int d = 0; d < kFeatureDim; ++d) CHECK(e->values[t * (kFeatureDim + 1) + d] == p->values[t * kFeatureDim + d]);
+  auto decoded = db::EmbeddingModel::decode((*m)->encode(), "model", 1);
+  REQUIRE(decoded.ok());
+  auto again = (*decoded)->embed(clips[1].data(), 40);
+  REQUIRE(again.ok());
+  CHECK(again->values == e->values);
+}

@@ -38,7 +38,7 @@ TEST_CASE("LDA finds the class axis, not the high-variance one, and projects wit
   }
   CHECK(acc.rows() == 1200);
   CHECK(acc.classes() == 3);
-  auto m = LdaModel::fit(acc, 5, 0.0, 2.0f);
+  auto m = LdaModel::fit(acc, 5, 1e-9, 2.0f);
   REQUIRE(m.ok());
   CHECK(m->dims() == 2);  // classes - 1
   CHECK(m->eigenvalues()[0] >= m->eigenvalues()[1]);
@@ -98,10 +98,26 @@ TEST_CASE("LDA: regularisation shrinks towards the plain variance (no division b
     }
     REQUIRE(acc.add(rows.data(), 200, c).ok());
   }
+  // w^T (Sw + eps I) w = 1 bounds |w| by 1 / sqrt(eps), eps = reg * trace(Sw) / D
+  // (trace(Sw) ~ 2: axes 0 and 1 have within-class variance 1, axis 2 none).
+  auto norm = [](const LdaModel& m) {
+    double s = 0;
+    for (double x : m.directions()) s += x * x;
+    return std::sqrt(s);
+  };
   auto m = LdaModel::fit(acc, 1, 0.1, 1.0f);
   REQUIRE(m.ok());
   for (double x : m->directions()) CHECK(std::isfinite(x));
   CHECK(std::abs(m->directions()[2]) > std::abs(m->directions()[1]));
+  const double eps = 0.1 * 2.0 / 3.0;
+  CHECK(norm(*m) <= 1.05 / std::sqrt(eps));
+  // Barely regularised, axis 2 (no within-class spread) dominates with a huge weight.
+  auto sharp = LdaModel::fit(acc, 1, 1e-8, 1.0f);
+  REQUIRE(sharp.ok());
+  CHECK(norm(*sharp) > 100 * norm(*m));
+  CHECK(std::abs(sharp->directions()[2]) > 0.99 * norm(*sharp));
+  // Unregularised it would divide by zero: refused.
+  CHECK(LdaModel::fit(acc, 1, 0.0, 1.0f).status().IsInvalidArgument());
 }
 
 TEST_CASE("LDA errors: too few classes, bad parameters, non-finite rows, corrupt arrays") {
@@ -113,6 +129,7 @@ TEST_CASE("LDA errors: too few classes, bad parameters, non-finite rows, corrupt
   CHECK(LdaModel::fit(acc, 0, 0.01, 1.0f).status().IsInvalidArgument());
   CHECK(LdaModel::fit(acc, 1, -1, 1.0f).status().IsInvalidArgument());
   CHECK(LdaModel::fit(acc, 1, 0.01, 0.0f).status().IsInvalidArgument());
+  CHECK(LdaModel::fit(acc, 1, 0.01, 2e6f).status().IsInvalidArgument());
   CHECK(LdaModel::fit(acc, 1, 0.01, NAN).status().IsInvalidArgument());
   const float bad[] = {1, NAN};
   CHECK(acc.add(bad, 1, 0).IsInvalidArgument());
@@ -123,6 +140,7 @@ TEST_CASE("LDA errors: too few classes, bad parameters, non-finite rows, corrupt
   CHECK(LdaModel::from_arrays(2, 1, mean, dir, eig, 1.0f).ok());
   CHECK(LdaModel::from_arrays(2, 2, mean, dir, eig, 1.0f).status().IsCorruption());
   CHECK(LdaModel::from_arrays(2, 1, mean, dir, eig, -1.0f).status().IsCorruption());
+  CHECK(LdaModel::from_arrays(2, 1, mean, dir, eig, 1e30f).status().IsCorruption());
   CHECK(LdaModel::from_arrays(2, 1, mean, std::vector<double>{NAN, 0}, eig, 1.0f).status().IsCorruption());
   CHECK(LdaModel::from_arrays(2, 1, mean, dir, std::vector<double>{-1}, 1.0f).status().IsCorruption());
   CHECK(LdaModel::from_arrays(2, 2, mean, std::vector<double>{1, 0, 0, 1}, std::vector<double>{1, 2}, 1.0f).status().IsCorruption());

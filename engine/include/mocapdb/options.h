@@ -116,7 +116,7 @@ struct BuildOptions {
   // clips without the tag are embedded alike but do not train it. Off by
   // default because it helps only when the tagged clips span the variation
   // of future queries (docs/DEFAULTS.md, Round 8): with content tags over
-  // many styles, clips of unseen styles P@1 0.969 -> 0.978, P@10 0.939 ->
+  // many styles, clips of unseen styles P@1 0.969 -> 0.975, P@10 0.939 ->
   // 0.952; with one style per content stored, queries in another style lose
   // 3.8 points of P@1 (0.997 -> 0.959). Costs dims more values per frame.
   std::string discriminant_tag;
@@ -155,8 +155,8 @@ struct BuildReport {
   std::size_t training_frames = 0, clips_embedded = 0, references = 0;
   double seconds_train = 0, seconds_embed = 0, seconds_index = 0;
   double seconds_hubs = 0;            // of seconds_index: measuring the hub radii
-  // A new model's discriminant part: its dims and classes (0 = none), the
-  // labelled clips that trained it, and the tag key(s).
+  // The model's discriminant part (new or kept): its dims and classes (0 =
+  // none) and tag key(s); the labelled clips that trained it (new models only).
   std::uint32_t discriminant_dims = 0, discriminant_classes = 0;
   std::size_t discriminant_clips = 0;
   std::string discriminant_tag;
