@@ -43,10 +43,12 @@
 // dataset-2 are neither trained on nor stored; each is a query against the
 // rest, relevant = same content): P@1 / P@10 overall and per dataset.
 //
-// --folds K (variants with lda): leave-one-out with the LDA fitted without
-// the query: clip i in fold i % K, each fold's queries ranked under an LDA
-// trained on the other folds (the PCA part stays trained on all clips, as
-// the database's leave-one-out has it).
+// --folds K (K >= 2, variants with lda, not with --holdout): K-fold
+// cross-validation of the LDA: clip i in fold i % K, each fold's queries
+// rank every other clip under an LDA trained on the other folds (so the
+// relevant clips of the query's fold are left out of its training too: a
+// little pessimistic against the database, whose part is trained on every
+// stored clip); the PCA part stays trained on all clips.
 //
 // Relevance and metrics follow `mocapdb eval --tag dataset,content --k 10`:
 // queries are the Bandai clips (class = dataset/content from the file name
@@ -1012,7 +1014,7 @@ int run(int argc, char** argv) {
     else if (a == "--relations") relations = true;
     else if (a == "--hub") hub = true;
     else if (a == "--holdout") holdout = true;
-    else if (a == "--folds" && i + 1 < argc) folds = std::max(2, std::atoi(argv[++i]));
+    else if (a == "--folds" && i + 1 < argc) folds = std::atoi(argv[++i]);
     else {
       Variant v;
       std::string error;
@@ -1020,6 +1022,10 @@ int run(int argc, char** argv) {
       variants.push_back(v);
     }
   }
+  if (folds == 1 || folds < 0) return std::fprintf(stderr, "--folds needs K >= 2\n"), 2;
+  if (folds > 0 && holdout) return std::fprintf(stderr, "--folds and --holdout do not combine\n"), 2;
+  for (const auto& v : variants)
+    if (folds > 0 && v.lda <= 0) std::fprintf(stderr, "%s: no lda, --folds ignored\n", v.name.c_str());
   if (variants.empty()) {
     variants.emplace_back();
     variants.back().name = "default";

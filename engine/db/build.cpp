@@ -393,10 +393,10 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   Status written = write_with_state([&](storage::WriteTxn& txn, StateRec& s) -> Status {
     if (s.generation != seen_generation)
       return Status::Aborted("the database changed while building; run build again");
+    if (mdl->discriminant())  // format-1 builds must refuse the file rather than drop the part (format.h)
+      MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaFormat, encode_format(kFormatDiscriminant)));
     if (new_model) {
       MOCAPDB_RETURN_IF_ERROR(txn.put(t_.models, storage::encode_u32(mdl->version()), mdl->encode()));
-      if (mdl->discriminant())  // format-1 builds must refuse the file rather than drop the part (format.h)
-        MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaFormat, encode_format(kFormatDiscriminant)));
       s.model_version = mdl->version();
     }
     MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaParams, encode_params(params)));

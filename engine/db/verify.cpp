@@ -139,7 +139,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   per_clip(t_.embeddings, table::kEmbeddings, state->model_version != 0, [&](ClipId id, std::string_view v) {
     auto e = decode_embedding(v, "embeddings/" + std::to_string(id));
     if (!e.ok()) return e.status();
-    if (model_dims && e->dims != model_dims)
+    if (model_dims && e->model_version == state->model_version && e->dims != model_dims)
       return Status::Corruption("embeddings/" + std::to_string(id) + ": " + std::to_string(e->dims) +
                                 " values per frame, the model gives " + std::to_string(model_dims));
     if (e->model_version != state->model_version)

@@ -472,4 +472,23 @@ TEST_CASE("crash: verify names every kind of half-inserted clip") {
     });
     p.expect_problem("motion/" + std::to_string(p.victim) + ": joint count disagrees");
   }
+  SUBCASE("an embedding narrower than the model's frames (e.g. written by a build that dropped a part)") {
+    Planted p;
+    std::uint32_t narrow_dims = 0;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) -> Status {
+      auto bytes = w.get(t.embeddings, id_key(p.victim));
+      if (!bytes.ok()) return bytes.status();
+      auto e = db::decode_embedding(*bytes, "embeddings");
+      if (!e.ok()) return e.status();
+      db::FramesRec narrow = *e;
+      narrow.dims = e->dims - 1;
+      narrow.values.clear();
+      for (std::uint32_t f = 0; f < e->frames; ++f)
+        for (std::uint32_t d = 0; d < narrow.dims; ++d) narrow.values.push_back(e->values[std::size_t{f} * e->dims + d]);
+      narrow_dims = narrow.dims;
+      return w.put(t.embeddings, id_key(p.victim), db::encode_embedding(narrow));
+    });
+    p.expect_problem("embeddings/" + std::to_string(p.victim) + ": " + std::to_string(narrow_dims) +
+                     " values per frame");
+  }
 }

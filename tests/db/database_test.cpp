@@ -705,6 +705,15 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   CHECK(untagged->discriminant_dims == 0);
   CHECK(model_json()["dims"].get<int>() == 12);
   CHECK_FALSE(model_json().contains("discriminant"));
+  const auto format = [&] {
+    std::string f;
+    REQUIRE(db->dump(DumpOptions{"meta", false}, [&](std::string_view line) {
+                  auto j = nlohmann::json::parse(line);
+                  if (j["key"] == "format") f = j["value"].dump();
+                }).ok());
+    return f;
+  };
+  CHECK(format() == R"({"version":1})");  // unsupervised files stay readable by format-1 builds
 
   auto clips = db->clips();
   REQUIRE(clips.ok());
@@ -740,13 +749,17 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   auto v = db->verify();
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? std::string() : v->problems.front()));
-  // The file is marked format 2, which format-1 builds refuse (they would drop the part).
-  std::string format;
-  REQUIRE(db->dump(DumpOptions{"meta", false}, [&](std::string_view line) {
-                auto j = nlohmann::json::parse(line);
-                if (j["key"] == "format") format = j["value"].dump();
-              }).ok());
-  CHECK(format == R"({"version":2})");
+  // The file is marked format 2, which format-1 builds refuse (they would
+  // drop the part); this build reopens it, writable and read-only.
+  CHECK(format() == R"({"version":2})");
+  db.reset();
+  {
+    auto ro = open_db(dir / "db.mocapdb", true);
+    auto again = ro->knn(q, 4, exact);
+    REQUIRE(again.ok());
+    CHECK(again->hits.size() == b->hits.size());
+  }
+  db = open_db(dir / "db.mocapdb");
 
   // A build without --retrain keeps the model and its part; a clip inserted
   // later is embedded with it, indexed, and answers by id like the scan.
@@ -798,8 +811,11 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   o.discriminant_dims = 65;
   CHECK(db->build(o).status().IsInvalidArgument());
   o.discriminant_dims = 8;
-  for (double reg : {0.0, -1.0, std::nan("")}) {
+  for (double reg : {1e-7, 1e7, -1.0, std::nan("")}) {
     o.discriminant_regularization = reg;
     CHECK(db->build(o).status().IsInvalidArgument());
   }
+  o.discriminant_regularization = 0.01;
+  o.discriminant_weight = 2e6f;
+  CHECK(db->build(o).status().IsInvalidArgument());
 }
