@@ -2,29 +2,40 @@
 // skeleton — other joint placement and body proportions, the same motion —
 // for bench/holdout_skeletons.sh, which queries a database with them.
 //
-//   bench_skeleton_variants OUT_DIR [GROUP=FACTOR]... FILE...
+//   bench_skeleton_variants OUT_DIR [GROUP=FACTOR]... [--] FILE...
 //
-// GROUP names canonical joints whose translation from their source parent
-// (the joint's offset, or its position channels where it has them) is
-// multiplied by FACTOR in every frame:
-//   shoulder  left/right shoulder (the socket's distance from the clavicle or
-//             chest: shoulder width),
-//   hip       left/right hip (pelvis width and the hip joints' height),
-//   spine     chest (its height above the root),
-//   arm       elbows and wrists (upper arm and forearm lengths),
-//   leg       knees and ankles (thigh and shin lengths), and the root's own
-//             translation (its height and path), so that the feet stay on
-//             the floor as they would for a performer with those legs.
+// GROUP names canonical joints. For each, every link of the source skeleton
+// from the joint's canonical parent down to it (for the root: from the file
+// root down to it) has its local translation t (the offset, with the axes
+// that have position channels taken from every frame's channel values)
+// multiplied by FACTOR. The canonical bone (parent joint -> joint) is then
+// exactly FACTOR times as long in every frame, whatever intermediate joints
+// the convention has (Bandai: chest -> Shoulder_L -> UpperArm_L):
+//   shoulder  left/right shoulder sockets from the chest (shoulder width),
+//   hip       left/right hip joints from the root (pelvis width, hip height),
+//   spine     chest from the root,
+//   arm       elbows and wrists (upper arm and forearm),
+//   leg       knees and ankles (thigh and shin),
+//   root      the root from the file root (the body's height above the floor
+//             and its path; with `leg`, the feet stay near the floor, within
+//             the hip's own height difference).
 // Every rotation is kept, so the poses are the same; only where the joints
-// sit changes. Output: OUT_DIR/<stem>.bvh (BVH whatever the input format).
-// Prints, for the first file, each group's canonical bone length at frame 0
-// before and after (forward kinematics): the rewrite checks itself.
-// Bandai files are read from ../shared/data and written only to OUT_DIR,
-// which must be outside the repository (their licence forbids derivatives in
-// it).
+// sit changes. A group given twice is refused.
+//
+// Output: OUT_DIR/<stem>.bvh (BVH whatever the input format); an existing
+// output file is never overwritten (two inputs of one stem, or OUT_DIR the
+// inputs' own folder, are errors), so the inputs cannot be replaced. Bandai
+// files are read from ../shared/data and written only to OUT_DIR, which must
+// be outside the repository (their licence forbids derivatives in it).
+// Self-check: every rewritten clip's canonical bones of the scaled groups
+// are measured at frame 0 by forward kinematics; a ratio off its FACTOR by
+// more than 1e-6 relative is an error. The first file's lengths are printed.
+#include <cerrno>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -49,10 +60,16 @@ const std::map<std::string, std::vector<CanonicalJoint>>& groups() {
       {"spine", {CanonicalJoint::kChest}},
       {"arm", {CanonicalJoint::kLeftElbow, CanonicalJoint::kLeftWrist, CanonicalJoint::kRightElbow,
                CanonicalJoint::kRightWrist}},
-      {"leg", {CanonicalJoint::kRoot, CanonicalJoint::kLeftKnee, CanonicalJoint::kLeftAnkle, CanonicalJoint::kRightKnee,
+      {"leg", {CanonicalJoint::kLeftKnee, CanonicalJoint::kLeftAnkle, CanonicalJoint::kRightKnee,
                CanonicalJoint::kRightAnkle}},
+      {"root", {CanonicalJoint::kRoot}},
   };
   return kGroups;
+}
+
+int fail(const std::string& message) {
+  std::fprintf(stderr, "bench_skeleton_variants: %s\n", message.c_str());
+  return 1;
 }
 
 // Multiplies joint j's local translation by `factor`: the offset axes that
@@ -73,20 +90,41 @@ void scale_translation(io::Motion& motion, std::int32_t j, double factor) {
   }
 }
 
-// Canonical bone length (joint to its canonical parent) at frame 0.
+// The source joints whose translations make up canonical joint c's bone:
+// from c's joint up to (not including) its canonical parent's joint, or up to
+// and including the file root for the canonical root.
+std::vector<std::int32_t> bone_links(const io::Motion& motion, const skeleton::JointMapping& mapping,
+                                     CanonicalJoint c) {
+  const std::int32_t top = c == CanonicalJoint::kRoot
+                               ? -1
+                               : mapping.joint_index[skeleton::index_of(skeleton::canonical_parent(c))];
+  std::vector<std::int32_t> links;
+  for (std::int32_t j = mapping.joint_index[skeleton::index_of(c)]; j != top && j >= 0; j = motion.joints[j].parent) {
+    links.push_back(j);
+  }
+  return links;
+}
+
+// Length at frame 0 of canonical joint c's bone (for the root: from the file
+// root's origin, i.e. its world position).
 double bone_length(const io::Motion& motion, const skeleton::JointMapping& mapping, CanonicalJoint c) {
   std::vector<double> positions(motion.joints.size() * 3);
   skeleton::forward_kinematics(motion, 0, positions.data(), nullptr);
   const std::int32_t a = mapping.joint_index[skeleton::index_of(c)];
-  const std::int32_t b = mapping.joint_index[skeleton::index_of(skeleton::canonical_parent(c))];
   double sum = 0;
-  for (int k = 0; k < 3; ++k) sum += std::pow(positions[a * 3 + k] - positions[b * 3 + k], 2);
+  for (int k = 0; k < 3; ++k) {
+    const double from = c == CanonicalJoint::kRoot
+                            ? 0.0
+                            : positions[mapping.joint_index[skeleton::index_of(skeleton::canonical_parent(c))] * 3 + k];
+    sum += std::pow(positions[a * 3 + k] - from, 2);
+  }
   return std::sqrt(sum);
 }
 
 int run(int argc, char** argv) {
+  const char* usage = "usage: bench_skeleton_variants OUT_DIR [GROUP=FACTOR]... [--] FILE...";
   if (argc < 3) {
-    std::fprintf(stderr, "usage: bench_skeleton_variants OUT_DIR [GROUP=FACTOR]... FILE...\n");
+    std::fprintf(stderr, "%s\n", usage);
     return 2;
   }
   const std::filesystem::path out_dir = argv[1];
@@ -94,56 +132,71 @@ int run(int argc, char** argv) {
   int first_file = 2;
   for (; first_file < argc; ++first_file) {
     const std::string arg = argv[first_file];
+    if (arg == "--") {
+      ++first_file;
+      break;
+    }
     const auto eq = arg.find('=');
     if (eq == std::string::npos) break;
     const std::string group = arg.substr(0, eq);
     char* end = nullptr;
     const double factor = std::strtod(arg.c_str() + eq + 1, &end);
     if (!groups().count(group) || *end != '\0' || !(factor > 0) || !std::isfinite(factor)) {
-      std::fprintf(stderr, "bad variant \"%s\": GROUP=FACTOR, GROUP one of shoulder hip spine arm leg, FACTOR > 0\n",
+      std::fprintf(stderr,
+                   "bench_skeleton_variants: bad variant \"%s\": GROUP=FACTOR, GROUP one of shoulder hip spine arm "
+                   "leg root, FACTOR > 0 (a file name with '=' goes after --)\n",
                    arg.c_str());
       return 2;
     }
-    factors[group] = factor;
+    if (!factors.emplace(group, factor).second) {
+      std::fprintf(stderr, "bench_skeleton_variants: group \"%s\" given twice\n", group.c_str());
+      return 2;
+    }
   }
-  std::filesystem::create_directories(out_dir);
+  if (first_file >= argc) {
+    std::fprintf(stderr, "%s\n(no FILE given)\n", usage);
+    return 2;
+  }
+  std::error_code ec;
+  std::filesystem::create_directories(out_dir, ec);
+  if (ec) return fail(out_dir.string() + ": " + ec.message());
   for (int a = first_file; a < argc; ++a) {
     Result<io::Motion> motion = io::read_motion_file(argv[a]);
-    if (!motion.ok()) {
-      std::fprintf(stderr, "%s\n", motion.status().ToString().c_str());
-      return 1;
-    }
+    if (!motion.ok()) return fail(motion.status().ToString());
     Result<skeleton::JointMapping> mapping = skeleton::map_to_canonical(*motion, argv[a]);
-    if (!mapping.ok()) {
-      std::fprintf(stderr, "%s\n", mapping.status().ToString().c_str());
-      return 1;
+    if (!mapping.ok()) return fail(mapping.status().ToString());
+    std::map<CanonicalJoint, double> length_before;
+    for (const auto& [group, factor] : factors) {
+      for (CanonicalJoint c : groups().at(group)) length_before[c] = bone_length(*motion, *mapping, c);
     }
-    const io::Motion before = *motion;
     for (const auto& [group, factor] : factors) {
       for (CanonicalJoint c : groups().at(group)) {
-        scale_translation(*motion, mapping->joint_index[skeleton::index_of(c)], factor);
+        for (std::int32_t link : bone_links(*motion, *mapping, c)) scale_translation(*motion, link, factor);
       }
     }
-    if (a == first_file) {
-      for (const auto& [group, factor] : factors) {
-        const CanonicalJoint c = groups().at(group).back();  // never the root (no canonical parent)
-        std::printf("%s: %s bone %.4f -> %.4f file units (x%.3f, asked x%.3f)\n", argv[a], group.c_str(),
-                    bone_length(before, *mapping, c), bone_length(*motion, *mapping, c),
-                    bone_length(*motion, *mapping, c) / bone_length(before, *mapping, c), factor);
+    for (const auto& [group, factor] : factors) {
+      for (CanonicalJoint c : groups().at(group)) {
+        const double before = length_before[c], after = bone_length(*motion, *mapping, c);
+        if (std::abs(after - factor * before) > 1e-6 * factor * before + 1e-12) {
+          return fail(std::string(argv[a]) + ": " + group + " bone " + std::string(skeleton::canonical_name(c)) +
+                      " " + std::to_string(before) + " -> " + std::to_string(after) + ", asked x" +
+                      std::to_string(factor));
+        }
+        if (a == first_file) {
+          std::printf("%s: %s bone %s %.4f -> %.4f file units (x%.4f)\n", argv[a], group.c_str(),
+                      std::string(skeleton::canonical_name(c)).c_str(), before, after, after / before);
+        }
       }
     }
     Result<std::string> text = io::write_bvh(*motion);
-    if (!text.ok()) {
-      std::fprintf(stderr, "%s: %s\n", argv[a], text.status().ToString().c_str());
-      return 1;
-    }
+    if (!text.ok()) return fail(std::string(argv[a]) + ": " + text.status().ToString());
     const std::filesystem::path out = out_dir / std::filesystem::path(argv[a]).filename().replace_extension(".bvh");
+    if (std::filesystem::exists(out)) return fail(out.string() + ": exists (never overwritten)");
+    errno = 0;
     std::ofstream file(out, std::ios::binary);
     file << *text;
-    if (!file.flush()) {
-      std::fprintf(stderr, "%s: cannot write\n", out.c_str());
-      return 1;
-    }
+    file.close();
+    if (!file) return fail(out.string() + ": cannot write: " + std::strerror(errno));
   }
   return 0;
 }
