@@ -1,6 +1,8 @@
 #include "engine/db/records.h"
 
+#include <cstdint>
 #include <cstring>
+#include <optional>
 #include <flatbuffers/flatbuffers.h>
 
 #include "engine/db/format.h"
@@ -235,18 +237,26 @@ Result<io::Motion> decode_motion(std::string_view raw_bytes, std::string_view co
 
 namespace {
 
-Result<FramesRec> frames_common(std::uint32_t frames, std::uint32_t dims, const flatbuffers::Vector<std::uint8_t>* b,
-                                std::string_view context, bool decode_values) {
-  FramesRec f;
+// Fills f's shape and (decode_values) its values, reusing f.values' capacity.
+Status frames_common_into(std::uint32_t frames, std::uint32_t dims, const flatbuffers::Vector<std::uint8_t>* b,
+                          std::string_view context, bool decode_values, FramesRec& f) {
   f.frames = frames;
   f.dims = dims;
+  f.values.clear();
   if (dims == 0 || dims > 4096 || static_cast<std::uint64_t>(frames) * dims > kMaxStoredFloats)
     return Status::Corruption(std::string(context) + ": bad frames x dims");
-  if (!decode_values) return f;
+  if (!decode_values) return Status::OK();
   MOCAPDB_RETURN_IF_ERROR(
       storage::decode_array<float>(as_view(b), static_cast<std::uint64_t>(frames) * dims, f.values, context));
   if (f.values.size() != static_cast<std::size_t>(frames) * dims)
     return Status::Corruption(std::string(context) + ": values size disagrees with frames x dims");
+  return Status::OK();
+}
+
+Result<FramesRec> frames_common(std::uint32_t frames, std::uint32_t dims, const flatbuffers::Vector<std::uint8_t>* b,
+                                std::string_view context, bool decode_values) {
+  FramesRec f;
+  MOCAPDB_RETURN_IF_ERROR(frames_common_into(frames, dims, b, context, decode_values, f));
   return f;
 }
 
@@ -278,25 +288,42 @@ std::string encode_embedding(const FramesRec& f) {
   return finish(fb);
 }
 
-static Result<FramesRec> embedding_impl(std::string_view raw_bytes, std::string_view context, bool values) {
-  AlignedBytes aligned(raw_bytes);
-  std::string_view bytes = aligned.view();
+static Status embedding_impl(std::string_view raw_bytes, std::string_view context, bool values, FramesRec& f,
+                             std::vector<std::uint64_t>* align_scratch) {
+  f.values.clear();
+  std::string_view bytes = raw_bytes;
+  std::optional<AlignedBytes> aligned;
+  if (reinterpret_cast<std::uintptr_t>(raw_bytes.data()) % 8 != 0) {
+    if (align_scratch != nullptr) {  // the caller's buffer, kept between records
+      align_scratch->resize((raw_bytes.size() + 7) / 8);
+      if (!raw_bytes.empty()) std::memcpy(align_scratch->data(), raw_bytes.data(), raw_bytes.size());
+      bytes = std::string_view(reinterpret_cast<const char*>(align_scratch->data()), raw_bytes.size());
+    } else {
+      bytes = aligned.emplace(raw_bytes).view();
+    }
+  }
   auto r = verified<fbs::EmbeddingRecord>(bytes, context);
   if (!r.ok()) return r.status();
-  auto f = frames_common((*r)->frames(), (*r)->dims(), (*r)->values_blob(), context, values);
-  if (f.ok()) {
-    f->model_version = (*r)->model_version();
-    f->residual_mean = (*r)->residual_mean();
-    f->residual_max = (*r)->residual_max();
-  }
-  return f;
+  MOCAPDB_RETURN_IF_ERROR(frames_common_into((*r)->frames(), (*r)->dims(), (*r)->values_blob(), context, values, f));
+  f.model_version = (*r)->model_version();
+  f.residual_mean = (*r)->residual_mean();
+  f.residual_max = (*r)->residual_max();
+  return Status::OK();
 }
 
 Result<FramesRec> decode_embedding(std::string_view bytes, std::string_view context) {
-  return embedding_impl(bytes, context, true);
+  FramesRec f;
+  MOCAPDB_RETURN_IF_ERROR(embedding_impl(bytes, context, true, f, nullptr));
+  return f;
+}
+Status decode_embedding_into(std::string_view bytes, std::string_view context, FramesRec& out,
+                             std::vector<std::uint64_t>& align_scratch) {
+  return embedding_impl(bytes, context, true, out, &align_scratch);
 }
 Result<FramesRec> peek_embedding(std::string_view bytes, std::string_view context) {
-  return embedding_impl(bytes, context, false);
+  FramesRec f;
+  MOCAPDB_RETURN_IF_ERROR(embedding_impl(bytes, context, false, f, nullptr));
+  return f;
 }
 
 }  // namespace mocapdb::db

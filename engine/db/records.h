@@ -78,6 +78,12 @@ std::string encode_features(const FramesRec&);
 Result<FramesRec> decode_features(std::string_view bytes, std::string_view context);
 std::string encode_embedding(const FramesRec&);
 Result<FramesRec> decode_embedding(std::string_view bytes, std::string_view context);
+// The same into `out`, reusing its values' capacity and, when the bytes are
+// not 8-byte aligned, align_scratch for their aligned copy: a loop over many
+// records allocates only when a record is larger than every one before.
+// On error out is not to be used (its values are cleared).
+Status decode_embedding_into(std::string_view bytes, std::string_view context, FramesRec& out,
+                             std::vector<std::uint64_t>& align_scratch);
 // Header fields only (no blob decode): for verify/stats.
 Result<FramesRec> peek_embedding(std::string_view bytes, std::string_view context);
 

@@ -31,26 +31,37 @@ Status load_clips(const storage::ReadTxn& txn, const Tables& t, SearchState& s, 
   return c.status();
 }
 
+// Buffers one loop over embedding records reuses for every record.
+struct EmbeddingScratch {
+  FramesRec record;
+  std::vector<std::uint64_t> aligned;
+  distance::Workspace workspace;
+  std::string context;
+};
+
 // Adds clip `id`'s embedding record to s.seqs (skipped when it belongs to
-// another model version; verify reports those).
-Status add_embedding(SearchState& s, ClipId id, std::string_view bytes, const distance::DistanceParams& dparams) {
-  std::string context = "embeddings/" + std::to_string(id);
-  auto e = decode_embedding(bytes, context);
-  if (!e.ok()) return e.status();
-  if (e->model_version != s.state.model_version) return Status::OK();
-  if (e->dims != s.model->dims()) return Status::Corruption(context + ": dims disagree with the model");
+// another model version; verify reports those), its envelope computed into
+// the set's block.
+Status add_embedding(SearchState& s, ClipId id, std::string_view bytes, const distance::DistanceParams& dparams,
+                     EmbeddingScratch& scratch) {
+  std::string& context = scratch.context;
+  context.assign("embeddings/").append(std::to_string(id));
+  FramesRec& e = scratch.record;
+  MOCAPDB_RETURN_IF_ERROR(decode_embedding_into(bytes, context, e, scratch.aligned));
+  if (e.model_version != s.state.model_version) return Status::OK();
+  if (e.dims != s.model->dims()) return Status::Corruption(context + ": dims disagree with the model");
   auto it = s.clips.find(id);
   if (it != s.clips.end()) {
-    it->second.model_version = e->model_version;
-    it->second.embedded_frames = e->frames;
-    it->second.residual_mean = e->residual_mean;
+    it->second.model_version = e.model_version;
+    it->second.embedded_frames = e.frames;
+    it->second.residual_mean = e.residual_mean;
   }
-  distance::SeqView view{e->values.data(), e->frames, e->dims};
+  distance::SeqView view{e.values.data(), e.frames, e.dims};
   if (id >= s.state.next_clip_id || id >= SearchState::kNoSeq)
     return Status::Corruption(context + ": clip id beyond the next id " + std::to_string(s.state.next_clip_id));
   if (s.seq_by_id.size() <= id) s.seq_by_id.resize(id + 1, SearchState::kNoSeq);
   s.seq_by_id[id] = static_cast<std::uint32_t>(s.seqs.size());
-  return s.seqs.checked_add(id, view, distance::summarize(view, dparams)).WithContext(context);
+  return s.seqs.checked_add_summarizing(id, view, dparams, scratch.workspace).WithContext(context);
 }
 
 bool same_params(const ParamsRec& a, const ParamsRec& b) {
@@ -102,10 +113,11 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
   const distance::DistanceParams dparams = to_distance_params(s->params);
   s->seqs = distance::SequenceSet(s->model->dims());
   auto c = txn.cursor(t.embeddings);
+  EmbeddingScratch scratch;
   for (bool ok = c.first(); ok; ok = c.next()) {
     auto id = storage::decode_u64(c.key());
     if (!id.ok()) return Status::Corruption("embeddings: bad key");
-    MOCAPDB_RETURN_IF_ERROR(add_embedding(*s, *id, c.value(), dparams));
+    MOCAPDB_RETURN_IF_ERROR(add_embedding(*s, *id, c.value(), dparams, scratch));
   }
   MOCAPDB_RETURN_IF_ERROR(c.status());
   if (state.index_version != 0) {
@@ -187,13 +199,14 @@ Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::R
   const distance::DistanceParams dparams = to_distance_params(s->params);
   s->seqs = distance::SequenceSet(s->model->dims());
   s->seqs.reserve(ids.size(), 0);
+  EmbeddingScratch scratch;
   for (ClipId id : ids) {
     const std::uint32_t pos = old.seq_of(id);
     if (pos == SearchState::kNoSeq) {  // new (or not embedded before): read it
       auto e = txn.get(t.embeddings, storage::encode_u64(id));
       if (e.status().IsNotFound()) continue;
       if (!e.ok()) return e.status();
-      MOCAPDB_RETURN_IF_ERROR(add_embedding(*s, id, *e, dparams));
+      MOCAPDB_RETURN_IF_ERROR(add_embedding(*s, id, *e, dparams, scratch));
       continue;
     }
     // An embedding is written once per model version (deterministic), so

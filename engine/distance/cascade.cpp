@@ -64,7 +64,7 @@ double Cascade::lower_bound(size_t i, double threshold, Workspace& ws) const {
               : lb_keogh_sq(q_, s.frames, set_.upper(i), set_.lower(i), radius, params_.band, nullptr);
       return std::sqrt(std::max(kim, keogh));
     }
-    case DistanceKind::kErp: return erp_lower_bound(q_summary_, set_.summary(i));
+    case DistanceKind::kErp: return erp_lower_bound(q_summary_, set_.frame_sum(i), set_.norm_sum(i));
     case DistanceKind::kTwed:
       return twed_length_bound(q_.frames, s.frames, params_.twed_nu, params_.twed_lambda);
     case DistanceKind::kEuclidean: return 0.0;
@@ -80,7 +80,7 @@ double Cascade::evaluate(size_t i, double threshold, Workspace& ws,
     case DistanceKind::kDtw: return evaluate_dtw(i, threshold, ws, counters);
     case DistanceKind::kErp:
       if (threshold < kInfinity &&
-          erp_lower_bound(q_summary_, set_.summary(i)) > threshold * (1.0 + kBoundSlack)) {
+          erp_lower_bound(q_summary_, set_.frame_sum(i), set_.norm_sum(i)) > threshold * (1.0 + kBoundSlack)) {
         ++counters.pruned;
         return kInfinity;
       }

@@ -69,35 +69,51 @@ Status check_params(const DistanceParams& p) {
 
 namespace {
 
-// Fills frame_sum and norm_sum (the ERP part of a summary).
-void add_sums(SeqView seq, SeqSummary& s) {
-  std::vector<double> sum(seq.dims, 0.0);
+// The ERP part of a summary: frame_sum[k] = sum over frames of dimension k,
+// *norm_sum = sum of the frame norms; accumulated in double (sums: dims
+// doubles of scratch).
+void sums_into(SeqView seq, double* sums, float* frame_sum, float* norm_sum) {
+  std::fill(sums, sums + seq.dims, 0.0);
   double norms = 0.0;
   for (uint32_t i = 0; i < seq.frames; ++i) {
     const float* f = seq.frame(i);
     double sq = 0.0;
     for (uint32_t k = 0; k < seq.dims; ++k) {
-      sum[k] += f[k];
+      sums[k] += f[k];
       sq += double{f[k]} * f[k];
     }
     norms += std::sqrt(sq);
   }
-  s.frame_sum.assign(sum.begin(), sum.end());
-  s.norm_sum = static_cast<float>(norms);
+  for (uint32_t k = 0; k < seq.dims; ++k) frame_sum[k] = static_cast<float>(sums[k]);
+  *norm_sum = static_cast<float>(norms);
+}
+
+void add_sums(SeqView seq, SeqSummary& s) {
+  std::vector<double> sums(seq.dims);
+  s.frame_sum.resize(seq.dims);
+  sums_into(seq, sums.data(), s.frame_sum.data(), &s.norm_sum);
 }
 
 }  // namespace
 
+uint32_t summarize_into(SeqView seq, const DistanceParams& params, float* upper, float* lower, float* frame_sum,
+                        float* norm_sum, Workspace& ws) {
+  const double radius = std::ceil(std::max(0.0, params.band) * (seq.frames - 1.0));
+  const auto envelope_radius = static_cast<uint32_t>(std::clamp(radius, 1.0, double(kMaxFrames)));
+  envelope(seq, envelope_radius, upper, lower, ws);
+  if (ws.frame_sums.size() < seq.dims) ws.frame_sums.resize(seq.dims);
+  sums_into(seq, ws.frame_sums.data(), frame_sum, norm_sum);
+  return envelope_radius;
+}
+
 SeqSummary summarize(SeqView seq, const DistanceParams& params) {
   SeqSummary s;
   const size_t count = static_cast<size_t>(seq.frames) * seq.dims;
-  const double radius = std::ceil(std::max(0.0, params.band) * (seq.frames - 1.0));
-  s.envelope_radius = static_cast<uint32_t>(std::clamp(radius, 1.0, double(kMaxFrames)));
   s.upper.resize(count);
   s.lower.resize(count);
+  s.frame_sum.resize(seq.dims);
   Workspace ws;
-  envelope(seq, s.envelope_radius, s.upper.data(), s.lower.data(), ws);
-  add_sums(seq, s);
+  s.envelope_radius = summarize_into(seq, params, s.upper.data(), s.lower.data(), s.frame_sum.data(), &s.norm_sum, ws);
   return s;
 }
 

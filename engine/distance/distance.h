@@ -98,6 +98,17 @@ struct SeqSummary {
 // when the summary was built with a different band than the query uses.
 SeqSummary summarize(SeqView seq, const DistanceParams& params);
 
+class Workspace;
+// summarize() into caller memory: the envelope into upper and lower
+// (seq.frames x seq.dims floats each), the ERP sums into frame_sum
+// (seq.dims floats) and *norm_sum; returns the envelope radius. The values
+// are summarize()'s, bit for bit; nothing is allocated once ws has grown to
+// seq's size (what a load of many sequences needs).
+// REQUIRES: check_sequence(seq).ok(); the outputs overlap neither each
+// other, nor seq, nor ws's buffers.
+uint32_t summarize_into(SeqView seq, const DistanceParams& params, float* upper, float* lower, float* frame_sum,
+                        float* norm_sum, Workspace& ws);
+
 // Scratch memory for one thread. Buffers grow on first use to the largest
 // sequence seen and are then reused: the DP loops never allocate.
 class Workspace {
@@ -117,6 +128,7 @@ class Workspace {
   std::vector<float> frame_norms, dist_prev, dist_cur;  // ERP / TWED rows
   std::vector<float> projection, proj_upper, proj_lower;
   std::vector<float> suffix_max, suffix_min, prefix_max, prefix_min;  // envelope()
+  std::vector<double> frame_sums;                                    // summarize_into()
   uint64_t cells_ = 0;
 };
 

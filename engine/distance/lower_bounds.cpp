@@ -342,19 +342,31 @@ double lb_improved_sq(SeqView a, SeqView b, const SeqSummary& bs, double band, d
   return lb_improved_sq(a, b, bs.upper.data(), bs.lower.data(), bs.envelope_radius, band, per_row, ws);
 }
 
-double erp_lower_bound(const SeqSummary& a, const SeqSummary& b) {
+namespace {
+
+double erp_sums_bound(const float* a_sum, float a_norm, const float* b_sum, float b_norm, size_t dims) {
   double diff_sq = 0.0, magnitude = 0.0;
-  for (size_t k = 0; k < a.frame_sum.size() && k < b.frame_sum.size(); ++k) {
-    const double t = double{a.frame_sum[k]} - double{b.frame_sum[k]};
+  for (size_t k = 0; k < dims; ++k) {
+    const double t = double{a_sum[k]} - double{b_sum[k]};
     diff_sq += t * t;
-    magnitude += std::fabs(double{a.frame_sum[k]}) + std::fabs(double{b.frame_sum[k]});
+    magnitude += std::fabs(double{a_sum[k]}) + std::fabs(double{b_sum[k]});
   }
   // Stored sums are floats (relative error <= 2^-24 each, plus summation):
   // subtract a generous 2^-16 of their magnitude so the bound stays exact.
   const double by_sum = std::sqrt(diff_sq) - std::ldexp(magnitude, -16);
-  const double norms = std::fabs(double{a.norm_sum} - double{b.norm_sum}) -
-                       std::ldexp(double{a.norm_sum} + double{b.norm_sum}, -16);
+  const double norms = std::fabs(double{a_norm} - double{b_norm}) - std::ldexp(double{a_norm} + double{b_norm}, -16);
   return std::max({0.0, by_sum, norms});
+}
+
+}  // namespace
+
+double erp_lower_bound(const SeqSummary& a, const SeqSummary& b) {
+  return erp_sums_bound(a.frame_sum.data(), a.norm_sum, b.frame_sum.data(), b.norm_sum,
+                        std::min(a.frame_sum.size(), b.frame_sum.size()));
+}
+
+double erp_lower_bound(const SeqSummary& a, const float* b_frame_sum, float b_norm_sum) {
+  return erp_sums_bound(a.frame_sum.data(), a.norm_sum, b_frame_sum, b_norm_sum, a.frame_sum.size());
 }
 
 }  // namespace mocapdb::distance

@@ -73,5 +73,8 @@ double lb_improved_sq(SeqView a, SeqView b, const float* b_upper, const float* b
 // ERP bound from summaries: max(||sum(a) - sum(b)||, |norms(a) - norms(b)|),
 // less a slack covering float rounding of the stored sums.
 double erp_lower_bound(const SeqSummary& a, const SeqSummary& b);
+// The same with b's sums given directly (b_frame_sum: a.frame_sum.size()
+// floats, e.g. from a SequenceSet).
+double erp_lower_bound(const SeqSummary& a, const float* b_frame_sum, float b_norm_sum);
 
 }  // namespace mocapdb::distance

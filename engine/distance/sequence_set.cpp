@@ -16,7 +16,8 @@ SequenceSet::SequenceSet(const SequenceSet& other)
       frames_(other.frames_),
       radii_(other.radii_),
       ids_(other.ids_),
-      summaries_(other.summaries_) {}
+      frame_sums_(other.frame_sums_),
+      norm_sums_(other.norm_sums_) {}
 
 SequenceSet& SequenceSet::operator=(const SequenceSet& other) {
   if (this != &other) *this = SequenceSet(other);
@@ -55,41 +56,73 @@ void SequenceSet::reserve(size_t sequences, size_t total_frames) {
   frames_.reserve(sequences);
   radii_.reserve(sequences);
   ids_.reserve(sequences);
-  summaries_.reserve(sequences);
+  frame_sums_.reserve(sequences * dims_);
+  norm_sums_.reserve(sequences);
 }
 
-Status SequenceSet::checked_add(uint64_t id, SeqView seq, SeqSummary summary) {
-  const std::string where = "sequence " + std::to_string(id);
-  MOCAPDB_RETURN_IF_ERROR(check_sequence(seq).WithContext(where));
+Status SequenceSet::check_shape(uint64_t id, SeqView seq) const {
+  MOCAPDB_RETURN_IF_ERROR(check_sequence(seq).WithContext("sequence " + std::to_string(id)));
   if (seq.dims != dims_) {
-    return Status::InvalidArgument(where + ": has " + std::to_string(seq.dims) +
+    return Status::InvalidArgument("sequence " + std::to_string(id) + ": has " + std::to_string(seq.dims) +
                                    " dims, the set holds " + std::to_string(dims_));
   }
+  return Status::OK();
+}
+
+size_t SequenceSet::append_frames(uint64_t id, SeqView seq, uint32_t envelope_radius) {
+  const size_t count = static_cast<size_t>(seq.frames) * seq.dims;
+  start_own_block_if_shared();
+  make_room(3 * count);
+  const size_t offset = own_->size();
+  where_.push_back({own_index_, offset});
+  own_->insert(own_->end(), seq.data, seq.data + count);
+  own_->resize(offset + 3 * count);  // within capacity: never reallocates
+  frames_.push_back(seq.frames);
+  radii_.push_back(envelope_radius);
+  ids_.push_back(id);
+  return offset + count;
+}
+
+Status SequenceSet::checked_add(uint64_t id, SeqView seq, const SeqSummary& summary) {
+  MOCAPDB_RETURN_IF_ERROR(check_shape(id, seq));
   const size_t count = static_cast<size_t>(seq.frames) * seq.dims;
   if (summary.upper.size() != count || summary.lower.size() != count ||
       summary.frame_sum.size() != dims_ || summary.envelope_radius == 0) {
-    return Status::InvalidArgument(where + ": summary does not match the sequence (envelope " +
+    return Status::InvalidArgument("sequence " + std::to_string(id) +
+                                   ": summary does not match the sequence (envelope " +
                                    std::to_string(summary.upper.size()) + "/" +
                                    std::to_string(summary.lower.size()) + " floats, expected " +
                                    std::to_string(count) + ")");
   }
-  start_own_block_if_shared();
-  make_room(3 * count);
-  where_.push_back({own_index_, own_->size()});
-  own_->insert(own_->end(), seq.data, seq.data + count);
-  own_->insert(own_->end(), summary.upper.begin(), summary.upper.end());
-  own_->insert(own_->end(), summary.lower.begin(), summary.lower.end());
-  frames_.push_back(seq.frames);
-  radii_.push_back(summary.envelope_radius);
-  ids_.push_back(id);
-  summary.upper = {};  // held in the block
-  summary.lower = {};
-  summaries_.push_back(std::make_shared<const SeqSummary>(std::move(summary)));
+  const size_t envelope_at = append_frames(id, seq, summary.envelope_radius);
+  std::copy(summary.upper.begin(), summary.upper.end(), own_->begin() + static_cast<std::ptrdiff_t>(envelope_at));
+  std::copy(summary.lower.begin(), summary.lower.end(),
+            own_->begin() + static_cast<std::ptrdiff_t>(envelope_at + count));
+  frame_sums_.insert(frame_sums_.end(), summary.frame_sum.begin(), summary.frame_sum.end());
+  norm_sums_.push_back(summary.norm_sum);
+  return Status::OK();
+}
+
+Status SequenceSet::checked_add_summarizing(uint64_t id, SeqView seq, const DistanceParams& params, Workspace& ws) {
+  MOCAPDB_RETURN_IF_ERROR(check_shape(id, seq));
+  const size_t count = static_cast<size_t>(seq.frames) * seq.dims;
+  const size_t envelope_at = append_frames(id, seq, 0);
+  float* upper = own_->data() + envelope_at;
+  frame_sums_.resize(frame_sums_.size() + dims_);
+  norm_sums_.push_back(0);
+  // The copy in the block, not seq: the outputs must not overlap the input,
+  // and the block's frames are what every later read sees.
+  const SeqView stored{upper - count, seq.frames, seq.dims};
+  radii_.back() = summarize_into(stored, params, upper, upper + count, frame_sums_.data() + frame_sums_.size() - dims_,
+                                 &norm_sums_.back(), ws);
   return Status::OK();
 }
 
 SeqSummary SequenceSet::full_summary(size_t i) const {
-  SeqSummary s = summary(i);
+  SeqSummary s;
+  s.envelope_radius = radii_[i];
+  s.frame_sum.assign(frame_sum(i), frame_sum(i) + dims_);
+  s.norm_sum = norm_sums_[i];
   const size_t count = static_cast<size_t>(frames_[i]) * dims_;
   s.upper.assign(upper(i), upper(i) + count);
   s.lower.assign(lower(i), lower(i) + count);
@@ -115,11 +148,12 @@ void SequenceSet::add_shared(const SequenceSet& from, size_t i) {
   frames_.push_back(from.frames_[i]);
   radii_.push_back(from.radii_[i]);
   ids_.push_back(from.ids_[i]);
-  summaries_.push_back(from.summaries_[i]);
+  frame_sums_.insert(frame_sums_.end(), from.frame_sum(i), from.frame_sum(i) + dims_);
+  norm_sums_.push_back(from.norm_sums_[i]);
 }
 
-void SequenceSet::add(uint64_t id, SeqView seq, SeqSummary summary) {
-  [[maybe_unused]] const Status s = checked_add(id, seq, std::move(summary));
+void SequenceSet::add(uint64_t id, SeqView seq, const SeqSummary& summary) {
+  [[maybe_unused]] const Status s = checked_add(id, seq, summary);
   assert(s.ok() && "SequenceSet::add: invalid sequence (use checked_add)");
 }
 

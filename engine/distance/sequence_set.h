@@ -6,9 +6,9 @@
 // memory instead of three heap blocks and a summary object.
 //
 // Thread-safety: const methods may be called from many threads; add() and
-// checked_add() need exclusive access. Views from view(), pointers from
-// upper() / lower() and references from summary() stay valid until the
-// next add (in practice as long as the set: blocks are never reallocated).
+// checked_add() need exclusive access. Views from view() and pointers from
+// upper() / lower() stay valid as long as the set (blocks are never
+// reallocated); pointers from frame_sum() until the next add.
 #pragma once
 
 #include <cstdint>
@@ -32,11 +32,15 @@ class SequenceSet {
   // Appends a copy of seq with its summary (summarize(seq, params)).
   // REQUIRES: checked_add would succeed (asserted in debug builds). Ids
   // should be unique: scans break distance ties by id.
-  void add(uint64_t id, SeqView seq, SeqSummary summary);
+  void add(uint64_t id, SeqView seq, const SeqSummary& summary);
   // As add(), but returns InvalidArgument (naming the id) instead of adding
   // when seq fails check_sequence, has the wrong dims, or the summary's
   // array sizes do not match the sequence (e.g. decoded from damaged bytes).
-  Status checked_add(uint64_t id, SeqView seq, SeqSummary summary);
+  Status checked_add(uint64_t id, SeqView seq, const SeqSummary& summary);
+  // As checked_add(id, seq, summarize(seq, params)), with the summary
+  // computed straight into the set's block (summarize_into): no per-sequence
+  // allocation once ws and the block have room — the load path's add.
+  Status checked_add_summarizing(uint64_t id, SeqView seq, const DistanceParams& params, Workspace& ws);
   // Appends sequence i of `from` (same id, frames and summary) without
   // copying them: both sets then share the immutable block and summary, and
   // `from` may be destroyed first. Costs O(1), which is what lets a newer
@@ -52,14 +56,16 @@ class SequenceSet {
     return SeqView{blocks_[where_[i].block]->data() + where_[i].offset, frames_[i], dims_};
   }
   uint64_t id(size_t i) const { return ids_[i]; }
-  // The summary given to add() except its envelope: upper and lower are
-  // empty here, the envelope is upper(i) / lower(i) (frames x dims floats
-  // each) with radius envelope_radius(i).
-  const SeqSummary& summary(size_t i) const { return *summaries_[i]; }
+  // The summary given to add(), in place: its ERP sums (frame_sum(i): dims
+  // floats, norm_sum(i)) held in one array for the set, its envelope
+  // upper(i) / lower(i) (frames x dims floats each, in the sequence's block)
+  // with radius envelope_radius(i).
+  const float* frame_sum(size_t i) const { return frame_sums_.data() + i * dims_; }
+  float norm_sum(size_t i) const { return norm_sums_[i]; }
   const float* upper(size_t i) const { return view(i).data + static_cast<size_t>(frames_[i]) * dims_; }
   const float* lower(size_t i) const { return upper(i) + static_cast<size_t>(frames_[i]) * dims_; }
   uint32_t envelope_radius(size_t i) const { return radii_[i]; }
-  // summary(i) with its envelope copied back (to add the sequence elsewhere).
+  // The summary of sequence i as add() took it (to add it elsewhere).
   SeqSummary full_summary(size_t i) const;
   // Prefetch stages for a candidate visited out of order, each issued a few
   // candidates before the next, so that every load finds its address cached:
@@ -98,7 +104,8 @@ class SequenceSet {
   std::vector<uint32_t> frames_;
   std::vector<uint32_t> radii_;  // envelope radius per sequence
   std::vector<uint64_t> ids_;
-  std::vector<std::shared_ptr<const SeqSummary>> summaries_;
+  std::vector<float> frame_sums_;  // dims per sequence
+  std::vector<float> norm_sums_;
   void start_own_block_if_shared();
   // Room for `floats` more in own_ without reallocating it (which would copy
   // every sequence it holds and touch twice the memory): a block never
@@ -107,6 +114,12 @@ class SequenceSet {
   static constexpr size_t kFirstBlockFloats = size_t{1} << 16;  // 256 KiB
   static constexpr size_t kMaxBlockFloats = size_t{1} << 22;    // 16 MiB
   void make_room(size_t floats);
+  // The shape checks of checked_add (InvalidArgument naming the id).
+  Status check_shape(uint64_t id, SeqView seq) const;
+  // Room for seq, its frames copied in, its bookkeeping appended; the
+  // envelope's 2 x frames x dims floats are reserved, zeroed, at the
+  // returned offset in own_ and the sums left for the caller.
+  size_t append_frames(uint64_t id, SeqView seq, uint32_t envelope_radius);
   // add_shared's map from the source set's block indices to ours (a hint:
   // each entry is checked against the block it names).
   const SequenceSet* remap_from_ = nullptr;

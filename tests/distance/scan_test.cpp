@@ -3,10 +3,12 @@
 #include <doctest/doctest.h>
 
 #include <algorithm>
+#include <limits>
 #include <memory>
 #include <optional>
 
 #include "distance/distance_test_util.h"
+#include "engine/distance/lower_bounds.h"
 #include "engine/distance/scan.h"
 #include "engine/distance/sequence_set.h"
 
@@ -269,9 +271,11 @@ TEST_CASE("SequenceSet stores copies contiguously and rejects bad input clearly"
   CHECK(std::equal(given.lower.begin(), given.lower.end(), set.lower(0)));
   CHECK(set.upper(0) == set.view(0).data + 5 * kDims);
   CHECK(set.envelope_radius(0) == given.envelope_radius);
-  CHECK(set.summary(0).upper.empty());
-  CHECK(set.summary(0).frame_sum == given.frame_sum);
+  CHECK(std::equal(given.frame_sum.begin(), given.frame_sum.end(), set.frame_sum(0)));
+  CHECK(set.norm_sum(0) == given.norm_sum);
   const SeqSummary back = set.full_summary(0);
+  CHECK(back.frame_sum == given.frame_sum);
+  CHECK(back.norm_sum == given.norm_sum);
   CHECK(back.upper == given.upper);
   CHECK(back.lower == given.lower);
   CHECK(back.envelope_radius == given.envelope_radius);
@@ -285,6 +289,51 @@ TEST_CASE("SequenceSet stores copies contiguously and rejects bad input clearly"
   damaged.upper.pop_back();
   CHECK(set.checked_add(8, a.view(), damaged).IsInvalidArgument());
   CHECK(set.size() == 1);
+}
+
+TEST_CASE("SequenceSet summarizing in place equals adding summarize()'s summary, bit for bit") {
+  std::mt19937_64 rng(5);
+  for (uint32_t dims : {1u, 3u, 12u}) {
+    for (double band : {0.0, 0.1, 0.3, 1.0}) {
+      DistanceParams p;
+      p.band = band;
+      SequenceSet given(dims), in_place(dims);
+      Workspace ws;  // one for every sequence, as a load uses it
+      // Lengths around the envelope's block sizes, long ones after short
+      // ones (the workspace grows) and short after long (stale buffer tails).
+      for (uint32_t frames : {1u, 2u, 7u, 64u, 65u, 300u, 3u, 129u, 1u, 40u}) {
+        const OwnedSeq seq = random_walk(rng, frames, dims);
+        given.add(frames, seq.view(), summarize(seq.view(), p));
+        REQUIRE(in_place.checked_add_summarizing(frames, seq.view(), p, ws).ok());
+      }
+      REQUIRE(in_place.size() == given.size());
+      for (size_t i = 0; i < given.size(); ++i) {
+        const size_t count = static_cast<size_t>(given.view(i).frames) * dims;
+        CHECK(in_place.id(i) == given.id(i));
+        CHECK(std::equal(given.view(i).data, given.view(i).data + count, in_place.view(i).data));
+        CHECK(std::equal(given.upper(i), given.upper(i) + count, in_place.upper(i)));
+        CHECK(std::equal(given.lower(i), given.lower(i) + count, in_place.lower(i)));
+        CHECK(in_place.envelope_radius(i) == given.envelope_radius(i));
+        CHECK(std::equal(given.frame_sum(i), given.frame_sum(i) + dims, in_place.frame_sum(i)));
+        CHECK(in_place.norm_sum(i) == given.norm_sum(i));
+        // The ERP bound on the set's sums is the bound on the summaries.
+        const SeqSummary q = summarize(given.view(0), p);
+        CHECK(erp_lower_bound(q, in_place.frame_sum(i), in_place.norm_sum(i)) ==
+              erp_lower_bound(q, given.full_summary(i)));
+      }
+    }
+  }
+  SequenceSet set(3);
+  Workspace ws;
+  DistanceParams p;
+  const OwnedSeq wrong_dims = random_walk(rng, 4, 2);
+  Status s = set.checked_add_summarizing(9, wrong_dims.view(), p, ws);
+  CHECK(s.IsInvalidArgument());
+  CHECK(s.message().find("sequence 9") != std::string::npos);
+  OwnedSeq bad = random_walk(rng, 4, 3);
+  bad.data[5] = std::numeric_limits<float>::quiet_NaN();
+  CHECK(set.checked_add_summarizing(10, bad.view(), p, ws).IsInvalidArgument());
+  CHECK(set.size() == 0);
 }
 
 TEST_CASE("SequenceSet chains blocks instead of reallocating: earlier sequences never move") {
