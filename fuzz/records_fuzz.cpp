@@ -29,6 +29,20 @@ void require(bool ok) {
 
 void fuzz_frames(std::string_view v, bool embedding) {
   auto r = embedding ? decode_embedding(v, "fuzz") : decode_features(v, "fuzz");
+  if (embedding) {
+    // The load path's decoder, its buffers reused across inputs as across
+    // records: the same verdict and record as decode_embedding.
+    static FramesRec reused;
+    static std::vector<std::uint64_t> scratch;
+    const Status into = decode_embedding_into(v, "fuzz", reused, scratch);
+    require(into.ok() == r.ok());
+    if (into.ok()) {
+      require(reused.frames == r->frames && reused.dims == r->dims && reused.values == r->values &&
+              reused.model_version == r->model_version);
+    } else {
+      require(reused.values.empty());
+    }
+  }
   if (!r.ok()) return;
   require(r->values.size() == std::size_t{r->frames} * r->dims);
   std::string again = embedding ? encode_embedding(*r) : encode_features(*r);

@@ -1,0 +1,81 @@
+// The embedding record decoders: decode_embedding_into (the load path's,
+// with reused buffers) must give decode_embedding's record for every value,
+// at every alignment LMDB may hand out, and fail on the same damage.
+#include <doctest/doctest.h>
+
+#include <cstring>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "engine/db/records.h"
+
+using namespace mocapdb;
+
+namespace {
+
+db::FramesRec random_record(std::mt19937_64& rng, std::uint32_t frames, std::uint32_t dims) {
+  std::normal_distribution<float> value(0.0f, 3.0f);
+  db::FramesRec f;
+  f.frames = frames;
+  f.dims = dims;
+  f.model_version = 3;
+  f.residual_mean = 0.75f;
+  f.residual_max = 2.5f;
+  f.values.resize(std::size_t{frames} * dims);
+  for (float& v : f.values) v = value(rng);
+  return f;
+}
+
+// `bytes` placed at `offset` bytes past an 8-byte boundary.
+struct Placed {
+  std::vector<std::uint64_t> storage;
+  std::string_view view;
+  Placed(const std::string& bytes, std::size_t offset) : storage((bytes.size() + offset + 7) / 8 + 1) {
+    char* at = reinterpret_cast<char*>(storage.data()) + offset;
+    std::memcpy(at, bytes.data(), bytes.size());
+    view = std::string_view(at, bytes.size());
+  }
+};
+
+}  // namespace
+
+TEST_CASE("decode_embedding_into equals decode_embedding at every alignment, reusing its buffers") {
+  std::mt19937_64 rng(11);
+  db::FramesRec out;
+  std::vector<std::uint64_t> scratch;
+  std::size_t largest = 0;
+  for (std::uint32_t frames : {1u, 50u, 3u, 200u, 7u}) {
+    const db::FramesRec given = random_record(rng, frames, 12);
+    const std::string bytes = db::encode_embedding(given);
+    largest = std::max(largest, given.values.size());
+    for (std::size_t offset = 0; offset < 8; ++offset) {
+      const Placed placed(bytes, offset);
+      auto plain = db::decode_embedding(placed.view, "embeddings/1");
+      REQUIRE(plain.ok());
+      REQUIRE(db::decode_embedding_into(placed.view, "embeddings/1", out, scratch).ok());
+      CHECK(out.frames == plain->frames);
+      CHECK(out.dims == plain->dims);
+      CHECK(out.model_version == given.model_version);
+      CHECK(out.residual_mean == given.residual_mean);
+      CHECK(out.residual_max == given.residual_max);
+      CHECK(out.values == plain->values);
+      CHECK(out.values == given.values);
+      CHECK(out.values.capacity() >= largest);  // kept from the largest record so far
+    }
+  }
+  // Damage in the values blob: both decoders refuse it, naming the record,
+  // and the reused record holds no stale values.
+  const std::string bytes = db::encode_embedding(random_record(rng, 40, 12));
+  std::string damaged = bytes;
+  damaged[damaged.size() / 2] = static_cast<char>(damaged[damaged.size() / 2] ^ 0x5a);
+  for (std::size_t offset : {0u, 3u}) {
+    const Placed placed(damaged, offset);
+    auto plain = db::decode_embedding(placed.view, "embeddings/9");
+    const Status into = db::decode_embedding_into(placed.view, "embeddings/9", out, scratch);
+    CHECK_FALSE(plain.ok());
+    CHECK_FALSE(into.ok());
+    CHECK(into.message().find("embeddings/9") != std::string::npos);
+    CHECK(out.values.empty());
+  }
+}
