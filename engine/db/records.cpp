@@ -248,8 +248,10 @@ Status frames_common_into(std::uint32_t frames, std::uint32_t dims, const flatbu
   if (!decode_values) return Status::OK();
   MOCAPDB_RETURN_IF_ERROR(
       storage::decode_array<float>(as_view(b), static_cast<std::uint64_t>(frames) * dims, f.values, context));
-  if (f.values.size() != static_cast<std::size_t>(frames) * dims)
+  if (f.values.size() != static_cast<std::size_t>(frames) * dims) {
+    f.values.clear();
     return Status::Corruption(std::string(context) + ": values size disagrees with frames x dims");
+  }
   return Status::OK();
 }
 

@@ -51,7 +51,7 @@ void block_envelope(SeqView s, uint32_t radius, float* upper, float* lower, Work
   float* __restrict gmax = ws.prefix_max.data();
   float* __restrict gmin = ws.prefix_min.data();
   const uint64_t w = 2 * uint64_t{radius} + 1;
-  auto at = [d](uint32_t i) { return static_cast<size_t>(i) * d; };
+  auto at = [&](uint32_t i) { return static_cast<size_t>(i) * d; };
   // Suffix max/min within each block [start, last].
   for (uint64_t start = 0; start < n; start += w) {
     const uint32_t last = static_cast<uint32_t>(std::min<uint64_t>(start + w - 1, n - 1));

@@ -78,4 +78,14 @@ TEST_CASE("decode_embedding_into equals decode_embedding at every alignment, reu
     CHECK(into.message().find("embeddings/9") != std::string::npos);
     CHECK(out.values.empty());
   }
+  // A blob that decodes to another count than frames x dims (found by the
+  // records fuzz target): refused, and no values left behind either.
+  REQUIRE(db::decode_embedding_into(db::encode_embedding(random_record(rng, 30, 12)), "embeddings/3", out, scratch).ok());
+  db::FramesRec short_values = random_record(rng, 10, 12);
+  short_values.values.resize(100);
+  const Status mismatch = db::decode_embedding_into(db::encode_embedding(short_values), "embeddings/4", out, scratch);
+  CHECK(mismatch.IsCorruption());
+  CHECK(mismatch.message().find("frames x dims") != std::string::npos);
+  CHECK(out.values.empty());
+  CHECK(db::decode_embedding(db::encode_embedding(short_values), "embeddings/4").status().IsCorruption());
 }
