@@ -27,18 +27,32 @@ void require(bool ok) {
   if (!ok) __builtin_trap();
 }
 
+// Bitwise equality: decoded floats may be NaN, which == would call different.
+bool same_bits(const std::vector<float>& a, const std::vector<float>& b) {
+  return a.size() == b.size() && (a.empty() || std::memcmp(a.data(), b.data(), a.size() * sizeof(float)) == 0);
+}
+
 void fuzz_frames(std::string_view v, bool embedding) {
   auto r = embedding ? decode_embedding(v, "fuzz") : decode_features(v, "fuzz");
   if (embedding) {
-    // The load path's decoder, its buffers reused across inputs as across
-    // records: the same verdict and record as decode_embedding.
-    static FramesRec reused;
-    static std::vector<std::uint64_t> scratch;
+    // The load path's decoder with buffers holding a previous record, as in
+    // a load (primed here with a fixed one, so each input reproduces alone):
+    // the same verdict and, bit for bit, the same record as decode_embedding.
+    FramesRec reused;
+    std::vector<std::uint64_t> scratch;
+    FramesRec previous;
+    previous.frames = 3;
+    previous.dims = 4;
+    previous.values.assign(12, 1.5f);
+    require(decode_embedding_into(encode_embedding(previous), "fuzz", reused, scratch).ok());
     const Status into = decode_embedding_into(v, "fuzz", reused, scratch);
     require(into.ok() == r.ok());
     if (into.ok()) {
-      require(reused.frames == r->frames && reused.dims == r->dims && reused.values == r->values &&
-              reused.model_version == r->model_version);
+      require(reused.frames == r->frames && reused.dims == r->dims && reused.model_version == r->model_version &&
+              reused.values.size() == r->values.size() &&
+              same_bits(reused.values, r->values) &&
+              std::memcmp(&reused.residual_mean, &r->residual_mean, sizeof(float)) == 0 &&
+              std::memcmp(&reused.residual_max, &r->residual_max, sizeof(float)) == 0);
     } else {
       require(reused.values.empty());
     }
@@ -47,7 +61,7 @@ void fuzz_frames(std::string_view v, bool embedding) {
   require(r->values.size() == std::size_t{r->frames} * r->dims);
   std::string again = embedding ? encode_embedding(*r) : encode_features(*r);
   auto back = embedding ? decode_embedding(again, "fuzz") : decode_features(again, "fuzz");
-  require(back.ok() && back->values == r->values);
+  require(back.ok() && same_bits(back->values, r->values));
 }
 
 void fuzz_one(unsigned selector, std::string_view v) {

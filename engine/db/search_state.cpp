@@ -1,5 +1,3 @@
-#include <algorithm>
-
 #include "engine/db/format.h"
 #include "engine/db/index_store.h"
 #include "storage/keys.h"
@@ -20,13 +18,14 @@ Status load_params(const storage::ReadTxn& txn, const Tables& t, ParamsRec& out)
 }
 
 // Every clip record; `ids` (optional) gets their ids in ascending order.
-// REQUIRES: s.state set (its clip count sizes the map once, not by rehashes).
 Status load_clips(const storage::ReadTxn& txn, const Tables& t, SearchState& s, std::vector<ClipId>* ids) {
-  // Capped: the count comes from a stored record, a damaged one must not
-  // reserve without bound.
-  const auto expected = static_cast<std::size_t>(std::min<std::uint64_t>(s.state.clip_count, std::uint64_t{1} << 24));
-  s.clips.reserve(expected);
-  if (ids) ids->reserve(expected);
+  // Sized once by the table's entry count (LMDB's own, exact), not by
+  // rehashes; not by the state record's clip count, which a damaged record
+  // could make huge.
+  auto entries = txn.entries(t.clips);
+  if (!entries.ok()) return entries.status();
+  s.clips.reserve(static_cast<std::size_t>(*entries));
+  if (ids) ids->reserve(static_cast<std::size_t>(*entries));
   auto c = txn.cursor(t.clips);
   for (bool ok = c.first(); ok; ok = c.next()) {
     auto id = storage::decode_u64(c.key());

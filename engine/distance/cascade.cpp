@@ -12,8 +12,15 @@ namespace mocapdb::distance {
 Cascade::Cascade(const SequenceSet& set, SeqView q, const DistanceParams& params,
                  BoundCascade bounds)
     : set_(set), q_(q), params_(params), bounds_(bounds) {
-  if (params.kind == DistanceKind::kErp) q_summary_ = summarize(q, params);
+  // The ERP bound reads the set's sums with the query's dims: only when they
+  // agree (every caller's case; otherwise no ERP bound, never a bad read).
+  if (params.kind == DistanceKind::kErp && q.dims == set.dims()) q_summary_ = summarize(q, params);
   if (params.kind == DistanceKind::kDtw && bounds != BoundCascade::kNone) build_cover_tables();
+}
+
+double Cascade::erp_bound(size_t i) const {
+  return q_summary_.frame_sum.size() == set_.dims() ? erp_lower_bound(q_summary_, set_.frame_sum(i), set_.norm_sum(i))
+                                                    : 0.0;
 }
 
 void Cascade::build_cover_tables() {
@@ -64,7 +71,7 @@ double Cascade::lower_bound(size_t i, double threshold, Workspace& ws) const {
               : lb_keogh_sq(q_, s.frames, set_.upper(i), set_.lower(i), radius, params_.band, nullptr);
       return std::sqrt(std::max(kim, keogh));
     }
-    case DistanceKind::kErp: return erp_lower_bound(q_summary_, set_.frame_sum(i), set_.norm_sum(i));
+    case DistanceKind::kErp: return erp_bound(i);
     case DistanceKind::kTwed:
       return twed_length_bound(q_.frames, s.frames, params_.twed_nu, params_.twed_lambda);
     case DistanceKind::kEuclidean: return 0.0;
@@ -80,7 +87,7 @@ double Cascade::evaluate(size_t i, double threshold, Workspace& ws,
     case DistanceKind::kDtw: return evaluate_dtw(i, threshold, ws, counters);
     case DistanceKind::kErp:
       if (threshold < kInfinity &&
-          erp_lower_bound(q_summary_, set_.frame_sum(i), set_.norm_sum(i)) > threshold * (1.0 + kBoundSlack)) {
+          erp_bound(i) > threshold * (1.0 + kBoundSlack)) {
         ++counters.pruned;
         return kInfinity;
       }

@@ -46,7 +46,8 @@ class Cascade {
   SeqView q_;
   DistanceParams params_;
   BoundCascade bounds_;
-  SeqSummary q_summary_;  // ERP only: frame sums of the query
+  SeqSummary q_summary_;  // ERP only: frame sums of the query (empty when its dims differ from the set's)
+  double erp_bound(size_t i) const;  // ERP lower bound of the query and sequence i (0 without sums)
   std::vector<std::vector<int32_t>> cover_;
   std::vector<uint32_t> cover_radius_;
 };

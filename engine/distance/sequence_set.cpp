@@ -106,10 +106,10 @@ Status SequenceSet::checked_add(uint64_t id, SeqView seq, const SeqSummary& summ
 Status SequenceSet::checked_add_summarizing(uint64_t id, SeqView seq, const DistanceParams& params, Workspace& ws) {
   MOCAPDB_RETURN_IF_ERROR(check_shape(id, seq));
   const size_t count = static_cast<size_t>(seq.frames) * seq.dims;
-  const size_t envelope_at = append_frames(id, seq, 0);
-  float* upper = own_->data() + envelope_at;
   frame_sums_.resize(frame_sums_.size() + dims_);
   norm_sums_.push_back(0);
+  const size_t envelope_at = append_frames(id, seq, 0);
+  float* upper = own_->data() + envelope_at;
   // The copy in the block, not seq: the outputs must not overlap the input,
   // and the block's frames are what every later read sees.
   const SeqView stored{upper - count, seq.frames, seq.dims};

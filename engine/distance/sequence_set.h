@@ -5,10 +5,13 @@
 // per sequence), so that a candidate's bound and its DTW read adjacent
 // memory instead of three heap blocks and a summary object.
 //
-// Thread-safety: const methods may be called from many threads; add() and
-// checked_add() need exclusive access. Views from view() and pointers from
-// upper() / lower() stay valid as long as the set (blocks are never
-// reallocated); pointers from frame_sum() until the next add.
+// Thread-safety: const methods may be called from many threads; add(),
+// checked_add(), checked_add_summarizing(), add_shared() and reserve() need
+// exclusive access (and checked_add_summarizing's workspace is the caller's,
+// one per thread). Views from view() and pointers from upper() / lower()
+// stay valid as long as the set (blocks are never reallocated); pointers
+// from frame_sum() until the next add. If an add throws (bad_alloc), the
+// set may hold a partial last entry and is to be discarded.
 #pragma once
 
 #include <cstdint>
@@ -42,9 +45,10 @@ class SequenceSet {
   // allocation once ws and the block have room — the load path's add.
   Status checked_add_summarizing(uint64_t id, SeqView seq, const DistanceParams& params, Workspace& ws);
   // Appends sequence i of `from` (same id, frames and summary) without
-  // copying them: both sets then share the immutable block and summary, and
-  // `from` may be destroyed first. Costs O(1), which is what lets a newer
-  // snapshot's search state be derived from the cached one cheaply.
+  // copying its frames or envelope: both sets then share the immutable
+  // block, and `from` may be destroyed first; its ERP sums (dims floats)
+  // are copied. Costs O(dims), which is what lets a newer snapshot's search
+  // state be derived from the cached one cheaply.
   // REQUIRES: from.dims() == dims(), i < from.size().
   void add_shared(const SequenceSet& from, size_t i);
   void reserve(size_t sequences, size_t total_frames);

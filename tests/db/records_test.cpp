@@ -78,6 +78,17 @@ TEST_CASE("decode_embedding_into equals decode_embedding at every alignment, reu
     CHECK(into.message().find("embeddings/9") != std::string::npos);
     CHECK(out.values.empty());
   }
+  // Bytes that fail the FlatBuffers verification (truncated) and a record
+  // of 0 dims, each after a good decode: refused, no stale values.
+  for (const std::string& bad : {bytes.substr(0, bytes.size() / 3),
+                                 db::encode_embedding(db::FramesRec{5, 0, 0, 3, 0, 0, {}})}) {
+    REQUIRE(db::decode_embedding_into(db::encode_embedding(random_record(rng, 30, 12)), "embeddings/2", out, scratch).ok());
+    const Placed placed(bad, 1);
+    const Status refused = db::decode_embedding_into(placed.view, "embeddings/2", out, scratch);
+    CHECK(refused.IsCorruption());
+    CHECK(out.values.empty());
+    CHECK_FALSE(db::decode_embedding(placed.view, "embeddings/2").ok());
+  }
   // A blob that decodes to another count than frames x dims (found by the
   // records fuzz target): refused, and no values left behind either.
   REQUIRE(db::decode_embedding_into(db::encode_embedding(random_record(rng, 30, 12)), "embeddings/3", out, scratch).ok());

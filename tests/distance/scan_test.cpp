@@ -3,9 +3,11 @@
 #include <doctest/doctest.h>
 
 #include <algorithm>
+#include <cmath>
 #include <limits>
 #include <memory>
 #include <optional>
+#include <vector>
 
 #include "distance/distance_test_util.h"
 #include "engine/distance/lower_bounds.h"
@@ -289,6 +291,69 @@ TEST_CASE("SequenceSet stores copies contiguously and rejects bad input clearly"
   damaged.upper.pop_back();
   CHECK(set.checked_add(8, a.view(), damaged).IsInvalidArgument());
   CHECK(set.size() == 1);
+}
+
+namespace {
+
+// summarize()'s contract computed directly: the windowed max/min of every
+// dimension, the sums in double in frame order, the radius rule.
+void check_against_direct(const SequenceSet& set, size_t i, double band) {
+  const SeqView v = set.view(i);
+  const uint32_t radius =
+      static_cast<uint32_t>(std::max(1.0, std::ceil(std::max(0.0, band) * (v.frames - 1.0))));
+  CHECK(set.envelope_radius(i) == radius);
+  bool envelope_equal = true;
+  for (uint32_t k = 0; k < v.frames; ++k) {
+    const uint32_t lo = k > radius ? k - radius : 0, hi = std::min<uint64_t>(uint64_t{k} + radius, v.frames - 1);
+    for (uint32_t c = 0; c < v.dims; ++c) {
+      float mx = v.frame(lo)[c], mn = mx;
+      for (uint32_t j = lo; j <= hi; ++j) mx = std::max(mx, v.frame(j)[c]), mn = std::min(mn, v.frame(j)[c]);
+      envelope_equal = envelope_equal && set.upper(i)[size_t{k} * v.dims + c] == mx &&
+                       set.lower(i)[size_t{k} * v.dims + c] == mn;
+    }
+  }
+  CHECK(envelope_equal);
+  double norms = 0;
+  std::vector<double> sums(v.dims, 0.0);
+  for (uint32_t k = 0; k < v.frames; ++k) {
+    double sq = 0;
+    for (uint32_t c = 0; c < v.dims; ++c) sums[c] += v.frame(k)[c], sq += double{v.frame(k)[c]} * v.frame(k)[c];
+    norms += std::sqrt(sq);
+  }
+  for (uint32_t c = 0; c < v.dims; ++c) CHECK(set.frame_sum(i)[c] == static_cast<float>(sums[c]));
+  CHECK(set.norm_sum(i) == static_cast<float>(norms));
+}
+
+}  // namespace
+
+TEST_CASE("SequenceSet summarizing in place meets summarize()'s contract, also across blocks and derived sets") {
+  std::mt19937_64 rng(9);
+  const uint32_t dims = 12;
+  DistanceParams p;
+  p.band = 0.1;
+  Workspace ws;
+  SequenceSet set(dims);
+  // 2 000-frame sequences: 72 000 floats each with the envelope, past the
+  // first block (64 Ki floats), so appends open new blocks.
+  for (uint32_t frames : {30u, 2000u, 5u, 2000u, 2000u, 1u}) {
+    const OwnedSeq seq = random_walk(rng, frames, dims);
+    REQUIRE(set.checked_add_summarizing(frames, seq.view(), p, ws).ok());
+  }
+  CHECK(set.block_count() >= 2);
+  SequenceSet copied(set);  // shares the blocks, appends to its own
+  SequenceSet derived(dims);
+  for (size_t i = 0; i < set.size(); ++i) derived.add_shared(set, i);
+  for (SequenceSet* grown : {&copied, &derived}) {
+    for (uint32_t frames : {700u, 3u}) {
+      const OwnedSeq seq = random_walk(rng, frames, dims);
+      REQUIRE(grown->checked_add_summarizing(frames, seq.view(), p, ws).ok());
+    }
+  }
+  for (const SequenceSet* each : {&set, &copied, &derived}) {
+    for (size_t i = 0; i < each->size(); ++i) check_against_direct(*each, i, p.band);
+  }
+  // Appending to the copies left the original's sequences where they were.
+  for (size_t i = 0; i < set.size(); ++i) CHECK(copied.view(i).data == set.view(i).data);
 }
 
 TEST_CASE("SequenceSet summarizing in place equals adding summarize()'s summary, bit for bit") {
