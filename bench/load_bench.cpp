@@ -3,8 +3,10 @@
 //
 //   bench_load DB [--passes N]
 //
-// One read transaction over every embedding record of DB (the load path of
-// engine/db/search_state.cpp), best of N passes each:
+// One read transaction over every embedding record of DB, best of N passes
+// each, with the allocating forms of what a load does (decode_embedding and
+// summarize; the load itself decodes and summarizes into reused buffers,
+// docs/INDEX.md):
 //   decode     decode_embedding: checksum, zstd, copy (the baseline: a
 //              stored envelope cannot be read for less than its own decode)
 //   summarize  distance::summarize at the database's band: the envelope and

@@ -30,10 +30,12 @@
 // sit changes. A group given twice is refused.
 //
 // Output: OUT_DIR/<stem>.bvh (BVH whatever the input format); an existing
-// output file is never overwritten (two inputs of one stem, or OUT_DIR the
-// inputs' own folder, are errors), so the inputs cannot be replaced. Bandai
-// files are read from ../shared/data and written only to OUT_DIR, which must
-// be outside the repository (their licence forbids derivatives in it).
+// output file is never overwritten (two inputs of one stem, or BVH inputs
+// in OUT_DIR itself, are errors), so no input is replaced. OUT_DIR is the
+// caller's choice and is not checked: for Bandai files (read from
+// ../shared/data) it must be outside the repository, whose licence rule
+// forbids derivatives in it (bench/holdout_skeletons.sh writes below its
+// WORK_DIR).
 // Self-check: every rewritten clip's canonical bones of the scaled groups
 // are measured at frame 0 by forward kinematics; a ratio off its FACTOR by
 // more than 1e-6 relative is an error. The first file's lengths are printed.

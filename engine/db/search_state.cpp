@@ -1,3 +1,5 @@
+#include <algorithm>
+
 #include "engine/db/format.h"
 #include "engine/db/index_store.h"
 #include "storage/keys.h"
@@ -19,13 +21,15 @@ Status load_params(const storage::ReadTxn& txn, const Tables& t, ParamsRec& out)
 
 // Every clip record; `ids` (optional) gets their ids in ascending order.
 Status load_clips(const storage::ReadTxn& txn, const Tables& t, SearchState& s, std::vector<ClipId>* ids) {
-  // Sized once by the table's entry count (LMDB's own, exact), not by
-  // rehashes; not by the state record's clip count, which a damaged record
-  // could make huge.
+  // Sized up front by the table's entry count instead of by rehashes. A
+  // hint only, capped: the count is read from the file (LMDB's page), and
+  // a damaged one must not turn into a huge allocation; past the cap the
+  // map grows as it would without it.
   auto entries = txn.entries(t.clips);
   if (!entries.ok()) return entries.status();
-  s.clips.reserve(static_cast<std::size_t>(*entries));
-  if (ids) ids->reserve(static_cast<std::size_t>(*entries));
+  const auto expected = static_cast<std::size_t>(std::min<std::uint64_t>(*entries, std::uint64_t{1} << 20));
+  s.clips.reserve(expected);
+  if (ids) ids->reserve(expected);
   auto c = txn.cursor(t.clips);
   for (bool ok = c.first(); ok; ok = c.next()) {
     auto id = storage::decode_u64(c.key());

@@ -81,7 +81,8 @@ struct ScanOptions {
 // set.dims() or q fails check_sequence; callers that need the reason call
 // check_sequence(q) themselves.
 // REQUIRES: params pass check_params, every stored summary was made by
-// summarize() (checked_add verifies its sizes). stats may be null.
+// summarize() or in place by checked_add_summarizing (checked_add verifies
+// a given summary's sizes). stats may be null.
 std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
                               const DistanceParams& params, const ScanOptions& options,
                               ScanStats* stats);

@@ -94,12 +94,12 @@ Status SequenceSet::checked_add(uint64_t id, SeqView seq, const SeqSummary& summ
                                    std::to_string(summary.lower.size()) + " floats, expected " +
                                    std::to_string(count) + ")");
   }
+  frame_sums_.insert(frame_sums_.end(), summary.frame_sum.begin(), summary.frame_sum.end());
+  norm_sums_.push_back(summary.norm_sum);
   const size_t envelope_at = append_frames(id, seq, summary.envelope_radius);
   std::copy(summary.upper.begin(), summary.upper.end(), own_->begin() + static_cast<std::ptrdiff_t>(envelope_at));
   std::copy(summary.lower.begin(), summary.lower.end(),
             own_->begin() + static_cast<std::ptrdiff_t>(envelope_at + count));
-  frame_sums_.insert(frame_sums_.end(), summary.frame_sum.begin(), summary.frame_sum.end());
-  norm_sums_.push_back(summary.norm_sum);
   return Status::OK();
 }
 

@@ -3,14 +3,15 @@
 // from through add_shared). Each sequence's LB_Keogh envelope is stored in
 // the block right after its frames (frames, upper, lower: one contiguous run
 // per sequence), so that a candidate's bound and its DTW read adjacent
-// memory instead of three heap blocks and a summary object.
+// memory instead of three heap blocks and a summary object; the ERP sums
+// (dims floats and a norm per sequence) are held in two arrays of the set.
 //
 // Thread-safety: const methods may be called from many threads; add(),
 // checked_add(), checked_add_summarizing(), add_shared() and reserve() need
 // exclusive access (and checked_add_summarizing's workspace is the caller's,
 // one per thread). Views from view() and pointers from upper() / lower()
 // stay valid as long as the set (blocks are never reallocated); pointers
-// from frame_sum() until the next add. If an add throws (bad_alloc), the
+// from frame_sum() until the next add or reserve(). If an add throws (bad_alloc), the
 // set may hold a partial last entry and is to be discarded.
 #pragma once
 

@@ -3,6 +3,7 @@
 // at every alignment LMDB may hand out, and fail on the same damage.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cstring>
 #include <random>
 #include <string>
