@@ -1,8 +1,11 @@
 // libFuzzer target: the key codecs (storage/keys.h: big-endian u64/u32 keys
 // of the clips, motion, models, refdist, far/near tables; describe_key for
-// error messages) and the tag key layout "key=value" of the tags table.
-// Decoding must accept exactly the right widths and round-trip; nothing may
-// crash on any bytes. Seeds: corpus/keys/.
+// error messages), the tag key layout "key=value" of the tags table, and
+// sealed values (storage/seal.h: the input split into key and stored value
+// by its first byte). Decoding must accept exactly the right widths and
+// round-trip, a value unseals only to the payload that seals to it; nothing
+// may crash on any bytes. Seeds: corpus/keys/.
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <string>
@@ -10,6 +13,7 @@
 
 #include "engine/db/tag_rules.h"
 #include "storage/keys.h"
+#include "storage/seal.h"
 
 using namespace mocapdb;
 
@@ -40,6 +44,32 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     require(!tag->first.empty());
     auto again = db::parse_tag(tag->first + "=" + tag->second);
     require(again.ok() && *again == *tag);
+  }
+  // Sealed values: first byte = key length, then key, then the stored value.
+  if (size > 0) {
+    const std::size_t key_len = std::min<std::size_t>(data[0], size - 1);
+    const std::string_view seal_key = key.substr(1, key_len), stored = key.substr(1 + key_len);
+    require(storage::unseal(seal_key, stored, storage::SealMode::kNone, "t")->payload == stored);
+    auto accept = storage::unseal(seal_key, stored, storage::SealMode::kAccept, "t");
+    auto strict = storage::unseal(seal_key, stored, storage::SealMode::kRequire, "t");
+    if (strict.ok()) require(strict->sealed && accept.ok() && accept->payload == strict->payload);
+    if (accept.ok()) {
+      require(accept->payload.data() == stored.data());
+      if (accept->sealed) {
+        std::string again(accept->payload.size() + storage::kSealSize, '\0');
+        storage::write_sealed(seal_key, accept->payload, again.data());
+        require(again == stored);
+      } else {
+        require(accept->payload == stored && !strict.ok());
+      }
+    } else {
+      require(!strict.ok() && strict.status().IsCorruption() && accept.status().IsCorruption());
+    }
+    // Whatever the bytes, sealing them gives a value that unseals to them.
+    std::string sealed(stored.size() + storage::kSealSize, '\0');
+    storage::write_sealed(seal_key, stored, sealed.data());
+    auto back = storage::unseal(seal_key, sealed, storage::SealMode::kRequire, "t");
+    require(back.ok() && back->payload == stored);
   }
   return 0;
 }

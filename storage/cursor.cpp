@@ -2,6 +2,7 @@
 
 #include <algorithm>
 
+#include "storage/keys.h"
 #include "storage/lmdb_status.h"
 #include "storage/txn.h"
 
@@ -16,7 +17,10 @@ Cursor::Cursor(Cursor&& other) noexcept
       key_(other.key_),
       value_(other.value_),
       valid_(std::exchange(other.valid_, false)),
-      status_(std::move(other.status_)) {}
+      status_(std::move(other.status_)),
+      value_status_(std::move(other.value_status_)),
+      seal_(other.seal_),
+      table_name_(other.table_name_) {}
 
 Cursor& Cursor::operator=(Cursor&& other) noexcept {
   if (this != &other) {
@@ -27,6 +31,9 @@ Cursor& Cursor::operator=(Cursor&& other) noexcept {
     value_ = other.value_;
     valid_ = std::exchange(other.valid_, false);
     status_ = std::move(other.status_);
+    value_status_ = std::move(other.value_status_);
+    seal_ = other.seal_;
+    table_name_ = other.table_name_;
   }
   return *this;
 }
@@ -60,6 +67,16 @@ bool Cursor::move(int op, std::string_view key, std::string_view value) {
   }
   key_ = std::string_view(static_cast<const char*>(k.mv_data), k.mv_size);
   value_ = std::string_view(static_cast<const char*>(v.mv_data), v.mv_size);
+  value_status_ = Status::OK();
+  if (seal_ != SealMode::kNone) {
+    auto u = unseal(key_, value_, seal_, table_name_);
+    if (u.ok()) {
+      value_ = u->payload;
+    } else {
+      value_status_ = u.status();
+      value_ = {};
+    }
+  }
   valid_ = true;
   return true;
 }

@@ -9,6 +9,8 @@
 #include <cstdint>
 #include <string_view>
 
+#include "storage/seal.h"
+
 namespace mocapdb::storage {
 
 // Persistent per-table flags (fixed when the table is created).
@@ -34,6 +36,17 @@ class Table {
   std::string_view name() const { return name_; }
   TableFlags flags() const { return flags_; }
   unsigned int dbi() const { return dbi_; }  // LMDB handle (storage-internal use)
+  // How puts, gets and cursors of this handle seal values (storage/seal.h).
+  // Not stored in the file: the owner of the file decides from its format.
+  // Sealing is for tables of one value per key (not kDupSort).
+  SealMode seal() const { return seal_; }
+  // This handle with another seal mode (same table). A kDupSort table keeps
+  // kNone: its values are sorted set members, compared by LMDB as they are.
+  Table with_seal(SealMode mode) const {
+    Table t = *this;
+    if (!has_flag(flags_, TableFlags::kDupSort) && !has_flag(flags_, TableFlags::kDupFixed)) t.seal_ = mode;
+    return t;
+  }
 
  private:
   friend class Environment;
@@ -46,6 +59,7 @@ class Table {
   unsigned int dbi_ = 0;
   std::string_view name_;
   TableFlags flags_ = TableFlags::kNone;
+  SealMode seal_ = SealMode::kNone;
   bool valid_ = false;
 };
 

@@ -64,7 +64,11 @@ Result<std::string_view> ReadTxn::get(Table table, std::string_view key) const {
   MDB_val v;
   int rc = mdb_get(state_->txn, table.dbi(), &k, &v);
   if (rc != 0) return lmdb_status(rc, where("get", table, key));
-  return std::string_view(static_cast<const char*>(v.mv_data), v.mv_size);
+  const std::string_view stored(static_cast<const char*>(v.mv_data), v.mv_size);
+  if (table.seal() == SealMode::kNone) return stored;
+  auto u = unseal(key, stored, table.seal(), table.name());
+  if (!u.ok()) return u.status();
+  return u->payload;
 }
 
 Result<uint64_t> ReadTxn::entries(Table table) const {
@@ -86,7 +90,10 @@ Cursor ReadTxn::cursor(Table table) const {
     return Cursor(nullptr, nullptr, lmdb_status(rc, "open a cursor on table '" + std::string(table.name()) + "'"));
   }
   state_->cursors.push_back(c);
-  return Cursor(state_, c, Status::OK());
+  Cursor cursor(state_, c, Status::OK());
+  cursor.seal_ = table.seal();
+  cursor.table_name_ = table.name();
+  return cursor;
 }
 
 Status WriteTxn::before_write(Table table, bool is_put) {
@@ -111,7 +118,17 @@ Status WriteTxn::put(Table table, std::string_view key, std::string_view value, 
   MOCAPDB_RETURN_IF_ERROR(before_write(table, true));
   MDB_val k = to_val(key);
   MDB_val v = to_val(value);
-  int rc = mdb_put(state_->txn, table.dbi(), &k, &v, put_flags(flags));
+  if (table.seal() == SealMode::kNone) {
+    int rc = mdb_put(state_->txn, table.dbi(), &k, &v, put_flags(flags));
+    return note(rc, rc == 0 ? std::string_view() : where("put", table, key));
+  }
+  // Sealed: LMDB reserves the value's space in its page and the seal is
+  // written there (no copy of the record on the heap). MDB_RESERVE is not
+  // allowed for kDupSort tables, which are never sealed (Table::with_seal).
+  v.mv_size = value.size() + kSealSize;
+  v.mv_data = nullptr;
+  int rc = mdb_put(state_->txn, table.dbi(), &k, &v, put_flags(flags) | MDB_RESERVE);
+  if (rc == 0) write_sealed(key, value, static_cast<char*>(v.mv_data));
   return note(rc, rc == 0 ? std::string_view() : where("put", table, key));
 }
 

@@ -138,9 +138,14 @@ class Cursor {
   Result<uint64_t> count_dups() const;    // values of the current key
 
   bool valid() const { return valid_; }
-  // REQUIRES: valid(). Views valid until the transaction ends.
+  // REQUIRES: valid(). Views valid until the transaction ends. In a sealed
+  // table (Table::seal) value() is the payload; when the value fails its
+  // seal the cursor stays valid (iteration goes on past a damaged record),
+  // value() is empty and value_status() says why.
   std::string_view key() const { return key_; }
   std::string_view value() const { return value_; }
+  // REQUIRES: valid(). OK, or the Corruption of the current value's seal.
+  const Status& value_status() const { return value_status_; }
   // OK unless an error (not the end of the table) stopped the cursor.
   const Status& status() const { return status_; }
 
@@ -156,6 +161,9 @@ class Cursor {
   std::string_view value_;
   bool valid_ = false;
   Status status_;
+  Status value_status_;
+  SealMode seal_ = SealMode::kNone;
+  std::string_view table_name_;  // owned by the Environment
 };
 
 }  // namespace mocapdb::storage

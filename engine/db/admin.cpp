@@ -162,11 +162,14 @@ Status DatabaseImpl::dump(const DumpOptions& options, const std::function<void(s
   for (const auto& [name, table] : t_.all()) {
     if (!options.table.empty() && options.table != name) continue;
     any = true;
-    auto c = txn->cursor(table);
+    // Raw: the stored bytes, seal included.
+    auto c = txn->cursor(options.raw ? table.with_seal(storage::SealMode::kNone) : table);
     for (bool ok = c.first(); ok; ok = c.next()) {
       json j{{"table", name}, {"key", key_json(name, c.key())}};
       if (options.raw) {
         j["value"] = hex(c.value());
+      } else if (!c.value_status().ok()) {
+        j["error"] = c.value_status().ToString();
       } else {
         auto v = decode_value(name, c.key(), c.value());
         if (v.ok())

@@ -77,6 +77,7 @@ Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, s
   for (bool ok = c.first(); ok; ok = c.next()) {
     auto id = storage::decode_u64(c.key());
     if (!id.ok()) return Status::Corruption("features: bad key");
+    MOCAPDB_RETURN_IF_ERROR(c.value_status());
     std::string context = "features/" + std::to_string(*id);
     auto f = decode_features(c.value(), context);
     if (!f.ok()) return f.status();
@@ -393,8 +394,14 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   Status written = write_with_state([&](storage::WriteTxn& txn, StateRec& s) -> Status {
     if (s.generation != seen_generation)
       return Status::Aborted("the database changed while building; run build again");
-    if (mdl->discriminant())  // format-1 builds must refuse the file rather than drop the part (format.h)
-      MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaFormat, encode_format(kFormatDiscriminant)));
+    if (mdl->discriminant()) {  // format-1 builds must refuse the file rather than drop the part (format.h)
+      auto f = txn.get(t_.meta, kMetaFormat);
+      if (!f.ok()) return f.status();
+      auto v = decode_format(*f);
+      if (!v.ok()) return v.status();
+      if (*v < kFormatDiscriminant)
+        MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaFormat, encode_format(kFormatDiscriminant)));
+    }
     if (new_model) {
       MOCAPDB_RETURN_IF_ERROR(txn.put(t_.models, storage::encode_u32(mdl->version()), mdl->encode()));
       s.model_version = mdl->version();

@@ -43,28 +43,34 @@ Status DatabaseImpl::init_or_check(bool read_only) {
     return tables.status();
   }
   t_ = *tables;
-  auto txn = env_->begin_read();
-  if (!txn.ok()) return txn.status();
-  auto f = txn->get(t_.meta, kMetaFormat);
-  if (f.ok()) {
-    auto v = decode_format(*f);
-    if (!v.ok()) return v.status();
-    if (*v < kFormatOldest || *v > kFormatVersion)
-      return Status::NotSupported("database format " + std::to_string(*v) + ", this build reads formats " +
-                                  std::to_string(kFormatOldest) + ".." + std::to_string(kFormatVersion));
-    auto st = txn->get(t_.meta, kMetaState);
-    if (!st.ok()) return st.status().IsNotFound() ? Status::Corruption("meta/state missing") : st.status();
-    return decode_state(*st).status();
-  }
-  if (!f.status().IsNotFound()) return f.status();
-  txn->end();
-  if (read_only) return Status::NotSupported(env_->path().string() + ": not initialised as a mocapdb database");
-  return env_->write([&](storage::WriteTxn& w) -> Status {
-    if (w.get(t_.meta, kMetaFormat).ok()) return Status::OK();  // another process initialised it
-    MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaFormat, encode_format(kFormatCreate)));
-    MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaState, encode_state(StateRec{})));
-    return w.put(t_.meta, kMetaParams, encode_params(ParamsRec{}));
-  });
+  for (int pass = 0;; ++pass) {
+    auto txn = env_->begin_read();
+    if (!txn.ok()) return txn.status();
+    auto f = txn->get(t_.meta, kMetaFormat);
+    if (f.ok()) {
+      auto v = decode_format(*f);
+      if (!v.ok()) return v.status();
+      if (*v < kFormatOldest || *v > kFormatVersion)
+        return Status::NotSupported("database format " + std::to_string(*v) + ", this build reads formats " +
+                                    std::to_string(kFormatOldest) + ".." + std::to_string(kFormatVersion));
+      // The format record itself was read in kAccept mode; from here a file
+      // of sealed records refuses any value without a seal.
+      if (*v >= kFormatSealed) t_.require_seals();
+      auto st = txn->get(t_.meta, kMetaState);
+      if (!st.ok()) return st.status().IsNotFound() ? Status::Corruption("meta/state missing") : st.status();
+      return decode_state(*st).status();
+    }
+    if (!f.status().IsNotFound()) return f.status();
+    txn->end();
+    if (read_only) return Status::NotSupported(env_->path().string() + ": not initialised as a mocapdb database");
+    if (pass > 0) return Status::Corruption("meta/format missing after initialising the file");
+    MOCAPDB_RETURN_IF_ERROR(env_->write([&](storage::WriteTxn& w) -> Status {
+      if (w.get(t_.meta, kMetaFormat).ok()) return Status::OK();  // another process initialised it
+      MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaFormat, encode_format(kFormatCreate)));
+      MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaState, encode_state(StateRec{})));
+      return w.put(t_.meta, kMetaParams, encode_params(ParamsRec{}));
+    }));
+  }  // the second pass reads the format just written (or another process's)
 }
 
 int DatabaseImpl::threads() const {

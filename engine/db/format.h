@@ -12,11 +12,17 @@ namespace mocapdb::db {
 // may carry a discriminant part (ModelRecord lda_*), which a format-1 build
 // would silently drop (its embeddings would then disagree with the stored
 // ones): a build writes 2 only when it stores such a model, so other files
-// stay readable by format-1 builds. This build reads both.
-inline constexpr std::uint32_t kFormatVersion = 2;       // the newest this build reads
+// stay readable by format-1 builds. 3: every record is sealed (a CRC-32C
+// over key and record, storage/seal.h) and a value without a seal is
+// Corruption; what format 2 allows is allowed too. Files of format 1 and 2
+// keep their format: records this build writes into them are sealed (older
+// builds read them unchanged), unsealed ones are taken as they are.
+// This build reads 1 to 3 and creates 3.
+inline constexpr std::uint32_t kFormatVersion = 3;       // the newest this build reads
 inline constexpr std::uint32_t kFormatOldest = 1;        // the oldest it reads
-inline constexpr std::uint32_t kFormatCreate = 1;        // written to a new file
-inline constexpr std::uint32_t kFormatDiscriminant = 2;  // written with a discriminant model
+inline constexpr std::uint32_t kFormatCreate = 3;        // written to a new file
+inline constexpr std::uint32_t kFormatDiscriminant = 2;  // the least a file with a discriminant model has
+inline constexpr std::uint32_t kFormatSealed = 3;        // from here every record is sealed
 
 namespace table {
 inline constexpr std::string_view kMeta = "meta";            // "format", "state", "params"

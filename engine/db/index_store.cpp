@@ -234,6 +234,7 @@ Status load_index_full(const storage::ReadTxn& txn, const Tables& t, IndexState&
   for (bool ok = c.first(); ok; ok = c.next()) {
     auto id = storage::decode_u64(c.key());
     if (!id.ok()) return Status::Corruption("refdist: bad key");
+    MOCAPDB_RETURN_IF_ERROR(c.value_status());
     index::ClipRow row;
     row.clip = *id;
     std::uint32_t version = 0;

@@ -34,6 +34,7 @@ Status load_clips(const storage::ReadTxn& txn, const Tables& t, SearchState& s, 
   for (bool ok = c.first(); ok; ok = c.next()) {
     auto id = storage::decode_u64(c.key());
     if (!id.ok()) return Status::Corruption("clips: bad key");
+    MOCAPDB_RETURN_IF_ERROR(c.value_status());
     auto info = decode_clip(c.value(), "clips/" + std::to_string(*id));
     if (!info.ok()) return info.status();
     s.clips.emplace(*id, std::move(info).value());
@@ -128,6 +129,7 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
   for (bool ok = c.first(); ok; ok = c.next()) {
     auto id = storage::decode_u64(c.key());
     if (!id.ok()) return Status::Corruption("embeddings: bad key");
+    MOCAPDB_RETURN_IF_ERROR(c.value_status());
     MOCAPDB_RETURN_IF_ERROR(add_embedding(*s, *id, c.value(), dparams, scratch));
   }
   MOCAPDB_RETURN_IF_ERROR(c.status());

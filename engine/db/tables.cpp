@@ -26,8 +26,19 @@ Result<Tables> Tables::open(storage::Environment& env) {
     if (!h.ok()) return h.status().WithContext("table " + std::string(s.name));
     *s.handle = *h;
   }
+  t.set_record_seal(storage::SealMode::kAccept);
   return t;
 }
+
+void Tables::set_record_seal(storage::SealMode mode) {
+  // far, near and tags are LMDB-sorted sets of u64 ids, never sealed
+  // (verify checks them against the records they derive from).
+  for (storage::Table* r :
+       {&meta, &clips, &checksums, &motion, &features, &embeddings, &models, &index, &refdist, &refseq})
+    *r = r->with_seal(mode);
+}
+
+void Tables::require_seals() { set_record_seal(storage::SealMode::kRequire); }
 
 std::vector<std::pair<std::string_view, storage::Table>> Tables::all() const {
   return {{table::kMeta, meta},       {table::kClips, clips},     {table::kChecksums, checksums},

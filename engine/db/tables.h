@@ -9,10 +9,17 @@ namespace mocapdb::db {
 struct Tables {
   storage::Table meta, clips, checksums, motion, features, embeddings, models, index, refdist, far, near, refseq,
       tags;
-  // Opens (creating when writable) every table with its flags.
+  // Opens (creating when writable) every table with its flags. The tables of
+  // one value per key (all but far, near, tags) seal their values, in mode
+  // kAccept until require_seals().
   static Result<Tables> open(storage::Environment& env);
+  // For files of format >= kFormatSealed: a record without a seal is Corruption.
+  void require_seals();
   // (name, handle) for iteration by dump/stats/verify.
   std::vector<std::pair<std::string_view, storage::Table>> all() const;
+
+ private:
+  void set_record_seal(storage::SealMode mode);
 };
 
 }  // namespace mocapdb::db

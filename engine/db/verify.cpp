@@ -30,6 +30,10 @@ void each(const storage::ReadTxn& txn, storage::Table table, std::string_view na
   auto c = txn.cursor(table);
   for (bool ok = c.first(); ok; ok = c.next()) {
     ++ck.report.records_checked;
+    if (!c.value_status().ok()) {  // a record failing its seal is not decoded
+      ck.status(c.value_status());
+      continue;
+    }
     ck.status(fn(c.key(), c.value()));
   }
   if (!c.status().ok()) ck.problem(std::string(name) + ": " + c.status().ToString());

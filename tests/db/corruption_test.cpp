@@ -8,17 +8,17 @@
 // counted outcome), and every answer is compared with the undamaged file's.
 //
 // Claims tested: opening and reading never return a changed answer without
-// verify reporting a problem, except where the damage hit a small
-// unchecksummed FlatBuffer scalar (counted and reported as "silent"); a
-// damaged blob is always detected and named by key; queries on a damaged
-// file either fail with Corruption or answer exactly as on the undamaged
-// file, unless verify reports the damage. MOCAPDB_CORRUPTION_TRIALS=N
-// (default 180, 60 with MOCAPDB_QUICK) and MOCAPDB_CORRUPTION_SEED=S (default 1) select the run.
+// verify reporting a problem (no "silent" outcome); damage inside a record
+// (its FlatBuffer, a blob in it, or its seal) is always detected and named
+// by key; queries on a damaged file either fail with Corruption or answer
+// exactly as on the undamaged file, unless verify reports the damage.
+// MOCAPDB_CORRUPTION_TRIALS=N (default 180, 60 with MOCAPDB_QUICK) and
+// MOCAPDB_CORRUPTION_SEED=S (default 1) select the run.
 //
-// Measured limitation (printed as "silent"): a flip in a FlatBuffer scalar
-// outside the checksummed blobs -- clip metadata (fps, height), the motion
-// hierarchy (joint offsets), refdist rows -- can change an answer with
-// verify clean: records carry no checksum of their own.
+// Before records were sealed (format 3, storage/seal.h) a flip in a
+// FlatBuffer scalar outside the checksummed blobs -- clip metadata (fps,
+// height), a refdist row's reference list -- could change an answer with
+// verify clean (3 of 30 record flips at seed 1).
 #include <doctest/doctest.h>
 
 #include <signal.h>
@@ -72,7 +72,7 @@ std::vector<Located> locate_records(const std::filesystem::path& file, const std
   REQUIRE(txn.ok());
   std::vector<Located> out;
   for (const auto& [name, table] : tables->all()) {
-    auto c = txn->cursor(table);
+    auto c = txn->cursor(table.with_seal(storage::SealMode::kNone));  // the stored bytes, seal included
     for (bool ok = c.first(); ok; ok = c.next()) {
       std::string_view v = c.value();
       if (v.size() < 24) continue;
@@ -259,8 +259,9 @@ const std::array<std::string, kDamages> kDamageNames = {"flip in record", "zero 
 // Applies damage `kind` to a copy of `image`; sets `target` to the damaged
 // record's label when the damage is inside a located record.
 std::string damage(const std::string& image, const std::vector<Located>& recs, Damage kind, std::mt19937_64& rng,
-                   std::string& target, std::string& table) {
+                   std::string& target, std::string& table, bool& contained) {
   std::string out = image;
+  contained = true;
   target.clear();
   table.clear();
   auto in_record = [&](bool blob_only) -> std::size_t {
@@ -279,6 +280,12 @@ std::string damage(const std::string& image, const std::vector<Located>& recs, D
     case kZeroInRecord: {
       std::size_t at = in_record(false);
       std::memset(out.data() + at, 0, std::min<std::size_t>(16, out.size() - at));
+      // A run that goes past the value's end may hit the next node's header
+      // (key, size) instead: detected, but named as that record.
+      const Located* l = nullptr;
+      for (const Located& r : recs)
+        if (at >= r.offset && at < r.offset + r.size) l = &r;
+      contained = l != nullptr && at + 16 <= l->offset + l->size;
       break;
     }
     case kFlipAnywhere: out[rng() % out.size()] ^= static_cast<char>(1u << (rng() % 8)); break;
@@ -372,14 +379,15 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
     std::array<std::array<int, kAnswers>, kReadKinds> answers{};
   };
   std::array<Tally, kDamages> tally{};
-  int blob_missed = 0, query_garbage = 0, other_error_shown = 0;
+  int record_missed = 0, query_garbage = 0, other_error_shown = 0;
   auto damaged = dir / "damaged.mocapdb";
   for (std::uint64_t t = 0; t < trials; ++t) {
     auto kind = static_cast<Damage>(t % kDamages);
     std::string target, table;
     std::filesystem::remove(damaged);
     std::filesystem::remove(damaged.string() + "-lock");
-    write_file(damaged, damage(image, recs, kind, rng, target, table));
+    bool contained = true;
+    write_file(damaged, damage(image, recs, kind, rng, target, table, contained));
     ChildReport r;
     bool got = read_in_child(damaged, pristine, target, r);
     Tally& k = tally[kind];
@@ -414,10 +422,11 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
     } else {
       ++k.no_effect;
     }
-    // A damaged blob is always caught, and named by its key.
-    if (kind == kFlipInBlob && !(detected && r.named)) {
-      ++blob_missed;
-      MESSAGE("trial " << t << ": blob damage in " << target << " not named by verify: " << r.first_problem);
+    // Damage inside a record (blob or not) is always caught, and named by its key.
+    const bool in_record = kind == kFlipInBlob || kind == kFlipInRecord || kind == kZeroInRecord;
+    if (in_record && !(detected && (r.named || !contained))) {
+      ++record_missed;
+      MESSAGE("trial " << t << ": damage in " << target << " not named by verify: " << r.first_problem);
     }
     // Queries answer exactly as before, or fail; never a changed answer
     // unless verify saw the damage.
@@ -441,8 +450,9 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
                                << ", knn index " << row(kKnnIndex) << ", dump " << row(kDump));
   }
   MESSAGE("corruption survey: " << total << " trials, " << crashed << " reader deaths (LMDB), " << silent
-                                << " silent changes, " << blob_missed << " blob damages missed, seed " << seed);
-  CHECK_MESSAGE(blob_missed == 0, "seed " << seed);
+                                << " silent changes, " << record_missed << " record damages missed, seed " << seed);
+  CHECK_MESSAGE(record_missed == 0, "seed " << seed);
+  CHECK_MESSAGE(silent == 0, "seed " << seed);
   CHECK_MESSAGE(query_garbage == 0, "seed " << seed);
   // LMDB 0.9 has no page checksums: a damaged branch page can abort it
   // (storage/FORMAT.md measures ~0.3-2 %); more than 5 % is a regression.

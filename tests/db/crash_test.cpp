@@ -552,3 +552,155 @@ TEST_CASE("crash: a file of a newer format is refused, writable or read-only, an
   }
   CHECK(read_file(p.file) == before);
 }
+
+namespace {
+
+// The stored bytes of every value of the record tables, seal included.
+std::map<std::pair<std::string, std::string>, std::string> stored_values(const std::filesystem::path& file) {
+  auto env = storage::Environment::open(file, storage::EnvOptions{});
+  REQUIRE(env.ok());
+  auto t = db::Tables::open(**env);
+  REQUIRE(t.ok());
+  auto txn = (*env)->begin_read();
+  REQUIRE(txn.ok());
+  std::map<std::pair<std::string, std::string>, std::string> out;
+  for (const auto& [name, table] : t->all()) {
+    if (table.seal() == storage::SealMode::kNone) continue;  // the sets
+    auto c = txn->cursor(table.with_seal(storage::SealMode::kNone));
+    for (bool ok = c.first(); ok; ok = c.next()) out[{std::string(name), std::string(c.key())}] = std::string(c.value());
+  }
+  return out;
+}
+
+std::string knn_ids(Database& db, ClipId id, const char* mode) {
+  QueryInput q;
+  q.id = id;
+  QueryParams p;
+  p.mode = mode;
+  auto r = db.knn(q, 5, p);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  std::string s;
+  for (const auto& h : r->hits) s += std::to_string(h.id) + " ";
+  return s;
+}
+
+}  // namespace
+
+TEST_CASE("crash: every record of a new file is sealed; a record without its seal or under another key is refused") {
+  Planted p;
+  const auto values = stored_values(p.file);
+  REQUIRE(values.size() > 20);
+  for (const auto& [where, bytes] : values) {
+    auto u = storage::unseal(where.second, bytes, storage::SealMode::kRequire, where.first);
+    CHECK_MESSAGE(u.ok(), u.status().ToString());
+  }
+  const std::string victim = storage::encode_u64(p.victim);
+  SUBCASE("a clip record without its seal") {
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) {
+      auto rec = w.get(t.clips, victim);
+      MOCAPDB_RETURN_IF_ERROR(rec.status());
+      const std::string payload(*rec);
+      return w.put(t.clips.with_seal(storage::SealMode::kNone), victim, payload);
+    });
+    {
+      auto db = open_db(p.file);
+      auto listed = db->clips();
+      REQUIRE_FALSE(listed.ok());
+      CHECK(listed.status().IsCorruption());
+    }
+    p.expect_problem("clips/" + std::to_string(p.victim) + ": value of");
+  }
+  SUBCASE("an embedding moved under another clip's key") {
+    ClipId other = 0;
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) {
+      auto raw = t.embeddings.with_seal(storage::SealMode::kNone);
+      auto c = w.cursor(raw);
+      for (bool ok = c.first(); ok && other == 0; ok = c.next())
+        if (*storage::decode_u64(c.key()) != p.victim) other = *storage::decode_u64(c.key());
+      REQUIRE(other != 0);
+      auto mine = w.get(raw, victim);
+      MOCAPDB_RETURN_IF_ERROR(mine.status());
+      const std::string sealed_bytes(*mine);
+      return w.put(raw, storage::encode_u64(other), sealed_bytes);  // a valid seal, for the victim's key
+    });
+    {
+      auto db = open_db(p.file);
+      QueryInput q;
+      q.id = p.victim;
+      auto r = db->knn(q, 3, QueryParams{});
+      REQUIRE_FALSE(r.ok());
+      CHECK(r.status().IsCorruption());
+    }
+    p.expect_problem("embeddings/" + std::to_string(other) + ": value fails its seal");
+  }
+}
+
+TEST_CASE("crash: a format-1 file (records without seals) reads as before; this build seals what it writes and keeps the format") {
+  Planted p;
+  std::string before_exact, before_index;
+  {
+    auto db = open_db(p.file);
+    before_exact = knn_ids(*db, p.victim, "exact");
+    before_index = knn_ids(*db, p.victim, "auto");
+  }
+  // What an older build wrote: every record without a seal, format 1.
+  p.edit([&](storage::WriteTxn& w, const db::Tables& t) {
+    for (const auto& [name, table] : t.all()) {
+      if (table.seal() == storage::SealMode::kNone) continue;
+      auto raw = table.with_seal(storage::SealMode::kNone);
+      std::vector<std::pair<std::string, std::string>> rows;
+      auto c = w.cursor(table);
+      for (bool ok = c.first(); ok; ok = c.next()) rows.emplace_back(c.key(), c.value());
+      MOCAPDB_RETURN_IF_ERROR(c.status());
+      for (const auto& [k, v] : rows)
+        MOCAPDB_RETURN_IF_ERROR(w.put(raw, k, k == db::kMetaFormat && name == db::table::kMeta
+                                                  ? db::encode_format(1) : v));
+    }
+    return Status::OK();
+  });
+  for (const auto& [where, bytes] : stored_values(p.file))
+    REQUIRE_FALSE(storage::unseal(where.second, bytes, storage::SealMode::kRequire, where.first).ok());
+  {
+    auto db = open_db(p.file);
+    auto v = db->verify();
+    REQUIRE(v.ok());
+    CHECK_MESSAGE(v->ok(), first_problem(*v));
+    CHECK(knn_ids(*db, p.victim, "exact") == before_exact);
+    CHECK(knn_ids(*db, p.victim, "auto") == before_index);
+    REQUIRE(db->write([&](WriteBatch& b) { return b.set_tag(p.victim, "kind", "resealed"); }).ok());
+  }
+  const auto after = stored_values(p.file);
+  const auto& clip = after.at({"clips", storage::encode_u64(p.victim)});
+  CHECK(storage::unseal(storage::encode_u64(p.victim), clip, storage::SealMode::kRequire, "clips").ok());
+  CHECK(storage::unseal(std::string(db::kMetaState), after.at({"meta", std::string(db::kMetaState)}),
+                        storage::SealMode::kRequire, "meta")
+            .ok());
+  const auto& format = after.at({"meta", std::string(db::kMetaFormat)});
+  CHECK_FALSE(storage::unseal(std::string(db::kMetaFormat), format, storage::SealMode::kRequire, "meta").ok());
+  CHECK(*db::decode_format(format) == 1);  // the file keeps its format: older builds still read it
+  auto db = open_db(p.file);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+  auto info = db->clip(p.victim);
+  REQUIRE(info.ok());
+  CHECK(info->tags.at("kind") == "resealed");
+  // A discriminant model still marks such a file format 2 (format-1 builds
+  // must refuse it); a new file is 3 already and stays 3 (database_test).
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  REQUIRE(db->write([&](WriteBatch& b) {
+               for (const ClipInfo& c : *clips) MOCAPDB_RETURN_IF_ERROR(b.set_tag(c.id, "content", c.id % 2 ? "a" : "b"));
+               return Status::OK();
+             }).ok());
+  BuildOptions o = small_build();
+  o.sample_frames = 100;
+  o.retrain = true;
+  o.discriminant_tag = "content";
+  auto built = db->build(o);
+  REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+  CHECK(built->discriminant_dims == 1);
+  db.reset();
+  CHECK(*db::decode_format(storage::unseal(std::string(db::kMetaFormat), stored_values(p.file).at({"meta", std::string(db::kMetaFormat)}),
+                                           storage::SealMode::kRequire, "meta")->payload) == 2);
+}

@@ -713,7 +713,7 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
                 }).ok());
     return f;
   };
-  CHECK(format() == R"({"version":1})");  // unsupervised files stay readable by format-1 builds
+  CHECK(format() == R"({"version":3})");  // a new file: sealed records (format.h)
 
   auto clips = db->clips();
   REQUIRE(clips.ok());
@@ -749,9 +749,10 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   auto v = db->verify();
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? std::string() : v->problems.front()));
-  // The file is marked format 2, which format-1 builds refuse (they would
-  // drop the part); this build reopens it, writable and read-only.
-  CHECK(format() == R"({"version":2})");
+  // Format 3 already holds what format 2 marks (format-1 builds refuse both;
+  // they would drop the part): the build leaves it (a format-1 file becomes
+  // 2, crash_test); this build reopens it, writable and read-only.
+  CHECK(format() == R"({"version":3})");
   db.reset();
   {
     auto ro = open_db(dir / "db.mocapdb", true);
