@@ -19,6 +19,7 @@ Cursor::Cursor(Cursor&& other) noexcept
       valid_(std::exchange(other.valid_, false)),
       status_(std::move(other.status_)),
       value_status_(std::move(other.value_status_)),
+      value_sealed_(other.value_sealed_),
       seal_(other.seal_),
       table_name_(other.table_name_) {}
 
@@ -32,6 +33,7 @@ Cursor& Cursor::operator=(Cursor&& other) noexcept {
     valid_ = std::exchange(other.valid_, false);
     status_ = std::move(other.status_);
     value_status_ = std::move(other.value_status_);
+    value_sealed_ = other.value_sealed_;
     seal_ = other.seal_;
     table_name_ = other.table_name_;
   }
@@ -68,10 +70,12 @@ bool Cursor::move(int op, std::string_view key, std::string_view value) {
   key_ = std::string_view(static_cast<const char*>(k.mv_data), k.mv_size);
   value_ = std::string_view(static_cast<const char*>(v.mv_data), v.mv_size);
   value_status_ = Status::OK();
+  value_sealed_ = false;
   if (seal_ != SealMode::kNone) {
     auto u = unseal(key_, value_, seal_, table_name_);
     if (u.ok()) {
       value_ = u->payload;
+      value_sealed_ = u->sealed;
     } else {
       value_status_ = u.status();
       value_ = {};

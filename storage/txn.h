@@ -146,6 +146,9 @@ class Cursor {
   std::string_view value() const { return value_; }
   // REQUIRES: valid(). OK, or the Corruption of the current value's seal.
   const Status& value_status() const { return value_status_; }
+  // REQUIRES: valid(). The current value carried a valid seal (false in an
+  // unsealed table, and for a value taken without one under kAccept).
+  bool value_sealed() const { return value_sealed_; }
   // OK unless an error (not the end of the table) stopped the cursor.
   const Status& status() const { return status_; }
 
@@ -162,6 +165,7 @@ class Cursor {
   bool valid_ = false;
   Status status_;
   Status value_status_;
+  bool value_sealed_ = false;
   SealMode seal_ = SealMode::kNone;
   std::string_view table_name_;  // owned by the Environment
 };

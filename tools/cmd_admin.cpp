@@ -1,4 +1,4 @@
-// init, ls, show, stats, export, dump, verify, rm, tag, compact.
+// init, ls, show, stats, export, dump, verify, rm, tag, compact, upgrade.
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -169,12 +169,16 @@ void cmd_verify(const AdminArgs& a) {
   auto db = open_or_fail(a.db, read_only_options());
   auto r = take(db->verify(), "verify");
   if (a.json_out) {
-    std::cout << text(json{{"records_checked", r.records_checked}, {"problems", r.problems}, {"ok", r.ok()}})
+    std::cout << text(json{{"records_checked", r.records_checked}, {"problems", r.problems}, {"ok", r.ok()},
+                           {"format", r.format}, {"unsealed_records", r.unsealed_records}})
               << "\n";
   } else {
     for (const auto& p : r.problems) std::printf("problem: %s\n", p.c_str());
     std::printf("%s: %llu records checked, %zu problems\n", r.ok() ? "ok" : "FAILED",
                 static_cast<unsigned long long>(r.records_checked), r.problems.size());
+    if (r.unsealed_records > 0)
+      std::printf("format %u: %llu records without a seal (written by older builds); `mocapdb upgrade` seals them\n",
+                  r.format, static_cast<unsigned long long>(r.unsealed_records));
   }
   if (!r.ok()) throw CommandError{std::to_string(r.problems.size()) + " problems found", 3};
 }
@@ -190,6 +194,20 @@ void cmd_compact(const AdminArgs& a) {
               << "\n";
   else if (!e1 && !e2)
     std::printf("compacted copy %s: %.1f MB (source %.1f MB)\n", a.out.c_str(), after / 1e6, before / 1e6);
+}
+
+void cmd_upgrade(const AdminArgs& a) {
+  auto db = open_or_fail(a.db, writable_existing());
+  auto r = take(db->upgrade(UpgradeOptions{}), "upgrade");
+  if (a.json_out)
+    std::cout << text(json{{"format_before", r.format_before}, {"format_after", r.format_after},
+                           {"records_sealed", r.records_sealed}, {"records_checked", r.records_checked},
+                           {"transactions", r.transactions}, {"seconds", r.seconds}})
+              << "\n";
+  else
+    std::printf("format %u -> %u: %llu of %llu records sealed in %.2f s\n", r.format_before, r.format_after,
+                static_cast<unsigned long long>(r.records_sealed), static_cast<unsigned long long>(r.records_checked),
+                r.seconds);
 }
 
 void cmd_rm(const AdminArgs& a) {
@@ -266,6 +284,12 @@ void add_admin_commands(CLI::App& app) {
   compact->add_option("copy", args->out, "new file to write (must not exist)")->required();
   compact->add_flag("--json", args->json_out);
   compact->callback([args] { cmd_compact(*args); });
+
+  auto* upgrade = app.add_subcommand(
+      "upgrade", "Seal the records of a file written by older builds and mark it format 3 (older builds then refuse it)");
+  upgrade->add_option("db", args->db)->required();
+  upgrade->add_flag("--json", args->json_out);
+  upgrade->callback([args] { cmd_upgrade(*args); });
 
   auto* rm = app.add_subcommand("rm", "Remove clips (one transaction)");
   rm->add_option("db", args->db)->required();

@@ -2,6 +2,7 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <set>
@@ -243,6 +244,87 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
     }
   }
   return out;
+}
+
+}  // namespace mocapdb::db
+
+namespace mocapdb::db {
+
+Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
+  const auto t0 = std::chrono::steady_clock::now();
+  UpgradeReport rep;
+  const auto read_format = [&](const storage::ReadTxn& txn) -> Result<std::uint32_t> {
+    auto f = txn.get(t_.meta, kMetaFormat);
+    if (!f.ok()) return f.status().WithContext("meta/format");
+    return decode_format(*f);
+  };
+  {
+    auto txn = env_->begin_read();
+    if (!txn.ok()) return txn.status();
+    auto f = read_format(*txn);
+    if (!f.ok()) return f.status();
+    rep.format_before = *f;
+  }
+  const std::uint64_t batch = std::max<std::uint64_t>(1, options.batch_bytes);
+  for (const auto& [name, table] : t_.all()) {
+    if (table.seal() == storage::SealMode::kNone) continue;  // the sets
+    // Every value is read as stored and checked; those without a seal are
+    // put again through the sealing handle. A damaged value stops the
+    // upgrade (verify names it) rather than being sealed as it is.
+    const storage::Table as_stored = table.with_seal(storage::SealMode::kNone);
+    const storage::Table sealing = table.with_seal(storage::SealMode::kAccept);
+    std::string after;  // last key of the previous batch
+    bool started = false, done = false;
+    while (!done) {
+      std::uint64_t checked = 0, sealed = 0;
+      std::string last;
+      bool at_end = false;
+      Status s = env_->write([&](storage::WriteTxn& w) -> Status {
+        checked = sealed = 0;  // write() reruns fn after growing a full map
+        at_end = false;
+        std::vector<std::pair<std::string, std::string>> todo;
+        std::uint64_t bytes = 0;
+        {
+          auto c = w.cursor(as_stored);
+          bool ok = started ? c.seek(after) : c.first();
+          if (ok && started && c.key() == after) ok = c.next();
+          for (; ok && bytes < batch; ok = c.next()) {
+            ++checked;
+            last.assign(c.key());
+            auto u = storage::unseal(c.key(), c.value(), storage::SealMode::kAccept, name);
+            if (!u.ok()) return u.status();
+            if (u->sealed) continue;
+            todo.emplace_back(c.key(), c.value());  // copies: a put moves the map's pages
+            bytes += c.value().size();
+          }
+          MOCAPDB_RETURN_IF_ERROR(c.status());
+          at_end = !ok;
+        }
+        for (const auto& [k, v] : todo) MOCAPDB_RETURN_IF_ERROR(w.put(sealing, k, v));
+        sealed = todo.size();
+        return Status::OK();
+      });
+      if (!s.ok()) return s.WithContext("upgrade " + std::string(name));
+      ++rep.transactions;
+      rep.records_checked += checked;
+      rep.records_sealed += sealed;
+      if (checked > 0) after = last;
+      started = true;
+      done = at_end;
+    }
+  }
+  if (rep.format_before < kFormatSealed) {
+    MOCAPDB_RETURN_IF_ERROR(env_->write([&](storage::WriteTxn& w) -> Status {
+      auto f = read_format(w);
+      if (!f.ok()) return f.status();
+      if (*f >= kFormatSealed) return Status::OK();
+      return w.put(t_.meta, kMetaFormat, encode_format(kFormatSealed));
+    }));
+    ++rep.transactions;
+  }
+  rep.format_after = std::max(rep.format_before, kFormatSealed);
+  rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return rep;
 }
 
 }  // namespace mocapdb::db

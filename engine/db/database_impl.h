@@ -71,6 +71,7 @@ class DatabaseImpl final : public Database {
   Result<DatabaseStats> stats() const override;
   Result<VerifyReport> verify() const override;
   Status copy_compacted(const std::filesystem::path& dest) const override { return env_->copy_compact(dest); }
+  Result<UpgradeReport> upgrade(const UpgradeOptions& options) override;
   Status dump(const DumpOptions& options, const std::function<void(std::string_view)>& line) const override;
   Result<EvalReport> evaluate(const EvalOptions& options) const override;
 

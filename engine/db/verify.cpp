@@ -34,6 +34,7 @@ void each(const storage::ReadTxn& txn, storage::Table table, std::string_view na
       ck.status(c.value_status());
       continue;
     }
+    if (table.seal() != storage::SealMode::kNone && !c.value_sealed()) ++ck.report.unsealed_records;
     ck.status(fn(c.key(), c.value()));
   }
   if (!c.status().ok()) ck.problem(std::string(name) + ": " + c.status().ToString());
@@ -82,7 +83,14 @@ Result<VerifyReport> DatabaseImpl::verify() const {
     ++report.records_checked;
     if (!v.ok()) ck.problem("meta/" + std::string(key) + ": " + v.status().ToString());
     else if (key == kMetaParams) ck.status(decode_params(*v).status());
-    else ck.status(decode_format(*v).status());
+    else if (auto f = decode_format(*v); f.ok()) report.format = *f;
+    else ck.status(f.status());
+  }
+  // Seals of the tables read by key below (the others are counted by each()).
+  for (storage::Table table : {t_.meta, t_.index, t_.refseq}) {
+    auto c = txn->cursor(table);
+    for (bool ok = c.first(); ok; ok = c.next())
+      if (c.value_status().ok() && !c.value_sealed()) ++report.unsealed_records;
   }
 
   std::unordered_map<ClipId, ClipInfo> clips;

@@ -572,6 +572,31 @@ std::map<std::pair<std::string, std::string>, std::string> stored_values(const s
   return out;
 }
 
+// What an older build wrote: every record without a seal, format 1.
+void make_format1(Planted& p) {
+  p.edit([&](storage::WriteTxn& w, const db::Tables& t) {
+    for (const auto& [name, table] : t.all()) {
+      if (table.seal() == storage::SealMode::kNone) continue;
+      auto raw = table.with_seal(storage::SealMode::kNone);
+      std::vector<std::pair<std::string, std::string>> rows;
+      auto c = w.cursor(table);
+      for (bool ok = c.first(); ok; ok = c.next()) rows.emplace_back(c.key(), c.value());
+      MOCAPDB_RETURN_IF_ERROR(c.status());
+      for (const auto& [k, v] : rows)
+        MOCAPDB_RETURN_IF_ERROR(w.put(raw, k, k == db::kMetaFormat && name == db::table::kMeta
+                                                  ? db::encode_format(1) : v));
+    }
+    return Status::OK();
+  });
+}
+
+std::size_t count_sealed(const std::filesystem::path& file) {
+  std::size_t n = 0;
+  for (const auto& [where, bytes] : stored_values(file))
+    n += storage::unseal(where.second, bytes, storage::SealMode::kRequire, where.first).ok();
+  return n;
+}
+
 std::string knn_ids(Database& db, ClipId id, const char* mode) {
   QueryInput q;
   q.id = id;
@@ -643,21 +668,7 @@ TEST_CASE("crash: a format-1 file (records without seals) reads as before; this 
     before_exact = knn_ids(*db, p.victim, "exact");
     before_index = knn_ids(*db, p.victim, "auto");
   }
-  // What an older build wrote: every record without a seal, format 1.
-  p.edit([&](storage::WriteTxn& w, const db::Tables& t) {
-    for (const auto& [name, table] : t.all()) {
-      if (table.seal() == storage::SealMode::kNone) continue;
-      auto raw = table.with_seal(storage::SealMode::kNone);
-      std::vector<std::pair<std::string, std::string>> rows;
-      auto c = w.cursor(table);
-      for (bool ok = c.first(); ok; ok = c.next()) rows.emplace_back(c.key(), c.value());
-      MOCAPDB_RETURN_IF_ERROR(c.status());
-      for (const auto& [k, v] : rows)
-        MOCAPDB_RETURN_IF_ERROR(w.put(raw, k, k == db::kMetaFormat && name == db::table::kMeta
-                                                  ? db::encode_format(1) : v));
-    }
-    return Status::OK();
-  });
+  make_format1(p);
   for (const auto& [where, bytes] : stored_values(p.file))
     REQUIRE_FALSE(storage::unseal(where.second, bytes, storage::SealMode::kRequire, where.first).ok());
   {
@@ -703,4 +714,63 @@ TEST_CASE("crash: a format-1 file (records without seals) reads as before; this 
   db.reset();
   CHECK(*db::decode_format(storage::unseal(std::string(db::kMetaFormat), stored_values(p.file).at({"meta", std::string(db::kMetaFormat)}),
                                            storage::SealMode::kRequire, "meta")->payload) == 2);
+}
+
+TEST_CASE("crash: upgrade seals a format-1 file in batches; a failure midway leaves it readable, a rerun finishes") {
+  Planted p;
+  make_format1(p);
+  const std::size_t records = stored_values(p.file).size();
+  REQUIRE(count_sealed(p.file) == 0);
+  std::string before_exact, before_index;
+  {
+    auto db = open_db(p.file);
+    before_exact = knn_ids(*db, p.victim, "exact");
+    before_index = knn_ids(*db, p.victim, "auto");
+    auto v = db->verify();
+    REQUIRE(v.ok());
+    CHECK(v->ok());
+    CHECK(v->format == 1);
+    CHECK(v->unsealed_records == records);
+  }
+  UpgradeOptions small;
+  small.batch_bytes = 1;  // one record per transaction
+  {
+    // The 5th commit fails: four records sealed, the file still format 1.
+    ::setenv("MOCAPDB_FAULT", "commit_fail_after=4", 1);
+    auto db = open_db(p.file);
+    ::unsetenv("MOCAPDB_FAULT");
+    auto failed = db->upgrade(small);
+    REQUIRE_FALSE(failed.ok());
+    CHECK(failed.status().ToString().find("injected commit failure") != std::string::npos);
+  }
+  CHECK(count_sealed(p.file) == 4);
+  {
+    auto db = open_db(p.file);
+    auto v = db->verify();
+    REQUIRE(v.ok());
+    CHECK_MESSAGE(v->ok(), first_problem(*v));
+    CHECK(v->format == 1);
+    CHECK(v->unsealed_records == records - 4);
+    CHECK(knn_ids(*db, p.victim, "exact") == before_exact);
+    auto done = db->upgrade(small);
+    REQUIRE_MESSAGE(done.ok(), done.status().ToString());
+    CHECK(done->format_before == 1);
+    CHECK(done->format_after == 3);
+    CHECK(done->records_sealed == records - 4);
+    CHECK(done->records_checked == records);
+    CHECK(done->transactions >= records - 4);
+  }
+  CHECK(count_sealed(p.file) == records);
+  auto db = open_db(p.file);  // format 3 now: values without a seal are refused
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+  CHECK(v->format == 3);
+  CHECK(v->unsealed_records == 0);
+  CHECK(knn_ids(*db, p.victim, "exact") == before_exact);
+  CHECK(knn_ids(*db, p.victim, "auto") == before_index);
+  auto again = db->upgrade(UpgradeOptions{});  // nothing left to do
+  REQUIRE(again.ok());
+  CHECK(again->records_sealed == 0);
+  CHECK(again->format_before == 3);
 }

@@ -80,8 +80,24 @@ struct DatabaseStats {
 
 struct VerifyReport {
   std::uint64_t records_checked = 0;
+  // Records without a seal (written before format 3; see upgrade()). Not a
+  // problem: 0 in a format-3 file, where one would be reported as damage.
+  std::uint64_t unsealed_records = 0;
+  std::uint32_t format = 0;  // the file's format version (docs/FORMAT.md)
   std::vector<std::string> problems;  // "table/key: what is wrong"
   bool ok() const { return problems.empty(); }
+};
+
+struct UpgradeOptions {
+  std::uint64_t batch_bytes = 64ull << 20;  // record bytes rewritten per write transaction
+};
+
+struct UpgradeReport {
+  std::uint32_t format_before = 0, format_after = 0;
+  std::uint64_t records_sealed = 0;   // rewritten with a seal by this call
+  std::uint64_t records_checked = 0;  // every record of the sealed tables
+  std::uint64_t transactions = 0;
+  double seconds = 0;
 };
 
 struct DumpOptions {
@@ -184,6 +200,17 @@ class Database {
   // nothing is written), NotFound if its directory does not exist,
   // ResourceExhausted (disk full), IOError.
   virtual Status copy_compacted(const std::filesystem::path& dest) const = 0;
+
+  // Brings a file written by older builds (format 1 or 2) to the current
+  // format: every record without a seal is rewritten sealed, in write
+  // transactions of about options.batch_bytes each, then the file is marked
+  // format 3, from which a value without a seal is damage (older builds
+  // refuse the file from then on). A failure or a crash midway leaves a
+  // readable file of the old format with part of its records sealed: run it
+  // again to finish. Readers may query throughout; nothing else may write
+  // with an older build meanwhile (its records would be unsealed). A file
+  // already at format 3 is only checked (nothing written).
+  virtual Result<UpgradeReport> upgrade(const UpgradeOptions& options) = 0;
 };
 
 }  // namespace mocapdb
