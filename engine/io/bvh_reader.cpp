@@ -99,12 +99,24 @@ Status BvhParser::parse_hierarchy() {
   return cur_.error("expected MOTION after the hierarchy, got " + quote_token(tok));
 }
 
-// Appends the joint named by the next token, reads its '{' and pushes it on
-// `open` (the joints whose '}' is still to come).
+// Appends the joint named by the rest of its line (3ds Max Biped writes
+// "JOINT Bip01 L Thigh": the words are joined by single spaces), reads its
+// '{' (on that line or the next) and pushes it on `open` (the joints whose
+// '}' is still to come).
 Status BvhParser::open_joint(std::int32_t parent, std::vector<OpenJoint>* open) {
-  std::string_view name = cur_.next_token();
-  if (name.empty()) return cur_.error("unexpected end of file: expected a joint name");
-  if (name == "{" || name == "}") return cur_.error("joint without a name");
+  std::string_view first = cur_.next_token();
+  if (first.empty()) return cur_.error("unexpected end of file: expected a joint name");
+  if (first == "{" || first == "}") return cur_.error("joint without a name");
+  std::string name(first);
+  bool brace_read = false;
+  for (std::string_view word = cur_.line_token(); !word.empty(); word = cur_.line_token()) {
+    if (word == "{") {
+      brace_read = true;
+      break;
+    }
+    name += ' ';
+    name += word;
+  }
   if (open->size() + 1 > limits_.max_depth) {
     return cur_.error("hierarchy deeper than the limit of " + std::to_string(limits_.max_depth));
   }
@@ -112,11 +124,11 @@ Status BvhParser::open_joint(std::int32_t parent, std::vector<OpenJoint>* open) 
     return cur_.error("more joints than the limit of " + std::to_string(limits_.max_joints));
   }
   JointDef joint;
-  joint.name = std::string(name);
+  joint.name = name;
   joint.parent = parent;
   joint.channel_begin = motion_.channel_count;
   motion_.joints.push_back(std::move(joint));
-  MOCAPDB_RETURN_IF_ERROR(expect("{", "after the joint name " + quote_token(name)));
+  if (!brace_read) MOCAPDB_RETURN_IF_ERROR(expect("{", "after the joint name " + quote_token(name)));
   open->push_back({motion_.joints.size() - 1, false, false});
   return Status::OK();
 }

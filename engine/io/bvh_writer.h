@@ -16,8 +16,10 @@
 //
 // Errors: InvalidArgument for an inconsistent Motion (parents not before
 // children, channel columns not tiling the row, values size, non-finite
-// values, joint names that are empty, contain whitespace or are a brace,
-// frame_time <= 0); NotSupported for more than one root.
+// values, frame_time <= 0) and for a joint name parse_bvh would not read
+// back as it is (it must be words separated by single spaces, without other
+// whitespace, no word "{", the first word not "}"); NotSupported for more
+// than one root.
 // Thread-safety: reentrant.
 #pragma once
 

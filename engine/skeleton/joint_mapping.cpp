@@ -10,37 +10,76 @@ namespace {
 // Up to five alternative names per canonical joint, most specific first; empty
 // strings end the list.
 using Alternatives = std::array<std::string_view, 5>;
+// A prefix the source tool puts before every joint name, removed before comparing.
+enum class Prefix { kNone, kMixamo, kBiped };
 struct NameTable {
   std::string_view convention;
-  bool strip_mixamo_prefix;
+  Prefix prefix;
   std::array<Alternatives, kCanonicalJointCount> names;
 };
 
 // Order of the rows follows CanonicalJoint.
 constexpr NameTable kTables[] = {
-    {"cmu_bvh", false,
+    {"cmu_bvh", Prefix::kNone,
      {{{"Hips"}, {"Chest2", "Spine2", "Spine1", "Chest", "Spine"}, {"Neck", "Neck1"}, {"Head"},
-       {"LeftArm", "LeftShoulder"}, {"LeftForeArm", "LeftElbow"}, {"LeftWrist", "LeftHand"},
-       {"RightArm", "RightShoulder"}, {"RightForeArm", "RightElbow"}, {"RightWrist", "RightHand"},
-       {"LeftUpLeg", "LeftHip"}, {"LeftLeg", "LeftKnee"}, {"LeftAnkle", "LeftFoot"},
-       {"RightUpLeg", "RightHip"}, {"RightLeg", "RightKnee"}, {"RightAnkle", "RightFoot"}}}},
-    {"cmu_asf", false,
+       {"LeftArm", "LeftShoulder", "LeftUpArm"}, {"LeftForeArm", "LeftElbow", "LeftLowArm"}, {"LeftWrist", "LeftHand"},
+       {"RightArm", "RightShoulder", "RightUpArm"}, {"RightForeArm", "RightElbow", "RightLowArm"},
+       {"RightWrist", "RightHand"}, {"LeftUpLeg", "LeftHip"}, {"LeftLeg", "LeftKnee", "LeftLowLeg"},
+       {"LeftAnkle", "LeftFoot"}, {"RightUpLeg", "RightHip"}, {"RightLeg", "RightKnee", "RightLowLeg"},
+       {"RightAnkle", "RightFoot"}}}},
+    {"cmu_asf", Prefix::kNone,
      {{{"root"}, {"thorax", "upperback"}, {"upperneck", "lowerneck"}, {"head"},
        {"lhumerus"}, {"lradius"}, {"lwrist"}, {"rhumerus"}, {"rradius"}, {"rwrist"},
        {"lfemur"}, {"ltibia"}, {"lfoot"}, {"rfemur"}, {"rtibia"}, {"rfoot"}}}},
-    {"bandai", false,
+    {"bandai", Prefix::kNone,
      {{{"Hips"}, {"Chest", "Spine"}, {"Neck"}, {"Head"},
        {"UpperArm_L"}, {"LowerArm_L"}, {"Hand_L"}, {"UpperArm_R"}, {"LowerArm_R"}, {"Hand_R"},
        {"UpperLeg_L"}, {"LowerLeg_L"}, {"Foot_L"}, {"UpperLeg_R"}, {"LowerLeg_R"}, {"Foot_R"}}}},
-    {"mixamo", true,
+    {"mixamo", Prefix::kMixamo,
      {{{"Hips"}, {"Spine2", "Spine1", "Spine"}, {"Neck"}, {"Head"},
        {"LeftArm"}, {"LeftForeArm"}, {"LeftHand"}, {"RightArm"}, {"RightForeArm"}, {"RightHand"},
        {"LeftUpLeg"}, {"LeftLeg"}, {"LeftFoot"}, {"RightUpLeg"}, {"RightLeg"}, {"RightFoot"}}}},
-    {"unreal", false,
+    {"unreal", Prefix::kNone,
      {{{"pelvis"}, {"spine_03", "spine_02"}, {"neck_01"}, {"head"},
        {"upperarm_l"}, {"lowerarm_l"}, {"hand_l"}, {"upperarm_r"}, {"lowerarm_r"}, {"hand_r"},
        {"thigh_l"}, {"calf_l"}, {"foot_l"}, {"thigh_r"}, {"calf_r"}, {"foot_r"}}}},
+    {"biped", Prefix::kBiped,
+     {{{"Pelvis"}, {"Spine3", "Spine2", "Spine1", "Spine"}, {"Neck"}, {"Head"},
+       {"L UpperArm"}, {"L Forearm"}, {"L Hand"}, {"R UpperArm"}, {"R Forearm"}, {"R Hand"},
+       {"L Thigh"}, {"L Calf"}, {"L Foot"}, {"R Thigh"}, {"R Calf"}, {"R Foot"}}}},
+    {"xsens_mvn", Prefix::kNone,
+     {{{"Pelvis"}, {"T8", "T12"}, {"Neck"}, {"Head"},
+       {"LeftUpperArm"}, {"LeftForeArm"}, {"LeftHand"}, {"RightUpperArm"}, {"RightForeArm"}, {"RightHand"},
+       {"LeftUpperLeg"}, {"LeftLowerLeg"}, {"LeftFoot"}, {"RightUpperLeg"}, {"RightLowerLeg"}, {"RightFoot"}}}},
+    {"rokoko", Prefix::kNone,
+     {{{"Hips"}, {"Spine4", "Spine3", "Spine2", "Spine1"}, {"Neck"}, {"Head"},
+       {"LeftArm"}, {"LeftForeArm"}, {"LeftHand"}, {"RightArm"}, {"RightForeArm"}, {"RightHand"},
+       {"LeftThigh"}, {"LeftShin"}, {"LeftFoot"}, {"RightThigh"}, {"RightShin"}, {"RightFoot"}}}},
+    {"motive", Prefix::kNone,
+     {{{"Hip", "Hips"}, {"Chest", "Ab"}, {"Neck"}, {"Head"},
+       {"LUArm"}, {"LFArm"}, {"LHand"}, {"RUArm"}, {"RFArm"}, {"RHand"},
+       {"LThigh"}, {"LShin"}, {"LFoot"}, {"RThigh"}, {"RShin"}, {"RFoot"}}}},
+    {"daz", Prefix::kNone,
+     {{{"hip"}, {"chestUpper", "chestLower", "chest", "abdomenUpper", "abdomen"}, {"neckLower", "neck"}, {"head"},
+       {"lShldrBend", "lShldr", "lShoulder"}, {"lForearmBend", "lForeArm", "lElbow"}, {"lHand"},
+       {"rShldrBend", "rShldr", "rShoulder"}, {"rForearmBend", "rForeArm", "rElbow"}, {"rHand"},
+       {"lThighBend", "lThigh"}, {"lShin"}, {"lFoot"}, {"rThighBend", "rThigh"}, {"rShin"}, {"rFoot"}}}},
 };
+
+// Compares names ignoring case and the separators tools disagree on
+// ("Left_Arm", "left arm", "LeftArm"; "thigh.L", "thigh_l").
+bool same_name(std::string_view a, std::string_view b) {
+  const auto skip = [](char c) { return c == ' ' || c == '_' || c == '-' || c == '.'; };
+  size_t i = 0, j = 0;
+  for (;;) {
+    while (i < a.size() && skip(a[i])) ++i;
+    while (j < b.size() && skip(b[j])) ++j;
+    if (i == a.size() || j == b.size()) return i == a.size() && j == b.size();
+    if (std::tolower(static_cast<unsigned char>(a[i])) != std::tolower(static_cast<unsigned char>(b[j]))) return false;
+    ++i;
+    ++j;
+  }
+}
 
 bool iequals(std::string_view a, std::string_view b) {
   if (a.size() != b.size()) return false;
@@ -50,14 +89,19 @@ bool iequals(std::string_view a, std::string_view b) {
   return true;
 }
 
-// "mixamorig:Hips", "mixamorig1:Hips", "mixamorig_Hips" -> "Hips"; other names unchanged.
-std::string_view strip_mixamo(std::string_view name) {
-  constexpr std::string_view kPrefix = "mixamorig";
-  if (name.size() <= kPrefix.size() || !iequals(name.substr(0, kPrefix.size()), kPrefix)) return name;
-  size_t i = kPrefix.size();
+// "<tool><digits><separator>Name" -> "Name"; other names unchanged. Mixamo:
+// "mixamorig:Hips", "mixamorig1:Hips", "mixamorig_Hips"; 3ds Max Biped:
+// "Bip01 L Thigh", "Bip001 L Thigh", "Bip01_L_Thigh" (the root "Bip01" stays).
+std::string_view strip_prefix(std::string_view name, Prefix prefix) {
+  if (prefix == Prefix::kNone) return name;
+  const std::string_view tool = prefix == Prefix::kMixamo ? "mixamorig" : "Bip";
+  if (name.size() <= tool.size() || !iequals(name.substr(0, tool.size()), tool)) return name;
+  size_t i = tool.size();
   while (i < name.size() && std::isdigit(static_cast<unsigned char>(name[i]))) ++i;
-  if (i < name.size() && (name[i] == ':' || name[i] == '_')) return name.substr(i + 1);
-  return name;
+  if (i == name.size() || (prefix == Prefix::kBiped && i == tool.size())) return name;  // Biped: "Bip" + digits
+  const char c = name[i];
+  const bool separator = prefix == Prefix::kMixamo ? (c == ':' || c == '_') : (c == ' ' || c == '_');
+  return separator ? name.substr(i + 1) : name;
 }
 
 // Parents-first order (root 0, parent < own index) is what makes the walks
@@ -83,13 +127,11 @@ bool is_descendant(const io::Motion& motion, int32_t joint, int32_t ancestor) {
   return false;
 }
 
-// The first joint with `name` (after prefix stripping) that sits below
+// The first joint named `name` (same_name, after prefix stripping) that sits below
 // `ancestor` (or anywhere when ancestor < 0); -1 when none.
-int32_t find_joint(const io::Motion& motion, std::string_view name, bool strip, int32_t ancestor) {
+int32_t find_joint(const io::Motion& motion, std::string_view name, Prefix prefix, int32_t ancestor) {
   for (size_t j = 0; j < motion.joints.size(); ++j) {
-    std::string_view have = motion.joints[j].name;
-    if (strip) have = strip_mixamo(have);
-    if (!iequals(have, name)) continue;
+    if (!same_name(strip_prefix(motion.joints[j].name, prefix), name)) continue;
     if (ancestor < 0 || is_descendant(motion, static_cast<int32_t>(j), ancestor)) return static_cast<int32_t>(j);
   }
   return -1;
@@ -113,7 +155,7 @@ TableAttempt try_table(const io::Motion& motion, const NameTable& table) {
       if (name.empty()) break;
       tried += (tried.empty() ? "" : "|") + std::string(name);
       if (ancestor < -1) break;  // parent unmapped: nothing below it can be checked
-      found = find_joint(motion, name, table.strip_mixamo_prefix, ancestor);
+      found = find_joint(motion, name, table.prefix, ancestor);
       if (found >= 0) break;
     }
     attempt.mapping.joint_index[c] = found >= 0 ? found : -2;
@@ -135,7 +177,7 @@ Result<JointMapping> map_with_user(const io::Motion& motion, std::string_view so
     auto exact = std::find_if(motion.joints.begin(), motion.joints.end(),
                               [&](const io::JointDef& j) { return j.name == want; });
     int32_t found = exact != motion.joints.end() ? static_cast<int32_t>(exact - motion.joints.begin())
-                                                 : find_joint(motion, want, false, -1);
+                                                 : find_joint(motion, want, Prefix::kNone, -1);
     if (found < 0) {
       return Status::InvalidArgument(std::string(source_name) + ": mapping names joint \"" + want + "\" for \"" +
                                      std::string(canonical_name(joint_at(c))) + "\" but the skeleton has no such joint");

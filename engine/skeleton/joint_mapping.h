@@ -15,7 +15,22 @@
 //              may also be "mixamorigN:" or "mixamorig_")
 //   "unreal"   pelvis, spine_03|spine_02, neck_01, head, upperarm_l, lowerarm_l,
 //              hand_l, thigh_l, calf_l, foot_l, ..._r
-// Names compare case-insensitively. Where a table lists alternatives, the
+//   "biped"    (3ds Max; prefix "Bip01 ", "Bip001 " or "Bip01_") Pelvis,
+//              Spine3|Spine2|Spine1|Spine, Neck, Head, L UpperArm, L Forearm,
+//              L Hand, L Thigh, L Calf, L Foot, R ...
+//   "xsens_mvn" Pelvis, T8|T12, Neck, Head, LeftUpperArm, LeftForeArm,
+//              LeftHand, LeftUpperLeg, LeftLowerLeg, LeftFoot, Right...
+//   "rokoko"   Hips, Spine4|Spine3|Spine2|Spine1, Neck, Head, LeftArm,
+//              LeftForeArm, LeftHand, LeftThigh, LeftShin, LeftFoot, Right...
+//   "motive"   (OptiTrack) Hip|Hips, Chest|Ab, Neck, Head, LUArm, LFArm, LHand,
+//              LThigh, LShin, LFoot, R...
+//   "daz"      (Daz / Poser) hip, chestUpper|chestLower|chest|abdomenUpper|
+//              abdomen, neckLower|neck, head, lShldrBend|lShldr|lShoulder,
+//              lForearmBend|lForeArm|lElbow, lHand, lThighBend|lThigh, lShin,
+//              lFoot, r...
+// cmu_bvh also takes the old Biovision LeftUpArm / LeftLowArm / LeftLowLeg.
+// Names compare ignoring case and the separators ' ', '_', '-', '.'
+// ("Left_Arm" = "left arm" = "LeftArm"). Where a table lists alternatives, the
 // first one present that also sits below the joint already chosen for the
 // canonical parent wins (e.g. cmu_bvh picks LeftArm over LeftShoulder because
 // in the cgspeed naming LeftShoulder is the clavicle, and picks LeftShoulder
@@ -46,7 +61,8 @@ namespace mocapdb::skeleton {
 struct JointMapping {
   // Index into Motion::joints for each CanonicalJoint; all distinct, all valid.
   std::array<std::int32_t, kCanonicalJointCount> joint_index{};
-  // "cmu_bvh", "cmu_asf", "bandai", "mixamo", "unreal" or "user".
+  // "cmu_bvh", "cmu_asf", "bandai", "mixamo", "unreal", "biped", "xsens_mvn",
+  // "rokoko", "motive", "daz" or "user".
   std::string convention;
 };
 

@@ -211,5 +211,30 @@ TEST_CASE("bvh: a UTF-8 byte-order mark and CHANNELS 0 joints are accepted") {
   CHECK(r->values == std::vector<double>{4, 5});
 }
 
+TEST_CASE("bvh: joint names of several words (3ds Max Biped), with '{' on their line or the next") {
+  std::string text =
+      "HIERARCHY\nROOT Bip01\n{\nOFFSET 0 0 0\nCHANNELS 1 Yrotation\nJOINT Bip01  L\tThigh\n{\nOFFSET 0 1 0\n"
+      "CHANNELS 1 Zrotation\nJOINT Bip01 L Calf {\nOFFSET 0 1 0\nCHANNELS 1 Xrotation\nEnd Site\n{\nOFFSET 0 1 0\n}\n"
+      "}\n}\n}\nMOTION\nFrames: 1\nFrame Time: 0.5\n1 2 3\n";
+  Result<Motion> r = parse_bvh(text, "biped.bvh");
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  REQUIRE(r->joints.size() == 3);
+  CHECK(r->joints[0].name == "Bip01");
+  CHECK(r->joints[1].name == "Bip01 L Thigh");  // blanks between words become one space
+  CHECK(r->joints[2].name == "Bip01 L Calf");
+  CHECK(r->joints[2].parent == 1);
+  CHECK(r->joints[2].has_end_site);
+  CHECK(r->values == std::vector<double>{1, 2, 3});
+  // The writer keeps the names; reading its output gives the same motion.
+  auto written = write_bvh(*r);
+  REQUIRE(written.ok());
+  CHECK(written->find("JOINT Bip01 L Calf\n") != std::string::npos);
+  auto again = parse_bvh(*written, "again.bvh");
+  REQUIRE(again.ok());
+  for (std::size_t j = 0; j < 3; ++j) CHECK(again->joints[j].name == r->joints[j].name);
+  // A name still needs its '{'.
+  CHECK(error_of("HIERARCHY\nROOT A B\nOFFSET 0 0 0\n") == "mem.bvh:3: expected '{' after the joint name 'A B', got 'OFFSET'");
+}
+
 }  // namespace
 }  // namespace mocapdb::io

@@ -102,9 +102,17 @@ TEST_CASE("bvh writer: rejects motions BVH cannot express faithfully") {
   Motion m = *base;
   m.joints[1].parent = -1;
   CHECK(write_bvh(m).status().code() == Status::Code::kNotSupported);
+  // Names of several words are written as they are (parse_bvh reads them
+  // back); what it would read otherwise is refused.
   m = *base;
   m.joints[1].name = "Left Knee";
-  CHECK(write_bvh(m).status().IsInvalidArgument());
+  REQUIRE(write_bvh(m).ok());
+  CHECK(parse_bvh(*write_bvh(m), "again.bvh")->joints[1].name == "Left Knee");
+  for (const char* bad : {"Left  Knee", " Knee", "Knee ", "Left\tKnee", "Left\nKnee", "Left { Knee", "} Knee", "", "{"}) {
+    m = *base;
+    m.joints[1].name = bad;
+    CHECK_MESSAGE(write_bvh(m).status().IsInvalidArgument(), bad);
+  }
   m = *base;
   m.values.pop_back();
   CHECK(write_bvh(m).status().IsInvalidArgument());

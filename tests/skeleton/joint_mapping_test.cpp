@@ -1,6 +1,7 @@
 // Built-in name tables, the hierarchy check, user mapping files.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <fstream>
 
 #include "engine/skeleton/joint_mapping.h"
@@ -131,6 +132,119 @@ TEST_CASE("unreal table") {
   REQUIRE_MESSAGE(map.ok(), map.status().ToString());
   CHECK(map->convention == "unreal");
   CHECK(mapped_name(m, *map, CanonicalJoint::kRoot) == "pelvis");
+}
+
+TEST_CASE("biped table: 3ds Max names with a Bip01 / Bip001 prefix, spaces or underscores") {
+  for (std::string p : {"Bip01 ", "Bip001 ", "Bip01_"}) {
+    const bool underscores = p.back() == '_';
+    auto n = [&](std::string s) {
+      if (underscores) std::replace(s.begin(), s.end(), ' ', '_');
+      return p + s;
+    };
+    const std::string root = p.substr(0, p.size() - 1);  // "Bip01": the root keeps the bare prefix
+    std::vector<std::pair<std::string, std::string>> joints = {
+        {root, ""}, {n("Pelvis"), root}, {n("Spine"), n("Pelvis")}, {n("Spine1"), n("Spine")},
+        {n("Spine2"), n("Spine1")}, {n("Neck"), n("Spine2")}, {n("Head"), n("Neck")},
+        {n("L Clavicle"), n("Neck")}, {n("L UpperArm"), n("L Clavicle")}, {n("L Forearm"), n("L UpperArm")},
+        {n("L Hand"), n("L Forearm")}, {n("R Clavicle"), n("Neck")}, {n("R UpperArm"), n("R Clavicle")},
+        {n("R Forearm"), n("R UpperArm")}, {n("R Hand"), n("R Forearm")}, {n("L Thigh"), n("Spine")},
+        {n("L Calf"), n("L Thigh")}, {n("L Foot"), n("L Calf")}, {n("L Toe0"), n("L Foot")},
+        {n("R Thigh"), n("Spine")}, {n("R Calf"), n("R Thigh")}, {n("R Foot"), n("R Calf")}};
+    MotionBuilder b;
+    for (const auto& [name, parent] : joints) b.joint(name, parent.empty() ? -1 : b.find(parent), {0, 1, 0});
+    b.frame({});
+    io::Motion m = b.build();
+    auto map = map_to_canonical(m, "biped.bvh");
+    REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+    CHECK(map->convention == "biped");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kRoot) == n("Pelvis"));
+    CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == n("Spine2"));
+    CHECK(mapped_name(m, *map, CanonicalJoint::kLeftShoulder) == n("L UpperArm"));
+    CHECK(mapped_name(m, *map, CanonicalJoint::kRightKnee) == n("R Calf"));
+  }
+}
+
+TEST_CASE("xsens_mvn, rokoko, motive and daz tables") {
+  {
+    io::Motion m = skeleton_from(
+        {{"Pelvis", ""}, {"L5", "Pelvis"}, {"L3", "L5"}, {"T12", "L3"}, {"T8", "T12"}, {"Neck", "T8"},
+         {"Head", "Neck"}, {"LeftShoulder", "T8"}, {"LeftUpperArm", "LeftShoulder"}, {"LeftForearm", "LeftUpperArm"},
+         {"LeftHand", "LeftForearm"}, {"RightShoulder", "T8"}, {"RightUpperArm", "RightShoulder"},
+         {"RightForearm", "RightUpperArm"}, {"RightHand", "RightForearm"}, {"LeftUpperLeg", "Pelvis"},
+         {"LeftLowerLeg", "LeftUpperLeg"}, {"LeftFoot", "LeftLowerLeg"}, {"RightUpperLeg", "Pelvis"},
+         {"RightLowerLeg", "RightUpperLeg"}, {"RightFoot", "RightLowerLeg"}});
+    auto map = map_to_canonical(m, "mvn.bvh");
+    REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+    CHECK(map->convention == "xsens_mvn");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "T8");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kLeftElbow) == "LeftForearm");  // case-insensitive
+  }
+  {
+    io::Motion m = skeleton_from(
+        {{"Hips", ""}, {"Spine1", "Hips"}, {"Spine2", "Spine1"}, {"Spine3", "Spine2"}, {"Spine4", "Spine3"},
+         {"Neck", "Spine4"}, {"Head", "Neck"}, {"LeftShoulder", "Spine4"}, {"LeftArm", "LeftShoulder"},
+         {"LeftForeArm", "LeftArm"}, {"LeftHand", "LeftForeArm"}, {"RightShoulder", "Spine4"},
+         {"RightArm", "RightShoulder"}, {"RightForeArm", "RightArm"}, {"RightHand", "RightForeArm"},
+         {"LeftThigh", "Hips"}, {"LeftShin", "LeftThigh"}, {"LeftFoot", "LeftShin"}, {"RightThigh", "Hips"},
+         {"RightShin", "RightThigh"}, {"RightFoot", "RightShin"}});
+    auto map = map_to_canonical(m, "rokoko.bvh");
+    REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+    CHECK(map->convention == "rokoko");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "Spine4");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kLeftKnee) == "LeftShin");
+  }
+  {
+    io::Motion m = skeleton_from(
+        {{"Hip", ""}, {"Ab", "Hip"}, {"Chest", "Ab"}, {"Neck", "Chest"}, {"Head", "Neck"}, {"LShoulder", "Chest"},
+         {"LUArm", "LShoulder"}, {"LFArm", "LUArm"}, {"LHand", "LFArm"}, {"RShoulder", "Chest"},
+         {"RUArm", "RShoulder"}, {"RFArm", "RUArm"}, {"RHand", "RFArm"}, {"LThigh", "Hip"}, {"LShin", "LThigh"},
+         {"LFoot", "LShin"}, {"LToe", "LFoot"}, {"RThigh", "Hip"}, {"RShin", "RThigh"}, {"RFoot", "RShin"}});
+    auto map = map_to_canonical(m, "motive.bvh");
+    REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+    CHECK(map->convention == "motive");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kRoot) == "Hip");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kRightShoulder) == "RUArm");
+  }
+  {
+    io::Motion m = skeleton_from(
+        {{"hip", ""}, {"abdomen", "hip"}, {"chest", "abdomen"}, {"neck", "chest"}, {"head", "neck"},
+         {"lCollar", "chest"}, {"lShldr", "lCollar"}, {"lForeArm", "lShldr"}, {"lHand", "lForeArm"},
+         {"rCollar", "chest"}, {"rShldr", "rCollar"}, {"rForeArm", "rShldr"}, {"rHand", "rForeArm"},
+         {"lButtock", "hip"}, {"lThigh", "lButtock"}, {"lShin", "lThigh"}, {"lFoot", "lShin"},
+         {"rButtock", "hip"}, {"rThigh", "rButtock"}, {"rShin", "rThigh"}, {"rFoot", "rShin"}});
+    auto map = map_to_canonical(m, "daz.bvh");
+    REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+    CHECK(map->convention == "daz");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "chest");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kLeftShoulder) == "lShldr");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kRightHip) == "rThigh");
+  }
+}
+
+TEST_CASE("cmu_bvh takes the old Biovision arm and leg names, and separators in names do not matter") {
+  io::Motion old = skeleton_from(
+      {{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"}, {"LeftCollar", "Chest"},
+       {"LeftUpArm", "LeftCollar"}, {"LeftLowArm", "LeftUpArm"}, {"LeftHand", "LeftLowArm"}, {"RightCollar", "Chest"},
+       {"RightUpArm", "RightCollar"}, {"RightLowArm", "RightUpArm"}, {"RightHand", "RightLowArm"},
+       {"LeftUpLeg", "Hips"}, {"LeftLowLeg", "LeftUpLeg"}, {"LeftFoot", "LeftLowLeg"}, {"RightUpLeg", "Hips"},
+       {"RightLowLeg", "RightUpLeg"}, {"RightFoot", "RightLowLeg"}});
+  auto map = map_to_canonical(old, "biovision.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "cmu_bvh");
+  CHECK(mapped_name(old, *map, CanonicalJoint::kLeftElbow) == "LeftLowArm");
+  CHECK(mapped_name(old, *map, CanonicalJoint::kRightKnee) == "RightLowLeg");
+
+  io::Motion spaced = skeleton_from(
+      {{"hips", ""}, {"spine_2", "hips"}, {"neck", "spine_2"}, {"head", "neck"}, {"Left Arm", "spine_2"},
+       {"left-fore-arm", "Left Arm"}, {"Left.Hand", "left-fore-arm"}, {"Right Arm", "spine_2"},
+       {"right_fore_arm", "Right Arm"}, {"RIGHT HAND", "right_fore_arm"}, {"left_up_leg", "hips"},
+       {"left_leg", "left_up_leg"}, {"left_foot", "left_leg"}, {"right_up_leg", "hips"}, {"right_leg", "right_up_leg"},
+       {"right_foot", "right_leg"}});
+  auto loose = map_to_canonical(spaced, "spaced.bvh");
+  REQUIRE_MESSAGE(loose.ok(), loose.status().ToString());
+  CHECK(loose->convention == "cmu_bvh");
+  CHECK(mapped_name(spaced, *loose, CanonicalJoint::kLeftElbow) == "left-fore-arm");
+  CHECK(mapped_name(spaced, *loose, CanonicalJoint::kChest) == "spine_2");
 }
 
 TEST_CASE("an unmappable joint is an error naming the joint, the names tried and the file") {
