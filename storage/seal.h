@@ -3,8 +3,8 @@
 // Stored layout (integers little-endian):
 //   [payload][magic "MSL1" 4][crc32c(u32 key size, key, payload) 4]
 // The seal is a suffix, so the payload keeps the alignment LMDB gives the
-// value, and a build that does not know seals reads a sealed FlatBuffer
-// unchanged (the verifier ignores bytes after the buffer).
+// value. Files whose readers may not know seals are written without them
+// (SealMode::kAccept).
 //
 // Why: storage blobs inside records carry their own checksum, but the
 // FlatBuffer scalars around them (counts, heights, reference lists) and the
@@ -29,8 +29,9 @@ inline constexpr size_t kSealSize = 8;
 // the file: the caller chooses it from its own format record).
 enum class SealMode : uint8_t {
   kNone = 0,     // values are stored and returned as given
-  kAccept = 1,   // puts seal; reads check a seal when there is one and take
-                 // values without one as they are (files written before seals)
+  kAccept = 1,   // files of builds before seals: puts store values as given
+                 // (what those builds read); reads check a seal when there
+                 // is one and take values without one as they are
   kRequire = 2,  // puts seal; reads refuse a value without a valid seal
 };
 

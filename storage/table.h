@@ -36,7 +36,8 @@ class Table {
   std::string_view name() const { return name_; }
   TableFlags flags() const { return flags_; }
   unsigned int dbi() const { return dbi_; }  // LMDB handle (storage-internal use)
-  // How puts, gets and cursors of this handle seal values (storage/seal.h).
+  // How puts, gets and cursors of this handle seal values (storage/seal.h;
+  // puts seal only in kRequire).
   // Not stored in the file: the owner of the file decides from its format.
   // Sealing is for tables of one value per key (not kDupSort).
   SealMode seal() const { return seal_; }

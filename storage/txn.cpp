@@ -118,13 +118,14 @@ Status WriteTxn::put(Table table, std::string_view key, std::string_view value, 
   MOCAPDB_RETURN_IF_ERROR(before_write(table, true));
   MDB_val k = to_val(key);
   MDB_val v = to_val(value);
-  if (table.seal() == SealMode::kNone) {
+  if (table.seal() != SealMode::kRequire) {  // kAccept writes what builds before seals read
     int rc = mdb_put(state_->txn, table.dbi(), &k, &v, put_flags(flags));
     return note(rc, rc == 0 ? std::string_view() : where("put", table, key));
   }
-  // Sealed: LMDB reserves the value's space in its page and the seal is
-  // written there (no copy of the record on the heap). MDB_RESERVE is not
-  // allowed for kDupSort tables, which are never sealed (Table::with_seal).
+  // Sealed: LMDB reserves the value's space in its page and value and seal
+  // are written there (no copy of the record on the heap). MDB_RESERVE is
+  // not allowed for kDupSort tables, which are never sealed
+  // (Table::with_seal). key and value must not point into the map (txn.h).
   v.mv_size = value.size() + kSealSize;
   v.mv_data = nullptr;
   int rc = mdb_put(state_->txn, table.dbi(), &k, &v, put_flags(flags) | MDB_RESERVE);

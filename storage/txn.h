@@ -90,6 +90,10 @@ class WriteTxn : public ReadTxn {
   WriteTxn(WriteTxn&&) = delete;
   WriteTxn& operator=(WriteTxn&&) = delete;
 
+  // In a table sealed with kRequire the value is stored with its seal
+  // (storage/seal.h). REQUIRES: key and value do not point into the memory
+  // map (e.g. a view from get() or a cursor): copy them first, the put may
+  // move the page they lie on before it reads them.
   Status put(Table table, std::string_view key, std::string_view value,
              PutFlags flags = PutFlags::kOverwrite);
   // Deletes the key (all its values in a kDupSort table). NotFound if absent.

@@ -258,73 +258,116 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
     if (!f.ok()) return f.status().WithContext("meta/format");
     return decode_format(*f);
   };
+  const auto finish = [&] {
+    rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    return rep;
+  };
   {
     auto txn = env_->begin_read();
     if (!txn.ok()) return txn.status();
     auto f = read_format(*txn);
     if (!f.ok()) return f.status();
-    rep.format_before = *f;
-  }
-  const std::uint64_t batch = std::max<std::uint64_t>(1, options.batch_bytes);
-  for (const auto& [name, table] : t_.all()) {
-    if (table.seal() == storage::SealMode::kNone) continue;  // the sets
-    // Every value is read as stored and checked; those without a seal are
-    // put again through the sealing handle. A damaged value stops the
-    // upgrade (verify names it) rather than being sealed as it is.
-    const storage::Table as_stored = table.with_seal(storage::SealMode::kNone);
-    const storage::Table sealing = table.with_seal(storage::SealMode::kAccept);
-    std::string after;  // last key of the previous batch
-    bool started = false, done = false;
-    while (!done) {
-      std::uint64_t checked = 0, sealed = 0;
-      std::string last;
-      bool at_end = false;
-      Status s = env_->write([&](storage::WriteTxn& w) -> Status {
-        checked = sealed = 0;  // write() reruns fn after growing a full map
-        at_end = false;
-        std::vector<std::pair<std::string, std::string>> todo;
-        std::uint64_t bytes = 0;
-        {
-          auto c = w.cursor(as_stored);
-          bool ok = started ? c.seek(after) : c.first();
-          if (ok && started && c.key() == after) ok = c.next();
-          for (; ok && bytes < batch; ok = c.next()) {
-            ++checked;
-            last.assign(c.key());
-            auto u = storage::unseal(c.key(), c.value(), storage::SealMode::kAccept, name);
-            if (!u.ok()) return u.status();
-            if (u->sealed) continue;
-            todo.emplace_back(c.key(), c.value());  // copies: a put moves the map's pages
-            bytes += c.value().size();
-          }
-          MOCAPDB_RETURN_IF_ERROR(c.status());
-          at_end = !ok;
+    rep.format_before = rep.format_after = *f;
+    if (*f >= kFormatSealed) {  // only checked: every value must carry its seal
+      for (const auto& [name, table] : t_.all()) {
+        if (table.seal() == storage::SealMode::kNone) continue;
+        auto c = txn->cursor(table.with_seal(storage::SealMode::kRequire));
+        for (bool ok = c.first(); ok; ok = c.next()) {
+          ++rep.records_checked;
+          if (!c.value_status().ok()) return c.value_status();
         }
-        for (const auto& [k, v] : todo) MOCAPDB_RETURN_IF_ERROR(w.put(sealing, k, v));
-        sealed = todo.size();
-        return Status::OK();
-      });
-      if (!s.ok()) return s.WithContext("upgrade " + std::string(name));
-      ++rep.transactions;
-      rep.records_checked += checked;
-      rep.records_sealed += sealed;
-      if (checked > 0) after = last;
-      started = true;
-      done = at_end;
+        MOCAPDB_RETURN_IF_ERROR(c.status());
+      }
+      return finish();
     }
   }
-  if (rep.format_before < kFormatSealed) {
-    MOCAPDB_RETURN_IF_ERROR(env_->write([&](storage::WriteTxn& w) -> Status {
-      auto f = read_format(w);
-      if (!f.ok()) return f.status();
-      if (*f >= kFormatSealed) return Status::OK();
-      return w.put(t_.meta, kMetaFormat, encode_format(kFormatSealed));
-    }));
-    ++rep.transactions;
+  // An old record that fails to decode or breaks an invariant is not sealed
+  // as it is (it would then read as sound): verify must be clean first.
+  auto checked = verify();
+  if (!checked.ok()) return checked.status();
+  if (!checked->ok())
+    return Status::FailedPrecondition("upgrade: verify finds " + std::to_string(checked->problems.size()) +
+                                      " problems (first: " + checked->problems.front() +
+                                      "); nothing was changed");
+
+  // One pass over a table from the key after `after`: every value is checked
+  // (a seal that fails stops the upgrade), those without a seal are put
+  // again through the sealing handle, until `batch` record bytes (or the
+  // end). Returns whether the table's end was reached.
+  struct Pass {
+    std::uint64_t checked = 0, sealed = 0;
+    std::string last;
+    bool at_end = false;
+  };
+  const auto run_pass = [](storage::WriteTxn& w, const storage::Table& table, std::string_view name,
+                           const std::string* after, std::uint64_t batch, Pass& p) -> Status {
+    p = Pass{};  // write() reruns its fn after growing a full map
+    const storage::Table as_stored = table.with_seal(storage::SealMode::kNone);
+    const storage::Table sealing = table.with_seal(storage::SealMode::kRequire);
+    std::vector<std::pair<std::string, std::string>> todo;
+    std::uint64_t bytes = 0;
+    {
+      auto c = w.cursor(as_stored);
+      bool ok = after ? c.seek(*after) : c.first();
+      if (ok && after && c.key() == *after) ok = c.next();
+      for (; ok && bytes < batch; ok = c.next()) {
+        ++p.checked;
+        p.last.assign(c.key());
+        auto u = storage::unseal(c.key(), c.value(), storage::SealMode::kAccept, name);
+        if (!u.ok()) return u.status();
+        if (u->sealed) continue;
+        todo.emplace_back(c.key(), c.value());  // copies: put() must not read from the map
+        bytes += c.value().size();
+      }
+      MOCAPDB_RETURN_IF_ERROR(c.status());
+      p.at_end = !ok;
+    }
+    for (const auto& [k, v] : todo) MOCAPDB_RETURN_IF_ERROR(w.put(sealing, k, v));
+    p.sealed = todo.size();
+    return Status::OK();
+  };
+
+  const std::uint64_t batch = std::max<std::uint64_t>(1, options.batch_bytes);
+  for (const auto& entry : t_.all()) {
+    const std::string_view name = entry.first;  // not a structured binding: lambdas below use it (clang 14)
+    const storage::Table table = entry.second;
+    if (table.seal() == storage::SealMode::kNone) continue;  // the sets
+    std::string after;
+    bool started = false;
+    for (bool done = false; !done;) {
+      Pass p;
+      Status s = env_->write(
+          [&](storage::WriteTxn& w) { return run_pass(w, table, name, started ? &after : nullptr, batch, p); });
+      if (!s.ok()) return s.WithContext("upgrade " + std::string(name));
+      ++rep.transactions;
+      rep.records_sealed += p.sealed;
+      if (p.checked > 0) after = p.last;
+      started = true;
+      done = p.at_end;
+    }
   }
-  rep.format_after = std::max(rep.format_before, kFormatSealed);
-  rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  return rep;
+  // The last transaction holds the writer's lock: it seals what was written
+  // unsealed meanwhile (e.g. by an older build) and only then marks the file.
+  std::uint64_t late = 0, total = 0;
+  MOCAPDB_RETURN_IF_ERROR(env_->write([&](storage::WriteTxn& w) -> Status {
+    late = total = 0;
+    auto f = read_format(w);
+    if (!f.ok()) return f.status();
+    if (*f >= kFormatSealed) return Status::OK();
+    for (const auto& entry : t_.all()) {
+      if (entry.second.seal() == storage::SealMode::kNone) continue;
+      Pass p;
+      MOCAPDB_RETURN_IF_ERROR(run_pass(w, entry.second, entry.first, nullptr, UINT64_MAX, p));
+      late += p.sealed;
+      total += p.checked;
+    }
+    return w.put(t_.meta.with_seal(storage::SealMode::kRequire), kMetaFormat, encode_format(kFormatSealed));
+  }));
+  ++rep.transactions;
+  rep.records_sealed += late;
+  rep.records_checked = total;
+  rep.format_after = kFormatSealed;
+  return finish();
 }
 
 }  // namespace mocapdb::db

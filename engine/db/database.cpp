@@ -36,14 +36,15 @@ Result<std::unique_ptr<Database>> DatabaseImpl::open_impl(const std::filesystem:
 }
 
 Status DatabaseImpl::init_or_check(bool read_only) {
-  auto tables = Tables::open(*env_);
-  if (!tables.ok()) {
-    if (read_only && tables.status().IsNotFound())
-      return Status::NotSupported(env_->path().string() + ": not a mocapdb database (tables missing)");
-    return tables.status();
-  }
-  t_ = *tables;
   for (int pass = 0;; ++pass) {
+    // Tables::open reads the format record and seals accordingly.
+    auto tables = Tables::open(*env_);
+    if (!tables.ok()) {
+      if (read_only && tables.status().IsNotFound())
+        return Status::NotSupported(env_->path().string() + ": not a mocapdb database (tables missing)");
+      return tables.status();
+    }
+    t_ = *tables;
     auto txn = env_->begin_read();
     if (!txn.ok()) return txn.status();
     auto f = txn->get(t_.meta, kMetaFormat);
@@ -53,9 +54,6 @@ Status DatabaseImpl::init_or_check(bool read_only) {
       if (*v < kFormatOldest || *v > kFormatVersion)
         return Status::NotSupported("database format " + std::to_string(*v) + ", this build reads formats " +
                                     std::to_string(kFormatOldest) + ".." + std::to_string(kFormatVersion));
-      // The format record itself was read in kAccept mode; from here a file
-      // of sealed records refuses any value without a seal.
-      if (*v >= kFormatSealed) t_.require_seals();
       auto st = txn->get(t_.meta, kMetaState);
       if (!st.ok()) return st.status().IsNotFound() ? Status::Corruption("meta/state missing") : st.status();
       return decode_state(*st).status();
@@ -64,13 +62,15 @@ Status DatabaseImpl::init_or_check(bool read_only) {
     txn->end();
     if (read_only) return Status::NotSupported(env_->path().string() + ": not initialised as a mocapdb database");
     if (pass > 0) return Status::Corruption("meta/format missing after initialising the file");
+    Tables created = t_;
+    created.require_seals();  // a new file is format 3: sealed from its first record
     MOCAPDB_RETURN_IF_ERROR(env_->write([&](storage::WriteTxn& w) -> Status {
       if (w.get(t_.meta, kMetaFormat).ok()) return Status::OK();  // another process initialised it
-      MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaFormat, encode_format(kFormatCreate)));
-      MOCAPDB_RETURN_IF_ERROR(w.put(t_.meta, kMetaState, encode_state(StateRec{})));
-      return w.put(t_.meta, kMetaParams, encode_params(ParamsRec{}));
+      MOCAPDB_RETURN_IF_ERROR(w.put(created.meta, kMetaFormat, encode_format(kFormatCreate)));
+      MOCAPDB_RETURN_IF_ERROR(w.put(created.meta, kMetaState, encode_state(StateRec{})));
+      return w.put(created.meta, kMetaParams, encode_params(ParamsRec{}));
     }));
-  }  // the second pass reads the format just written (or another process's)
+  }  // the second pass opens the file as it now is (its format, or another process's)
 }
 
 int DatabaseImpl::threads() const {

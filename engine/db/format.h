@@ -15,8 +15,8 @@ namespace mocapdb::db {
 // stay readable by format-1 builds. 3: every record is sealed (a CRC-32C
 // over key and record, storage/seal.h) and a value without a seal is
 // Corruption; what format 2 allows is allowed too. Files of format 1 and 2
-// keep their format: records this build writes into them are sealed (older
-// builds read them unchanged), unsealed ones are taken as they are.
+// keep their format and are written as older builds write them (no seals;
+// a seal found is checked) until `upgrade` seals them and marks them 3.
 // This build reads 1 to 3 and creates 3.
 inline constexpr std::uint32_t kFormatVersion = 3;       // the newest this build reads
 inline constexpr std::uint32_t kFormatOldest = 1;        // the oldest it reads

@@ -1,6 +1,7 @@
 #include "engine/db/tables.h"
 
 #include "engine/db/format.h"
+#include "engine/db/records.h"
 
 namespace mocapdb::db {
 
@@ -26,7 +27,18 @@ Result<Tables> Tables::open(storage::Environment& env) {
     if (!h.ok()) return h.status().WithContext("table " + std::string(s.name));
     *s.handle = *h;
   }
+  // The format record (itself sealed from format 3 on) says which mode the
+  // file's records are in; a file without one yet is its creator's to set.
   t.set_record_seal(storage::SealMode::kAccept);
+  auto txn = env.begin_read();
+  if (!txn.ok()) return txn.status();
+  auto f = txn->get(t.meta, kMetaFormat);
+  if (f.ok()) {
+    auto v = decode_format(*f);
+    if (v.ok() && *v >= kFormatSealed) t.require_seals();  // a bad record: the opener reports it
+  } else if (!f.status().IsNotFound()) {
+    return f.status();
+  }
   return t;
 }
 

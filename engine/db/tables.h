@@ -10,10 +10,12 @@ struct Tables {
   storage::Table meta, clips, checksums, motion, features, embeddings, models, index, refdist, far, near, refseq,
       tags;
   // Opens (creating when writable) every table with its flags. The tables of
-  // one value per key (all but far, near, tags) seal their values, in mode
-  // kAccept until require_seals().
+  // one value per key (all but far, near, tags) are sealed as the file's
+  // format says (engine/db/format.h): kRequire from kFormatSealed on, else
+  // kAccept (as builds before seals wrote them; also for a file without a
+  // format record yet).
   static Result<Tables> open(storage::Environment& env);
-  // For files of format >= kFormatSealed: a record without a seal is Corruption.
+  // kRequire on every record table: what a new file is created with.
   void require_seals();
   // (name, handle) for iteration by dump/stats/verify.
   std::vector<std::pair<std::string_view, storage::Table>> all() const;

@@ -15,6 +15,7 @@ namespace {
 
 struct Checker {
   VerifyReport& report;
+  std::set<std::string, std::less<>> visited;  // tables each() went through
   void problem(const std::string& what) {
     if (report.problems.size() < 10000) report.problems.push_back(what);
   }
@@ -27,6 +28,7 @@ struct Checker {
 // recorded as a problem when not OK.
 template <typename Fn>
 void each(const storage::ReadTxn& txn, storage::Table table, std::string_view name, Checker& ck, Fn fn) {
+  ck.visited.emplace(name);
   auto c = txn.cursor(table);
   for (bool ok = c.first(); ok; ok = c.next()) {
     ++ck.report.records_checked;
@@ -71,7 +73,7 @@ Status check_ref_distances(const storage::ReadTxn& txn, const Tables& t, const I
 
 Result<VerifyReport> DatabaseImpl::verify() const {
   VerifyReport report;
-  Checker ck{report};
+  Checker ck{report, {}};
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
   auto sb = txn->get(t_.meta, kMetaState);
@@ -86,12 +88,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
     else if (auto f = decode_format(*v); f.ok()) report.format = *f;
     else ck.status(f.status());
   }
-  // Seals of the tables read by key below (the others are counted by each()).
-  for (storage::Table table : {t_.meta, t_.index, t_.refseq}) {
-    auto c = txn->cursor(table);
-    for (bool ok = c.first(); ok; ok = c.next())
-      if (c.value_status().ok() && !c.value_sealed()) ++report.unsealed_records;
-  }
+
 
   std::unordered_map<ClipId, ClipInfo> clips;
   ClipId max_id = 0;
@@ -258,6 +255,23 @@ Result<VerifyReport> DatabaseImpl::verify() const {
         for (ClipId c : near) ck.problem("near/" + std::to_string(j) + ": names clip " + std::to_string(c) + " without a row");
       }
     }
+  }
+  // Seals of the tables each() did not go through (read by key above, or
+  // not at all: index, refseq and refdist without a current index). Seal
+  // failures of records read above were reported there (meta; index and
+  // refseq through load_index_full).
+  for (const auto& [name, table] : t_.all()) {
+    if (table.seal() == storage::SealMode::kNone || ck.visited.count(name)) continue;
+    const bool read_above = name == table::kMeta || (state->index_version && name != table::kRefDist);
+    auto c = txn->cursor(table);
+    for (bool ok = c.first(); ok; ok = c.next()) {
+      if (!c.value_status().ok()) {
+        if (!read_above) ck.status(c.value_status());
+      } else if (!c.value_sealed()) {
+        ++report.unsealed_records;
+      }
+    }
+    if (!c.status().ok()) ck.problem(std::string(name) + ": " + c.status().ToString());
   }
   return report;
 }

@@ -61,7 +61,8 @@ std::string label_of(std::string_view table, std::string_view key) {
   return std::string(table) + "/" + std::string(key);
 }
 
-// Finds every record value of >= 24 bytes that occurs exactly once in the
+// Finds every record value of >= 16 bytes (a sealed u64 of `checksums` and
+// up) that occurs exactly once in the
 // file image (LMDB stores a value contiguously, inline or on overflow pages).
 std::vector<Located> locate_records(const std::filesystem::path& file, const std::string& image) {
   auto env = storage::Environment::open(file, storage::EnvOptions{});
@@ -75,7 +76,7 @@ std::vector<Located> locate_records(const std::filesystem::path& file, const std
     auto c = txn->cursor(table.with_seal(storage::SealMode::kNone));  // the stored bytes, seal included
     for (bool ok = c.first(); ok; ok = c.next()) {
       std::string_view v = c.value();
-      if (v.size() < 24) continue;
+      if (v.size() < 16) continue;
       std::size_t at = image.find(v);
       if (at == std::string::npos || image.find(v, at + 1) != std::string::npos) continue;
       Located l{label_of(name, c.key()), std::string(name), at, v.size(), 0};
@@ -281,11 +282,14 @@ std::string damage(const std::string& image, const std::vector<Located>& recs, D
       std::size_t at = in_record(false);
       std::memset(out.data() + at, 0, std::min<std::size_t>(16, out.size() - at));
       // A run that goes past the value's end may hit the next node's header
-      // (key, size) instead: detected, but named as that record.
+      // (key, size) instead: detected, but named as that record. (Named or
+      // not, a changed answer with verify clean still fails: "silent".)
       const Located* l = nullptr;
       for (const Located& r : recs)
         if (at >= r.offset && at < r.offset + r.size) l = &r;
       contained = l != nullptr && at + 16 <= l->offset + l->size;
+      // Bytes that were zero already are no damage (padding, raw blobs).
+      if (out.compare(at, 16, image, at, 16) == 0) contained = false;
       break;
     }
     case kFlipAnywhere: out[rng() % out.size()] ^= static_cast<char>(1u << (rng() % 8)); break;
@@ -338,8 +342,8 @@ std::filesystem::path build_survey_database(const TempDir& dir) {
 
 TEST_CASE("corruption: damaged database files never crash the engine's readers silently or return changed answers") {
   const std::uint64_t trials = env_u64("MOCAPDB_CORRUPTION_TRIALS", std::getenv("MOCAPDB_QUICK") ? 60 : 180);
-  // A fixed default seed keeps CI repeatable: unchecksummed FlatBuffer
-  // scalars make a rare silent change possible (reported, not asserted).
+  // A fixed default seed keeps CI repeatable (LMDB's own aborts on a damaged
+  // branch page are counted, below a bound).
   const std::uint64_t seed = env_u64("MOCAPDB_CORRUPTION_SEED", 1);
   TempDir dir;
   auto file = build_survey_database(dir);
@@ -424,7 +428,7 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
     }
     // Damage inside a record (blob or not) is always caught, and named by its key.
     const bool in_record = kind == kFlipInBlob || kind == kFlipInRecord || kind == kZeroInRecord;
-    if (in_record && !(detected && (r.named || !contained))) {
+    if (in_record && contained && !(detected && r.named)) {
       ++record_missed;
       MESSAGE("trial " << t << ": damage in " << target << " not named by verify: " << r.first_problem);
     }

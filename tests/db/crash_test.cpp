@@ -660,7 +660,7 @@ TEST_CASE("crash: every record of a new file is sealed; a record without its sea
   }
 }
 
-TEST_CASE("crash: a format-1 file (records without seals) reads as before; this build seals what it writes and keeps the format") {
+TEST_CASE("crash: a format-1 file (records without seals) reads as before; this build writes it as older builds do") {
   Planted p;
   std::string before_exact, before_index;
   {
@@ -680,15 +680,18 @@ TEST_CASE("crash: a format-1 file (records without seals) reads as before; this 
     CHECK(knn_ids(*db, p.victim, "auto") == before_index);
     REQUIRE(db->write([&](WriteBatch& b) { return b.set_tag(p.victim, "kind", "resealed"); }).ok());
   }
-  const auto after = stored_values(p.file);
-  const auto& clip = after.at({"clips", storage::encode_u64(p.victim)});
-  CHECK(storage::unseal(storage::encode_u64(p.victim), clip, storage::SealMode::kRequire, "clips").ok());
-  CHECK(storage::unseal(std::string(db::kMetaState), after.at({"meta", std::string(db::kMetaState)}),
-                        storage::SealMode::kRequire, "meta")
-            .ok());
-  const auto& format = after.at({"meta", std::string(db::kMetaFormat)});
-  CHECK_FALSE(storage::unseal(std::string(db::kMetaFormat), format, storage::SealMode::kRequire, "meta").ok());
-  CHECK(*db::decode_format(format) == 1);  // the file keeps its format: older builds still read it
+  // Nothing sealed: every value is what an older build reads (raw u64
+  // clip ids in `checksums`, records its decoders take as they are).
+  const auto older_build_reads = [&](std::uint32_t format) {
+    const auto after = stored_values(p.file);
+    CHECK(count_sealed(p.file) == 0);
+    for (const auto& [where, bytes] : after)
+      if (where.first == db::table::kChecksums) CHECK(storage::decode_u64(bytes).ok());
+    CHECK(db::decode_clip(after.at({"clips", storage::encode_u64(p.victim)}), "clips").ok());
+    CHECK(db::decode_state(after.at({"meta", std::string(db::kMetaState)})).ok());
+    CHECK(*db::decode_format(after.at({"meta", std::string(db::kMetaFormat)})) == format);
+  };
+  older_build_reads(1);
   auto db = open_db(p.file);
   auto v = db->verify();
   REQUIRE(v.ok());
@@ -712,8 +715,7 @@ TEST_CASE("crash: a format-1 file (records without seals) reads as before; this 
   REQUIRE_MESSAGE(built.ok(), built.status().ToString());
   CHECK(built->discriminant_dims == 1);
   db.reset();
-  CHECK(*db::decode_format(storage::unseal(std::string(db::kMetaFormat), stored_values(p.file).at({"meta", std::string(db::kMetaFormat)}),
-                                           storage::SealMode::kRequire, "meta")->payload) == 2);
+  older_build_reads(2);
 }
 
 TEST_CASE("crash: upgrade seals a format-1 file in batches; a failure midway leaves it readable, a rerun finishes") {
@@ -758,7 +760,7 @@ TEST_CASE("crash: upgrade seals a format-1 file in batches; a failure midway lea
     CHECK(done->format_after == 3);
     CHECK(done->records_sealed == records - 4);
     CHECK(done->records_checked == records);
-    CHECK(done->transactions >= records - 4);
+    CHECK(done->transactions >= records - 4 + 1);  // one record per batch, then the marking transaction
   }
   CHECK(count_sealed(p.file) == records);
   auto db = open_db(p.file);  // format 3 now: values without a seal are refused
@@ -769,8 +771,58 @@ TEST_CASE("crash: upgrade seals a format-1 file in batches; a failure midway lea
   CHECK(v->unsealed_records == 0);
   CHECK(knn_ids(*db, p.victim, "exact") == before_exact);
   CHECK(knn_ids(*db, p.victim, "auto") == before_index);
-  auto again = db->upgrade(UpgradeOptions{});  // nothing left to do
+  auto again = db->upgrade(UpgradeOptions{});  // format 3: only checked
   REQUIRE(again.ok());
   CHECK(again->records_sealed == 0);
+  CHECK(again->records_checked == records);
+  CHECK(again->transactions == 0);
   CHECK(again->format_before == 3);
+}
+
+TEST_CASE("crash: upgrade through a full map, of a damaged old file, and of a format-3 file with an unsealed value") {
+  SUBCASE("a full map in a batch: write() reruns it, nothing counted twice") {
+    Planted p;
+    make_format1(p);
+    const std::size_t records = stored_values(p.file).size();
+    ::setenv("MOCAPDB_FAULT", "map_full_at_put=3", 1);
+    auto db = open_db(p.file);
+    ::unsetenv("MOCAPDB_FAULT");
+    auto r = db->upgrade(UpgradeOptions{});
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    CHECK(r->records_sealed == records);
+    CHECK(r->records_checked == records);
+    db.reset();
+    CHECK(count_sealed(p.file) == records);
+  }
+  SUBCASE("an old file verify finds damaged is refused and left as it was") {
+    Planted p;
+    make_format1(p);
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) { return w.del(t.features, storage::encode_u64(p.victim)); });
+    const auto before = stored_values(p.file);
+    auto db = open_db(p.file);
+    auto r = db->upgrade(UpgradeOptions{});
+    REQUIRE_FALSE(r.ok());
+    CHECK(r.status().code() == Status::Code::kFailedPrecondition);
+    CHECK(r.status().ToString().find("features/" + std::to_string(p.victim) + ": missing") != std::string::npos);
+    db.reset();
+    CHECK(stored_values(p.file) == before);
+  }
+  SUBCASE("a format-3 file: a value without its seal is reported, not sealed") {
+    Planted p;
+    const std::string victim = storage::encode_u64(p.victim);
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) {
+      auto rec = w.get(t.clips, victim);
+      MOCAPDB_RETURN_IF_ERROR(rec.status());
+      const std::string payload(*rec);
+      return w.put(t.clips.with_seal(storage::SealMode::kNone), victim, payload);
+    });
+    const auto before = stored_values(p.file);
+    auto db = open_db(p.file);
+    auto r = db->upgrade(UpgradeOptions{});
+    REQUIRE_FALSE(r.ok());
+    CHECK(r.status().IsCorruption());
+    CHECK(r.status().ToString().find("clips/" + std::to_string(p.victim)) != std::string::npos);
+    db.reset();
+    CHECK(stored_values(p.file) == before);
+  }
 }

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <fstream>
 #include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -331,6 +332,63 @@ TEST_CASE("insert_bvh_text stores in-memory motion like a file, embeds and index
   CHECK(s.IsInvalidArgument());
   CHECK_MESSAGE(s.ToString().find("broken.bvh:5: unexpected end of file") != std::string::npos, s.ToString());
   CHECK(db->clips()->size() == before);
+}
+
+TEST_CASE("a clip renamed to 3ds Max Biped joint names (with spaces) imports as the same motion") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  const auto source = fixture("cmu/bvh/131_01.bvh");
+  std::string text;
+  {
+    std::ifstream in(source, std::ios::binary);
+    text.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  std::erase(text, '\r');  // the fixture mixes CRLF and LF lines
+  // bvh11 names -> Biped names; every other joint keeps its name.
+  const std::pair<const char*, const char*> renames[] = {
+      {"Hips", "Bip01 Pelvis"},        {"lowerback", "Bip01 Spine"},     {"Chest", "Bip01 Spine1"},
+      {"Chest2", "Bip01 Spine2"},      {"Neck", "Bip01 Neck"},           {"Head", "Bip01 Head"},
+      {"LeftCollar", "Bip01 L Clavicle"}, {"LeftShoulder", "Bip01 L UpperArm"}, {"LeftElbow", "Bip01 L Forearm"},
+      {"LeftWrist", "Bip01 L Hand"},   {"RightCollar", "Bip01 R Clavicle"}, {"RightShoulder", "Bip01 R UpperArm"},
+      {"RightElbow", "Bip01 R Forearm"}, {"RightWrist", "Bip01 R Hand"}, {"LeftHip", "Bip01 L Thigh"},
+      {"LeftKnee", "Bip01 L Calf"},    {"LeftAnkle", "Bip01 L Foot"},    {"RightHip", "Bip01 R Thigh"},
+      {"RightKnee", "Bip01 R Calf"},   {"RightAnkle", "Bip01 R Foot"}};
+  for (const auto& [from, to] : renames) {
+    for (const char* kw : {"ROOT ", "JOINT "}) {
+      const std::string line = std::string(kw) + from + "\n", with = std::string(kw) + to + "\n";
+      const auto at = text.find(line);
+      if (at != std::string::npos) text.replace(at, line.size(), with);
+    }
+  }
+  REQUIRE(text.find("JOINT Bip01 L Thigh\n") != std::string::npos);
+  REQUIRE(text.find("ROOT Bip01 Pelvis\n") != std::string::npos);
+  const auto renamed = dir / "biped_131_01.bvh";
+  std::ofstream(renamed, std::ios::binary) << text;
+  const std::filesystem::path files[] = {source, renamed};
+  auto rep = db->import(files, ImportOptions{});
+  REQUIRE(rep.ok());
+  REQUIRE(rep->inserted.size() == 2);
+  REQUIRE(db->build(small_build()).ok());
+  auto original = db->clip(rep->inserted[0]), biped = db->clip(rep->inserted[1]);
+  REQUIRE(original.ok());
+  REQUIRE(biped.ok());
+  CHECK(original->convention == "cmu_bvh");
+  CHECK(biped->convention == "biped");
+  CHECK(biped->frames == original->frames);
+  CHECK(biped->height_m == doctest::Approx(original->height_m));
+  // Same joints in every canonical role: the same features, so distance 0.
+  QueryInput q;
+  q.id = rep->inserted[1];
+  QueryParams exact;
+  exact.mode = "exact";
+  auto r = db->knn(q, 1, exact);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  REQUIRE(r->hits.size() == 1);
+  CHECK(r->hits[0].id == rep->inserted[0]);
+  CHECK(r->hits[0].distance <= 1e-9);
+  auto exported = db->export_bvh(rep->inserted[1]);
+  REQUIRE(exported.ok());
+  CHECK(exported->find("JOINT Bip01 L Thigh\n") != std::string::npos);
 }
 
 TEST_CASE("build's idle trimming reaches the stored model and the embeddings, and 0 turns it off") {

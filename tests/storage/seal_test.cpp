@@ -136,7 +136,9 @@ TEST_CASE("sealed tables: put seals, get and cursors unseal, a damaged value is 
     CHECK(txn->get(raw, encode_u64(1))->size() == 3 + kSealSize);
     CHECK(txn->get(t, encode_u64(4)).status().IsCorruption());            // required, absent
     CHECK(*txn->get(t.with_seal(SealMode::kAccept), encode_u64(4)) == "unsealed");
+    CHECK(*txn->get(t.with_seal(SealMode::kAccept), encode_u64(1)) == "one");  // a seal found is checked, removed
   }
+
   // Damage one byte of record 2 in the file.
   std::string image;
   {
@@ -174,4 +176,9 @@ TEST_CASE("sealed tables: put seals, get and cursors unseal, a damaged value is 
   CHECK(c.status().ok());
   CHECK(bad == 1);
   CHECK(seen == std::vector<std::string>{"one", big, "unsealed"});
+  txn->end();
+  // kAccept writes what builds before seals wrote: the value as given.
+  Table plain = open_table(*env, "plain");
+  REQUIRE(env->write([&](WriteTxn& w) { return w.put(plain.with_seal(SealMode::kAccept), encode_u64(5), "plain"); }).ok());
+  CHECK(get_or(*env, plain, encode_u64(5)) == "plain");
 }

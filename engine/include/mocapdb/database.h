@@ -95,7 +95,7 @@ struct UpgradeOptions {
 struct UpgradeReport {
   std::uint32_t format_before = 0, format_after = 0;
   std::uint64_t records_sealed = 0;   // rewritten with a seal by this call
-  std::uint64_t records_checked = 0;  // every record of the sealed tables
+  std::uint64_t records_checked = 0;  // records of the sealed tables (in the last pass)
   std::uint64_t transactions = 0;
   double seconds = 0;
 };
@@ -202,14 +202,17 @@ class Database {
   virtual Status copy_compacted(const std::filesystem::path& dest) const = 0;
 
   // Brings a file written by older builds (format 1 or 2) to the current
-  // format: every record without a seal is rewritten sealed, in write
-  // transactions of about options.batch_bytes each, then the file is marked
-  // format 3, from which a value without a seal is damage (older builds
-  // refuse the file from then on). A failure or a crash midway leaves a
-  // readable file of the old format with part of its records sealed: run it
-  // again to finish. Readers may query throughout; nothing else may write
-  // with an older build meanwhile (its records would be unsealed). A file
-  // already at format 3 is only checked (nothing written).
+  // format: after a clean verify() (else FailedPrecondition, nothing
+  // written), every record without a seal is rewritten sealed, in write
+  // transactions of about options.batch_bytes each; a last transaction
+  // seals what was written unsealed meanwhile and marks the file format 3,
+  // from which a value without a seal is damage (older builds refuse the
+  // file from then on). A failure or a crash midway leaves a readable file
+  // of the old format with part of its records sealed: run it again to
+  // finish. Readers may query throughout. This Database (and any other that
+  // had the file open) keeps accepting values without a seal until it is
+  // reopened. A file already at format 3 is only checked: Corruption naming
+  // the first value without a valid seal, nothing written.
   virtual Result<UpgradeReport> upgrade(const UpgradeOptions& options) = 0;
 };
 
