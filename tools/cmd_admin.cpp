@@ -68,6 +68,7 @@ void cmd_stats(const AdminArgs& a) {
   auto db = open_or_fail(a.db, read_only_options());
   auto s = take(db->stats(), "stats");
   json j;
+  j["format"] = s.format;
   j["clips"] = s.clips;
   j["frames"] = s.frames;
   j["seconds_of_motion"] = s.seconds_of_motion;
@@ -96,10 +97,11 @@ void cmd_stats(const AdminArgs& a) {
     std::cout << text(j) << "\n";
     return;
   }
-  std::printf("clips %llu, frames %llu, %.1f s of motion, file %.1f MiB (map %.1f MiB), generation %llu\n",
+  std::printf("clips %llu, frames %llu, %.1f s of motion, file %.1f MiB (map %.1f MiB), generation %llu, format %u%s\n",
               static_cast<unsigned long long>(s.clips), static_cast<unsigned long long>(s.frames),
               s.seconds_of_motion, s.file_bytes / 1048576.0, s.map_bytes / 1048576.0,
-              static_cast<unsigned long long>(s.generation));
+              static_cast<unsigned long long>(s.generation), s.format,
+              s.format >= 3 ? " (sealed records)" : " (records without seals: `mocapdb upgrade`)");
   std::printf("model v%u, index v%u (%u references, mean FAR %.1f, NEAR %.1f, slack %.4g), %llu clips since index, "
               "distance %s\n",
               s.model_version, s.index_version, s.references, s.mean_far_size, s.mean_near_size, s.index_slack,

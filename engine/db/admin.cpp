@@ -199,6 +199,8 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
   auto st = search_state(*txn);
   if (!st.ok()) return st.status();
   const SearchState& s = **st;
+  if (auto f = txn->get(t_.meta, kMetaFormat); f.ok())
+    if (auto v = decode_format(*f); v.ok()) out.format = *v;
   out.clips = s.clips.size();
   out.generation = s.state.generation;
   out.model_version = s.state.model_version;

@@ -733,6 +733,7 @@ TEST_CASE("crash: upgrade seals a format-1 file in batches; a failure midway lea
     CHECK(v->ok());
     CHECK(v->format == 1);
     CHECK(v->unsealed_records == records);
+    CHECK(db->stats()->format == 1);
   }
   UpgradeOptions small;
   small.batch_bytes = 1;  // one record per transaction
@@ -769,6 +770,7 @@ TEST_CASE("crash: upgrade seals a format-1 file in batches; a failure midway lea
   CHECK_MESSAGE(v->ok(), first_problem(*v));
   CHECK(v->format == 3);
   CHECK(v->unsealed_records == 0);
+  CHECK(db->stats()->format == 3);
   CHECK(knn_ids(*db, p.victim, "exact") == before_exact);
   CHECK(knn_ids(*db, p.victim, "auto") == before_index);
   auto again = db->upgrade(UpgradeOptions{});  // format 3: only checked

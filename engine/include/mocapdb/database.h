@@ -54,6 +54,7 @@ struct TableStats {
 };
 
 struct DatabaseStats {
+  std::uint32_t format = 0;  // the file's format version (3: every record sealed; docs/FORMAT.md)
   std::uint64_t clips = 0, frames = 0;
   double seconds_of_motion = 0;
   std::uint64_t generation = 0;
