@@ -160,7 +160,7 @@ Status DatabaseImpl::dump(const DumpOptions& options, const std::function<void(s
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
   bool any = false;
-  for (const auto& [name, table] : t_.all()) {
+  for (const auto& [name, table] : t().all()) {
     if (!options.table.empty() && options.table != name) continue;
     any = true;
     // Raw: the stored bytes, seal included.
@@ -199,7 +199,7 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
   auto st = search_state(*txn);
   if (!st.ok()) return st.status();
   const SearchState& s = **st;
-  if (auto f = txn->get(t_.meta, kMetaFormat); f.ok())
+  if (auto f = txn->get(t().meta, kMetaFormat); f.ok())
     if (auto v = decode_format(*f); v.ok()) out.format = *v;
   out.clips = s.clips.size();
   out.generation = s.state.generation;
@@ -256,7 +256,7 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
   const auto t0 = std::chrono::steady_clock::now();
   UpgradeReport rep;
   const auto read_format = [&](const storage::ReadTxn& txn) -> Result<std::uint32_t> {
-    auto f = txn.get(t_.meta, kMetaFormat);
+    auto f = txn.get(t().meta, kMetaFormat);
     if (!f.ok()) return f.status().WithContext("meta/format");
     return decode_format(*f);
   };
@@ -271,7 +271,7 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
     if (!f.ok()) return f.status();
     rep.format_before = rep.format_after = *f;
     if (*f >= kFormatSealed) {  // only checked: every value must carry its seal
-      for (const auto& [name, table] : t_.all()) {
+      for (const auto& [name, table] : t().all()) {
         if (table.seal() == storage::SealMode::kNone) continue;
         auto c = txn->cursor(table.with_seal(storage::SealMode::kRequire));
         for (bool ok = c.first(); ok; ok = c.next()) {
@@ -283,8 +283,20 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
       return finish();
     }
   }
+  if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
   // An old record that fails to decode or breaks an invariant is not sealed
-  // as it is (it would then read as sound): verify must be clean first.
+  // as it is (it would then read as sound): verify must be clean first (it
+  // decodes every record and recomputes the index rows: the upgrade's cost).
+  std::uint64_t generation = 0;
+  {
+    auto txn = env_->begin_read();
+    if (!txn.ok()) return txn.status();
+    auto st = txn->get(t().meta, kMetaState);
+    if (!st.ok()) return st.status().WithContext("meta/state");
+    auto state = decode_state(*st);
+    if (!state.ok()) return state.status();
+    generation = state->generation;
+  }
   auto checked = verify();
   if (!checked.ok()) return checked.status();
   if (!checked->ok())
@@ -330,10 +342,14 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
   };
 
   const std::uint64_t batch = std::max<std::uint64_t>(1, options.batch_bytes);
-  for (const auto& entry : t_.all()) {
+  for (const auto& entry : t().all()) {
     const std::string_view name = entry.first;  // not a structured binding: lambdas below use it (clang 14)
     const storage::Table table = entry.second;
     if (table.seal() == storage::SealMode::kNone) continue;  // the sets
+    // Raw u64 values, which older builds read only at 8 bytes: sealed in the
+    // last transaction, with the format (FlatBuffer records sealed before
+    // it still read in those builds: the verifier ignores trailing bytes).
+    if (name == table::kChecksums) continue;
     std::string after;
     bool started = false;
     for (bool done = false; !done;) {
@@ -343,32 +359,42 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
       if (!s.ok()) return s.WithContext("upgrade " + std::string(name));
       ++rep.transactions;
       rep.records_sealed += p.sealed;
+      rep.records_checked += p.checked;
       if (p.checked > 0) after = p.last;
       started = true;
       done = p.at_end;
     }
   }
-  // The last transaction holds the writer's lock: it seals what was written
-  // unsealed meanwhile (e.g. by an older build) and only then marks the file.
-  std::uint64_t late = 0, total = 0;
+  // The last transaction holds the writer's lock: it seals `checksums`, and
+  // when anything was written since the batches began (every write bumps
+  // meta/state's generation, in older builds too) it rescans for values
+  // written unsealed meanwhile; then it marks the file.
+  std::uint64_t late = 0, seen = 0;
   MOCAPDB_RETURN_IF_ERROR(env_->write([&](storage::WriteTxn& w) -> Status {
-    late = total = 0;
+    late = seen = 0;
     auto f = read_format(w);
     if (!f.ok()) return f.status();
     if (*f >= kFormatSealed) return Status::OK();
-    for (const auto& entry : t_.all()) {
+    auto st = w.get(t().meta, kMetaState);
+    if (!st.ok()) return st.status().WithContext("meta/state");
+    auto state = decode_state(*st);
+    if (!state.ok()) return state.status();
+    const bool written_meanwhile = state->generation != generation;
+    for (const auto& entry : t().all()) {
       if (entry.second.seal() == storage::SealMode::kNone) continue;
+      if (!written_meanwhile && entry.first != table::kChecksums) continue;
       Pass p;
       MOCAPDB_RETURN_IF_ERROR(run_pass(w, entry.second, entry.first, nullptr, UINT64_MAX, p));
       late += p.sealed;
-      total += p.checked;
+      if (entry.first == table::kChecksums) seen += p.checked;
     }
-    return w.put(t_.meta.with_seal(storage::SealMode::kRequire), kMetaFormat, encode_format(kFormatSealed));
+    return w.put(t().meta.with_seal(storage::SealMode::kRequire), kMetaFormat, encode_format(kFormatSealed));
   }));
   ++rep.transactions;
   rep.records_sealed += late;
-  rep.records_checked = total;
+  rep.records_checked += seen;
   rep.format_after = kFormatSealed;
+  sealed_.store(true, std::memory_order_release);  // this handle's next writes seal
   return finish();
 }
 

@@ -89,8 +89,21 @@ Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, s
       if (!mb.ok()) return mb.status().WithContext("motion/" + std::to_string(*id));
       auto m = decode_motion(*mb, "motion/" + std::to_string(*id));
       if (!m.ok()) return m.status();
+      // The mapping is not stored: recompute it, and accept it only when the
+      // built-in table that mapped the clip at import maps it again (a
+      // mapping file's choice, or another table's, could pick other joints).
+      auto cb = txn.get(t.clips, storage::encode_u64(*id));
+      if (!cb.ok()) return cb.status().WithContext("clips/" + std::to_string(*id));
+      auto info = decode_clip(*cb, "clips/" + std::to_string(*id));
+      if (!info.ok()) return info.status();
       auto mapping = skeleton::map_to_canonical(*m, "clip " + std::to_string(*id));
       if (!mapping.ok()) return mapping.status();
+      if (mapping->convention != info->convention)
+        return Status::FailedPrecondition(
+            "clip " + std::to_string(*id) + " (" + info->name + ") was imported with the '" + info->convention +
+            "' joint mapping" + (info->convention == "user" ? " (a mapping file)" : "") +
+            ", which a build at another frame rate cannot recompute (it finds '" + mapping->convention +
+            "'): remove and re-import it, or build at " + std::to_string(d.features.fps) + " fps");
       features::FeatureOptions fo;
       fo.fps = fps;
       auto cf = features::compute_features(*m, *mapping, fo);
@@ -334,7 +347,7 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   {
     auto txn = env_->begin_read();
     if (!txn.ok()) return txn.status();
-    auto sb = txn->get(t_.meta, kMetaState);
+    auto sb = txn->get(t().meta, kMetaState);
     if (!sb.ok()) return sb.status();
     auto st = decode_state(*sb);
     if (!st.ok()) return st.status();
@@ -354,14 +367,14 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
     // rebuilt too (as --reindex would: write_index replaces every record).
     if (!new_model && state.index_version != 0 && !o.skip_index && !o.reindex && !o.index_only) {
       IndexState header;
-      distance_changed = !load_index_header(*txn, t_, header).ok() || header.kind != *kind ||
+      distance_changed = !load_index_header(*txn, t(), header).ok() || header.kind != *kind ||
                          (*kind == distance::DistanceKind::kDtw && header.dparams.band != o.band);
     }
     double fps = new_model ? o.fps : mdl->spec().features.fps;
-    MOCAPDB_RETURN_IF_ERROR(load_features(*txn, t_, fps, clips));
+    MOCAPDB_RETURN_IF_ERROR(load_features(*txn, t(), fps, clips));
     const auto keys = o.discriminant_tag == "none" ? std::vector<std::string>{} : split_tag_keys(o.discriminant_tag);
     if (new_model && o.discriminant_dims > 0 && !keys.empty())
-      MOCAPDB_RETURN_IF_ERROR(load_classes(*txn, t_, keys, clips));
+      MOCAPDB_RETURN_IF_ERROR(load_classes(*txn, t(), keys, clips));
   }
   const double t0 = now();
   if (new_model) {
@@ -395,22 +408,22 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
     if (s.generation != seen_generation)
       return Status::Aborted("the database changed while building; run build again");
     if (mdl->discriminant()) {  // format-1 builds must refuse the file rather than drop the part (format.h)
-      auto f = txn.get(t_.meta, kMetaFormat);
+      auto f = txn.get(t().meta, kMetaFormat);
       if (!f.ok()) return f.status();
       auto v = decode_format(*f);
       if (!v.ok()) return v.status();
       if (*v < kFormatDiscriminant)
-        MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaFormat, encode_format(kFormatDiscriminant)));
+        MOCAPDB_RETURN_IF_ERROR(txn.put(t().meta, kMetaFormat, encode_format(kFormatDiscriminant)));
     }
     if (new_model) {
-      MOCAPDB_RETURN_IF_ERROR(txn.put(t_.models, storage::encode_u32(mdl->version()), mdl->encode()));
+      MOCAPDB_RETURN_IF_ERROR(txn.put(t().models, storage::encode_u32(mdl->version()), mdl->encode()));
       s.model_version = mdl->version();
     }
-    MOCAPDB_RETURN_IF_ERROR(txn.put(t_.meta, kMetaParams, encode_params(params)));
+    MOCAPDB_RETURN_IF_ERROR(txn.put(t().meta, kMetaParams, encode_params(params)));
     ++s.embedding_epoch;  // every embedding is rewritten below (even under the same model version)
     for (const auto& c : clips) {
       std::string key = storage::encode_u64(c.id);
-      if (c.features_recomputed) MOCAPDB_RETURN_IF_ERROR(txn.put(t_.features, key, encode_features(c.features)));
+      if (c.features_recomputed) MOCAPDB_RETURN_IF_ERROR(txn.put(t().features, key, encode_features(c.features)));
       FramesRec rec;
       rec.frames = c.embedded.frames;
       rec.dims = c.embedded.dims;
@@ -418,15 +431,15 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
       rec.residual_mean = c.embedded.residual_mean;
       rec.residual_max = c.embedded.residual_max;
       rec.values = c.embedded.values;
-      MOCAPDB_RETURN_IF_ERROR(txn.put(t_.embeddings, key, encode_embedding(rec)));
+      MOCAPDB_RETURN_IF_ERROR(txn.put(t().embeddings, key, encode_embedding(rec)));
     }
     if (idx) {
-      MOCAPDB_RETURN_IF_ERROR(write_index(txn, t_, *idx));
+      MOCAPDB_RETURN_IF_ERROR(write_index(txn, t(), *idx));
       s.index_version = idx->version;
       s.clips_since_index = 0;
     } else if (new_model || o.skip_index) {
       // An index over another model's embeddings would answer wrongly: drop it.
-      for (auto table : {t_.refdist, t_.far, t_.near, t_.refseq, t_.index}) MOCAPDB_RETURN_IF_ERROR(txn.clear(table));
+      for (auto table : {t().refdist, t().far, t().near, t().refseq, t().index}) MOCAPDB_RETURN_IF_ERROR(txn.clear(table));
       s.index_version = 0;
     }
     return Status::OK();

@@ -37,24 +37,28 @@ Result<std::unique_ptr<Database>> DatabaseImpl::open_impl(const std::filesystem:
 
 Status DatabaseImpl::init_or_check(bool read_only) {
   for (int pass = 0;; ++pass) {
-    // Tables::open reads the format record and seals accordingly.
     auto tables = Tables::open(*env_);
     if (!tables.ok()) {
       if (read_only && tables.status().IsNotFound())
         return Status::NotSupported(env_->path().string() + ": not a mocapdb database (tables missing)");
       return tables.status();
     }
-    t_ = *tables;
+    t_accept_ = t_require_ = *tables;
+    t_accept_.set_seals(storage::SealMode::kAccept);
+    t_require_.set_seals(storage::SealMode::kRequire);
     auto txn = env_->begin_read();
     if (!txn.ok()) return txn.status();
-    auto f = txn->get(t_.meta, kMetaFormat);
+    auto f = txn->get(t_accept_.meta, kMetaFormat);
     if (f.ok()) {
       auto v = decode_format(*f);
       if (!v.ok()) return v.status();
       if (*v < kFormatOldest || *v > kFormatVersion)
         return Status::NotSupported("database format " + std::to_string(*v) + ", this build reads formats " +
                                     std::to_string(kFormatOldest) + ".." + std::to_string(kFormatVersion));
-      auto st = txn->get(t_.meta, kMetaState);
+      // The mode follows the format read here (not Tables::open's own read:
+      // another process may have initialised the file in between).
+      sealed_.store(*v >= kFormatSealed, std::memory_order_release);
+      auto st = txn->get(t().meta, kMetaState);
       if (!st.ok()) return st.status().IsNotFound() ? Status::Corruption("meta/state missing") : st.status();
       return decode_state(*st).status();
     }
@@ -62,15 +66,28 @@ Status DatabaseImpl::init_or_check(bool read_only) {
     txn->end();
     if (read_only) return Status::NotSupported(env_->path().string() + ": not initialised as a mocapdb database");
     if (pass > 0) return Status::Corruption("meta/format missing after initialising the file");
-    Tables created = t_;
-    created.require_seals();  // a new file is format 3: sealed from its first record
     MOCAPDB_RETURN_IF_ERROR(env_->write([&](storage::WriteTxn& w) -> Status {
-      if (w.get(t_.meta, kMetaFormat).ok()) return Status::OK();  // another process initialised it
+      if (w.get(t_accept_.meta, kMetaFormat).ok()) return Status::OK();  // another process initialised it
+      // A file with records but no format record is damaged, not new:
+      // initialising it would reset its state (and reuse clip ids).
+      if (w.get(t_accept_.meta, kMetaState).ok() || w.cursor(t_accept_.clips).first())
+        return Status::Corruption(env_->path().string() + ": meta/format missing in a database that holds records");
+      const Tables& created = t_require_;  // a new file is format 3: sealed from its first record
       MOCAPDB_RETURN_IF_ERROR(w.put(created.meta, kMetaFormat, encode_format(kFormatCreate)));
       MOCAPDB_RETURN_IF_ERROR(w.put(created.meta, kMetaState, encode_state(StateRec{})));
       return w.put(created.meta, kMetaParams, encode_params(ParamsRec{}));
     }));
   }  // the second pass opens the file as it now is (its format, or another process's)
+}
+
+Status DatabaseImpl::follow_format(const storage::ReadTxn& txn) {
+  if (sealed_.load(std::memory_order_acquire)) return Status::OK();  // never goes back
+  auto f = txn.get(t_accept_.meta, kMetaFormat);
+  if (!f.ok()) return f.status().WithContext("meta/format");
+  auto v = decode_format(*f);
+  if (!v.ok()) return v.status();
+  if (*v >= kFormatSealed) sealed_.store(true, std::memory_order_release);
+  return Status::OK();
 }
 
 int DatabaseImpl::threads() const {
@@ -82,14 +99,17 @@ Status DatabaseImpl::write_with_state(const std::function<Status(storage::WriteT
   if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
   std::lock_guard<std::mutex> lock(write_mu_);
   return env_->write([&](storage::WriteTxn& txn) -> Status {
-    auto bytes = txn.get(t_.meta, kMetaState);
+    // Another handle or process may have upgraded the file since we looked:
+    // its puts must then seal (the writer's lock is held from here).
+    MOCAPDB_RETURN_IF_ERROR(follow_format(txn));
+    auto bytes = txn.get(t().meta, kMetaState);
     if (!bytes.ok()) return bytes.status().WithContext("meta/state");
     auto state = decode_state(*bytes);
     if (!state.ok()) return state.status();
     StateRec s = *state;
     MOCAPDB_RETURN_IF_ERROR(fn(txn, s));
     s.generation = state->generation + 1;
-    return txn.put(t_.meta, kMetaState, encode_state(s));
+    return txn.put(t().meta, kMetaState, encode_state(s));
   });
 }
 
@@ -99,7 +119,7 @@ Result<std::shared_ptr<const EmbeddingModel>> DatabaseImpl::model(const storage:
     std::lock_guard<std::mutex> lock(cache_mu_);
     if (model_cache_ && model_cache_->version() == version) return model_cache_;
   }
-  auto bytes = txn.get(t_.models, storage::encode_u32(version));
+  auto bytes = txn.get(t().models, storage::encode_u32(version));
   if (!bytes.ok())
     return bytes.status().IsNotFound() ? Status::Corruption("models/" + std::to_string(version) + ": missing")
                                        : bytes.status();
@@ -111,7 +131,7 @@ Result<std::shared_ptr<const EmbeddingModel>> DatabaseImpl::model(const storage:
 }
 
 Result<std::shared_ptr<const SearchState>> DatabaseImpl::search_state(const storage::ReadTxn& txn) const {
-  auto bytes = txn.get(t_.meta, kMetaState);
+  auto bytes = txn.get(t().meta, kMetaState);
   if (!bytes.ok()) return bytes.status().WithContext("meta/state");
   auto state = decode_state(*bytes);
   if (!state.ok()) return state.status();
@@ -124,7 +144,7 @@ Result<std::shared_ptr<const SearchState>> DatabaseImpl::search_state(const stor
   // Another generation of the same model and index: derive it from the
   // cached one (what an insert/remove/tag changes), not from scratch.
   if (cached) {
-    auto s = refresh_search_state(txn, t_, *cached, *state);
+    auto s = refresh_search_state(txn, t(), *cached, *state);
     if (s.ok()) {
       std::lock_guard<std::mutex> lock(cache_mu_);
       if (!search_cache_ || search_cache_->state.generation <= state->generation) search_cache_ = *s;
@@ -139,7 +159,7 @@ Result<std::shared_ptr<const SearchState>> DatabaseImpl::search_state(const stor
     if (!got.ok()) return got.status();
     m = *got;
   }
-  auto s = load_search_state(txn, t_, *state, m);
+  auto s = load_search_state(txn, t(), *state, m);
   if (!s.ok()) return s.status();
   std::lock_guard<std::mutex> lock(cache_mu_);
   if (!search_cache_ || search_cache_->state.generation <= state->generation) search_cache_ = *s;
@@ -154,7 +174,7 @@ std::string tag_key(const std::string& k, const std::string& v) { return k + "="
 
 Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, const PreparedClip& p, ClipId* out) {
   std::string sum = encode_u64(p.info.checksum);
-  if (auto dup = txn.get(t_.checksums, sum); dup.ok()) {
+  if (auto dup = txn.get(t().checksums, sum); dup.ok()) {
     auto other = storage::decode_u64(*dup);
     return Status::AlreadyExists(p.path.string() + ": already imported as clip " +
                                  (other.ok() ? std::to_string(*other) : std::string("?")));
@@ -165,11 +185,11 @@ Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, co
   info.id = state.next_clip_id++;
   info.imported_unix = static_cast<std::int64_t>(std::time(nullptr));
   std::string key = encode_u64(info.id);
-  MOCAPDB_RETURN_IF_ERROR(txn.put(t_.clips, key, encode_clip(info, p.format), storage::PutFlags::kNoOverwrite));
-  MOCAPDB_RETURN_IF_ERROR(txn.put(t_.checksums, sum, key));
-  MOCAPDB_RETURN_IF_ERROR(txn.put(t_.motion, key, encode_motion(p.motion)));
-  MOCAPDB_RETURN_IF_ERROR(txn.put(t_.features, key, encode_features(p.features)));
-  for (const auto& [k, v] : info.tags) MOCAPDB_RETURN_IF_ERROR(txn.put(t_.tags, tag_key(k, v), key));
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t().clips, key, encode_clip(info, p.format), storage::PutFlags::kNoOverwrite));
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t().checksums, sum, key));
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t().motion, key, encode_motion(p.motion)));
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t().features, key, encode_features(p.features)));
+  for (const auto& [k, v] : info.tags) MOCAPDB_RETURN_IF_ERROR(txn.put(t().tags, tag_key(k, v), key));
   if (state.model_version != 0) {
     auto m = model(txn, state.model_version);
     if (!m.ok()) return m.status();
@@ -191,10 +211,10 @@ Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, co
     rec.residual_mean = e.residual_mean;
     rec.residual_max = e.residual_max;
     rec.values = e.values;
-    MOCAPDB_RETURN_IF_ERROR(txn.put(t_.embeddings, key, encode_embedding(rec)));
+    MOCAPDB_RETURN_IF_ERROR(txn.put(t().embeddings, key, encode_embedding(rec)));
     if (state.index_version != 0) {
       IndexState idx;
-      MOCAPDB_RETURN_IF_ERROR(load_index_header(txn, t_, idx));
+      MOCAPDB_RETURN_IF_ERROR(load_index_header(txn, t(), idx));
       if (idx.model_version == state.model_version) {
         distance::Workspace ws;
         distance::SeqView view{rec.values.data(), rec.frames, rec.dims};
@@ -203,7 +223,7 @@ Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, co
           dists[j] = static_cast<float>(distance::compute(view, idx.refs[j].view(), idx.dparams, distance::kInfinity, ws));
         auto row = index::make_row(idx.dri, info.id, std::move(dists));
         if (!row.ok()) return row.status();
-        MOCAPDB_RETURN_IF_ERROR(index_insert_row(txn, t_, idx, *row));
+        MOCAPDB_RETURN_IF_ERROR(index_insert_row(txn, t(), idx, *row));
         ++state.clips_since_index;
       }
     }
@@ -215,25 +235,25 @@ Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, co
 
 Status DatabaseImpl::remove_in(storage::WriteTxn& txn, StateRec& state, ClipId id) {
   std::string key = encode_u64(id);
-  auto bytes = txn.get(t_.clips, key);
+  auto bytes = txn.get(t().clips, key);
   if (!bytes.ok()) return bytes.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : bytes.status();
   auto info = decode_clip(*bytes, "clips/" + std::to_string(id));
   if (!info.ok()) return info.status();
   for (const auto& [k, v] : info->tags) {
-    Status s = txn.del_dup(t_.tags, tag_key(k, v), key);
+    Status s = txn.del_dup(t().tags, tag_key(k, v), key);
     if (!s.ok() && !s.IsNotFound()) return s;
   }
-  Status s = txn.del(t_.checksums, encode_u64(info->checksum));
+  Status s = txn.del(t().checksums, encode_u64(info->checksum));
   if (!s.ok() && !s.IsNotFound()) return s;
-  for (auto table : {t_.clips, t_.motion, t_.features, t_.embeddings}) {
+  for (auto table : {t().clips, t().motion, t().features, t().embeddings}) {
     Status d = txn.del(table, key);
     if (!d.ok() && !d.IsNotFound()) return d;
   }
   if (state.index_version != 0) {
     IndexState idx;
-    Status h = load_index_header(txn, t_, idx);
+    Status h = load_index_header(txn, t(), idx);
     if (h.ok()) {
-      MOCAPDB_RETURN_IF_ERROR(index_remove_row(txn, t_, idx, id));
+      MOCAPDB_RETURN_IF_ERROR(index_remove_row(txn, t(), idx, id));
     } else if (!h.IsNotFound()) {
       return h;
     }
@@ -246,27 +266,27 @@ Status DatabaseImpl::set_tag_in(storage::WriteTxn& txn, ClipId id, const std::st
   auto tag = parse_tag(key + "=" + value);
   if (!tag.ok() && !value.empty()) return tag.status();
   std::string k = encode_u64(id);
-  auto bytes = txn.get(t_.clips, k);
+  auto bytes = txn.get(t().clips, k);
   if (!bytes.ok()) return bytes.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : bytes.status();
   auto info = decode_clip(*bytes, "clips/" + std::to_string(id));
   if (!info.ok()) return info.status();
   auto it = info->tags.find(key);
   if (it != info->tags.end()) {
-    Status s = txn.del_dup(t_.tags, tag_key(key, it->second), k);
+    Status s = txn.del_dup(t().tags, tag_key(key, it->second), k);
     if (!s.ok() && !s.IsNotFound()) return s;
     info->tags.erase(it);
   }
   if (!value.empty()) {
     info->tags[key] = value;
-    MOCAPDB_RETURN_IF_ERROR(txn.put(t_.tags, tag_key(key, value), k));
+    MOCAPDB_RETURN_IF_ERROR(txn.put(t().tags, tag_key(key, value), k));
   }
-  auto motion = txn.get(t_.motion, k);
+  auto motion = txn.get(t().motion, k);
   std::uint8_t format = 0;
   if (motion.ok()) {
     auto m = decode_motion(*motion, "motion/" + std::to_string(id));
     if (m.ok()) format = static_cast<std::uint8_t>(m->format);
   }
-  return txn.put(t_.clips, k, encode_clip(*info, info->format == "asf/amc" ? 1 : format));
+  return txn.put(t().clips, k, encode_clip(*info, info->format == "asf/amc" ? 1 : format));
 }
 
 namespace {
@@ -355,7 +375,7 @@ Result<std::vector<ClipInfo>> DatabaseImpl::clips(const std::map<std::string, st
 Result<std::string> DatabaseImpl::export_bvh(ClipId id) const {
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
-  auto bytes = txn->get(t_.motion, encode_u64(id));
+  auto bytes = txn->get(t().motion, encode_u64(id));
   if (!bytes.ok()) return bytes.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : bytes.status();
   auto m = decode_motion(*bytes, "motion/" + std::to_string(id));
   if (!m.ok()) return m.status();

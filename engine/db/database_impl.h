@@ -3,6 +3,7 @@
 // index/). Internal; the API is mocapdb/database.h.
 #pragma once
 
+#include <atomic>
 #include <memory>
 #include <mutex>
 #include <optional>
@@ -92,7 +93,7 @@ class DatabaseImpl final : public Database {
   int threads() const;
   // Workers for one query (QueryWorkerPool: threads kept between queries).
   QueryWorkerPool::Lease query_workers(int threads) const { return query_workers_.acquire(threads); }
-  const Tables& tables() const { return t_; }
+  const Tables& tables() const { return t(); }
   storage::Environment& env() const { return *env_; }
 
  private:
@@ -103,8 +104,18 @@ class DatabaseImpl final : public Database {
                                           const QueryParams& params) const;
   Status import_batch(std::vector<PreparedClip>& prepared, ImportReport& report, bool strict);
 
+  // The table handles as the file's format says: t_accept_ (format 1-2:
+  // written as older builds write them), t_require_ (format 3: sealed).
+  // sealed_ only goes false -> true: at open, when a write transaction reads
+  // format >= 3 (another handle or process upgraded the file), and when
+  // upgrade() marks it. Readers may use either set meanwhile.
+  const Tables& t() const { return sealed_.load(std::memory_order_acquire) ? t_require_ : t_accept_; }
+  // Inside a write transaction: follows the file's format before any put.
+  Status follow_format(const storage::ReadTxn& txn);
+
   std::unique_ptr<storage::Environment> env_;
-  Tables t_;
+  Tables t_accept_, t_require_;
+  std::atomic<bool> sealed_{false};
   Options options_;
   std::mutex write_mu_;
   mutable std::mutex cache_mu_;

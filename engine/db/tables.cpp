@@ -29,20 +29,20 @@ Result<Tables> Tables::open(storage::Environment& env) {
   }
   // The format record (itself sealed from format 3 on) says which mode the
   // file's records are in; a file without one yet is its creator's to set.
-  t.set_record_seal(storage::SealMode::kAccept);
+  t.set_seals(storage::SealMode::kAccept);
   auto txn = env.begin_read();
   if (!txn.ok()) return txn.status();
   auto f = txn->get(t.meta, kMetaFormat);
   if (f.ok()) {
     auto v = decode_format(*f);
-    if (v.ok() && *v >= kFormatSealed) t.require_seals();  // a bad record: the opener reports it
+    if (v.ok() && *v >= kFormatSealed) t.set_seals(storage::SealMode::kRequire);  // a bad record: the opener reports it
   } else if (!f.status().IsNotFound()) {
     return f.status();
   }
   return t;
 }
 
-void Tables::set_record_seal(storage::SealMode mode) {
+void Tables::set_seals(storage::SealMode mode) {
   // far, near and tags are LMDB-sorted sets of u64 ids, never sealed
   // (verify checks them against the records they derive from).
   for (storage::Table* r :
@@ -50,7 +50,6 @@ void Tables::set_record_seal(storage::SealMode mode) {
     *r = r->with_seal(mode);
 }
 
-void Tables::require_seals() { set_record_seal(storage::SealMode::kRequire); }
 
 std::vector<std::pair<std::string_view, storage::Table>> Tables::all() const {
   return {{table::kMeta, meta},       {table::kClips, clips},     {table::kChecksums, checksums},

@@ -15,13 +15,10 @@ struct Tables {
   // kAccept (as builds before seals wrote them; also for a file without a
   // format record yet).
   static Result<Tables> open(storage::Environment& env);
-  // kRequire on every record table: what a new file is created with.
-  void require_seals();
+  // This mode on every record table (kRequire: what a new file is created with).
+  void set_seals(storage::SealMode mode);
   // (name, handle) for iteration by dump/stats/verify.
   std::vector<std::pair<std::string_view, storage::Table>> all() const;
-
- private:
-  void set_record_seal(storage::SealMode mode);
 };
 
 }  // namespace mocapdb::db

@@ -99,10 +99,10 @@ Status BvhParser::parse_hierarchy() {
   return cur_.error("expected MOTION after the hierarchy, got " + quote_token(tok));
 }
 
-// Appends the joint named by the rest of its line (3ds Max Biped writes
-// "JOINT Bip01 L Thigh": the words are joined by single spaces), reads its
-// '{' (on that line or the next) and pushes it on `open` (the joints whose
-// '}' is still to come).
+// Appends the joint named by the words after JOINT / ROOT on its line (3ds
+// Max Biped writes "JOINT Bip01 L Thigh": joined by single spaces), up to a
+// '{', a '}' or a keyword of the format (which stay to be read), reads its
+// '{' and pushes it on `open` (the joints whose '}' is still to come).
 Status BvhParser::open_joint(std::int32_t parent, std::vector<OpenJoint>* open) {
   std::string_view first = cur_.next_token();
   if (first.empty()) return cur_.error("unexpected end of file: expected a joint name");
@@ -112,6 +112,11 @@ Status BvhParser::open_joint(std::int32_t parent, std::vector<OpenJoint>* open) 
   for (std::string_view word = cur_.line_token(); !word.empty(); word = cur_.line_token()) {
     if (word == "{") {
       brace_read = true;
+      break;
+    }
+    if (word == "}" || word == "OFFSET" || word == "CHANNELS" || word == "JOINT" || word == "End" ||
+        word == "ROOT" || word == "MOTION") {
+      cur_.unread(word);
       break;
     }
     name += ' ';

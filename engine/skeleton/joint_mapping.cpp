@@ -11,7 +11,7 @@ namespace {
 // strings end the list.
 using Alternatives = std::array<std::string_view, 5>;
 // A prefix the source tool puts before every joint name, removed before comparing.
-enum class Prefix { kNone, kMixamo, kBiped };
+enum class Prefix { kNone, kMixamo, kBiped, kAsset };
 struct NameTable {
   std::string_view convention;
   Prefix prefix;
@@ -22,8 +22,8 @@ struct NameTable {
 constexpr NameTable kTables[] = {
     {"cmu_bvh", Prefix::kNone,
      {{{"Hips"}, {"Chest2", "Spine2", "Spine1", "Chest", "Spine"}, {"Neck", "Neck1"}, {"Head"},
-       {"LeftArm", "LeftShoulder", "LeftUpArm"}, {"LeftForeArm", "LeftElbow", "LeftLowArm"}, {"LeftWrist", "LeftHand"},
-       {"RightArm", "RightShoulder", "RightUpArm"}, {"RightForeArm", "RightElbow", "RightLowArm"},
+       {"LeftArm", "LeftUpArm", "LeftShoulder"}, {"LeftForeArm", "LeftElbow", "LeftLowArm"}, {"LeftWrist", "LeftHand"},
+       {"RightArm", "RightUpArm", "RightShoulder"}, {"RightForeArm", "RightElbow", "RightLowArm"},
        {"RightWrist", "RightHand"}, {"LeftUpLeg", "LeftHip"}, {"LeftLeg", "LeftKnee", "LeftLowLeg"},
        {"LeftAnkle", "LeftFoot"}, {"RightUpLeg", "RightHip"}, {"RightLeg", "RightKnee", "RightLowLeg"},
        {"RightAnkle", "RightFoot"}}}},
@@ -55,14 +55,14 @@ constexpr NameTable kTables[] = {
      {{{"Hips"}, {"Spine4", "Spine3", "Spine2", "Spine1"}, {"Neck"}, {"Head"},
        {"LeftArm"}, {"LeftForeArm"}, {"LeftHand"}, {"RightArm"}, {"RightForeArm"}, {"RightHand"},
        {"LeftThigh"}, {"LeftShin"}, {"LeftFoot"}, {"RightThigh"}, {"RightShin"}, {"RightFoot"}}}},
-    {"motive", Prefix::kNone,
+    {"motive", Prefix::kAsset,
      {{{"Hip", "Hips"}, {"Chest", "Ab"}, {"Neck"}, {"Head"},
        {"LUArm"}, {"LFArm"}, {"LHand"}, {"RUArm"}, {"RFArm"}, {"RHand"},
        {"LThigh"}, {"LShin"}, {"LFoot"}, {"RThigh"}, {"RShin"}, {"RFoot"}}}},
     {"daz", Prefix::kNone,
      {{{"hip"}, {"chestUpper", "chestLower", "chest", "abdomenUpper", "abdomen"}, {"neckLower", "neck"}, {"head"},
-       {"lShldrBend", "lShldr", "lShoulder"}, {"lForearmBend", "lForeArm", "lElbow"}, {"lHand"},
-       {"rShldrBend", "rShldr", "rShoulder"}, {"rForearmBend", "rForeArm", "rElbow"}, {"rHand"},
+       {"lShldrBend", "lShldr"}, {"lForearmBend", "lForeArm"}, {"lHand"},
+       {"rShldrBend", "rShldr"}, {"rForearmBend", "rForeArm"}, {"rHand"},
        {"lThighBend", "lThigh"}, {"lShin"}, {"lFoot"}, {"rThighBend", "rThigh"}, {"rShin"}, {"rFoot"}}}},
 };
 
@@ -89,11 +89,16 @@ bool iequals(std::string_view a, std::string_view b) {
   return true;
 }
 
-// "<tool><digits><separator>Name" -> "Name"; other names unchanged. Mixamo:
+// "<tool><digits><separator>Name" -> "Name"; other names unchanged. Motive:
+// the asset name and '_' before each bone name. Mixamo:
 // "mixamorig:Hips", "mixamorig1:Hips", "mixamorig_Hips"; 3ds Max Biped:
 // "Bip01 L Thigh", "Bip001 L Thigh", "Bip01_L_Thigh" (the root "Bip01" stays).
 std::string_view strip_prefix(std::string_view name, Prefix prefix) {
   if (prefix == Prefix::kNone) return name;
+  if (prefix == Prefix::kAsset) {  // OptiTrack Motive: "Skeleton1_LThigh" (its own names have no '_')
+    const size_t cut = name.rfind('_');
+    return cut == std::string_view::npos ? name : name.substr(cut + 1);
+  }
   const std::string_view tool = prefix == Prefix::kMixamo ? "mixamorig" : "Bip";
   if (name.size() <= tool.size() || !iequals(name.substr(0, tool.size()), tool)) return name;
   size_t i = tool.size();

@@ -18,17 +18,22 @@
 //   "biped"    (3ds Max; prefix "Bip01 ", "Bip001 " or "Bip01_") Pelvis,
 //              Spine3|Spine2|Spine1|Spine, Neck, Head, L UpperArm, L Forearm,
 //              L Hand, L Thigh, L Calf, L Foot, R ...
-//   "xsens_mvn" Pelvis, T8|T12, Neck, Head, LeftUpperArm, LeftForeArm,
-//              LeftHand, LeftUpperLeg, LeftLowerLeg, LeftFoot, Right...
+//   "xsens_mvn" (MVN segment names, as in MVNX / FBX exports; MVN's BVH
+//              export uses Hips / Chest.. / LeftCollar / LeftShoulder /
+//              LeftElbow / LeftHip / LeftKnee / LeftAnkle: cmu_bvh) Pelvis,
+//              T8|T12, Neck, Head, LeftUpperArm, LeftForeArm, LeftHand,
+//              LeftUpperLeg, LeftLowerLeg, LeftFoot, Right...
 //   "rokoko"   Hips, Spine4|Spine3|Spine2|Spine1, Neck, Head, LeftArm,
 //              LeftForeArm, LeftHand, LeftThigh, LeftShin, LeftFoot, Right...
-//   "motive"   (OptiTrack) Hip|Hips, Chest|Ab, Neck, Head, LUArm, LFArm, LHand,
-//              LThigh, LShin, LFoot, R...
+//   "motive"   (OptiTrack; an asset-name prefix "Skeleton1_" is removed)
+//              Hip|Hips, Chest|Ab, Neck, Head, LUArm, LFArm, LHand, LThigh,
+//              LShin, LFoot, R...
 //   "daz"      (Daz / Poser) hip, chestUpper|chestLower|chest|abdomenUpper|
-//              abdomen, neckLower|neck, head, lShldrBend|lShldr|lShoulder,
-//              lForearmBend|lForeArm|lElbow, lHand, lThighBend|lThigh, lShin,
-//              lFoot, r...
-// cmu_bvh also takes the old Biovision LeftUpArm / LeftLowArm / LeftLowLeg.
+//              abdomen, neckLower|neck, head, lShldrBend|lShldr,
+//              lForearmBend|lForeArm, lHand, lThighBend|lThigh, lShin, lFoot,
+//              r...
+// cmu_bvh also takes the old Biovision LeftUpArm / LeftLowArm / LeftLowLeg
+// (LeftUpArm before LeftShoulder, which is then the clavicle).
 // Names compare ignoring case and the separators ' ', '_', '-', '.'
 // ("Left_Arm" = "left arm" = "LeftArm"). Where a table lists alternatives, the
 // first one present that also sits below the joint already chosen for the

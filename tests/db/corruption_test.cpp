@@ -260,9 +260,9 @@ const std::array<std::string, kDamages> kDamageNames = {"flip in record", "zero 
 // Applies damage `kind` to a copy of `image`; sets `target` to the damaged
 // record's label when the damage is inside a located record.
 std::string damage(const std::string& image, const std::vector<Located>& recs, Damage kind, std::mt19937_64& rng,
-                   std::string& target, std::string& table, bool& contained) {
+                   std::string& target, std::string& table, bool& contained, bool& changed) {
   std::string out = image;
-  contained = true;
+  contained = changed = true;
   target.clear();
   table.clear();
   auto in_record = [&](bool blob_only) -> std::size_t {
@@ -289,7 +289,7 @@ std::string damage(const std::string& image, const std::vector<Located>& recs, D
         if (at >= r.offset && at < r.offset + r.size) l = &r;
       contained = l != nullptr && at + 16 <= l->offset + l->size;
       // Bytes that were zero already are no damage (padding, raw blobs).
-      if (out.compare(at, 16, image, at, 16) == 0) contained = false;
+      changed = out.compare(at, 16, image, at, 16) != 0;
       break;
     }
     case kFlipAnywhere: out[rng() % out.size()] ^= static_cast<char>(1u << (rng() % 8)); break;
@@ -390,8 +390,8 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
     std::string target, table;
     std::filesystem::remove(damaged);
     std::filesystem::remove(damaged.string() + "-lock");
-    bool contained = true;
-    write_file(damaged, damage(image, recs, kind, rng, target, table, contained));
+    bool contained = true, changed = true;
+    write_file(damaged, damage(image, recs, kind, rng, target, table, contained, changed));
     ChildReport r;
     bool got = read_in_child(damaged, pristine, target, r);
     Tally& k = tally[kind];
@@ -426,9 +426,10 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
     } else {
       ++k.no_effect;
     }
-    // Damage inside a record (blob or not) is always caught, and named by its key.
+    // Damage inside a record (blob or not) is always caught, and named by its
+    // key when it stays inside the record.
     const bool in_record = kind == kFlipInBlob || kind == kFlipInRecord || kind == kZeroInRecord;
-    if (in_record && contained && !(detected && r.named)) {
+    if (in_record && changed && !(detected && (r.named || !contained))) {
       ++record_missed;
       MESSAGE("trial " << t << ": damage in " << target << " not named by verify: " << r.first_problem);
     }

@@ -747,6 +747,10 @@ TEST_CASE("crash: upgrade seals a format-1 file in batches; a failure midway lea
     CHECK(failed.status().ToString().find("injected commit failure") != std::string::npos);
   }
   CHECK(count_sealed(p.file) == 4);
+  // Still what an older build reads: `checksums` (raw u64 ids) is sealed
+  // only with the format, in the last transaction.
+  for (const auto& [where, bytes] : stored_values(p.file))
+    if (where.first == db::table::kChecksums) CHECK(storage::decode_u64(bytes).ok());
   {
     auto db = open_db(p.file);
     auto v = db->verify();
@@ -761,7 +765,9 @@ TEST_CASE("crash: upgrade seals a format-1 file in batches; a failure midway lea
     CHECK(done->format_after == 3);
     CHECK(done->records_sealed == records - 4);
     CHECK(done->records_checked == records);
-    CHECK(done->transactions >= records - 4 + 1);  // one record per batch, then the marking transaction
+    const std::size_t checksums = db->clips()->size();  // one per clip
+    // One record per batch, then the marking transaction, which seals `checksums`.
+    CHECK(done->transactions >= records - 4 - checksums + 1);
   }
   CHECK(count_sealed(p.file) == records);
   auto db = open_db(p.file);  // format 3 now: values without a seal are refused
@@ -773,6 +779,14 @@ TEST_CASE("crash: upgrade seals a format-1 file in batches; a failure midway lea
   CHECK(db->stats()->format == 3);
   CHECK(knn_ids(*db, p.victim, "exact") == before_exact);
   CHECK(knn_ids(*db, p.victim, "auto") == before_index);
+  // This handle's writes are sealed from now on; the file reopens clean.
+  REQUIRE(db->write([&](WriteBatch& b) { return b.set_tag(p.victim, "after", "upgrade"); }).ok());
+  db.reset();
+  db = open_db(p.file);
+  v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+  CHECK(v->unsealed_records == 0);
   auto again = db->upgrade(UpgradeOptions{});  // format 3: only checked
   REQUIRE(again.ok());
   CHECK(again->records_sealed == 0);
@@ -827,4 +841,27 @@ TEST_CASE("crash: upgrade through a full map, of a damaged old file, and of a fo
     db.reset();
     CHECK(stored_values(p.file) == before);
   }
+}
+
+TEST_CASE("crash: a Database that had a format-1 file open while another process upgraded it seals its next write") {
+  const auto cli = cli_binary();
+  if (!std::filesystem::exists(cli)) {
+    WARN_MESSAGE(false, "CLI not built at " << cli.string() << ": skipped");
+    return;
+  }
+  Planted p;
+  make_format1(p);
+  auto db = open_db(p.file);
+  REQUIRE(db->stats()->format == 1);
+  std::string out;
+  REQUIRE(run_cli(p.dir.path(), {"upgrade", "--json", p.file.string()}, out) == 0);
+  CHECK(out.find("\"format_after\":3") != std::string::npos);
+  REQUIRE(db->write([&](WriteBatch& b) { return b.set_tag(p.victim, "kind", "written after the upgrade"); }).ok());
+  db.reset();
+  CHECK(count_sealed(p.file) == stored_values(p.file).size());
+  db = open_db(p.file);  // format 3 now: an unsealed value would not open
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+  CHECK(db->clip(p.victim)->tags.at("kind") == "written after the upgrade");
 }

@@ -59,38 +59,6 @@ std::filesystem::path hostile_database(const TempDir& dir, ClipId* id) {
   return file;
 }
 
-// The CLI binary beside this test binary's build tree, if built.
-std::filesystem::path cli_binary() {
-  std::error_code ec;
-  auto self = std::filesystem::read_symlink("/proc/self/exe", ec);
-  return ec ? std::filesystem::path() : self.parent_path().parent_path() / "tools" / "mocapdb";
-}
-
-// Runs the CLI with `args` in `cwd`; returns the exit code, stdout in `out`.
-int run_cli(const std::filesystem::path& cwd, const std::vector<std::string>& args, std::string& out) {
-  auto capture = cwd / ".." / "cli-stdout";
-  std::fflush(nullptr);
-  pid_t pid = ::fork();
-  REQUIRE(pid >= 0);
-  if (pid == 0) {
-    if (::chdir(cwd.c_str()) != 0) ::_exit(120);
-    if (!std::freopen(capture.c_str(), "w", stdout)) ::_exit(121);
-    std::vector<char*> argv;
-    std::string bin = cli_binary().string();
-    argv.push_back(bin.data());
-    std::vector<std::string> copy = args;
-    for (auto& a : copy) argv.push_back(a.data());
-    argv.push_back(nullptr);
-    ::execv(bin.c_str(), argv.data());
-    ::_exit(122);
-  }
-  int status = 0;
-  REQUIRE(::waitpid(pid, &status, 0) == pid);
-  out = read_file(capture);
-  std::filesystem::remove(capture);
-  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-}
-
 }  // namespace
 
 TEST_CASE("security: hostile clip names and tags are data in dump and export") {

@@ -232,8 +232,14 @@ TEST_CASE("bvh: joint names of several words (3ds Max Biped), with '{' on their 
   auto again = parse_bvh(*written, "again.bvh");
   REQUIRE(again.ok());
   for (std::size_t j = 0; j < 3; ++j) CHECK(again->joints[j].name == r->joints[j].name);
-  // A name still needs its '{'.
+  // A name still needs its '{', and ends at a keyword or '}' on its line
+  // (errors read as before names could hold spaces).
   CHECK(error_of("HIERARCHY\nROOT A B\nOFFSET 0 0 0\n") == "mem.bvh:3: expected '{' after the joint name 'A B', got 'OFFSET'");
+  const std::string head = "HIERARCHY\nROOT A\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n";
+  CHECK(error_of(head + "JOINT B OFFSET 0 1 0\n") == "mem.bvh:6: expected '{' after the joint name 'B', got 'OFFSET'");
+  CHECK(error_of(head + "JOINT B }\n") == "mem.bvh:6: expected '{' after the joint name 'B', got '}'");
+  CHECK(error_of(head + "JOINT B CHANNELS 1 Yrotation\n") ==
+        "mem.bvh:6: expected '{' after the joint name 'B', got 'CHANNELS'");
 }
 
 }  // namespace

@@ -193,6 +193,22 @@ TEST_CASE("xsens_mvn, rokoko, motive and daz tables") {
     CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "Spine4");
     CHECK(mapped_name(m, *map, CanonicalJoint::kLeftKnee) == "LeftShin");
   }
+  for (const char* asset : {"", "Skeleton1_", "my_take_"}) {  // Motive prefixes bones with the asset name
+    auto n = [&](const char* name) { return std::string(asset) + name; };
+    MotionBuilder b;
+    const std::pair<const char*, const char*> bones[] = {
+        {"Hip", ""}, {"Ab", "Hip"}, {"Chest", "Ab"}, {"Neck", "Chest"}, {"Head", "Neck"}, {"LShoulder", "Chest"},
+        {"LUArm", "LShoulder"}, {"LFArm", "LUArm"}, {"LHand", "LFArm"}, {"RShoulder", "Chest"},
+        {"RUArm", "RShoulder"}, {"RFArm", "RUArm"}, {"RHand", "RFArm"}, {"LThigh", "Hip"}, {"LShin", "LThigh"},
+        {"LFoot", "LShin"}, {"RThigh", "Hip"}, {"RShin", "RThigh"}, {"RFoot", "RShin"}};
+    for (const auto& [bone, parent] : bones) b.joint(n(bone), *parent ? b.find(n(parent)) : -1, {0, 1, 0});
+    b.frame({});
+    io::Motion m = b.build();
+    auto map = map_to_canonical(m, "motive_prefixed.bvh");
+    REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+    CHECK(map->convention == "motive");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kLeftWrist) == n("LHand"));
+  }
   {
     io::Motion m = skeleton_from(
         {{"Hip", ""}, {"Ab", "Hip"}, {"Chest", "Ab"}, {"Neck", "Chest"}, {"Head", "Neck"}, {"LShoulder", "Chest"},
@@ -231,7 +247,19 @@ TEST_CASE("cmu_bvh takes the old Biovision arm and leg names, and separators in 
   auto map = map_to_canonical(old, "biovision.bvh");
   REQUIRE_MESSAGE(map.ok(), map.status().ToString());
   CHECK(map->convention == "cmu_bvh");
+  CHECK(mapped_name(old, *map, CanonicalJoint::kLeftShoulder) == "LeftUpArm");
   CHECK(mapped_name(old, *map, CanonicalJoint::kLeftElbow) == "LeftLowArm");
+  // With a LeftShoulder (the clavicle here) as well, the upper arm still wins.
+  io::Motion both = skeleton_from(
+      {{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"}, {"LeftShoulder", "Chest"},
+       {"LeftUpArm", "LeftShoulder"}, {"LeftLowArm", "LeftUpArm"}, {"LeftHand", "LeftLowArm"}, {"RightShoulder", "Chest"},
+       {"RightUpArm", "RightShoulder"}, {"RightLowArm", "RightUpArm"}, {"RightHand", "RightLowArm"},
+       {"LeftUpLeg", "Hips"}, {"LeftLowLeg", "LeftUpLeg"}, {"LeftFoot", "LeftLowLeg"}, {"RightUpLeg", "Hips"},
+       {"RightLowLeg", "RightUpLeg"}, {"RightFoot", "RightLowLeg"}});
+  auto both_map = map_to_canonical(both, "biovision2.bvh");
+  REQUIRE_MESSAGE(both_map.ok(), both_map.status().ToString());
+  CHECK(mapped_name(both, *both_map, CanonicalJoint::kLeftShoulder) == "LeftUpArm");
+  CHECK(mapped_name(both, *both_map, CanonicalJoint::kRightShoulder) == "RightUpArm");
   CHECK(mapped_name(old, *map, CanonicalJoint::kRightKnee) == "RightLowLeg");
 
   io::Motion spaced = skeleton_from(

@@ -96,7 +96,7 @@ struct UpgradeOptions {
 struct UpgradeReport {
   std::uint32_t format_before = 0, format_after = 0;
   std::uint64_t records_sealed = 0;   // rewritten with a seal by this call
-  std::uint64_t records_checked = 0;  // records of the sealed tables (in the last pass)
+  std::uint64_t records_checked = 0;  // records of the sealed tables, each counted once
   std::uint64_t transactions = 0;
   double seconds = 0;
 };
@@ -208,12 +208,14 @@ class Database {
   // transactions of about options.batch_bytes each; a last transaction
   // seals what was written unsealed meanwhile and marks the file format 3,
   // from which a value without a seal is damage (older builds refuse the
-  // file from then on). A failure or a crash midway leaves a readable file
-  // of the old format with part of its records sealed: run it again to
-  // finish. Readers may query throughout. This Database (and any other that
-  // had the file open) keeps accepting values without a seal until it is
-  // reopened. A file already at format 3 is only checked: Corruption naming
-  // the first value without a valid seal, nothing written.
+  // file from then on: none may have it open meanwhile). A failure or a
+  // crash midway leaves a readable file of the old format with part of its
+  // records sealed: run it again to finish. Readers may query throughout;
+  // this and every other Database of this build seal their writes from
+  // their next write transaction on (each reads the format under the
+  // writer's lock). A file already at format 3 is only checked: Corruption
+  // naming the first value without a valid seal, nothing written.
+  // FailedPrecondition on a read-only Database.
   virtual Result<UpgradeReport> upgrade(const UpgradeOptions& options) = 0;
 };
 
