@@ -391,6 +391,39 @@ TEST_CASE("a clip renamed to 3ds Max Biped joint names (with spaces) imports as 
   CHECK(exported->find("JOINT Bip01 L Thigh\n") != std::string::npos);
 }
 
+TEST_CASE("a build at another frame rate refuses a clip imported with a mapping file, and recomputes the others") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  // 131_01's bvh11 names, but the chest mapped to Chest (cmu_bvh picks Chest2).
+  const auto mapping = dir / "map.json";
+  std::ofstream(mapping) << R"({"root":"Hips","chest":"Chest","neck":"Neck","head":"Head",
+    "left_shoulder":"LeftShoulder","left_elbow":"LeftElbow","left_wrist":"LeftWrist",
+    "right_shoulder":"RightShoulder","right_elbow":"RightElbow","right_wrist":"RightWrist",
+    "left_hip":"LeftHip","left_knee":"LeftKnee","left_ankle":"LeftAnkle",
+    "right_hip":"RightHip","right_knee":"RightKnee","right_ankle":"RightAnkle"})";
+  ImportOptions with_map;
+  with_map.mapping_file = mapping;
+  const std::filesystem::path mapped[] = {fixture("cmu/bvh/131_01.bvh")};
+  auto a = db->import(mapped, with_map);
+  REQUIRE(a.ok());
+  REQUIRE(a->inserted.size() == 1);
+  CHECK(db->clip(a->inserted[0])->convention == "user");
+  const std::filesystem::path plain[] = {fixture("cmu/bvh/131_02.bvh"), fixture("cmu/bvh/131_03.bvh")};
+  REQUIRE(db->import(plain, ImportOptions{}).ok());
+  BuildOptions o = small_build();
+  REQUIRE(db->build(o).ok());  // the import's frame rate: nothing recomputed
+  o.fps = 20;
+  o.retrain = true;
+  auto refused = db->build(o);
+  REQUIRE_FALSE(refused.ok());
+  CHECK(refused.status().code() == Status::Code::kFailedPrecondition);
+  CHECK_MESSAGE(refused.status().ToString().find("mapping file") != std::string::npos, refused.status().ToString());
+  CHECK(refused.status().ToString().find("131_01") != std::string::npos);
+  REQUIRE(db->remove(a->inserted[0]).ok());
+  auto rebuilt = db->build(o);  // the built-in table maps the others again
+  REQUIRE_MESSAGE(rebuilt.ok(), rebuilt.status().ToString());
+}
+
 TEST_CASE("build's idle trimming reaches the stored model and the embeddings, and 0 turns it off") {
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");
