@@ -98,7 +98,11 @@ struct BuildOptions {
   std::size_t sample_frames = 3000;  // training frames (n)
   int neighbors = 10;                // Isomap k
   int dims = 12;                     // d
-  double fps = 10.0;                 // feature frame rate (Hz)
+  // Feature frame rate (Hz). Clips whose features were made at another rate
+  // are re-featurised from their stored motion; one imported with a mapping
+  // file (or mapped by another name table than the current one would pick)
+  // is refused with FailedPrecondition naming it (the mapping is not stored).
+  double fps = 10.0;
   float position_weight = 1.0f, angle_weight = 1.0f, velocity_weight = 1.0f;
   // Idle trimming (stored in the model; applied to stored and query clips
   // alike): leading / trailing frames whose motion energy is below this
