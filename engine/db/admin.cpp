@@ -160,7 +160,7 @@ Status DatabaseImpl::dump(const DumpOptions& options, const std::function<void(s
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
   bool any = false;
-  for (const auto& [name, table] : t().all()) {
+  for (const auto& [name, table] : t(*txn).all()) {
     if (!options.table.empty() && options.table != name) continue;
     any = true;
     // Raw: the stored bytes, seal included.
@@ -199,7 +199,7 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
   auto st = search_state(*txn);
   if (!st.ok()) return st.status();
   const SearchState& s = **st;
-  if (auto f = txn->get(t().meta, kMetaFormat); f.ok())
+  if (auto f = txn->get(t(*txn).meta, kMetaFormat); f.ok())
     if (auto v = decode_format(*f); v.ok()) out.format = *v;
   out.clips = s.clips.size();
   out.generation = s.state.generation;
@@ -256,7 +256,7 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
   const auto t0 = std::chrono::steady_clock::now();
   UpgradeReport rep;
   const auto read_format = [&](const storage::ReadTxn& txn) -> Result<std::uint32_t> {
-    auto f = txn.get(t().meta, kMetaFormat);
+    auto f = txn.get(t(txn).meta, kMetaFormat);
     if (!f.ok()) return f.status().WithContext("meta/format");
     return decode_format(*f);
   };
@@ -271,7 +271,8 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
     if (!f.ok()) return f.status();
     rep.format_before = rep.format_after = *f;
     if (*f >= kFormatSealed) {  // only checked: every value must carry its seal
-      for (const auto& [name, table] : t().all()) {
+      sealed_from(txn->snapshot_id());
+      for (const auto& [name, table] : t(*txn).all()) {
         if (table.seal() == storage::SealMode::kNone) continue;
         auto c = txn->cursor(table.with_seal(storage::SealMode::kRequire));
         for (bool ok = c.first(); ok; ok = c.next()) {
@@ -291,7 +292,7 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
   {
     auto txn = env_->begin_read();
     if (!txn.ok()) return txn.status();
-    auto st = txn->get(t().meta, kMetaState);
+    auto st = txn->get(t(*txn).meta, kMetaState);
     if (!st.ok()) return st.status().WithContext("meta/state");
     auto state = decode_state(*st);
     if (!state.ok()) return state.status();
@@ -369,9 +370,10 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
   // when anything was written since the batches began (every write bumps
   // meta/state's generation, in older builds too) it rescans for values
   // written unsealed meanwhile; then it marks the file.
-  std::uint64_t late = 0, seen = 0;
+  std::uint64_t late = 0, seen = 0, marked_in = 0;
   MOCAPDB_RETURN_IF_ERROR(env_->write([&](storage::WriteTxn& w) -> Status {
     late = seen = 0;
+    marked_in = w.snapshot_id();  // this transaction's id: later snapshots see format 3
     auto f = read_format(w);
     if (!f.ok()) return f.status();
     if (*f >= kFormatSealed) return Status::OK();
@@ -394,7 +396,7 @@ Result<UpgradeReport> DatabaseImpl::upgrade(const UpgradeOptions& options) {
   rep.records_sealed += late;
   rep.records_checked += seen;
   rep.format_after = kFormatSealed;
-  sealed_.store(true, std::memory_order_release);  // this handle's next writes seal
+  sealed_from(marked_in);  // this handle's next writes seal; snapshots from the mark on are checked
   return finish();
 }
 

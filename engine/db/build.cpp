@@ -347,7 +347,7 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   {
     auto txn = env_->begin_read();
     if (!txn.ok()) return txn.status();
-    auto sb = txn->get(t().meta, kMetaState);
+    auto sb = txn->get(t(*txn).meta, kMetaState);
     if (!sb.ok()) return sb.status();
     auto st = decode_state(*sb);
     if (!st.ok()) return st.status();
@@ -367,14 +367,14 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
     // rebuilt too (as --reindex would: write_index replaces every record).
     if (!new_model && state.index_version != 0 && !o.skip_index && !o.reindex && !o.index_only) {
       IndexState header;
-      distance_changed = !load_index_header(*txn, t(), header).ok() || header.kind != *kind ||
+      distance_changed = !load_index_header(*txn, t(*txn), header).ok() || header.kind != *kind ||
                          (*kind == distance::DistanceKind::kDtw && header.dparams.band != o.band);
     }
     double fps = new_model ? o.fps : mdl->spec().features.fps;
-    MOCAPDB_RETURN_IF_ERROR(load_features(*txn, t(), fps, clips));
+    MOCAPDB_RETURN_IF_ERROR(load_features(*txn, t(*txn), fps, clips));
     const auto keys = o.discriminant_tag == "none" ? std::vector<std::string>{} : split_tag_keys(o.discriminant_tag);
     if (new_model && o.discriminant_dims > 0 && !keys.empty())
-      MOCAPDB_RETURN_IF_ERROR(load_classes(*txn, t(), keys, clips));
+      MOCAPDB_RETURN_IF_ERROR(load_classes(*txn, t(*txn), keys, clips));
   }
   const double t0 = now();
   if (new_model) {

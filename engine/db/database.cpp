@@ -57,7 +57,7 @@ Status DatabaseImpl::init_or_check(bool read_only) {
                                     std::to_string(kFormatOldest) + ".." + std::to_string(kFormatVersion));
       // The mode follows the format read here (not Tables::open's own read:
       // another process may have initialised the file in between).
-      sealed_.store(*v >= kFormatSealed, std::memory_order_release);
+      if (*v >= kFormatSealed) sealed_from(txn->snapshot_id());
       auto st = txn->get(t().meta, kMetaState);
       if (!st.ok()) return st.status().IsNotFound() ? Status::Corruption("meta/state missing") : st.status();
       return decode_state(*st).status();
@@ -70,7 +70,9 @@ Status DatabaseImpl::init_or_check(bool read_only) {
       if (w.get(t_accept_.meta, kMetaFormat).ok()) return Status::OK();  // another process initialised it
       // A file with records but no format record is damaged, not new:
       // initialising it would reset its state (and reuse clip ids).
-      if (w.get(t_accept_.meta, kMetaState).ok() || w.cursor(t_accept_.clips).first())
+      bool holds_records = !w.get(t_accept_.meta, kMetaState).status().IsNotFound();  // damaged counts too
+      for (const auto& [name, table] : t_accept_.all()) holds_records = holds_records || w.cursor(table).first();
+      if (holds_records)
         return Status::Corruption(env_->path().string() + ": meta/format missing in a database that holds records");
       const Tables& created = t_require_;  // a new file is format 3: sealed from its first record
       MOCAPDB_RETURN_IF_ERROR(w.put(created.meta, kMetaFormat, encode_format(kFormatCreate)));
@@ -81,13 +83,19 @@ Status DatabaseImpl::init_or_check(bool read_only) {
 }
 
 Status DatabaseImpl::follow_format(const storage::ReadTxn& txn) {
-  if (sealed_.load(std::memory_order_acquire)) return Status::OK();  // never goes back
+  if (sealed_since_.load(std::memory_order_acquire) != kNotSealed) return Status::OK();  // never goes back
   auto f = txn.get(t_accept_.meta, kMetaFormat);
   if (!f.ok()) return f.status().WithContext("meta/format");
   auto v = decode_format(*f);
   if (!v.ok()) return v.status();
-  if (*v >= kFormatSealed) sealed_.store(true, std::memory_order_release);
+  if (*v >= kFormatSealed) sealed_from(txn.snapshot_id());
   return Status::OK();
+}
+
+void DatabaseImpl::sealed_from(std::uint64_t txn_id) {
+  std::uint64_t seen = sealed_since_.load(std::memory_order_acquire);
+  while (txn_id < seen && !sealed_since_.compare_exchange_weak(seen, txn_id, std::memory_order_acq_rel)) {
+  }
 }
 
 int DatabaseImpl::threads() const {
@@ -119,7 +127,7 @@ Result<std::shared_ptr<const EmbeddingModel>> DatabaseImpl::model(const storage:
     std::lock_guard<std::mutex> lock(cache_mu_);
     if (model_cache_ && model_cache_->version() == version) return model_cache_;
   }
-  auto bytes = txn.get(t().models, storage::encode_u32(version));
+  auto bytes = txn.get(t(txn).models, storage::encode_u32(version));
   if (!bytes.ok())
     return bytes.status().IsNotFound() ? Status::Corruption("models/" + std::to_string(version) + ": missing")
                                        : bytes.status();
@@ -131,7 +139,7 @@ Result<std::shared_ptr<const EmbeddingModel>> DatabaseImpl::model(const storage:
 }
 
 Result<std::shared_ptr<const SearchState>> DatabaseImpl::search_state(const storage::ReadTxn& txn) const {
-  auto bytes = txn.get(t().meta, kMetaState);
+  auto bytes = txn.get(t(txn).meta, kMetaState);
   if (!bytes.ok()) return bytes.status().WithContext("meta/state");
   auto state = decode_state(*bytes);
   if (!state.ok()) return state.status();
@@ -144,7 +152,7 @@ Result<std::shared_ptr<const SearchState>> DatabaseImpl::search_state(const stor
   // Another generation of the same model and index: derive it from the
   // cached one (what an insert/remove/tag changes), not from scratch.
   if (cached) {
-    auto s = refresh_search_state(txn, t(), *cached, *state);
+    auto s = refresh_search_state(txn, t(txn), *cached, *state);
     if (s.ok()) {
       std::lock_guard<std::mutex> lock(cache_mu_);
       if (!search_cache_ || search_cache_->state.generation <= state->generation) search_cache_ = *s;
@@ -159,7 +167,7 @@ Result<std::shared_ptr<const SearchState>> DatabaseImpl::search_state(const stor
     if (!got.ok()) return got.status();
     m = *got;
   }
-  auto s = load_search_state(txn, t(), *state, m);
+  auto s = load_search_state(txn, t(txn), *state, m);
   if (!s.ok()) return s.status();
   std::lock_guard<std::mutex> lock(cache_mu_);
   if (!search_cache_ || search_cache_->state.generation <= state->generation) search_cache_ = *s;
@@ -375,7 +383,7 @@ Result<std::vector<ClipInfo>> DatabaseImpl::clips(const std::map<std::string, st
 Result<std::string> DatabaseImpl::export_bvh(ClipId id) const {
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
-  auto bytes = txn->get(t().motion, encode_u64(id));
+  auto bytes = txn->get(t(*txn).motion, encode_u64(id));
   if (!bytes.ok()) return bytes.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : bytes.status();
   auto m = decode_motion(*bytes, "motion/" + std::to_string(id));
   if (!m.ok()) return m.status();

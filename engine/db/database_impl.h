@@ -106,16 +106,27 @@ class DatabaseImpl final : public Database {
 
   // The table handles as the file's format says: t_accept_ (format 1-2:
   // written as older builds write them), t_require_ (format 3: sealed).
-  // sealed_ only goes false -> true: at open, when a write transaction reads
-  // format >= 3 (another handle or process upgraded the file), and when
-  // upgrade() marks it. Readers may use either set meanwhile.
-  const Tables& t() const { return sealed_.load(std::memory_order_acquire) ? t_require_ : t_accept_; }
+  // sealed_since_ is the first LMDB transaction id known to see format 3
+  // (UINT64_MAX: none yet); it only goes down: at open from the format it
+  // reads, in every write transaction (follow_format: another handle or
+  // process may have upgraded the file), after upgrade() marks it.
+  // t(txn): the set for that snapshot (one taken before the upgrade's
+  // commit still holds unsealed values); t(): for write transactions, after
+  // follow_format.
+  const Tables& t(const storage::ReadTxn& txn) const {
+    return txn.snapshot_id() >= sealed_since_.load(std::memory_order_acquire) ? t_require_ : t_accept_;
+  }
+  const Tables& t() const {
+    return sealed_since_.load(std::memory_order_acquire) != kNotSealed ? t_require_ : t_accept_;
+  }
   // Inside a write transaction: follows the file's format before any put.
   Status follow_format(const storage::ReadTxn& txn);
+  void sealed_from(std::uint64_t txn_id);  // lowers sealed_since_ to txn_id
 
   std::unique_ptr<storage::Environment> env_;
+  static constexpr std::uint64_t kNotSealed = UINT64_MAX;
   Tables t_accept_, t_require_;
-  std::atomic<bool> sealed_{false};
+  std::atomic<std::uint64_t> sealed_since_{kNotSealed};
   Options options_;
   std::mutex write_mu_;
   mutable std::mutex cache_mu_;

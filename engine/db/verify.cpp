@@ -16,6 +16,7 @@ namespace {
 struct Checker {
   VerifyReport& report;
   std::set<std::string, std::less<>> visited;  // tables each() went through
+  std::unordered_set<std::string> seal_reported;  // messages of read failures already reported
   void problem(const std::string& what) {
     if (report.problems.size() < 10000) report.problems.push_back(what);
   }
@@ -34,6 +35,7 @@ void each(const storage::ReadTxn& txn, storage::Table table, std::string_view na
     ++ck.report.records_checked;
     if (!c.value_status().ok()) {  // a record failing its seal is not decoded
       ck.status(c.value_status());
+      ck.seal_reported.insert(c.value_status().message());
       continue;
     }
     if (table.seal() != storage::SealMode::kNone && !c.value_sealed()) ++ck.report.unsealed_records;
@@ -73,17 +75,21 @@ Status check_ref_distances(const storage::ReadTxn& txn, const Tables& t, const I
 
 Result<VerifyReport> DatabaseImpl::verify() const {
   VerifyReport report;
-  Checker ck{report, {}};
+  Checker ck{report, {}, {}};
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
-  auto sb = txn->get(t().meta, kMetaState);
+  const Tables& tt = t(*txn);  // the set this snapshot's format calls for, for the whole check
+  auto sb = txn->get(tt.meta, kMetaState);
   if (!sb.ok()) return sb.status().WithContext("meta/state");
   auto state = decode_state(*sb);
   if (!state.ok()) return state.status();
   for (auto key : {kMetaFormat, kMetaParams}) {
-    auto v = txn->get(t().meta, key);
+    auto v = txn->get(tt.meta, key);
     ++report.records_checked;
-    if (!v.ok()) ck.problem("meta/" + std::string(key) + ": " + v.status().ToString());
+    if (!v.ok()) {
+      ck.problem("meta/" + std::string(key) + ": " + v.status().ToString());
+      ck.seal_reported.insert(v.status().message());
+    }
     else if (key == kMetaParams) ck.status(decode_params(*v).status());
     else if (auto f = decode_format(*v); f.ok()) report.format = *f;
     else ck.status(f.status());
@@ -92,7 +98,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
 
   std::unordered_map<ClipId, ClipInfo> clips;
   ClipId max_id = 0;
-  each(*txn, t().clips, table::kClips, ck, [&](std::string_view k, std::string_view v) -> Status {
+  each(*txn, tt.clips, table::kClips, ck, [&](std::string_view k, std::string_view v) -> Status {
     auto id = storage::decode_u64(k);
     if (!id.ok()) return Status::Corruption("clips: key is not a clip id");
     auto c = decode_clip(v, k64(table::kClips, k));
@@ -122,7 +128,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
       for (const auto& [id, c] : clips)
         if (!seen.count(id)) ck.problem(std::string(name) + "/" + std::to_string(id) + ": missing");
   };
-  per_clip(t().motion, table::kMotion, true, [&](ClipId id, std::string_view v) {
+  per_clip(tt.motion, table::kMotion, true, [&](ClipId id, std::string_view v) {
     auto m = decode_motion(v, "motion/" + std::to_string(id));
     if (!m.ok()) return m.status();
     const ClipInfo& c = clips[id];
@@ -136,7 +142,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
       return Status::Corruption(ctx + ": frame rate disagrees with clips/" + std::to_string(id));
     return Status::OK();
   });
-  per_clip(t().features, table::kFeatures, true,
+  per_clip(tt.features, table::kFeatures, true,
            [&](ClipId id, std::string_view v) { return decode_features(v, "features/" + std::to_string(id)).status(); });
   // The current model's frame width, which every embedding must have (a
   // damaged model record is reported under Models below).
@@ -145,14 +151,14 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   const auto model_context = [](std::uint32_t version) { return "models/" + std::to_string(version); };
   std::optional<Status> current_model;  // its decode's status, reused by the models check below
   if (state->model_version) {
-    auto mb = txn->get(t().models, storage::encode_u32(state->model_version));
+    auto mb = txn->get(tt.models, storage::encode_u32(state->model_version));
     if (mb.ok()) {
       auto m = EmbeddingModel::decode(*mb, model_context(state->model_version), 1);
       current_model = m.status();
       if (m.ok()) model_dims = (*m)->dims();
     }
   }
-  per_clip(t().embeddings, table::kEmbeddings, state->model_version != 0, [&](ClipId id, std::string_view v) {
+  per_clip(tt.embeddings, table::kEmbeddings, state->model_version != 0, [&](ClipId id, std::string_view v) {
     auto e = decode_embedding(v, "embeddings/" + std::to_string(id));
     if (!e.ok()) return e.status();
     if (model_dims && e->model_version == state->model_version && e->dims != model_dims)
@@ -167,7 +173,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
 
   // Checksums and tags both ways.
   std::unordered_map<ClipId, std::uint64_t> checksum_of;
-  each(*txn, t().checksums, table::kChecksums, ck, [&](std::string_view k, std::string_view v) -> Status {
+  each(*txn, tt.checksums, table::kChecksums, ck, [&](std::string_view k, std::string_view v) -> Status {
     auto sum = storage::decode_u64(k);
     auto id = storage::decode_u64(v);
     if (!sum.ok() || !id.ok()) return Status::Corruption("checksums: bad entry");
@@ -178,7 +184,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
     return Status::OK();
   });
   std::set<std::pair<std::string, ClipId>> tag_entries;
-  each(*txn, t().tags, table::kTags, ck, [&](std::string_view k, std::string_view v) -> Status {
+  each(*txn, tt.tags, table::kTags, ck, [&](std::string_view k, std::string_view v) -> Status {
     auto id = storage::decode_u64(v);
     if (!id.ok()) return Status::Corruption("tags/" + std::string(k) + ": value is not a clip id");
     tag_entries.emplace(std::string(k), *id);
@@ -199,28 +205,29 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   }
 
   // Models.
-  each(*txn, t().models, table::kModels, ck, [&](std::string_view k, std::string_view v) -> Status {
+  each(*txn, tt.models, table::kModels, ck, [&](std::string_view k, std::string_view v) -> Status {
     if (k.size() != 4) return Status::Corruption("models: a key of " + std::to_string(k.size()) + " bytes (4 expected)");
     const std::uint32_t version = storage::load_u32_be(k);
     if (state->model_version && version == state->model_version && current_model) return *current_model;
     return EmbeddingModel::decode(v, model_context(version), 1).status();
   });
-  if (state->model_version && !txn->get(t().models, storage::encode_u32(state->model_version)).ok())
+  if (state->model_version && !txn->get(tt.models, storage::encode_u32(state->model_version)).ok())
     ck.problem("models/" + std::to_string(state->model_version) + ": the current model is missing");
 
   // Index.
   if (state->index_version) {
     IndexState idx;
-    Status s = load_index_full(*txn, t(), idx);
+    Status s = load_index_full(*txn, tt, idx);
     report.records_checked += idx.refs.size() + 1;
     if (!s.ok()) {
       ck.problem("index: " + s.ToString());
+      ck.seal_reported.insert(s.message());
     } else {
       if (idx.version != state->index_version) ck.problem("index/current: version disagrees with meta/state");
       std::unordered_set<ClipId> rows;
       for (const auto& row : idx.dri.rows) rows.insert(row.clip);
       distance::Workspace ws;
-      each(*txn, t().refdist, table::kRefDist, ck, [&](std::string_view k, std::string_view v) -> Status {
+      each(*txn, tt.refdist, table::kRefDist, ck, [&](std::string_view k, std::string_view v) -> Status {
         auto id = storage::decode_u64(k);
         if (!id.ok() || !clips.count(*id)) return Status::Corruption(k64(table::kRefDist, k) + ": orphan row");
         std::uint32_t version = 0;
@@ -229,7 +236,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
         if (version != idx.version)
           return Status::Corruption(k64(table::kRefDist, k) + ": row of index version " + std::to_string(version));
         if (idx.model_version == state->model_version)
-          return check_ref_distances(*txn, t(), idx, *id, row, k64(table::kRefDist, k), ws);
+          return check_ref_distances(*txn, tt, idx, *id, row, k64(table::kRefDist, k), ws);
         return Status::OK();
       });
       if (idx.model_version == state->model_version)
@@ -260,15 +267,12 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   // not at all: index, refseq, and refdist without a loadable index). A
   // failure already reported by a read above (meta, load_index_full's first
   // error) is not reported twice.
-  for (const auto& [name, table] : t().all()) {
+  for (const auto& [name, table] : tt.all()) {
     if (table.seal() == storage::SealMode::kNone || ck.visited.count(name)) continue;
     auto c = txn->cursor(table);
     for (bool ok = c.first(); ok; ok = c.next()) {
       if (!c.value_status().ok()) {
-        const std::string& what = c.value_status().message();
-        const bool reported = std::any_of(report.problems.begin(), report.problems.end(),
-                                          [&](const std::string& p) { return p.find(what) != std::string::npos; });
-        if (!reported) ck.status(c.value_status());
+        if (!ck.seal_reported.count(c.value_status().message())) ck.status(c.value_status());
       } else if (!c.value_sealed()) {
         ++report.unsealed_records;
       }

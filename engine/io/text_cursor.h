@@ -62,9 +62,6 @@ class TextCursor {
   std::string_view next_token(char comment = 0);
   // The next token on the current line; empty at the line end.
   std::string_view line_token();
-  // Gives back `token`, the last one line_token() returned (the cursor goes
-  // back to its start; same line).
-  void unread(std::string_view token) { p_ = token.data(); }
   // The rest of the current line with blanks trimmed (not consumed: the
   // cursor stays at the '\n').
   std::string_view rest_of_line();

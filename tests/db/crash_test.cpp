@@ -845,10 +845,7 @@ TEST_CASE("crash: upgrade through a full map, of a damaged old file, and of a fo
 
 TEST_CASE("crash: a Database that had a format-1 file open while another process upgraded it seals its next write") {
   const auto cli = cli_binary();
-  if (!std::filesystem::exists(cli)) {
-    WARN_MESSAGE(false, "CLI not built at " << cli.string() << ": skipped");
-    return;
-  }
+  REQUIRE_MESSAGE(std::filesystem::exists(cli), "the CLI is built with the tests, expected at " << cli.string());
   Planted p;
   make_format1(p);
   auto db = open_db(p.file);
@@ -864,4 +861,47 @@ TEST_CASE("crash: a Database that had a format-1 file open while another process
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), first_problem(*v));
   CHECK(db->clip(p.victim)->tags.at("kind") == "written after the upgrade");
+}
+
+TEST_CASE("crash: a populated file without its format record is refused, not re-initialised") {
+  Planted p;
+  p.edit([&](storage::WriteTxn& w, const db::Tables& t) { return w.del(t.meta, db::kMetaFormat); });
+  const auto before = read_file(p.file);
+  Options o;
+  o.no_sync = true;
+  auto db = Database::open(p.file, o);
+  REQUIRE_FALSE(db.ok());
+  CHECK(db.status().IsCorruption());
+  CHECK(db.status().ToString().find("meta/format missing") != std::string::npos);
+  CHECK(read_file(p.file) == before);
+}
+
+TEST_CASE("crash: upgrade refuses a read-only handle; verify names a record failing its seal once") {
+  {
+    Planted p;
+    make_format1(p);
+    Options o;
+    o.no_sync = true;
+    o.read_only = true;
+    auto ro = Database::open(p.file, o);
+    REQUIRE(ro.ok());
+    auto r = (*ro)->upgrade(UpgradeOptions{});
+    REQUIRE_FALSE(r.ok());
+    CHECK(r.status().code() == Status::Code::kFailedPrecondition);
+  }
+  Planted p;  // format 3; a refdist row loses its seal (the index no longer loads)
+  const std::string victim = storage::encode_u64(p.victim);
+  p.edit([&](storage::WriteTxn& w, const db::Tables& t) {
+    auto rec = w.get(t.refdist, victim);
+    MOCAPDB_RETURN_IF_ERROR(rec.status());
+    const std::string payload(*rec);
+    return w.put(t.refdist.with_seal(storage::SealMode::kNone), victim, payload);
+  });
+  auto db = open_db(p.file);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  const std::string name = "refdist/" + std::to_string(p.victim) + ": value of";
+  int mentions = 0;
+  for (const auto& problem : v->problems) mentions += problem.find(name) != std::string::npos;
+  CHECK_MESSAGE(mentions == 1, first_problem(*v));
 }

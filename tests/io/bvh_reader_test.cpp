@@ -232,8 +232,16 @@ TEST_CASE("bvh: joint names of several words (3ds Max Biped), with '{' on their 
   auto again = parse_bvh(*written, "again.bvh");
   REQUIRE(again.ok());
   for (std::size_t j = 0; j < 3; ++j) CHECK(again->joints[j].name == r->joints[j].name);
-  // A name still needs its '{', and ends at a keyword or '}' on its line
-  // (errors read as before names could hold spaces).
+  // A word that is a keyword may be part of a name ("Tail End")...
+  Result<Motion> tail = parse_bvh(
+      "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\nJOINT Tail End\n{\nOFFSET 0 1 0\n"
+      "CHANNELS 1 Yrotation\nEnd Site\n{\nOFFSET 0 1 0\n}\n}\n}\nMOTION\nFrames: 1\nFrame Time: 0.5\n1 2\n",
+      "tail.bvh");
+  REQUIRE_MESSAGE(tail.ok(), tail.status().ToString());
+  CHECK(tail->joints[1].name == "Tail End");
+  CHECK(tail->joints[1].has_end_site);
+  // ...and a name still needs its '{': a missing one is reported after the
+  // words before a keyword or '}', as before names could hold spaces.
   CHECK(error_of("HIERARCHY\nROOT A B\nOFFSET 0 0 0\n") == "mem.bvh:3: expected '{' after the joint name 'A B', got 'OFFSET'");
   const std::string head = "HIERARCHY\nROOT A\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n";
   CHECK(error_of(head + "JOINT B OFFSET 0 1 0\n") == "mem.bvh:6: expected '{' after the joint name 'B', got 'OFFSET'");

@@ -215,7 +215,9 @@ class Database {
   // their next write transaction on (each reads the format under the
   // writer's lock). A file already at format 3 is only checked: Corruption
   // naming the first value without a valid seal, nothing written.
-  // FailedPrecondition on a read-only Database.
+  // FailedPrecondition on a read-only Database. A write by anyone during the
+  // batches makes the last transaction rescan every table under the writer's
+  // lock (imports wait for it).
   virtual Result<UpgradeReport> upgrade(const UpgradeOptions& options) = 0;
 };
 
