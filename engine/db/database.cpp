@@ -71,7 +71,10 @@ Status DatabaseImpl::init_or_check(bool read_only) {
       // A file with records but no format record is damaged, not new:
       // initialising it would reset its state (and reuse clip ids).
       bool holds_records = !w.get(t_accept_.meta, kMetaState).status().IsNotFound();  // damaged counts too
-      for (const auto& [name, table] : t_accept_.all()) holds_records = holds_records || w.cursor(table).first();
+      for (const auto& [name, table] : t_accept_.all()) {
+        auto c = w.cursor(table);
+        if (c.first() || !c.status().ok()) holds_records = true;  // unreadable counts as holding records
+      }
       if (holds_records)
         return Status::Corruption(env_->path().string() + ": meta/format missing in a database that holds records");
       const Tables& created = t_require_;  // a new file is format 3: sealed from its first record
@@ -88,11 +91,13 @@ Status DatabaseImpl::follow_format(const storage::ReadTxn& txn) {
   if (!f.ok()) return f.status().WithContext("meta/format");
   auto v = decode_format(*f);
   if (!v.ok()) return v.status();
-  if (*v >= kFormatSealed) sealed_from(txn.snapshot_id());
+  // A write transaction's id is the snapshot it reads + 1: that snapshot
+  // already shows format 3.
+  if (*v >= kFormatSealed) sealed_from(txn.snapshot_id() - 1);
   return Status::OK();
 }
 
-void DatabaseImpl::sealed_from(std::uint64_t txn_id) {
+void DatabaseImpl::sealed_from(std::uint64_t txn_id) const {
   std::uint64_t seen = sealed_since_.load(std::memory_order_acquire);
   while (txn_id < seen && !sealed_since_.compare_exchange_weak(seen, txn_id, std::memory_order_acq_rel)) {
   }

@@ -121,12 +121,12 @@ class DatabaseImpl final : public Database {
   }
   // Inside a write transaction: follows the file's format before any put.
   Status follow_format(const storage::ReadTxn& txn);
-  void sealed_from(std::uint64_t txn_id);  // lowers sealed_since_ to txn_id
+  void sealed_from(std::uint64_t txn_id) const;  // lowers sealed_since_ to txn_id (what any snapshot showed)
 
   std::unique_ptr<storage::Environment> env_;
   static constexpr std::uint64_t kNotSealed = UINT64_MAX;
   Tables t_accept_, t_require_;
-  std::atomic<std::uint64_t> sealed_since_{kNotSealed};
+  mutable std::atomic<std::uint64_t> sealed_since_{kNotSealed};
   Options options_;
   std::mutex write_mu_;
   mutable std::mutex cache_mu_;

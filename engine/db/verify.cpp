@@ -78,6 +78,10 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   Checker ck{report, {}, {}};
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
+  // A handle that has not written since another process upgraded the file
+  // learns it here: the snapshot's own format decides the set.
+  if (auto f = txn->get(t_accept_.meta, kMetaFormat); f.ok())
+    if (auto v = decode_format(*f); v.ok() && *v >= kFormatSealed) sealed_from(txn->snapshot_id());
   const Tables& tt = t(*txn);  // the set this snapshot's format calls for, for the whole check
   auto sb = txn->get(tt.meta, kMetaState);
   if (!sb.ok()) return sb.status().WithContext("meta/state");

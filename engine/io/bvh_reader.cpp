@@ -102,28 +102,26 @@ Status BvhParser::parse_hierarchy() {
 // Appends the joint named by the words after JOINT / ROOT on its line (3ds
 // Max Biped writes "JOINT Bip01 L Thigh": joined by single spaces; a rig may
 // say "Tail End") up to a '{', reads its '{' and pushes it on `open` (the
-// joints whose '}' is still to come). A missing '{' is reported as before
-// names could hold spaces: after the words up to the first one that is a
-// keyword of the format or '}'.
+// joints whose '}' is still to come). A word that is a structural keyword
+// of the format (or '}') ends the name with the error of a missing '{'.
 Status BvhParser::open_joint(std::int32_t parent, std::vector<OpenJoint>* open) {
   std::string_view first = cur_.next_token();
   if (first.empty()) return cur_.error("unexpected end of file: expected a joint name");
   if (first == "{" || first == "}") return cur_.error("joint without a name");
   const std::uint64_t name_line = cur_.line();
   std::string name(first);
-  std::string before_keyword;  // the name up to a keyword word, if one follows
-  std::string_view keyword;
   bool brace_read = false;
   for (std::string_view word = cur_.line_token(); !word.empty(); word = cur_.line_token()) {
     if (word == "{") {
       brace_read = true;
       break;
     }
-    if (keyword.empty() && (word == "}" || word == "OFFSET" || word == "CHANNELS" || word == "JOINT" ||
-                            word == "End" || word == "ROOT" || word == "MOTION")) {
-      keyword = word;
-      before_keyword = name;
-    }
+    // A structural keyword (not "End": "Tail End" is a name) means a
+    // missing '{': reported as before names could hold spaces.
+    if (word == "}" || word == "OFFSET" || word == "CHANNELS" || word == "JOINT" || word == "ROOT" ||
+        word == "MOTION")
+      return cur_.error_at(name_line, "expected '{' after the joint name " + quote_token(name) + ", got " +
+                                          quote_token(word));
     name += ' ';
     name += word;
   }
@@ -138,13 +136,7 @@ Status BvhParser::open_joint(std::int32_t parent, std::vector<OpenJoint>* open) 
   joint.parent = parent;
   joint.channel_begin = motion_.channel_count;
   motion_.joints.push_back(std::move(joint));
-  if (!brace_read) {
-    Status s = expect("{", "after the joint name " + quote_token(name));
-    if (!s.ok() && !keyword.empty())
-      return cur_.error_at(name_line, "expected '{' after the joint name " + quote_token(before_keyword) + ", got " +
-                                          quote_token(keyword));
-    MOCAPDB_RETURN_IF_ERROR(s);
-  }
+  if (!brace_read) MOCAPDB_RETURN_IF_ERROR(expect("{", "after the joint name " + quote_token(name)));
   open->push_back({motion_.joints.size() - 1, false, false});
   return Status::OK();
 }

@@ -28,15 +28,18 @@ void append_number(std::string* out, double v) {
 
 Status check_names(const Motion& m) {
   for (std::size_t j = 0; j < m.joints.size(); ++j) {
-    // What parse_bvh reads back: words separated by single spaces, none "{",
-    // the first not "}".
+    // What parse_bvh reads back: words separated by single spaces, none a
+    // brace, none after the first a structural keyword.
     const std::string& name = m.joints[j].name;
     bool bad = name.empty() || name.front() == ' ' || name.back() == ' ' || name.find("  ") != std::string::npos;
     for (char c : name) bad = bad || (is_space(c) && c != ' ');
     for (std::size_t at = 0; !bad && at <= name.size();) {
       const std::size_t end = std::min(name.find(' ', at), name.size());
       const std::string_view word(name.data() + at, end - at);
-      bad = word == "{" || (at == 0 && word == "}");
+      // parse_bvh takes any first word but a brace; a later one ends the name
+      // when it is a structural keyword.
+      bad = word == "{" || word == "}" ||
+            (at > 0 && (word == "OFFSET" || word == "CHANNELS" || word == "JOINT" || word == "ROOT" || word == "MOTION"));
       at = end + 1;
     }
     if (bad) return Status::InvalidArgument("write_bvh: joint " + std::to_string(j) + " has a name BVH cannot hold");

@@ -18,8 +18,9 @@
 // children, channel columns not tiling the row, values size, non-finite
 // values, frame_time <= 0) and for a joint name parse_bvh would not read
 // back as it is (it must be words separated by single spaces, without other
-// whitespace, no word "{", the first word not "}"); NotSupported for more
-// than one root.
+// whitespace, none a brace, none after the first one of OFFSET CHANNELS
+// JOINT ROOT MOTION);
+// NotSupported for more than one root.
 // Thread-safety: reentrant.
 #pragma once
 

@@ -865,7 +865,11 @@ TEST_CASE("crash: a Database that had a format-1 file open while another process
 
 TEST_CASE("crash: a populated file without its format record is refused, not re-initialised") {
   Planted p;
-  p.edit([&](storage::WriteTxn& w, const db::Tables& t) { return w.del(t.meta, db::kMetaFormat); });
+  // Without meta/state either: the records in the other tables still count.
+  p.edit([&](storage::WriteTxn& w, const db::Tables& t) {
+    MOCAPDB_RETURN_IF_ERROR(w.del(t.meta, db::kMetaFormat));
+    return w.del(t.meta, db::kMetaState);
+  });
   const auto before = read_file(p.file);
   Options o;
   o.no_sync = true;

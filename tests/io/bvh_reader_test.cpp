@@ -240,14 +240,17 @@ TEST_CASE("bvh: joint names of several words (3ds Max Biped), with '{' on their 
   REQUIRE_MESSAGE(tail.ok(), tail.status().ToString());
   CHECK(tail->joints[1].name == "Tail End");
   CHECK(tail->joints[1].has_end_site);
-  // ...and a name still needs its '{': a missing one is reported after the
-  // words before a keyword or '}', as before names could hold spaces.
+  // ...and a name still needs its '{': a structural keyword or '}' on its
+  // line is reported as the missing '{', as before names could hold spaces.
   CHECK(error_of("HIERARCHY\nROOT A B\nOFFSET 0 0 0\n") == "mem.bvh:3: expected '{' after the joint name 'A B', got 'OFFSET'");
   const std::string head = "HIERARCHY\nROOT A\n{\nOFFSET 0 0 0\nCHANNELS 1 Xrotation\n";
   CHECK(error_of(head + "JOINT B OFFSET 0 1 0\n") == "mem.bvh:6: expected '{' after the joint name 'B', got 'OFFSET'");
   CHECK(error_of(head + "JOINT B }\n") == "mem.bvh:6: expected '{' after the joint name 'B', got '}'");
   CHECK(error_of(head + "JOINT B CHANNELS 1 Yrotation\n") ==
         "mem.bvh:6: expected '{' after the joint name 'B', got 'CHANNELS'");
+  CHECK(error_of(head + "JOINT B OFFSET 0 1 0\n{\n") == "mem.bvh:6: expected '{' after the joint name 'B', got 'OFFSET'");
+  CHECK(error_of(head + "JOINT Tail End\nOFFSET 0 1 0\n") ==
+        "mem.bvh:7: expected '{' after the joint name 'Tail End', got 'OFFSET'");
 }
 
 }  // namespace

@@ -108,7 +108,13 @@ TEST_CASE("bvh writer: rejects motions BVH cannot express faithfully") {
   m.joints[1].name = "Left Knee";
   REQUIRE(write_bvh(m).ok());
   CHECK(parse_bvh(*write_bvh(m), "again.bvh")->joints[1].name == "Left Knee");
-  for (const char* bad : {"Left  Knee", " Knee", "Knee ", "Left\tKnee", "Left\nKnee", "Left { Knee", "} Knee", "", "{"}) {
+  for (const char* fine : {"ROOT", "OFFSET Knee", "Tail End"}) {  // a keyword first is a name (fuzz finding)
+    m = *base;
+    m.joints[1].name = fine;
+    REQUIRE_MESSAGE(write_bvh(m).ok(), fine);
+    CHECK(parse_bvh(*write_bvh(m), "again.bvh")->joints[1].name == fine);
+  }
+  for (const char* bad : {"Left  Knee", " Knee", "Knee ", "Left\tKnee", "Left\nKnee", "Left { Knee", "} Knee", "Left } Knee", "Left OFFSET", "", "{"}) {
     m = *base;
     m.joints[1].name = bad;
     CHECK_MESSAGE(write_bvh(m).status().IsInvalidArgument(), bad);
