@@ -38,7 +38,7 @@ json clip_json(const ClipInfo& c) {
   return json{{"id", c.id},          {"name", c.name},       {"source", c.source},   {"format", c.format},
               {"fps", c.fps},        {"frames", c.frames},   {"joints", c.joints},   {"checksum", c.checksum},
               {"convention", c.convention}, {"height_m", c.height_m}, {"imported_unix", c.imported_unix},
-              {"tags", c.tags}};
+              {"tags", c.tags}, {"joint_map", c.joint_map}};
 }
 
 // Decodes one record to JSON (bulk arrays summarised, not printed).

@@ -70,6 +70,28 @@ Status load_classes(const storage::ReadTxn& txn, const Tables& t, const std::vec
   return Status::OK();
 }
 
+// The joints a clip's features are computed from: the mapping stored at
+// import, or for a clip imported before it was stored, the built-in tables'
+// mapping recomputed, accepted only when the table that mapped the clip at
+// import maps it again (a mapping file's choice, or another table's, could
+// pick other joints).
+Result<skeleton::JointMapping> stored_mapping(const ClipInfo& info, const io::Motion& motion, double features_fps) {
+  const std::string context = "clip " + std::to_string(info.id) + " (" + info.name + ")";
+  auto stored = stored_joint_mapping(info, motion, context);
+  if (!stored.ok()) return stored.status();
+  if (*stored) return std::move(**stored);
+  auto mapping = skeleton::map_to_canonical(motion, context);
+  if (!mapping.ok()) return mapping.status();
+  if (mapping->convention != info.convention)
+    return Status::FailedPrecondition(
+        context + " was imported with the '" + info.convention + "' joint mapping" +
+        (info.convention == "user" ? " (a mapping file)" : "") +
+        " by a build that did not store it, and a build at another frame rate cannot recompute it (it finds '" +
+        mapping->convention + "'): remove and re-import it, or build at " +
+        std::to_string(features_fps) + " fps");
+  return mapping;
+}
+
 // Reads every clip's features, recomputing them from the stored motion when
 // they were made at another frame rate than `fps`.
 Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, std::vector<ClipData>& out) {
@@ -89,21 +111,12 @@ Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, s
       if (!mb.ok()) return mb.status().WithContext("motion/" + std::to_string(*id));
       auto m = decode_motion(*mb, "motion/" + std::to_string(*id));
       if (!m.ok()) return m.status();
-      // The mapping is not stored: recompute it, and accept it only when the
-      // built-in table that mapped the clip at import maps it again (a
-      // mapping file's choice, or another table's, could pick other joints).
       auto cb = txn.get(t.clips, storage::encode_u64(*id));
       if (!cb.ok()) return cb.status().WithContext("clips/" + std::to_string(*id));
       auto info = decode_clip(*cb, "clips/" + std::to_string(*id));
       if (!info.ok()) return info.status();
-      auto mapping = skeleton::map_to_canonical(*m, "clip " + std::to_string(*id));
+      auto mapping = stored_mapping(*info, *m, d.features.fps);
       if (!mapping.ok()) return mapping.status();
-      if (mapping->convention != info->convention)
-        return Status::FailedPrecondition(
-            "clip " + std::to_string(*id) + " (" + info->name + ") was imported with the '" + info->convention +
-            "' joint mapping" + (info->convention == "user" ? " (a mapping file)" : "") +
-            ", which a build at another frame rate cannot recompute (it finds '" + mapping->convention +
-            "'): remove and re-import it, or build at " + std::to_string(d.features.fps) + " fps");
       features::FeatureOptions fo;
       fo.fps = fps;
       auto cf = features::compute_features(*m, *mapping, fo);

@@ -87,6 +87,7 @@ Result<PreparedClip> finish_prepare(PreparedClip p, std::uint64_t hash, const st
   info.joints = static_cast<std::uint32_t>(p.motion.joints.size());
   info.checksum = hash;
   info.convention = mapping->convention;
+  info.joint_map.assign(mapping->joint_index.begin(), mapping->joint_index.end());
   info.height_m = feats->height_m;
   info.tags = ctx.tags.tags_for(std::filesystem::path(source));
   if (ctx.model) {

@@ -1,5 +1,6 @@
 #include "engine/db/records.h"
 
+#include <algorithm>
 #include <cstdint>
 #include <cstring>
 #include <optional>
@@ -120,8 +121,11 @@ std::string encode_clip(const ClipInfo& c, std::uint8_t format) {
   auto name = fb.CreateString(c.name), source = fb.CreateString(c.source);
   auto tag_vector = fb.CreateVector(tags);
   auto convention = fb.CreateString(c.convention);
+  // No field at all for a clip without a map, as older builds wrote it.
+  flatbuffers::Offset<flatbuffers::Vector<std::uint32_t>> joint_map;
+  if (!c.joint_map.empty()) joint_map = fb.CreateVector(c.joint_map);
   fb.Finish(fbs::CreateClipRecord(fb, c.id, name, source, format, c.fps, c.frames, c.joints, c.checksum, tag_vector,
-                                  convention, c.height_m, c.imported_unix));
+                                  convention, c.height_m, c.imported_unix, joint_map));
   return finish(fb);
 }
 
@@ -148,7 +152,31 @@ Result<ClipInfo> decode_clip(std::string_view raw_bytes, std::string_view contex
       if (!t->key() || !t->value()) return Status::Corruption(std::string(context) + ": tag without key or value");
       c.tags[t->key()->str()] = t->value()->str();
     }
+  if (const auto* map = p->joint_map()) {
+    if (map->size() != static_cast<std::size_t>(skeleton::kCanonicalJointCount))
+      return Status::Corruption(std::string(context) + ": joint map has " + std::to_string(map->size()) +
+                                " entries, not " + std::to_string(skeleton::kCanonicalJointCount));
+    c.joint_map.assign(map->begin(), map->end());
+    for (std::uint32_t j : c.joint_map)
+      if (j >= c.joints)
+        return Status::Corruption(std::string(context) + ": joint map names joint " + std::to_string(j) + " of " +
+                                  std::to_string(c.joints));
+  }
   return c;
+}
+
+Result<std::optional<skeleton::JointMapping>> stored_joint_mapping(const ClipInfo& c, const io::Motion& motion,
+                                                                   std::string_view context) {
+  if (c.joint_map.empty()) return std::optional<skeleton::JointMapping>();
+  skeleton::JointMapping mapping;
+  if (c.joint_map.size() != mapping.joint_index.size())
+    return Status::Corruption(std::string(context) + ": joint map has " + std::to_string(c.joint_map.size()) +
+                              " entries");
+  std::copy(c.joint_map.begin(), c.joint_map.end(), mapping.joint_index.begin());
+  mapping.convention = c.convention;
+  if (Status s = skeleton::check_mapping(motion, mapping, context); !s.ok())
+    return Status::Corruption(std::string(context) + ": the stored joint map does not fit its motion: " + s.message());
+  return std::optional<skeleton::JointMapping>(std::move(mapping));
 }
 
 std::vector<std::byte> shuffle8(std::span<const double> values) {

@@ -7,12 +7,14 @@
 #include <cstddef>
 #include <cstdint>
 #include <cstring>
+#include <optional>
 #include <span>
 #include <string>
 #include <string_view>
 #include <vector>
 
 #include "engine/io/motion.h"
+#include "engine/skeleton/joint_mapping.h"
 #include "mocapdb/clip.h"
 #include "mocapdb/status.h"
 
@@ -63,6 +65,10 @@ Result<std::uint32_t> decode_format(std::string_view bytes);
 // the clip record; they come from the embedding).
 std::string encode_clip(const ClipInfo&, std::uint8_t format);
 Result<ClipInfo> decode_clip(std::string_view bytes, std::string_view context);
+// The clip's stored joint map checked against its motion (Corruption naming
+// `context` when it does not fit); nullopt for a clip stored without one.
+Result<std::optional<skeleton::JointMapping>> stored_joint_mapping(const ClipInfo&, const io::Motion&,
+                                                                   std::string_view context);
 
 std::string encode_motion(const io::Motion&);
 Result<io::Motion> decode_motion(std::string_view bytes, std::string_view context);

@@ -144,6 +144,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
       return Status::Corruption(ctx + ": source format disagrees with clips/" + std::to_string(id));
     if (!(std::abs(m->fps() - c.fps) <= 1e-9 * std::max(1.0, c.fps)))
       return Status::Corruption(ctx + ": frame rate disagrees with clips/" + std::to_string(id));
+    if (auto map = stored_joint_mapping(c, *m, "clips/" + std::to_string(id)); !map.ok()) return map.status();
     return Status::OK();
   });
   per_clip(tt.features, table::kFeatures, true,

@@ -391,6 +391,17 @@ struct Planted {
 
 TEST_CASE("crash: verify names every kind of half-inserted clip") {
   const auto id_key = [](ClipId id) { return storage::encode_u64(id); };
+  // Rewrites the victim's clip record after `change`.
+  const auto edit_clip = [&](Planted& p, const std::function<Status(ClipInfo&)>& change) {
+    p.edit([&](storage::WriteTxn& w, const db::Tables& t) -> Status {
+      auto bytes = w.get(t.clips, id_key(p.victim));
+      if (!bytes.ok()) return bytes.status();
+      auto c = db::decode_clip(*bytes, "clips");
+      if (!c.ok()) return c.status();
+      MOCAPDB_RETURN_IF_ERROR(change(*c));
+      return w.put(t.clips, id_key(p.victim), db::encode_clip(*c, 0));
+    });
+  };
   SUBCASE("clip without motion") {
     Planted p;
     p.edit([&](storage::WriteTxn& w, const db::Tables& t) { return w.del(t.motion, id_key(p.victim)); });
@@ -463,15 +474,20 @@ TEST_CASE("crash: verify names every kind of half-inserted clip") {
   }
   SUBCASE("a clip record whose joint count or frame rate disagrees with its motion") {
     Planted p;
-    p.edit([&](storage::WriteTxn& w, const db::Tables& t) -> Status {
-      auto bytes = w.get(t.clips, id_key(p.victim));
-      if (!bytes.ok()) return bytes.status();
-      auto c = db::decode_clip(*bytes, "clips");
-      if (!c.ok()) return c.status();
-      c->joints += 1;
-      return w.put(t.clips, id_key(p.victim), db::encode_clip(*c, 0));
+    edit_clip(p, [](ClipInfo& c) {
+      c.joints += 1;
+      return Status::OK();
     });
     p.expect_problem("motion/" + std::to_string(p.victim) + ": joint count disagrees");
+  }
+  SUBCASE("a clip record whose joint map does not fit its motion") {
+    Planted p;
+    edit_clip(p, [](ClipInfo& c) {
+      if (c.joint_map.size() != 16) return Status::FailedPrecondition("no joint map stored");
+      std::swap(c.joint_map[0], c.joint_map[15]);  // root <-> right ankle: the ankle is no descendant of the root
+      return Status::OK();
+    });
+    p.expect_problem("clips/" + std::to_string(p.victim) + ": the stored joint map does not fit its motion");
   }
   for (bool current : {true, false}) {
     // verify decodes the current model once for the embeddings' width and

@@ -10,7 +10,14 @@
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "engine/db/records.h"
+#include "engine/db/tables.h"
+#include "engine/features/features.h"
+#include "engine/io/bvh_reader.h"
+#include "engine/skeleton/joint_mapping.h"
 #include "mocapdb/database.h"
+#include "storage/env.h"
+#include "storage/keys.h"
 #include "test_support.h"
 
 using namespace mocapdb;
@@ -391,27 +398,162 @@ TEST_CASE("a clip renamed to 3ds Max Biped joint names (with spaces) imports as 
   CHECK(exported->find("JOINT Bip01 L Thigh\n") != std::string::npos);
 }
 
-TEST_CASE("a build at another frame rate refuses a clip imported with a mapping file, and recomputes the others") {
-  TempDir dir;
-  auto db = open_db(dir / "db.mocapdb");
-  // 131_01's bvh11 names, but the chest mapped to Chest (cmu_bvh picks Chest2).
+namespace {
+
+// The BVH's joints (ROOT / JOINT lines) in file order, read independently of
+// the engine's reader.
+std::vector<std::string> bvh_joint_names(const std::filesystem::path& file) {
+  std::ifstream in(file);
+  std::vector<std::string> names;
+  std::string word, name;
+  while (in >> word) {
+    if (word == "MOTION") break;
+    if (word == "ROOT" || word == "JOINT") {
+      in >> name;
+      names.push_back(name);
+    }
+  }
+  return names;
+}
+
+// The features record of `id`, read through the storage layer.
+db::FramesRec stored_features(const std::filesystem::path& file, ClipId id) {
+  auto env = storage::Environment::open(file, storage::EnvOptions{});
+  REQUIRE(env.ok());
+  auto t = db::Tables::open(**env);
+  REQUIRE(t.ok());
+  auto r = (*env)->begin_read();
+  REQUIRE(r.ok());
+  auto bytes = r->get(t->features, storage::encode_u64(id));
+  REQUIRE(bytes.ok());
+  auto f = db::decode_features(*bytes, "features");
+  REQUIRE_MESSAGE(f.ok(), f.status().ToString());
+  return std::move(f).value();
+}
+
+// A mapping file for 131_0x's bvh11 names, but the chest mapped to Chest
+// (cmu_bvh picks Chest2).
+std::filesystem::path write_chest_mapping(const std::filesystem::path& dir) {
   const auto mapping = dir / "map.json";
   std::ofstream(mapping) << R"({"root":"Hips","chest":"Chest","neck":"Neck","head":"Head",
     "left_shoulder":"LeftShoulder","left_elbow":"LeftElbow","left_wrist":"LeftWrist",
     "right_shoulder":"RightShoulder","right_elbow":"RightElbow","right_wrist":"RightWrist",
     "left_hip":"LeftHip","left_knee":"LeftKnee","left_ankle":"LeftAnkle",
     "right_hip":"RightHip","right_knee":"RightKnee","right_ankle":"RightAnkle"})";
+  return mapping;
+}
+
+}  // namespace
+
+TEST_CASE("a build at another frame rate re-featurises a clip imported with a mapping file through its stored map") {
+  TempDir dir;
+  const auto file = dir / "db.mocapdb";
+  auto db = open_db(file);
+  const auto mapping = write_chest_mapping(dir.path());
   ImportOptions with_map;
   with_map.mapping_file = mapping;
-  const std::filesystem::path mapped[] = {fixture("cmu/bvh/131_01.bvh")};
+  const auto source = fixture("cmu/bvh/131_01.bvh");
+  const std::filesystem::path mapped[] = {source};
   auto a = db->import(mapped, with_map);
   REQUIRE(a.ok());
   REQUIRE(a->inserted.size() == 1);
-  CHECK(db->clip(a->inserted[0])->convention == "user");
+  const ClipId user_clip = a->inserted[0];
+  auto info = db->clip(user_clip);
+  REQUIRE(info.ok());
+  CHECK(info->convention == "user");
+  // The stored map names the mapping file's joints, in canonical order.
+  const auto names = bvh_joint_names(source);
+  REQUIRE(info->joint_map.size() == 16);
+  const auto name_of = [&](int canonical) { return names.at(info->joint_map.at(canonical)); };
+  CHECK(name_of(0) == "Hips");
+  CHECK(name_of(1) == "Chest");
+  CHECK(name_of(6) == "LeftWrist");
+  CHECK(name_of(15) == "RightAnkle");
   const std::filesystem::path plain[] = {fixture("cmu/bvh/131_02.bvh"), fixture("cmu/bvh/131_03.bvh")};
-  REQUIRE(db->import(plain, ImportOptions{}).ok());
+  auto b = db->import(plain, ImportOptions{});
+  REQUIRE(b.ok());
+  auto plain_info = db->clip(b->inserted[0]);
+  REQUIRE(plain_info.ok());
+  CHECK(plain_info->convention == "cmu_bvh");
+  CHECK(names.at(plain_info->joint_map.at(1)) == "Chest2");  // 131_0x share one skeleton
   BuildOptions o = small_build();
   REQUIRE(db->build(o).ok());  // the import's frame rate: nothing recomputed
+  o.fps = 20;
+  o.retrain = true;
+  auto rebuilt = db->build(o);
+  REQUIRE_MESSAGE(rebuilt.ok(), rebuilt.status().ToString());
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
+  db.reset();
+  // The recomputed features are those of the mapping file's joints, not the
+  // built-in table's.
+  auto motion = io::read_bvh_file(source);
+  REQUIRE(motion.ok());
+  auto user = skeleton::load_mapping_file(mapping);
+  REQUIRE(user.ok());
+  features::FeatureOptions at20;
+  at20.fps = 20;
+  const auto expected = [&](const skeleton::UserMapping* with) {
+    auto m = skeleton::map_to_canonical(*motion, "131_01", with);
+    REQUIRE(m.ok());
+    auto f = features::compute_features(*motion, *m, at20);
+    REQUIRE(f.ok());
+    return f->values;
+  };
+  const auto got = stored_features(file, user_clip);
+  CHECK(got.fps == 20);
+  const auto want = expected(&*user);
+  const auto builtin = expected(nullptr);
+  REQUIRE(got.values.size() == want.size());
+  CHECK(got.values == want);
+  CHECK(builtin != want);  // the two mappings differ in the features, so the check above can fail
+}
+
+TEST_CASE("clips stored without a joint map (older builds): a build at another frame rate recomputes the "
+          "built-in mapping, and refuses a mapping file's clip, naming it") {
+  TempDir dir;
+  const auto file = dir / "db.mocapdb";
+  const auto mapping = write_chest_mapping(dir.path());
+  ClipId user_clip = 0;
+  {
+    auto db = open_db(file);
+    ImportOptions with_map;
+    with_map.mapping_file = mapping;
+    const std::filesystem::path mapped[] = {fixture("cmu/bvh/131_01.bvh")};
+    auto a = db->import(mapped, with_map);
+    REQUIRE(a.ok());
+    user_clip = a->inserted[0];
+    const std::filesystem::path plain[] = {fixture("cmu/bvh/131_02.bvh"), fixture("cmu/bvh/131_03.bvh")};
+    REQUIRE(db->import(plain, ImportOptions{}).ok());
+    REQUIRE(db->build(small_build()).ok());
+  }
+  {  // Every clip record rewritten as an older build wrote it: no joint map.
+    auto env = storage::Environment::open(file, storage::EnvOptions{});
+    REQUIRE(env.ok());
+    auto t = db::Tables::open(**env);
+    REQUIRE(t.ok());
+    Status s = (*env)->write([&](storage::WriteTxn& w) -> Status {
+      std::vector<std::pair<std::string, std::string>> rewritten;
+      auto c = w.cursor(t->clips);
+      for (bool ok = c.first(); ok; ok = c.next()) {
+        auto info = db::decode_clip(c.value(), "clips");
+        if (!info.ok()) return info.status();
+        if (info->joint_map.size() != 16) return Status::FailedPrecondition("a new clip record without its joint map");
+        info->joint_map.clear();
+        rewritten.emplace_back(std::string(c.key()), db::encode_clip(*info, 0));
+      }
+      for (const auto& [k, v] : rewritten) MOCAPDB_RETURN_IF_ERROR(w.put(t->clips, k, v));
+      return c.status();
+    });
+    REQUIRE_MESSAGE(s.ok(), s.ToString());
+  }
+  auto db = open_db(file);
+  CHECK(db->clip(user_clip)->joint_map.empty());
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK(v->ok());
+  BuildOptions o = small_build();
   o.fps = 20;
   o.retrain = true;
   auto refused = db->build(o);
@@ -419,7 +561,7 @@ TEST_CASE("a build at another frame rate refuses a clip imported with a mapping 
   CHECK(refused.status().code() == Status::Code::kFailedPrecondition);
   CHECK_MESSAGE(refused.status().ToString().find("mapping file") != std::string::npos, refused.status().ToString());
   CHECK(refused.status().ToString().find("131_01") != std::string::npos);
-  REQUIRE(db->remove(a->inserted[0]).ok());
+  REQUIRE(db->remove(user_clip).ok());
   auto rebuilt = db->build(o);  // the built-in table maps the others again
   REQUIRE_MESSAGE(rebuilt.ok(), rebuilt.status().ToString());
 }

@@ -1,6 +1,7 @@
 // The embedding record decoders: decode_embedding_into (the load path's,
 // with reused buffers) must give decode_embedding's record for every value,
-// at every alignment LMDB may hand out, and fail on the same damage.
+// at every alignment LMDB may hand out, and fail on the same damage. The
+// clip record's joint map.
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -100,4 +101,34 @@ TEST_CASE("decode_embedding_into equals decode_embedding at every alignment, reu
   CHECK(mismatch.message().find("frames x dims") != std::string::npos);
   CHECK(out.values.empty());
   CHECK(db::decode_embedding(db::encode_embedding(short_values), "embeddings/4").status().IsCorruption());
+}
+
+TEST_CASE("clip records: the joint map round-trips, is absent when empty, and a wrong length or joint is Corruption") {
+  ClipInfo c;
+  c.id = 7;
+  c.name = "walk";
+  c.joints = 20;
+  c.convention = "user";
+  for (std::uint32_t j = 0; j < 16; ++j) c.joint_map.push_back(19 - j);
+  auto back = db::decode_clip(db::encode_clip(c, 0), "clips/7");
+  REQUIRE(back.ok());
+  CHECK(back->joint_map == c.joint_map);
+  ClipInfo old = c;
+  old.joint_map.clear();
+  const std::string without = db::encode_clip(old, 0);
+  CHECK(without.size() < db::encode_clip(c, 0).size());  // no empty vector written
+  auto old_back = db::decode_clip(without, "clips/7");
+  REQUIRE(old_back.ok());
+  CHECK(old_back->joint_map.empty());
+  ClipInfo short_map = c;
+  short_map.joint_map.pop_back();
+  auto s = db::decode_clip(db::encode_clip(short_map, 0), "clips/7");
+  REQUIRE_FALSE(s.ok());
+  CHECK(s.status().code() == Status::Code::kCorruption);
+  CHECK(s.status().ToString().find("clips/7: joint map has 15 entries") != std::string::npos);
+  ClipInfo out_of_range = c;
+  out_of_range.joint_map[4] = 20;
+  auto r = db::decode_clip(db::encode_clip(out_of_range, 0), "clips/7");
+  REQUIRE_FALSE(r.ok());
+  CHECK(r.status().ToString().find("names joint 20 of 20") != std::string::npos);
 }

@@ -4,6 +4,7 @@
 #include <cstdint>
 #include <map>
 #include <string>
+#include <vector>
 
 namespace mocapdb {
 
@@ -22,6 +23,11 @@ struct ClipInfo {
   double height_m = 0;
   std::int64_t imported_unix = 0;
   std::map<std::string, std::string> tags;
+  // The mapping made at import: for each of the 16 canonical joints (root,
+  // chest, neck, head, left shoulder/elbow/wrist, right ..., left hip/knee/
+  // ankle, right ...), the index of the source file's joint (file order) it
+  // was mapped from. Empty for clips imported by builds that did not store it.
+  std::vector<std::uint32_t> joint_map;
   // Embedding state: 0 when no model exists yet.
   std::uint32_t model_version = 0;
   std::uint32_t embedded_frames = 0;

@@ -99,9 +99,11 @@ struct BuildOptions {
   int neighbors = 10;                // Isomap k
   int dims = 12;                     // d
   // Feature frame rate (Hz). Clips whose features were made at another rate
-  // are re-featurised from their stored motion; one imported with a mapping
-  // file (or mapped by another name table than the current one would pick)
-  // is refused with FailedPrecondition naming it (the mapping is not stored).
+  // are re-featurised from their stored motion through the joint map stored
+  // at import (ClipInfo::joint_map, also a mapping file's). A clip imported by
+  // a build that did not store the map is re-mapped with the built-in tables,
+  // and refused with FailedPrecondition naming it when they would pick
+  // another table than at import (a mapping file's clip always is).
   double fps = 10.0;
   float position_weight = 1.0f, angle_weight = 1.0f, velocity_weight = 1.0f;
   // Idle trimming (stored in the model; applied to stored and query clips
