@@ -6,6 +6,7 @@
 
 #include <vector>
 
+#include "engine/core/huge_page_allocator.h"
 #include "engine/distance/distance.h"
 
 namespace mocapdb::distance {
@@ -29,7 +30,7 @@ struct EndpointTable {
   explicit EndpointTable(uint32_t dims_ = 1) : dims(dims_) {}
   uint32_t dims;
   std::vector<uint32_t> frames;  // per entry: its sequence's frame count, 0 = no sequence
-  std::vector<float> values;     // per entry: kSlots x dims floats
+  HugePageVector<float> values;  // per entry: kSlots x dims floats
   size_t size() const { return frames.size(); }
   // REQUIRES: s.dims == dims.
   void append(SeqView s);

@@ -19,6 +19,7 @@
 #include <memory>
 #include <vector>
 
+#include "engine/core/huge_page_allocator.h"
 #include "engine/distance/distance.h"
 
 namespace mocapdb::distance {
@@ -100,7 +101,7 @@ class SequenceSet {
   // frames x dims floats each). Only the block this
   // set appends to (own_) is ever written, and never once another set
   // references it (start_own_block_if_shared).
-  using Block = std::vector<float>;
+  using Block = HugePageVector<float>;
   uint32_t dims_;
   std::vector<std::shared_ptr<const Block>> blocks_;
   std::shared_ptr<Block> own_;  // == blocks_[own_index_] once created
@@ -122,8 +123,9 @@ class SequenceSet {
   // The shape checks of checked_add (InvalidArgument naming the id).
   Status check_shape(uint64_t id, SeqView seq) const;
   // Room for seq, its frames copied in, its bookkeeping appended; the
-  // envelope's 2 x frames x dims floats are reserved, zeroed, at the
-  // returned offset in own_ and the sums left for the caller.
+  // envelope's 2 x frames x dims floats are reserved (not initialised: the
+  // caller writes them) at the returned offset in own_ and the sums left for
+  // the caller.
   size_t append_frames(uint64_t id, SeqView seq, uint32_t envelope_radius);
   // add_shared's map from the source set's block indices to ours (a hint:
   // each entry is checked against the block it names).

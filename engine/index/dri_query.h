@@ -29,6 +29,7 @@
 #include <span>
 #include <vector>
 
+#include "engine/core/huge_page_allocator.h"
 #include "engine/index/dri.h"
 
 namespace mocapdb::index {
@@ -64,7 +65,7 @@ struct RefColumns {
   size_t rows = 0, refs = 0;
   size_t stride = 0;                    // rows rounded up to kBlock; padding holds 0
   std::vector<ClipId> ids;              // ids[i] = rows[i].clip
-  std::vector<float> dist;              // refs x stride
+  HugePageVector<float> dist;           // refs x stride
   std::vector<float> hub;               // hub[i] = hub_radius(idx, rows[i]), size rows
   float hub_max = 0;                    // max of hub (0 when empty)
 };
