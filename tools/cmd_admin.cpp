@@ -60,7 +60,16 @@ void cmd_show(const AdminArgs& a) {
   auto db = open_or_fail(a.db, read_only_options());
   for (ClipId id : a.ids) {
     auto c = take(db->clip(id), "show " + std::to_string(id));
-    std::cout << text(to_json(c), a.json_out ? -1 : 2) << "\n";
+    json j = to_json(c);
+    // Which source joint became each canonical joint (absent for clips
+    // imported before the map was stored).
+    const auto joints = take(db->mapped_joints(id), "show " + std::to_string(id));
+    if (!joints.empty()) {
+      json by_canonical = json::object();
+      for (std::size_t i = 0; i < joints.size(); ++i) by_canonical[std::string(canonical_joint_name(i))] = joints[i];
+      j["joints"] = by_canonical;
+    }
+    std::cout << text(j, a.json_out ? -1 : 2) << "\n";
   }
 }
 

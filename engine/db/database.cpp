@@ -396,4 +396,33 @@ Result<std::string> DatabaseImpl::export_bvh(ClipId id) const {
 }
 
 }  // namespace db
+
+std::string_view canonical_joint_name(std::size_t i) {
+  static_assert(kCanonicalJoints == static_cast<std::size_t>(skeleton::kCanonicalJointCount));
+  return i < kCanonicalJoints ? skeleton::canonical_name(skeleton::joint_at(static_cast<int>(i))) : std::string_view();
+}
+
+namespace db {
+
+Result<std::vector<std::string>> DatabaseImpl::mapped_joints(ClipId id) const {
+  auto txn = env_->begin_read();
+  if (!txn.ok()) return txn.status();
+  const std::string key = encode_u64(id), context = "clips/" + std::to_string(id);
+  auto cb = txn->get(t(*txn).clips, key);
+  if (!cb.ok()) return cb.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : cb.status();
+  auto info = decode_clip(*cb, context);
+  if (!info.ok()) return info.status();
+  if (info->joint_map.empty()) return std::vector<std::string>();
+  auto mb = txn->get(t(*txn).motion, key);
+  if (!mb.ok()) return mb.status().WithContext("motion/" + std::to_string(id));
+  auto m = decode_motion(*mb, "motion/" + std::to_string(id));
+  if (!m.ok()) return m.status();
+  auto mapping = stored_joint_mapping(*info, *m, context);
+  if (!mapping.ok()) return mapping.status();
+  std::vector<std::string> names;
+  for (std::int32_t j : (*mapping)->joint_index) names.push_back(m->joints[static_cast<std::size_t>(j)].name);
+  return names;
+}
+
+}  // namespace db
 }  // namespace mocapdb

@@ -66,6 +66,7 @@ class DatabaseImpl final : public Database {
   Result<ClipInfo> clip(ClipId id) const override;
   Result<std::vector<ClipInfo>> clips(const std::map<std::string, std::string>& tag_filter) const override;
   Result<std::string> export_bvh(ClipId id) const override;
+  Result<std::vector<std::string>> mapped_joints(ClipId id) const override;
   Result<BuildReport> build(const BuildOptions& options) override;
   Result<QueryResult> knn(const QueryInput& query, std::size_t k, const QueryParams& params) const override;
   Result<QueryResult> range(const QueryInput& query, double eps, const QueryParams& params) const override;

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 
+#include "db_test_util.h"
 #include "engine/db/records.h"
 #include "engine/db/tables.h"
 #include "engine/features/features.h"
@@ -469,6 +470,14 @@ TEST_CASE("a build at another frame rate re-featurises a clip imported with a ma
   CHECK(name_of(1) == "Chest");
   CHECK(name_of(6) == "LeftWrist");
   CHECK(name_of(15) == "RightAnkle");
+  auto joints = db->mapped_joints(user_clip);
+  REQUIRE_MESSAGE(joints.ok(), joints.status().ToString());
+  REQUIRE(joints->size() == kCanonicalJoints);
+  for (std::size_t i = 0; i < kCanonicalJoints; ++i) CHECK((*joints)[i] == name_of(static_cast<int>(i)));
+  CHECK(canonical_joint_name(1) == "chest");
+  CHECK(canonical_joint_name(15) == "right_ankle");
+  CHECK(canonical_joint_name(16).empty());
+  CHECK(db->mapped_joints(user_clip + 100).status().code() == Status::Code::kNotFound);
   const std::filesystem::path plain[] = {fixture("cmu/bvh/131_02.bvh"), fixture("cmu/bvh/131_03.bvh")};
   auto b = db->import(plain, ImportOptions{});
   REQUIRE(b.ok());
@@ -486,6 +495,17 @@ TEST_CASE("a build at another frame rate re-featurises a clip imported with a ma
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
   db.reset();
+  if (std::filesystem::exists(dbtest::cli_binary())) {  // show --json names the mapped joints
+    std::string out;
+    REQUIRE(dbtest::run_cli(dir.path(), {"show", file.string(), std::to_string(user_clip), "--json"}, out) == 0);
+    auto j = nlohmann::json::parse(out, nullptr, false);
+    REQUIRE_FALSE(j.is_discarded());
+    CHECK(j["joints"]["chest"] == "Chest");
+    CHECK(j["joints"]["root"] == "Hips");
+    CHECK(j["joints"].size() == kCanonicalJoints);
+  } else {
+    WARN_MESSAGE(false, "CLI not built at " << dbtest::cli_binary().string() << ": show part skipped");
+  }
   // The recomputed features are those of the mapping file's joints, not the
   // built-in table's.
   auto motion = io::read_bvh_file(source);
@@ -550,6 +570,9 @@ TEST_CASE("clips stored without a joint map (older builds): a build at another f
   }
   auto db = open_db(file);
   CHECK(db->clip(user_clip)->joint_map.empty());
+  auto joints = db->mapped_joints(user_clip);
+  REQUIRE(joints.ok());
+  CHECK(joints->empty());
   auto v = db->verify();
   REQUIRE(v.ok());
   CHECK(v->ok());

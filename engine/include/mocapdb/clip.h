@@ -1,9 +1,11 @@
 // Clip metadata as the API returns it. Plain values; copy freely.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
 #include <map>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace mocapdb {
@@ -23,15 +25,22 @@ struct ClipInfo {
   double height_m = 0;
   std::int64_t imported_unix = 0;
   std::map<std::string, std::string> tags;
-  // The mapping made at import: for each of the 16 canonical joints (root,
-  // chest, neck, head, left shoulder/elbow/wrist, right ..., left hip/knee/
-  // ankle, right ...), the index of the source file's joint (file order) it
-  // was mapped from. Empty for clips imported by builds that did not store it.
+  // The mapping made at import: for each of the 16 canonical joints (in
+  // canonical_joint_name's order), the index of the source file's joint
+  // (file order) it was mapped from. Empty for clips imported by builds that
+  // did not store it.
   std::vector<std::uint32_t> joint_map;
   // Embedding state: 0 when no model exists yet.
   std::uint32_t model_version = 0;
   std::uint32_t embedded_frames = 0;
   float residual_mean = 0;  // out-of-sample extension residual (drift measure)
 };
+
+// The canonical skeleton's joints: "root", "chest", "neck", "head",
+// "left_shoulder", "left_elbow", "left_wrist", "right_shoulder", ...,
+// "left_hip", "left_knee", "left_ankle", "right_hip", ..., "right_ankle" (the
+// names mapping files use). "" for i >= kCanonicalJoints.
+inline constexpr std::size_t kCanonicalJoints = 16;
+std::string_view canonical_joint_name(std::size_t i);
 
 }  // namespace mocapdb

@@ -171,6 +171,11 @@ class Database {
   virtual Result<std::vector<ClipInfo>> clips(const std::map<std::string, std::string>& tag_filter = {}) const = 0;
   // BVH text reproducing the stored hierarchy and channel values.
   virtual Result<std::string> export_bvh(ClipId id) const = 0;
+  // The source joints the 16 canonical joints were mapped from at import, by
+  // name, in ClipInfo::joint_map's order; empty for a clip imported by a
+  // build that did not store its map. Errors: NotFound, Corruption (a map
+  // that does not fit the stored motion).
+  virtual Result<std::vector<std::string>> mapped_joints(ClipId id) const = 0;
 
   // Trains the embedding model (if none or options.retrain), embeds every
   // clip, and builds the reference index — in one write transaction that
