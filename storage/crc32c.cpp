@@ -67,6 +67,76 @@ __attribute__((target("sse4.2"))) uint32_t hardware_update(const unsigned char* 
   while (n-- > 0) c32 = _mm_crc32_u8(c32, *p++);
   return c32;
 }
+
+// The CRC32 instruction has a latency of 3 cycles and a throughput of 1 per
+// cycle: one dependency chain runs at a third of the rate. Three lanes of a
+// chunk go through three independent registers, and their results are
+// combined with the linear map "append `kLane` zero bytes" (Z below):
+// U(c, A B C) = Z(Z(U(c, A)) ^ U(0, B)) ^ U(0, C), where U is the register
+// update over a byte string and U(c, D) = Z_|D|(c) ^ U(0, D).
+// Two lane sizes: long for large records (fewer combines), short so that
+// the 1-3 KB records a load reads most of also run in three chains.
+constexpr size_t kLongLane = 4096, kShortLane = 256;
+
+// Z_len as four byte-indexed tables: Z(c) = XOR over c's bytes of their
+// image (Z is linear over GF(2)).
+struct ZeroShift {
+  std::array<std::array<uint32_t, 256>, 4> t{};
+  uint32_t operator()(uint32_t c) const {
+    return t[0][c & 0xff] ^ t[1][(c >> 8) & 0xff] ^ t[2][(c >> 16) & 0xff] ^ t[3][c >> 24];
+  }
+};
+
+ZeroShift make_zero_shift(size_t len) {
+  const std::array<unsigned char, kLongLane> zeros{};
+  uint32_t basis[32];
+  for (int i = 0; i < 32; ++i) basis[i] = portable_update(zeros.data(), len, uint32_t{1} << i);
+  ZeroShift z;
+  for (int k = 0; k < 4; ++k)
+    for (uint32_t b = 0; b < 256; ++b) {
+      uint32_t v = 0;
+      for (int j = 0; j < 8; ++j)
+        if ((b >> j) & 1) v ^= basis[8 * k + j];
+      z.t[k][b] = v;
+    }
+  return z;
+}
+
+struct LaneShifts {
+  ZeroShift long_lane = make_zero_shift(kLongLane), short_lane = make_zero_shift(kShortLane);
+};
+
+const LaneShifts& lane_shifts() {
+  static const LaneShifts shifts;
+  return shifts;
+}
+
+template <size_t kLane>
+__attribute__((target("sse4.2"))) inline uint32_t three_lanes(const unsigned char* p, uint32_t crc,
+                                                               const ZeroShift& shift) {
+  uint64_t a = crc, b = 0, c = 0;
+  for (size_t i = 0; i < kLane; i += 8) {
+    uint64_t va, vb, vc;
+    std::memcpy(&va, p + i, 8);
+    std::memcpy(&vb, p + kLane + i, 8);
+    std::memcpy(&vc, p + 2 * kLane + i, 8);
+    a = _mm_crc32_u64(a, va);
+    b = _mm_crc32_u64(b, vb);
+    c = _mm_crc32_u64(c, vc);
+  }
+  return shift(shift(static_cast<uint32_t>(a)) ^ static_cast<uint32_t>(b)) ^ static_cast<uint32_t>(c);
+}
+
+__attribute__((target("sse4.2"))) uint32_t hardware_update_lanes(const unsigned char* p, size_t n, uint32_t crc) {
+  if (n >= 3 * kShortLane) {
+    const LaneShifts& shifts = lane_shifts();
+    for (; n >= 3 * kLongLane; p += 3 * kLongLane, n -= 3 * kLongLane)
+      crc = three_lanes<kLongLane>(p, crc, shifts.long_lane);
+    for (; n >= 3 * kShortLane; p += 3 * kShortLane, n -= 3 * kShortLane)
+      crc = three_lanes<kShortLane>(p, crc, shifts.short_lane);
+  }
+  return hardware_update(p, n, crc);
+}
 #endif
 
 using UpdateFn = uint32_t (*)(const unsigned char*, size_t, uint32_t);
@@ -74,7 +144,7 @@ using UpdateFn = uint32_t (*)(const unsigned char*, size_t, uint32_t);
 UpdateFn choose_update() {
 #ifdef MOCAPDB_CRC32C_X86
   __builtin_cpu_init();  // safe even if called before the runtime's own constructor
-  if (__builtin_cpu_supports("sse4.2")) return hardware_update;
+  if (__builtin_cpu_supports("sse4.2")) return hardware_update_lanes;
 #endif
   return portable_update;
 }

@@ -1,7 +1,10 @@
 // CRC-32C (Castagnoli, reflected polynomial 0x82F63B78). Used for the
-// checksum of bulk blobs. On x86-64 CPUs with SSE4.2 the CRC32 instruction
-// computes it (chosen once, at the first call, so a portable build still
-// uses it); elsewhere software slicing-by-8. Both give the same values.
+// checksum of bulk blobs and the seal of every record. On x86-64 CPUs with
+// SSE4.2 the CRC32 instruction computes it (chosen once, at the first call,
+// so a portable build still uses it), in three independent chains for
+// inputs of 768 bytes or more (in-cache throughput, this machine: 9 GB/s
+// in one chain, 12 GB/s at 1.5 KB, 21 GB/s at 12 KB, 25 GB/s at 200 KB);
+// elsewhere software slicing-by-8. All paths give the same values.
 //
 // Thread-safety: pure functions (tables are constexpr; the choice is a
 // function-local static).

@@ -86,6 +86,29 @@ TEST_CASE("crc32c chains and agrees with a bytewise reference at every length") 
   }
 }
 
+TEST_CASE("crc32c's three-lane instruction path agrees with the software path across its lane boundaries") {
+  // Lanes of 4096 and 256 bytes, three per chunk, the rest in one chain:
+  // lengths just below, at and above each chunk size and their sums.
+  std::mt19937 rng(13);
+  std::string data(40000, '\0');
+  for (char& c : data) c = static_cast<char>(rng());
+  std::vector<size_t> lengths;
+  for (size_t chunk : {size_t{768}, size_t{12288}})
+    for (size_t times : {size_t{1}, size_t{2}, size_t{3}})
+      for (long delta : {-9L, -8L, -1L, 0L, 1L, 7L, 8L, 255L, 769L})
+        lengths.push_back(static_cast<size_t>(static_cast<long>(chunk * times) + delta));
+  lengths.push_back(12288 + 768 * 3 + 5);
+  lengths.push_back(data.size() - 9);
+  for (size_t offset : {size_t{0}, size_t{1}, size_t{5}, size_t{8}})
+    for (size_t n : lengths) {
+      const uint32_t seed = rng();
+      CHECK(crc32c(data.data() + offset, n, seed) == crc32c_portable(data.data() + offset, n, seed));
+      const size_t cut = n / 2 + 3;  // chaining across a split that is no lane boundary
+      CHECK(crc32c(data.data() + offset + cut, n - cut, crc32c(data.data() + offset, cut)) ==
+            crc32c_portable(data.data() + offset, n));
+    }
+}
+
 TEST_CASE("crc32c's instruction path and its software path agree at every length, offset and seed") {
   MESSAGE("crc32c uses the CRC32 instruction: " << std::string(crc32c_uses_hardware() ? "yes" : "no"));
   std::mt19937 rng(12);
