@@ -6,8 +6,8 @@
 // in one chain, 12 GB/s at 1.5 KB, 21 GB/s at 12 KB, 25 GB/s at 200 KB);
 // elsewhere software slicing-by-8. All paths give the same values.
 //
-// Thread-safety: pure functions (tables are constexpr; the choice is a
-// function-local static).
+// Thread-safety: pure functions (the byte tables are constexpr; the choice
+// and the lanes' shift tables are function-local statics).
 #pragma once
 
 #include <cstddef>
