@@ -204,10 +204,14 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
       qo.row_lower_bound = [&](std::size_t row) {
         return std::sqrt(distance::lb_kim_sq(qv, idx.endpoints, row)) * (1 - 1e-6);
       };
-    if (workers.size() > 1)
+    if (workers.size() > 1) {
       qo.distance_batch = [&](std::span<const ClipId> clips, double abandon, std::span<double> out) {
         workers.run(clips.size(), [&](std::size_t i, std::size_t w) { out[i] = candidate_distance(clips[i], abandon, w); });
       };
+      qo.parallel_for = [&](std::size_t parts, const std::function<void(std::size_t)>& fn) {
+        workers.run(parts, [&](std::size_t part, std::size_t) { fn(part); });
+      };
+    }
     qo.prefetch = [&](ClipId c, int stage) {
       const std::uint32_t pos = st.seq_of(c);
       if (pos == SearchState::kNoSeq) return;

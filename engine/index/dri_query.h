@@ -111,6 +111,15 @@ struct QueryOptions {
   // queries ignore it.
   double hub_weight = 0;
   std::function<void(std::span<const ClipId> clips, double abandon_above, std::span<double> out)> distance_batch;
+  // Optional (k-NN): runs fn(part) once for every part in [0, parts), in any
+  // order or concurrently (e.g. on the query's cores), returning when all
+  // are done. Indexes of at least kParallelRows rows split the bounds over
+  // all rows and the row_lower_bound pass into parts with it; each part
+  // keeps its own candidates, joined in part order, so the answers and the
+  // counts are the same with it and without it. fn and row_lower_bound must
+  // then be callable concurrently (filter too).
+  static constexpr size_t kParallelRows = 8192;
+  std::function<void(size_t parts, const std::function<void(size_t part)>& fn)> parallel_for;
   // k-NN only: a visit that has gone through row_order_after candidates in
   // bound order and still has more than row_order_min within the radius
   // visits the rest in row order (the order the caller stores the clips

@@ -19,6 +19,7 @@
 // radius beyond: min(radius + w max h, radius / (1 - w)).
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <optional>
 
@@ -109,8 +110,12 @@ class KnnSearch {
     // the end; a sorted run lets it prefetch the clips a few places ahead).
     const double r = radius_;
     if (options_.row_lower_bound) {
-      for (Candidate& c : candidates_)
-        if (c.lb <= r) c.lb = std::max(c.lb, hub_score(options_.row_lower_bound(c.row), offset(c.row), hub_weight_));
+      for_parts(candidates_.size(), kPartCandidates, [&](size_t, size_t begin, size_t end) {
+        for (size_t i = begin; i < end; ++i) {
+          Candidate& c = candidates_[i];
+          if (c.lb <= r) c.lb = std::max(c.lb, hub_score(options_.row_lower_bound(c.row), offset(c.row), hub_weight_));
+        }
+      });
     }
     auto kept = std::partition(candidates_.begin(), candidates_.end(), [r](const Candidate& c) { return c.lb <= r; });
     st.dropped_by_lower_bound += static_cast<uint64_t>(candidates_.end() - kept);
@@ -139,26 +144,58 @@ class KnnSearch {
   // cheaper than a clip's M_s list through an indirection, and the tightest
   // lower bound orders the visit best (near clips first, so the radius
   // shrinks early and later distances abandon sooner).
+  // In parts of kPartBlocks blocks (through options_.parallel_for on a
+  // large index), each into its own list, joined in part order: the same
+  // candidates in the same order as one pass.
   void collect_candidates(QueryStats& st) {
     constexpr size_t kB = RefColumns::kBlock;
-    float lb[kB], ub[kB];
-    const size_t n = cols_.rows;
-    for (size_t first = 0; first < n; first += kB) {
-      const uint64_t gone = sets_ ? sets_->dropped_word(first / kB) : 0;
-      const size_t count = std::min(kB, n - first);
-      if (gone == (count == kB ? ~uint64_t{0} : (uint64_t{1} << count) - 1)) continue;
-      bounds_block(cols_, qd_.data(), first, slack_, lb, ub);
-      for (size_t b = 0; b < count; ++b) {
-        if ((gone >> b) & 1) continue;
-        const double off = offset(first + b);
-        const double lower = hub_score(lb[b], off, hub_weight_);
-        if (lower > radius_) {
-          ++st.dropped_by_lower_bound;
-          continue;
+    const size_t n = cols_.rows, blocks = (n + kB - 1) / kB;
+    const size_t parts = (blocks + kPartBlocks - 1) / kPartBlocks;
+    part_candidates_.resize(parts);
+    part_dropped_.assign(parts, 0);
+    for_parts(blocks, kPartBlocks, [&](size_t part, size_t block_begin, size_t block_end) {
+      std::vector<Candidate>& out = part_candidates_[part];
+      out.clear();
+      uint64_t dropped = 0;
+      float lb[kB], ub[kB];
+      for (size_t first = block_begin * kB; first < std::min(n, block_end * kB); first += kB) {
+        const uint64_t gone = sets_ ? sets_->dropped_word(first / kB) : 0;
+        const size_t count = std::min(kB, n - first);
+        if (gone == (count == kB ? ~uint64_t{0} : (uint64_t{1} << count) - 1)) continue;
+        bounds_block(cols_, qd_.data(), first, slack_, lb, ub);
+        for (size_t b = 0; b < count; ++b) {
+          if ((gone >> b) & 1) continue;
+          const double off = offset(first + b);
+          const double lower = hub_score(lb[b], off, hub_weight_);
+          if (lower > radius_) {
+            ++dropped;
+            continue;
+          }
+          if (!eligible(options_, cols_.ids[first + b])) continue;
+          out.push_back({lower, hub_score(ub[b], off, hub_weight_), first + b});
         }
-        if (!eligible(options_, cols_.ids[first + b])) continue;
-        candidates_.push_back({lower, hub_score(ub[b], off, hub_weight_), first + b});
       }
+      part_dropped_[part] = dropped;
+    });
+    size_t total = 0;
+    for (size_t p = 0; p < parts; ++p) {
+      st.dropped_by_lower_bound += part_dropped_[p];
+      total += part_candidates_[p].size();
+    }
+    candidates_.reserve(total);
+    for (const auto& part : part_candidates_) candidates_.insert(candidates_.end(), part.begin(), part.end());
+  }
+
+  // fn(part, begin, end) over [0, n) in parts of `per_part` items: through
+  // options_.parallel_for when the index is large enough for the cores to
+  // pay, else in turn.
+  void for_parts(size_t n, size_t per_part, const std::function<void(size_t, size_t, size_t)>& fn) const {
+    const size_t parts = (n + per_part - 1) / per_part;
+    const auto run = [&](size_t part) { fn(part, part * per_part, std::min(n, (part + 1) * per_part)); };
+    if (options_.parallel_for && parts > 1 && cols_.rows >= QueryOptions::kParallelRows) {
+      options_.parallel_for(parts, run);
+    } else {
+      for (size_t part = 0; part < parts; ++part) run(part);
     }
   }
 
@@ -310,6 +347,11 @@ class KnnSearch {
   double hub_weight_, max_offset_;
   BestK best_;
   std::optional<SetPruner> sets_;
+  // Parts of the bounds pass (collect_candidates, the row_lower_bound pass):
+  // 64 blocks of 64 rows; 1 024 candidates.
+  static constexpr size_t kPartBlocks = 64, kPartCandidates = 1024;
+  std::vector<std::vector<Candidate>> part_candidates_;
+  std::vector<uint64_t> part_dropped_;
   std::vector<Candidate> candidates_;
   size_t sorted_end_ = 0;             // candidates_[0, sorted_end_) are in visit order
   bool row_order_ = false;            // the rest of the visit is in row order

@@ -1,6 +1,8 @@
 // Non-metric distance (squared Euclidean breaks the triangle inequality):
 // slack 0 loses true results, the calibrated slack restores the target recall.
 #include <doctest/doctest.h>
+#include <functional>
+#include <atomic>
 
 #include <cstdint>
 #include <limits>
@@ -261,6 +263,61 @@ TEST_CASE("Candidate rounds evaluated at once, on any number of threads, answer 
     CHECK(computed > 30 * QueryOptions::kRound);  // several rounds per query on average
     CHECK(row_order_queries > 5);
   }
+}
+
+TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads) answers and counts like one pass") {
+  // Large enough for the parts (QueryOptions::kParallelRows), a calibrated
+  // slack on a non-metric distance, a cheap row bound and a filter on some
+  // queries: everything that passes through the split pass.
+  const PointCloud cloud = make_cloud(5, QueryOptions::kParallelRows + 1500, 6, 25, Metric::kSquaredEuclidean);
+  DriParams p;
+  p.seed = 5;
+  auto idx = build_dri(cloud.ids, cloud.pair(), p);
+  REQUIRE(idx.ok());
+  REQUIRE(idx->rows.size() >= QueryOptions::kParallelRows);
+  auto cal = calibrate_slack(*idx, cloud.pair(), 0.99);
+  REQUIRE(cal.ok());
+  const RefColumns cols = make_ref_columns(*idx);
+  std::mt19937_64 rng(55);
+  std::atomic<size_t> parts_run{0};
+  for (int t = 0; t < 12; ++t) {
+    CAPTURE(t);
+    const Point q = make_query(cloud, rng);
+    const std::vector<float> qd = cloud.ref_dist(*idx, q);
+    const QueryDistance dist = cloud.to(q);
+    QueryOptions one_pass;
+    one_pass.slack = cal->slack;
+    one_pass.columns = &cols;
+    if (t % 2 == 0) one_pass.row_lower_bound = [&](size_t row) { return 0.8 * cloud.exact(q, idx->rows[row].clip); };
+    if (t % 3 == 1) one_pass.filter = [](ClipId c) { return (c / 7) % 3 != 0; };
+    QueryOptions split = one_pass;
+    // Parts on three threads, each taking every third part from the end.
+    split.parallel_for = [&](size_t parts, const std::function<void(size_t)>& fn) {
+      std::vector<std::thread> pool;
+      for (size_t w = 0; w < 3; ++w)
+        pool.emplace_back([&, w] {
+          for (size_t i = w; i < parts; i += 3) {
+            fn(parts - 1 - i);
+            ++parts_run;
+          }
+        });
+      for (auto& th : pool) th.join();
+    };
+    for (size_t k : {size_t{1}, size_t{10}, size_t{50}}) {
+      CAPTURE(k);
+      QueryStats a, b;
+      auto base = knn_query(*idx, qd, k, dist, one_pass, &a);
+      auto got = knn_query(*idx, qd, k, dist, split, &b);
+      REQUIRE(base.ok());
+      REQUIRE(got.ok());
+      check_same_hits(*base, *got);
+      CHECK(a.dropped_by_lower_bound == b.dropped_by_lower_bound);
+      CHECK(a.dropped_by_sets == b.dropped_by_sets);
+      CHECK(a.distances_computed == b.distances_computed);
+      CHECK(a.accepted_by_upper_bound == b.accepted_by_upper_bound);
+    }
+  }
+  CHECK(parts_run.load() > 12 * 3);  // the split pass ran, in several parts per query
 }
 
 TEST_CASE("Calibration on a metric needs no slack, and rejects bad targets") {
