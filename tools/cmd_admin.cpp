@@ -62,12 +62,17 @@ void cmd_show(const AdminArgs& a) {
     auto c = take(db->clip(id), "show " + std::to_string(id));
     json j = to_json(c);
     // Which source joint became each canonical joint (absent for clips
-    // imported before the map was stored).
-    const auto joints = take(db->mapped_joints(id), "show " + std::to_string(id));
-    if (!joints.empty()) {
+    // imported before the map was stored). A clip verify would report is
+    // still shown, with the reason its joints are not.
+    auto joints = db->mapped_joints(id);
+    if (!joints.ok()) {
+      j["mapped_joints_error"] = joints.status().ToString();
+      std::cerr << "show " << id << ": " << joints.status().ToString() << "\n";
+    } else if (!joints->empty()) {
       json by_canonical = json::object();
-      for (std::size_t i = 0; i < joints.size(); ++i) by_canonical[std::string(canonical_joint_name(i))] = joints[i];
-      j["joints"] = by_canonical;
+      for (std::size_t i = 0; i < joints->size(); ++i)
+        by_canonical[std::string(canonical_joint_name(i))] = (*joints)[i];
+      j["mapped_joints"] = by_canonical;
     }
     std::cout << text(j, a.json_out ? -1 : 2) << "\n";
   }

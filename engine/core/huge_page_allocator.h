@@ -41,6 +41,7 @@ struct HugePageAllocator {
   T* allocate(std::size_t n) {
     if (n > static_cast<std::size_t>(-1) / sizeof(T)) throw std::bad_array_new_length();
     const std::size_t bytes = n * sizeof(T);
+    if (bytes > static_cast<std::size_t>(-1) - kHugePage) throw std::bad_alloc();  // rounding up would wrap
     if (bytes < kHugePage) {
       if (void* p = std::malloc(bytes ? bytes : 1)) return static_cast<T*>(p);
       throw std::bad_alloc();

@@ -174,8 +174,10 @@ Result<std::optional<skeleton::JointMapping>> stored_joint_mapping(const ClipInf
                               " entries");
   std::copy(c.joint_map.begin(), c.joint_map.end(), mapping.joint_index.begin());
   mapping.convention = c.convention;
-  if (Status s = skeleton::check_mapping(motion, mapping, context); !s.ok())
-    return Status::Corruption(std::string(context) + ": the stored joint map does not fit its motion: " + s.message());
+  // check_mapping's message starts with the name it is given.
+  if (Status s = skeleton::check_mapping(motion, mapping, std::string(context) + ": the stored joint map does not fit its motion");
+      !s.ok())
+    return Status::Corruption(s.message());
   return std::optional<skeleton::JointMapping>(std::move(mapping));
 }
 

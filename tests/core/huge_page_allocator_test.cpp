@@ -11,7 +11,7 @@
 
 using namespace mocapdb;
 
-TEST_CASE("HugePageAllocator: large blocks are huge-page aligned, small ones are not padded to it") {
+TEST_CASE("HugePageAllocator: large blocks are huge-page aligned, small ones usable, impossible sizes refused") {
   HugePageAllocator<float> a;
   const std::size_t large = HugePageAllocator<float>::kHugePage / sizeof(float) + 3;  // just over 2 MiB
   float* p = a.allocate(large);
@@ -21,9 +21,14 @@ TEST_CASE("HugePageAllocator: large blocks are huge-page aligned, small ones are
   CHECK(p[0] + p[large - 1] == 3);
   a.deallocate(p, large);
   float* q = a.allocate(16);
-  CHECK(reinterpret_cast<std::uintptr_t>(q) % alignof(float) == 0);
+  REQUIRE(q != nullptr);
+  q[0] = q[15] = 4;
+  CHECK(q[0] + q[15] == 8);
   a.deallocate(q, 16);
   CHECK_THROWS_AS((void)a.allocate(static_cast<std::size_t>(-1) / 2), std::bad_array_new_length);
+  // Within a huge page of SIZE_MAX bytes: rounding the size up would wrap.
+  HugePageAllocator<unsigned char> bytes;
+  CHECK_THROWS_AS((void)bytes.allocate(static_cast<std::size_t>(-1) - 5), std::bad_alloc);
 }
 
 TEST_CASE("HugePageVector keeps its values through growth and copies; explicit values are written") {

@@ -488,6 +488,19 @@ TEST_CASE("crash: verify names every kind of half-inserted clip") {
       return Status::OK();
     });
     p.expect_problem("clips/" + std::to_string(p.victim) + ": the stored joint map does not fit its motion");
+    {
+      auto db = open_db(p.file);
+      auto joints = db->mapped_joints(p.victim);
+      CHECK(joints.status().IsCorruption());
+      CHECK_MESSAGE(joints.status().ToString().find("joint map does not fit its motion: chest joint") != std::string::npos,
+                    joints.status().ToString());
+    }
+    // show still shows the clip, with the reason its joints are not.
+    REQUIRE_MESSAGE(std::filesystem::exists(cli_binary()), "the CLI is built with the tests, expected at " << cli_binary().string());
+    std::string out;
+    CHECK(run_cli(p.dir.path(), {"show", p.file.string(), std::to_string(p.victim), "--json"}, out) == 0);
+    CHECK(out.find("\"mapped_joints_error\":\"Corruption: clips/" + std::to_string(p.victim)) != std::string::npos);
+    CHECK(out.find("\"mapped_joints\":") == std::string::npos);
   }
   for (bool current : {true, false}) {
     // verify decodes the current model once for the embeddings' width and

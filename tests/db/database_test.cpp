@@ -495,16 +495,18 @@ TEST_CASE("a build at another frame rate re-featurises a clip imported with a ma
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
   db.reset();
-  if (std::filesystem::exists(dbtest::cli_binary())) {  // show --json names the mapped joints
+  {  // show --json names the mapped joints, and keeps the joint count
+    REQUIRE_MESSAGE(std::filesystem::exists(dbtest::cli_binary()),
+                    "CLI not built at " << dbtest::cli_binary().string() << " (build target mocapdb_cli)");
     std::string out;
     REQUIRE(dbtest::run_cli(dir.path(), {"show", file.string(), std::to_string(user_clip), "--json"}, out) == 0);
     auto j = nlohmann::json::parse(out, nullptr, false);
     REQUIRE_FALSE(j.is_discarded());
-    CHECK(j["joints"]["chest"] == "Chest");
-    CHECK(j["joints"]["root"] == "Hips");
-    CHECK(j["joints"].size() == kCanonicalJoints);
-  } else {
-    WARN_MESSAGE(false, "CLI not built at " << dbtest::cli_binary().string() << ": show part skipped");
+    CHECK(j["joints"] == names.size());
+    CHECK(j["mapped_joints"]["chest"] == "Chest");
+    CHECK(j["mapped_joints"]["root"] == "Hips");
+    CHECK(j["mapped_joints"].size() == kCanonicalJoints);
+    CHECK_FALSE(j.contains("mapped_joints_error"));
   }
   // The recomputed features are those of the mapping file's joints, not the
   // built-in table's.

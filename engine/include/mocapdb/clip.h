@@ -26,9 +26,11 @@ struct ClipInfo {
   std::int64_t imported_unix = 0;
   std::map<std::string, std::string> tags;
   // The mapping made at import: for each of the 16 canonical joints (in
-  // canonical_joint_name's order), the index of the source file's joint
-  // (file order) it was mapped from. Empty for clips imported by builds that
-  // did not store it.
+  // canonical_joint_name's order), the index into the stored motion's joints
+  // (as export_bvh writes them: a BVH's in file order, an ASF's root then its
+  // :hierarchy depth first) of the joint it was mapped from;
+  // Database::mapped_joints gives their names. Empty for clips imported by
+  // builds that did not store it.
   std::vector<std::uint32_t> joint_map;
   // Embedding state: 0 when no model exists yet.
   std::uint32_t model_version = 0;

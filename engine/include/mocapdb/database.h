@@ -173,8 +173,8 @@ class Database {
   virtual Result<std::string> export_bvh(ClipId id) const = 0;
   // The source joints the 16 canonical joints were mapped from at import, by
   // name, in ClipInfo::joint_map's order; empty for a clip imported by a
-  // build that did not store its map. Errors: NotFound, Corruption (a map
-  // that does not fit the stored motion).
+  // build that did not store its map. Errors: NotFound (no such clip),
+  // Corruption (its motion missing or damaged, or a map that does not fit it).
   virtual Result<std::vector<std::string>> mapped_joints(ClipId id) const = 0;
 
   // Trains the embedding model (if none or options.retrain), embeds every
