@@ -266,17 +266,19 @@ TEST_CASE("Candidate rounds evaluated at once, on any number of threads, answer 
 }
 
 TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads) answers and counts like one pass") {
-  // Large enough for the parts (QueryOptions::kParallelRows), a calibrated
-  // slack on a non-metric distance, a cheap row bound and a filter on some
-  // queries: everything that passes through the split pass.
+  // Large enough for several parts (QueryOptions::kParallelRows), a cheap row
+  // bound and a filter on some queries, both modes: everything that passes
+  // through the split pass. Slack 1/2 is exact for squared Euclidean (see
+  // above), so the hits must also be the brute-force ones: a part lost or
+  // joined twice on both sides alike would still show there, and in the
+  // one-way mode without a filter every row is counted once (a bound or a
+  // distance), which checks the parts' dropped counts.
   const PointCloud cloud = make_cloud(5, QueryOptions::kParallelRows + 1500, 6, 25, Metric::kSquaredEuclidean);
   DriParams p;
   p.seed = 5;
   auto idx = build_dri(cloud.ids, cloud.pair(), p);
   REQUIRE(idx.ok());
   REQUIRE(idx->rows.size() >= QueryOptions::kParallelRows);
-  auto cal = calibrate_slack(*idx, cloud.pair(), 0.99);
-  REQUIRE(cal.ok());
   const RefColumns cols = make_ref_columns(*idx);
   std::mt19937_64 rng(55);
   std::atomic<size_t> parts_run{0};
@@ -286,7 +288,7 @@ TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads
     const std::vector<float> qd = cloud.ref_dist(*idx, q);
     const QueryDistance dist = cloud.to(q);
     QueryOptions one_pass;
-    one_pass.slack = cal->slack;
+    one_pass.slack = 0.5;
     one_pass.columns = &cols;
     if (t % 2 == 0) one_pass.row_lower_bound = [&](size_t row) { return 0.8 * cloud.exact(q, idx->rows[row].clip); };
     if (t % 3 == 1) one_pass.filter = [](ClipId c) { return (c / 7) % 3 != 0; };
@@ -303,21 +305,28 @@ TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads
         });
       for (auto& th : pool) th.join();
     };
-    for (size_t k : {size_t{1}, size_t{10}, size_t{50}}) {
-      CAPTURE(k);
-      QueryStats a, b;
-      auto base = knn_query(*idx, qd, k, dist, one_pass, &a);
-      auto got = knn_query(*idx, qd, k, dist, split, &b);
-      REQUIRE(base.ok());
-      REQUIRE(got.ok());
-      check_same_hits(*base, *got);
-      CHECK(a.dropped_by_lower_bound == b.dropped_by_lower_bound);
-      CHECK(a.dropped_by_sets == b.dropped_by_sets);
-      CHECK(a.distances_computed == b.distances_computed);
-      CHECK(a.accepted_by_upper_bound == b.accepted_by_upper_bound);
+    const std::vector<Hit> all = brute_force(cloud, *idx, q, one_pass);
+    for (bool one_way : {false, true}) {
+      for (size_t k : {size_t{1}, size_t{10}, size_t{50}}) {
+        CAPTURE(one_way);
+        CAPTURE(k);
+        const auto run = one_way ? knn_query_one_way : knn_query;
+        QueryStats a, b;
+        auto base = run(*idx, qd, k, dist, one_pass, &a);
+        auto got = run(*idx, qd, k, dist, split, &b);
+        REQUIRE(base.ok());
+        REQUIRE(got.ok());
+        check_same_hits(*base, *got);
+        check_same_hits(brute_knn(all, k), *got);
+        CHECK(a.dropped_by_lower_bound == b.dropped_by_lower_bound);
+        CHECK(a.dropped_by_sets == b.dropped_by_sets);
+        CHECK(a.distances_computed == b.distances_computed);
+        // Without sets or a filter, every row is dropped by a bound or gets its distance, once.
+        if (one_way && !one_pass.filter) CHECK(b.dropped_by_lower_bound + b.distances_computed == idx->rows.size());
+      }
     }
   }
-  CHECK(parts_run.load() > 12 * 3);  // the split pass ran, in several parts per query
+  CHECK(parts_run.load() > 12 * 6 * 3);  // the split pass ran, in several parts per query
 }
 
 TEST_CASE("Calibration on a metric needs no slack, and rejects bad targets") {

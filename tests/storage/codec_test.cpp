@@ -89,6 +89,7 @@ TEST_CASE("crc32c chains and agrees with a bytewise reference at every length") 
 TEST_CASE("crc32c's three-lane instruction path agrees with the software path across its lane boundaries") {
   // Lanes of 4096 and 256 bytes, three per chunk, the rest in one chain:
   // lengths just below, at and above each chunk size and their sums.
+  if (!crc32c_uses_hardware()) MESSAGE("no CRC32 instruction here: both sides are the software path");
   std::mt19937 rng(13);
   std::string data(40000, '\0');
   for (char& c : data) c = static_cast<char>(rng());
