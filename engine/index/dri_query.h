@@ -116,8 +116,8 @@ struct QueryOptions {
   // are done. Indexes of at least kParallelRows rows split the bounds over
   // all rows and the row_lower_bound pass into parts with it; each part
   // keeps its own candidates, joined in part order, so the answers and the
-  // counts are the same with it and without it. fn and row_lower_bound must
-  // then be callable concurrently (filter too).
+  // counts are the same with it and without it. row_lower_bound and filter
+  // must then be callable concurrently.
   static constexpr size_t kParallelRows = 8192;
   std::function<void(size_t parts, const std::function<void(size_t part)>& fn)> parallel_for;
   // k-NN only: a visit that has gone through row_order_after candidates in
