@@ -76,6 +76,7 @@ void cmd_bench_import(const BenchImportArgs& a) {
 struct BenchQueryArgs {
   std::string db;
   std::size_t queries = 200, k = 10;
+  double range = -1;  // >= 0: range queries at this radius instead of k-NN
   std::uint64_t seed = 7;
   std::string distance;
   int threads = 0;
@@ -89,7 +90,7 @@ struct ModeResult {
   std::string search_mode;
   int threads = 0;   // 0: --threads
   std::vector<double> latency;
-  double distances = 0, recall = 0, by_sets = 0, by_bounds = 0;
+  double distances = 0, recall = 0, by_sets = 0, by_bounds = 0, hits = 0;
 };
 
 void cmd_bench_query(const BenchQueryArgs& a) {
@@ -106,10 +107,16 @@ void cmd_bench_query(const BenchQueryArgs& a) {
   for (const auto& c : clips) ids.push_back(c.id);
   std::shuffle(ids.begin(), ids.end(), rng);
   ids.resize(std::min(a.queries, ids.size()));
-  std::printf("bench query: %s, %llu clips, %zu queries (seed %llu), k-NN k=%zu, distance %s, index v%u (%u refs), "
+  const bool range = a.range >= 0;
+  char workload[64];
+  if (range)
+    std::snprintf(workload, sizeof workload, "range eps=%g", a.range);
+  else
+    std::snprintf(workload, sizeof workload, "k-NN k=%zu", a.k);
+  std::printf("bench query: %s, %llu clips, %zu queries (seed %llu), %s, distance %s, index v%u (%u refs), "
               "threads %s, hub weight %s\n",
               a.db.c_str(), static_cast<unsigned long long>(clips.size()), ids.size(),
-              static_cast<unsigned long long>(a.seed), a.k, a.distance.empty() ? stats.distance.c_str() : a.distance.c_str(),
+              static_cast<unsigned long long>(a.seed), workload, a.distance.empty() ? stats.distance.c_str() : a.distance.c_str(),
               stats.index_version, stats.references, a.threads > 0 ? std::to_string(a.threads).c_str() : "all",
               a.hub_weight < 0 ? "the index's" : std::to_string(a.hub_weight).c_str());
   // Modes are interleaved per query (in an order that rotates with the
@@ -144,8 +151,9 @@ void cmd_bench_query(const BenchQueryArgs& a) {
       QueryInput q;
       q.id = ids[i];
       double t0 = now_seconds();
-      auto res = take(db->knn(q, a.k, p), "query " + m.mode);
+      auto res = take(range ? db->range(q, a.range, p) : db->knn(q, a.k, p), "query " + m.mode);
       m.latency.push_back(now_seconds() - t0);
+      m.hits += static_cast<double>(res.hits.size());
       m.distances += static_cast<double>(res.stats.distances_computed + res.stats.reference_distances);
       m.by_sets += static_cast<double>(res.stats.dropped_by_sets);
       m.by_bounds += static_cast<double>(res.stats.dropped_by_lower_bound);
@@ -158,9 +166,11 @@ void cmd_bench_query(const BenchQueryArgs& a) {
     if (results[r].mode == "exact" || (exact_at == results.size() && results[r].mode == "naive")) exact_at = r;
   for (std::size_t r = 0; r < results.size(); ++r) {
     ModeResult& m = results[r];
+    std::size_t judged = 0;  // queries with an answer to recall (a range query may have none)
     for (std::size_t i = 0; i < ids.size() && exact_at < results.size(); ++i) {
       const auto& truth = answers[exact_at][i];
       if (truth.empty()) continue;
+      ++judged;
       std::set<ClipId> t(truth.begin(), truth.end());
       std::size_t same = 0;
       for (ClipId g : answers[r][i]) same += t.count(g);
@@ -170,7 +180,8 @@ void cmd_bench_query(const BenchQueryArgs& a) {
     m.distances /= n;
     m.by_sets /= n;
     m.by_bounds /= n;
-    m.recall = exact_at < results.size() ? m.recall / n : std::nan("");
+    m.hits /= n;
+    m.recall = exact_at < results.size() && judged > 0 ? m.recall / static_cast<double>(judged) : std::nan("");
   }
   auto quantile_of = [&](const char* mode, double p) {
     for (auto& m : results)
@@ -188,14 +199,14 @@ void cmd_bench_query(const BenchQueryArgs& a) {
       std::snprintf(buf, sizeof buf, "-");
     return std::string(buf);
   };
-  std::printf("%-8s %10s %10s %12s %9s %9s %9s %9s %11s %9s %9s %8s\n", "mode", "p50 ms", "p95 ms", "dist/query",
-              "% of db", "vs naive", "vs exact", "vs 1-way", "p95 vs ex", "by sets", "by LB", "recall");
+  std::printf("%-8s %10s %10s %12s %9s %9s %9s %9s %11s %9s %9s %8s %9s\n", "mode", "p50 ms", "p95 ms", "dist/query",
+              "% of db", "vs naive", "vs exact", "vs 1-way", "p95 vs ex", "by sets", "by LB", "recall", "hits");
   for (auto& m : results) {
     const double p50 = percentile(m.latency, 0.5), p95 = percentile(m.latency, 0.95);
-    std::printf("%-8s %10.3f %10.3f %12.1f %8.2f%% %9s %9s %9s %11s %9.1f %9.1f %8.4f\n", m.mode.c_str(), p50 * 1e3,
-                p95 * 1e3, m.distances, 100.0 * m.distances / static_cast<double>(clips.size()),
+    std::printf("%-8s %10.3f %10.3f %12.1f %8.2f%% %9s %9s %9s %11s %9.1f %9.1f %8.4f %9.1f\n", m.mode.c_str(),
+                p50 * 1e3, p95 * 1e3, m.distances, 100.0 * m.distances / static_cast<double>(clips.size()),
                 ratio(naive_p50, p50).c_str(), ratio(exact_p50, p50).c_str(), ratio(one_way_p50, p50).c_str(),
-                ratio(exact_p95, p95).c_str(), m.by_sets, m.by_bounds, m.recall);
+                ratio(exact_p95, p95).c_str(), m.by_sets, m.by_bounds, m.recall, m.hits);
   }
   if (a.kernel) {
     db.reset();  // the kernel section opens the file's storage itself
@@ -216,10 +227,14 @@ void add_bench_commands(CLI::App& app) {
   bi->callback([ia] { cmd_bench_import(*ia); });
 
   auto qa = std::make_shared<BenchQueryArgs>();
-  auto* bq = bench->add_subcommand("query", "k-NN latency, distances per query and recall: naive/exact/one_way/dri");
+  auto* bq = bench->add_subcommand("query", "k-NN or range latency, distances per query and recall: naive/exact/one_way/dri");
   bq->add_option("db", qa->db)->required();
   bq->add_option("--queries", qa->queries)->capture_default_str();
   bq->add_option("--k", qa->k)->capture_default_str();
+  bq->add_option("--range", qa->range,
+                 "range queries at this radius instead of k-NN (recall against the exact scan's answers; "
+                 "the hits column shows how many each query returns)")
+      ->check(CLI::NonNegativeNumber);
   bq->add_option("--seed", qa->seed)->capture_default_str();
   bq->add_option("--distance", qa->distance);
   bq->add_option("--modes", qa->modes,

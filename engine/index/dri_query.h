@@ -103,21 +103,21 @@ struct QueryOptions {
   // threads behind it (a distance abandoned at a looser radius changes only
   // how a rejection is counted: abandoned, or pruned by the caller's
   // bounds). k-NN evaluates its first two rounds in turn (most queries end
-  // there), then hands each round over; range queries hand it up to kRound
-  // clips at a time.
+  // there), then hands each round over; range queries, whose radius is
+  // fixed, hand it all their pending distances at once.
   static constexpr size_t kRound = 16;
   // k-NN only: hub reduction, rank by hub_score(d, hub_weight *
   // hub_radius(clip), hub_weight); in [0, 1), 0 = plain distance. Range
   // queries ignore it.
   double hub_weight = 0;
   std::function<void(std::span<const ClipId> clips, double abandon_above, std::span<double> out)> distance_batch;
-  // Optional (k-NN): runs fn(part) once for every part in [0, parts), in any
+  // Optional: runs fn(part) once for every part in [0, parts), in any
   // order or concurrently (e.g. on the query's cores), returning when all
   // are done. Indexes of at least kParallelRows rows split the bounds over
-  // all rows and the row_lower_bound pass into parts with it; each part
-  // keeps its own candidates, joined in part order, so the answers and the
-  // counts are the same with it and without it. row_lower_bound and filter
-  // must then be callable concurrently.
+  // all rows (k-NN and range) and k-NN's row_lower_bound pass into parts
+  // with it; each part keeps its own candidates, joined in part order, so
+  // the answers and the counts are the same with it and without it.
+  // row_lower_bound and filter must then be callable concurrently.
   static constexpr size_t kParallelRows = 8192;
   std::function<void(size_t parts, const std::function<void(size_t part)>& fn)> parallel_for;
   // k-NN only: a visit that has gone through row_order_after candidates in

@@ -144,16 +144,16 @@ class KnnSearch {
   // cheaper than a clip's M_s list through an indirection, and the tightest
   // lower bound orders the visit best (near clips first, so the radius
   // shrinks early and later distances abandon sooner).
-  // In parts of kPartBlocks blocks (through options_.parallel_for on a
+  // In parts of kBoundPartBlocks blocks (through options_.parallel_for on a
   // large index), each into its own list, joined in part order: the same
   // candidates in the same order as one pass.
   void collect_candidates(QueryStats& st) {
     constexpr size_t kB = RefColumns::kBlock;
     const size_t n = cols_.rows, blocks = (n + kB - 1) / kB;
-    const size_t parts = (blocks + kPartBlocks - 1) / kPartBlocks;
+    const size_t parts = (blocks + kBoundPartBlocks - 1) / kBoundPartBlocks;
     part_candidates_.resize(parts);
     part_dropped_.assign(parts, 0);
-    for_parts(blocks, kPartBlocks, [&](size_t part, size_t block_begin, size_t block_end) {
+    for_parts(blocks, kBoundPartBlocks, [&](size_t part, size_t block_begin, size_t block_end) {
       std::vector<Candidate>& out = part_candidates_[part];
       out.clear();
       uint64_t dropped = 0;
@@ -186,17 +186,8 @@ class KnnSearch {
     for (const auto& part : part_candidates_) candidates_.insert(candidates_.end(), part.begin(), part.end());
   }
 
-  // fn(part, begin, end) over [0, n) in parts of `per_part` items: through
-  // options_.parallel_for when the index is large enough for the cores to
-  // pay, else in turn.
   void for_parts(size_t n, size_t per_part, const std::function<void(size_t, size_t, size_t)>& fn) const {
-    const size_t parts = (n + per_part - 1) / per_part;
-    const auto run = [&](size_t part) { fn(part, part * per_part, std::min(n, (part + 1) * per_part)); };
-    if (options_.parallel_for && parts > 1 && cols_.rows >= QueryOptions::kParallelRows) {
-      options_.parallel_for(parts, run);
-    } else {
-      for (size_t part = 0; part < parts; ++part) run(part);
-    }
+    index::for_parts(options_, cols_.rows, n, per_part, fn);
   }
 
   static bool sooner(const Candidate& a, const Candidate& b) { return a.lb != b.lb ? a.lb < b.lb : a.row < b.row; }
@@ -347,9 +338,9 @@ class KnnSearch {
   double hub_weight_, max_offset_;
   BestK best_;
   std::optional<SetPruner> sets_;
-  // Parts of the bounds pass (collect_candidates, the row_lower_bound pass):
-  // 64 blocks of 64 rows; 1 024 candidates.
-  static constexpr size_t kPartBlocks = 64, kPartCandidates = 1024;
+  // Parts of the bounds pass (collect_candidates: kBoundPartBlocks blocks)
+  // and of the row_lower_bound pass (1 024 candidates).
+  static constexpr size_t kPartCandidates = 1024;
   std::vector<std::vector<Candidate>> part_candidates_;
   std::vector<uint64_t> part_dropped_;
   std::vector<Candidate> candidates_;

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <span>
 #include <string>
 #include <vector>
@@ -56,6 +57,24 @@ inline Result<const RefColumns*> columns_for(const DriIndex& idx, const QueryOpt
   }
   MOCAPDB_RETURN_IF_ERROR(check_columns(idx, *options.columns));
   return options.columns;
+}
+
+// Blocks of RefColumns::kBlock rows per part of a bounds pass over all rows
+// (4 096 rows: enough work per part to cover handing it to a core).
+constexpr size_t kBoundPartBlocks = 64;
+
+// fn(part, begin, end) over [0, n) in parts of `per_part` items: through
+// options.parallel_for when the index (`index_rows`) is large enough for the
+// cores to pay, else in turn, in part order.
+inline void for_parts(const QueryOptions& options, size_t index_rows, size_t n, size_t per_part,
+                      const std::function<void(size_t, size_t, size_t)>& fn) {
+  const size_t parts = (n + per_part - 1) / per_part;
+  const auto run = [&](size_t part) { fn(part, part * per_part, std::min(n, (part + 1) * per_part)); };
+  if (options.parallel_for && parts > 1 && index_rows >= QueryOptions::kParallelRows) {
+    options.parallel_for(parts, run);
+  } else {
+    for (size_t part = 0; part < parts; ++part) run(part);
+  }
 }
 
 inline bool eligible(const QueryOptions& options, ClipId clip) {

@@ -1,8 +1,10 @@
 // range_query and range_query_one_way (see dri_query.h).
 #include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
 #include <optional>
+#include <vector>
 
 #include "engine/index/bounds.h"
 #include "engine/index/query_common.h"
@@ -14,55 +16,26 @@ namespace {
 
 enum class Mode { kDoubleReference, kOneWay };
 
-// Step 4's distances: pending clips whose bounds did not decide them,
-// computed in turn or, with distance_batch, kRound at a time.
-class PendingDistances {
- public:
-  PendingDistances(double eps, const QueryDistance& dist, const QueryOptions& options, QueryStats& st,
-                   std::vector<Hit>& hits)
-      : eps_(eps), dist_(dist), options_(options), st_(st), hits_(hits) {}
+// What one part of the bounds pass decided (steps 3-4 before any distance).
+struct PartDecisions {
+  std::vector<Hit> accepted;       // by the upper bound, distance not computed
+  std::vector<ClipId> pending;     // distance to compute
+  std::vector<uint8_t> pending_ub; // pending[i] was also accepted by the upper bound
+  uint64_t dropped_by_lower_bound = 0, accepted_by_upper_bound = 0;
 
-  void add(ClipId clip, bool by_upper_bound) {
-    if (!options_.distance_batch) {
-      finish(clip, by_upper_bound, dist_(clip, eps_));
-      return;
-    }
-    clips_.push_back(clip);
-    by_ub_.push_back(by_upper_bound);
-    if (clips_.size() == QueryOptions::kRound) flush();
+  void clear() {
+    accepted.clear();
+    pending.clear();
+    pending_ub.clear();
+    dropped_by_lower_bound = accepted_by_upper_bound = 0;
   }
-
-  void flush() {
-    if (clips_.empty()) return;
-    out_.assign(clips_.size(), std::numeric_limits<double>::infinity());
-    options_.distance_batch(clips_, eps_, out_);
-    for (size_t i = 0; i < clips_.size(); ++i) finish(clips_[i], by_ub_[i], out_[i]);
-    clips_.clear();
-    by_ub_.clear();
-  }
-
- private:
-  void finish(ClipId clip, bool by_upper_bound, double d) {
-    ++st_.distances_computed;
-    if (std::isinf(d)) ++st_.distances_abandoned;
-    if (d <= eps_) hits_.push_back({clip, d, by_upper_bound, d});
-  }
-
-  double eps_;
-  const QueryDistance& dist_;
-  const QueryOptions& options_;
-  QueryStats& st_;
-  std::vector<Hit>& hits_;
-  std::vector<ClipId> clips_;
-  std::vector<bool> by_ub_;
-  std::vector<double> out_;
 };
 
 // Steps 3-4 for one clip that survived the sets.
 void decide_clip(size_t row, ClipId clip, const Bounds& b, double eps, const QueryOptions& options,
-                 QueryStats& st, std::vector<Hit>& hits, PendingDistances& pending) {
+                 PartDecisions& out) {
   if (b.lb > eps) {
-    ++st.dropped_by_lower_bound;
+    ++out.dropped_by_lower_bound;
     return;
   }
   if (!eligible(options, clip)) return;
@@ -71,19 +44,26 @@ void decide_clip(size_t row, ClipId clip, const Bounds& b, double eps, const Que
   // distance is to be computed anyway, which a slack-relaxed UB let in.
   const bool computed = !by_upper_bound || options.exact_distance_for_upper_bound_hits;
   if (computed && options.row_lower_bound && options.row_lower_bound(row) > eps) {
-    ++st.dropped_by_lower_bound;
+    ++out.dropped_by_lower_bound;
     return;
   }
   if (by_upper_bound) {
-    ++st.accepted_by_upper_bound;
+    ++out.accepted_by_upper_bound;
     if (!options.exact_distance_for_upper_bound_hits) {
-      hits.push_back({clip, b.ub, true, b.ub});
+      out.accepted.push_back({clip, b.ub, true, b.ub});
       return;
     }
   }
-  pending.add(clip, by_upper_bound);
+  out.pending.push_back(clip);
+  out.pending_ub.push_back(by_upper_bound ? 1 : 0);
 }
 
+// Two phases: the bounds over all M references decide every row the sets
+// left (a block of rows at a time from the column copy, vectorised; in parts
+// through options.parallel_for on a large index), then the pending distances
+// run, all at once through distance_batch (the radius is fixed: nothing to
+// gain from an order) or in turn. The answers and counts do not depend on
+// how either phase is spread over cores.
 Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<const float> qd, double eps,
                                     const QueryDistance& dist, const QueryOptions& options, QueryStats* stats) {
   QueryTimer timer(stats);
@@ -103,22 +83,43 @@ Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<co
   Result<const RefColumns*> got = columns_for(idx, options, &owned);
   if (!got.ok()) return got.status();
   const RefColumns& cols = **got;
-  // Bounds over all M references, a block of rows at a time from the column
-  // copy (vectorised; cheaper than each clip's M_s through an indirection).
-  std::vector<Hit> hits;
-  PendingDistances pending(eps, dist, options, st, hits);
   constexpr size_t kB = RefColumns::kBlock;
-  float lb[kB], ub[kB];
-  for (size_t first = 0; first < cols.rows; first += kB) {
-    const uint64_t gone = sets ? sets->dropped_word(first / kB) : 0;
-    const size_t count = std::min(kB, cols.rows - first);
-    if (gone == (count == kB ? ~uint64_t{0} : (uint64_t{1} << count) - 1)) continue;
-    bounds_block(cols, qd.data(), first, *slack, lb, ub);
-    for (size_t b = 0; b < count; ++b)
-      if (!((gone >> b) & 1))
-        decide_clip(first + b, cols.ids[first + b], {lb[b], ub[b]}, eps, options, st, hits, pending);
+  const size_t n = cols.rows, blocks = (n + kB - 1) / kB;
+  std::vector<PartDecisions> parts((blocks + kBoundPartBlocks - 1) / kBoundPartBlocks);
+  for_parts(options, n, blocks, kBoundPartBlocks, [&](size_t part, size_t block_begin, size_t block_end) {
+    PartDecisions& out = parts[part];
+    out.clear();
+    float lb[kB], ub[kB];
+    for (size_t first = block_begin * kB; first < std::min(n, block_end * kB); first += kB) {
+      const uint64_t gone = sets ? sets->dropped_word(first / kB) : 0;
+      const size_t count = std::min(kB, n - first);
+      if (gone == (count == kB ? ~uint64_t{0} : (uint64_t{1} << count) - 1)) continue;
+      bounds_block(cols, qd.data(), first, *slack, lb, ub);
+      for (size_t b = 0; b < count; ++b)
+        if (!((gone >> b) & 1)) decide_clip(first + b, cols.ids[first + b], {lb[b], ub[b]}, eps, options, out);
+    }
+  });
+  std::vector<Hit> hits;
+  std::vector<ClipId> pending;
+  std::vector<uint8_t> pending_ub;
+  for (const PartDecisions& p : parts) {
+    st.dropped_by_lower_bound += p.dropped_by_lower_bound;
+    st.accepted_by_upper_bound += p.accepted_by_upper_bound;
+    hits.insert(hits.end(), p.accepted.begin(), p.accepted.end());
+    pending.insert(pending.end(), p.pending.begin(), p.pending.end());
+    pending_ub.insert(pending_ub.end(), p.pending_ub.begin(), p.pending_ub.end());
   }
-  pending.flush();
+  std::vector<double> d(pending.size(), std::numeric_limits<double>::infinity());
+  if (options.distance_batch && pending.size() > 1) {
+    options.distance_batch(pending, eps, d);
+  } else {
+    for (size_t i = 0; i < pending.size(); ++i) d[i] = dist(pending[i], eps);
+  }
+  for (size_t i = 0; i < pending.size(); ++i) {
+    ++st.distances_computed;
+    if (std::isinf(d[i])) ++st.distances_abandoned;
+    if (d[i] <= eps) hits.push_back({pending[i], d[i], pending_ub[i] != 0, d[i]});
+  }
   sort_hits(hits);
   if (stats) *stats = st;
   return hits;

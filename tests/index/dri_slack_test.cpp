@@ -282,6 +282,7 @@ TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads
   const RefColumns cols = make_ref_columns(*idx);
   std::mt19937_64 rng(55);
   std::atomic<size_t> parts_run{0};
+  uint64_t ub_recomputed = 0, ub_taken = 0;  // range hits accepted by their upper bound
   for (int t = 0; t < 12; ++t) {
     CAPTURE(t);
     const Point q = make_query(cloud, rng);
@@ -324,9 +325,59 @@ TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads
         // Without sets or a filter, every row is dropped by a bound or gets its distance, once.
         if (one_way && !one_pass.filter) CHECK(b.dropped_by_lower_bound + b.distances_computed == idx->rows.size());
       }
+      // Range at the radii of those k-NN answers (and one past every clip),
+      // the distances also spread over threads, and UB-accepted hits taken
+      // without their distance on some queries.
+      for (size_t k : {size_t{1}, size_t{10}, size_t{400}, all.size()}) {
+        CAPTURE(one_way);
+        CAPTURE(k);
+        const double eps = all[std::min(k, all.size()) - 1].distance;
+        const auto run = one_way ? range_query_one_way : range_query;
+        for (bool recompute : {true, false}) {
+          CAPTURE(recompute);
+          QueryOptions base_options = one_pass, split_options = with_batch(split, dist, 3);
+          base_options.exact_distance_for_upper_bound_hits = split_options.exact_distance_for_upper_bound_hits =
+              recompute;
+          QueryStats a, b;
+          auto base = run(*idx, qd, eps, dist, base_options, &a);
+          auto got = run(*idx, qd, eps, dist, split_options, &b);
+          REQUIRE(base.ok());
+          REQUIRE(got.ok());
+          check_same_hits(*base, *got);
+          CHECK(a.dropped_by_lower_bound == b.dropped_by_lower_bound);
+          CHECK(a.dropped_by_sets == b.dropped_by_sets);
+          CHECK(a.accepted_by_upper_bound == b.accepted_by_upper_bound);
+          CHECK(a.distances_computed == b.distances_computed);
+          CHECK(a.distances_abandoned == b.distances_abandoned);
+          if (recompute) {
+            const std::vector<Hit> want = brute_range(all, eps);
+            REQUIRE(got->size() == want.size());
+            for (size_t i = 0; i < want.size(); ++i) {
+              CHECK((*got)[i].clip == want[i].clip);
+              CHECK((*got)[i].distance == want[i].distance);
+            }
+            ub_recomputed += b.accepted_by_upper_bound;
+            if (one_way && !one_pass.filter)
+              CHECK(b.dropped_by_lower_bound + b.distances_computed == idx->rows.size());
+          } else {
+            // The same clips, those accepted by their upper bound at it (it ranks them).
+            std::set<ClipId> want, have;
+            for (const Hit& h : brute_range(all, eps)) want.insert(h.clip);
+            for (const Hit& h : *got) {
+              have.insert(h.clip);
+              if (h.by_upper_bound) CHECK(h.distance >= cloud.exact(q, h.clip) - 1e-9);
+              else CHECK(h.distance == cloud.exact(q, h.clip));
+            }
+            CHECK(have == want);
+            ub_taken += b.accepted_by_upper_bound;
+          }
+        }
+      }
     }
   }
   CHECK(parts_run.load() > 12 * 6 * 3);  // the split pass ran, in several parts per query
+  CHECK(ub_recomputed > 0);
+  CHECK(ub_taken > 0);
 }
 
 TEST_CASE("Calibration on a metric needs no slack, and rejects bad targets") {
