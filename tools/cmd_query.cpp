@@ -16,7 +16,7 @@ struct QueryArgs {
   std::size_t k = 0;
   double range = -1;
   std::vector<std::string> tags, not_tags;
-  std::string asf;
+  std::string asf, mapping;
   bool exact = false, include_self = false, json_out = false;
   QueryParams params;
 };
@@ -27,6 +27,7 @@ std::vector<QueryInput> collect_queries(const QueryArgs& a) {
     QueryInput q;
     q.file = f;
     if (!a.asf.empty()) q.asf = a.asf;
+    if (!a.mapping.empty()) q.mapping_file = a.mapping;
     qs.push_back(q);
   }
   std::vector<ClipId> ids = a.ids;
@@ -61,6 +62,8 @@ json query_json(const QueryInput& q) {
 
 void cmd_query(QueryArgs& a) {
   if ((a.k == 0) == (a.range < 0)) throw CommandError{"give exactly one of --k K or --range EPS", 2};
+  if (!a.mapping.empty() && a.files.empty())
+    throw CommandError{"--mapping applies to query files (a stored clip keeps the mapping it was imported with)", 2};
   auto queries = collect_queries(a);
   if (queries.empty()) throw CommandError{"no queries: give files, --id or --ids-from", 2};
   Options o;
@@ -184,6 +187,8 @@ void add_query_commands(CLI::App& app) {
   q->add_option("--tag", a->tags, "key=value filter (repeatable)");
   q->add_option("--not-tag", a->not_tags, "key=value: never a clip with this tag (repeatable)");
   q->add_option("--asf", a->asf, "ASF for .amc query files");
+  q->add_option("--mapping", a->mapping,
+                "JSON joint mapping canonical -> source name for the query files (as import --mapping)");
   q->add_flag("--exact", a->exact, "exact scan (the oracle), same as --mode exact");
   q->add_flag("--include-self", a->include_self, "a query by id may return itself");
   q->add_flag("--json", a->json_out, "one JSON object per query: {query, hits, stats}");

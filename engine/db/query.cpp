@@ -98,6 +98,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   } else {
     ImportOptions io;
     io.asf = q.asf;
+    io.mapping_file = q.mapping_file;
     auto ctx = make_prepare_context(io, st.model->spec().features.fps, st.model);
     if (!ctx.ok()) return ctx.status();
     auto prepared = prepare_clip(q.file, *ctx);

@@ -9,6 +9,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <sstream>
 
 #include "db_test_util.h"
 #include "engine/db/records.h"
@@ -530,6 +531,93 @@ TEST_CASE("a build at another frame rate re-featurises a clip imported with a ma
   REQUIRE(got.values.size() == want.size());
   CHECK(got.values == want);
   CHECK(builtin != want);  // the two mappings differ in the features, so the check above can fail
+}
+
+TEST_CASE("a query file is mapped through a mapping file as import maps it (QueryInput::mapping_file, query --mapping)") {
+  TempDir dir;
+  const auto file = dir / "db.mocapdb";
+  const auto mapping = write_chest_mapping(dir.path());
+  const auto source = fixture("cmu/bvh/131_01.bvh");
+  ClipId user_clip = 0;
+  {
+    auto db = open_db(file);
+    ImportOptions with_map;
+    with_map.mapping_file = mapping;
+    const std::filesystem::path mapped[] = {source};
+    auto a = db->import(mapped, with_map);
+    REQUIRE(a.ok());
+    user_clip = a->inserted.at(0);
+    const std::filesystem::path plain[] = {fixture("cmu/bvh/131_02.bvh"), fixture("cmu/bvh/131_03.bvh")};
+    REQUIRE(db->import(plain, ImportOptions{}).ok());
+    REQUIRE(db->build(small_build()).ok());
+    const auto distance_to_user_clip = [&](const QueryInput& q) {
+      auto r = db->knn(q, 3, QueryParams{});
+      REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+      for (const auto& h : r->hits)
+        if (h.id == user_clip) return h.distance;
+      FAIL("the imported clip is not among the answers");
+      return -1.0;
+    };
+    QueryInput q;
+    q.file = source;
+    q.mapping_file = mapping;
+    // The same file through the same mapping: the stored clip itself.
+    CHECK(distance_to_user_clip(q) < 1e-6);
+    auto top = db->knn(q, 1, QueryParams{});
+    REQUIRE(top.ok());
+    CHECK(top->hits.at(0).id == user_clip);
+    // Through the built-in table (Chest2 for the chest) it is another clip.
+    q.mapping_file.reset();
+    CHECK(distance_to_user_clip(q) > 1e-3);
+    q.mapping_file = dir / "missing.json";
+    auto missing = db->knn(q, 1, QueryParams{});
+    REQUIRE_FALSE(missing.ok());
+    CHECK(missing.status().ToString().find("missing.json") != std::string::npos);
+    // A skeleton no built-in table maps: refused without a mapping, answered with one.
+    const auto renamed = dir / "renamed.bvh";
+    {
+      std::ifstream in(source);
+      std::stringstream text;
+      text << in.rdbuf();
+      std::string bvh = text.str();
+      for (const std::string from : {"LeftKnee", "RightKnee"}) {
+        for (std::size_t at = bvh.find(from); at != std::string::npos; at = bvh.find(from, at))
+          bvh.replace(at, from.size(), from.substr(0, 1) + "Knee_X");
+      }
+      std::ofstream(renamed) << bvh;
+    }
+    const auto renamed_mapping = dir / "renamed.json";
+    {
+      std::ifstream in(mapping);
+      std::stringstream text;
+      text << in.rdbuf();
+      std::string json_text = text.str();
+      for (const std::string from : {"LeftKnee", "RightKnee"})
+        json_text.replace(json_text.find(from), from.size(), from.substr(0, 1) + "Knee_X");
+      std::ofstream(renamed_mapping) << json_text;
+    }
+    q.file = renamed;
+    q.mapping_file.reset();
+    auto unmapped = db->knn(q, 1, QueryParams{});
+    REQUIRE_FALSE(unmapped.ok());
+    CHECK(unmapped.status().IsInvalidArgument());
+    CHECK(unmapped.status().ToString().find("give a mapping file") != std::string::npos);
+    q.mapping_file = renamed_mapping;
+    CHECK(distance_to_user_clip(q) < 1e-6);  // the same motion and joints under other names
+  }
+  REQUIRE_MESSAGE(std::filesystem::exists(dbtest::cli_binary()),
+                  "CLI not built at " << dbtest::cli_binary().string() << " (build target mocapdb_cli)");
+  std::string out;
+  REQUIRE(dbtest::run_cli(dir.path(), {"query", file.string(), source.string(), "--mapping", mapping.string(), "--k",
+                                       "1", "--json"},
+                          out) == 0);
+  auto j = nlohmann::json::parse(out, nullptr, false);
+  REQUIRE_FALSE(j.is_discarded());
+  CHECK(j["hits"][0]["id"] == user_clip);
+  CHECK(j["hits"][0]["distance"].get<double>() < 1e-6);
+  CHECK(dbtest::run_cli(dir.path(), {"query", file.string(), "--id", std::to_string(user_clip), "--mapping",
+                                     mapping.string(), "--k", "1"},
+                        out) == 2);
 }
 
 TEST_CASE("clips stored without a joint map (older builds): a build at another frame rate recomputes the "
