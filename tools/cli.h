@@ -40,6 +40,8 @@ void check(const Status& s, const std::string& what);
 // Files to import: plain files as given; folders walked recursively for
 // .bvh and .amc files (sorted, so imports are deterministic).
 std::vector<std::filesystem::path> expand_inputs(const std::vector<std::string>& inputs);
+// A --tags-from-name value: a preset's pattern (bandai, cmu), else the pattern itself.
+std::string preset_pattern(const std::string& name);
 
 // "key=value" arguments (CommandError otherwise), in order, repeats kept.
 std::vector<std::pair<std::string, std::string>> parse_tag_list(const std::vector<std::string>& tags);

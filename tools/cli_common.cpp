@@ -17,6 +17,12 @@ void check(const Status& s, const std::string& what) {
   if (!s.ok()) throw CommandError{what + ": " + s.ToString()};
 }
 
+std::string preset_pattern(const std::string& name) {
+  if (name == "bandai") return "dataset-{dataset}_{content}_{style}_{id}";
+  if (name == "cmu") return "{subject}_{take}";
+  return name;
+}
+
 std::vector<std::filesystem::path> expand_inputs(const std::vector<std::string>& inputs) {
   namespace fs = std::filesystem;
   std::vector<fs::path> out;

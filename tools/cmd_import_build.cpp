@@ -8,13 +8,6 @@
 namespace mocapdb::cli {
 namespace {
 
-// Built-in name patterns, so users need not type them.
-std::string preset_pattern(const std::string& name) {
-  if (name == "bandai") return "dataset-{dataset}_{content}_{style}_{id}";
-  if (name == "cmu") return "{subject}_{take}";
-  return name;  // not a preset: the pattern itself
-}
-
 struct ImportArgs {
   std::string db;
   std::vector<std::string> inputs;

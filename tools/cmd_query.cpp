@@ -113,6 +113,8 @@ void cmd_query(QueryArgs& a) {
 struct EvalArgs {
   std::string db;
   EvalOptions opts;
+  std::vector<std::string> query_inputs, query_tags;
+  std::string name_pattern, manifest, asf, mapping;
   bool exact = false, json_out = false, per_class = false;
 };
 
@@ -122,11 +124,26 @@ void cmd_eval(EvalArgs& a) {
   o.create_if_missing = false;
   auto db = open_or_fail(a.db, o);
   if (a.exact) a.opts.params.mode = "exact";
+  const bool held_out = !a.query_inputs.empty();
+  if (!held_out && (!a.query_tags.empty() || !a.name_pattern.empty() || !a.manifest.empty() || !a.asf.empty() ||
+                    !a.mapping.empty()))
+    throw CommandError{"--query-tag, --tags-from-name, --manifest, --asf and --mapping label and read --queries files", 2};
+  if (held_out) {
+    a.opts.query_files = expand_inputs(a.query_inputs);
+    if (a.opts.query_files.empty()) throw CommandError{"--queries: no .bvh or .amc files in the given inputs"};
+    TagRules& rules = a.opts.query_import.tags;
+    rules.fixed = parse_tags(a.query_tags);
+    if (!a.name_pattern.empty()) rules.name_pattern = preset_pattern(a.name_pattern);
+    if (!a.manifest.empty()) rules.manifest = a.manifest;
+    if (!a.asf.empty()) a.opts.query_import.asf = a.asf;
+    if (!a.mapping.empty()) a.opts.query_import.mapping_file = a.mapping;
+  }
   auto r = take(db->evaluate(a.opts), "eval");
+  for (const auto& f : r.failures) std::fprintf(stderr, "query file skipped: %s\n", f.error.c_str());
   if (a.json_out) {
     json classes = json::object();
     for (const auto& [name, s] : r.per_class) classes[name] = to_json(s);
-    std::cout << json{{"tag", a.opts.tag},
+    json out{{"tag", a.opts.tag},
                       {"across", a.opts.across},
                       {"k", a.opts.k},
                       {"path", r.path},
@@ -137,9 +154,15 @@ void cmd_eval(EvalArgs& a) {
                       {"p95_query_seconds", r.p95_query_seconds},
                       {"mean_distances_computed", r.mean_distances_computed},
                       {"recall_vs_exact", r.recall_vs_exact},
-                      {"hub_weight", r.hub_weight}}
-                     .dump(-1, ' ', false, kJsonReplace)
-              << "\n";
+                      {"hub_weight", r.hub_weight}};
+    if (held_out) {
+      json fails = json::array();
+      for (const auto& f : r.failures) fails.push_back({{"file", f.file}, {"error", f.error}});
+      out["query_files"] = a.opts.query_files.size();
+      out["skipped_queries"] = r.skipped_queries;
+      out["failures"] = fails;
+    }
+    std::cout << out.dump(-1, ' ', false, kJsonReplace) << "\n";
     return;
   }
   auto line = [&](const std::string& name, const EvalClassScores& s) {
@@ -148,6 +171,9 @@ void cmd_eval(EvalArgs& a) {
     if (a.opts.range > 0) std::printf("  %6.3f %6.3f", s.range_precision, s.range_recall);
     std::printf("\n");
   };
+  if (held_out)
+    std::printf("held-out queries: %zu files, %zu evaluated, %zu without a class the database holds, %zu failed\n",
+                a.opts.query_files.size(), r.overall.queries, r.skipped_queries, r.failures.size());
   if (!a.opts.across.empty()) std::printf("across %s: each query against the other values only\n", a.opts.across.c_str());
   std::printf("%-28s %5s  %6s %6s %6s %6s %6s\n", a.opts.tag.c_str(), "n", "P@1", "P@k", "R-P", "mAP", "R@k");
   if (a.per_class)
@@ -205,6 +231,15 @@ void add_query_commands(CLI::App& app) {
   ev->add_option("--range", e->opts.range, "also evaluate range queries of this radius");
   ev->add_option("--sample", e->opts.sample, "evaluate a seeded sample of N queries (0 = all)");
   ev->add_option("--seed", e->opts.seed)->capture_default_str();
+  ev->add_option("--queries", e->query_inputs,
+                 "held-out query files or folders (never stored) instead of leave-one-out; relevant = every "
+                 "stored clip of the file's class");
+  ev->add_option("--query-tag", e->query_tags, "key=value on every --queries file (repeatable)");
+  ev->add_option("--tags-from-name", e->name_pattern,
+                 "label --queries files by their file stem, as import does (pattern or preset: bandai, cmu)");
+  ev->add_option("--manifest", e->manifest, "label --queries files from a CSV, as import does");
+  ev->add_option("--asf", e->asf, "ASF for .amc --queries files");
+  ev->add_option("--mapping", e->mapping, "JSON joint mapping for --queries files (as import --mapping)");
   ev->add_flag("--exact", e->exact);
   ev->add_flag("--per-class", e->per_class, "print every class");
   ev->add_flag("--json", e->json_out);

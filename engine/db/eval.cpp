@@ -77,7 +77,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   std::unordered_map<ClipId, std::string> cls;
   std::map<std::string, std::size_t> class_size;
   std::map<std::pair<std::string, std::string>, std::size_t> same_condition;  // (class, across value) -> clips
-  std::vector<ClipId> queries;
+  std::vector<ClipId> stored_queries;
   for (std::size_t i = 0; i < st.seqs.size(); ++i) {
     ClipId id = st.seqs.id(i);
     auto c = tag_class(st.clips.at(id).tags, keys);
@@ -89,25 +89,95 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
       if (a == st.clips.at(id).tags.end()) continue;  // no condition to cross: not a query
       ++same_condition[{c, a->second}];
     }
-    queries.push_back(id);
+    stored_queries.push_back(id);
   }
-  if (queries.empty())
+  if (stored_queries.empty())
     return Status::FailedPrecondition("no embedded clip has the tag '" + o.tag + "'" +
                                       (o.across.empty() ? "" : " and the tag '" + o.across + "'"));
-  // Only queries with a relevant clip are evaluated (and sampled).
-  std::erase_if(queries, [&](ClipId q) {
-    const std::string& c = cls[q];
-    if (o.across.empty()) return class_size[c] == 1;
-    return class_size[c] == same_condition[{c, st.clips.at(q).tags.at(o.across)}];
-  });
+  // Relevant clips of a query of class c (and across value `condition`):
+  // the stored clips of c (of another condition), the query itself excluded.
+  const auto relevant_for = [&](const std::string& c, const std::string* condition, bool stored) -> std::size_t {
+    const auto size = class_size.find(c);
+    if (size == class_size.end()) return 0;
+    std::size_t n = size->second;
+    if (condition) {
+      const auto same = same_condition.find({c, *condition});
+      n -= same == same_condition.end() ? 0 : same->second;
+    } else if (stored) {
+      --n;
+    }
+    return n;
+  };
+
+  // The queries: stored clips (leave-one-out) or held-out files.
+  struct Query {
+    QueryInput in;
+    std::string cls, condition;          // condition: its value of `across` ("" without)
+    std::size_t relevant = 0;
+    std::vector<float> embedded;         // a file's embedding (a stored clip's is in st.seqs)
+    std::uint32_t frames = 0, dims = 0;
+  };
+  std::vector<Query> queries;
+  EvalReport report;
+  if (o.query_files.empty()) {
+    for (ClipId id : stored_queries) {
+      Query q;
+      q.in.id = id;
+      q.cls = cls[id];
+      if (!o.across.empty()) q.condition = st.clips.at(id).tags.at(o.across);
+      q.relevant = relevant_for(q.cls, o.across.empty() ? nullptr : &q.condition, true);
+      if (q.relevant > 0) queries.push_back(std::move(q));  // only queries with a relevant clip (and sampled)
+    }
+  } else {
+    auto ctx = make_prepare_context(o.query_import, st.model->spec().features.fps, st.model);
+    if (!ctx.ok()) return ctx.status();
+    for (const auto& file : o.query_files) {
+      auto prepared = prepare_clip(file, *ctx);
+      if (!prepared.ok()) {
+        report.failures.push_back({file.string(), prepared.status().ToString()});
+        continue;
+      }
+      Query q;
+      q.in.file = file;
+      q.in.asf = o.query_import.asf;
+      q.in.mapping_file = o.query_import.mapping_file;
+      q.cls = tag_class(prepared->info.tags, keys);
+      bool usable = !q.cls.empty();
+      if (usable && !o.across.empty()) {
+        auto a = prepared->info.tags.find(o.across);
+        usable = a != prepared->info.tags.end();
+        if (usable) q.condition = a->second;
+      }
+      if (usable) q.relevant = relevant_for(q.cls, o.across.empty() ? nullptr : &q.condition, false);
+      if (!usable || q.relevant == 0) {
+        ++report.skipped_queries;
+        continue;
+      }
+      q.embedded = std::move(prepared->embedded->values);
+      q.frames = prepared->embedded->frames;
+      q.dims = prepared->embedded->dims;
+      queries.push_back(std::move(q));
+    }
+    if (queries.empty())
+      return Status::FailedPrecondition(
+          "no query file has the tag '" + o.tag + "'" + (o.across.empty() ? "" : " and the tag '" + o.across + "'") +
+          " and a class the database holds (" + std::to_string(o.query_files.size()) + " files, " +
+          std::to_string(report.failures.size()) + " failed; label them as import does: query_import.tags, "
+          "eval --tags-from-name / --manifest / --query-tag)");
+  }
   if (queries.empty())
     return Status::FailedPrecondition("no query has a relevant clip" +
                                       (o.across.empty() ? std::string() : " of another " + o.across));
   if (o.sample && o.sample < queries.size()) {
+    std::vector<std::size_t> order(queries.size());
+    std::iota(order.begin(), order.end(), std::size_t{0});
     std::mt19937_64 rng(o.seed);
-    std::shuffle(queries.begin(), queries.end(), rng);
-    queries.resize(o.sample);
-    std::sort(queries.begin(), queries.end());
+    std::shuffle(order.begin(), order.end(), rng);
+    order.resize(o.sample);
+    std::sort(order.begin(), order.end());
+    std::vector<Query> drawn;
+    for (std::size_t i : order) drawn.push_back(std::move(queries[i]));
+    queries = std::move(drawn);
   }
   ParamsRec p = st.params;
   if (!o.params.distance.empty()) {
@@ -117,23 +187,19 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   }
   const distance::DistanceParams dp = to_distance_params(p, o.params.band);
 
-  EvalReport report;
   Acc overall, large;
   std::map<std::string, Acc> per;
   std::vector<double> times;
   double recall_vs_exact = 0, distances = 0;
   std::vector<std::uint8_t> mask;  // with `across`: the clips a query is ranked against
-  for (ClipId q : queries) {
-    const std::string& c = cls[q];
+  for (const Query& q : queries) {
+    const std::string& c = q.cls;
     QueryParams qp = o.params;
     qp.include_self = false;
-    std::size_t relevant = class_size[c] - 1;
+    const std::size_t relevant = q.relevant;
     mask.clear();
     if (!o.across.empty()) {
-      const std::string& condition = st.clips.at(q).tags.at(o.across);
-      relevant = class_size[c] - same_condition[{c, condition}];
-      if (relevant == 0) continue;
-      qp.tag_exclude.emplace_back(o.across, condition);
+      qp.tag_exclude.emplace_back(o.across, q.condition);
       mask.assign(st.seqs.size(), 1);
       for (std::size_t i = 0; i < st.seqs.size(); ++i) {
         auto clip = st.clips.find(st.seqs.id(i));
@@ -142,14 +208,11 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
           continue;
         }
         auto a = clip->second.tags.find(o.across);
-        mask[i] = a == clip->second.tags.end() || a->second != condition;
+        mask[i] = a == clip->second.tags.end() || a->second != q.condition;
       }
     }
-    if (relevant == 0) continue;
-    QueryInput in;
-    in.id = q;
     double t0 = now();
-    auto r = knn(in, o.k, qp);
+    auto r = knn(q.in, o.k, qp);
     times.push_back(now() - t0);
     if (!r.ok()) return r.status();
     report.path = r->stats.path;
@@ -157,14 +220,17 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     // Exact full ranking (all distances, no pruning) for R-precision, AP and the path's recall.
     distance::ScanOptions so;
     so.threads = threads();
-    so.exclude_id = q;
+    if (q.in.id) so.exclude_id = *q.in.id;
     so.mask = mask.empty() ? nullptr : &mask;
     report.hub_weight = r->stats.hub_weight;
     if (r->stats.hub_weight > 0 && st.index) {  // knn checked the index's radii apply
       so.hub = &st.index->hub_by_seq;
       so.hub_weight = r->stats.hub_weight;
     }
-    auto ranking = distance::naive_knn_scan(st.seqs, st.seqs.view(st.seq_of(q)), st.seqs.size(), dp, so, nullptr);
+    const distance::SeqView query_seq =
+        q.in.id ? st.seqs.view(st.seq_of(*q.in.id))
+                : distance::SeqView{q.embedded.data(), q.frames, q.dims};
+    auto ranking = distance::naive_knn_scan(st.seqs, query_seq, st.seqs.size(), dp, so, nullptr);
     auto is_rel = [&](ClipId id) {
       auto it = cls.find(id);
       return it != cls.end() && it->second == c;
@@ -195,7 +261,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     if (o.range > 0) {
       QueryParams range_params = qp;
       range_params.hub_weight = -1;  // range queries rank by plain distance (an explicit weight is refused there)
-      auto rr = range(in, o.range, range_params);
+      auto rr = range(q.in, o.range, range_params);
       if (!rr.ok()) return rr.status();
       std::size_t rel = 0;
       for (const auto& h : rr->hits) rel += is_rel(h.id);

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 #include <set>
 #include <sstream>
+#include <tuple>
 
 #include "db_test_util.h"
 #include "engine/db/records.h"
@@ -1029,6 +1030,145 @@ TEST_CASE("tag_exclude keeps tagged clips out of every path; eval --across ranks
   CHECK(plain->overall.queries == 9);
   eo.across = "no-such-tag";
   CHECK(db->evaluate(eo).status().code() == Status::Code::kFailedPrecondition);
+}
+
+TEST_CASE("eval --queries: held-out files, labelled as import labels them, scored against a brute-force ranking") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  std::vector<std::filesystem::path> stored, held_out;
+  for (const auto& f : cmu_files()) {
+    const std::string stem = f.stem().string();
+    (stem == "131_01" || stem == "lambada" ? held_out : stored).push_back(f);
+  }
+  REQUIRE(stored.size() == 7);
+  REQUIRE(held_out.size() == 2);
+  REQUIRE(db->import(stored, {}).ok());
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  std::map<ClipId, std::string> content, style;
+  REQUIRE(db->write([&](WriteBatch& batch) {
+               for (std::size_t i = 0; i < clips->size(); ++i) {
+                 const ClipInfo& c = (*clips)[i];
+                 content[c.id] = c.format == "bvh" ? "walkish" : "dance";
+                 style[c.id] = i % 2 ? "odd" : "even";
+                 MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "content", content[c.id]));
+                 MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "style", style[c.id]));
+               }
+               return Status::OK();
+             })
+              .ok());
+  REQUIRE(db->build(small_build()).ok());
+  // Query files: the two held out, a copy labelled with a class no stored
+  // clip has, a copy without a row, and a file that does not parse.
+  const auto juggle = dir / "juggle_1.bvh", unlabelled = dir / "nolabel.bvh", broken = dir / "broken.bvh";
+  const auto& held_out_bvh = held_out[0].extension() == ".bvh" ? held_out[0] : held_out[1];
+  std::filesystem::copy_file(held_out_bvh, juggle);
+  std::filesystem::copy_file(held_out_bvh, unlabelled);
+  std::ofstream(broken) << "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n";
+  const auto manifest = dir / "labels.csv";
+  std::ofstream(manifest) << "file,content,style\n131_01,walkish,odd\nlambada,dance,even\njuggle_1,juggle,odd\n";
+  EvalOptions eo;
+  eo.tag = "content";
+  eo.k = 2;
+  eo.params.mode = "exact";
+  eo.params.hub_weight = 0;
+  eo.query_files = {held_out[0], held_out[1], juggle, unlabelled, broken};
+  eo.query_import.tags.manifest = manifest;
+  const std::map<std::string, std::pair<std::string, std::string>> label = {
+      {"131_01", {"walkish", "odd"}}, {"lambada", {"dance", "even"}}};
+  // Brute force: every stored clip by exact distance (the naive scan), then
+  // P@1 and AP over the clips the query may see.
+  const auto expected = [&](bool across) {
+    double p1 = 0, ap_sum = 0;
+    std::size_t n = 0;
+    for (const auto& f : held_out) {
+      const auto& [cls, condition] = label.at(f.stem().string());
+      QueryInput q;
+      q.file = f;
+      QueryParams naive;
+      naive.mode = "naive";
+      naive.hub_weight = 0;
+      auto all = db->knn(q, 100, naive);
+      REQUIRE_MESSAGE(all.ok(), all.status().ToString());
+      REQUIRE(all->hits.size() == 7);
+      std::vector<ClipId> ranking;
+      for (const Hit& h : all->hits)
+        if (!across || style.at(h.id) != condition) ranking.push_back(h.id);
+      std::size_t relevant = 0;
+      for (ClipId id : ranking) relevant += content.at(id) == cls;
+      REQUIRE(relevant > 0);
+      ++n;
+      p1 += content.at(ranking.front()) == cls;
+      double ap = 0;
+      std::size_t seen = 0;
+      for (std::size_t i = 0; i < ranking.size(); ++i)
+        if (content.at(ranking[i]) == cls) ap += static_cast<double>(++seen) / static_cast<double>(i + 1);
+      ap_sum += ap / static_cast<double>(relevant);
+    }
+    return std::make_tuple(n, p1 / static_cast<double>(n), ap_sum / static_cast<double>(n));
+  };
+  for (bool across : {false, true}) {
+    CAPTURE(across);
+    EvalOptions o = eo;
+    if (across) o.across = "style";
+    auto ev = db->evaluate(o);
+    REQUIRE_MESSAGE(ev.ok(), ev.status().ToString());
+    const auto [n, p1, map] = expected(across);
+    CHECK(ev->overall.queries == n);
+    CHECK(ev->overall.precision_at_1 == doctest::Approx(p1));
+    CHECK(ev->overall.mean_average_precision == doctest::Approx(map));
+    CHECK(ev->skipped_queries == 2);  // the juggle copy (no stored clip of its class) and the unlabelled copy
+    REQUIRE(ev->failures.size() == 1);
+    CHECK(ev->failures[0].file == broken.string());
+    CHECK(ev->failures[0].error.find("broken.bvh") != std::string::npos);
+    // The index path (loose bounds: exact on 7 clips) scores the same.
+    o.params.mode = "dri";
+    o.params.slack = 0.9;
+    auto evi = db->evaluate(o);
+    REQUIRE_MESSAGE(evi.ok(), evi.status().ToString());
+    CHECK(evi->path == "dri");
+    CHECK(evi->overall.precision_at_1 == doctest::Approx(p1));
+    CHECK(evi->recall_vs_exact == doctest::Approx(1.0));
+  }
+  // A held-out file is not excluded from its own ranking: a stored copy of it
+  // is found first, at distance 0.
+  {
+    EvalOptions o = eo;
+    o.query_files = {stored.front()};
+    o.query_import.tags = {};
+    o.query_import.tags.fixed = {{"content", stored.front().extension() == ".bvh" ? "walkish" : "dance"}};
+    auto ev = db->evaluate(o);
+    REQUIRE_MESSAGE(ev.ok(), ev.status().ToString());
+    CHECK(ev->overall.queries == 1);
+    CHECK(ev->overall.precision_at_1 == 1.0);
+  }
+  // No file with a usable class: refused, saying how to label them.
+  EvalOptions none = eo;
+  none.query_import.tags = {};
+  auto refused = db->evaluate(none);
+  REQUIRE_FALSE(refused.ok());
+  CHECK(refused.status().code() == Status::Code::kFailedPrecondition);
+  CHECK(refused.status().ToString().find("--tags-from-name") != std::string::npos);
+  // The CLI: --queries with a manifest, --json with the counts and the failure.
+  REQUIRE_MESSAGE(std::filesystem::exists(dbtest::cli_binary()),
+                  "CLI not built at " << dbtest::cli_binary().string() << " (build target mocapdb_cli)");
+  std::string out;
+  std::vector<std::string> args = {"eval", (dir / "db.mocapdb").string(), "--k", "2", "--exact", "--hub-weight", "0",
+                                   "--json", "--manifest", manifest.string(), "--queries"};
+  for (const auto& f : eo.query_files) args.push_back(f.string());
+  REQUIRE(dbtest::run_cli(dir.path(), args, out) == 0);
+  auto j = nlohmann::json::parse(out, nullptr, false);
+  REQUIRE_FALSE(j.is_discarded());
+  const auto [n, p1, map] = expected(false);
+  CHECK(j["overall"]["queries"] == n);
+  CHECK(j["overall"]["precision_at_1"].get<double>() == doctest::Approx(p1));
+  CHECK(j["query_files"] == 5);
+  CHECK(j["skipped_queries"] == 2);
+  REQUIRE(j["failures"].size() == 1);
+  CHECK(j["failures"][0]["file"] == broken.string());
+  // Labelling options without --queries are a usage error.
+  CHECK(dbtest::run_cli(dir.path(), {"eval", (dir / "db.mocapdb").string(), "--manifest", manifest.string()}, out) ==
+        2);
 }
 
 TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2+ clips, stored, reported, or off") {

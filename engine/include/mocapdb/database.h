@@ -122,6 +122,18 @@ struct EvalOptions {
   std::size_t sample = 0;       // 0 = every clip; else a seeded sample of queries
   std::uint64_t seed = 1;
   QueryParams params;
+  // Held-out queries instead of leave-one-out: these files (never stored)
+  // are the queries, each answered as `query FILE` answers it (parsed,
+  // mapped, embedded through the model's out-of-sample extension) and
+  // labelled by query_import.tags as an import would label it; relevant =
+  // every stored clip of its class (with `across`: of another value). A file
+  // that cannot be read, mapped or embedded is reported in
+  // EvalReport::failures; one without the tag (or the `across` tag), or
+  // whose class no stored clip has, in skipped_queries. `sample` draws among
+  // the files. The stored clips need not have been imported with the same
+  // rules, only carry the same tag.
+  std::vector<std::filesystem::path> query_files;
+  ImportOptions query_import;  // its tags, asf and mapping_file apply to query_files; the rest is ignored
 };
 
 struct EvalClassScores {
@@ -143,6 +155,10 @@ struct EvalReport {
   // The k-NN hub reduction weight the queries used (QueryStats::hub_weight);
   // the full ranking behind R-precision and mAP ranks by the same score.
   double hub_weight = 0;
+  // EvalOptions::query_files only: files not evaluated for want of a class
+  // or a relevant stored clip, and files that failed (file, "file:line: problem").
+  std::size_t skipped_queries = 0;
+  std::vector<ImportReport::Failure> failures;
 };
 
 class Database {
