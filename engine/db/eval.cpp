@@ -109,76 +109,13 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     return n;
   };
 
-  // The queries: stored clips (leave-one-out) or held-out files.
+  // A query: a stored clip (leave-one-out) or a held-out file.
   struct Query {
     QueryInput in;
-    std::string cls, condition;          // condition: its value of `across` ("" without)
+    std::string cls, condition;  // condition: its value of `across` ("" without)
     std::size_t relevant = 0;
-    std::vector<float> embedded;         // a file's embedding (a stored clip's is in st.seqs)
-    std::uint32_t frames = 0, dims = 0;
+    distance::SeqView seq;       // its embedding (a file's, owned by the caller)
   };
-  std::vector<Query> queries;
-  EvalReport report;
-  if (o.query_files.empty()) {
-    for (ClipId id : stored_queries) {
-      Query q;
-      q.in.id = id;
-      q.cls = cls[id];
-      if (!o.across.empty()) q.condition = st.clips.at(id).tags.at(o.across);
-      q.relevant = relevant_for(q.cls, o.across.empty() ? nullptr : &q.condition, true);
-      if (q.relevant > 0) queries.push_back(std::move(q));  // only queries with a relevant clip (and sampled)
-    }
-  } else {
-    auto ctx = make_prepare_context(o.query_import, st.model->spec().features.fps, st.model);
-    if (!ctx.ok()) return ctx.status();
-    for (const auto& file : o.query_files) {
-      auto prepared = prepare_clip(file, *ctx);
-      if (!prepared.ok()) {
-        report.failures.push_back({file.string(), prepared.status().ToString()});
-        continue;
-      }
-      Query q;
-      q.in.file = file;
-      q.in.asf = o.query_import.asf;
-      q.in.mapping_file = o.query_import.mapping_file;
-      q.cls = tag_class(prepared->info.tags, keys);
-      bool usable = !q.cls.empty();
-      if (usable && !o.across.empty()) {
-        auto a = prepared->info.tags.find(o.across);
-        usable = a != prepared->info.tags.end();
-        if (usable) q.condition = a->second;
-      }
-      if (usable) q.relevant = relevant_for(q.cls, o.across.empty() ? nullptr : &q.condition, false);
-      if (!usable || q.relevant == 0) {
-        ++report.skipped_queries;
-        continue;
-      }
-      q.embedded = std::move(prepared->embedded->values);
-      q.frames = prepared->embedded->frames;
-      q.dims = prepared->embedded->dims;
-      queries.push_back(std::move(q));
-    }
-    if (queries.empty())
-      return Status::FailedPrecondition(
-          "no query file has the tag '" + o.tag + "'" + (o.across.empty() ? "" : " and the tag '" + o.across + "'") +
-          " and a class the database holds (" + std::to_string(o.query_files.size()) + " files, " +
-          std::to_string(report.failures.size()) + " failed; label them as import does: query_import.tags, "
-          "eval --tags-from-name / --manifest / --query-tag)");
-  }
-  if (queries.empty())
-    return Status::FailedPrecondition("no query has a relevant clip" +
-                                      (o.across.empty() ? std::string() : " of another " + o.across));
-  if (o.sample && o.sample < queries.size()) {
-    std::vector<std::size_t> order(queries.size());
-    std::iota(order.begin(), order.end(), std::size_t{0});
-    std::mt19937_64 rng(o.seed);
-    std::shuffle(order.begin(), order.end(), rng);
-    order.resize(o.sample);
-    std::sort(order.begin(), order.end());
-    std::vector<Query> drawn;
-    for (std::size_t i : order) drawn.push_back(std::move(queries[i]));
-    queries = std::move(drawn);
-  }
   ParamsRec p = st.params;
   if (!o.params.distance.empty()) {
     auto kind = distance::parse_distance_name(o.params.distance);
@@ -187,12 +124,13 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   }
   const distance::DistanceParams dp = to_distance_params(p, o.params.band);
 
+  EvalReport report;
   Acc overall, large;
   std::map<std::string, Acc> per;
   std::vector<double> times;
   double recall_vs_exact = 0, distances = 0;
   std::vector<std::uint8_t> mask;  // with `across`: the clips a query is ranked against
-  for (const Query& q : queries) {
+  const auto score = [&](const Query& q) -> Status {
     const std::string& c = q.cls;
     QueryParams qp = o.params;
     qp.include_self = false;
@@ -227,10 +165,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
       so.hub = &st.index->hub_by_seq;
       so.hub_weight = r->stats.hub_weight;
     }
-    const distance::SeqView query_seq =
-        q.in.id ? st.seqs.view(st.seq_of(*q.in.id))
-                : distance::SeqView{q.embedded.data(), q.frames, q.dims};
-    auto ranking = distance::naive_knn_scan(st.seqs, query_seq, st.seqs.size(), dp, so, nullptr);
+    auto ranking = distance::naive_knn_scan(st.seqs, q.seq, st.seqs.size(), dp, so, nullptr);
     auto is_rel = [&](ClipId id) {
       auto it = cls.find(id);
       return it != cls.end() && it->second == c;
@@ -271,6 +206,78 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     overall.add(p1, pk, rp, ap, rk, rangep, ranger);
     per[c].add(p1, pk, rp, ap, rk, rangep, ranger);
     if (relevant >= o.k) large.add(p1, pk, rp, ap, rk, rangep, ranger);
+    return Status::OK();
+  };
+
+  if (o.query_files.empty()) {
+    std::vector<Query> queries;
+    for (ClipId id : stored_queries) {
+      Query q;
+      q.in.id = id;
+      q.cls = cls[id];
+      if (!o.across.empty()) q.condition = st.clips.at(id).tags.at(o.across);
+      q.relevant = relevant_for(q.cls, o.across.empty() ? nullptr : &q.condition, true);
+      q.seq = st.seqs.view(st.seq_of(id));
+      if (q.relevant > 0) queries.push_back(std::move(q));  // only queries with a relevant clip (and sampled)
+    }
+    if (queries.empty())
+      return Status::FailedPrecondition("no query has a relevant clip" +
+                                        (o.across.empty() ? std::string() : " of another " + o.across));
+    if (o.sample && o.sample < queries.size()) {
+      std::vector<std::size_t> order(queries.size());
+      std::iota(order.begin(), order.end(), std::size_t{0});
+      std::mt19937_64 rng(o.seed);
+      std::shuffle(order.begin(), order.end(), rng);
+      order.resize(o.sample);
+      std::sort(order.begin(), order.end());
+      std::vector<Query> drawn;
+      for (std::size_t i : order) drawn.push_back(std::move(queries[i]));
+      queries = std::move(drawn);
+    }
+    for (const Query& q : queries) MOCAPDB_RETURN_IF_ERROR(score(q));
+  } else {
+    // Each file is read, labelled and scored in turn (memory does not grow
+    // with the number of files); a sample takes the files in a seeded order
+    // until that many were scored.
+    auto ctx = make_prepare_context(o.query_import, st.model->spec().features.fps, st.model);
+    if (!ctx.ok()) return ctx.status();
+    std::vector<std::size_t> order(o.query_files.size());
+    std::iota(order.begin(), order.end(), std::size_t{0});
+    if (o.sample) std::shuffle(order.begin(), order.end(), std::mt19937_64(o.seed));
+    for (std::size_t i : order) {
+      if (o.sample && overall.s.queries == o.sample) break;
+      const auto& file = o.query_files[i];
+      auto prepared = prepare_clip(file, *ctx);
+      if (!prepared.ok()) {
+        report.failures.push_back({file.string(), prepared.status().ToString()});
+        continue;
+      }
+      Query q;
+      q.in.file = file;
+      q.in.asf = o.query_import.asf;
+      q.in.mapping_file = o.query_import.mapping_file;
+      q.cls = tag_class(prepared->info.tags, keys);
+      bool usable = !q.cls.empty();
+      if (usable && !o.across.empty()) {
+        auto a = prepared->info.tags.find(o.across);
+        usable = a != prepared->info.tags.end();
+        if (usable) q.condition = a->second;
+      }
+      if (usable) q.relevant = relevant_for(q.cls, o.across.empty() ? nullptr : &q.condition, false);
+      if (!usable || q.relevant == 0) {
+        ++report.skipped_queries;
+        continue;
+      }
+      const Embedded& e = *prepared->embedded;
+      q.seq = distance::SeqView{e.values.data(), e.frames, e.dims};
+      MOCAPDB_RETURN_IF_ERROR(score(q));
+    }
+    if (overall.s.queries == 0)
+      return Status::FailedPrecondition(
+          "no query file has the tag '" + o.tag + "'" + (o.across.empty() ? "" : " and the tag '" + o.across + "'") +
+          " and a class the database holds (" + std::to_string(o.query_files.size()) + " files, " +
+          std::to_string(report.failures.size()) + " failed; label them as import does: query_import.tags, "
+          "eval --tags-from-name / --manifest / --query-tag)");
   }
   report.overall = overall.mean();
   report.overall_large_classes = large.mean();

@@ -1130,6 +1130,20 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
     CHECK(evi->overall.precision_at_1 == doctest::Approx(p1));
     CHECK(evi->recall_vs_exact == doctest::Approx(1.0));
   }
+  // A sample: files in a seeded order until that many were scored.
+  {
+    EvalOptions o = eo;
+    o.sample = 1;
+    for (std::uint64_t seed : {1u, 2u, 3u, 4u}) {
+      o.seed = seed;
+      auto a = db->evaluate(o), b = db->evaluate(o);
+      REQUIRE(a.ok());
+      REQUIRE(b.ok());
+      CHECK(a->overall.queries == 1);
+      CHECK(a->overall.mean_average_precision == b->overall.mean_average_precision);
+      CHECK(a->skipped_queries + a->failures.size() <= 3);
+    }
+  }
   // A held-out file is not excluded from its own ranking: a stored copy of it
   // is found first, at distance 0.
   {
