@@ -839,7 +839,13 @@ HoldoutReport evaluate_holdout(const std::vector<Clip>& clips, const std::vector
     const distance::SeqView qv{e.values.data(), e.frames, e.dims};
     auto hits = v.step_penalty >= 0
                     ? penalised_ranking(kept, qv, ~std::uint64_t{0}, v.distance.band, v.step_penalty * unit)
-                    : distance::naive_knn_scan(kept, qv, k, v.distance, so, nullptr);
+                    : distance::naive_knn_scan(kept, qv, v.length_norm ? kept.size() : k, v.distance, so, nullptr);
+    if (v.length_norm) {  // as ranking(): the distance over sqrt(n + m), re-sorted
+      for (auto& h : hits) h.distance /= std::sqrt(static_cast<double>(e.frames + embedded[h.id]->frames));
+      std::sort(hits.begin(), hits.end(), [](const auto& a, const auto& b) {
+        return a.distance < b.distance || (a.distance == b.distance && a.id < b.id);
+      });
+    }
     if (hits.size() > k) hits.resize(k);
     double rel = 0;
     for (const auto& h : hits) rel += clips[h.id].content == clips[queries[n]].content;
