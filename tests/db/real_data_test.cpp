@@ -323,6 +323,21 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
   CHECK(p1 / n >= 0.95);
   CHECK(p10 / n >= 0.95);
   CHECK(recall / n >= 0.99);
+  // eval --queries over the same files, labelled by their names, scores them
+  // as counted above.
+  EvalOptions eo;
+  eo.tag = "content";
+  eo.query_files = queries;
+  eo.query_import.tags.name_pattern = "dataset-{dataset}_{content}_{style}_{id}";
+  auto ev = db->evaluate(eo);
+  REQUIRE_MESSAGE(ev.ok(), ev.status().ToString());
+  CHECK(ev->path == "dri");
+  CHECK(ev->overall.queries == queries.size());
+  CHECK(ev->skipped_queries == 0);
+  CHECK(ev->failures.empty());
+  CHECK(ev->overall.precision_at_1 == doctest::Approx(p1 / n));
+  CHECK(ev->overall.precision_at_k == doctest::Approx(p10 / n));
+  CHECK(ev->recall_vs_exact == doctest::Approx(recall / n));
 }
 
 // The discriminant part (build --discriminant-tag content) where it should
