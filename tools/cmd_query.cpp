@@ -115,7 +115,7 @@ struct EvalArgs {
   EvalOptions opts;
   std::vector<std::string> query_inputs, query_tags;
   std::string name_pattern, manifest, asf, mapping;
-  bool exact = false, json_out = false, per_class = false;
+  bool exact = false, json_out = false, per_class = false, misses = false;
 };
 
 void cmd_eval(EvalArgs& a) {
@@ -155,6 +155,17 @@ void cmd_eval(EvalArgs& a) {
                       {"mean_distances_computed", r.mean_distances_computed},
                       {"recall_vs_exact", r.recall_vs_exact},
                       {"hub_weight", r.hub_weight}};
+    if (a.misses) {
+      json misses = json::array();
+      for (const auto& m : r.misses)
+        misses.push_back({{"query", query_json(m.query)},
+                          {"class", m.query_class},
+                          {"answer", m.answer},
+                          {"answer_name", m.answer_name},
+                          {"answer_class", m.answer_class},
+                          {"distance", m.distance}});
+      out["misses"] = misses;
+    }
     if (held_out) {
       json fails = json::array();
       for (const auto& f : r.failures) fails.push_back({{"file", f.file}, {"error", f.error}});
@@ -183,6 +194,18 @@ void cmd_eval(EvalArgs& a) {
   std::printf("path %s: %.3f ms/query mean, %.3f ms p95, %.1f distances/query, recall vs exact %.4f, hub weight %g\n",
               r.path.c_str(), r.mean_query_seconds * 1e3, r.p95_query_seconds * 1e3, r.mean_distances_computed,
               r.recall_vs_exact, r.hub_weight);
+  if (a.misses) {
+    std::printf("%zu queries whose first answer is of another class:\n", r.misses.size());
+    for (const auto& m : r.misses) {
+      const std::string query = m.query.id ? std::to_string(*m.query.id) : m.query.file.string();
+      if (m.answer_name.empty() && m.answer == 0)
+        std::printf("  %s (%s) -> no answer\n", query.c_str(), m.query_class.c_str());
+      else
+        std::printf("  %s (%s) -> %llu %s (%s) at %.4f\n", query.c_str(), m.query_class.c_str(),
+                    static_cast<unsigned long long>(m.answer), m.answer_name.c_str(),
+                    m.answer_class.empty() ? "no class" : m.answer_class.c_str(), m.distance);
+    }
+  }
 }
 
 void add_query_params(CLI::App* c, QueryParams& p) {
@@ -242,6 +265,8 @@ void add_query_commands(CLI::App& app) {
   ev->add_option("--mapping", e->mapping, "JSON joint mapping for --queries files (as import --mapping)");
   ev->add_flag("--exact", e->exact);
   ev->add_flag("--per-class", e->per_class, "print every class");
+  ev->add_flag("--misses", e->misses,
+               "list every query whose first answer is of another class (with --json: a \"misses\" array)");
   ev->add_flag("--json", e->json_out);
   add_query_params(ev, e->opts.params);
   ev->callback([e] { cmd_eval(*e); });

@@ -13,6 +13,7 @@
 // tag_exclude), and relevant counts only those.
 #include <algorithm>
 #include <chrono>
+#include <limits>
 #include <numeric>
 #include <random>
 #include <set>
@@ -171,6 +172,21 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
       return it != cls.end() && it->second == c;
     };
     double p1 = !r->hits.empty() && is_rel(r->hits[0].id) ? 1 : 0;
+    if (p1 == 0) {
+      EvalMiss miss;
+      miss.query = q.in;
+      miss.query_class = c;
+      miss.distance = std::numeric_limits<double>::infinity();
+      if (!r->hits.empty()) {
+        const Hit& top = r->hits[0];
+        miss.answer = top.id;
+        miss.answer_name = top.name;
+        const auto it = cls.find(top.id);
+        if (it != cls.end()) miss.answer_class = it->second;
+        miss.distance = top.distance;
+      }
+      report.misses.push_back(std::move(miss));
+    }
     std::size_t hits_k = 0;
     for (const auto& h : r->hits) hits_k += is_rel(h.id);
     double pk = static_cast<double>(hits_k) / static_cast<double>(o.k);

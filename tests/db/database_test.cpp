@@ -1028,6 +1028,14 @@ TEST_CASE("tag_exclude keeps tagged clips out of every path; eval --across ranks
   auto plain = db->evaluate(eo);
   REQUIRE(plain.ok());
   CHECK(plain->overall.queries == 9);
+  REQUIRE_FALSE(plain->misses.empty());  // three, on these clips: the checks below run
+  CHECK(static_cast<double>(plain->misses.size()) == doctest::Approx(9 * (1 - plain->overall.precision_at_1)));
+  for (const EvalMiss& m : plain->misses) {
+    REQUIRE(m.query.id.has_value());
+    CHECK(m.query_class == content.at(*m.query.id));
+    CHECK(m.answer_class == content.at(m.answer));
+    CHECK(m.answer_class != m.query_class);
+  }
   eo.across = "no-such-tag";
   CHECK(db->evaluate(eo).status().code() == Status::Code::kFailedPrecondition);
 }
@@ -1117,6 +1125,17 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
     CHECK(ev->overall.queries == n);
     CHECK(ev->overall.precision_at_1 == doctest::Approx(p1));
     CHECK(ev->overall.mean_average_precision == doctest::Approx(map));
+    REQUIRE(ev->misses.size() == 1);  // one of the two, on these clips: the checks below run
+    // The misses: every query whose first answer is of another class, named.
+    CHECK(static_cast<double>(ev->misses.size()) == doctest::Approx(static_cast<double>(n) * (1 - p1)));
+    for (const EvalMiss& m : ev->misses) {
+      REQUIRE_FALSE(m.query.file.empty());
+      CHECK(m.query_class == label.at(m.query.file.stem().string()).first);
+      CHECK(m.answer_class == content.at(m.answer));
+      CHECK(m.answer_class != m.query_class);
+      CHECK(std::isfinite(m.distance));
+      CHECK_FALSE(m.answer_name.empty());
+    }
     CHECK(ev->skipped_queries == 2);  // the juggle copy (no stored clip of its class) and the unlabelled copy
     REQUIRE(ev->failures.size() == 1);
     CHECK(ev->failures[0].file == broken.string());
@@ -1168,7 +1187,7 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
                   "CLI not built at " << dbtest::cli_binary().string() << " (build target mocapdb_cli)");
   std::string out;
   std::vector<std::string> args = {"eval", (dir / "db.mocapdb").string(), "--k", "2", "--exact", "--hub-weight", "0",
-                                   "--json", "--manifest", manifest.string(), "--queries"};
+                                   "--json", "--misses", "--manifest", manifest.string(), "--queries"};
   for (const auto& f : eo.query_files) args.push_back(f.string());
   REQUIRE(dbtest::run_cli(dir.path(), args, out) == 0);
   auto j = nlohmann::json::parse(out, nullptr, false);
@@ -1180,6 +1199,7 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
   CHECK(j["skipped_queries"] == 2);
   REQUIRE(j["failures"].size() == 1);
   CHECK(j["failures"][0]["file"] == broken.string());
+  CHECK(j["misses"].size() == static_cast<std::size_t>(std::lround(static_cast<double>(n) * (1 - p1))));
   // Labelling options without --queries are a usage error.
   CHECK(dbtest::run_cli(dir.path(), {"eval", (dir / "db.mocapdb").string(), "--manifest", manifest.string()}, out) ==
         2);

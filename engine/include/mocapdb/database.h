@@ -144,6 +144,16 @@ struct EvalClassScores {
   double range_precision = 0, range_recall = 0;
 };
 
+// A query whose first answer (on the chosen path) is not of its class.
+struct EvalMiss {
+  QueryInput query;          // the stored clip (id) or the held-out file
+  std::string query_class;   // its value of the tag ("a/b" for "a,b")
+  ClipId answer = 0;         // the first answer
+  std::string answer_name;
+  std::string answer_class;  // "" when the answer has no value of the tag
+  double distance = 0;
+};
+
 struct EvalReport {
   EvalClassScores overall;
   EvalClassScores overall_large_classes;  // queries with >= k relevant clips (class's others; with across, of other values)
@@ -161,6 +171,9 @@ struct EvalReport {
   // or a relevant stored clip, and files that failed (file, "file:line: problem").
   std::size_t skipped_queries = 0;
   std::vector<ImportReport::Failure> failures;
+  // Every query whose first answer is of another class (or that had no
+  // answer: answer 0, distance +inf), in query order.
+  std::vector<EvalMiss> misses;
 };
 
 class Database {
