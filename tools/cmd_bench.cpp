@@ -230,11 +230,12 @@ void add_bench_commands(CLI::App& app) {
   auto* bq = bench->add_subcommand("query", "k-NN or range latency, distances per query and recall: naive/exact/one_way/dri");
   bq->add_option("db", qa->db)->required();
   bq->add_option("--queries", qa->queries)->capture_default_str();
-  bq->add_option("--k", qa->k)->capture_default_str();
+  auto* k_option = bq->add_option("--k", qa->k)->capture_default_str();
   bq->add_option("--range", qa->range,
                  "range queries at this radius instead of k-NN (recall against the exact scan's answers; "
                  "the hits column shows how many each query returns)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(CLI::NonNegativeNumber)
+      ->excludes(k_option);
   bq->add_option("--seed", qa->seed)->capture_default_str();
   bq->add_option("--distance", qa->distance);
   bq->add_option("--modes", qa->modes,

@@ -4,6 +4,7 @@
 #include <iostream>
 
 #include "cli.h"
+#include "engine/skeleton/canonical.h"
 
 namespace mocapdb::cli {
 namespace {
@@ -16,7 +17,8 @@ struct QueryArgs {
   std::size_t k = 0;
   double range = -1;
   std::vector<std::string> tags, not_tags;
-  std::string asf, mapping;
+  std::string asf;
+  std::optional<std::string> mapping;
   bool exact = false, include_self = false, json_out = false;
   QueryParams params;
 };
@@ -27,7 +29,7 @@ std::vector<QueryInput> collect_queries(const QueryArgs& a) {
     QueryInput q;
     q.file = f;
     if (!a.asf.empty()) q.asf = a.asf;
-    if (!a.mapping.empty()) q.mapping_file = a.mapping;
+    if (a.mapping) q.mapping_file = *a.mapping;
     qs.push_back(q);
   }
   std::vector<ClipId> ids = a.ids;
@@ -62,8 +64,13 @@ json query_json(const QueryInput& q) {
 
 void cmd_query(QueryArgs& a) {
   if ((a.k == 0) == (a.range < 0)) throw CommandError{"give exactly one of --k K or --range EPS", 2};
-  if (!a.mapping.empty() && a.files.empty())
-    throw CommandError{"--mapping applies to query files (a stored clip keeps the mapping it was imported with)", 2};
+  if (a.mapping) {
+    if (a.files.empty())
+      throw CommandError{"--mapping applies to query files (a stored clip keeps the mapping it was imported with)", 2};
+    if (a.mapping->empty()) throw CommandError{"--mapping needs a file", 2};
+    // Read once here: a bad file fails the command once, not every query.
+    if (auto m = skeleton::load_mapping_file(*a.mapping); !m.ok()) throw CommandError{m.status().ToString()};
+  }
   auto queries = collect_queries(a);
   if (queries.empty()) throw CommandError{"no queries: give files, --id or --ids-from", 2};
   Options o;
@@ -114,7 +121,8 @@ struct EvalArgs {
   std::string db;
   EvalOptions opts;
   std::vector<std::string> query_inputs, query_tags;
-  std::string name_pattern, manifest, asf, mapping;
+  std::string name_pattern, manifest, asf;
+  std::optional<std::string> mapping;
   bool exact = false, json_out = false, per_class = false, misses = false;
 };
 
@@ -126,7 +134,7 @@ void cmd_eval(EvalArgs& a) {
   if (a.exact) a.opts.params.mode = "exact";
   const bool held_out = !a.query_inputs.empty();
   if (!held_out && (!a.query_tags.empty() || !a.name_pattern.empty() || !a.manifest.empty() || !a.asf.empty() ||
-                    !a.mapping.empty()))
+                    a.mapping))
     throw CommandError{"--query-tag, --tags-from-name, --manifest, --asf and --mapping label and read --queries files", 2};
   if (held_out) {
     a.opts.query_files = expand_inputs(a.query_inputs);
@@ -136,7 +144,10 @@ void cmd_eval(EvalArgs& a) {
     if (!a.name_pattern.empty()) rules.name_pattern = preset_pattern(a.name_pattern);
     if (!a.manifest.empty()) rules.manifest = a.manifest;
     if (!a.asf.empty()) a.opts.query_import.asf = a.asf;
-    if (!a.mapping.empty()) a.opts.query_import.mapping_file = a.mapping;
+    if (a.mapping) {
+      if (a.mapping->empty()) throw CommandError{"--mapping needs a file", 2};
+      a.opts.query_import.mapping_file = *a.mapping;
+    }
   }
   auto r = take(db->evaluate(a.opts), "eval");
   for (const auto& f : r.failures) std::fprintf(stderr, "query file skipped: %s\n", f.error.c_str());

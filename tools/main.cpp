@@ -18,7 +18,10 @@ int main(int argc, char** argv) {
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
-    return app.exit(e);
+    // CLI11 prints the message (or the help); its own codes (105-116) would
+    // contradict the documented 2 for a usage error.
+    const int code = app.exit(e);
+    return code == 0 ? 0 : 2;
   } catch (const mocapdb::cli::CommandError& e) {
     std::fprintf(stderr, "mocapdb: %s\n", e.message.c_str());
     return e.code;

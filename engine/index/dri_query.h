@@ -104,7 +104,8 @@ struct QueryOptions {
   // how a rejection is counted: abandoned, or pruned by the caller's
   // bounds). k-NN evaluates its first two rounds in turn (most queries end
   // there), then hands each round over; range queries, whose radius is
-  // fixed, hand it all their pending distances at once.
+  // fixed, hand it all their pending distances at once (a single one is
+  // computed in turn).
   static constexpr size_t kRound = 16;
   // k-NN only: hub reduction, rank by hub_score(d, hub_weight *
   // hub_radius(clip), hub_weight); in [0, 1), 0 = plain distance. Range

@@ -619,6 +619,16 @@ TEST_CASE("a query file is mapped through a mapping file as import maps it (Quer
   CHECK(dbtest::run_cli(dir.path(), {"query", file.string(), "--id", std::to_string(user_clip), "--mapping",
                                      mapping.string(), "--k", "1"},
                         out) == 2);
+  CHECK(dbtest::run_cli(dir.path(), {"query", file.string(), source.string(), "--mapping", "", "--k", "1"}, out) == 2);
+  // A mapping file that cannot be read fails the command once, before any query.
+  CHECK(dbtest::run_cli(dir.path(), {"query", file.string(), source.string(), source.string(), "--mapping",
+                                     (dir / "missing.json").string(), "--k", "1", "--json"},
+                        out) == 1);
+  CHECK(out.empty());
+  // Usage errors the argument parser finds exit 2 as well (not its own codes).
+  CHECK(dbtest::run_cli(dir.path(), {"query", file.string(), "--no-such-flag"}, out) == 2);
+  CHECK(dbtest::run_cli(dir.path(), {"bench", "query", file.string(), "--k", "3", "--range", "5"}, out) == 2);
+  CHECK(dbtest::run_cli(dir.path(), {"query", "--help"}, out) == 0);
 }
 
 TEST_CASE("clips stored without a joint map (older builds): a build at another frame rate recomputes the "

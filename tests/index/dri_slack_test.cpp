@@ -281,8 +281,9 @@ TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads
   REQUIRE(idx->rows.size() >= QueryOptions::kParallelRows);
   const RefColumns cols = make_ref_columns(*idx);
   std::mt19937_64 rng(55);
-  std::atomic<size_t> parts_run{0};
-  uint64_t ub_recomputed = 0, ub_taken = 0;  // range hits accepted by their upper bound
+  std::atomic<size_t> parts_run{0}, range_parts_run{0};
+  std::atomic<bool> in_range{false};  // which query kind the parts below belong to
+  uint64_t ub_recomputed = 0, ub_taken = 0, range_calls = 0;  // range hits accepted by their upper bound
   for (int t = 0; t < 12; ++t) {
     CAPTURE(t);
     const Point q = make_query(cloud, rng);
@@ -301,7 +302,7 @@ TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads
         pool.emplace_back([&, w] {
           for (size_t i = w; i < parts; i += 3) {
             fn(parts - 1 - i);
-            ++parts_run;
+            ++(in_range ? range_parts_run : parts_run);
           }
         });
       for (auto& th : pool) th.join();
@@ -340,7 +341,10 @@ TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads
               recompute;
           QueryStats a, b;
           auto base = run(*idx, qd, eps, dist, base_options, &a);
+          in_range = true;
           auto got = run(*idx, qd, eps, dist, split_options, &b);
+          in_range = false;
+          ++range_calls;
           REQUIRE(base.ok());
           REQUIRE(got.ok());
           check_same_hits(*base, *got);
@@ -376,6 +380,7 @@ TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads
     }
   }
   CHECK(parts_run.load() > 12 * 6 * 3);  // the split pass ran, in several parts per query
+  CHECK(range_parts_run.load() >= 2 * range_calls);  // and range queries' too
   CHECK(ub_recomputed > 0);
   CHECK(ub_taken > 0);
 }

@@ -20,9 +20,10 @@ struct QueryInput {
   std::optional<ClipId> id;
   std::filesystem::path file;
   std::optional<std::filesystem::path> asf;  // for an .amc query file
-  // For a file on a skeleton no built-in table maps: the JSON joint mapping
-  // (canonical joint -> source joint name) the file's skeleton needs, as
-  // ImportOptions::mapping_file takes it. Ignored for a stored clip.
+  // A JSON joint mapping (canonical joint -> source joint name), as
+  // ImportOptions::mapping_file takes it: when given it replaces the
+  // built-in tables for this file (for a skeleton they do not map, or to
+  // map it as its stored clips were imported). Ignored for a stored clip.
   std::optional<std::filesystem::path> mapping_file;
 };
 
