@@ -100,9 +100,16 @@ class DatabaseImpl final : public Database {
  private:
   DatabaseImpl() = default;
   Status init_or_check(bool read_only);
-  Result<QueryResult> run_query(const QueryInput& query, std::size_t k, double eps, const QueryParams& params) const;
+  // A query file already embedded by the caller (eval's held-out files):
+  // run_query uses it instead of reading QueryInput::file again.
+  struct EmbeddedQuery {
+    distance::SeqView seq;
+    double residual = 0;
+  };
+  Result<QueryResult> run_query(const QueryInput& query, std::size_t k, double eps, const QueryParams& params,
+                                const EmbeddedQuery* embedded = nullptr) const;
   Result<QueryResult> run_query_or_status(const QueryInput& query, std::size_t k, double eps,
-                                          const QueryParams& params) const;
+                                          const QueryParams& params, const EmbeddedQuery* embedded = nullptr) const;
   Status import_batch(std::vector<PreparedClip>& prepared, ImportReport& report, bool strict);
 
   // The table handles as the file's format says: t_accept_ (format 1-2:

@@ -13,6 +13,8 @@
 // tag_exclude), and relevant counts only those.
 #include <algorithm>
 #include <chrono>
+#include <cmath>
+#include <optional>
 #include <limits>
 #include <numeric>
 #include <random>
@@ -59,6 +61,7 @@ struct Acc {
 
 Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   if (o.k == 0) return Status::InvalidArgument("k must be at least 1");
+  if (!std::isfinite(o.range)) return Status::InvalidArgument("range must be a finite number");
   auto keys = split_tag_keys(o.tag);
   if (keys.empty()) return Status::InvalidArgument("eval needs --tag KEY");
   if (std::find(keys.begin(), keys.end(), o.across) != keys.end())
@@ -116,6 +119,8 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     std::string cls, condition;  // condition: its value of `across` ("" without)
     std::size_t relevant = 0;
     distance::SeqView seq;       // its embedding (a file's, owned by the caller)
+    std::optional<EmbeddedQuery> file;  // a file's, handed to the query (not read again)
+    double prepare_seconds = 0;         // a file's reading, mapping and embedding
   };
   ParamsRec p = st.params;
   if (!o.params.distance.empty()) {
@@ -151,8 +156,8 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
       }
     }
     double t0 = now();
-    auto r = knn(q.in, o.k, qp);
-    times.push_back(now() - t0);
+    auto r = run_query_or_status(q.in, o.k, 0, qp, q.file ? &*q.file : nullptr);
+    times.push_back(now() - t0 + q.prepare_seconds);
     if (!r.ok()) return r.status();
     report.path = r->stats.path;
     distances += static_cast<double>(r->stats.distances_computed + r->stats.reference_distances);
@@ -212,7 +217,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     if (o.range > 0) {
       QueryParams range_params = qp;
       range_params.hub_weight = -1;  // range queries rank by plain distance (an explicit weight is refused there)
-      auto rr = range(q.in, o.range, range_params);
+      auto rr = run_query_or_status(q.in, 0, o.range, range_params, q.file ? &*q.file : nullptr);
       if (!rr.ok()) return rr.status();
       std::size_t rel = 0;
       for (const auto& h : rr->hits) rel += is_rel(h.id);
@@ -263,6 +268,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     for (std::size_t i : order) {
       if (o.sample && overall.s.queries == o.sample) break;
       const auto& file = o.query_files[i];
+      const double t_prepare = now();
       auto prepared = prepare_clip(file, *ctx);
       if (!prepared.ok()) {
         report.failures.push_back({file.string(), prepared.status().ToString()});
@@ -286,6 +292,8 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
       }
       const Embedded& e = *prepared->embedded;
       q.seq = distance::SeqView{e.values.data(), e.frames, e.dims};
+      q.file = EmbeddedQuery{q.seq, e.residual_mean};
+      q.prepare_seconds = now() - t_prepare;
       MOCAPDB_RETURN_IF_ERROR(score(q));
     }
     if (overall.s.queries == 0)

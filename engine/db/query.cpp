@@ -58,8 +58,8 @@ bool tags_match(const ClipInfo& c, const QueryParams& params) {
 
 }  // namespace
 
-Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, double eps,
-                                            const QueryParams& params) const {
+Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, double eps, const QueryParams& params,
+                                            const EmbeddedQuery* embedded) const {
   const double t0 = now();
   QueryResult result;
   auto txn = env_->begin_read();
@@ -95,6 +95,12 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
                                    : Status::NotFound("clip " + std::to_string(*q.id));
     qv = st.seqs.view(pos);
     if (!params.include_self) exclude = *q.id;
+  } else if (embedded) {
+    if (embedded->seq.dims != st.model->dims())
+      return Status::InvalidArgument("embedded query has " + std::to_string(embedded->seq.dims) +
+                                     " dimensions, the model " + std::to_string(st.model->dims()));
+    qv = embedded->seq;
+    result.stats.residual = embedded->residual;
   } else {
     ImportOptions io;
     io.asf = q.asf;
@@ -265,9 +271,9 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
 // (on any worker; RoundWorkers hands it to this thread) is a status, not a
 // crash of the embedding application.
 Result<QueryResult> DatabaseImpl::run_query_or_status(const QueryInput& q, std::size_t k, double eps,
-                                                      const QueryParams& params) const {
+                                                      const QueryParams& params, const EmbeddedQuery* embedded) const {
   try {
-    return run_query(q, k, eps, params);
+    return run_query(q, k, eps, params, embedded);
   } catch (const std::bad_alloc&) {
     return Status::ResourceExhausted("query: out of memory");
   }

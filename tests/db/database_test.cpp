@@ -1159,6 +1159,20 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
     CHECK(evi->overall.precision_at_1 == doctest::Approx(p1));
     CHECK(evi->recall_vs_exact == doctest::Approx(1.0));
   }
+  // Range queries of the held-out files: a radius past every stored clip
+  // returns them all (recall 1, precision = the class's share of the seven).
+  {
+    EvalOptions o = eo;
+    o.range = 1e9;
+    auto ev = db->evaluate(o);
+    REQUIRE_MESSAGE(ev.ok(), ev.status().ToString());
+    std::map<std::string, double> share;
+    for (const auto& [id, cls] : content) share[cls] += 1.0 / 7;
+    CHECK(ev->overall.range_recall == doctest::Approx(1.0));
+    CHECK(ev->overall.range_precision == doctest::Approx((share.at("walkish") + share.at("dance")) / 2));
+    o.range = std::numeric_limits<double>::infinity();
+    CHECK(db->evaluate(o).status().IsInvalidArgument());
+  }
   // A sample: files in a seeded order until that many were scored.
   {
     EvalOptions o = eo;
