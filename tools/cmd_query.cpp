@@ -121,7 +121,7 @@ struct EvalArgs {
   std::string db;
   EvalOptions opts;
   std::vector<std::string> query_inputs, query_tags;
-  std::string name_pattern, manifest, asf;
+  std::string queries_from, name_pattern, manifest, asf;
   std::optional<std::string> mapping;
   bool exact = false, json_out = false, per_class = false, misses = false;
 };
@@ -132,10 +132,20 @@ void cmd_eval(EvalArgs& a) {
   o.create_if_missing = false;
   auto db = open_or_fail(a.db, o);
   if (a.exact) a.opts.params.mode = "exact";
+  if (!a.queries_from.empty()) {  // one path per line ('#' comments), after --queries
+    std::ifstream in(a.queries_from);
+    if (!in) throw CommandError{a.queries_from + ": cannot open"};
+    for (std::string line; std::getline(in, line);) {
+      while (!line.empty() && (line.back() == '\r' || line.back() == ' ' || line.back() == '\t')) line.pop_back();
+      if (!line.empty() && line[0] != '#') a.query_inputs.push_back(line);
+    }
+    if (a.query_inputs.empty()) throw CommandError{a.queries_from + ": no query files listed"};
+  }
   const bool held_out = !a.query_inputs.empty();
   if (!held_out && (!a.query_tags.empty() || !a.name_pattern.empty() || !a.manifest.empty() || !a.asf.empty() ||
                     a.mapping))
-    throw CommandError{"--query-tag, --tags-from-name, --manifest, --asf and --mapping label and read --queries files", 2};
+    throw CommandError{"--query-tag, --tags-from-name, --manifest, --asf and --mapping label and read --queries (or "
+                       "--queries-from) files", 2};
   if (held_out) {
     a.opts.query_files = expand_inputs(a.query_inputs);
     if (a.opts.query_files.empty()) throw CommandError{"--queries: no .bvh or .amc files in the given inputs"};
@@ -194,8 +204,10 @@ void cmd_eval(EvalArgs& a) {
     std::printf("\n");
   };
   if (held_out)
-    std::printf("held-out queries: %zu files, %zu evaluated, %zu without a class the database holds, %zu failed\n",
-                a.opts.query_files.size(), r.overall.queries, r.skipped_queries, r.failures.size());
+    std::printf("held-out queries: %zu files%s, %zu evaluated, %zu skipped (no value of the tag, or no relevant stored "
+                "clip), %zu failed\n",
+                a.opts.query_files.size(), a.opts.sample ? " (a sample: counts are of the files visited)" : "",
+                r.overall.queries, r.skipped_queries, r.failures.size());
   if (!a.opts.across.empty()) std::printf("across %s: each query against the other values only\n", a.opts.across.c_str());
   std::printf("%-28s %5s  %6s %6s %6s %6s %6s\n", a.opts.tag.c_str(), "n", "P@1", "P@k", "R-P", "mAP", "R@k");
   if (a.per_class)
@@ -268,6 +280,7 @@ void add_query_commands(CLI::App& app) {
   ev->add_option("--queries", e->query_inputs,
                  "held-out query files or folders (never stored) instead of leave-one-out; relevant = every "
                  "stored clip of the file's class");
+  ev->add_option("--queries-from", e->queries_from, "file with one --queries path per line ('#' comments)");
   ev->add_option("--query-tag", e->query_tags, "key=value on every --queries file (repeatable)");
   ev->add_option("--tags-from-name", e->name_pattern,
                  "label --queries files by their file stem, as import does (pattern or preset: bandai, cmu)");

@@ -120,7 +120,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     std::size_t relevant = 0;
     distance::SeqView seq;       // its embedding (a file's, owned by the caller)
     std::optional<EmbeddedQuery> file;  // a file's, handed to the query (not read again)
-    double prepare_seconds = 0;         // a file's reading, mapping and embedding
+    std::size_t position = 0;           // in the queries as given (misses are reported in that order)
   };
   ParamsRec p = st.params;
   if (!o.params.distance.empty()) {
@@ -136,6 +136,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   std::vector<double> times;
   double recall_vs_exact = 0, distances = 0;
   std::vector<std::uint8_t> mask;  // with `across`: the clips a query is ranked against
+  std::vector<std::size_t> miss_positions;  // Query::position of each miss
   const auto score = [&](const Query& q) -> Status {
     const std::string& c = q.cls;
     QueryParams qp = o.params;
@@ -157,7 +158,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     }
     double t0 = now();
     auto r = run_query_or_status(q.in, o.k, 0, qp, q.file ? &*q.file : nullptr);
-    times.push_back(now() - t0 + q.prepare_seconds);
+    times.push_back(now() - t0);
     if (!r.ok()) return r.status();
     report.path = r->stats.path;
     distances += static_cast<double>(r->stats.distances_computed + r->stats.reference_distances);
@@ -191,6 +192,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
         miss.distance = top.distance;
       }
       report.misses.push_back(std::move(miss));
+      miss_positions.push_back(q.position);
     }
     std::size_t hits_k = 0;
     for (const auto& h : r->hits) hits_k += is_rel(h.id);
@@ -268,7 +270,6 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     for (std::size_t i : order) {
       if (o.sample && overall.s.queries == o.sample) break;
       const auto& file = o.query_files[i];
-      const double t_prepare = now();
       auto prepared = prepare_clip(file, *ctx);
       if (!prepared.ok()) {
         report.failures.push_back({file.string(), prepared.status().ToString()});
@@ -293,15 +294,26 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
       const Embedded& e = *prepared->embedded;
       q.seq = distance::SeqView{e.values.data(), e.frames, e.dims};
       q.file = EmbeddedQuery{q.seq, e.residual_mean};
-      q.prepare_seconds = now() - t_prepare;
+      q.position = i;
       MOCAPDB_RETURN_IF_ERROR(score(q));
     }
+    if (overall.s.queries == 0 && report.skipped_queries == 0 && !report.failures.empty())
+      return Status::InvalidArgument("every query file failed (" + std::to_string(report.failures.size()) +
+                                     "); the first: " + report.failures.front().error);
     if (overall.s.queries == 0)
       return Status::FailedPrecondition(
           "no query file has the tag '" + o.tag + "'" + (o.across.empty() ? "" : " and the tag '" + o.across + "'") +
-          " and a class the database holds (" + std::to_string(o.query_files.size()) + " files, " +
-          std::to_string(report.failures.size()) + " failed; label them as import does: query_import.tags, "
-          "eval --tags-from-name / --manifest / --query-tag)");
+          " and a relevant stored clip (" + std::to_string(report.skipped_queries) + " of " +
+          std::to_string(o.query_files.size()) + " without, " + std::to_string(report.failures.size()) +
+          " failed); label the files as import does (eval --tags-from-name, --manifest or --query-tag)");
+    // Misses in the order the files were given (a sample visits them shuffled).
+    std::vector<std::size_t> by_position(report.misses.size());
+    std::iota(by_position.begin(), by_position.end(), std::size_t{0});
+    std::sort(by_position.begin(), by_position.end(),
+              [&](std::size_t a, std::size_t b) { return miss_positions[a] < miss_positions[b]; });
+    std::vector<EvalMiss> sorted;
+    for (std::size_t m : by_position) sorted.push_back(std::move(report.misses[m]));
+    report.misses = std::move(sorted);
   }
   report.overall = overall.mean();
   report.overall_large_classes = large.mean();

@@ -1084,7 +1084,8 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
   std::filesystem::copy_file(held_out_bvh, unlabelled);
   std::ofstream(broken) << "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n";
   const auto manifest = dir / "labels.csv";
-  std::ofstream(manifest) << "file,content,style\n131_01,walkish,odd\nlambada,dance,even\njuggle_1,juggle,odd\n";
+  // 131_01's style is one no stored clip has: with across its whole class is relevant.
+  std::ofstream(manifest) << "file,content,style\n131_01,walkish,purple\nlambada,dance,even\njuggle_1,juggle,odd\n";
   EvalOptions eo;
   eo.tag = "content";
   eo.k = 2;
@@ -1093,11 +1094,13 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
   eo.query_files = {held_out[0], held_out[1], juggle, unlabelled, broken};
   eo.query_import.tags.manifest = manifest;
   const std::map<std::string, std::pair<std::string, std::string>> label = {
-      {"131_01", {"walkish", "odd"}}, {"lambada", {"dance", "even"}}};
+      {"131_01", {"walkish", "purple"}}, {"lambada", {"dance", "even"}}};
   // Brute force: every stored clip by exact distance (the naive scan), then
-  // P@1 and AP over the clips the query may see.
+  // P@1, AP and R-precision over the clips the query may see.
+  double rp_sum = 0;
   const auto expected = [&](bool across) {
     double p1 = 0, ap_sum = 0;
+    rp_sum = 0;
     std::size_t n = 0;
     for (const auto& f : held_out) {
       const auto& [cls, condition] = label.at(f.stem().string());
@@ -1122,7 +1125,11 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
       for (std::size_t i = 0; i < ranking.size(); ++i)
         if (content.at(ranking[i]) == cls) ap += static_cast<double>(++seen) / static_cast<double>(i + 1);
       ap_sum += ap / static_cast<double>(relevant);
+      std::size_t in_r = 0;
+      for (std::size_t i = 0; i < relevant; ++i) in_r += content.at(ranking[i]) == cls;
+      rp_sum += static_cast<double>(in_r) / static_cast<double>(relevant);
     }
+    rp_sum /= static_cast<double>(n);
     return std::make_tuple(n, p1 / static_cast<double>(n), ap_sum / static_cast<double>(n));
   };
   for (bool across : {false, true}) {
@@ -1135,6 +1142,7 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
     CHECK(ev->overall.queries == n);
     CHECK(ev->overall.precision_at_1 == doctest::Approx(p1));
     CHECK(ev->overall.mean_average_precision == doctest::Approx(map));
+    CHECK(ev->overall.r_precision == doctest::Approx(rp_sum));
     REQUIRE(ev->misses.size() == 1);  // one of the two, on these clips: the checks below run
     // The misses: every query whose first answer is of another class, named.
     CHECK(static_cast<double>(ev->misses.size()) == doctest::Approx(static_cast<double>(n) * (1 - p1)));
@@ -1177,7 +1185,8 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
   {
     EvalOptions o = eo;
     o.sample = 1;
-    for (std::uint64_t seed : {1u, 2u, 3u, 4u}) {
+    std::set<std::string> drawn;  // the class of the one file scored, over seeds
+    for (std::uint64_t seed = 1; seed <= 8; ++seed) {
       o.seed = seed;
       auto a = db->evaluate(o), b = db->evaluate(o);
       REQUIRE(a.ok());
@@ -1185,7 +1194,19 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
       CHECK(a->overall.queries == 1);
       CHECK(a->overall.mean_average_precision == b->overall.mean_average_precision);
       CHECK(a->skipped_queries + a->failures.size() <= 3);
+      REQUIRE(a->per_class.size() == 1);
+      drawn.insert(a->per_class.begin()->first);
     }
+    CHECK(drawn.size() == 2);  // seeds draw different files
+  }
+  // Every file failing: the first failure is the error.
+  {
+    EvalOptions o = eo;
+    o.query_files = {broken};
+    auto all_failed = db->evaluate(o);
+    REQUIRE_FALSE(all_failed.ok());
+    CHECK(all_failed.status().IsInvalidArgument());
+    CHECK(all_failed.status().ToString().find("broken.bvh:5") != std::string::npos);
   }
   // A held-out file is not excluded from its own ranking: a stored copy of it
   // is found first, at distance 0.
@@ -1224,6 +1245,19 @@ TEST_CASE("eval --queries: held-out files, labelled as import labels them, score
   REQUIRE(j["failures"].size() == 1);
   CHECK(j["failures"][0]["file"] == broken.string());
   CHECK(j["misses"].size() == static_cast<std::size_t>(std::lround(static_cast<double>(n) * (1 - p1))));
+  // The text output lists the misses; --queries-from reads the same list.
+  const auto list = dir / "queries.txt";
+  {
+    std::ofstream l(list);
+    l << "# held out\n";
+    for (const auto& f : eo.query_files) l << f.string() << "\n";
+  }
+  REQUIRE(dbtest::run_cli(dir.path(), {"eval", (dir / "db.mocapdb").string(), "--k", "2", "--exact", "--hub-weight",
+                                       "0", "--misses", "--manifest", manifest.string(), "--queries-from",
+                                       list.string()},
+                          out) == 0);
+  CHECK(out.find("held-out queries: 5 files, 2 evaluated, 2 skipped") != std::string::npos);
+  CHECK(out.find("1 queries whose first answer is of another class") != std::string::npos);
   // Labelling options without --queries are a usage error.
   CHECK(dbtest::run_cli(dir.path(), {"eval", (dir / "db.mocapdb").string(), "--manifest", manifest.string()}, out) ==
         2);

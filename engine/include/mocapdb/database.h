@@ -131,7 +131,10 @@ struct EvalOptions {
   // EvalReport::failures; one without the tag (or the `across` tag), or
   // whose class no stored clip has, in skipped_queries. Files are read and
   // scored one at a time (memory does not grow with their number); `sample`
-  // takes them in a seeded order until that many were scored. The stored
+  // takes them in a seeded order until that many were scored (skipped_queries
+  // and failures then count the files visited). Times are the searches',
+  // as for stored clips (reading and embedding a file excluded). Every file
+  // failing is an InvalidArgument naming the first failure. The stored
   // clips need not have been imported with the same rules, only carry the
   // same tag.
   std::vector<std::filesystem::path> query_files;
