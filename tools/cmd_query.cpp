@@ -160,7 +160,7 @@ void cmd_eval(EvalArgs& a) {
     }
   }
   auto r = take(db->evaluate(a.opts), "eval");
-  for (const auto& f : r.failures) std::fprintf(stderr, "query file skipped: %s\n", f.error.c_str());
+  for (const auto& f : r.failures) std::fprintf(stderr, "query file failed: %s\n", f.error.c_str());
   if (a.json_out) {
     json classes = json::object();
     for (const auto& [name, s] : r.per_class) classes[name] = to_json(s);
@@ -268,7 +268,7 @@ void add_query_commands(CLI::App& app) {
   q->callback([a] { cmd_query(*a); });
 
   auto e = std::make_shared<EvalArgs>();
-  auto* ev = app.add_subcommand("eval", "Leave-one-out retrieval quality against a class tag");
+  auto* ev = app.add_subcommand("eval", "Retrieval quality against a class tag (leave-one-out, or held-out --queries files)");
   ev->add_option("db", e->db)->required();
   ev->add_option("--tag", e->opts.tag, "relevance = same value of this tag (a,b = both)")->capture_default_str();
   ev->add_option("--across", e->opts.across,

@@ -272,7 +272,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
       const auto& file = o.query_files[i];
       auto prepared = prepare_clip(file, *ctx);
       if (!prepared.ok()) {
-        report.failures.push_back({file.string(), prepared.status().ToString()});
+        report.failures.push_back({file.string(), prepared.status().message()});
         continue;
       }
       Query q;

@@ -129,14 +129,14 @@ struct EvalOptions {
   // every stored clip of its class (with `across`: of another value). A file
   // that cannot be read, mapped or embedded is reported in
   // EvalReport::failures; one without the tag (or the `across` tag), or
-  // whose class no stored clip has, in skipped_queries. Files are read and
-  // scored one at a time (memory does not grow with their number); `sample`
-  // takes them in a seeded order until that many were scored (skipped_queries
-  // and failures then count the files visited). Times are the searches',
-  // as for stored clips (reading and embedding a file excluded). Every file
-  // failing is an InvalidArgument naming the first failure. The stored
-  // clips need not have been imported with the same rules, only carry the
-  // same tag.
+  // with no relevant stored clip (with `across`: none of another value), in
+  // skipped_queries. Files are read and scored one at a time (memory does
+  // not grow with their number); `sample` takes them in a seeded order
+  // until that many were scored (skipped_queries and failures then count
+  // the files visited). Times are the searches', as for stored clips
+  // (reading and embedding a file excluded). Every file failing is an
+  // InvalidArgument naming the first failure. The stored clips need not
+  // have been imported with the same rules, only carry the same tag.
   std::vector<std::filesystem::path> query_files;
   ImportOptions query_import;  // its tags, asf and mapping_file apply to query_files; the rest is ignored
 };
