@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cctype>
+#include <initializer_list>
+#include <string>
 #include <vector>
 
 namespace mocapdb::skeleton {
@@ -174,6 +176,224 @@ TableAttempt try_table(const io::Motion& motion, const NameTable& table) {
   return attempt;
 }
 
+// ---- The structural fallback ("generic"), tried when no table maps all 16 ----
+
+// The lower-case words of a joint name: split at every non-alphanumeric
+// character, at a lower-to-upper case change, before the last capital of a
+// capital run that a lower-case letter follows ("LThigh" -> l, thigh), and
+// between letters and digits ("DEF-upper_arm.L.001" -> def, upper, arm, l, 001).
+std::vector<std::string> name_words(std::string_view name) {
+  std::vector<std::string> words;
+  std::string word;
+  const auto flush = [&] {
+    if (!word.empty()) words.push_back(std::move(word));
+    word.clear();
+  };
+  const auto at = [&](size_t i) { return static_cast<unsigned char>(name[i]); };
+  for (size_t i = 0; i < name.size(); ++i) {
+    const unsigned char c = at(i);
+    if (!std::isalnum(c)) {
+      flush();
+      continue;
+    }
+    if (!word.empty()) {
+      const unsigned char prev = at(i - 1);
+      const bool digit_change = (std::isdigit(c) != 0) != (std::isdigit(prev) != 0);
+      const bool lower_to_upper = std::islower(prev) && std::isupper(c);
+      const bool capital_run_ends =
+          std::isupper(prev) && std::isupper(c) && i + 1 < name.size() && std::islower(at(i + 1));
+      if (digit_change || lower_to_upper || capital_run_ends) flush();
+    }
+    word += static_cast<char>(std::tolower(c));
+  }
+  flush();
+  return words;
+}
+
+enum class Side { kNone, kLeft, kRight };
+
+struct JointWords {
+  std::vector<std::string> words;
+  Side side = Side::kNone;
+  bool has(std::string_view w) const { return std::find(words.begin(), words.end(), w) != words.end(); }
+  bool has_any(std::initializer_list<std::string_view> ws) const {
+    return std::any_of(ws.begin(), ws.end(), [this](std::string_view w) { return has(w); });
+  }
+  bool hand() const { return has_any({"hand", "wrist"}); }
+  bool foot() const { return has_any({"foot", "ankle"}); }
+  bool twist() const { return has_any({"twist", "roll"}); }
+  bool lower_arm() const {
+    return has_any({"forearm", "elbow", "radius", "lowerarm", "lowarm"}) ||
+           (has("arm") && has_any({"fore", "lower", "low"}));
+  }
+  bool upper_arm() const {
+    return has_any({"upperarm", "uparm", "humerus"}) || (has("arm") && !has_any({"fore", "lower", "low"}));
+  }
+  bool lower_leg() const {
+    return has_any({"knee", "shin", "calf", "tibia", "lowerleg", "lowleg"}) ||
+           (has("leg") && !has_any({"up", "upper"}));
+  }
+  bool thigh() const { return has_any({"thigh", "upleg", "upperleg", "femur"}) || (has("leg") && has_any({"up", "upper"})); }
+  // Kinect's "HipLeft" is the thigh joint; CMU's "LHipJoint" sits above "LeftUpLeg": a weaker name than thigh().
+  bool hip_word() const { return has("hip"); }
+};
+
+class StructureMapper {
+ public:
+  explicit StructureMapper(const io::Motion& motion) : motion_(motion) {
+    const size_t n = motion.joints.size();
+    words_.resize(n);
+    depth_.assign(n, 0);
+    for (size_t j = 0; j < n; ++j) {
+      JointWords& w = words_[j];
+      w.words = name_words(motion.joints[j].name);
+      const bool left = w.has_any({"l", "left"}), right = w.has_any({"r", "right"});
+      w.side = left == right ? Side::kNone : left ? Side::kLeft : Side::kRight;
+      if (j > 0) depth_[j] = depth_[motion.joints[j].parent] + 1;
+    }
+  }
+
+  // REQUIRES: check_hierarchy passed. The error says what is missing or ambiguous.
+  Result<JointMapping> map() {
+    JointMapping m;
+    m.convention = "generic";
+    using C = CanonicalJoint;
+    int32_t hand[2], foot[2];
+    for (int s = 0; s < 2; ++s) {
+      const Side side = s == 0 ? Side::kLeft : Side::kRight;
+      const std::string side_name = s == 0 ? "left" : "right";
+      MOCAPDB_RETURN_IF_ERROR(shallowest([&](int32_t j) { return words_[j].side == side && words_[j].hand(); },
+                                         side_name + " hand (a joint named hand or wrist, marked " + side_name + ")",
+                                         &hand[s]));
+      MOCAPDB_RETURN_IF_ERROR(shallowest([&](int32_t j) { return words_[j].side == side && words_[j].foot(); },
+                                         side_name + " foot (a joint named foot or ankle, marked " + side_name + ")",
+                                         &foot[s]));
+    }
+    const int32_t hips = common_ancestor(foot[0], foot[1]);
+    const int32_t chest = common_ancestor(hand[0], hand[1]);
+    if (chest == hips || !is_descendant(motion_, chest, hips)) {
+      return bad("the arms (joint \"" + name(chest) + "\") do not branch off above the legs (joint \"" + name(hips) +
+                 "\")");
+    }
+    int32_t head = -1;
+    MOCAPDB_RETURN_IF_ERROR(shallowest(
+        [&](int32_t j) {
+          return words_[j].side == Side::kNone && words_[j].has("head") && is_descendant(motion_, j, chest);
+        },
+        "head (a joint named head below \"" + name(chest) + "\")", &head));
+    const std::vector<int32_t> neck_path = between(chest, head);
+    if (neck_path.empty()) return bad("no neck joint between \"" + name(chest) + "\" and \"" + name(head) + "\"");
+    int32_t neck = neck_path.back();
+    for (int32_t j : neck_path) {
+      if (words_[j].has("neck")) {
+        neck = j;
+        break;
+      }
+    }
+    m.joint_index[index_of(C::kRoot)] = hips;
+    m.joint_index[index_of(C::kChest)] = chest;
+    m.joint_index[index_of(C::kNeck)] = neck;
+    m.joint_index[index_of(C::kHead)] = head;
+    for (int s = 0; s < 2; ++s) {
+      const char* side_name = s == 0 ? "left" : "right";
+      int32_t upper = -1, lower = -1;
+      MOCAPDB_RETURN_IF_ERROR(limb(between(chest, hand[s]), &JointWords::upper_arm, &JointWords::lower_arm,
+                                   &JointWords::upper_arm, std::string(side_name) + " arm", &upper, &lower));
+      m.joint_index[index_of(s == 0 ? C::kLeftShoulder : C::kRightShoulder)] = upper;
+      m.joint_index[index_of(s == 0 ? C::kLeftElbow : C::kRightElbow)] = lower;
+      m.joint_index[index_of(s == 0 ? C::kLeftWrist : C::kRightWrist)] = hand[s];
+      MOCAPDB_RETURN_IF_ERROR(limb(between(hips, foot[s]), &JointWords::thigh, &JointWords::lower_leg,
+                                   &JointWords::hip_word, std::string(side_name) + " leg", &upper, &lower));
+      m.joint_index[index_of(s == 0 ? C::kLeftHip : C::kRightHip)] = upper;
+      m.joint_index[index_of(s == 0 ? C::kLeftKnee : C::kRightKnee)] = lower;
+      m.joint_index[index_of(s == 0 ? C::kLeftAnkle : C::kRightAnkle)] = foot[s];
+    }
+    return m;
+  }
+
+ private:
+  static Status bad(std::string what) { return Status::InvalidArgument(std::move(what)); }
+  const std::string& name(int32_t j) const { return motion_.joints[j].name; }
+
+  // The joint nearest the root that `wanted` accepts; an error naming `what`
+  // when there is none, or two at the same depth.
+  template <typename Pred>
+  Status shallowest(Pred wanted, const std::string& what, int32_t* found) const {
+    int32_t best = -1, tie = -1;
+    for (int32_t j = 0; j < static_cast<int32_t>(motion_.joints.size()); ++j) {
+      if (!wanted(j)) continue;
+      if (best < 0 || depth_[j] < depth_[best]) {
+        best = j;
+        tie = -1;
+      } else if (depth_[j] == depth_[best] && tie < 0) {
+        tie = j;
+      }
+    }
+    if (best < 0) return bad("no " + what);
+    if (tie >= 0) return bad("two joints could be the " + what + ": \"" + name(best) + "\" and \"" + name(tie) + "\"");
+    *found = best;
+    return Status::OK();
+  }
+
+  int32_t common_ancestor(int32_t a, int32_t b) const {
+    std::vector<bool> above_a(motion_.joints.size(), false);
+    for (int32_t j = a; j >= 0; j = motion_.joints[j].parent) above_a[j] = true;
+    int32_t j = b;
+    while (!above_a[j]) j = motion_.joints[j].parent;  // the root is above both
+    return j;
+  }
+
+  // The joints strictly between `top` and its descendant `bottom`, top first.
+  std::vector<int32_t> between(int32_t top, int32_t bottom) const {
+    std::vector<int32_t> path;
+    for (int32_t j = motion_.joints[bottom].parent; j >= 0 && j != top; j = motion_.joints[j].parent) path.push_back(j);
+    std::reverse(path.begin(), path.end());
+    return path;
+  }
+
+  // Picks the two joints of a limb on `path` (from the trunk to the hand or
+  // foot, both excluded). The lower one (elbow, knee) must have a non-twist
+  // joint above it: the first such joint named like one, else the last such
+  // non-twist joint. The upper one (shoulder, hip) is the first above it named
+  // like one (`upper_named`; then `upper_weak`, the nearest so named), else
+  // the nearest non-twist joint above it.
+  using Named = bool (JointWords::*)() const;
+  Status limb(const std::vector<int32_t>& path, Named upper_named, Named lower_named, Named upper_weak,
+              const std::string& what, int32_t* upper, int32_t* lower) const {
+    size_t first_solid = path.size();  // the first non-twist joint
+    for (size_t i = 0; i < path.size() && first_solid == path.size(); ++i) {
+      if (!words_[path[i]].twist()) first_solid = i;
+    }
+    size_t low = path.size();
+    for (size_t i = first_solid + 1; i < path.size() && low == path.size(); ++i) {
+      if ((words_[path[i]].*lower_named)() && !(words_[path[i]].*upper_named)()) low = i;
+    }
+    for (size_t i = path.size(); low == path.size() && i-- > first_solid + 1;) {
+      if (!words_[path[i]].twist()) low = i;
+    }
+    size_t up = low;
+    for (size_t i = 0; i < low && up == low; ++i) {
+      if ((words_[path[i]].*upper_named)()) up = i;
+    }
+    for (size_t i = low; up == low && i-- > 0;) {
+      if ((words_[path[i]].*upper_weak)()) up = i;
+    }
+    for (size_t i = low; up == low && i-- > 0;) {
+      if (!words_[path[i]].twist()) up = i;
+    }
+    if (low == path.size() || up == low) {
+      return bad(what + ": fewer than two joints (besides twist joints) above its end joint");
+    }
+    *upper = path[up];
+    *lower = path[low];
+    return Status::OK();
+  }
+
+  const io::Motion& motion_;
+  std::vector<JointWords> words_;
+  std::vector<int> depth_;
+};
+
 Result<JointMapping> map_with_user(const io::Motion& motion, std::string_view source_name, const UserMapping& user) {
   JointMapping mapping;
   mapping.convention = "user";
@@ -239,10 +459,14 @@ Result<JointMapping> map_to_canonical(const io::Motion& motion, std::string_view
     }
     if (attempt.mapped > best.mapped) best = std::move(attempt);
   }
+  auto generic = StructureMapper(motion).map();
+  Status reason = generic.ok() ? check_mapping(motion, *generic, source_name) : generic.status();
+  if (reason.ok()) return std::move(*generic);
   return Status::InvalidArgument(std::string(source_name) +
                                  ": cannot map the skeleton onto the 16 canonical joints with any built-in name table;"
                                  " closest is \"" + best.mapping.convention + "\", which has no joint for: " +
-                                 best.unmapped + " (give a mapping file)");
+                                 best.unmapped + "; by the hierarchy and name words: " + reason.message() +
+                                 " (give a mapping file)");
 }
 
 }  // namespace mocapdb::skeleton

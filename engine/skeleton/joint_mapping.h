@@ -41,6 +41,23 @@
 // in the cgspeed naming LeftShoulder is the clavicle, and picks LeftShoulder
 // when the hierarchy shows it is the upper arm below LeftCollar).
 //
+// When no table maps all 16 joints, a structural fallback ("generic") reads
+// the hierarchy and the words of the names (split at separators, case changes
+// and digits: "DEF-upper_arm.L.001" -> def upper arm l 001; a namespace or
+// asset prefix only adds words). The hands are the joints nearest the root
+// named hand|wrist, the feet foot|ankle, each with a side word (l|left,
+// r|right); two candidates at the same depth are an error. Root = the joint
+// where the legs part, chest = where the arms part (above the root), head =
+// the nearest joint named head below the chest, neck = the first joint
+// named neck between them (else the head's parent). On the path from the
+// chest to a hand, the elbow is the first joint named like one (forearm,
+// elbow, lower arm, ...) that has a joint above it, else the last; the
+// upper arm the first above it named like one (arm, upper arm, humerus),
+// else the nearest; joints named twist|roll are skipped; legs alike (knee,
+// shin, calf, leg; thigh, up leg, femur, then hip). It covers e.g. Kinect,
+// HumanIK under a namespace, Blender deform bones; what it cannot decide is
+// an error naming the joints (give a mapping file), never a guess.
+//
 // The canonical joint is the one whose *position* is at the anatomical point:
 // "left_shoulder" is the upper-arm joint (shoulder socket), not the clavicle.
 //
@@ -67,15 +84,16 @@ struct JointMapping {
   // Index into Motion::joints for each CanonicalJoint; all distinct, all valid.
   std::array<std::int32_t, kCanonicalJointCount> joint_index{};
   // "cmu_bvh", "cmu_asf", "bandai", "mixamo", "unreal", "biped", "xsens_mvn",
-  // "rokoko", "motive", "daz" or "user".
+  // "rokoko", "motive", "daz", "generic" (the structural fallback) or "user".
   std::string convention;
 };
 
 // Maps `motion` with `user` when given (every named joint must exist), else
-// with the first built-in table that maps all 16 joints.
+// with the first built-in table that maps all 16 joints, else by structure.
 // Errors: InvalidArgument prefixed with `source_name` that names the canonical
 // joints that could not be mapped and the source names tried (for the closest
-// table), or the user mapping's missing joint, or the hierarchy violation.
+// table) and why the structural fallback failed, or the user mapping's
+// missing joint, or the hierarchy violation.
 Result<JointMapping> map_to_canonical(const io::Motion& motion, std::string_view source_name,
                                       const UserMapping* user = nullptr);
 

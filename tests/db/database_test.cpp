@@ -9,6 +9,7 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <set>
+#include <span>
 #include <sstream>
 #include <tuple>
 
@@ -344,7 +345,16 @@ TEST_CASE("insert_bvh_text stores in-memory motion like a file, embeds and index
   CHECK(db->clips()->size() == before);
 }
 
-TEST_CASE("a clip renamed to 3ds Max Biped joint names (with spaces) imports as the same motion") {
+namespace {
+
+using Rename = std::pair<const char*, const char*>;
+
+// 131_01.bvh with its joints renamed (`renames`, then `prefix` before every
+// joint name), imported beside the original; checks that the renamed clip is
+// mapped by `convention` onto the same joints (the same motion: distance 0)
+// and exports under its own names.
+void check_renamed_clip_is_the_same_motion(std::span<const Rename> renames, const std::string& prefix,
+                                           const std::string& convention, const std::string& exported_line) {
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");
   const auto source = fixture("cmu/bvh/131_01.bvh");
@@ -354,38 +364,31 @@ TEST_CASE("a clip renamed to 3ds Max Biped joint names (with spaces) imports as 
     text.assign(std::istreambuf_iterator<char>(in), {});
   }
   std::erase(text, '\r');  // the fixture mixes CRLF and LF lines
-  // bvh11 names -> Biped names; every other joint keeps its name.
-  const std::pair<const char*, const char*> renames[] = {
-      {"Hips", "Bip01 Pelvis"},        {"lowerback", "Bip01 Spine"},     {"Chest", "Bip01 Spine1"},
-      {"Chest2", "Bip01 Spine2"},      {"Neck", "Bip01 Neck"},           {"Head", "Bip01 Head"},
-      {"LeftCollar", "Bip01 L Clavicle"}, {"LeftShoulder", "Bip01 L UpperArm"}, {"LeftElbow", "Bip01 L Forearm"},
-      {"LeftWrist", "Bip01 L Hand"},   {"RightCollar", "Bip01 R Clavicle"}, {"RightShoulder", "Bip01 R UpperArm"},
-      {"RightElbow", "Bip01 R Forearm"}, {"RightWrist", "Bip01 R Hand"}, {"LeftHip", "Bip01 L Thigh"},
-      {"LeftKnee", "Bip01 L Calf"},    {"LeftAnkle", "Bip01 L Foot"},    {"RightHip", "Bip01 R Thigh"},
-      {"RightKnee", "Bip01 R Calf"},   {"RightAnkle", "Bip01 R Foot"}};
-  for (const auto& [from, to] : renames) {
-    for (const char* kw : {"ROOT ", "JOINT "}) {
-      const std::string line = std::string(kw) + from + "\n", with = std::string(kw) + to + "\n";
-      const auto at = text.find(line);
-      if (at != std::string::npos) text.replace(at, line.size(), with);
+  for (const char* kw : {"ROOT ", "JOINT "}) {
+    for (std::size_t at = text.find(kw); at != std::string::npos; at = text.find(kw, at + 1)) {
+      const std::size_t begin = at + std::string_view(kw).size(), end = text.find('\n', begin);
+      std::string name = text.substr(begin, end - begin);
+      for (const auto& [from, to] : renames) {
+        if (name == from) name = to;
+      }
+      text.replace(begin, end - begin, prefix + name);
     }
   }
-  REQUIRE(text.find("JOINT Bip01 L Thigh\n") != std::string::npos);
-  REQUIRE(text.find("ROOT Bip01 Pelvis\n") != std::string::npos);
-  const auto renamed = dir / "biped_131_01.bvh";
+  REQUIRE_MESSAGE(text.find(exported_line) != std::string::npos, exported_line);
+  const auto renamed = dir / "renamed_131_01.bvh";
   std::ofstream(renamed, std::ios::binary) << text;
   const std::filesystem::path files[] = {source, renamed};
   auto rep = db->import(files, ImportOptions{});
-  REQUIRE(rep.ok());
+  REQUIRE_MESSAGE(rep.ok(), rep.status().ToString());
   REQUIRE(rep->inserted.size() == 2);
   REQUIRE(db->build(small_build()).ok());
-  auto original = db->clip(rep->inserted[0]), biped = db->clip(rep->inserted[1]);
+  auto original = db->clip(rep->inserted[0]), other = db->clip(rep->inserted[1]);
   REQUIRE(original.ok());
-  REQUIRE(biped.ok());
+  REQUIRE(other.ok());
   CHECK(original->convention == "cmu_bvh");
-  CHECK(biped->convention == "biped");
-  CHECK(biped->frames == original->frames);
-  CHECK(biped->height_m == doctest::Approx(original->height_m));
+  CHECK(other->convention == convention);
+  CHECK(other->frames == original->frames);
+  CHECK(other->height_m == doctest::Approx(original->height_m));
   // Same joints in every canonical role: the same features, so distance 0.
   QueryInput q;
   q.id = rep->inserted[1];
@@ -398,7 +401,34 @@ TEST_CASE("a clip renamed to 3ds Max Biped joint names (with spaces) imports as 
   CHECK(r->hits[0].distance <= 1e-9);
   auto exported = db->export_bvh(rep->inserted[1]);
   REQUIRE(exported.ok());
-  CHECK(exported->find("JOINT Bip01 L Thigh\n") != std::string::npos);
+  CHECK(exported->find(exported_line) != std::string::npos);
+}
+
+}  // namespace
+
+TEST_CASE("a clip renamed to 3ds Max Biped joint names (with spaces) imports as the same motion") {
+  // bvh11 names -> Biped names; every other joint keeps its name.
+  const Rename renames[] = {
+      {"Hips", "Bip01 Pelvis"},        {"lowerback", "Bip01 Spine"},     {"Chest", "Bip01 Spine1"},
+      {"Chest2", "Bip01 Spine2"},      {"Neck", "Bip01 Neck"},           {"Head", "Bip01 Head"},
+      {"LeftCollar", "Bip01 L Clavicle"}, {"LeftShoulder", "Bip01 L UpperArm"}, {"LeftElbow", "Bip01 L Forearm"},
+      {"LeftWrist", "Bip01 L Hand"},   {"RightCollar", "Bip01 R Clavicle"}, {"RightShoulder", "Bip01 R UpperArm"},
+      {"RightElbow", "Bip01 R Forearm"}, {"RightWrist", "Bip01 R Hand"}, {"LeftHip", "Bip01 L Thigh"},
+      {"LeftKnee", "Bip01 L Calf"},    {"LeftAnkle", "Bip01 L Foot"},    {"RightHip", "Bip01 R Thigh"},
+      {"RightKnee", "Bip01 R Calf"},   {"RightAnkle", "Bip01 R Foot"}};
+  check_renamed_clip_is_the_same_motion(renames, "", "biped", "JOINT Bip01 L Thigh\n");
+}
+
+TEST_CASE("a clip under names no table knows (Blender-style limbs, a namespace) is mapped by its hierarchy") {
+  // Rigify-like limb names, and "Actor_01:" before every joint: no built-in
+  // table matches, the structural fallback picks the joints cmu_bvh picks.
+  const Rename renames[] = {
+      {"LeftCollar", "shoulder.L"}, {"LeftShoulder", "upper_arm.L"}, {"LeftElbow", "forearm.L"},
+      {"LeftWrist", "hand.L"},      {"RightCollar", "shoulder.R"},   {"RightShoulder", "upper_arm.R"},
+      {"RightElbow", "forearm.R"},  {"RightWrist", "hand.R"},        {"LeftHip", "thigh.L"},
+      {"LeftKnee", "shin.L"},       {"LeftAnkle", "foot.L"},         {"RightHip", "thigh.R"},
+      {"RightKnee", "shin.R"},      {"RightAnkle", "foot.R"}};
+  check_renamed_clip_is_the_same_motion(renames, "Actor_01:", "generic", "JOINT Actor_01:thigh.L\n");
 }
 
 namespace {
@@ -574,16 +604,18 @@ TEST_CASE("a query file is mapped through a mapping file as import maps it (Quer
     auto missing = db->knn(q, 1, QueryParams{});
     REQUIRE_FALSE(missing.ok());
     CHECK(missing.status().ToString().find("missing.json") != std::string::npos);
-    // A skeleton no built-in table maps: refused without a mapping, answered with one.
+    // A skeleton neither a built-in table nor the structural fallback maps
+    // (ankles without a side): refused without a mapping, answered with one.
     const auto renamed = dir / "renamed.bvh";
+    const auto unsided = [](const std::string& from) { return "Ankle" + std::string(from[0] == 'L' ? "A" : "B"); };
     {
       std::ifstream in(source);
       std::stringstream text;
       text << in.rdbuf();
       std::string bvh = text.str();
-      for (const std::string from : {"LeftKnee", "RightKnee"}) {
+      for (const std::string from : {"LeftAnkle", "RightAnkle"}) {
         for (std::size_t at = bvh.find(from); at != std::string::npos; at = bvh.find(from, at))
-          bvh.replace(at, from.size(), from.substr(0, 1) + "Knee_X");
+          bvh.replace(at, from.size(), unsided(from));
       }
       std::ofstream(renamed) << bvh;
     }
@@ -593,8 +625,8 @@ TEST_CASE("a query file is mapped through a mapping file as import maps it (Quer
       std::stringstream text;
       text << in.rdbuf();
       std::string json_text = text.str();
-      for (const std::string from : {"LeftKnee", "RightKnee"})
-        json_text.replace(json_text.find(from), from.size(), from.substr(0, 1) + "Knee_X");
+      for (const std::string from : {"LeftAnkle", "RightAnkle"})
+        json_text.replace(json_text.find(from), from.size(), unsided(from));
       std::ofstream(renamed_mapping) << json_text;
     }
     q.file = renamed;

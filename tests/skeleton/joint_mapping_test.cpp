@@ -369,3 +369,160 @@ TEST_CASE("regression: map_to_canonical on a parent index out of range is an err
   m.joints[16].parent = 16;  // a cycle onto itself
   CHECK(map_to_canonical(m, "broken.bvh").status().IsInvalidArgument());
 }
+
+TEST_CASE("structural fallback: Kinect v2 names (HipLeft, ShoulderLeft, WristLeft) map by the hierarchy") {
+  io::Motion m = skeleton_from(
+      {{"SpineBase", ""}, {"SpineMid", "SpineBase"}, {"SpineShoulder", "SpineMid"}, {"Neck", "SpineShoulder"},
+       {"Head", "Neck"}, {"ShoulderLeft", "SpineShoulder"}, {"ElbowLeft", "ShoulderLeft"}, {"WristLeft", "ElbowLeft"},
+       {"HandLeft", "WristLeft"}, {"HandTipLeft", "HandLeft"}, {"ShoulderRight", "SpineShoulder"},
+       {"ElbowRight", "ShoulderRight"}, {"WristRight", "ElbowRight"}, {"HandRight", "WristRight"},
+       {"HipLeft", "SpineBase"}, {"KneeLeft", "HipLeft"}, {"AnkleLeft", "KneeLeft"}, {"FootLeft", "AnkleLeft"},
+       {"HipRight", "SpineBase"}, {"KneeRight", "HipRight"}, {"AnkleRight", "KneeRight"},
+       {"FootRight", "AnkleRight"}});
+  auto map = map_to_canonical(m, "kinect.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "generic");
+  const std::pair<CanonicalJoint, const char*> want[] = {
+      {CanonicalJoint::kRoot, "SpineBase"},          {CanonicalJoint::kChest, "SpineShoulder"},
+      {CanonicalJoint::kNeck, "Neck"},               {CanonicalJoint::kHead, "Head"},
+      {CanonicalJoint::kLeftShoulder, "ShoulderLeft"}, {CanonicalJoint::kLeftElbow, "ElbowLeft"},
+      {CanonicalJoint::kLeftWrist, "WristLeft"},     {CanonicalJoint::kRightShoulder, "ShoulderRight"},
+      {CanonicalJoint::kRightElbow, "ElbowRight"},   {CanonicalJoint::kRightWrist, "WristRight"},
+      {CanonicalJoint::kLeftHip, "HipLeft"},         {CanonicalJoint::kLeftKnee, "KneeLeft"},
+      {CanonicalJoint::kLeftAnkle, "AnkleLeft"},     {CanonicalJoint::kRightHip, "HipRight"},
+      {CanonicalJoint::kRightKnee, "KneeRight"},     {CanonicalJoint::kRightAnkle, "AnkleRight"}};
+  for (const auto& [joint, name] : want) CHECK_MESSAGE(mapped_name(m, *map, joint) == name, name);
+}
+
+TEST_CASE("structural fallback: HumanIK names under a namespace, with roll bones and fingers beside the chain") {
+  io::Motion m = skeleton_from(
+      {{"Char1:Reference", ""}, {"Char1:Hips", "Char1:Reference"}, {"Char1:Spine", "Char1:Hips"},
+       {"Char1:Spine1", "Char1:Spine"}, {"Char1:Spine2", "Char1:Spine1"}, {"Char1:Neck", "Char1:Spine2"},
+       {"Char1:Neck1", "Char1:Neck"}, {"Char1:Head", "Char1:Neck1"}, {"Char1:HeadTop_End", "Char1:Head"},
+       {"Char1:LeftShoulder", "Char1:Spine2"}, {"Char1:LeftArm", "Char1:LeftShoulder"},
+       {"Char1:LeftArmRoll", "Char1:LeftArm"}, {"Char1:LeftForeArm", "Char1:LeftArm"},
+       {"Char1:LeftForeArmRoll", "Char1:LeftForeArm"}, {"Char1:LeftHand", "Char1:LeftForeArm"},
+       {"Char1:LeftHandIndex1", "Char1:LeftHand"}, {"Char1:RightShoulder", "Char1:Spine2"},
+       {"Char1:RightArm", "Char1:RightShoulder"}, {"Char1:RightForeArm", "Char1:RightArm"},
+       {"Char1:RightHand", "Char1:RightForeArm"}, {"Char1:LeftUpLeg", "Char1:Hips"},
+       {"Char1:LeftLeg", "Char1:LeftUpLeg"}, {"Char1:LeftFoot", "Char1:LeftLeg"},
+       {"Char1:LeftToeBase", "Char1:LeftFoot"}, {"Char1:RightUpLeg", "Char1:Hips"},
+       {"Char1:RightLeg", "Char1:RightUpLeg"}, {"Char1:RightFoot", "Char1:RightLeg"}});
+  auto map = map_to_canonical(m, "hik.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "generic");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRoot) == "Char1:Hips");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "Char1:Spine2");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kNeck) == "Char1:Neck");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kHead) == "Char1:Head");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftShoulder) == "Char1:LeftArm");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftElbow) == "Char1:LeftForeArm");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftWrist) == "Char1:LeftHand");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightShoulder) == "Char1:RightArm");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftHip) == "Char1:LeftUpLeg");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftKnee) == "Char1:LeftLeg");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightAnkle) == "Char1:RightFoot");
+}
+
+TEST_CASE("structural fallback: Blender deform bones with twist segments in the chain (thigh.L, thigh.L.001)") {
+  io::Motion m = skeleton_from(
+      {{"DEF-spine", ""}, {"DEF-spine.001", "DEF-spine"}, {"DEF-spine.002", "DEF-spine.001"},
+       {"DEF-spine.003", "DEF-spine.002"}, {"DEF-neck", "DEF-spine.003"}, {"DEF-head", "DEF-neck"},
+       {"DEF-shoulder.L", "DEF-spine.003"}, {"DEF-upper_arm.L", "DEF-shoulder.L"},
+       {"DEF-upper_arm.L.001", "DEF-upper_arm.L"}, {"DEF-forearm.L", "DEF-upper_arm.L.001"},
+       {"DEF-forearm.L.001", "DEF-forearm.L"}, {"DEF-hand.L", "DEF-forearm.L.001"},
+       {"DEF-shoulder.R", "DEF-spine.003"}, {"DEF-upper_arm.R", "DEF-shoulder.R"},
+       {"DEF-upper_arm.R.001", "DEF-upper_arm.R"}, {"DEF-forearm.R", "DEF-upper_arm.R.001"},
+       {"DEF-forearm.R.001", "DEF-forearm.R"}, {"DEF-hand.R", "DEF-forearm.R.001"}, {"DEF-thigh.L", "DEF-spine"},
+       {"DEF-thigh.L.001", "DEF-thigh.L"}, {"DEF-shin.L", "DEF-thigh.L.001"}, {"DEF-shin.L.001", "DEF-shin.L"},
+       {"DEF-foot.L", "DEF-shin.L.001"}, {"DEF-thigh.R", "DEF-spine"}, {"DEF-thigh.R.001", "DEF-thigh.R"},
+       {"DEF-shin.R", "DEF-thigh.R.001"}, {"DEF-shin.R.001", "DEF-shin.R"}, {"DEF-foot.R", "DEF-shin.R.001"}});
+  auto map = map_to_canonical(m, "rigify.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "generic");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRoot) == "DEF-spine");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "DEF-spine.003");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftShoulder) == "DEF-upper_arm.L");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftElbow) == "DEF-forearm.L");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftWrist) == "DEF-hand.L");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightHip) == "DEF-thigh.R");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightKnee) == "DEF-shin.R");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightAnkle) == "DEF-foot.R");
+}
+
+TEST_CASE("structural fallback: the chain's own order decides where names say nothing, twist joints skipped") {
+  // Only the ends carry words; "Bone*" joints are placed by the hierarchy.
+  io::Motion m = skeleton_from(
+      {{"Root", ""}, {"Torso", "Root"}, {"NeckBase", "Torso"}, {"Head", "NeckBase"}, {"Bone_L1", "Torso"},
+       {"Bone_L2", "Bone_L1"}, {"Bone_L2_Twist", "Bone_L2"}, {"L_Wrist", "Bone_L2_Twist"}, {"Bone_R1", "Torso"},
+       {"Bone_R2", "Bone_R1"}, {"R_Wrist", "Bone_R2"}, {"Leg_L1", "Root"}, {"Leg_L2", "Leg_L1"},
+       {"L_Ankle", "Leg_L2"}, {"Leg_R1", "Root"}, {"Leg_R2", "Leg_R1"}, {"R_Ankle", "Leg_R2"}});
+  auto map = map_to_canonical(m, "plain.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "generic");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kNeck) == "NeckBase");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftShoulder) == "Bone_L1");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftElbow) == "Bone_L2");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightElbow) == "Bone_R2");
+  // "Leg" alone reads as the lower leg, but the knee needs a joint above it: the second is the knee.
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftHip) == "Leg_L1");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftKnee) == "Leg_L2");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightAnkle) == "R_Ankle");
+}
+
+TEST_CASE("structural fallback: what it cannot decide is an error naming the joints, never a guess") {
+  SUBCASE("no side marks on the hands") {
+    io::Motion m = skeleton_from({{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"},
+                                  {"ArmA", "Chest"}, {"ForeArmA", "ArmA"}, {"HandA", "ForeArmA"}, {"ArmB", "Chest"},
+                                  {"ForeArmB", "ArmB"}, {"HandB", "ForeArmB"}, {"UpLeg_L", "Hips"},
+                                  {"Leg_L", "UpLeg_L"}, {"Foot_L", "Leg_L"}, {"UpLeg_R", "Hips"},
+                                  {"Leg_R", "UpLeg_R"}, {"Foot_R", "Leg_R"}});
+    auto map = map_to_canonical(m, "nosides.bvh");
+    REQUIRE_FALSE(map.ok());
+    const std::string msg = map.status().message();
+    CHECK(msg.find("nosides.bvh") != std::string::npos);
+    CHECK(msg.find("no left hand") != std::string::npos);
+    CHECK(msg.find("give a mapping file") != std::string::npos);
+  }
+  SUBCASE("two joints at the same depth could be the hand") {
+    io::Motion m = skeleton_from({{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"},
+                                  {"Arm_L", "Chest"}, {"ForeArm_L", "Arm_L"}, {"Hand_L", "ForeArm_L"},
+                                  {"HandIK_L", "ForeArm_L"}, {"Arm_R", "Chest"}, {"ForeArm_R", "Arm_R"},
+                                  {"Hand_R", "ForeArm_R"}, {"UpLeg_L", "Hips"}, {"Leg_L", "UpLeg_L"},
+                                  {"Foot_L", "Leg_L"}, {"UpLeg_R", "Hips"}, {"Leg_R", "UpLeg_R"},
+                                  {"Foot_R", "Leg_R"}});
+    auto map = map_to_canonical(m, "twohands.bvh");
+    REQUIRE_FALSE(map.ok());
+    CHECK(map.status().message().find("\"Hand_L\" and \"HandIK_L\"") != std::string::npos);
+  }
+  SUBCASE("a head straight on the chest has no neck") {
+    io::Motion m = skeleton_from({{"Hips", ""}, {"Chest", "Hips"}, {"Head", "Chest"}, {"Arm_L", "Chest"},
+                                  {"ForeArm_L", "Arm_L"}, {"Hand_L", "ForeArm_L"}, {"Arm_R", "Chest"},
+                                  {"ForeArm_R", "Arm_R"}, {"Hand_R", "ForeArm_R"}, {"UpLeg_L", "Hips"},
+                                  {"Leg_L", "UpLeg_L"}, {"Foot_L", "Leg_L"}, {"UpLeg_R", "Hips"},
+                                  {"Leg_R", "UpLeg_R"}, {"Foot_R", "Leg_R"}});
+    auto map = map_to_canonical(m, "noneck.bvh");
+    REQUIRE_FALSE(map.ok());
+    CHECK(map.status().message().find("no neck joint between \"Chest\" and \"Head\"") != std::string::npos);
+  }
+  SUBCASE("an arm of one joint above the hand") {
+    io::Motion m = skeleton_from({{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"},
+                                  {"Arm_L", "Chest"}, {"Hand_L", "Arm_L"}, {"Arm_R", "Chest"},
+                                  {"ForeArm_R", "Arm_R"}, {"Hand_R", "ForeArm_R"}, {"UpLeg_L", "Hips"},
+                                  {"Leg_L", "UpLeg_L"}, {"Foot_L", "Leg_L"}, {"UpLeg_R", "Hips"},
+                                  {"Leg_R", "UpLeg_R"}, {"Foot_R", "Leg_R"}});
+    auto map = map_to_canonical(m, "shortarm.bvh");
+    REQUIRE_FALSE(map.ok());
+    CHECK(map.status().message().find("left arm: fewer than two joints") != std::string::npos);
+  }
+  SUBCASE("arms that branch off the hips") {
+    io::Motion m = skeleton_from({{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"},
+                                  {"Arm_L", "Hips"}, {"ForeArm_L", "Arm_L"}, {"Hand_L", "ForeArm_L"},
+                                  {"Arm_R", "Hips"}, {"ForeArm_R", "Arm_R"}, {"Hand_R", "ForeArm_R"},
+                                  {"UpLeg_L", "Hips"}, {"Leg_L", "UpLeg_L"}, {"Foot_L", "Leg_L"},
+                                  {"UpLeg_R", "Hips"}, {"Leg_R", "UpLeg_R"}, {"Foot_R", "Leg_R"}});
+    auto map = map_to_canonical(m, "flat.bvh");
+    REQUIRE_FALSE(map.ok());
+    CHECK(map.status().message().find("do not branch off above the legs") != std::string::npos);
+  }
+}
