@@ -210,6 +210,31 @@ std::vector<std::string> name_words(std::string_view name) {
   return words;
 }
 
+// A side glued to a limb word of an all-lower-case name ("lhumerus", "rfoot",
+// "lefthand") becomes two words; other words stay ("leg", "radius", "lhipjoint").
+std::vector<std::string> split_glued_sides(std::vector<std::string> words) {
+  static constexpr std::string_view kSides[] = {"left", "right", "l", "r"};
+  static constexpr std::string_view kLimbWords[] = {
+      "hand",  "wrist",    "foot",  "ankle",    "toe",    "toes",     "arm",    "forearm",  "upperarm", "uparm",
+      "lowerarm", "lowarm", "humerus", "radius", "ulna",  "elbow",    "shoulder", "clavicle", "collar", "leg",
+      "upleg", "upperleg", "lowerleg", "lowleg", "thigh", "femur",    "tibia",  "shin",     "calf",   "knee", "hip"};
+  std::vector<std::string> out;
+  for (std::string& word : words) {
+    bool split = false;
+    for (std::string_view side : kSides) {
+      if (word.size() <= side.size() || std::string_view(word).substr(0, side.size()) != side) continue;
+      const std::string_view rest = std::string_view(word).substr(side.size());
+      if (std::find(std::begin(kLimbWords), std::end(kLimbWords), rest) == std::end(kLimbWords)) continue;
+      out.emplace_back(side);
+      out.emplace_back(rest);
+      split = true;
+      break;
+    }
+    if (!split) out.push_back(std::move(word));
+  }
+  return out;
+}
+
 enum class Side { kNone, kLeft, kRight };
 
 struct JointWords {
@@ -246,7 +271,7 @@ class StructureMapper {
     depth_.assign(n, 0);
     for (size_t j = 0; j < n; ++j) {
       JointWords& w = words_[j];
-      w.words = name_words(motion.joints[j].name);
+      w.words = split_glued_sides(name_words(motion.joints[j].name));
       const bool left = w.has_any({"l", "left"}), right = w.has_any({"r", "right"});
       w.side = left == right ? Side::kNone : left ? Side::kLeft : Side::kRight;
       if (j > 0) depth_[j] = depth_[motion.joints[j].parent] + 1;

@@ -44,7 +44,8 @@
 // When no table maps all 16 joints, a structural fallback ("generic") reads
 // the hierarchy and the words of the names (split at separators, case changes
 // and digits: "DEF-upper_arm.L.001" -> def upper arm l 001; a namespace or
-// asset prefix only adds words). The hands are the joints nearest the root
+// asset prefix only adds words; a side glued to a limb word, "lhumerus",
+// "rfoot", "lefthand", is two words). The hands are the joints nearest the root
 // named hand|wrist, the feet foot|ankle, each with a side word (l|left,
 // r|right); two candidates at the same depth are an error. Root = the joint
 // where the legs part, chest = where the arms part (above the root), head =

@@ -143,26 +143,37 @@ TEST_CASE("real data: under a namespace no table knows, the structural fallback 
   // The oracle is the name table: the same skeletons with "Rig:" before every
   // joint name leave only the fallback, which must pick the same 16 joints.
   const fs::path data = testing::require_data_dir();
-  std::vector<fs::path> files = {data / "bandai" / "dataset-1" / "dataset-1_walk_normal_001.bvh",
-                                 data / "bandai" / "dataset-2" / "dataset-2_wave-left-hand_active_001.bvh"};
-  for (const fs::path& file : files_with_extension(data / "cmu" / "bvh", ".bvh")) files.push_back(file);
   size_t compared = 0;
-  for (const fs::path& file : files) {
-    auto motion = io::read_bvh_file(file);
-    REQUIRE_MESSAGE(motion.ok(), motion.status().ToString());
-    auto by_table = skeleton::map_to_canonical(*motion, file.filename().string());
+  const auto compare = [&compared](io::Motion motion, const std::string& name) {
+    auto by_table = skeleton::map_to_canonical(motion, name);
     REQUIRE_MESSAGE(by_table.ok(), by_table.status().ToString());
-    for (auto& joint : motion->joints) joint.name = "Rig:" + joint.name;
-    auto by_structure = skeleton::map_to_canonical(*motion, file.filename().string());
+    for (auto& joint : motion.joints) joint.name = "Rig:" + joint.name;
+    auto by_structure = skeleton::map_to_canonical(motion, name);
     REQUIRE_MESSAGE(by_structure.ok(), by_structure.status().ToString());
     CHECK(by_structure->convention == "generic");
     for (int c = 0; c < skeleton::kCanonicalJointCount; ++c) {
       CHECK_MESSAGE(by_structure->joint_index[c] == by_table->joint_index[c],
-                    file.filename().string() << " " << skeleton::canonical_name(skeleton::joint_at(c)) << ": "
-                                             << motion->joints[by_structure->joint_index[c]].name << " vs "
-                                             << motion->joints[by_table->joint_index[c]].name);
+                    name << " " << skeleton::canonical_name(skeleton::joint_at(c)) << ": "
+                         << motion.joints[by_structure->joint_index[c]].name << " vs "
+                         << motion.joints[by_table->joint_index[c]].name);
     }
     ++compared;
+  };
+  std::vector<fs::path> files = {data / "bandai" / "dataset-1" / "dataset-1_walk_normal_001.bvh",
+                                 data / "bandai" / "dataset-2" / "dataset-2_wave-left-hand_active_001.bvh"};
+  for (const fs::path& file : files_with_extension(data / "cmu" / "bvh", ".bvh")) files.push_back(file);
+  for (const fs::path& file : files) {
+    auto motion = io::read_bvh_file(file);
+    REQUIRE_MESSAGE(motion.ok(), motion.status().ToString());
+    compare(std::move(*motion), file.filename().string());
   }
-  CHECK(compared == 5);
+  // CMU's ASF names ("lhumerus", "rfoot": the side glued on) the same way.
+  for (const fs::path& amc : files_with_extension(data / "cmu" / "asf-amc", ".amc")) {
+    auto asf = io::find_asf_for_amc(amc);
+    REQUIRE_MESSAGE(asf.ok(), asf.status().ToString());
+    auto motion = io::read_asf_amc_files(*asf, amc);
+    REQUIRE_MESSAGE(motion.ok(), motion.status().ToString());
+    compare(std::move(*motion), amc.filename().string());
+  }
+  CHECK(compared == 2 + 3 + 6);
 }
