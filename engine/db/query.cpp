@@ -211,6 +211,13 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
       qo.row_lower_bound = [&](std::size_t row) {
         return std::sqrt(distance::lb_kim_sq(qv, idx.endpoints, row)) * (1 - 1e-6);
       };
+    // A k-NN round goes to the helpers only when it would take >= 50 us in
+    // turn: a helper's wake-up is tens of microseconds, and a round handed
+    // over abandons at a looser radius without the in-turn prefetching.
+    // Measured (bench query, 2 cores): dev data p50 0.275-0.291 -> 0.214-0.218
+    // ms at 30 us, 0.228-0.234 at 60 (one core 0.21); 50 000 clips p50
+    // 4.98-5.19 -> 4.27-4.65 ms, p95 18.2-19.2 -> 14.4-16.5 at 60 us.
+    qo.batch_min_seconds = 50e-6;
     if (workers.size() > 1) {
       qo.distance_batch = [&](std::span<const ClipId> clips, double abandon, std::span<double> out) {
         workers.run(clips.size(), [&](std::size_t i, std::size_t w) { out[i] = candidate_distance(clips[i], abandon, w); });

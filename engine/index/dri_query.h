@@ -132,6 +132,14 @@ struct QueryOptions {
   // for any thread count). row_order_after = SIZE_MAX: bound order only.
   size_t row_order_after = 256;
   size_t row_order_min = 2048;
+  // k-NN only: a round goes to distance_batch only when it is expected to
+  // take at least this long in turn (its size x the mean time per distance
+  // of the rounds evaluated in turn so far, measured with a steady clock):
+  // a short round costs more to hand over (the helpers' wake-up, the round's
+  // looser abandoning, the prefetching an in-turn round does) than the other
+  // cores give back. 0: every round after the first kRoundsInTurn goes. The
+  // answers do not depend on it; how many distances were abandoned may.
+  double batch_min_seconds = 0;
 };
 
 // §4 steps 1-4: all clips with d(q, s) <= eps.

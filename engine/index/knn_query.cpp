@@ -18,6 +18,7 @@
 // once, are applied at the distance no clip's score can be within the
 // radius beyond: min(radius + w max h, radius / (1 - w)).
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 #include <functional>
 #include <limits>
@@ -245,12 +246,25 @@ class KnnSearch {
       }
       // Most queries end within their first rounds, where the radius is
       // still shrinking fast: those stay in turn; a long visit goes wide.
-      if (options_.distance_batch && round_.size() > 1 && rounds >= kRoundsInTurn)
+      if (options_.distance_batch && round_.size() > 1 && rounds >= kRoundsInTurn && batch_pays()) {
         evaluate_round_at_once(round_radius, next, st);
-      else
+      } else if (options_.batch_min_seconds > 0) {
+        const auto started = std::chrono::steady_clock::now();
         evaluate_round_in_turn(st);
+        in_turn_seconds_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+        in_turn_distances_ += round_.size();
+      } else {
+        evaluate_round_in_turn(st);
+      }
       ++rounds;
     }
+  }
+
+  bool batch_pays() const {
+    if (!(options_.batch_min_seconds > 0)) return true;
+    return in_turn_distances_ > 0 &&
+           static_cast<double>(round_.size()) * in_turn_seconds_ / static_cast<double>(in_turn_distances_) >=
+               options_.batch_min_seconds;
   }
 
   // Candidates [next, n) that the radius keeps go in row order (the
@@ -347,6 +361,8 @@ class KnnSearch {
   size_t sorted_end_ = 0;             // candidates_[0, sorted_end_) are in visit order
   bool row_order_ = false;            // the rest of the visit is in row order
   bool tried_row_order_ = false;      // switch_to_row_order ran (it runs once)
+  double in_turn_seconds_ = 0;        // rounds evaluated in turn (timed when batch_min_seconds > 0)
+  size_t in_turn_distances_ = 0;
   std::vector<size_t> round_;         // positions in candidates_ of the current round
   std::vector<ClipId> round_clips_;
   std::vector<double> round_dist_;

@@ -229,6 +229,7 @@ TEST_CASE("Candidate rounds evaluated at once, on any number of threads, answer 
     QueryOptions in_turn;
     in_turn.slack = cal->slack;
     uint64_t computed = 0, row_order_queries = 0;
+    size_t short_min_calls = 0, long_min_calls = 0;  // distance_batch calls under batch_min_seconds
     for (int t = 0; t < 30; ++t) {
       // Every other query leaves bound order after its first round: the
       // rounds after the switch are fixed as before.
@@ -259,9 +260,31 @@ TEST_CASE("Candidate rounds evaluated at once, on any number of threads, answer 
         REQUIRE(range.ok());
         check_same_hits(*base_range, *range);
       }
+      // batch_min_seconds: rounds that would be short in turn stay in turn
+      // (never handed over at 1e9 s: the counts are those of in-turn rounds),
+      // and the answers do not change either way.
+      for (double min_seconds : {1e-12, 1e9}) {
+        CAPTURE(min_seconds);
+        QueryOptions o = with_batch(in_turn, dist, 3);
+        o.batch_min_seconds = min_seconds;
+        const auto batch = o.distance_batch;
+        size_t& calls = min_seconds > 1 ? long_min_calls : short_min_calls;
+        o.distance_batch = [&](std::span<const ClipId> clips, double abandon, std::span<double> out) {
+          ++calls;
+          batch(clips, abandon, out);
+        };
+        QueryStats st;
+        auto knn = knn_query(*idx, qd, 10, dist, o, &st);
+        REQUIRE(knn.ok());
+        check_same_hits(*base, *knn);
+        CHECK(st.distances_computed == base_stats.distances_computed);
+        if (min_seconds > 1) CHECK(st.distances_abandoned == base_stats.distances_abandoned);
+      }
     }
     CHECK(computed > 30 * QueryOptions::kRound);  // several rounds per query on average
     CHECK(row_order_queries > 5);
+    CHECK(long_min_calls == 0);
+    CHECK(short_min_calls > 0);
   }
 }
 
