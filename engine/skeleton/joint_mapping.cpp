@@ -210,7 +210,7 @@ std::vector<std::string> name_words(std::string_view name) {
   return words;
 }
 
-// A side glued to a limb word of an all-lower-case name ("lhumerus", "rfoot",
+// A word that starts with a side and goes on with a limb word ("lhumerus", "rfoot",
 // "lefthand") becomes two words; other words stay ("leg", "radius", "lhipjoint").
 std::vector<std::string> split_glued_sides(std::vector<std::string> words) {
   static constexpr std::string_view kSides[] = {"left", "right", "l", "r"};
@@ -244,9 +244,13 @@ struct JointWords {
   bool has_any(std::initializer_list<std::string_view> ws) const {
     return std::any_of(ws.begin(), ws.end(), [this](std::string_view w) { return has(w); });
   }
-  bool hand() const { return has_any({"hand", "wrist"}); }
-  bool foot() const { return has_any({"foot", "ankle"}); }
-  bool twist() const { return has_any({"twist", "roll"}); }
+  // Twist and segment joints (AdvancedSkeleton's "ShoulderPart1_L"), and
+  // rig helpers beside the skeleton (IK targets, poles, controls, end joints).
+  bool helper() const {
+    return has_any({"twist", "roll", "part", "share", "ik", "target", "pole", "ctrl", "control", "helper", "end", "nub"});
+  }
+  bool hand() const { return has_any({"hand", "wrist"}) && !helper(); }
+  bool foot() const { return has_any({"foot", "ankle"}) && !helper(); }
   bool lower_arm() const {
     return has_any({"forearm", "elbow", "radius", "lowerarm", "lowarm"}) ||
            (has("arm") && has_any({"fore", "lower", "low"}));
@@ -256,8 +260,12 @@ struct JointWords {
   }
   bool lower_leg() const {
     return has_any({"knee", "shin", "calf", "tibia", "lowerleg", "lowleg"}) ||
-           (has("leg") && !has_any({"up", "upper"}));
+           (has("leg") && has_any({"low", "lower"}));
   }
+  // A bare "Leg": the knee in HumanIK's naming, but the thigh where a knee or
+  // shin comes after it ("L_Leg > L_Shin"): only when no lower_leg() follows.
+  bool bare_leg() const { return has("leg") && !has_any({"up", "upper", "low", "lower"}); }
+  bool no_words() const { return false; }  // no weaker tier of names (arms)
   bool thigh() const { return has_any({"thigh", "upleg", "upperleg", "femur"}) || (has("leg") && has_any({"up", "upper"})); }
   // Kinect's "HipLeft" is the thigh joint; CMU's "LHipJoint" sits above "LeftUpLeg": a weaker name than thigh().
   bool hip_word() const { return has("hip"); }
@@ -276,6 +284,25 @@ class StructureMapper {
       w.side = left == right ? Side::kNone : left ? Side::kLeft : Side::kRight;
       if (j > 0) depth_[j] = depth_[motion.joints[j].parent] + 1;
     }
+    // A segment is its parent's name plus a number ("upper_arm.L.001" below
+    // "upper_arm.L"): one bone cut in pieces, like a twist joint. Numbered
+    // siblings in a chain ("Bone_L1 > Bone_L2") are bones of their own.
+    skip_.assign(n, false);
+    const auto split_digits = [this](size_t j, std::vector<std::string>* letters) {
+      bool digits = false;
+      for (const std::string& w : words_[j].words) {
+        if (std::isdigit(static_cast<unsigned char>(w[0]))) digits = true;
+        else letters->push_back(w);
+      }
+      return digits;
+    };
+    for (size_t j = 1; j < n; ++j) {
+      std::vector<std::string> own, parents;
+      const bool numbered = split_digits(j, &own);
+      const bool parent_numbered = split_digits(static_cast<size_t>(motion.joints[j].parent), &parents);
+      skip_[j] = words_[j].helper() || (numbered && !parent_numbered && own == parents);
+    }
+    skip_[0] = words_[0].helper();
   }
 
   // REQUIRES: check_hierarchy passed. The error says what is missing or ambiguous.
@@ -294,25 +321,40 @@ class StructureMapper {
                                          side_name + " foot (a joint named foot or ankle, marked " + side_name + ")",
                                          &foot[s]));
     }
-    const int32_t hips = common_ancestor(foot[0], foot[1]);
-    const int32_t chest = common_ancestor(hand[0], hand[1]);
-    if (chest == hips || !is_descendant(motion_, chest, hips)) {
-      return bad("the arms (joint \"" + name(chest) + "\") do not branch off above the legs (joint \"" + name(hips) +
-                 "\")");
+    // Root: where the legs part, or above it where the spine leaves beside
+    // the legs' own pelvis joint (CC4: Hip > Pelvis > thighs, Hip > Waist > spine).
+    const int32_t legs_part = common_ancestor(foot[0], foot[1]);
+    const int32_t arms_part = common_ancestor(hand[0], hand[1]);
+    const int32_t hips = is_descendant(motion_, arms_part, legs_part) ? legs_part : common_ancestor(legs_part, arms_part);
+    if (arms_part == hips) {
+      return bad("the arms and the legs part at the same joint (\"" + name(hips) + "\"): no spine between them");
+    }
+    // Chest: where the arms part, unless that is a neck joint (3ds Max Biped
+    // hangs the clavicles on "Bip01 Neck"): then the joint below it.
+    int32_t chest = arms_part, neck = -1;
+    if (words_[arms_part].has("neck")) {
+      neck = arms_part;
+      chest = motion_.joints[arms_part].parent;
+      if (chest == hips) return bad("the arms part at a neck joint (\"" + name(neck) + "\") right above the root");
     }
     int32_t head = -1;
     MOCAPDB_RETURN_IF_ERROR(shallowest(
         [&](int32_t j) {
-          return words_[j].side == Side::kNone && words_[j].has("head") && is_descendant(motion_, j, chest);
+          return words_[j].side == Side::kNone && words_[j].has("head") && !words_[j].helper() &&
+                 is_descendant(motion_, j, neck >= 0 ? neck : chest);
         },
-        "head (a joint named head below \"" + name(chest) + "\")", &head));
-    const std::vector<int32_t> neck_path = between(chest, head);
-    if (neck_path.empty()) return bad("no neck joint between \"" + name(chest) + "\" and \"" + name(head) + "\"");
-    int32_t neck = neck_path.back();
-    for (int32_t j : neck_path) {
-      if (words_[j].has("neck")) {
-        neck = j;
-        break;
+        "head (a joint named head, without a side, below \"" + name(neck >= 0 ? neck : chest) + "\")", &head));
+    if (neck < 0) {
+      const std::vector<int32_t> neck_path = between(chest, head);
+      if (neck_path.empty()) {
+        return bad("the arms part at \"" + name(chest) + "\", the head's parent: no joint is left for the neck");
+      }
+      neck = neck_path.back();
+      for (int32_t j : neck_path) {
+        if (words_[j].has("neck")) {
+          neck = j;
+          break;
+        }
       }
     }
     m.joint_index[index_of(C::kRoot)] = hips;
@@ -322,13 +364,15 @@ class StructureMapper {
     for (int s = 0; s < 2; ++s) {
       const char* side_name = s == 0 ? "left" : "right";
       int32_t upper = -1, lower = -1;
-      MOCAPDB_RETURN_IF_ERROR(limb(between(chest, hand[s]), &JointWords::upper_arm, &JointWords::lower_arm,
-                                   &JointWords::upper_arm, std::string(side_name) + " arm", &upper, &lower));
+      MOCAPDB_RETURN_IF_ERROR(limb(between(arms_part, hand[s]), {&JointWords::upper_arm, &JointWords::no_words},
+                                   {&JointWords::lower_arm, &JointWords::no_words}, std::string(side_name) + " arm",
+                                   &upper, &lower));
       m.joint_index[index_of(s == 0 ? C::kLeftShoulder : C::kRightShoulder)] = upper;
       m.joint_index[index_of(s == 0 ? C::kLeftElbow : C::kRightElbow)] = lower;
       m.joint_index[index_of(s == 0 ? C::kLeftWrist : C::kRightWrist)] = hand[s];
-      MOCAPDB_RETURN_IF_ERROR(limb(between(hips, foot[s]), &JointWords::thigh, &JointWords::lower_leg,
-                                   &JointWords::hip_word, std::string(side_name) + " leg", &upper, &lower));
+      MOCAPDB_RETURN_IF_ERROR(limb(between(hips, foot[s]), {&JointWords::thigh, &JointWords::hip_word},
+                                   {&JointWords::lower_leg, &JointWords::bare_leg}, std::string(side_name) + " leg",
+                                   &upper, &lower));
       m.joint_index[index_of(s == 0 ? C::kLeftHip : C::kRightHip)] = upper;
       m.joint_index[index_of(s == 0 ? C::kLeftKnee : C::kRightKnee)] = lower;
       m.joint_index[index_of(s == 0 ? C::kLeftAnkle : C::kRightAnkle)] = foot[s];
@@ -376,38 +420,46 @@ class StructureMapper {
     return path;
   }
 
-  // Picks the two joints of a limb on `path` (from the trunk to the hand or
-  // foot, both excluded). The lower one (elbow, knee) must have a non-twist
-  // joint above it: the first such joint named like one, else the last such
-  // non-twist joint. The upper one (shoulder, hip) is the first above it named
-  // like one (`upper_named`; then `upper_weak`, the nearest so named), else
-  // the nearest non-twist joint above it.
+  // Picks the two joints of a limb on `path` (from where the limbs part to
+  // the hand or foot, both excluded), never a twist, segment or helper joint
+  // (skip_). The lower one (elbow, knee) must have such a joint above it on
+  // the path: the first so named (`lower.strong`, else `lower.weak`) that is
+  // not named like the upper one, else the last one. The upper one
+  // (shoulder, hip) is the first above it named `upper.strong`, else the
+  // nearest named `upper.weak`, else the nearest.
   using Named = bool (JointWords::*)() const;
-  Status limb(const std::vector<int32_t>& path, Named upper_named, Named lower_named, Named upper_weak,
-              const std::string& what, int32_t* upper, int32_t* lower) const {
-    size_t first_solid = path.size();  // the first non-twist joint
+  struct Names {
+    Named strong, weak;
+  };
+  Status limb(const std::vector<int32_t>& path, Names upper_names, Names lower_names, const std::string& what,
+              int32_t* upper, int32_t* lower) const {
+    const auto solid = [&](size_t i) { return !skip_[static_cast<size_t>(path[i])]; };
+    const auto named = [&](size_t i, Named how) { return solid(i) && (words_[path[i]].*how)(); };
+    size_t first_solid = path.size();
     for (size_t i = 0; i < path.size() && first_solid == path.size(); ++i) {
-      if (!words_[path[i]].twist()) first_solid = i;
+      if (solid(i)) first_solid = i;
     }
     size_t low = path.size();
-    for (size_t i = first_solid + 1; i < path.size() && low == path.size(); ++i) {
-      if ((words_[path[i]].*lower_named)() && !(words_[path[i]].*upper_named)()) low = i;
+    for (Named how : {lower_names.strong, lower_names.weak}) {
+      for (size_t i = first_solid + 1; i < path.size() && low == path.size(); ++i) {
+        if (named(i, how) && !named(i, upper_names.strong)) low = i;
+      }
     }
     for (size_t i = path.size(); low == path.size() && i-- > first_solid + 1;) {
-      if (!words_[path[i]].twist()) low = i;
+      if (solid(i)) low = i;
+    }
+    if (low == path.size()) {
+      return bad(what + ": fewer than two joints (besides twist, segment and helper joints) above its end joint");
     }
     size_t up = low;
     for (size_t i = 0; i < low && up == low; ++i) {
-      if ((words_[path[i]].*upper_named)()) up = i;
+      if (named(i, upper_names.strong)) up = i;
     }
     for (size_t i = low; up == low && i-- > 0;) {
-      if ((words_[path[i]].*upper_weak)()) up = i;
+      if (named(i, upper_names.weak)) up = i;
     }
     for (size_t i = low; up == low && i-- > 0;) {
-      if (!words_[path[i]].twist()) up = i;
-    }
-    if (low == path.size() || up == low) {
-      return bad(what + ": fewer than two joints (besides twist joints) above its end joint");
+      if (solid(i)) up = i;
     }
     *upper = path[up];
     *lower = path[low];
@@ -417,6 +469,7 @@ class StructureMapper {
   const io::Motion& motion_;
   std::vector<JointWords> words_;
   std::vector<int> depth_;
+  std::vector<bool> skip_;  // twist, segment and helper joints: never a limb joint
 };
 
 Result<JointMapping> map_with_user(const io::Motion& motion, std::string_view source_name, const UserMapping& user) {
@@ -485,12 +538,14 @@ Result<JointMapping> map_to_canonical(const io::Motion& motion, std::string_view
     if (attempt.mapped > best.mapped) best = std::move(attempt);
   }
   auto generic = StructureMapper(motion).map();
-  Status reason = generic.ok() ? check_mapping(motion, *generic, source_name) : generic.status();
+  Status reason = generic.ok() ? check_mapping(motion, *generic, "") : generic.status();
   if (reason.ok()) return std::move(*generic);
+  std::string why = reason.message();
+  if (why.rfind(": ", 0) == 0) why.erase(0, 2);  // check_mapping's message, without the empty source name
   return Status::InvalidArgument(std::string(source_name) +
-                                 ": cannot map the skeleton onto the 16 canonical joints with any built-in name table;"
-                                 " closest is \"" + best.mapping.convention + "\", which has no joint for: " +
-                                 best.unmapped + "; by the hierarchy and name words: " + reason.message() +
+                                 ": cannot map the skeleton onto the 16 canonical joints: by the hierarchy and the"
+                                 " joint names' words, " + why + "; by the built-in name tables, closest is \"" +
+                                 best.mapping.convention + "\", which has no joint for: " + best.unmapped +
                                  " (give a mapping file)");
 }
 

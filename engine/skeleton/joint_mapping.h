@@ -44,20 +44,31 @@
 // When no table maps all 16 joints, a structural fallback ("generic") reads
 // the hierarchy and the words of the names (split at separators, case changes
 // and digits: "DEF-upper_arm.L.001" -> def upper arm l 001; a namespace or
-// asset prefix only adds words; a side glued to a limb word, "lhumerus",
-// "rfoot", "lefthand", is two words). The hands are the joints nearest the root
-// named hand|wrist, the feet foot|ankle, each with a side word (l|left,
-// r|right); two candidates at the same depth are an error. Root = the joint
-// where the legs part, chest = where the arms part (above the root), head =
-// the nearest joint named head below the chest, neck = the first joint
-// named neck between them (else the head's parent). On the path from the
-// chest to a hand, the elbow is the first joint named like one (forearm,
-// elbow, lower arm, ...) that has a joint above it, else the last; the
-// upper arm the first above it named like one (arm, upper arm, humerus),
-// else the nearest; joints named twist|roll are skipped; legs alike (knee,
-// shin, calf, leg; thigh, up leg, femur, then hip). It covers e.g. Kinect,
-// HumanIK under a namespace, Blender deform bones; what it cannot decide is
-// an error naming the joints (give a mapping file), never a guess.
+// asset prefix only adds words; a word that starts with a side and goes on
+// with a limb word, "lhumerus", "RFoot", "lefthand", is two words). A joint
+// with exactly one side word (l|left, r|right) has that side.
+//  - Hands: the joints nearest the root named hand|wrist with a side; feet
+//    alike (foot|ankle). Two candidates at the same depth are an error.
+//  - Root: where the legs part (or, when the spine leaves beside the legs'
+//    own pelvis joint, where the two meet); chest: where the arms part,
+//    unless that joint is named neck (3ds Max Biped): then it is the neck
+//    and its parent the chest. Head: the nearest joint named head, without
+//    a side, below them; neck: the first joint named neck between chest and
+//    head, else the head's parent.
+//  - Twist, segment and helper joints never take a limb role: named twist,
+//    roll, part, share, ik, target, pole, ctrl, control, helper, end, nub,
+//    or a parent's name plus a number ("upper_arm.L.001").
+//  - On the path from where the arms part to a hand, the elbow is the first
+//    joint named forearm|elbow|radius|lower arm that has a joint above it on
+//    the path, else the last one; the upper arm the first above it named
+//    arm|upper arm|humerus, else the nearest. Legs alike: the knee is named
+//    knee|shin|calf|tibia|lower leg, then a bare "leg"; the hip thigh|up
+//    leg|femur, then the nearest named hip.
+// Where the names say nothing the chain's order decides (a structural
+// guess: `show` lists the joints picked, and a mapping file overrides them).
+// It covers e.g. Kinect, HumanIK or Biped under a namespace, Blender-style
+// names (thigh.L, upper_arm.L.001), AdvancedSkeleton, Character Creator;
+// what it cannot decide is an error naming the joints (give a mapping file).
 //
 // The canonical joint is the one whose *position* is at the anatomical point:
 // "left_shoulder" is the upper-arm joint (shoulder socket), not the clavicle.

@@ -422,6 +422,10 @@ TEST_CASE("structural fallback: HumanIK names under a namespace, with roll bones
   CHECK(mapped_name(m, *map, CanonicalJoint::kLeftHip) == "Char1:LeftUpLeg");
   CHECK(mapped_name(m, *map, CanonicalJoint::kLeftKnee) == "Char1:LeftLeg");
   CHECK(mapped_name(m, *map, CanonicalJoint::kRightAnkle) == "Char1:RightFoot");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightElbow) == "Char1:RightForeArm");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightWrist) == "Char1:RightHand");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kLeftAnkle) == "Char1:LeftFoot");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kRightKnee) == "Char1:RightLeg");
 }
 
 TEST_CASE("structural fallback: Blender deform bones with twist segments in the chain (thigh.L, thigh.L.001)") {
@@ -487,13 +491,13 @@ TEST_CASE("structural fallback: what it cannot decide is an error naming the joi
   SUBCASE("two joints at the same depth could be the hand") {
     io::Motion m = skeleton_from({{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"},
                                   {"Arm_L", "Chest"}, {"ForeArm_L", "Arm_L"}, {"Hand_L", "ForeArm_L"},
-                                  {"HandIK_L", "ForeArm_L"}, {"Arm_R", "Chest"}, {"ForeArm_R", "Arm_R"},
+                                  {"HandProp_L", "ForeArm_L"}, {"Arm_R", "Chest"}, {"ForeArm_R", "Arm_R"},
                                   {"Hand_R", "ForeArm_R"}, {"UpLeg_L", "Hips"}, {"Leg_L", "UpLeg_L"},
                                   {"Foot_L", "Leg_L"}, {"UpLeg_R", "Hips"}, {"Leg_R", "UpLeg_R"},
                                   {"Foot_R", "Leg_R"}});
     auto map = map_to_canonical(m, "twohands.bvh");
     REQUIRE_FALSE(map.ok());
-    CHECK(map.status().message().find("\"Hand_L\" and \"HandIK_L\"") != std::string::npos);
+    CHECK(map.status().message().find("\"Hand_L\" and \"HandProp_L\"") != std::string::npos);
   }
   SUBCASE("a head straight on the chest has no neck") {
     io::Motion m = skeleton_from({{"Hips", ""}, {"Chest", "Hips"}, {"Head", "Chest"}, {"Arm_L", "Chest"},
@@ -503,7 +507,8 @@ TEST_CASE("structural fallback: what it cannot decide is an error naming the joi
                                   {"Leg_R", "UpLeg_R"}, {"Foot_R", "Leg_R"}});
     auto map = map_to_canonical(m, "noneck.bvh");
     REQUIRE_FALSE(map.ok());
-    CHECK(map.status().message().find("no neck joint between \"Chest\" and \"Head\"") != std::string::npos);
+    CHECK(map.status().message().find("the arms part at \"Chest\", the head's parent: no joint is left for the neck") !=
+          std::string::npos);
   }
   SUBCASE("an arm of one joint above the hand") {
     io::Motion m = skeleton_from({{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"},
@@ -523,6 +528,120 @@ TEST_CASE("structural fallback: what it cannot decide is an error naming the joi
                                   {"UpLeg_R", "Hips"}, {"Leg_R", "UpLeg_R"}, {"Foot_R", "Leg_R"}});
     auto map = map_to_canonical(m, "flat.bvh");
     REQUIRE_FALSE(map.ok());
-    CHECK(map.status().message().find("do not branch off above the legs") != std::string::npos);
+    CHECK(map.status().message().find("the arms and the legs part at the same joint (\"Hips\")") != std::string::npos);
   }
+}
+
+namespace {
+
+// Maps `m` by structure (no table may match it) and checks the joint picked
+// for each listed canonical joint.
+void check_generic(const io::Motion& m, std::initializer_list<std::pair<CanonicalJoint, const char*>> want) {
+  auto map = map_to_canonical(m, "rig.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "generic");
+  for (const auto& [joint, name] : want) {
+    CHECK_MESSAGE(mapped_name(m, *map, joint) == name, skeleton::canonical_name(joint) << " should be " << name);
+  }
+}
+
+}  // namespace
+
+TEST_CASE("structural fallback: AdvancedSkeleton's segment joints (ShoulderPart1_L) are never the limb joint") {
+  io::Motion m = skeleton_from(
+      {{"Root_M", ""}, {"Spine1_M", "Root_M"}, {"Spine2_M", "Spine1_M"}, {"Chest_M", "Spine2_M"},
+       {"Neck_M", "Chest_M"}, {"NeckPart1_M", "Neck_M"}, {"Head_M", "NeckPart1_M"},
+       {"Scapula_L", "Chest_M"}, {"Shoulder_L", "Scapula_L"}, {"ShoulderPart1_L", "Shoulder_L"},
+       {"ShoulderPart2_L", "ShoulderPart1_L"}, {"Elbow_L", "ShoulderPart2_L"}, {"ElbowPart1_L", "Elbow_L"},
+       {"Wrist_L", "ElbowPart1_L"}, {"Scapula_R", "Chest_M"}, {"Shoulder_R", "Scapula_R"},
+       {"ShoulderPart1_R", "Shoulder_R"}, {"Elbow_R", "ShoulderPart1_R"}, {"Wrist_R", "Elbow_R"},
+       {"Hip_L", "Root_M"}, {"HipPart1_L", "Hip_L"}, {"HipPart2_L", "HipPart1_L"}, {"Knee_L", "HipPart2_L"},
+       {"KneePart1_L", "Knee_L"}, {"Ankle_L", "KneePart1_L"}, {"Toes_L", "Ankle_L"}, {"Hip_R", "Root_M"},
+       {"HipPart1_R", "Hip_R"}, {"Knee_R", "HipPart1_R"}, {"Ankle_R", "Knee_R"}});
+  check_generic(m, {{CanonicalJoint::kRoot, "Root_M"},
+                    {CanonicalJoint::kChest, "Chest_M"},
+                    {CanonicalJoint::kNeck, "Neck_M"},
+                    {CanonicalJoint::kLeftShoulder, "Shoulder_L"},
+                    {CanonicalJoint::kLeftElbow, "Elbow_L"},
+                    {CanonicalJoint::kLeftWrist, "Wrist_L"},
+                    {CanonicalJoint::kRightShoulder, "Shoulder_R"},
+                    {CanonicalJoint::kLeftHip, "Hip_L"},
+                    {CanonicalJoint::kLeftKnee, "Knee_L"},
+                    {CanonicalJoint::kLeftAnkle, "Ankle_L"},
+                    {CanonicalJoint::kRightHip, "Hip_R"}});
+}
+
+TEST_CASE("structural fallback: 3ds Max Biped under a namespace, the clavicles on the neck, maps as the biped table") {
+  for (bool two_necks : {false, true}) {
+    CAPTURE(two_necks);
+    const char* head_parent = two_necks ? "X:Bip01 Neck1" : "X:Bip01 Neck";
+    io::Motion m = skeleton_from(
+        {{"X:Bip01", ""}, {"X:Bip01 Pelvis", "X:Bip01"}, {"X:Bip01 Spine", "X:Bip01 Pelvis"},
+         {"X:Bip01 Spine1", "X:Bip01 Spine"}, {"X:Bip01 Spine2", "X:Bip01 Spine1"}, {"X:Bip01 Neck", "X:Bip01 Spine2"},
+         {"X:Bip01 Neck1", "X:Bip01 Neck"}, {"X:Bip01 Head", head_parent}, {"X:Bip01 L Clavicle", "X:Bip01 Neck"},
+         {"X:Bip01 L UpperArm", "X:Bip01 L Clavicle"}, {"X:Bip01 L Forearm", "X:Bip01 L UpperArm"},
+         {"X:Bip01 L Hand", "X:Bip01 L Forearm"}, {"X:Bip01 R Clavicle", "X:Bip01 Neck"},
+         {"X:Bip01 R UpperArm", "X:Bip01 R Clavicle"}, {"X:Bip01 R Forearm", "X:Bip01 R UpperArm"},
+         {"X:Bip01 R Hand", "X:Bip01 R Forearm"}, {"X:Bip01 L Thigh", "X:Bip01 Pelvis"},
+         {"X:Bip01 L Calf", "X:Bip01 L Thigh"}, {"X:Bip01 L Foot", "X:Bip01 L Calf"},
+         {"X:Bip01 R Thigh", "X:Bip01 Pelvis"}, {"X:Bip01 R Calf", "X:Bip01 R Thigh"},
+         {"X:Bip01 R Foot", "X:Bip01 R Calf"}});
+    check_generic(m, {{CanonicalJoint::kRoot, "X:Bip01 Pelvis"},
+                      {CanonicalJoint::kChest, "X:Bip01 Spine2"},
+                      {CanonicalJoint::kNeck, "X:Bip01 Neck"},
+                      {CanonicalJoint::kHead, "X:Bip01 Head"},
+                      {CanonicalJoint::kLeftShoulder, "X:Bip01 L UpperArm"},
+                      {CanonicalJoint::kRightElbow, "X:Bip01 R Forearm"},
+                      {CanonicalJoint::kLeftHip, "X:Bip01 L Thigh"}});
+  }
+}
+
+TEST_CASE("structural fallback: a bare Leg above a shin is the thigh; twist, IK and both-sided joints are passed over") {
+  // Pelvis > Leg > Shin: "Leg" is the thigh here (a shin follows it).
+  // L_WristTwist sits in the chain above the hand; ik_hand_l / ik_foot_l
+  // hang off the root nearer than the real ones; HandLeftRight names both
+  // sides; R_ArmRoll sits between the upper arm and the elbow; Offset_L
+  // between the hip and the knee (the joint named hip wins).
+  io::Motion m = skeleton_from(
+      {{"SK:root", ""}, {"SK:ik_hand_l", "SK:root"}, {"SK:ik_foot_l", "SK:root"}, {"SK:Hips", "SK:root"},
+       {"SK:Spine", "SK:Hips"}, {"SK:Chest", "SK:Spine"}, {"SK:HandLeftRight", "SK:Chest"}, {"SK:Neck", "SK:Chest"},
+       {"SK:Head", "SK:Neck"}, {"SK:L_Clav", "SK:Chest"}, {"SK:L_Arm", "SK:L_Clav"}, {"SK:L_Forearm", "SK:L_Arm"},
+       {"SK:L_WristTwist", "SK:L_Forearm"}, {"SK:L_Hand", "SK:L_WristTwist"}, {"SK:R_Clav", "SK:Chest"},
+       {"SK:R_Bone", "SK:R_Clav"}, {"SK:R_ArmRoll", "SK:R_Bone"}, {"SK:R_Elbow", "SK:R_ArmRoll"},
+       {"SK:R_Hand", "SK:R_Elbow"}, {"SK:L_Pelvis", "SK:Hips"}, {"SK:L_Leg", "SK:L_Pelvis"},
+       {"SK:L_Shin", "SK:L_Leg"}, {"SK:L_Foot", "SK:L_Shin"}, {"SK:Hip_R", "SK:Hips"}, {"SK:Offset_R", "SK:Hip_R"},
+       {"SK:Knee_R", "SK:Offset_R"}, {"SK:Foot_R", "SK:Knee_R"}});
+  check_generic(m, {{CanonicalJoint::kRoot, "SK:Hips"},
+                    {CanonicalJoint::kLeftWrist, "SK:L_Hand"},
+                    {CanonicalJoint::kLeftElbow, "SK:L_Forearm"},
+                    {CanonicalJoint::kLeftShoulder, "SK:L_Arm"},
+                    {CanonicalJoint::kRightShoulder, "SK:R_Bone"},
+                    {CanonicalJoint::kRightElbow, "SK:R_Elbow"},
+                    {CanonicalJoint::kLeftHip, "SK:L_Leg"},
+                    {CanonicalJoint::kLeftKnee, "SK:L_Shin"},
+                    {CanonicalJoint::kLeftAnkle, "SK:L_Foot"},
+                    {CanonicalJoint::kRightHip, "SK:Hip_R"},
+                    {CanonicalJoint::kRightKnee, "SK:Knee_R"}});
+}
+
+TEST_CASE("structural fallback: legs on a pelvis joint beside the spine (CC4: Hip > Pelvis > thighs, Hip > Waist)") {
+  io::Motion m = skeleton_from(
+      {{"CC_Base_BoneRoot", ""}, {"CC_Base_Hip", "CC_Base_BoneRoot"}, {"CC_Base_Pelvis", "CC_Base_Hip"},
+       {"CC_Base_L_Thigh", "CC_Base_Pelvis"}, {"CC_Base_L_Calf", "CC_Base_L_Thigh"},
+       {"CC_Base_L_Foot", "CC_Base_L_Calf"}, {"CC_Base_R_Thigh", "CC_Base_Pelvis"},
+       {"CC_Base_R_Calf", "CC_Base_R_Thigh"}, {"CC_Base_R_Foot", "CC_Base_R_Calf"}, {"CC_Base_Waist", "CC_Base_Hip"},
+       {"CC_Base_Spine01", "CC_Base_Waist"}, {"CC_Base_Spine02", "CC_Base_Spine01"},
+       {"CC_Base_NeckTwist01", "CC_Base_Spine02"}, {"CC_Base_NeckTwist02", "CC_Base_NeckTwist01"},
+       {"CC_Base_Head", "CC_Base_NeckTwist02"}, {"CC_Base_L_Clavicle", "CC_Base_Spine02"},
+       {"CC_Base_L_Upperarm", "CC_Base_L_Clavicle"}, {"CC_Base_L_UpperarmTwist01", "CC_Base_L_Upperarm"},
+       {"CC_Base_L_Forearm", "CC_Base_L_Upperarm"}, {"CC_Base_L_Hand", "CC_Base_L_Forearm"},
+       {"CC_Base_R_Clavicle", "CC_Base_Spine02"}, {"CC_Base_R_Upperarm", "CC_Base_R_Clavicle"},
+       {"CC_Base_R_Forearm", "CC_Base_R_Upperarm"}, {"CC_Base_R_Hand", "CC_Base_R_Forearm"}});
+  check_generic(m, {{CanonicalJoint::kRoot, "CC_Base_Hip"},
+                    {CanonicalJoint::kChest, "CC_Base_Spine02"},
+                    {CanonicalJoint::kNeck, "CC_Base_NeckTwist01"},
+                    {CanonicalJoint::kLeftShoulder, "CC_Base_L_Upperarm"},
+                    {CanonicalJoint::kLeftElbow, "CC_Base_L_Forearm"},
+                    {CanonicalJoint::kLeftHip, "CC_Base_L_Thigh"},
+                    {CanonicalJoint::kRightKnee, "CC_Base_R_Calf"}});
 }
