@@ -56,6 +56,56 @@ void cmd_ls(const AdminArgs& a) {
   if (!a.json_out) std::printf("%zu clips\n", clips.size());
 }
 
+struct MapArgs {
+  std::vector<std::string> inputs;
+  std::string asf, mapping;
+  bool json_out = false;
+};
+
+// How each file would be imported: its mapping onto the canonical joints,
+// height and length, or why it cannot be. Exit 1 when any file cannot.
+void cmd_map(const MapArgs& a) {
+  ImportOptions options;
+  if (!a.asf.empty()) options.asf = a.asf;
+  if (!a.mapping.empty()) options.mapping_file = a.mapping;
+  std::size_t failed = 0;
+  for (const auto& file : expand_inputs(a.inputs)) {
+    json j;
+    j["file"] = file.string();
+    auto check = check_clip_file(file, options);
+    if (!check.ok()) {
+      // A mapping file that cannot be read fails the command once, not per file.
+      if (!a.mapping.empty() && check.status().message().rfind(a.mapping + ":", 0) == 0)
+        throw CommandError{check.status().message()};
+      ++failed;
+      j["error"] = check.status().message();
+      if (a.json_out) std::cout << text(j, -1) << "\n";
+      else std::cerr << "map: " << check.status().message() << "\n";
+      continue;
+    }
+    const ClipInfo& c = check->info;
+    j["convention"] = c.convention;
+    j["height_m"] = c.height_m;
+    j["fps"] = c.fps;
+    j["frames"] = c.frames;
+    j["joints"] = c.joints;
+    json by_canonical = json::object();
+    for (std::size_t i = 0; i < check->mapped_joints.size(); ++i)
+      by_canonical[std::string(canonical_joint_name(i))] = check->mapped_joints[i];
+    j["mapped_joints"] = by_canonical;
+    if (a.json_out) {
+      std::cout << text(j, -1) << "\n";
+      continue;
+    }
+    std::printf("%s: %s, %.2f m, %llu frames at %.4g fps, %u joints\n ", file.string().c_str(), c.convention.c_str(),
+                c.height_m, static_cast<unsigned long long>(c.frames), c.fps, c.joints);
+    for (std::size_t i = 0; i < check->mapped_joints.size(); ++i)
+      std::printf(" %s=%s", std::string(canonical_joint_name(i)).c_str(), check->mapped_joints[i].c_str());
+    std::printf("\n");
+  }
+  if (failed) throw CommandError{std::to_string(failed) + " file(s) cannot be imported (reasons above)"};
+}
+
 void cmd_show(const AdminArgs& a) {
   auto db = open_or_fail(a.db, read_only_options());
   for (ClipId id : a.ids) {
@@ -270,6 +320,15 @@ void add_admin_commands(CLI::App& app) {
   show->add_option("ids", args->ids)->required();
   show->add_flag("--json", args->json_out);
   show->callback([args] { cmd_show(*args); });
+
+  auto margs = std::make_shared<MapArgs>();
+  auto* map = app.add_subcommand(
+      "map", "How files would be imported, without a database: the joints mapped onto the canonical skeleton");
+  map->add_option("files", margs->inputs, ".bvh / .amc files or folders")->required();
+  map->add_option("--asf", margs->asf, "ASF skeleton for every AMC (default: found beside it)");
+  map->add_option("--mapping", margs->mapping, "JSON mapping file to apply instead of the built-in rules");
+  map->add_flag("--json", margs->json_out, "one JSON object per file; its mapped_joints is a mapping file");
+  map->callback([margs] { cmd_map(*margs); });
 
   auto* stats = app.add_subcommand("stats", "Counts, sizes, model, index and drift");
   stats->add_option("db", args->db)->required();

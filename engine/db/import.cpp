@@ -133,6 +133,25 @@ Result<PreparedClip> prepare_bvh_text(std::string_view text, const std::string& 
   return finish_prepare(std::move(p), content_hash(text), std::filesystem::path(name).stem().string(), name, ctx);
 }
 
+}  // namespace mocapdb::db
+
+namespace mocapdb {
+
+Result<FileCheck> check_clip_file(const std::filesystem::path& file, const ImportOptions& options) {
+  auto ctx = db::make_prepare_context(options, features::FeatureOptions{}.fps, nullptr);
+  if (!ctx.ok()) return ctx.status();
+  auto prepared = db::prepare_clip(file, *ctx);
+  if (!prepared.ok()) return prepared.status();
+  FileCheck check;
+  check.info = std::move(prepared->info);
+  for (std::uint32_t joint : check.info.joint_map) check.mapped_joints.push_back(prepared->motion.joints.at(joint).name);
+  return check;
+}
+
+}  // namespace mocapdb
+
+namespace mocapdb::db {
+
 Status DatabaseImpl::import_batch(std::vector<PreparedClip>& prepared, ImportReport& report, bool strict) {
   std::vector<ClipId> ids;
   std::vector<std::string> dups;

@@ -353,10 +353,8 @@ using Rename = std::pair<const char*, const char*>;
 // joint name), imported beside the original; checks that the renamed clip is
 // mapped by `convention` onto the same joints (the same motion: distance 0)
 // and exports under its own names.
-void check_renamed_clip_is_the_same_motion(std::span<const Rename> renames, const std::string& prefix,
-                                           const std::string& convention, const std::string& exported_line) {
-  TempDir dir;
-  auto db = open_db(dir / "db.mocapdb");
+std::filesystem::path write_renamed_clip(const std::filesystem::path& dir, std::span<const Rename> renames,
+                                         const std::string& prefix) {
   const auto source = fixture("cmu/bvh/131_01.bvh");
   std::string text;
   {
@@ -374,9 +372,22 @@ void check_renamed_clip_is_the_same_motion(std::span<const Rename> renames, cons
       text.replace(begin, end - begin, prefix + name);
     }
   }
-  REQUIRE_MESSAGE(text.find(exported_line) != std::string::npos, exported_line);
   const auto renamed = dir / "renamed_131_01.bvh";
   std::ofstream(renamed, std::ios::binary) << text;
+  return renamed;
+}
+
+void check_renamed_clip_is_the_same_motion(std::span<const Rename> renames, const std::string& prefix,
+                                           const std::string& convention, const std::string& exported_line) {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  const auto source = fixture("cmu/bvh/131_01.bvh");
+  const auto renamed = write_renamed_clip(dir.path(), renames, prefix);
+  {
+    std::ifstream in(renamed, std::ios::binary);
+    const std::string text(std::istreambuf_iterator<char>(in), {});
+    REQUIRE_MESSAGE(text.find(exported_line) != std::string::npos, exported_line);
+  }
   const std::filesystem::path files[] = {source, renamed};
   auto rep = db->import(files, ImportOptions{});
   REQUIRE_MESSAGE(rep.ok(), rep.status().ToString());
@@ -419,16 +430,67 @@ TEST_CASE("a clip renamed to 3ds Max Biped joint names (with spaces) imports as 
   check_renamed_clip_is_the_same_motion(renames, "", "biped", "JOINT Bip01 L Thigh\n");
 }
 
+// Rigify-like limb names; with "Actor_01:" before every joint no built-in
+// table matches, and the structural fallback picks the joints cmu_bvh picks.
+constexpr Rename kBlenderRenames[] = {
+    {"LeftCollar", "shoulder.L"}, {"LeftShoulder", "upper_arm.L"}, {"LeftElbow", "forearm.L"},
+    {"LeftWrist", "hand.L"},      {"RightCollar", "shoulder.R"},   {"RightShoulder", "upper_arm.R"},
+    {"RightElbow", "forearm.R"},  {"RightWrist", "hand.R"},        {"LeftHip", "thigh.L"},
+    {"LeftKnee", "shin.L"},       {"LeftAnkle", "foot.L"},         {"RightHip", "thigh.R"},
+    {"RightKnee", "shin.R"},      {"RightAnkle", "foot.R"}};
+
 TEST_CASE("a clip under names no table knows (Blender-style limbs, a namespace) is mapped by its hierarchy") {
-  // Rigify-like limb names, and "Actor_01:" before every joint: no built-in
-  // table matches, the structural fallback picks the joints cmu_bvh picks.
-  const Rename renames[] = {
-      {"LeftCollar", "shoulder.L"}, {"LeftShoulder", "upper_arm.L"}, {"LeftElbow", "forearm.L"},
-      {"LeftWrist", "hand.L"},      {"RightCollar", "shoulder.R"},   {"RightShoulder", "upper_arm.R"},
-      {"RightElbow", "forearm.R"},  {"RightWrist", "hand.R"},        {"LeftHip", "thigh.L"},
-      {"LeftKnee", "shin.L"},       {"LeftAnkle", "foot.L"},         {"RightHip", "thigh.R"},
-      {"RightKnee", "shin.R"},      {"RightAnkle", "foot.R"}};
-  check_renamed_clip_is_the_same_motion(renames, "Actor_01:", "generic", "JOINT Actor_01:thigh.L\n");
+  check_renamed_clip_is_the_same_motion(kBlenderRenames, "Actor_01:", "generic", "JOINT Actor_01:thigh.L\n");
+}
+
+TEST_CASE("check_clip_file / mocapdb map: a file's mapping without a database; map --json's joints are a mapping file") {
+  TempDir dir;
+  const auto renamed = write_renamed_clip(dir.path(), kBlenderRenames, "Actor_01:");
+  auto check = check_clip_file(renamed);
+  REQUIRE_MESSAGE(check.ok(), check.status().ToString());
+  CHECK(check->info.convention == "generic");
+  CHECK(check->info.frames == 994);
+  CHECK(check->info.height_m > 1.4);
+  REQUIRE(check->mapped_joints.size() == kCanonicalJoints);
+  CHECK(check->mapped_joints[0] == "Actor_01:Hips");
+  CHECK(check->mapped_joints[4] == "Actor_01:upper_arm.L");  // left_shoulder
+  auto plain = check_clip_file(fixture("cmu/bvh/131_01.bvh"));
+  REQUIRE(plain.ok());
+  CHECK(plain->info.convention == "cmu_bvh");
+  for (std::size_t i = 0; i < kCanonicalJoints; ++i)  // the same joints under other names
+    CHECK(plain->info.joint_map[i] == check->info.joint_map[i]);
+  // The CLI: JSON per file; its mapped_joints, saved, maps the file as "user".
+  REQUIRE_MESSAGE(std::filesystem::exists(dbtest::cli_binary()), "CLI not built");
+  std::string out;
+  REQUIRE(dbtest::run_cli(dir.path(), {"map", renamed.string(), "--json"}, out) == 0);
+  auto j = nlohmann::json::parse(out, nullptr, false);
+  REQUIRE_FALSE(j.is_discarded());
+  CHECK(j["convention"] == "generic");
+  CHECK(j["frames"] == 994);
+  const auto mapping = dir / "from_map.json";
+  std::ofstream(mapping) << j["mapped_joints"].dump();
+  ImportOptions with_file;
+  with_file.mapping_file = mapping;
+  auto user = check_clip_file(renamed, with_file);
+  REQUIRE_MESSAGE(user.ok(), user.status().ToString());
+  CHECK(user->info.convention == "user");
+  CHECK(user->info.joint_map == check->info.joint_map);
+  // A file that cannot be imported: exit 1, its error in its JSON line, the good file still listed.
+  const auto bad = dir / "bad.bvh";
+  std::ofstream(bad) << "HIERARCHY\nROOT Hips\n{\n  OFFSET 0 0\n";
+  CHECK(dbtest::run_cli(dir.path(), {"map", bad.string(), renamed.string(), "--json"}, out) == 1);
+  CHECK(out.find("bad.bvh:") != std::string::npos);
+  CHECK(out.find("\"convention\":\"generic\"") != std::string::npos);
+  // A mapping file that cannot be read fails the command once, naming it.
+  CHECK(dbtest::run_cli(dir.path(), {"map", renamed.string(), renamed.string(), "--mapping", (dir / "none.json").string()},
+                        out) == 1);
+  auto missing = check_clip_file(renamed, [&] {
+    ImportOptions o;
+    o.mapping_file = dir / "none.json";
+    return o;
+  }());
+  REQUIRE_FALSE(missing.ok());
+  CHECK(missing.status().ToString().find("none.json") != std::string::npos);
 }
 
 namespace {

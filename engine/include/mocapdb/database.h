@@ -179,6 +179,20 @@ struct EvalReport {
   std::vector<EvalMiss> misses;
 };
 
+// A clip file as import would read it, without a database: the ClipInfo
+// fields that come from the file (name, source, format, fps, frames, joints,
+// checksum, convention, height_m, joint_map; no id, tags or embedding) and,
+// in canonical_joint_name's order, the names of the source joints mapped
+// onto the canonical ones (a mapping file's values: `mocapdb map --json`).
+// Uses options.asf and options.mapping_file as import does; ignores the rest.
+// Errors: as import reports the file (InvalidArgument "file:line: problem",
+// the skeleton it cannot map, NotFound, IOError). Thread-safe.
+struct FileCheck {
+  ClipInfo info;
+  std::vector<std::string> mapped_joints;
+};
+[[nodiscard]] Result<FileCheck> check_clip_file(const std::filesystem::path& file, const ImportOptions& options = {});
+
 class Database {
  public:
   // Opens (or, with create_if_missing, creates) the database file.
