@@ -3,6 +3,7 @@
 // exact scan (the oracle) or the naive scan.
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <new>
 #include <span>
 
@@ -17,6 +18,22 @@ namespace mocapdb::db {
 namespace {
 
 double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+// A k-NN round goes to the helpers only when it would take >= 50 us in
+// turn: a helper's wake-up is tens of microseconds, and a round handed over
+// abandons at a looser radius without the in-turn prefetching (docs/INDEX.md,
+// session 15: between the 30 and 60 us that were measured). Test seam:
+// MOCAPDB_QUERY_BATCH_MIN_SECONDS overrides it (0: every round after the
+// first two is handed over), so that tests reach handed-over rounds on a
+// machine of any speed.
+double batch_min_seconds() {
+  constexpr double kDefault = 50e-6;
+  const char* value = std::getenv("MOCAPDB_QUERY_BATCH_MIN_SECONDS");
+  if (value == nullptr) return kDefault;
+  char* end = nullptr;
+  const double seconds = std::strtod(value, &end);
+  return end != value && seconds >= 0 ? seconds : kDefault;
+}
 
 enum class Path { kExact, kNaive, kDri, kOneWay };
 
@@ -211,13 +228,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
       qo.row_lower_bound = [&](std::size_t row) {
         return std::sqrt(distance::lb_kim_sq(qv, idx.endpoints, row)) * (1 - 1e-6);
       };
-    // A k-NN round goes to the helpers only when it would take >= 50 us in
-    // turn: a helper's wake-up is tens of microseconds, and a round handed
-    // over abandons at a looser radius without the in-turn prefetching.
-    // Measured (bench query, 2 cores): dev data p50 0.275-0.291 -> 0.214-0.218
-    // ms at 30 us, 0.228-0.234 at 60 (one core 0.21); 50 000 clips p50
-    // 4.98-5.19 -> 4.27-4.65 ms, p95 18.2-19.2 -> 14.4-16.5 at 60 us.
-    qo.batch_min_seconds = 50e-6;
+    qo.batch_min_seconds = batch_min_seconds();
     if (workers.size() > 1) {
       qo.distance_batch = [&](std::span<const ClipId> clips, double abandon, std::span<double> out) {
         workers.run(clips.size(), [&](std::size_t i, std::size_t w) { out[i] = candidate_distance(clips[i], abandon, w); });

@@ -103,7 +103,8 @@ struct QueryOptions {
   // threads behind it (a distance abandoned at a looser radius changes only
   // how a rejection is counted: abandoned, or pruned by the caller's
   // bounds). k-NN evaluates its first two rounds in turn (most queries end
-  // there), then hands each round over; range queries, whose radius is
+  // there), then hands over each round that batch_min_seconds lets go;
+  // range queries, whose radius is
   // fixed, hand it all their pending distances at once (a single one is
   // computed in turn).
   static constexpr size_t kRound = 16;
@@ -137,8 +138,9 @@ struct QueryOptions {
   // of the rounds evaluated in turn so far, measured with a steady clock):
   // a short round costs more to hand over (the helpers' wake-up, the round's
   // looser abandoning, the prefetching an in-turn round does) than the other
-  // cores give back. 0: every round after the first kRoundsInTurn goes. The
-  // answers do not depend on it; how many distances were abandoned may.
+  // cores give back. 0: every round after the first two goes. The answers
+  // do not depend on it; the counts of distances computed, abandoned and
+  // pruned by the caller's bounds may (now also with the machine's timing).
   double batch_min_seconds = 0;
 };
 

@@ -248,7 +248,7 @@ class KnnSearch {
       // still shrinking fast: those stay in turn; a long visit goes wide.
       if (options_.distance_batch && round_.size() > 1 && rounds >= kRoundsInTurn && batch_pays()) {
         evaluate_round_at_once(round_radius, next, st);
-      } else if (options_.batch_min_seconds > 0) {
+      } else if (options_.distance_batch && options_.batch_min_seconds > 0) {
         const auto started = std::chrono::steady_clock::now();
         evaluate_round_in_turn(st);
         in_turn_seconds_ += std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();

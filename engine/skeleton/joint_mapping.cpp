@@ -278,31 +278,33 @@ class StructureMapper {
     words_.resize(n);
     depth_.assign(n, 0);
     for (size_t j = 0; j < n; ++j) {
+      // Words of the name after its namespace ("Target:LeftHand", "rig|LeftHand").
+      std::string_view name = motion.joints[j].name;
+      if (const size_t cut = name.find_last_of(":|"); cut != std::string_view::npos) name.remove_prefix(cut + 1);
+      words_[j].words = split_glued_sides(name_words(name));
+    }
+    // Words every joint but the root shares are a prefix ("Character1_Ctrl_"),
+    // not a role: dropped, so that a prefix's "ctrl" makes no joint a helper.
+    if (n > 2) {
+      std::vector<std::string> shared = words_[1].words;
+      for (size_t j = 2; j < n && !shared.empty(); ++j) {
+        std::erase_if(shared, [&](const std::string& w) { return !words_[j].has(w); });
+      }
+      for (size_t j = 0; j < n; ++j) {
+        std::erase_if(words_[j].words, [&](const std::string& w) {
+          return std::find(shared.begin(), shared.end(), w) != shared.end();
+        });
+      }
+    }
+    for (size_t j = 0; j < n; ++j) {
       JointWords& w = words_[j];
-      w.words = split_glued_sides(name_words(motion.joints[j].name));
       const bool left = w.has_any({"l", "left"}), right = w.has_any({"r", "right"});
       w.side = left == right ? Side::kNone : left ? Side::kLeft : Side::kRight;
       if (j > 0) depth_[j] = depth_[motion.joints[j].parent] + 1;
     }
-    // A segment is its parent's name plus a number ("upper_arm.L.001" below
-    // "upper_arm.L"): one bone cut in pieces, like a twist joint. Numbered
-    // siblings in a chain ("Bone_L1 > Bone_L2") are bones of their own.
+    // Twist and helper joints never take a limb role.
     skip_.assign(n, false);
-    const auto split_digits = [this](size_t j, std::vector<std::string>* letters) {
-      bool digits = false;
-      for (const std::string& w : words_[j].words) {
-        if (std::isdigit(static_cast<unsigned char>(w[0]))) digits = true;
-        else letters->push_back(w);
-      }
-      return digits;
-    };
-    for (size_t j = 1; j < n; ++j) {
-      std::vector<std::string> own, parents;
-      const bool numbered = split_digits(j, &own);
-      const bool parent_numbered = split_digits(static_cast<size_t>(motion.joints[j].parent), &parents);
-      skip_[j] = words_[j].helper() || (numbered && !parent_numbered && own == parents);
-    }
-    skip_[0] = words_[0].helper();
+    for (size_t j = 0; j < n; ++j) skip_[j] = words_[j].helper();
   }
 
   // REQUIRES: check_hierarchy passed. The error says what is missing or ambiguous.
@@ -326,6 +328,10 @@ class StructureMapper {
     const int32_t legs_part = common_ancestor(foot[0], foot[1]);
     const int32_t arms_part = common_ancestor(hand[0], hand[1]);
     const int32_t hips = is_descendant(motion_, arms_part, legs_part) ? legs_part : common_ancestor(legs_part, arms_part);
+    if (hips != legs_part && !words_[hips].has_any({"hip", "hips", "pelvis", "cog", "waist"})) {
+      return bad("the spine (towards \"" + name(arms_part) + "\") and the legs (from \"" + name(legs_part) +
+                 "\") meet at \"" + name(hips) + "\", which is not named like a hip, pelvis or waist joint");
+    }
     if (arms_part == hips) {
       return bad("the arms and the legs part at the same joint (\"" + name(hips) + "\"): no spine between them");
     }

@@ -41,23 +41,26 @@
 // in the cgspeed naming LeftShoulder is the clavicle, and picks LeftShoulder
 // when the hierarchy shows it is the upper arm below LeftCollar).
 //
-// When no table maps all 16 joints, a structural fallback ("generic") reads
-// the hierarchy and the words of the names (split at separators, case changes
-// and digits: "DEF-upper_arm.L.001" -> def upper arm l 001; a namespace or
-// asset prefix only adds words; a word that starts with a side and goes on
-// with a limb word, "lhumerus", "RFoot", "lefthand", is two words). A joint
-// with exactly one side word (l|left, r|right) has that side.
+// When no table maps all 16 joints (or a complete one breaks the hierarchy
+// rule below), a structural fallback ("generic") reads the hierarchy and the
+// words of the names: after any namespace ("Char1:", "rig|"), split at
+// separators, case changes and digits ("DEF-upper_arm.L.001" -> def upper
+// arm l 001), a word that starts with a side and goes on with a limb word
+// ("lhumerus", "RFoot", "lefthand") as two words, and without the words
+// every joint but the root shares (a prefix such as "Character1_Ctrl_").
+// A joint with exactly one side word (l|left, r|right) has that side.
 //  - Hands: the joints nearest the root named hand|wrist with a side; feet
 //    alike (foot|ankle). Two candidates at the same depth are an error.
 //  - Root: where the legs part (or, when the spine leaves beside the legs'
-//    own pelvis joint, where the two meet); chest: where the arms part,
+//    own pelvis joint, where the two meet, if that joint is named hip,
+//    pelvis, cog or waist: a floor joint is refused); chest: where the arms part,
 //    unless that joint is named neck (3ds Max Biped): then it is the neck
 //    and its parent the chest. Head: the nearest joint named head, without
 //    a side, below them; neck: the first joint named neck between chest and
 //    head, else the head's parent.
-//  - Twist, segment and helper joints never take a limb role: named twist,
-//    roll, part, share, ik, target, pole, ctrl, control, helper, end, nub,
-//    or a parent's name plus a number ("upper_arm.L.001").
+//  - Twist and helper joints (named twist, roll, part, share, ik, target,
+//    pole, ctrl, control, helper, end or nub) are never a hand, foot, head
+//    or limb joint.
 //  - On the path from where the arms part to a hand, the elbow is the first
 //    joint named forearm|elbow|radius|lower arm that has a joint above it on
 //    the path, else the last one; the upper arm the first above it named
@@ -67,7 +70,7 @@
 // Where the names say nothing the chain's order decides (a structural
 // guess: `show` lists the joints picked, and a mapping file overrides them).
 // It covers e.g. Kinect, HumanIK or Biped under a namespace, Blender-style
-// names (thigh.L, upper_arm.L.001), AdvancedSkeleton, Character Creator;
+// names (thigh.L, upper_arm.L.001), AdvancedSkeleton, Character Creator 4;
 // what it cannot decide is an error naming the joints (give a mapping file).
 //
 // The canonical joint is the one whose *position* is at the anatomical point:

@@ -226,32 +226,42 @@ TEST_CASE("real data: index answers are the same on one core and on several") {
   one.threads = 1;
   three.threads = 3;  // more workers than this machine may have: rounds still fixed
   std::size_t compared = 0;
-  for (ClipId id : sample_ids(*r.db, quick() ? 10 : 40, 11)) {
-    CAPTURE(id);
-    QueryInput q;
-    q.id = id;
-    auto a = r.db->knn(q, 10, one);
-    auto b = r.db->knn(q, 10, three);
-    REQUIRE(a.ok());
-    REQUIRE(b.ok());
-    REQUIRE(a->hits.size() == b->hits.size());
-    for (std::size_t i = 0; i < a->hits.size(); ++i) {
-      CHECK(a->hits[i].id == b->hits[i].id);
-      CHECK(a->hits[i].distance == b->hits[i].distance);
+  // The default hands over only rounds long enough to pay, which depends on
+  // the machine's speed; the seam at 0 hands over every round after the
+  // first two, so that the threaded rounds are always compared too.
+  struct SeamGuard {
+    ~SeamGuard() { ::unsetenv("MOCAPDB_QUERY_BATCH_MIN_SECONDS"); }
+  } seam_guard;
+  for (const bool every_round : {false, true}) {
+    CAPTURE(every_round);
+    if (every_round) ::setenv("MOCAPDB_QUERY_BATCH_MIN_SECONDS", "0", 1);
+    for (ClipId id : sample_ids(*r.db, quick() ? 10 : 40, 11)) {
+      CAPTURE(id);
+      QueryInput q;
+      q.id = id;
+      auto a = r.db->knn(q, 10, one);
+      auto b = r.db->knn(q, 10, three);
+      REQUIRE(a.ok());
+      REQUIRE(b.ok());
+      REQUIRE(a->hits.size() == b->hits.size());
+      for (std::size_t i = 0; i < a->hits.size(); ++i) {
+        CHECK(a->hits[i].id == b->hits[i].id);
+        CHECK(a->hits[i].distance == b->hits[i].distance);
+      }
+      CHECK(a->stats.distances_computed + a->stats.dropped_by_lower_bound ==
+            b->stats.distances_computed + b->stats.dropped_by_lower_bound);
+      const double eps = a->hits.back().distance;
+      auto ra = r.db->range(q, eps, one);
+      auto rb = r.db->range(q, eps, three);
+      REQUIRE(ra.ok());
+      REQUIRE(rb.ok());
+      REQUIRE(ra->hits.size() == rb->hits.size());
+      for (std::size_t i = 0; i < ra->hits.size(); ++i) {
+        CHECK(ra->hits[i].id == rb->hits[i].id);
+        CHECK(ra->hits[i].distance == rb->hits[i].distance);
+      }
+      compared += a->stats.distances_computed;
     }
-    CHECK(a->stats.distances_computed + a->stats.dropped_by_lower_bound ==
-          b->stats.distances_computed + b->stats.dropped_by_lower_bound);
-    const double eps = a->hits.back().distance;
-    auto ra = r.db->range(q, eps, one);
-    auto rb = r.db->range(q, eps, three);
-    REQUIRE(ra.ok());
-    REQUIRE(rb.ok());
-    REQUIRE(ra->hits.size() == rb->hits.size());
-    for (std::size_t i = 0; i < ra->hits.size(); ++i) {
-      CHECK(ra->hits[i].id == rb->hits[i].id);
-      CHECK(ra->hits[i].distance == rb->hits[i].distance);
-    }
-    compared += a->stats.distances_computed;
   }
   CHECK(compared > 0);
   QueryParams bad;

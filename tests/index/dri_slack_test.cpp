@@ -1,10 +1,11 @@
 // Non-metric distance (squared Euclidean breaks the triangle inequality):
 // slack 0 loses true results, the calibrated slack restores the target recall.
 #include <doctest/doctest.h>
-#include <functional>
-#include <atomic>
 
+#include <atomic>
+#include <chrono>
 #include <cstdint>
+#include <functional>
 #include <limits>
 #include <random>
 #include <set>
@@ -286,6 +287,56 @@ TEST_CASE("Candidate rounds evaluated at once, on any number of threads, answer 
     CHECK(long_min_calls == 0);
     CHECK(short_min_calls > 0);
   }
+}
+
+TEST_CASE("batch_min_seconds between the extremes: rounds go to distance_batch by their size x measured cost") {
+  // Each distance takes at least 20 us (a busy wait on the steady clock), so
+  // a full round measures >= 16 x 20 us in turn: a threshold of 16 x 10 us
+  // must hand rounds over, one of 16 x 20 us x 50 (16 ms, far above any
+  // round even with the machine preempting the test) must not. A threshold
+  // read in the wrong unit, a total taken for the mean or a round's size
+  // left out fails one side or the other.
+  const PointCloud cloud = make_cloud(3, 1500, 6, 15, Metric::kEuclidean);
+  DriParams p;
+  p.seed = 3;
+  auto idx = build_dri(cloud.ids, cloud.pair(), p);
+  REQUIRE(idx.ok());
+  std::mt19937_64 rng(33);
+  static constexpr double kCost = 20e-6;
+  size_t low_calls = 0, high_calls = 0, rounds_beyond_two = 0;
+  for (int t = 0; t < 6; ++t) {
+    CAPTURE(t);
+    const Point q = make_query(cloud, rng);
+    const std::vector<float> qd = cloud.ref_dist(*idx, q);
+    const QueryDistance exact = cloud.to(q);
+    const QueryDistance slow = [&exact](ClipId c, double abandon) {
+      const auto until = std::chrono::steady_clock::now() + std::chrono::duration<double>(kCost);
+      while (std::chrono::steady_clock::now() < until) {
+      }
+      return exact(c, abandon);
+    };
+    QueryOptions in_turn;
+    QueryStats base_stats;
+    auto base = knn_query(*idx, qd, 20, slow, in_turn, &base_stats);
+    REQUIRE(base.ok());
+    rounds_beyond_two += base_stats.distances_computed > 3 * QueryOptions::kRound;
+    for (double min_seconds : {QueryOptions::kRound * kCost / 2, QueryOptions::kRound * kCost * 50}) {
+      CAPTURE(min_seconds);
+      QueryOptions o = in_turn;
+      o.batch_min_seconds = min_seconds;
+      size_t& calls = min_seconds < QueryOptions::kRound * kCost ? low_calls : high_calls;
+      o.distance_batch = [&](std::span<const ClipId> clips, double abandon, std::span<double> out) {
+        ++calls;
+        for (size_t i = 0; i < clips.size(); ++i) out[i] = slow(clips[i], abandon);
+      };
+      auto knn = knn_query(*idx, qd, 20, slow, o, nullptr);
+      REQUIRE(knn.ok());
+      check_same_hits(*base, *knn);
+    }
+  }
+  REQUIRE(rounds_beyond_two > 0);  // some queries have full rounds after their first two
+  CHECK(low_calls > 0);
+  CHECK(high_calls == 0);
 }
 
 TEST_CASE("The bounds pass split into parts (parallel_for, any order, on threads) answers and counts like one pass") {

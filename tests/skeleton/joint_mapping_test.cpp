@@ -520,6 +520,39 @@ TEST_CASE("structural fallback: what it cannot decide is an error naming the joi
     REQUIRE_FALSE(map.ok());
     CHECK(map.status().message().find("left arm: fewer than two joints") != std::string::npos);
   }
+  SUBCASE("the only head candidate is an end joint") {
+    io::Motion m = skeleton_from({{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Skull", "Neck"},
+                                  {"HeadTop_End", "Skull"}, {"Arm_L", "Chest"}, {"ForeArm_L", "Arm_L"},
+                                  {"Hand_L", "ForeArm_L"}, {"Arm_R", "Chest"}, {"ForeArm_R", "Arm_R"},
+                                  {"Hand_R", "ForeArm_R"}, {"UpLeg_L", "Hips"}, {"Leg_L", "UpLeg_L"},
+                                  {"Foot_L", "Leg_L"}, {"UpLeg_R", "Hips"}, {"Leg_R", "UpLeg_R"},
+                                  {"Foot_R", "Leg_R"}});
+    auto map = map_to_canonical(m, "endhead.bvh");
+    REQUIRE_FALSE(map.ok());
+    CHECK(map.status().message().find("no head (a joint named head") != std::string::npos);
+  }
+  SUBCASE("arms parting at a neck joint right above the root") {
+    io::Motion m = skeleton_from({{"Hips", ""}, {"Neck", "Hips"}, {"Head", "Neck"}, {"Arm_L", "Neck"},
+                                  {"ForeArm_L", "Arm_L"}, {"Hand_L", "ForeArm_L"}, {"Arm_R", "Neck"},
+                                  {"ForeArm_R", "Arm_R"}, {"Hand_R", "ForeArm_R"}, {"UpLeg_L", "Hips"},
+                                  {"Leg_L", "UpLeg_L"}, {"Foot_L", "Leg_L"}, {"UpLeg_R", "Hips"},
+                                  {"Leg_R", "UpLeg_R"}, {"Foot_R", "Leg_R"}});
+    auto map = map_to_canonical(m, "neckroot.bvh");
+    REQUIRE_FALSE(map.ok());
+    CHECK(map.status().message().find("the arms part at a neck joint (\"Neck\") right above the root") !=
+          std::string::npos);
+  }
+  SUBCASE("spine and legs meeting only at a floor joint") {
+    io::Motion m = skeleton_from({{"Armature", ""}, {"pelvis", "Armature"}, {"spine", "Armature"},
+                                  {"chest", "spine"}, {"neck", "chest"}, {"head", "neck"}, {"arm.L", "chest"},
+                                  {"forearm.L", "arm.L"}, {"hand.L", "forearm.L"}, {"arm.R", "chest"},
+                                  {"forearm.R", "arm.R"}, {"hand.R", "forearm.R"}, {"thigh.L", "pelvis"},
+                                  {"shin.L", "thigh.L"}, {"foot.L", "shin.L"}, {"thigh.R", "pelvis"},
+                                  {"shin.R", "thigh.R"}, {"foot.R", "shin.R"}});
+    auto map = map_to_canonical(m, "armature.bvh");
+    REQUIRE_FALSE(map.ok());
+    CHECK(map.status().message().find("meet at \"Armature\", which is not named like a hip") != std::string::npos);
+  }
   SUBCASE("arms that branch off the hips") {
     io::Motion m = skeleton_from({{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"},
                                   {"Arm_L", "Hips"}, {"ForeArm_L", "Arm_L"}, {"Hand_L", "ForeArm_L"},
@@ -644,4 +677,49 @@ TEST_CASE("structural fallback: legs on a pelvis joint beside the spine (CC4: Hi
                     {CanonicalJoint::kLeftElbow, "CC_Base_L_Forearm"},
                     {CanonicalJoint::kLeftHip, "CC_Base_L_Thigh"},
                     {CanonicalJoint::kRightKnee, "CC_Base_R_Calf"}});
+}
+
+TEST_CASE("structural fallback: numbered chains, helper words in a namespace or prefix, a bare Leg above a helper") {
+  SUBCASE("Blender's extrude names (Bone.L > Bone.L.001 > Bone.L.002): the chain's order decides") {
+    io::Motion m = skeleton_from(
+        {{"hips", ""}, {"spine", "hips"}, {"chest", "spine"}, {"neck", "chest"}, {"head", "neck"},
+         {"Bone.L", "chest"}, {"Bone.L.001", "Bone.L"}, {"Bone.L.002", "Bone.L.001"}, {"hand.L", "Bone.L.002"},
+         {"Bone.R", "chest"}, {"Bone.R.001", "Bone.R"}, {"Bone.R.002", "Bone.R.001"}, {"hand.R", "Bone.R.002"},
+         {"thigh.L", "hips"}, {"shin.L", "thigh.L"}, {"foot.L", "shin.L"}, {"thigh.R", "hips"},
+         {"shin.R", "thigh.R"}, {"foot.R", "shin.R"}});
+    check_generic(m, {{CanonicalJoint::kLeftShoulder, "Bone.L.001"},
+                      {CanonicalJoint::kLeftElbow, "Bone.L.002"},
+                      {CanonicalJoint::kRightShoulder, "Bone.R.001"}});
+  }
+  SUBCASE("a namespace or a prefix every joint shares may hold helper words (Target:, Character1_Ctrl_)") {
+    for (const std::string prefix : {"Target:", "IK|", "Character1_Ctrl_"}) {
+      CAPTURE(prefix);
+      const std::pair<std::string, std::string> joints[] = {
+          {"Hips", ""},          {"Spine", "Hips"},          {"Spine1", "Spine"},        {"Neck", "Spine1"},
+          {"Head", "Neck"},      {"LeftShoulder", "Spine1"}, {"LeftArm", "LeftShoulder"}, {"LeftForeArm", "LeftArm"},
+          {"LeftHand", "LeftForeArm"}, {"RightShoulder", "Spine1"}, {"RightArm", "RightShoulder"},
+          {"RightForeArm", "RightArm"}, {"RightHand", "RightForeArm"}, {"LeftUpLeg", "Hips"},
+          {"LeftLeg", "LeftUpLeg"}, {"LeftFoot", "LeftLeg"},  {"RightUpLeg", "Hips"},     {"RightLeg", "RightUpLeg"},
+          {"RightFoot", "RightLeg"}};
+      MotionBuilder b;
+      for (const auto& [joint, parent] : joints)
+        b.joint(prefix + joint, parent.empty() ? -1 : b.find(prefix + parent), {0, parent.empty() ? 0.0 : 1.0, 0});
+      b.frame({});
+      const io::Motion m = b.build();
+      check_generic(m, {{CanonicalJoint::kRoot, (prefix + "Hips").c_str()},
+                        {CanonicalJoint::kChest, (prefix + "Spine1").c_str()},
+                        {CanonicalJoint::kLeftShoulder, (prefix + "LeftArm").c_str()},
+                        {CanonicalJoint::kLeftWrist, (prefix + "LeftHand").c_str()},
+                        {CanonicalJoint::kRightKnee, (prefix + "RightLeg").c_str()},
+                        {CanonicalJoint::kRightAnkle, (prefix + "RightFoot").c_str()}});
+    }
+  }
+  SUBCASE("a bare Leg is the knee when only a helper joint follows it") {
+    io::Motion m = skeleton_from(
+        {{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"}, {"Arm_L", "Chest"},
+         {"ForeArm_L", "Arm_L"}, {"Hand_L", "ForeArm_L"}, {"Arm_R", "Chest"}, {"ForeArm_R", "Arm_R"},
+         {"Hand_R", "ForeArm_R"}, {"UpLeg_L", "Hips"}, {"Leg_L", "UpLeg_L"}, {"Offset_L", "Leg_L"},
+         {"Foot_L", "Offset_L"}, {"UpLeg_R", "Hips"}, {"Leg_R", "UpLeg_R"}, {"Foot_R", "Leg_R"}});
+    check_generic(m, {{CanonicalJoint::kLeftHip, "UpLeg_L"}, {CanonicalJoint::kLeftKnee, "Leg_L"}});
+  }
 }
