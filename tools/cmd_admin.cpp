@@ -69,7 +69,9 @@ void cmd_map(const MapArgs& a) {
   if (!a.asf.empty()) options.asf = a.asf;
   if (!a.mapping.empty()) options.mapping_file = a.mapping;
   std::size_t failed = 0;
-  for (const auto& file : expand_inputs(a.inputs)) {
+  const auto files = expand_inputs(a.inputs);
+  if (files.empty()) throw CommandError{"no .bvh or .amc files in the given inputs"};
+  for (const auto& file : files) {
     json j;
     j["file"] = file.string();
     auto check = check_clip_file(file, options);
@@ -103,7 +105,10 @@ void cmd_map(const MapArgs& a) {
       std::printf(" %s=%s", std::string(canonical_joint_name(i)).c_str(), check->mapped_joints[i].c_str());
     std::printf("\n");
   }
-  if (failed) throw CommandError{std::to_string(failed) + " file(s) cannot be imported (reasons above)"};
+  if (failed) {
+    throw CommandError{std::to_string(failed) + " file(s) cannot be imported (" +
+                       (a.json_out ? "their \"error\" in the JSON lines)" : "reasons above)")};
+  }
 }
 
 void cmd_show(const AdminArgs& a) {

@@ -71,10 +71,10 @@ Status load_classes(const storage::ReadTxn& txn, const Tables& t, const std::vec
 }
 
 // The joints a clip's features are computed from: the mapping stored at
-// import, or for a clip imported before it was stored, the built-in tables'
-// mapping recomputed, accepted only when the table that mapped the clip at
-// import maps it again (a mapping file's choice, or another table's, could
-// pick other joints).
+// import, or for a clip imported before it was stored, the mapping
+// recomputed as import maps (tables, then the structural fallback), accepted
+// only when the convention that mapped the clip at import results again (a
+// mapping file's choice, or another table's, could pick other joints).
 Result<skeleton::JointMapping> stored_mapping(const ClipInfo& info, const io::Motion& motion, double features_fps) {
   const std::string context = "clip " + std::to_string(info.id) + " (" + info.name + ")";
   auto stored = stored_joint_mapping(info, motion, context);

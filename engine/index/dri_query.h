@@ -138,9 +138,10 @@ struct QueryOptions {
   // of the rounds evaluated in turn so far, measured with a steady clock):
   // a short round costs more to hand over (the helpers' wake-up, the round's
   // looser abandoning, the prefetching an in-turn round does) than the other
-  // cores give back. 0: every round after the first two goes. The answers
-  // do not depend on it; the counts of distances computed, abandoned and
-  // pruned by the caller's bounds may (now also with the machine's timing).
+  // cores give back. 0: every round of more than one candidate after the
+  // first two goes. The answers and distances_computed do not depend on it;
+  // distances_abandoned (and how the caller's own bounds count rejections)
+  // may, now also with the machine's timing.
   double batch_min_seconds = 0;
 };
 

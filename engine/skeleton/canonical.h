@@ -1,6 +1,6 @@
 // The canonical 16-joint skeleton every input skeleton is mapped onto
 // (METHOD.md §1), and user-supplied mapping files for skeletons the built-in
-// name tables do not know.
+// rules (name tables, structural fallback) do not map as wanted.
 //
 // Thread-safety: everything here is a pure function or a plain value.
 #pragma once

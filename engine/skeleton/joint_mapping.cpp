@@ -263,7 +263,7 @@ struct JointWords {
            (has("leg") && has_any({"low", "lower"}));
   }
   // A bare "Leg": the knee in HumanIK's naming, but the thigh where a knee or
-  // shin comes after it ("L_Leg > L_Shin"): only when no lower_leg() follows.
+  // shin comes after it ("L_Leg > L_Shin"): only when no lower_leg() is on the path.
   bool bare_leg() const { return has("leg") && !has_any({"up", "upper", "low", "lower"}); }
   bool no_words() const { return false; }  // no weaker tier of names (arms)
   bool thigh() const { return has_any({"thigh", "upleg", "upperleg", "femur"}) || (has("leg") && has_any({"up", "upper"})); }
@@ -330,13 +330,13 @@ class StructureMapper {
     const int32_t hips = is_descendant(motion_, arms_part, legs_part) ? legs_part : common_ancestor(legs_part, arms_part);
     if (hips != legs_part && !words_[hips].has_any({"hip", "hips", "pelvis", "cog", "waist"})) {
       return bad("the spine (towards \"" + name(arms_part) + "\") and the legs (from \"" + name(legs_part) +
-                 "\") meet at \"" + name(hips) + "\", which is not named like a hip, pelvis or waist joint");
+                 "\") meet at \"" + name(hips) + "\", which is not named like a hip, pelvis, cog or waist joint");
     }
     if (arms_part == hips) {
       return bad("the arms and the legs part at the same joint (\"" + name(hips) + "\"): no spine between them");
     }
     // Chest: where the arms part, unless that is a neck joint (3ds Max Biped
-    // hangs the clavicles on "Bip01 Neck"): then the joint below it.
+    // hangs the clavicles on "Bip01 Neck"): then its parent.
     int32_t chest = arms_part, neck = -1;
     if (words_[arms_part].has("neck")) {
       neck = arms_part;
@@ -478,6 +478,12 @@ class StructureMapper {
   std::vector<bool> skip_;  // twist, segment and helper joints: never a limb joint
 };
 
+// check_mapping's message for source name "" (the caller names the file once).
+std::string without_empty_source(std::string message) {
+  if (message.rfind(": ", 0) == 0) message.erase(0, 2);
+  return message;
+}
+
 Result<JointMapping> map_with_user(const io::Motion& motion, std::string_view source_name, const UserMapping& user) {
   JointMapping mapping;
   mapping.convention = "user";
@@ -536,18 +542,17 @@ Result<JointMapping> map_to_canonical(const io::Motion& motion, std::string_view
   for (const NameTable& table : kTables) {
     TableAttempt attempt = try_table(motion, table);
     if (attempt.mapped == kCanonicalJointCount) {
-      Status checked = check_mapping(motion, attempt.mapping, source_name);
+      Status checked = check_mapping(motion, attempt.mapping, "");
       if (checked.ok()) return std::move(attempt.mapping);
       attempt.mapped = kCanonicalJointCount - 1;  // complete by name, rejected by the hierarchy
-      attempt.unmapped = checked.message();
+      attempt.unmapped = without_empty_source(checked.message());
     }
     if (attempt.mapped > best.mapped) best = std::move(attempt);
   }
   auto generic = StructureMapper(motion).map();
   Status reason = generic.ok() ? check_mapping(motion, *generic, "") : generic.status();
   if (reason.ok()) return std::move(*generic);
-  std::string why = reason.message();
-  if (why.rfind(": ", 0) == 0) why.erase(0, 2);  // check_mapping's message, without the empty source name
+  const std::string why = without_empty_source(reason.message());
   return Status::InvalidArgument(std::string(source_name) +
                                  ": cannot map the skeleton onto the 16 canonical joints: by the hierarchy and the"
                                  " joint names' words, " + why + "; by the built-in name tables, closest is \"" +

@@ -44,34 +44,41 @@
 // When no table maps all 16 joints (or a complete one breaks the hierarchy
 // rule below), a structural fallback ("generic") reads the hierarchy and the
 // words of the names: after any namespace ("Char1:", "rig|"), split at
-// separators, case changes and digits ("DEF-upper_arm.L.001" -> def upper
-// arm l 001), a word that starts with a side and goes on with a limb word
-// ("lhumerus", "RFoot", "lefthand") as two words, and without the words
-// every joint but the root shares (a prefix such as "Character1_Ctrl_").
-// A joint with exactly one side word (l|left, r|right) has that side.
-//  - Hands: the joints nearest the root named hand|wrist with a side; feet
-//    alike (foot|ankle). Two candidates at the same depth are an error.
-//  - Root: where the legs part (or, when the spine leaves beside the legs'
-//    own pelvis joint, where the two meet, if that joint is named hip,
-//    pelvis, cog or waist: a floor joint is refused); chest: where the arms part,
-//    unless that joint is named neck (3ds Max Biped): then it is the neck
-//    and its parent the chest. Head: the nearest joint named head, without
-//    a side, below them; neck: the first joint named neck between chest and
-//    head, else the head's parent.
+// non-alphanumerics, case changes (also before the last capital of a run:
+// "LThigh" -> l thigh) and digits ("DEF-upper_arm.L.001" -> def upper arm l
+// 001); a lower-case word that starts with a side and goes on with a limb
+// word ("lhumerus", "rfoot", "lefthand") is two words; words every joint but
+// the root shares (a prefix such as "Character1_Ctrl_") are dropped. A joint
+// whose words name one side only (l|left or r|right) has that side.
 //  - Twist and helper joints (named twist, roll, part, share, ik, target,
 //    pole, ctrl, control, helper, end or nub) are never a hand, foot, head
 //    or limb joint.
+//  - Hands: the joints nearest the root named hand|wrist with a side; feet
+//    alike (foot|ankle). Two candidates at the same depth are an error.
+//  - Root: where the legs part; when the spine leaves beside the legs' own
+//    pelvis joint, where the two meet, if that joint is named hip, hips,
+//    pelvis, cog or waist (a floor joint is refused). Chest: where the arms
+//    part, unless that joint is named neck (3ds Max Biped hangs the
+//    clavicles on its neck): then it is the neck and its parent the chest.
+//    Head: the nearest joint named head, without a side, below the chest
+//    (below that neck); two at one depth are an error. Neck: the first joint
+//    named neck between chest and head, else the head's parent.
 //  - On the path from where the arms part to a hand, the elbow is the first
-//    joint named forearm|elbow|radius|lower arm that has a joint above it on
-//    the path, else the last one; the upper arm the first above it named
-//    arm|upper arm|humerus, else the nearest. Legs alike: the knee is named
-//    knee|shin|calf|tibia|lower leg, then a bare "leg"; the hip thigh|up
-//    leg|femur, then the nearest named hip.
+//    joint with a joint above it on the path named forearm|elbow|radius|
+//    lowerarm|lowarm or arm with fore|lower|low (and not also named like an
+//    upper arm), else the last joint; the upper arm is the highest joint
+//    above it named upperarm|uparm|humerus or arm without fore|lower|low,
+//    else the nearest joint above it. Legs alike, on the path from the root
+//    to a foot: the knee named knee|shin|calf|tibia|lowerleg|lowleg or leg
+//    with low|lower, then (only when none is on the path) a bare leg; the
+//    hip named thigh|upleg|upperleg|femur or leg with up|upper, then the
+//    nearest named hip.
 // Where the names say nothing the chain's order decides (a structural
-// guess: `show` lists the joints picked, and a mapping file overrides them).
-// It covers e.g. Kinect, HumanIK or Biped under a namespace, Blender-style
-// names (thigh.L, upper_arm.L.001), AdvancedSkeleton, Character Creator 4;
-// what it cannot decide is an error naming the joints (give a mapping file).
+// guess: `mocapdb map` and `show` list the joints picked, and a mapping file
+// overrides them). It covers e.g. Kinect, HumanIK or Biped under a
+// namespace, Blender-style names (thigh.L, upper_arm.L.001),
+// AdvancedSkeleton, Character Creator 4; what it cannot decide is an error
+// saying what is missing or naming the joints that tie (give a mapping file).
 //
 // The canonical joint is the one whose *position* is at the anatomical point:
 // "left_shoulder" is the upper-arm joint (shoulder socket), not the clavicle.
@@ -105,10 +112,9 @@ struct JointMapping {
 
 // Maps `motion` with `user` when given (every named joint must exist), else
 // with the first built-in table that maps all 16 joints, else by structure.
-// Errors: InvalidArgument prefixed with `source_name` that names the canonical
-// joints that could not be mapped and the source names tried (for the closest
-// table) and why the structural fallback failed, or the user mapping's
-// missing joint, or the hierarchy violation.
+// Errors: InvalidArgument prefixed with `source_name`: why the structural
+// fallback failed, then the closest table's unmapped canonical joints and the
+// names tried; or the user mapping's missing joint, or the hierarchy violation.
 Result<JointMapping> map_to_canonical(const io::Motion& motion, std::string_view source_name,
                                       const UserMapping* user = nullptr);
 

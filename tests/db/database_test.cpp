@@ -481,6 +481,10 @@ TEST_CASE("check_clip_file / mocapdb map: a file's mapping without a database; m
   CHECK(dbtest::run_cli(dir.path(), {"map", bad.string(), renamed.string(), "--json"}, out) == 1);
   CHECK(out.find("bad.bvh:") != std::string::npos);
   CHECK(out.find("\"convention\":\"generic\"") != std::string::npos);
+  // Inputs with no clip file are refused, as import refuses them.
+  const auto empty_dir = dir / "empty";
+  std::filesystem::create_directories(empty_dir);
+  CHECK(dbtest::run_cli(dir.path(), {"map", empty_dir.string()}, out) == 1);
   // A mapping file that cannot be read fails the command once, naming it.
   CHECK(dbtest::run_cli(dir.path(), {"map", renamed.string(), renamed.string(), "--mapping", (dir / "none.json").string()},
                         out) == 1);

@@ -1,4 +1,4 @@
-// Built-in name tables, the hierarchy check, user mapping files.
+// Built-in name tables, the structural fallback, the hierarchy check, user mapping files.
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -297,7 +297,10 @@ TEST_CASE("names in the wrong place in the hierarchy are not accepted") {
        {"UpperLeg_R", "Hips"}, {"LowerLeg_R", "UpperLeg_R"}, {"Foot_R", "LowerLeg_R"}});
   auto map = map_to_canonical(m, "wrong.bvh");
   REQUIRE_FALSE(map.ok());
-  CHECK(map.status().message().find("left_wrist") != std::string::npos);
+  const std::string msg = map.status().message();
+  CHECK(msg.find("left_wrist") != std::string::npos);
+  CHECK(msg.find("wrong.bvh") == 0);
+  CHECK(msg.find("wrong.bvh", 1) == std::string::npos);  // the file named once
 }
 
 TEST_CASE("user mapping JSON: parse, apply, and errors naming file and key") {
@@ -633,7 +636,7 @@ TEST_CASE("structural fallback: a bare Leg above a shin is the thigh; twist, IK 
   // Pelvis > Leg > Shin: "Leg" is the thigh here (a shin follows it).
   // L_WristTwist sits in the chain above the hand; ik_hand_l / ik_foot_l
   // hang off the root nearer than the real ones; HandLeftRight names both
-  // sides; R_ArmRoll sits between the upper arm and the elbow; Offset_L
+  // sides; R_ArmRoll sits between the upper arm and the elbow; Offset_R
   // between the hip and the knee (the joint named hip wins).
   io::Motion m = skeleton_from(
       {{"SK:root", ""}, {"SK:ik_hand_l", "SK:root"}, {"SK:ik_foot_l", "SK:root"}, {"SK:Hips", "SK:root"},
@@ -679,7 +682,7 @@ TEST_CASE("structural fallback: legs on a pelvis joint beside the spine (CC4: Hi
                     {CanonicalJoint::kRightKnee, "CC_Base_R_Calf"}});
 }
 
-TEST_CASE("structural fallback: numbered chains, helper words in a namespace or prefix, a bare Leg above a helper") {
+TEST_CASE("structural fallback: numbered chains, helper words in a namespace or prefix, a bare Leg above an unnamed joint") {
   SUBCASE("Blender's extrude names (Bone.L > Bone.L.001 > Bone.L.002): the chain's order decides") {
     io::Motion m = skeleton_from(
         {{"hips", ""}, {"spine", "hips"}, {"chest", "spine"}, {"neck", "chest"}, {"head", "neck"},
@@ -714,7 +717,7 @@ TEST_CASE("structural fallback: numbered chains, helper words in a namespace or 
                         {CanonicalJoint::kRightAnkle, (prefix + "RightFoot").c_str()}});
     }
   }
-  SUBCASE("a bare Leg is the knee when only a helper joint follows it") {
+  SUBCASE("a bare Leg is the knee when only an unnamed joint follows it") {
     io::Motion m = skeleton_from(
         {{"Hips", ""}, {"Chest", "Hips"}, {"Neck", "Chest"}, {"Head", "Neck"}, {"Arm_L", "Chest"},
          {"ForeArm_L", "Arm_L"}, {"Hand_L", "ForeArm_L"}, {"Arm_R", "Chest"}, {"ForeArm_R", "Arm_R"},

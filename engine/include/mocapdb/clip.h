@@ -21,7 +21,7 @@ struct ClipInfo {
   std::uint64_t frames = 0;
   std::uint32_t joints = 0;
   std::uint64_t checksum = 0;
-  std::string convention;  // joint-name table that mapped it
+  std::string convention;  // joint-name table that mapped it, "generic" (by structure) or "user"
   double height_m = 0;
   std::int64_t imported_unix = 0;
   std::map<std::string, std::string> tags;

@@ -181,12 +181,14 @@ struct EvalReport {
 
 // A clip file as import would read it, without a database: the ClipInfo
 // fields that come from the file (name, source, format, fps, frames, joints,
-// checksum, convention, height_m, joint_map; no id, tags or embedding) and,
+// checksum, convention, height_m, joint_map, tags; no id or embedding) and,
 // in canonical_joint_name's order, the names of the source joints mapped
 // onto the canonical ones (a mapping file's values: `mocapdb map --json`).
-// Uses options.asf and options.mapping_file as import does; ignores the rest.
-// Errors: as import reports the file (InvalidArgument "file:line: problem",
-// the skeleton it cannot map, NotFound, IOError). Thread-safe.
+// Uses options.asf, options.mapping_file and options.tags (info.tags) as
+// import does; ignores the rest. Features at the default options (no
+// model: no embedding). Errors: as import reports the file (InvalidArgument
+// "file:line: problem", the skeleton it cannot map, NotFound, IOError).
+// Thread-safe.
 struct FileCheck {
   ClipInfo info;
   std::vector<std::string> mapped_joints;

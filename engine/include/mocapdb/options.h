@@ -45,8 +45,9 @@ struct ImportOptions {
   TagRules tags;
   // ASF to pair with every AMC (default: the longest-prefix rule in its folder).
   std::optional<std::filesystem::path> asf;
-  // JSON mapping file canonical joint -> source joint name, for skeletons the
-  // built-in tables do not know.
+  // JSON mapping file canonical joint -> source joint name, for skeletons
+  // neither the built-in tables nor the structural fallback map (or map as
+  // wanted); it replaces both.
   std::optional<std::filesystem::path> mapping_file;
   // true: any bad file aborts the whole import with the database unchanged.
   // false (default): bad files are skipped and reported, good ones land.
@@ -101,9 +102,10 @@ struct BuildOptions {
   // Feature frame rate (Hz). Clips whose features were made at another rate
   // are re-featurised from their stored motion through the joint map stored
   // at import (ClipInfo::joint_map, also a mapping file's). A clip imported by
-  // a build that did not store the map is re-mapped with the built-in tables,
-  // and refused with FailedPrecondition naming it when they would pick
-  // another table than at import (a mapping file's clip always is).
+  // a build that did not store the map is re-mapped as import maps (tables,
+  // then the structural fallback), and refused with FailedPrecondition naming
+  // it when another convention than at import results (a mapping file's
+  // clip always is).
   double fps = 10.0;
   float position_weight = 1.0f, angle_weight = 1.0f, velocity_weight = 1.0f;
   // Idle trimming (stored in the model; applied to stored and query clips

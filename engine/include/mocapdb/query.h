@@ -22,7 +22,7 @@ struct QueryInput {
   std::optional<std::filesystem::path> asf;  // for an .amc query file
   // A JSON joint mapping (canonical joint -> source joint name), as
   // ImportOptions::mapping_file takes it: when given it replaces the
-  // built-in tables for this file (for a skeleton they do not map, or to
+  // built-in rules for this file (for a skeleton they do not map, or to
   // map it as its stored clips were imported). Ignored for a stored clip.
   std::optional<std::filesystem::path> mapping_file;
 };
@@ -56,8 +56,10 @@ struct QueryParams {
   // Cores for this query, at most 256: 0 = Options::threads of the database.
   // Hits are the same for every value (the index visits candidates in fixed
   // rounds); only how rejected candidates split between
-  // dropped_by_lower_bound and distances_computed may differ (their sum does
-  // not). 1 suits an application running many queries at once.
+  // dropped_by_lower_bound and distances_computed, and distances_abandoned,
+  // may differ (the sum of the first two does not), with more than one thread
+  // also from run to run (a round goes to the helpers by its measured cost).
+  // 1 suits an application running many queries at once.
   int threads = 0;
 };
 
