@@ -103,7 +103,10 @@ json to_json(const QueryStats& s) {
               {"seconds_search", s.seconds_search},
               {"seconds_total", s.seconds_total},
               {"residual", s.residual},
-              {"hub_weight", s.hub_weight}};
+              {"hub_weight", s.hub_weight},
+              {"references_missed", s.references_missed},
+              {"answer_slack_needed", s.answer_slack_needed},
+              {"fallback", s.fallback}};
 }
 
 json to_json(const EvalClassScores& s) {

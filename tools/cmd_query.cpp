@@ -99,8 +99,10 @@ void cmd_query(QueryArgs& a) {
       continue;
     }
     const bool hubs = r->stats.hub_weight > 0;
+    const std::string path =
+        r->stats.fallback ? r->stats.path + " (the index's bounds failed on this query's answers)" : r->stats.path;
     std::printf("query %s: %zu hits (%s, %llu distances, %.2f ms%s)\n", query_json(q).dump(-1, ' ', false, kJsonReplace).c_str(), r->hits.size(),
-                r->stats.path.c_str(), static_cast<unsigned long long>(r->stats.distances_computed),
+                path.c_str(), static_cast<unsigned long long>(r->stats.distances_computed),
                 r->stats.seconds_total * 1e3,
                 hubs ? (", ranked by score, hub weight " + std::to_string(r->stats.hub_weight).substr(0, 4)).c_str() : "");
     for (const auto& h : r->hits) {
@@ -175,6 +177,7 @@ void cmd_eval(EvalArgs& a) {
                       {"p95_query_seconds", r.p95_query_seconds},
                       {"mean_distances_computed", r.mean_distances_computed},
                       {"recall_vs_exact", r.recall_vs_exact},
+                      {"fallbacks", r.fallbacks},
                       {"hub_weight", r.hub_weight}};
     if (a.misses) {
       json misses = json::array();
@@ -214,9 +217,11 @@ void cmd_eval(EvalArgs& a) {
     for (const auto& [name, s] : r.per_class) line(name, s);
   line("overall", r.overall);
   line("overall (class >= k others)", r.overall_large_classes);
-  std::printf("path %s: %.3f ms/query mean, %.3f ms p95, %.1f distances/query, recall vs exact %.4f, hub weight %g\n",
+  std::printf("path %s: %.3f ms/query mean, %.3f ms p95, %.1f distances/query, recall vs exact %.4f, hub weight %g%s\n",
               r.path.c_str(), r.mean_query_seconds * 1e3, r.p95_query_seconds * 1e3, r.mean_distances_computed,
-              r.recall_vs_exact, r.hub_weight);
+              r.recall_vs_exact, r.hub_weight,
+              r.fallbacks ? (", " + std::to_string(r.fallbacks) + " answered by the exact scan (the index's check failed)").c_str()
+                          : "");
   if (a.misses) {
     std::printf("%zu queries whose first answer is of another class:\n", r.misses.size());
     for (const auto& m : r.misses) {

@@ -160,7 +160,8 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     auto r = run_query_or_status(q.in, o.k, 0, qp, q.file ? &*q.file : nullptr);
     times.push_back(now() - t0);
     if (!r.ok()) return r.status();
-    report.path = r->stats.path;
+    if (r->stats.fallback) ++report.fallbacks;
+    else report.path = r->stats.path;
     distances += static_cast<double>(r->stats.distances_computed + r->stats.reference_distances);
     // Exact full ranking (all distances, no pruning) for R-precision, AP and the path's recall.
     distance::ScanOptions so;
@@ -324,6 +325,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     report.p95_query_seconds = times[static_cast<std::size_t>(0.95 * static_cast<double>(times.size() - 1))];
     report.mean_distances_computed = distances / static_cast<double>(times.size());
     report.recall_vs_exact = recall_vs_exact / static_cast<double>(times.size());
+    if (report.path.empty() && report.fallbacks > 0) report.path = "exact_scan";
   }
   return report;
 }

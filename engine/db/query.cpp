@@ -35,6 +35,14 @@ double batch_min_seconds() {
   return end != value && seconds >= 0 ? seconds : kDefault;
 }
 
+// auto answers by the exact scan when the index's answers needed more than
+// this share of the slack (QueryStats::fallback, docs/INDEX.md, session 16):
+// the answers are a sample of the neighbours, so bounds that came this
+// close to failing on them have failed on others. On the dev data 0.7 % of
+// leave-one-out queries reach it; of queries made by repeating a clip 3-8
+// times, those that lost neighbours.
+constexpr double kFallbackSlackShare = 0.9;
+
 enum class Path { kExact, kNaive, kDri, kOneWay };
 
 Result<Path> choose_path(const std::string& mode, bool index_usable) {
@@ -165,7 +173,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     bool by_upper_bound;
   };
   std::vector<Found> found;
-  if (*path == Path::kExact || *path == Path::kNaive) {
+  const auto scan = [&](Path scan_path) {
     distance::ScanOptions so;
     so.threads = query_threads;
     so.mask = mask.empty() ? nullptr : &mask;
@@ -176,15 +184,20 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     }
     distance::ScanStats ss;
     std::vector<distance::ScanHit> hits;
-    if (*path == Path::kExact)
+    if (scan_path == Path::kExact)
       hits = k ? distance::knn_scan(st.seqs, qv, k, dp, so, &ss) : distance::range_scan(st.seqs, qv, eps, dp, so, &ss);
     else
       hits = k ? distance::naive_knn_scan(st.seqs, qv, k, dp, so, &ss)
                : distance::naive_range_scan(st.seqs, qv, eps, dp, so, &ss);
+    found.clear();
     for (const auto& h : hits) found.push_back({h.id, h.distance, h.score, false});
-    result.stats.dropped_by_lower_bound = ss.pruned_by_lower_bound;
-    result.stats.distances_computed = ss.distances_computed;
-    result.stats.distances_abandoned = ss.distances_abandoned;
+    result.stats.path = path_name(scan_path);
+    result.stats.dropped_by_lower_bound += ss.pruned_by_lower_bound;
+    result.stats.distances_computed += ss.distances_computed;
+    result.stats.distances_abandoned += ss.distances_abandoned;
+  };
+  if (*path == Path::kExact || *path == Path::kNaive) {
+    scan(*path);
   } else {
     const IndexState& idx = *st.index;
     // The query's cores: for the M reference distances (full distances,
@@ -266,6 +279,18 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     result.stats.accepted_by_upper_bound = qs.accepted_by_upper_bound;
     result.stats.distances_computed = qs.distances_computed - cascade_pruned;
     result.stats.distances_abandoned = qs.distances_abandoned - cascade_pruned;
+    result.stats.references_missed = qs.references_missed;
+    result.stats.answer_slack_needed = qs.answer_slack_needed;
+    // The index's answers rest on the slack's relaxed bounds, calibrated on
+    // queries like the stored clips. Where this query's own answers show
+    // those bounds failing, auto answers by the exact scan instead (the
+    // counts then cover both passes).
+    const double slack = params.slack >= 0 ? params.slack : idx.dri.params.slack;
+    if (params.mode == "auto" &&
+        (qs.references_missed > 0 || (slack > 0 && qs.answer_slack_needed > kFallbackSlackShare * slack))) {
+      result.stats.fallback = true;
+      scan(Path::kExact);
+    }
   }
   for (const Found& f : found) {
     Hit h;

@@ -43,6 +43,16 @@ struct QueryStats {
   uint64_t distances_computed = 0;       // oracle calls made by the query
   uint64_t distances_abandoned = 0;      // of those, returned +inf
   uint64_t row_order_candidates = 0;     // k-NN: candidates left to a row-order visit (QueryOptions)
+  // Evidence that the slack's relaxed bounds did not hold for this query:
+  // eligible reference clips (their distances are known exactly) that
+  // belong among the answers (within eps; nearer than the k-th answer, or
+  // any when there are fewer than k) but are missing from them — each was
+  // pruned by a bound that was not one (a metric, slack 0: always 0) —
+  // and the largest slack the answers' own lower bounds needed
+  // (max over answers s, references j of (|d(q,r_j) - d(r_j,s)| - d(q,s)) /
+  // max(...), > the slack used when a bound overshot an answer).
+  uint64_t references_missed = 0;
+  double answer_slack_needed = 0;
   double seconds = 0;
 };
 

@@ -383,7 +383,12 @@ Result<std::vector<Hit>> knn_impl(Mode mode, const DriIndex& idx, std::span<cons
   st.clips = idx.rows.size();
   st.reference_distances = qd.size();
   std::vector<Hit> hits;
-  if (k > 0 && !idx.rows.empty()) hits = KnnSearch(mode, idx, **cols, qd, k, *slack, dist, options).run(st);
+  if (k > 0 && !idx.rows.empty()) {
+    hits = KnnSearch(mode, idx, **cols, qd, k, *slack, dist, options).run(st);
+    const AnswerCheck check = check_answers(idx, **cols, qd, options, k, 0, hits);
+    st.references_missed = check.references_missed;
+    st.answer_slack_needed = check.slack_needed;
+  }
   if (stats) *stats = st;
   return hits;
 }

@@ -87,6 +87,16 @@ inline bool hit_less(const Hit& a, const Hit& b) {
 
 inline void sort_hits(std::vector<Hit>& hits) { std::sort(hits.begin(), hits.end(), hit_less); }
 
+// What a query's answers say about the slack's bounds on this query
+// (QueryStats::references_missed, answer_slack_needed): `hits` sorted, of a
+// k-NN (k > 0) or a range query at eps (k = 0). O(M (N log N + |hits|)).
+struct AnswerCheck {
+  uint64_t references_missed = 0;
+  double slack_needed = 0;
+};
+AnswerCheck check_answers(const DriIndex& idx, const RefColumns& cols, std::span<const float> qd,
+                          const QueryOptions& options, size_t k, double eps, const std::vector<Hit>& hits);
+
 // Fills stats->seconds on destruction when stats is non-null.
 class QueryTimer {
  public:

@@ -121,6 +121,9 @@ Result<std::vector<Hit>> range_impl(Mode mode, const DriIndex& idx, std::span<co
     if (d[i] <= eps) hits.push_back({pending[i], d[i], pending_ub[i] != 0, d[i]});
   }
   sort_hits(hits);
+  const AnswerCheck check = check_answers(idx, cols, qd, options, 0, eps, hits);
+  st.references_missed = check.references_missed;
+  st.answer_slack_needed = check.slack_needed;
   if (stats) *stats = st;
   return hits;
 }

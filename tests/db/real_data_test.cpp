@@ -273,6 +273,87 @@ TEST_CASE("real data: index answers are the same on one core and on several") {
   CHECK(r.db->knn(q, 5, bad).status().IsInvalidArgument());
 }
 
+// A CMU BVH file with its motion repeated `times` times (CMU files may be
+// rewritten; the result goes to a temporary folder).
+std::filesystem::path repeated_bvh(const std::filesystem::path& source, int times, const std::filesystem::path& out) {
+  std::ifstream in(source);
+  REQUIRE(in.good());
+  std::vector<std::string> header, frames;
+  std::string line, frame_time;
+  bool motion = false;
+  while (std::getline(in, line)) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (!motion) {
+      header.push_back(line);
+      motion = line.rfind("MOTION", 0) == 0;
+    } else if (line.rfind("Frames:", 0) == 0) {
+    } else if (line.rfind("Frame Time:", 0) == 0) {
+      frame_time = line;
+    } else if (!line.empty()) {
+      frames.push_back(line);
+    }
+  }
+  REQUIRE(!frames.empty());
+  std::ofstream o(out);
+  for (const auto& h : header) o << h << "\n";
+  o << "Frames: " << frames.size() * static_cast<std::size_t>(times) << "\n" << frame_time << "\n";
+  for (int t = 0; t < times; ++t)
+    for (const auto& f : frames) o << f << "\n";
+  REQUIRE(o.good());
+  return out;
+}
+
+// Measured on the dev data (docs/INDEX.md, session 16): a take 32 times as
+// long as CMU 131_02 (~6.6 min), many times longer than every stored clip,
+// has DTW distances that grow with each reference's length, so the slack's
+// bounds drop its true neighbours; the index alone answered 0 of 10.
+TEST_CASE("real data: a query far longer than the stored clips fails the index's check and auto answers by the scan") {
+  auto& r = real_db();
+  auto data = mocapdb::testing::require_data_dir();
+  TempDir dir;
+  QueryInput q;
+  q.file = repeated_bvh(data / "cmu" / "bvh" / "131_02.bvh", 32, dir / "131_02_x32.bvh");
+  QueryParams exact, dri, automatic;
+  exact.mode = "exact";
+  dri.mode = "dri";
+  auto truth = r.db->knn(q, 10, exact);
+  auto index = r.db->knn(q, 10, dri);
+  auto answer = r.db->knn(q, 10, automatic);
+  REQUIRE_MESSAGE(truth.ok(), truth.status().ToString());
+  REQUIRE(index.ok());
+  REQUIRE(answer.ok());
+  REQUIRE(truth->hits.size() == 10);
+  std::set<ClipId> truth_ids;
+  for (const auto& h : truth->hits) truth_ids.insert(h.id);
+  std::size_t kept = 0;
+  for (const auto& h : index->hits) kept += truth_ids.count(h.id);
+  MESSAGE("index alone: " << index->hits.size() << " hits, " << kept << " of the exact 10; references missed "
+          << index->stats.references_missed << ", answers' slack needed " << index->stats.answer_slack_needed);
+  CHECK(kept < 10);  // the failure is real
+  CHECK(!index->stats.fallback);  // an explicit mode answers as asked, its check reported
+  CHECK((index->stats.references_missed > 0 || index->stats.answer_slack_needed > 0));
+  CHECK(answer->stats.fallback);
+  CHECK(answer->stats.path == "exact_scan");
+  REQUIRE(answer->hits.size() == truth->hits.size());
+  for (std::size_t i = 0; i < truth->hits.size(); ++i) {
+    CHECK(answer->hits[i].id == truth->hits[i].id);
+    CHECK(answer->hits[i].distance == truth->hits[i].distance);
+  }
+  // The check spares the queries the slack was calibrated for: stored clips.
+  std::size_t fallbacks = 0, queries = 0;
+  for (ClipId id : sample_ids(*r.db, quick() ? 20 : 100, 23)) {
+    QueryInput s;
+    s.id = id;
+    auto a = r.db->knn(s, 10, automatic);
+    REQUIRE(a.ok());
+    fallbacks += a->stats.fallback;
+    ++queries;
+    CHECK(a->stats.path == (a->stats.fallback ? "exact_scan" : "dri"));
+  }
+  MESSAGE(fallbacks << " of " << queries << " stored-clip queries answered by the scan");
+  CHECK(fallbacks * 10 <= queries);
+}
+
 // What the defaults were chosen for (docs/DEFAULTS.md, Round 7): clips of a
 // style the database has never seen. A database of six dataset-2 contents
 // performed `normal` (the model trained on them only) is queried with the

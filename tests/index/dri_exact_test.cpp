@@ -88,13 +88,20 @@ void check_queries(const PointCloud& cloud, const DriIndex& idx, uint64_t seed, 
       QueryStats st, st1;
       require_same(brute_knn(all, k), knn_query(idx, qd, k, dist, options, &st), "knn_query");
       require_same(brute_knn(all, k), knn_query_one_way(idx, qd, k, dist, options, &st1), "knn_query_one_way");
+      // A metric at slack 0: the answers' check never fails.
+      CHECK(st.references_missed + st1.references_missed == 0);
+      CHECK(st.answer_slack_needed == 0);
+      CHECK(st1.answer_slack_needed == 0);
       row_order_queries += (st.row_order_candidates > 0) + (st1.row_order_candidates > 0);
       require_same(brute_knn(all, k), knn_scan(idx, k, dist, options, nullptr), "knn_scan");
     }
     for (double eps : radii(all)) {
       INFO("eps = " << eps);
-      require_same(brute_range(all, eps), range_query(idx, qd, eps, dist, options, nullptr), "range_query");
-      require_same(brute_range(all, eps), range_query_one_way(idx, qd, eps, dist, options, nullptr), "range_query_one_way");
+      QueryStats st, st1;
+      require_same(brute_range(all, eps), range_query(idx, qd, eps, dist, options, &st), "range_query");
+      require_same(brute_range(all, eps), range_query_one_way(idx, qd, eps, dist, options, &st1), "range_query_one_way");
+      CHECK(st.references_missed + st1.references_missed == 0);
+      CHECK(st.answer_slack_needed + st1.answer_slack_needed == 0);
       require_same(brute_range(all, eps), range_scan(idx, eps, dist, options, nullptr), "range_scan");
     }
   }

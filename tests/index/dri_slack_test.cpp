@@ -2,8 +2,10 @@
 // slack 0 loses true results, the calibrated slack restores the target recall.
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cmath>
 #include <cstdint>
 #include <functional>
 #include <limits>
@@ -184,6 +186,86 @@ TEST_CASE("Slack 1/2 is exact for squared Euclidean, which obeys d(x,z) <= 2 (d(
   std::mt19937_64 rng(1);
   const Point q = make_query(cloud, rng);
   CHECK(knn_query(*idx, cloud.ref_dist(*idx, q), 3, cloud.to(q), bad, nullptr).status().IsInvalidArgument());
+}
+
+// The largest slack the answers' reference bounds need, recomputed here
+// from the definition (dri_query.h, QueryStats::answer_slack_needed).
+double slack_needed_by(const DriIndex& idx, std::span<const float> qd, const std::vector<Hit>& hits) {
+  double need = 0;
+  for (const Hit& h : hits) {
+    const ClipRow* row = find_row(idx, h.clip);
+    REQUIRE(row != nullptr);
+    for (size_t j = 0; j < qd.size(); ++j) {
+      const double a = qd[j], b = row->ref_dist[j];
+      need = std::max(need, (std::fabs(a - b) - 1e-6 * (a + b) - h.distance) / std::max(a, b));
+    }
+  }
+  return need;
+}
+
+TEST_CASE("The answers' check: a missed reference clip is a lost answer, the slack needed is the answers' own") {
+  // Squared Euclidean at slack 0: the bounds fail on many queries.
+  const PointCloud cloud = make_cloud(4, 1200, 6, 12, Metric::kSquaredEuclidean);
+  const DriIndex idx = seeded_index(cloud, 4);
+  std::set<ClipId> references;
+  for (const Reference& r : idx.references) references.insert(r.clip);
+  std::mt19937_64 rng(41);
+  size_t knn_lossy = 0, knn_flagged = 0, range_flagged = 0, over_slack = 0;
+  for (const double slack : {0.0, 0.3}) {
+    QueryOptions options;
+    options.slack = slack;
+    for (int t = 0; t < 150; ++t) {
+      Point q;
+      if (t % 3 == 0) {  // a reference clip as the query, excluded: its row is exact for it
+        options.exclude = idx.references[rng() % idx.references.size()].clip;
+        q = cloud.points.at(options.exclude);
+      } else {
+        options.exclude = kNoClip;
+        q = make_query(cloud, rng);
+      }
+      CAPTURE(slack);
+      CAPTURE(t);
+      const std::vector<float> qd = cloud.ref_dist(idx, q);
+      const std::vector<Hit> all = brute_force(cloud, idx, q, options);
+      for (size_t k : {size_t{1}, size_t{10}, size_t{50}}) {
+        QueryStats st;
+        auto knn = knn_query(idx, qd, k, cloud.to(q), options, &st);
+        REQUIRE(knn.ok());
+        const std::vector<Hit> truth = brute_knn(all, k);
+        // Missing: the reference clips strictly inside the true k-th distance
+        // that the answers lack (ties at the k-th are not counted).
+        uint64_t missing = 0;
+        const double kth = truth.back().distance;
+        for (const Hit& h : truth) {
+          const bool answered = std::any_of(knn->begin(), knn->end(), [&](const Hit& g) { return g.clip == h.clip; });
+          if (references.count(h.clip) && h.distance * (1 + 1e-5) < kth && !answered) ++missing;
+        }
+        if (missing > 0) CHECK(st.references_missed > 0);  // a lost reference is always seen
+        if (st.references_missed > 0) CHECK(testing::recall(truth, *knn) < 1.0);  // and never imagined
+        CHECK(st.answer_slack_needed == doctest::Approx(slack_needed_by(idx, qd, *knn)).epsilon(1e-9));
+        knn_lossy += testing::recall(truth, *knn) < 1.0;
+        knn_flagged += st.references_missed > 0;
+        over_slack += st.answer_slack_needed > slack;
+      }
+      const double eps = all[20].distance;
+      QueryStats st;
+      auto range = range_query(idx, qd, eps, cloud.to(q), options, &st);
+      REQUIRE(range.ok());
+      const std::vector<Hit> truth = brute_range(all, eps);
+      if (st.references_missed > 0) CHECK(testing::recall(truth, *range) < 1.0);
+      for (const Hit& h : truth)
+        if (references.count(h.clip) && h.distance * (1 + 1e-5) < eps &&
+            std::none_of(range->begin(), range->end(), [&](const Hit& g) { return g.clip == h.clip; }))
+          CHECK(st.references_missed > 0);
+      range_flagged += st.references_missed > 0;
+    }
+  }
+  MESSAGE("k-NN answers losing neighbours: " << knn_lossy << ", a reference among them: " << knn_flagged
+          << ", needing more than the slack: " << over_slack << "; range queries missing a reference: " << range_flagged);
+  CHECK(knn_lossy > 0);
+  CHECK(knn_flagged > 0);  // the test reaches both outcomes
+  CHECK(range_flagged > 0);
+  CHECK(over_slack > 0);
 }
 
 // A batch evaluator as a query's workers would run it: the round split over

@@ -166,7 +166,10 @@ struct EvalReport {
   // Recall of the chosen path against the exact scan (same k), when the path
   // is not exact: fraction of exact top-k ids also returned.
   double recall_vs_exact = 1.0;
-  std::string path;
+  std::string path;            // the chosen path (of the queries that did not fall back)
+  // Mode auto: queries the exact scan answered because the index's check
+  // of its own answers failed (QueryStats::fallback).
+  std::size_t fallbacks = 0;
   // The k-NN hub reduction weight the queries used (QueryStats::hub_weight);
   // the full ranking behind R-precision and mAP ranks by the same score.
   double hub_weight = 0;

@@ -93,6 +93,16 @@ struct QueryStats {
   double seconds_load = 0, seconds_embed = 0, seconds_search = 0, seconds_total = 0;
   float residual = 0;            // query's extension residual (new clips)
   double hub_weight = 0;         // the k-NN hub reduction weight used (0: plain distance)
+  // The index paths' check of their own answers (0 on the scan paths):
+  // reference clips (distance known) that belong among the answers but are
+  // missing, and the largest slack an answer's reference bounds needed
+  // (> the index's slack: a bound overshot an answer's true distance).
+  std::uint64_t references_missed = 0;
+  double answer_slack_needed = 0;
+  // mode auto only: the index's check failed (a reference missed, or an
+  // answer needed more than 0.9 of the slack) and the answers are the exact
+  // scan's (path "exact_scan"; distances and counts of both passes).
+  bool fallback = false;
 };
 
 struct QueryResult {
