@@ -103,6 +103,7 @@ json to_json(const QueryStats& s) {
               {"seconds_search", s.seconds_search},
               {"seconds_total", s.seconds_total},
               {"residual", s.residual},
+              {"query_frames", s.query_frames},
               {"hub_weight", s.hub_weight},
               {"references_missed", s.references_missed},
               {"answer_slack_needed", s.answer_slack_needed},

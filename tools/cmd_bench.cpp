@@ -91,7 +91,7 @@ struct ModeResult {
   int threads = 0;   // 0: --threads
   std::vector<double> latency;
   double distances = 0, recall = 0, by_sets = 0, by_bounds = 0, hits = 0;
-  std::size_t fallbacks = 0;  // mode auto: queries the exact scan answered after the index's check
+  std::size_t fallbacks = 0;  // mode auto: queries the exact scan answered (QueryStats::fallback)
 };
 
 void cmd_bench_query(const BenchQueryArgs& a) {
@@ -158,7 +158,7 @@ void cmd_bench_query(const BenchQueryArgs& a) {
       m.distances += static_cast<double>(res.stats.distances_computed + res.stats.reference_distances);
       m.by_sets += static_cast<double>(res.stats.dropped_by_sets);
       m.by_bounds += static_cast<double>(res.stats.dropped_by_lower_bound);
-      m.fallbacks += res.stats.fallback;
+      m.fallbacks += !res.stats.fallback.empty();
       for (const auto& h : res.hits) answers[mi][i].push_back(h.id);
     }
   }
@@ -212,7 +212,7 @@ void cmd_bench_query(const BenchQueryArgs& a) {
   }
   for (const auto& m : results)
     if (m.fallbacks > 0)
-      std::printf("%s: %zu of %zu queries answered by the exact scan (the index's check of its answers failed)\n",
+      std::printf("%s: %zu of %zu queries answered by the exact scan (their length, or the index's check of its answers)\n",
                   m.mode.c_str(), m.fallbacks, ids.size());
   if (a.kernel) {
     db.reset();  // the kernel section opens the file's storage itself

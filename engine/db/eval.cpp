@@ -160,7 +160,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     auto r = run_query_or_status(q.in, o.k, 0, qp, q.file ? &*q.file : nullptr);
     times.push_back(now() - t0);
     if (!r.ok()) return r.status();
-    if (r->stats.fallback) ++report.fallbacks;
+    if (!r->stats.fallback.empty()) ++report.fallbacks;
     else report.path = r->stats.path;
     distances += static_cast<double>(r->stats.distances_computed + r->stats.reference_distances);
     // Exact full ranking (all distances, no pruning) for R-precision, AP and the path's recall.

@@ -46,6 +46,10 @@ struct IndexState {
   // Hub radius of every sequence of the search state, by its position in
   // SearchState::seqs (the exact scan's hub reduction; load/refresh_search_state).
   std::vector<float> hub_by_seq;
+  // Half the 1st and the 99th percentile of the indexed clips' lengths in
+  // frames (load/refresh_search_state): about the lengths of the queries the
+  // slack was calibrated on (stored clips). Mode auto scans queries outside.
+  std::uint32_t query_frames_lo = 0, query_frames_hi = 0xFFFFFFFFu;
   std::vector<RefSeq> refs;
   std::uint64_t build_clip_count = 0;
   std::int64_t built_unix = 0;

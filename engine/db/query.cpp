@@ -36,7 +36,7 @@ double batch_min_seconds() {
 }
 
 // auto answers by the exact scan when the index's answers needed more than
-// this share of the slack (QueryStats::fallback, docs/INDEX.md, session 16):
+// this share of the slack (QueryStats::fallback "answer_check", docs/INDEX.md, session 16):
 // the answers are a sample of the neighbours, so bounds that came this
 // close to failing on them have failed on others. On the dev data 0.7 % of
 // leave-one-out queries reach it; of queries made by repeating a clip 3-8
@@ -140,6 +140,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   }
   const double t1 = now();
   result.stats.seconds_embed = t1 - t_loaded;
+  result.stats.query_frames = qv.frames;
 
   std::vector<std::uint8_t> mask;
   if (!params.tag_filter.empty() || !params.tag_exclude.empty()) {
@@ -153,6 +154,14 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
                             (dp.kind != distance::DistanceKind::kDtw || st.index->dparams.band == dp.band);
   auto path = choose_path(params.mode, index_usable);
   if (!path.ok()) return path.status();
+  // The slack was calibrated on stored clips as queries: a query much
+  // shorter or longer than nearly all of them meets bounds that were never
+  // measured for it (DTW's path sum grows with the longer sequence's length).
+  if (params.mode == "auto" && *path == Path::kDri &&
+      (qv.frames < st.index->query_frames_lo || qv.frames > st.index->query_frames_hi)) {
+    path = Path::kExact;
+    result.stats.fallback = "query_length";
+  }
   // Hub reduction: the stored radii were measured under the index's distance.
   const bool hubs_usable = index_usable && st.index->dri.hub_neighbors > 0;
   if (!(params.hub_weight < 1) || std::isnan(params.hub_weight))
@@ -287,8 +296,8 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     // counts then cover both passes).
     const double slack = params.slack >= 0 ? params.slack : idx.dri.params.slack;
     if (params.mode == "auto" &&
-        (qs.references_missed > 0 || (slack > 0 && qs.answer_slack_needed > kFallbackSlackShare * slack))) {
-      result.stats.fallback = true;
+        (qs.references_missed > 0 || qs.answer_slack_needed > kFallbackSlackShare * slack)) {
+      result.stats.fallback = "answer_check";
       scan(Path::kExact);
     }
   }

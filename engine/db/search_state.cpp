@@ -111,6 +111,28 @@ std::vector<float> make_hub_by_seq(const SearchState& s, const index::DriIndex& 
   return hub;
 }
 
+// IndexState::query_frames_lo / hi from the sequences of the index's rows.
+void set_query_frames_range(const SearchState& s, IndexState& idx) {
+  std::vector<std::uint32_t> frames;
+  frames.reserve(idx.dri.rows.size());
+  for (const index::ClipRow& row : idx.dri.rows) {
+    const std::uint32_t pos = s.seq_of(row.clip);
+    if (pos != SearchState::kNoSeq) frames.push_back(s.seqs.view(pos).frames);
+  }
+  if (frames.empty()) return;
+  const auto at = [&](double q) {
+    const std::size_t i = static_cast<std::size_t>(q * static_cast<double>(frames.size() - 1));
+    std::nth_element(frames.begin(), frames.begin() + static_cast<std::ptrdiff_t>(i), frames.end());
+    return frames[i];
+  };
+  // Half the 1st percentile below: a short query's path sums grow with the
+  // stored clip's length, as the calibration queries' do, and measured
+  // 0.98-0.99 recall down to there; a long one's grow with its own length
+  // (docs/INDEX.md, session 16).
+  idx.query_frames_lo = at(0.01) / 2;
+  idx.query_frames_hi = at(0.99);
+}
+
 }  // namespace
 
 Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
@@ -140,6 +162,7 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
       idx.columns = index::make_ref_columns(idx.dri);
       idx.endpoints = make_endpoint_table(*s, idx.dri);
       idx.hub_by_seq = make_hub_by_seq(*s, idx.dri, idx.columns);
+      set_query_frames_range(*s, idx);
       s->index = std::move(idx);
     }
   }
@@ -185,6 +208,7 @@ Status refresh_index(const storage::ReadTxn& txn, const Tables& t, const IndexSt
   idx.columns = index::make_ref_columns(idx.dri);
   idx.endpoints = make_endpoint_table(s, idx.dri);
   idx.hub_by_seq = make_hub_by_seq(s, idx.dri, idx.columns);
+  set_query_frames_range(s, idx);
   s.index = std::move(idx);
   return Status::OK();
 }

@@ -242,7 +242,14 @@ TEST_CASE("a build under another distance or band rebuilds the index, so queries
   auto first = db->build(b);
   REQUIRE(first.ok());
   QueryInput q;
-  q.id = db->clips()->front().id;
+  {  // a clip of the median length: auto scans queries of lengths the slack was not calibrated on
+    auto clips = db->clips();
+    REQUIRE(clips.ok());
+    std::vector<ClipInfo> by_length = *clips;
+    std::sort(by_length.begin(), by_length.end(),
+              [](const ClipInfo& x, const ClipInfo& y) { return x.embedded_frames < y.embedded_frames; });
+    q.id = by_length[by_length.size() / 2].id;
+  }
   QueryParams dri;
   dri.mode = "dri";
   REQUIRE(db->knn(q, 3, dri).ok());

@@ -303,11 +303,19 @@ std::filesystem::path repeated_bvh(const std::filesystem::path& source, int time
   return out;
 }
 
+void check_same_answers(const QueryResult& a, const QueryResult& b) {
+  REQUIRE(a.hits.size() == b.hits.size());
+  for (std::size_t i = 0; i < a.hits.size(); ++i) {
+    CHECK(a.hits[i].id == b.hits[i].id);
+    CHECK(a.hits[i].distance == b.hits[i].distance);
+  }
+}
+
 // Measured on the dev data (docs/INDEX.md, session 16): a take 32 times as
 // long as CMU 131_02 (~6.6 min), many times longer than every stored clip,
 // has DTW distances that grow with each reference's length, so the slack's
 // bounds drop its true neighbours; the index alone answered 0 of 10.
-TEST_CASE("real data: a query far longer than the stored clips fails the index's check and auto answers by the scan") {
+TEST_CASE("real data: a query far longer than the stored clips is answered by the scan, and the index's check sees why") {
   auto& r = real_db();
   auto data = mocapdb::testing::require_data_dir();
   TempDir dir;
@@ -330,28 +338,51 @@ TEST_CASE("real data: a query far longer than the stored clips fails the index's
   MESSAGE("index alone: " << index->hits.size() << " hits, " << kept << " of the exact 10; references missed "
           << index->stats.references_missed << ", answers' slack needed " << index->stats.answer_slack_needed);
   CHECK(kept < 10);  // the failure is real
-  CHECK(!index->stats.fallback);  // an explicit mode answers as asked, its check reported
-  CHECK((index->stats.references_missed > 0 || index->stats.answer_slack_needed > 0));
-  CHECK(answer->stats.fallback);
+  CHECK(index->stats.fallback.empty());  // an explicit mode answers as asked, its check reported
+  CHECK(index->stats.references_missed > 0);
+  CHECK(answer->stats.fallback == "query_length");
   CHECK(answer->stats.path == "exact_scan");
-  REQUIRE(answer->hits.size() == truth->hits.size());
-  for (std::size_t i = 0; i < truth->hits.size(); ++i) {
-    CHECK(answer->hits[i].id == truth->hits[i].id);
-    CHECK(answer->hits[i].distance == truth->hits[i].distance);
-  }
-  // The check spares the queries the slack was calibrated for: stored clips.
-  std::size_t fallbacks = 0, queries = 0;
+  CHECK(answer->stats.reference_distances == 0);  // the index was not tried
+  check_same_answers(*answer, *truth);
+  // A range query too, at the exact 10th distance.
+  const double eps = truth->hits.back().distance;
+  auto range = r.db->range(q, eps, automatic);
+  auto range_truth = r.db->range(q, eps, exact);
+  REQUIRE(range.ok());
+  REQUIRE(range_truth.ok());
+  CHECK(range->stats.fallback == "query_length");
+  check_same_answers(*range, *range_truth);
+}
+
+TEST_CASE("real data: auto answers by the scan where the index's check of its answers fails, and rarely otherwise") {
+  auto& r = real_db();
+  QueryParams exact, automatic, unsafe;
+  exact.mode = "exact";
+  unsafe.slack = 0;  // the paper's bounds: DTW breaks them on many queries
+  std::size_t fallbacks = 0, unsafe_fallbacks = 0, queries = 0;
   for (ClipId id : sample_ids(*r.db, quick() ? 20 : 100, 23)) {
+    CAPTURE(id);
     QueryInput s;
     s.id = id;
     auto a = r.db->knn(s, 10, automatic);
+    auto u = r.db->knn(s, 10, unsafe);
+    auto e = r.db->knn(s, 10, exact);
     REQUIRE(a.ok());
-    fallbacks += a->stats.fallback;
+    REQUIRE(u.ok());
+    REQUIRE(e.ok());
     ++queries;
-    CHECK(a->stats.path == (a->stats.fallback ? "exact_scan" : "dri"));
+    fallbacks += a->stats.fallback == "answer_check";
+    CHECK(a->stats.path == (a->stats.fallback.empty() ? "dri" : "exact_scan"));
+    if (u->stats.fallback == "answer_check") {
+      ++unsafe_fallbacks;
+      CHECK(u->stats.reference_distances > 0);  // the index ran first
+      check_same_answers(*u, *e);
+    }
   }
-  MESSAGE(fallbacks << " of " << queries << " stored-clip queries answered by the scan");
-  CHECK(fallbacks * 10 <= queries);
+  MESSAGE(fallbacks << " of " << queries << " stored-clip queries failed the check at the calibrated slack, "
+          << unsafe_fallbacks << " at slack 0");
+  CHECK(fallbacks * 10 <= queries);  // the calibrated slack's queries mostly pass
+  CHECK(unsafe_fallbacks > fallbacks);
 }
 
 // What the defaults were chosen for (docs/DEFAULTS.md, Round 7): clips of a
@@ -386,6 +417,8 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
   QueryParams exact;
   exact.mode = "exact";
   double p1 = 0, p10 = 0, recall = 0;
+  std::size_t on_index = 0;
+  double recall_on_index = 0;
   for (const auto& f : queries) {
     CAPTURE(f);
     const std::string content = f.stem().string().substr(10, f.stem().string().find("_active_") - 10);
@@ -396,7 +429,10 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
     REQUIRE_MESSAGE(r.ok(), r.status().ToString());
     REQUIRE(e.ok());
     REQUIRE(r->hits.size() == 10);
-    CHECK(r->stats.path == "dri");
+    // Active takes are faster, so shorter: many lie below the 1st percentile
+    // of the stored (normal) takes' lengths and go to the scan.
+    CHECK(r->stats.path == (r->stats.fallback.empty() ? "dri" : "exact_scan"));
+    on_index += r->stats.fallback.empty();
     std::set<ClipId> truth;
     for (const Hit& h : e->hits) truth.insert(h.id);
     std::size_t relevant = 0, same = 0;
@@ -407,13 +443,18 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
     p1 += r->hits[0].tags.at("content") == content;
     p10 += static_cast<double>(relevant) / 10;
     recall += static_cast<double>(same) / 10;
+    if (r->stats.fallback.empty()) recall_on_index += static_cast<double>(same) / 10;
   }
   const double n = static_cast<double>(queries.size());
   MESSAGE("unseen style (active -> normal), " << queries.size() << " takes: P@1 " << p1 / n << ", P@10 " << p10 / n
-                                               << ", index recall vs exact " << recall / n);
+                                               << ", recall vs exact " << recall / n << ", " << on_index
+                                               << " answered by the index at recall "
+                                               << recall_on_index / static_cast<double>(on_index));
   CHECK(p1 / n >= 0.95);
   CHECK(p10 / n >= 0.95);
   CHECK(recall / n >= 0.99);
+  CHECK(on_index * 4 >= queries.size());  // measured: 173 of 365
+  CHECK(recall_on_index / static_cast<double>(on_index) >= 0.99);
   // eval --queries over the same files, labelled by their names, scores them
   // as counted above.
   EvalOptions eo;
@@ -423,6 +464,7 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
   auto ev = db->evaluate(eo);
   REQUIRE_MESSAGE(ev.ok(), ev.status().ToString());
   CHECK(ev->path == "dri");
+  CHECK(ev->fallbacks == queries.size() - on_index);
   CHECK(ev->overall.queries == queries.size());
   CHECK(ev->skipped_queries == 0);
   CHECK(ev->failures.empty());

@@ -92,6 +92,7 @@ struct QueryStats {
   // ids: the lookup); seconds_total includes both.
   double seconds_load = 0, seconds_embed = 0, seconds_search = 0, seconds_total = 0;
   float residual = 0;            // query's extension residual (new clips)
+  std::uint32_t query_frames = 0;  // the query's embedded length (frames at the model's rate)
   double hub_weight = 0;         // the k-NN hub reduction weight used (0: plain distance)
   // The index paths' check of their own answers (0 on the scan paths):
   // reference clips (distance known) that belong among the answers but are
@@ -99,10 +100,14 @@ struct QueryStats {
   // (> the index's slack: a bound overshot an answer's true distance).
   std::uint64_t references_missed = 0;
   double answer_slack_needed = 0;
-  // mode auto only: the index's check failed (a reference missed, or an
-  // answer needed more than 0.9 of the slack) and the answers are the exact
-  // scan's (path "exact_scan"; distances and counts of both passes).
-  bool fallback = false;
+  // Mode auto only, why the exact scan answered although the index could
+  // have (path "exact_scan"; "" when it did not): "query_length", the
+  // query's length in frames is outside the 1st-99th percentiles of the
+  // indexed clips' (the lengths the slack was calibrated on; the index is
+  // not tried), or "answer_check", the index's check of its answers failed
+  // (a reference missed, or answers that needed more than 0.9 of the
+  // slack; distances and counts are of both passes).
+  std::string fallback;
 };
 
 struct QueryResult {
