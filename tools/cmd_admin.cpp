@@ -152,6 +152,7 @@ void cmd_stats(const AdminArgs& a) {
   j["drift_advice"] = s.drift_advice;
   j["index"] = {{"references", s.references}, {"mean_far", s.mean_far_size}, {"mean_near", s.mean_near_size},
                 {"slack", s.index_slack},
+                {"query_frames", {s.index_query_frames_lo, s.index_query_frames_hi}},
                 {"hub_neighbors", s.hub_neighbors},
                 {"hub_weight", s.hub_weight},
                 {"clips_without_hub_radius", s.clips_without_hub_radius}};
@@ -175,6 +176,9 @@ void cmd_stats(const AdminArgs& a) {
               "distance %s\n",
               s.model_version, s.index_version, s.references, s.mean_far_size, s.mean_near_size, s.index_slack,
               static_cast<unsigned long long>(s.clips_since_index), s.distance.c_str());
+  if (s.index_version && s.index_slack > 0)
+    std::printf("index answers queries of %u-%u frames (at the model's rate; others: the exact scan)\n",
+                s.index_query_frames_lo, s.index_query_frames_hi);
   if (s.hub_neighbors > 0)
     std::printf("hub reduction: weight %g, radii from %u neighbours, %llu clips on the median radius (added since)\n",
                 s.hub_weight, s.hub_neighbors, static_cast<unsigned long long>(s.clips_without_hub_radius));

@@ -231,6 +231,8 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
   if (s.index) {
     out.references = static_cast<std::uint32_t>(s.index->dri.references.size());
     out.index_slack = s.index->dri.params.slack;
+    out.index_query_frames_lo = s.index->query_frames_lo;
+    out.index_query_frames_hi = s.index->query_frames_hi;
     out.hub_neighbors = s.index->dri.hub_neighbors;
     out.hub_weight = s.index->dri.hub_weight;
     if (out.hub_neighbors > 0)

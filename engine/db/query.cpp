@@ -157,7 +157,9 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   // The slack was calibrated on stored clips as queries: a query much
   // shorter or longer than nearly all of them meets bounds that were never
   // measured for it (DTW's path sum grows with the longer sequence's length).
-  if (params.mode == "auto" && *path == Path::kDri &&
+  // (A metric at slack 0 has exact bounds for any query.)
+  const double index_slack = !index_usable ? 0 : params.slack >= 0 ? params.slack : st.index->dri.params.slack;
+  if (params.mode == "auto" && *path == Path::kDri && index_slack > 0 &&
       (qv.frames < st.index->query_frames_lo || qv.frames > st.index->query_frames_hi)) {
     path = Path::kExact;
     result.stats.fallback = "query_length";
@@ -294,9 +296,8 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     // queries like the stored clips. Where this query's own answers show
     // those bounds failing, auto answers by the exact scan instead (the
     // counts then cover both passes).
-    const double slack = params.slack >= 0 ? params.slack : idx.dri.params.slack;
     if (params.mode == "auto" &&
-        (qs.references_missed > 0 || qs.answer_slack_needed > kFallbackSlackShare * slack)) {
+        (qs.references_missed > 0 || qs.answer_slack_needed > kFallbackSlackShare * index_slack)) {
       result.stats.fallback = "answer_check";
       scan(Path::kExact);
     }

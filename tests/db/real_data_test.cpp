@@ -107,6 +107,36 @@ std::unique_ptr<Database> bandai_db(const std::filesystem::path& file, const std
   return std::move(db).value();
 }
 
+// A CMU BVH file with its motion repeated `times` times (CMU files may be
+// rewritten; the result goes to a temporary folder).
+std::filesystem::path repeated_bvh(const std::filesystem::path& source, int times, const std::filesystem::path& out) {
+  std::ifstream in(source);
+  REQUIRE(in.good());
+  std::vector<std::string> header, frames;
+  std::string line, frame_time;
+  bool motion = false;
+  while (std::getline(in, line)) {
+    if (!line.empty() && line.back() == '\r') line.pop_back();
+    if (!motion) {
+      header.push_back(line);
+      motion = line.rfind("MOTION", 0) == 0;
+    } else if (line.rfind("Frames:", 0) == 0) {
+    } else if (line.rfind("Frame Time:", 0) == 0) {
+      frame_time = line;
+    } else if (!line.empty()) {
+      frames.push_back(line);
+    }
+  }
+  REQUIRE(!frames.empty());
+  std::ofstream o(out);
+  for (const auto& h : header) o << h << "\n";
+  o << "Frames: " << frames.size() * static_cast<std::size_t>(times) << "\n" << frame_time << "\n";
+  for (int t = 0; t < times; ++t)
+    for (const auto& f : frames) o << f << "\n";
+  REQUIRE(o.good());
+  return out;
+}
+
 }  // namespace
 
 TEST_CASE("real data: every clip imports with its tags and verify is clean") {
@@ -170,6 +200,13 @@ TEST_CASE("real data: with ERP (a metric) the index answers exactly like the exa
     auto d = r.db->knn(q, 10, dri);
     REQUIRE_MESSAGE(a.ok(), a.status().ToString());
     REQUIRE_MESSAGE(d.ok(), d.status().ToString());
+    // Exact bounds: the check never fails, and auto keeps every query on the index.
+    CHECK(d->stats.references_missed == 0);
+    CHECK(d->stats.answer_slack_needed == 0);
+    auto automatic = r.db->knn(q, 10, {});
+    REQUIRE(automatic.ok());
+    CHECK(automatic->stats.path == "dri");
+    CHECK(automatic->stats.fallback.empty());
     REQUIRE(a->hits.size() == d->hits.size());
     for (std::size_t i = 0; i < a->hits.size(); ++i) {
       CHECK(a->hits[i].id == d->hits[i].id);
@@ -188,6 +225,19 @@ TEST_CASE("real data: with ERP (a metric) the index answers exactly like the exa
     ++compared;
   }
   CHECK(compared > 0);
+  {  // a take far longer than every stored clip stays on the index too
+    TempDir dir;
+    QueryInput q;
+    q.file = repeated_bvh(mocapdb::testing::require_data_dir() / "cmu" / "bvh" / "131_02.bvh", 32, dir / "x32.bvh");
+    auto a = r.db->knn(q, 10, exact);
+    auto automatic = r.db->knn(q, 10, {});
+    REQUIRE(a.ok());
+    REQUIRE(automatic.ok());
+    CHECK(automatic->stats.path == "dri");
+    CHECK(automatic->stats.fallback.empty());
+    REQUIRE(a->hits.size() == automatic->hits.size());
+    for (std::size_t i = 0; i < a->hits.size(); ++i) CHECK(a->hits[i].id == automatic->hits[i].id);
+  }
   // Back to DTW (the other tests expect it).
   b.distance = "dtw";
   REQUIRE(r.db->build(b).ok());
@@ -271,36 +321,6 @@ TEST_CASE("real data: index answers are the same on one core and on several") {
   CHECK(r.db->knn(q, 5, bad).status().IsInvalidArgument());
   bad.threads = 100000;  // would be a thread (and scratch) per unit
   CHECK(r.db->knn(q, 5, bad).status().IsInvalidArgument());
-}
-
-// A CMU BVH file with its motion repeated `times` times (CMU files may be
-// rewritten; the result goes to a temporary folder).
-std::filesystem::path repeated_bvh(const std::filesystem::path& source, int times, const std::filesystem::path& out) {
-  std::ifstream in(source);
-  REQUIRE(in.good());
-  std::vector<std::string> header, frames;
-  std::string line, frame_time;
-  bool motion = false;
-  while (std::getline(in, line)) {
-    if (!line.empty() && line.back() == '\r') line.pop_back();
-    if (!motion) {
-      header.push_back(line);
-      motion = line.rfind("MOTION", 0) == 0;
-    } else if (line.rfind("Frames:", 0) == 0) {
-    } else if (line.rfind("Frame Time:", 0) == 0) {
-      frame_time = line;
-    } else if (!line.empty()) {
-      frames.push_back(line);
-    }
-  }
-  REQUIRE(!frames.empty());
-  std::ofstream o(out);
-  for (const auto& h : header) o << h << "\n";
-  o << "Frames: " << frames.size() * static_cast<std::size_t>(times) << "\n" << frame_time << "\n";
-  for (int t = 0; t < times; ++t)
-    for (const auto& f : frames) o << f << "\n";
-  REQUIRE(o.good());
-  return out;
 }
 
 void check_same_answers(const QueryResult& a, const QueryResult& b) {

@@ -69,6 +69,9 @@ void check_same_index(const db::SearchState& a, const db::SearchState& b) {
   CHECK(x.endpoints.frames == y.endpoints.frames);
   CHECK(x.endpoints.values == y.endpoints.values);
   CHECK(x.endpoints.size() == x.dri.rows.size());
+  CHECK(x.query_frames_lo == y.query_frames_lo);
+  CHECK(x.query_frames_hi == y.query_frames_hi);
+  if (!x.dri.rows.empty()) CHECK(x.query_frames_lo <= x.query_frames_hi);
   CHECK(x.refs.size() == y.refs.size());
 }
 
