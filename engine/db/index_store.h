@@ -12,6 +12,7 @@
 #include <memory>
 #include <optional>
 #include <unordered_map>
+#include <utility>
 #include <vector>
 
 #include "engine/db/embedding_model.h"
@@ -46,14 +47,19 @@ struct IndexState {
   // Hub radius of every sequence of the search state, by its position in
   // SearchState::seqs (the exact scan's hub reduction; load/refresh_search_state).
   std::vector<float> hub_by_seq;
-  // Half the 1st and the 99th percentile of the indexed clips' lengths in
-  // frames (load/refresh_search_state): about the lengths of the queries the
-  // slack was calibrated on (stored clips). Mode auto scans queries outside.
+  // query_frames_range of the indexed clips' lengths (load and
+  // refresh_search_state: the rows at that snapshot, clips inserted since
+  // the build included): about the lengths of the queries the slack was
+  // calibrated on (stored clips). Mode auto scans DTW queries outside.
   std::uint32_t query_frames_lo = 0, query_frames_hi = 0xFFFFFFFFu;
   std::vector<RefSeq> refs;
   std::uint64_t build_clip_count = 0;
   std::int64_t built_unix = 0;
 };
+
+// Half the 1st and the 99th percentile (nearest rank) of `frames`, the
+// clips' lengths; {0, UINT32_MAX} when there are none.
+std::pair<std::uint32_t, std::uint32_t> query_frames_range(std::vector<std::uint32_t> frames);
 
 std::string encode_index_record(const IndexState& s);
 Status decode_index_record(std::string_view bytes, IndexState& out);

@@ -35,14 +35,6 @@ double batch_min_seconds() {
   return end != value && seconds >= 0 ? seconds : kDefault;
 }
 
-// auto answers by the exact scan when the index's answers needed more than
-// this share of the slack (QueryStats::fallback "answer_check", docs/INDEX.md, session 16):
-// the answers are a sample of the neighbours, so bounds that came this
-// close to failing on them have failed on others. On the dev data 0.7 % of
-// leave-one-out queries reach it; of queries made by repeating a clip 3-8
-// times, those that lost neighbours.
-constexpr double kFallbackSlackShare = 0.9;
-
 enum class Path { kExact, kNaive, kDri, kOneWay };
 
 Result<Path> choose_path(const std::string& mode, bool index_usable) {
@@ -157,9 +149,9 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   // The slack was calibrated on stored clips as queries: a query much
   // shorter or longer than nearly all of them meets bounds that were never
   // measured for it (DTW's path sum grows with the longer sequence's length).
-  // (A metric at slack 0 has exact bounds for any query.)
+  // (A metric's bounds hold for any query.)
   const double index_slack = !index_usable ? 0 : params.slack >= 0 ? params.slack : st.index->dri.params.slack;
-  if (params.mode == "auto" && *path == Path::kDri && index_slack > 0 &&
+  if (params.mode == "auto" && *path == Path::kDri && !distance::is_metric(dp.kind) &&
       (qv.frames < st.index->query_frames_lo || qv.frames > st.index->query_frames_hi)) {
     path = Path::kExact;
     result.stats.fallback = "query_length";
@@ -296,8 +288,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     // queries like the stored clips. Where this query's own answers show
     // those bounds failing, auto answers by the exact scan instead (the
     // counts then cover both passes).
-    if (params.mode == "auto" &&
-        (qs.references_missed > 0 || qs.answer_slack_needed > kFallbackSlackShare * index_slack)) {
+    if (params.mode == "auto" && index::answer_check_failed(qs, index_slack)) {
       result.stats.fallback = "answer_check";
       scan(Path::kExact);
     }

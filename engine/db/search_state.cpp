@@ -1,4 +1,5 @@
 #include <algorithm>
+#include <cmath>
 
 #include "engine/db/format.h"
 #include "engine/db/index_store.h"
@@ -119,18 +120,9 @@ void set_query_frames_range(const SearchState& s, IndexState& idx) {
     const std::uint32_t pos = s.seq_of(row.clip);
     if (pos != SearchState::kNoSeq) frames.push_back(s.seqs.view(pos).frames);
   }
-  if (frames.empty()) return;
-  const auto at = [&](double q) {
-    const std::size_t i = static_cast<std::size_t>(q * static_cast<double>(frames.size() - 1));
-    std::nth_element(frames.begin(), frames.begin() + static_cast<std::ptrdiff_t>(i), frames.end());
-    return frames[i];
-  };
-  // Half the 1st percentile below: a short query's path sums grow with the
-  // stored clip's length, as the calibration queries' do, and measured
-  // 0.98-0.99 recall down to there; a long one's grow with its own length
-  // (docs/INDEX.md, session 16).
-  idx.query_frames_lo = at(0.01) / 2;
-  idx.query_frames_hi = at(0.99);
+  const auto range = query_frames_range(std::move(frames));
+  idx.query_frames_lo = range.first;
+  idx.query_frames_hi = range.second;
 }
 
 }  // namespace
@@ -260,6 +252,23 @@ Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::R
   }
   if (old.index) MOCAPDB_RETURN_IF_ERROR(refresh_index(txn, t, *old.index, ids, *s));
   return std::shared_ptr<const SearchState>(std::move(s));
+}
+
+std::pair<std::uint32_t, std::uint32_t> query_frames_range(std::vector<std::uint32_t> frames) {
+  if (frames.empty()) return {0, 0xFFFFFFFFu};
+  // Nearest rank: the smallest length with at least a share q of the clips
+  // at or below it (so on up to 100 clips the 99th percentile is the longest).
+  const auto at = [&](double q) {
+    const std::size_t rank = static_cast<std::size_t>(std::ceil(q * static_cast<double>(frames.size())));
+    const std::size_t i = std::max<std::size_t>(rank, 1) - 1;
+    std::nth_element(frames.begin(), frames.begin() + static_cast<std::ptrdiff_t>(i), frames.end());
+    return frames[i];
+  };
+  // Half the 1st percentile below: a short query's path sums grow with the
+  // stored clip's length, as the calibration queries' do, and measured
+  // 0.98-0.99 recall down to there; a long one's grow with its own length
+  // (docs/INDEX.md, session 16).
+  return {at(0.01) / 2, at(0.99)};
 }
 
 }  // namespace mocapdb::db

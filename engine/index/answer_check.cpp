@@ -20,9 +20,13 @@ AnswerCheck check_answers(const DriIndex& idx, const RefColumns& cols, std::span
                           const QueryOptions& options, size_t k, double eps,
                           const std::vector<Hit>& hits) {
   AnswerCheck out;
-  // The answers' own reference bounds against their exact distances.
-  for (const Hit& h : hits) {
-    if (h.by_upper_bound) continue;  // no exact distance
+  // The nearest answers' own reference bounds against their exact
+  // distances: as many as the calibration's neighbours per query (farther
+  // answers need more slack by nature, so a maximum over all of a large k
+  // or radius would say nothing about this query).
+  for (size_t i = 0; i < std::min(hits.size(), kAnswersChecked); ++i) {
+    const Hit& h = hits[i];
+    if (h.by_upper_bound && !options.exact_distance_for_upper_bound_hits) continue;  // its distance is the bound
     const ClipRow* row = find_row(idx, h.clip);
     if (row == nullptr) continue;
     for (size_t j = 0; j < qd.size(); ++j) {

@@ -48,13 +48,28 @@ struct QueryStats {
   // belong among the answers (within eps; nearer than the k-th answer, or
   // any when there are fewer than k) but are missing from them — each was
   // pruned by a bound that was not one (a metric, slack 0: always 0) —
-  // and the largest slack the answers' own lower bounds needed
-  // (max over answers s, references j of (|d(q,r_j) - d(r_j,s)| - d(q,s)) /
-  // max(...), > the slack used when a bound overshot an answer).
+  // and the largest slack the lower bounds of the kAnswersChecked nearest
+  // answers needed: max over them s and references j of (|a - b| - m (a + b)
+  // - d(q,s)) / max(a, b), a = d(q,r_j), b = d(r_j,s), m = kRoundingMargin
+  // (bounds.h); above the slack used when a bound overshot an answer.
   uint64_t references_missed = 0;
   double answer_slack_needed = 0;
   double seconds = 0;
 };
+
+// The answers check_answers measures answer_slack_needed on: the
+// calibration's neighbours per query (SlackCalibrationOptions::k).
+inline constexpr size_t kAnswersChecked = 10;
+
+// True when a query's check (the stats of an index query) says its answers
+// cannot be trusted at `slack`: a reference clip missed, or the nearest
+// answers needed more than kAnswerCheckSlackShare of the slack (they are a
+// sample of the neighbours: bounds that came within a tenth of failing on
+// them failed on others; docs/INDEX.md, session 16).
+inline constexpr double kAnswerCheckSlackShare = 0.9;
+inline bool answer_check_failed(const QueryStats& st, double slack) {
+  return st.references_missed > 0 || st.answer_slack_needed > kAnswerCheckSlackShare * slack;
+}
 
 struct Hit {
   ClipId clip = kNoClip;

@@ -88,8 +88,9 @@ inline bool hit_less(const Hit& a, const Hit& b) {
 inline void sort_hits(std::vector<Hit>& hits) { std::sort(hits.begin(), hits.end(), hit_less); }
 
 // What a query's answers say about the slack's bounds on this query
-// (QueryStats::references_missed, answer_slack_needed): `hits` sorted, of a
-// k-NN (k > 0) or a range query at eps (k = 0). O(M (N log N + |hits|)).
+// (QueryStats::references_missed, answer_slack_needed over the first
+// kAnswersChecked answers): `hits` sorted, of a k-NN (k > 0) or a range
+// query at eps (k = 0). O(M (log N + |hits|)).
 struct AnswerCheck {
   uint64_t references_missed = 0;
   double slack_needed = 0;

@@ -473,7 +473,8 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
   CHECK(p1 / n >= 0.95);
   CHECK(p10 / n >= 0.95);
   CHECK(recall / n >= 0.99);
-  CHECK(on_index * 4 >= queries.size());  // measured: 173 of 365
+  // Measured: 364 of 365 (at the 1st percentile itself, without the half: 173).
+  CHECK(on_index * 10 >= queries.size() * 9);
   CHECK(recall_on_index / static_cast<double>(on_index) >= 0.99);
   // eval --queries over the same files, labelled by their names, scores them
   // as counted above.

@@ -117,6 +117,18 @@ std::pair<std::shared_ptr<const db::SearchState>, std::shared_ptr<const db::Sear
   return {*cached, *full};
 }
 
+TEST_CASE("query_frames_range: half the 1st percentile to the 99th, by nearest rank") {
+  using db::query_frames_range;
+  CHECK(query_frames_range({}) == std::pair<std::uint32_t, std::uint32_t>{0, 0xFFFFFFFFu});
+  CHECK(query_frames_range({10}) == std::pair<std::uint32_t, std::uint32_t>{5, 10});
+  CHECK(query_frames_range({96, 63}) == std::pair<std::uint32_t, std::uint32_t>{31, 96});  // the longest is in
+  std::vector<std::uint32_t> hundred, two_hundred;
+  for (std::uint32_t i = 100; i >= 1; --i) hundred.push_back(i);
+  for (std::uint32_t i = 1; i <= 200; ++i) two_hundred.push_back(i + 20);
+  CHECK(query_frames_range(hundred) == std::pair<std::uint32_t, std::uint32_t>{0, 99});
+  CHECK(query_frames_range(two_hundred) == std::pair<std::uint32_t, std::uint32_t>{11, 218});
+}
+
 TEST_CASE("a state derived after each write equals a full load of the snapshot") {
   testing::TempDir dir;
   const auto clips = generate_clips(dir.path() / "clips", 40, 20261213);

@@ -192,7 +192,8 @@ TEST_CASE("Slack 1/2 is exact for squared Euclidean, which obeys d(x,z) <= 2 (d(
 // from the definition (dri_query.h, QueryStats::answer_slack_needed).
 double slack_needed_by(const DriIndex& idx, std::span<const float> qd, const std::vector<Hit>& hits) {
   double need = 0;
-  for (const Hit& h : hits) {
+  for (size_t i = 0; i < hits.size() && i < 10; ++i) {  // the nearest kAnswersChecked
+    const Hit& h = hits[i];
     const ClipRow* row = find_row(idx, h.clip);
     REQUIRE(row != nullptr);
     for (size_t j = 0; j < qd.size(); ++j) {
@@ -223,6 +224,9 @@ TEST_CASE("The answers' check: a missed reference clip is a lost answer, the sla
         options.exclude = kNoClip;
         q = make_query(cloud, rng);
       }
+      // Every other query filtered: ineligible references are never missed.
+      if (t % 2 == 1) options.filter = [](ClipId c) { return c % 3 != 0; };
+      else options.filter = nullptr;
       CAPTURE(slack);
       CAPTURE(t);
       const std::vector<float> qd = cloud.ref_dist(idx, q);
@@ -266,6 +270,22 @@ TEST_CASE("The answers' check: a missed reference clip is a lost answer, the sla
   CHECK(knn_flagged > 0);  // the test reaches both outcomes
   CHECK(range_flagged > 0);
   CHECK(over_slack > 0);
+}
+
+TEST_CASE("answer_check_failed: a missed reference, or answers that needed over 0.9 of the slack") {
+  QueryStats st;
+  CHECK_FALSE(answer_check_failed(st, 0.4));
+  CHECK_FALSE(answer_check_failed(st, 0));  // a metric's answers need nothing
+  st.answer_slack_needed = 0.89 * 0.4;
+  CHECK_FALSE(answer_check_failed(st, 0.4));
+  st.answer_slack_needed = 0.91 * 0.4;
+  CHECK(answer_check_failed(st, 0.4));
+  CHECK_FALSE(answer_check_failed(st, 0.5));
+  st.answer_slack_needed = 1e-9;
+  CHECK(answer_check_failed(st, 0));  // any overshoot at slack 0
+  st.answer_slack_needed = 0;
+  st.references_missed = 1;
+  CHECK(answer_check_failed(st, 0.99));
 }
 
 // A batch evaluator as a query's workers would run it: the round split over

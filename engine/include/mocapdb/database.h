@@ -171,9 +171,10 @@ struct EvalReport {
   // is not exact: fraction of exact top-k ids also returned.
   double recall_vs_exact = 1.0;
   std::string path;            // the chosen path (of the queries that did not fall back)
-  // Mode auto: queries the exact scan answered although the index could
-  // have (QueryStats::fallback: a query length the slack was not
-  // calibrated on, or a failed check of the index's answers).
+  // Mode auto: k-NN queries the exact scan answered although the index
+  // could have (QueryStats::fallback: a query length the slack was not
+  // calibrated on, or a failed check of the index's answers); the --range
+  // pass's are not counted.
   std::size_t fallbacks = 0;
   // The k-NN hub reduction weight the queries used (QueryStats::hub_weight);
   // the full ranking behind R-precision and mAP ranks by the same score.

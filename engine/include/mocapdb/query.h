@@ -94,19 +94,21 @@ struct QueryStats {
   float residual = 0;            // query's extension residual (new clips)
   std::uint32_t query_frames = 0;  // the query's embedded length (frames at the model's rate)
   double hub_weight = 0;         // the k-NN hub reduction weight used (0: plain distance)
-  // The index paths' check of their own answers (0 on the scan paths):
+  // The index paths' check of their own answers (0 when the index did not
+  // run; after an "answer_check" fallback, the index pass's values):
   // reference clips (distance known) that belong among the answers but are
-  // missing, and the largest slack an answer's reference bounds needed
-  // (> the index's slack: a bound overshot an answer's true distance).
+  // missing, and the largest slack the reference bounds of the 10 nearest
+  // answers needed (> the index's slack: a bound overshot an answer).
   std::uint64_t references_missed = 0;
   double answer_slack_needed = 0;
   // Mode auto only, why the exact scan answered although the index could
-  // have (path "exact_scan"; "" when it did not): "query_length", the
-  // query's length in frames is outside the 1st-99th percentiles of the
-  // indexed clips' (the lengths the slack was calibrated on; the index is
-  // not tried), or "answer_check", the index's check of its answers failed
-  // (a reference missed, or answers that needed more than 0.9 of the
-  // slack; distances and counts are of both passes).
+  // have (path "exact_scan"; "" when it did not): "query_length", a DTW
+  // query shorter than half the 1st percentile of the indexed clips'
+  // lengths in frames or longer than their 99th (about the lengths the
+  // slack was calibrated on; the index is not tried), or "answer_check",
+  // the index's check of its answers failed (a reference missed, or the
+  // nearest answers needed more than 0.9 of the slack; distances and
+  // counts are of both passes).
   std::string fallback;
 };
 
