@@ -176,7 +176,7 @@ void cmd_stats(const AdminArgs& a) {
               "distance %s\n",
               s.model_version, s.index_version, s.references, s.mean_far_size, s.mean_near_size, s.index_slack,
               static_cast<unsigned long long>(s.clips_since_index), s.distance.c_str());
-  if (s.index_version && s.index_slack > 0)
+  if (s.index_version && s.distance == "dtw")
     std::printf("index answers queries of %u-%u frames (at the model's rate; others: the exact scan)\n",
                 s.index_query_frames_lo, s.index_query_frames_hi);
   if (s.hub_neighbors > 0)

@@ -257,7 +257,7 @@ Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::R
 std::pair<std::uint32_t, std::uint32_t> query_frames_range(std::vector<std::uint32_t> frames) {
   if (frames.empty()) return {0, 0xFFFFFFFFu};
   // Nearest rank: the smallest length with at least a share q of the clips
-  // at or below it (so on up to 100 clips the 99th percentile is the longest).
+  // at or below it (so on up to 99 clips the 99th percentile is the longest).
   const auto at = [&](double q) {
     const std::size_t rank = static_cast<std::size_t>(std::ceil(q * static_cast<double>(frames.size())));
     const std::size_t i = std::max<std::size_t>(rank, 1) - 1;

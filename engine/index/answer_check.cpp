@@ -24,7 +24,10 @@ AnswerCheck check_answers(const DriIndex& idx, const RefColumns& cols, std::span
   // distances: as many as the calibration's neighbours per query (farther
   // answers need more slack by nature, so a maximum over all of a large k
   // or radius would say nothing about this query).
-  for (size_t i = 0; i < std::min(hits.size(), kAnswersChecked); ++i) {
+  // A k-NN of k >= the indexed clips prunes nothing (its radius stays
+  // infinite): its answers are exact whatever their bounds say.
+  const size_t measured = k > 0 && k >= idx.rows.size() ? 0 : std::min(hits.size(), kAnswersChecked);
+  for (size_t i = 0; i < measured; ++i) {
     const Hit& h = hits[i];
     if (h.by_upper_bound && !options.exact_distance_for_upper_bound_hits) continue;  // its distance is the bound
     const ClipRow* row = find_row(idx, h.clip);

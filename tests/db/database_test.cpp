@@ -242,7 +242,7 @@ TEST_CASE("a build under another distance or band rebuilds the index, so queries
   auto first = db->build(b);
   REQUIRE(first.ok());
   QueryInput q;
-  {  // a clip of the median length: auto scans queries of lengths the slack was not calibrated on
+  {  // a clip of the median length, well inside the lengths auto sends to the index
     auto clips = db->clips();
     REQUIRE(clips.ok());
     std::vector<ClipInfo> by_length = *clips;

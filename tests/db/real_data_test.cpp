@@ -332,7 +332,7 @@ void check_same_answers(const QueryResult& a, const QueryResult& b) {
 }
 
 // Measured on the dev data (docs/INDEX.md, session 16): a take 32 times as
-// long as CMU 131_02 (~6.6 min), many times longer than every stored clip,
+// long as CMU 131_02 (5.5 min), many times longer than every stored clip,
 // has DTW distances that grow with each reference's length, so the slack's
 // bounds drop its true neighbours; the index alone answered 0 of 10.
 TEST_CASE("real data: a query far longer than the stored clips is answered by the scan, and the index's check sees why") {
@@ -364,6 +364,11 @@ TEST_CASE("real data: a query far longer than the stored clips is answered by th
   CHECK(answer->stats.path == "exact_scan");
   CHECK(answer->stats.reference_distances == 0);  // the index was not tried
   check_same_answers(*answer, *truth);
+  QueryParams unsafe;  // DTW at slack 0: the length rule still applies
+  unsafe.slack = 0;
+  auto at_zero = r.db->knn(q, 10, unsafe);
+  REQUIRE(at_zero.ok());
+  CHECK(at_zero->stats.fallback == "query_length");
   // A range query too, at the exact 10th distance.
   const double eps = truth->hits.back().distance;
   auto range = r.db->range(q, eps, automatic);
@@ -398,6 +403,17 @@ TEST_CASE("real data: auto answers by the scan where the index's check of its an
       CHECK(u->stats.reference_distances > 0);  // the index ran first
       check_same_answers(*u, *e);
     }
+  }
+  // A k of every clip prunes nothing: never checked, never sent to the scan.
+  auto clips = r.db->clips();
+  REQUIRE(clips.ok());
+  for (ClipId id : sample_ids(*r.db, 10, 29)) {
+    QueryInput s;
+    s.id = id;
+    auto all = r.db->knn(s, clips->size() + 5, automatic);
+    REQUIRE(all.ok());
+    CHECK(all->stats.fallback != "answer_check");
+    CHECK(all->stats.answer_slack_needed == 0);
   }
   MESSAGE(fallbacks << " of " << queries << " stored-clip queries failed the check at the calibrated slack, "
           << unsafe_fallbacks << " at slack 0");
@@ -450,7 +466,7 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
     REQUIRE(e.ok());
     REQUIRE(r->hits.size() == 10);
     // Active takes are faster, so shorter: many lie below the 1st percentile
-    // of the stored (normal) takes' lengths and go to the scan.
+    // of the stored (normal) takes' lengths, but only one below half of it.
     CHECK(r->stats.path == (r->stats.fallback.empty() ? "dri" : "exact_scan"));
     on_index += r->stats.fallback.empty();
     std::set<ClipId> truth;

@@ -211,7 +211,7 @@ TEST_CASE("The answers' check: a missed reference clip is a lost answer, the sla
   std::set<ClipId> references;
   for (const Reference& r : idx.references) references.insert(r.clip);
   std::mt19937_64 rng(41);
-  size_t knn_lossy = 0, knn_flagged = 0, range_flagged = 0, over_slack = 0;
+  size_t knn_lossy = 0, knn_flagged = 0, range_flagged = 0, over_slack = 0, range_by_upper_bound = 0;
   for (const double slack : {0.0, 0.3}) {
     QueryOptions options;
     options.slack = slack;
@@ -257,6 +257,11 @@ TEST_CASE("The answers' check: a missed reference clip is a lost answer, the sla
       REQUIRE(range.ok());
       const std::vector<Hit> truth = brute_range(all, eps);
       if (st.references_missed > 0) CHECK(testing::recall(truth, *range) < 1.0);
+      // Hits the upper bound accepted have their distance recomputed (the
+      // default): measured like the others.
+      CHECK(st.answer_slack_needed == doctest::Approx(slack_needed_by(idx, qd, *range)).epsilon(1e-9));
+      range_by_upper_bound += std::any_of(range->begin(), range->begin() + std::min<std::ptrdiff_t>(10, static_cast<std::ptrdiff_t>(range->size())),
+                                          [](const Hit& h) { return h.by_upper_bound; });
       for (const Hit& h : truth)
         if (references.count(h.clip) && h.distance * (1 + 1e-5) < eps &&
             std::none_of(range->begin(), range->end(), [&](const Hit& g) { return g.clip == h.clip; }))
@@ -270,6 +275,7 @@ TEST_CASE("The answers' check: a missed reference clip is a lost answer, the sla
   CHECK(knn_flagged > 0);  // the test reaches both outcomes
   CHECK(range_flagged > 0);
   CHECK(over_slack > 0);
+  CHECK(range_by_upper_bound > 0);
 }
 
 TEST_CASE("answer_check_failed: a missed reference, or answers that needed over 0.9 of the slack") {

@@ -71,9 +71,9 @@ struct DatabaseStats {
   std::uint32_t references = 0;
   double mean_far_size = 0, mean_near_size = 0;
   double index_slack = 0;
-  // Query lengths (frames at the model's rate) mode auto sends to the index
-  // under a slack > 0; shorter or longer ones go to the exact scan
-  // (QueryStats::fallback "query_length").
+  // Query lengths (frames at the model's rate) mode auto sends to a DTW
+  // index; shorter or longer ones go to the exact scan (QueryStats::fallback
+  // "query_length"). Not applied under a metric distance.
   std::uint32_t index_query_frames_lo = 0, index_query_frames_hi = 0;
   // Hub reduction: k_r of the stored radii (0 = none), the queries' default
   // weight, and the indexed clips without a radius of their own (inserted
