@@ -122,10 +122,10 @@ struct QueryOptions {
   // Optional: evaluates several candidates at once (e.g. on several cores):
   // out[i] = dist(clips[i], abandon_above) for every i, in any order or
   // concurrently. Without it each distance is computed in turn. k-NN visits
-  // its candidates in rounds of kRound whether or not this is given: a round
-  // is fixed before any of its distances, and hits are taken in visit order,
-  // so the answers are the same with it, without it and for any number of
-  // threads behind it (a distance abandoned at a looser radius changes only
+  // its candidates in rounds of kRound (row_order_round in row order)
+  // whether or not this is given: a round is fixed before any of its
+  // distances, and hits are taken in visit order, so the answers are the
+  // same with it, without it and for any number of threads behind it (a distance abandoned at a looser radius changes only
   // how a rejection is counted: abandoned, or pruned by the caller's
   // bounds). k-NN evaluates its first two rounds in turn (most queries end
   // there), then hands over each round that batch_min_seconds lets go;
@@ -158,6 +158,12 @@ struct QueryOptions {
   // for any thread count). row_order_after = SIZE_MAX: bound order only.
   size_t row_order_after = 256;
   size_t row_order_min = 2048;
+  // Rounds in row order hold up to row_order_round candidates (kRound
+  // before): a round is the unit handed to distance_batch, and at kRound a
+  // handover cost the workers' wake-up on every 16 candidates (50 000 clips,
+  // 2 cores: p95 18.7-18.9 -> 15.9-16.2 ms, docs/INDEX.md session 17). A
+  // constant, so the answers do not depend on the thread count.
+  size_t row_order_round = 1024;
   // k-NN only: a round goes to distance_batch only when it is expected to
   // take at least this long in turn (its size x the mean time per distance
   // of the rounds evaluated in turn so far, measured with a steady clock):

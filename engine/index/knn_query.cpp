@@ -208,7 +208,7 @@ class KnnSearch {
     }
   }
 
-  // Rounds of up to kRound candidates, each fixed (sets, lower bound against
+  // Rounds of up to kRound candidates (row_order_round in row order), each fixed (sets, lower bound against
   // the radius at its start) before any of its distances: the answers then
   // do not depend on how a round is evaluated (dri_query.h, distance_batch).
   void visit_candidates(QueryStats& st) {
@@ -219,7 +219,10 @@ class KnnSearch {
     while (next < n) {
       const double round_radius = radius_;
       round_.clear();
-      while (round_.size() < kRound && next < n) {
+      // Row order: the radius is near its final value, and one round is
+      // the unit the caller's workers share, so rounds are longer there.
+      const size_t round_size = row_order_ ? std::max<size_t>(1, options_.row_order_round) : kRound;
+      while (round_.size() < round_size && next < n) {
         sort_through(next);
         const Candidate& cand = candidates_[next];
         if (sets_ && sets_->dropped(cand.row)) {

@@ -63,6 +63,7 @@ void check_queries(const PointCloud& cloud, const DriIndex& idx, uint64_t seed, 
     if (t % 4 >= 2) {  // k-NN tries row order after its first round:
       options.row_order_after = 1;  // taken (2, 3, 10, 11), or declined with candidates left (6, 7)
       options.row_order_min = t % 8 < 4 ? 0 : SIZE_MAX;
+      if (t % 8 == 3) options.row_order_round = 7;  // several rounds in row order
     }
     if (t % 2 == 1) {
       options.columns = &columns;

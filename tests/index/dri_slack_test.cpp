@@ -344,6 +344,7 @@ TEST_CASE("Candidate rounds evaluated at once, on any number of threads, answer 
       // rounds after the switch are fixed as before.
       in_turn.row_order_after = t % 2 ? 1 : SIZE_MAX;
       in_turn.row_order_min = 0;
+      in_turn.row_order_round = t % 4 == 1 ? QueryOptions::kRound : QueryOptions{}.row_order_round;
       const Point q = make_query(cloud, rng);
       const std::vector<float> qd = cloud.ref_dist(*idx, q);
       const QueryDistance dist = cloud.to(q);
