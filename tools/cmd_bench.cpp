@@ -82,6 +82,7 @@ struct BenchQueryArgs {
   int threads = 0;
   double hub_weight = -1;  // every mode's QueryParams::hub_weight (< 0: the index's default)
   bool kernel = true;      // the DTW kernel section after the table
+  std::vector<std::string> tags, not_tags;  // every mode's tag filter (QueryParams::tag_filter / tag_exclude)
   std::vector<std::string> modes{"naive", "exact", "one_way", "dri"};
 };
 
@@ -109,6 +110,8 @@ void cmd_bench_query(const BenchQueryArgs& a) {
   std::shuffle(ids.begin(), ids.end(), rng);
   ids.resize(std::min(a.queries, ids.size()));
   const bool range = a.range >= 0;
+  const auto filter = parse_tags(a.tags);
+  const auto exclude = parse_tag_list(a.not_tags);
   char workload[64];
   if (range)
     std::snprintf(workload, sizeof workload, "range eps=%g", a.range);
@@ -120,6 +123,12 @@ void cmd_bench_query(const BenchQueryArgs& a) {
               static_cast<unsigned long long>(a.seed), workload, a.distance.empty() ? stats.distance.c_str() : a.distance.c_str(),
               stats.index_version, stats.references, a.threads > 0 ? std::to_string(a.threads).c_str() : "all",
               a.hub_weight < 0 ? "the index's" : std::to_string(a.hub_weight).c_str());
+  if (!a.tags.empty() || !a.not_tags.empty()) {
+    std::string text;
+    for (const auto& t : a.tags) text += " --tag " + t;
+    for (const auto& t : a.not_tags) text += " --not-tag " + t;
+    std::printf("filter:%s\n", text.c_str());
+  }
   // Modes are interleaved per query (in an order that rotates with the
   // query) so that load from other processes falls on every mode alike.
   std::vector<ModeResult> results;
@@ -149,6 +158,8 @@ void cmd_bench_query(const BenchQueryArgs& a) {
       p.threads = m.threads;
       p.distance = a.distance;
       p.hub_weight = a.hub_weight;
+      p.tag_filter = filter;
+      p.tag_exclude = exclude;
       QueryInput q;
       q.id = ids[i];
       double t0 = now_seconds();
@@ -212,7 +223,7 @@ void cmd_bench_query(const BenchQueryArgs& a) {
   }
   for (const auto& m : results)
     if (m.fallbacks > 0)
-      std::printf("%s: %zu of %zu queries answered by the exact scan (their length, or the index's check of its answers)\n",
+      std::printf("%s: %zu of %zu queries answered by the exact scan (their length, the tag filter, or the index's check of its answers)\n",
                   m.mode.c_str(), m.fallbacks, ids.size());
   if (a.kernel) {
     db.reset();  // the kernel section opens the file's storage itself
@@ -252,6 +263,8 @@ void add_bench_commands(CLI::App& app) {
       ->capture_default_str();
   bq->add_option("--hub-weight", qa->hub_weight, "k-NN hub reduction weight of every mode (< 0: the index's default)")
       ->capture_default_str();
+  bq->add_option("--tag", qa->tags, "key=value: every mode's queries keep only clips with this tag (repeatable)");
+  bq->add_option("--not-tag", qa->not_tags, "key=value: every mode's queries never return a clip with this tag (repeatable)");
   bq->add_flag("!--no-kernel", qa->kernel, "skip the DTW kernel section (ns per cell vs a scalar baseline)");
   bq->callback([qa] { cmd_bench_query(*qa); });
   add_bench_augment_command(*bench);

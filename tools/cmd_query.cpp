@@ -103,7 +103,8 @@ void cmd_query(QueryArgs& a) {
         r->stats.fallback == "answer_check" ? r->stats.path + " (the index's bounds failed on this query's answers)"
         : r->stats.fallback == "query_length"
             ? r->stats.path + " (a query length the index's slack was not calibrated on)"
-            : r->stats.path;
+        : r->stats.fallback == "tag_filter" ? r->stats.path + " (the tag filter keeps too few clips for the index)"
+                                            : r->stats.path;
     std::printf("query %s: %zu hits (%s, %llu distances, %.2f ms%s)\n", query_json(q).dump(-1, ' ', false, kJsonReplace).c_str(), r->hits.size(),
                 path.c_str(), static_cast<unsigned long long>(r->stats.distances_computed),
                 r->stats.seconds_total * 1e3,
@@ -223,7 +224,7 @@ void cmd_eval(EvalArgs& a) {
   std::printf("path %s: %.3f ms/query mean, %.3f ms p95, %.1f distances/query, recall vs exact %.4f, hub weight %g%s\n",
               r.path.c_str(), r.mean_query_seconds * 1e3, r.p95_query_seconds * 1e3, r.mean_distances_computed,
               r.recall_vs_exact, r.hub_weight,
-              r.fallbacks ? (", " + std::to_string(r.fallbacks) + " answered by the exact scan (their length, or the index's check of its answers)").c_str()
+              r.fallbacks ? (", " + std::to_string(r.fallbacks) + " answered by the exact scan (their length, the tag filter, or the index's check of its answers)").c_str()
                           : "");
   if (a.misses) {
     std::printf("%zu queries whose first answer is of another class:\n", r.misses.size());

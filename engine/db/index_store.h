@@ -9,7 +9,10 @@
 #pragma once
 
 #include <cstdint>
+#include <map>
 #include <memory>
+#include <mutex>
+#include <string>
 #include <optional>
 #include <unordered_map>
 #include <utility>
@@ -97,6 +100,24 @@ struct SearchState {
   std::optional<IndexState> index;                  // when an index of the current model exists
   bool derived = false;                             // made by refresh_search_state (stats, tests)
   std::uint32_t derivations = 0;                    // refreshes since the last full load
+
+  // 1 for every position in seqs whose clip carries every tag of `keep`
+  // and none of `drop` (a clip without a record: 0). From postings built on
+  // the first call (thread-safe: std::call_once), so a filter costs a pass
+  // over the positions that carry its tags, not a clip-record lookup per
+  // clip (at 50 000 clips that lookup was ~4.5 ms per query).
+  std::vector<std::uint8_t> tag_mask(const std::map<std::string, std::string>& keep,
+                                     const std::vector<std::pair<std::string, std::string>>& drop) const;
+
+ private:
+  struct TagPostings {
+    std::vector<std::uint8_t> known;  // by position in seqs: the clip has a record
+    // key -> value -> positions in seqs, ascending.
+    std::unordered_map<std::string, std::unordered_map<std::string, std::vector<std::uint32_t>>> by_tag;
+  };
+  const TagPostings& tag_postings() const;
+  mutable std::once_flag tag_postings_once_;
+  mutable TagPostings tag_postings_;
 };
 Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
                                                              const StateRec& state,

@@ -1,6 +1,7 @@
 // knn / range: embed the query (stored clip or new file), then one of the
 // search paths: the index (DRI), the one-way reference baseline, the cascaded
 // exact scan (the oracle) or the naive scan.
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -35,6 +36,13 @@ double batch_min_seconds() {
   return end != value && seconds >= 0 ? seconds : kDefault;
 }
 
+// Mode auto under a tag filter (run_query): the index answers a DTW k-NN
+// only when the filter keeps at least 90 % of the clips, anything else
+// when it keeps at least 25 % (the scan's cost falls with the share, the
+// index's bounds pass does not).
+constexpr double kFilterShareForDtwKnn = 0.9;
+constexpr double kFilterShareForIndex = 0.25;
+
 enum class Path { kExact, kNaive, kDri, kOneWay };
 
 Result<Path> choose_path(const std::string& mode, bool index_usable) {
@@ -61,18 +69,6 @@ const char* path_name(Path p) {
 }
 
 // QueryParams::tag_filter and tag_exclude: every filter tag, no excluded one.
-bool tags_match(const ClipInfo& c, const QueryParams& params) {
-  for (const auto& [k, v] : params.tag_filter) {
-    auto it = c.tags.find(k);
-    if (it == c.tags.end() || it->second != v) return false;
-  }
-  for (const auto& [k, v] : params.tag_exclude) {
-    auto it = c.tags.find(k);
-    if (it != c.tags.end() && it->second == v) return false;
-  }
-  return true;
-}
-
 }  // namespace
 
 Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, double eps, const QueryParams& params,
@@ -135,13 +131,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   result.stats.query_frames = qv.frames;
 
   std::vector<std::uint8_t> mask;
-  if (!params.tag_filter.empty() || !params.tag_exclude.empty()) {
-    mask.assign(st.seqs.size(), 0);
-    for (std::size_t i = 0; i < st.seqs.size(); ++i) {
-      auto it = st.clips.find(st.seqs.id(i));
-      mask[i] = it != st.clips.end() && tags_match(it->second, params);
-    }
-  }
+  if (!params.tag_filter.empty() || !params.tag_exclude.empty()) mask = st.tag_mask(params.tag_filter, params.tag_exclude);
   const bool index_usable = st.index && st.index->kind == dp.kind &&
                             (dp.kind != distance::DistanceKind::kDtw || st.index->dparams.band == dp.band);
   auto path = choose_path(params.mode, index_usable);
@@ -155,6 +145,21 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
       (qv.frames < st.index->query_frames_lo || qv.frames > st.index->query_frames_hi)) {
     path = Path::kExact;
     result.stats.fallback = "query_length";
+  }
+  // A tag filter: the index's bounds pass reads every indexed row whatever
+  // the filter keeps, the exact scan only the kept clips; and a DTW k-NN's
+  // slack was calibrated on unfiltered queries, whose k-th neighbour a
+  // filter moves farther away, where the bounds fail more often (50 000
+  // clips: recall 0.92 at a filter keeping 48 %, 0.97 at 85 %, 0.996 at
+  // 93 %; docs/INDEX.md, session 17).
+  if (params.mode == "auto" && *path == Path::kDri && !mask.empty()) {
+    const auto kept = static_cast<double>(std::count(mask.begin(), mask.end(), std::uint8_t{1}));
+    const double share = st.seqs.size() == 0 ? 1.0 : kept / static_cast<double>(st.seqs.size());
+    const bool recall_rule = k > 0 && !distance::is_metric(dp.kind);
+    if (share < (recall_rule ? kFilterShareForDtwKnn : kFilterShareForIndex)) {
+      path = Path::kExact;
+      result.stats.fallback = "tag_filter";
+    }
   }
   // Hub reduction: the stored radii were measured under the index's distance.
   const bool hubs_usable = index_usable && st.index->dri.hub_neighbors > 0;
@@ -261,9 +266,9 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
       else cascade.prefetch(pos);
     };
     if (!params.tag_filter.empty() || !params.tag_exclude.empty())
-      qo.filter = [&](ClipId c) {
-        auto it = st.clips.find(c);
-        return it != st.clips.end() && tags_match(it->second, params);
+      qo.filter = [&](ClipId c) {  // indexed clips without a current embedding are no answer either way
+        const std::uint32_t pos = st.seq_of(c);
+        return pos != SearchState::kNoSeq && mask[pos] != 0;
       };
     index::QueryStats qs;
     Result<std::vector<index::Hit>> hits = Status::Aborted("unset");

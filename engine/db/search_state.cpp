@@ -127,6 +127,48 @@ void set_query_frames_range(const SearchState& s, IndexState& idx) {
 
 }  // namespace
 
+const SearchState::TagPostings& SearchState::tag_postings() const {
+  std::call_once(tag_postings_once_, [this] {
+    TagPostings p;
+    p.known.assign(seqs.size(), 0);
+    for (std::size_t i = 0; i < seqs.size(); ++i) {
+      const auto it = clips.find(seqs.id(i));
+      if (it == clips.end()) continue;
+      p.known[i] = 1;
+      for (const auto& [key, value] : it->second.tags) p.by_tag[key][value].push_back(static_cast<std::uint32_t>(i));
+    }
+    tag_postings_ = std::move(p);
+  });
+  return tag_postings_;
+}
+
+std::vector<std::uint8_t> SearchState::tag_mask(const std::map<std::string, std::string>& keep,
+                                                const std::vector<std::pair<std::string, std::string>>& drop) const {
+  const TagPostings& p = tag_postings();
+  static const std::vector<std::uint32_t> kNone;
+  const auto positions = [&p](const std::string& key, const std::string& value) -> const std::vector<std::uint32_t>& {
+    const auto k = p.by_tag.find(key);
+    if (k == p.by_tag.end()) return kNone;
+    const auto v = k->second.find(value);
+    return v == k->second.end() ? kNone : v->second;
+  };
+  std::vector<std::uint8_t> mask;
+  if (keep.empty()) {
+    mask = p.known;
+  } else {
+    // Positions counted once per kept tag (a map: each key once): eligible
+    // when every one of them counted it.
+    std::vector<std::uint32_t> count(seqs.size(), 0);
+    for (const auto& [key, value] : keep)
+      for (std::uint32_t i : positions(key, value)) ++count[i];
+    mask.assign(seqs.size(), 0);
+    for (std::size_t i = 0; i < mask.size(); ++i) mask[i] = count[i] == keep.size();
+  }
+  for (const auto& [key, value] : drop)
+    for (std::uint32_t i : positions(key, value)) mask[i] = 0;
+  return mask;
+}
+
 Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
                                                              const StateRec& state,
                                                              std::shared_ptr<const EmbeddingModel> model) {

@@ -11,6 +11,7 @@
 #include <algorithm>
 #include <cstdlib>
 #include <fstream>
+#include <map>
 #include <memory>
 #include <random>
 #include <set>
@@ -419,6 +420,89 @@ TEST_CASE("real data: auto answers by the scan where the index's check of its an
           << unsafe_fallbacks << " at slack 0");
   CHECK(fallbacks * 10 <= queries);  // the calibrated slack's queries mostly pass
   CHECK(unsafe_fallbacks > fallbacks);
+}
+
+TEST_CASE("real data: tag filters keep exactly the tagged clips on every path; auto scans filters that keep few") {
+  auto& r = real_db();
+  auto clips = r.db->clips();
+  REQUIRE(clips.ok());
+  std::map<ClipId, const ClipInfo*> by_id;
+  for (const ClipInfo& c : *clips) by_id[c.id] = &c;
+  struct Filter {
+    std::map<std::string, std::string> keep;
+    std::vector<std::pair<std::string, std::string>> drop;
+  };
+  const std::vector<Filter> filters = {
+      {{{"content", "walk"}}, {}},                          // few (7 % of the full data, 16 % of the quick)
+      {{{"dataset", "2"}, {"style", "normal"}}, {}},       // two tags at once
+      {{{"style", "active"}}, {}},                          // about half
+      {{}, {{"content", "walk"}}},                          // most (93 %; 84 % of the quick data)
+      {{}, {{"content", "bow"}}},                           // nearly all (99 %; 92 %)
+      {{}, {{"dataset", "1"}, {"source", "cmu"}}},          // two exclusions
+      {{{"dataset", "1"}}, {{"content", "bow"}}},           // keep and drop
+      {{{"content", "no-such-content"}}, {}},               // nothing
+  };
+  const auto eligible = [&](const Filter& f, ClipId id) {
+    const ClipInfo& c = *by_id.at(id);
+    for (const auto& [k, v] : f.keep)
+      if (!c.tags.count(k) || c.tags.at(k) != v) return false;
+    for (const auto& [k, v] : f.drop)
+      if (c.tags.count(k) && c.tags.at(k) == v) return false;
+    return true;
+  };
+  QueryParams naive;
+  naive.mode = "naive";
+  std::size_t scanned_by_rule = 0, kept_on_index = 0, range_on_index = 0;
+  for (const Filter& f : filters) {
+    std::size_t kept = 0;
+    for (const ClipInfo& c : *clips) kept += eligible(f, c.id);
+    const double share = static_cast<double>(kept) / static_cast<double>(clips->size());
+    CAPTURE(share);
+    for (ClipId id : sample_ids(*r.db, quick() ? 6 : 12, 41)) {
+      CAPTURE(id);
+      QueryInput q;
+      q.id = id;
+      // Brute force: the full naive ranking, then the filter.
+      auto all = r.db->knn(q, clips->size(), naive);
+      REQUIRE(all.ok());
+      std::vector<ClipId> want;
+      for (const Hit& h : all->hits)
+        if (eligible(f, h.id) && want.size() < 10) want.push_back(h.id);
+      for (const char* mode : {"naive", "exact", "dri", "auto"}) {
+        CAPTURE(mode);
+        QueryParams p;
+        p.mode = mode;
+        p.tag_filter = f.keep;
+        p.tag_exclude = f.drop;
+        auto knn = r.db->knn(q, 10, p);
+        REQUIRE_MESSAGE(knn.ok(), knn.status().ToString());
+        std::vector<ClipId> got;
+        for (const Hit& h : knn->hits) {
+          CHECK(eligible(f, h.id));
+          got.push_back(h.id);
+        }
+        // The scans, and auto when the scan answered, equal brute force (the
+        // index may miss one: the slack).
+        if (knn->stats.path != "dri") CHECK(got == want);
+        if (std::string(mode) == "auto") {
+          // DTW k-NN: the index only for a filter keeping >= 90 % of the clips.
+          CHECK((knn->stats.fallback == "tag_filter") == (share < 0.9));
+          if (knn->stats.fallback == "tag_filter") CHECK(knn->stats.path == "exact_scan");
+          scanned_by_rule += knn->stats.fallback == "tag_filter";
+          kept_on_index += share >= 0.9;  // the rule's other side is exercised
+          // Range: the rule is the scan's cost only (>= 25 % on the index).
+          auto range = r.db->range(q, 30, p);
+          REQUIRE(range.ok());
+          CHECK((range->stats.fallback == "tag_filter") == (share < 0.25));
+          range_on_index += share >= 0.25 && share < 0.9;
+          for (const Hit& h : range->hits) CHECK(eligible(f, h.id));
+        }
+      }
+    }
+  }
+  CHECK(scanned_by_rule > 0);
+  CHECK(kept_on_index > 0);
+  if (!quick()) CHECK(range_on_index > 0);
 }
 
 // What the defaults were chosen for (docs/DEFAULTS.md, Round 7): clips of a
