@@ -181,9 +181,17 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     bool by_upper_bound;
   };
   std::vector<Found> found;
+  // The query's cores (the scans' tasks; the index's reference distances
+  // and candidate rounds), leased with their helpers already started.
+  const QueryWorkerPool::Lease lease = query_workers(query_threads);
+  RoundWorkers& workers = lease->workers;
   const auto scan = [&](Path scan_path) {
     distance::ScanOptions so;
-    so.threads = query_threads;
+    so.threads = static_cast<int>(workers.size());
+    if (workers.size() > 1)
+      so.parallel_for = [&](std::size_t tasks, const std::function<void(std::size_t)>& fn) {
+        workers.run(tasks, [&](std::size_t task, std::size_t) { fn(task); });
+      };
     so.mask = mask.empty() ? nullptr : &mask;
     so.exclude_id = exclude;
     if (hub_weight > 0) {
@@ -208,11 +216,9 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     scan(*path);
   } else {
     const IndexState& idx = *st.index;
-    // The query's cores: for the M reference distances (full distances,
-    // nothing to abandon against: the largest fixed cost of an index query)
-    // and for the candidate rounds.
-    const QueryWorkerPool::Lease lease = query_workers(query_threads);
-    RoundWorkers& workers = lease->workers;
+    // The M reference distances (full distances, nothing to abandon
+    // against: the largest fixed cost of an index query) and the candidate
+    // rounds go to the query's workers.
     std::vector<WorkerScratch>& scratch = lease->scratch;
     for (WorkerScratch& w : scratch) w.counters = {};
     std::vector<float> qref(idx.refs.size());

@@ -47,11 +47,17 @@ int thread_count(const ScanOptions& o, size_t work) {
   return static_cast<int>(std::clamp<size_t>(useful, 1, static_cast<size_t>(std::max(t, 1))));
 }
 
-// Runs body(worker) on up to n threads (the calling thread is worker 0).
-// Workers claim blocks from a shared counter, so if the system refuses a
-// thread the others still do all the work (and no exception escapes).
+// Runs body(worker) for every worker in [0, n): through o.parallel_for when
+// given, else on up to n threads started here (the calling thread is worker
+// 0). Workers claim blocks from a shared counter, so if the system refuses
+// a thread (or a worker starts late) the others still do all the work (and
+// no exception escapes).
 template <typename Body>
-void run_workers(int n, Body body) {
+void run_workers(const ScanOptions& o, int n, Body body) {
+  if (o.parallel_for && n > 1) {
+    o.parallel_for(static_cast<size_t>(n), [&](size_t w) { body(static_cast<int>(w)); });
+    return;
+  }
   std::vector<std::thread> pool;
   for (int w = 1; w < n; ++w) {
     try {
@@ -163,7 +169,7 @@ std::vector<ScanHit> knn_scan(const SequenceSet& set, SeqView q, size_t k,
   if (visit_by_bound(options, params)) ordered = order_by_bound(cascade, eligible, offset, workers[0].ws);
   std::atomic<double> bound{kInfinity};
   std::atomic<size_t> next{0};
-  run_workers(static_cast<int>(workers.size()), [&](int w) {
+  run_workers(options, static_cast<int>(workers.size()), [&](int w) {
     WorkerState& me = workers[w];
     TopK top(std::max<size_t>(1, std::min(k, eligible.size())));
     for (size_t b = next.fetch_add(kBlock); b < eligible.size(); b = next.fetch_add(kBlock)) {
@@ -206,7 +212,7 @@ std::vector<ScanHit> range_scan(const SequenceSet& set, SeqView q, double eps,
   const Cascade cascade(set, q, params, options.cascade);
   std::vector<WorkerState> workers(thread_count(options, eligible.size()));
   std::atomic<size_t> next{0};
-  run_workers(static_cast<int>(workers.size()), [&](int w) {
+  run_workers(options, static_cast<int>(workers.size()), [&](int w) {
     WorkerState& me = workers[w];
     for (size_t b = next.fetch_add(kBlock); b < eligible.size(); b = next.fetch_add(kBlock)) {
       for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {
@@ -236,7 +242,7 @@ std::vector<ScanHit> all_distances(const SequenceSet& set, SeqView q, const Dist
   std::vector<WorkerState> workers(thread_count(options, eligible.size()));
   const HubOffsets offset(hub ? options : ScanOptions{});
   std::atomic<size_t> next{0};
-  run_workers(static_cast<int>(workers.size()), [&](int w) {
+  run_workers(options, static_cast<int>(workers.size()), [&](int w) {
     WorkerState& me = workers[w];
     for (size_t b = next.fetch_add(kBlock); b < eligible.size(); b = next.fetch_add(kBlock)) {
       for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {

@@ -11,6 +11,7 @@
 
 #include <algorithm>
 #include <cstdint>
+#include <functional>
 #include <vector>
 
 #include "engine/distance/distance.h"
@@ -74,6 +75,15 @@ struct ScanOptions {
   // 0 <= hub_weight < 1.
   const std::vector<float>* hub = nullptr;
   double hub_weight = 0;
+  // Optional: runs fn(task) once for every task in [0, tasks), concurrently
+  // where it can, returning when all are done (e.g. the database's leased
+  // query workers, whose threads are already running). Without it a scan
+  // starts its threads itself (tens of microseconds each: at ~1 000 clips as
+  // much as the second core gives back). A scan asks for at most its thread
+  // count of tasks; each works through the candidates claimed from a shared
+  // counter, so a task that starts late (or after another on the same
+  // thread) finds less or nothing left.
+  std::function<void(size_t tasks, const std::function<void(size_t task)>& fn)> parallel_for;
 };
 
 // The k nearest eligible sequences to q (fewer if fewer are eligible).

@@ -4,9 +4,11 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <memory>
 #include <optional>
+#include <thread>
 #include <vector>
 
 #include "distance/distance_test_util.h"
@@ -99,6 +101,48 @@ TEST_CASE("knn_scan and range_scan equal the naive scans") {
       }
     }
   }
+}
+
+TEST_CASE("A caller's parallel_for runs the scans' tasks: the same answers in any order, on any threads") {
+  std::mt19937_64 rng(77);
+  DistanceParams p;
+  std::vector<OwnedSeq> store;
+  const SequenceSet set = make_set(rng, 400, p, &store);
+  size_t calls = 0, max_tasks = 0;
+  // Tasks in reverse order on the calling thread (a helper that never
+  // joined: the last task claims every block), or each on its own thread.
+  const auto reversed = [&](size_t tasks, const std::function<void(size_t)>& fn) {
+    ++calls;
+    max_tasks = std::max(max_tasks, tasks);
+    for (size_t t = tasks; t-- > 0;) fn(t);
+  };
+  const auto threaded = [&](size_t tasks, const std::function<void(size_t)>& fn) {
+    ++calls;
+    std::vector<std::thread> running;
+    for (size_t t = 0; t < tasks; ++t) running.emplace_back(fn, t);
+    for (auto& t : running) t.join();
+  };
+  for (int query = 0; query < 4; ++query) {
+    const OwnedSeq fresh = random_walk(rng, 20 + 11 * query, kDims);
+    for (int variant = 0; variant < 2; ++variant) {
+      INFO("query ", query, " variant ", variant);
+      ScanOptions o;
+      o.threads = 3;
+      o.parallel_for = variant == 0 ? std::function<void(size_t, const std::function<void(size_t)>&)>(reversed)
+                                    : std::function<void(size_t, const std::function<void(size_t)>&)>(threaded);
+      for (size_t k : {size_t{1}, size_t{10}}) {
+        ScanStats st;
+        check_same(knn_scan(set, fresh.view(), k, p, o, &st), naive_knn_scan(set, fresh.view(), k, p, {}, nullptr));
+        CHECK(st.pruned_by_lower_bound + st.distances_computed == set.size());
+      }
+      const auto ten = naive_knn_scan(set, fresh.view(), 10, p, {}, nullptr);
+      check_same(range_scan(set, fresh.view(), ten[9].distance, p, o, nullptr),
+                 naive_range_scan(set, fresh.view(), ten[9].distance, p, {}, nullptr));
+      check_same(naive_knn_scan(set, fresh.view(), 10, p, o, nullptr), ten);
+    }
+  }
+  CHECK(calls > 0);
+  CHECK(max_tasks == 3);  // one task per thread of ScanOptions::threads
 }
 
 TEST_CASE("Hub reduction: knn_scan by max(d - w hub, (1 - w) d) equals the naive scan and a plain re-ranking") {
