@@ -85,13 +85,25 @@ void reader_loop(const Database& db, const std::atomic<bool>& stop, std::atomic<
     QueryInput q;
     q.file = testing::fixture("cmu/bvh/131_01.bvh");
     auto hits = db.knn(q, 3, (i + static_cast<std::size_t>(which)) % 2 ? exact : QueryParams{});
+    // A tag filter: the readers of one snapshot race to build its postings
+    // (SearchState::tag_mask); it keeps every clip, so auto may use the index.
+    QueryParams filtered = i % 3 == 0 ? exact : QueryParams{};
+    if (i % 2) filtered.tag_filter = {{"origin", "generated"}};
+    else filtered.tag_exclude = {{"origin", "none"}};
+    auto kept = db.knn(q, 3, filtered);
     --in_call;
     ++log.calls;
-    if (!st.ok() || !clips.ok() || !hits.ok()) {
-      log.errors.push_back(!st.ok() ? st.status().ToString() : !clips.ok() ? clips.status().ToString()
-                                                                            : hits.status().ToString());
+    if (!st.ok() || !clips.ok() || !hits.ok() || !kept.ok()) {
+      log.errors.push_back(!st.ok()      ? st.status().ToString()
+                           : !clips.ok() ? clips.status().ToString()
+                           : !hits.ok()  ? hits.status().ToString()
+                                         : kept.status().ToString());
       continue;
     }
+    for (const Hit& h : kept->hits)
+      if (!h.tags.count("origin") || h.tags.at("origin") != "generated")
+        log.errors.push_back("filtered query: hit " + std::to_string(h.id) + " lacks origin=generated");
+    if (kept->hits.empty()) log.errors.push_back("filtered query: no hits");
     if (tagged(*st) != st->clips)
       log.errors.push_back("stats: " + std::to_string(st->clips) + " clips but tag counts add to " +
                            std::to_string(tagged(*st)));
