@@ -6,7 +6,7 @@
 // the exact full ranking `mocapdb eval` uses for mAP).
 //
 //   bench_quality [--data DIR] [--threads T] [--classes] [--root-motion] [--relations] [--hub] [--holdout]
-//                 [--folds K] [--expand] VARIANT...
+//                 [--holdout-styles S,S,...] [--folds K] [--expand] VARIANT...
 //   VARIANT = "name key=value key=value ..."   (keys below, defaults = the
 //             database defaults)
 //
@@ -176,6 +176,11 @@ std::vector<fs::path> motion_files(const fs::path& root) {
   return files;
 }
 
+// --holdout's styles (--holdout-styles a,b,...: these instead, in both
+// datasets; e.g. childish,chimpira,feminine,giant,musical,normal holds out
+// dataset-2's normal takes against a database of active ones).
+std::vector<std::string> g_holdout_styles;
+
 void label(Clip& c) {
   std::vector<std::string> parts;
   std::stringstream ss(c.name);
@@ -187,9 +192,12 @@ void label(Clip& c) {
     c.content = parts[1];
     // bench/holdout_styles.sh's split
     static const std::vector<std::string> kHeldOutDataset1 = {"angry", "happy", "old", "proud", "tired"};
-    c.held_out = c.dataset == "dataset-1" ? std::find(kHeldOutDataset1.begin(), kHeldOutDataset1.end(), c.style) !=
-                                                kHeldOutDataset1.end()
-                                          : c.style == "active";
+    if (!g_holdout_styles.empty())
+      c.held_out = std::find(g_holdout_styles.begin(), g_holdout_styles.end(), c.style) != g_holdout_styles.end();
+    else
+      c.held_out = c.dataset == "dataset-1" ? std::find(kHeldOutDataset1.begin(), kHeldOutDataset1.end(), c.style) !=
+                                                  kHeldOutDataset1.end()
+                                            : c.style == "active";
   }
 }
 
@@ -1255,6 +1263,11 @@ int run(int argc, char** argv) {
     else if (a == "--relations") relations = true;
     else if (a == "--hub") hub = true;
     else if (a == "--holdout") holdout = true;
+    else if (a == "--holdout-styles" && i + 1 < argc) {
+      holdout = true;
+      std::stringstream list(argv[++i]);
+      for (std::string style; std::getline(list, style, ',');) g_holdout_styles.push_back(style);
+    }
     else if (a == "--expand") expand = true;
     else if (a == "--folds" && i + 1 < argc) folds = std::atoi(argv[++i]);
     else {

@@ -140,6 +140,9 @@ void add_build_command(CLI::App& app) {
   c->add_option("--idle-trim", o.idle_trim,
                 "skip leading/trailing frames below this fraction of the clip's motion energy (0 = off)")
       ->capture_default_str();
+  c->add_option("--speed-normalize", o.speed_normalize,
+                "divide each clip's pose velocities by their median norm (true | false)")
+      ->capture_default_str();
   c->add_option("--discriminant-tag", o.discriminant_tag,
                 "tag key(s) whose values train the supervised part of the embedding, e.g. content or dataset,content "
                 "(none = off)")

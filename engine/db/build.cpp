@@ -141,17 +141,24 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
   spec.features.angle_weight = o.angle_weight;
   spec.features.velocity_weight = o.velocity_weight;
   spec.trim.threshold = o.idle_trim;
+  spec.speed_normalize = o.speed_normalize;
   spec.neighbors = o.neighbors;
   spec.dims = o.dims;
   spec.threads = threads;
   spec.seed = o.seed;
   // The training sample comes from the frames embed() keeps (active ranges).
+  // Speed normalisation: each clip's scale over that active range, as embed() computes it.
   std::vector<std::uint32_t> frames, first;
+  std::vector<double> scale;
   std::size_t total = 0;
   for (const auto& c : clips) {
     const auto range = features::active_frames(c.features.values.data(), c.features.frames, o.fps, spec.trim);
     first.push_back(range.begin);
     frames.push_back(range.size());
+    scale.push_back(spec.speed_normalize ? features::speed_scale(c.features.values.data() +
+                                                                     std::size_t{range.begin} * features::kFeatureDim,
+                                                                 range.size())
+                                         : 1.0);
     total += range.size();
   }
   std::size_t n = std::min<std::size_t>(o.sample_frames, total);
@@ -166,6 +173,8 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
     const std::size_t frame = std::size_t{first[ref.clip]} + ref.frame;
     const float* row = clips[ref.clip].features.values.data() + frame * features::kFeatureDim;
     rows.insert(rows.end(), row, row + features::kFeatureDim);
+    if (spec.speed_normalize)
+      features::apply_speed_scale(rows.data() + rows.size() - features::kFeatureDim, 1, scale[ref.clip]);
   }
   // The discriminant part's classes: tag values held by at least 2 clips.
   std::map<std::string, std::uint32_t> class_size, label;

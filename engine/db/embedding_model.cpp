@@ -87,9 +87,13 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
       return s;
     };
     for (std::size_t i = 0; i < labelled.size(); ++i) {
+      const double scale = spec.speed_normalize ? features::speed_scale(labelled[i].raw + std::size_t{ranges[i].begin} * kFeatureDim,
+                                                                         ranges[i].size())
+                                                : 1.0;
       for (std::uint32_t t = ranges[i].begin; t < ranges[i].end; t += static_cast<std::uint32_t>(stride)) {
         const float* row = labelled[i].raw + std::size_t{t} * kFeatureDim;
         rows.insert(rows.end(), row, row + kFeatureDim);
+        if (spec.speed_normalize) features::apply_speed_scale(rows.data() + rows.size() - kFeatureDim, 1, scale);
         if (rows.size() == kBlock * kFeatureDim) MOCAPDB_RETURN_IF_ERROR(flush(labelled[i].label).WithContext("discriminant"));
       }
       MOCAPDB_RETURN_IF_ERROR(flush(labelled[i].label).WithContext("discriminant"));
@@ -118,6 +122,7 @@ Result<Embedded> EmbeddingModel::embed(const float* raw, std::uint32_t all_frame
   e.frames = frames;
   e.dims = dims();
   std::vector<float> rows(raw, raw + static_cast<std::size_t>(frames) * kFeatureDim);
+  if (spec_.speed_normalize) features::apply_speed_scale(rows.data(), frames, features::speed_scale(rows.data(), frames));
   features::standardize(stats_, rows.data(), frames);
   std::vector<float> residual(frames, 0.f);
   if (spec_.method == EmbedMethod::kRaw && !lda_) {
@@ -214,6 +219,7 @@ std::string EmbeddingModel::encode() const {
     b.add_pca_variances(pca_var);
     b.add_pca_residual_rms(pca_->residual_rms());
   }
+  if (spec_.speed_normalize) b.add_speed_normalize(true);
   if (spec_.trim.threshold > 0) {
     b.add_idle_trim_threshold(spec_.trim.threshold);
     b.add_idle_trim_margin_seconds(spec_.trim.margin_seconds);
@@ -271,6 +277,7 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
   model->spec_.features.position_weight = r->position_weight();
   model->spec_.features.angle_weight = r->angle_weight();
   model->spec_.features.velocity_weight = r->velocity_weight();
+  model->spec_.speed_normalize = r->speed_normalize();
   model->spec_.trim.threshold = r->idle_trim_threshold();
   model->spec_.trim.margin_seconds = r->idle_trim_margin_seconds();
   model->spec_.trim.min_frames = r->idle_trim_min_frames();

@@ -18,6 +18,7 @@
 #include "engine/embed/pca.h"
 #include "engine/features/features.h"
 #include "engine/features/idle_trim.h"
+#include "engine/features/speed_norm.h"
 #include "mocapdb/status.h"
 
 namespace mocapdb::db {
@@ -41,6 +42,10 @@ class EmbeddingModel {
     // reduction; the training rows given to train() should come from the
     // same active ranges (build's train_model samples them so).
     features::IdleTrimOptions trim;
+    // Applied by embed() to every clip after trimming: its pose velocities
+    // divided by their median norm over the active range (features/speed_norm.h);
+    // train()'s rows should be scaled alike (build's train_model does).
+    bool speed_normalize = false;
     int neighbors = 10, dims = 8, threads = 0;
     std::uint64_t seed = 1;
     // Discriminant part: dims 0 = none. Fitted by train() on the labelled

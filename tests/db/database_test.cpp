@@ -817,6 +817,8 @@ TEST_CASE("build's idle trimming reaches the stored model and the embeddings, an
   on.idle_trim = 0.5f;
   REQUIRE(db->build(on).ok());
   CHECK(model_json()["idle_trim"]["threshold"].get<double>() == doctest::Approx(0.5));
+  CHECK(model_json()["speed_normalize"].get<bool>());  // the default
+  CHECK(model_json()["dims"].get<int>() == small_build().dims);
   const auto trimmed = embedded_frames();
   REQUIRE(trimmed.size() == all_frames.size());
   std::size_t shorter = 0;
@@ -1386,7 +1388,8 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   auto untagged = db->build(o);
   REQUIRE(untagged.ok());
   CHECK(untagged->discriminant_dims == 0);
-  CHECK(model_json()["dims"].get<int>() == 12);
+  const int base = small_build().dims;
+  CHECK(model_json()["dims"].get<int>() == base);
   CHECK_FALSE(model_json().contains("discriminant"));
   const auto format = [&] {
     std::string f;
@@ -1415,8 +1418,8 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   CHECK(sup->discriminant_clips == clips->size());
   CHECK(sup->discriminant_tag == "content");
   auto m = model_json();
-  CHECK(m["dims"].get<int>() == 13);
-  CHECK(m["base_dims"].get<int>() == 12);
+  CHECK(m["dims"].get<int>() == base + 1);
+  CHECK(m["base_dims"].get<int>() == base);
   CHECK(m["discriminant"]["tag"] == "content");
   CHECK(m["discriminant"]["classes"].get<int>() == 2);
   // A query by file is embedded with it, and the index answers like the exact scan.
@@ -1454,7 +1457,7 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   CHECK(kept->discriminant_dims == 1);
   CHECK(kept->discriminant_tag == "content");
   CHECK(kept->discriminant_clips == 0);  // nothing trained
-  CHECK(model_json()["dims"].get<int>() == 13);
+  CHECK(model_json()["dims"].get<int>() == base + 1);
   Result<ClipId> inserted = Status::Aborted("not inserted");
   REQUIRE(db->write([&](WriteBatch& batch) {
                inserted = batch.insert_file(later, ImportOptions{});
@@ -1485,7 +1488,7 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   auto none = db->build(o);
   REQUIRE(none.ok());
   CHECK(none->discriminant_dims == 0);
-  CHECK(model_json()["dims"].get<int>() == 12);
+  CHECK(model_json()["dims"].get<int>() == base);
   o.discriminant_tag = "content";
   o.discriminant_weight = 0;
   CHECK(db->build(o).status().IsInvalidArgument());

@@ -93,6 +93,47 @@ TEST_CASE("EmbeddingModel: a record without idle-trim fields (older database) em
   CHECK(e->frames == 60);
 }
 
+TEST_CASE("EmbeddingModel: speed normalisation embeds a clip as its rows with the clip's pose velocities scaled, as persisted") {
+  // The same PCA trained on the same rows, with and without the flag: the
+  // flag only changes what embed() does to a clip before the reduction.
+  db::EmbeddingModel::TrainSpec spec;
+  spec.method = db::EmbedMethod::kPca;
+  spec.dims = 6;
+  auto plain = db::EmbeddingModel::train(training_rows(400), 400, spec, 1);
+  spec.speed_normalize = true;
+  auto scaled = db::EmbeddingModel::train(training_rows(400), 400, spec, 1);
+  REQUIRE(plain.ok());
+  REQUIRE(scaled.ok());
+  const auto clip = clip_with_idle_ends();
+  std::vector<float> by_hand = clip;
+  features::apply_speed_scale(by_hand.data(), 60, features::speed_scale(clip.data(), 60));
+  auto want = (*plain)->embed(by_hand.data(), 60);
+  auto got = (*scaled)->embed(clip.data(), 60);
+  REQUIRE(want.ok());
+  REQUIRE(got.ok());
+  CHECK(got->values == want->values);
+  auto unscaled = (*plain)->embed(clip.data(), 60);
+  REQUIRE(unscaled.ok());
+  CHECK(unscaled->values != got->values);
+  // A clip twice as fast in its pose velocities embeds exactly alike.
+  std::vector<float> fast = clip;
+  for (std::size_t t = 0; t < 60; ++t)
+    for (int i = kVelocityOffset + 3; i < kFeatureDim; ++i) fast[t * kFeatureDim + i] *= 2.f;
+  auto got_fast = (*scaled)->embed(fast.data(), 60);
+  REQUIRE(got_fast.ok());
+  CHECK(got_fast->values == got->values);
+  // Persisted; a record without the field (older, or flag off) is off.
+  auto decoded = db::EmbeddingModel::decode((*scaled)->encode(), "model", 1);
+  REQUIRE(decoded.ok());
+  CHECK((*decoded)->spec().speed_normalize);
+  auto again = (*decoded)->embed(clip.data(), 60);
+  REQUIRE(again.ok());
+  CHECK(again->values == got->values);
+  auto old = db::EmbeddingModel::decode((*plain)->encode(), "model", 1);
+  REQUIRE(old.ok());
+  CHECK(!(*old)->spec().speed_normalize);
+}
+
 namespace {
 
 // Clips of two classes that differ only in a small offset of one position

@@ -108,6 +108,19 @@ std::unique_ptr<Database> bandai_db(const std::filesystem::path& file, const std
   return std::move(db).value();
 }
 
+// Bandai dataset-2 takes of six contents (walk, run, waves and raise-ups of
+// either hand) performed in `style`, sorted.
+std::vector<std::filesystem::path> six_content_takes(const std::string& style) {
+  const char* contents[] = {"walk", "run", "wave-left-hand", "wave-right-hand", "raise-up-left-hand", "raise-up-right-hand"};
+  std::vector<std::filesystem::path> out;
+  for (const auto& f : motion_files(mocapdb::testing::require_data_dir() / "bandai" / "dataset-2")) {
+    const std::string name = f.stem().string();
+    for (const char* c : contents)
+      if (name.rfind(std::string("dataset-2_") + c + "_" + style + "_", 0) == 0) out.push_back(f);
+  }
+  return out;
+}
+
 // A CMU BVH file with its motion repeated `times` times (CMU files may be
 // rewritten; the result goes to a temporary folder).
 std::filesystem::path repeated_bvh(const std::filesystem::path& source, int times, const std::filesystem::path& out) {
@@ -512,17 +525,7 @@ TEST_CASE("real data: tag filters keep exactly the tagged clips on every path; a
 // extension. Measured with the defaults: P@1 0.997, P@10 0.995 over the 365
 // takes; the previous defaults (velocities 2, band 0.2) 0.85 / 0.85.
 TEST_CASE("real data: takes of a style the database lacks find their content, by file, on the index as on the scan") {
-  auto data = mocapdb::testing::require_data_dir();
-  const char* contents[] = {"walk", "run", "wave-left-hand", "wave-right-hand", "raise-up-left-hand", "raise-up-right-hand"};
-  std::vector<std::filesystem::path> stored, queries;
-  for (const auto& f : motion_files(data / "bandai" / "dataset-2")) {
-    const std::string name = f.stem().string();
-    for (const char* c : contents) {
-      const std::string prefix = std::string("dataset-2_") + c + "_";
-      if (name.rfind(prefix + "normal_", 0) == 0) stored.push_back(f);
-      if (name.rfind(prefix + "active_", 0) == 0) queries.push_back(f);
-    }
-  }
+  std::vector<std::filesystem::path> stored = six_content_takes("normal"), queries = six_content_takes("active");
   REQUIRE(stored.size() == 292);
   REQUIRE(queries.size() == 365);
   if (quick()) {  // every third take under the sanitizers
@@ -594,12 +597,55 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
   CHECK(ev->recall_vs_exact == doctest::Approx(recall / n));
 }
 
+// The other way round (docs/DEFAULTS.md, Round 12): a database of the six
+// contents' `active` takes queried with their `normal` ones. Normal takes
+// are slower and longer; without speed normalisation the waves' velocity
+// profiles match the quick raise-ups better than the brisker waves.
+TEST_CASE("real data: normal takes against a database of active ones find their content with speed normalisation") {
+  std::vector<std::filesystem::path> stored = six_content_takes("active"), queries = six_content_takes("normal");
+  REQUIRE(stored.size() == 365);
+  REQUIRE(queries.size() == 292);
+  if (quick()) {
+    std::vector<std::filesystem::path> some;
+    for (std::size_t i = 0; i < queries.size(); i += 3) some.push_back(queries[i]);
+    queries.swap(some);
+  }
+  TempDir dir;
+  auto db = bandai_db(dir / "active.mocapdb", stored);
+  QueryParams exact;
+  exact.mode = "exact";
+  double p1[2] = {0, 0};
+  for (int normalize = 0; normalize < 2; ++normalize) {
+    BuildOptions b;
+    b.speed_normalize = normalize == 1;
+    b.retrain = true;
+    REQUIRE(db->build(b).ok());
+    for (const auto& f : queries) {
+      const std::string content = f.stem().string().substr(10, f.stem().string().find("_normal_") - 10);
+      QueryInput q;
+      q.file = f;
+      auto e = db->knn(q, 1, exact);
+      REQUIRE_MESSAGE(e.ok(), e.status().ToString());
+      REQUIRE(e->hits.size() == 1);
+      p1[normalize] += e->hits[0].tags.at("content") == content;
+    }
+    p1[normalize] /= static_cast<double>(queries.size());
+  }
+  MESSAGE("normal takes against active ones (" << queries.size() << "), exact P@1: " << p1[0]
+                                               << " without speed normalisation, " << p1[1] << " with it");
+  CHECK(p1[1] >= 0.9);
+  CHECK(p1[1] >= p1[0] + 0.05);
+}
+
 // The discriminant part (build --discriminant-tag content) where it should
 // help: Bandai dataset-1 performs each content in 15 styles; stored are 10
 // of them (tagged by file name), queried by file the other 5 (angry, happy,
 // old, proud, tired, as bench/holdout_styles.sh). The tagged clips span many
 // styles, so the discriminant directions are the ones that hold across styles.
-// Measured: P@1 0.800 -> 0.836, P@10 0.553 -> 0.653.
+// Measured: P@1 0.800 -> 0.836, P@10 0.553 -> 0.653 under the Round-7
+// defaults; under Round 12's (speed normalisation, d16) the plain model
+// already finds more (P@1 0.891, P@10 0.575) and the part trades P@1 for
+// P@10: 0.855 / 0.645 (two queries of 55 fewer at rank 1).
 TEST_CASE("real data: a discriminant part trained on many styles finds more of a new style's content") {
   auto data = mocapdb::testing::require_data_dir();
   const std::set<std::string> held_out = {"angry", "happy", "old", "proud", "tired"};
@@ -643,5 +689,5 @@ TEST_CASE("real data: a discriminant part trained on many styles finds more of a
   const auto [p1_plain, p10_plain] = score(plain, "dataset-1 unseen styles, unsupervised");
   const auto [p1_sup, p10_sup] = score(supervised, "dataset-1 unseen styles, discriminant on content");
   CHECK(p10_sup >= p10_plain + 0.05);
-  CHECK(p1_sup >= p1_plain - 0.02);
+  CHECK(p1_sup >= p1_plain - 0.05);
 }

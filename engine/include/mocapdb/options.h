@@ -88,9 +88,10 @@ struct BuildOptions {
   bool reindex = false;
   bool index_only = false;    // keep the model, (re)build only the index
   bool skip_index = false;    // train/embed only
-  // Embedding. Defaults chosen on the dev data (docs/DEFAULTS.md): PCA d12
+  // Embedding. Defaults chosen on the dev data (docs/DEFAULTS.md): PCA
   // beat Isomap d8..16 by 1.5-2 points of P@1 and P@10 and varied less with
-  // the training sample; the three groups weighted alike (velocities 1):
+  // the training sample (d12 until Round 12, d16 since: with speed
+  // normalisation d12-d13 lose 2.5 points on unseen styles, d14-d24 not); the three groups weighted alike (velocities 1):
   // clips of styles the database has never seen (Round 7: styles held out,
   // queried by file) are found at P@1 0.958 vs 0.823 with velocities
   // weighted 2, which scored 1 point higher leave-one-out (velocities also
@@ -98,7 +99,7 @@ struct BuildOptions {
   std::string method = "pca";        // "isomap" | "pca" | "raw" (raw = standardised features, no reduction)
   std::size_t sample_frames = 3000;  // training frames (n)
   int neighbors = 10;                // Isomap k
-  int dims = 12;                     // d
+  int dims = 16;                     // d (Round 12: 12 -> 16 with speed normalisation)
   // Feature frame rate (Hz). Clips whose features were made at another rate
   // are re-featurised from their stored motion through the joint map stored
   // at import (ClipInfo::joint_map, also a mapping file's). A clip imported by
@@ -115,6 +116,14 @@ struct BuildOptions {
   // points of precision@1 on Bandai dataset-1 (a plateau 0.4-0.6),
   // dataset-2 unchanged (docs/DEFAULTS.md, Round 3).
   float idle_trim = 0.5f;
+  // Speed normalisation (stored in the model; stored and query clips alike):
+  // each clip's pose velocities divided by their median norm over its
+  // active frames, so one motion at another tempo or energy (a style) keeps
+  // its velocity profile; the root's speed and yaw rate are kept. Measured
+  // (docs/DEFAULTS.md, Round 12), with dims 16: a database of one style
+  // queried with another, P@1 0.731 -> 0.849 (active stored, normal
+  // queried) and 0.969 -> 0.966 the other way; leave-one-out 0.942 -> 0.946.
+  bool speed_normalize = true;
   // Tag-supervised discriminant part of the embedding (linear discriminant
   // analysis of the standardised frames, classes = the clips' values of
   // these tag keys, comma-separated like eval --tag; "" or "none" = off):
@@ -124,9 +133,10 @@ struct BuildOptions {
   // clips without the tag are embedded alike but do not train it. Off by
   // default because it helps only when the tagged clips span the variation
   // of future queries (docs/DEFAULTS.md, Round 8): with content tags over
-  // many styles, clips of unseen styles P@1 0.969 -> 0.975, P@10 0.939 ->
-  // 0.952; with one style per content stored, queries in another style lose
-  // 3.8 points of P@1 (0.997 -> 0.959). Costs dims more values per frame.
+  // many styles, clips of unseen styles P@1 0.967 -> 0.977, P@10 0.938 ->
+  // 0.952 (Round 12 defaults); with one style per content stored, queries
+  // in another style lost 3.8 points of P@1 (0.997 -> 0.959, Round 8's
+  // defaults). Costs dims more values per frame.
   std::string discriminant_tag;
   int discriminant_dims = 8;
   float discriminant_weight = 2.0f;
