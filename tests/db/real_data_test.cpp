@@ -614,7 +614,7 @@ TEST_CASE("real data: normal takes against a database of active ones find their 
   auto db = bandai_db(dir / "active.mocapdb", stored);
   QueryParams exact;
   exact.mode = "exact";
-  double p1[2] = {0, 0};
+  double p1[2] = {0, 0}, recall = 0;
   for (int normalize = 0; normalize < 2; ++normalize) {
     BuildOptions b;
     b.speed_normalize = normalize == 1;
@@ -624,17 +624,32 @@ TEST_CASE("real data: normal takes against a database of active ones find their 
       const std::string content = f.stem().string().substr(10, f.stem().string().find("_normal_") - 10);
       QueryInput q;
       q.file = f;
-      auto e = db->knn(q, 1, exact);
+      auto e = db->knn(q, 10, exact);
       REQUIRE_MESSAGE(e.ok(), e.status().ToString());
-      REQUIRE(e->hits.size() == 1);
+      REQUIRE(e->hits.size() == 10);
       p1[normalize] += e->hits[0].tags.at("content") == content;
+      if (normalize == 1) {  // the defaults: how much of the exact answer auto keeps
+        auto a = db->knn(q, 10, {});
+        REQUIRE(a.ok());
+        std::set<ClipId> truth;
+        for (const Hit& h : e->hits) truth.insert(h.id);
+        for (const Hit& h : a->hits) recall += static_cast<double>(truth.count(h.id)) / 10;
+      }
     }
     p1[normalize] /= static_cast<double>(queries.size());
   }
+  recall /= static_cast<double>(queries.size());
   MESSAGE("normal takes against active ones (" << queries.size() << "), exact P@1: " << p1[0]
-                                               << " without speed normalisation, " << p1[1] << " with it");
+                                               << " without speed normalisation, " << p1[1] << " with it; auto's recall "
+                                               << recall);
   CHECK(p1[1] >= 0.9);
   CHECK(p1[1] >= p1[0] + 0.05);
+  // Measured 0.978 (37 of 292 answered by the scan after the answers' check):
+  // one style, six contents, so only 3 references survive the omega
+  // exclusion, and queries of another style meet bounds calibrated on none
+  // like them (the recall target changes nothing here: 0.978-0.979 for
+  // 0.99-0.9999).
+  CHECK(recall >= 0.97);
 }
 
 // The discriminant part (build --discriminant-tag content) where it should

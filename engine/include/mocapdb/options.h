@@ -152,7 +152,13 @@ struct BuildOptions {
   std::uint32_t references = 32;     // M
   std::uint32_t per_clip_refs = 8;   // m_s
   double omega = -1;                 // < 0: index default (fraction of median distance)
-  double recall_target = 0.99;       // for non-metric distances: slack calibrated to this
+  // For non-metric distances: the slack is calibrated to keep this share of
+  // the sampled clips' true neighbours. 0.995 (0.99 until session 17): the
+  // calibration's queries are stored clips, and queries of a style none of
+  // them has (dataset-2 normal takes against a database of active ones)
+  // kept only 0.972 of their exact answers at 0.99, 0.995 at 0.995, for
+  // ~4 % more distances per stored-clip query (docs/INDEX.md, session 17).
+  double recall_target = 0.995;
   // Hub reduction (k-NN ranked by max(d - w r_c, (1 - w) d), r_c = the mean
   // distance from clip c to its hub_neighbors nearest clips, measured at
   // index build with one index k-NN per clip; clips inserted later get the
