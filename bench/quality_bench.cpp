@@ -16,8 +16,8 @@
 // sqrt(n + m), a per-pair constant, evaluated on the ranking); trim / margin /
 // minframes (features::IdleTrimOptions, applied to every clip before training
 // and embedding); deriv (w: append w x the central difference of each
-// embedded dimension); speednorm (1: velocity group divided by the clip's
-// median motion energy); whiten (alpha: embedded dimension j scaled by
+// embedded dimension); speednorm (1, the default: pose velocities divided
+// by their median norm over the clip, features/speed_norm.h; 0 = off); whiten (alpha: embedded dimension j scaled by
 // std_j^-alpha); joint-weight factors wrist, elbow, shoulder, ankle,
 // knee, hip, eff (wrists + ankles), head (head + neck), chest, arms, legs
 // (multiplied into FeatureOptions::joint_weights); relational features
@@ -90,6 +90,7 @@
 #include "engine/embed/sampling.h"
 #include "engine/features/features.h"
 #include "engine/features/idle_trim.h"
+#include "engine/features/speed_norm.h"
 #include "engine/features/relational.h"
 #include "engine/io/motion_reader.h"
 #include "engine/skeleton/joint_mapping.h"
@@ -112,7 +113,7 @@ distance::DistanceParams database_distance() {
 struct Variant {
   std::string name;
   std::string method = "pca";
-  int dims = 12, neighbors = 10;
+  int dims = 16, neighbors = 10;
   std::size_t sample = 3000;
   std::uint64_t seed = 1;
   features::FeatureOptions features;
@@ -125,7 +126,7 @@ struct Variant {
   double step_penalty = -1;  // experiment (round 9): >= 0 ranks by DTW with this x (mean frame variance) per non-diagonal step
   int context = 0;        // experiment (round 9): append context_weight * (x[t -/+ context] - x[t]) per dimension
   double context_weight = 1;
-  bool speed_norm = false;  // experiment: divide each clip's velocity group by its median motion energy
+  bool speed_norm = true;  // divide each clip's pose velocities by their median norm (the database default since Round 12)
   std::array<float, features::kRelationalSubsets> rel{};  // relational subset weights (0 = off)
   float rel_vel = 0;       // weight of the relational velocities
   bool rel_path = false;   // force the relational path (check: all weights 0 == the plain path)
@@ -249,21 +250,9 @@ void trim_clip(Clip& c, const features::IdleTrimOptions& trim, double fps) {
                                     c.relational.begin() + std::ptrdiff_t{r.end} * kR);
 }
 
-void speed_normalise(Clip& c) {
-  std::vector<double> energy;
-  for (std::uint32_t t = 0; t < c.features.frames; ++t) {
-    const float* row = c.features.values.data() + std::size_t{t} * kFeatureDim;
-    double sum = 0;
-    for (int i = features::kVelocityOffset + 3; i < kFeatureDim; ++i) sum += double{row[i]} * row[i];
-    energy.push_back(std::sqrt(sum));
-  }
-  std::nth_element(energy.begin(), energy.begin() + static_cast<std::ptrdiff_t>(energy.size() / 2), energy.end());
-  const double median = energy[energy.size() / 2];
-  if (!(median > 1e-6)) return;
-  for (std::uint32_t t = 0; t < c.features.frames; ++t) {
-    float* row = c.features.values.data() + std::size_t{t} * kFeatureDim;
-    for (int i = features::kVelocityOffset + 3; i < kFeatureDim; ++i) row[i] = static_cast<float>(row[i] / median);
-  }
+void speed_normalise(Clip& c) {  // the engine's (features/speed_norm.h), as embed() applies it
+  features::apply_speed_scale(c.features.values.data(), c.features.frames,
+                              features::speed_scale(c.features.values.data(), c.features.frames));
 }
 
 // Appends w * (x[t+1] - x[t-1]) / 2 (one-sided at the ends) per dimension.

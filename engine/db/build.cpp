@@ -429,13 +429,23 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   Status written = write_with_state([&](storage::WriteTxn& txn, StateRec& s) -> Status {
     if (s.generation != seen_generation)
       return Status::Aborted("the database changed while building; run build again");
-    if (mdl->discriminant()) {  // format-1 builds must refuse the file rather than drop the part (format.h)
+    // Older builds must refuse the file rather than drop a model part they
+    // do not know (format.h).
+    if (mdl->discriminant() || mdl->spec().speed_normalize) {
       auto f = txn.get(t().meta, kMetaFormat);
       if (!f.ok()) return f.status();
       auto v = decode_format(*f);
       if (!v.ok()) return v.status();
-      if (*v < kFormatDiscriminant)
-        MOCAPDB_RETURN_IF_ERROR(txn.put(t().meta, kMetaFormat, encode_format(kFormatDiscriminant)));
+      std::uint32_t need = mdl->discriminant() ? kFormatDiscriminant : 0;
+      if (mdl->spec().speed_normalize) {
+        if (*v < kFormatSealed)
+          return Status::FailedPrecondition(
+              "this file is format " + std::to_string(*v) +
+              " (written by an older build): a model with speed normalisation marks it format 4, which needs "
+              "sealed records; run `mocapdb upgrade` first, or build with --speed-normalize false");
+        need = kFormatSpeedNormalized;
+      }
+      if (*v < need) MOCAPDB_RETURN_IF_ERROR(txn.put(t().meta, kMetaFormat, encode_format(need)));
     }
     if (new_model) {
       MOCAPDB_RETURN_IF_ERROR(txn.put(t().models, storage::encode_u32(mdl->version()), mdl->encode()));

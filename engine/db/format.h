@@ -17,12 +17,18 @@ namespace mocapdb::db {
 // Corruption; what format 2 allows is allowed too. Files of format 1 and 2
 // keep their format and are written as older builds write them (no seals;
 // a seal found is checked) until `upgrade` seals them and marks them 3.
-// This build reads 1 to 3 and creates 3.
-inline constexpr std::uint32_t kFormatVersion = 3;       // the newest this build reads
+// 4: a model record may apply speed normalisation (ModelRecord
+// speed_normalize), which builds reading up to 3 would silently skip
+// (their query and insert embeddings would then disagree with the stored
+// ones); written by a build that stores such a model, sealed like 3 (a file
+// of format 1 or 2 must be upgraded first: build refuses). This build reads
+// 1 to 4 and creates 3.
+inline constexpr std::uint32_t kFormatVersion = 4;       // the newest this build reads
 inline constexpr std::uint32_t kFormatOldest = 1;        // the oldest it reads
 inline constexpr std::uint32_t kFormatCreate = 3;        // written to a new file
 inline constexpr std::uint32_t kFormatDiscriminant = 2;  // the least a file with a discriminant model has
 inline constexpr std::uint32_t kFormatSealed = 3;        // from here every record is sealed
+inline constexpr std::uint32_t kFormatSpeedNormalized = 4;  // the least a file with a speed-normalised model has
 
 namespace table {
 inline constexpr std::string_view kMeta = "meta";            // "format", "state", "params"

@@ -37,10 +37,13 @@ double batch_min_seconds() {
 }
 
 // Mode auto under a tag filter (run_query): the index answers a DTW k-NN
-// only when the filter keeps at least 90 % of the clips, anything else
+// only when the filter keeps at least half of the clips, anything else
 // when it keeps at least 25 % (the scan's cost falls with the share, the
-// index's bounds pass does not).
-constexpr double kFilterShareForDtwKnn = 0.9;
+// index's bounds pass does not). Measured on the 50 000-clip file and the
+// dev data (docs/INDEX.md, "Tag filters"): under 50 % the index lost
+// recall there (0.96 at 48 %) and the scan was as fast; above, the scan
+// costs up to 1.65x the index on the dev data for no recall.
+constexpr double kFilterShareForDtwKnn = 0.5;
 constexpr double kFilterShareForIndex = 0.25;
 
 enum class Path { kExact, kNaive, kDri, kOneWay };
@@ -68,7 +71,6 @@ const char* path_name(Path p) {
   return "?";
 }
 
-// QueryParams::tag_filter and tag_exclude: every filter tag, no excluded one.
 }  // namespace
 
 Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, double eps, const QueryParams& params,
@@ -150,8 +152,8 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   // the filter keeps, the exact scan only the kept clips; and a DTW k-NN's
   // slack was calibrated on unfiltered queries, whose k-th neighbour a
   // filter moves farther away, where the bounds fail more often (50 000
-  // clips: recall 0.92 at a filter keeping 48 %, 0.97 at 85 %, 0.996 at
-  // 93 %; docs/INDEX.md, session 17).
+  // clips, Round-12 defaults: recall 0.96 at a filter keeping 48 %, 0.997
+  // at 40 %, 0.993 at 85 %; docs/INDEX.md, session 17).
   if (params.mode == "auto" && *path == Path::kDri && !mask.empty()) {
     const auto kept = static_cast<double>(std::count(mask.begin(), mask.end(), std::uint8_t{1}));
     const double share = st.seqs.size() == 0 ? 1.0 : kept / static_cast<double>(st.seqs.size());

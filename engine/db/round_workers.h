@@ -1,7 +1,8 @@
 // The helper threads of one query: started once (lazily, on the first run
 // with more than one item), then woken for each small round of work — the
-// reference distances, and the index's candidate rounds of
-// index::QueryOptions::kRound distances each, tens of microseconds apart.
+// reference distances, the index's candidate rounds (index::QueryOptions::
+// kRound distances each, row_order_round in row order), tens of
+// microseconds apart, and the exact scan's tasks.
 // Starting threads per round would cost as much as the round; a helper
 // spins briefly between rounds before it sleeps.
 //

@@ -50,8 +50,9 @@ int thread_count(const ScanOptions& o, size_t work) {
 // Runs body(worker) for every worker in [0, n): through o.parallel_for when
 // given, else on up to n threads started here (the calling thread is worker
 // 0). Workers claim blocks from a shared counter, so if the system refuses
-// a thread (or a worker starts late) the others still do all the work (and
-// no exception escapes).
+// a thread (or a worker starts late) the others still do all the work.
+// Threads started here let no exception escape; through parallel_for an
+// exception of a task (bad_alloc) reaches the caller as that hook rethrows.
 template <typename Body>
 void run_workers(const ScanOptions& o, int n, Body body) {
   if (o.parallel_for && n > 1) {

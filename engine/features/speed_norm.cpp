@@ -10,6 +10,9 @@ namespace mocapdb::features {
 
 namespace {
 constexpr int kFirstPoseVelocity = kVelocityOffset + 3;  // after the root's three slots
+// Heights per second, summed over 15 joints: below any real motion (the dev
+// clips' medians are far above it).
+constexpr double kMinSpeedScale = 0.02;
 }  // namespace
 
 double speed_scale(const float* raw, std::uint32_t frames) {
@@ -23,7 +26,9 @@ double speed_scale(const float* raw, std::uint32_t frames) {
   }
   const auto mid = norms.begin() + static_cast<std::ptrdiff_t>(frames / 2);
   std::nth_element(norms.begin(), mid, norms.end());
-  return *mid > 1e-6 ? *mid : 1.0;
+  // A floor, not just a guard: a nearly still clip (a held pose, capture
+  // noise) would otherwise have its noise scaled up to a moving clip's.
+  return std::max(*mid, kMinSpeedScale);
 }
 
 void apply_speed_scale(float* raw, std::size_t rows, double scale) {

@@ -7,8 +7,9 @@
 // group without the root's three slots (lateral speed, yaw rate, forward
 // speed stay in heights and radians per second: they separate walk from
 // run and dash). The scale is the median of the norms over the frames
-// given (the upper median for an even count); a clip without motion
-// (median <= 1e-6) gets scale 1. Measured (docs/DEFAULTS.md, Round 12):
+// given (the upper median for an even count), at least 0.02 (heights per
+// second: a clip without motion, or a held pose's capture noise, is not
+// scaled up to look like motion). Measured (docs/DEFAULTS.md, Round 12):
 // a database of `active` dataset-2 takes queried with `normal` ones, P@1
 // 0.731 -> 0.849, without loss the other way round or leave-one-out.
 //

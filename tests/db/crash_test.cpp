@@ -728,6 +728,19 @@ TEST_CASE("crash: a format-1 file (records without seals) reads as before; this 
   auto info = db->clip(p.victim);
   REQUIRE(info.ok());
   CHECK(info->tags.at("kind") == "resealed");
+  // A speed-normalised model (the default) needs format 4, which implies
+  // seals: refused on this file, which stays as it was.
+  {
+    BuildOptions normalized = small_build();
+    normalized.sample_frames = 100;
+    normalized.retrain = true;
+    auto refused = db->build(normalized);
+    CHECK(refused.status().code() == Status::Code::kFailedPrecondition);
+    CHECK(refused.status().ToString().find("mocapdb upgrade") != std::string::npos);
+    db.reset();
+    older_build_reads(1);
+    db = open_db(p.file);
+  }
   // A discriminant model still marks such a file format 2 (format-1 builds
   // must refuse it); a new file is 3 already and stays 3 (database_test).
   auto clips = db->clips();
@@ -740,6 +753,7 @@ TEST_CASE("crash: a format-1 file (records without seals) reads as before; this 
   o.sample_frames = 100;
   o.retrain = true;
   o.discriminant_tag = "content";
+  o.speed_normalize = false;
   auto built = db->build(o);
   REQUIRE_MESSAGE(built.ok(), built.status().ToString());
   CHECK(built->discriminant_dims == 1);

@@ -833,6 +833,40 @@ TEST_CASE("build's idle trimming reaches the stored model and the embeddings, an
   CHECK(v->ok());
 }
 
+TEST_CASE("a speed-normalised model marks the file format 4 (older builds refuse it); without it the file stays 3") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  const auto format = [&] {
+    std::string f;
+    REQUIRE(db->dump(DumpOptions{"meta", false}, [&](std::string_view line) {
+                  auto j = nlohmann::json::parse(line);
+                  if (j["key"] == "format") f = j["value"].dump();
+                }).ok());
+    return f;
+  };
+  BuildOptions off = small_build();
+  off.speed_normalize = false;
+  REQUIRE(db->build(off).ok());
+  CHECK(format() == R"({"version":3})");
+  CHECK_FALSE(last_model_json(*db)["speed_normalize"].get<bool>());
+  BuildOptions on = small_build();
+  on.retrain = true;
+  REQUIRE(db->build(on).ok());
+  CHECK(format() == R"({"version":4})");
+  CHECK(last_model_json(*db)["speed_normalize"].get<bool>());
+  // A later model without it keeps 4 (the file may hold both versions).
+  off.retrain = true;
+  REQUIRE(db->build(off).ok());
+  CHECK(format() == R"({"version":4})");
+  db.reset();
+  auto reopened = open_db(dir / "db.mocapdb", true);
+  auto v = reopened->verify();
+  REQUIRE(v.ok());
+  CHECK(v->ok());
+  CHECK(v->format == 4);
+}
+
 TEST_CASE("copy_compacted gives back removed clips' space in a complete copy; the source is untouched") {
   TempDir dir;
   const auto source = dir / "db.mocapdb", copy = dir / "copy.mocapdb";
@@ -1021,6 +1055,48 @@ TEST_CASE("hub reduction: the index's default weight, explicit weights, what is 
   auto v = db->verify();
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
+}
+
+TEST_CASE("a tag filter's mask follows the snapshot: a removed clip never passes, a re-tagged one moves") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), {}).ok());
+  REQUIRE(db->build(small_build()).ok());
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  REQUIRE(clips->size() == 9);
+  REQUIRE(db->write([&](WriteBatch& batch) {
+               for (const ClipInfo& c : *clips) MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "kind", "a"));
+               return Status::OK();
+             })
+              .ok());
+  QueryInput q;
+  q.id = clips->front().id;
+  const auto filtered = [&](const char* mode, const char* value) {
+    QueryParams p;
+    p.mode = mode;
+    p.slack = 0.9;  // loose bounds: the index paths answer exactly on 9 clips
+    p.tag_filter = {{"kind", value}};
+    auto r = db->knn(q, 20, p);
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    std::set<ClipId> ids;
+    for (const Hit& h : r->hits) ids.insert(h.id);
+    return ids;
+  };
+  for (const char* mode : {"exact", "dri", "auto"}) CHECK(filtered(mode, "a").size() == 8);  // all but the query
+  // Remove one clip and re-tag another: the next snapshot's mask (postings
+  // rebuilt for it) sees both.
+  const ClipId removed = (*clips)[3].id, moved = (*clips)[5].id;
+  REQUIRE(db->remove(removed).ok());
+  REQUIRE(db->write([&](WriteBatch& batch) { return batch.set_tag(moved, "kind", "b"); }).ok());
+  for (const char* mode : {"exact", "dri", "auto"}) {
+    CAPTURE(mode);
+    const auto a = filtered(mode, "a"), b = filtered(mode, "b");
+    CHECK(a.size() == 6);
+    CHECK(a.count(removed) == 0);
+    CHECK(a.count(moved) == 0);
+    CHECK(b == std::set<ClipId>{moved});
+  }
 }
 
 TEST_CASE("tag_exclude keeps tagged clips out of every path; eval --across ranks each query against other conditions") {
@@ -1399,7 +1475,7 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
                 }).ok());
     return f;
   };
-  CHECK(format() == R"({"version":3})");  // a new file: sealed records (format.h)
+  CHECK(format() == R"({"version":4})");  // a new file (3: sealed records), with a speed-normalised model (4; format.h)
 
   auto clips = db->clips();
   REQUIRE(clips.ok());
@@ -1435,10 +1511,10 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   auto v = db->verify();
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? std::string() : v->problems.front()));
-  // Format 3 already holds what format 2 marks (format-1 builds refuse both;
-  // they would drop the part): the build leaves it (a format-1 file becomes
-  // 2, crash_test); this build reopens it, writable and read-only.
-  CHECK(format() == R"({"version":3})");
+  // Format 3 and 4 already hold what format 2 marks (format-1 builds refuse
+  // them; they would drop the part): the build leaves it (a format-1 file
+  // becomes 2, crash_test); this build reopens it, writable and read-only.
+  CHECK(format() == R"({"version":4})");
   db.reset();
   {
     auto ro = open_db(dir / "db.mocapdb", true);

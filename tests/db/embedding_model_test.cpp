@@ -96,21 +96,36 @@ TEST_CASE("EmbeddingModel: a record without idle-trim fields (older database) em
 TEST_CASE("EmbeddingModel: speed normalisation embeds a clip as its rows with the clip's pose velocities scaled, as persisted") {
   // The same PCA trained on the same rows, with and without the flag: the
   // flag only changes what embed() does to a clip before the reduction.
+  // With idle trimming on, the scale is the active range's (its idle ends
+  // would pull the median down).
   db::EmbeddingModel::TrainSpec spec;
   spec.method = db::EmbedMethod::kPca;
   spec.dims = 6;
+  spec.trim.threshold = 0.5f;
   auto plain = db::EmbeddingModel::train(training_rows(400), 400, spec, 1);
   spec.speed_normalize = true;
   auto scaled = db::EmbeddingModel::train(training_rows(400), 400, spec, 1);
   REQUIRE(plain.ok());
   REQUIRE(scaled.ok());
   const auto clip = clip_with_idle_ends();
-  std::vector<float> by_hand = clip;
-  features::apply_speed_scale(by_hand.data(), 60, features::speed_scale(clip.data(), 60));
-  auto want = (*plain)->embed(by_hand.data(), 60);
+  const features::FrameRange r = (*plain)->active_range(clip.data(), 60);
+  REQUIRE(r.size() < 60);
+  const float* active = clip.data() + std::size_t{r.begin} * kFeatureDim;
+  const double scale = features::speed_scale(active, r.size());
+  CHECK(scale != features::speed_scale(clip.data(), 60));
+  // By hand: the active rows, scaled, through the same reduction untrimmed
+  // (the training rows are the same, so are the statistics and the PCA).
+  std::vector<float> by_hand(active, active + std::size_t{r.size()} * kFeatureDim);
+  features::apply_speed_scale(by_hand.data(), r.size(), scale);
+  spec.speed_normalize = false;
+  spec.trim.threshold = 0;
+  auto untrimmed = db::EmbeddingModel::train(training_rows(400), 400, spec, 1);
+  REQUIRE(untrimmed.ok());
+  auto want = (*untrimmed)->embed(by_hand.data(), r.size());
   auto got = (*scaled)->embed(clip.data(), 60);
   REQUIRE(want.ok());
   REQUIRE(got.ok());
+  CHECK(got->frames == r.size());
   CHECK(got->values == want->values);
   auto unscaled = (*plain)->embed(clip.data(), 60);
   REQUIRE(unscaled.ok());
@@ -209,6 +224,46 @@ TEST_CASE("EmbeddingModel: the discriminant part is appended to each frame and s
   REQUIRE(none.ok());
   CHECK((*none)->discriminant() == nullptr);
   CHECK((*none)->dims() == 6);
+}
+
+TEST_CASE("EmbeddingModel: with speed normalisation the discriminant part trains on the scaled frames") {
+  // Model A: the flag on, trained on the clips as they are. Model B: the
+  // flag off, trained on the clips scaled by hand. Both must embed alike
+  // (A the raw clips, B the scaled ones): the LDA's rows were scaled too.
+  std::vector<std::uint32_t> labels;
+  const auto clips = labelled_clips(&labels);
+  std::vector<std::vector<float>> scaled = clips;
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    // Per-clip tempo: every other clip twice as fast in its pose velocities.
+    if (i % 2)
+      for (std::size_t t = 0; t < 40; ++t)
+        for (int j = kVelocityOffset + 3; j < kFeatureDim; ++j) scaled[i][t * kFeatureDim + j] *= 2.f;
+  }
+  std::vector<std::vector<float>> raw = scaled;  // the clips as given to A
+  for (auto& c : scaled) features::apply_speed_scale(c.data(), 40, features::speed_scale(c.data(), 40));
+  std::vector<db::EmbeddingModel::LabelledClip> for_a, for_b;
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    for_a.push_back({raw[i].data(), 40, labels[i]});
+    for_b.push_back({scaled[i].data(), 40, labels[i]});
+  }
+  db::EmbeddingModel::TrainSpec spec;
+  spec.method = db::EmbedMethod::kPca;
+  spec.dims = 6;
+  spec.discriminant.dims = 4;
+  spec.discriminant.tag = "content";
+  spec.speed_normalize = true;
+  auto a = db::EmbeddingModel::train(training_rows(400), 400, spec, 1, for_a);
+  spec.speed_normalize = false;
+  auto b = db::EmbeddingModel::train(training_rows(400), 400, spec, 1, for_b);
+  REQUIRE(a.ok());
+  REQUIRE(b.ok());
+  REQUIRE((*a)->discriminant() != nullptr);
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    auto ea = (*a)->embed(raw[i].data(), 40), eb = (*b)->embed(scaled[i].data(), 40);
+    REQUIRE(ea.ok());
+    REQUIRE(eb.ok());
+    CHECK(ea->values == eb->values);
+  }
 }
 
 TEST_CASE("EmbeddingModel: clips longer than the accumulation block give the model of one unblocked pass") {

@@ -448,7 +448,8 @@ TEST_CASE("real data: tag filters keep exactly the tagged clips on every path; a
   const std::vector<Filter> filters = {
       {{{"content", "walk"}}, {}},                          // few (7 % of the full data, 16 % of the quick)
       {{{"dataset", "2"}, {"style", "normal"}}, {}},       // two tags at once
-      {{{"style", "active"}}, {}},                          // about half
+      {{{"style", "active"}}, {}},                          // about half (48 %)
+      {{{"dataset", "2"}}, {}},                             // 85 %
       {{}, {{"content", "walk"}}},                          // most (93 %; 84 % of the quick data)
       {{}, {{"content", "bow"}}},                           // nearly all (99 %; 92 %)
       {{}, {{"dataset", "1"}, {"source", "cmu"}}},          // two exclusions
@@ -465,7 +466,7 @@ TEST_CASE("real data: tag filters keep exactly the tagged clips on every path; a
   };
   QueryParams naive;
   naive.mode = "naive";
-  std::size_t scanned_by_rule = 0, kept_on_index = 0, range_on_index = 0;
+  std::size_t scanned_by_rule = 0, kept_on_index = 0, range_on_index = 0, index_found = 0, index_wanted = 0;
   for (const Filter& f : filters) {
     std::size_t kept = 0;
     for (const ClipInfo& c : *clips) kept += eligible(f, c.id);
@@ -494,20 +495,28 @@ TEST_CASE("real data: tag filters keep exactly the tagged clips on every path; a
           CHECK(eligible(f, h.id));
           got.push_back(h.id);
         }
-        // The scans, and auto when the scan answered, equal brute force (the
-        // index may miss one: the slack).
-        if (knn->stats.path != "dri") CHECK(got == want);
+        // The scans, and auto when the scan answered, equal brute force; the
+        // index may miss one (the slack), counted below.
+        if (knn->stats.path != "dri") {
+          CHECK(got == want);
+        } else {
+          std::size_t same = 0;
+          for (ClipId got_id : got) same += std::count(want.begin(), want.end(), got_id);
+          index_found += same;
+          index_wanted += want.size();
+        }
         if (std::string(mode) == "auto") {
-          // DTW k-NN: the index only for a filter keeping >= 90 % of the clips.
-          CHECK((knn->stats.fallback == "tag_filter") == (share < 0.9));
+          // DTW k-NN: the index only for a filter keeping >= half of the
+          // clips (a query the length rule sends to the scan is not tried).
+          if (knn->stats.fallback != "query_length") CHECK((knn->stats.fallback == "tag_filter") == (share < 0.5));
           if (knn->stats.fallback == "tag_filter") CHECK(knn->stats.path == "exact_scan");
           scanned_by_rule += knn->stats.fallback == "tag_filter";
-          kept_on_index += share >= 0.9;  // the rule's other side is exercised
+          kept_on_index += share >= 0.5;  // the rule's other side is exercised
           // Range: the rule is the scan's cost only (>= 25 % on the index).
           auto range = r.db->range(q, 30, p);
           REQUIRE(range.ok());
-          CHECK((range->stats.fallback == "tag_filter") == (share < 0.25));
-          range_on_index += share >= 0.25 && share < 0.9;
+          if (range->stats.fallback != "query_length") CHECK((range->stats.fallback == "tag_filter") == (share < 0.25));
+          range_on_index += share >= 0.25 && share < 0.5;
           for (const Hit& h : range->hits) CHECK(eligible(f, h.id));
         }
       }
@@ -516,6 +525,8 @@ TEST_CASE("real data: tag filters keep exactly the tagged clips on every path; a
   CHECK(scanned_by_rule > 0);
   CHECK(kept_on_index > 0);
   if (!quick()) CHECK(range_on_index > 0);
+  REQUIRE(index_wanted > 0);
+  CHECK(static_cast<double>(index_found) >= 0.95 * static_cast<double>(index_wanted));
 }
 
 // What the defaults were chosen for (docs/DEFAULTS.md, Round 7): clips of a

@@ -41,12 +41,14 @@ TEST_CASE("speed_scale is the median pose-velocity norm (upper median), root slo
   }
   CHECK(speed_scale(rows.data(), 5) == doctest::Approx(3.0));
   CHECK(speed_scale(rows.data(), 4) == doctest::Approx(4.0));  // frames 4 1 5 2: upper median of 1 2 4 5
-  CHECK(speed_scale(rows.data(), 0) == 1.0);
-  // A clip without pose motion keeps scale 1.
+  CHECK(speed_scale(rows.data(), 0) == 1.0);  // nothing to scale
+  // A clip without pose motion, or with noise only, gets the floor 0.02.
   std::vector<float> still(6 * kFeatureDim, 0.5f);
   for (int t = 0; t < 6; ++t)
     for (int i = kVelocityOffset + 3; i < kFeatureDim; ++i) still[t * kFeatureDim + i] = 0.f;
-  CHECK(speed_scale(still.data(), 6) == 1.0);
+  CHECK(speed_scale(still.data(), 6) == 0.02);
+  for (int t = 0; t < 6; ++t) still[t * kFeatureDim + kVelocityOffset + 5] = 1e-4f;
+  CHECK(speed_scale(still.data(), 6) == 0.02);
 }
 
 TEST_CASE("apply_speed_scale divides only the pose velocities; a clip twice as fast normalises to the same rows") {

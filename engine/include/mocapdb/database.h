@@ -173,8 +173,9 @@ struct EvalReport {
   std::string path;            // the chosen path (of the queries that did not fall back)
   // Mode auto: k-NN queries the exact scan answered although the index
   // could have (QueryStats::fallback: a query length the slack was not
-  // calibrated on, or a failed check of the index's answers); the --range
-  // pass's are not counted.
+  // calibrated on, `across`'s exclusion keeping under half of the clips,
+  // or a failed check of the index's answers); the --range pass's are not
+  // counted.
   std::size_t fallbacks = 0;
   // The k-NN hub reduction weight the queries used (QueryStats::hub_weight);
   // the full ranking behind R-precision and mAP ranks by the same score.

@@ -91,7 +91,8 @@ struct BuildOptions {
   // Embedding. Defaults chosen on the dev data (docs/DEFAULTS.md): PCA
   // beat Isomap d8..16 by 1.5-2 points of P@1 and P@10 and varied less with
   // the training sample (d12 until Round 12, d16 since: with speed
-  // normalisation d12-d13 lose 2.5 points on unseen styles, d14-d24 not); the three groups weighted alike (velocities 1):
+  // normalisation d12 / d13 lose 2.8 / 2.5 points of P@1 on the forward
+  // unseen-style split, d14-d24 none); the three groups weighted alike (velocities 1):
   // clips of styles the database has never seen (Round 7: styles held out,
   // queried by file) are found at P@1 0.958 vs 0.823 with velocities
   // weighted 2, which scored 1 point higher leave-one-out (velocities also

@@ -106,7 +106,7 @@ struct QueryStats {
   // query shorter than half the 1st percentile of the indexed clips'
   // lengths in frames or longer than their 99th (about the lengths the
   // slack was calibrated on; the index is not tried), "tag_filter", the
-  // tag filter keeps under 90 % of the clips for a DTW k-NN (the slack was
+  // tag filter keeps under half of the clips for a DTW k-NN (the slack was
   // calibrated unfiltered) or under 25 % otherwise (the scan then costs
   // less; the index is not tried), or "answer_check",
   // the index's check of its answers failed (a reference missed, or the
