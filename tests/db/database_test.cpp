@@ -57,6 +57,16 @@ BuildOptions small_build() {
   return b;
 }
 
+// meta/"format" as `dump meta` prints its value, e.g. {"version":3}.
+std::string meta_format(Database& db) {
+  std::string f;
+  REQUIRE(db.dump(DumpOptions{"meta", false}, [&](std::string_view line) {
+               auto j = nlohmann::json::parse(line);
+               if (j["key"] == "format") f = j["value"].dump();
+             }).ok());
+  return f;
+}
+
 // The newest model record, as `dump models` prints it.
 nlohmann::json last_model_json(Database& db) {
   std::string last;
@@ -837,14 +847,7 @@ TEST_CASE("a speed-normalised model marks the file format 4 (older builds refuse
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");
   REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
-  const auto format = [&] {
-    std::string f;
-    REQUIRE(db->dump(DumpOptions{"meta", false}, [&](std::string_view line) {
-                  auto j = nlohmann::json::parse(line);
-                  if (j["key"] == "format") f = j["value"].dump();
-                }).ok());
-    return f;
-  };
+  const auto format = [&] { return meta_format(*db); };
   BuildOptions off = small_build();
   off.speed_normalize = false;
   REQUIRE(db->build(off).ok());
@@ -1467,14 +1470,7 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   const int base = small_build().dims;
   CHECK(model_json()["dims"].get<int>() == base);
   CHECK_FALSE(model_json().contains("discriminant"));
-  const auto format = [&] {
-    std::string f;
-    REQUIRE(db->dump(DumpOptions{"meta", false}, [&](std::string_view line) {
-                  auto j = nlohmann::json::parse(line);
-                  if (j["key"] == "format") f = j["value"].dump();
-                }).ok());
-    return f;
-  };
+  const auto format = [&] { return meta_format(*db); };
   CHECK(format() == R"({"version":4})");  // a new file (3: sealed records), with a speed-normalised model (4; format.h)
 
   auto clips = db->clips();
