@@ -12,7 +12,8 @@
 //
 // Keys: method (isomap|pca|raw), dims, k (Isomap neighbours), n (training
 // frames), seed, fps, pos / ang / vel (group weights), root (root slots),
-// dist (dtw|erp|twed|euclidean), band, norm (none|len: divide the distance by
+// dist (dtw|erp|twed|euclidean), band, erpw (DTW's ERP term weight, 0 = plain DTW;
+// the default 0.5, its scale measured on each ranked set), norm (none|len: divide the distance by
 // sqrt(n + m), a per-pair constant, evaluated on the ranking); trim / margin /
 // minframes (features::IdleTrimOptions, applied to every clip before training
 // and embedding); deriv (w: append w x the central difference of each
@@ -81,9 +82,11 @@
 #include <Eigen/Core>
 #include <Eigen/Eigenvalues>
 
+#include "mocapdb/options.h"
 #include "engine/db/embedding_model.h"
 #include "engine/distance/band.h"
 #include "engine/distance/distance.h"
+#include "engine/distance/metric_distances.h"
 #include "engine/distance/scan.h"
 #include "engine/distance/sequence_set.h"
 #include "engine/embed/pca.h"
@@ -103,10 +106,13 @@ using features::kFeatureDim;
 
 double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
-// The database default distance (mocapdb/options.h BuildOptions: DTW, band 0.1).
+// The database default distance (mocapdb/options.h BuildOptions: DTW, band
+// 0.1, the ERP term; its scale is measured per set, with_erp_scale()).
 distance::DistanceParams database_distance() {
   distance::DistanceParams p;
-  p.band = 0.1;
+  const BuildOptions defaults;
+  p.band = defaults.band;
+  p.erp_weight = defaults.erp_weight;
   return p;
 }
 
@@ -609,6 +615,18 @@ std::vector<distance::ScanHit> penalised_ranking(const distance::SequenceSet& se
   return r;
 }
 
+// The variant with its ERP term's scale measured on `set` (as a build
+// measures it on the stored clips: distance::erp_scale_for).
+Variant with_erp_scale(const Variant& v, const distance::SequenceSet& set) {
+  Variant out = v;
+  if (v.distance.erp_weight > 0) {
+    std::vector<distance::SeqView> views;
+    for (std::size_t i = 0; i < set.size(); ++i) views.push_back(set.view(i));
+    out.distance.erp_scale = distance::erp_scale_for(views, v.distance.band);
+  }
+  return out;
+}
+
 // Full exact ranking of every other clip for query q (sorted by distance, id).
 std::vector<distance::ScanHit> ranking(const distance::SequenceSet& set, std::size_t q,
                                        const std::vector<std::uint32_t>& frames, const Variant& v,
@@ -647,8 +665,9 @@ std::vector<bool> query_clips(const std::vector<Clip>& clips) {
 
 // Full exact rankings: of every query, or (every_clip) of every clip, which
 // the hub-reduction schemes need for each stored clip's neighbourhood.
-std::vector<Ranking> rankings(const std::vector<Clip>& clips, const distance::SequenceSet& set, const Variant& v,
+std::vector<Ranking> rankings(const std::vector<Clip>& clips, const distance::SequenceSet& set, const Variant& plain,
                               int threads, bool every_clip) {
+  const Variant v = with_erp_scale(plain, set);
   std::vector<std::uint32_t> frames;
   for (const auto& c : clips) frames.push_back(c.features.frames);
   const auto is_query = query_clips(clips);
@@ -815,7 +834,8 @@ struct HoldoutReport {
 };
 
 HoldoutReport evaluate_holdout(const std::vector<Clip>& clips, const std::vector<Result<db::Embedded>>& embedded,
-                               const Variant& v, int threads, std::size_t k) {
+                               const Variant& plain, int threads, std::size_t k) {
+  Variant v = plain;
   distance::SequenceSet kept(embedded[0]->dims);
   std::map<std::string, std::size_t> content_count;
   std::vector<std::size_t> queries;
@@ -827,6 +847,7 @@ HoldoutReport evaluate_holdout(const std::vector<Clip>& clips, const std::vector
   }
   for (std::size_t i = 0; i < clips.size(); ++i)
     if (clips[i].held_out && content_count.count(clips[i].content)) queries.push_back(i);
+  v = with_erp_scale(plain, kept);
   const double unit = v.step_penalty >= 0 ? mean_frame_variance(kept) : 0;
   std::vector<std::pair<double, double>> scores(queries.size());
   parallel_for(queries.size(), threads, [&](std::size_t n) {
@@ -860,13 +881,15 @@ HoldoutReport evaluate_holdout(const std::vector<Clip>& clips, const std::vector
 // --holdout --expand: every clip's full ranking of the kept clips (a kept
 // clip's excludes itself), so the expansion can use the kept clips' rows.
 std::vector<Ranking> holdout_rankings(const std::vector<Clip>& clips, const std::vector<Result<db::Embedded>>& embedded,
-                                      const Variant& v, int threads) {
+                                      const Variant& plain, int threads) {
+  Variant v = plain;
   distance::SequenceSet kept(embedded[0]->dims);
   for (std::size_t i = 0; i < clips.size(); ++i) {
     if (clips[i].held_out) continue;
     distance::SeqView view{embedded[i]->values.data(), embedded[i]->frames, embedded[i]->dims};
     kept.add(i, view, distance::summarize(view, v.distance));
   }
+  v = with_erp_scale(plain, kept);
   std::vector<Ranking> rows(clips.size());
   const double unit = v.step_penalty >= 0 ? mean_frame_variance(kept) : 0;
   parallel_for(clips.size(), threads, [&](std::size_t i) {
@@ -1147,6 +1170,7 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
     else if (key == "pen") v->step_penalty = x;
     else if (key == "ctxw") v->context_weight = x;
     else if (key == "speednorm") v->speed_norm = x != 0;
+    else if (key == "erpw") v->distance.erp_weight = x;
     else if (key == "whiten") v->whiten = x;
     else if (key == "lda") v->lda = static_cast<int>(x);
     else if (key == "ldareg") v->lda_reg = x;
@@ -1352,8 +1376,9 @@ int run(int argc, char** argv) {
           fold_set.add(i, view, distance::summarize(view, v.distance));
         }
         const double unit = v.step_penalty >= 0 ? mean_frame_variance(fold_set) : 0;
+        const Variant fv = with_erp_scale(v, fold_set);
         parallel_for(clips.size(), threads, [&](std::size_t q) {
-          if (is_query[q] && static_cast<int>(q % folds) == f) ranks[q] = ranking(fold_set, q, frames, v, unit);
+          if (is_query[q] && static_cast<int>(q % folds) == f) ranks[q] = ranking(fold_set, q, frames, fv, unit);
         });
       }
       for (std::size_t i = 0; i < clips.size(); ++i) clips[i].held_out = saved[i];

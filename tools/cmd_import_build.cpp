@@ -73,7 +73,7 @@ void cmd_build(const BuildArgs& a) {
                       {"training_frames", r.training_frames}, {"clips_embedded", r.clips_embedded},
                       {"references", r.references},        {"seconds_train", r.seconds_train},
                       {"seconds_embed", r.seconds_embed},  {"seconds_index", r.seconds_index},
-                      {"seconds_hubs", r.seconds_hubs},    {"slack", r.slack},
+                      {"seconds_hubs", r.seconds_hubs},    {"slack", r.slack}, {"erp_scale", r.erp_scale},
                       {"eigenvalues", r.eigenvalues},      {"discriminant_tag", r.discriminant_tag},
                       {"discriminant_dims", r.discriminant_dims},
                       {"discriminant_classes", r.discriminant_classes},
@@ -99,6 +99,8 @@ void cmd_build(const BuildArgs& a) {
   if (r.index_version)
     std::printf("index v%u: %zu references, slack %.4g, built in %.2f s (hub radii %.2f s)\n", r.index_version,
                 r.references, r.slack, r.seconds_index, r.seconds_hubs);
+  if (r.erp_scale > 0)
+    std::printf("distance: DTW + %g x %.4g x ERP (band %g)\n", a.opts.erp_weight, r.erp_scale, a.opts.band);
 }
 
 }  // namespace
@@ -157,6 +159,9 @@ void add_build_command(CLI::App& app) {
   c->add_option("--seed", o.seed)->capture_default_str();
   c->add_option("--distance", o.distance, "dtw | erp | twed | euclidean")->capture_default_str();
   c->add_option("--band", o.band, "DTW Sakoe-Chiba band (fraction of length)")->capture_default_str();
+  c->add_option("--erp-weight", o.erp_weight,
+                "DTW + this x scale x ERP in the same band (0 = plain DTW; the scale is measured with each index)")
+      ->capture_default_str();
   c->add_option("--references", o.references, "index references M")->capture_default_str();
   c->add_option("--per-clip-refs", o.per_clip_refs, "references per clip m_s")->capture_default_str();
   c->add_option("--omega", o.omega, "FAR/NEAR margin (<0: default)")->capture_default_str();

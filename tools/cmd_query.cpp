@@ -243,6 +243,8 @@ void cmd_eval(EvalArgs& a) {
 void add_query_params(CLI::App* c, QueryParams& p) {
   c->add_option("--distance", p.distance, "dtw | erp | twed | euclidean (default: the database's)");
   c->add_option("--band", p.band, "DTW band fraction (default: the database's)");
+  c->add_option("--erp-weight", p.erp_weight,
+                "weight of DTW's ERP term (0 = plain DTW; default: the database's; another than the index's scans)");
   c->add_option("--mode", p.mode, "auto | exact | naive | one_way | dri")->capture_default_str();
   c->add_option("--slack", p.slack, "DTW reference-bound slack in [0, 1), relative (default: calibrated)");
   c->add_option("--hub-weight", p.hub_weight,

@@ -63,7 +63,8 @@ Result<json> decode_value(std::string_view table, std::string_view key, std::str
       if (!p.ok()) return p.status();
       return json{{"distance", distance::distance_name(static_cast<distance::DistanceKind>(p->distance))},
                   {"band", p->band}, {"twed_nu", p->twed_nu}, {"twed_lambda", p->twed_lambda},
-                  {"euclidean_length", p->euclidean_length}};
+                  {"euclidean_length", p->euclidean_length}, {"erp_weight", p->erp_weight},
+                  {"erp_scale", p->erp_scale}};
     }
     return Status::Corruption(ctx + ": unknown meta key");
   }
@@ -136,6 +137,7 @@ Result<json> decode_value(std::string_view table, std::string_view key, std::str
       refs.push_back({{"clip", r.clip}, {"mu", r.mu}, {"omega", r.omega}, {"benefit", r.benefit}, {"active", r.active}});
     return json{{"version", s.version}, {"model_version", s.model_version},
                 {"distance", distance::distance_name(s.kind)}, {"band", s.dparams.band},
+                {"erp_weight", s.dparams.erp_weight}, {"erp_scale", s.dparams.erp_scale},
                 {"per_clip_refs", s.dri.params.per_clip_refs}, {"slack", s.dri.params.slack}, {"scale", s.dri.scale},
                 {"samples", s.dri.samples.size()}, {"hub_neighbors", s.dri.hub_neighbors},
                 {"hub_fill", s.dri.hub_fill}, {"hub_weight", s.dri.hub_weight}, {"references", refs}};

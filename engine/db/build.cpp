@@ -16,6 +16,7 @@
 #include "engine/db/tag_rules.h"
 #include "engine/distance/cascade.h"
 #include "engine/distance/lower_bounds.h"
+#include "engine/distance/metric_distances.h"
 #include "engine/embed/sampling.h"
 #include "engine/index/slack_calibration.h"
 #include "engine/skeleton/joint_mapping.h"
@@ -40,6 +41,7 @@ Status validate(const BuildOptions& o) {
   if (o.dims < 1) return Status::InvalidArgument("--dims must be at least 1");
   if (!(o.fps > 0 && o.fps <= 1000)) return Status::InvalidArgument("--fps must be in (0, 1000]");
   if (!(o.band >= 0 && o.band <= 1)) return Status::InvalidArgument("--band must be in [0, 1]");
+  if (!(o.erp_weight >= 0 && o.erp_weight <= 1e6)) return Status::InvalidArgument("--erp-weight must be in [0, 1e6]");
   if (!(o.idle_trim >= 0 && o.idle_trim <= 1)) return Status::InvalidArgument("--idle-trim must be in [0, 1]");
   if (o.references < 1) return Status::InvalidArgument("--references must be at least 1");
   if (o.per_clip_refs < 1) return Status::InvalidArgument("--per-clip-refs must be at least 1");
@@ -366,6 +368,9 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   std::shared_ptr<const EmbeddingModel> mdl;
   bool new_model = false;
   bool distance_changed = false;
+  // The ERP term is measured with each new index; a kept index keeps its scale.
+  const double erp_weight = *kind == distance::DistanceKind::kDtw ? o.erp_weight : 0.0;
+  double kept_erp_scale = 0;
   {
     auto txn = env_->begin_read();
     if (!txn.ok()) return txn.status();
@@ -390,7 +395,10 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
     if (!new_model && state.index_version != 0 && !o.skip_index && !o.reindex && !o.index_only) {
       IndexState header;
       distance_changed = !load_index_header(*txn, t(*txn), header).ok() || header.kind != *kind ||
-                         (*kind == distance::DistanceKind::kDtw && header.dparams.band != o.band);
+                         (*kind == distance::DistanceKind::kDtw &&
+                          (header.dparams.band != o.band || header.dparams.erp_weight != erp_weight ||
+                           (erp_weight > 0 && !(header.dparams.erp_scale > 0))));
+      if (!distance_changed) kept_erp_scale = header.dparams.erp_scale;
     }
     double fps = new_model ? o.fps : mdl->spec().features.fps;
     MOCAPDB_RETURN_IF_ERROR(load_features(*txn, t(*txn), fps, clips));
@@ -415,10 +423,22 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   ParamsRec params;
   params.distance = static_cast<std::uint8_t>(*kind);
   params.band = o.band;
-  distance::DistanceParams dp = to_distance_params(params);
-  std::optional<IndexState> idx;
   bool want_index =
       !o.skip_index && (new_model || o.reindex || o.index_only || state.index_version == 0 || distance_changed);
+  if (erp_weight > 0) {
+    params.erp_weight = erp_weight;
+    if (want_index || !(kept_erp_scale > 0)) {
+      std::vector<distance::SeqView> views;
+      views.reserve(clips.size());
+      for (const auto& c : clips) views.push_back({c.embedded.values.data(), c.embedded.frames, c.embedded.dims});
+      params.erp_scale = distance::erp_scale_for(views, o.band);
+    } else {
+      params.erp_scale = kept_erp_scale;
+    }
+    report.erp_scale = params.erp_scale;
+  }
+  distance::DistanceParams dp = to_distance_params(params);
+  std::optional<IndexState> idx;
   if (want_index) {
     auto built = build_index(clips, o, dp, state.index_version + 1, mdl->version(), threads(), report);
     if (!built.ok()) return built.status().WithContext("index");
@@ -431,19 +451,23 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
       return Status::Aborted("the database changed while building; run build again");
     // Older builds must refuse the file rather than drop a model part they
     // do not know (format.h).
-    if (mdl->discriminant() || mdl->spec().speed_normalize) {
+    if (mdl->discriminant() || mdl->spec().speed_normalize || params.erp_weight > 0) {
       auto f = txn.get(t().meta, kMetaFormat);
       if (!f.ok()) return f.status();
       auto v = decode_format(*f);
       if (!v.ok()) return v.status();
       std::uint32_t need = mdl->discriminant() ? kFormatDiscriminant : 0;
-      if (mdl->spec().speed_normalize) {
+      if (mdl->spec().speed_normalize || params.erp_weight > 0) {
+        const bool erp = params.erp_weight > 0;
+        const std::uint32_t mark = erp ? kFormatErpTerm : kFormatSpeedNormalized;
         if (*v < kFormatSealed)
           return Status::FailedPrecondition(
-              "this file is format " + std::to_string(*v) +
-              " (written by an older build): a model with speed normalisation marks it format 4, which needs "
-              "sealed records; run `mocapdb upgrade` first, or build with --speed-normalize false");
-        need = kFormatSpeedNormalized;
+              "this file is format " + std::to_string(*v) + " (written by an older build): " +
+              (erp ? "a DTW distance with an ERP term" : "a model with speed normalisation") + " marks it format " +
+              std::to_string(mark) + ", which needs sealed records; run `mocapdb upgrade` first, or build with " +
+              (erp ? "--erp-weight 0" : "") + (erp && mdl->spec().speed_normalize ? " --speed-normalize false" : "") +
+              (!erp ? "--speed-normalize false" : ""));
+        need = mark;
       }
       if (*v < need) MOCAPDB_RETURN_IF_ERROR(txn.put(t().meta, kMetaFormat, encode_format(need)));
     }

@@ -122,13 +122,9 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     std::optional<EmbeddedQuery> file;  // a file's, handed to the query (not read again)
     std::size_t position = 0;           // in the queries as given (misses are reported in that order)
   };
-  ParamsRec p = st.params;
-  if (!o.params.distance.empty()) {
-    auto kind = distance::parse_distance_name(o.params.distance);
-    if (!kind.ok()) return kind.status();
-    p.distance = static_cast<std::uint8_t>(*kind);
-  }
-  const distance::DistanceParams dp = to_distance_params(p, o.params.band);
+  auto dparams = query_distance_params(st.params, o.params);
+  if (!dparams.ok()) return dparams.status();
+  const distance::DistanceParams dp = *dparams;
 
   EvalReport report;
   Acc overall, large;

@@ -22,13 +22,17 @@ namespace mocapdb::db {
 // (their query and insert embeddings would then disagree with the stored
 // ones); written by a build that stores such a model, sealed like 3 (a file
 // of format 1 or 2 must be upgraded first: build refuses). This build reads
-// 1 to 4 and creates 3.
-inline constexpr std::uint32_t kFormatVersion = 4;       // the newest this build reads
+// 5: the database's DTW may carry an ERP term (ParamsRecord / IndexRecord
+// erp_weight, erp_scale), which builds reading up to 4 would skip (their
+// distances would then disagree with the index's tables); written like 4,
+// by a build that stores such params. This build reads 1 to 5 and creates 3.
+inline constexpr std::uint32_t kFormatVersion = 5;       // the newest this build reads
 inline constexpr std::uint32_t kFormatOldest = 1;        // the oldest it reads
 inline constexpr std::uint32_t kFormatCreate = 3;        // written to a new file
 inline constexpr std::uint32_t kFormatDiscriminant = 2;  // the least a file with a discriminant model has
 inline constexpr std::uint32_t kFormatSealed = 3;        // from here every record is sealed
 inline constexpr std::uint32_t kFormatSpeedNormalized = 4;  // the least a file with a speed-normalised model has
+inline constexpr std::uint32_t kFormatErpTerm = 5;  // the least a file whose DTW has an ERP term has
 
 namespace table {
 inline constexpr std::string_view kMeta = "meta";            // "format", "state", "params"

@@ -36,7 +36,30 @@ distance::DistanceParams to_distance_params(const ParamsRec& p, double band_over
   d.twed_nu = p.twed_nu;
   d.twed_lambda = p.twed_lambda;
   d.euclidean_length = p.euclidean_length;
+  d.erp_weight = p.erp_weight;
+  d.erp_scale = p.erp_scale;
   return d;
+}
+
+Result<distance::DistanceParams> query_distance_params(const ParamsRec& stored, const QueryParams& q) {
+  ParamsRec p = stored;
+  if (!q.distance.empty()) {
+    auto kind = distance::parse_distance_name(q.distance);
+    if (!kind.ok()) return kind.status();
+    p.distance = static_cast<std::uint8_t>(*kind);
+  }
+  if (q.band > 1) return Status::InvalidArgument("band must be in [0, 1]");
+  if (q.erp_weight >= 0) {
+    if (!std::isfinite(q.erp_weight)) return Status::InvalidArgument("erp_weight must be finite");
+    if (q.erp_weight > 0 && !(p.erp_scale > 0))
+      return Status::InvalidArgument(
+          "this database has no ERP scale (built with --erp-weight 0 or by an older build): rebuild with "
+          "`mocapdb build --erp-weight W --reindex` to query with an ERP term");
+    p.erp_weight = q.erp_weight;
+  } else if (!std::isnan(q.erp_weight) && q.erp_weight != -1) {
+    return Status::InvalidArgument("erp_weight must be >= 0 (or -1: the database's)");
+  }
+  return to_distance_params(p, q.band);
 }
 
 std::string encode_index_record(const IndexState& s) {
@@ -75,6 +98,8 @@ std::string encode_index_record(const IndexState& s) {
   b.add_hub_neighbors(s.dri.hub_neighbors);
   b.add_hub_fill(s.dri.hub_fill);
   b.add_hub_weight(s.dri.hub_weight);
+  b.add_erp_weight(s.dparams.erp_weight);
+  b.add_erp_scale(s.dparams.erp_scale);
   fb.Finish(b.Finish());
   return finish(fb);
 }
@@ -94,6 +119,11 @@ Status decode_index_record(std::string_view raw_bytes, IndexState& s) {
   s.dparams.twed_nu = r->twed_nu();
   s.dparams.twed_lambda = r->twed_lambda();
   s.dparams.euclidean_length = r->euclidean_length();
+  s.dparams.erp_weight = r->erp_weight();
+  s.dparams.erp_scale = r->erp_scale();
+  if (!(s.dparams.erp_weight >= 0 && s.dparams.erp_weight <= 1e6 && s.dparams.erp_scale >= 0 &&
+        s.dparams.erp_scale <= 1e12))
+    return bad("erp_weight or erp_scale out of range");
   auto& p = s.dri.params;
   p.references = r->references_count();
   p.per_clip_refs = r->per_clip_refs();

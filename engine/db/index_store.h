@@ -26,6 +26,7 @@
 #include "engine/distance/sequence_set.h"
 #include "engine/index/dri_query.h"
 #include "mocapdb/clip.h"
+#include "mocapdb/query.h"
 #include "storage/txn.h"
 
 namespace mocapdb::db {
@@ -137,5 +138,10 @@ Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::R
                                                                 const SearchState& old, const StateRec& state);
 
 distance::DistanceParams to_distance_params(const ParamsRec& p, double band_override = -1);
+// The distance of a query (or eval) under `q`'s overrides of the stored
+// params: its distance name, band and erp_weight. InvalidArgument for an
+// unknown name, a band above 1, a negative or non-finite weight, or a
+// weight > 0 on a database that has measured no ERP scale.
+Result<distance::DistanceParams> query_distance_params(const ParamsRec& stored, const QueryParams& q);
 
 }  // namespace mocapdb::db

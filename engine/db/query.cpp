@@ -86,18 +86,13 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   result.stats.seconds_load = t_loaded - t0;
   const SearchState& st = **got;
   if (!st.model) return Status::FailedPrecondition("no embedding model yet: run `mocapdb build` first");
-  ParamsRec p = st.params;
-  if (!params.distance.empty()) {
-    auto kind = distance::parse_distance_name(params.distance);
-    if (!kind.ok()) return kind.status();
-    p.distance = static_cast<std::uint8_t>(*kind);
-  }
-  if (params.band > 1) return Status::InvalidArgument("band must be in [0, 1]");
+  auto dparams = query_distance_params(st.params, params);
+  if (!dparams.ok()) return dparams.status();
   if (params.threads < 0 || params.threads > RoundWorkers::kMaxThreads)
     return Status::InvalidArgument("threads must be in [0, " + std::to_string(RoundWorkers::kMaxThreads) +
                                    "] (0: the database's setting), got " + std::to_string(params.threads));
   const int query_threads = params.threads > 0 ? params.threads : threads();
-  const distance::DistanceParams dp = to_distance_params(p, params.band);
+  const distance::DistanceParams dp = *dparams;
 
   // The query sequence.
   std::vector<float> owned;
@@ -135,7 +130,8 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   std::vector<std::uint8_t> mask;
   if (!params.tag_filter.empty() || !params.tag_exclude.empty()) mask = st.tag_mask(params.tag_filter, params.tag_exclude);
   const bool index_usable = st.index && st.index->kind == dp.kind &&
-                            (dp.kind != distance::DistanceKind::kDtw || st.index->dparams.band == dp.band);
+                            (dp.kind != distance::DistanceKind::kDtw || (st.index->dparams.band == dp.band &&
+                                                                         st.index->dparams.erp_factor() == dp.erp_factor()));
   auto path = choose_path(params.mode, index_usable);
   if (!path.ok()) return path.status();
   // The slack was calibrated on stored clips as queries: a query much

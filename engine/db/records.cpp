@@ -77,7 +77,8 @@ Result<StateRec> decode_state(std::string_view raw_bytes) {
 
 std::string encode_params(const ParamsRec& p) {
   flatbuffers::FlatBufferBuilder fb(128);
-  fb.Finish(fbs::CreateParamsRecord(fb, p.distance, p.band, p.twed_nu, p.twed_lambda, p.euclidean_length));
+  fb.Finish(fbs::CreateParamsRecord(fb, p.distance, p.band, p.twed_nu, p.twed_lambda, p.euclidean_length, p.erp_weight,
+                                    p.erp_scale));
   return finish(fb);
 }
 
@@ -92,7 +93,11 @@ Result<ParamsRec> decode_params(std::string_view raw_bytes) {
   p.twed_nu = (*r)->twed_nu();
   p.twed_lambda = (*r)->twed_lambda();
   p.euclidean_length = (*r)->euclidean_length();
+  p.erp_weight = (*r)->erp_weight();
+  p.erp_scale = (*r)->erp_scale();
   if (!(p.band >= 0 && p.band <= 1)) return Status::Corruption("meta/params: band out of [0,1]");
+  if (!(p.erp_weight >= 0 && p.erp_weight <= 1e6 && p.erp_scale >= 0 && p.erp_scale <= 1e12))
+    return Status::Corruption("meta/params: erp_weight or erp_scale out of range");
   if (p.euclidean_length == 0 || p.euclidean_length > 100000)
     return Status::Corruption("meta/params: euclidean_length out of range");
   return p;

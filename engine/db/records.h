@@ -54,6 +54,7 @@ struct ParamsRec {
   std::uint8_t distance = 0;  // distance::DistanceKind
   double band = 0.1, twed_nu = 0.001, twed_lambda = 1.0;
   std::uint32_t euclidean_length = 32;
+  double erp_weight = 0.0, erp_scale = 0.0;  // DTW only (distance::DistanceParams)
 };
 std::string encode_params(const ParamsRec&);
 Result<ParamsRec> decode_params(std::string_view bytes);

@@ -79,7 +79,7 @@ Status add_embedding(SearchState& s, ClipId id, std::string_view bytes, const di
 
 bool same_params(const ParamsRec& a, const ParamsRec& b) {
   return a.distance == b.distance && a.band == b.band && a.twed_nu == b.twed_nu && a.twed_lambda == b.twed_lambda &&
-         a.euclidean_length == b.euclidean_length;
+         a.euclidean_length == b.euclidean_length && a.erp_weight == b.erp_weight && a.erp_scale == b.erp_scale;
 }
 
 }  // namespace

@@ -14,7 +14,9 @@ Cascade::Cascade(const SequenceSet& set, SeqView q, const DistanceParams& params
     : set_(set), q_(q), params_(params), bounds_(bounds) {
   // The ERP bound reads the set's sums with the query's dims: only when they
   // agree (every caller's case; otherwise no ERP bound, never a bad read).
-  if (params.kind == DistanceKind::kErp && q.dims == set.dims()) q_summary_ = summarize(q, params);
+  // DTW's ERP term uses the same bound for its part.
+  if ((params.kind == DistanceKind::kErp || params.erp_factor() > 0) && q.dims == set.dims())
+    q_summary_ = summarize(q, params);
   if (params.kind == DistanceKind::kDtw && bounds != BoundCascade::kNone) build_cover_tables();
 }
 
@@ -69,7 +71,7 @@ double Cascade::lower_bound(size_t i, double threshold, Workspace& ws) const {
           cover != nullptr
               ? lb_keogh_cover_sq(q_, cover, set_.upper(i), set_.lower(i), nullptr)
               : lb_keogh_sq(q_, s.frames, set_.upper(i), set_.lower(i), radius, params_.band, nullptr);
-      return std::sqrt(std::max(kim, keogh));
+      return std::sqrt(std::max(kim, keogh)) + params_.erp_factor() * erp_bound(i) * (1.0 - 1e-12);
     }
     case DistanceKind::kErp: return erp_bound(i);
     case DistanceKind::kTwed:
@@ -121,7 +123,19 @@ double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
   const SeqView s = set_.view(i);
   const float *upper = set_.upper(i), *lower = set_.lower(i);
   const uint32_t radius = set_.envelope_radius(i);
-  const double thr_sq = abandon_threshold_sq(threshold);
+  // With an ERP term the DTW part must stay under the threshold less the
+  // term's bound (shrunk by 1e-12, the threshold grown by kBoundSlack, so
+  // rounding never prunes a clip the distance would keep).
+  const double factor = params_.erp_factor();
+  double dtw_threshold = threshold;
+  if (factor > 0 && threshold < kInfinity) {
+    dtw_threshold = threshold * (1.0 + kBoundSlack) - factor * erp_bound(i) * (1.0 - 1e-12);
+    if (dtw_threshold < 0) {
+      ++counters.pruned;
+      return kInfinity;
+    }
+  }
+  const double thr_sq = abandon_threshold_sq(dtw_threshold);
   const double* suffix = nullptr;
   if (thr_sq < kInfinity && bounds_ != BoundCascade::kNone) {
     if (bounds_ != BoundCascade::kKeogh && lb_kim_sq(q_, s) > thr_sq) {
@@ -149,11 +163,9 @@ double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
   }
   ++counters.computed;
   const double sq = dtw_squared(q_, s, params_.band, thr_sq, suffix, ws);
-  if (sq == kInfinity) {
-    ++counters.abandoned;
-    return kInfinity;
-  }
-  return std::sqrt(sq);
+  const double d = sq < kInfinity ? add_erp_term(q_, s, params_, std::sqrt(sq), threshold, ws) : kInfinity;
+  if (d == kInfinity) ++counters.abandoned;
+  return d;
 }
 
 }  // namespace mocapdb::distance

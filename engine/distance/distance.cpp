@@ -61,6 +61,9 @@ Status check_params(const DistanceParams& p) {
   if (!std::isfinite(p.twed_lambda) || p.twed_lambda < 0) {
     return Status::InvalidArgument("twed_lambda must be >= 0");
   }
+  if (!std::isfinite(p.erp_weight) || p.erp_weight < 0 || !std::isfinite(p.erp_scale) || p.erp_scale < 0) {
+    return Status::InvalidArgument("erp_weight and erp_scale must be finite and >= 0");
+  }
   if (p.euclidean_length < 2 || p.euclidean_length > kMaxResampleLength) {
     return Status::InvalidArgument("euclidean_length must be in 2.." + std::to_string(kMaxResampleLength));
   }
@@ -134,7 +137,8 @@ static double compute_kind(SeqView a, SeqView b, const DistanceParams& params, d
     case DistanceKind::kDtw: {
       const double sq = dtw_squared(a, b, params.band, abandon_threshold_sq(abandon_above),
                                     nullptr, ws);
-      return sq < kInfinity ? std::sqrt(sq) : kInfinity;
+      if (sq == kInfinity) return kInfinity;
+      return add_erp_term(a, b, params, std::sqrt(sq), abandon_above, ws);
     }
     case DistanceKind::kErp: return erp(a, b, abandon_above, ws);
     case DistanceKind::kTwed:
@@ -169,7 +173,13 @@ double lower_bound(SeqView a, SeqView b, const SeqSummary& b_summary,
       if (kim > abandon_threshold_sq(abandon_above)) return std::sqrt(kim) * kShrink;
       const double keogh = lb_keogh_sq(a, b.frames, b_summary.upper.data(), b_summary.lower.data(),
                                        b_summary.envelope_radius, params.band, nullptr);
-      return std::sqrt(std::max(kim, keogh)) * kShrink;
+      double erp_term = 0.0;
+      if (params.erp_factor() > 0) {  // banded ERP >= ERP >= its bound
+        SeqSummary a_summary;
+        add_sums(a, a_summary);
+        erp_term = params.erp_factor() * erp_lower_bound(a_summary, b_summary);
+      }
+      return (std::sqrt(std::max(kim, keogh)) + erp_term) * kShrink;
     }
     case DistanceKind::kErp: {
       SeqSummary a_summary;

@@ -71,9 +71,18 @@ struct DistanceParams {
   // kEuclidean resamples both sequences to this many frames
   // (2..kMaxResampleLength; compute() clamps values outside).
   uint32_t euclidean_length = 32;
+  // DTW only: the distance becomes DTW + erp_weight * erp_scale * ERP, the
+  // ERP restricted to the same band (erp_banded, metric_distances.h).
+  // erp_scale puts ERP (a sum of frame distances) on DTW's footing (the
+  // root of a sum of squares); a database measures it once per index
+  // (erp_scale_for). 0 = plain DTW. Every DTW lower bound stays a bound
+  // (the ERP term is >= 0).
+  double erp_weight = 0.0, erp_scale = 0.0;
+  double erp_factor() const { return kind == DistanceKind::kDtw ? erp_weight * erp_scale : 0.0; }
 };
 
-// Returns InvalidArgument for a negative or non-finite band, twed_nu <= 0,
+// Returns InvalidArgument for a negative or non-finite band, erp_weight or
+// erp_scale, twed_nu <= 0,
 // twed_lambda < 0, or euclidean_length outside 2..kMaxResampleLength.
 // Parameters read from storage should pass through here first; compute()
 // never crashes on bad ones (NaN band = 0, length clamped) but their

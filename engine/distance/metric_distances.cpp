@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 
+#include "engine/distance/band.h"
 #include "engine/distance/dtw.h"
 
 namespace mocapdb::distance {
@@ -36,6 +37,14 @@ double safe_threshold(double abandon_above) {
 // rounding of the norms and distances can break that by a few ulps per
 // term, so the bound gives up 2^-16 of the remaining norm mass.
 double erp(SeqView a, SeqView b, double abandon_above, Workspace& ws) {
+  return erp_banded(a, b, 1.0, abandon_above, ws);  // band 1: every cell
+}
+
+// Over the band's cells only (band 1: all of them, erp()). Each DP array remembers the columns
+// it last wrote ([written_lo, written_hi]); before a row reuses it, the
+// stale entries outside the new window are reset to +inf, so every row
+// costs its window, not m.
+double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Workspace& ws) {
   const uint32_t n = a.frames, m = b.frames, d = a.dims;
   grow(ws.row_prev, m + 1);
   grow(ws.row_cur, m + 1);
@@ -46,44 +55,90 @@ double erp(SeqView a, SeqView b, double abandon_above, Workspace& ws) {
   double* cur = ws.row_cur.data();
   float* norm_b = ws.frame_norms.data();
   float* cost = ws.cost_row.data();
-  double* rest_b = ws.lb_suffix.data();  // rest_b[j] = sum of ||b_t|| for t >= j
+  double* rest_b = ws.lb_suffix.data();
   prev[0] = 0.0;
   for (uint32_t j = 0; j < m; ++j) {
     norm_b[j] = frame_norm(b.frame(j), d);
-    prev[j + 1] = prev[j] + norm_b[j];  // b against gaps only
+    prev[j + 1] = prev[j] + norm_b[j];
   }
+  std::fill(cur, cur + m + 1, kInfinity);
+  uint32_t prev_lo = 1, prev_hi = m, cur_lo = 1, cur_hi = 0;  // written column ranges (1-based)
   rest_b[m] = 0.0;
   for (uint32_t j = m; j-- > 0;) rest_b[j] = rest_b[j + 1] + norm_b[j];
-  double rest_a = 0.0;  // sum of ||a_t|| for t > i
+  double rest_a = 0.0;
   for (uint32_t i = 0; i < n; ++i) rest_a += frame_norm(a.frame(i), d);
   const double threshold = safe_threshold(abandon_above);
   const bool abandoning = threshold < kInfinity;
-  for (uint32_t i = 0; i < n; ++i) {
+  const Band bd(n, m, band);
+  BandRows rows(bd);
+  for (uint32_t i = 0; i < n; ++i, rows.next()) {
+    const uint32_t lo = rows.lo(), hi = rows.hi();
+    for (uint32_t x = cur_lo; x <= std::min(cur_hi, lo); ++x) cur[x] = kInfinity;
+    for (uint32_t x = std::max(cur_lo, hi + 2); x <= cur_hi; ++x) cur[x] = kInfinity;
     const float* ai = a.frame(i);
     const double gap_a = frame_norm(ai, d);
     rest_a -= gap_a;
-    sq_dist_row(ai, b, 0, m - 1, cost);
-    sqrt_in_place(cost, m);
+    sq_dist_row(ai, b, lo, hi, cost + lo);
+    sqrt_in_place(cost + lo, hi - lo + 1);
     cur[0] = prev[0] + gap_a;
-    for (uint32_t j = 0; j < m; ++j) {
+    for (uint32_t j = lo; j <= hi; ++j) {
       const double match = prev[j] + cost[j];
       const double skip_a = prev[j + 1] + gap_a;
       const double skip_b = cur[j] + norm_b[j];
       cur[j + 1] = std::min({match, skip_a, skip_b});
     }
-    ws.cells_ += m;
+    cur_lo = lo + 1, cur_hi = hi + 1;
+    ws.cells_ += hi - lo + 1;
     if (abandoning) {
       const double ra = std::max(rest_a, 0.0);
-      double row_min = kInfinity;
-      for (uint32_t j = 0; j <= m; ++j) {
+      double row_min = cur[0] + std::max(std::fabs(ra - rest_b[0]) - std::ldexp(ra + rest_b[0], -16), 0.0);
+      for (uint32_t j = lo + 1; j <= hi + 1; ++j) {
         const double rest = std::fabs(ra - rest_b[j]) - std::ldexp(ra + rest_b[j], -16);
         row_min = std::min(row_min, cur[j] + std::max(rest, 0.0));
       }
       if (row_min > threshold) return kInfinity;
     }
     std::swap(prev, cur);
+    std::swap(prev_lo, cur_lo);
+    std::swap(prev_hi, cur_hi);
   }
   return prev[m];
+}
+
+double add_erp_term(SeqView a, SeqView b, const DistanceParams& params, double dtw, double abandon_above,
+                    Workspace& ws) {
+  const double factor = params.erp_factor();
+  if (!(factor > 0)) return dtw;
+  const double left = abandon_above < kInfinity ? (abandon_above - dtw) / factor : kInfinity;
+  const double e = erp_banded(a, b, params.band, left, ws);
+  return e < kInfinity ? dtw + factor * e : kInfinity;
+}
+
+double erp_scale_for(const std::vector<SeqView>& seqs, double band, size_t pairs) {
+  if (seqs.size() < 2) return 0.0;
+  Workspace ws;
+  std::vector<double> dtw, erp_part;
+  uint64_t state = 0x9E3779B97F4A7C15ull;  // splitmix64: fixed, portable
+  auto next = [&state] {
+    uint64_t z = (state += 0x9E3779B97F4A7C15ull);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ull;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBull;
+    return z ^ (z >> 31);
+  };
+  for (size_t p = 0; p < pairs; ++p) {
+    const size_t x = next() % seqs.size(), y = next() % seqs.size();
+    if (x == y) continue;
+    const double sq = dtw_squared(seqs[x], seqs[y], band, kInfinity, nullptr, ws);
+    dtw.push_back(std::sqrt(sq));
+    erp_part.push_back(erp_banded(seqs[x], seqs[y], band, kInfinity, ws));
+  }
+  if (dtw.empty()) return 0.0;
+  auto median = [](std::vector<double>& v) {
+    std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  const double e = median(erp_part);
+  return e > 0 && std::isfinite(e) ? median(dtw) / e : 0.0;
 }
 
 double twed(SeqView a, SeqView b, double nu, double lambda, double abandon_above, Workspace& ws) {

@@ -3,6 +3,8 @@
 // in root units, or +inf once a row minimum exceeds abandon_above.
 #pragma once
 
+#include <vector>
+
 #include "engine/distance/distance.h"
 
 namespace mocapdb::distance {
@@ -10,6 +12,25 @@ namespace mocapdb::distance {
 // Edit distance with real penalty (Chen & Ng 2004), gap g = origin,
 // Euclidean frame cost. Unbanded (a band would break the triangle inequality).
 double erp(SeqView a, SeqView b, double abandon_above, Workspace& ws);
+
+// ERP restricted to the DTW band rule of distance.h (Band): cell (i, j) of
+// the frames is matched only inside the band; the gap-only boundary row and
+// column stay open. Not a metric (the band breaks the triangle inequality);
+// band >= 1 equals erp() bit for bit. For the fused DTW+ERP distance.
+double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Workspace& ws);
+
+// The DTW distance of params given its plain DTW part `dtw`: dtw itself when
+// params.erp_factor() is 0, else dtw + factor * erp_banded(), the ERP part
+// abandoned against what abandon_above leaves (+inf only when the sum
+// provably exceeds it; a finite result never depends on abandon_above).
+double add_erp_term(SeqView a, SeqView b, const DistanceParams& params, double dtw, double abandon_above,
+                    Workspace& ws);
+
+// The erp_scale a database stores: the median plain DTW distance over the
+// median banded ERP distance of up to `pairs` pairs of `seqs` drawn by a
+// fixed generator (the same sequences give the same scale, bit for bit).
+// 0 when fewer than two sequences or every ERP distance is 0.
+double erp_scale_for(const std::vector<SeqView>& seqs, double band, size_t pairs = 1000);
 
 // Time-warp edit distance (Marteau 2009), time stamps = frame index,
 // Euclidean frame cost, both sequences padded with a zero frame at time 0.

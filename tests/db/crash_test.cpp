@@ -754,6 +754,7 @@ TEST_CASE("crash: a format-1 file (records without seals) reads as before; this 
   o.retrain = true;
   o.discriminant_tag = "content";
   o.speed_normalize = false;
+  o.erp_weight = 0;  // either would mark the file 4 or 5 (sealed only: refused here)
   auto built = db->build(o);
   REQUIRE_MESSAGE(built.ok(), built.status().ToString());
   CHECK(built->discriminant_dims == 1);

@@ -843,31 +843,59 @@ TEST_CASE("build's idle trimming reaches the stored model and the embeddings, an
   CHECK(v->ok());
 }
 
-TEST_CASE("a speed-normalised model marks the file format 4 (older builds refuse it); without it the file stays 3") {
+TEST_CASE("a speed-normalised model marks the file format 4, DTW's ERP term 5 (older builds refuse them); without either the file stays 3") {
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");
   REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
   const auto format = [&] { return meta_format(*db); };
+  const auto params = [&] {
+    nlohmann::json out;
+    REQUIRE(db->dump(DumpOptions{"meta", false}, [&](std::string_view line) {
+                 auto j = nlohmann::json::parse(line);
+                 if (j["key"] == "params") out = j["value"];
+                 return Status::OK();
+               }).ok());
+    return out;
+  };
   BuildOptions off = small_build();
   off.speed_normalize = false;
+  off.erp_weight = 0;
   REQUIRE(db->build(off).ok());
   CHECK(format() == R"({"version":3})");
   CHECK_FALSE(last_model_json(*db)["speed_normalize"].get<bool>());
+  CHECK(params()["erp_weight"].get<double>() == 0.0);
+  CHECK(params()["erp_scale"].get<double>() == 0.0);
   BuildOptions on = small_build();
   on.retrain = true;
+  on.erp_weight = 0;
   REQUIRE(db->build(on).ok());
   CHECK(format() == R"({"version":4})");
   CHECK(last_model_json(*db)["speed_normalize"].get<bool>());
-  // A later model without it keeps 4 (the file may hold both versions).
+  // The defaults add the ERP term: its scale is measured with the new index.
+  BuildOptions defaults = small_build();
+  auto built = db->build(defaults);
+  REQUIRE(built.ok());
+  CHECK(built->index_version == 3);  // another distance: the index is rebuilt though the model is kept
+  CHECK(built->erp_scale > 0);
+  CHECK(format() == R"({"version":5})");
+  CHECK(params()["erp_weight"].get<double>() == defaults.erp_weight);
+  CHECK(params()["erp_scale"].get<double>() == built->erp_scale);
+  // A build that keeps the index keeps its scale, bit for bit.
+  auto again = db->build(defaults);
+  REQUIRE(again.ok());
+  CHECK(again->index_version == 0);  // no new index: v3 kept
+  CHECK(params()["erp_scale"].get<double>() == built->erp_scale);
+  // A later model without either keeps 5 (the file may hold both versions).
   off.retrain = true;
   REQUIRE(db->build(off).ok());
-  CHECK(format() == R"({"version":4})");
+  CHECK(format() == R"({"version":5})");
+  CHECK(params()["erp_scale"].get<double>() == 0.0);
   db.reset();
   auto reopened = open_db(dir / "db.mocapdb", true);
   auto v = reopened->verify();
   REQUIRE(v.ok());
   CHECK(v->ok());
-  CHECK(v->format == 4);
+  CHECK(v->format == 5);
 }
 
 TEST_CASE("copy_compacted gives back removed clips' space in a complete copy; the source is untouched") {
@@ -1471,7 +1499,7 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   CHECK(model_json()["dims"].get<int>() == base);
   CHECK_FALSE(model_json().contains("discriminant"));
   const auto format = [&] { return meta_format(*db); };
-  CHECK(format() == R"({"version":4})");  // a new file (3: sealed records), with a speed-normalised model (4; format.h)
+  CHECK(format() == R"({"version":5})");  // a new file (3: sealed records), with a speed-normalised model (4) and DTW's ERP term (5; format.h)
 
   auto clips = db->clips();
   REQUIRE(clips.ok());
@@ -1507,10 +1535,10 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   auto v = db->verify();
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? std::string() : v->problems.front()));
-  // Format 3 and 4 already hold what format 2 marks (format-1 builds refuse
+  // Format 3 to 5 already hold what format 2 marks (format-1 builds refuse
   // them; they would drop the part): the build leaves it (a format-1 file
   // becomes 2, crash_test); this build reopens it, writable and read-only.
-  CHECK(format() == R"({"version":4})");
+  CHECK(format() == R"({"version":5})");
   db.reset();
   {
     auto ro = open_db(dir / "db.mocapdb", true);

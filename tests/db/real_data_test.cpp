@@ -348,7 +348,10 @@ void check_same_answers(const QueryResult& a, const QueryResult& b) {
 // Measured on the dev data (docs/INDEX.md, session 16): a take 32 times as
 // long as CMU 131_02 (5.5 min), many times longer than every stored clip,
 // has DTW distances that grow with each reference's length, so the slack's
-// bounds drop its true neighbours; the index alone answered 0 of 10.
+// bounds drop its true neighbours; the index alone answered 0 of 10 under
+// plain DTW. Under the Round-13 distance (DTW + ERP term, whose bound
+// prunes by length) it keeps them; the length rule stays, so auto still
+// scans such a query.
 TEST_CASE("real data: a query far longer than the stored clips is answered by the scan, and the index's check sees why") {
   auto& r = real_db();
   auto data = mocapdb::testing::require_data_dir();
@@ -371,9 +374,9 @@ TEST_CASE("real data: a query far longer than the stored clips is answered by th
   for (const auto& h : index->hits) kept += truth_ids.count(h.id);
   MESSAGE("index alone: " << index->hits.size() << " hits, " << kept << " of the exact 10; references missed "
           << index->stats.references_missed << ", answers' slack needed " << index->stats.answer_slack_needed);
-  CHECK(kept < 10);  // the failure is real
+  // Where the index alone loses answers, its check must have seen it.
+  if (kept < 10) CHECK((index->stats.references_missed > 0 || index->stats.answer_slack_needed > 0));
   CHECK(index->stats.fallback.empty());  // an explicit mode answers as asked, its check reported
-  CHECK(index->stats.references_missed > 0);
   CHECK(answer->stats.fallback == "query_length");
   CHECK(answer->stats.path == "exact_scan");
   CHECK(answer->stats.reference_distances == 0);  // the index was not tried
@@ -625,10 +628,13 @@ TEST_CASE("real data: normal takes against a database of active ones find their 
   auto db = bandai_db(dir / "active.mocapdb", stored);
   QueryParams exact;
   exact.mode = "exact";
-  double p1[2] = {0, 0}, recall = 0;
-  for (int normalize = 0; normalize < 2; ++normalize) {
+  // 0: plain DTW, 1: plain DTW with speed normalisation, 2: the defaults
+  // (speed normalisation and DTW's ERP term).
+  double p1[3] = {0, 0, 0}, recall = 0;
+  for (int normalize = 0; normalize < 3; ++normalize) {
     BuildOptions b;
-    b.speed_normalize = normalize == 1;
+    b.speed_normalize = normalize >= 1;
+    if (normalize < 2) b.erp_weight = 0;
     b.retrain = true;
     REQUIRE(db->build(b).ok());
     for (const auto& f : queries) {
@@ -639,7 +645,7 @@ TEST_CASE("real data: normal takes against a database of active ones find their 
       REQUIRE_MESSAGE(e.ok(), e.status().ToString());
       REQUIRE(e->hits.size() == 10);
       p1[normalize] += e->hits[0].tags.at("content") == content;
-      if (normalize == 1) {  // the defaults: how much of the exact answer auto keeps
+      if (normalize == 2) {  // the defaults: how much of the exact answer auto keeps
         auto a = db->knn(q, 10, {});
         REQUIRE(a.ok());
         std::set<ClipId> truth;
@@ -651,10 +657,11 @@ TEST_CASE("real data: normal takes against a database of active ones find their 
   }
   recall /= static_cast<double>(queries.size());
   MESSAGE("normal takes against active ones (" << queries.size() << "), exact P@1: " << p1[0]
-                                               << " without speed normalisation, " << p1[1] << " with it; auto's recall "
-                                               << recall);
+                                               << " without speed normalisation, " << p1[1] << " with it, " << p1[2]
+                                               << " with the ERP term too; auto's recall " << recall);
   CHECK(p1[1] >= 0.9);
   CHECK(p1[1] >= p1[0] + 0.05);
+  CHECK(p1[2] >= p1[1] - 0.01);
   // Measured 0.978 (37 of 292 answered by the scan after the answers' check):
   // one style, six contents, so only 3 references survive the omega
   // exclusion, and queries of another style meet bounds calibrated on none

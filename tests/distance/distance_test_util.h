@@ -10,6 +10,7 @@
 #include <random>
 #include <vector>
 
+#include "engine/distance/band.h"
 #include "engine/distance/distance.h"
 
 namespace mocapdb::distance::testing {
@@ -98,15 +99,20 @@ inline double reference_dtw(SeqView a, SeqView b, double band) {
 }
 
 // Full-matrix ERP with gap g = 0 and Euclidean frame cost.
-inline double reference_erp(SeqView a, SeqView b) {
+// band >= 0: only the cells (i - 1, j - 1) inside distance::Band's rule are
+// matched or entered (the gap-only row and column stay open).
+inline double reference_erp(SeqView a, SeqView b, double band = -1) {
   const uint32_t n = a.frames, m = b.frames;
+  const Band rule(n, m, band < 0 ? 1.0 : band);
   std::vector<std::vector<double>> D(n + 1, std::vector<double>(m + 1, 0.0));
   for (uint32_t i = 1; i <= n; ++i) D[i][0] = D[i - 1][0] + frame_norm(a, i - 1);
   for (uint32_t j = 1; j <= m; ++j) D[0][j] = D[0][j - 1] + frame_norm(b, j - 1);
   for (uint32_t i = 1; i <= n; ++i) {
     for (uint32_t j = 1; j <= m; ++j) {
-      D[i][j] = std::min({D[i - 1][j - 1] + std::sqrt(frame_sq(a, i - 1, b, j - 1)),
-                          D[i - 1][j] + frame_norm(a, i - 1), D[i][j - 1] + frame_norm(b, j - 1)});
+      D[i][j] = band >= 0 && !rule.contains(i - 1, j - 1)
+                    ? std::numeric_limits<double>::infinity()
+                    : std::min({D[i - 1][j - 1] + std::sqrt(frame_sq(a, i - 1, b, j - 1)),
+                                D[i - 1][j] + frame_norm(a, i - 1), D[i][j - 1] + frame_norm(b, j - 1)});
     }
   }
   return D[n][m];

@@ -151,6 +151,68 @@ TEST_CASE("metric distances: abandoning gives +inf or the exact value") {
   }
 }
 
+TEST_CASE("DTW's ERP term: banded ERP, the sum, abandoning, bounds and the scale") {
+  std::mt19937_64 rng(77);
+  std::uniform_int_distribution<uint32_t> len(1, 60);
+  std::uniform_real_distribution<double> frac(0.0, 1.5);
+  Workspace ws;
+  DistanceParams plain;  // DTW, band 0.1
+  DistanceParams fused = plain;
+  fused.erp_weight = 0.5;
+  fused.erp_scale = 0.25;
+  CHECK(fused.erp_factor() == 0.125);
+  DistanceParams erp_kind = fused;
+  erp_kind.kind = DistanceKind::kErp;
+  CHECK(erp_kind.erp_factor() == 0.0);  // the term belongs to DTW only
+  int abandoned = 0, bound_useful = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    const OwnedSeq x = random_walk(rng, len(rng), 8), y = random_walk(rng, len(rng), 8);
+    const double erp_full = erp(x.view(), y.view(), kInfinity, ws);
+    CHECK(testing::close(erp_full, testing::reference_erp(x.view(), y.view())));
+    CHECK(erp_banded(x.view(), y.view(), 5.0, kInfinity, ws) == erp_full);  // a band >= 1 is every cell
+    const double e10 = erp_banded(x.view(), y.view(), 0.1, kInfinity, ws);
+    const double e30 = erp_banded(x.view(), y.view(), 0.3, kInfinity, ws);
+    CHECK(e10 >= e30 * (1 - 1e-12));  // fewer paths, a larger minimum
+    CHECK(e30 >= erp_full * (1 - 1e-12));
+    CHECK(testing::close(e10, testing::reference_erp(x.view(), y.view(), 0.1)));
+    CHECK(testing::close(e30, testing::reference_erp(x.view(), y.view(), 0.3)));
+    const double dtw_only = compute(x.view(), y.view(), plain, kInfinity, ws);
+    const double exact = compute(x.view(), y.view(), fused, kInfinity, ws);
+    CHECK(exact == dtw_only + 0.125 * e10);
+    const double threshold = exact * frac(rng);
+    const double got = compute(x.view(), y.view(), fused, threshold, ws);
+    if (got == kInfinity) {
+      ++abandoned;
+      CHECK(exact > threshold);
+    } else {
+      CHECK(got == exact);
+    }
+    CHECK(compute(x.view(), y.view(), fused, exact, ws) == exact);
+    const SeqSummary ys = summarize(y.view(), fused);
+    const double lb = lower_bound(x.view(), y.view(), ys, fused, kInfinity);
+    CHECK(lb <= exact);
+    bound_useful += lb > lower_bound(x.view(), y.view(), ys, plain, kInfinity);
+  }
+  CHECK(abandoned > 30);
+  CHECK(bound_useful > 100);  // the ERP part's bound adds to DTW's
+  // The scale: deterministic, the median DTW over the median banded ERP.
+  std::vector<OwnedSeq> seqs;
+  std::vector<SeqView> views;
+  for (int i = 0; i < 40; ++i) seqs.push_back(random_walk(rng, 10 + i, 8));
+  for (const auto& s : seqs) views.push_back(s.view());
+  const double scale = erp_scale_for(views, 0.1, 200);
+  CHECK(scale > 0);
+  CHECK(erp_scale_for(views, 0.1, 200) == scale);
+  CHECK(erp_scale_for({views[0]}, 0.1) == 0.0);
+  CHECK(erp_scale_for({}, 0.1) == 0.0);
+  DistanceParams bad = fused;
+  bad.erp_weight = -1;
+  CHECK(check_params(bad).IsInvalidArgument());
+  bad.erp_weight = 0.5;
+  bad.erp_scale = std::numeric_limits<double>::quiet_NaN();
+  CHECK(check_params(bad).IsInvalidArgument());
+}
+
 TEST_CASE("ERP lower bound never exceeds ERP and is often useful") {
   std::mt19937_64 rng(66);
   std::uniform_int_distribution<uint32_t> len(1, 60);

@@ -56,10 +56,12 @@ void check_same(const std::vector<ScanHit>& got, const std::vector<ScanHit>& wan
 
 TEST_CASE("knn_scan and range_scan equal the naive scans") {
   std::mt19937_64 rng(2024);
-  for (DistanceKind kind : {DistanceKind::kDtw, DistanceKind::kErp, DistanceKind::kTwed,
-                            DistanceKind::kEuclidean}) {
+  // The four kinds, then DTW with an ERP term (its bound joins the cascade's).
+  for (int variant_kind = 0; variant_kind < 5; ++variant_kind) {
+    const DistanceKind kind = variant_kind == 4 ? DistanceKind::kDtw : static_cast<DistanceKind>(variant_kind);
     DistanceParams p;
     p.kind = kind;
+    if (variant_kind == 4) p.erp_weight = 0.5, p.erp_scale = 0.3;
     std::vector<OwnedSeq> store;
     const SequenceSet set = make_set(rng, kind == DistanceKind::kDtw ? 300 : 150, p, &store);
     std::vector<uint8_t> mask(set.size());
@@ -79,7 +81,7 @@ TEST_CASE("knn_scan and range_scan equal the naive scans") {
         o.order = variant >= 4        ? ScanOptions::VisitOrder::kByLowerBound
                   : variant % 4 == 0 ? ScanOptions::VisitOrder::kAuto
                                      : ScanOptions::VisitOrder::kAsStored;
-        INFO(distance_name(kind), " query ", query, " variant ", variant);
+        INFO(distance_name(kind), " erp term ", p.erp_factor(), " query ", query, " variant ", variant);
         for (size_t k : {size_t{1}, size_t{10}, size_t{1000}}) {
           ScanStats fast, slow;
           const auto want = naive_knn_scan(set, q, k, p, o, &slow);

@@ -149,6 +149,12 @@ struct BuildOptions {
   // points of P@1 over 0.2 (Round 7; 0.05-0.15 a plateau for P@10), and
   // about half the cells per DTW; 0.2 scored 0.3 points higher leave-one-out.
   double band = 0.1;
+  // DTW only: the database's distance is DTW + erp_weight * s * ERP (banded
+  // like the DTW; s = the median DTW over the median ERP of 1 000 pairs of
+  // stored clips, measured with each new index). 0 = plain DTW. 0.5 (Round
+  // 13): unseen styles P@1 0.849 -> 0.906 one way, 0.966 -> 0.970 the other,
+  // leave-one-out mAP 0.813 -> 0.826, for about twice the cells per distance.
+  double erp_weight = 0.5;
   // Index (double-reference index).
   std::uint32_t references = 32;     // M
   std::uint32_t per_clip_refs = 8;   // m_s
@@ -186,6 +192,7 @@ struct BuildReport {
   std::size_t discriminant_clips = 0;
   std::string discriminant_tag;
   double slack = 0;
+  double erp_scale = 0;  // the DTW's ERP term's scale (0 = plain DTW or another distance)
   std::vector<double> eigenvalues;
 };
 

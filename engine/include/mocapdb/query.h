@@ -31,6 +31,9 @@ struct QueryParams {
   // "": the database default. "dtw" | "erp" | "twed" | "euclidean".
   std::string distance;
   double band = -1;              // < 0: the database default
+  // DTW's ERP term (BuildOptions::erp_weight): -1 = the database's, 0 =
+  // plain DTW. Another weight than the index's is answered by the scan.
+  double erp_weight = -1;
   // Search path. "auto": the reference index when one exists and the
   // distance matches it, else the exact scan. "exact": the cascaded exact
   // scan (lower bounds + early abandoning; the oracle). "naive": full distance
