@@ -1202,6 +1202,8 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
   if (v->step_penalty != -1 && !(v->step_penalty >= 0)) return *error = v->name + ": pen must be >= 0", false;
   if (v->step_penalty >= 0 && (v->distance.kind != distance::DistanceKind::kDtw || v->length_norm))
     return *error = v->name + ": pen takes the DTW distance without norm=len", false;
+  if (v->step_penalty >= 0 && v->distance.erp_weight > 0)
+    return *error = v->name + ": pen ranks by plain penalised DTW: add erpw=0", false;
   return true;
 }
 

@@ -9,6 +9,13 @@
 namespace mocapdb::cli {
 namespace {
 
+// %.4g of x, for one-line summaries.
+std::string short_number(double x) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.4g", x);
+  return buf;
+}
+
 struct AdminArgs {
   std::string db;
   bool json_out = false;
@@ -146,6 +153,8 @@ void cmd_stats(const AdminArgs& a) {
   j["index_version"] = s.index_version;
   j["clips_since_index"] = s.clips_since_index;
   j["distance"] = s.distance;
+  j["erp_weight"] = s.erp_weight;
+  j["erp_scale"] = s.erp_scale;
   j["file_bytes"] = s.file_bytes;
   j["map_bytes"] = s.map_bytes;
   j["residual"] = {{"p50", s.residual_p50}, {"p95", s.residual_p95}, {"max", s.residual_max}};
@@ -175,7 +184,12 @@ void cmd_stats(const AdminArgs& a) {
   std::printf("model v%u, index v%u (%u references, mean FAR %.1f, NEAR %.1f, slack %.4g), %llu clips since index, "
               "distance %s\n",
               s.model_version, s.index_version, s.references, s.mean_far_size, s.mean_near_size, s.index_slack,
-              static_cast<unsigned long long>(s.clips_since_index), s.distance.c_str());
+              static_cast<unsigned long long>(s.clips_since_index),
+              (s.distance + (s.distance == "dtw" && s.erp_weight > 0 && s.erp_scale > 0
+                                 ? " + " + short_number(s.erp_weight) + " x " + short_number(s.erp_scale) +
+                                       " x ERP (the same band)"
+                                 : std::string()))
+                  .c_str());
   if (s.index_version && s.distance == "dtw")
     std::printf("index answers queries of %u-%u frames (at the model's rate; others: the exact scan)\n",
                 s.index_query_frames_lo, s.index_query_frames_hi);

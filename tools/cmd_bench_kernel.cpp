@@ -101,7 +101,11 @@ void bench_dtw_kernel(const std::string& file, const std::vector<ClipId>& ids) {
   const std::string own = std::string(distance::distance_name(dparams.kind));
   std::printf("\n[kernel] DTW band %.3f%s, %zu pairs of the query clips, %u dims, %.0f band cells per pair, "
               "one thread, best of 3\n",
-              band, own == "dtw" ? "" : (" (this database's queries use " + own + ")").c_str(), pairs.size(),
+              band,
+              own != "dtw"                ? (" (this database's queries use " + own + ")").c_str()
+              : dparams.erp_factor() > 0 ? " (its queries add the ERP term, about as many cells again: not timed here)"
+                                          : "",
+              pairs.size(),
               seqs.front().dims, static_cast<double>(cells) / static_cast<double>(pairs.size()));
   std::printf("%-40s %8.2f ns/cell   1.00x   (the whole n x m matrix filled, timed per band cell)\n",
               "plain scalar full matrix (baseline)", ns_ref);

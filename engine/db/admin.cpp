@@ -210,6 +210,8 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
   out.index_version = s.state.index_version;
   out.clips_since_index = s.state.clips_since_index;
   out.distance = std::string(distance::distance_name(static_cast<distance::DistanceKind>(s.params.distance)));
+  out.erp_weight = s.params.erp_weight;
+  out.erp_scale = s.params.erp_scale;
   std::vector<double> residuals;
   for (const auto& [id, c] : s.clips) {
     out.frames += c.frames;

@@ -49,14 +49,15 @@ Result<distance::DistanceParams> query_distance_params(const ParamsRec& stored, 
     p.distance = static_cast<std::uint8_t>(*kind);
   }
   if (q.band > 1) return Status::InvalidArgument("band must be in [0, 1]");
+  if (std::isnan(q.erp_weight) || q.erp_weight > 1e6)
+    return Status::InvalidArgument("erp_weight must be in [0, 1e6] (or -1: the database's)");
   if (q.erp_weight >= 0) {
-    if (!std::isfinite(q.erp_weight)) return Status::InvalidArgument("erp_weight must be finite");
     if (q.erp_weight > 0 && !(p.erp_scale > 0))
       return Status::InvalidArgument(
           "this database has no ERP scale (built with --erp-weight 0 or by an older build): rebuild with "
           "`mocapdb build --erp-weight W --reindex` to query with an ERP term");
     p.erp_weight = q.erp_weight;
-  } else if (!std::isnan(q.erp_weight) && q.erp_weight != -1) {
+  } else if (q.erp_weight != -1) {
     return Status::InvalidArgument("erp_weight must be >= 0 (or -1: the database's)");
   }
   return to_distance_params(p, q.band);

@@ -163,7 +163,8 @@ double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
   }
   ++counters.computed;
   const double sq = dtw_squared(q_, s, params_.band, thr_sq, suffix, ws);
-  const double d = sq < kInfinity ? add_erp_term(q_, s, params_, std::sqrt(sq), threshold, ws) : kInfinity;
+  double d = sq < kInfinity ? add_erp_term(q_, s, params_, std::sqrt(sq), threshold, ws) : kInfinity;
+  if (std::isnan(d)) d = kInfinity;  // as evaluate(): only from rejected parameters
   if (d == kInfinity) ++counters.abandoned;
   return d;
 }

@@ -109,7 +109,10 @@ double add_erp_term(SeqView a, SeqView b, const DistanceParams& params, double d
                     Workspace& ws) {
   const double factor = params.erp_factor();
   if (!(factor > 0)) return dtw;
-  const double left = abandon_above < kInfinity ? (abandon_above - dtw) / factor : kInfinity;
+  // The budget is grown by kBoundSlack of the whole threshold: the
+  // subtraction's rounding is relative to abandon_above, not to the ERP part,
+  // which may be tiny against it (a small weight).
+  const double left = abandon_above < kInfinity ? (abandon_above * (1.0 + kBoundSlack) - dtw) / factor : kInfinity;
   const double e = erp_banded(a, b, params.band, left, ws);
   return e < kInfinity ? dtw + factor * e : kInfinity;
 }

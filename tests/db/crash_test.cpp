@@ -737,6 +737,14 @@ TEST_CASE("crash: a format-1 file (records without seals) reads as before; this 
     auto refused = db->build(normalized);
     CHECK(refused.status().code() == Status::Code::kFailedPrecondition);
     CHECK(refused.status().ToString().find("mocapdb upgrade") != std::string::npos);
+    // DTW's ERP term alone (also a default) needs format 5: refused too, and named.
+    BuildOptions erp_only = normalized;
+    erp_only.speed_normalize = false;
+    auto erp_refused = db->build(erp_only);
+    CHECK(erp_refused.status().code() == Status::Code::kFailedPrecondition);
+    CHECK(erp_refused.status().ToString().find("format 5") != std::string::npos);
+    CHECK(erp_refused.status().ToString().find("--erp-weight 0") != std::string::npos);
+    CHECK(erp_refused.status().ToString().find("--speed-normalize") == std::string::npos);
     db.reset();
     older_build_reads(1);
     db = open_db(p.file);

@@ -288,6 +288,68 @@ TEST_CASE("a build under another distance or band rebuilds the index, so queries
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
 }
 
+TEST_CASE("DTW's ERP term: another weight rebuilds the index; a query's own weight is answered by the scan, exactly") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  BuildOptions b = small_build();
+  b.erp_weight = 0;
+  auto plain = db->build(b);
+  REQUIRE(plain.ok());
+  CHECK(plain->erp_scale == 0.0);
+  QueryInput q;
+  {  // a clip of the median length, well inside the lengths auto sends to the index
+    auto clips = db->clips();
+    REQUIRE(clips.ok());
+    std::vector<ClipInfo> by_length = *clips;
+    std::sort(by_length.begin(), by_length.end(),
+              [](const ClipInfo& x, const ClipInfo& y) { return x.embedded_frames < y.embedded_frames; });
+    q.id = by_length[by_length.size() / 2].id;
+  }
+  QueryParams exact, with_term;
+  exact.mode = "exact";
+  with_term.erp_weight = 0.5;
+  auto refused = db->knn(q, 3, with_term);  // no scale measured: a clear error, not a silent plain DTW
+  REQUIRE(refused.status().IsInvalidArgument());
+  CHECK(refused.status().ToString().find("--erp-weight") != std::string::npos);
+  auto plain_truth = db->knn(q, 5, exact);
+  REQUIRE(plain_truth.ok());
+  b.erp_weight = 0.5;
+  auto fused = db->build(b);
+  REQUIRE(fused.ok());
+  CHECK(fused->index_version == plain->index_version + 1);  // the model is kept, the index is not
+  CHECK(fused->erp_scale > 0);
+  auto on_index = db->knn(q, 5, {});
+  REQUIRE(on_index.ok());
+  CHECK(on_index->stats.path == "dri");
+  auto fused_truth = db->knn(q, 5, exact);
+  REQUIRE(fused_truth.ok());
+  REQUIRE(fused_truth->hits.size() == 5);
+  // Every distance is the plain DTW plus the term: larger than plain DTW's.
+  CHECK(fused_truth->hits[0].distance > plain_truth->hits[0].distance);
+  QueryParams as_plain;
+  as_plain.erp_weight = 0;  // plain DTW on demand: the index was measured under the term, so the scan answers
+  auto back = db->knn(q, 5, as_plain);
+  REQUIRE(back.ok());
+  CHECK(back->stats.path == "exact_scan");
+  REQUIRE(back->hits.size() == plain_truth->hits.size());
+  for (std::size_t i = 0; i < back->hits.size(); ++i) {
+    CHECK(back->hits[i].id == plain_truth->hits[i].id);
+    CHECK(back->hits[i].distance == plain_truth->hits[i].distance);
+  }
+  QueryParams dri = as_plain;
+  dri.mode = "dri";
+  CHECK_FALSE(db->knn(q, 5, dri).ok());  // the index cannot answer another distance
+  QueryParams negative;
+  negative.erp_weight = -2;
+  CHECK(db->knn(q, 5, negative).status().IsInvalidArgument());
+  b.erp_weight = -1;
+  CHECK(db->build(b).status().IsInvalidArgument());
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), (v->problems.empty() ? "" : v->problems.front()));
+}
+
 TEST_CASE("build rejects impossible parameters with clear errors") {
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");

@@ -349,9 +349,9 @@ void check_same_answers(const QueryResult& a, const QueryResult& b) {
 // long as CMU 131_02 (5.5 min), many times longer than every stored clip,
 // has DTW distances that grow with each reference's length, so the slack's
 // bounds drop its true neighbours; the index alone answered 0 of 10 under
-// plain DTW. Under the Round-13 distance (DTW + ERP term, whose bound
-// prunes by length) it keeps them; the length rule stays, so auto still
-// scans such a query.
+// plain DTW. Under the Round-13 distance (DTW + ERP term) it keeps all 10;
+// the length rule stays (it was measured under plain DTW, and a kept answer
+// here is one query), so auto still scans such a query.
 TEST_CASE("real data: a query far longer than the stored clips is answered by the scan, and the index's check sees why") {
   auto& r = real_db();
   auto data = mocapdb::testing::require_data_dir();
@@ -374,8 +374,7 @@ TEST_CASE("real data: a query far longer than the stored clips is answered by th
   for (const auto& h : index->hits) kept += truth_ids.count(h.id);
   MESSAGE("index alone: " << index->hits.size() << " hits, " << kept << " of the exact 10; references missed "
           << index->stats.references_missed << ", answers' slack needed " << index->stats.answer_slack_needed);
-  // Where the index alone loses answers, its check must have seen it.
-  if (kept < 10) CHECK((index->stats.references_missed > 0 || index->stats.answer_slack_needed > 0));
+  CHECK(kept == 10);  // measured under the Round-13 distance (plain DTW: 0 of 10)
   CHECK(index->stats.fallback.empty());  // an explicit mode answers as asked, its check reported
   CHECK(answer->stats.fallback == "query_length");
   CHECK(answer->stats.path == "exact_scan");
@@ -662,12 +661,11 @@ TEST_CASE("real data: normal takes against a database of active ones find their 
   CHECK(p1[1] >= 0.9);
   CHECK(p1[1] >= p1[0] + 0.05);
   CHECK(p1[2] >= p1[1] - 0.01);
-  // Measured 0.978 (37 of 292 answered by the scan after the answers' check):
-  // one style, six contents, so only 3 references survive the omega
-  // exclusion, and queries of another style meet bounds calibrated on none
-  // like them (the recall target changes nothing here: 0.978-0.979 for
-  // 0.99-0.9999).
-  CHECK(recall >= 0.97);
+  // Measured 1.000 under the Round-13 distance. Plain DTW kept 0.978 (37 of
+  // 292 answered by the scan after the answers' check): one style, six
+  // contents, so only 3 references survive the omega exclusion, and queries
+  // of another style met bounds calibrated on none like them.
+  CHECK(recall >= 0.99);
 }
 
 // The discriminant part (build --discriminant-tag content) where it should

@@ -195,6 +195,16 @@ TEST_CASE("DTW's ERP term: banded ERP, the sum, abandoning, bounds and the scale
   }
   CHECK(abandoned > 30);
   CHECK(bound_useful > 100);  // the ERP part's bound adds to DTW's
+  // A tiny weight: the ERP part's budget (threshold - DTW) is then far below
+  // the threshold's rounding; a distance at its own threshold is kept.
+  DistanceParams tiny = plain;
+  tiny.erp_weight = 1e-11;
+  tiny.erp_scale = 1;
+  for (int trial = 0; trial < 200; ++trial) {
+    const OwnedSeq x = random_walk(rng, len(rng), 8), y = random_walk(rng, len(rng), 8);
+    const double exact = compute(x.view(), y.view(), tiny, kInfinity, ws);
+    CHECK(compute(x.view(), y.view(), tiny, exact, ws) == exact);
+  }
   // The scale: deterministic, the median DTW over the median banded ERP.
   std::vector<OwnedSeq> seqs;
   std::vector<SeqView> views;

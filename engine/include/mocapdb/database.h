@@ -61,6 +61,7 @@ struct DatabaseStats {
   std::uint32_t model_version = 0, index_version = 0;
   std::uint64_t clips_since_index = 0;
   std::string distance;
+  double erp_weight = 0, erp_scale = 0;  // DTW's ERP term (BuildOptions::erp_weight); 0 = none
   std::uint64_t file_bytes = 0, map_bytes = 0;
   std::vector<TableStats> tables;
   std::map<std::string, std::map<std::string, std::uint64_t>> tag_counts;  // key -> value -> clips

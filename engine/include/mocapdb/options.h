@@ -150,9 +150,9 @@ struct BuildOptions {
   // about half the cells per DTW; 0.2 scored 0.3 points higher leave-one-out.
   double band = 0.1;
   // DTW only: the database's distance is DTW + erp_weight * s * ERP (banded
-  // like the DTW; s = the median DTW over the median ERP of 1 000 pairs of
+  // like the DTW; s = the median DTW over the median ERP of up to 1 000 pairs of
   // stored clips, measured with each new index). 0 = plain DTW. 0.5 (Round
-  // 13): unseen styles P@1 0.849 -> 0.906 one way, 0.966 -> 0.970 the other,
+  // 13): unseen styles P@1 0.849 -> 0.908 one way, 0.966 -> 0.970 the other,
   // leave-one-out mAP 0.813 -> 0.826, for about twice the cells per distance.
   double erp_weight = 0.5;
   // Index (double-reference index).
