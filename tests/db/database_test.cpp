@@ -243,6 +243,18 @@ TEST_CASE("build --method pca and raw store a model that queries and survives a 
   CHECK(v->ok());
 }
 
+namespace {
+// A clip of the median length, well inside the lengths auto sends to the index.
+ClipId median_length_clip(Database& db) {
+  auto clips = db.clips();
+  REQUIRE(clips.ok());
+  std::vector<ClipInfo> by_length = *clips;
+  std::sort(by_length.begin(), by_length.end(),
+            [](const ClipInfo& x, const ClipInfo& y) { return x.embedded_frames < y.embedded_frames; });
+  return by_length[by_length.size() / 2].id;
+}
+}  // namespace
+
 TEST_CASE("a build under another distance or band rebuilds the index, so queries keep it") {
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");
@@ -252,14 +264,7 @@ TEST_CASE("a build under another distance or band rebuilds the index, so queries
   auto first = db->build(b);
   REQUIRE(first.ok());
   QueryInput q;
-  {  // a clip of the median length, well inside the lengths auto sends to the index
-    auto clips = db->clips();
-    REQUIRE(clips.ok());
-    std::vector<ClipInfo> by_length = *clips;
-    std::sort(by_length.begin(), by_length.end(),
-              [](const ClipInfo& x, const ClipInfo& y) { return x.embedded_frames < y.embedded_frames; });
-    q.id = by_length[by_length.size() / 2].id;
-  }
+  q.id = median_length_clip(*db);
   QueryParams dri;
   dri.mode = "dri";
   REQUIRE(db->knn(q, 3, dri).ok());
@@ -298,14 +303,7 @@ TEST_CASE("DTW's ERP term: another weight rebuilds the index; a query's own weig
   REQUIRE(plain.ok());
   CHECK(plain->erp_scale == 0.0);
   QueryInput q;
-  {  // a clip of the median length, well inside the lengths auto sends to the index
-    auto clips = db->clips();
-    REQUIRE(clips.ok());
-    std::vector<ClipInfo> by_length = *clips;
-    std::sort(by_length.begin(), by_length.end(),
-              [](const ClipInfo& x, const ClipInfo& y) { return x.embedded_frames < y.embedded_frames; });
-    q.id = by_length[by_length.size() / 2].id;
-  }
+  q.id = median_length_clip(*db);
   QueryParams exact, with_term;
   exact.mode = "exact";
   with_term.erp_weight = 0.5;
