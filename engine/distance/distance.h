@@ -135,6 +135,7 @@ class Workspace {
   std::vector<double> lb_suffix;      // cumulative per-row lower bound (DTW)
   std::vector<float> resample_a, resample_b;
   std::vector<float> frame_norms, dist_prev, dist_cur;  // ERP / TWED rows
+  std::vector<float> band_costs;  // every band cell's squared cost, row by row (dtw_squared's keep_costs)
   std::vector<float> projection, proj_upper, proj_lower;
   std::vector<float> suffix_max, suffix_min, prefix_max, prefix_min;  // envelope()
   std::vector<double> frame_sums;                                    // summarize_into()

@@ -96,9 +96,16 @@ void sqrt_in_place(float* v, uint32_t count) {
 }
 
 double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const double* lb_suffix,
-                   Workspace& ws, CostLayout layout) {
+                   Workspace& ws, CostLayout layout, bool keep_costs) {
   const uint32_t n = a.frames, m = b.frames;
-  BandRows window(Band(n, m, band));
+  const Band rule(n, m, band);
+  BandRows window(rule);
+  if (keep_costs) {
+    size_t total = 0;
+    BandRows count(rule);
+    for (uint32_t i = 0; i < n; ++i, count.next()) total += count.hi() - count.lo() + 1;
+    grow(ws.band_costs, total);
+  }
   grow(ws.row_prev, m + 1);
   grow(ws.row_cur, m + 1);
   grow(ws.cost_row, m);
@@ -118,6 +125,7 @@ double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const d
   uint64_t cells = 0;
   for (uint32_t i = 0; i < n; ++i, window.next()) {
     const uint32_t lo = window.lo(), hi = window.hi();
+    if (keep_costs) cost = ws.band_costs.data() + cells;
     if (bt != nullptr) {
       cost_transposed(a.frame(i), bt, m, b.dims, lo, hi, cost);
     } else {

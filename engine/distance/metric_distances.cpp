@@ -44,7 +44,7 @@ double erp(SeqView a, SeqView b, double abandon_above, Workspace& ws) {
 // it last wrote ([written_lo, written_hi]); before a row reuses it, the
 // stale entries outside the new window are reset to +inf, so every row
 // costs its window, not m.
-double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Workspace& ws) {
+double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Workspace& ws, float* sq_costs) {
   const uint32_t n = a.frames, m = b.frames, d = a.dims;
   grow(ws.row_prev, m + 1);
   grow(ws.row_cur, m + 1);
@@ -71,33 +71,43 @@ double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Works
   const bool abandoning = threshold < kInfinity;
   const Band bd(n, m, band);
   BandRows rows(bd);
+  size_t offset = 0;  // into sq_costs
+  // The rest-of-path bound of erp() (2^-16 of the norm mass given up).
+  const auto rest_bound = [](double ra, double rb) {
+    return std::max(std::fabs(ra - rb) - (ra + rb) * 0x1p-16, 0.0);
+  };
   for (uint32_t i = 0; i < n; ++i, rows.next()) {
-    const uint32_t lo = rows.lo(), hi = rows.hi();
+    const uint32_t lo = rows.lo(), hi = rows.hi(), w = hi - lo + 1;
     for (uint32_t x = cur_lo; x <= std::min(cur_hi, lo); ++x) cur[x] = kInfinity;
     for (uint32_t x = std::max(cur_lo, hi + 2); x <= cur_hi; ++x) cur[x] = kInfinity;
     const float* ai = a.frame(i);
     const double gap_a = frame_norm(ai, d);
     rest_a -= gap_a;
-    sq_dist_row(ai, b, lo, hi, cost + lo);
-    sqrt_in_place(cost + lo, hi - lo + 1);
+    float* row = cost;  // row[j - lo] = ||a_i - b_j||
+    if (sq_costs != nullptr) {
+      row = sq_costs + offset;
+      offset += w;
+    } else {
+      sq_dist_row(ai, b, lo, hi, row);
+    }
+    sqrt_in_place(row, w);
     cur[0] = prev[0] + gap_a;
-    for (uint32_t j = lo; j <= hi; ++j) {
-      const double match = prev[j] + cost[j];
-      const double skip_a = prev[j + 1] + gap_a;
-      const double skip_b = cur[j] + norm_b[j];
-      cur[j + 1] = std::min({match, skip_a, skip_b});
+    if (abandoning) {  // the row minimum (with the rest bound) in the same pass
+      const double ra = std::max(rest_a, 0.0);
+      double row_min = cur[0] + rest_bound(ra, rest_b[0]);
+      for (uint32_t j = lo; j <= hi; ++j) {
+        const double v = std::min({prev[j] + row[j - lo], prev[j + 1] + gap_a, cur[j] + norm_b[j]});
+        cur[j + 1] = v;
+        row_min = std::min(row_min, v + rest_bound(ra, rest_b[j + 1]));
+      }
+      ws.cells_ += w;
+      if (row_min > threshold) return kInfinity;
+    } else {
+      for (uint32_t j = lo; j <= hi; ++j)
+        cur[j + 1] = std::min({prev[j] + row[j - lo], prev[j + 1] + gap_a, cur[j] + norm_b[j]});
+      ws.cells_ += w;
     }
     cur_lo = lo + 1, cur_hi = hi + 1;
-    ws.cells_ += hi - lo + 1;
-    if (abandoning) {
-      const double ra = std::max(rest_a, 0.0);
-      double row_min = cur[0] + std::max(std::fabs(ra - rest_b[0]) - std::ldexp(ra + rest_b[0], -16), 0.0);
-      for (uint32_t j = lo + 1; j <= hi + 1; ++j) {
-        const double rest = std::fabs(ra - rest_b[j]) - std::ldexp(ra + rest_b[j], -16);
-        row_min = std::min(row_min, cur[j] + std::max(rest, 0.0));
-      }
-      if (row_min > threshold) return kInfinity;
-    }
     std::swap(prev, cur);
     std::swap(prev_lo, cur_lo);
     std::swap(prev_hi, cur_hi);
@@ -106,14 +116,14 @@ double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Works
 }
 
 double add_erp_term(SeqView a, SeqView b, const DistanceParams& params, double dtw, double abandon_above,
-                    Workspace& ws) {
+                    Workspace& ws, float* sq_costs) {
   const double factor = params.erp_factor();
   if (!(factor > 0)) return dtw;
   // The budget is grown by kBoundSlack of the whole threshold: the
   // subtraction's rounding is relative to abandon_above, not to the ERP part,
   // which may be tiny against it (a small weight).
   const double left = abandon_above < kInfinity ? (abandon_above * (1.0 + kBoundSlack) - dtw) / factor : kInfinity;
-  const double e = erp_banded(a, b, params.band, left, ws);
+  const double e = erp_banded(a, b, params.band, left, ws, sq_costs);
   return e < kInfinity ? dtw + factor * e : kInfinity;
 }
 

@@ -17,14 +17,18 @@ double erp(SeqView a, SeqView b, double abandon_above, Workspace& ws);
 // the frames is matched only inside the band; the gap-only boundary row and
 // column stay open. Not a metric (the band breaks the triangle inequality);
 // band >= 1 equals erp() bit for bit. For the fused DTW+ERP distance.
-double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Workspace& ws);
+// sq_costs, when given, holds every band cell's squared frame distance row
+// by row (dtw_squared's keep_costs for the same a, b and band); they are
+// turned into their roots in place and used instead of recomputing them.
+double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Workspace& ws,
+                  float* sq_costs = nullptr);
 
 // The DTW distance of params given its plain DTW part `dtw`: dtw itself when
 // params.erp_factor() is 0, else dtw + factor * erp_banded(), the ERP part
 // abandoned against what abandon_above leaves (+inf only when the sum
 // provably exceeds it; a finite result never depends on abandon_above).
 double add_erp_term(SeqView a, SeqView b, const DistanceParams& params, double dtw, double abandon_above,
-                    Workspace& ws);
+                    Workspace& ws, float* sq_costs = nullptr);
 
 // The erp_scale a database stores: the median plain DTW distance over the
 // median banded ERP distance of up to `pairs` pairs of `seqs` drawn by a

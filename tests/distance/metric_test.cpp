@@ -1,8 +1,11 @@
 // ERP, TWED and resampled Euclidean: against references, metric axioms,
 // abandoning, ERP's bound; and the triple that shows DTW is not a metric.
+#include <array>
+
 #include <doctest/doctest.h>
 
 #include "distance/distance_test_util.h"
+#include "engine/distance/dtw.h"
 #include "engine/distance/metric_distances.h"
 
 namespace mocapdb::distance {
@@ -221,6 +224,23 @@ TEST_CASE("DTW's ERP term: banded ERP, the sum, abandoning, bounds and the scale
   bad.erp_weight = 0.5;
   bad.erp_scale = std::numeric_limits<double>::quiet_NaN();
   CHECK(check_params(bad).IsInvalidArgument());
+}
+
+TEST_CASE("the ERP term on the DTW's kept costs equals the ERP computing its own, bit for bit") {
+  std::mt19937_64 rng(91);
+  std::uniform_int_distribution<uint32_t> len(1, 70);
+  Workspace ws, own;
+  for (int trial = 0; trial < 200; ++trial) {
+    const OwnedSeq x = random_walk(rng, len(rng), 16), y = random_walk(rng, len(rng), 16);
+    const double band = std::array<double, 5>{0.0, 0.05, 0.1, 0.3, 1.0}[trial % 5];
+    const CostLayout layout = trial % 2 ? CostLayout::kTransposed : CostLayout::kRowMajor;
+    const double plain = dtw_squared(x.view(), y.view(), band, kInfinity, nullptr, own, layout);
+    const double kept = dtw_squared(x.view(), y.view(), band, kInfinity, nullptr, ws, layout, true);
+    CHECK(kept == plain);  // keeping the costs changes nothing of the DTW
+    const double reused = erp_banded(x.view(), y.view(), band, kInfinity, ws, ws.band_costs.data());
+    INFO("n=", x.view().frames, " m=", y.view().frames, " band=", band);
+    CHECK(reused == erp_banded(x.view(), y.view(), band, kInfinity, own));
+  }
 }
 
 TEST_CASE("ERP lower bound never exceeds ERP and is often useful") {
