@@ -43,6 +43,10 @@ std::vector<std::filesystem::path> expand_inputs(const std::vector<std::string>&
 // A --tags-from-name value: a preset's pattern (bandai, cmu), else the pattern itself.
 std::string preset_pattern(const std::string& name);
 
+// The database's distance for one-line summaries: "dtw", or with DTW's ERP
+// term "dtw + 0.5 x 0.1675 x ERP (the same band)".
+std::string distance_label(const DatabaseStats& stats);
+
 // "key=value" arguments (CommandError otherwise), in order, repeats kept.
 std::vector<std::pair<std::string, std::string>> parse_tag_list(const std::vector<std::string>& tags);
 // The same into a map (CommandError on a malformed one; a repeated key keeps its last value).

@@ -17,6 +17,13 @@ void check(const Status& s, const std::string& what) {
   if (!s.ok()) throw CommandError{what + ": " + s.ToString()};
 }
 
+std::string distance_label(const DatabaseStats& s) {
+  if (s.distance != "dtw" || !(s.erp_weight > 0 && s.erp_scale > 0)) return s.distance;
+  char buf[96];
+  std::snprintf(buf, sizeof buf, "dtw + %.4g x %.4g x ERP (the same band)", s.erp_weight, s.erp_scale);
+  return buf;
+}
+
 std::string preset_pattern(const std::string& name) {
   if (name == "bandai") return "dataset-{dataset}_{content}_{style}_{id}";
   if (name == "cmu") return "{subject}_{take}";

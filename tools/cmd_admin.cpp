@@ -9,13 +9,6 @@
 namespace mocapdb::cli {
 namespace {
 
-// %.4g of x, for one-line summaries.
-std::string short_number(double x) {
-  char buf[32];
-  std::snprintf(buf, sizeof buf, "%.4g", x);
-  return buf;
-}
-
 struct AdminArgs {
   std::string db;
   bool json_out = false;
@@ -185,11 +178,7 @@ void cmd_stats(const AdminArgs& a) {
               "distance %s\n",
               s.model_version, s.index_version, s.references, s.mean_far_size, s.mean_near_size, s.index_slack,
               static_cast<unsigned long long>(s.clips_since_index),
-              (s.distance + (s.distance == "dtw" && s.erp_weight > 0 && s.erp_scale > 0
-                                 ? " + " + short_number(s.erp_weight) + " x " + short_number(s.erp_scale) +
-                                       " x ERP (the same band)"
-                                 : std::string()))
-                  .c_str());
+              distance_label(s).c_str());
   if (s.index_version && s.distance == "dtw")
     std::printf("index answers queries of %u-%u frames (at the model's rate; others: the exact scan)\n",
                 s.index_query_frames_lo, s.index_query_frames_hi);
