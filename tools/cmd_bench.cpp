@@ -120,7 +120,7 @@ void cmd_bench_query(const BenchQueryArgs& a) {
   std::printf("bench query: %s, %llu clips, %zu queries (seed %llu), %s, distance %s, index v%u (%u refs), "
               "threads %s, hub weight %s\n",
               a.db.c_str(), static_cast<unsigned long long>(clips.size()), ids.size(),
-              static_cast<unsigned long long>(a.seed), workload, a.distance.empty() ? distance_label(stats).c_str() : a.distance.c_str(),
+              static_cast<unsigned long long>(a.seed), workload, a.distance.empty() || a.distance == stats.distance ? distance_label(stats).c_str() : a.distance.c_str(),
               stats.index_version, stats.references, a.threads > 0 ? std::to_string(a.threads).c_str() : "all",
               a.hub_weight < 0 ? "the index's" : std::to_string(a.hub_weight).c_str());
   if (!a.tags.empty() || !a.not_tags.empty()) {

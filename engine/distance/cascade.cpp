@@ -162,11 +162,10 @@ double Cascade::evaluate_dtw(size_t i, double threshold, Workspace& ws,
     suffix = rows;
   }
   ++counters.computed;
-  const bool term = factor > 0;  // the ERP part reuses the DTW's costs
-  const double sq = dtw_squared(q_, s, params_.band, thr_sq, suffix, ws, CostLayout::kRowMajor, term);
-  double d = sq < kInfinity ? add_erp_term(q_, s, params_, std::sqrt(sq), threshold, ws,
-                                           term ? ws.band_costs.data() : nullptr)
-                            : kInfinity;
+  float* costs = nullptr;  // the ERP part reuses the DTW's costs
+  const double sq = dtw_squared(q_, s, params_.band, thr_sq, suffix, ws, CostLayout::kRowMajor,
+                                factor > 0 ? &costs : nullptr);
+  double d = sq < kInfinity ? add_erp_term(q_, s, params_, std::sqrt(sq), threshold, ws, costs) : kInfinity;
   if (std::isnan(d)) d = kInfinity;  // as evaluate(): only from rejected parameters
   if (d == kInfinity) ++counters.abandoned;
   return d;

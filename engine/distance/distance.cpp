@@ -135,11 +135,11 @@ static double compute_kind(SeqView a, SeqView b, const DistanceParams& params, d
                     Workspace& ws) {
   switch (params.kind) {
     case DistanceKind::kDtw: {
-      const bool term = params.erp_factor() > 0;  // its costs are the DTW's: kept, not recomputed
-      const double sq = dtw_squared(a, b, params.band, abandon_threshold_sq(abandon_above),
-                                    nullptr, ws, CostLayout::kRowMajor, term);
+      float* costs = nullptr;  // the ERP term's costs are the DTW's: kept, not recomputed
+      const double sq = dtw_squared(a, b, params.band, abandon_threshold_sq(abandon_above), nullptr, ws,
+                                    CostLayout::kRowMajor, params.erp_factor() > 0 ? &costs : nullptr);
       if (sq == kInfinity) return kInfinity;
-      return add_erp_term(a, b, params, std::sqrt(sq), abandon_above, ws, term ? ws.band_costs.data() : nullptr);
+      return add_erp_term(a, b, params, std::sqrt(sq), abandon_above, ws, costs);
     }
     case DistanceKind::kErp: return erp(a, b, abandon_above, ws);
     case DistanceKind::kTwed:

@@ -119,7 +119,8 @@ uint32_t summarize_into(SeqView seq, const DistanceParams& params, float* upper,
                         float* norm_sum, Workspace& ws);
 
 // Scratch memory for one thread. Buffers grow on first use to the largest
-// sequence seen and are then reused: the DP loops never allocate.
+// sequence seen (band_costs: the largest pair's band, at most
+// max_kept_costs floats) and are then reused: the DP loops never allocate.
 class Workspace {
  public:
   Workspace() = default;
@@ -135,7 +136,10 @@ class Workspace {
   std::vector<double> lb_suffix;      // cumulative per-row lower bound (DTW)
   std::vector<float> resample_a, resample_b;
   std::vector<float> frame_norms, dist_prev, dist_cur;  // ERP / TWED rows
-  std::vector<float> band_costs;  // every band cell's squared cost, row by row (dtw_squared's keep_costs)
+  std::vector<float> band_costs;  // every band cell's squared cost, row by row (dtw_squared's kept_costs)
+  // A pair with more band cells than this keeps no costs (its ERP term
+  // computes its own): 2^22 floats, 16 MiB per workspace at most.
+  size_t max_kept_costs = size_t{1} << 22;
   std::vector<float> projection, proj_upper, proj_lower;
   std::vector<float> suffix_max, suffix_min, prefix_max, prefix_min;  // envelope()
   std::vector<double> frame_sums;                                    // summarize_into()

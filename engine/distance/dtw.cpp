@@ -96,15 +96,18 @@ void sqrt_in_place(float* v, uint32_t count) {
 }
 
 double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const double* lb_suffix,
-                   Workspace& ws, CostLayout layout, bool keep_costs) {
+                   Workspace& ws, CostLayout layout, float** kept_costs) {
   const uint32_t n = a.frames, m = b.frames;
   const Band rule(n, m, band);
   BandRows window(rule);
-  if (keep_costs) {
+  bool keep_costs = false;
+  if (kept_costs != nullptr) {
     size_t total = 0;
     BandRows count(rule);
     for (uint32_t i = 0; i < n; ++i, count.next()) total += count.hi() - count.lo() + 1;
-    grow(ws.band_costs, total);
+    keep_costs = total <= ws.max_kept_costs;
+    if (keep_costs) grow(ws.band_costs, total);
+    *kept_costs = keep_costs ? ws.band_costs.data() : nullptr;
   }
   grow(ws.row_prev, m + 1);
   grow(ws.row_cur, m + 1);

@@ -19,11 +19,13 @@ enum class CostLayout : uint8_t { kRowMajor, kTransposed };
 // lb_suffix, when non-null, has a.frames+1 entries with lb_suffix[a.frames] == 0
 // and lb_suffix[i] a lower bound on the cost of rows i.. of any band path.
 // Memory: two rows of b.frames+1 doubles in ws; no allocation once ws has grown.
-// keep_costs: every band cell's squared cost is also left in ws.band_costs,
-// row after row (complete only when the result is finite), so the ERP term
-// of the same pair (erp_banded's sq_costs) need not compute them again.
+// kept_costs, when non-null: if the band has at most ws.max_kept_costs cells,
+// every cell's squared cost is also left in ws.band_costs, row after row,
+// and *kept_costs points at them (complete only when the result is finite),
+// so the ERP term of the same pair (erp_banded's sq_costs) need not compute
+// them again; else *kept_costs = nullptr.
 double dtw_squared(SeqView a, SeqView b, double band, double abandon_sq, const double* lb_suffix,
-                   Workspace& ws, CostLayout layout = CostLayout::kRowMajor, bool keep_costs = false);
+                   Workspace& ws, CostLayout layout = CostLayout::kRowMajor, float** kept_costs = nullptr);
 
 // The plain scalar baseline the benchmarks time the kernel against (never
 // used by queries): the full n x m matrix of doubles in `matrix`, band cells

@@ -18,8 +18,9 @@ double erp(SeqView a, SeqView b, double abandon_above, Workspace& ws);
 // column stay open. Not a metric (the band breaks the triangle inequality);
 // band >= 1 equals erp() bit for bit. For the fused DTW+ERP distance.
 // sq_costs, when given, holds every band cell's squared frame distance row
-// by row (dtw_squared's keep_costs for the same a, b and band); they are
-// turned into their roots in place and used instead of recomputing them.
+// by row (dtw_squared's kept_costs for the same a, b and band); they are
+// turned into their roots in place and used instead of recomputing them:
+// the buffer is used up (one call per dtw_squared).
 double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Workspace& ws,
                   float* sq_costs = nullptr);
 

@@ -235,12 +235,36 @@ TEST_CASE("the ERP term on the DTW's kept costs equals the ERP computing its own
     const double band = std::array<double, 5>{0.0, 0.05, 0.1, 0.3, 1.0}[trial % 5];
     const CostLayout layout = trial % 2 ? CostLayout::kTransposed : CostLayout::kRowMajor;
     const double plain = dtw_squared(x.view(), y.view(), band, kInfinity, nullptr, own, layout);
-    const double kept = dtw_squared(x.view(), y.view(), band, kInfinity, nullptr, ws, layout, true);
+    float* costs = nullptr;
+    const double kept = dtw_squared(x.view(), y.view(), band, kInfinity, nullptr, ws, layout, &costs);
+    REQUIRE(costs == ws.band_costs.data());
     CHECK(kept == plain);  // keeping the costs changes nothing of the DTW
-    const double reused = erp_banded(x.view(), y.view(), band, kInfinity, ws, ws.band_costs.data());
     INFO("n=", x.view().frames, " m=", y.view().frames, " band=", band);
-    CHECK(reused == erp_banded(x.view(), y.view(), band, kInfinity, own));
+    const double own_erp = erp_banded(x.view(), y.view(), band, kInfinity, own);
+    // Abandoning on the reused costs as on its own (thresholds below and at the value).
+    const double threshold = trial % 3 == 0 ? own_erp * 0.7 : trial % 3 == 1 ? own_erp : kInfinity;
+    const double reused = erp_banded(x.view(), y.view(), band, threshold, ws, costs);
+    if (reused == kInfinity) {
+      CHECK(own_erp > threshold);
+    } else {
+      CHECK(reused == own_erp);
+    }
   }
+  // A band over the workspace's cap keeps no costs; the sum is the same.
+  DistanceParams fused;
+  fused.erp_weight = 0.5;
+  fused.erp_scale = 0.2;
+  const OwnedSeq x = random_walk(rng, 60, 16), y = random_walk(rng, 50, 16);
+  const double with_costs = compute(x.view(), y.view(), fused, kInfinity, ws);
+  Workspace capped;
+  capped.max_kept_costs = 10;
+  float sentinel = 0;
+  float* costs = &sentinel;  // dtw_squared must clear it
+  dtw_squared(x.view(), y.view(), 0.1, kInfinity, nullptr, capped, CostLayout::kRowMajor, &costs);
+  CHECK(costs == nullptr);
+  CHECK(capped.band_costs.empty());
+  CHECK(compute(x.view(), y.view(), fused, kInfinity, capped) == with_costs);
+  CHECK(capped.band_costs.empty());
 }
 
 TEST_CASE("ERP lower bound never exceeds ERP and is often useful") {
