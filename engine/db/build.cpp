@@ -245,8 +245,10 @@ Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::Dis
   const index::RefColumns columns = index::make_ref_columns(dri);
   const bool endpoints_usable = dp.kind == distance::DistanceKind::kDtw;
   distance::EndpointTable endpoints(set.dims());
+  std::vector<std::uint32_t> seq_of_row;  // row -> position in set
+  for (const index::ClipRow& row : dri.rows) seq_of_row.push_back(seq_of.at(row.clip));
   if (endpoints_usable)
-    for (const index::ClipRow& row : dri.rows) endpoints.append(set.view(seq_of.at(row.clip)));
+    for (const std::uint32_t pos : seq_of_row) endpoints.append(set.view(pos));
   std::vector<float> radius(dri.rows.size(), 0.0f);
   std::atomic<std::size_t> next{0};
   std::vector<Status> errors(static_cast<std::size_t>(std::max(threads, 1)));
@@ -264,8 +266,8 @@ Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::Dis
       index::QueryOptions qo;
       qo.exclude = row.clip;
       qo.columns = &columns;
-      if (endpoints_usable)  // the factor: as in run_query (the DTW's summation order)
-        qo.row_lower_bound = [&](std::size_t r) { return std::sqrt(distance::lb_kim_sq(q, endpoints, r)) * (1 - 1e-6); };
+      if (endpoints_usable)  // as in run_query
+        qo.row_lower_bound = [&](std::size_t r) { return cascade.endpoint_bound(endpoints, r, seq_of_row[r]); };
       // The row's d(r_j, clip) stand for the query's d(clip, r_j) (DTW's band
       // rule is symmetric, ERP and TWED are metrics).
       auto hits = index::knn_query(dri, row.ref_dist, neighbors, dist, qo, nullptr);

@@ -246,12 +246,13 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     qo.columns = &idx.columns;
     qo.hub_weight = hub_weight;
     if (endpoints_usable)
-      // LB_Kim from the compact table: most of the candidates it drops would
-      // otherwise cost a cache miss each on their scattered sequences. The
-      // factor covers the DTW's own summation order (and FMA contraction in
-      // a -march=native build) against this float-cost sum.
+      // LB_Kim from the compact table, plus the ERP term's sums bound: most
+      // of the candidates they drop would otherwise cost a cache miss each
+      // on their scattered sequences (the ERP part: 50 020 clips, p50 7.0
+      // -> 5.6 ms, docs/INDEX.md).
       qo.row_lower_bound = [&](std::size_t row) {
-        return std::sqrt(distance::lb_kim_sq(qv, idx.endpoints, row)) * (1 - 1e-6);
+        const std::uint32_t pos = st.seq_of(idx.columns.ids[row]);
+        return pos == SearchState::kNoSeq ? distance::kInfinity : cascade.endpoint_bound(idx.endpoints, row, pos);
       };
     qo.batch_min_seconds = batch_min_seconds();
     if (workers.size() > 1) {

@@ -2,6 +2,9 @@
 // Internal to the scans and to the index path of engine/db (its candidates).
 #pragma once
 
+#include <cmath>
+
+#include "engine/distance/lower_bounds.h"
 #include "engine/distance/scan.h"
 
 namespace mocapdb::distance {
@@ -25,6 +28,19 @@ class Cascade {
   // (pruned by a bound or abandoned). A finite result equals
   // compute(q, view(i), params, inf) bit for bit.
   double evaluate(size_t i, double threshold, Workspace& ws, CascadeCounters& counters) const;
+
+  // A bound on distance(q, candidate i) from LB_Kim over entry `entry` of
+  // an endpoint table holding candidate i's sequence, plus the ERP term's
+  // share (its factor x the ERP sums bound; O(dims), the set's frame sums
+  // only): what a caller can take for many candidates before touching their
+  // frames. The LB_Kim part is shrunk by 1e-6 for the DTW's own summation
+  // order (and FMA contraction in a -march=native build) against this
+  // float-cost sum, the ERP part as evaluate() shrinks it.
+  double endpoint_bound(const EndpointTable& table, size_t entry, size_t i) const {
+    const double kim = std::sqrt(lb_kim_sq(q_, table, entry)) * (1 - 1e-6);
+    const double factor = params_.erp_factor();
+    return factor > 0 ? kim + factor * erp_bound(i) * (1.0 - 1e-12) : kim;
+  }
 
   // Hints the cache to load what the bounds read first for candidate i
   // (the set is larger than the caches; the bounds are memory bound).

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "distance/distance_test_util.h"
+#include "engine/distance/cascade.h"
 #include "engine/distance/lower_bounds.h"
 #include "engine/distance/scan.h"
 #include "engine/distance/sequence_set.h"
@@ -258,6 +259,43 @@ TEST_CASE("kKeogh skips LB_Kim: it prunes a subset of what kKimKeogh prunes, and
   CHECK(with_kim.pruned_by_lower_bound == 30);  // every rising ramp, by LB_Kim
   CHECK(without.pruned_by_lower_bound < with_kim.pruned_by_lower_bound);
   CHECK(without.distances_computed > with_kim.distances_computed);
+}
+
+TEST_CASE("Cascade::endpoint_bound: LB_Kim from the table plus the ERP term's sums bound, never above the distance") {
+  std::mt19937_64 rng(29);
+  for (const double weight : {0.0, 0.5, 2.0}) {
+    CAPTURE(weight);
+    DistanceParams p;
+    p.band = 0.1;
+    p.erp_weight = weight;
+    p.erp_scale = weight > 0 ? 0.3 : 0.0;
+    std::vector<OwnedSeq> keep;
+    const SequenceSet set = make_set(rng, 60, p, &keep);
+    // The table in reverse order of the set: the bound takes the entry and
+    // the set position separately.
+    EndpointTable table(kDims);
+    for (size_t i = set.size(); i-- > 0;) table.append(set.view(i));
+    Workspace ws;
+    size_t above_kim = 0, pairs = 0;
+    for (int t = 0; t < 12; ++t) {
+      const OwnedSeq q = random_walk(rng, 20 + 5 * static_cast<uint32_t>(t), kDims);
+      const Cascade cascade(set, q.view(), p, BoundCascade::kKeogh);
+      for (size_t i = 0; i < set.size(); ++i) {
+        CAPTURE(i);
+        const size_t entry = set.size() - 1 - i;
+        const double kim = std::sqrt(lb_kim_sq(q.view(), set.view(i))) * (1 - 1e-6);
+        const double bound = cascade.endpoint_bound(table, entry, i);
+        const double d = compute(q.view(), set.view(i), p, kInfinity, ws);
+        CHECK(bound <= d);
+        CHECK(bound >= kim);
+        if (weight == 0) CHECK(bound == kim);
+        above_kim += bound > kim * (1 + 1e-3);
+        ++pairs;
+      }
+    }
+    // With the term the ERP part adds to (nearly) every pair's bound.
+    if (weight > 0) CHECK(above_kim > pairs * 9 / 10);
+  }
 }
 
 TEST_CASE("knn_scan: exclude_id, masks and ties behave as documented") {
