@@ -13,6 +13,7 @@
 #include "engine/db/records.h"
 #include "engine/db/tables.h"
 #include "engine/distance/dtw.h"
+#include "engine/distance/metric_distances.h"
 #include "storage/env.h"
 #include "storage/keys.h"
 
@@ -30,6 +31,63 @@ std::optional<std::string_view> get_or_absent(const storage::ReadTxn& txn, stora
   auto v = txn.get(table, key);
   if (v.status().IsNotFound()) return std::nullopt;
   return take(std::move(v), what);
+}
+
+// Best of three passes over `pairs` of reference(p) and kernel(p) (each
+// returns pair p's distance), in ns per band cell, and the largest relative
+// difference between the two.
+struct KernelTiming {
+  double ns_reference = 0, ns_kernel = 0, worst_relative = 0;
+};
+template <class Reference, class Kernel>
+KernelTiming time_kernels(std::size_t pairs, uint64_t cells, const Reference& reference_fn, const Kernel& kernel_fn) {
+  std::vector<double> reference(pairs), kernel(pairs);
+  double best_reference = 1e30, best_kernel = 1e30;
+  for (int pass = 0; pass < 3; ++pass) {
+    double t0 = now_s();
+    for (std::size_t p = 0; p < pairs; ++p) reference[p] = reference_fn(p);
+    best_reference = std::min(best_reference, now_s() - t0);
+    t0 = now_s();
+    for (std::size_t p = 0; p < pairs; ++p) kernel[p] = kernel_fn(p);
+    best_kernel = std::min(best_kernel, now_s() - t0);
+  }
+  KernelTiming t;
+  for (std::size_t p = 0; p < pairs; ++p)
+    t.worst_relative = std::max(t.worst_relative, std::abs(kernel[p] - reference[p]) / std::max(reference[p], 1e-30));
+  t.ns_reference = best_reference * 1e9 / static_cast<double>(cells);
+  t.ns_kernel = best_kernel * 1e9 / static_cast<double>(cells);
+  return t;
+}
+
+// The database's distance with its ERP term: the engine's sum (dtw_squared
+// keeping its squared costs, erp_banded on them, as the cascade runs it)
+// against the two plain scalar full matrices, per band cell of the pair.
+template <class View>
+void bench_erp_term(const std::vector<std::pair<std::size_t, std::size_t>>& pairs, const View& view,
+                    const distance::DistanceParams& dparams, uint64_t cells, double ns_dtw_reference) {
+  const double band = dparams.band, factor = dparams.erp_factor();
+  std::vector<double> matrix;
+  distance::Workspace ws;
+  const KernelTiming t = time_kernels(
+      pairs.size(), cells,
+      [&](std::size_t p) {
+        const auto a = view(pairs[p].first), b = view(pairs[p].second);
+        return distance::dtw_reference_full_matrix(a, b, band, matrix) +
+               factor * distance::erp_banded_reference_full_matrix(a, b, band, matrix);
+      },
+      [&](std::size_t p) {
+        const auto a = view(pairs[p].first), b = view(pairs[p].second);
+        float* costs = nullptr;
+        const double sq = distance::dtw_squared(a, b, band, distance::kInfinity, nullptr, ws,
+                                                distance::CostLayout::kRowMajor, &costs);
+        return distance::add_erp_term(a, b, dparams, std::sqrt(sq), distance::kInfinity, ws, costs);
+      });
+  std::printf("[kernel] the database's distance: DTW + %.4g x ERP in the same band, per band cell of the pair\n",
+              factor);
+  std::printf("%-40s %8.2f ns/cell   1.00x   (%.2fx the DTW baseline's time)\n",
+              "plain scalar full matrices (baseline)", t.ns_reference, t.ns_reference / ns_dtw_reference);
+  std::printf("%-40s %8.2f ns/cell   %.2fx faster   (largest relative difference %.1e)\n",
+              "kernel (DTW's costs reused by the ERP)", t.ns_kernel, t.ns_reference / t.ns_kernel, t.worst_relative);
 }
 
 }  // namespace
@@ -73,7 +131,7 @@ void bench_dtw_kernel(const std::string& file, const std::vector<ClipId>& ids) {
     return distance::SeqView{seqs[i].values.data(), seqs[i].frames, seqs[i].dims};
   };
   const double band = dparams.band;
-  std::vector<double> matrix, reference(pairs.size()), kernel(pairs.size());
+  std::vector<double> matrix;
   uint64_t cells = 0;
   for (const auto& [x, y] : pairs) {
     uint64_t c = 0;
@@ -81,29 +139,22 @@ void bench_dtw_kernel(const std::string& file, const std::vector<ClipId>& ids) {
     cells += c;
   }
   distance::Workspace ws;
-  double best_reference = 1e30, best_kernel = 1e30;
-  for (int pass = 0; pass < 3; ++pass) {
-    double t0 = now_s();
-    for (std::size_t p = 0; p < pairs.size(); ++p)
-      reference[p] = distance::dtw_reference_full_matrix(view(pairs[p].first), view(pairs[p].second), band, matrix);
-    best_reference = std::min(best_reference, now_s() - t0);
-    t0 = now_s();
-    for (std::size_t p = 0; p < pairs.size(); ++p)
-      kernel[p] = std::sqrt(distance::dtw_squared(view(pairs[p].first), view(pairs[p].second), band,
-                                                  distance::kInfinity, nullptr, ws));
-    best_kernel = std::min(best_kernel, now_s() - t0);
-  }
-  double worst_rel = 0;
-  for (std::size_t p = 0; p < pairs.size(); ++p)
-    worst_rel = std::max(worst_rel, std::abs(kernel[p] - reference[p]) / std::max(reference[p], 1e-30));
-  const double ns_ref = best_reference * 1e9 / static_cast<double>(cells);
-  const double ns_kernel = best_kernel * 1e9 / static_cast<double>(cells);
+  const KernelTiming t = time_kernels(
+      pairs.size(), cells,
+      [&](std::size_t p) {
+        return distance::dtw_reference_full_matrix(view(pairs[p].first), view(pairs[p].second), band, matrix);
+      },
+      [&](std::size_t p) {
+        return std::sqrt(distance::dtw_squared(view(pairs[p].first), view(pairs[p].second), band,
+                                               distance::kInfinity, nullptr, ws));
+      });
+  const double ns_ref = t.ns_reference, ns_kernel = t.ns_kernel, worst_rel = t.worst_relative;
   const std::string own = std::string(distance::distance_name(dparams.kind));
   std::printf("\n[kernel] DTW band %.3f%s, %zu pairs of the query clips, %u dims, %.0f band cells per pair, "
               "one thread, best of 3\n",
               band,
               own != "dtw"                ? (" (this database's queries use " + own + ")").c_str()
-              : dparams.erp_factor() > 0 ? " (its queries add the ERP term, about as many cells again: not timed here)"
+              : dparams.erp_factor() > 0 ? " (its queries add the ERP term: the sum below)"
                                           : "",
               pairs.size(),
               seqs.front().dims, static_cast<double>(cells) / static_cast<double>(pairs.size()));
@@ -111,6 +162,7 @@ void bench_dtw_kernel(const std::string& file, const std::vector<ClipId>& ids) {
               "plain scalar full matrix (baseline)", ns_ref);
   std::printf("%-40s %8.2f ns/cell   %.2fx faster   (largest relative difference %.1e)\n",
               "kernel (two rows, vectorised costs)", ns_kernel, ns_ref / ns_kernel, worst_rel);
+  if (own == "dtw" && dparams.erp_factor() > 0) bench_erp_term(pairs, view, dparams, cells, ns_ref);
 }
 
 }  // namespace mocapdb::cli

@@ -242,4 +242,39 @@ double euclidean_resampled(SeqView a, SeqView b, uint32_t length, double abandon
   return std::sqrt(sum);
 }
 
+double erp_banded_reference_full_matrix(SeqView a, SeqView b, double band, std::vector<double>& matrix,
+                                        uint64_t* cells) {
+  const uint32_t n = a.frames, m = b.frames, d = a.dims;
+  const size_t width = static_cast<size_t>(m) + 1;
+  matrix.assign((static_cast<size_t>(n) + 1) * width, kInfinity);
+  const auto norm = [d](const float* f) {
+    double s = 0;
+    for (uint32_t k = 0; k < d; ++k) s += double{f[k]} * double{f[k]};
+    return std::sqrt(s);
+  };
+  matrix[0] = 0.0;
+  for (uint32_t i = 1; i <= n; ++i) matrix[i * width] = matrix[(i - 1) * width] + norm(a.frame(i - 1));
+  for (uint32_t j = 1; j <= m; ++j) matrix[j] = matrix[j - 1] + norm(b.frame(j - 1));
+  uint64_t count = 0;
+  if (n > 0 && m > 0) {
+    const Band window(n, m, band);
+    for (uint32_t i = 1; i <= n; ++i) {
+      const double gap_a = norm(a.frame(i - 1));
+      for (uint32_t j = window.lo(i - 1) + 1; j <= window.hi(i - 1) + 1; ++j) {
+        double c = 0;
+        for (uint32_t k = 0; k < d; ++k) {
+          const double t = double{a.frame(i - 1)[k]} - double{b.frame(j - 1)[k]};
+          c += t * t;
+        }
+        matrix[i * width + j] = std::min({matrix[(i - 1) * width + j - 1] + std::sqrt(c),
+                                          matrix[(i - 1) * width + j] + gap_a,
+                                          matrix[i * width + j - 1] + norm(b.frame(j - 1))});
+        ++count;
+      }
+    }
+  }
+  if (cells) *cells = count;
+  return matrix[static_cast<size_t>(n) * width + m];
+}
+
 }  // namespace mocapdb::distance

@@ -31,6 +31,14 @@ double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Works
 double add_erp_term(SeqView a, SeqView b, const DistanceParams& params, double dtw, double abandon_above,
                     Workspace& ws, float* sq_costs = nullptr);
 
+// The plain scalar baseline `bench query` times erp_banded against (never
+// used by queries), as dtw_reference_full_matrix is DTW's: the full
+// (n + 1) x (m + 1) matrix of doubles in `matrix`, frame costs summed in
+// double, band cells matched, the gap-only boundary row and column open.
+// Returns ERP_band; *cells gets the band cells.
+double erp_banded_reference_full_matrix(SeqView a, SeqView b, double band, std::vector<double>& matrix,
+                                        uint64_t* cells = nullptr);
+
 // The erp_scale a database stores: the median plain DTW distance over the
 // median banded ERP distance of up to `pairs` pairs of `seqs` drawn by a
 // fixed generator (the same sequences give the same scale, bit for bit).

@@ -179,6 +179,15 @@ TEST_CASE("DTW's ERP term: banded ERP, the sum, abandoning, bounds and the scale
     CHECK(e30 >= erp_full * (1 - 1e-12));
     CHECK(testing::close(e10, testing::reference_erp(x.view(), y.view(), 0.1)));
     CHECK(testing::close(e30, testing::reference_erp(x.view(), y.view(), 0.3)));
+    {  // bench query's scalar baseline: the same value, every band cell counted once
+      std::vector<double> matrix;
+      uint64_t cells = 0;
+      CHECK(testing::close(erp_banded_reference_full_matrix(x.view(), y.view(), 0.1, matrix, &cells), e10));
+      CHECK(testing::close(erp_banded_reference_full_matrix(x.view(), y.view(), 5.0, matrix), erp_full));
+      uint64_t dtw_cells = 0;
+      dtw_reference_full_matrix(x.view(), y.view(), 0.1, matrix, &dtw_cells);
+      CHECK(cells == dtw_cells);
+    }
     const double dtw_only = compute(x.view(), y.view(), plain, kInfinity, ws);
     const double exact = compute(x.view(), y.view(), fused, kInfinity, ws);
     CHECK(exact == dtw_only + 0.125 * e10);
