@@ -136,6 +136,7 @@ class Workspace {
   std::vector<double> lb_suffix;      // cumulative per-row lower bound (DTW)
   std::vector<float> resample_a, resample_b;
   std::vector<float> frame_norms, dist_prev, dist_cur;  // ERP / TWED rows
+  std::vector<float> frame_norms_a, zero_frame;        // ERP: a's frame norms; dims zeros (never written)
   std::vector<float> band_costs;  // every band cell's squared cost, row by row (dtw_squared's kept_costs)
   // A pair with more band cells than this keeps no costs (its ERP term
   // computes its own): 2^22 floats, 16 MiB per workspace at most.

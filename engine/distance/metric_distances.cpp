@@ -56,17 +56,24 @@ double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Works
   float* norm_b = ws.frame_norms.data();
   float* cost = ws.cost_row.data();
   double* rest_b = ws.lb_suffix.data();
+  // Every frame's norm, as its distance from a zero frame through the
+  // vectorised cost kernel: the same floats as frame_norm (the kernel sums
+  // (0 - x)^2 = x^2 in dimension order), several frames at a time.
+  grow(ws.frame_norms_a, n);
+  grow(ws.zero_frame, d);
+  float* norm_a = ws.frame_norms_a.data();
+  if (m > 0) sq_dist_row(ws.zero_frame.data(), b, 0, m - 1, norm_b);
+  sqrt_in_place(norm_b, m);
+  if (n > 0) sq_dist_row(ws.zero_frame.data(), a, 0, n - 1, norm_a);
+  sqrt_in_place(norm_a, n);
   prev[0] = 0.0;
-  for (uint32_t j = 0; j < m; ++j) {
-    norm_b[j] = frame_norm(b.frame(j), d);
-    prev[j + 1] = prev[j] + norm_b[j];
-  }
+  for (uint32_t j = 0; j < m; ++j) prev[j + 1] = prev[j] + norm_b[j];
   std::fill(cur, cur + m + 1, kInfinity);
   uint32_t prev_lo = 1, prev_hi = m, cur_lo = 1, cur_hi = 0;  // written column ranges (1-based)
   rest_b[m] = 0.0;
   for (uint32_t j = m; j-- > 0;) rest_b[j] = rest_b[j + 1] + norm_b[j];
   double rest_a = 0.0;
-  for (uint32_t i = 0; i < n; ++i) rest_a += frame_norm(a.frame(i), d);
+  for (uint32_t i = 0; i < n; ++i) rest_a += norm_a[i];
   const double threshold = safe_threshold(abandon_above);
   const bool abandoning = threshold < kInfinity;
   const Band bd(n, m, band);
@@ -81,7 +88,7 @@ double erp_banded(SeqView a, SeqView b, double band, double abandon_above, Works
     for (uint32_t x = cur_lo; x <= std::min(cur_hi, lo); ++x) cur[x] = kInfinity;
     for (uint32_t x = std::max(cur_lo, hi + 2); x <= cur_hi; ++x) cur[x] = kInfinity;
     const float* ai = a.frame(i);
-    const double gap_a = frame_norm(ai, d);
+    const double gap_a = norm_a[i];
     rest_a -= gap_a;
     float* row = cost;  // row[j - lo] = ||a_i - b_j||
     if (sq_costs != nullptr) {
