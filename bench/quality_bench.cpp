@@ -18,7 +18,8 @@
 // minframes (features::IdleTrimOptions, applied to every clip before training
 // and embedding); deriv (w: append w x the central difference of each
 // embedded dimension); speednorm (1, the default: pose velocities divided
-// by their median norm over the clip, features/speed_norm.h; 0 = off); whiten (alpha: embedded dimension j scaled by
+// by their median norm over the clip, features/speed_norm.h; 0 = off); yawsmooth (seconds, 1 the default:
+// the root's yaw rate blended with its mean over +- that, features/yaw_smoothing.h; 0 = off); whiten (alpha: embedded dimension j scaled by
 // std_j^-alpha); joint-weight factors wrist, elbow, shoulder, ankle,
 // knee, hip, eff (wrists + ankles), head (head + neck), chest, arms, legs
 // (multiplied into FeatureOptions::joint_weights); relational features
@@ -94,6 +95,7 @@
 #include "engine/features/features.h"
 #include "engine/features/idle_trim.h"
 #include "engine/features/speed_norm.h"
+#include "engine/features/yaw_smoothing.h"
 #include "engine/features/relational.h"
 #include "engine/io/motion_reader.h"
 #include "engine/skeleton/joint_mapping.h"
@@ -126,6 +128,7 @@ struct Variant {
   distance::DistanceParams distance = database_distance();
   bool length_norm = false;
   bool train_half = false;  // train on the even-numbered clips only (the odd ones are "unseen")
+  double yaw_smoothing = 1.0;  // seconds (features/yaw_smoothing.h, the database default); 0 = off
   int center = 0;  // experiment: subtract each clip's mean of 1 positions, 2 angles, 3 both (root slots kept)
   features::IdleTrimOptions trim = {0.5f, 0.3, 8};  // idle trimming of every clip (training and embedding alike)
   double derivative = 0;  // experiment: append derivative * central difference of each embedded dimension
@@ -831,6 +834,7 @@ void lda_transform(std::vector<Result<db::Embedded>>& embedded, const std::vecto
 struct HoldoutReport {
   Scores all;
   std::map<std::string, Scores> per_dataset;
+  std::map<std::string, Scores> per_class;  // dataset/content of the query
 };
 
 HoldoutReport evaluate_holdout(const std::vector<Clip>& clips, const std::vector<Result<db::Embedded>>& embedded,
@@ -874,6 +878,7 @@ HoldoutReport evaluate_holdout(const std::vector<Clip>& clips, const std::vector
   for (std::size_t n = 0; n < queries.size(); ++n) {
     rep.all.add(scores[n].first, scores[n].second, 0, 0);
     rep.per_dataset[clips[queries[n]].dataset].add(scores[n].first, scores[n].second, 0, 0);
+    rep.per_class[clips[queries[n]].dataset + "/" + clips[queries[n]].content].add(scores[n].first, scores[n].second, 0, 0);
   }
   return rep;
 }
@@ -1160,6 +1165,7 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
     else if (key == "band") v->distance.band = x;
     else if (key == "norm") v->length_norm = val == "len";
     else if (key == "center") v->center = static_cast<int>(x);
+    else if (key == "yawsmooth") v->yaw_smoothing = x;
     else if (key == "half") v->train_half = x != 0;
     else if (key == "smooth") v->features.smooth = x != 0;
     else if (key == "trim") v->trim.threshold = static_cast<float>(x);
@@ -1210,9 +1216,9 @@ bool parse_variant(const std::string& text, Variant* v, std::string* error) {
 // Raw features depend only on these options; variants sharing them share a load.
 std::string feature_key(const Variant& v) {
   char buf[160];
-  std::snprintf(buf, sizeof buf, "fps=%g center=%d smooth=%d trim=%g/%g/%u speednorm=%d", v.features.fps, v.center,
+  std::snprintf(buf, sizeof buf, "fps=%g center=%d smooth=%d trim=%g/%g/%u speednorm=%d yawsmooth=%g", v.features.fps, v.center,
                 v.features.smooth ? 1 : 0, v.trim.threshold, v.trim.margin_seconds, v.trim.min_frames,
-                v.speed_norm ? 1 : 0);
+                v.speed_norm ? 1 : 0, v.yaw_smoothing);
   return buf;
 }
 
@@ -1315,6 +1321,8 @@ int run(int argc, char** argv) {
         trim_clip(c, v.trim, v.features.fps);
         if (v.speed_norm) speed_normalise(c);
         center_clip(c, v.center);
+        features::blend_yaw_rate(c.features.values.data(), c.features.frames,
+                                 features::yaw_half_window(v.features.fps, v.yaw_smoothing));
       }
       std::size_t total = 0;
       for (const auto& c : clips) total += c.features.frames;
@@ -1390,7 +1398,11 @@ int run(int argc, char** argv) {
     }
     lda_transform(embedded, v.lda_raw ? &lda_source : nullptr, clips, v, holdout);
     if (holdout) {
-      print_holdout(v.name, evaluate_holdout(clips, embedded, v, threads, 10), now() - t0);
+      const HoldoutReport hrep = evaluate_holdout(clips, embedded, v, threads, 10);
+      print_holdout(v.name, hrep, now() - t0);
+      if (classes)
+        for (const auto& [c, sc] : hrep.per_class)
+          std::printf("    %-32s n=%3.0f P@1 %.3f P@10 %.3f\n", c.c_str(), sc.n, sc.p1 / sc.n, sc.pk / sc.n);
       if (expand) {
         const auto rows = holdout_rankings(clips, embedded, v, threads);
         const auto dense = dense_distances(rows);

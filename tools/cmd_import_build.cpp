@@ -145,6 +145,9 @@ void add_build_command(CLI::App& app) {
   c->add_option("--speed-normalize", o.speed_normalize,
                 "divide each clip's pose velocities by their median norm (true | false)")
       ->capture_default_str();
+  c->add_option("--yaw-smoothing", o.yaw_smoothing,
+                "blend the root's yaw rate with its mean over +- this many seconds (0 = off)")
+      ->capture_default_str();
   c->add_option("--discriminant-tag", o.discriminant_tag,
                 "tag key(s) whose values train the supervised part of the embedding, e.g. content or dataset,content "
                 "(none = off)")

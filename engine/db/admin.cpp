@@ -110,6 +110,7 @@ Result<json> decode_value(std::string_view table, std::string_view key, std::str
                         {"velocities", (*m)->spec().features.velocity_weight},
                         {"root", (*m)->spec().features.root_weight}}},
            {"speed_normalize", (*m)->spec().speed_normalize},
+           {"yaw_smoothing_seconds", (*m)->spec().yaw_smoothing_seconds},
            {"idle_trim", {{"threshold", (*m)->spec().trim.threshold},
                           {"margin_seconds", (*m)->spec().trim.margin_seconds},
                           {"min_frames", (*m)->spec().trim.min_frames}}}};

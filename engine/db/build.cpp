@@ -43,6 +43,8 @@ Status validate(const BuildOptions& o) {
   if (!(o.band >= 0 && o.band <= 1)) return Status::InvalidArgument("--band must be in [0, 1]");
   if (!(o.erp_weight >= 0 && o.erp_weight <= 1e6)) return Status::InvalidArgument("--erp-weight must be in [0, 1e6]");
   if (!(o.idle_trim >= 0 && o.idle_trim <= 1)) return Status::InvalidArgument("--idle-trim must be in [0, 1]");
+  if (!(o.yaw_smoothing >= 0 && o.yaw_smoothing <= EmbeddingModel::kMaxYawSmoothingSeconds))
+    return Status::InvalidArgument("--yaw-smoothing must be in [0, 60] seconds");
   if (o.references < 1) return Status::InvalidArgument("--references must be at least 1");
   if (o.per_clip_refs < 1) return Status::InvalidArgument("--per-clip-refs must be at least 1");
   if (!(o.recall_target > 0 && o.recall_target <= 1)) return Status::InvalidArgument("--recall-target in (0, 1]");
@@ -144,17 +146,27 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
   spec.features.velocity_weight = o.velocity_weight;
   spec.trim.threshold = o.idle_trim;
   spec.speed_normalize = o.speed_normalize;
+  spec.yaw_smoothing_seconds = o.yaw_smoothing;
   spec.neighbors = o.neighbors;
   spec.dims = o.dims;
   spec.threads = threads;
   spec.seed = o.seed;
   // The training sample comes from the frames embed() keeps (active ranges).
   // Speed normalisation: each clip's scale over that active range, as embed() computes it.
+  // Yaw smoothing: each clip's blended yaw rates over that range (embed() blends them alike).
   std::vector<std::uint32_t> frames, first;
   std::vector<double> scale;
+  std::vector<std::vector<float>> yaw(clips.size());
+  const std::uint32_t yaw_window = features::yaw_half_window(o.fps, spec.yaw_smoothing_seconds);
   std::size_t total = 0;
   for (const auto& c : clips) {
     const auto range = features::active_frames(c.features.values.data(), c.features.frames, o.fps, spec.trim);
+    if (yaw_window > 0) {
+      std::vector<float>& y = yaw[frames.size()];
+      y.resize(range.size());
+      features::blended_yaw_rates(c.features.values.data() + std::size_t{range.begin} * features::kFeatureDim,
+                                  range.size(), yaw_window, y.data());
+    }
     first.push_back(range.begin);
     frames.push_back(range.size());
     scale.push_back(spec.speed_normalize ? features::speed_scale(c.features.values.data() +
@@ -177,6 +189,7 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
     rows.insert(rows.end(), row, row + features::kFeatureDim);
     if (spec.speed_normalize)
       features::apply_speed_scale(rows.data() + rows.size() - features::kFeatureDim, 1, scale[ref.clip]);
+    if (yaw_window > 0) rows[rows.size() - features::kFeatureDim + features::kVelocityOffset + 1] = yaw[ref.clip][ref.frame];
   }
   // The discriminant part's classes: tag values held by at least 2 clips.
   std::map<std::string, std::uint32_t> class_size, label;
@@ -453,22 +466,33 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
       return Status::Aborted("the database changed while building; run build again");
     // Older builds must refuse the file rather than drop a model part they
     // do not know (format.h).
-    if (mdl->discriminant() || mdl->spec().speed_normalize || params.erp_weight > 0) {
+    const bool speed = mdl->spec().speed_normalize, erp = params.erp_weight > 0,
+               yaw = mdl->spec().yaw_smoothing_seconds > 0;
+    if (mdl->discriminant() || speed || erp || yaw) {
       auto f = txn.get(t().meta, kMetaFormat);
       if (!f.ok()) return f.status();
       auto v = decode_format(*f);
       if (!v.ok()) return v.status();
       std::uint32_t need = mdl->discriminant() ? kFormatDiscriminant : 0;
-      if (mdl->spec().speed_normalize || params.erp_weight > 0) {
-        const bool erp = params.erp_weight > 0;
-        const std::uint32_t mark = erp ? kFormatErpTerm : kFormatSpeedNormalized;
-        if (*v < kFormatSealed)
-          return Status::FailedPrecondition(
-              "this file is format " + std::to_string(*v) + " (written by an older build): " +
-              (erp ? "a DTW distance with an ERP term" : "a model with speed normalisation") + " marks it format " +
-              std::to_string(mark) + ", which needs sealed records; run `mocapdb upgrade` first, or build with " +
-              (erp ? "--erp-weight 0" : "") + (erp && mdl->spec().speed_normalize ? " --speed-normalize false" : "") +
-              (!erp ? "--speed-normalize false" : ""));
+      if (speed || erp || yaw) {
+        // The newest mark any of them needs; each needs sealed records.
+        const std::uint32_t mark = yaw ? kFormatYawSmoothed : erp ? kFormatErpTerm : kFormatSpeedNormalized;
+        if (*v < kFormatSealed) {
+          std::string what, off;
+          const auto add = [&](bool on, const char* name, const char* flag) {
+            if (!on) return;
+            what += (what.empty() ? "" : ", ") + std::string(name);
+            off += (off.empty() ? "" : " ") + std::string(flag);
+          };
+          add(speed, "a model with speed normalisation", "--speed-normalize false");
+          add(erp, "a DTW distance with an ERP term", "--erp-weight 0");
+          add(yaw, "a model with yaw smoothing", "--yaw-smoothing 0");
+          return Status::FailedPrecondition("this file is format " + std::to_string(*v) +
+                                            " (written by an older build): " + what + " marks it format " +
+                                            std::to_string(mark) +
+                                            ", which needs sealed records; run `mocapdb upgrade` first, or build with " +
+                                            off);
+        }
         need = mark;
       }
       if (*v < need) MOCAPDB_RETURN_IF_ERROR(txn.put(t().meta, kMetaFormat, encode_format(need)));

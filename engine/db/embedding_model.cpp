@@ -46,6 +46,8 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
                                                                     const std::vector<LabelledClip>& labelled) {
   if (n < 2 || raw_rows.size() != n * kFeatureDim)
     return Status::InvalidArgument("embedding: need at least 2 training frames");
+  if (!(spec.yaw_smoothing_seconds >= 0 && spec.yaw_smoothing_seconds <= kMaxYawSmoothingSeconds))
+    return Status::InvalidArgument("embedding: yaw smoothing must be in [0, 60] seconds");
   auto model = std::make_shared<EmbeddingModel>();
   model->version_ = version;
   model->spec_ = spec;
@@ -86,7 +88,14 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
       rows.clear();
       return s;
     };
+    const std::uint32_t yaw_window = features::yaw_half_window(spec.features.fps, spec.yaw_smoothing_seconds);
+    std::vector<float> yaw;
     for (std::size_t i = 0; i < labelled.size(); ++i) {
+      if (yaw_window > 0) {
+        yaw.resize(ranges[i].size());
+        features::blended_yaw_rates(labelled[i].raw + std::size_t{ranges[i].begin} * kFeatureDim, ranges[i].size(),
+                                    yaw_window, yaw.data());
+      }
       const double scale = spec.speed_normalize ? features::speed_scale(labelled[i].raw + std::size_t{ranges[i].begin} * kFeatureDim,
                                                                          ranges[i].size())
                                                 : 1.0;
@@ -94,6 +103,7 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
         const float* row = labelled[i].raw + std::size_t{t} * kFeatureDim;
         rows.insert(rows.end(), row, row + kFeatureDim);
         if (spec.speed_normalize) features::apply_speed_scale(rows.data() + rows.size() - kFeatureDim, 1, scale);
+        if (yaw_window > 0) rows[rows.size() - kFeatureDim + features::kVelocityOffset + 1] = yaw[t - ranges[i].begin];
         if (rows.size() == kBlock * kFeatureDim) MOCAPDB_RETURN_IF_ERROR(flush(labelled[i].label).WithContext("discriminant"));
       }
       MOCAPDB_RETURN_IF_ERROR(flush(labelled[i].label).WithContext("discriminant"));
@@ -123,6 +133,7 @@ Result<Embedded> EmbeddingModel::embed(const float* raw, std::uint32_t all_frame
   e.dims = dims();
   std::vector<float> rows(raw, raw + static_cast<std::size_t>(frames) * kFeatureDim);
   if (spec_.speed_normalize) features::apply_speed_scale(rows.data(), frames, features::speed_scale(rows.data(), frames));
+  features::blend_yaw_rate(rows.data(), frames, features::yaw_half_window(spec_.features.fps, spec_.yaw_smoothing_seconds));
   features::standardize(stats_, rows.data(), frames);
   std::vector<float> residual(frames, 0.f);
   if (spec_.method == EmbedMethod::kRaw && !lda_) {
@@ -220,6 +231,7 @@ std::string EmbeddingModel::encode() const {
     b.add_pca_residual_rms(pca_->residual_rms());
   }
   if (spec_.speed_normalize) b.add_speed_normalize(true);
+  if (spec_.yaw_smoothing_seconds > 0) b.add_yaw_smoothing_seconds(spec_.yaw_smoothing_seconds);
   if (spec_.trim.threshold > 0) {
     b.add_idle_trim_threshold(spec_.trim.threshold);
     b.add_idle_trim_margin_seconds(spec_.trim.margin_seconds);
@@ -278,6 +290,9 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
   model->spec_.features.angle_weight = r->angle_weight();
   model->spec_.features.velocity_weight = r->velocity_weight();
   model->spec_.speed_normalize = r->speed_normalize();
+  model->spec_.yaw_smoothing_seconds = r->yaw_smoothing_seconds();
+  if (!(model->spec_.yaw_smoothing_seconds >= 0 && model->spec_.yaw_smoothing_seconds <= kMaxYawSmoothingSeconds))
+    return bad("yaw smoothing " + std::to_string(model->spec_.yaw_smoothing_seconds));
   model->spec_.trim.threshold = r->idle_trim_threshold();
   model->spec_.trim.margin_seconds = r->idle_trim_margin_seconds();
   model->spec_.trim.min_frames = r->idle_trim_min_frames();

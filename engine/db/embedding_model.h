@@ -19,6 +19,7 @@
 #include "engine/features/features.h"
 #include "engine/features/idle_trim.h"
 #include "engine/features/speed_norm.h"
+#include "engine/features/yaw_smoothing.h"
 #include "mocapdb/status.h"
 
 namespace mocapdb::db {
@@ -46,6 +47,10 @@ class EmbeddingModel {
     // divided by their median norm over the active range (features/speed_norm.h);
     // train()'s rows should be scaled alike (build's train_model does).
     bool speed_normalize = false;
+    // Applied by embed() after speed normalisation: the root's yaw-rate slot
+    // blended with its mean over +- this many seconds (features/yaw_smoothing.h);
+    // 0 = off. train()'s rows should be blended alike (build's train_model does).
+    double yaw_smoothing_seconds = 0;
     int neighbors = 10, dims = 8, threads = 0;
     std::uint64_t seed = 1;
     // Discriminant part: dims 0 = none. Fitted by train() on the labelled
@@ -69,6 +74,8 @@ class EmbeddingModel {
   // At most this many labelled frames train the discriminant part (every
   // k-th active frame beyond it): its cost is O(frames x kFeatureDim^2).
   static constexpr std::size_t kMaxDiscriminantFrames = 400000;
+  // The largest yaw_smoothing_seconds train() and decode() accept.
+  static constexpr double kMaxYawSmoothingSeconds = 60;
   // Trains on the given RAW feature rows (n x kFeatureDim): fits the
   // standardisation, then the reduction, then (spec.discriminant.dims > 0)
   // the discriminant part on `labelled` (FailedPrecondition when they hold

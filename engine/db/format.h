@@ -25,14 +25,18 @@ namespace mocapdb::db {
 // 5: the database's DTW may carry an ERP term (ParamsRecord / IndexRecord
 // erp_weight, erp_scale), which builds reading up to 4 would skip (their
 // distances would then disagree with the index's tables); written like 4,
-// by a build that stores such params. This build reads 1 to 5 and creates 3.
-inline constexpr std::uint32_t kFormatVersion = 5;       // the newest this build reads
+// by a build that stores such params. 6: a model record may smooth the
+// yaw rate (ModelRecord yaw_smoothing_seconds), which builds reading up to 5
+// would skip (embeddings disagreeing, as for 4); written like 4, by a build
+// that stores such a model. This build reads 1 to 6 and creates 3.
+inline constexpr std::uint32_t kFormatVersion = 6;       // the newest this build reads
 inline constexpr std::uint32_t kFormatOldest = 1;        // the oldest it reads
 inline constexpr std::uint32_t kFormatCreate = 3;        // written to a new file
 inline constexpr std::uint32_t kFormatDiscriminant = 2;  // the least a file with a discriminant model has
 inline constexpr std::uint32_t kFormatSealed = 3;        // from here every record is sealed
 inline constexpr std::uint32_t kFormatSpeedNormalized = 4;  // the least a file with a speed-normalised model has
 inline constexpr std::uint32_t kFormatErpTerm = 5;  // the least a file whose DTW has an ERP term has
+inline constexpr std::uint32_t kFormatYawSmoothed = 6;  // the least a file with a yaw-smoothing model has
 
 namespace table {
 inline constexpr std::string_view kMeta = "meta";            // "format", "state", "params"

@@ -740,11 +740,27 @@ TEST_CASE("crash: a format-1 file (records without seals) reads as before; this 
     // DTW's ERP term alone (also a default) needs format 5: refused too, and named.
     BuildOptions erp_only = normalized;
     erp_only.speed_normalize = false;
+    erp_only.yaw_smoothing = 0;
     auto erp_refused = db->build(erp_only);
     CHECK(erp_refused.status().code() == Status::Code::kFailedPrecondition);
     CHECK(erp_refused.status().ToString().find("format 5") != std::string::npos);
     CHECK(erp_refused.status().ToString().find("--erp-weight 0") != std::string::npos);
     CHECK(erp_refused.status().ToString().find("--speed-normalize") == std::string::npos);
+    CHECK(erp_refused.status().ToString().find("--yaw-smoothing") == std::string::npos);
+    // Yaw smoothing alone (a default too) needs format 6.
+    BuildOptions yaw_only = erp_only;
+    yaw_only.erp_weight = 0;
+    yaw_only.yaw_smoothing = 1;
+    auto yaw_refused = db->build(yaw_only);
+    CHECK(yaw_refused.status().code() == Status::Code::kFailedPrecondition);
+    CHECK(yaw_refused.status().ToString().find("format 6") != std::string::npos);
+    CHECK(yaw_refused.status().ToString().find("--yaw-smoothing 0") != std::string::npos);
+    CHECK(yaw_refused.status().ToString().find("--erp-weight") == std::string::npos);
+    // All three: every flag named, the newest mark.
+    const std::string all = refused.status().ToString();
+    CHECK(all.find("format 6") != std::string::npos);
+    for (const char* flag : {"--speed-normalize false", "--erp-weight 0", "--yaw-smoothing 0"})
+      CHECK_MESSAGE(all.find(flag) != std::string::npos, flag);
     db.reset();
     older_build_reads(1);
     db = open_db(p.file);
@@ -762,7 +778,8 @@ TEST_CASE("crash: a format-1 file (records without seals) reads as before; this 
   o.retrain = true;
   o.discriminant_tag = "content";
   o.speed_normalize = false;
-  o.erp_weight = 0;  // either would mark the file 4 or 5 (sealed only: refused here)
+  o.erp_weight = 0;  // any of these would mark the file 4, 5 or 6 (sealed only: refused here)
+  o.yaw_smoothing = 0;
   auto built = db->build(o);
   REQUIRE_MESSAGE(built.ok(), built.status().ToString());
   CHECK(built->discriminant_dims == 1);

@@ -888,6 +888,7 @@ TEST_CASE("build's idle trimming reaches the stored model and the embeddings, an
   REQUIRE(db->build(on).ok());
   CHECK(model_json()["idle_trim"]["threshold"].get<double>() == doctest::Approx(0.5));
   CHECK(model_json()["speed_normalize"].get<bool>());  // the default
+  CHECK(model_json()["yaw_smoothing_seconds"].get<double>() == 1.0);  // the default
   CHECK(model_json()["dims"].get<int>() == small_build().dims);
   const auto trimmed = embedded_frames();
   REQUIRE(trimmed.size() == all_frames.size());
@@ -903,7 +904,7 @@ TEST_CASE("build's idle trimming reaches the stored model and the embeddings, an
   CHECK(v->ok());
 }
 
-TEST_CASE("a speed-normalised model marks the file format 4, DTW's ERP term 5 (older builds refuse them); without either the file stays 3") {
+TEST_CASE("a speed-normalised model marks the file format 4, DTW's ERP term 5, yaw smoothing 6 (older builds refuse them); without any the file stays 3") {
   TempDir dir;
   auto db = open_db(dir / "db.mocapdb");
   REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
@@ -920,18 +921,22 @@ TEST_CASE("a speed-normalised model marks the file format 4, DTW's ERP term 5 (o
   BuildOptions off = small_build();
   off.speed_normalize = false;
   off.erp_weight = 0;
+  off.yaw_smoothing = 0;
   REQUIRE(db->build(off).ok());
   CHECK(format() == R"({"version":3})");
+  CHECK(last_model_json(*db)["yaw_smoothing_seconds"].get<double>() == 0.0);
   CHECK_FALSE(last_model_json(*db)["speed_normalize"].get<bool>());
   CHECK(params()["erp_weight"].get<double>() == 0.0);
   CHECK(params()["erp_scale"].get<double>() == 0.0);
   BuildOptions on = small_build();
   on.retrain = true;
   on.erp_weight = 0;
+  on.yaw_smoothing = 0;
   REQUIRE(db->build(on).ok());
   CHECK(format() == R"({"version":4})");
   CHECK(last_model_json(*db)["speed_normalize"].get<bool>());
-  // The defaults add the ERP term: its scale is measured with the new index.
+  // The defaults add the ERP term: its scale is measured with the new index
+  // (the model is kept, so its yaw smoothing stays off).
   BuildOptions defaults = small_build();
   auto built = db->build(defaults);
   REQUIRE(built.ok());
@@ -945,17 +950,23 @@ TEST_CASE("a speed-normalised model marks the file format 4, DTW's ERP term 5 (o
   REQUIRE(again.ok());
   CHECK(again->index_version == 0);  // no new index: v3 kept
   CHECK(params()["erp_scale"].get<double>() == built->erp_scale);
-  // A later model without either keeps 5 (the file may hold both versions).
+  CHECK(last_model_json(*db)["yaw_smoothing_seconds"].get<double>() == 0.0);
+  // A retrained model takes the default yaw smoothing: 6.
+  defaults.retrain = true;
+  REQUIRE(db->build(defaults).ok());
+  CHECK(format() == R"({"version":6})");
+  CHECK(last_model_json(*db)["yaw_smoothing_seconds"].get<double>() == defaults.yaw_smoothing);
+  // A later model without any keeps 6 (the file may hold every version).
   off.retrain = true;
   REQUIRE(db->build(off).ok());
-  CHECK(format() == R"({"version":5})");
+  CHECK(format() == R"({"version":6})");
   CHECK(params()["erp_scale"].get<double>() == 0.0);
   db.reset();
   auto reopened = open_db(dir / "db.mocapdb", true);
   auto v = reopened->verify();
   REQUIRE(v.ok());
   CHECK(v->ok());
-  CHECK(v->format == 5);
+  CHECK(v->format == 6);
 }
 
 TEST_CASE("copy_compacted gives back removed clips' space in a complete copy; the source is untouched") {
@@ -1559,7 +1570,7 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   CHECK(model_json()["dims"].get<int>() == base);
   CHECK_FALSE(model_json().contains("discriminant"));
   const auto format = [&] { return meta_format(*db); };
-  CHECK(format() == R"({"version":5})");  // a new file (3: sealed records), with a speed-normalised model (4) and DTW's ERP term (5; format.h)
+  CHECK(format() == R"({"version":6})");  // a new file (3: sealed records), with a speed-normalised model (4), DTW's ERP term (5) and yaw smoothing (6; format.h)
 
   auto clips = db->clips();
   REQUIRE(clips.ok());
@@ -1595,10 +1606,10 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   auto v = db->verify();
   REQUIRE(v.ok());
   CHECK_MESSAGE(v->ok(), (v->problems.empty() ? std::string() : v->problems.front()));
-  // Format 3 to 5 already hold what format 2 marks (format-1 builds refuse
+  // Format 3 to 6 already hold what format 2 marks (format-1 builds refuse
   // them; they would drop the part): the build leaves it (a format-1 file
   // becomes 2, crash_test); this build reopens it, writable and read-only.
-  CHECK(format() == R"({"version":5})");
+  CHECK(format() == R"({"version":6})");
   db.reset();
   {
     auto ro = open_db(dir / "db.mocapdb", true);

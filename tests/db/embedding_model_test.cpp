@@ -149,6 +149,56 @@ TEST_CASE("EmbeddingModel: speed normalisation embeds a clip as its rows with th
   CHECK(!(*old)->spec().speed_normalize);
 }
 
+TEST_CASE("EmbeddingModel: yaw smoothing embeds a clip as its active rows with the yaw rate blended, as persisted") {
+  db::EmbeddingModel::TrainSpec spec;
+  spec.method = db::EmbedMethod::kPca;
+  spec.dims = 6;
+  spec.trim.threshold = 0.5f;
+  spec.features.fps = 10;
+  auto plain = db::EmbeddingModel::train(training_rows(400), 400, spec, 1);
+  spec.yaw_smoothing_seconds = 0.5;  // 5 frames each side at 10 fps
+  auto smoothed = db::EmbeddingModel::train(training_rows(400), 400, spec, 1);
+  REQUIRE(plain.ok());
+  REQUIRE(smoothed.ok());
+  // The clip's yaw rate swings every frame: the blend changes it.
+  auto clip = clip_with_idle_ends();
+  for (std::size_t t = 0; t < 60; ++t) clip[t * kFeatureDim + kVelocityOffset + 1] += (t % 2 ? 0.8f : -0.8f);
+  const features::FrameRange r = (*plain)->active_range(clip.data(), 60);
+  REQUIRE(r.size() < 60);
+  // By hand: the active rows, blended over the active range only, through
+  // the same reduction untrimmed (same training rows: same statistics and PCA).
+  std::vector<float> by_hand(clip.data() + std::size_t{r.begin} * kFeatureDim,
+                             clip.data() + std::size_t{r.end} * kFeatureDim);
+  features::blend_yaw_rate(by_hand.data(), r.size(), 5);
+  spec.yaw_smoothing_seconds = 0;
+  spec.trim.threshold = 0;
+  auto untrimmed = db::EmbeddingModel::train(training_rows(400), 400, spec, 1);
+  REQUIRE(untrimmed.ok());
+  auto want = (*untrimmed)->embed(by_hand.data(), r.size());
+  auto got = (*smoothed)->embed(clip.data(), 60);
+  REQUIRE(want.ok());
+  REQUIRE(got.ok());
+  CHECK(got->values == want->values);
+  auto unsmoothed = (*plain)->embed(clip.data(), 60);
+  REQUIRE(unsmoothed.ok());
+  CHECK(unsmoothed->values != got->values);
+  // Persisted; a record without the field (older, or off) is off.
+  auto decoded = db::EmbeddingModel::decode((*smoothed)->encode(), "model", 1);
+  REQUIRE(decoded.ok());
+  CHECK((*decoded)->spec().yaw_smoothing_seconds == 0.5);
+  auto again = (*decoded)->embed(clip.data(), 60);
+  REQUIRE(again.ok());
+  CHECK(again->values == got->values);
+  auto old = db::EmbeddingModel::decode((*plain)->encode(), "model", 1);
+  REQUIRE(old.ok());
+  CHECK((*old)->spec().yaw_smoothing_seconds == 0.0);
+  // Out of range: refused.
+  spec.yaw_smoothing_seconds = -1;
+  CHECK(db::EmbeddingModel::train(training_rows(400), 400, spec, 1).status().code() == Status::Code::kInvalidArgument);
+  spec.yaw_smoothing_seconds = std::nan("");
+  CHECK(db::EmbeddingModel::train(training_rows(400), 400, spec, 1).status().code() == Status::Code::kInvalidArgument);
+}
+
 namespace {
 
 // Clips of two classes that differ only in a small offset of one position

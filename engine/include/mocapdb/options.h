@@ -125,6 +125,15 @@ struct BuildOptions {
   // queried with another, P@1 0.731 -> 0.849 (active stored, normal
   // queried) and 0.969 -> 0.966 the other way; leave-one-out 0.942 -> 0.946.
   bool speed_normalize = true;
+  // Yaw-rate smoothing (stored in the model; stored and query clips alike):
+  // the root's yaw-rate feature is mostly the pelvis swinging with every
+  // step, a turn a slow drift under it; it is replaced by the mean of itself
+  // and its average over +- this many seconds (0 = off). Measured
+  // (docs/DEFAULTS.md, Round 14): a database of one style queried with
+  // another, P@1 / P@10 0.908 / 0.904 -> 0.917 / 0.921 (normal queried) and
+  // 0.970 / 0.936 -> 0.970 / 0.942 the other way; leave-one-out P@10 0.912
+  // -> 0.919, mAP 0.826 -> 0.870. In [0, 60].
+  double yaw_smoothing = 1.0;
   // Tag-supervised discriminant part of the embedding (linear discriminant
   // analysis of the standardised frames, classes = the clips' values of
   // these tag keys, comma-separated like eval --tag; "" or "none" = off):
