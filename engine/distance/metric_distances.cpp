@@ -259,9 +259,11 @@ double erp_banded_reference_full_matrix(SeqView a, SeqView b, double band, std::
     for (uint32_t k = 0; k < d; ++k) s += double{f[k]} * double{f[k]};
     return std::sqrt(s);
   };
+  std::vector<double> gap_b(m);  // b's frame norms, once (the kernel's frame_norms)
+  for (uint32_t j = 0; j < m; ++j) gap_b[j] = norm(b.frame(j));
   matrix[0] = 0.0;
   for (uint32_t i = 1; i <= n; ++i) matrix[i * width] = matrix[(i - 1) * width] + norm(a.frame(i - 1));
-  for (uint32_t j = 1; j <= m; ++j) matrix[j] = matrix[j - 1] + norm(b.frame(j - 1));
+  for (uint32_t j = 1; j <= m; ++j) matrix[j] = matrix[j - 1] + gap_b[j - 1];
   uint64_t count = 0;
   if (n > 0 && m > 0) {
     const Band window(n, m, band);
@@ -275,7 +277,7 @@ double erp_banded_reference_full_matrix(SeqView a, SeqView b, double band, std::
         }
         matrix[i * width + j] = std::min({matrix[(i - 1) * width + j - 1] + std::sqrt(c),
                                           matrix[(i - 1) * width + j] + gap_a,
-                                          matrix[i * width + j - 1] + norm(b.frame(j - 1))});
+                                          matrix[i * width + j - 1] + gap_b[j - 1]});
         ++count;
       }
     }

@@ -1,11 +1,14 @@
 // EmbeddingModel: idle trimming (embed() drops a clip's idle ends, the
 // setting survives encode/decode, a record without it embeds every frame)
-// and the tag-supervised discriminant part.
+// and the tag-supervised discriminant part; speed normalisation and yaw
+// smoothing likewise.
 #include <doctest/doctest.h>
 
 #include <cmath>
+#include <cstring>
 #include <iterator>
 #include <random>
+#include <string_view>
 #include <vector>
 
 #include "engine/db/embedding_model.h"
@@ -192,6 +195,26 @@ TEST_CASE("EmbeddingModel: yaw smoothing embeds a clip as its active rows with t
   auto old = db::EmbeddingModel::decode((*plain)->encode(), "model", 1);
   REQUIRE(old.ok());
   CHECK((*old)->spec().yaw_smoothing_seconds == 0.0);
+  // A stored value out of range (a damaged record): Corruption on decode.
+  {
+    db::EmbeddingModel::TrainSpec odd = spec;
+    odd.yaw_smoothing_seconds = 0.4375;  // exact in binary, and no other double of the record
+    auto m = db::EmbeddingModel::train(training_rows(400), 400, odd, 1);
+    REQUIRE(m.ok());
+    const std::string bytes = (*m)->encode();
+    char pattern[sizeof(double)];
+    std::memcpy(pattern, &odd.yaw_smoothing_seconds, sizeof pattern);
+    const std::size_t at = bytes.find(std::string_view(pattern, sizeof pattern));
+    REQUIRE(at != std::string::npos);
+    REQUIRE(bytes.find(std::string_view(pattern, sizeof pattern), at + 1) == std::string::npos);
+    for (const double bad : {-1.0, 61.0, std::nan("")}) {
+      std::string damaged = bytes;
+      std::memcpy(damaged.data() + at, &bad, sizeof bad);
+      auto d = db::EmbeddingModel::decode(damaged, "model", 1);
+      CHECK(d.status().code() == Status::Code::kCorruption);
+      CHECK(d.status().ToString().find("yaw smoothing") != std::string::npos);
+    }
+  }
   // Out of range: refused.
   spec.yaw_smoothing_seconds = -1;
   CHECK(db::EmbeddingModel::train(training_rows(400), 400, spec, 1).status().code() == Status::Code::kInvalidArgument);
