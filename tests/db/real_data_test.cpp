@@ -108,17 +108,25 @@ std::unique_ptr<Database> bandai_db(const std::filesystem::path& file, const std
   return std::move(db).value();
 }
 
+// Bandai takes of `dataset` ("1" or "2") of these contents whose name goes
+// on with `style` after the content (e.g. "active_"; "" = every style), sorted.
+std::vector<std::filesystem::path> bandai_takes(const std::string& dataset, const std::vector<std::string>& contents,
+                                                const std::string& style) {
+  std::vector<std::filesystem::path> out;
+  const std::string prefix = "dataset-" + dataset + "_";
+  for (const auto& f : motion_files(mocapdb::testing::require_data_dir() / "bandai" / ("dataset-" + dataset))) {
+    const std::string name = f.stem().string();
+    for (const std::string& c : contents)
+      if (name.rfind(prefix + c + "_" + style, 0) == 0) out.push_back(f);
+  }
+  return out;
+}
+
 // Bandai dataset-2 takes of six contents (walk, run, waves and raise-ups of
 // either hand) performed in `style`, sorted.
 std::vector<std::filesystem::path> six_content_takes(const std::string& style) {
-  const char* contents[] = {"walk", "run", "wave-left-hand", "wave-right-hand", "raise-up-left-hand", "raise-up-right-hand"};
-  std::vector<std::filesystem::path> out;
-  for (const auto& f : motion_files(mocapdb::testing::require_data_dir() / "bandai" / "dataset-2")) {
-    const std::string name = f.stem().string();
-    for (const char* c : contents)
-      if (name.rfind(std::string("dataset-2_") + c + "_" + style + "_", 0) == 0) out.push_back(f);
-  }
-  return out;
+  return bandai_takes("2", {"walk", "run", "wave-left-hand", "wave-right-hand", "raise-up-left-hand", "raise-up-right-hand"},
+                      style + "_");
 }
 
 // A CMU BVH file with its motion repeated `times` times (CMU files may be
@@ -669,6 +677,53 @@ TEST_CASE("real data: normal takes against a database of active ones find their 
   // contents, so only 3 references survive the omega exclusion, and queries
   // of another style met bounds calibrated on none like them.
   CHECK(recall >= 0.99);
+}
+
+// Yaw smoothing (docs/DEFAULTS.md, Round 14): a database of dataset-2's
+// `active` walks and walk-turns plus dataset-1's walks (every style),
+// queried with dataset-2's `normal` walks and walk-turns. A slow turning
+// walk's raw yaw rate is mostly the pelvis's swing, which a straight walk
+// has too; the blend with its mean over +-1 s keeps the turn.
+// Measured (exact scan): P@1 0.677 without, 0.914 with it (93 queries).
+TEST_CASE("real data: yaw smoothing tells slow walk-turns from straight walks") {
+  const std::vector<std::string> walks = {"walk", "walk-turn-left", "walk-turn-right"};
+  std::vector<std::filesystem::path> stored = bandai_takes("2", walks, "active_"), queries = bandai_takes("2", walks, "normal_");
+  const auto d1 = bandai_takes("1", {"walk"}, "");
+  REQUIRE(stored.size() == 114);
+  REQUIRE(queries.size() == 93);
+  REQUIRE(d1.size() == 30);
+  stored.insert(stored.end(), d1.begin(), d1.end());
+  if (quick()) {
+    std::vector<std::filesystem::path> some;
+    for (std::size_t i = 0; i < queries.size(); i += 3) some.push_back(queries[i]);
+    queries.swap(some);
+  }
+  TempDir dir;
+  auto db = bandai_db(dir / "walks.mocapdb", stored);
+  QueryParams exact;
+  exact.mode = "exact";
+  double p1[2] = {0, 0};
+  for (int smoothed = 0; smoothed < 2; ++smoothed) {
+    BuildOptions b;
+    b.yaw_smoothing = smoothed ? 1.0 : 0.0;
+    b.retrain = true;
+    REQUIRE(db->build(b).ok());
+    for (const auto& f : queries) {
+      const std::string name = f.stem().string();
+      const std::string content = name.substr(10, name.find("_normal_") - 10);
+      QueryInput q;
+      q.file = f;
+      auto e = db->knn(q, 1, exact);
+      REQUIRE_MESSAGE(e.ok(), e.status().ToString());
+      REQUIRE(e->hits.size() == 1);
+      p1[smoothed] += e->hits[0].tags.at("content") == content;
+    }
+    p1[smoothed] /= static_cast<double>(queries.size());
+  }
+  MESSAGE("normal walks and walk-turns (" << queries.size() << "), exact P@1: " << p1[0] << " without yaw smoothing, "
+                                          << p1[1] << " with it");
+  CHECK(p1[1] >= 0.85);
+  CHECK(p1[1] >= p1[0] + 0.1);
 }
 
 // The discriminant part (build --discriminant-tag content) where it should
