@@ -108,6 +108,14 @@ std::unique_ptr<Database> bandai_db(const std::filesystem::path& file, const std
   return std::move(db).value();
 }
 
+// Every third of `files` under the sanitizers' build (quick()), else all.
+void thin_when_quick(std::vector<std::filesystem::path>& files) {
+  if (!quick()) return;
+  std::vector<std::filesystem::path> some;
+  for (std::size_t i = 0; i < files.size(); i += 3) some.push_back(files[i]);
+  files.swap(some);
+}
+
 // Bandai takes of `dataset` ("1" or "2") of these contents whose name goes
 // on with `style` after the content (e.g. "active_"; "" = every style), sorted.
 std::vector<std::filesystem::path> bandai_takes(const std::string& dataset, const std::vector<std::string>& contents,
@@ -552,11 +560,7 @@ TEST_CASE("real data: takes of a style the database lacks find their content, by
   std::vector<std::filesystem::path> stored = six_content_takes("normal"), queries = six_content_takes("active");
   REQUIRE(stored.size() == 292);
   REQUIRE(queries.size() == 365);
-  if (quick()) {  // every third take under the sanitizers
-    std::vector<std::filesystem::path> some;
-    for (std::size_t i = 0; i < queries.size(); i += 3) some.push_back(queries[i]);
-    queries.swap(some);
-  }
+  thin_when_quick(queries);
   TempDir dir;
   auto db = bandai_db(dir / "normal.mocapdb", stored);
   REQUIRE(db->build(BuildOptions{}).ok());
@@ -629,11 +633,7 @@ TEST_CASE("real data: normal takes against a database of active ones find their 
   std::vector<std::filesystem::path> stored = six_content_takes("active"), queries = six_content_takes("normal");
   REQUIRE(stored.size() == 365);
   REQUIRE(queries.size() == 292);
-  if (quick()) {
-    std::vector<std::filesystem::path> some;
-    for (std::size_t i = 0; i < queries.size(); i += 3) some.push_back(queries[i]);
-    queries.swap(some);
-  }
+  thin_when_quick(queries);
   TempDir dir;
   auto db = bandai_db(dir / "active.mocapdb", stored);
   QueryParams exact;
@@ -693,11 +693,7 @@ TEST_CASE("real data: yaw smoothing tells slow walk-turns from straight walks") 
   REQUIRE(queries.size() == 93);
   REQUIRE(d1.size() == 30);
   stored.insert(stored.end(), d1.begin(), d1.end());
-  if (quick()) {
-    std::vector<std::filesystem::path> some;
-    for (std::size_t i = 0; i < queries.size(); i += 3) some.push_back(queries[i]);
-    queries.swap(some);
-  }
+  thin_when_quick(queries);
   TempDir dir;
   auto db = bandai_db(dir / "walks.mocapdb", stored);
   QueryParams exact;
