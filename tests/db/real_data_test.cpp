@@ -5,7 +5,8 @@
 // its recall floor.
 //
 // MOCAPDB_QUICK=1 (the sanitizer job): the shared database holds only Bandai
-// dataset 1 + CMU, and the unseen-style test queries every third take.
+// dataset 1 + CMU, and the tests of unseen styles query every third take
+// (thin_when_quick).
 #include <doctest/doctest.h>
 
 #include <algorithm>
@@ -639,7 +640,8 @@ TEST_CASE("real data: normal takes against a database of active ones find their 
   QueryParams exact;
   exact.mode = "exact";
   // 0: plain DTW, 1: plain DTW with speed normalisation, 2: the defaults
-  // (speed normalisation and DTW's ERP term).
+  // (speed normalisation and DTW's ERP term). Each build keeps the default
+  // yaw smoothing (Round 14; measured then: 0.894 / 0.986 / 1.000).
   double p1[3] = {0, 0, 0}, recall = 0;
   for (int normalize = 0; normalize < 3; ++normalize) {
     BuildOptions b;
