@@ -75,7 +75,7 @@ void add_admin_commands(CLI::App& app);   // init, ls, show, stats, export, dump
 void add_import_command(CLI::App& app);
 void add_build_command(CLI::App& app);
 void add_query_commands(CLI::App& app);   // query, eval
-void add_bench_commands(CLI::App& app);   // bench import|query|augment
+void add_bench_commands(CLI::App& app);   // bench import|query|subsequence|augment
 void add_bench_augment_command(CLI::App& bench);
 // bench query's kernel section: DTW at the database's band on pairs of the
 // given stored clips, ns per band cell for the kernel against the plain
@@ -83,5 +83,8 @@ void add_bench_augment_command(CLI::App& bench);
 // (the caller must have closed its Database: one LMDB environment per file
 // and process).
 void bench_dtw_kernel(const std::string& db, const std::vector<ClipId>& ids);
+// bench subsequence's kernel section: subsequence DTW on pairs of the query
+// clips against its plain full-matrix reference, ns per cell.
+void bench_subsequence_kernel(const std::string& db, const std::vector<ClipId>& ids);
 
 }  // namespace mocapdb::cli

@@ -92,8 +92,13 @@ json to_json(const ClipInfo& c) {
 }
 
 json to_json(const Hit& h) {
-  return json{{"id", h.id},         {"name", h.name},   {"distance", h.distance}, {"score", h.score},
-              {"decided_by", h.decided_by}, {"tags", h.tags}};
+  json j{{"id", h.id},         {"name", h.name},   {"distance", h.distance}, {"score", h.score},
+         {"decided_by", h.decided_by}, {"tags", h.tags}};
+  if (h.match_begin_seconds >= 0)  // subsequence queries
+    j["match"] = {{"begin_seconds", h.match_begin_seconds},
+                  {"end_seconds", h.match_end_seconds},
+                  {"offset_known", h.match_offset_known}};
+  return j;
 }
 
 json to_json(const QueryStats& s) {

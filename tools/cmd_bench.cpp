@@ -95,20 +95,35 @@ struct ModeResult {
   std::size_t fallbacks = 0;  // mode auto: queries the exact scan answered (QueryStats::fallback)
 };
 
-void cmd_bench_query(const BenchQueryArgs& a) {
+// The database opened read-only for a bench, its clips, and a seeded sample
+// of `queries` of their ids.
+struct BenchDb {
+  std::unique_ptr<Database> db;
+  std::vector<ClipInfo> clips;
+  std::vector<ClipId> ids;
+};
+BenchDb open_bench_db(const std::string& file, int threads, std::size_t queries, std::uint64_t seed) {
   Options o;
   o.read_only = true;
   o.create_if_missing = false;
-  o.threads = a.threads;
-  auto db = open_or_fail(a.db, o);
-  auto clips = take(db->clips(), "clips");
+  o.threads = threads;
+  BenchDb b;
+  b.db = open_or_fail(file, o);
+  b.clips = take(b.db->clips(), "clips");
+  if (b.clips.empty()) throw CommandError{"empty database"};
+  std::mt19937_64 rng(seed);
+  for (const auto& c : b.clips) b.ids.push_back(c.id);
+  std::shuffle(b.ids.begin(), b.ids.end(), rng);
+  b.ids.resize(std::min(queries, b.ids.size()));
+  return b;
+}
+
+void cmd_bench_query(const BenchQueryArgs& a) {
+  BenchDb opened = open_bench_db(a.db, a.threads, a.queries, a.seed);
+  auto& db = opened.db;
+  const auto& clips = opened.clips;
+  const auto& ids = opened.ids;
   auto stats = take(db->stats(), "stats");
-  if (clips.empty()) throw CommandError{"empty database"};
-  std::mt19937_64 rng(a.seed);
-  std::vector<ClipId> ids;
-  for (const auto& c : clips) ids.push_back(c.id);
-  std::shuffle(ids.begin(), ids.end(), rng);
-  ids.resize(std::min(a.queries, ids.size()));
   const bool range = a.range >= 0;
   const auto filter = parse_tags(a.tags);
   const auto exclude = parse_tag_list(a.not_tags);
@@ -231,6 +246,68 @@ void cmd_bench_query(const BenchQueryArgs& a) {
   }
 }
 
+struct BenchSubsequenceArgs {
+  std::string db;
+  std::size_t queries = 100, k = 10;
+  std::uint32_t matches_per_clip = 1;
+  std::uint64_t seed = 7;
+  int threads = 0;
+  bool kernel = true;
+};
+
+// Subsequence k-NN by stored clips: the scan (box bound + abandoning)
+// against the naive scan (every DP in full), interleaved per query.
+void cmd_bench_subsequence(const BenchSubsequenceArgs& a) {
+  BenchDb opened = open_bench_db(a.db, a.threads, a.queries, a.seed);
+  auto& db = opened.db;
+  const auto& clips = opened.clips;
+  const auto& ids = opened.ids;
+  std::printf("bench subsequence: %s, %llu clips, %zu queries (seed %llu), k-NN k=%zu, %u matches per clip, threads %s\n",
+              a.db.c_str(), static_cast<unsigned long long>(clips.size()), ids.size(),
+              static_cast<unsigned long long>(a.seed), a.k, a.matches_per_clip,
+              a.threads > 0 ? std::to_string(a.threads).c_str() : "all");
+  struct Mode {
+    std::string name;
+    std::vector<double> latency;
+    double computed = 0, pruned = 0, abandoned = 0;
+  };
+  std::vector<Mode> modes{{"naive", {}, 0, 0, 0}, {"exact", {}, 0, 0, 0}};
+  std::size_t same = 0;
+  for (std::size_t i = 0; i < ids.size(); ++i) {
+    std::vector<std::vector<std::pair<ClipId, double>>> answers(modes.size());
+    for (std::size_t r = 0; r < modes.size(); ++r) {
+      const std::size_t mi = (i + r) % modes.size();
+      QueryParams p;
+      p.subsequence = true;
+      p.matches_per_clip = a.matches_per_clip;
+      p.mode = modes[mi].name;
+      QueryInput q;
+      q.id = ids[i];
+      const double t0 = now_seconds();
+      auto res = take(db->knn(q, a.k, p), "query " + modes[mi].name);
+      modes[mi].latency.push_back(now_seconds() - t0);
+      modes[mi].computed += static_cast<double>(res.stats.distances_computed);
+      modes[mi].pruned += static_cast<double>(res.stats.dropped_by_lower_bound);
+      modes[mi].abandoned += static_cast<double>(res.stats.distances_abandoned);
+      for (const Hit& h : res.hits) answers[mi].emplace_back(h.id, h.match_begin_seconds);
+    }
+    same += answers[0] == answers[1];
+  }
+  const double n = static_cast<double>(ids.size()), naive_p50 = percentile(modes[0].latency, 0.5);
+  std::printf("%-8s %10s %10s %10s %10s %10s %10s\n", "mode", "p50 ms", "p95 ms", "vs naive", "DPs", "by bound", "abandoned");
+  for (const Mode& m : modes) {
+    const double p50 = percentile(m.latency, 0.5);
+    std::printf("%-8s %10.3f %10.3f %9.2fx %10.1f %10.1f %10.1f\n", m.name.c_str(), p50 * 1e3,
+                percentile(m.latency, 0.95) * 1e3, p50 > 0 ? naive_p50 / p50 : 0.0, m.computed / n, m.pruned / n,
+                m.abandoned / n);
+  }
+  std::printf("answers identical (clips, order, match starts): %zu of %zu queries\n", same, ids.size());
+  if (a.kernel) {
+    db.reset();
+    bench_subsequence_kernel(a.db, ids);
+  }
+}
+
 }  // namespace
 
 void add_bench_commands(CLI::App& app) {
@@ -267,6 +344,17 @@ void add_bench_commands(CLI::App& app) {
   bq->add_option("--not-tag", qa->not_tags, "key=value: every mode's queries never return a clip with this tag (repeatable)");
   bq->add_flag("!--no-kernel", qa->kernel, "skip the DTW kernel section (ns per cell vs a scalar baseline)");
   bq->callback([qa] { cmd_bench_query(*qa); });
+
+  auto sa = std::make_shared<BenchSubsequenceArgs>();
+  auto* bs = bench->add_subcommand("subsequence", "Subsequence k-NN latency: the pruned scan vs the naive one, and the kernel");
+  bs->add_option("db", sa->db)->required();
+  bs->add_option("--queries", sa->queries)->capture_default_str();
+  bs->add_option("--k", sa->k)->check(CLI::PositiveNumber)->capture_default_str();
+  bs->add_option("--matches-per-clip", sa->matches_per_clip)->check(CLI::PositiveNumber)->capture_default_str();
+  bs->add_option("--seed", sa->seed)->capture_default_str();
+  bs->add_option("--threads", sa->threads, "threads per query (0 = all cores)")->capture_default_str();
+  bs->add_flag("!--no-kernel", sa->kernel, "skip the kernel section (ns per cell vs a scalar baseline)");
+  bs->callback([sa] { cmd_bench_subsequence(*sa); });
   add_bench_augment_command(*bench);
 }
 

@@ -14,6 +14,7 @@
 #include "engine/db/tables.h"
 #include "engine/distance/dtw.h"
 #include "engine/distance/metric_distances.h"
+#include "engine/distance/subsequence.h"
 #include "storage/env.h"
 #include "storage/keys.h"
 
@@ -90,9 +91,16 @@ void bench_erp_term(const std::vector<std::pair<std::size_t, std::size_t>>& pair
               "kernel (DTW's costs reused by the ERP)", t.ns_kernel, t.ns_reference / t.ns_kernel, t.worst_relative);
 }
 
-}  // namespace
-
-void bench_dtw_kernel(const std::string& file, const std::vector<ClipId>& ids) {
+// The database's distance parameters and the current model's embedded
+// sequences of `ids` (as queries use them), read straight from storage.
+struct QuerySequences {
+  distance::DistanceParams dparams;
+  std::vector<db::FramesRec> seqs;
+  distance::SeqView view(std::size_t i) const {
+    return distance::SeqView{seqs[i].values.data(), seqs[i].frames, seqs[i].dims};
+  }
+};
+QuerySequences load_query_sequences(const std::string& file, const std::vector<ClipId>& ids) {
   storage::EnvOptions o;
   o.read_only = true;
   o.create_if_missing = false;
@@ -115,21 +123,33 @@ void bench_dtw_kernel(const std::string& file, const std::vector<ClipId>& ids) {
     db::FramesRec e = take(db::decode_embedding(*bytes, what), what);
     if (e.model_version == state.model_version && e.frames > 0) seqs.push_back(std::move(e));
   }
+  return QuerySequences{dparams, std::move(seqs)};
+}
+
+// Each clip with up to 20 others of the sample (in seeded random order: a
+// spread of lengths and contents); every unordered pair at most once.
+std::vector<std::pair<std::size_t, std::size_t>> sample_pairs(std::size_t clips) {
+  constexpr std::size_t kPairsPerClip = 20;
+  const std::size_t span = std::min(kPairsPerClip, (clips - 1) / 2 > 0 ? (clips - 1) / 2 : 1);
+  std::vector<std::pair<std::size_t, std::size_t>> pairs;
+  for (std::size_t i = 0; i < clips; ++i)
+    for (std::size_t t = 1; t <= span; ++t)
+      if (clips > 2 || i == 0) pairs.emplace_back(i, (i + t) % clips);
+  return pairs;
+}
+
+}  // namespace
+
+void bench_dtw_kernel(const std::string& file, const std::vector<ClipId>& ids) {
+  const QuerySequences loaded = load_query_sequences(file, ids);
+  const distance::DistanceParams& dparams = loaded.dparams;
+  const std::vector<db::FramesRec>& seqs = loaded.seqs;
   if (seqs.size() < 2) {
     std::printf("\n[kernel] skipped: fewer than two embedded clips among the queries\n");
     return;
   }
-  // Each clip with up to 20 others of the sample (in seeded random order: a
-  // spread of lengths and contents); every unordered pair at most once.
-  constexpr std::size_t kPairsPerClip = 20;
-  const std::size_t span = std::min(kPairsPerClip, (seqs.size() - 1) / 2 > 0 ? (seqs.size() - 1) / 2 : 1);
-  std::vector<std::pair<std::size_t, std::size_t>> pairs;
-  for (std::size_t i = 0; i < seqs.size(); ++i)
-    for (std::size_t t = 1; t <= span; ++t)
-      if (seqs.size() > 2 || i == 0) pairs.emplace_back(i, (i + t) % seqs.size());
-  auto view = [&](std::size_t i) {
-    return distance::SeqView{seqs[i].values.data(), seqs[i].frames, seqs[i].dims};
-  };
+  const auto pairs = sample_pairs(seqs.size());
+  auto view = [&](std::size_t i) { return loaded.view(i); };
   const double band = dparams.band;
   std::vector<double> matrix;
   uint64_t cells = 0;
@@ -163,6 +183,45 @@ void bench_dtw_kernel(const std::string& file, const std::vector<ClipId>& ids) {
   std::printf("%-40s %8.2f ns/cell   %.2fx faster   (largest relative difference %.1e)\n",
               "kernel (two rows, vectorised costs)", ns_kernel, ns_ref / ns_kernel, worst_rel);
   if (own == "dtw" && dparams.erp_factor() > 0) bench_erp_term(pairs, view, dparams, cells, ns_ref);
+}
+
+void bench_subsequence_kernel(const std::string& file, const std::vector<ClipId>& ids) {
+  const QuerySequences loaded = load_query_sequences(file, ids);
+  if (loaded.seqs.size() < 2) {
+    std::printf("\n[kernel] skipped: fewer than two embedded clips among the queries\n");
+    return;
+  }
+  const auto pairs = sample_pairs(loaded.seqs.size());
+  uint64_t cells = 0;
+  for (const auto& [x, y] : pairs) cells += uint64_t{loaded.seqs[x].frames} * loaded.seqs[y].frames;
+  distance::SubsequenceWorkspace ws;
+  std::vector<distance::SubsequenceMatch> out;
+  std::size_t same_place = 0;
+  for (const auto& [x, y] : pairs) {
+    const distance::SubsequenceMatch r = distance::subsequence_reference(loaded.view(x), loaded.view(y));
+    distance::subsequence_matches(loaded.view(x), loaded.view(y), distance::kInfinity, 1, false, ws, out);
+    same_place += (out.empty() && !(r.distance < distance::kInfinity)) ||
+                  (!out.empty() && out[0].begin == r.begin && out[0].end == r.end);
+  }
+  const KernelTiming t = time_kernels(
+      pairs.size(), cells,
+      [&](std::size_t p) {
+        const double d = distance::subsequence_reference(loaded.view(pairs[p].first), loaded.view(pairs[p].second)).distance;
+        return d < distance::kInfinity ? d : 0.0;
+      },
+      [&](std::size_t p) {
+        distance::subsequence_matches(loaded.view(pairs[p].first), loaded.view(pairs[p].second), distance::kInfinity, 1,
+                                      false, ws, out);
+        return out.empty() ? 0.0 : out[0].distance;
+      });
+  std::printf("\n[kernel] subsequence DTW, %zu pairs of the query clips (the second as the take), %u dims, %.0f "
+              "cells per pair, one thread, best of 3\n",
+              pairs.size(), loaded.seqs.front().dims, static_cast<double>(cells) / static_cast<double>(pairs.size()));
+  std::printf("%-40s %8.2f ns/cell   1.00x   (full n x m matrices of doubles)\n", "plain scalar full matrix (baseline)",
+              t.ns_reference);
+  std::printf("%-40s %8.2f ns/cell   %.2fx faster   (largest relative difference %.1e, same match %zu of %zu)\n",
+              "kernel (three rows, vectorised costs)", t.ns_kernel, t.ns_reference / t.ns_kernel, t.worst_relative,
+              same_place, pairs.size());
 }
 
 }  // namespace mocapdb::cli

@@ -64,6 +64,8 @@ json query_json(const QueryInput& q) {
 
 void cmd_query(QueryArgs& a) {
   if ((a.k == 0) == (a.range < 0)) throw CommandError{"give exactly one of --k K or --range EPS", 2};
+  if (a.params.matches_per_clip != 1 && !a.params.subsequence)
+    throw CommandError{"--matches-per-clip applies to --subsequence queries", 2};
   if (a.mapping) {
     if (a.files.empty())
       throw CommandError{"--mapping applies to query files (a stored clip keeps the mapping it was imported with)", 2};
@@ -112,7 +114,11 @@ void cmd_query(QueryArgs& a) {
     for (const auto& h : r->hits) {
       std::string tags;
       for (const auto& [k, v] : h.tags) tags += (tags.empty() ? "" : " ") + k + "=" + v;
-      if (hubs)
+      if (h.match_begin_seconds >= 0)
+        std::printf("  %6llu  %10.4f  %-40s %7.2f-%.2f s%s  %s\n", static_cast<unsigned long long>(h.id), h.distance,
+                    h.name.c_str(), h.match_begin_seconds, h.match_end_seconds,
+                    h.match_offset_known ? "" : " (from the trimmed start)", tags.c_str());
+      else if (hubs)
         std::printf("  %6llu  %10.4f  score %10.4f  %-40s %s\n", static_cast<unsigned long long>(h.id), h.distance,
                     h.score, h.name.c_str(), tags.c_str());
       else
@@ -275,6 +281,13 @@ void add_query_commands(CLI::App& app) {
   q->add_flag("--exact", a->exact, "exact scan (the oracle), same as --mode exact");
   q->add_flag("--include-self", a->include_self, "a query by id may return itself");
   q->add_flag("--json", a->json_out, "one JSON object per query: {query, hits, stats}");
+  q->add_flag("--subsequence", a->params.subsequence,
+              "find where inside each stored clip the query's motion occurs (subsequence DTW, an exact scan; "
+              "each hit gives the matched seconds)");
+  q->add_option("--matches-per-clip", a->params.matches_per_clip,
+                "with --subsequence: up to N non-overlapping matches per clip")
+      ->check(CLI::Range(1u, 1000000u))
+      ->capture_default_str();
   add_query_params(q, a->params);
   q->callback([a] { cmd_query(*a); });
 

@@ -512,6 +512,7 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
       rec.model_version = mdl->version();
       rec.residual_mean = c.embedded.residual_mean;
       rec.residual_max = c.embedded.residual_max;
+      rec.trim_begin = c.embedded.trim_begin;
       rec.values = c.embedded.values;
       MOCAPDB_RETURN_IF_ERROR(txn.put(t().embeddings, key, encode_embedding(rec)));
     }

@@ -223,6 +223,7 @@ Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, co
     rec.model_version = state.model_version;
     rec.residual_mean = e.residual_mean;
     rec.residual_max = e.residual_max;
+    rec.trim_begin = e.trim_begin;
     rec.values = e.values;
     MOCAPDB_RETURN_IF_ERROR(txn.put(t().embeddings, key, encode_embedding(rec)));
     if (state.index_version != 0) {

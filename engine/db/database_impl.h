@@ -108,6 +108,12 @@ class DatabaseImpl final : public Database {
   };
   Result<QueryResult> run_query(const QueryInput& query, std::size_t k, double eps, const QueryParams& params,
                                 const EmbeddedQuery* embedded = nullptr) const;
+  // The subsequence path of run_query (QueryParams::subsequence): fills
+  // result's hits and counts.
+  Status subsequence_search(const SearchState& st, distance::SeqView qv, std::size_t k, double eps,
+                            const distance::DistanceParams& dp, const QueryParams& params,
+                            const std::vector<std::uint8_t>& mask, ClipId exclude, int threads,
+                            QueryResult& result) const;
   Result<QueryResult> run_query_or_status(const QueryInput& query, std::size_t k, double eps,
                                           const QueryParams& params, const EmbeddedQuery* embedded = nullptr) const;
   Status import_batch(std::vector<PreparedClip>& prepared, ImportReport& report, bool strict);

@@ -130,6 +130,7 @@ Result<Embedded> EmbeddingModel::embed(const float* raw, std::uint32_t all_frame
   const std::uint32_t frames = range.size();
   Embedded e;
   e.frames = frames;
+  e.trim_begin = range.begin;
   e.dims = dims();
   std::vector<float> rows(raw, raw + static_cast<std::size_t>(frames) * kFeatureDim);
   if (spec_.speed_normalize) features::apply_speed_scale(rows.data(), frames, features::speed_scale(rows.data(), frames));

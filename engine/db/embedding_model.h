@@ -32,6 +32,7 @@ struct Embedded {
   std::vector<float> values;  // frames x dims
   std::uint32_t frames = 0, dims = 0;
   float residual_mean = 0, residual_max = 0;
+  std::uint32_t trim_begin = 0;  // first frame of the embedded (idle-trimmed) range
 };
 
 class EmbeddingModel {

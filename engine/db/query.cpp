@@ -13,6 +13,7 @@
 #include "engine/distance/cascade.h"
 #include "engine/distance/lower_bounds.h"
 #include "engine/distance/scan.h"
+#include "engine/distance/subsequence.h"
 #include "engine/index/dri_query.h"
 
 namespace mocapdb::db {
@@ -71,7 +72,67 @@ const char* path_name(Path p) {
   return "?";
 }
 
+// A scan's options on the query's leased workers (which outlive it).
+distance::ScanOptions scan_options(RoundWorkers& workers, const std::vector<std::uint8_t>& mask, ClipId exclude) {
+  distance::ScanOptions so;
+  so.threads = static_cast<int>(workers.size());
+  if (workers.size() > 1)
+    so.parallel_for = [&workers](std::size_t tasks, const std::function<void(std::size_t)>& fn) {
+      workers.run(tasks, [&](std::size_t task, std::size_t) { fn(task); });
+    };
+  so.mask = mask.empty() ? nullptr : &mask;
+  so.exclude_id = exclude;
+  return so;
+}
+
 }  // namespace
+
+Status DatabaseImpl::subsequence_search(const SearchState& st, distance::SeqView qv, std::size_t k, double eps,
+                                        const distance::DistanceParams& dp, const QueryParams& params,
+                                        const std::vector<std::uint8_t>& mask, ClipId exclude, int threads,
+                                        QueryResult& result) const {
+  if (params.mode != "auto" && params.mode != "exact" && params.mode != "naive")
+    return Status::InvalidArgument("a subsequence query is an exact scan: mode auto, exact or naive, not " +
+                                   params.mode);
+  if (dp.kind != distance::DistanceKind::kDtw)
+    return Status::InvalidArgument("a subsequence query uses DTW, not " + std::string(distance::distance_name(dp.kind)));
+  if (params.hub_weight > 0) return Status::InvalidArgument("hub weight does not apply to subsequence queries");
+  if (params.matches_per_clip == 0) return Status::InvalidArgument("matches per clip must be at least 1");
+  const QueryWorkerPool::Lease lease = query_workers(threads);
+  RoundWorkers& workers = lease->workers;
+  const distance::ScanOptions so = scan_options(workers, mask, exclude);
+  distance::SubsequenceOptions sub;
+  sub.matches_per_sequence = params.matches_per_clip;
+  sub.naive = params.mode == "naive";
+  distance::ScanStats ss;
+  const std::vector<distance::SubsequenceHit> hits =
+      k ? distance::subsequence_knn_scan(st.seqs, qv, k, sub, so, &ss)
+        : distance::subsequence_range_scan(st.seqs, qv, eps, sub, so, &ss);
+  result.stats.path = sub.naive ? "naive_subsequence_scan" : "subsequence_scan";
+  result.stats.clips = st.seqs.size();
+  result.stats.dropped_by_lower_bound = ss.pruned_by_lower_bound;
+  result.stats.distances_computed = ss.distances_computed;
+  result.stats.distances_abandoned = ss.distances_abandoned;
+  const double fps = st.model->spec().features.fps;
+  for (const distance::SubsequenceHit& f : hits) {
+    Hit h;
+    h.id = f.id;
+    h.distance = h.score = f.match.distance;
+    std::uint32_t offset = 0;
+    if (auto it = st.clips.find(h.id); it != st.clips.end()) {
+      h.name = it->second.name;
+      h.tags = it->second.tags;
+      h.match_offset_known = it->second.trim_begin != kUnknownTrimBegin;
+      if (h.match_offset_known) offset = it->second.trim_begin;
+    } else {
+      h.match_offset_known = false;
+    }
+    h.match_begin_seconds = static_cast<double>(offset + f.match.begin) / fps;
+    h.match_end_seconds = static_cast<double>(offset + f.match.end) / fps;
+    result.hits.push_back(std::move(h));
+  }
+  return Status::OK();
+}
 
 Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, double eps, const QueryParams& params,
                                             const EmbeddedQuery* embedded) const {
@@ -129,6 +190,13 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
 
   std::vector<std::uint8_t> mask;
   if (!params.tag_filter.empty() || !params.tag_exclude.empty()) mask = st.tag_mask(params.tag_filter, params.tag_exclude);
+  if (params.subsequence) {
+    MOCAPDB_RETURN_IF_ERROR(subsequence_search(st, qv, k, eps, dp, params, mask, exclude, query_threads, result));
+    const double t2 = now();
+    result.stats.seconds_search = t2 - t1;
+    result.stats.seconds_total = t2 - t0;
+    return result;
+  }
   const bool index_usable = st.index && st.index->kind == dp.kind &&
                             (dp.kind != distance::DistanceKind::kDtw || (st.index->dparams.band == dp.band &&
                                                                          st.index->dparams.erp_factor() == dp.erp_factor()));
@@ -184,14 +252,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
   const QueryWorkerPool::Lease lease = query_workers(query_threads);
   RoundWorkers& workers = lease->workers;
   const auto scan = [&](Path scan_path) {
-    distance::ScanOptions so;
-    so.threads = static_cast<int>(workers.size());
-    if (workers.size() > 1)
-      so.parallel_for = [&](std::size_t tasks, const std::function<void(std::size_t)>& fn) {
-        workers.run(tasks, [&](std::size_t task, std::size_t) { fn(task); });
-      };
-    so.mask = mask.empty() ? nullptr : &mask;
-    so.exclude_id = exclude;
+    distance::ScanOptions so = scan_options(workers, mask, exclude);
     if (hub_weight > 0) {
       so.hub = &st.index->hub_by_seq;
       so.hub_weight = hub_weight;

@@ -321,7 +321,8 @@ std::string encode_embedding(const FramesRec& f) {
   flatbuffers::FlatBufferBuilder fb(256 + f.values.size() * 4);
   std::string values = storage::encode_array<float>(f.values, 1);
   auto vb = blob(fb, values);
-  fb.Finish(fbs::CreateEmbeddingRecord(fb, f.model_version, f.frames, f.dims, vb, f.residual_mean, f.residual_max));
+  fb.Finish(fbs::CreateEmbeddingRecord(fb, f.model_version, f.frames, f.dims, vb, f.residual_mean, f.residual_max,
+                                       f.trim_begin));
   return finish(fb);
 }
 
@@ -345,6 +346,7 @@ static Status embedding_impl(std::string_view raw_bytes, std::string_view contex
   f.model_version = (*r)->model_version();
   f.residual_mean = (*r)->residual_mean();
   f.residual_max = (*r)->residual_max();
+  f.trim_begin = (*r)->trim_begin();
   return Status::OK();
 }
 

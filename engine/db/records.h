@@ -80,6 +80,7 @@ struct FramesRec {            // features or embeddings: frames x dims float32
   std::uint32_t model_version = 0;  // embeddings only
   float residual_mean = 0, residual_max = 0;  // embeddings only
   std::vector<float> values;
+  std::uint32_t trim_begin = kUnknownTrimBegin;  // embeddings only (ClipInfo::trim_begin)
 };
 std::string encode_features(const FramesRec&);
 Result<FramesRec> decode_features(std::string_view bytes, std::string_view context);

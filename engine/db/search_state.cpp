@@ -68,6 +68,7 @@ Status add_embedding(SearchState& s, ClipId id, std::string_view bytes, const di
     it->second.model_version = e.model_version;
     it->second.embedded_frames = e.frames;
     it->second.residual_mean = e.residual_mean;
+    it->second.trim_begin = e.trim_begin;
   }
   distance::SeqView view{e.values.data(), e.frames, e.dims};
   if (id >= s.state.next_clip_id || id >= SearchState::kNoSeq)
@@ -287,6 +288,7 @@ Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::R
       it->second.model_version = was->second.model_version;
       it->second.embedded_frames = was->second.embedded_frames;
       it->second.residual_mean = was->second.residual_mean;
+      it->second.trim_begin = was->second.trim_begin;
     }
     if (s->seq_by_id.size() <= id) s->seq_by_id.resize(id + 1, SearchState::kNoSeq);
     s->seq_by_id[id] = static_cast<std::uint32_t>(s->seqs.size());

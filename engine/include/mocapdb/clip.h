@@ -11,6 +11,7 @@
 namespace mocapdb {
 
 using ClipId = std::uint64_t;  // assigned by the database, never reused
+inline constexpr std::uint32_t kUnknownTrimBegin = 0xFFFFFFFFu;  // ClipInfo::trim_begin
 
 struct ClipInfo {
   ClipId id = 0;
@@ -36,6 +37,11 @@ struct ClipInfo {
   std::uint32_t model_version = 0;
   std::uint32_t embedded_frames = 0;
   float residual_mean = 0;  // out-of-sample extension residual (drift measure)
+  // The first frame, at the model's frame rate, of the embedded range (idle
+  // trimming drops the stretch before it): where a subsequence match's frames
+  // start counting. kUnknownTrimBegin for embeddings written before it was
+  // stored (any `build` rewrites them) and for clips without one.
+  std::uint32_t trim_begin = kUnknownTrimBegin;
 };
 
 // The canonical skeleton's joints: "root", "chest", "neck", "head",

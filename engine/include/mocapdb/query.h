@@ -64,6 +64,17 @@ struct QueryParams {
   // also from run to run (a round goes to the helpers by its measured cost).
   // 1 suits an application running many queries at once.
   int threads = 0;
+  // Subsequence search: where inside each stored clip the query's motion
+  // occurs (a stored take may hold many motions), by subsequence DTW on the
+  // embedded frames (engine/distance/subsequence.h: free start and end in
+  // the stored clip, the whole query matched, slope within [1/2, 2], the
+  // DTW part only: no band, no ERP term). An exact scan (mode auto, exact
+  // or naive; "dri" / "one_way" are InvalidArgument, as are another
+  // distance than DTW and a hub weight > 0). Each hit is one match, with
+  // Hit::match_begin_seconds / match_end_seconds; a clip gives up to
+  // matches_per_clip non-overlapping ones (>= 1), best first.
+  bool subsequence = false;
+  std::uint32_t matches_per_clip = 1;
 };
 
 struct Hit {
@@ -78,10 +89,18 @@ struct Hit {
   // How the hit was decided: "distance" (computed) or "upper_bound" (accepted
   // by the reference upper bound without computing it; distance then = UB).
   std::string decided_by = "distance";
+  // Subsequence queries only (else -1): the matched stretch of the stored
+  // clip, in seconds from its first frame, [begin, end) at the model's frame
+  // rate. match_offset_known is false when the clip's embedding was written
+  // before its trimmed start was stored (ClipInfo::trim_begin; a `build`
+  // rewrites it): the seconds then count from the start of its idle-trimmed
+  // range instead.
+  double match_begin_seconds = -1, match_end_seconds = -1;
+  bool match_offset_known = true;
 };
 
 struct QueryStats {
-  std::string path;              // "exact_scan" | "dri" | "naive_scan" | "one_way"
+  std::string path;              // "exact_scan" | "dri" | "naive_scan" | "one_way" | "subsequence_scan" | "naive_subsequence_scan"
   std::uint64_t clips = 0;
   std::uint64_t reference_distances = 0;
   std::uint64_t dropped_by_sets = 0;

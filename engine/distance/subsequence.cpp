@@ -1,0 +1,317 @@
+#include "engine/distance/subsequence.h"
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+
+#include "engine/distance/dtw.h"
+#include "engine/distance/scan_workers.h"
+
+namespace mocapdb::distance {
+namespace {
+
+template <typename T>
+void grow(std::vector<T>& v, size_t n) {
+  if (v.size() < n) v.resize(n);
+}
+
+bool hit_less(const SubsequenceHit& x, const SubsequenceHit& y) {
+  if (x.match.distance != y.match.distance) return x.match.distance < y.match.distance;
+  if (x.id != y.id) return x.id < y.id;
+  return x.match.begin < y.match.begin;
+}
+
+// The greedy choice of non-overlapping ends among those with D <= thr_sq:
+// last row `d`, begins `s`, m ends.
+void pick_matches(const double* d, const uint32_t* s, uint32_t m, double thr_sq, uint32_t max_matches,
+                  std::vector<uint32_t>& order, std::vector<SubsequenceMatch>& out) {
+  if (max_matches == 1) {
+    uint32_t best = m;
+    for (uint32_t j = 0; j < m; ++j)
+      if (d[j] <= thr_sq && d[j] < kInfinity && (best == m || d[j] < d[best])) best = j;
+    if (best < m) out.push_back({s[best], best + 1, std::sqrt(d[best])});
+    return;
+  }
+  order.clear();
+  for (uint32_t j = 0; j < m; ++j)
+    if (d[j] <= thr_sq && d[j] < kInfinity) order.push_back(j);
+  std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return d[a] < d[b] || (d[a] == d[b] && a < b); });
+  for (uint32_t j : order) {
+    const uint32_t begin = s[j], end = j + 1;
+    bool overlaps = false;
+    for (const SubsequenceMatch& kept : out) overlaps = overlaps || (begin < kept.end && kept.begin < end);
+    if (overlaps) continue;
+    out.push_back({begin, end, std::sqrt(d[j])});
+    if (out.size() == max_matches) break;
+  }
+}
+
+// Sum over q's frames of the squared distance from the frame to the box
+// [lo, hi] of s's frames: no path can cost less (each query frame is
+// costed once, at some stored frame inside the box).
+double box_bound(SeqView q, SeqView s, std::vector<float>& box) {
+  const uint32_t dims = s.dims;
+  grow(box, 2 * static_cast<size_t>(dims));
+  float* lo = box.data();
+  float* hi = lo + dims;
+  std::copy_n(s.data, dims, lo);
+  std::copy_n(s.data, dims, hi);
+  for (uint32_t t = 1; t < s.frames; ++t) {
+    const float* f = s.data + static_cast<size_t>(t) * dims;
+    for (uint32_t k = 0; k < dims; ++k) {
+      lo[k] = std::min(lo[k], f[k]);
+      hi[k] = std::max(hi[k], f[k]);
+    }
+  }
+  double sum = 0;
+  for (uint32_t t = 0; t < q.frames; ++t) {
+    const float* f = q.data + static_cast<size_t>(t) * dims;
+    float row = 0;
+    for (uint32_t k = 0; k < dims; ++k) {
+      const float e = f[k] < lo[k] ? lo[k] - f[k] : f[k] > hi[k] ? f[k] - hi[k] : 0.0f;
+      row += e * e;
+    }
+    sum += row;
+  }
+  return sum;
+}
+
+struct Worker {
+  SubsequenceWorkspace ws;
+  std::vector<SubsequenceMatch> matches;
+  std::vector<float> box;
+  std::vector<SubsequenceHit> hits;
+  uint64_t pruned = 0, computed = 0, abandoned = 0;
+};
+
+// Visits every eligible sequence; `threshold()` is the current bound on the
+// distances still wanted, `accept(worker, hit)` takes each match under it.
+template <typename Threshold, typename Accept>
+std::vector<Worker> visit(const SequenceSet& set, SeqView q, const SubsequenceOptions& sub, const ScanOptions& options,
+                          size_t* eligible_count, Threshold threshold, Accept accept) {
+  const std::vector<uint32_t> eligible = eligible_indices(set, options);
+  *eligible_count = eligible.size();
+  std::vector<Worker> workers(thread_count(options, eligible.size()));
+  std::atomic<size_t> next{0};
+  run_workers(options, static_cast<int>(workers.size()), [&](int w) {
+    Worker& me = workers[w];
+    for (size_t b = next.fetch_add(kBlock); b < eligible.size(); b = next.fetch_add(kBlock)) {
+      for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {
+        const uint32_t i = eligible[c];
+        const SeqView s = set.view(i);
+        const double limit = sub.naive ? kInfinity : threshold(me);
+        // Shorter than half the query: no path fits (the slope is at most 2).
+        const bool too_short = 2 * static_cast<uint64_t>(s.frames) < q.frames;
+        if (too_short || (!sub.naive && limit < kInfinity && box_bound(q, s, me.box) > abandon_threshold_sq(limit))) {
+          ++me.pruned;
+          continue;
+        }
+        ++me.computed;
+        if (!subsequence_matches(q, s, limit, sub.matches_per_sequence, !sub.naive, me.ws, me.matches)) {
+          ++me.abandoned;
+          continue;
+        }
+        for (const SubsequenceMatch& m : me.matches) accept(me, SubsequenceHit{set.id(i), m});
+      }
+    }
+  });
+  return workers;
+}
+
+std::vector<SubsequenceHit> finish(std::vector<Worker>& workers, size_t eligible, size_t limit,
+                                   std::chrono::steady_clock::time_point start, ScanStats* stats) {
+  std::vector<SubsequenceHit> all;
+  for (Worker& w : workers) all.insert(all.end(), w.hits.begin(), w.hits.end());
+  std::sort(all.begin(), all.end(), hit_less);
+  if (all.size() > limit) all.resize(limit);
+  if (stats != nullptr) {
+    *stats = ScanStats{};
+    stats->candidates = eligible;
+    for (const Worker& w : workers) {
+      stats->pruned_by_lower_bound += w.pruned;
+      stats->distances_computed += w.computed;
+      stats->distances_abandoned += w.abandoned;
+      stats->cells += w.ws.cells;
+    }
+    stats->seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  }
+  return all;
+}
+
+bool usable(const SequenceSet& set, SeqView q, const SubsequenceOptions& sub) {
+  return q.dims == set.dims() && check_sequence(q).ok() && sub.matches_per_sequence >= 1;
+}
+
+}  // namespace
+
+bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t max_matches, bool abandon,
+                         SubsequenceWorkspace& ws, std::vector<SubsequenceMatch>& out) {
+  out.clear();
+  const uint32_t n = q.frames, m = s.frames, dims = q.dims;
+  if (n == 0 || m == 0) return false;
+  for (auto* v : {&ws.d0, &ws.d1, &ws.d2}) grow(*v, m);
+  for (auto* v : {&ws.s0, &ws.s1, &ws.s2}) grow(*v, m);
+  grow(ws.cost, m);
+  grow(ws.cost_prev, m);
+  const double thr = abandon ? abandon_threshold_sq(abandon_above) : kInfinity;
+  double prev_min = 0;  // row -1: D = 0 everywhere
+  for (uint32_t i = 0; i < n; ++i) {
+    sq_dist_row(q.data + static_cast<size_t>(i) * dims, s, 0, m - 1, ws.cost.data());
+    const float* c = ws.cost.data();
+    const float* cp = ws.cost_prev.data();
+    double* d = ws.d0.data();
+    uint32_t* st = ws.s0.data();
+    const double* d1 = ws.d1.data();
+    const double* d2 = ws.d2.data();
+    const uint32_t* s1 = ws.s1.data();
+    const uint32_t* s2 = ws.s2.data();
+    double row_min = kInfinity;
+    if (i == 0) {
+      for (uint32_t j = 0; j < m; ++j) {
+        d[j] = c[j];
+        st[j] = j;
+        row_min = std::min(row_min, d[j]);
+      }
+    } else {
+      // Columns 0 and 1 (steps that would start left of the take) and row 1
+      // (the (2,1) step from row -1) by the general rule; the rest without
+      // branches, so that the compiler can if-convert it.
+      const auto cell = [&](uint32_t j) {
+        double best = kInfinity;
+        uint32_t from = 0;
+        if (j >= 1) {
+          best = d1[j - 1];
+          from = s1[j - 1];
+        }
+        if (j >= 2 && d1[j - 2] < best) {
+          best = d1[j - 2];
+          from = s1[j - 2];
+        }
+        // (2,1): from row i-2 (row -1 when i == 1: the match begins at j).
+        const double v21 = i == 1 ? static_cast<double>(cp[j])
+                                  : j >= 1 ? d2[j - 1] + static_cast<double>(cp[j]) : kInfinity;
+        if (v21 < best) {
+          best = v21;
+          from = i == 1 ? j : s2[j - 1];
+        }
+        d[j] = static_cast<double>(c[j]) + best;
+        st[j] = from;
+        row_min = std::min(row_min, d[j]);
+      };
+      const uint32_t general = i == 1 ? m : std::min<uint32_t>(m, 2);
+      for (uint32_t j = 0; j < general; ++j) cell(j);
+      for (uint32_t j = general; j < m; ++j) {
+        const double diag = d1[j - 1], skip = d1[j - 2], v21 = d2[j - 1] + static_cast<double>(cp[j]);
+        double best = diag;
+        uint32_t from = s1[j - 1];
+        from = skip < best ? s1[j - 2] : from;
+        best = skip < best ? skip : best;
+        from = v21 < best ? s2[j - 1] : from;
+        best = v21 < best ? v21 : best;
+        d[j] = static_cast<double>(c[j]) + best;
+        st[j] = from;
+        row_min = d[j] < row_min ? d[j] : row_min;
+      }
+    }
+    ws.cells += m;
+    // Every path has a prefix ending in row i or row i-1 (steps advance one
+    // or two rows), and costs only grow along it.
+    if (i >= 1 && std::min(row_min, prev_min) > thr) return false;
+    prev_min = row_min;
+    std::swap(ws.d2, ws.d1);
+    std::swap(ws.d1, ws.d0);
+    std::swap(ws.s2, ws.s1);
+    std::swap(ws.s1, ws.s0);
+    std::swap(ws.cost_prev, ws.cost);
+  }
+  pick_matches(ws.d1.data(), ws.s1.data(), m, thr, max_matches, ws.order, out);
+  return !out.empty();
+}
+
+SubsequenceMatch subsequence_reference(SeqView q, SeqView s) {
+  const uint32_t n = q.frames, m = s.frames, dims = q.dims;
+  std::vector<double> d(static_cast<size_t>(n) * m, kInfinity);
+  std::vector<uint32_t> from(static_cast<size_t>(n) * m, 0);
+  const auto cost = [&](uint32_t i, uint32_t j) {
+    return static_cast<double>(frame_sq_dist(q.data + static_cast<size_t>(i) * dims, s.data + static_cast<size_t>(j) * dims, dims));
+  };
+  for (uint32_t i = 0; i < n; ++i) {
+    for (uint32_t j = 0; j < m; ++j) {
+      const size_t at = static_cast<size_t>(i) * m + j;
+      if (i == 0) {
+        d[at] = cost(0, j);
+        from[at] = j;
+        continue;
+      }
+      double best = kInfinity;
+      uint32_t begin = 0;
+      const size_t up = at - m;  // (i-1, j)
+      if (j >= 1 && d[up - 1] < best) best = d[up - 1], begin = from[up - 1];
+      if (j >= 2 && d[up - 2] < best) best = d[up - 2], begin = from[up - 2];
+      if (i == 1) {
+        if (cost(0, j) < best) best = cost(0, j), begin = j;
+      } else if (j >= 1 && d[up - m - 1] + cost(i - 1, j) < best) {
+        best = d[up - m - 1] + cost(i - 1, j), begin = from[up - m - 1];
+      }
+      d[at] = cost(i, j) + best;
+      from[at] = begin;
+    }
+  }
+  SubsequenceMatch best{0, 0, kInfinity};
+  for (uint32_t j = 0; j < m; ++j) {
+    const size_t at = static_cast<size_t>(n - 1) * m + j;
+    if (d[at] < best.distance) best = {from[at], j + 1, d[at]};
+  }
+  best.distance = std::sqrt(best.distance);
+  return best;
+}
+
+std::vector<SubsequenceHit> subsequence_knn_scan(const SequenceSet& set, SeqView q, size_t k,
+                                                 const SubsequenceOptions& sub, const ScanOptions& options,
+                                                 ScanStats* stats) {
+  const auto start = std::chrono::steady_clock::now();
+  if (k == 0 || !usable(set, q, sub)) {
+    if (stats != nullptr) *stats = ScanStats{};
+    return {};
+  }
+  // Each worker keeps its k best (a max-heap by hit_less); the k-th distance
+  // of any worker's full heap bounds the answer's (shared through `bound`).
+  std::atomic<double> bound{kInfinity};
+  const auto kth = [&](const Worker& w) {
+    const double own = w.hits.size() == k ? w.hits.front().match.distance : kInfinity;
+    return std::min(own, bound.load(std::memory_order_relaxed));
+  };
+  const auto accept = [&](Worker& w, const SubsequenceHit& h) {
+    if (w.hits.size() == k && !hit_less(h, w.hits.front())) return;
+    w.hits.push_back(h);
+    std::push_heap(w.hits.begin(), w.hits.end(), hit_less);
+    if (w.hits.size() > k) {
+      std::pop_heap(w.hits.begin(), w.hits.end(), hit_less);
+      w.hits.pop_back();
+    }
+    if (w.hits.size() == k) lower_to(bound, w.hits.front().match.distance);
+  };
+  size_t eligible = 0;
+  std::vector<Worker> workers = visit(set, q, sub, options, &eligible, kth, accept);
+  return finish(workers, eligible, k, start, stats);
+}
+
+std::vector<SubsequenceHit> subsequence_range_scan(const SequenceSet& set, SeqView q, double eps,
+                                                   const SubsequenceOptions& sub, const ScanOptions& options,
+                                                   ScanStats* stats) {
+  const auto start = std::chrono::steady_clock::now();
+  if (!(eps >= 0) || !usable(set, q, sub)) {
+    if (stats != nullptr) *stats = ScanStats{};
+    return {};
+  }
+  const auto limit = [&](const Worker&) { return eps; };
+  const auto accept = [&](Worker& w, const SubsequenceHit& h) {
+    if (h.match.distance <= eps) w.hits.push_back(h);
+  };
+  size_t eligible = 0;
+  std::vector<Worker> workers = visit(set, q, sub, options, &eligible, limit, accept);
+  return finish(workers, eligible, SIZE_MAX, start, stats);
+}
+
+}  // namespace mocapdb::distance

@@ -1,0 +1,213 @@
+// Subsequence queries through the database (QueryParams::subsequence,
+// `query --subsequence`): a stretch cut from a stored take is found in that
+// take at the seconds it was cut from; the scan equals its naive form; what
+// does not apply is refused.
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "db_test_util.h"
+#include "engine/db/records.h"
+#include "test_support.h"
+
+namespace mocapdb {
+namespace {
+
+using dbtest::cmu_files;
+using dbtest::open_db;
+using dbtest::read_file;
+using dbtest::run_cli;
+using dbtest::small_build;
+using dbtest::write_file;
+using testing::TempDir;
+
+// The fixture's frames [first, first + count) under its own hierarchy.
+std::string cut_bvh(const std::filesystem::path& source, std::size_t first, std::size_t count) {
+  std::istringstream in(read_file(source));
+  std::string line, header, frame_time;
+  std::vector<std::string> rows;
+  bool motion = false;
+  while (std::getline(in, line)) {
+    if (!motion) {
+      if (line.rfind("MOTION", 0) == 0) motion = true;
+      else header += line + "\n";
+    } else if (line.rfind("Frames:", 0) == 0) {
+    } else if (line.rfind("Frame Time:", 0) == 0) {
+      frame_time = line;
+    } else if (!line.empty()) {
+      rows.push_back(line);
+    }
+  }
+  REQUIRE(first + count <= rows.size());
+  std::string text = header + "MOTION\nFrames: " + std::to_string(count) + "\n" + frame_time + "\n";
+  for (std::size_t i = first; i < first + count; ++i) text += rows[i] + "\n";
+  return text;
+}
+
+ClipId id_named(Database& db, const std::string& name) {
+  auto clips = db.clips();
+  REQUIRE(clips.ok());
+  for (const ClipInfo& c : *clips)
+    if (c.name == name) return c.id;
+  FAIL("no clip " << name);
+  return 0;
+}
+
+TEST_CASE("a subsequence query finds a stretch cut from a stored take at the seconds it was cut from") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  REQUIRE(db->build(small_build()).ok());
+  const ClipId take = id_named(*db, "131_02");
+  auto info = db->clip(take);
+  REQUIRE(info.ok());
+  // The stored embedding knows where its idle-trimmed range starts (the
+  // take stands still before it walks).
+  REQUIRE(info->trim_begin != kUnknownTrimBegin);
+  CHECK(info->trim_begin > 0);
+  // 3.0-6.0 s of the 120 fps take (walking).
+  const auto cut = dir / "cut.bvh";
+  write_file(cut, cut_bvh(testing::fixture("cmu/bvh/131_02.bvh"), 360, 360));
+  QueryInput q;
+  q.file = cut;
+  QueryParams p;
+  p.subsequence = true;
+  auto r = db->knn(q, 3, p);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  CHECK(r->stats.path == "subsequence_scan");
+  REQUIRE(!r->hits.empty());
+  CHECK(r->hits[0].id == take);
+  CHECK(r->hits[0].match_offset_known);
+  // The query's own idle trimming and the model's 10 fps move the edges by a
+  // few frames at most.
+  CHECK(std::abs(r->hits[0].match_begin_seconds - 3.0) <= 0.35);
+  CHECK(std::abs(r->hits[0].match_end_seconds - 6.0) <= 0.35);
+  MESSAGE("cut 3.0-6.0 s found at " << r->hits[0].match_begin_seconds << "-" << r->hits[0].match_end_seconds
+                                    << " s, distance " << r->hits[0].distance);
+  // The scan's answer is the naive one, on every thread count.
+  QueryParams naive = p;
+  naive.mode = "naive";
+  for (int threads : {1, 2}) {
+    naive.threads = p.threads = threads;
+    auto a = db->knn(q, 3, p), b = db->knn(q, 3, naive);
+    REQUIRE(a.ok());
+    REQUIRE(b.ok());
+    CHECK(b->stats.path == "naive_subsequence_scan");
+    REQUIRE(a->hits.size() == b->hits.size());
+    for (std::size_t i = 0; i < a->hits.size(); ++i) {
+      CHECK(a->hits[i].id == b->hits[i].id);
+      CHECK(a->hits[i].distance == b->hits[i].distance);
+      CHECK(a->hits[i].match_begin_seconds == b->hits[i].match_begin_seconds);
+    }
+  }
+  // Several matches per clip: non-overlapping, best first; a range query
+  // returns every match within its radius.
+  p.matches_per_clip = 3;
+  auto several = db->knn(q, 20, p);
+  REQUIRE(several.ok());
+  for (std::size_t i = 0; i < several->hits.size(); ++i) {
+    if (i > 0) CHECK(several->hits[i - 1].distance <= several->hits[i].distance);
+    for (std::size_t j = 0; j < i; ++j)
+      if (several->hits[i].id == several->hits[j].id)
+        CHECK((several->hits[i].match_end_seconds <= several->hits[j].match_begin_seconds ||
+               several->hits[j].match_end_seconds <= several->hits[i].match_begin_seconds));
+  }
+  auto within = db->range(q, several->hits[0].distance * 1.5, p);
+  REQUIRE(within.ok());
+  CHECK(!within->hits.empty());
+  for (const Hit& h : within->hits) CHECK(h.distance <= several->hits[0].distance * 1.5);
+  // A stored clip as the query: excluded, unless include_self (then it
+  // matches itself whole, at distance 0).
+  QueryInput self;
+  self.id = take;
+  p.matches_per_clip = 1;
+  auto others = db->knn(self, 5, p);
+  REQUIRE(others.ok());
+  for (const Hit& h : others->hits) CHECK(h.id != take);
+  p.include_self = true;
+  auto with_self = db->knn(self, 1, p);
+  REQUIRE(with_self.ok());
+  REQUIRE(with_self->hits.size() == 1);
+  CHECK(with_self->hits[0].id == take);
+  CHECK(with_self->hits[0].distance == 0.0);
+  CHECK(with_self->hits[0].match_begin_seconds == doctest::Approx(info->trim_begin / 10.0));
+  CHECK(with_self->hits[0].match_end_seconds == doctest::Approx((info->trim_begin + info->embedded_frames) / 10.0));
+  // Not whole-clip queries: no match seconds.
+  auto whole = db->knn(q, 1, QueryParams{});
+  REQUIRE(whole.ok());
+  CHECK(whole->hits[0].match_begin_seconds == -1);
+}
+
+TEST_CASE("subsequence queries refuse the index modes, other distances, hub weights and zero matches per clip") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  REQUIRE(db->build(small_build()).ok());
+  QueryInput q;
+  q.id = id_named(*db, "131_01");
+  const auto refused = [&](auto change) {
+    QueryParams p;
+    p.subsequence = true;
+    change(p);
+    auto r = db->knn(q, 3, p);
+    CHECK(r.status().IsInvalidArgument());
+    return r.status().ToString();
+  };
+  CHECK(refused([](QueryParams& p) { p.mode = "dri"; }).find("exact scan") != std::string::npos);
+  refused([](QueryParams& p) { p.mode = "one_way"; });
+  CHECK(refused([](QueryParams& p) { p.distance = "erp"; }).find("DTW") != std::string::npos);
+  refused([](QueryParams& p) { p.hub_weight = 0.2; });
+  refused([](QueryParams& p) { p.matches_per_clip = 0; });
+}
+
+TEST_CASE("an embedding record keeps its trimmed start; one written before the field reads as unknown") {
+  db::FramesRec rec;
+  rec.frames = 2;
+  rec.dims = 1;
+  rec.model_version = 1;
+  rec.values = {1.f, 2.f};
+  auto unknown = db::decode_embedding(db::encode_embedding(rec), "embeddings/1");
+  REQUIRE(unknown.ok());
+  CHECK(unknown->trim_begin == kUnknownTrimBegin);
+  rec.trim_begin = 0;
+  auto zero = db::decode_embedding(db::encode_embedding(rec), "embeddings/1");
+  REQUIRE(zero.ok());
+  CHECK(zero->trim_begin == 0);
+  rec.trim_begin = 17;
+  auto some = db::decode_embedding(db::encode_embedding(rec), "embeddings/1");
+  REQUIRE(some.ok());
+  CHECK(some->trim_begin == 17);
+}
+
+TEST_CASE("query --subsequence prints the matched seconds; --json gives them as \"match\"") {
+  TempDir dir;
+  {
+    auto db = open_db(dir / "db.mocapdb");
+    REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+    REQUIRE(db->build(small_build()).ok());
+  }
+  const auto cut = dir / "cut.bvh";
+  write_file(cut, cut_bvh(testing::fixture("cmu/bvh/131_02.bvh"), 360, 360));
+  std::string out;
+  REQUIRE(run_cli(dir.path(), {"query", "db.mocapdb", cut.string(), "--k", "2", "--subsequence", "--json"}, out) == 0);
+  const auto j = nlohmann::json::parse(out.substr(0, out.find('\n')));
+  CHECK(j["stats"]["path"] == "subsequence_scan");
+  REQUIRE(j["hits"].size() == 2);
+  CHECK(j["hits"][0]["name"] == "131_02");
+  CHECK(std::abs(j["hits"][0]["match"]["begin_seconds"].get<double>() - 3.0) <= 0.35);
+  CHECK(j["hits"][0]["match"]["offset_known"] == true);
+  REQUIRE(run_cli(dir.path(), {"query", "db.mocapdb", cut.string(), "--k", "1", "--subsequence"}, out) == 0);
+  CHECK(out.find(" s ") != std::string::npos);
+  CHECK(out.find("subsequence_scan") != std::string::npos);
+  CHECK(run_cli(dir.path(), {"query", "db.mocapdb", cut.string(), "--k", "1", "--matches-per-clip", "2"}, out) == 2);
+  CHECK(run_cli(dir.path(), {"query", "db.mocapdb", cut.string(), "--k", "1", "--subsequence", "--mode", "dri"}, out) ==
+        1);
+}
+
+}  // namespace
+}  // namespace mocapdb
