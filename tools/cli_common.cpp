@@ -87,6 +87,9 @@ json to_json(const ClipInfo& c) {
   j["tags"] = c.tags;
   j["model_version"] = c.model_version;
   j["embedded_frames"] = c.embedded_frames;
+  // Where the embedded (idle-trimmed) range starts, frames at the model's
+  // rate; null when the embedding predates it.
+  j["trim_begin"] = c.trim_begin == kUnknownTrimBegin ? json(nullptr) : json(c.trim_begin);
   j["residual"] = c.residual_mean;
   return j;
 }

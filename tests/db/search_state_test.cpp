@@ -89,6 +89,7 @@ void check_same(const db::SearchState& a, const db::SearchState& b) {
     CHECK(it->second.model_version == info.model_version);
     CHECK(it->second.embedded_frames == info.embedded_frames);
     CHECK(it->second.residual_mean == info.residual_mean);
+    CHECK(it->second.trim_begin == info.trim_begin);
   }
   check_same_sequences(a, b);
   check_same_index(a, b);

@@ -201,6 +201,18 @@ TEST_CASE("query --subsequence prints the matched seconds; --json gives them as 
   CHECK(j["hits"][0]["name"] == "131_02");
   CHECK(std::abs(j["hits"][0]["match"]["begin_seconds"].get<double>() - 3.0) <= 0.35);
   CHECK(j["hits"][0]["match"]["offset_known"] == true);
+  // ls --json gives each clip's trimmed start (frames at the model's rate).
+  REQUIRE(run_cli(dir.path(), {"ls", "db.mocapdb", "--json"}, out) == 0);
+  std::istringstream lines(out);
+  std::string line;
+  int listed = 0;
+  while (std::getline(lines, line)) {
+    if (line.empty()) continue;
+    const auto clip = nlohmann::json::parse(line);
+    CHECK(clip["trim_begin"].is_number_unsigned());
+    ++listed;
+  }
+  CHECK(listed == static_cast<int>(cmu_files().size()));
   REQUIRE(run_cli(dir.path(), {"query", "db.mocapdb", cut.string(), "--k", "1", "--subsequence"}, out) == 0);
   CHECK(out.find(" s ") != std::string::npos);
   CHECK(out.find("subsequence_scan") != std::string::npos);
