@@ -20,6 +20,7 @@ struct QueryArgs {
   std::string asf;
   std::optional<std::string> mapping;
   bool exact = false, include_self = false, json_out = false;
+  std::uint32_t matches_per_clip = 0;  // 0: not given
   QueryParams params;
 };
 
@@ -64,8 +65,9 @@ json query_json(const QueryInput& q) {
 
 void cmd_query(QueryArgs& a) {
   if ((a.k == 0) == (a.range < 0)) throw CommandError{"give exactly one of --k K or --range EPS", 2};
-  if (a.params.matches_per_clip != 1 && !a.params.subsequence)
+  if (a.matches_per_clip != 0 && !a.params.subsequence)
     throw CommandError{"--matches-per-clip applies to --subsequence queries", 2};
+  if (a.matches_per_clip != 0) a.params.matches_per_clip = a.matches_per_clip;
   if (a.mapping) {
     if (a.files.empty())
       throw CommandError{"--mapping applies to query files (a stored clip keeps the mapping it was imported with)", 2};
@@ -284,10 +286,9 @@ void add_query_commands(CLI::App& app) {
   q->add_flag("--subsequence", a->params.subsequence,
               "find where inside each stored clip the query's motion occurs (subsequence DTW, an exact scan; "
               "each hit gives the matched seconds)");
-  q->add_option("--matches-per-clip", a->params.matches_per_clip,
-                "with --subsequence: up to N non-overlapping matches per clip")
-      ->check(CLI::Range(1u, 1000000u))
-      ->capture_default_str();
+  q->add_option("--matches-per-clip", a->matches_per_clip,
+                "with --subsequence: up to N non-overlapping matches per clip (default 1)")
+      ->check(CLI::Range(1u, 1000000u));
   add_query_params(q, a->params);
   q->callback([a] { cmd_query(*a); });
 

@@ -97,6 +97,9 @@ Status DatabaseImpl::subsequence_search(const SearchState& st, distance::SeqView
   if (dp.kind != distance::DistanceKind::kDtw)
     return Status::InvalidArgument("a subsequence query uses DTW, not " + std::string(distance::distance_name(dp.kind)));
   if (params.hub_weight > 0) return Status::InvalidArgument("hub weight does not apply to subsequence queries");
+  if (params.band >= 0 || params.erp_weight >= 0 || params.slack >= 0)
+    return Status::InvalidArgument("band, ERP weight and slack do not apply to subsequence queries (no band: the "
+                                   "path's slope is limited instead; no ERP term; no index)");
   if (params.matches_per_clip == 0) return Status::InvalidArgument("matches per clip must be at least 1");
   const QueryWorkerPool::Lease lease = query_workers(threads);
   RoundWorkers& workers = lease->workers;

@@ -47,6 +47,12 @@ void pick_matches(const double* d, const uint32_t* s, uint32_t m, double thr_sq,
   }
 }
 
+// The box bound and the DP's frame costs sum floats in different
+// operations (and a -march=native build may fuse either into FMAs): the
+// bound is taken this much lower before it is compared, far more than the
+// rounding of a 1 024-dim float sum, so it never exceeds a path's cost.
+constexpr double kBoxRounding = 1.0 - 1e-4;
+
 // Sum over q's frames of the squared distance from the frame to the box
 // [lo, hi] of s's frames: no path can cost less (each query frame is
 // costed once, at some stored frame inside the box).
@@ -92,18 +98,26 @@ std::vector<Worker> visit(const SequenceSet& set, SeqView q, const SubsequenceOp
                           size_t* eligible_count, Threshold threshold, Accept accept) {
   const std::vector<uint32_t> eligible = eligible_indices(set, options);
   *eligible_count = eligible.size();
-  std::vector<Worker> workers(thread_count(options, eligible.size()));
+  // Work by DP cells, not candidates: a few long takes are worth every core
+  // (one candidate of the whole-clip scans is ~1 000-2 000 cells), claimed
+  // one at a time when they are that long.
+  uint64_t cells = 0;
+  for (uint32_t i : eligible) cells += uint64_t{set.view(i).frames} * q.frames;
+  constexpr uint64_t kCellsPerCandidate = 2000;
+  std::vector<Worker> workers(thread_count(options, std::max<uint64_t>(eligible.size(), cells / kCellsPerCandidate)));
+  const size_t block = eligible.empty() || cells / eligible.size() < 16 * kCellsPerCandidate ? kBlock : 1;
   std::atomic<size_t> next{0};
   run_workers(options, static_cast<int>(workers.size()), [&](int w) {
     Worker& me = workers[w];
-    for (size_t b = next.fetch_add(kBlock); b < eligible.size(); b = next.fetch_add(kBlock)) {
-      for (size_t c = b; c < std::min(b + kBlock, eligible.size()); ++c) {
+    for (size_t b = next.fetch_add(block); b < eligible.size(); b = next.fetch_add(block)) {
+      for (size_t c = b; c < std::min(b + block, eligible.size()); ++c) {
         const uint32_t i = eligible[c];
         const SeqView s = set.view(i);
         const double limit = sub.naive ? kInfinity : threshold(me);
         // Shorter than half the query: no path fits (the slope is at most 2).
         const bool too_short = 2 * static_cast<uint64_t>(s.frames) < q.frames;
-        if (too_short || (!sub.naive && limit < kInfinity && box_bound(q, s, me.box) > abandon_threshold_sq(limit))) {
+        if (too_short || (!sub.naive && limit < kInfinity &&
+                          box_bound(q, s, me.box) * kBoxRounding > abandon_threshold_sq(limit))) {
           ++me.pruned;
           continue;
         }
@@ -231,6 +245,7 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
 
 SubsequenceMatch subsequence_reference(SeqView q, SeqView s) {
   const uint32_t n = q.frames, m = s.frames, dims = q.dims;
+  if (n == 0 || m == 0) return {0, 0, kInfinity};
   std::vector<double> d(static_cast<size_t>(n) * m, kInfinity);
   std::vector<uint32_t> from(static_cast<size_t>(n) * m, 0);
   const auto cost = [&](uint32_t i, uint32_t j) {

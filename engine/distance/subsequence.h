@@ -75,14 +75,17 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
                          SubsequenceWorkspace& ws, std::vector<SubsequenceMatch>& out);
 
 // The plain reference: the full (n x m) matrices in doubles, no abandoning,
-// one best match (for tests and the benchmark's baseline).
+// one best match (for tests and the benchmark's baseline); distance +inf
+// when there is none (s shorter than half of q, or either empty).
 SubsequenceMatch subsequence_reference(SeqView q, SeqView s);
 
 // The k best matches over the eligible sequences (several per sequence when
 // matches_per_sequence > 1), sorted by (distance, id, begin). Empty (and zeroed
 // stats) when k == 0, q.dims != set.dims() or q fails check_sequence.
-// Stats: distances_computed = DPs started, pruned_by_lower_bound = skipped by
-// the box bound, cells = DP cells.
+// Stats: pruned_by_lower_bound = sequences skipped without a DP (the box
+// bound, or shorter than half the query), distances_computed = DPs run,
+// distances_abandoned = those that left no match under the threshold
+// (stopped early, or ran to the end without one), cells = DP cells.
 std::vector<SubsequenceHit> subsequence_knn_scan(const SequenceSet& set, SeqView q, size_t k,
                                                  const SubsequenceOptions& sub, const ScanOptions& options,
                                                  ScanStats* stats);

@@ -117,10 +117,20 @@ TEST_CASE("a subsequence query finds a stretch cut from a stored take at the sec
         CHECK((several->hits[i].match_end_seconds <= several->hits[j].match_begin_seconds ||
                several->hits[j].match_end_seconds <= several->hits[i].match_begin_seconds));
   }
-  auto within = db->range(q, several->hits[0].distance * 1.5, p);
+  const double eps = several->hits[0].distance * 1.5;
+  auto within = db->range(q, eps, p);
   REQUIRE(within.ok());
   CHECK(!within->hits.empty());
-  for (const Hit& h : within->hits) CHECK(h.distance <= several->hits[0].distance * 1.5);
+  for (const Hit& h : within->hits) CHECK(h.distance <= eps);
+  QueryParams naive_range = p;
+  naive_range.mode = "naive";
+  auto within_naive = db->range(q, eps, naive_range);
+  REQUIRE(within_naive.ok());
+  REQUIRE(within_naive->hits.size() == within->hits.size());
+  for (std::size_t i = 0; i < within->hits.size(); ++i) {
+    CHECK(within->hits[i].id == within_naive->hits[i].id);
+    CHECK(within->hits[i].match_begin_seconds == within_naive->hits[i].match_begin_seconds);
+  }
   // A stored clip as the query: excluded, unless include_self (then it
   // matches itself whole, at distance 0).
   QueryInput self;
@@ -141,6 +151,23 @@ TEST_CASE("a subsequence query finds a stretch cut from a stored take at the sec
   auto whole = db->knn(q, 1, QueryParams{});
   REQUIRE(whole.ok());
   CHECK(whole->hits[0].match_begin_seconds == -1);
+  CHECK_FALSE(whole->hits[0].match_offset_known);
+  // A clip imported once the model exists is embedded with its trimmed
+  // start too: the cut itself, stored, is its own best match, whole.
+  const std::vector<std::filesystem::path> stored_cut{cut};
+  auto added = db->import(stored_cut, ImportOptions{});
+  REQUIRE(added.ok());
+  REQUIRE(added->inserted.size() == 1);
+  auto cut_info = db->clip(added->inserted[0]);
+  REQUIRE(cut_info.ok());
+  REQUIRE(cut_info->trim_begin != kUnknownTrimBegin);
+  p.include_self = false;
+  auto again = db->knn(q, 1, p);
+  REQUIRE(again.ok());
+  CHECK(again->hits[0].id == added->inserted[0]);
+  CHECK(again->hits[0].distance == 0.0);
+  CHECK(again->hits[0].match_offset_known);
+  CHECK(again->hits[0].match_begin_seconds == doctest::Approx(cut_info->trim_begin / 10.0));
 }
 
 TEST_CASE("subsequence queries refuse the index modes, other distances, hub weights and zero matches per clip") {
@@ -163,6 +190,14 @@ TEST_CASE("subsequence queries refuse the index modes, other distances, hub weig
   CHECK(refused([](QueryParams& p) { p.distance = "erp"; }).find("DTW") != std::string::npos);
   refused([](QueryParams& p) { p.hub_weight = 0.2; });
   refused([](QueryParams& p) { p.matches_per_clip = 0; });
+  CHECK(refused([](QueryParams& p) { p.band = 0.1; }).find("do not apply") != std::string::npos);
+  refused([](QueryParams& p) { p.erp_weight = 0; });
+  refused([](QueryParams& p) { p.slack = 0.2; });
+  // The distance named as the database's own is fine.
+  QueryParams dtw;
+  dtw.subsequence = true;
+  dtw.distance = "dtw";
+  CHECK(db->knn(q, 3, dtw).ok());
 }
 
 TEST_CASE("an embedding record keeps its trimmed start; one written before the field reads as unknown") {
@@ -217,6 +252,9 @@ TEST_CASE("query --subsequence prints the matched seconds; --json gives them as 
   CHECK(out.find(" s ") != std::string::npos);
   CHECK(out.find("subsequence_scan") != std::string::npos);
   CHECK(run_cli(dir.path(), {"query", "db.mocapdb", cut.string(), "--k", "1", "--matches-per-clip", "2"}, out) == 2);
+  CHECK(run_cli(dir.path(), {"query", "db.mocapdb", cut.string(), "--k", "1", "--matches-per-clip", "1"}, out) == 2);
+  CHECK(run_cli(dir.path(), {"query", "db.mocapdb", cut.string(), "--k", "1", "--subsequence", "--matches-per-clip", "0"},
+                out) == 2);
   CHECK(run_cli(dir.path(), {"query", "db.mocapdb", cut.string(), "--k", "1", "--subsequence", "--mode", "dri"}, out) ==
         1);
 }

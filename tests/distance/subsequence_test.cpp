@@ -7,6 +7,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdlib>
+#include <functional>
+#include <thread>
 #include <random>
 #include <vector>
 
@@ -200,16 +203,26 @@ TEST_CASE("subsequence scans equal their naive form for every k, thread count, m
       n += (o.mask == nullptr || (*o.mask)[i]) && set.id(i) != o.exclude_id && 2 * keep[i].frames < q.frames;
     return n;
   };
+  // Workers as the database leases them: a parallel_for hook over threads
+  // it did not start for this scan.
+  const auto hook = [](size_t tasks, const std::function<void(size_t)>& fn) {
+    std::vector<std::thread> pool;
+    for (size_t t = 1; t < tasks; ++t) pool.emplace_back(fn, t);
+    fn(0);
+    for (auto& t : pool) t.join();
+  };
+  uint64_t pruned_by_box = 0, abandoned = 0;
   for (int trial = 0; trial < 6; ++trial) {
     // Queries cut from stored sequences (exact matches exist) and new walks.
     const OwnedSeq& from = keep[static_cast<size_t>(trial) * 17 % keep.size()];
     const OwnedSeq q = trial % 2 == 0 ? slice(from, 0, std::min<uint32_t>(from.frames, 25))
                                       : random_walk(rng, 5 + static_cast<uint32_t>(trial) * 12, kDims);
     for (uint32_t per : {1u, 3u})
-      for (int threads : {1, 3})
+      for (int threads : {1, 3, -3})
         for (bool masked : {false, true}) {
           ScanOptions o;
-          o.threads = threads;
+          o.threads = std::abs(threads);
+          if (threads < 0) o.parallel_for = hook;
           if (masked) o.mask = &mask;
           o.exclude_id = masked ? 5 : UINT64_MAX;
           SubsequenceOptions fast, naive;
@@ -227,6 +240,8 @@ TEST_CASE("subsequence scans equal their naive form for every k, thread count, m
             CHECK(ns.distances_abandoned == 0);
             CHECK(ns.pruned_by_lower_bound + ns.distances_computed == ns.candidates);
             CHECK(ns.pruned_by_lower_bound == too_short(q, o));
+            pruned_by_box += fs.pruned_by_lower_bound - too_short(q, o);
+            abandoned += fs.distances_abandoned;
             CHECK(fs.pruned_by_lower_bound + fs.distances_computed == fs.candidates);
             if (!got.empty()) {
               const double eps = got.back().match.distance;
@@ -244,6 +259,11 @@ TEST_CASE("subsequence scans equal their naive form for every k, thread count, m
           }
         }
   }
+  // The bounds did work (answers equal to the naive scan's would also come
+  // from a scan that pruned nothing).
+  CHECK(pruned_by_box > 100);
+  CHECK(abandoned > 100);
+  MESSAGE("skipped by the box " << pruned_by_box << ", abandoned " << abandoned);
   // A query cut from a stored sequence finds it at distance 0 where it was cut.
   const OwnedSeq q = slice(keep[40], 3, std::min<uint32_t>(keep[40].frames, 13));
   const auto hits = subsequence_knn_scan(set, q.view(), 1, SubsequenceOptions{}, ScanOptions{}, nullptr);

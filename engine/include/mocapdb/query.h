@@ -70,7 +70,8 @@ struct QueryParams {
   // the stored clip, the whole query matched, slope within [1/2, 2], the
   // DTW part only: no band, no ERP term). An exact scan (mode auto, exact
   // or naive; "dri" / "one_way" are InvalidArgument, as are another
-  // distance than DTW and a hub weight > 0). Each hit is one match, with
+  // distance than DTW, a hub weight > 0 and an explicit band, ERP weight or
+  // slack, which do not apply). Each hit is one match, with
   // Hit::match_begin_seconds / match_end_seconds; a clip gives up to
   // matches_per_clip non-overlapping ones (>= 1), best first.
   bool subsequence = false;
@@ -89,14 +90,14 @@ struct Hit {
   // How the hit was decided: "distance" (computed) or "upper_bound" (accepted
   // by the reference upper bound without computing it; distance then = UB).
   std::string decided_by = "distance";
-  // Subsequence queries only (else -1): the matched stretch of the stored
-  // clip, in seconds from its first frame, [begin, end) at the model's frame
-  // rate. match_offset_known is false when the clip's embedding was written
+  // Subsequence queries only (else -1 and false): the matched stretch of the
+  // stored clip, in seconds from its first frame, [begin, end) at the model's
+  // frame rate. match_offset_known is false when the clip's embedding was written
   // before its trimmed start was stored (ClipInfo::trim_begin; a `build`
   // rewrites it): the seconds then count from the start of its idle-trimmed
   // range instead.
   double match_begin_seconds = -1, match_end_seconds = -1;
-  bool match_offset_known = true;
+  bool match_offset_known = false;
 };
 
 struct QueryStats {
