@@ -6,6 +6,10 @@
 #include <cmath>
 
 #include "engine/distance/dtw.h"
+
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 #include "engine/distance/scan_workers.h"
 
 namespace mocapdb::distance {
@@ -16,6 +20,14 @@ void grow(std::vector<T>& v, size_t n) {
   if (v.size() < n) v.resize(n);
 }
 
+#if defined(__SSE2__)
+// mask ? a : b, lane by lane.
+inline __m128d select(__m128d mask, __m128d a, __m128d b) { return _mm_or_pd(_mm_and_pd(mask, a), _mm_andnot_pd(mask, b)); }
+// Two floats (unaligned) into the low half, for _mm_cvtps_pd (through the
+// integer load, whose pointer type may alias any data).
+inline __m128 load2(const float* p) { return _mm_castsi128_ps(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))); }
+#endif
+
 bool hit_less(const SubsequenceHit& x, const SubsequenceHit& y) {
   if (x.match.distance != y.match.distance) return x.match.distance < y.match.distance;
   if (x.id != y.id) return x.id < y.id;
@@ -24,13 +36,13 @@ bool hit_less(const SubsequenceHit& x, const SubsequenceHit& y) {
 
 // The greedy choice of non-overlapping ends among those with D <= thr_sq:
 // last row `d`, begins `s`, m ends.
-void pick_matches(const double* d, const uint32_t* s, uint32_t m, double thr_sq, uint32_t max_matches,
+void pick_matches(const double* d, const double* s, uint32_t m, double thr_sq, uint32_t max_matches,
                   std::vector<uint32_t>& order, std::vector<SubsequenceMatch>& out) {
   if (max_matches == 1) {
     uint32_t best = m;
     for (uint32_t j = 0; j < m; ++j)
       if (d[j] <= thr_sq && d[j] < kInfinity && (best == m || d[j] < d[best])) best = j;
-    if (best < m) out.push_back({s[best], best + 1, std::sqrt(d[best])});
+    if (best < m) out.push_back({static_cast<uint32_t>(s[best]), best + 1, std::sqrt(d[best])});
     return;
   }
   order.clear();
@@ -38,7 +50,7 @@ void pick_matches(const double* d, const uint32_t* s, uint32_t m, double thr_sq,
     if (d[j] <= thr_sq && d[j] < kInfinity) order.push_back(j);
   std::sort(order.begin(), order.end(), [&](uint32_t a, uint32_t b) { return d[a] < d[b] || (d[a] == d[b] && a < b); });
   for (uint32_t j : order) {
-    const uint32_t begin = s[j], end = j + 1;
+    const uint32_t begin = static_cast<uint32_t>(s[j]), end = j + 1;
     bool overlaps = false;
     for (const SubsequenceMatch& kept : out) overlaps = overlaps || (begin < kept.end && kept.begin < end);
     if (overlaps) continue;
@@ -175,16 +187,16 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
     const float* c = ws.cost.data();
     const float* cp = ws.cost_prev.data();
     double* d = ws.d0.data();
-    uint32_t* st = ws.s0.data();
+    double* st = ws.s0.data();
     const double* d1 = ws.d1.data();
     const double* d2 = ws.d2.data();
-    const uint32_t* s1 = ws.s1.data();
-    const uint32_t* s2 = ws.s2.data();
+    const double* s1 = ws.s1.data();
+    const double* s2 = ws.s2.data();
     double row_min = kInfinity;
     if (i == 0) {
       for (uint32_t j = 0; j < m; ++j) {
         d[j] = c[j];
-        st[j] = j;
+        st[j] = static_cast<double>(j);
         row_min = std::min(row_min, d[j]);
       }
     } else {
@@ -192,8 +204,7 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
       // (the (2,1) step from row -1) by the general rule; the rest without
       // branches, so that the compiler can if-convert it.
       const auto cell = [&](uint32_t j) {
-        double best = kInfinity;
-        uint32_t from = 0;
+        double best = kInfinity, from = 0;
         if (j >= 1) {
           best = d1[j - 1];
           from = s1[j - 1];
@@ -207,7 +218,7 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
                                   : j >= 1 ? d2[j - 1] + static_cast<double>(cp[j]) : kInfinity;
         if (v21 < best) {
           best = v21;
-          from = i == 1 ? j : s2[j - 1];
+          from = i == 1 ? static_cast<double>(j) : s2[j - 1];
         }
         d[j] = static_cast<double>(c[j]) + best;
         st[j] = from;
@@ -215,18 +226,41 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
       };
       const uint32_t general = i == 1 ? m : std::min<uint32_t>(m, 2);
       for (uint32_t j = 0; j < general; ++j) cell(j);
-      for (uint32_t j = general; j < m; ++j) {
+      size_t j = general;
+#if defined(__SSE2__)
+      // Two columns at a time: the three candidates compared, the smaller
+      // one's value and begin kept by mask (the same choice, tie for tie,
+      // as the scalar loop below).
+      for (; j + 2 <= m; j += 2) {
+        const __m128d diag = _mm_loadu_pd(d1 + j - 1), skip = _mm_loadu_pd(d1 + j - 2);
+        const __m128d v21 = _mm_add_pd(_mm_loadu_pd(d2 + j - 1), _mm_cvtps_pd(load2(cp + j)));
+        __m128d best = diag, from = _mm_loadu_pd(s1 + j - 1);
+        __m128d take = _mm_cmplt_pd(skip, best);
+        from = select(take, _mm_loadu_pd(s1 + j - 2), from);
+        best = select(take, skip, best);
+        take = _mm_cmplt_pd(v21, best);
+        from = select(take, _mm_loadu_pd(s2 + j - 1), from);
+        best = select(take, v21, best);
+        _mm_storeu_pd(d + j, _mm_add_pd(_mm_cvtps_pd(load2(c + j)), best));
+        _mm_storeu_pd(st + j, from);
+      }
+#endif
+      for (; j < m; ++j) {
         const double diag = d1[j - 1], skip = d1[j - 2], v21 = d2[j - 1] + static_cast<double>(cp[j]);
-        double best = diag;
-        uint32_t from = s1[j - 1];
-        from = skip < best ? s1[j - 2] : from;
-        best = skip < best ? skip : best;
-        from = v21 < best ? s2[j - 1] : from;
-        best = v21 < best ? v21 : best;
+        double best = diag, from = s1[j - 1];
+        if (skip < best) best = skip, from = s1[j - 2];
+        if (v21 < best) best = v21, from = s2[j - 1];
         d[j] = static_cast<double>(c[j]) + best;
         st[j] = from;
-        row_min = d[j] < row_min ? d[j] : row_min;
       }
+      // The row's minimum apart (a reduction inside would keep the loop
+      // above from vectorising), four chains for the latency.
+      double lane[4] = {row_min, row_min, row_min, row_min};
+      j = general;
+      for (; j + 4 <= m; j += 4)
+        for (int l = 0; l < 4; ++l) lane[l] = d[j + l] < lane[l] ? d[j + l] : lane[l];
+      for (; j < m; ++j) lane[0] = d[j] < lane[0] ? d[j] : lane[0];
+      row_min = std::min(std::min(lane[0], lane[1]), std::min(lane[2], lane[3]));
     }
     ws.cells += m;
     // Every path has a prefix ending in row i or row i-1 (steps advance one

@@ -59,7 +59,9 @@ struct SubsequenceOptions {
 // Scratch rows for one thread; grow to the longest stored sequence, then reused.
 struct SubsequenceWorkspace {
   std::vector<double> d0, d1, d2;      // D of rows i, i-1, i-2
-  std::vector<uint32_t> s0, s1, s2;    // the matches' begins of those rows
+  // The matches' begins of those rows, as doubles (exact below 2^53) so
+  // that the DP's selects are all of one width and vectorise.
+  std::vector<double> s0, s1, s2;
   std::vector<float> cost, cost_prev;  // c(i, .), c(i-1, .)
   std::vector<uint32_t> order;         // ends sorted by distance (several matches)
   uint64_t cells = 0;
