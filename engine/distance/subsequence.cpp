@@ -24,8 +24,11 @@ void grow(std::vector<T>& v, size_t n) {
 // mask ? a : b, lane by lane.
 inline __m128d select(__m128d mask, __m128d a, __m128d b) { return _mm_or_pd(_mm_and_pd(mask, a), _mm_andnot_pd(mask, b)); }
 // Two floats (unaligned) into the low half, for _mm_cvtps_pd (through the
-// integer load, whose pointer type may alias any data).
-inline __m128 load2(const float* p) { return _mm_castsi128_ps(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))); }
+// 8-byte integer load, which GCC and Clang implement as an unaligned,
+// may-alias access).
+inline __m128 load2(const float* p) {
+  return _mm_castsi128_ps(_mm_loadl_epi64(reinterpret_cast<const __m128i_u*>(p)));
+}
 #endif
 
 bool hit_less(const SubsequenceHit& x, const SubsequenceHit& y) {
@@ -201,8 +204,8 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
       }
     } else {
       // Columns 0 and 1 (steps that would start left of the take) and row 1
-      // (the (2,1) step from row -1) by the general rule; the rest without
-      // branches, so that the compiler can if-convert it.
+      // (the (2,1) step from row -1) by the general rule; the rest two
+      // columns at a time where SSE2 is available (every x86-64 build).
       const auto cell = [&](uint32_t j) {
         double best = kInfinity, from = 0;
         if (j >= 1) {
@@ -230,7 +233,8 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
 #if defined(__SSE2__)
       // Two columns at a time: the three candidates compared, the smaller
       // one's value and begin kept by mask (the same choice, tie for tie,
-      // as the scalar loop below).
+      // as the scalar loop below; GCC 12 would not vectorise that loop).
+      __m128d lane_min = _mm_set1_pd(kInfinity);
       for (; j + 2 <= m; j += 2) {
         const __m128d diag = _mm_loadu_pd(d1 + j - 1), skip = _mm_loadu_pd(d1 + j - 2);
         const __m128d v21 = _mm_add_pd(_mm_loadu_pd(d2 + j - 1), _mm_cvtps_pd(load2(cp + j)));
@@ -241,9 +245,14 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
         take = _mm_cmplt_pd(v21, best);
         from = select(take, _mm_loadu_pd(s2 + j - 1), from);
         best = select(take, v21, best);
-        _mm_storeu_pd(d + j, _mm_add_pd(_mm_cvtps_pd(load2(c + j)), best));
+        const __m128d value = _mm_add_pd(_mm_cvtps_pd(load2(c + j)), best);
+        _mm_storeu_pd(d + j, value);
         _mm_storeu_pd(st + j, from);
+        lane_min = _mm_min_pd(lane_min, value);
       }
+      double lanes[2];
+      _mm_storeu_pd(lanes, lane_min);
+      row_min = std::min(row_min, std::min(lanes[0], lanes[1]));
 #endif
       for (; j < m; ++j) {
         const double diag = d1[j - 1], skip = d1[j - 2], v21 = d2[j - 1] + static_cast<double>(cp[j]);
@@ -252,15 +261,8 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
         if (v21 < best) best = v21, from = s2[j - 1];
         d[j] = static_cast<double>(c[j]) + best;
         st[j] = from;
+        row_min = std::min(row_min, d[j]);
       }
-      // The row's minimum apart (a reduction inside would keep the loop
-      // above from vectorising), four chains for the latency.
-      double lane[4] = {row_min, row_min, row_min, row_min};
-      j = general;
-      for (; j + 4 <= m; j += 4)
-        for (int l = 0; l < 4; ++l) lane[l] = d[j + l] < lane[l] ? d[j + l] : lane[l];
-      for (; j < m; ++j) lane[0] = d[j] < lane[0] ? d[j] : lane[0];
-      row_min = std::min(std::min(lane[0], lane[1]), std::min(lane[2], lane[3]));
     }
     ws.cells += m;
     // Every path has a prefix ending in row i or row i-1 (steps advance one

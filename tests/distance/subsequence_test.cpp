@@ -132,6 +132,26 @@ TEST_CASE("subsequence DTW kernel equals the reference on longer random pairs, w
   }
 }
 
+TEST_CASE("subsequence DTW kernel breaks ties as the reference does (small-integer frames: many equal sums)") {
+  std::mt19937_64 rng(17);
+  std::uniform_int_distribution<int> value(0, 2);
+  std::uniform_int_distribution<uint32_t> len(1, 12);
+  SubsequenceWorkspace ws;
+  std::vector<SubsequenceMatch> out;
+  int ties_met = 0;
+  for (int trial = 0; trial < 2000; ++trial) {
+    OwnedSeq q{{}, len(rng), 1}, s{{}, 0, 1};
+    s.frames = q.frames / 2 + len(rng);  // at least half the query: a match exists
+    for (uint32_t t = 0; t < q.frames; ++t) q.data.push_back(static_cast<float>(value(rng)));
+    for (uint32_t t = 0; t < s.frames; ++t) s.data.push_back(static_cast<float>(value(rng)));
+    const SubsequenceMatch ref = subsequence_reference(q.view(), s.view());
+    REQUIRE(subsequence_matches(q.view(), s.view(), kInfinity, 1, true, ws, out));
+    CHECK(out[0] == ref);
+    ties_met += ref.distance == 0.0;
+  }
+  CHECK(ties_met > 100);  // many queries match several places exactly
+}
+
 TEST_CASE("subsequence DTW finds a planted motion, also at half and at double speed") {
   std::mt19937_64 rng(13);
   const OwnedSeq s = random_walk(rng, 200, 6);
