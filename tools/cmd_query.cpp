@@ -181,6 +181,7 @@ void cmd_eval(EvalArgs& a) {
     json out{{"tag", a.opts.tag},
                       {"across", a.opts.across},
                       {"k", a.opts.k},
+                      {"subsequence", a.opts.params.subsequence},
                       {"path", r.path},
                       {"overall", to_json(r.overall)},
                       {"overall_large_classes", to_json(r.overall_large_classes)},
@@ -313,6 +314,8 @@ void add_query_commands(CLI::App& app) {
   ev->add_option("--asf", e->asf, "ASF for .amc --queries files");
   ev->add_option("--mapping", e->mapping, "JSON joint mapping for --queries files (as import --mapping)");
   ev->add_flag("--exact", e->exact);
+  ev->add_flag("--subsequence", e->opts.params.subsequence,
+              "evaluate subsequence queries (query --subsequence): clips ranked by their best match");
   ev->add_flag("--per-class", e->per_class, "print every class");
   ev->add_flag("--misses", e->misses,
                "list every query whose first answer is of another class (with --json: a \"misses\" array)");

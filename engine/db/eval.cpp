@@ -7,6 +7,9 @@
 //    precision (mAP), so those measure the distance itself, not the path
 //    (ranked by the k-NN's score when it used hub reduction);
 //  * with range > 0, a range query on the chosen path: precision and recall.
+// With params.subsequence every query is a subsequence query (its clips ranked
+// by their best match, the full ranking too), so the scores are those of
+// finding the query's motion inside the stored clips.
 // Relevant = another clip with the same value of the tag ("a,b": all of them).
 // With `across` every query sees, on every path and in the full ranking, only
 // the clips whose value of that tag differs from its own (QueryParams::
@@ -24,6 +27,7 @@
 #include "engine/db/database_impl.h"
 #include "engine/db/tag_rules.h"
 #include "engine/distance/scan.h"
+#include "engine/distance/subsequence.h"
 
 namespace mocapdb::db {
 namespace {
@@ -70,6 +74,10 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   // The exact full ranking and the relevant counts follow `across` only.
   if (!o.params.tag_filter.empty() || !o.params.tag_exclude.empty())
     return Status::InvalidArgument("eval takes no tag filter (use across)");
+  // A subsequence query ranks clips by their best match; more matches per
+  // clip would count a clip several times.
+  if (o.params.subsequence && o.params.matches_per_clip != 1)
+    return Status::InvalidArgument("eval ranks clips: one subsequence match per clip");
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
   auto got = search_state(*txn);
@@ -169,7 +177,15 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
       so.hub = &st.index->hub_by_seq;
       so.hub_weight = r->stats.hub_weight;
     }
-    auto ranking = distance::naive_knn_scan(st.seqs, q.seq, st.seqs.size(), dp, so, nullptr);
+    std::vector<ClipId> ranking;  // every eligible clip, nearest first
+    ranking.reserve(st.seqs.size());
+    if (o.params.subsequence) {  // each clip's best match (the scan is exact: its prunes lose no answer)
+      for (const auto& h : distance::subsequence_knn_scan(st.seqs, q.seq, st.seqs.size(), {}, so, nullptr))
+        ranking.push_back(h.id);
+    } else {
+      for (const auto& h : distance::naive_knn_scan(st.seqs, q.seq, st.seqs.size(), dp, so, nullptr))
+        ranking.push_back(h.id);
+    }
     auto is_rel = [&](ClipId id) {
       auto it = cls.find(id);
       return it != cls.end() && it->second == c;
@@ -197,9 +213,9 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     double rk = static_cast<double>(hits_k) / static_cast<double>(relevant);
     std::size_t seen = 0, rel_seen = 0, rel_in_r = 0;
     double ap = 0;
-    for (const auto& h : ranking) {
+    for (ClipId id : ranking) {
       ++seen;
-      if (is_rel(h.id)) {
+      if (is_rel(id)) {
         ++rel_seen;
         ap += static_cast<double>(rel_seen) / static_cast<double>(seen);
       }
@@ -208,7 +224,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     ap /= static_cast<double>(relevant);
     double rp = static_cast<double>(rel_in_r) / static_cast<double>(relevant);
     std::set<ClipId> exact_k;
-    for (std::size_t i = 0; i < ranking.size() && i < o.k; ++i) exact_k.insert(ranking[i].id);
+    for (std::size_t i = 0; i < ranking.size() && i < o.k; ++i) exact_k.insert(ranking[i]);
     std::size_t agree = 0;
     for (const auto& h : r->hits) agree += exact_k.count(h.id);
     recall_vs_exact += exact_k.empty() ? 1.0 : static_cast<double>(agree) / static_cast<double>(exact_k.size());

@@ -5,6 +5,7 @@
 #include <doctest/doctest.h>
 
 #include <cmath>
+#include <map>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -217,6 +218,88 @@ TEST_CASE("an embedding record keeps its trimmed start; one written before the f
   auto some = db::decode_embedding(db::encode_embedding(rec), "embeddings/1");
   REQUIRE(some.ok());
   CHECK(some->trim_begin == 17);
+}
+
+TEST_CASE("eval --subsequence scores subsequence queries against their brute-force ranking") {
+  TempDir dir;
+  {
+    auto db = open_db(dir / "db.mocapdb");
+    REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+    auto clips = db->clips();
+    REQUIRE(clips.ok());
+    REQUIRE(db->write([&](WriteBatch& batch) {
+                 for (const ClipInfo& c : *clips) MOCAPDB_RETURN_IF_ERROR(batch.set_tag(c.id, "content", c.format));
+                 return Status::OK();
+               })
+                .ok());
+    REQUIRE(db->build(small_build()).ok());
+  }
+  auto db = open_db(dir / "db.mocapdb");
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  std::map<ClipId, std::string> content;
+  for (const ClipInfo& c : *clips) content[c.id] = c.format;
+  // Brute force: each clip as a subsequence query against all others.
+  const std::size_t k = 3;
+  double p1 = 0, pk = 0, ap_sum = 0;
+  std::size_t queries = 0;
+  for (const ClipInfo& query : *clips) {
+    std::size_t relevant = 0;
+    for (const ClipInfo& c : *clips) relevant += c.id != query.id && content[c.id] == content[query.id];
+    if (relevant == 0) continue;
+    QueryInput q;
+    q.id = query.id;
+    QueryParams p;
+    p.subsequence = true;
+    auto all = db->knn(q, clips->size(), p);
+    REQUIRE(all.ok());
+    ++queries;
+    std::size_t seen_relevant = 0;
+    double ap = 0;
+    for (std::size_t i = 0; i < all->hits.size(); ++i) {
+      const bool rel = content[all->hits[i].id] == content[query.id];
+      if (i == 0) p1 += rel;
+      if (i < k) pk += rel;
+      if (rel) ap += static_cast<double>(++seen_relevant) / static_cast<double>(i + 1);
+    }
+    ap_sum += ap / static_cast<double>(relevant);
+  }
+  REQUIRE(queries == clips->size());
+  EvalOptions eo;
+  eo.tag = "content";
+  eo.k = k;
+  eo.params.subsequence = true;
+  auto ev = db->evaluate(eo);
+  REQUIRE_MESSAGE(ev.ok(), ev.status().ToString());
+  CHECK(ev->path == "subsequence_scan");
+  CHECK(ev->overall.queries == queries);
+  CHECK(ev->overall.precision_at_1 == doctest::Approx(p1 / static_cast<double>(queries)));
+  CHECK(ev->overall.precision_at_k == doctest::Approx(pk / static_cast<double>(queries * k)));
+  CHECK(ev->overall.mean_average_precision == doctest::Approx(ap_sum / static_cast<double>(queries)));
+  CHECK(ev->recall_vs_exact == doctest::Approx(1.0));
+  // The whole-clip evaluation ranks by another distance.
+  EvalOptions whole = eo;
+  whole.params.subsequence = false;
+  auto ew = db->evaluate(whole);
+  REQUIRE(ew.ok());
+  CHECK(ew->path != "subsequence_scan");
+  CHECK(ew->overall.mean_average_precision != doctest::Approx(ev->overall.mean_average_precision).epsilon(1e-9));
+  // One match per clip only; what a subsequence query refuses, eval refuses.
+  EvalOptions bad = eo;
+  bad.params.matches_per_clip = 2;
+  CHECK(db->evaluate(bad).status().IsInvalidArgument());
+  bad = eo;
+  bad.params.mode = "dri";
+  CHECK(db->evaluate(bad).status().IsInvalidArgument());
+  // The CLI: the same scores, and "subsequence" in its JSON.
+  db.reset();
+  std::string out;
+  REQUIRE(run_cli(dir.path(), {"eval", "db.mocapdb", "--k", "3", "--subsequence", "--json"}, out) == 0);
+  const auto j = nlohmann::json::parse(out.substr(0, out.find('\n')));
+  CHECK(j["subsequence"] == true);
+  CHECK(j["path"] == "subsequence_scan");
+  CHECK(j["overall"]["precision_at_1"].get<double>() == doctest::Approx(ev->overall.precision_at_1));
+  CHECK(j["overall"]["map"].get<double>() == doctest::Approx(ev->overall.mean_average_precision));
 }
 
 TEST_CASE("query --subsequence prints the matched seconds; --json gives them as \"match\"") {

@@ -120,8 +120,11 @@ struct EvalOptions {
   std::string across;
   // evaluate() errors: InvalidArgument for k 0, no tag, `across` among the
   // tag's keys, or a tag filter in params (the full ranking could not follow
-  // it); FailedPrecondition without a model, or when no query has a relevant
-  // clip (sample draws among those that have one).
+  // it), params.subsequence with matches_per_clip other than 1;
+  // FailedPrecondition without a model, or when no query has a relevant
+  // clip (sample draws among those that have one). With params.subsequence
+  // every query (and the full ranking behind R-precision and mAP) is a
+  // subsequence query: the clips ranked by their best match.
   std::size_t k = 10;
   double range = -1;            // > 0: also evaluate a range query of this radius
   std::size_t sample = 0;       // 0 = every clip; else a seeded sample of queries
