@@ -248,6 +248,7 @@ void cmd_bench_query(const BenchQueryArgs& a) {
 
 struct BenchSubsequenceArgs {
   std::string db;
+  std::vector<std::string> query_files;  // held-out queries instead of stored clips
   std::size_t queries = 100, k = 10;
   std::uint32_t matches_per_clip = 1;
   std::uint64_t seed = 7;
@@ -255,15 +256,35 @@ struct BenchSubsequenceArgs {
   bool kernel = true;
 };
 
-// Subsequence k-NN by stored clips: the scan (box bound + abandoning)
-// against the naive scan (every DP in full), interleaved per query.
+// Subsequence k-NN by stored clips or held-out files: the scan (bounds +
+// abandoning) against the naive scan (every DP in full), interleaved per
+// query; latency = the search (a file's reading and embedding excluded).
 void cmd_bench_subsequence(const BenchSubsequenceArgs& a) {
   BenchDb opened = open_bench_db(a.db, a.threads, a.queries, a.seed);
   auto& db = opened.db;
   const auto& clips = opened.clips;
   const auto& ids = opened.ids;
-  std::printf("bench subsequence: %s, %llu clips, %zu queries (seed %llu), k-NN k=%zu, %u matches per clip, threads %s\n",
-              a.db.c_str(), static_cast<unsigned long long>(clips.size()), ids.size(),
+  std::vector<QueryInput> inputs;
+  if (!a.query_files.empty()) {
+    std::vector<std::filesystem::path> files = expand_inputs(a.query_files);
+    if (files.empty()) throw CommandError{"--query-files: no .bvh or .amc files in the given inputs"};
+    std::shuffle(files.begin(), files.end(), std::mt19937_64(a.seed));
+    files.resize(std::min(a.queries, files.size()));
+    for (const auto& f : files) {
+      QueryInput q;
+      q.file = f;
+      inputs.push_back(std::move(q));
+    }
+  } else {
+    for (ClipId id : ids) {
+      QueryInput q;
+      q.id = id;
+      inputs.push_back(std::move(q));
+    }
+  }
+  std::printf("bench subsequence: %s, %llu clips, %zu %s (seed %llu), k-NN k=%zu, %u matches per clip, threads %s\n",
+              a.db.c_str(), static_cast<unsigned long long>(clips.size()), inputs.size(),
+              a.query_files.empty() ? "stored clips as queries" : "held-out files as queries",
               static_cast<unsigned long long>(a.seed), a.k, a.matches_per_clip,
               a.threads > 0 ? std::to_string(a.threads).c_str() : "all");
   struct Mode {
@@ -273,7 +294,7 @@ void cmd_bench_subsequence(const BenchSubsequenceArgs& a) {
   };
   std::vector<Mode> modes{{"naive", {}, 0, 0, 0}, {"exact", {}, 0, 0, 0}};
   std::size_t same = 0;
-  for (std::size_t i = 0; i < ids.size(); ++i) {
+  for (std::size_t i = 0; i < inputs.size(); ++i) {
     std::vector<std::vector<std::pair<ClipId, double>>> answers(modes.size());
     for (std::size_t r = 0; r < modes.size(); ++r) {
       const std::size_t mi = (i + r) % modes.size();
@@ -281,11 +302,8 @@ void cmd_bench_subsequence(const BenchSubsequenceArgs& a) {
       p.subsequence = true;
       p.matches_per_clip = a.matches_per_clip;
       p.mode = modes[mi].name;
-      QueryInput q;
-      q.id = ids[i];
-      const double t0 = now_seconds();
-      auto res = take(db->knn(q, a.k, p), "query " + modes[mi].name);
-      modes[mi].latency.push_back(now_seconds() - t0);
+      auto res = take(db->knn(inputs[i], a.k, p), "query " + modes[mi].name);
+      modes[mi].latency.push_back(res.stats.seconds_search);
       modes[mi].computed += static_cast<double>(res.stats.distances_computed);
       modes[mi].pruned += static_cast<double>(res.stats.dropped_by_lower_bound);
       modes[mi].abandoned += static_cast<double>(res.stats.distances_abandoned);
@@ -293,7 +311,7 @@ void cmd_bench_subsequence(const BenchSubsequenceArgs& a) {
     }
     same += answers[0] == answers[1];
   }
-  const double n = static_cast<double>(ids.size()), naive_p50 = percentile(modes[0].latency, 0.5);
+  const double n = static_cast<double>(inputs.size()), naive_p50 = percentile(modes[0].latency, 0.5);
   std::printf("%-8s %10s %10s %10s %10s %10s %10s\n", "mode", "p50 ms", "p95 ms", "vs naive", "DPs", "by bound", "abandoned");
   for (const Mode& m : modes) {
     const double p50 = percentile(m.latency, 0.5);
@@ -301,7 +319,7 @@ void cmd_bench_subsequence(const BenchSubsequenceArgs& a) {
                 percentile(m.latency, 0.95) * 1e3, p50 > 0 ? naive_p50 / p50 : 0.0, m.computed / n, m.pruned / n,
                 m.abandoned / n);
   }
-  std::printf("answers identical (clips, order, match starts): %zu of %zu queries\n", same, ids.size());
+  std::printf("answers identical (clips, order, match starts): %zu of %zu queries\n", same, inputs.size());
   if (a.kernel) {
     db.reset();
     bench_subsequence_kernel(a.db, ids);
@@ -348,7 +366,11 @@ void add_bench_commands(CLI::App& app) {
   auto sa = std::make_shared<BenchSubsequenceArgs>();
   auto* bs = bench->add_subcommand("subsequence", "Subsequence k-NN latency: the pruned scan vs the naive one, and the kernel");
   bs->add_option("db", sa->db)->required();
-  bs->add_option("--queries", sa->queries)->capture_default_str();
+  bs->add_option("--queries", sa->queries, "number of queries (stored clips, or a seeded draw of --query-files)")
+      ->capture_default_str();
+  bs->add_option("--query-files", sa->query_files,
+                 "held-out query files or folders (never stored; e.g. short clips against long takes) instead of "
+                 "stored clips; the kernel section still pairs stored clips");
   bs->add_option("--k", sa->k)->check(CLI::PositiveNumber)->capture_default_str();
   bs->add_option("--matches-per-clip", sa->matches_per_clip)->check(CLI::PositiveNumber)->capture_default_str();
   bs->add_option("--seed", sa->seed)->capture_default_str();

@@ -4,6 +4,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <tuple>
 
 #include "engine/distance/dtw.h"
 
@@ -40,12 +41,16 @@ bool hit_less(const SubsequenceHit& x, const SubsequenceHit& y) {
 // The greedy choice of non-overlapping ends among those with D <= thr_sq:
 // last row `d`, begins `s`, m ends.
 void pick_matches(const double* d, const double* s, uint32_t m, double thr_sq, uint32_t max_matches,
-                  std::vector<uint32_t>& order, std::vector<SubsequenceMatch>& out) {
+                  std::vector<uint32_t>& order, std::vector<SubsequenceMatch>& out, std::vector<double>& out_sq) {
+  out_sq.clear();
   if (max_matches == 1) {
     uint32_t best = m;
     for (uint32_t j = 0; j < m; ++j)
       if (d[j] <= thr_sq && d[j] < kInfinity && (best == m || d[j] < d[best])) best = j;
-    if (best < m) out.push_back({static_cast<uint32_t>(s[best]), best + 1, std::sqrt(d[best])});
+    if (best < m) {
+      out.push_back({static_cast<uint32_t>(s[best]), best + 1, std::sqrt(d[best])});
+      out_sq.push_back(d[best]);
+    }
     return;
   }
   order.clear();
@@ -58,6 +63,7 @@ void pick_matches(const double* d, const double* s, uint32_t m, double thr_sq, u
     for (const SubsequenceMatch& kept : out) overlaps = overlaps || (begin < kept.end && kept.begin < end);
     if (overlaps) continue;
     out.push_back({begin, end, std::sqrt(d[j])});
+    out_sq.push_back(d[j]);
     if (out.size() == max_matches) break;
   }
 }
@@ -98,13 +104,173 @@ double box_bound(SeqView q, SeqView s, std::vector<float>& box) {
   return sum;
 }
 
+// The chunk bound, for stored sequences much longer than the query. Cut s
+// into chunks of kChunkFrames frames, each with the box of its frames, and
+// let b(i, c) be query frame i's squared distance to chunk c's box. A path
+// visits stored frames j(0) <= ... <= j(n-1) with steps of 0, 1 or 2 frames,
+// so its chunks c(i) = j(i) / kChunkFrames advance by 0 or 1 per row, and
+//   L(i, c) = b(i, c) + min(L(i-1, c), L(i-1, c-1)),  L(-1, c) = 0
+// bounds from below every path ending (at row n-1) in chunk c. Only the
+// stored frames that a match ending in a chunk with L(n-1, c) under the
+// threshold can use (2 (n-1) frames before the chunk, at most) go through
+// the exact DP: in those windows every cell a path to such an end passes
+// has its exact value and choice, and every other end costs more than the
+// threshold both in the window and in the whole sequence.
+constexpr uint32_t kChunkFrames = 8;
+// Below this many frames per query frame the windows would cover most of s.
+constexpr uint32_t kChunkMinRatio = 4;
+
+struct ChunkWorkspace {
+  std::vector<float> box;            // lo then hi, [dims][chunks] each
+  std::vector<float> bound;          // b(i, .)
+  std::vector<double> prev, cur;     // L of rows i-1, i
+  std::vector<uint32_t> start_prev, start_cur;  // the earliest start chunk under the threshold
+  std::vector<std::pair<uint32_t, uint32_t>> windows;  // [begin, end) of s
+  std::vector<SubsequenceMatch> matches;
+  // Every window's matches: (D, end, index into all), D the squared distance
+  // (its square root may tie where D does not).
+  std::vector<std::tuple<double, uint32_t, uint32_t>> order;
+  std::vector<SubsequenceMatch> all;
+};
+
+// Fills cw.windows with the merged stored-frame windows holding every match
+// that may cost at most thr (squared); empty when none may.
+void chunk_windows(SeqView q, SeqView s, double thr, ChunkWorkspace& cw) {
+  const uint32_t dims = s.dims, n = q.frames;
+  const uint32_t chunks = (s.frames + kChunkFrames - 1) / kChunkFrames;
+  // Boxes dimension-major (lo[k * chunks + c], then hi), so that the
+  // per-frame bounds below run across chunks and vectorise.
+  const size_t plane = static_cast<size_t>(dims) * chunks;
+  grow(cw.box, 2 * plane);
+  float* lo = cw.box.data();
+  float* hi = lo + plane;
+  for (uint32_t c = 0; c < chunks; ++c) {
+    const uint32_t first = c * kChunkFrames, last = std::min(s.frames, first + kChunkFrames);
+    for (uint32_t k = 0; k < dims; ++k) {
+      float l = s.data[static_cast<size_t>(first) * dims + k], h = l;
+      for (uint32_t t = first + 1; t < last; ++t) {
+        const float v = s.data[static_cast<size_t>(t) * dims + k];
+        l = std::min(l, v);
+        h = std::max(h, v);
+      }
+      lo[k * static_cast<size_t>(chunks) + c] = l;
+      hi[k * static_cast<size_t>(chunks) + c] = h;
+    }
+  }
+  grow(cw.bound, chunks);
+  grow(cw.prev, chunks);
+  grow(cw.cur, chunks);
+  grow(cw.start_prev, chunks);
+  grow(cw.start_cur, chunks);
+  const double bound_thr = thr / kBoxRounding;  // L * kBoxRounding > thr: no path under thr
+  float* bound = cw.bound.data();
+  for (uint32_t i = 0; i < n; ++i) {
+    const float* f = q.data + static_cast<size_t>(i) * dims;
+    std::fill_n(bound, chunks, 0.0f);
+    for (uint32_t k = 0; k < dims; ++k) {  // the frame's squared distance to every box, a dimension at a time
+      const float v = f[k];
+      const float* l = lo + k * static_cast<size_t>(chunks);
+      const float* h = hi + k * static_cast<size_t>(chunks);
+      uint32_t c = 0;
+#if defined(__SSE2__)
+      // GCC 12's -O2 cost model leaves this loop scalar; the same operations
+      // four chunks at a time (max is exact: the sums are the scalar loop's).
+      const __m128 v4 = _mm_set1_ps(v), zero = _mm_setzero_ps();
+      for (; c + 4 <= chunks; c += 4) {
+        const __m128 e = _mm_max_ps(_mm_max_ps(_mm_sub_ps(_mm_loadu_ps(l + c), v4), _mm_sub_ps(v4, _mm_loadu_ps(h + c))), zero);
+        _mm_storeu_ps(bound + c, _mm_add_ps(_mm_loadu_ps(bound + c), _mm_mul_ps(e, e)));
+      }
+#endif
+      for (; c < chunks; ++c) {
+        const float e = std::max(std::max(l[c] - v, v - h[c]), 0.0f);
+        bound[c] += e * e;
+      }
+    }
+    double* cur = cw.cur.data();
+    uint32_t* start = cw.start_cur.data();
+    if (i == 0) {
+      for (uint32_t c = 0; c < chunks; ++c) {
+        cur[c] = static_cast<double>(bound[c]);
+        start[c] = c;
+      }
+    } else {
+      // The earliest chunk a path under the threshold through (i, c) can
+      // start in: over the predecessors that some such path may pass (their
+      // bound plus b within it), so never later than any real one's.
+      const double* prev = cw.prev.data();
+      const uint32_t* start_prev = cw.start_prev.data();
+      for (uint32_t c = 0; c < chunks; ++c) {
+        const double bc = static_cast<double>(bound[c]);
+        const double stay = prev[c], step = c == 0 ? kInfinity : prev[c - 1];
+        cur[c] = bc + std::min(stay, step);
+        uint32_t from = c;
+        if (stay + bc <= bound_thr) from = std::min(from, start_prev[c]);
+        if (step + bc <= bound_thr) from = std::min(from, start_prev[c - 1]);
+        start[c] = from;
+      }
+    }
+    std::swap(cw.prev, cw.cur);
+    std::swap(cw.start_prev, cw.start_cur);
+  }
+  cw.windows.clear();
+  const uint32_t reach = 2 * (n - 1);  // stored frames a path spans before its end, at most
+  for (uint32_t c = 0; c < chunks; ++c) {
+    if (cw.prev[c] * kBoxRounding > thr) continue;
+    const uint32_t first = c * kChunkFrames;
+    const uint32_t begin = std::max(first > reach ? first - reach : 0, cw.start_prev[c] * kChunkFrames);
+    cw.windows.emplace_back(begin, std::min(s.frames, first + kChunkFrames));
+  }
+  // Merged where they overlap or touch (begins need not grow with c).
+  std::sort(cw.windows.begin(), cw.windows.end());
+  size_t kept = 0;
+  for (size_t w = 0; w < cw.windows.size(); ++w) {
+    if (kept > 0 && cw.windows[w].first <= cw.windows[kept - 1].second)
+      cw.windows[kept - 1].second = std::max(cw.windows[kept - 1].second, cw.windows[w].second);
+    else
+      cw.windows[kept++] = cw.windows[w];
+  }
+  cw.windows.resize(kept);
+}
+
 struct Worker {
   SubsequenceWorkspace ws;
+  ChunkWorkspace chunk;
   std::vector<SubsequenceMatch> matches;
   std::vector<float> box;
   std::vector<SubsequenceHit> hits;
   uint64_t pruned = 0, computed = 0, abandoned = 0;
 };
+
+// The matches of q in s under `limit` into w.matches, as subsequence_matches
+// finds them; through the chunk bound's windows when s is long enough.
+// Windows are disjoint, so no two of their matches overlap, and the greedy
+// choice over s is the best max_matches of the windows' own choices.
+bool chunked(SeqView q, SeqView s, double limit) {
+  return limit < kInfinity && s.frames >= kChunkMinRatio * q.frames && s.frames >= 4 * kChunkFrames;
+}
+
+// REQUIRES: cw.windows from chunk_windows() under `limit` when chunked().
+bool match_sequence(SeqView q, SeqView s, double limit, uint32_t max_matches, Worker& w) {
+  if (!chunked(q, s, limit)) return subsequence_matches(q, s, limit, max_matches, true, w.ws, w.matches);
+  ChunkWorkspace& cw = w.chunk;
+  cw.all.clear();
+  cw.order.clear();
+  for (const auto& [begin, end] : cw.windows) {
+    const SeqView part{s.data + static_cast<size_t>(begin) * s.dims, end - begin, s.dims};
+    if (!subsequence_matches(q, part, limit, max_matches, true, w.ws, cw.matches)) continue;
+    for (size_t k = 0; k < cw.matches.size(); ++k) {
+      SubsequenceMatch m = cw.matches[k];
+      m.begin += begin;
+      m.end += begin;
+      cw.order.emplace_back(w.ws.out_sq[k], m.end, static_cast<uint32_t>(cw.all.size()));
+      cw.all.push_back(m);
+    }
+  }
+  std::sort(cw.order.begin(), cw.order.end());  // (D, end): pick_matches's order
+  w.matches.clear();
+  for (size_t k = 0; k < cw.order.size() && k < max_matches; ++k) w.matches.push_back(cw.all[std::get<2>(cw.order[k])]);
+  return !w.matches.empty();
+}
 
 // Visits every eligible sequence; `threshold()` is the current bound on the
 // distances still wanted, `accept(worker, hit)` takes each match under it.
@@ -130,14 +296,25 @@ std::vector<Worker> visit(const SequenceSet& set, SeqView q, const SubsequenceOp
         const SeqView s = set.view(i);
         const double limit = sub.naive ? kInfinity : threshold(me);
         // Shorter than half the query: no path fits (the slope is at most 2).
-        const bool too_short = 2 * static_cast<uint64_t>(s.frames) < q.frames;
-        if (too_short || (!sub.naive && limit < kInfinity &&
-                          box_bound(q, s, me.box) * kBoxRounding > abandon_threshold_sq(limit))) {
+        bool skip = 2 * static_cast<uint64_t>(s.frames) < q.frames;
+        if (!skip && !sub.naive && limit < kInfinity) {
+          // A long take: the chunk bound (tighter than its box; no window
+          // left = no DP). Otherwise the box of its frames.
+          if (chunked(q, s, limit)) {
+            chunk_windows(q, s, abandon_threshold_sq(limit), me.chunk);
+            skip = me.chunk.windows.empty();
+          } else {
+            skip = box_bound(q, s, me.box) * kBoxRounding > abandon_threshold_sq(limit);
+          }
+        }
+        if (skip) {
           ++me.pruned;
           continue;
         }
         ++me.computed;
-        if (!subsequence_matches(q, s, limit, sub.matches_per_sequence, !sub.naive, me.ws, me.matches)) {
+        const bool found = sub.naive ? subsequence_matches(q, s, limit, sub.matches_per_sequence, false, me.ws, me.matches)
+                                     : match_sequence(q, s, limit, sub.matches_per_sequence, me);
+        if (!found) {
           ++me.abandoned;
           continue;
         }
@@ -275,7 +452,7 @@ bool subsequence_matches(SeqView q, SeqView s, double abandon_above, uint32_t ma
     std::swap(ws.s1, ws.s0);
     std::swap(ws.cost_prev, ws.cost);
   }
-  pick_matches(ws.d1.data(), ws.s1.data(), m, thr, max_matches, ws.order, out);
+  pick_matches(ws.d1.data(), ws.s1.data(), m, thr, max_matches, ws.order, out, ws.out_sq);
   return !out.empty();
 }
 

@@ -25,7 +25,12 @@
 // No band, no ERP term and no reference index: this is an exact scan over
 // every eligible sequence, pruned by a bounding-box bound (the query frames'
 // squared distances to the box of the stored frames) and abandoned row by row
-// once every partial sum of the last two rows exceeds the threshold.
+// once every partial sum of the last two rows exceeds the threshold. A stored
+// sequence at least 4 times the query's length (and 32 frames) gets a chunk
+// bound instead: boxes of 8 frames, a DP over (query frame, chunk) that
+// bounds every match ending in a chunk, and the exact DP only on the windows
+// of frames the matches that may beat the threshold can use (the answers are
+// the same; subsequence.cpp states why).
 //
 // Thread-safety: as scan.h (only reads the set; starts its own threads or
 // uses options.parallel_for).
@@ -64,6 +69,7 @@ struct SubsequenceWorkspace {
   std::vector<double> s0, s1, s2;
   std::vector<float> cost, cost_prev;  // c(i, .), c(i-1, .)
   std::vector<uint32_t> order;         // ends sorted by distance (several matches)
+  std::vector<double> out_sq;          // the squared distance of each match returned
   uint64_t cells = 0;
 };
 
@@ -84,8 +90,8 @@ SubsequenceMatch subsequence_reference(SeqView q, SeqView s);
 // The k best matches over the eligible sequences (several per sequence when
 // matches_per_sequence > 1), sorted by (distance, id, begin). Empty (and zeroed
 // stats) when k == 0, q.dims != set.dims() or q fails check_sequence.
-// Stats: pruned_by_lower_bound = sequences skipped without a DP (the box
-// bound, or shorter than half the query), distances_computed = DPs run,
+// Stats: pruned_by_lower_bound = sequences skipped without a DP (the box or
+// chunk bound, or shorter than half the query), distances_computed = DPs run,
 // distances_abandoned = those that left no match under the threshold
 // (stopped early, or ran to the end without one), cells = DP cells.
 std::vector<SubsequenceHit> subsequence_knn_scan(const SequenceSet& set, SeqView q, size_t k,

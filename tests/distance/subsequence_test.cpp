@@ -292,6 +292,63 @@ TEST_CASE("subsequence scans equal their naive form for every k, thread count, m
   CHECK(hits[0].match.begin == 3);
 }
 
+TEST_CASE("subsequence scans on long takes: the chunk bound's windows give the naive answers with far fewer cells") {
+  // Takes many times longer than the queries (the chunk bound applies from
+  // 4 stored frames per query frame), with cut and replanted stretches so
+  // that several takes hold close matches, some across chunk boundaries.
+  std::mt19937_64 rng(17);
+  constexpr uint32_t kDims = 5;
+  SequenceSet set(kDims);
+  std::vector<OwnedSeq> keep;
+  const DistanceParams params;
+  std::uniform_int_distribution<uint32_t> len(300, 1400);
+  for (uint64_t id = 0; id < 24; ++id) {
+    keep.push_back(random_walk(rng, len(rng), kDims));
+    if (id >= 2 && id % 3 == 0) {  // a stretch of an earlier take, planted at an odd offset
+      const OwnedSeq& from = keep[id - 2];
+      const OwnedSeq head = slice(keep.back(), 0, 101 + static_cast<uint32_t>(id));
+      const OwnedSeq part = slice(from, 40, 140, id % 2 ? 1 : 2);  // also at double speed
+      const OwnedSeq tail = slice(keep.back(), 101 + static_cast<uint32_t>(id), keep.back().frames);
+      keep.back() = concat({&head, &part, &tail});
+    }
+    set.add(id, keep.back().view(), summarize(keep.back().view(), params));
+  }
+  uint64_t naive_cells = 0, cells = 0;
+  for (int trial = 0; trial < 8; ++trial) {
+    const OwnedSeq& from = keep[static_cast<size_t>(trial) * 5 % keep.size()];
+    const uint32_t n = 8 + static_cast<uint32_t>(trial) * 9;
+    const OwnedSeq q = trial % 3 == 2 ? random_walk(rng, n, kDims) : slice(from, 50, 50 + n);
+    for (uint32_t per : {1u, 3u})
+      for (int threads : {1, 2}) {
+        ScanOptions o;
+        o.threads = threads;
+        SubsequenceOptions fast, naive;
+        fast.matches_per_sequence = naive.matches_per_sequence = per;
+        naive.naive = true;
+        for (size_t k : {size_t{1}, size_t{5}, size_t{20}}) {
+          CAPTURE(trial);
+          CAPTURE(per);
+          CAPTURE(k);
+          ScanStats fs, ns;
+          const auto got = subsequence_knn_scan(set, q.view(), k, fast, o, &fs);
+          const auto want = subsequence_knn_scan(set, q.view(), k, naive, o, &ns);
+          CHECK(got == want);
+          if (k == 1 && trial % 3 != 2) {  // a cut query: its match at distance 0 bounds the rest
+            naive_cells += ns.cells;
+            cells += fs.cells;
+          }
+          if (!want.empty()) {
+            const double eps = want.back().match.distance;
+            CHECK(subsequence_range_scan(set, q.view(), eps, fast, o, nullptr) ==
+                  subsequence_range_scan(set, q.view(), eps, naive, o, nullptr));
+          }
+        }
+      }
+  }
+  MESSAGE("DP cells of the cut queries' 1-NN: naive " << naive_cells << ", with the chunk bound " << cells);
+  CHECK(cells * 5 < naive_cells);  // 6.1x here; 2.3x by the row abandoning alone
+}
+
 TEST_CASE("subsequence scans: no answer for k 0, a wrong query shape, a negative range or zero matches per sequence") {
   std::mt19937_64 rng(16);
   SequenceSet set(4);
