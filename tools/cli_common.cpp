@@ -119,6 +119,8 @@ json to_json(const QueryStats& s) {
               {"seconds_total", s.seconds_total},
               {"residual", s.residual},
               {"query_frames", s.query_frames},
+              {"query_from_seconds", s.query_from_seconds},
+              {"query_to_seconds", s.query_to_seconds},
               {"hub_weight", s.hub_weight},
               {"references_missed", s.references_missed},
               {"answer_slack_needed", s.answer_slack_needed},

@@ -21,6 +21,7 @@ struct QueryArgs {
   std::optional<std::string> mapping;
   bool exact = false, include_self = false, json_out = false;
   std::uint32_t matches_per_clip = 0;  // 0: not given
+  double from_seconds = -1, to_seconds = -1;  // the queries' stretch (-1: not given)
   QueryParams params;
 };
 
@@ -31,6 +32,8 @@ std::vector<QueryInput> collect_queries(const QueryArgs& a) {
     q.file = f;
     if (!a.asf.empty()) q.asf = a.asf;
     if (a.mapping) q.mapping_file = *a.mapping;
+    q.from_seconds = a.from_seconds;
+    q.to_seconds = a.to_seconds;
     qs.push_back(q);
   }
   std::vector<ClipId> ids = a.ids;
@@ -54,13 +57,18 @@ std::vector<QueryInput> collect_queries(const QueryArgs& a) {
   for (ClipId id : ids) {
     QueryInput q;
     q.id = id;
+    q.from_seconds = a.from_seconds;
+    q.to_seconds = a.to_seconds;
     qs.push_back(q);
   }
   return qs;
 }
 
 json query_json(const QueryInput& q) {
-  return q.id ? json{{"id", *q.id}} : json{{"file", q.file.string()}};
+  json j = q.id ? json{{"id", *q.id}} : json{{"file", q.file.string()}};
+  if (q.from_seconds >= 0) j["from"] = q.from_seconds;
+  if (q.to_seconds >= 0) j["to"] = q.to_seconds;
+  return j;
 }
 
 void cmd_query(QueryArgs& a) {
@@ -290,6 +298,17 @@ void add_query_commands(CLI::App& app) {
   q->add_option("--matches-per-clip", a->matches_per_clip,
                 "with --subsequence: up to N non-overlapping matches per clip (default 1)")
       ->check(CLI::Range(1u, 1000000u));
+  const CLI::Validator seconds(
+      [](std::string& text) {
+        double x = -1;
+        return CLI::detail::lexical_cast(text, x) && x >= 0 && x < 1e9 ? std::string()
+                                                                     : "seconds must be a number >= 0, got " + text;
+      },
+      "SECONDS");
+  q->add_option("--from", a->from_seconds,
+                "search with the queries' stretch from this second on (of the clip or file; as hits' match seconds)")
+      ->check(seconds);
+  q->add_option("--to", a->to_seconds, "search with the queries' stretch up to this second")->check(seconds);
   add_query_params(q, a->params);
   q->callback([a] { cmd_query(*a); });
 

@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
 #include <new>
 #include <span>
@@ -83,6 +84,44 @@ distance::ScanOptions scan_options(RoundWorkers& workers, const std::vector<std:
   so.mask = mask.empty() ? nullptr : &mask;
   so.exclude_id = exclude;
   return so;
+}
+
+// A stretch asked for (a NaN counts, to be refused).
+bool has_stretch(const QueryInput& q) { return !(q.from_seconds < 0) || !(q.to_seconds < 0); }
+
+std::string two_decimals(double x) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.2f", x);
+  return text;
+}
+
+// QueryInput::from_seconds / to_seconds: qv (the embedded frames, the first
+// of which is the clip's frame trim_begin at fps) cut to the stretch.
+Status cut_query(const QueryInput& q, std::uint32_t trim_begin, double fps, distance::SeqView& qv, QueryStats& stats) {
+  const double from = q.from_seconds, to = q.to_seconds;
+  if (!has_stretch(q)) return Status::OK();
+  if (!std::isfinite(from) || !std::isfinite(to))
+    return Status::InvalidArgument("a query stretch needs finite seconds");
+  const auto seconds = two_decimals;
+  const std::int64_t held_begin = trim_begin, held_end = held_begin + qv.frames;
+  const std::int64_t first = from >= 0 ? std::llround(from * fps) : held_begin;
+  const std::int64_t last = to >= 0 ? std::llround(to * fps) : held_end;
+  if (first >= last)
+    return Status::InvalidArgument("the query stretch " + (from >= 0 ? seconds(from) : std::string("start")) + "-" +
+                                   (to >= 0 ? seconds(to) : std::string("end")) +
+                                   " s is empty (from must come before to, by a frame at " + seconds(fps) + " fps)");
+  const std::int64_t lo = std::max(first, held_begin), hi = std::min(last, held_end);
+  if (lo >= hi)
+    return Status::InvalidArgument("the query stretch " + seconds(static_cast<double>(first) / fps) + "-" +
+                                   seconds(static_cast<double>(last) / fps) +
+                                   " s holds none of the clip's embedded frames (" +
+                                   seconds(static_cast<double>(held_begin) / fps) + "-" +
+                                   seconds(static_cast<double>(held_end) / fps) + " s, after idle trimming)");
+  qv = distance::SeqView{qv.data + static_cast<std::size_t>(lo - held_begin) * qv.dims,
+                         static_cast<std::uint32_t>(hi - lo), qv.dims};
+  stats.query_from_seconds = static_cast<double>(lo) / fps;
+  stats.query_to_seconds = static_cast<double>(hi) / fps;
+  return Status::OK();
 }
 
 }  // namespace
@@ -169,7 +208,16 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
                                    : Status::NotFound("clip " + std::to_string(*q.id));
     qv = st.seqs.view(pos);
     if (!params.include_self) exclude = *q.id;
+    if (has_stretch(q)) {
+      const std::uint32_t trim_begin = st.clips.at(*q.id).trim_begin;
+      if (trim_begin == kUnknownTrimBegin)
+        return Status::FailedPrecondition("clip " + std::to_string(*q.id) +
+                                          "'s embedding predates its stored trimmed start, so its seconds are unknown: "
+                                          "run `mocapdb build` to rewrite it");
+      MOCAPDB_RETURN_IF_ERROR(cut_query(q, trim_begin, st.model->spec().features.fps, qv, result.stats));
+    }
   } else if (embedded) {
+    if (has_stretch(q)) return Status::InvalidArgument("a query stretch applies to stored clips and files");
     if (embedded->seq.dims != st.model->dims())
       return Status::InvalidArgument("embedded query has " + std::to_string(embedded->seq.dims) +
                                      " dimensions, the model " + std::to_string(st.model->dims()));
@@ -186,6 +234,8 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     owned = std::move(prepared->embedded->values);
     qv = distance::SeqView{owned.data(), prepared->embedded->frames, prepared->embedded->dims};
     result.stats.residual = prepared->embedded->residual_mean;
+    MOCAPDB_RETURN_IF_ERROR(
+        cut_query(q, prepared->embedded->trim_begin, st.model->spec().features.fps, qv, result.stats));
   }
   const double t1 = now();
   result.stats.seconds_embed = t1 - t_loaded;

@@ -5,6 +5,7 @@
 #include <doctest/doctest.h>
 
 #include <cmath>
+#include <limits>
 #include <map>
 #include <sstream>
 #include <string>
@@ -169,6 +170,112 @@ TEST_CASE("a subsequence query finds a stretch cut from a stored take at the sec
   CHECK(again->hits[0].distance == 0.0);
   CHECK(again->hits[0].match_offset_known);
   CHECK(again->hits[0].match_begin_seconds == doctest::Approx(cut_info->trim_begin / 10.0));
+}
+
+TEST_CASE("a query stretch (from / to seconds) of a stored take or a file finds itself where it was taken from") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  REQUIRE(db->build(small_build()).ok());
+  const ClipId take = id_named(*db, "131_02");
+  auto info = db->clip(take);
+  REQUIRE(info.ok());
+  REQUIRE(info->trim_begin < 30);  // 3.0 s (frame 30 at 10 fps) lies inside the embedded range
+  QueryParams p;
+  p.subsequence = true;
+  p.include_self = true;
+  QueryInput stretch;
+  stretch.id = take;
+  stretch.from_seconds = 3.0;
+  stretch.to_seconds = 6.0;
+  auto r = db->knn(stretch, 2, p);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  CHECK(r->stats.query_frames == 30);
+  CHECK(r->stats.query_from_seconds == doctest::Approx(3.0));
+  CHECK(r->stats.query_to_seconds == doctest::Approx(6.0));
+  REQUIRE(!r->hits.empty());
+  CHECK(r->hits[0].id == take);
+  CHECK(r->hits[0].distance == 0.0);
+  CHECK(r->hits[0].match_begin_seconds == doctest::Approx(3.0));
+  CHECK(r->hits[0].match_end_seconds == doctest::Approx(6.0));
+  // A match's seconds given back select that match: the second hit's
+  // stretch as the query is found at distance 0 where it lies.
+  if (r->hits.size() > 1) {
+    QueryInput again;
+    again.id = r->hits[1].id;
+    again.from_seconds = r->hits[1].match_begin_seconds;
+    again.to_seconds = r->hits[1].match_end_seconds;
+    auto back = db->knn(again, 1, p);
+    REQUIRE(back.ok());
+    REQUIRE(back->hits.size() == 1);
+    CHECK(back->hits[0].id == r->hits[1].id);
+    CHECK(back->hits[0].distance == 0.0);
+    CHECK(back->hits[0].match_begin_seconds == doctest::Approx(r->hits[1].match_begin_seconds));
+    CHECK(back->hits[0].match_end_seconds == doctest::Approx(r->hits[1].match_end_seconds));
+  }
+  // The same stretch of the take's file (embedded as the query, the same
+  // frames as the stored embedding's): found in the stored take at 0.
+  QueryInput file;
+  file.file = testing::fixture("cmu/bvh/131_02.bvh");
+  file.from_seconds = 3.0;
+  file.to_seconds = 6.0;
+  auto from_file = db->knn(file, 1, p);
+  REQUIRE_MESSAGE(from_file.ok(), from_file.status().ToString());
+  CHECK(from_file->stats.query_frames == 30);
+  REQUIRE(from_file->hits.size() == 1);
+  CHECK(from_file->hits[0].id == take);
+  CHECK(from_file->hits[0].distance == doctest::Approx(0.0).epsilon(1e-6));
+  CHECK(from_file->hits[0].match_begin_seconds == doctest::Approx(3.0));
+  // Open ends: from the start / to the end of the embedded range; a stretch
+  // reaching past it is cut to it.
+  QueryInput open_end = stretch;
+  open_end.to_seconds = -1;
+  auto tail = db->knn(open_end, 1, p);
+  REQUIRE(tail.ok());
+  CHECK(tail->stats.query_frames == info->embedded_frames - (30 - info->trim_begin));
+  CHECK(tail->stats.query_to_seconds == doctest::Approx((info->trim_begin + info->embedded_frames) / 10.0));
+  open_end.to_seconds = 1e6;
+  auto past = db->knn(open_end, 1, p);
+  REQUIRE(past.ok());
+  CHECK(past->stats.query_frames == tail->stats.query_frames);
+  // Whole-clip queries take the stretch too (the index or the scan: same hits).
+  QueryParams whole;
+  whole.mode = "exact";
+  auto exact = db->knn(stretch, 3, whole);
+  REQUIRE(exact.ok());
+  CHECK(exact->stats.query_frames == 30);
+  CHECK(exact->hits.size() == 3);
+  CHECK(exact->hits[0].id != take);  // excluded without include_self
+  // Refused: empty, reversed, outside the embedded frames, not finite.
+  const auto refused = [&](double from, double to) {
+    QueryInput bad = stretch;
+    bad.from_seconds = from;
+    bad.to_seconds = to;
+    auto got = db->knn(bad, 1, p);
+    CHECK(got.status().IsInvalidArgument());
+    return got.status().ToString();
+  };
+  CHECK(refused(6.0, 3.0).find("empty") != std::string::npos);
+  refused(3.0, 3.0);
+  refused(3.0, 3.04);  // rounds to the same frame
+  CHECK(refused(500.0, 600.0).find("embedded frames") != std::string::npos);
+  refused(std::nan(""), 6.0);
+  refused(3.0, std::numeric_limits<double>::infinity());
+  // The CLI: --from / --to, echoed in the query, the stretch in the stats.
+  db.reset();
+  std::string out;
+  REQUIRE(run_cli(dir.path(), {"query", "db.mocapdb", "--id", std::to_string(take), "--from", "3", "--to", "6",
+                               "--subsequence", "--include-self", "--k", "1", "--json"},
+                  out) == 0);
+  const auto j = nlohmann::json::parse(out.substr(0, out.find('\n')));
+  CHECK(j["query"]["from"] == 3.0);
+  CHECK(j["query"]["to"] == 6.0);
+  CHECK(j["stats"]["query_from_seconds"] == 3.0);
+  CHECK(j["stats"]["query_frames"] == 30);
+  CHECK(j["hits"][0]["match"]["begin_seconds"] == 3.0);
+  CHECK(run_cli(dir.path(), {"query", "db.mocapdb", "--id", std::to_string(take), "--from", "6", "--to", "3", "--k", "1"},
+                out) == 1);
+  CHECK(run_cli(dir.path(), {"query", "db.mocapdb", "--id", std::to_string(take), "--from", "-2", "--k", "1"}, out) == 2);
 }
 
 TEST_CASE("subsequence queries refuse the index modes, other distances, hub weights and zero matches per clip") {

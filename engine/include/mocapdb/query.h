@@ -25,6 +25,17 @@ struct QueryInput {
   // built-in rules for this file (for a skeleton they do not map, or to
   // map it as its stored clips were imported). Ignored for a stored clip.
   std::optional<std::filesystem::path> mapping_file;
+  // A stretch of the query: [from_seconds, to_seconds) counted from the
+  // clip's (or file's) first frame, as Hit::match_begin_seconds counts them
+  // (so a match's seconds given back select that match); < 0 = from the
+  // start / to the end. Cut from the embedded frames: frames round(from x
+  // fps) to round(to x fps) at the model's rate, within the idle-trimmed
+  // range the embedding holds (QueryStats::query_from_seconds /
+  // query_to_seconds give the stretch used). InvalidArgument when it is not
+  // finite, empty or reversed, or holds no embedded frame; FailedPrecondition
+  // for a stored clip whose embedding predates its stored trimmed start
+  // (ClipInfo::trim_begin unknown; a `build` rewrites it).
+  double from_seconds = -1, to_seconds = -1;
 };
 
 struct QueryParams {
@@ -116,6 +127,9 @@ struct QueryStats {
   double seconds_load = 0, seconds_embed = 0, seconds_search = 0, seconds_total = 0;
   float residual = 0;            // query's extension residual (new clips)
   std::uint32_t query_frames = 0;  // the query's embedded length (frames at the model's rate)
+  // The stretch searched with (QueryInput::from_seconds / to_seconds, within
+  // the embedded frames), in the same seconds; -1 for a whole clip.
+  double query_from_seconds = -1, query_to_seconds = -1;
   double hub_weight = 0;         // the k-NN hub reduction weight used (0: plain distance)
   // The index paths' check of their own answers (0 when the index did not
   // run; after an "answer_check" fallback, the index pass's values):
