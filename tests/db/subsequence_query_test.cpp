@@ -51,6 +51,14 @@ std::string cut_bvh(const std::filesystem::path& source, std::size_t first, std:
   return text;
 }
 
+// The CMU fixtures imported and built (the small build).
+std::unique_ptr<Database> built_cmu_db(const std::filesystem::path& file) {
+  auto db = open_db(file);
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  REQUIRE(db->build(small_build()).ok());
+  return db;
+}
+
 ClipId id_named(Database& db, const std::string& name) {
   auto clips = db.clips();
   REQUIRE(clips.ok());
@@ -62,9 +70,7 @@ ClipId id_named(Database& db, const std::string& name) {
 
 TEST_CASE("a subsequence query finds a stretch cut from a stored take at the seconds it was cut from") {
   TempDir dir;
-  auto db = open_db(dir / "db.mocapdb");
-  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
-  REQUIRE(db->build(small_build()).ok());
+  auto db = built_cmu_db(dir / "db.mocapdb");
   const ClipId take = id_named(*db, "131_02");
   auto info = db->clip(take);
   REQUIRE(info.ok());
@@ -174,9 +180,7 @@ TEST_CASE("a subsequence query finds a stretch cut from a stored take at the sec
 
 TEST_CASE("a query stretch (from / to seconds) of a stored take or a file finds itself where it was taken from") {
   TempDir dir;
-  auto db = open_db(dir / "db.mocapdb");
-  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
-  REQUIRE(db->build(small_build()).ok());
+  auto db = built_cmu_db(dir / "db.mocapdb");
   const ClipId take = id_named(*db, "131_02");
   auto info = db->clip(take);
   REQUIRE(info.ok());
@@ -280,9 +284,7 @@ TEST_CASE("a query stretch (from / to seconds) of a stored take or a file finds 
 
 TEST_CASE("subsequence queries refuse the index modes, other distances, hub weights and zero matches per clip") {
   TempDir dir;
-  auto db = open_db(dir / "db.mocapdb");
-  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
-  REQUIRE(db->build(small_build()).ok());
+  auto db = built_cmu_db(dir / "db.mocapdb");
   QueryInput q;
   q.id = id_named(*db, "131_01");
   const auto refused = [&](auto change) {
