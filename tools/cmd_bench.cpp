@@ -8,6 +8,7 @@
 #include <iostream>
 #include <random>
 #include <set>
+#include <tuple>
 
 #include "cli.h"
 
@@ -295,7 +296,7 @@ void cmd_bench_subsequence(const BenchSubsequenceArgs& a) {
   std::vector<Mode> modes{{"naive", {}, 0, 0, 0}, {"exact", {}, 0, 0, 0}};
   std::size_t same = 0;
   for (std::size_t i = 0; i < inputs.size(); ++i) {
-    std::vector<std::vector<std::pair<ClipId, double>>> answers(modes.size());
+    std::vector<std::vector<std::tuple<ClipId, double, double, double>>> answers(modes.size());
     for (std::size_t r = 0; r < modes.size(); ++r) {
       const std::size_t mi = (i + r) % modes.size();
       QueryParams p;
@@ -307,7 +308,8 @@ void cmd_bench_subsequence(const BenchSubsequenceArgs& a) {
       modes[mi].computed += static_cast<double>(res.stats.distances_computed);
       modes[mi].pruned += static_cast<double>(res.stats.dropped_by_lower_bound);
       modes[mi].abandoned += static_cast<double>(res.stats.distances_abandoned);
-      for (const Hit& h : res.hits) answers[mi].emplace_back(h.id, h.match_begin_seconds);
+      for (const Hit& h : res.hits)
+        answers[mi].emplace_back(h.id, h.distance, h.match_begin_seconds, h.match_end_seconds);
     }
     same += answers[0] == answers[1];
   }
@@ -319,7 +321,8 @@ void cmd_bench_subsequence(const BenchSubsequenceArgs& a) {
                 percentile(m.latency, 0.95) * 1e3, p50 > 0 ? naive_p50 / p50 : 0.0, m.computed / n, m.pruned / n,
                 m.abandoned / n);
   }
-  std::printf("answers identical (clips, order, match starts): %zu of %zu queries\n", same, inputs.size());
+  std::printf("answers identical (clips, order, distances, match seconds): %zu of %zu queries\n", same,
+              inputs.size());
   if (a.kernel) {
     db.reset();
     bench_subsequence_kernel(a.db, ids);

@@ -221,6 +221,7 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
       }
       if (seen == relevant) rel_in_r = rel_seen;
     }
+    if (seen < relevant) rel_in_r = rel_seen;  // a subsequence ranking leaves out clips too short to match
     ap /= static_cast<double>(relevant);
     double rp = static_cast<double>(rel_in_r) / static_cast<double>(relevant);
     std::set<ClipId> exact_k;

@@ -68,15 +68,34 @@ void pick_matches(const double* d, const double* s, uint32_t m, double thr_sq, u
   }
 }
 
-// The box bound and the DP's frame costs sum floats in different
-// operations (and a -march=native build may fuse either into FMAs): the
-// bound is taken this much lower before it is compared, far more than the
-// rounding of a 1 024-dim float sum, so it never exceeds a path's cost.
+// The box bounds (this file: FMA contraction off, CMakeLists.txt) and the
+// DP's frame costs (sq_dist_row, which a MOCAPDB_NATIVE build may fuse into
+// FMAs) sum floats in different loops: a bound is taken this much lower
+// before it is compared. Unfused, each box term is at most the frame's term
+// and both sums run in the same order, so no margin would be needed; fused,
+// the costs round differently, by under n x 2^-24 relative for n dims at
+// worst (6e-5 at 1 024) and far less in practice.
 constexpr double kBoxRounding = 1.0 - 1e-4;
 
 // Sum over q's frames of the squared distance from the frame to the box
-// [lo, hi] of s's frames: no path can cost less (each query frame is
-// costed once, at some stored frame inside the box).
+// [lo, hi] (dims values each): no path can cost less than this when every
+// stored frame lies in the box (each query frame is costed once).
+double box_distance_sum(SeqView q, const float* lo, const float* hi) {
+  const uint32_t dims = q.dims;
+  double sum = 0;
+  for (uint32_t t = 0; t < q.frames; ++t) {
+    const float* f = q.data + static_cast<size_t>(t) * dims;
+    float row = 0;
+    for (uint32_t k = 0; k < dims; ++k) {
+      const float e = f[k] < lo[k] ? lo[k] - f[k] : f[k] > hi[k] ? f[k] - hi[k] : 0.0f;
+      row += e * e;
+    }
+    sum += row;
+  }
+  return sum;
+}
+
+// The box of s's frames (into `box`: lo then hi) and its bound.
 double box_bound(SeqView q, SeqView s, std::vector<float>& box) {
   const uint32_t dims = s.dims;
   grow(box, 2 * static_cast<size_t>(dims));
@@ -91,17 +110,7 @@ double box_bound(SeqView q, SeqView s, std::vector<float>& box) {
       hi[k] = std::max(hi[k], f[k]);
     }
   }
-  double sum = 0;
-  for (uint32_t t = 0; t < q.frames; ++t) {
-    const float* f = q.data + static_cast<size_t>(t) * dims;
-    float row = 0;
-    for (uint32_t k = 0; k < dims; ++k) {
-      const float e = f[k] < lo[k] ? lo[k] - f[k] : f[k] > hi[k] ? f[k] - hi[k] : 0.0f;
-      row += e * e;
-    }
-    sum += row;
-  }
-  return sum;
+  return box_distance_sum(q, lo, hi);
 }
 
 // The chunk bound, for stored sequences much longer than the query. Cut s
@@ -123,6 +132,7 @@ constexpr uint32_t kChunkMinRatio = 4;
 struct ChunkWorkspace {
   std::vector<float> box;            // lo then hi, [dims][chunks] each
   std::vector<float> bound;          // b(i, .)
+  std::vector<float> take_box;       // lo[dims], hi[dims] of the whole take
   std::vector<double> prev, cur;     // L of rows i-1, i
   std::vector<uint32_t> start_prev, start_cur;  // the earliest start chunk under the threshold
   std::vector<std::pair<uint32_t, uint32_t>> windows;  // [begin, end) of s
@@ -157,12 +167,21 @@ void chunk_windows(SeqView q, SeqView s, double thr, ChunkWorkspace& cw) {
       hi[k * static_cast<size_t>(chunks) + c] = h;
     }
   }
+  // The take's box, folded from the chunks': the cheap bound first.
+  cw.windows.clear();
+  grow(cw.take_box, 2 * static_cast<size_t>(dims));
+  for (uint32_t k = 0; k < dims; ++k) {
+    cw.take_box[k] = *std::min_element(lo + k * static_cast<size_t>(chunks), lo + (k + 1) * static_cast<size_t>(chunks));
+    cw.take_box[dims + k] =
+        *std::max_element(hi + k * static_cast<size_t>(chunks), hi + (k + 1) * static_cast<size_t>(chunks));
+  }
+  const double bound_thr = thr / kBoxRounding;  // a bound above it: no path within thr
+  if (box_distance_sum(q, cw.take_box.data(), cw.take_box.data() + dims) > bound_thr) return;
   grow(cw.bound, chunks);
   grow(cw.prev, chunks);
   grow(cw.cur, chunks);
   grow(cw.start_prev, chunks);
   grow(cw.start_cur, chunks);
-  const double bound_thr = thr / kBoxRounding;  // L * kBoxRounding > thr: no path under thr
   float* bound = cw.bound.data();
   for (uint32_t i = 0; i < n; ++i) {
     const float* f = q.data + static_cast<size_t>(i) * dims;
@@ -212,10 +231,9 @@ void chunk_windows(SeqView q, SeqView s, double thr, ChunkWorkspace& cw) {
     std::swap(cw.prev, cw.cur);
     std::swap(cw.start_prev, cw.start_cur);
   }
-  cw.windows.clear();
   const uint32_t reach = 2 * (n - 1);  // stored frames a path spans before its end, at most
   for (uint32_t c = 0; c < chunks; ++c) {
-    if (cw.prev[c] * kBoxRounding > thr) continue;
+    if (cw.prev[c] > bound_thr) continue;
     const uint32_t first = c * kChunkFrames;
     const uint32_t begin = std::max(first > reach ? first - reach : 0, cw.start_prev[c] * kChunkFrames);
     cw.windows.emplace_back(begin, std::min(s.frames, first + kChunkFrames));
@@ -241,15 +259,16 @@ struct Worker {
   uint64_t pruned = 0, computed = 0, abandoned = 0;
 };
 
-// The matches of q in s under `limit` into w.matches, as subsequence_matches
-// finds them; through the chunk bound's windows when s is long enough.
-// Windows are disjoint, so no two of their matches overlap, and the greedy
-// choice over s is the best max_matches of the windows' own choices.
+// Whether s goes through the chunk bound (a threshold, and long enough).
 bool chunked(SeqView q, SeqView s, double limit) {
   return limit < kInfinity && s.frames >= kChunkMinRatio * q.frames && s.frames >= 4 * kChunkFrames;
 }
 
-// REQUIRES: cw.windows from chunk_windows() under `limit` when chunked().
+// The matches of q in s under `limit` into w.matches, as subsequence_matches
+// finds them; through the chunk bound's windows when chunked() (REQUIRES:
+// w.chunk.windows from chunk_windows() under `limit` then). Windows are
+// disjoint, so no two of their matches overlap, and the greedy choice over
+// s is the best max_matches of the windows' own choices.
 bool match_sequence(SeqView q, SeqView s, double limit, uint32_t max_matches, Worker& w) {
   if (!chunked(q, s, limit)) return subsequence_matches(q, s, limit, max_matches, true, w.ws, w.matches);
   ChunkWorkspace& cw = w.chunk;

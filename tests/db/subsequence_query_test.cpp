@@ -348,10 +348,11 @@ TEST_CASE("eval --subsequence scores subsequence queries against their brute-for
   REQUIRE(clips.ok());
   std::map<ClipId, std::string> content;
   for (const ClipInfo& c : *clips) content[c.id] = c.format;
-  // Brute force: each clip as a subsequence query against all others.
+  // Brute force: each clip as a naive subsequence query against all others
+  // (a relevant clip shorter than half the query has no match: not found).
   const std::size_t k = 3;
-  double p1 = 0, pk = 0, ap_sum = 0;
-  std::size_t queries = 0;
+  double p1 = 0, pk = 0, rp_sum = 0, ap_sum = 0;
+  std::size_t queries = 0, cut_short = 0;
   for (const ClipInfo& query : *clips) {
     std::size_t relevant = 0;
     for (const ClipInfo& c : *clips) relevant += c.id != query.id && content[c.id] == content[query.id];
@@ -360,20 +361,27 @@ TEST_CASE("eval --subsequence scores subsequence queries against their brute-for
     q.id = query.id;
     QueryParams p;
     p.subsequence = true;
+    p.mode = "naive";
     auto all = db->knn(q, clips->size(), p);
     REQUIRE(all.ok());
     ++queries;
+    cut_short += all->hits.size() < relevant;
     std::size_t seen_relevant = 0;
-    double ap = 0;
+    double ap = 0, rp = 0;
     for (std::size_t i = 0; i < all->hits.size(); ++i) {
       const bool rel = content[all->hits[i].id] == content[query.id];
       if (i == 0) p1 += rel;
       if (i < k) pk += rel;
+      if (i < relevant) rp += rel;
       if (rel) ap += static_cast<double>(++seen_relevant) / static_cast<double>(i + 1);
     }
+    rp_sum += rp / static_cast<double>(relevant);
     ap_sum += ap / static_cast<double>(relevant);
   }
   REQUIRE(queries == clips->size());
+  // Some queries rank fewer clips than they have relevant ones (lambada's
+  // 18 s against 2 s clips): R-precision must count what they found.
+  REQUIRE(cut_short > 0);
   EvalOptions eo;
   eo.tag = "content";
   eo.k = k;
@@ -384,6 +392,7 @@ TEST_CASE("eval --subsequence scores subsequence queries against their brute-for
   CHECK(ev->overall.queries == queries);
   CHECK(ev->overall.precision_at_1 == doctest::Approx(p1 / static_cast<double>(queries)));
   CHECK(ev->overall.precision_at_k == doctest::Approx(pk / static_cast<double>(queries * k)));
+  CHECK(ev->overall.r_precision == doctest::Approx(rp_sum / static_cast<double>(queries)));
   CHECK(ev->overall.mean_average_precision == doctest::Approx(ap_sum / static_cast<double>(queries)));
   CHECK(ev->recall_vs_exact == doctest::Approx(1.0));
   // The whole-clip evaluation ranks by another distance.

@@ -346,7 +346,49 @@ TEST_CASE("subsequence scans on long takes: the chunk bound's windows give the n
       }
   }
   MESSAGE("DP cells of the cut queries' 1-NN: naive " << naive_cells << ", with the chunk bound " << cells);
-  CHECK(cells * 5 < naive_cells);  // 6.1x here; 2.3x by the row abandoning alone
+  CHECK(cells * 5 < naive_cells);  // 6.1x here; 2.3x by the box bound and row abandoning alone
+}
+
+TEST_CASE("subsequence scans on long takes of small-integer frames: ties, 1-3 frame queries, takes at the 4x edge") {
+  // Many equal sums (the windows' choices must break ties as the whole
+  // take's DP does), the shortest queries, and takes exactly at and around
+  // 4 x the query and 32 frames, chunk counts not a multiple of 4.
+  std::mt19937_64 rng(18);
+  std::uniform_int_distribution<int> value(0, 2);
+  constexpr uint32_t kDims = 2;
+  const auto integers = [&](uint32_t frames) {
+    OwnedSeq out{std::vector<float>(static_cast<size_t>(frames) * kDims), frames, kDims};
+    for (float& v : out.data) v = static_cast<float>(value(rng));
+    return out;
+  };
+  for (uint32_t n : {1u, 2u, 3u, 8u, 9u}) {
+    SequenceSet set(kDims);
+    std::vector<OwnedSeq> keep;
+    for (uint32_t frames : {4 * n, 4 * n + 1, 4 * n - 1, 32u, 33u, 31u, 40u, 97u, 203u, 350u}) {
+      keep.push_back(integers(frames));
+      set.add(keep.size() - 1, keep.back().view(), summarize(keep.back().view(), DistanceParams{}));
+    }
+    for (int trial = 0; trial < 12; ++trial) {
+      const OwnedSeq q = trial % 2 ? integers(n) : slice(keep.back(), 7 * static_cast<uint32_t>(trial), 7 * static_cast<uint32_t>(trial) + n);
+      for (uint32_t per : {1u, 2u, 6u})
+        for (size_t k : {size_t{1}, size_t{3}, size_t{25}}) {
+          CAPTURE(n);
+          CAPTURE(trial);
+          CAPTURE(per);
+          CAPTURE(k);
+          SubsequenceOptions fast, naive;
+          fast.matches_per_sequence = naive.matches_per_sequence = per;
+          naive.naive = true;
+          const auto want = subsequence_knn_scan(set, q.view(), k, naive, ScanOptions{}, nullptr);
+          CHECK(subsequence_knn_scan(set, q.view(), k, fast, ScanOptions{}, nullptr) == want);
+          if (!want.empty()) {
+            const double eps = want.back().match.distance;
+            CHECK(subsequence_range_scan(set, q.view(), eps, fast, ScanOptions{}, nullptr) ==
+                  subsequence_range_scan(set, q.view(), eps, naive, ScanOptions{}, nullptr));
+          }
+        }
+    }
+  }
 }
 
 TEST_CASE("subsequence scans: no answer for k 0, a wrong query shape, a negative range or zero matches per sequence") {

@@ -124,7 +124,8 @@ struct EvalOptions {
   // FailedPrecondition without a model, or when no query has a relevant
   // clip (sample draws among those that have one). With params.subsequence
   // every query (and the full ranking behind R-precision and mAP) is a
-  // subsequence query: the clips ranked by their best match.
+  // subsequence query: the clips ranked by their best match (a relevant
+  // clip shorter than half the query has none: it counts as not found).
   std::size_t k = 10;
   double range = -1;            // > 0: also evaluate a range query of this radius
   std::size_t sample = 0;       // 0 = every clip; else a seeded sample of queries
