@@ -21,7 +21,7 @@ struct QueryArgs {
   std::optional<std::string> mapping;
   bool exact = false, include_self = false, json_out = false;
   std::uint32_t matches_per_clip = 0;  // 0: not given
-  double from_seconds = -1, to_seconds = -1;  // the queries' stretch (-1: not given)
+  std::optional<double> from_seconds, to_seconds;  // the queries' stretch
   QueryParams params;
 };
 
@@ -66,13 +66,15 @@ std::vector<QueryInput> collect_queries(const QueryArgs& a) {
 
 json query_json(const QueryInput& q) {
   json j = q.id ? json{{"id", *q.id}} : json{{"file", q.file.string()}};
-  if (q.from_seconds >= 0) j["from"] = q.from_seconds;
-  if (q.to_seconds >= 0) j["to"] = q.to_seconds;
+  if (q.from_seconds) j["from"] = *q.from_seconds;
+  if (q.to_seconds) j["to"] = *q.to_seconds;
   return j;
 }
 
 void cmd_query(QueryArgs& a) {
   if ((a.k == 0) == (a.range < 0)) throw CommandError{"give exactly one of --k K or --range EPS", 2};
+  if (a.from_seconds && a.to_seconds && !(*a.from_seconds < *a.to_seconds))
+    throw CommandError{"--from must come before --to", 2};
   if (a.matches_per_clip != 0 && !a.params.subsequence)
     throw CommandError{"--matches-per-clip applies to --subsequence queries", 2};
   if (a.matches_per_clip != 0) a.params.matches_per_clip = a.matches_per_clip;
@@ -117,9 +119,12 @@ void cmd_query(QueryArgs& a) {
             ? r->stats.path + " (a query length the index's slack was not calibrated on)"
         : r->stats.fallback == "tag_filter" ? r->stats.path + " (the tag filter keeps too few clips for the index)"
                                             : r->stats.path;
-    std::printf("query %s: %zu hits (%s, %llu distances, %.2f ms%s)\n", query_json(q).dump(-1, ' ', false, kJsonReplace).c_str(), r->hits.size(),
+    char used[64] = "";
+    if (r->stats.query_from_seconds >= 0)
+      std::snprintf(used, sizeof used, ", stretch %.2f-%.2f s", r->stats.query_from_seconds, r->stats.query_to_seconds);
+    std::printf("query %s: %zu hits (%s, %llu distances, %.2f ms%s%s)\n", query_json(q).dump(-1, ' ', false, kJsonReplace).c_str(), r->hits.size(),
                 path.c_str(), static_cast<unsigned long long>(r->stats.distances_computed),
-                r->stats.seconds_total * 1e3,
+                r->stats.seconds_total * 1e3, used,
                 hubs ? (", ranked by score, hub weight " + std::to_string(r->stats.hub_weight).substr(0, 4)).c_str() : "");
     for (const auto& h : r->hits) {
       std::string tags;
@@ -301,8 +306,9 @@ void add_query_commands(CLI::App& app) {
   const CLI::Validator seconds(
       [](std::string& text) {
         double x = -1;
-        return CLI::detail::lexical_cast(text, x) && x >= 0 && x < 1e9 ? std::string()
-                                                                     : "seconds must be a number >= 0, got " + text;
+        return CLI::detail::lexical_cast(text, x) && x >= 0 && x <= kMaxStretchSeconds
+                   ? std::string()
+                   : "seconds must be a number in [0, 1e9], got " + text;
       },
       "SECONDS");
   q->add_option("--from", a->from_seconds,

@@ -86,8 +86,7 @@ distance::ScanOptions scan_options(RoundWorkers& workers, const std::vector<std:
   return so;
 }
 
-// A stretch asked for (a NaN counts, to be refused).
-bool has_stretch(const QueryInput& q) { return !(q.from_seconds < 0) || !(q.to_seconds < 0); }
+bool has_stretch(const QueryInput& q) { return q.from_seconds.has_value() || q.to_seconds.has_value(); }
 
 std::string two_decimals(double x) {
   char text[32];
@@ -98,25 +97,26 @@ std::string two_decimals(double x) {
 // QueryInput::from_seconds / to_seconds: qv (the embedded frames, the first
 // of which is the clip's frame trim_begin at fps) cut to the stretch.
 Status cut_query(const QueryInput& q, std::uint32_t trim_begin, double fps, distance::SeqView& qv, QueryStats& stats) {
-  const double from = q.from_seconds, to = q.to_seconds;
   if (!has_stretch(q)) return Status::OK();
-  if (!std::isfinite(from) || !std::isfinite(to))
-    return Status::InvalidArgument("a query stretch needs finite seconds");
+  for (const std::optional<double>& x : {q.from_seconds, q.to_seconds})
+    if (x && !(*x >= 0 && *x <= kMaxStretchSeconds))
+      return Status::InvalidArgument("a query stretch's seconds must lie in [0, " +
+                                     std::to_string(static_cast<long long>(kMaxStretchSeconds)) + "], got " +
+                                     std::to_string(*x));
   const auto seconds = two_decimals;
   const std::int64_t held_begin = trim_begin, held_end = held_begin + qv.frames;
-  const std::int64_t first = from >= 0 ? std::llround(from * fps) : held_begin;
-  const std::int64_t last = to >= 0 ? std::llround(to * fps) : held_end;
-  if (first >= last)
-    return Status::InvalidArgument("the query stretch " + (from >= 0 ? seconds(from) : std::string("start")) + "-" +
-                                   (to >= 0 ? seconds(to) : std::string("end")) +
+  const std::int64_t first = q.from_seconds ? std::llround(*q.from_seconds * fps) : held_begin;
+  const std::int64_t last = q.to_seconds ? std::llround(*q.to_seconds * fps) : held_end;
+  if (q.from_seconds && q.to_seconds && first >= last)
+    return Status::InvalidArgument("the query stretch " + seconds(*q.from_seconds) + "-" + seconds(*q.to_seconds) +
                                    " s is empty (from must come before to, by a frame at " + seconds(fps) + " fps)");
   const std::int64_t lo = std::max(first, held_begin), hi = std::min(last, held_end);
   if (lo >= hi)
-    return Status::InvalidArgument("the query stretch " + seconds(static_cast<double>(first) / fps) + "-" +
-                                   seconds(static_cast<double>(last) / fps) +
-                                   " s holds none of the clip's embedded frames (" +
-                                   seconds(static_cast<double>(held_begin) / fps) + "-" +
-                                   seconds(static_cast<double>(held_end) / fps) + " s, after idle trimming)");
+    return Status::InvalidArgument(
+        "the query stretch " + (q.from_seconds ? seconds(*q.from_seconds) : std::string("start")) + "-" +
+        (q.to_seconds ? seconds(*q.to_seconds) : std::string("end")) + " s holds none of the clip's embedded frames (" +
+        seconds(static_cast<double>(held_begin) / fps) + "-" + seconds(static_cast<double>(held_end) / fps) +
+        " s, after idle trimming)");
   qv = distance::SeqView{qv.data + static_cast<std::size_t>(lo - held_begin) * qv.dims,
                          static_cast<std::uint32_t>(hi - lo), qv.dims};
   stats.query_from_seconds = static_cast<double>(lo) / fps;
@@ -209,7 +209,8 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     qv = st.seqs.view(pos);
     if (!params.include_self) exclude = *q.id;
     if (has_stretch(q)) {
-      const std::uint32_t trim_begin = st.clips.at(*q.id).trim_begin;
+      const auto clip = st.clips.find(*q.id);
+      const std::uint32_t trim_begin = clip == st.clips.end() ? kUnknownTrimBegin : clip->second.trim_begin;
       if (trim_begin == kUnknownTrimBegin)
         return Status::FailedPrecondition("clip " + std::to_string(*q.id) +
                                           "'s embedding predates its stored trimmed start, so its seconds are unknown: "

@@ -143,14 +143,17 @@ inline std::filesystem::path cli_binary() {
 }
 
 // Runs the CLI with `args` in `cwd`; returns the exit code, stdout in `out`.
-inline int run_cli(const std::filesystem::path& cwd, const std::vector<std::string>& args, std::string& out) {
+inline int run_cli(const std::filesystem::path& cwd, const std::vector<std::string>& args, std::string& out,
+                   std::string* err = nullptr) {
   auto capture = cwd / ".." / "cli-stdout";
+  auto capture_err = cwd / ".." / "cli-stderr";
   std::fflush(nullptr);
   pid_t pid = ::fork();
   REQUIRE(pid >= 0);
   if (pid == 0) {
     if (::chdir(cwd.c_str()) != 0) ::_exit(120);
     if (!std::freopen(capture.c_str(), "w", stdout)) ::_exit(121);
+    if (err != nullptr && !std::freopen(capture_err.c_str(), "w", stderr)) ::_exit(123);
     std::vector<char*> argv;
     std::string bin = cli_binary().string();
     argv.push_back(bin.data());
@@ -164,6 +167,10 @@ inline int run_cli(const std::filesystem::path& cwd, const std::vector<std::stri
   REQUIRE(::waitpid(pid, &status, 0) == pid);
   out = read_file(capture);
   std::filesystem::remove(capture);
+  if (err != nullptr) {
+    *err = read_file(capture_err);
+    std::filesystem::remove(capture_err);
+  }
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 

@@ -7,6 +7,7 @@
 #include <cmath>
 #include <limits>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -185,6 +186,7 @@ TEST_CASE("a query stretch (from / to seconds) of a stored take or a file finds 
   auto info = db->clip(take);
   REQUIRE(info.ok());
   REQUIRE(info->trim_begin < 30);  // 3.0 s (frame 30 at 10 fps) lies inside the embedded range
+  REQUIRE(info->trim_begin > 0);   // the take stands still first: a stretch from 0 is clipped
   QueryParams p;
   p.subsequence = true;
   p.include_self = true;
@@ -197,26 +199,11 @@ TEST_CASE("a query stretch (from / to seconds) of a stored take or a file finds 
   CHECK(r->stats.query_frames == 30);
   CHECK(r->stats.query_from_seconds == doctest::Approx(3.0));
   CHECK(r->stats.query_to_seconds == doctest::Approx(6.0));
-  REQUIRE(!r->hits.empty());
+  REQUIRE(r->hits.size() == 2);
   CHECK(r->hits[0].id == take);
   CHECK(r->hits[0].distance == 0.0);
   CHECK(r->hits[0].match_begin_seconds == doctest::Approx(3.0));
   CHECK(r->hits[0].match_end_seconds == doctest::Approx(6.0));
-  // A match's seconds given back select that match: the second hit's
-  // stretch as the query is found at distance 0 where it lies.
-  if (r->hits.size() > 1) {
-    QueryInput again;
-    again.id = r->hits[1].id;
-    again.from_seconds = r->hits[1].match_begin_seconds;
-    again.to_seconds = r->hits[1].match_end_seconds;
-    auto back = db->knn(again, 1, p);
-    REQUIRE(back.ok());
-    REQUIRE(back->hits.size() == 1);
-    CHECK(back->hits[0].id == r->hits[1].id);
-    CHECK(back->hits[0].distance == 0.0);
-    CHECK(back->hits[0].match_begin_seconds == doctest::Approx(r->hits[1].match_begin_seconds));
-    CHECK(back->hits[0].match_end_seconds == doctest::Approx(r->hits[1].match_end_seconds));
-  }
   // The same stretch of the take's file (embedded as the query, the same
   // frames as the stored embedding's): found in the stored take at 0.
   QueryInput file;
@@ -231,27 +218,44 @@ TEST_CASE("a query stretch (from / to seconds) of a stored take or a file finds 
   CHECK(from_file->hits[0].distance == doctest::Approx(0.0).epsilon(1e-6));
   CHECK(from_file->hits[0].match_begin_seconds == doctest::Approx(3.0));
   // Open ends: from the start / to the end of the embedded range; a stretch
-  // reaching past it is cut to it.
+  // reaching past either is clipped to it.
+  const double held_begin = info->trim_begin / 10.0, held_end = (info->trim_begin + info->embedded_frames) / 10.0;
   QueryInput open_end = stretch;
-  open_end.to_seconds = -1;
+  open_end.to_seconds.reset();
   auto tail = db->knn(open_end, 1, p);
   REQUIRE(tail.ok());
   CHECK(tail->stats.query_frames == info->embedded_frames - (30 - info->trim_begin));
-  CHECK(tail->stats.query_to_seconds == doctest::Approx((info->trim_begin + info->embedded_frames) / 10.0));
+  CHECK(tail->stats.query_to_seconds == doctest::Approx(held_end));
   open_end.to_seconds = 1e6;
   auto past = db->knn(open_end, 1, p);
   REQUIRE(past.ok());
   CHECK(past->stats.query_frames == tail->stats.query_frames);
-  // Whole-clip queries take the stretch too (the index or the scan: same hits).
-  QueryParams whole;
-  whole.mode = "exact";
-  auto exact = db->knn(stretch, 3, whole);
-  REQUIRE(exact.ok());
-  CHECK(exact->stats.query_frames == 30);
-  CHECK(exact->hits.size() == 3);
-  CHECK(exact->hits[0].id != take);  // excluded without include_self
-  // Refused: empty, reversed, outside the embedded frames, not finite.
-  const auto refused = [&](double from, double to) {
+  QueryInput head = stretch;
+  head.from_seconds = 0.0;
+  auto clipped = db->knn(head, 1, p);
+  REQUIRE(clipped.ok());
+  CHECK(clipped->stats.query_from_seconds == doctest::Approx(held_begin));
+  CHECK(clipped->stats.query_frames == 60 - info->trim_begin);
+  // Whole-clip queries take the stretch too: the index and the scan agree;
+  // a range query with a stretch as well.
+  QueryParams exact, by_index;
+  exact.mode = "exact";
+  by_index.mode = "dri";
+  by_index.slack = 0.9;  // loose bounds: exact on 9 clips
+  auto e = db->knn(stretch, 3, exact), d = db->knn(stretch, 3, by_index);
+  REQUIRE(e.ok());
+  REQUIRE_MESSAGE(d.ok(), d.status().ToString());
+  CHECK(e->stats.query_frames == 30);
+  REQUIRE(e->hits.size() == 3);
+  REQUIRE(d->hits.size() == 3);
+  for (std::size_t i = 0; i < 3; ++i) CHECK(d->hits[i].id == e->hits[i].id);
+  CHECK(e->hits[0].id != take);  // excluded without include_self
+  auto within = db->range(stretch, r->hits[1].distance, p);
+  REQUIRE(within.ok());
+  CHECK(within->hits.size() >= 2);
+  // Refused: empty, reversed, outside the embedded frames (also with an open
+  // end, naming the embedded range), negative, huge, not finite.
+  const auto refused = [&](std::optional<double> from, std::optional<double> to) {
     QueryInput bad = stretch;
     bad.from_seconds = from;
     bad.to_seconds = to;
@@ -263,10 +267,64 @@ TEST_CASE("a query stretch (from / to seconds) of a stored take or a file finds 
   refused(3.0, 3.0);
   refused(3.0, 3.04);  // rounds to the same frame
   CHECK(refused(500.0, 600.0).find("embedded frames") != std::string::npos);
+  CHECK(refused(500.0, std::nullopt).find("embedded frames (") != std::string::npos);
+  CHECK(refused(std::nullopt, held_begin - 0.1).find("embedded frames (") != std::string::npos);
+  CHECK(refused(-0.5, 6.0).find("[0, ") != std::string::npos);
+  refused(1e300, std::nullopt);
   refused(std::nan(""), 6.0);
   refused(3.0, std::numeric_limits<double>::infinity());
-  // The CLI: --from / --to, echoed in the query, the stretch in the stats.
-  db.reset();
+  refused(-std::numeric_limits<double>::infinity(), std::nullopt);
+  // A file's stretch outside its embedded frames is refused the same way.
+  file.from_seconds = 400.0;
+  file.to_seconds.reset();
+  CHECK(db->knn(file, 1, p).status().IsInvalidArgument());
+}
+
+TEST_CASE("a match's seconds given back as a query stretch select that match, at 10, 12.5 and 30 fps") {
+  for (double fps : {10.0, 12.5, 30.0}) {
+    CAPTURE(fps);
+    TempDir dir;
+    auto db = open_db(dir / "db.mocapdb");
+    REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+    BuildOptions b = small_build();
+    b.fps = fps;
+    REQUIRE(db->build(b).ok());
+    QueryParams p;
+    p.subsequence = true;
+    p.include_self = true;
+    p.matches_per_clip = 3;
+    QueryInput q;
+    q.id = id_named(*db, "131_01");
+    q.from_seconds = 2.0;
+    q.to_seconds = 3.5;
+    auto r = db->knn(q, 20, p);
+    REQUIRE(r.ok());
+    REQUIRE(r->hits.size() >= 10);
+    for (const Hit& h : r->hits) {
+      QueryInput back;
+      back.id = h.id;
+      back.from_seconds = h.match_begin_seconds;
+      back.to_seconds = h.match_end_seconds;
+      auto again = db->knn(back, 1, p);
+      REQUIRE(again.ok());
+      CHECK(again->stats.query_from_seconds == h.match_begin_seconds);
+      CHECK(again->stats.query_to_seconds == h.match_end_seconds);
+      REQUIRE(again->hits.size() == 1);
+      CHECK(again->hits[0].id == h.id);
+      CHECK(again->hits[0].distance == 0.0);
+      CHECK(again->hits[0].match_begin_seconds == h.match_begin_seconds);
+      CHECK(again->hits[0].match_end_seconds == h.match_end_seconds);
+    }
+  }
+}
+
+TEST_CASE("query --from / --to: echoed in the query, the stretch used in the stats; bad values are usage errors") {
+  TempDir dir;
+  ClipId take = 0;
+  {
+    auto db = built_cmu_db(dir / "db.mocapdb");
+    take = id_named(*db, "131_02");
+  }
   std::string out;
   REQUIRE(run_cli(dir.path(), {"query", "db.mocapdb", "--id", std::to_string(take), "--from", "3", "--to", "6",
                                "--subsequence", "--include-self", "--k", "1", "--json"},
@@ -275,11 +333,22 @@ TEST_CASE("a query stretch (from / to seconds) of a stored take or a file finds 
   CHECK(j["query"]["from"] == 3.0);
   CHECK(j["query"]["to"] == 6.0);
   CHECK(j["stats"]["query_from_seconds"] == 3.0);
+  CHECK(j["stats"]["query_to_seconds"] == 6.0);
   CHECK(j["stats"]["query_frames"] == 30);
   CHECK(j["hits"][0]["match"]["begin_seconds"] == 3.0);
+  REQUIRE(run_cli(dir.path(), {"query", "db.mocapdb", "--id", std::to_string(take), "--from", "3", "--k", "1"}, out) ==
+          0);
+  CHECK(out.find("stretch 3.00-") != std::string::npos);
+  std::string err;
   CHECK(run_cli(dir.path(), {"query", "db.mocapdb", "--id", std::to_string(take), "--from", "6", "--to", "3", "--k", "1"},
-                out) == 1);
-  CHECK(run_cli(dir.path(), {"query", "db.mocapdb", "--id", std::to_string(take), "--from", "-2", "--k", "1"}, out) == 2);
+                out, &err) == 2);
+  CHECK(err.find("--from must come before --to") != std::string::npos);
+  CHECK(run_cli(dir.path(), {"query", "db.mocapdb", "--id", std::to_string(take), "--from=-2", "--k", "1"}, out, &err) ==
+        2);
+  CHECK(err.find("seconds must be a number in [0, 1e9]") != std::string::npos);
+  CHECK(run_cli(dir.path(), {"query", "db.mocapdb", "--id", std::to_string(take), "--from", "500", "--k", "1"}, out,
+                &err) == 1);
+  CHECK(err.find("embedded frames (") != std::string::npos);
 }
 
 TEST_CASE("subsequence queries refuse the index modes, other distances, hub weights and zero matches per clip") {

@@ -27,16 +27,20 @@ struct QueryInput {
   std::optional<std::filesystem::path> mapping_file;
   // A stretch of the query: [from_seconds, to_seconds) counted from the
   // clip's (or file's) first frame, as Hit::match_begin_seconds counts them
-  // (so a match's seconds given back select that match); < 0 = from the
+  // (so a match's seconds given back select that match); unset = from the
   // start / to the end. Cut from the embedded frames: frames round(from x
   // fps) to round(to x fps) at the model's rate, within the idle-trimmed
   // range the embedding holds (QueryStats::query_from_seconds /
-  // query_to_seconds give the stretch used). InvalidArgument when it is not
-  // finite, empty or reversed, or holds no embedded frame; FailedPrecondition
-  // for a stored clip whose embedding predates its stored trimmed start
-  // (ClipInfo::trim_begin unknown; a `build` rewrites it).
-  double from_seconds = -1, to_seconds = -1;
+  // query_to_seconds give the stretch used). InvalidArgument for seconds
+  // outside [0, kMaxStretchSeconds] (NaN included), a stretch empty or
+  // reversed at that rate, or one holding no embedded frame (the message
+  // names the embedded range); FailedPrecondition for a stored clip whose
+  // embedding predates its stored trimmed start (ClipInfo::trim_begin
+  // unknown; a `build` rewrites it). Not for pre-embedded queries.
+  std::optional<double> from_seconds, to_seconds;
 };
+
+inline constexpr double kMaxStretchSeconds = 1e9;
 
 struct QueryParams {
   // "": the database default. "dtw" | "erp" | "twed" | "euclidean".
