@@ -100,9 +100,11 @@ Status cut_query(const QueryInput& q, std::uint32_t trim_begin, double fps, dist
   if (!has_stretch(q)) return Status::OK();
   for (const std::optional<double>& x : {q.from_seconds, q.to_seconds})
     if (x && !(*x >= 0 && *x <= kMaxStretchSeconds))
-      return Status::InvalidArgument("a query stretch's seconds must lie in [0, " +
-                                     std::to_string(static_cast<long long>(kMaxStretchSeconds)) + "], got " +
-                                     std::to_string(*x));
+    {
+      char got[32];
+      std::snprintf(got, sizeof got, "%g", *x);
+      return Status::InvalidArgument(std::string("a query stretch's seconds must lie in [0, 1e9], got ") + got);
+    }
   const auto seconds = two_decimals;
   const std::int64_t held_begin = trim_begin, held_end = held_begin + qv.frames;
   const std::int64_t first = q.from_seconds ? std::llround(*q.from_seconds * fps) : held_begin;

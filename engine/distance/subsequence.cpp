@@ -224,7 +224,7 @@ void chunk_windows(SeqView q, SeqView s, double thr, ChunkWorkspace& cw) {
         cur[c] = bc + std::min(stay, step);
         uint32_t from = c;
         if (stay + bc <= bound_thr) from = std::min(from, start_prev[c]);
-        if (step + bc <= bound_thr) from = std::min(from, start_prev[c - 1]);
+        if (c > 0 && step + bc <= bound_thr) from = std::min(from, start_prev[c - 1]);
         start[c] = from;
       }
     }
@@ -260,8 +260,10 @@ struct Worker {
 };
 
 // Whether s goes through the chunk bound (a threshold, and long enough).
+// (A finite limit whose square overflows bounds nothing: no chunk bound.)
 bool chunked(SeqView q, SeqView s, double limit) {
-  return limit < kInfinity && s.frames >= kChunkMinRatio * q.frames && s.frames >= 4 * kChunkFrames;
+  return abandon_threshold_sq(limit) < kInfinity && s.frames >= kChunkMinRatio * q.frames &&
+         s.frames >= 4 * kChunkFrames;
 }
 
 // The matches of q in s under `limit` into w.matches, as subsequence_matches

@@ -26,11 +26,12 @@
 // every eligible sequence, pruned by a bounding-box bound (the query frames'
 // squared distances to the box of the stored frames) and abandoned row by row
 // once every partial sum of the last two rows exceeds the threshold. A stored
-// sequence at least 4 times the query's length (and 32 frames) gets a chunk
-// bound instead: boxes of 8 frames, a DP over (query frame, chunk) that
-// bounds every match ending in a chunk, and the exact DP only on the windows
-// of frames the matches that may beat the threshold can use (the answers are
-// the same; subsequence.cpp states why).
+// sequence at least 4 times the query's length (and 32 frames), once a
+// finite threshold bounds the search, gets a chunk bound after the box one:
+// boxes of 8 frames, a DP over (query frame, chunk) that bounds every match
+// ending in a chunk, and the exact DP only on the windows of frames the
+// matches that may beat the threshold can use (the answers are the same;
+// subsequence.cpp states why).
 //
 // Thread-safety: as scan.h (only reads the set; starts its own threads or
 // uses options.parallel_for).

@@ -345,6 +345,14 @@ TEST_CASE("subsequence scans on long takes: the chunk bound's windows give the n
         }
       }
   }
+  // A finite radius whose square overflows bounds nothing (and must not
+  // reach the chunk bound with an infinite threshold): every match.
+  const OwnedSeq q = slice(keep[3], 10, 30);
+  SubsequenceOptions fast, naive;
+  naive.naive = true;
+  const auto all = subsequence_range_scan(set, q.view(), 1e200, fast, ScanOptions{}, nullptr);
+  CHECK(all == subsequence_range_scan(set, q.view(), 1e200, naive, ScanOptions{}, nullptr));
+  CHECK(all.size() == set.size());
   MESSAGE("DP cells of the cut queries' 1-NN: naive " << naive_cells << ", with the chunk bound " << cells);
   CHECK(cells * 5 < naive_cells);  // 6.1x here; 2.3x by the box bound and row abandoning alone
 }
