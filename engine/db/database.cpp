@@ -157,7 +157,8 @@ Result<std::shared_ptr<const SearchState>> DatabaseImpl::search_state(const stor
   // Another generation of the same model and index: derive it from the
   // cached one (what an insert/remove/tag changes), not from scratch.
   if (cached) {
-    auto s = refresh_search_state(txn, t(txn), *cached, *state);
+    auto workers = query_workers(threads());
+    auto s = refresh_search_state(txn, t(txn), *cached, *state, &workers->workers);
     if (s.ok()) {
       std::lock_guard<std::mutex> lock(cache_mu_);
       if (!search_cache_ || search_cache_->state.generation <= state->generation) search_cache_ = *s;
@@ -172,7 +173,8 @@ Result<std::shared_ptr<const SearchState>> DatabaseImpl::search_state(const stor
     if (!got.ok()) return got.status();
     m = *got;
   }
-  auto s = load_search_state(txn, t(txn), *state, m);
+  auto workers = query_workers(threads());
+  auto s = load_search_state(txn, t(txn), *state, m, &workers->workers);
   if (!s.ok()) return s.status();
   std::lock_guard<std::mutex> lock(cache_mu_);
   if (!search_cache_ || search_cache_->state.generation <= state->generation) search_cache_ = *s;

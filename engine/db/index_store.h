@@ -31,6 +31,8 @@
 
 namespace mocapdb::db {
 
+class RoundWorkers;
+
 struct RefSeq {
   ClipId clip = 0;
   std::uint32_t frames = 0, dims = 0;
@@ -120,9 +122,20 @@ struct SearchState {
   mutable std::once_flag tag_postings_once_;
   mutable TagPostings tag_postings_;
 };
-Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
-                                                             const StateRec& state,
-                                                             std::shared_ptr<const EmbeddingModel> model);
+
+// The search state of the snapshot `txn` reads. With `workers` (more than
+// one), the clip and embedding records are decoded on them, a contiguous
+// range of keys each (the transaction stays on the caller's thread; the
+// workers read the snapshot's pages while it waits); the result, and the
+// error reported for a damaged record (the first in key order, clip records
+// before embeddings), are those of a load on one thread. A table of fewer
+// than 2 x min_entries_per_chunk entries is decoded on one worker (handing
+// a chunk to a helper costs tens of microseconds, 256 records a millisecond
+// or more; tests pass 1).
+inline constexpr std::size_t kLoadMinEntriesPerChunk = 256;
+Result<std::shared_ptr<const SearchState>> load_search_state(
+    const storage::ReadTxn& txn, const Tables& t, const StateRec& state, std::shared_ptr<const EmbeddingModel> model,
+    RoundWorkers* workers = nullptr, std::size_t min_entries_per_chunk = kLoadMinEntriesPerChunk);
 
 // The state of a newer (or older) snapshot derived from `old`: clip records
 // are re-read (tags change), sequences of clips `old` holds are shared
@@ -133,9 +146,11 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
 // derivations (a full load compacts the blocks; the caller then loads in
 // full); other errors
 // as load_search_state. The result equals load_search_state's for the
-// snapshot (tested), given a database that verifies clean.
-Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::ReadTxn& txn, const Tables& t,
-                                                                const SearchState& old, const StateRec& state);
+// snapshot (tested), given a database that verifies clean. `workers`
+// decode the clip records as in load_search_state.
+Result<std::shared_ptr<const SearchState>> refresh_search_state(
+    const storage::ReadTxn& txn, const Tables& t, const SearchState& old, const StateRec& state,
+    RoundWorkers* workers = nullptr, std::size_t min_entries_per_chunk = kLoadMinEntriesPerChunk);
 
 distance::DistanceParams to_distance_params(const ParamsRec& p, double band_override = -1);
 // The distance of a query (or eval) under `q`'s overrides of the stored

@@ -43,6 +43,14 @@ class RoundWorkers {
 
   size_t size() const { return workers_; }
 
+  // Starts the helper threads now instead of on the first round with more
+  // than one item (idempotent; fewer if the system cannot start them). For
+  // an owner with other work to do before that round: a thread's first
+  // start took 1-3 ms on the 2-core VM, as long as a load's chunk.
+  void start_helpers() {
+    if (workers_ > 1 && helpers_.empty()) start();
+  }
+
   // fn(item, worker) for every item in [0, count), worker in [0, size());
   // returns when all are done. Items are handed out one at a time, in order.
   // If fn throws, the remaining items are skipped and the first exception is

@@ -1,9 +1,12 @@
 #include <algorithm>
 #include <cmath>
+#include <functional>
 
 #include "engine/db/format.h"
 #include "engine/db/index_store.h"
+#include "engine/db/round_workers.h"
 #include "storage/keys.h"
+#include "storage/seal.h"
 
 namespace mocapdb::db {
 
@@ -20,28 +23,118 @@ Status load_params(const storage::ReadTxn& txn, const Tables& t, ParamsRec& out)
   return p.status().IsNotFound() ? Status::OK() : p.status();
 }
 
-// Every clip record; `ids` (optional) gets their ids in ascending order.
-Status load_clips(const storage::ReadTxn& txn, const Tables& t, SearchState& s, std::vector<ClipId>* ids) {
-  // Sized up front by the table's entry count instead of by rehashes. A
-  // hint only, capped: the count is read from the file (LMDB's page), and
-  // a damaged one must not turn into a huge allocation; past the cap the
-  // map grows as it would without it.
-  auto entries = txn.entries(t.clips);
+// One entry of a table keyed by clip id, in key order: the id, and the key
+// and value as stored (seal included). Views into the read snapshot, valid
+// while the transaction lives, so that the load's workers can decode them
+// (a transaction and its cursors stay on the caller's thread).
+struct StoredEntry {
+  ClipId id;
+  std::string_view key, stored;
+};
+
+// Every entry of `table`, its seal left for the decoding worker to check
+// (unseal_entry: the check a sealed cursor makes).
+Status collect_entries(const storage::ReadTxn& txn, const storage::Table& table, std::vector<StoredEntry>& out) {
+  // Sized up front by the table's entry count. A hint only, capped: the
+  // count is read from the file (LMDB's page), and a damaged one must not
+  // turn into a huge allocation; past the cap the vector grows as usual.
+  auto entries = txn.entries(table);
   if (!entries.ok()) return entries.status();
-  const auto expected = static_cast<std::size_t>(std::min<std::uint64_t>(*entries, std::uint64_t{1} << 20));
-  s.clips.reserve(expected);
-  if (ids) ids->reserve(expected);
-  auto c = txn.cursor(t.clips);
+  out.reserve(static_cast<std::size_t>(std::min<std::uint64_t>(*entries, std::uint64_t{1} << 20)));
+  auto c = txn.cursor(table.with_seal(storage::SealMode::kNone));
   for (bool ok = c.first(); ok; ok = c.next()) {
     auto id = storage::decode_u64(c.key());
-    if (!id.ok()) return Status::Corruption("clips: bad key");
-    MOCAPDB_RETURN_IF_ERROR(c.value_status());
-    auto info = decode_clip(c.value(), "clips/" + std::to_string(*id));
-    if (!info.ok()) return info.status();
-    s.clips.emplace(*id, std::move(info).value());
-    if (ids) ids->push_back(*id);
+    if (!id.ok()) return Status::Corruption(std::string(table.name()) + ": bad key");
+    out.push_back({*id, c.key(), c.value()});
   }
   return c.status();
+}
+
+Result<std::string_view> unseal_entry(const StoredEntry& e, const storage::Table& table) {
+  auto u = storage::unseal(e.key, e.stored, table.seal(), table.name());
+  if (!u.ok()) return u.status();
+  return u->payload;
+}
+
+// A table's entries [begin, end), decoded by one worker; status is its
+// first failure (the chunk stops there).
+struct Chunk {
+  std::size_t begin = 0, end = 0;
+  Status status;
+};
+
+// One chunk per worker (one with none), each at least min_entries_per_chunk
+// entries: an embedding chunk's sequences then fill one block of several
+// huge pages (smaller chunks measured more page faults, not less time).
+template <typename C>
+std::vector<C> plan_chunks(std::size_t entries, const RoundWorkers* workers, std::size_t min_entries_per_chunk) {
+  const std::size_t threads = workers ? workers->size() : 1;
+  const std::size_t n =
+      std::max<std::size_t>(1, std::min(threads, entries / std::max<std::size_t>(1, min_entries_per_chunk)));
+  std::vector<C> chunks(n);
+  for (std::size_t c = 0; c < n; ++c) {
+    chunks[c].begin = entries * c / n;
+    chunks[c].end = entries * (c + 1) / n;
+  }
+  return chunks;
+}
+
+// fn(item, worker) for every item in [0, count): on the workers when there
+// are several, else in order on this thread (worker 0).
+void run_items(RoundWorkers* workers, std::size_t count, const std::function<void(std::size_t, std::size_t)>& fn) {
+  if (workers && workers->size() > 1 && count > 1) {
+    workers->run(count, fn);
+    return;
+  }
+  for (std::size_t i = 0; i < count; ++i) fn(i, 0);
+}
+
+struct ClipChunk : Chunk {
+  std::vector<ClipInfo> infos;  // entries begin.. in order
+};
+
+void decode_clip_chunk(const std::vector<StoredEntry>& entries, const storage::Table& table, ClipChunk& chunk) {
+  chunk.infos.reserve(chunk.end - chunk.begin);
+  for (std::size_t i = chunk.begin; i < chunk.end; ++i) {
+    auto payload = unseal_entry(entries[i], table);
+    if (!payload.ok()) {
+      chunk.status = payload.status();
+      return;
+    }
+    auto info = decode_clip(*payload, "clips/" + std::to_string(entries[i].id));
+    if (!info.ok()) {
+      chunk.status = info.status();
+      return;
+    }
+    chunk.infos.push_back(std::move(info).value());
+  }
+}
+
+// The decoded records into s.clips (their ids, ascending, into `ids` when
+// given). The first failure in key order, as a sequential pass reports it.
+Status merge_clip_chunks(const std::vector<StoredEntry>& entries, std::vector<ClipChunk>& chunks, SearchState& s,
+                         std::vector<ClipId>* ids) {
+  s.clips.reserve(entries.size());
+  if (ids) ids->reserve(entries.size());
+  for (ClipChunk& chunk : chunks) {
+    MOCAPDB_RETURN_IF_ERROR(chunk.status);
+    for (std::size_t i = chunk.begin; i < chunk.end; ++i) {
+      s.clips.emplace(entries[i].id, std::move(chunk.infos[i - chunk.begin]));
+      if (ids) ids->push_back(entries[i].id);
+    }
+  }
+  return Status::OK();
+}
+
+// Every clip record; `ids` (optional) gets their ids in ascending order.
+Status load_clips(const storage::ReadTxn& txn, const Tables& t, SearchState& s, std::vector<ClipId>* ids,
+                  RoundWorkers* workers, std::size_t min_entries_per_chunk) {
+  std::vector<StoredEntry> entries;
+  MOCAPDB_RETURN_IF_ERROR(collect_entries(txn, t.clips, entries));
+  auto chunks = plan_chunks<ClipChunk>(entries.size(), workers, min_entries_per_chunk);
+  run_items(workers, chunks.size(),
+            [&](std::size_t item, std::size_t) { decode_clip_chunk(entries, t.clips, chunks[item]); });
+  return merge_clip_chunks(entries, chunks, s, ids);
 }
 
 // Buffers one loop over embedding records reuses for every record.
@@ -52,30 +145,107 @@ struct EmbeddingScratch {
   std::string context;
 };
 
-// Adds clip `id`'s embedding record to s.seqs (skipped when it belongs to
-// another model version; verify reports those), its envelope computed into
-// the set's block.
-Status add_embedding(SearchState& s, ClipId id, std::string_view bytes, const distance::DistanceParams& dparams,
-                     EmbeddingScratch& scratch) {
+// What the clip record learns from its embedding (ClipInfo's fields).
+struct EmbeddedFields {
+  ClipId id;
+  std::uint32_t model_version, frames, trim_begin;
+  float residual_mean;
+};
+
+// Checks clip `id`'s embedding record and appends it to `seqs` (skipped
+// when it belongs to another model version; verify reports those), its
+// envelope computed into the set's block; `added` gets what the clip
+// record is to learn from it.
+Status add_embedding(const SearchState& s, ClipId id, std::string_view bytes, const distance::DistanceParams& dparams,
+                     EmbeddingScratch& scratch, distance::SequenceSet& seqs, std::vector<EmbeddedFields>& added) {
   std::string& context = scratch.context;
   context.assign("embeddings/").append(std::to_string(id));
   FramesRec& e = scratch.record;
   MOCAPDB_RETURN_IF_ERROR(decode_embedding_into(bytes, context, e, scratch.aligned));
   if (e.model_version != s.state.model_version) return Status::OK();
   if (e.dims != s.model->dims()) return Status::Corruption(context + ": dims disagree with the model");
-  auto it = s.clips.find(id);
-  if (it != s.clips.end()) {
-    it->second.model_version = e.model_version;
-    it->second.embedded_frames = e.frames;
-    it->second.residual_mean = e.residual_mean;
-    it->second.trim_begin = e.trim_begin;
-  }
-  distance::SeqView view{e.values.data(), e.frames, e.dims};
   if (id >= s.state.next_clip_id || id >= SearchState::kNoSeq)
     return Status::Corruption(context + ": clip id beyond the next id " + std::to_string(s.state.next_clip_id));
-  if (s.seq_by_id.size() <= id) s.seq_by_id.resize(id + 1, SearchState::kNoSeq);
-  s.seq_by_id[id] = static_cast<std::uint32_t>(s.seqs.size());
-  return s.seqs.checked_add_summarizing(id, view, dparams, scratch.workspace).WithContext(context);
+  distance::SeqView view{e.values.data(), e.frames, e.dims};
+  MOCAPDB_RETURN_IF_ERROR(seqs.checked_add_summarizing(id, view, dparams, scratch.workspace).WithContext(context));
+  added.push_back({id, e.model_version, e.frames, e.trim_begin, e.residual_mean});
+  return Status::OK();
+}
+
+// A sequence of s.seqs (at `pos`) for clip `a.id`: the clip record learns
+// its embedding's fields, seq_by_id its position.
+void note_embedded(SearchState& s, const EmbeddedFields& a, std::uint32_t pos) {
+  auto it = s.clips.find(a.id);
+  if (it != s.clips.end()) {
+    it->second.model_version = a.model_version;
+    it->second.embedded_frames = a.frames;
+    it->second.residual_mean = a.residual_mean;
+    it->second.trim_begin = a.trim_begin;
+  }
+  if (s.seq_by_id.size() <= a.id) s.seq_by_id.resize(a.id + 1, SearchState::kNoSeq);
+  s.seq_by_id[a.id] = pos;
+}
+
+struct EmbeddingChunk : Chunk {
+  distance::SequenceSet seqs{1};
+  std::vector<EmbeddedFields> added;  // one per sequence of seqs
+};
+
+// Floats of the room reserved in one go for a chunk's sequences (1 GiB):
+// beyond it the set grows by blocks as usual. The frame counts it is sized
+// by are read before the records are checked, so a damaged one must not
+// turn into a huge reservation.
+constexpr std::size_t kMaxReservedFloats = std::size_t{1} << 28;
+
+void decode_embedding_chunk(const SearchState& s, const std::vector<StoredEntry>& entries, const storage::Table& table,
+                            const distance::DistanceParams& dparams, EmbeddingScratch& scratch,
+                            EmbeddingChunk& chunk) {
+  const std::uint32_t dims = s.model->dims();
+  chunk.seqs = distance::SequenceSet(dims);
+  // First the seals and the frame counts (record headers only), so that
+  // the chunk's sequences go into one block sized for them: one huge-page
+  // region instead of a chain of doubling blocks, whose small ones fault in
+  // 4 KiB pages (each fault costs microseconds, most of a small load).
+  std::vector<std::string_view> payloads;
+  payloads.reserve(chunk.end - chunk.begin);
+  Status unsealed;
+  std::size_t frames = 0;
+  for (std::size_t i = chunk.begin; i < chunk.end; ++i) {
+    auto payload = unseal_entry(entries[i], table);
+    if (!payload.ok()) {
+      unsealed = payload.status();  // reported after the records before it
+      break;
+    }
+    payloads.push_back(*payload);
+    if (auto head = peek_embedding(*payload, {}); head.ok() && head->model_version == s.state.model_version)
+      frames += head->frames;
+  }
+  const std::size_t cap = kMaxReservedFloats / (3 * static_cast<std::size_t>(dims));
+  chunk.seqs.reserve(payloads.size(), std::min(frames, cap));
+  chunk.added.reserve(payloads.size());
+  for (std::size_t i = 0; i < payloads.size(); ++i) {
+    chunk.status = add_embedding(s, entries[chunk.begin + i].id, payloads[i], dparams, scratch, chunk.seqs, chunk.added);
+    if (!chunk.status.ok()) return;
+  }
+  chunk.status = unsealed;
+}
+
+// The chunks' sequences into s.seqs (empty before), in key order: the first
+// chunk's set becomes s.seqs, the others' blocks are shared into it (add_shared: no
+// copy of frames or envelopes). The first failure in key order.
+Status merge_embedding_chunks(std::vector<EmbeddingChunk>& chunks, SearchState& s) {
+  for (std::size_t c = 0; c < chunks.size(); ++c) {
+    EmbeddingChunk& chunk = chunks[c];
+    MOCAPDB_RETURN_IF_ERROR(chunk.status);
+    for (std::size_t i = 0; i < chunk.added.size(); ++i)
+      note_embedded(s, chunk.added[i], static_cast<std::uint32_t>(s.seqs.size() + i));
+    if (c == 0) {
+      s.seqs = std::move(chunk.seqs);
+    } else {
+      for (std::size_t i = 0; i < chunk.seqs.size(); ++i) s.seqs.add_shared(chunk.seqs, i);
+    }
+  }
+  return Status::OK();
 }
 
 bool same_params(const ParamsRec& a, const ParamsRec& b) {
@@ -172,24 +342,35 @@ std::vector<std::uint8_t> SearchState::tag_mask(const std::map<std::string, std:
 
 Result<std::shared_ptr<const SearchState>> load_search_state(const storage::ReadTxn& txn, const Tables& t,
                                                              const StateRec& state,
-                                                             std::shared_ptr<const EmbeddingModel> model) {
+                                                             std::shared_ptr<const EmbeddingModel> model,
+                                                             RoundWorkers* workers,
+                                                             std::size_t min_entries_per_chunk) {
   auto s = std::make_shared<SearchState>();
   s->state = state;
   s->model = std::move(model);
+  // The helpers start while this thread reads the tables' entries.
+  if (workers) workers->start_helpers();
   MOCAPDB_RETURN_IF_ERROR(load_params(txn, t, s->params));
-  MOCAPDB_RETURN_IF_ERROR(load_clips(txn, t, *s, nullptr));
-  if (!s->model) return std::shared_ptr<const SearchState>(std::move(s));
+  // Both tables' entries are read here, decoded on the workers (the
+  // embeddings' chunks first: they are the larger share), merged in key order.
+  std::vector<StoredEntry> clip_entries, embedding_entries;
+  MOCAPDB_RETURN_IF_ERROR(collect_entries(txn, t.clips, clip_entries));
+  if (s->model) MOCAPDB_RETURN_IF_ERROR(collect_entries(txn, t.embeddings, embedding_entries));
+  auto clip_chunks = plan_chunks<ClipChunk>(clip_entries.size(), workers, min_entries_per_chunk);
+  std::vector<EmbeddingChunk> embedding_chunks;
+  if (s->model)
+    embedding_chunks = plan_chunks<EmbeddingChunk>(embedding_entries.size(), workers, min_entries_per_chunk);
   const distance::DistanceParams dparams = to_distance_params(s->params);
-  s->seqs = distance::SequenceSet(s->model->dims());
-  auto c = txn.cursor(t.embeddings);
-  EmbeddingScratch scratch;
-  for (bool ok = c.first(); ok; ok = c.next()) {
-    auto id = storage::decode_u64(c.key());
-    if (!id.ok()) return Status::Corruption("embeddings: bad key");
-    MOCAPDB_RETURN_IF_ERROR(c.value_status());
-    MOCAPDB_RETURN_IF_ERROR(add_embedding(*s, *id, c.value(), dparams, scratch));
-  }
-  MOCAPDB_RETURN_IF_ERROR(c.status());
+  std::vector<EmbeddingScratch> scratch(workers ? workers->size() : 1);
+  run_items(workers, embedding_chunks.size() + clip_chunks.size(), [&](std::size_t item, std::size_t worker) {
+    if (item < embedding_chunks.size())
+      decode_embedding_chunk(*s, embedding_entries, t.embeddings, dparams, scratch[worker], embedding_chunks[item]);
+    else
+      decode_clip_chunk(clip_entries, t.clips, clip_chunks[item - embedding_chunks.size()]);
+  });
+  MOCAPDB_RETURN_IF_ERROR(merge_clip_chunks(clip_entries, clip_chunks, *s, nullptr));
+  if (!s->model) return std::shared_ptr<const SearchState>(std::move(s));
+  MOCAPDB_RETURN_IF_ERROR(merge_embedding_chunks(embedding_chunks, *s));
   if (state.index_version != 0) {
     IndexState idx;
     MOCAPDB_RETURN_IF_ERROR(load_index_full(txn, t, idx));
@@ -251,7 +432,9 @@ Status refresh_index(const storage::ReadTxn& txn, const Tables& t, const IndexSt
 }  // namespace
 
 Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::ReadTxn& txn, const Tables& t,
-                                                                const SearchState& old, const StateRec& state) {
+                                                                const SearchState& old, const StateRec& state,
+                                                                RoundWorkers* workers,
+                                                                std::size_t min_entries_per_chunk) {
   if (!old.model || old.state.model_version != state.model_version ||
       old.state.index_version != state.index_version || old.state.embedding_epoch != state.embedding_epoch)
     return Status::Aborted("model, index or embeddings changed: full reload");
@@ -267,18 +450,21 @@ Result<std::shared_ptr<const SearchState>> refresh_search_state(const storage::R
   MOCAPDB_RETURN_IF_ERROR(load_params(txn, t, s->params));
   if (!same_params(s->params, old.params)) return Status::Aborted("parameters changed: full reload");
   std::vector<ClipId> ids;
-  MOCAPDB_RETURN_IF_ERROR(load_clips(txn, t, *s, &ids));
+  MOCAPDB_RETURN_IF_ERROR(load_clips(txn, t, *s, &ids, workers, min_entries_per_chunk));
   const distance::DistanceParams dparams = to_distance_params(s->params);
   s->seqs = distance::SequenceSet(s->model->dims());
   s->seqs.reserve(ids.size(), 0);
   EmbeddingScratch scratch;
+  std::vector<EmbeddedFields> added;
   for (ClipId id : ids) {
     const std::uint32_t pos = old.seq_of(id);
     if (pos == SearchState::kNoSeq) {  // new (or not embedded before): read it
       auto e = txn.get(t.embeddings, storage::encode_u64(id));
       if (e.status().IsNotFound()) continue;
       if (!e.ok()) return e.status();
-      MOCAPDB_RETURN_IF_ERROR(add_embedding(*s, id, *e, dparams, scratch));
+      added.clear();
+      MOCAPDB_RETURN_IF_ERROR(add_embedding(*s, id, *e, dparams, scratch, s->seqs, added));
+      if (!added.empty()) note_embedded(*s, added.front(), static_cast<std::uint32_t>(s->seqs.size() - 1));
       continue;
     }
     // An embedding is written once per model version (deterministic), so

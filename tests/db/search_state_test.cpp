@@ -11,6 +11,8 @@
 #include "engine/db/database_impl.h"
 #include "engine/db/format.h"
 #include "engine/db/index_store.h"
+#include "engine/db/round_workers.h"
+#include "storage/keys.h"
 
 namespace mocapdb::dbtest {
 namespace {
@@ -95,6 +97,22 @@ void check_same(const db::SearchState& a, const db::SearchState& b) {
   check_same_index(a, b);
 }
 
+// The state record `txn` sees and its model (null before the first build).
+std::pair<db::StateRec, std::shared_ptr<const db::EmbeddingModel>> state_and_model(db::DatabaseImpl& impl,
+                                                                                  const storage::ReadTxn& txn) {
+  auto bytes = txn.get(impl.tables().meta, db::kMetaState);
+  REQUIRE(bytes.ok());
+  auto state = db::decode_state(*bytes);
+  REQUIRE(state.ok());
+  std::shared_ptr<const db::EmbeddingModel> model;
+  if (state->model_version) {
+    auto m = impl.model(txn, state->model_version);
+    REQUIRE(m.ok());
+    model = *m;
+  }
+  return {*state, model};
+}
+
 // The cached (possibly derived) state of the current snapshot, and a full load of it.
 std::pair<std::shared_ptr<const db::SearchState>, std::shared_ptr<const db::SearchState>> both_states(
     db::DatabaseImpl& impl, const storage::ReadTxn* at = nullptr) {
@@ -103,17 +121,8 @@ std::pair<std::shared_ptr<const db::SearchState>, std::shared_ptr<const db::Sear
   const storage::ReadTxn* txn = at ? at : &*own;
   auto cached = impl.search_state(*txn);
   REQUIRE_MESSAGE(cached.ok(), cached.status().ToString());
-  auto bytes = txn->get(impl.tables().meta, db::kMetaState);
-  REQUIRE(bytes.ok());
-  auto state = db::decode_state(*bytes);
-  REQUIRE(state.ok());
-  std::shared_ptr<const db::EmbeddingModel> model;
-  if (state->model_version) {
-    auto m = impl.model(*txn, state->model_version);
-    REQUIRE(m.ok());
-    model = *m;
-  }
-  auto full = db::load_search_state(*txn, impl.tables(), *state, model);
+  const auto [state, model] = state_and_model(impl, *txn);
+  auto full = db::load_search_state(*txn, impl.tables(), state, model);
   REQUIRE_MESSAGE(full.ok(), full.status().ToString());
   return {*cached, *full};
 }
@@ -222,6 +231,97 @@ TEST_CASE("after 64 derivations the next write's state is loaded in full (compac
     CHECK(cached->derived == (expect > 0));
     if (step % 16 == 0 || step >= 64) check_same(*cached, *full);
   }
+}
+
+// A full load of the current snapshot on `threads` workers (none: 0), every
+// table split into chunks of as few as `min_chunk` entries.
+Result<std::shared_ptr<const db::SearchState>> load_on(db::DatabaseImpl& impl, int threads, std::size_t min_chunk) {
+  auto txn = impl.env().begin_read();
+  REQUIRE(txn.ok());
+  const auto [state, model] = state_and_model(impl, *txn);
+  std::optional<db::RoundWorkers> workers;
+  if (threads > 0) workers.emplace(threads);
+  return db::load_search_state(*txn, impl.tables(), state, model, workers ? &*workers : nullptr, min_chunk);
+}
+
+TEST_CASE("a load on several workers equals a load on one thread, and reports the same first damaged record") {
+  testing::TempDir dir;
+  const auto clips = generate_clips(dir.path() / "clips", 23, 20261224);
+  auto db = open_db(dir.path() / "w.mocapdb");
+  auto& impl = static_cast<db::DatabaseImpl&>(*db);
+  REQUIRE(db->import(clips, {}, {}).ok());
+
+  // Clip records only (no model yet), then with the embeddings and the index.
+  for (int built = 0; built < 2; ++built) {
+    CAPTURE(built);
+    if (built) REQUIRE(db->build(small_build()).ok());
+    auto one = load_on(impl, 0, db::kLoadMinEntriesPerChunk);
+    REQUIRE_MESSAGE(one.ok(), one.status().ToString());
+    CHECK((*one)->seqs.size() == (built ? 23u : 0u));
+    for (int threads : {1, 2, 3}) {
+      for (std::size_t min_chunk : {std::size_t{1}, std::size_t{4}, std::size_t{12}, db::kLoadMinEntriesPerChunk}) {
+        CAPTURE(threads);
+        CAPTURE(min_chunk);
+        auto many = load_on(impl, threads, min_chunk);
+        REQUIRE_MESSAGE(many.ok(), many.status().ToString());
+        check_same(**many, **one);
+      }
+    }
+  }
+
+  // A derived state whose clip records were read on workers equals a full load.
+  auto listed = db->clips();
+  REQUIRE(listed.ok());
+  {
+    auto old = load_on(impl, 0, db::kLoadMinEntriesPerChunk);
+    REQUIRE(old.ok());
+    REQUIRE(db->write([&](WriteBatch& b) { return b.set_tag((*listed)[5].id, "take", "x"); }).ok());
+    auto txn = impl.env().begin_read();
+    REQUIRE(txn.ok());
+    const db::StateRec state = state_and_model(impl, *txn).first;
+    db::RoundWorkers workers(3);
+    auto derived = db::refresh_search_state(*txn, impl.tables(), **old, state, &workers, 1);
+    REQUIRE_MESSAGE(derived.ok(), derived.status().ToString());
+    CHECK((*derived)->derived);
+    txn->end();
+    auto full = load_on(impl, 0, db::kLoadMinEntriesPerChunk);
+    REQUIRE(full.ok());
+    check_same(**derived, **full);
+    CHECK((*derived)->clips.at((*listed)[5].id).tags.at("take") == "x");
+  }
+
+  // Damaged records, in several chunks: each time, the error a one-thread
+  // load reports, naming the record expected.
+  const db::Tables& t = impl.tables();
+  const auto damage = [&](const storage::Table& table, bool sealed, std::size_t i, const char* bytes,
+                          const std::string& named) {
+    CAPTURE(named);
+    CAPTURE(sealed);
+    const std::string key = storage::encode_u64((*listed)[i].id);
+    // Unsealed bytes fail their seal; sealed ones are a record that does not decode.
+    const storage::Table handle = sealed ? table : table.with_seal(storage::SealMode::kNone);
+    REQUIRE(impl.env().write([&](storage::WriteTxn& w) { return w.put(handle, key, bytes); }).ok());
+    auto one = load_on(impl, 0, db::kLoadMinEntriesPerChunk);
+    REQUIRE_FALSE(one.ok());
+    CHECK(one.status().IsCorruption());
+    CHECK(one.status().ToString().find(named + std::to_string((*listed)[i].id) + ":") != std::string::npos);
+    for (int threads : {2, 3}) {
+      for (std::size_t min_chunk : {std::size_t{1}, std::size_t{5}}) {
+        CAPTURE(threads);
+        CAPTURE(min_chunk);
+        auto many = load_on(impl, threads, min_chunk);
+        REQUIRE_FALSE(many.ok());
+        CHECK(many.status().ToString() == one.status().ToString());
+      }
+    }
+  };
+  damage(t.embeddings, false, 19, "not a record", "embeddings/");
+  // An earlier embedding that does not decode comes first, also where it
+  // shares a chunk with 19 (whose seal that chunk checks first).
+  damage(t.embeddings, true, 17, "sealed junk", "embeddings/");
+  // A damaged clip record is reported before any embedding.
+  damage(t.clips, false, 21, "junk", "clips/");
+  damage(t.clips, true, 3, "sealed junk", "clips/");
 }
 
 }  // namespace

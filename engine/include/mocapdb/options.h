@@ -21,7 +21,8 @@ struct Options {
   // up to max_map_size. Cheap: the file is sparse until written.
   std::uint64_t initial_map_size = 256ull << 20;
   std::uint64_t max_map_size = 1ull << 40;
-  // Threads for import parsing, embedding and scans. 0 = hardware threads.
+  // Threads for import parsing, embedding, scans and loading the search
+  // state (decoding the clip and embedding records). 0 = hardware threads.
   int threads = 0;
   // Skip fsync on commit (tests and bulk loads only: a crash may lose the
   // last transactions, never corrupt older ones). Default false.
