@@ -371,6 +371,13 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
         const std::uint32_t pos = st.seq_of(idx.columns.ids[row]);
         return pos == SearchState::kNoSeq ? distance::kInfinity : cascade.endpoint_bound(idx.endpoints, row, pos);
       };
+    // The same bounds a block of rows at a time: the table holds each row's
+    // ERP sums, and a row without a sequence has a missing entry (+inf).
+    static_assert(index::QueryOptions::kRowBoundBlock == distance::EndpointTable::kLanes);
+    if (endpoints_usable && idx.endpoints.has_sums())
+      qo.row_lower_bounds_block = [&](std::size_t first, double* out) {
+        cascade.endpoint_bounds_block(idx.endpoints, first / distance::EndpointTable::kLanes, out);
+      };
     qo.batch_min_seconds = batch_min_seconds();
     if (workers.size() > 1) {
       qo.distance_batch = [&](std::span<const ClipId> clips, double abandon, std::span<double> out) {

@@ -257,17 +257,22 @@ bool same_params(const ParamsRec& a, const ParamsRec& b) {
 
 namespace {
 
-// The index rows' LB_Kim frames, in row order, from the state's sequences.
+// The index rows' LB_Kim frames and ERP sums, in row order, from the
+// state's sequences.
 distance::EndpointTable make_endpoint_table(const SearchState& s, const index::DriIndex& dri) {
-  distance::EndpointTable table(s.seqs.dims());
+  using distance::EndpointTable;
+  EndpointTable table(s.seqs.dims(), /*with_sums=*/true);
+  const std::size_t blocks = (dri.rows.size() + EndpointTable::kLanes - 1) / EndpointTable::kLanes;
   table.frames.reserve(dri.rows.size());
-  table.values.reserve(dri.rows.size() * distance::EndpointTable::kSlots * s.seqs.dims());
+  table.norms.reserve(dri.rows.size());
+  table.values.reserve(blocks * EndpointTable::kLanes * EndpointTable::kSlots * s.seqs.dims());
+  table.sums.reserve(blocks * EndpointTable::kLanes * s.seqs.dims());
   for (const index::ClipRow& row : dri.rows) {
     const std::uint32_t pos = s.seq_of(row.clip);
     if (pos == SearchState::kNoSeq)
       table.append_missing();
     else
-      table.append(s.seqs.view(pos));
+      table.append(s.seqs.view(pos), s.seqs.frame_sum(pos), s.seqs.norm_sum(pos));
   }
   return table;
 }

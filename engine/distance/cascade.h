@@ -42,6 +42,14 @@ class Cascade {
     return factor > 0 ? kim + factor * erp_bound(i) * (1.0 - 1e-12) : kim;
   }
 
+  // out[l] = endpoint_bound(table, block * kLanes + l, i) for the block's
+  // entries, bit for bit, where i is the entry's sequence and the table
+  // holds that sequence's ERP sums (+inf past the last entry): kLanes
+  // entries per vector operation (lb_kim_block_sq, erp_sums_bound_block).
+  // REQUIRES: table.has_sums() when the distance has an ERP term; out holds
+  // EndpointTable::kLanes doubles.
+  void endpoint_bounds_block(const EndpointTable& table, size_t block, double* out) const;
+
   // Hints the cache to load what the bounds read first for candidate i
   // (the set is larger than the caches; the bounds are memory bound).
   void prefetch(size_t i) const;

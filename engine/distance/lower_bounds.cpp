@@ -165,23 +165,9 @@ namespace {
 template <uint32_t kDims, typename BFrame>
 double lb_kim_fixed(SeqView a, uint32_t m, BFrame b_frame) {
   const uint32_t n = a.frames, d = kDims > 0 ? kDims : a.dims;
-  auto c = [&](uint32_t i, uint32_t j) {
+  return lb_kim_from_costs(n, m, [&](uint32_t i, uint32_t j) {
     return static_cast<double>(frame_sq_dist(a.data + static_cast<size_t>(i) * d, b_frame(j), d));
-  };
-  if (n == 1 && m == 1) return c(0, 0);
-  double lb = c(0, 0) + c(n - 1, m - 1);
-  if (n >= 4 && m >= 4) {
-    lb += std::min({c(1, 0), c(0, 1), c(1, 1)});
-    lb += std::min({c(n - 2, m - 1), c(n - 1, m - 2), c(n - 2, m - 2)});
-  }
-  return lb;
-}
-
-// Slot of frame j (one of 0, 1, m - 2, m - 1) in an EndpointTable entry.
-inline uint32_t endpoint_slot(uint32_t j, uint32_t m) {
-  if (j + 1 == m) return 3;
-  if (j + 2 == m) return 2;
-  return j;  // 0 or 1
+  });
 }
 
 }  // namespace
@@ -189,29 +175,6 @@ inline uint32_t endpoint_slot(uint32_t j, uint32_t m) {
 double lb_kim_sq(SeqView a, SeqView b) {
   return with_fixed_dims(a.dims, [&](auto dims) {
     return lb_kim_fixed<decltype(dims)::value>(a, b.frames, [&](uint32_t j) { return b.frame(j); });
-  });
-}
-
-void EndpointTable::append(SeqView s) {
-  frames.push_back(s.frames);
-  const uint32_t m = s.frames;
-  const uint32_t pick[kSlots] = {0, std::min(1u, m - 1), m >= 2 ? m - 2 : 0, m - 1};
-  for (uint32_t slot = 0; slot < kSlots; ++slot)
-    values.insert(values.end(), s.frame(pick[slot]), s.frame(pick[slot]) + dims);
-}
-
-void EndpointTable::append_missing() {
-  frames.push_back(0);
-  values.resize(values.size() + static_cast<size_t>(kSlots) * dims, 0.0f);
-}
-
-double lb_kim_sq(SeqView a, const EndpointTable& table, size_t entry) {
-  const uint32_t m = table.frames[entry];
-  if (m == 0) return kInfinity;
-  const float* base = table.values.data() + entry * EndpointTable::kSlots * table.dims;
-  return with_fixed_dims(a.dims, [&](auto dims) {
-    return lb_kim_fixed<decltype(dims)::value>(
-        a, m, [&](uint32_t j) { return base + static_cast<size_t>(endpoint_slot(j, m)) * table.dims; });
   });
 }
 

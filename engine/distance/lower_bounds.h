@@ -4,6 +4,7 @@
 // hold for any pair of lengths under the band rule of distance.h.
 #pragma once
 
+#include <algorithm>
 #include <vector>
 
 #include "engine/core/huge_page_allocator.h"
@@ -22,24 +23,71 @@ void envelope(SeqView s, uint32_t radius, float* upper, float* lower, Workspace&
 // are added too.
 double lb_kim_sq(SeqView a, SeqView b);
 
+// LB_Kim's sum from its cell costs c(i, j) (doubles; i a frame of the
+// n-frame query, j of the m-frame sequence, each among its first two and
+// last two frames): the one rule every form of the bound uses.
+template <typename Cost>
+double lb_kim_from_costs(uint32_t n, uint32_t m, Cost c) {
+  if (n == 1 && m == 1) return c(0, 0);
+  double lb = c(0, 0) + c(n - 1, m - 1);
+  if (n >= 4 && m >= 4) {
+    lb += std::min({c(1, 0), c(0, 1), c(1, 1)});
+    lb += std::min({c(n - 2, m - 1), c(n - 1, m - 2), c(n - 2, m - 2)});
+  }
+  return lb;
+}
+
 // The frames LB_Kim reads of many sequences (0, 1, m-2, m-1, clamped for
 // short ones), contiguous: a query bounds candidates from here without
-// touching their scattered sequences (one cache line or two per entry).
+// touching their scattered sequences. Entries are stored in blocks of
+// kLanes, value-major inside a block (value k of slot s of the block's
+// entries side by side), so that lb_kim_block_sq works on kLanes entries
+// per vector operation. With sums (append's second form), the table also
+// holds each entry's ERP frame sums the same way and its norm sum, for the
+// ERP term's bound of a whole block (erp_sums_bound_block). Lanes past the
+// last entry hold zeros. Implemented in endpoint_table.cpp.
 struct EndpointTable {
   static constexpr uint32_t kSlots = 4;
-  explicit EndpointTable(uint32_t dims_ = 1) : dims(dims_) {}
+  static constexpr uint32_t kLanes = 8;
+  // with_sums: entries carry ERP sums (append's second form).
+  explicit EndpointTable(uint32_t dims_ = 1, bool with_sums = false) : dims(dims_), with_sums_(with_sums) {}
   uint32_t dims;
   std::vector<uint32_t> frames;  // per entry: its sequence's frame count, 0 = no sequence
-  HugePageVector<float> values;  // per entry: kSlots x dims floats
+  HugePageVector<float> values;  // per block: kSlots x dims x kLanes floats
+  HugePageVector<float> sums;    // with sums, per block: dims x kLanes floats
+  std::vector<float> norms;      // with sums, per entry
   size_t size() const { return frames.size(); }
-  // REQUIRES: s.dims == dims.
+  size_t blocks() const { return (frames.size() + kLanes - 1) / kLanes; }
+  bool has_sums() const { return with_sums_; }
+  // Value k of slot `slot` (frame 0, 1, m-2 or m-1) of `entry`.
+  float value(size_t entry, uint32_t slot, uint32_t k) const {
+    return values[((entry / kLanes * kSlots + slot) * dims + k) * kLanes + entry % kLanes];
+  }
+  // REQUIRES: s.dims == dims; the first form in a table without sums, the
+  // second (frame_sum holds dims floats) in one with.
   void append(SeqView s);
+  void append(SeqView s, const float* frame_sum, float norm_sum);
   void append_missing();  // an entry without a sequence (bound: +inf)
+
+ private:
+  bool with_sums_;
+  void start_entry();  // room for one more entry (a new zeroed block when needed)
+  void put_frames(SeqView s);
 };
 
 // lb_kim_sq(a, b) for the entry's sequence b, bit for bit; +inf for a
 // missing entry. REQUIRES: a.dims == table.dims, entry < table.size().
 double lb_kim_sq(SeqView a, const EndpointTable& table, size_t entry);
+// out[l] = lb_kim_sq(a, table, block * kLanes + l) for the block's entries,
+// bit for bit (+inf past the last entry): the same float sums, kLanes
+// entries per vector operation. REQUIRES: a.dims == table.dims, block <
+// table.blocks(), out holds kLanes doubles.
+void lb_kim_block_sq(SeqView a, const EndpointTable& table, size_t block, double* out);
+// out[l] = erp_lower_bound of summary `a` (its dims frame sums and norm sum)
+// and entry block * kLanes + l, bit for bit with the entry's sums as the
+// set held them (0 past the last entry). REQUIRES: table.has_sums(),
+// a_sum holds table.dims floats, out holds kLanes doubles.
+void erp_sums_bound_block(const float* a_sum, float a_norm, const EndpointTable& table, size_t block, double* out);
 
 // Multivariate LB_Keogh of the rows of `x` against `y`'s envelope (built with
 // radius `y_radius`; upper/lower as in SeqSummary), with the band windows of

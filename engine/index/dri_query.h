@@ -119,6 +119,12 @@ struct QueryOptions {
   // candidate, whose visit it also orders; range: for every candidate whose
   // distance would be computed. No slack is applied to it.
   std::function<double(size_t row)> row_lower_bound;
+  // Optional, k-NN: row_lower_bound of rows [first, first + kRowBoundBlock)
+  // at once into out (for rows past the last, anything), bit for bit; used
+  // instead of it for the candidates of a block (a vector kernel over the
+  // compact table). first is a multiple of kRowBoundBlock.
+  static constexpr size_t kRowBoundBlock = 8;
+  std::function<void(size_t first, double* out)> row_lower_bounds_block;
   // Optional: evaluates several candidates at once (e.g. on several cores):
   // out[i] = dist(clips[i], abandon_above) for every i, in any order or
   // concurrently. Without it each distance is computed in turn. k-NN visits

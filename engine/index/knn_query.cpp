@@ -18,6 +18,7 @@
 // once, are applied at the distance no clip's score can be within the
 // radius beyond: min(radius + w max h, radius / (1 - w)).
 #include <algorithm>
+#include <cstdint>
 #include <chrono>
 #include <cmath>
 #include <functional>
@@ -110,7 +111,21 @@ class KnnSearch {
     // bound, sorted a chunk at a time (the visit usually stops well before
     // the end; a sorted run lets it prefetch the clips a few places ahead).
     const double r = radius_;
-    if (options_.row_lower_bound) {
+    if (options_.row_lower_bounds_block) {
+      // Candidates are in row order: each block's bounds are computed once.
+      constexpr size_t kB = QueryOptions::kRowBoundBlock;
+      for_parts(candidates_.size(), kPartCandidates, [&](size_t, size_t begin, size_t end) {
+        double bounds[kB];
+        size_t have = SIZE_MAX;
+        for (size_t i = begin; i < end; ++i) {
+          Candidate& c = candidates_[i];
+          if (c.lb > r) continue;
+          const size_t first = c.row / kB * kB;
+          if (first != have) options_.row_lower_bounds_block(have = first, bounds);
+          c.lb = std::max(c.lb, hub_score(bounds[c.row - first], offset(c.row), hub_weight_));
+        }
+      });
+    } else if (options_.row_lower_bound) {
       for_parts(candidates_.size(), kPartCandidates, [&](size_t, size_t begin, size_t end) {
         for (size_t i = begin; i < end; ++i) {
           Candidate& c = candidates_[i];

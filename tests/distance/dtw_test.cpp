@@ -191,6 +191,67 @@ TEST_CASE("LB_Kim from the endpoint table equals LB_Kim on the sequences, for ev
   }
 }
 
+TEST_CASE("LB_Kim and the ERP sums bound of a block of the endpoint table equal the per-entry ones, bit for bit") {
+  std::mt19937_64 rng(78);
+  std::uniform_int_distribution<uint32_t> len(1, 14);
+  std::uniform_real_distribution<float> sum(-40.0f, 40.0f);
+  for (uint32_t dims : {3u, 12u, 16u}) {
+    for (size_t entries : {1u, 7u, 8u, 9u, 61u}) {
+      CAPTURE(dims);
+      CAPTURE(entries);
+      std::vector<OwnedSeq> seqs;
+      std::vector<std::vector<float>> sums;
+      std::vector<float> norms;
+      EndpointTable table(dims, /*with_sums=*/true);
+      for (size_t i = 0; i < entries; ++i) {
+        if (i % 13 == 4) {  // a missing entry now and then
+          table.append_missing();
+          seqs.emplace_back();
+          sums.emplace_back();
+          norms.push_back(0.0f);
+          continue;
+        }
+        seqs.push_back(random_walk(rng, i < 6 ? static_cast<uint32_t>(i + 1) : len(rng), dims));
+        sums.emplace_back(dims);
+        for (float& v : sums.back()) v = sum(rng);
+        norms.push_back(std::fabs(sum(rng)));
+        table.append(seqs.back().view(), sums.back().data(), norms.back());
+      }
+      REQUIRE(table.size() == entries);
+      REQUIRE(table.blocks() == (entries + 7) / 8);
+      for (int t = 0; t < 12; ++t) {
+        const OwnedSeq q = random_walk(rng, t < 5 ? static_cast<uint32_t>(t + 1) : len(rng), dims);
+        std::vector<float> q_sum(dims);
+        for (float& v : q_sum) v = sum(rng);
+        const float q_norm = std::fabs(sum(rng));
+        SeqSummary qs;
+        qs.frame_sum = q_sum;
+        qs.norm_sum = q_norm;
+        for (size_t b = 0; b < table.blocks(); ++b) {
+          double kim[EndpointTable::kLanes], erp[EndpointTable::kLanes];
+          lb_kim_block_sq(q.view(), table, b, kim);
+          erp_sums_bound_block(q_sum.data(), q_norm, table, b, erp);
+          for (size_t l = 0; l < EndpointTable::kLanes; ++l) {
+            const size_t entry = b * EndpointTable::kLanes + l;
+            CAPTURE(entry);
+            if (entry >= entries) {
+              CHECK(kim[l] == kInfinity);
+              continue;
+            }
+            CHECK(kim[l] == lb_kim_sq(q.view(), table, entry));
+            if (seqs[entry].frames == 0) {
+              CHECK(kim[l] == kInfinity);
+              continue;
+            }
+            CHECK(kim[l] == lb_kim_sq(q.view(), seqs[entry].view()));
+            CHECK(erp[l] == erp_lower_bound(qs, sums[entry].data(), norms[entry]));
+          }
+        }
+      }
+    }
+  }
+}
+
 TEST_CASE("LB_Keogh per-row terms are a valid suffix bound for abandoning") {
   std::mt19937_64 rng(5);
   Workspace ws;

@@ -273,8 +273,11 @@ TEST_CASE("Cascade::endpoint_bound: LB_Kim from the table plus the ERP term's su
     const SequenceSet set = make_set(rng, 60, p, &keep);
     // The table in reverse order of the set: the bound takes the entry and
     // the set position separately.
-    EndpointTable table(kDims);
-    for (size_t i = set.size(); i-- > 0;) table.append(set.view(i));
+    EndpointTable table(kDims), with_sums(kDims, /*with_sums=*/true);
+    for (size_t i = set.size(); i-- > 0;) {
+      table.append(set.view(i));
+      with_sums.append(set.view(i), set.frame_sum(i), set.norm_sum(i));
+    }
     Workspace ws;
     size_t above_kim = 0, pairs = 0;
     for (int t = 0; t < 12; ++t) {
@@ -289,6 +292,10 @@ TEST_CASE("Cascade::endpoint_bound: LB_Kim from the table plus the ERP term's su
         CHECK(bound <= d);
         CHECK(bound >= kim);
         if (weight == 0) CHECK(bound == kim);
+        // A block of the table with sums: the same bound, bit for bit.
+        double block[EndpointTable::kLanes];
+        cascade.endpoint_bounds_block(with_sums, entry / EndpointTable::kLanes, block);
+        CHECK(block[entry % EndpointTable::kLanes] == bound);
         above_kim += bound > kim * (1 + 1e-3);
         ++pairs;
       }
