@@ -97,8 +97,11 @@ mocapdb_module(index    engine/index mocapdb_distance)
 set_source_files_properties(engine/index/ref_columns.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 # Subsequence search's box bounds must not round above the DP's frame costs.
 set_source_files_properties(engine/distance/subsequence.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
-# The endpoint table's block bounds equal its per-entry ones bit for bit.
-set_source_files_properties(engine/distance/endpoint_table.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+# The endpoint table's block bounds equal the per-entry ones (lower_bounds.cpp,
+# Cascade::endpoint_bound in cascade.cpp) bit for bit, also under
+# MOCAPDB_NATIVE: no FMA contraction in any of the three.
+set_source_files_properties(engine/distance/endpoint_table.cpp engine/distance/lower_bounds.cpp
+                            engine/distance/cascade.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 mocapdb_module(db       engine/db   mocapdb_storage mocapdb_features mocapdb_embed mocapdb_index nlohmann_json::nlohmann_json)
 
 # The installed library: one shared libmocapdb built from the modules.

@@ -127,8 +127,9 @@ struct SearchState {
 // one), the clip and embedding records are decoded on them, a contiguous
 // range of keys each (the transaction stays on the caller's thread; the
 // workers read the snapshot's pages while it waits); the result, and the
-// error reported for a damaged record (the first in key order, clip records
-// before embeddings), are those of a load on one thread. A table of fewer
+// error reported for damage (what a pass in key order meets first: clip
+// records, a bad key of the clip table, embedding records, a bad key of the
+// embedding table), are those of a load on one thread. A table of fewer
 // than 2 x min_entries_per_chunk entries is decoded on one worker (handing
 // a chunk to a helper costs tens of microseconds, 256 records a millisecond
 // or more; tests pass 1).

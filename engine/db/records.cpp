@@ -364,5 +364,9 @@ Result<FramesRec> peek_embedding(std::string_view bytes, std::string_view contex
   MOCAPDB_RETURN_IF_ERROR(embedding_impl(bytes, context, false, f, nullptr));
   return f;
 }
+Status peek_embedding_into(std::string_view bytes, std::string_view context, FramesRec& out,
+                           std::vector<std::uint64_t>& align_scratch) {
+  return embedding_impl(bytes, context, false, out, &align_scratch);
+}
 
 }  // namespace mocapdb::db

@@ -94,6 +94,9 @@ Status decode_embedding_into(std::string_view bytes, std::string_view context, F
                              std::vector<std::uint64_t>& align_scratch);
 // Header fields only (no blob decode): for verify/stats.
 Result<FramesRec> peek_embedding(std::string_view bytes, std::string_view context);
+// The same into `out`, with decode_embedding_into's alignment scratch.
+Status peek_embedding_into(std::string_view bytes, std::string_view context, FramesRec& out,
+                           std::vector<std::uint64_t>& align_scratch);
 
 // Byte transposition of 8-byte values (all first bytes, then all second
 // bytes, ...): makes float64 channel data compress ~2x better with zstd.

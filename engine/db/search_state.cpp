@@ -33,7 +33,9 @@ struct StoredEntry {
 };
 
 // Every entry of `table`, its seal left for the decoding worker to check
-// (unseal_entry: the check a sealed cursor makes).
+// (unseal_entry: the check a sealed cursor makes). On an error (a bad key,
+// a cursor error) `out` keeps the entries before it: a sequential pass
+// would have decoded those first, so their errors are reported first.
 Status collect_entries(const storage::ReadTxn& txn, const storage::Table& table, std::vector<StoredEntry>& out) {
   // Sized up front by the table's entry count. A hint only, capped: the
   // count is read from the file (LMDB's page), and a damaged one must not
@@ -130,11 +132,12 @@ Status merge_clip_chunks(const std::vector<StoredEntry>& entries, std::vector<Cl
 Status load_clips(const storage::ReadTxn& txn, const Tables& t, SearchState& s, std::vector<ClipId>* ids,
                   RoundWorkers* workers, std::size_t min_entries_per_chunk) {
   std::vector<StoredEntry> entries;
-  MOCAPDB_RETURN_IF_ERROR(collect_entries(txn, t.clips, entries));
+  const Status read = collect_entries(txn, t.clips, entries);
   auto chunks = plan_chunks<ClipChunk>(entries.size(), workers, min_entries_per_chunk);
   run_items(workers, chunks.size(),
             [&](std::size_t item, std::size_t) { decode_clip_chunk(entries, t.clips, chunks[item]); });
-  return merge_clip_chunks(entries, chunks, s, ids);
+  MOCAPDB_RETURN_IF_ERROR(merge_clip_chunks(entries, chunks, s, ids));
+  return read;
 }
 
 // Buffers one loop over embedding records reuses for every record.
@@ -191,14 +194,15 @@ struct EmbeddingChunk : Chunk {
   std::vector<EmbeddedFields> added;  // one per sequence of seqs
 };
 
-// Floats of the room reserved in one go for a chunk's sequences (1 GiB):
-// beyond it the set grows by blocks as usual. The frame counts it is sized
-// by are read before the records are checked, so a damaged one must not
-// turn into a huge reservation.
+// Floats of the room a load reserves in one go for its sequences, all
+// chunks together (1 GiB): beyond it the sets grow by blocks as usual. The
+// frame counts it is sized by are read before the records are checked, so
+// a damaged one must not turn into a huge reservation.
 constexpr std::size_t kMaxReservedFloats = std::size_t{1} << 28;
 
+// `chunks`: how many share kMaxReservedFloats.
 void decode_embedding_chunk(const SearchState& s, const std::vector<StoredEntry>& entries, const storage::Table& table,
-                            const distance::DistanceParams& dparams, EmbeddingScratch& scratch,
+                            const distance::DistanceParams& dparams, std::size_t chunks, EmbeddingScratch& scratch,
                             EmbeddingChunk& chunk) {
   const std::uint32_t dims = s.model->dims();
   chunk.seqs = distance::SequenceSet(dims);
@@ -217,10 +221,12 @@ void decode_embedding_chunk(const SearchState& s, const std::vector<StoredEntry>
       break;
     }
     payloads.push_back(*payload);
-    if (auto head = peek_embedding(*payload, {}); head.ok() && head->model_version == s.state.model_version)
-      frames += head->frames;
+    FramesRec& head = scratch.record;
+    if (peek_embedding_into(*payload, {}, head, scratch.aligned).ok() && head.model_version == s.state.model_version &&
+        head.dims == dims)
+      frames += head.frames;
   }
-  const std::size_t cap = kMaxReservedFloats / (3 * static_cast<std::size_t>(dims));
+  const std::size_t cap = kMaxReservedFloats / std::max<std::size_t>(1, chunks) / (3 * static_cast<std::size_t>(dims));
   chunk.seqs.reserve(payloads.size(), std::min(frames, cap));
   chunk.added.reserve(payloads.size());
   for (std::size_t i = 0; i < payloads.size(); ++i) {
@@ -358,9 +364,13 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
   MOCAPDB_RETURN_IF_ERROR(load_params(txn, t, s->params));
   // Both tables' entries are read here, decoded on the workers (the
   // embeddings' chunks first: they are the larger share), merged in key order.
+  // Errors in the order a sequential pass meets them: clip records, the
+  // clip table's own (a bad key: the embeddings are then not read),
+  // embedding records, the embedding table's own.
   std::vector<StoredEntry> clip_entries, embedding_entries;
-  MOCAPDB_RETURN_IF_ERROR(collect_entries(txn, t.clips, clip_entries));
-  if (s->model) MOCAPDB_RETURN_IF_ERROR(collect_entries(txn, t.embeddings, embedding_entries));
+  const Status clips_read = collect_entries(txn, t.clips, clip_entries);
+  Status embeddings_read;
+  if (s->model && clips_read.ok()) embeddings_read = collect_entries(txn, t.embeddings, embedding_entries);
   auto clip_chunks = plan_chunks<ClipChunk>(clip_entries.size(), workers, min_entries_per_chunk);
   std::vector<EmbeddingChunk> embedding_chunks;
   if (s->model)
@@ -369,13 +379,16 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
   std::vector<EmbeddingScratch> scratch(workers ? workers->size() : 1);
   run_items(workers, embedding_chunks.size() + clip_chunks.size(), [&](std::size_t item, std::size_t worker) {
     if (item < embedding_chunks.size())
-      decode_embedding_chunk(*s, embedding_entries, t.embeddings, dparams, scratch[worker], embedding_chunks[item]);
+      decode_embedding_chunk(*s, embedding_entries, t.embeddings, dparams, embedding_chunks.size(), scratch[worker],
+                             embedding_chunks[item]);
     else
       decode_clip_chunk(clip_entries, t.clips, clip_chunks[item - embedding_chunks.size()]);
   });
   MOCAPDB_RETURN_IF_ERROR(merge_clip_chunks(clip_entries, clip_chunks, *s, nullptr));
+  MOCAPDB_RETURN_IF_ERROR(clips_read);
   if (!s->model) return std::shared_ptr<const SearchState>(std::move(s));
   MOCAPDB_RETURN_IF_ERROR(merge_embedding_chunks(embedding_chunks, *s));
+  MOCAPDB_RETURN_IF_ERROR(embeddings_read);
   if (state.index_version != 0) {
     IndexState idx;
     MOCAPDB_RETURN_IF_ERROR(load_index_full(txn, t, idx));

@@ -1,7 +1,6 @@
 #include "engine/distance/cascade.h"
 
 #include <algorithm>
-#include <cassert>
 #include <cmath>
 
 #include "engine/distance/dtw.h"
@@ -26,16 +25,21 @@ double Cascade::erp_bound(size_t i) const {
                                                     : 0.0;
 }
 
+double Cascade::endpoint_bound(const EndpointTable& table, size_t entry, size_t i) const {
+  const double kim = std::sqrt(lb_kim_sq(q_, table, entry)) * (1 - 1e-6);
+  const double factor = params_.erp_factor();
+  return factor > 0 ? kim + factor * erp_bound(i) * (1.0 - 1e-12) : kim;
+}
+
 void Cascade::endpoint_bounds_block(const EndpointTable& table, size_t block, double* out) const {
   constexpr uint32_t kLanes = EndpointTable::kLanes;
   double kim[kLanes], erp[kLanes] = {};
   lb_kim_block_sq(q_, table, block, kim);
   const double factor = params_.erp_factor();
-  // As erp_bound(i): 0 when the query has no sums of the set's dims.
-  if (factor > 0 && q_summary_.frame_sum.size() == set_.dims()) {
-    assert(table.has_sums());
+  // As erp_bound(i): 0 when the query has no sums of the set's dims (and
+  // when the table has none).
+  if (factor > 0 && q_summary_.frame_sum.size() == set_.dims() && table.has_sums())
     erp_sums_bound_block(q_summary_.frame_sum.data(), q_summary_.norm_sum, table, block, erp);
-  }
   for (uint32_t l = 0; l < kLanes; ++l) {
     const double bound = std::sqrt(kim[l]) * (1 - 1e-6);
     out[l] = factor > 0 ? bound + factor * erp[l] * (1.0 - 1e-12) : bound;

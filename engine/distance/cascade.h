@@ -36,17 +36,14 @@ class Cascade {
   // frames. The LB_Kim part is shrunk by 1e-6 for the DTW's own summation
   // order (and FMA contraction in a -march=native build) against this
   // float-cost sum, the ERP part as evaluate() shrinks it.
-  double endpoint_bound(const EndpointTable& table, size_t entry, size_t i) const {
-    const double kim = std::sqrt(lb_kim_sq(q_, table, entry)) * (1 - 1e-6);
-    const double factor = params_.erp_factor();
-    return factor > 0 ? kim + factor * erp_bound(i) * (1.0 - 1e-12) : kim;
-  }
+  double endpoint_bound(const EndpointTable& table, size_t entry, size_t i) const;
 
   // out[l] = endpoint_bound(table, block * kLanes + l, i) for the block's
   // entries, bit for bit, where i is the entry's sequence and the table
   // holds that sequence's ERP sums (+inf past the last entry): kLanes
   // entries per vector operation (lb_kim_block_sq, erp_sums_bound_block).
-  // REQUIRES: table.has_sums() when the distance has an ERP term; out holds
+  // A table without sums leaves the ERP term's share out (LB_Kim alone:
+  // still a bound, not the same value). REQUIRES: out holds
   // EndpointTable::kLanes doubles.
   void endpoint_bounds_block(const EndpointTable& table, size_t block, double* out) const;
 

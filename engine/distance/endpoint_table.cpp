@@ -4,8 +4,9 @@
 //
 // Bit for bit: every per-entry sum here is the scalar one's, term for term
 // in the same order (a lane per entry, the loop over dimensions outside),
-// and the file is compiled without FMA contraction (CMakeLists.txt) so that
-// no build fuses the vector and the scalar forms differently.
+// and this file, lower_bounds.cpp and cascade.cpp are compiled without FMA
+// contraction (CMakeLists.txt), so that no build fuses the vector and the
+// scalar forms differently.
 #include <algorithm>
 #include <cassert>
 #include <cmath>
@@ -171,6 +172,10 @@ void lb_kim_block_sq(SeqView a, const EndpointTable& table, size_t block, double
 void erp_sums_bound_block(const float* a_sum, float a_norm, const EndpointTable& table, size_t block, double* out) {
   const size_t first = block * kLanes;
   const size_t count = std::min<size_t>(kLanes, table.size() - first);
+  if (!table.has_sums()) {  // REQUIRES broken: a defined answer (no term), not a read past the sums
+    std::fill(out, out + kLanes, 0.0);
+    return;
+  }
   const uint32_t d = table.dims;
   const float* base = table.sums.data() + block * d * kLanes;
   double diff_sq[kLanes] = {}, magnitude[kLanes] = {};

@@ -70,6 +70,9 @@ void check_same_index(const db::SearchState& a, const db::SearchState& b) {
   CHECK(x.endpoints.dims == y.endpoints.dims);
   CHECK(x.endpoints.frames == y.endpoints.frames);
   CHECK(x.endpoints.values == y.endpoints.values);
+  CHECK(x.endpoints.has_sums() == y.endpoints.has_sums());
+  CHECK(x.endpoints.sums == y.endpoints.sums);
+  CHECK(x.endpoints.norms == y.endpoints.norms);
   CHECK(x.endpoints.size() == x.dri.rows.size());
   CHECK(x.query_frames_lo == y.query_frames_lo);
   CHECK(x.query_frames_hi == y.query_frames_hi);
@@ -290,21 +293,26 @@ TEST_CASE("a load on several workers equals a load on one thread, and reports th
     CHECK((*derived)->clips.at((*listed)[5].id).tags.at("take") == "x");
   }
 
-  // Damaged records, in several chunks: each time, the error a one-thread
-  // load reports, naming the record expected.
+  // Damage, step by step, in several chunks: each time a load on workers
+  // reports the error a one-thread load does, and it names what a pass in
+  // key order meets first (clip records, then a bad key of the clip table,
+  // then embedding records, then a bad key of the embedding table).
   const db::Tables& t = impl.tables();
-  const auto damage = [&](const storage::Table& table, bool sealed, std::size_t i, const char* bytes,
-                          const std::string& named) {
-    CAPTURE(named);
-    CAPTURE(sealed);
-    const std::string key = storage::encode_u64((*listed)[i].id);
+  const auto id_key = [&](std::size_t i) { return storage::encode_u64((*listed)[i].id); };
+  const auto named = [&](const char* table, std::size_t i) {
+    return std::string(table) + "/" + std::to_string((*listed)[i].id) + ":";
+  };
+  const std::string bad_key = "\x01";  // one byte: sorts after every 8-byte id key, fails to decode
+  const auto damage = [&](const storage::Table& table, bool sealed, const std::string& key, const char* bytes,
+                          const std::string& expect) {
+    CAPTURE(expect);
     // Unsealed bytes fail their seal; sealed ones are a record that does not decode.
     const storage::Table handle = sealed ? table : table.with_seal(storage::SealMode::kNone);
     REQUIRE(impl.env().write([&](storage::WriteTxn& w) { return w.put(handle, key, bytes); }).ok());
     auto one = load_on(impl, 0, db::kLoadMinEntriesPerChunk);
     REQUIRE_FALSE(one.ok());
     CHECK(one.status().IsCorruption());
-    CHECK(one.status().ToString().find(named + std::to_string((*listed)[i].id) + ":") != std::string::npos);
+    CHECK_MESSAGE(one.status().ToString().find(expect) != std::string::npos, one.status().ToString());
     for (int threads : {2, 3}) {
       for (std::size_t min_chunk : {std::size_t{1}, std::size_t{5}}) {
         CAPTURE(threads);
@@ -315,13 +323,16 @@ TEST_CASE("a load on several workers equals a load on one thread, and reports th
       }
     }
   };
-  damage(t.embeddings, false, 19, "not a record", "embeddings/");
-  // An earlier embedding that does not decode comes first, also where it
-  // shares a chunk with 19 (whose seal that chunk checks first).
-  damage(t.embeddings, true, 17, "sealed junk", "embeddings/");
-  // A damaged clip record is reported before any embedding.
-  damage(t.clips, false, 21, "junk", "clips/");
-  damage(t.clips, true, 3, "sealed junk", "clips/");
+  damage(t.embeddings, false, id_key(19), "not a record", named("embeddings", 19));
+  // In another chunk than 19's on 2 or 3 workers, and first in key order.
+  damage(t.embeddings, true, id_key(2), "sealed junk", named("embeddings", 2));
+  // A bad key after them does not come first.
+  damage(t.embeddings, false, bad_key, "x", named("embeddings", 2));
+  // The clip table's bad key comes before every embedding.
+  damage(t.clips, false, bad_key, "x", "clips: bad key");
+  // A damaged clip record comes before the clip table's bad key.
+  damage(t.clips, false, id_key(21), "junk", named("clips", 21));
+  damage(t.clips, true, id_key(3), "sealed junk", named("clips", 3));
 }
 
 }  // namespace

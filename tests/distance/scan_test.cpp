@@ -261,6 +261,50 @@ TEST_CASE("kKeogh skips LB_Kim: it prunes a subset of what kKimKeogh prunes, and
   CHECK(without.distances_computed > with_kim.distances_computed);
 }
 
+TEST_CASE("Cascade::endpoint_bounds_block equals endpoint_bound with missing entries and short queries; without sums it is LB_Kim") {
+  std::mt19937_64 rng(31);
+  DistanceParams p;
+  p.band = 0.1;
+  p.erp_weight = 0.5;
+  p.erp_scale = 0.3;
+  std::vector<OwnedSeq> keep;
+  const SequenceSet set = make_set(rng, 21, p, &keep);
+  // Entry e holds set position e - e / 5 - 1 ... every fifth entry (0, 5, ...) is missing.
+  EndpointTable with_sums(kDims, /*with_sums=*/true), without(kDims);
+  std::vector<size_t> pos_of_entry;
+  for (size_t i = 0; i < set.size(); ++i) {
+    if (with_sums.size() % 5 == 0) {
+      with_sums.append_missing();
+      without.append_missing();
+      pos_of_entry.push_back(SIZE_MAX);
+    }
+    with_sums.append(set.view(i), set.frame_sum(i), set.norm_sum(i));
+    without.append(set.view(i));
+    pos_of_entry.push_back(i);
+  }
+  for (uint32_t frames : {1u, 2u, 3u, 4u, 5u, 17u}) {
+    CAPTURE(frames);
+    const OwnedSeq q = random_walk(rng, frames, kDims);
+    const Cascade cascade(set, q.view(), p, BoundCascade::kKeogh);
+    for (size_t b = 0; b < with_sums.blocks(); ++b) {
+      double block[EndpointTable::kLanes], kim_only[EndpointTable::kLanes];
+      cascade.endpoint_bounds_block(with_sums, b, block);
+      cascade.endpoint_bounds_block(without, b, kim_only);
+      for (size_t l = 0; l < EndpointTable::kLanes; ++l) {
+        const size_t entry = b * EndpointTable::kLanes + l;
+        CAPTURE(entry);
+        if (entry >= with_sums.size() || pos_of_entry[entry] == SIZE_MAX) {
+          CHECK(block[l] == kInfinity);
+          CHECK(kim_only[l] == kInfinity);
+          continue;
+        }
+        CHECK(block[l] == cascade.endpoint_bound(with_sums, entry, pos_of_entry[entry]));
+        CHECK(kim_only[l] == std::sqrt(lb_kim_sq(q.view(), set.view(pos_of_entry[entry]))) * (1 - 1e-6));
+      }
+    }
+  }
+}
+
 TEST_CASE("Cascade::endpoint_bound: LB_Kim from the table plus the ERP term's sums bound, never above the distance") {
   std::mt19937_64 rng(29);
   for (const double weight : {0.0, 0.5, 2.0}) {
