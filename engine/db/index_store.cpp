@@ -258,7 +258,7 @@ Status load_set(const storage::ReadTxn& txn, storage::Table table, std::string_v
 
 }  // namespace
 
-Status load_index_full(const storage::ReadTxn& txn, const Tables& t, IndexState& out) {
+Status load_index_rows(const storage::ReadTxn& txn, const Tables& t, IndexState& out) {
   MOCAPDB_RETURN_IF_ERROR(load_index_header(txn, t, out));
   const std::size_t m = out.dri.references.size();
   auto c = txn.cursor(t.refdist);
@@ -273,10 +273,26 @@ Status load_index_full(const storage::ReadTxn& txn, const Tables& t, IndexState&
     if (version != out.version) continue;  // stale rows never answer queries (verify reports them)
     out.dri.rows.push_back(std::move(row));
   }
-  MOCAPDB_RETURN_IF_ERROR(c.status());
+  return c.status();
+}
+
+Status load_index_full(const storage::ReadTxn& txn, const Tables& t, IndexState& out) {
+  MOCAPDB_RETURN_IF_ERROR(load_index_rows(txn, t, out));
   MOCAPDB_RETURN_IF_ERROR(load_set(txn, t.far, "far", out.dri.far));
   MOCAPDB_RETURN_IF_ERROR(load_set(txn, t.near, "near", out.dri.near));
   return Status::OK();
+}
+
+void derive_sets(index::DriIndex& dri) {
+  const std::size_t m = dri.references.size();
+  dri.far.assign(m, {});
+  dri.near.assign(m, {});
+  for (const index::ClipRow& row : dri.rows) {
+    for (std::size_t j = 0; j < m; ++j) {
+      if (index::in_far(dri.references[j], row.ref_dist[j])) dri.far[j].push_back(row.clip);
+      if (index::in_near(dri.references[j], row.ref_dist[j])) dri.near[j].push_back(row.clip);
+    }
+  }
 }
 
 Status index_insert_row(storage::WriteTxn& txn, const Tables& t, const IndexState& s, const index::ClipRow& row) {

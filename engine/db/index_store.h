@@ -78,8 +78,16 @@ Status decode_refseq(std::string_view bytes, std::string_view context, RefSeq& o
 
 // Loads index/"current" and every refseq. NotFound when there is no index.
 Status load_index_header(const storage::ReadTxn& txn, const Tables& t, IndexState& out);
-// Also loads every refdist row and the FAR/NEAR sets into out.dri.
+// Also loads every refdist row of the current index version into out.dri.rows.
+Status load_index_rows(const storage::ReadTxn& txn, const Tables& t, IndexState& out);
+// Also loads the stored FAR/NEAR sets into out.dri (verify compares them
+// with derive_sets').
 Status load_index_full(const storage::ReadTxn& txn, const Tables& t, IndexState& out);
+// dri.far / dri.near from the rows (in row order) and the references'
+// mu +- omega: the invariant every stored set keeps. What a search state
+// queries with: the rows are sealed records, the DUPSORT sets are not, and
+// at 50 000 clips reading 1.3 million set entries cost more than this pass.
+void derive_sets(index::DriIndex& dri);
 // Replaces the whole stored index by `s` (rows/far/near from s.dri).
 Status write_index(storage::WriteTxn& txn, const Tables& t, const IndexState& s);
 // Adds one clip (row + FAR/NEAR membership) / removes it.

@@ -391,7 +391,8 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
   MOCAPDB_RETURN_IF_ERROR(embeddings_read);
   if (state.index_version != 0) {
     IndexState idx;
-    MOCAPDB_RETURN_IF_ERROR(load_index_full(txn, t, idx));
+    MOCAPDB_RETURN_IF_ERROR(load_index_rows(txn, t, idx));
+    derive_sets(idx.dri);
     if (idx.model_version == state.model_version) {
       idx.columns = index::make_ref_columns(idx.dri);
       idx.endpoints = make_endpoint_table(*s, idx.dri);
@@ -431,14 +432,7 @@ Status refresh_index(const storage::ReadTxn& txn, const Tables& t, const IndexSt
     MOCAPDB_RETURN_IF_ERROR(decode_refrow(*v, m, "refdist/" + std::to_string(id), &version, row));
     if (version == idx.version) idx.dri.rows.push_back(std::move(row));
   }
-  idx.dri.far.assign(m, {});
-  idx.dri.near.assign(m, {});
-  for (const index::ClipRow& row : idx.dri.rows) {
-    for (std::size_t j = 0; j < m; ++j) {
-      if (index::in_far(idx.dri.references[j], row.ref_dist[j])) idx.dri.far[j].push_back(row.clip);
-      if (index::in_near(idx.dri.references[j], row.ref_dist[j])) idx.dri.near[j].push_back(row.clip);
-    }
-  }
+  derive_sets(idx.dri);
   idx.columns = index::make_ref_columns(idx.dri);
   idx.endpoints = make_endpoint_table(s, idx.dri);
   idx.hub_by_seq = make_hub_by_seq(s, idx.dri, idx.columns);

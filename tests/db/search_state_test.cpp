@@ -127,6 +127,16 @@ std::pair<std::shared_ptr<const db::SearchState>, std::shared_ptr<const db::Sear
   const auto [state, model] = state_and_model(impl, *txn);
   auto full = db::load_search_state(*txn, impl.tables(), state, model);
   REQUIRE_MESSAGE(full.ok(), full.status().ToString());
+  // The sets a load derives from the rows are the stored ones.
+  if ((*full)->index) {
+    db::IndexState stored;
+    REQUIRE(db::load_index_full(*txn, impl.tables(), stored).ok());
+    CHECK(stored.dri.far == (*full)->index->dri.far);
+    CHECK(stored.dri.near == (*full)->index->dri.near);
+    std::size_t members = 0;
+    for (const auto& set : stored.dri.near) members += set.size();
+    CHECK(members > 0);
+  }
   return {*cached, *full};
 }
 
