@@ -276,11 +276,17 @@ Status load_index_rows(const storage::ReadTxn& txn, const Tables& t, IndexState&
   return c.status();
 }
 
+Status load_index_sets(const storage::ReadTxn& txn, const Tables& t, IndexState& out) {
+  const std::size_t m = out.dri.references.size();
+  out.dri.far.assign(m, {});
+  out.dri.near.assign(m, {});
+  MOCAPDB_RETURN_IF_ERROR(load_set(txn, t.far, "far", out.dri.far));
+  return load_set(txn, t.near, "near", out.dri.near);
+}
+
 Status load_index_full(const storage::ReadTxn& txn, const Tables& t, IndexState& out) {
   MOCAPDB_RETURN_IF_ERROR(load_index_rows(txn, t, out));
-  MOCAPDB_RETURN_IF_ERROR(load_set(txn, t.far, "far", out.dri.far));
-  MOCAPDB_RETURN_IF_ERROR(load_set(txn, t.near, "near", out.dri.near));
-  return Status::OK();
+  return load_index_sets(txn, t, out);
 }
 
 void derive_sets(index::DriIndex& dri) {

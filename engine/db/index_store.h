@@ -2,7 +2,8 @@
 //   index/"current"  IndexRecord: parameters, references (mu, omega, benefit,
 //                    active), sample queries with their reference distances
 //   refdist/<clip>   RefRowRecord: the clip's M reference distances and M_s
-//   far/<ref>, near/<ref>  DUPSORT sets of clip ids
+//   far/<ref>, near/<ref>  DUPSORT sets of clip ids (written with every row
+//                    and checked by verify; queries derive them from the rows)
 //   refseq/<ref>     the reference's embedded sequence (kept while in use,
 //                    even after its clip is removed)
 // and the in-memory search state the query paths run on.
@@ -80,13 +81,16 @@ Status decode_refseq(std::string_view bytes, std::string_view context, RefSeq& o
 Status load_index_header(const storage::ReadTxn& txn, const Tables& t, IndexState& out);
 // Also loads every refdist row of the current index version into out.dri.rows.
 Status load_index_rows(const storage::ReadTxn& txn, const Tables& t, IndexState& out);
-// Also loads the stored FAR/NEAR sets into out.dri (verify compares them
-// with derive_sets').
+// The stored FAR/NEAR sets into out.dri.far / near (REQUIRES: the header
+// loaded). Read by verify only, which checks each row's membership
+// against them; queries use derive_sets.
+Status load_index_sets(const storage::ReadTxn& txn, const Tables& t, IndexState& out);
+// load_index_rows, then load_index_sets.
 Status load_index_full(const storage::ReadTxn& txn, const Tables& t, IndexState& out);
-// dri.far / dri.near from the rows (in row order) and the references'
-// mu +- omega: the invariant every stored set keeps. What a search state
-// queries with: the rows are sealed records, the DUPSORT sets are not, and
-// at 50 000 clips reading 1.3 million set entries cost more than this pass.
+// dri.far / dri.near from the rows (in row order, ascending clip id) and
+// the references' mu +- omega: the invariant every stored set keeps. What a
+// search state queries with: the rows are sealed records, the DUPSORT sets
+// are not, and at 50 000 clips they hold 1.3 million entries to read.
 void derive_sets(index::DriIndex& dri);
 // Replaces the whole stored index by `s` (rows/far/near from s.dri).
 Status write_index(storage::WriteTxn& txn, const Tables& t, const IndexState& s);

@@ -392,8 +392,8 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
   if (state.index_version != 0) {
     IndexState idx;
     MOCAPDB_RETURN_IF_ERROR(load_index_rows(txn, t, idx));
-    derive_sets(idx.dri);
     if (idx.model_version == state.model_version) {
+      derive_sets(idx.dri);
       idx.columns = index::make_ref_columns(idx.dri);
       idx.endpoints = make_endpoint_table(*s, idx.dri);
       idx.hub_by_seq = make_hub_by_seq(*s, idx.dri, idx.columns);

@@ -222,7 +222,8 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   // Index.
   if (state->index_version) {
     IndexState idx;
-    Status s = load_index_full(*txn, tt, idx);
+    // The rows first: damaged stored sets (checked last) leave the row checks done.
+    Status s = load_index_rows(*txn, tt, idx);
     report.records_checked += idx.refs.size() + 1;
     if (!s.ok()) {
       ck.problem("index: " + s.ToString());
@@ -247,7 +248,9 @@ Result<VerifyReport> DatabaseImpl::verify() const {
       if (idx.model_version == state->model_version)
         for (const auto& [id, c] : clips)
           if (!rows.count(id)) ck.problem("refdist/" + std::to_string(id) + ": clip missing from the index");
-      for (std::size_t j = 0; j < idx.dri.references.size(); ++j) {
+      const Status sets = load_index_sets(*txn, tt, idx);
+      if (!sets.ok()) ck.problem("index: " + sets.ToString());
+      for (std::size_t j = 0; sets.ok() && j < idx.dri.references.size(); ++j) {
         const auto& ref = idx.dri.references[j];
         std::set<ClipId> far(idx.dri.far[j].begin(), idx.dri.far[j].end());
         std::set<ClipId> near(idx.dri.near[j].begin(), idx.dri.near[j].end());

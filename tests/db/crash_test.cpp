@@ -452,7 +452,9 @@ TEST_CASE("crash: verify names every kind of half-inserted clip") {
       }
       return Status::OK();
     });
-    p.expect_problem("far");  // the index refuses to load: "index: Corruption: far: bad entry"
+    p.expect_problem("far");  // the stored sets fail to load: "index: Corruption: far: bad entry"
+    // ...after the row checks, which still run: the row deleted is named.
+    p.expect_problem("refdist/" + std::to_string(p.victim) + ": clip missing from the index");
   }
   SUBCASE("an index row whose stored reference distance changed") {
     Planted p;

@@ -133,9 +133,11 @@ std::pair<std::shared_ptr<const db::SearchState>, std::shared_ptr<const db::Sear
     REQUIRE(db::load_index_full(*txn, impl.tables(), stored).ok());
     CHECK(stored.dri.far == (*full)->index->dri.far);
     CHECK(stored.dri.near == (*full)->index->dri.near);
-    std::size_t members = 0;
-    for (const auto& set : stored.dri.near) members += set.size();
-    CHECK(members > 0);
+    std::size_t far = 0, near = 0;
+    for (const auto& set : stored.dri.far) far += set.size();
+    for (const auto& set : stored.dri.near) near += set.size();
+    CHECK(far > 0);
+    CHECK(near > 0);
   }
   return {*cached, *full};
 }
