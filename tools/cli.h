@@ -71,7 +71,7 @@ class Progress {
 };
 
 // Command registration, one function per command group.
-void add_admin_commands(CLI::App& app);   // init, ls, show, stats, export, dump, verify, rm, tag, compact
+void add_admin_commands(CLI::App& app);   // init, ls, show, stats, export, dump, verify, rm, tag, compact, upgrade, salvage
 void add_import_command(CLI::App& app);
 void add_build_command(CLI::App& app);
 void add_query_commands(CLI::App& app);   // query, eval

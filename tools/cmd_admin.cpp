@@ -1,4 +1,4 @@
-// init, ls, show, stats, export, dump, verify, rm, tag, compact, upgrade.
+// init, ls, show, stats, export, dump, verify, rm, tag, compact, upgrade, salvage.
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -18,6 +18,7 @@ struct AdminArgs {
   std::string table;
   bool raw = false, stat = false;
   std::string key, value;
+  bool no_model = false;
 };
 
 Options read_only_options() {
@@ -274,6 +275,42 @@ void cmd_compact(const AdminArgs& a) {
     std::printf("compacted copy %s: %.1f MB (source %.1f MB)\n", a.out.c_str(), after / 1e6, before / 1e6);
 }
 
+// Exit 3 (as verify) when a clip was lost or a record is damaged; the copy
+// is written either way.
+void cmd_salvage(const AdminArgs& a) {
+  SalvageOptions options;
+  options.keep_model = !a.no_model;
+  auto r = take(salvage_database(a.db, a.out, options), "salvage");
+  if (a.json_out) {
+    json lost = json::array();
+    for (const auto& l : r.lost) lost.push_back(json{{"id", l.id}, {"name", l.name}, {"problem", l.problem}});
+    std::cout << text(json{{"source", a.db}, {"copy", a.out}, {"source_format", r.source_format},
+                           {"clips_found", r.clips_found}, {"clips_salvaged", r.clips_salvaged},
+                           {"features_recomputed", r.features_recomputed}, {"embeddings_reused", r.embeddings_reused},
+                           {"model_version", r.model_version}, {"lost", lost}, {"problems", r.problems},
+                           {"seconds", r.seconds}})
+              << "\n";
+  } else {
+    for (const auto& p : r.problems) std::printf("problem: %s\n", p.c_str());
+    for (const auto& l : r.lost)
+      std::printf("lost: clip %llu%s%s%s: %s\n", static_cast<unsigned long long>(l.id), l.name.empty() ? "" : " (",
+                  l.name.c_str(), l.name.empty() ? "" : ")", l.problem.c_str());
+    std::printf("salvaged %llu of %llu clips into %s in %.2f s", static_cast<unsigned long long>(r.clips_salvaged),
+                static_cast<unsigned long long>(r.clips_found), a.out.c_str(), r.seconds);
+    if (r.model_version != 0)
+      std::printf("; model v%u kept (%llu embeddings reused)", r.model_version,
+                  static_cast<unsigned long long>(r.embeddings_reused));
+    if (r.features_recomputed != 0)
+      std::printf("; features recomputed for %llu", static_cast<unsigned long long>(r.features_recomputed));
+    std::printf("\nno index in the copy: `mocapdb build %s` %s\n", a.out.c_str(),
+                r.model_version != 0 ? "adds it (queries meanwhile use the exact scan)" : "trains a model and adds it");
+  }
+  if (!r.lost.empty() || !r.problems.empty())
+    throw CommandError{std::to_string(r.lost.size()) + " clips lost, " + std::to_string(r.problems.size()) +
+                           " other problems (the copy holds the rest)",
+                       3};
+}
+
 void cmd_upgrade(const AdminArgs& a) {
   auto db = open_or_fail(a.db, writable_existing());
   auto r = take(db->upgrade(UpgradeOptions{}), "upgrade");
@@ -371,6 +408,14 @@ void add_admin_commands(CLI::App& app) {
   compact->add_option("copy", args->out, "new file to write (must not exist)")->required();
   compact->add_flag("--json", args->json_out);
   compact->callback([args] { cmd_compact(*args); });
+
+  auto* salvage = app.add_subcommand(
+      "salvage", "Write a new file from the intact clips of a damaged one (exit 3 when any were lost); the source is untouched");
+  salvage->add_option("db", args->db)->required();
+  salvage->add_option("copy", args->out, "new file to write (must not exist)")->required();
+  salvage->add_flag("--no-model", args->no_model, "leave the model out (the copy's first build trains one)");
+  salvage->add_flag("--json", args->json_out);
+  salvage->callback([args] { cmd_salvage(*args); });
 
   auto* upgrade = app.add_subcommand(
       "upgrade", "Seal the records of a file written by older builds and mark it format 3 (older builds then refuse it)");

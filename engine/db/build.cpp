@@ -23,6 +23,51 @@
 #include "storage/keys.h"
 
 namespace mocapdb::db {
+// The joints a clip's features are computed from: the mapping stored at
+// import, or for a clip imported before it was stored, the mapping
+// recomputed as import maps (tables, then the structural fallback), accepted
+// only when the convention that mapped the clip at import results again (a
+// mapping file's choice, or another table's, could pick other joints).
+Result<skeleton::JointMapping> stored_mapping(const ClipInfo& info, const io::Motion& motion, double features_fps) {
+  const std::string context = "clip " + std::to_string(info.id) + " (" + info.name + ")";
+  auto stored = stored_joint_mapping(info, motion, context);
+  if (!stored.ok()) return stored.status();
+  if (*stored) return std::move(**stored);
+  auto mapping = skeleton::map_to_canonical(motion, context);
+  if (!mapping.ok()) return mapping.status();
+  if (mapping->convention != info.convention)
+    return Status::FailedPrecondition(
+        context + " was imported with the '" + info.convention + "' joint mapping" +
+        (info.convention == "user" ? " (a mapping file)" : "") +
+        " by a build that did not store it, and a build at another frame rate cannot recompute it (it finds '" +
+        mapping->convention + "'): remove and re-import it, or build at " +
+        std::to_string(features_fps) + " fps");
+  return mapping;
+}
+
+Result<FramesRec> features_from_motion(const ClipInfo& info, const io::Motion& motion,
+                                       const features::FeatureOptions& fo, double stored_fps) {
+  auto mapping = stored_mapping(info, motion, stored_fps);
+  if (!mapping.ok()) return mapping.status();
+  auto cf = features::compute_features(motion, *mapping, fo);
+  if (!cf.ok()) return cf.status().WithContext("clip " + std::to_string(info.id));
+  FramesRec out;
+  out.frames = cf->frames;
+  out.dims = features::kFeatureDim;
+  out.fps = fo.fps;
+  out.values = std::move(cf->values);
+  return out;
+}
+
+std::uint32_t format_needed(const EmbeddingModel& model, const ParamsRec& params) {
+  const bool speed = model.spec().speed_normalize, erp = params.erp_weight > 0,
+             yaw = model.spec().yaw_smoothing_seconds > 0;
+  if (yaw) return kFormatYawSmoothed;
+  if (erp) return kFormatErpTerm;
+  if (speed) return kFormatSpeedNormalized;
+  return model.discriminant() ? kFormatDiscriminant : 0;
+}
+
 namespace {
 
 double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
@@ -74,28 +119,6 @@ Status load_classes(const storage::ReadTxn& txn, const Tables& t, const std::vec
   return Status::OK();
 }
 
-// The joints a clip's features are computed from: the mapping stored at
-// import, or for a clip imported before it was stored, the mapping
-// recomputed as import maps (tables, then the structural fallback), accepted
-// only when the convention that mapped the clip at import results again (a
-// mapping file's choice, or another table's, could pick other joints).
-Result<skeleton::JointMapping> stored_mapping(const ClipInfo& info, const io::Motion& motion, double features_fps) {
-  const std::string context = "clip " + std::to_string(info.id) + " (" + info.name + ")";
-  auto stored = stored_joint_mapping(info, motion, context);
-  if (!stored.ok()) return stored.status();
-  if (*stored) return std::move(**stored);
-  auto mapping = skeleton::map_to_canonical(motion, context);
-  if (!mapping.ok()) return mapping.status();
-  if (mapping->convention != info.convention)
-    return Status::FailedPrecondition(
-        context + " was imported with the '" + info.convention + "' joint mapping" +
-        (info.convention == "user" ? " (a mapping file)" : "") +
-        " by a build that did not store it, and a build at another frame rate cannot recompute it (it finds '" +
-        mapping->convention + "'): remove and re-import it, or build at " +
-        std::to_string(features_fps) + " fps");
-  return mapping;
-}
-
 // Reads every clip's features, recomputing them from the stored motion when
 // they were made at another frame rate than `fps`.
 Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, std::vector<ClipData>& out) {
@@ -119,15 +142,11 @@ Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, s
       if (!cb.ok()) return cb.status().WithContext("clips/" + std::to_string(*id));
       auto info = decode_clip(*cb, "clips/" + std::to_string(*id));
       if (!info.ok()) return info.status();
-      auto mapping = stored_mapping(*info, *m, d.features.fps);
-      if (!mapping.ok()) return mapping.status();
       features::FeatureOptions fo;
       fo.fps = fps;
-      auto cf = features::compute_features(*m, *mapping, fo);
-      if (!cf.ok()) return cf.status().WithContext("clip " + std::to_string(*id));
-      d.features.frames = cf->frames;
-      d.features.fps = fps;
-      d.features.values = std::move(cf->values);
+      auto recomputed = features_from_motion(*info, *m, fo, d.features.fps);
+      if (!recomputed.ok()) return recomputed.status();
+      d.features = std::move(recomputed).value();
       d.features_recomputed = true;
     }
     out.push_back(std::move(d));
@@ -466,34 +485,29 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
       return Status::Aborted("the database changed while building; run build again");
     // Older builds must refuse the file rather than drop a model part they
     // do not know (format.h).
-    const bool speed = mdl->spec().speed_normalize, erp = params.erp_weight > 0,
-               yaw = mdl->spec().yaw_smoothing_seconds > 0;
-    if (mdl->discriminant() || speed || erp || yaw) {
+    const std::uint32_t need = format_needed(*mdl, params);
+    if (need != 0) {
       auto f = txn.get(t().meta, kMetaFormat);
       if (!f.ok()) return f.status();
       auto v = decode_format(*f);
       if (!v.ok()) return v.status();
-      std::uint32_t need = mdl->discriminant() ? kFormatDiscriminant : 0;
-      if (speed || erp || yaw) {
-        // The newest mark any of them needs; each needs sealed records.
-        const std::uint32_t mark = yaw ? kFormatYawSmoothed : erp ? kFormatErpTerm : kFormatSpeedNormalized;
-        if (*v < kFormatSealed) {
-          std::string what, off;
-          const auto add = [&](bool on, const char* name, const char* flag) {
-            if (!on) return;
-            what += (what.empty() ? "" : ", ") + std::string(name);
-            off += (off.empty() ? "" : " ") + std::string(flag);
-          };
-          add(speed, "a model with speed normalisation", "--speed-normalize false");
-          add(erp, "a DTW distance with an ERP term", "--erp-weight 0");
-          add(yaw, "a model with yaw smoothing", "--yaw-smoothing 0");
-          return Status::FailedPrecondition("this file is format " + std::to_string(*v) +
-                                            " (written by an older build): " + what + " marks it format " +
-                                            std::to_string(mark) +
-                                            ", which needs sealed records; run `mocapdb upgrade` first, or build with " +
-                                            off);
-        }
-        need = mark;
+      if (need > kFormatSealed && *v < kFormatSealed) {  // the marks after 3 each need sealed records
+        const bool speed = mdl->spec().speed_normalize, erp = params.erp_weight > 0,
+                   yaw = mdl->spec().yaw_smoothing_seconds > 0;
+        std::string what, off;
+        const auto add = [&](bool on, const char* name, const char* flag) {
+          if (!on) return;
+          what += (what.empty() ? "" : ", ") + std::string(name);
+          off += (off.empty() ? "" : " ") + std::string(flag);
+        };
+        add(speed, "a model with speed normalisation", "--speed-normalize false");
+        add(erp, "a DTW distance with an ERP term", "--erp-weight 0");
+        add(yaw, "a model with yaw smoothing", "--yaw-smoothing 0");
+        return Status::FailedPrecondition("this file is format " + std::to_string(*v) +
+                                          " (written by an older build): " + what + " marks it format " +
+                                          std::to_string(need) +
+                                          ", which needs sealed records; run `mocapdb upgrade` first, or build with " +
+                                          off);
       }
       if (*v < need) MOCAPDB_RETURN_IF_ERROR(txn.put(t().meta, kMetaFormat, encode_format(need)));
     }

@@ -197,8 +197,14 @@ Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, co
     return dup.status();
   }
   ClipInfo info = p.info;
-  info.id = state.next_clip_id++;
-  info.imported_unix = static_cast<std::int64_t>(std::time(nullptr));
+  if (p.keep_id != 0) {
+    info.id = p.keep_id;
+    state.next_clip_id = std::max(state.next_clip_id, p.keep_id + 1);
+    info.imported_unix = p.keep_imported_unix;
+  } else {
+    info.id = state.next_clip_id++;
+    info.imported_unix = static_cast<std::int64_t>(std::time(nullptr));
+  }
   std::string key = encode_u64(info.id);
   MOCAPDB_RETURN_IF_ERROR(txn.put(t().clips, key, encode_clip(info, p.format), storage::PutFlags::kNoOverwrite));
   MOCAPDB_RETURN_IF_ERROR(txn.put(t().checksums, sum, key));

@@ -34,6 +34,10 @@ struct PreparedClip {
   std::optional<Embedded> embedded;
   std::uint32_t embedded_with = 0;  // model version of `embedded` (0 = none)
   std::uint64_t bytes = 0;
+  // Salvage: the id and import time to store the clip under (0: a new id
+  // and now, as import does).
+  ClipId keep_id = 0;
+  std::int64_t keep_imported_unix = 0;
 };
 
 struct PrepareContext {
@@ -51,6 +55,19 @@ Result<PreparedClip> prepare_clip(const std::filesystem::path& file, const Prepa
 // The same for BVH text held in memory; `name` is the source in errors and
 // tags (its stem is the clip name). Errors carry "name:line: problem".
 Result<PreparedClip> prepare_bvh_text(std::string_view text, const std::string& name, const PrepareContext& ctx);
+// The joints a stored clip's features are computed from: the mapping stored
+// at import, or for a clip imported before it was stored, the mapping
+// recomputed as import maps, accepted only when the clip's convention
+// results again (FailedPrecondition naming it and `features_fps` otherwise).
+Result<skeleton::JointMapping> stored_mapping(const ClipInfo& info, const io::Motion& motion, double features_fps);
+// A stored clip's features recomputed from its motion under `options` (a
+// build at another frame rate; salvage of a damaged features record);
+// stored_fps: the rate its stored features were made at, for the error.
+Result<FramesRec> features_from_motion(const ClipInfo& info, const io::Motion& motion,
+                                       const features::FeatureOptions& options, double stored_fps);
+// The least format a file holding this model and these params must be
+// marked (engine/db/format.h): 0 when format 1 reads them.
+std::uint32_t format_needed(const EmbeddingModel& model, const ParamsRec& params);
 // 64-bit FNV-1a of the bytes (content identity for re-import detection; not
 // a security hash).
 std::uint64_t content_hash(std::string_view bytes, std::uint64_t seed = 1469598103934665603ull);

@@ -1,6 +1,7 @@
 #include "engine/db/records.h"
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
 #include <cstring>
 #include <optional>
@@ -200,6 +201,18 @@ void unshuffle8(std::span<const std::byte> bytes, std::span<double> out) {
   const std::size_t n = out.size();
   for (std::size_t i = 0; i < n; ++i)
     for (std::size_t b = 0; b < 8; ++b) dst[i * 8 + b] = bytes[b * n + i];
+}
+
+Status check_motion_fits_clip(const ClipInfo& c, const io::Motion& m, std::uint64_t id) {
+  const std::string ctx = "motion/" + std::to_string(id);
+  if (m.frame_count != c.frames) return Status::Corruption(ctx + ": frame count disagrees with the clip record");
+  // The clip record's scalars are not checksummed in older files: cross-check what the motion knows.
+  if (m.joints.size() != c.joints) return Status::Corruption(ctx + ": joint count disagrees with clips/" + std::to_string(id));
+  if (c.format != (m.format == io::SourceFormat::kAsfAmc ? "asf/amc" : "bvh"))
+    return Status::Corruption(ctx + ": source format disagrees with clips/" + std::to_string(id));
+  if (!(std::abs(m.fps() - c.fps) <= 1e-9 * std::max(1.0, c.fps)))
+    return Status::Corruption(ctx + ": frame rate disagrees with clips/" + std::to_string(id));
+  return stored_joint_mapping(c, m, "clips/" + std::to_string(id)).status();
 }
 
 std::string encode_motion(const io::Motion& m) {

@@ -71,6 +71,11 @@ Result<ClipInfo> decode_clip(std::string_view bytes, std::string_view context);
 Result<std::optional<skeleton::JointMapping>> stored_joint_mapping(const ClipInfo&, const io::Motion&,
                                                                    std::string_view context);
 
+// The motion of clip `id` checked against its clip record: frame and joint
+// counts, source format, frame rate and the stored joint map (Corruption
+// naming motion/<id> or clips/<id>). What verify and salvage trust.
+Status check_motion_fits_clip(const ClipInfo& clip, const io::Motion& motion, std::uint64_t id);
+
 std::string encode_motion(const io::Motion&);
 Result<io::Motion> decode_motion(std::string_view bytes, std::string_view context);
 

@@ -5,7 +5,7 @@
 
 namespace mocapdb::db {
 
-Result<Tables> Tables::open(storage::Environment& env) {
+Result<Tables> Tables::open_handles(storage::Environment& env) {
   using storage::TableFlags;
   Tables t;
   const TableFlags set = TableFlags::kDupSort | TableFlags::kDupFixed;
@@ -27,6 +27,14 @@ Result<Tables> Tables::open(storage::Environment& env) {
     if (!h.ok()) return h.status().WithContext("table " + std::string(s.name));
     *s.handle = *h;
   }
+  t.set_seals(storage::SealMode::kNone);
+  return t;
+}
+
+Result<Tables> Tables::open(storage::Environment& env) {
+  auto opened = open_handles(env);
+  if (!opened.ok()) return opened.status();
+  Tables t = *opened;
   // The format record (itself sealed from format 3 on) says which mode the
   // file's records are in; a file without one yet is its creator's to set.
   t.set_seals(storage::SealMode::kAccept);

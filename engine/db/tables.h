@@ -15,6 +15,9 @@ struct Tables {
   // kAccept (as builds before seals wrote them; also for a file without a
   // format record yet).
   static Result<Tables> open(storage::Environment& env);
+  // The handles alone, every one without seals, the format record unread
+  // (salvage: a file whose format record may be the damage).
+  static Result<Tables> open_handles(storage::Environment& env);
   // This mode on every record table (kRequire: what a new file is created with).
   void set_seals(storage::SealMode mode);
   // (name, handle) for iteration by dump/stats/verify.

@@ -135,17 +135,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   per_clip(tt.motion, table::kMotion, true, [&](ClipId id, std::string_view v) {
     auto m = decode_motion(v, "motion/" + std::to_string(id));
     if (!m.ok()) return m.status();
-    const ClipInfo& c = clips[id];
-    const std::string ctx = "motion/" + std::to_string(id);
-    if (m->frame_count != c.frames) return Status::Corruption(ctx + ": frame count disagrees with the clip record");
-    // The clip record's scalars are not checksummed: cross-check what the motion knows.
-    if (m->joints.size() != c.joints) return Status::Corruption(ctx + ": joint count disagrees with clips/" + std::to_string(id));
-    if (c.format != (m->format == io::SourceFormat::kAsfAmc ? "asf/amc" : "bvh"))
-      return Status::Corruption(ctx + ": source format disagrees with clips/" + std::to_string(id));
-    if (!(std::abs(m->fps() - c.fps) <= 1e-9 * std::max(1.0, c.fps)))
-      return Status::Corruption(ctx + ": frame rate disagrees with clips/" + std::to_string(id));
-    if (auto map = stored_joint_mapping(c, *m, "clips/" + std::to_string(id)); !map.ok()) return map.status();
-    return Status::OK();
+    return check_motion_fits_clip(clips[id], *m, id);
   });
   per_clip(tt.features, table::kFeatures, true,
            [&](ClipId id, std::string_view v) { return decode_features(v, "features/" + std::to_string(id)).status(); });

@@ -106,6 +106,33 @@ struct UpgradeReport {
   double seconds = 0;
 };
 
+struct SalvageOptions {
+  // Keep the source's current model and distance parameters when their
+  // records are intact: the clips are then embedded with that model (their
+  // stored embeddings reused when intact), so the copy answers queries at
+  // once (by the exact scan until `build` adds an index). false: the copy
+  // has neither (a `build` trains a model).
+  bool keep_model = true;
+  std::uint64_t batch_bytes = 64ull << 20;  // record bytes written per write transaction
+};
+
+struct SalvageReport {
+  std::uint32_t source_format = 0;    // 0: the source's format record is damaged (records read as sealed)
+  std::uint64_t clips_found = 0;      // clip ids met in the source's clips, motion and features tables
+  std::uint64_t clips_salvaged = 0;
+  std::uint64_t features_recomputed = 0;  // clips whose features were damaged or at another rate: made from the motion
+  std::uint64_t embeddings_reused = 0;    // stored embeddings copied (the others embedded with the kept model)
+  std::uint32_t model_version = 0;    // the model kept (0: none; run build)
+  struct Lost {
+    ClipId id = 0;
+    std::string name;     // "" when the clip record itself is damaged
+    std::string problem;  // "table/key: what is wrong"
+  };
+  std::vector<Lost> lost;              // clips not salvaged, by id
+  std::vector<std::string> problems;   // damage not of one clip (meta records, a model, a table unreadable past a key)
+  double seconds = 0;
+};
+
 struct DumpOptions {
   std::string table;   // "" = every table
   bool raw = false;    // hex bytes instead of decoded JSON
@@ -209,6 +236,25 @@ struct FileCheck {
   std::vector<std::string> mapped_joints;
 };
 [[nodiscard]] Result<FileCheck> check_clip_file(const std::filesystem::path& file, const ImportOptions& options = {});
+
+// Writes the new database file `dest` from the clips of `source` that are
+// intact, for a file verify() finds damaged: a clip is kept when its clip
+// record (name, source, tags, joint map) and its motion decode, pass their
+// seals and agree (what verify checks); a damaged or missing features record
+// is recomputed from the motion. Clips keep their ids, names, tags and
+// import times; the tags come from the sealed clip record (the tags table is
+// rebuilt). The source's model and parameters are kept as
+// SalvageOptions::keep_model says; the index is not copied (run `build` on
+// the copy). Reads `source` in one read-only snapshot and never writes it
+// (it must not be open in this process: Busy). The copy is written under a
+// temporary name beside `dest` and renamed when complete, so a failed
+// salvage leaves no file. Damage is reported, not returned: Lost entries
+// name each clip left out and why. Errors: AlreadyExists (dest exists),
+// NotFound (source, or dest's folder), Corruption when the source's tables
+// cannot be opened at all, what writing the copy returns. Thread-safe.
+[[nodiscard]] Result<SalvageReport> salvage_database(const std::filesystem::path& source,
+                                                     const std::filesystem::path& dest,
+                                                     const SalvageOptions& options = {});
 
 class Database {
  public:

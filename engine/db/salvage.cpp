@@ -1,0 +1,341 @@
+// salvage: a new database file from the intact clips of a damaged one.
+//
+// The source is read at the storage level (no Database::open: its meta
+// records may be the damage) in one read-only snapshot; the copy is a new
+// DatabaseImpl written through insert_prepared, the path every import takes,
+// so its tables, tags and checksums are what an import would have written.
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cerrno>
+#include <chrono>
+#include <cstring>
+#include <map>
+#include <set>
+#include <thread>
+
+#include "engine/db/database_impl.h"
+#include "engine/db/format.h"
+#include "storage/keys.h"
+
+namespace mocapdb {
+namespace {
+
+namespace fs = std::filesystem;
+using db::DatabaseImpl;
+using db::FramesRec;
+using db::PreparedClip;
+using db::Tables;
+
+double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
+
+std::string id_label(std::string_view table, ClipId id) { return std::string(table) + "/" + std::to_string(id); }
+
+// What the source holds beside its clips, read once.
+struct SourceMeta {
+  std::optional<db::StateRec> state;
+  std::optional<db::ParamsRec> params;
+  std::shared_ptr<const db::EmbeddingModel> model;  // kept model, or null
+  std::string model_bytes;                          // its record as stored (unsealed)
+};
+
+SourceMeta read_meta(const storage::ReadTxn& txn, const Tables& src, const SalvageOptions& options,
+                     SalvageReport& report) {
+  SourceMeta meta;
+  if (auto b = txn.get(src.meta, db::kMetaState); !b.ok()) {
+    report.problems.push_back("meta/state: " + b.status().ToString());
+  } else if (auto s = db::decode_state(*b); !s.ok()) {
+    report.problems.push_back("meta/state: " + s.status().ToString());
+  } else {
+    meta.state = *s;
+  }
+  if (auto b = txn.get(src.meta, db::kMetaParams); !b.ok()) {
+    report.problems.push_back("meta/params: " + b.status().ToString());
+  } else if (auto p = db::decode_params(*b); !p.ok()) {
+    report.problems.push_back("meta/params: " + p.status().ToString());
+  } else {
+    meta.params = *p;
+  }
+  if (!options.keep_model || !meta.state || meta.state->model_version == 0) return meta;
+  const std::uint32_t version = meta.state->model_version;
+  const std::string context = "models/" + std::to_string(version);
+  if (!meta.params) {
+    report.problems.push_back(context + ": not kept (the distance parameters it was built with are damaged)");
+    return meta;
+  }
+  auto bytes = txn.get(src.models, storage::encode_u32(version));
+  if (!bytes.ok()) {
+    report.problems.push_back(context + ": not kept: " + bytes.status().ToString());
+    return meta;
+  }
+  const int threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  auto model = db::EmbeddingModel::decode(*bytes, context, threads);
+  if (!model.ok()) {
+    report.problems.push_back(context + ": not kept: " + model.status().ToString());
+    return meta;
+  }
+  meta.model = *model;
+  meta.model_bytes.assign(bytes->data(), bytes->size());
+  return meta;
+}
+
+// The clip records that decode, and a Lost entry for every other clip id
+// the per-clip tables name.
+std::map<ClipId, ClipInfo> read_clip_records(const storage::ReadTxn& txn, const Tables& src,
+                                             std::map<ClipId, SalvageReport::Lost>& lost, SalvageReport& report) {
+  std::map<ClipId, ClipInfo> clips;
+  ClipId last = 0;
+  auto c = txn.cursor(src.clips);
+  for (bool ok = c.first(); ok; ok = c.next()) {
+    auto id = storage::decode_u64(c.key());
+    if (!id.ok()) {
+      report.problems.push_back("clips: a key that is not a clip id, after clip " + std::to_string(last));
+      continue;
+    }
+    last = *id;
+    if (!c.value_status().ok()) {
+      lost[*id] = {*id, "", c.value_status().ToString()};
+      continue;
+    }
+    auto info = db::decode_clip(c.value(), id_label(db::table::kClips, *id));
+    if (!info.ok()) {
+      lost[*id] = {*id, "", info.status().ToString()};
+    } else if (info->id != *id) {
+      lost[*id] = {*id, "", id_label(db::table::kClips, *id) + ": the record names clip " + std::to_string(info->id)};
+    } else {
+      clips.emplace(*id, std::move(info).value());
+    }
+  }
+  if (!c.status().ok())
+    report.problems.push_back("clips: unreadable after clip " + std::to_string(last) + ": " + c.status().ToString());
+  // A motion or features record without its clip record: the clip's name,
+  // tags and joint map are gone with it.
+  for (auto [name, table] : {std::pair{db::table::kMotion, src.motion}, std::pair{db::table::kFeatures, src.features}}) {
+    auto k = txn.cursor(table.with_seal(storage::SealMode::kNone));
+    ClipId at = 0;
+    for (bool ok = k.first(); ok; ok = k.next()) {
+      auto id = storage::decode_u64(k.key());
+      if (!id.ok()) continue;  // nothing to name it by; verify reports the key
+      at = *id;
+      if (!clips.count(*id) && !lost.count(*id))
+        lost[*id] = {*id, "", id_label(db::table::kClips, *id) + ": missing (its " + std::string(name) + " remains)"};
+    }
+    if (!k.status().ok())
+      report.problems.push_back(std::string(name) + ": unreadable after clip " + std::to_string(at) + ": " +
+                                k.status().ToString());
+  }
+  return clips;
+}
+
+// One intact clip made ready for insert_prepared, or the reason it is lost.
+Result<PreparedClip> prepare_stored(const storage::ReadTxn& txn, const Tables& src, const ClipInfo& info,
+                                    const features::FeatureOptions& features, const db::EmbeddingModel* model,
+                                    SalvageReport& report) {
+  const std::string key = storage::encode_u64(info.id);
+  PreparedClip p;
+  p.info = info;
+  p.info.model_version = 0;
+  p.keep_id = info.id;
+  p.keep_imported_unix = info.imported_unix;
+  p.path = info.source.empty() ? fs::path(info.name) : fs::path(info.source);
+  auto mb = txn.get(src.motion, key);
+  if (!mb.ok())
+    return mb.status().IsNotFound() ? Status::Corruption(id_label(db::table::kMotion, info.id) + ": missing")
+                                    : mb.status();
+  auto motion = db::decode_motion(*mb, id_label(db::table::kMotion, info.id));
+  if (!motion.ok()) return motion.status();
+  MOCAPDB_RETURN_IF_ERROR(db::check_motion_fits_clip(info, *motion, info.id));
+  p.motion = std::move(motion).value();
+  p.format = static_cast<std::uint8_t>(p.motion.format);
+  p.bytes = mb->size();
+
+  double stored_fps = 0;
+  if (auto fb = txn.get(src.features, key); fb.ok()) {
+    auto f = db::decode_features(*fb, id_label(db::table::kFeatures, info.id));
+    if (f.ok() && f->dims == features::kFeatureDim && f->frames > 0) {
+      stored_fps = f->fps;
+      if (f->fps == features.fps) p.features = std::move(f).value();
+    }
+  }
+  if (p.features.frames == 0) {  // damaged, missing, or at another rate than the copy's
+    auto made = db::features_from_motion(info, p.motion, features, stored_fps);
+    if (!made.ok()) return made.status();
+    p.features = std::move(made).value();
+    ++report.features_recomputed;
+  }
+  p.bytes += p.features.values.size() * sizeof(float);
+
+  if (model != nullptr) {
+    if (auto eb = txn.get(src.embeddings, key); eb.ok()) {
+      auto e = db::decode_embedding(*eb, id_label(db::table::kEmbeddings, info.id));
+      // An embedding without its trimmed start is remade (embed() gives it).
+      if (e.ok() && e->model_version == model->version() && e->dims == model->dims() && e->frames > 0 &&
+          e->trim_begin != kUnknownTrimBegin) {
+        db::Embedded kept;
+        kept.values = std::move(e->values);
+        kept.frames = e->frames;
+        kept.dims = e->dims;
+        kept.residual_mean = e->residual_mean;
+        kept.residual_max = e->residual_max;
+        kept.trim_begin = e->trim_begin;
+        p.embedded = std::move(kept);
+        p.embedded_with = model->version();
+        ++report.embeddings_reused;
+      }
+    }
+  }
+  return p;
+}
+
+void remove_database_files(const fs::path& file) {
+  std::error_code ec;
+  fs::remove(file, ec);
+  fs::remove(fs::path(file.string() + "-lock"), ec);
+}
+
+// dest's name made to point at the finished copy, never over a file that
+// appeared meanwhile (link fails with EEXIST), then made durable.
+Status publish(const fs::path& tmp, const fs::path& dest) {
+  if (::link(tmp.c_str(), dest.c_str()) != 0) {
+    const int err = errno;
+    if (err == EEXIST) return Status::AlreadyExists(dest.string() + ": already exists");
+    return Status::IOError(dest.string() + ": " + std::strerror(err));
+  }
+  remove_database_files(tmp);
+  const fs::path dir = dest.parent_path().empty() ? fs::path(".") : dest.parent_path();
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
+  if (fd >= 0) {
+    ::fsync(fd);
+    ::close(fd);
+  }
+  return Status::OK();
+}
+
+Status write_copy(const storage::ReadTxn& txn, const Tables& src, const SourceMeta& meta,
+                  const std::map<ClipId, ClipInfo>& clips, std::map<ClipId, SalvageReport::Lost>& lost,
+                  const fs::path& tmp, const SalvageOptions& options, SalvageReport& report) {
+  Options o;
+  o.create_if_missing = true;
+  auto opened = DatabaseImpl::open_impl(tmp, o);
+  if (!opened.ok()) return opened.status();
+  auto& copy = static_cast<DatabaseImpl&>(**opened);
+  features::FeatureOptions features;
+  if (meta.model) features = meta.model->spec().features;
+  if (meta.model) {
+    MOCAPDB_RETURN_IF_ERROR(copy.write_with_state([&](storage::WriteTxn& w, db::StateRec& s) -> Status {
+      const std::uint32_t need = std::max(db::kFormatCreate, db::format_needed(*meta.model, *meta.params));
+      MOCAPDB_RETURN_IF_ERROR(w.put(copy.tables().meta, db::kMetaFormat, db::encode_format(need)));
+      MOCAPDB_RETURN_IF_ERROR(
+          w.put(copy.tables().models, storage::encode_u32(meta.model->version()), meta.model_bytes));
+      MOCAPDB_RETURN_IF_ERROR(w.put(copy.tables().meta, db::kMetaParams, db::encode_params(*meta.params)));
+      s.model_version = meta.model->version();
+      return Status::OK();
+    }));
+    report.model_version = meta.model->version();
+  }
+  // Batches of about batch_bytes: each prepared outside the write, then
+  // written in one transaction (re-runnable: it only reads the batch).
+  auto it = clips.begin();
+  while (it != clips.end()) {
+    std::vector<PreparedClip> batch;
+    std::uint64_t bytes = 0;
+    for (; it != clips.end() && (batch.empty() || bytes < options.batch_bytes); ++it) {
+      auto p = prepare_stored(txn, src, it->second, features, meta.model.get(), report);
+      if (!p.ok()) {
+        lost[it->first] = {it->first, it->second.name, p.status().ToString()};
+        continue;
+      }
+      bytes += p->bytes;
+      batch.push_back(std::move(p).value());
+    }
+    std::vector<SalvageReport::Lost> refused;
+    MOCAPDB_RETURN_IF_ERROR(copy.write_with_state([&](storage::WriteTxn& w, db::StateRec& s) -> Status {
+      refused.clear();
+      for (const auto& p : batch) {
+        const Status one = copy.insert_prepared(w, s, p, nullptr);
+        if (one.code() == Status::Code::kAlreadyExists) {  // the same content under another id: kept once
+          refused.push_back({p.keep_id, p.info.name, one.ToString()});
+          continue;
+        }
+        if (!one.ok()) return one.WithContext("clip " + std::to_string(p.keep_id));
+      }
+      return Status::OK();
+    }));
+    report.clips_salvaged += batch.size() - refused.size();
+    for (auto& r : refused) lost[r.id] = std::move(r);
+  }
+  // The copy never reuses an id the source handed out.
+  if (meta.state)
+    MOCAPDB_RETURN_IF_ERROR(copy.write_with_state([&](storage::WriteTxn&, db::StateRec& s) -> Status {
+      s.next_clip_id = std::max(s.next_clip_id, meta.state->next_clip_id);
+      return Status::OK();
+    }));
+  return Status::OK();
+}
+
+}  // namespace
+
+Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& dest, const SalvageOptions& options) {
+  const double t0 = now();
+  SalvageReport report;
+  std::error_code ec;
+  const fs::file_status there = fs::symlink_status(dest, ec);
+  if (there.type() == fs::file_type::none) return Status::IOError(dest.string() + ": " + ec.message());
+  if (there.type() != fs::file_type::not_found) return Status::AlreadyExists(dest.string() + ": already exists");
+  const fs::path dir = dest.parent_path().empty() ? fs::path(".") : dest.parent_path();
+  if (!fs::is_directory(dir, ec)) return Status::NotFound(dir.string() + ": no such folder");
+  if (fs::weakly_canonical(source, ec) == fs::weakly_canonical(dest, ec))
+    return Status::InvalidArgument("salvage writes a new file: the copy must not be the source");
+
+  storage::EnvOptions eo;
+  eo.read_only = true;
+  eo.create_if_missing = false;
+  auto env = storage::Environment::open(source, eo);
+  if (!env.ok()) return env.status();
+  auto handles = Tables::open_handles(**env);
+  if (!handles.ok())
+    return handles.status().IsNotFound()
+               ? Status::NotSupported(source.string() + ": not a mocapdb database (tables missing)")
+               : handles.status();
+  auto txn = (*env)->begin_read();
+  if (!txn.ok()) return txn.status();
+
+  // The format says how records are sealed; a damaged format record is read
+  // as a sealed file's (every new file is), so nothing unsealed is trusted.
+  storage::SealMode mode = storage::SealMode::kRequire;
+  if (auto f = txn->get(handles->meta.with_seal(storage::SealMode::kAccept), db::kMetaFormat); !f.ok()) {
+    report.problems.push_back("meta/format: " + f.status().ToString());
+  } else if (auto v = db::decode_format(*f); !v.ok()) {
+    report.problems.push_back("meta/format: " + v.status().ToString());
+  } else if (*v < db::kFormatOldest || *v > db::kFormatVersion) {
+    return Status::NotSupported("database format " + std::to_string(*v) + ", this build reads formats " +
+                                std::to_string(db::kFormatOldest) + ".." + std::to_string(db::kFormatVersion));
+  } else {
+    report.source_format = *v;
+    if (*v < db::kFormatSealed) mode = storage::SealMode::kAccept;
+  }
+  Tables src = *handles;
+  src.set_seals(mode);
+
+  const SourceMeta meta = read_meta(*txn, src, options, report);
+  std::map<ClipId, SalvageReport::Lost> lost;
+  const std::map<ClipId, ClipInfo> clips = read_clip_records(*txn, src, lost, report);
+
+  const fs::path tmp = dest.string() + ".salvage-tmp";
+  remove_database_files(tmp);  // a crashed salvage's leftover
+  Status written = write_copy(*txn, src, meta, clips, lost, tmp, options, report);
+  if (written.ok()) written = publish(tmp, dest);
+  if (!written.ok()) {
+    remove_database_files(tmp);
+    return written;
+  }
+  report.clips_found = clips.size() + std::count_if(lost.begin(), lost.end(), [&](const auto& l) {
+                         return !clips.count(l.first);
+                       });
+  for (auto& [id, l] : lost) report.lost.push_back(std::move(l));
+  report.seconds = now() - t0;
+  return report;
+}
+
+}  // namespace mocapdb

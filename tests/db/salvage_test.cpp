@@ -1,0 +1,326 @@
+// salvage_database: a new file from the intact clips of a damaged one. The
+// oracle is the undamaged source: every clip kept reads and answers exactly
+// as it did there; every clip left out is named with the record at fault.
+#include <doctest/doctest.h>
+
+#include <cstdlib>
+#include <map>
+#include <set>
+
+#include "db_test_util.h"
+#include "engine/db/format.h"
+#include "engine/db/tables.h"
+#include "storage/env.h"
+#include "storage/keys.h"
+
+using namespace mocapdb;
+using namespace mocapdb::dbtest;
+using mocapdb::testing::TempDir;
+
+namespace {
+
+// A source with generated BVH clips and the CMU fixtures (an ASF/AMC clip
+// among them), tagged at import and after, with a model and an index.
+std::filesystem::path make_source(const TempDir& dir) {
+  auto file = dir / "source.mocapdb";
+  auto db = open_db(file);
+  auto clips = generate_clips(dir / "gen", 20, 7);
+  for (const auto& f : cmu_files()) clips.push_back(f);
+  ImportOptions io;
+  io.tags.fixed["set"] = "salvage";
+  auto r = db->import(clips, io);
+  REQUIRE(r.ok());
+  REQUIRE(r->failures.empty());
+  REQUIRE(db->build(small_build(300)).ok());
+  REQUIRE(db->write([](WriteBatch& b) { return b.set_tag(3, "take", "best"); }).ok());
+  return file;
+}
+
+// What a user reads of one clip, the embedding state included.
+std::string render(const ClipInfo& c) {
+  std::string s = std::to_string(c.id) + "|" + c.name + "|" + c.source + "|" + c.format + "|" +
+                  std::to_string(c.fps) + "|" + std::to_string(c.frames) + "|" + std::to_string(c.joints) + "|" +
+                  std::to_string(c.checksum) + "|" + c.convention + "|" + std::to_string(c.height_m) + "|" +
+                  std::to_string(c.imported_unix) + "|" + std::to_string(c.model_version) + "|" +
+                  std::to_string(c.embedded_frames) + "|" + std::to_string(c.residual_mean) + "|" +
+                  std::to_string(c.trim_begin);
+  for (const auto& [k, v] : c.tags) s += "|" + k + "=" + v;
+  for (auto j : c.joint_map) s += "," + std::to_string(j);
+  return s;
+}
+
+std::map<ClipId, std::string> clips_of(Database& db) {
+  auto all = db.clips({});
+  REQUIRE(all.ok());
+  std::map<ClipId, std::string> out;
+  for (const auto& c : *all) out[c.id] = render(c);
+  return out;
+}
+
+// k-NN by id of every clip: (id, distance) per hit.
+using Answers = std::map<ClipId, std::vector<std::pair<ClipId, double>>>;
+Answers answers_of(Database& db, const std::set<ClipId>& ids, const std::string& mode, std::size_t k = 5) {
+  QueryParams qp;
+  qp.mode = mode;
+  qp.hub_weight = 0;  // by distance: the hub radii are the index's, which the copy does not have
+  Answers out;
+  for (ClipId id : ids) {
+    QueryInput q;
+    q.id = id;
+    auto r = db.knn(q, k, qp);
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    for (const auto& h : r->hits) out[id].emplace_back(h.id, h.distance);
+  }
+  return out;
+}
+
+// Flips a byte a third into each named record ("motion/3", "meta/state") of
+// a closed file: inside its payload, so its seal no longer holds.
+void damage(const std::filesystem::path& file, const std::vector<std::string>& labels) {
+  std::string image = read_file(file);
+  std::vector<std::size_t> at;
+  {
+    auto env = storage::Environment::open(file, storage::EnvOptions{});
+    REQUIRE(env.ok());
+    auto tables = db::Tables::open_handles(**env);
+    REQUIRE(tables.ok());
+    auto txn = (*env)->begin_read();
+    REQUIRE(txn.ok());
+    for (const auto& label : labels) {
+      const auto slash = label.find('/');
+      const std::string table = label.substr(0, slash), key = label.substr(slash + 1);
+      storage::Table handle;
+      for (const auto& [name, t] : tables->all())
+        if (name == table) handle = t;
+      const std::string k = table == "meta" ? key : storage::encode_u64(std::stoull(key));
+      auto v = txn->get(handle, k);
+      REQUIRE_MESSAGE(v.ok(), label);
+      // Every copy: LMDB's free pages may still hold an older one.
+      std::size_t pos = image.find(*v);
+      REQUIRE_MESSAGE(pos != std::string::npos, label);
+      for (; pos != std::string::npos; pos = image.find(*v, pos + 1)) at.push_back(pos + v->size() / 3);
+    }
+  }
+  for (std::size_t p : at) image[p] = static_cast<char>(image[p] ^ 0x5a);
+  write_file(file, image);
+}
+
+std::set<ClipId> ids_of(const std::map<ClipId, std::string>& m) {
+  std::set<ClipId> s;
+  for (const auto& [id, _] : m) s.insert(id);
+  return s;
+}
+
+}  // namespace
+
+TEST_CASE("salvage: an intact database is copied clip for clip, with its model; the copy answers as the source") {
+  TempDir dir;
+  const auto source = make_source(dir);
+  std::map<ClipId, std::string> clips;
+  Answers exact;
+  {
+    auto db = open_db(source);
+    clips = clips_of(*db);
+    exact = answers_of(*db, ids_of(clips), "exact");
+  }
+  const std::string image = read_file(source);
+  const auto copy = dir / "copy.mocapdb";
+  auto r = salvage_database(source, copy);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  CHECK(r->problems.empty());
+  CHECK(r->lost.empty());
+  CHECK(r->clips_found == clips.size());
+  CHECK(r->clips_salvaged == clips.size());
+  CHECK(r->features_recomputed == 0);
+  CHECK(r->embeddings_reused == clips.size());
+  CHECK(r->model_version == 1);
+  CHECK(r->source_format >= db::kFormatSealed);
+  CHECK(read_file(source) == image);  // never written
+  CHECK_FALSE(std::filesystem::exists(copy.string() + ".salvage-tmp"));
+
+  auto db = open_db(copy);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+  CHECK(clips_of(*db) == clips);  // ids, names, tags (the later one too), import times, joint maps, embeddings
+  const auto copied = answers_of(*db, ids_of(clips), "exact");
+  for (const auto& [id, a] : exact) CHECK_MESSAGE(copied.at(id) == a, "clip " << id);
+  auto stats = db->stats();
+  REQUIRE(stats.ok());
+  CHECK(stats->index_version == 0);
+  CHECK(stats->erp_weight > 0);  // the distance parameters came along
+  // A new clip never takes an id the source handed out.
+  const auto extra = generate_clips(dir / "extra", 1, 99);
+  auto added = db->import(extra, ImportOptions{});
+  REQUIRE(added.ok());
+  REQUIRE(added->inserted.size() == 1);
+  CHECK(added->inserted[0] > *ids_of(clips).rbegin());
+  // The copy's first build adds an index over the kept model.
+  auto b = db->build(small_build(300));
+  REQUIRE_MESSAGE(b.ok(), b.status().ToString());
+  CHECK(b->model_version == 1);
+  CHECK(b->index_version == 1);
+
+  SUBCASE("without the model") {
+    const auto bare = dir / "bare.mocapdb";
+    SalvageOptions o;
+    o.keep_model = false;
+    auto s = salvage_database(source, bare, o);
+    REQUIRE(s.ok());
+    CHECK(s->model_version == 0);
+    CHECK(s->clips_salvaged == clips.size());
+    auto other = open_db(bare);
+    auto st = other->stats();
+    REQUIRE(st.ok());
+    CHECK(st->model_version == 0);
+    auto tagged = other->clips({{"set", "salvage"}});
+    REQUIRE(tagged.ok());
+    CHECK(tagged->size() == clips.size());
+  }
+}
+
+TEST_CASE("salvage: damaged records cost only their clips; features and embeddings are remade from the motion") {
+  TempDir dir;
+  const auto source = make_source(dir);
+  std::map<ClipId, std::string> clips, names;
+  Answers exact;
+  {
+    auto db = open_db(source);
+    clips = clips_of(*db);
+    exact = answers_of(*db, ids_of(clips), "exact", 7);  // 5 left after the two lost clips
+    auto all = db->clips({});
+    REQUIRE(all.ok());
+    for (const auto& c : *all) names[c.id] = c.name;
+  }
+  REQUIRE(clips.size() > 12);
+  damage(source, {"motion/3", "clips/7", "features/5", "embeddings/9"});
+  {
+    auto db = open_db(source, true, true);
+    auto v = db->verify();
+    REQUIRE(v.ok());
+    REQUIRE_FALSE(v->ok());
+  }
+  const auto copy = dir / "copy.mocapdb";
+  auto r = salvage_database(source, copy);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  CHECK(r->problems.empty());
+  CHECK(r->clips_found == clips.size());
+  CHECK(r->clips_salvaged == clips.size() - 2);
+  CHECK(r->features_recomputed == 1);
+  CHECK(r->embeddings_reused == clips.size() - 3);  // 9's remade; 3 and 7 lost
+  REQUIRE(r->lost.size() == 2);
+  CHECK(r->lost[0].id == 3);
+  CHECK(r->lost[0].name == names[3]);
+  CHECK(r->lost[0].problem.find("motion/3") != std::string::npos);
+  CHECK(r->lost[1].id == 7);
+  CHECK(r->lost[1].name.empty());  // its clip record is the damage
+  CHECK(r->lost[1].problem.find("clips/7") != std::string::npos);
+
+  auto db = open_db(copy);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+  auto kept = clips_of(*db);
+  auto want = clips;
+  want.erase(3);
+  want.erase(7);
+  CHECK(kept == want);  // 5's features and 9's embedding remade equal to what was stored
+  // Every kept clip's answer is the source's without the lost clips.
+  const auto got = answers_of(*db, ids_of(kept), "exact");
+  for (ClipId id : ids_of(kept)) {
+    auto want_hits = exact[id];
+    std::erase_if(want_hits, [](const auto& h) { return h.first == 3 || h.first == 7; });
+    want_hits.resize(std::min<std::size_t>(want_hits.size(), 5));
+    CHECK_MESSAGE(got.at(id) == want_hits, "clip " << id);
+  }
+}
+
+TEST_CASE("salvage: damaged meta records lose the model, not the clips") {
+  TempDir dir;
+  const auto source = make_source(dir);
+  std::size_t count = 0;
+  {
+    auto db = open_db(source);
+    count = clips_of(*db).size();
+  }
+  damage(source, {"meta/state"});
+  {
+    Options o;
+    o.read_only = true;
+    CHECK_FALSE(Database::open(source, o).ok());  // the damage that stops every other command
+  }
+  const auto copy = dir / "copy.mocapdb";
+  auto r = salvage_database(source, copy);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  REQUIRE(r->problems.size() == 1);
+  CHECK(r->problems[0].find("meta/state") != std::string::npos);
+  CHECK(r->model_version == 0);
+  CHECK(r->lost.empty());
+  CHECK(r->clips_salvaged == count);
+  auto db = open_db(copy);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+  auto b = db->build(small_build(300));
+  REQUIRE_MESSAGE(b.ok(), b.status().ToString());
+  CHECK(b->clips_embedded == count);
+}
+
+TEST_CASE("salvage: refusals and failures leave no file and the source as it was") {
+  TempDir dir;
+  const auto source = make_source(dir);
+  const std::string image = read_file(source);
+  SUBCASE("the copy exists") {
+    write_file(dir / "taken.mocapdb", "x");
+    auto r = salvage_database(source, dir / "taken.mocapdb");
+    REQUIRE_FALSE(r.ok());
+    CHECK(r.status().code() == Status::Code::kAlreadyExists);
+    CHECK(read_file(dir / "taken.mocapdb") == "x");
+  }
+  SUBCASE("no such folder, no such source, the source itself") {
+    CHECK(salvage_database(source, dir / "none" / "copy.mocapdb").status().IsNotFound());
+    CHECK(salvage_database(dir / "missing.mocapdb", dir / "copy.mocapdb").status().IsNotFound());
+    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb"));
+  }
+  SUBCASE("a write of the copy fails midway") {
+    SalvageOptions o;
+    o.batch_bytes = 1;  // one clip per transaction: init, model, clip 1 commit; clip 2's fails
+    ::setenv("MOCAPDB_FAULT", "commit_fail_after=3", 1);
+    auto r = salvage_database(source, dir / "copy.mocapdb", o);
+    ::unsetenv("MOCAPDB_FAULT");
+    REQUIRE_FALSE(r.ok());
+    CHECK(r.status().ToString().find("injected commit failure") != std::string::npos);
+    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb"));
+    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.salvage-tmp"));
+    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.salvage-tmp-lock"));
+  }
+  SUBCASE("a full map midway reruns the transaction without counting a clip twice") {
+    SalvageOptions o;
+    ::setenv("MOCAPDB_FAULT", "map_full_at_put=12", 1);
+    auto r = salvage_database(source, dir / "copy.mocapdb", o);
+    ::unsetenv("MOCAPDB_FAULT");
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    CHECK(r->lost.empty());
+    auto db = open_db(dir / "copy.mocapdb");
+    CHECK(clips_of(*db).size() == r->clips_salvaged);
+  }
+  CHECK(read_file(source) == image);
+}
+
+TEST_CASE("salvage: the CLI writes the copy, names what was lost and exits 3") {
+  if (!std::filesystem::exists(cli_binary())) return;  // the tool is not built in this tree
+  TempDir dir;
+  const auto source = make_source(dir);
+  damage(source, {"motion/4"});
+  std::string out, err;
+  const int rc = run_cli(dir.path(), {"salvage", source.string(), (dir / "copy.mocapdb").string()}, out, &err);
+  CHECK(rc == 3);
+  CHECK(out.find("lost: clip 4 (") != std::string::npos);
+  CHECK(out.find("motion/4") != std::string::npos);
+  CHECK(out.find("salvaged ") != std::string::npos);
+  CHECK(err.find("1 clips lost") != std::string::npos);
+  CHECK(std::filesystem::exists(dir / "copy.mocapdb"));
+  const int again = run_cli(dir.path(), {"salvage", source.string(), (dir / "copy.mocapdb").string(), "--json"}, out, &err);
+  CHECK(again == 1);
+  CHECK(err.find("already exists") != std::string::npos);
+}
