@@ -26,9 +26,11 @@ struct Checker {
 };
 
 // Visits every entry of a table; `fn(key, value)` returns a Status that is
-// recorded as a problem when not OK.
+// recorded as a problem when not OK. `damaged(key)`, when given, hears of
+// each record that fails its seal (reported here, not passed to fn).
 template <typename Fn>
-void each(const storage::ReadTxn& txn, storage::Table table, std::string_view name, Checker& ck, Fn fn) {
+void each(const storage::ReadTxn& txn, storage::Table table, std::string_view name, Checker& ck, Fn fn,
+          const std::function<void(std::string_view)>& damaged = {}) {
   ck.visited.emplace(name);
   auto c = txn.cursor(table);
   for (bool ok = c.first(); ok; ok = c.next()) {
@@ -36,6 +38,7 @@ void each(const storage::ReadTxn& txn, storage::Table table, std::string_view na
     if (!c.value_status().ok()) {  // a record failing its seal is not decoded
       ck.status(c.value_status());
       ck.seal_reported.insert(c.value_status().message());
+      if (damaged) damaged(c.key());
       continue;
     }
     if (table.seal() != storage::SealMode::kNone && !c.value_sealed()) ++ck.report.unsealed_records;
@@ -120,14 +123,19 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   // Per-clip tables: decodable, no orphans, none missing.
   auto per_clip = [&](storage::Table table, std::string_view name, bool required,
                       const std::function<Status(ClipId, std::string_view)>& decode) {
-    std::unordered_set<ClipId> seen;
-    each(*txn, table, name, ck, [&](std::string_view k, std::string_view v) -> Status {
-      auto id = storage::decode_u64(k);
-      if (!id.ok()) return Status::Corruption(std::string(name) + ": key is not a clip id");
-      seen.insert(*id);
-      if (!clips.count(*id)) return Status::Corruption(k64(name, k) + ": no such clip (orphan)");
-      return decode(*id, v);
-    });
+    std::unordered_set<ClipId> seen;  // a damaged record is reported as damaged, not also as missing
+    each(
+        *txn, table, name, ck,
+        [&](std::string_view k, std::string_view v) -> Status {
+          auto id = storage::decode_u64(k);
+          if (!id.ok()) return Status::Corruption(std::string(name) + ": key is not a clip id");
+          seen.insert(*id);
+          if (!clips.count(*id)) return Status::Corruption(k64(name, k) + ": no such clip (orphan)");
+          return decode(*id, v);
+        },
+        [&](std::string_view k) {
+          if (auto id = storage::decode_u64(k); id.ok()) seen.insert(*id);
+        });
     if (required)
       for (const auto& [id, c] : clips)
         if (!seen.count(id)) ck.problem(std::string(name) + "/" + std::to_string(id) + ": missing");

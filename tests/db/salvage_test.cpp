@@ -199,6 +199,12 @@ TEST_CASE("salvage: damaged records cost only their clips; features and embeddin
     auto v = db->verify();
     REQUIRE(v.ok());
     REQUIRE_FALSE(v->ok());
+    // Each damaged record once, as damaged (not also as missing).
+    for (const auto& label : {"motion/3", "features/5", "embeddings/9"}) {
+      std::size_t named = 0;
+      for (const auto& p : v->problems) named += p.find(label) != std::string::npos;
+      CHECK_MESSAGE(named == 1, label);
+    }
   }
   const auto copy = dir / "copy.mocapdb";
   auto r = salvage_database(source, copy);
