@@ -7,7 +7,10 @@
 // checksums and may abort on a damaged page; the child turns that into a
 // counted outcome), and every answer is compared with the undamaged file's.
 //
-// Claims tested: opening and reading never return a changed answer without
+// Claims tested: salvage of every damaged copy keeps no clip that differs
+// from the undamaged file (metadata, motion), writes a copy verify finds
+// clean, and loses at most the one clip whose record was damaged;
+// opening and reading never return a changed answer without
 // verify reporting a problem (no "silent" outcome); damage inside a record
 // (its FlatBuffer, a blob in it, or its seal) is always detected and named
 // by key; queries on a damaged file either fail with Corruption or answer
@@ -98,6 +101,7 @@ std::vector<Located> locate_records(const std::filesystem::path& file, const std
 // Everything a user can read, rendered to strings for comparison.
 struct Snapshot {
   std::map<ClipId, std::string> clip;     // metadata
+  std::map<ClipId, std::string> identity; // metadata without the embedding state (what salvage keeps)
   std::map<ClipId, std::uint64_t> exported;
   std::map<ClipId, std::string> knn;      // exact k-NN by id (ids + distances)
   std::map<ClipId, std::string> knn_auto; // through the index
@@ -110,6 +114,15 @@ std::string render(const ClipInfo& c) {
                   std::to_string(c.height_m) + "|" + std::to_string(c.model_version) + "|" +
                   std::to_string(c.embedded_frames);
   for (const auto& [k, v] : c.tags) s += "|" + k + "=" + v;
+  return s;
+}
+
+std::string render_identity(const ClipInfo& c) {
+  std::string s = c.name + "|" + c.source + "|" + c.format + "|" + std::to_string(c.fps) + "|" +
+                  std::to_string(c.frames) + "|" + std::to_string(c.joints) + "|" + std::to_string(c.checksum) + "|" +
+                  c.convention + "|" + std::to_string(c.height_m) + "|" + std::to_string(c.imported_unix);
+  for (const auto& [k, v] : c.tags) s += "|" + k + "=" + v;
+  for (auto j : c.joint_map) s += "," + std::to_string(j);
   return s;
 }
 
@@ -136,6 +149,12 @@ struct ChildReport {
   char first_problem[160] = {};
   char first_difference[160] = {};
   char first_other_error[160] = {};
+  // salvage_database on the damaged file, then the copy read back.
+  int salvage_ok = 0;
+  int salvaged = 0, lost = 0;
+  int copy_clean = 0;    // the copy's verify found nothing
+  int kept_changed = 0;  // clips of the copy whose metadata or motion differ from the undamaged file's
+  char salvage_error[160] = {};
 };
 
 ChildReport* g_report = nullptr;  // the child's report, for classify()
@@ -210,6 +229,7 @@ Snapshot take_snapshot(Database& db) {
   std::size_t n = 0;
   for (const auto& c : *listed) {
     s.clip[c.id] = render(c);
+    s.identity[c.id] = render_identity(c);
     auto text = db.export_bvh(c.id);
     REQUIRE(text.ok());
     s.exported[c.id] = fnv1a(*text);
@@ -224,6 +244,45 @@ Snapshot take_snapshot(Database& db) {
   return s;
 }
 
+// What salvage makes of the damaged file: every clip it keeps must read as
+// in the undamaged file (metadata, and the motion through export).
+void salvage_and_compare(const std::filesystem::path& file, const Snapshot& pristine, ChildReport& r) {
+  const std::filesystem::path copy = file.string() + ".salvaged";
+  std::filesystem::remove(copy);
+  std::filesystem::remove(copy.string() + "-lock");
+  auto s = salvage_database(file, copy);
+  if (!s.ok()) {
+    std::snprintf(r.salvage_error, sizeof r.salvage_error, "%s", s.status().ToString().c_str());
+    return;
+  }
+  r.salvage_ok = 1;
+  r.salvaged = static_cast<int>(s->clips_salvaged);
+  r.lost = static_cast<int>(s->lost.size());
+  Options o;
+  o.no_sync = true;
+  o.threads = 1;
+  o.create_if_missing = false;
+  auto db = Database::open(copy, o);
+  if (!db.ok()) {
+    std::snprintf(r.salvage_error, sizeof r.salvage_error, "copy: %s", db.status().ToString().c_str());
+    return;
+  }
+  auto v = (*db)->verify();
+  r.copy_clean = v.ok() && v->ok();
+  auto listed = (*db)->clips();
+  if (!listed.ok()) {
+    ++r.kept_changed;
+    return;
+  }
+  for (const auto& c : *listed) {
+    auto it = pristine.identity.find(c.id);
+    auto text = (*db)->export_bvh(c.id);
+    if (it == pristine.identity.end() || it->second != render_identity(c) || !text.ok() ||
+        fnv1a(*text) != pristine.exported.at(c.id))
+      ++r.kept_changed;
+  }
+}
+
 [[noreturn]] void child_read(const std::filesystem::path& file, const Snapshot& pristine, const std::string& target,
                              int fd) {
   ChildReport r;
@@ -232,6 +291,7 @@ Snapshot take_snapshot(Database& db) {
   o.no_sync = true;
   o.threads = 1;
   o.create_if_missing = false;
+  {
   auto db = Database::open(file, o);
   if (db.ok()) {
     r.opened = 1;
@@ -248,6 +308,8 @@ Snapshot take_snapshot(Database& db) {
     }
     read_everything(**db, pristine, r);
   }
+  }  // closed: salvage opens the file itself
+  salvage_and_compare(file, pristine, r);
   if (::write(fd, &r, sizeof r) != static_cast<ssize_t>(sizeof r)) ::_exit(3);
   ::_exit(0);
 }
@@ -384,6 +446,10 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
   };
   std::array<Tally, kDamages> tally{};
   int record_missed = 0, query_garbage = 0, other_error_shown = 0;
+  // Salvage: copies written, clips kept and lost, kept clips that changed,
+  // copies verify flagged, in-record damage that cost more than its clip.
+  int salvage_ok = 0, salvage_failed = 0, salvaged = 0, lost = 0, kept_changed = 0, copy_unclean = 0, lost_too_many = 0;
+  std::string first_salvage_error;
   auto damaged = dir / "damaged.mocapdb";
   for (std::uint64_t t = 0; t < trials; ++t) {
     auto kind = static_cast<Damage>(t % kDamages);
@@ -401,6 +467,27 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
       MESSAGE("trial " << t << " (" << kDamageNames[kind] << ", " << (target.empty() ? "-" : target)
                        << "): reader died");
       continue;
+    }
+    const bool in_record = kind == kFlipInBlob || kind == kFlipInRecord || kind == kZeroInRecord;
+    if (r.salvage_ok) {
+      ++salvage_ok;
+      salvaged += r.salvaged;
+      lost += r.lost;
+      kept_changed += r.kept_changed;
+      copy_unclean += !r.copy_clean;
+      // Damage inside one record costs at most the clip it belongs to.
+      if (in_record && contained && r.lost > 1) {
+        ++lost_too_many;
+        MESSAGE("trial " << t << ": damage in " << target << " cost salvage " << r.lost << " clips");
+      }
+      if (r.kept_changed || !r.copy_clean)
+        MESSAGE("trial " << t << " (" << kDamageNames[kind] << ", " << (target.empty() ? "-" : target)
+                         << "): salvage kept " << r.kept_changed << " changed clips, copy verify "
+                         << (r.copy_clean ? "clean" : "not clean") << " " << r.salvage_error);
+    } else {
+      ++salvage_failed;
+      if (first_salvage_error.empty())
+        first_salvage_error = "trial " + std::to_string(t) + " (" + kDamageNames[kind] + "): " + r.salvage_error;
     }
     if (!r.opened) {
       ++k.refused;
@@ -428,7 +515,6 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
     }
     // Damage inside a record (blob or not) is always caught, and named by its
     // key when it stays inside the record.
-    const bool in_record = kind == kFlipInBlob || kind == kFlipInRecord || kind == kZeroInRecord;
     if (in_record && changed && !(detected && (r.named || !contained))) {
       ++record_missed;
       MESSAGE("trial " << t << ": damage in " << target << " not named by verify: " << r.first_problem);
@@ -456,6 +542,12 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
   }
   MESSAGE("corruption survey: " << total << " trials, " << crashed << " reader deaths (LMDB), " << silent
                                 << " silent changes, " << record_missed << " record damages missed, seed " << seed);
+  MESSAGE("salvage: " << salvage_ok << " copies written (" << salvaged << " clips kept, " << lost << " lost), "
+                      << salvage_failed << " refused"
+                      << (first_salvage_error.empty() ? std::string() : ", first: " + first_salvage_error));
+  CHECK_MESSAGE(kept_changed == 0, "seed " << seed);
+  CHECK_MESSAGE(copy_unclean == 0, "seed " << seed);
+  CHECK_MESSAGE(lost_too_many == 0, "seed " << seed);
   CHECK_MESSAGE(record_missed == 0, "seed " << seed);
   CHECK_MESSAGE(silent == 0, "seed " << seed);
   CHECK_MESSAGE(query_garbage == 0, "seed " << seed);
