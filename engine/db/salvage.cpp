@@ -1,9 +1,12 @@
 // salvage: a new database file from the intact clips of a damaged one.
 //
 // The source is read at the storage level (no Database::open: its meta
-// records may be the damage) in one read-only snapshot; the copy is a new
-// DatabaseImpl written through insert_prepared, the path every import takes,
-// so its tables, tags and checksums are what an import would have written.
+// records may be the damage), by key only: clip ids are looked up one by
+// one, never walked with a cursor, because LMDB (no page checksums) aborts
+// the process when a cursor steps onto a page whose header is damaged, while
+// a lookup reports it (MDB_CORRUPTED) and costs only the keys under it. The
+// copy is a new DatabaseImpl written through insert_prepared, the path every
+// import takes, so its tables, tags and checksums are what an import writes.
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -32,6 +35,52 @@ double now() { return std::chrono::duration<double>(std::chrono::steady_clock::n
 
 std::string id_label(std::string_view table, ClipId id) { return std::string(table) + "/" + std::to_string(id); }
 
+// The source's read transaction, begun again after a failed lookup: LMDB
+// marks a transaction that met a damaged page unusable, and the next key
+// may lie under intact pages. A view get() returns is valid until the next
+// get() (a failure ends the transaction it came from): callers decode or
+// copy it first. A file no one writes (salvage's case) gives every
+// transaction the same snapshot.
+class SourceReader {
+ public:
+  explicit SourceReader(storage::Environment& env) : env_(env) {}
+  Status begin() {
+    txn_.reset();
+    auto t = env_.begin_read();
+    if (!t.ok()) return t.status();
+    txn_.emplace(std::move(t).value());
+    return Status::OK();
+  }
+  Result<std::string_view> get(const storage::Table& table, std::string_view key) {
+    if (!txn_) MOCAPDB_RETURN_IF_ERROR(begin());
+    auto v = txn_->get(table, key);
+    if (!v.ok() && !v.status().IsNotFound()) {
+      const Status failed = v.status();
+      if (Status again = begin(); !again.ok()) return again;
+      return failed;
+    }
+    return v;
+  }
+  // The largest u64 key of a table (0 when empty or unreadable): only its
+  // last leaf is read.
+  ClipId last_id(const storage::Table& table) {
+    if (!txn_ && !begin().ok()) return 0;
+    ClipId id = 0;
+    {
+      auto c = txn_->cursor(table.with_seal(storage::SealMode::kNone));
+      if (c.last())
+        if (auto k = storage::decode_u64(c.key()); k.ok()) id = *k;
+      if (c.status().ok()) return id;
+    }
+    (void)begin();
+    return id;
+  }
+
+ private:
+  storage::Environment& env_;
+  std::optional<storage::ReadTxn> txn_;
+};
+
 // What the source holds beside its clips, read once.
 struct SourceMeta {
   std::optional<db::StateRec> state;
@@ -40,7 +89,7 @@ struct SourceMeta {
   std::string model_bytes;                          // its record as stored (unsealed)
 };
 
-SourceMeta read_meta(const storage::ReadTxn& txn, const Tables& src, const SalvageOptions& options,
+SourceMeta read_meta(SourceReader& txn, const Tables& src, const SalvageOptions& options,
                      SalvageReport& report) {
   SourceMeta meta;
   if (auto b = txn.get(src.meta, db::kMetaState); !b.ok()) {
@@ -69,67 +118,82 @@ SourceMeta read_meta(const storage::ReadTxn& txn, const Tables& src, const Salva
     report.problems.push_back(context + ": not kept: " + bytes.status().ToString());
     return meta;
   }
+  meta.model_bytes.assign(bytes->data(), bytes->size());
   const int threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  auto model = db::EmbeddingModel::decode(*bytes, context, threads);
+  auto model = db::EmbeddingModel::decode(meta.model_bytes, context, threads);
   if (!model.ok()) {
     report.problems.push_back(context + ": not kept: " + model.status().ToString());
+    meta.model_bytes.clear();
     return meta;
   }
   meta.model = *model;
-  meta.model_bytes.assign(bytes->data(), bytes->size());
   return meta;
 }
 
+// One clip record read: kept in `clips` when it decodes under its own id,
+// else a Lost entry.
+void take_clip_record(ClipId id, const Status& read, std::string_view bytes, std::map<ClipId, ClipInfo>& clips,
+                      std::map<ClipId, SalvageReport::Lost>& lost) {
+  if (!read.ok()) {  // a seal's message names the record; LMDB's names a key in hex
+    const std::string label = id_label(db::table::kClips, id);
+    const std::string what = read.ToString();
+    lost[id] = {id, "", what.find(label + ":") != std::string::npos ? what : label + ": " + what};
+    return;
+  }
+  auto info = db::decode_clip(bytes, id_label(db::table::kClips, id));
+  if (!info.ok())
+    lost[id] = {id, "", info.status().ToString()};
+  else if (info->id != id)
+    lost[id] = {id, "", id_label(db::table::kClips, id) + ": the record names clip " + std::to_string(info->id)};
+  else
+    clips.emplace(id, std::move(info).value());
+}
+
+// Ids probed when the state record is damaged and the tables' last keys
+// are the only bound (a damaged key could name any id).
+constexpr ClipId kMaxProbedId = ClipId{1} << 26;
+
 // The clip records that decode, and a Lost entry for every other clip id
-// the per-clip tables name.
-std::map<ClipId, ClipInfo> read_clip_records(const storage::ReadTxn& txn, const Tables& src,
+// the per-clip tables name: every id from 1 to the state's last (or, with
+// the state damaged, the largest key of the clip, motion and features
+// tables) is looked up.
+std::map<ClipId, ClipInfo> read_clip_records(SourceReader& txn, const Tables& src,
+                                             const std::optional<db::StateRec>& state,
                                              std::map<ClipId, SalvageReport::Lost>& lost, SalvageReport& report) {
-  std::map<ClipId, ClipInfo> clips;
-  ClipId last = 0;
-  auto c = txn.cursor(src.clips);
-  for (bool ok = c.first(); ok; ok = c.next()) {
-    auto id = storage::decode_u64(c.key());
-    if (!id.ok()) {
-      report.problems.push_back("clips: a key that is not a clip id, after clip " + std::to_string(last));
-      continue;
-    }
-    last = *id;
-    if (!c.value_status().ok()) {
-      lost[*id] = {*id, "", c.value_status().ToString()};
-      continue;
-    }
-    auto info = db::decode_clip(c.value(), id_label(db::table::kClips, *id));
-    if (!info.ok()) {
-      lost[*id] = {*id, "", info.status().ToString()};
-    } else if (info->id != *id) {
-      lost[*id] = {*id, "", id_label(db::table::kClips, *id) + ": the record names clip " + std::to_string(info->id)};
-    } else {
-      clips.emplace(*id, std::move(info).value());
+  ClipId highest = 0;
+  if (state) {
+    highest = state->next_clip_id - 1;
+  } else {
+    for (const auto& table : {src.clips, src.motion, src.features}) highest = std::max(highest, txn.last_id(table));
+    if (highest > kMaxProbedId) {
+      report.problems.push_back("clips: the largest stored key names clip " + std::to_string(highest) +
+                                ", with the state record damaged: clips above " + std::to_string(kMaxProbedId) +
+                                " not looked for");
+      highest = kMaxProbedId;
     }
   }
-  if (!c.status().ok())
-    report.problems.push_back("clips: unreadable after clip " + std::to_string(last) + ": " + c.status().ToString());
-  // A motion or features record without its clip record: the clip's name,
-  // tags and joint map are gone with it.
-  for (auto [name, table] : {std::pair{db::table::kMotion, src.motion}, std::pair{db::table::kFeatures, src.features}}) {
-    auto k = txn.cursor(table.with_seal(storage::SealMode::kNone));
-    ClipId at = 0;
-    for (bool ok = k.first(); ok; ok = k.next()) {
-      auto id = storage::decode_u64(k.key());
-      if (!id.ok()) continue;  // nothing to name it by; verify reports the key
-      at = *id;
-      if (!clips.count(*id) && !lost.count(*id))
-        lost[*id] = {*id, "", id_label(db::table::kClips, *id) + ": missing (its " + std::string(name) + " remains)"};
+  std::map<ClipId, ClipInfo> clips;
+  for (ClipId id = 1; id != 0 && id <= highest; ++id) {
+    const std::string key = storage::encode_u64(id);
+    auto v = txn.get(src.clips, key);
+    if (!v.status().IsNotFound()) {
+      take_clip_record(id, v.status(), v.ok() ? *v : std::string_view(), clips, lost);
+      continue;
     }
-    if (!k.status().ok())
-      report.problems.push_back(std::string(name) + ": unreadable after clip " + std::to_string(at) + ": " +
-                                k.status().ToString());
+    // No clip record: a motion or features record left without it has lost
+    // its name, tags and joint map with it.
+    for (auto [name, table] :
+         {std::pair{db::table::kMotion, src.motion}, std::pair{db::table::kFeatures, src.features}}) {
+      if (txn.get(table.with_seal(storage::SealMode::kNone), key).status().IsNotFound()) continue;
+      lost[id] = {id, "", id_label(db::table::kClips, id) + ": missing (its " + std::string(name) + " remains)"};
+      break;
+    }
   }
   return clips;
 }
 
 // One intact clip made ready for insert_prepared, or the reason it is lost.
-Result<PreparedClip> prepare_stored(const storage::ReadTxn& txn, const Tables& src, const ClipInfo& info,
+Result<PreparedClip> prepare_stored(SourceReader& txn, const Tables& src, const ClipInfo& info,
                                     const features::FeatureOptions& features, const db::EmbeddingModel* model,
                                     SalvageReport& report) {
   const std::string key = storage::encode_u64(info.id);
@@ -143,12 +207,12 @@ Result<PreparedClip> prepare_stored(const storage::ReadTxn& txn, const Tables& s
   if (!mb.ok())
     return mb.status().IsNotFound() ? Status::Corruption(id_label(db::table::kMotion, info.id) + ": missing")
                                     : mb.status();
+  p.bytes = mb->size();
   auto motion = db::decode_motion(*mb, id_label(db::table::kMotion, info.id));
   if (!motion.ok()) return motion.status();
   MOCAPDB_RETURN_IF_ERROR(db::check_motion_fits_clip(info, *motion, info.id));
   p.motion = std::move(motion).value();
   p.format = static_cast<std::uint8_t>(p.motion.format);
-  p.bytes = mb->size();
 
   double stored_fps = 0;
   if (auto fb = txn.get(src.features, key); fb.ok()) {
@@ -212,7 +276,7 @@ Status publish(const fs::path& tmp, const fs::path& dest) {
   return Status::OK();
 }
 
-Status write_copy(const storage::ReadTxn& txn, const Tables& src, const SourceMeta& meta,
+Status write_copy(SourceReader& txn, const Tables& src, const SourceMeta& meta,
                   const std::map<ClipId, ClipInfo>& clips, std::map<ClipId, SalvageReport::Lost>& lost,
                   const fs::path& tmp, const SalvageOptions& options, SalvageReport& report) {
   Options o;
@@ -298,13 +362,13 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
     return handles.status().IsNotFound()
                ? Status::NotSupported(source.string() + ": not a mocapdb database (tables missing)")
                : handles.status();
-  auto txn = (*env)->begin_read();
-  if (!txn.ok()) return txn.status();
+  SourceReader txn(**env);
+  MOCAPDB_RETURN_IF_ERROR(txn.begin());
 
   // The format says how records are sealed; a damaged format record is read
   // as a sealed file's (every new file is), so nothing unsealed is trusted.
   storage::SealMode mode = storage::SealMode::kRequire;
-  if (auto f = txn->get(handles->meta.with_seal(storage::SealMode::kAccept), db::kMetaFormat); !f.ok()) {
+  if (auto f = txn.get(handles->meta.with_seal(storage::SealMode::kAccept), db::kMetaFormat); !f.ok()) {
     report.problems.push_back("meta/format: " + f.status().ToString());
   } else if (auto v = db::decode_format(*f); !v.ok()) {
     report.problems.push_back("meta/format: " + v.status().ToString());
@@ -318,13 +382,13 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   Tables src = *handles;
   src.set_seals(mode);
 
-  const SourceMeta meta = read_meta(*txn, src, options, report);
+  const SourceMeta meta = read_meta(txn, src, options, report);
   std::map<ClipId, SalvageReport::Lost> lost;
-  const std::map<ClipId, ClipInfo> clips = read_clip_records(*txn, src, lost, report);
+  const std::map<ClipId, ClipInfo> clips = read_clip_records(txn, src, meta.state, lost, report);
 
   const fs::path tmp = dest.string() + ".salvage-tmp";
   remove_database_files(tmp);  // a crashed salvage's leftover
-  Status written = write_copy(*txn, src, meta, clips, lost, tmp, options, report);
+  Status written = write_copy(txn, src, meta, clips, lost, tmp, options, report);
   if (written.ok()) written = publish(tmp, dest);
   if (!written.ok()) {
     remove_database_files(tmp);

@@ -241,6 +241,66 @@ TEST_CASE("salvage: damaged records cost only their clips; features and embeddin
   }
 }
 
+TEST_CASE("salvage: a damaged page costs the clips on it; the salvage reads past it (LMDB's cursors abort there)") {
+  TempDir dir;
+  const auto source = make_source(dir);
+  std::map<ClipId, std::string> clips;
+  std::string record;
+  std::uint32_t page_size = 0;
+  {
+    auto db = open_db(source);
+    clips = clips_of(*db);
+  }
+  {
+    auto env = storage::Environment::open(source, storage::EnvOptions{});
+    REQUIRE(env.ok());
+    auto stats = (*env)->stats();
+    REQUIRE(stats.ok());
+    page_size = stats->page_size;
+    for (const auto& t : stats->tables)
+      if (t.name == "clips") REQUIRE_MESSAGE(t.leaf_pages >= 3, "the clip table must span pages");
+    auto tables = db::Tables::open_handles(**env);
+    REQUIRE(tables.ok());
+    auto txn = (*env)->begin_read();
+    REQUIRE(txn.ok());
+    auto v = txn->get(tables->clips, storage::encode_u64(12));
+    REQUIRE(v.ok());
+    record.assign(v->data(), v->size());
+  }
+  // The leaf page holding clip 12's record loses its page type (every page
+  // holding a copy: LMDB's free pages may keep an older one).
+  std::string image = read_file(source);
+  std::size_t pos = image.find(record);
+  REQUIRE(pos != std::string::npos);
+  for (; pos != std::string::npos; pos = image.find(record, pos + 1)) {
+    const std::size_t page = pos / page_size * page_size;
+    image[page + 10] = 0;  // mp_flags (after mp_pgno and mp_pad): neither branch nor leaf
+    image[page + 11] = 0;
+  }
+  write_file(source, image);
+
+  const auto copy = dir / "copy.mocapdb";
+  auto r = salvage_database(source, copy);
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  REQUIRE_FALSE(r->lost.empty());
+  std::set<ClipId> lost;
+  for (const auto& l : r->lost) {
+    lost.insert(l.id);
+    CHECK(l.problem.find("clips/" + std::to_string(l.id)) != std::string::npos);
+  }
+  CHECK(lost.count(12));
+  CHECK(*lost.rbegin() - *lost.begin() + 1 == lost.size());  // one page: a run of ids
+  CHECK(lost.size() < clips.size() / 2);
+  CHECK(r->clips_salvaged + lost.size() == clips.size());
+  auto db = open_db(copy);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+  auto want = clips;
+  for (ClipId id : lost) want.erase(id);
+  CHECK(clips_of(*db) == want);
+}
+
 TEST_CASE("salvage: damaged meta records lose the model, not the clips") {
   TempDir dir;
   const auto source = make_source(dir);
