@@ -158,6 +158,16 @@ Status Environment::finish_open() {
     mdb_env_info(env_, &info);
   }
   mapped_size_.store(info.me_mapsize);
+  // Opening a table searches the catalog's pages, which LMDB trusts: a
+  // damaged one is refused here rather than followed out of the map.
+  {
+    auto txn = begin_read();
+    if (!txn.ok()) return txn.status();
+    PageCheck catalog;
+    bool found = false;
+    MOCAPDB_RETURN_IF_ERROR(txn->check_catalog(catalog, found));
+    if (!catalog.problems.empty()) return Status::Corruption(path_.string() + ": " + catalog.problems.front());
+  }
   return open_main_dbi();
 }
 

@@ -173,6 +173,9 @@ class Environment {
   Result<Table> open_table_once(const std::string& name, const TableFlags* wanted, bool create);
   Result<std::vector<std::string>> table_names() const;
   Result<std::vector<Table>> all_tables() const;  // every table in the file, opened
+  // ReadTxn::check_pages of `table` for txn's snapshot, cached per table:
+  // OK, or Corruption naming the first problem.
+  Status checked_pages(const ReadTxn& txn, Table table) const;
 
   MDB_env* env_;
   std::filesystem::path path_;
@@ -186,6 +189,9 @@ class Environment {
   mutable ResizeGate gate_;
   mutable std::mutex tables_mu_;
   std::map<std::string, std::unique_ptr<TableEntry>, std::less<>> tables_;
+  // checked_pages' results: table dbi -> (snapshot id, outcome).
+  mutable std::mutex checked_mu_;
+  mutable std::map<unsigned int, std::pair<uint64_t, Status>> checked_;
 };
 
 }  // namespace mocapdb::storage

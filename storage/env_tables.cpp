@@ -182,7 +182,7 @@ Result<std::vector<Table>> Environment::all_tables() const {
 
 namespace {
 
-Status add_table_stats(MDB_txn* txn, const std::vector<Table>& tables, EnvStats& out) {
+Status add_table_stats(MDB_txn* txn, const std::vector<Table>& tables, bool free_list_checked, EnvStats& out) {
   for (const Table& t : tables) {
     MDB_stat st;
     int rc = mdb_stat(txn, t.dbi(), &st);
@@ -192,9 +192,11 @@ Status add_table_stats(MDB_txn* txn, const std::vector<Table>& tables, EnvStats&
                                     st.ms_branch_pages, st.ms_leaf_pages, st.ms_overflow_pages,
                                     pages * st.ms_psize});
   }
-  Result<uint64_t> free_pages = count_free_pages(txn);
-  if (!free_pages.ok()) return free_pages.status();
-  out.free_pages = *free_pages;
+  if (free_list_checked) {  // else left at 0: walking an unchecked free list could stop the process
+    Result<uint64_t> free_pages = count_free_pages(txn);
+    if (!free_pages.ok()) return free_pages.status();
+    out.free_pages = *free_pages;
+  }
   out.last_txn_id = mdb_txn_id(txn);
   return Status::OK();
 }
@@ -206,12 +208,16 @@ Result<EnvStats> Environment::stats() const {
   Result<std::vector<Table>> tables = all_tables();
   if (!tables.ok()) return tables.status();
   EnvStats out;
-  detail::TxnState state;
-  MOCAPDB_RETURN_IF_ERROR(begin_raw(false, state));
-  Status s = add_table_stats(state.txn, *tables, out);
+  auto txn = begin_read();
+  if (!txn.ok()) return txn.status();
+  PageCheck free_list;
+  bool found = false;
+  MOCAPDB_RETURN_IF_ERROR(txn->check_free_list(free_list, found));
+  if (!free_list.problems.empty()) return Status::Corruption(free_list.problems.front());
+  Status s = add_table_stats(txn->state_->txn, *tables, found, out);
   MDB_envinfo info;
   mdb_env_info(env_, &info);  // under the gate: the map is not being resized
-  end_txn(state);
+  txn->end();
   MOCAPDB_RETURN_IF_ERROR(s);
   MDB_stat env_stat;
   mdb_env_stat(env_, &env_stat);
@@ -240,7 +246,36 @@ int fsync_parent_dir(const std::filesystem::path& file) {
 
 }  // namespace
 
+Status Environment::checked_pages(const ReadTxn& txn, Table table) const {
+  const uint64_t snapshot = txn.snapshot_id();
+  {
+    std::lock_guard<std::mutex> lock(checked_mu_);
+    if (auto it = checked_.find(table.dbi()); it != checked_.end() && it->second.first == snapshot)
+      return it->second.second;
+  }
+  PageCheck check;
+  Status s = txn.check_pages(table.name(), false, check);
+  if (s.ok() && !check.problems.empty())
+    s = Status::Corruption(check.problems.front() +
+                           (check.problems.size() > 1 ? " (and " + std::to_string(check.problems.size() - 1) +
+                                                            " more problems)"
+                                                      : std::string()));
+  std::lock_guard<std::mutex> lock(checked_mu_);
+  checked_[table.dbi()] = {snapshot, s};
+  return s;
+}
+
 Status Environment::copy_compact(const std::filesystem::path& dest) const {
+  // LMDB's copy walks every page as it stands: check them first (a damaged
+  // one would stop the copy, or this process).
+  {
+    auto txn = begin_read();
+    if (!txn.ok()) return txn.status();
+    PageCheck check;
+    MOCAPDB_RETURN_IF_ERROR(txn->check_pages("", false, check));
+    if (!check.problems.empty())
+      return Status::Corruption("compacting copy refused: " + check.problems.front());
+  }
   // Created here, not by LMDB (which would use mode 0666 minus umask).
   int fd = ::open(dest.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
   if (fd < 0) {

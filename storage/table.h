@@ -48,6 +48,15 @@ class Table {
     if (!has_flag(flags_, TableFlags::kDupSort) && !has_flag(flags_, TableFlags::kDupFixed)) t.seal_ = mode;
     return t;
   }
+  // Whether read transactions check the table's pages before reading it
+  // (ReadTxn::check_pages; default true). unchecked(): for salvage, which
+  // reads a damaged table key by key and takes LMDB's per-lookup errors.
+  bool checked() const { return checked_; }
+  Table unchecked() const {
+    Table t = *this;
+    t.checked_ = false;
+    return t;
+  }
 
  private:
   friend class Environment;
@@ -61,6 +70,7 @@ class Table {
   std::string_view name_;
   TableFlags flags_ = TableFlags::kNone;
   SealMode seal_ = SealMode::kNone;
+  bool checked_ = true;
   bool valid_ = false;
 };
 

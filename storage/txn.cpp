@@ -58,8 +58,14 @@ Status ReadTxn::check_usable(Table table) const {
   return Status::OK();
 }
 
-Result<std::string_view> ReadTxn::get(Table table, std::string_view key) const {
+Status ReadTxn::check_readable(Table table) const {
   MOCAPDB_RETURN_IF_ERROR(check_usable(table));
+  if (state_->write || !table.checked()) return Status::OK();
+  return env_->checked_pages(*this, table);
+}
+
+Result<std::string_view> ReadTxn::get(Table table, std::string_view key) const {
+  MOCAPDB_RETURN_IF_ERROR(check_readable(table));
   MDB_val k = to_val(key);
   MDB_val v;
   int rc = mdb_get(state_->txn, table.dbi(), &k, &v);
@@ -82,7 +88,7 @@ Result<uint64_t> ReadTxn::entries(Table table) const {
 uint64_t ReadTxn::snapshot_id() const { return active() ? mdb_txn_id(state_->txn) : 0; }
 
 Cursor ReadTxn::cursor(Table table) const {
-  Status s = check_usable(table);
+  Status s = check_readable(table);
   if (!s.ok()) return Cursor(nullptr, nullptr, s);
   MDB_cursor* c = nullptr;
   int rc = mdb_cursor_open(state_->txn, table.dbi(), &c);

@@ -13,6 +13,7 @@
 
 #include <cstdint>
 #include <memory>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -37,6 +38,12 @@ struct TxnState {
 };
 }  // namespace detail
 
+// What ReadTxn::check_pages found.
+struct PageCheck {
+  std::uint64_t pages = 0;            // tree pages read (and overflow headers, when asked)
+  std::vector<std::string> problems;  // "table: page N: what is wrong" (at most 20)
+};
+
 // A read-only snapshot. Move-only; the destructor ends the transaction.
 class ReadTxn {
  public:
@@ -55,6 +62,27 @@ class ReadTxn {
   Result<uint64_t> entries(Table table) const;
   // LMDB's transaction id: the snapshot this transaction sees.
   uint64_t snapshot_id() const;
+  // Checks the B-tree pages of this snapshot that reading `table` ("" =
+  // every table) goes through: the table catalog's and the table's own, each
+  // page's header, node bounds and key order, and that every value's
+  // overflow pages lie inside the file (with overflow_headers, also that
+  // their headers say so; one more page read per large value). LMDB keeps
+  // no page checksums and its cursors trust those bounds: a damaged page
+  // header or node pointer makes them read out of the page or abort. Every
+  // get() and cursor of a read transaction runs this first, once per table
+  // and snapshot (cached by the Environment), and fails with the first
+  // problem as Corruption; write transactions do not (their pages may be
+  // dirty copies outside the map). Problems go to `out`; the Status is for
+  // the check itself.
+  Status check_pages(std::string_view table, bool overflow_headers, PageCheck& out) const;
+  // The same for LMDB's free list (its table of reusable pages; check_pages
+  // with "" includes it). Its root is read from this snapshot's meta page,
+  // which a commit two transactions later rewrites: found is false then,
+  // and nothing was checked.
+  Status check_free_list(PageCheck& out, bool& found) const;
+  // The same for the table catalog (LMDB's list of named tables, which
+  // opening a table searches), found from the meta page as above.
+  Status check_catalog(PageCheck& out, bool& found) const;
   bool active() const { return state_ && state_->txn != nullptr; }
   // Ends the transaction now (releases the snapshot); idempotent.
   void end();
@@ -62,6 +90,8 @@ class ReadTxn {
  protected:
   ReadTxn(const Environment* env, std::shared_ptr<detail::TxnState> state);
   Status check_usable(Table table) const;
+  // check_usable, then (read transactions) the table's pages, once per snapshot.
+  Status check_readable(Table table) const;
 
   const Environment* env_ = nullptr;
   std::shared_ptr<detail::TxnState> state_;

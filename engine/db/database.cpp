@@ -39,8 +39,15 @@ Status DatabaseImpl::init_or_check(bool read_only) {
   for (int pass = 0;; ++pass) {
     auto tables = Tables::open(*env_);
     if (!tables.ok()) {
-      if (read_only && tables.status().IsNotFound())
-        return Status::NotSupported(env_->path().string() + ": not a mocapdb database (tables missing)");
+      if (tables.status().IsNotFound()) {
+        // Missing tables in a damaged catalog page are damage, not another kind of file.
+        if (auto txn = env_->begin_read(); txn.ok()) {
+          storage::PageCheck pages;
+          if (txn->check_pages("", false, pages).ok() && !pages.problems.empty())
+            return Status::Corruption(env_->path().string() + ": " + pages.problems.front());
+        }
+        if (read_only) return Status::NotSupported(env_->path().string() + ": not a mocapdb database (tables missing)");
+      }
       return tables.status();
     }
     t_accept_ = t_require_ = *tables;

@@ -368,7 +368,7 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   // The format says how records are sealed; a damaged format record is read
   // as a sealed file's (every new file is), so nothing unsealed is trusted.
   storage::SealMode mode = storage::SealMode::kRequire;
-  if (auto f = txn.get(handles->meta.with_seal(storage::SealMode::kAccept), db::kMetaFormat); !f.ok()) {
+  if (auto f = txn.get(handles->meta.with_seal(storage::SealMode::kAccept).unchecked(), db::kMetaFormat); !f.ok()) {
     report.problems.push_back("meta/format: " + f.status().ToString());
   } else if (auto v = db::decode_format(*f); !v.ok()) {
     report.problems.push_back("meta/format: " + v.status().ToString());
@@ -381,6 +381,9 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   }
   Tables src = *handles;
   src.set_seals(mode);
+  for (storage::Table* t : {&src.meta, &src.clips, &src.checksums, &src.motion, &src.features, &src.embeddings,
+                            &src.models, &src.index, &src.refdist, &src.far, &src.near, &src.refseq, &src.tags})
+    *t = t->unchecked();  // a table with a damaged page is read around it, not refused
 
   const SourceMeta meta = read_meta(txn, src, options, report);
   std::map<ClipId, SalvageReport::Lost> lost;

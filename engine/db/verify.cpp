@@ -86,6 +86,16 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   if (auto f = txn->get(t_accept_.meta, kMetaFormat); f.ok())
     if (auto v = decode_format(*f); v.ok() && *v >= kFormatSealed) sealed_from(txn->snapshot_id());
   const Tables& tt = t(*txn);  // the set this snapshot's format calls for, for the whole check
+  // The B-tree pages first (every table's, overflow headers too): a record
+  // check over a damaged page would report every clip under it, or stop
+  // LMDB, which trusts its pages.
+  storage::PageCheck pages;
+  MOCAPDB_RETURN_IF_ERROR(txn->check_pages("", true, pages));
+  if (!pages.problems.empty()) {
+    for (const auto& p : pages.problems) ck.problem(p);
+    ck.problem("records not checked: the pages above are damaged (`mocapdb salvage DB COPY` copies the intact clips)");
+    return report;
+  }
   auto sb = txn->get(tt.meta, kMetaState);
   if (!sb.ok()) return sb.status().WithContext("meta/state");
   auto state = decode_state(*sb);

@@ -278,6 +278,20 @@ TEST_CASE("salvage: a damaged page costs the clips on it; the salvage reads past
     image[page + 11] = 0;
   }
   write_file(source, image);
+  {
+    // The other commands name the page (LMDB's cursors would abort on it).
+    auto db = open_db(source, true, true);
+    auto v = db->verify();
+    REQUIRE(v.ok());
+    REQUIRE_FALSE(v->ok());
+    CHECK(v->problems.front().find("clips: page") != std::string::npos);
+    QueryInput q;
+    q.id = 1;
+    auto k = db->knn(q, 3, QueryParams{});
+    REQUIRE_FALSE(k.ok());
+    CHECK(k.status().IsCorruption());
+    CHECK(k.status().ToString().find("clips: page") != std::string::npos);
+  }
 
   const auto copy = dir / "copy.mocapdb";
   auto r = salvage_database(source, copy);

@@ -1,0 +1,388 @@
+// The structural page check of ReadTxn::check_pages (storage/txn.h).
+//
+// LMDB 0.9 keeps no page checksums and trusts what it reads: a damaged node
+// pointer or page header sends its cursors out of the page (a segfault) or
+// into mdb_cassert (an abort). This walks one snapshot's B-trees straight
+// from the memory map, with LMDB 0.9's on-disk layout (mdb.c: MDB_db,
+// MDB_page, MDB_node; stable across 0.9.x), and checks every bound LMDB's
+// own reads rely on before any cursor or lookup of the engine reads there.
+// The catalog is read through LMDB (its leaf holding each table's record is
+// checked after): a damaged catalog branch page is beyond this check.
+// What it cannot see: a value's bytes (the engine's seals cover those) and
+// damage that leaves every bound plausible.
+#include <lmdb.h>
+#include <sys/stat.h>
+#include <sys/sysmacros.h>
+
+#include <cerrno>
+#include <cstdio>
+#include <cstring>
+#include <set>
+#include <string>
+#include <vector>
+
+#include "storage/env.h"
+#include "storage/lmdb_status.h"
+#include "storage/txn.h"
+
+namespace mocapdb::storage {
+namespace {
+
+// mdb.c's layout, 64-bit pgno_t / size_t.
+constexpr std::size_t kPageHeader = 16;  // mp_pgno u64, mp_pad u16, mp_flags u16, mp_lower u16, mp_upper u16
+constexpr std::size_t kNodeHeader = 8;   // mn_lo, mn_hi, mn_flags, mn_ksize (u16 each)
+constexpr std::size_t kDbRecord = 48;    // MDB_db
+constexpr std::size_t kDbRoot = 40;      // MDB_db::md_root
+constexpr std::uint16_t kBranch = 0x01, kLeaf = 0x02, kOverflow = 0x04, kLeaf2 = 0x20, kSubPage = 0x40;
+constexpr std::uint16_t kIgnoredFlags = 0x10 | 0x4000 | 0x8000;  // P_DIRTY, P_LOOSE, P_KEEP: in-memory states
+constexpr std::uint16_t kBigData = 0x01, kSubData = 0x02, kDupData = 0x04;
+constexpr std::uint64_t kNoRoot = ~std::uint64_t{0};
+constexpr int kMaxDepth = 64;
+constexpr std::size_t kMaxProblems = 20;
+
+template <typename T>
+T load(const unsigned char* p) {
+  T v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+
+unsigned int major_of(dev_t d) { return major(d); }
+unsigned int minor_of(dev_t d) { return minor(d); }
+
+int compare_keys(std::string_view a, std::string_view b) {  // LMDB's default order (memcmp, then length)
+  const int c = std::memcmp(a.data(), b.data(), std::min(a.size(), b.size()));
+  if (c != 0) return c;
+  return a.size() < b.size() ? -1 : a.size() > b.size() ? 1 : 0;
+}
+
+class Walker {
+ public:
+  Walker(const unsigned char* map, std::uint64_t page_size, std::uint64_t last_page, PageCheck& out)
+      : map_(map), psize_(page_size), last_(last_page), out_(out) {}
+
+  // The tree rooted at `root`, named `what` in problems. ordered_keys:
+  // LMDB's default key order holds (every engine table; not the free
+  // list's integer keys).
+  void tree(std::uint64_t root, const std::string& what, bool overflow_headers, bool ordered_keys = true) {
+    if (root == kNoRoot) return;
+    ordered_keys_ = ordered_keys;
+    std::string last_key;
+    bool have_last = false;
+    page(root, what, 0, overflow_headers, last_key, have_last, /*descend=*/true);
+  }
+  // One page's header and nodes, its children not visited (a catalog leaf).
+  void single_page(std::uint64_t pgno, const std::string& what) {
+    std::string last_key;
+    bool have_last = false;
+    page(pgno, what, 0, false, last_key, have_last, /*descend=*/false);
+  }
+  bool ok() const { return out_.problems.empty(); }
+
+ private:
+  void problem(const std::string& what, std::uint64_t pgno, const std::string& text) {
+    if (out_.problems.size() < kMaxProblems)
+      out_.problems.push_back(what + ": page " + std::to_string(pgno) + ": " + text);
+  }
+
+  bool page_in_file(std::uint64_t pgno) const { return pgno >= 2 && pgno <= last_; }
+
+  // Keys of one page (or sub-page) within [base, base + size): checks the
+  // header and every node's bounds; returns false when a node is unusable.
+  void page(std::uint64_t pgno, const std::string& what, int depth, bool overflow_headers, std::string& last_key,
+            bool& have_last, bool descend) {
+    if (depth > kMaxDepth) return problem(what, pgno, "tree deeper than " + std::to_string(kMaxDepth));
+    if (!page_in_file(pgno)) return problem(what, pgno, "beyond the file's last page " + std::to_string(last_));
+    if (!visited_.insert(pgno).second) return problem(what, pgno, "reached twice (a loop, or a page shared)");
+    ++out_.pages;
+    const unsigned char* p = map_ + pgno * psize_;
+    if (load<std::uint64_t>(p) != pgno)
+      return problem(what, pgno, "its header names page " + std::to_string(load<std::uint64_t>(p)));
+    const std::uint16_t flags = load<std::uint16_t>(p + 10) & ~kIgnoredFlags;
+    if (flags != kBranch && flags != kLeaf && flags != (kLeaf | kLeaf2))
+      return problem(what, pgno, "page type " + std::to_string(flags) + " is not a tree page");
+    const unsigned char* end = p + psize_;
+    std::vector<std::uint64_t> children;
+    if (!nodes(p, end, flags, pgno, what, /*sub=*/false, overflow_headers, last_key, have_last, children, depth,
+               descend))
+      return;
+    if (!descend) return;
+    for (std::uint64_t child : children) page(child, what, depth + 1, overflow_headers, last_key, have_last, true);
+  }
+
+  bool nodes(const unsigned char* p, const unsigned char* end, std::uint16_t flags, std::uint64_t pgno,
+             const std::string& what, bool sub, bool overflow_headers, std::string& last_key, bool& have_last,
+             std::vector<std::uint64_t>& children, int depth, bool descend) {
+    const std::size_t size = static_cast<std::size_t>(end - p);
+    const std::uint16_t lower = load<std::uint16_t>(p + 12), upper = load<std::uint16_t>(p + 14);
+    const std::string where = sub ? "a sub-page's " : "";
+    if (lower < kPageHeader || lower > upper || upper > size || (lower - kPageHeader) % 2 != 0) {
+      problem(what, pgno, where + "free-space bounds " + std::to_string(lower) + ".." + std::to_string(upper) +
+                              " do not fit a page of " + std::to_string(size) + " bytes");
+      return false;
+    }
+    const std::size_t count = (lower - kPageHeader) / 2;
+    if (flags & kLeaf2) {  // DUPFIXED values packed after the header, mp_pad bytes each
+      const std::size_t width = load<std::uint16_t>(p + 8);
+      if (width == 0 || kPageHeader + count * width > size) {
+        problem(what, pgno, where + std::to_string(count) + " packed values of " + std::to_string(width) +
+                                " bytes do not fit");
+        return false;
+      }
+      for (std::size_t i = 0; i < count; ++i)
+        if (!ordered(std::string_view(reinterpret_cast<const char*>(p + kPageHeader + i * width), width), what,
+                     pgno, last_key, have_last))
+          return false;
+      return true;
+    }
+    for (std::size_t i = 0; i < count; ++i) {
+      const std::uint16_t at = load<std::uint16_t>(p + kPageHeader + 2 * i);
+      if (at < upper || at % 2 != 0 || at + kNodeHeader > size) {
+        problem(what, pgno, where + "node " + std::to_string(i) + " at offset " + std::to_string(at) +
+                                " lies outside the page's node area");
+        return false;
+      }
+      const unsigned char* node = p + at;
+      const std::uint16_t lo = load<std::uint16_t>(node), hi = load<std::uint16_t>(node + 2),
+                          nflags = load<std::uint16_t>(node + 4), ksize = load<std::uint16_t>(node + 6);
+      const unsigned char* key = node + kNodeHeader;
+      if (at + kNodeHeader + ksize > size) {
+        problem(what, pgno, where + "node " + std::to_string(i) + "'s key of " + std::to_string(ksize) +
+                                " bytes runs past the page");
+        return false;
+      }
+      const std::string_view k(reinterpret_cast<const char*>(key), ksize);
+      if (flags & kBranch) {
+        // A branch's first key is not used (every key below it sorts after the parent's).
+        const std::uint64_t child = lo | (std::uint64_t{hi} << 16) | (std::uint64_t{nflags} << 32);
+        children.push_back(child);
+        continue;
+      }
+      if (!ordered(k, what, pgno, last_key, have_last)) return false;
+      const std::uint64_t dsize = lo | (std::uint64_t{hi} << 16);
+      const unsigned char* data = key + ksize;
+      if (nflags & kBigData) {
+        if (at + kNodeHeader + ksize + 8 > size) {
+          problem(what, pgno, where + "node " + std::to_string(i) + "'s overflow page number runs past the page");
+          return false;
+        }
+        const std::uint64_t first = load<std::uint64_t>(data);
+        const std::uint64_t pages = (kPageHeader + dsize + psize_ - 1) / psize_;
+        if (!page_in_file(first) || pages > last_ - first + 1) {
+          problem(what, pgno, where + "node " + std::to_string(i) + "'s value of " + std::to_string(dsize) +
+                                  " bytes on page " + std::to_string(first) + " runs past the file");
+          return false;
+        }
+        if (overflow_headers) {
+          const unsigned char* op = map_ + first * psize_;
+          ++out_.pages;
+          if (load<std::uint64_t>(op) != first || (load<std::uint16_t>(op + 10) & ~kIgnoredFlags) != kOverflow ||
+              load<std::uint32_t>(op + 12) < pages) {
+            problem(what, first, "not the overflow page of " + std::to_string(pages) + " pages that page " +
+                                     std::to_string(pgno) + " names");
+            return false;
+          }
+        }
+        continue;
+      }
+      if (at + kNodeHeader + ksize + dsize > size) {
+        problem(what, pgno, where + "node " + std::to_string(i) + "'s value of " + std::to_string(dsize) +
+                                " bytes runs past the page");
+        return false;
+      }
+      if (nflags & kSubData) {  // a table of the catalog, or a key's values kept as a tree of their own
+        if (dsize != kDbRecord) {
+          problem(what, pgno, where + "node " + std::to_string(i) + " holds a tree record of " +
+                                  std::to_string(dsize) + " bytes");
+          return false;
+        }
+        const std::uint64_t root = load<std::uint64_t>(data + kDbRoot);
+        if ((nflags & kDupData) && descend && root != kNoRoot) {
+          std::string values_last;
+          bool values_have = false;
+          page(root, what, depth + 1, overflow_headers, values_last, values_have, true);
+        }
+        continue;
+      }
+      if (nflags & kDupData) {  // a key's values inline, as a sub-page
+        const std::uint16_t sflags = load<std::uint16_t>(data + 10) & ~kIgnoredFlags;
+        if (dsize < kPageHeader || (sflags != (kLeaf | kSubPage) && sflags != (kLeaf | kLeaf2 | kSubPage))) {
+          problem(what, pgno, where + "node " + std::to_string(i) + " holds no valid sub-page");
+          return false;
+        }
+        std::string values_last;
+        bool values_have = false;
+        std::vector<std::uint64_t> none;
+        if (!nodes(data, data + dsize, sflags & ~kSubPage, pgno, what, true, overflow_headers, values_last,
+                   values_have, none, depth, descend))
+          return false;
+      }
+    }
+    return true;
+  }
+
+  bool ordered(std::string_view key, const std::string& what, std::uint64_t pgno, std::string& last_key,
+               bool& have_last) {
+    if (!ordered_keys_) return true;
+    if (have_last && compare_keys(last_key, key) >= 0) {
+      problem(what, pgno, "keys out of order (a key repeats, or sorts before the one before it)");
+      return false;
+    }
+    last_key.assign(key);
+    have_last = true;
+    return true;
+  }
+
+  const unsigned char* map_;
+  std::uint64_t psize_, last_;
+  PageCheck& out_;
+  std::set<std::uint64_t> visited_;
+  bool ordered_keys_ = true;
+};
+
+// Where the database file is mapped: LMDB does not say (mdb_env_info's
+// me_mapaddr is only a fixed map's), the kernel does, by the file's
+// device and inode in /proc/self/maps (the mapping at file offset 0).
+Status find_map(MDB_env* env, const unsigned char*& base, std::uint64_t& size) {
+  int fd = -1;
+  if (int rc = mdb_env_get_fd(env, &fd); rc != 0) return lmdb_status(rc, "check pages: the file");
+  struct stat st;
+  if (::fstat(fd, &st) != 0) return Status::IOError(std::string("check pages: fstat: ") + std::strerror(errno));
+  std::FILE* maps = std::fopen("/proc/self/maps", "r");
+  if (maps == nullptr) return Status::IOError("check pages: /proc/self/maps cannot be read");
+  char line[4096];
+  base = nullptr;
+  while (std::fgets(line, sizeof line, maps) != nullptr) {
+    unsigned long long start = 0, end = 0, offset = 0, inode = 0;
+    unsigned int major = 0, minor = 0;
+    char perms[8] = {};
+    if (std::sscanf(line, "%llx-%llx %7s %llx %x:%x %llu", &start, &end, perms, &offset, &major, &minor, &inode) != 7)
+      continue;
+    if (offset != 0 || inode != static_cast<unsigned long long>(st.st_ino) || major != major_of(st.st_dev) ||
+        minor != minor_of(st.st_dev))
+      continue;
+    base = reinterpret_cast<const unsigned char*>(static_cast<std::uintptr_t>(start));
+    size = end - start;
+    break;
+  }
+  std::fclose(maps);
+  if (base == nullptr) return Status::IOError("check pages: the database file's map is not in /proc/self/maps");
+  return Status::OK();
+}
+
+// The map, its page size and the pages the file holds. Pages are bounded
+// by the file (a later snapshot's pages beyond this one's last page are
+// still inside it, so reading them is safe).
+struct MapView {
+  const unsigned char* map = nullptr;
+  std::uint64_t psize = 0, file_pages = 0;
+};
+
+Status view_map(MDB_env* env, MapView& v) {
+  MDB_stat st;
+  if (int rc = mdb_env_stat(env, &st); rc != 0) return lmdb_status(rc, "check pages");
+  std::uint64_t map_size = 0;
+  MOCAPDB_RETURN_IF_ERROR(find_map(env, v.map, map_size));
+  v.psize = st.ms_psize;
+  int fd = -1;
+  struct stat fst;
+  if (mdb_env_get_fd(env, &fd) != 0 || ::fstat(fd, &fst) != 0) return Status::IOError("check pages: the file's size");
+  v.file_pages = std::min<std::uint64_t>(static_cast<std::uint64_t>(fst.st_size), map_size) / v.psize;
+  return Status::OK();
+}
+
+// A core tree's root (0: the free list, 1: the table catalog) from this
+// snapshot's meta page, if no later commit has rewritten it yet (LMDB
+// alternates two meta pages).
+bool core_root(const MapView& v, std::uint64_t snapshot, int which, std::uint64_t& root) {
+  for (int m = 0; m < 2; ++m) {
+    const unsigned char* meta = v.map + m * v.psize + kPageHeader;
+    if (load<std::uint32_t>(meta) == 0xBEEFC0DEu && load<std::uint64_t>(meta + 128) == snapshot) {
+      root = load<std::uint64_t>(meta + 24 + which * kDbRecord + kDbRoot);  // mm_dbs[which]
+      return true;
+    }
+  }
+  return false;
+}
+
+Status check_core_tree(MDB_env* env, MDB_txn* txn, int which, PageCheck& out, bool& found) {
+  found = false;
+  MapView v;
+  MOCAPDB_RETURN_IF_ERROR(view_map(env, v));
+  std::uint64_t root = kNoRoot;
+  if (v.file_pages < 3 || !core_root(v, mdb_txn_id(txn), which, root)) return Status::OK();
+  found = true;
+  Walker walk(v.map, v.psize, v.file_pages - 1, out);
+  // The free list's keys are native integers, not in memcmp order.
+  walk.tree(root, which == 0 ? "the free list" : "the table catalog", false, /*ordered_keys=*/which != 0);
+  return Status::OK();
+}
+
+}  // namespace
+
+Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
+  if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
+  return check_core_tree(env_->env_, state_->txn, 0, out, found);
+}
+
+Status ReadTxn::check_catalog(PageCheck& out, bool& found) const {
+  if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
+  return check_core_tree(env_->env_, state_->txn, 1, out, found);
+}
+
+
+Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageCheck& out) const {
+  if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
+  MapView view;
+  MOCAPDB_RETURN_IF_ERROR(view_map(env_->env_, view));
+  const unsigned char* map = view.map;
+  const std::uint64_t psize = view.psize, file_pages = view.file_pages;
+  if (file_pages < 3) return Status::OK();  // meta pages only: nothing stored
+  // The tables' tree records, as this snapshot's catalog holds them. The
+  // snapshot's meta page may be rewritten by later commits, so the records
+  // come from lookups, and the catalog leaf that holds each is checked.
+  std::vector<std::pair<std::string, const unsigned char*>> records;
+  const auto record = [&](std::string_view name, const MDB_val& v) {
+    if (v.mv_size != kDbRecord) {
+      out.problems.push_back("the table catalog: " + std::string(name) + "'s tree record is " +
+                             std::to_string(v.mv_size) + " bytes");
+      return;
+    }
+    records.emplace_back(std::string(name), static_cast<const unsigned char*>(v.mv_data));
+  };
+  if (!table.empty()) {
+    MDB_val k{table.size(), const_cast<char*>(table.data())}, v;
+    const int rc = mdb_get(state_->txn, env_->main_dbi_, &k, &v);
+    if (rc == MDB_NOTFOUND) {
+      out.problems.push_back(std::string(table) + ": not in the table catalog");
+      return Status::OK();
+    }
+    if (rc != 0) return lmdb_status(rc, "check pages: the table catalog");
+    record(table, v);
+  } else {
+    MDB_cursor* c = nullptr;
+    if (int rc = mdb_cursor_open(state_->txn, env_->main_dbi_, &c); rc != 0)
+      return lmdb_status(rc, "check pages: the table catalog");
+    MDB_val k, v;
+    int rc = mdb_cursor_get(c, &k, &v, MDB_FIRST);
+    for (; rc == 0; rc = mdb_cursor_get(c, &k, &v, MDB_NEXT))
+      record(std::string_view(static_cast<const char*>(k.mv_data), k.mv_size), v);
+    mdb_cursor_close(c);
+    if (rc != MDB_NOTFOUND) return lmdb_status(rc, "check pages: the table catalog");
+  }
+  Walker walk(map, psize, file_pages - 1, out);
+  std::set<std::uint64_t> catalog_leaves;
+  for (const auto& [name, rec] : records) {
+    const std::uint64_t leaf = static_cast<std::uint64_t>(rec - map) / psize;
+    if (catalog_leaves.insert(leaf).second) walk.single_page(leaf, "the table catalog");
+  }
+  if (!walk.ok()) return Status::OK();  // the catalog itself: no table can be trusted
+  for (const auto& [name, rec] : records) walk.tree(load<std::uint64_t>(rec + kDbRoot), name, overflow_headers);
+  if (table.empty()) {  // and LMDB's own, when this snapshot's meta page still says where it is
+    bool found = false;
+    return check_free_list(out, found);
+  }
+  return Status::OK();
+}
+
+}  // namespace mocapdb::storage

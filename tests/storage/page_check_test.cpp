@@ -1,0 +1,270 @@
+// ReadTxn::check_pages and the read guard built on it: LMDB trusts its page
+// headers and node pointers, and a cursor over a damaged one reads out of
+// the page or aborts. The oracle for "no crash" is the test process itself:
+// every read below runs in it, so a read past a damaged bound fails the
+// suite.
+#include <doctest/doctest.h>
+
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <map>
+#include <set>
+
+#include "storage/keys.h"
+#include "storage_test_util.h"
+
+using namespace mocapdb::storage;
+using namespace mocapdb::storage::testutil;
+using mocapdb::Status;
+using mocapdb::testing::TempDir;
+
+namespace {
+
+struct Page {
+  std::uint64_t pgno = 0;
+  std::uint16_t flags = 0, lower = 0, upper = 0;
+};
+
+std::string read_all(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+void write_all(const std::filesystem::path& p, const std::string& bytes) {
+  std::ofstream out(p, std::ios::binary | std::ios::trunc);
+  out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+}
+
+template <typename T>
+T at(const std::string& image, std::size_t off) {
+  T v;
+  std::memcpy(&v, image.data() + off, sizeof v);
+  return v;
+}
+
+// A file with every kind of tree page: a table of small values over many
+// leaves and branches, one of overflow values, a DUPFIXED set table with
+// keys of few values (inline sub-pages) and of many (sub-trees).
+void build(const std::filesystem::path& file) {
+  auto env = open_env(file);
+  Table rows = open_table(*env, "rows");
+  Table big = open_table(*env, "big");
+  Table sets = open_table(*env, "sets", TableFlags::kDupFixed);
+  REQUIRE(env->write([&](WriteTxn& w) {
+    for (std::uint64_t k = 0; k < 2000; ++k)
+      MOCAPDB_RETURN_IF_ERROR(w.put(rows, encode_u64(k), std::string(40 + k % 50, static_cast<char>('a' + k % 26))));
+    for (std::uint64_t k = 0; k < 20; ++k)
+      MOCAPDB_RETURN_IF_ERROR(w.put(big, encode_u64(k), std::string(5000 + 100 * k, static_cast<char>(k))));
+    for (std::uint64_t k = 0; k < 3000; ++k)
+      MOCAPDB_RETURN_IF_ERROR(w.put(sets, encode_u64(k < 2000 ? 0 : k % 40), encode_u64(k)));
+    return Status::OK();
+  }).ok());
+}
+
+// Every page of the image whose header names its own place and a tree type.
+std::vector<Page> tree_pages(const std::string& image) {
+  std::vector<Page> out;
+  for (std::size_t off = 2 * 4096; off + 4096 <= image.size(); off += 4096) {
+    Page p{at<std::uint64_t>(image, off), at<std::uint16_t>(image, off + 10), at<std::uint16_t>(image, off + 12),
+           at<std::uint16_t>(image, off + 14)};
+    if (p.pgno == off / 4096 && (p.flags & 0x3) != 0) out.push_back(p);
+  }
+  return out;
+}
+
+// Reads every table of the file through the guarded handles, in full: the
+// number of values read, or -1 when a read failed (with a Status).
+std::map<std::string, long> read_everything(const std::filesystem::path& file, std::string* first_error) {
+  std::map<std::string, long> out;
+  EnvOptions o = fast_options();
+  o.read_only = true;
+  auto env = Environment::open(file, o);
+  if (!env.ok()) {
+    if (first_error && first_error->empty()) *first_error = env.status().ToString();
+    return out;
+  }
+  for (const char* name : {"rows", "big", "sets"}) {
+    auto t = (*env)->table(name);
+    if (!t.ok()) {
+      out[name] = -1;
+      continue;
+    }
+    auto txn = (*env)->begin_read();
+    REQUIRE(txn.ok());
+    long n = 0;
+    auto c = txn->cursor(*t);
+    for (bool ok = c.first(); ok; ok = c.next()) n += static_cast<long>(c.value().size() > 0);
+    auto g = txn->get(*t, encode_u64(7));
+    if (!c.status().ok() || (!g.ok() && !g.status().IsNotFound())) {
+      n = -1;
+      if (first_error && first_error->empty()) *first_error = (!c.status().ok() ? c.status() : g.status()).ToString();
+    }
+    out[name] = n;
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST_CASE("check_pages: an intact file has no problem, and every page kind is walked") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  auto env = open_env(file);
+  auto txn = env->begin_read();
+  REQUIRE(txn.ok());
+  PageCheck all;
+  REQUIRE(txn->check_pages("", true, all).ok());
+  CHECK_MESSAGE(all.problems.empty(), (all.problems.empty() ? "" : all.problems.front()));
+  const auto pages = tree_pages(read_all(file));
+  CHECK(all.pages >= 20);
+  PageCheck one;
+  REQUIRE(txn->check_pages("big", false, one).ok());
+  CHECK(one.problems.empty());
+  CHECK(one.pages < all.pages);
+  PageCheck none;
+  REQUIRE(txn->check_pages("no-such-table", false, none).ok());
+  REQUIRE(none.problems.size() == 1);
+  CHECK(none.problems[0].find("not in the table catalog") != std::string::npos);
+  // The file has branch pages, leaves, and a DUPFIXED sub-tree's packed leaves.
+  std::set<std::uint16_t> kinds;
+  for (const auto& p : pages) kinds.insert(p.flags & 0x23);
+  CHECK(kinds.count(0x01));
+  CHECK(kinds.count(0x02));
+  CHECK(kinds.count(0x22));
+}
+
+TEST_CASE("check_pages: damaged headers and node pointers are named; reads fail with Corruption, never crash") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  const std::string image = read_all(file);
+  std::map<std::string, long> intact;
+  {
+    std::string err;
+    intact = read_everything(file, &err);
+    REQUIRE(err.empty());
+  }
+  const auto pages = tree_pages(image);
+  REQUIRE(pages.size() > 20);
+  auto damaged = dir / "damaged";
+  int trials = 0, refused = 0, changed = 0;
+  // Each tree page: its type, free-space bounds, first node pointers and
+  // the first node's header, each bit pattern alone.
+  for (const auto& p : pages) {
+    const std::size_t base = p.pgno * 4096;
+    std::vector<std::pair<std::size_t, unsigned char>> flips = {
+        {10, 0x03}, {11, 0x80}, {12, 0x02}, {13, 0x01}, {14, 0x02}, {15, 0x80}, {16, 0x80}, {17, 0x01}, {19, 0x10}};
+    if (p.upper + 8 <= 4096) flips.push_back({p.upper + 6, 0x40});  // a node's key size
+    if (p.upper + 8 <= 4096) flips.push_back({p.upper + 2, 0x10});  // a node's data size or child page
+    for (const auto& [off, bits] : flips) {
+      std::string copy = image;
+      copy[base + off] = static_cast<char>(copy[base + off] ^ bits);
+      write_all(damaged, copy);
+      std::filesystem::remove(damaged.string() + "-lock");
+      std::string err;
+      const auto got = read_everything(damaged, &err);
+      ++trials;
+      bool differs = false;
+      for (const auto& [name, n] : got) {
+        if (n < 0) continue;
+        differs |= n != intact.at(name);
+      }
+      refused += !err.empty();
+      changed += differs;
+      if (!err.empty())
+        CHECK_MESSAGE(err.find("Corruption") != std::string::npos, "page " << p.pgno << " +" << off << ": " << err);
+    }
+  }
+  MESSAGE("page damage: " << trials << " trials, " << refused << " refused with a named problem, " << changed
+                          << " read a different number of values");
+  CHECK(refused > trials / 2);
+}
+
+TEST_CASE("check_pages: a page copied over another, a repeated key and a bad overflow header are found") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  const std::string image = read_all(file);
+  const auto pages = tree_pages(image);
+  auto check_copy = [&](const std::string& copy, bool overflow_headers) {
+    auto damaged = dir / "damaged";
+    write_all(damaged, copy);
+    std::filesystem::remove(damaged.string() + "-lock");
+    auto env = open_env(damaged);
+    auto txn = env->begin_read();
+    REQUIRE(txn.ok());
+    PageCheck c;
+    REQUIRE(txn->check_pages("", overflow_headers, c).ok());
+    return c.problems;
+  };
+  SUBCASE("a page holding another page's bytes") {
+    // b: a leaf of many nodes (a live `rows` leaf, not a freed catalog page).
+    const Page* a = nullptr;
+    const Page* b = nullptr;
+    for (const auto& p : pages) {
+      if ((p.flags & 0x23) == 0x02 && (p.lower - 16) / 2 > 10 && b == nullptr) b = &p;
+      else if (a == nullptr) a = &p;
+    }
+    REQUIRE(a != nullptr);
+    REQUIRE(b != nullptr);
+    std::string copy = image;
+    std::memcpy(copy.data() + b->pgno * 4096, image.data() + a->pgno * 4096, 4096);
+    const auto problems = check_copy(copy, false);
+    REQUIRE_FALSE(problems.empty());
+    CHECK(problems[0].find("names page " + std::to_string(a->pgno)) != std::string::npos);
+  }
+  SUBCASE("a leaf whose node count grows by one (a pointer into its header: the key repeats)") {
+    std::string copy = image;
+    const Page* leaf = nullptr;
+    for (const auto& p : pages)
+      if ((p.flags & 0x23) == 0x02 && (p.lower - 16) / 2 > 10 && p.upper > p.lower + 2) leaf = &p;
+    REQUIRE(leaf != nullptr);
+    const std::uint16_t lower = leaf->lower + 2;
+    std::memcpy(copy.data() + leaf->pgno * 4096 + 12, &lower, 2);
+    const auto problems = check_copy(copy, false);
+    REQUIRE_FALSE(problems.empty());
+    CHECK(problems[0].find("page " + std::to_string(leaf->pgno)) != std::string::npos);
+  }
+  SUBCASE("an overflow page's header: found when asked for") {
+    std::string copy = image;
+    std::size_t ov = 0;
+    for (std::size_t off = 2 * 4096; off + 4096 <= image.size() && ov == 0; off += 4096)
+      if (at<std::uint64_t>(image, off) == off / 4096 && (at<std::uint16_t>(image, off + 10) & 0x04)) ov = off;
+    REQUIRE(ov != 0);
+    copy[ov + 10] = 0;  // no longer an overflow page
+    CHECK(check_copy(copy, false).empty());  // the values' bounds alone still hold
+    const auto problems = check_copy(copy, true);
+    REQUIRE_FALSE(problems.empty());
+    CHECK(problems[0].find("overflow") != std::string::npos);
+  }
+}
+
+TEST_CASE("check_pages: a damaged table catalog is refused at open, before LMDB searches it") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  std::string image = read_all(file);
+  // The catalog's leaf: the tree page listing the three tables by name
+  // (every copy: a freed older one may remain).
+  int damaged_pages = 0;
+  for (std::size_t off = 2 * 4096; off + 4096 <= image.size(); off += 4096) {
+    const std::string_view page(image.data() + off, 4096);
+    if (at<std::uint64_t>(image, off) != off / 4096 || (at<std::uint16_t>(image, off + 10) & 0x02) == 0) continue;
+    if (page.find("rows") == std::string_view::npos || page.find("sets") == std::string_view::npos ||
+        page.find("big") == std::string_view::npos)
+      continue;
+    image[off + 17] = static_cast<char>(image[off + 17] ^ 0x80);  // the first node's pointer
+    ++damaged_pages;
+  }
+  REQUIRE(damaged_pages >= 1);
+  auto damaged = dir / "damaged";
+  write_all(damaged, image);
+  EnvOptions o = fast_options();
+  o.read_only = true;
+  auto env = Environment::open(damaged, o);
+  REQUIRE_FALSE(env.ok());
+  CHECK(env.status().code() == Status::Code::kCorruption);
+  CHECK(env.status().ToString().find("the table catalog: page") != std::string::npos);
+}
