@@ -47,6 +47,12 @@ std::string preset_pattern(const std::string& name);
 // term "dtw + 0.5 x 0.1675 x ERP (the same band)".
 std::string distance_label(const DatabaseStats& stats);
 
+// Option checks (usage errors, exit 2): a whole number >= `least` written
+// as digits only (CLI11 would otherwise read "-1" into an unsigned as its
+// wrap-around); a finite number >= 0.
+CLI::Validator whole_number(unsigned long long least);
+CLI::Validator non_negative_number();
+
 // "key=value" arguments (CommandError otherwise), in order, repeats kept.
 std::vector<std::pair<std::string, std::string>> parse_tag_list(const std::vector<std::string>& tags);
 // The same into a map (CommandError on a malformed one; a repeated key keeps its last value).

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <cstdio>
 
+#include <cmath>
+
 #include "cli.h"
 
 namespace mocapdb::cli {
@@ -22,6 +24,26 @@ std::string distance_label(const DatabaseStats& s) {
   char buf[96];
   std::snprintf(buf, sizeof buf, "dtw + %.4g x %.4g x ERP (the same band)", s.erp_weight, s.erp_scale);
   return buf;
+}
+
+CLI::Validator whole_number(unsigned long long least) {
+  return CLI::Validator(
+      [least](std::string& text) {
+        const bool digits = !text.empty() && text.size() <= 19 && text.find_first_not_of("0123456789") == std::string::npos;
+        if (digits && std::stoull(text) >= least) return std::string();
+        return "a whole number of at least " + std::to_string(least) + " expected, got " + text;
+      },
+      "N");
+}
+
+CLI::Validator non_negative_number() {
+  return CLI::Validator(
+      [](std::string& text) {
+        double x = -1;
+        if (CLI::detail::lexical_cast(text, x) && std::isfinite(x) && x >= 0) return std::string();
+        return "a finite number >= 0 expected, got " + text;
+      },
+      "X");
 }
 
 std::string preset_pattern(const std::string& name) {

@@ -40,8 +40,9 @@ void cmd_import(const ImportArgs& a) {
     json fails = json::array();
     for (const auto& f : r.failures) fails.push_back({{"file", f.file}, {"error", f.error}});
     std::cout << json{{"files", files.size()},       {"inserted", r.inserted.size()},
-                      {"duplicates", r.duplicates},   {"failures", fails},
-                      {"bytes", r.bytes_parsed},      {"seconds_parse", r.seconds_parse},
+                      {"inserted_ids", r.inserted},   {"duplicates", r.duplicates},
+                      {"failures", fails},            {"bytes", r.bytes_parsed},
+                      {"bytes_parsed", r.bytes_parsed}, {"seconds_parse", r.seconds_parse},
                       {"seconds_total", r.seconds_total}, {"embedded", r.embedded},
                       {"indexed", r.indexed}}
                      .dump(-1, ' ', false, kJsonReplace)
@@ -55,6 +56,10 @@ void cmd_import(const ImportArgs& a) {
     std::printf("\n");
   }
   if (!r.failures.empty() && a.strict) throw CommandError{"strict import failed; database unchanged"};
+  // Not strict: bad files are skipped while good ones land (exit 0); when
+  // none could be read there is nothing to show for the run.
+  if (!r.failures.empty() && r.inserted.empty() && r.duplicates.empty())
+    throw CommandError{"no file imported: all " + std::to_string(r.failures.size()) + " failed; database unchanged"};
 }
 
 struct BuildArgs {

@@ -38,6 +38,8 @@ std::vector<QueryInput> collect_queries(const QueryArgs& a) {
   }
   std::vector<ClipId> ids = a.ids;
   if (!a.ids_from.empty()) {
+    std::error_code ec;
+    if (std::filesystem::is_directory(a.ids_from, ec)) throw CommandError{a.ids_from + ": is a folder, not a list of ids"};
     std::ifstream in(a.ids_from);
     if (!in) throw CommandError{a.ids_from + ": cannot open"};
     std::string line;
@@ -47,6 +49,8 @@ std::vector<QueryInput> collect_queries(const QueryArgs& a) {
       if (line.empty() || line[0] == '#') continue;
       try {
         std::size_t used = 0;
+        const std::size_t first = line.find_first_not_of(" \t");
+        if (first == std::string::npos || line[first] < '0' || line[first] > '9') throw 0;  // stoull takes "-3"
         ids.push_back(std::stoull(line, &used));
         if (used != line.size() && line.find_first_not_of(" \t\r", used) != std::string::npos) throw 0;
       } catch (...) {
@@ -285,10 +289,10 @@ void add_query_commands(CLI::App& app) {
   auto* q = app.add_subcommand("query", "k-NN or range queries by example (files or stored clip ids)");
   q->add_option("db", a->db)->required();
   q->add_option("files", a->files, "query motion files (not stored)");
-  q->add_option("--id", a->ids, "stored clip ids (repeatable)");
+  q->add_option("--id", a->ids, "stored clip ids (repeatable)")->check(whole_number(1));
   q->add_option("--ids-from", a->ids_from, "file with one clip id per line");
-  q->add_option("--k", a->k, "k nearest neighbours");
-  q->add_option("--range", a->range, "all clips within this distance");
+  q->add_option("--k", a->k, "k nearest neighbours")->check(whole_number(1));
+  q->add_option("--range", a->range, "all clips within this distance")->check(non_negative_number());
   q->add_option("--tag", a->tags, "key=value filter (repeatable)");
   q->add_option("--not-tag", a->not_tags, "key=value: never a clip with this tag (repeatable)");
   q->add_option("--asf", a->asf, "ASF for .amc query files");
@@ -324,9 +328,9 @@ void add_query_commands(CLI::App& app) {
   ev->add_option("--tag", e->opts.tag, "relevance = same value of this tag (a,b = both)")->capture_default_str();
   ev->add_option("--across", e->opts.across,
                  "rank each query only against clips whose value of this tag differs from its own (e.g. style)");
-  ev->add_option("--k", e->opts.k)->capture_default_str();
-  ev->add_option("--range", e->opts.range, "also evaluate range queries of this radius");
-  ev->add_option("--sample", e->opts.sample, "evaluate a seeded sample of N queries (0 = all)");
+  ev->add_option("--k", e->opts.k)->check(whole_number(1))->capture_default_str();
+  ev->add_option("--range", e->opts.range, "also evaluate range queries of this radius")->check(non_negative_number());
+  ev->add_option("--sample", e->opts.sample, "evaluate a seeded sample of N queries (0 = all)")->check(whole_number(0));
   ev->add_option("--seed", e->opts.seed)->capture_default_str();
   ev->add_option("--queries", e->query_inputs,
                  "held-out query files or folders (never stored) instead of leave-one-out; relevant = every "

@@ -153,9 +153,13 @@ Result<FileCheck> check_clip_file(const std::filesystem::path& file, const Impor
 namespace mocapdb::db {
 
 Status DatabaseImpl::import_batch(std::vector<PreparedClip>& prepared, ImportReport& report, bool strict) {
+  if (prepared.empty()) return Status::OK();  // every file failed: nothing to write, the file untouched
   std::vector<ClipId> ids;
   std::vector<std::string> dups;
   std::size_t embedded = 0, indexed = 0;
+  // A batch of duplicates only is rolled back, so the file (and its
+  // generation, which readers' cached states follow) stays as it was.
+  static const std::string kNothingNew = "import: nothing new in this batch";
   Status s = write_with_state([&](storage::WriteTxn& txn, StateRec& state) -> Status {
     ids.clear();  // the callback may be re-run after map growth
     dups.clear();
@@ -173,8 +177,9 @@ Status DatabaseImpl::import_batch(std::vector<PreparedClip>& prepared, ImportRep
       if (state.model_version) ++embedded;
       if (state.index_version) ++indexed;
     }
-    return Status::OK();
+    return ids.empty() ? Status::Aborted(kNothingNew) : Status::OK();
   });
+  if (s.code() == Status::Code::kAborted && s.message() == kNothingNew) s = Status::OK();
   if (!s.ok()) return s;
   report.inserted.insert(report.inserted.end(), ids.begin(), ids.end());
   report.duplicates.insert(report.duplicates.end(), dups.begin(), dups.end());

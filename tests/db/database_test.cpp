@@ -804,6 +804,34 @@ TEST_CASE("a query file is mapped through a mapping file as import maps it (Quer
   CHECK(dbtest::run_cli(dir.path(), {"query", file.string(), "--no-such-flag"}, out) == 2);
   CHECK(dbtest::run_cli(dir.path(), {"bench", "query", file.string(), "--k", "3", "--range", "5"}, out) == 2);
   CHECK(dbtest::run_cli(dir.path(), {"query", "--help"}, out) == 0);
+  // Numbers out of range are usage errors, not wrapped into huge unsigned values.
+  for (const std::vector<std::string>& bad :
+       {std::vector<std::string>{"--k", "-1"}, {"--k", "0"}, {"--k", "99999999999999999999"}, {"--k", "2", "--id", "-1"},
+        {"--range", "-1"}, {"--range", "nan"}}) {
+    std::vector<std::string> args = {"query", file.string(), "--id", std::to_string(user_clip)};
+    args.insert(args.end(), bad.begin(), bad.end());
+    std::string err;
+    CHECK_MESSAGE(dbtest::run_cli(dir.path(), args, out, &err) == 2, bad.front() << " " << bad[1]);
+  }
+  CHECK(dbtest::run_cli(dir.path(), {"eval", file.string(), "--k", "-1"}, out) == 2);
+  dbtest::write_file(dir / "ids.txt", "-3\n");
+  CHECK(dbtest::run_cli(dir.path(), {"query", file.string(), "--ids-from", (dir / "ids.txt").string(), "--k", "1"},
+                        out) == 2);
+  // A non-strict import in which every file fails exits 1 and writes nothing.
+  const std::string before = dbtest::read_file(file);
+  std::string err;
+  CHECK(dbtest::run_cli(dir.path(), {"import", file.string(), testing::fixture("bad/nan_value.bvh").string()}, out,
+                        &err) == 1);
+  CHECK(err.find("no file imported") != std::string::npos);
+  CHECK(dbtest::read_file(file) == before);
+  // Only duplicates: exit 0, and nothing written either.
+  CHECK(dbtest::run_cli(dir.path(), {"import", file.string(), source.string(), "--json"}, out) == 0);
+  auto imported = nlohmann::json::parse(out, nullptr, false);
+  REQUIRE_FALSE(imported.is_discarded());
+  CHECK(imported["inserted"] == 0);
+  CHECK(imported["inserted_ids"].empty());
+  CHECK(imported["duplicates"].size() == 1);
+  CHECK(dbtest::read_file(file) == before);
 }
 
 TEST_CASE("clips stored without a joint map (older builds): a build at another frame rate recomputes the "
