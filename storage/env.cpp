@@ -106,6 +106,11 @@ Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::pa
   if (!env_faults.ok()) return env_faults.status();
   std::error_code ec;
   bool exists = std::filesystem::exists(file, ec);
+  // LMDB starts a new file in an empty one when it may write; read-only it
+  // fails with an errno ("Bad file descriptor") that names nothing.
+  if (exists && options.read_only && std::filesystem::is_regular_file(file, ec) &&
+      std::filesystem::file_size(file, ec) == 0 && !ec)
+    return Status::NotSupported(file.string() + ": an empty file, not a database");
   if (!exists && (options.read_only || !options.create_if_missing)) {
     return Status::NotFound(file.string() + ": no such database file");
   }

@@ -353,9 +353,14 @@ void add_admin_commands(CLI::App& app) {
   auto* init = app.add_subcommand("init", "Create an empty database file");
   init->add_option("db", args->db, "database file")->required();
   init->callback([args] {
+    std::error_code ec;
+    const bool existed = std::filesystem::exists(args->db, ec);
     Options o;
     auto db = open_or_fail(args->db, o);
-    std::printf("created %s\n", args->db.c_str());
+    if (existed)
+      std::printf("%s exists: a mocapdb database, kept as it is\n", args->db.c_str());
+    else
+      std::printf("created %s\n", args->db.c_str());
   });
 
   auto* ls = app.add_subcommand("ls", "List clips (optionally those with given tags)");

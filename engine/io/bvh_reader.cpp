@@ -1,5 +1,7 @@
 #include "engine/io/bvh_reader.h"
 
+#include <cstdio>
+
 #include <algorithm>
 #include <charconv>
 #include <vector>
@@ -239,6 +241,12 @@ Status BvhParser::parse_motion_header() {
   if (tok.empty()) return cur_.error("Frame Time: needs a number");
   if (parse_double(tok, &frame_time) != NumberError::kOk || !(frame_time > 0)) {
     return cur_.error("Frame Time must be a positive number, got " + quote_token(tok));
+  }
+  if (frame_time < limits_.min_frame_time || frame_time > limits_.max_frame_time) {
+    char range[96];
+    std::snprintf(range, sizeof range, "Frame Time %s is outside %g..%g seconds", std::string(tok).c_str(),
+                  limits_.min_frame_time, limits_.max_frame_time);
+    return cur_.error(range);
   }
   if (!cur_.at_line_end()) return cur_.error("unexpected text after the Frame Time");
   motion_.frame_time = frame_time;

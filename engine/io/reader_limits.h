@@ -12,6 +12,11 @@ struct ReaderLimits {
   std::uint32_t max_depth = 128;            // nesting depth of the hierarchy
   std::uint64_t max_frames = 10'000'000;    // frames in one clip
   std::uint64_t max_values = 400'000'000;   // frames x channels (8 bytes each)
+  // A BVH's Frame Time, seconds: 10 kHz to one frame a minute (beyond
+  // either, a clip's length or rate is a typo or hostile, and resampling
+  // it would not end sensibly).
+  double min_frame_time = 1e-4;
+  double max_frame_time = 60;
 };
 
 }  // namespace mocapdb::io

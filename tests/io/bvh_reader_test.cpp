@@ -128,6 +128,12 @@ TEST_CASE("bvh: frame count and value limits") {
         "mem.bvh:8: frame count is not a whole number: '1.5'");
   CHECK(error_of(std::string(kHierarchy) + "MOTION\nFrames: 1\nFrame Time: nan\n1 2 3\n") ==
         "mem.bvh:9: Frame Time must be a positive number, got 'nan'");
+  // A rate of 1e300 fps (or a frame a century) is a typo or hostile, not a clip.
+  CHECK(error_of(std::string(kHierarchy) + "MOTION\nFrames: 1\nFrame Time: 1e-300\n1 2 3\n") ==
+        "mem.bvh:9: Frame Time 1e-300 is outside 0.0001..60 seconds");
+  CHECK(error_of(std::string(kHierarchy) + "MOTION\nFrames: 1\nFrame Time: 1e300\n1 2 3\n") ==
+        "mem.bvh:9: Frame Time 1e300 is outside 0.0001..60 seconds");
+  CHECK(parse_bvh(std::string(kHierarchy) + "MOTION\nFrames: 1\nFrame Time: 0.0001\n1 2 3\n", "mem.bvh", {}).ok());
 }
 
 std::string chain(int joints) {
