@@ -189,9 +189,10 @@ class Environment {
   mutable ResizeGate gate_;
   mutable std::mutex tables_mu_;
   std::map<std::string, std::unique_ptr<TableEntry>, std::less<>> tables_;
-  // checked_pages' results: table dbi -> (snapshot id, outcome).
+  // checked_pages' results: (table dbi, snapshot id) -> OK or Corruption.
+  static constexpr std::size_t kCheckedEntries = 64;
   mutable std::mutex checked_mu_;
-  mutable std::map<unsigned int, std::pair<uint64_t, Status>> checked_;
+  mutable std::map<std::pair<unsigned int, uint64_t>, Status> checked_;
 };
 
 }  // namespace mocapdb::storage

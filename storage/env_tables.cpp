@@ -248,20 +248,29 @@ int fsync_parent_dir(const std::filesystem::path& file) {
 
 Status Environment::checked_pages(const ReadTxn& txn, Table table) const {
   const uint64_t snapshot = txn.snapshot_id();
+  const std::pair<unsigned int, uint64_t> key{table.dbi(), snapshot};
   {
     std::lock_guard<std::mutex> lock(checked_mu_);
-    if (auto it = checked_.find(table.dbi()); it != checked_.end() && it->second.first == snapshot)
-      return it->second.second;
+    if (auto it = checked_.find(key); it != checked_.end()) return it->second;
   }
   PageCheck check;
   Status s = txn.check_pages(table.name(), false, check);
-  if (s.ok() && !check.problems.empty())
+  if (!s.ok()) return s;  // the check itself failed (not cached: it may pass next time)
+  if (!check.problems.empty())
     s = Status::Corruption(check.problems.front() +
                            (check.problems.size() > 1 ? " (and " + std::to_string(check.problems.size() - 1) +
                                                             " more problems)"
                                                       : std::string()));
   std::lock_guard<std::mutex> lock(checked_mu_);
-  checked_[table.dbi()] = {snapshot, s};
+  // A few snapshots per table: readers of an older snapshot and of the
+  // newest one do not evict each other; the oldest entries go first.
+  checked_[key] = s;
+  while (checked_.size() > kCheckedEntries) {
+    auto oldest = checked_.begin();
+    for (auto it = checked_.begin(); it != checked_.end(); ++it)
+      if (it->first.second < oldest->first.second) oldest = it;
+    checked_.erase(oldest);
+  }
   return s;
 }
 

@@ -11,6 +11,7 @@
 // What it cannot see: a value's bytes (the engine's seals cover those) and
 // damage that leaves every bound plausible.
 #include <lmdb.h>
+#include <sys/mman.h>
 #include <sys/stat.h>
 #include <sys/sysmacros.h>
 
@@ -69,15 +70,43 @@ class Walker {
     ordered_keys_ = ordered_keys;
     std::string last_key;
     bool have_last = false;
-    page(root, what, 0, overflow_headers, last_key, have_last, /*descend=*/true);
+    page(root, what, 0, overflow_headers, last_key, have_last, /*descend=*/true, /*leaf2_width=*/0);
   }
   // One page's header and nodes, its children not visited (a catalog leaf).
   void single_page(std::uint64_t pgno, const std::string& what) {
     std::string last_key;
     bool have_last = false;
-    page(pgno, what, 0, false, last_key, have_last, /*descend=*/false);
+    page(pgno, what, 0, false, last_key, have_last, /*descend=*/false, /*leaf2_width=*/0);
   }
   bool ok() const { return out_.problems.empty(); }
+
+  // The pages a lookup of `key` passes from `root` down to its leaf, each
+  // checked whole (header and nodes; sub-trees not entered) before the
+  // next is chosen as LMDB's search chooses it: the last branch node whose
+  // key is <= `key` (node 0 standing for every smaller key).
+  void path(std::uint64_t root, std::string_view key, const std::string& what) {
+    std::uint64_t pgno = root;
+    for (int depth = 0; pgno != kNoRoot; ++depth) {
+      const std::size_t before = out_.problems.size();
+      std::string last_key;
+      bool have_last = false;
+      page(pgno, what, depth, false, last_key, have_last, /*descend=*/false, /*leaf2_width=*/0);
+      if (out_.problems.size() != before) return;
+      const unsigned char* p = map_ + pgno * psize_;
+      if ((load<std::uint16_t>(p + 10) & kBranch) == 0) return;  // the leaf: checked
+      const std::size_t count = (load<std::uint16_t>(p + 12) - kPageHeader) / 2;
+      std::size_t chosen = 0;
+      for (std::size_t i = 1; i < count; ++i) {
+        const unsigned char* node = p + load<std::uint16_t>(p + kPageHeader + 2 * i);
+        const std::string_view k(reinterpret_cast<const char*>(node + kNodeHeader), load<std::uint16_t>(node + 6));
+        if (compare_keys(k, key) > 0) break;
+        chosen = i;
+      }
+      const unsigned char* node = p + load<std::uint16_t>(p + kPageHeader + 2 * chosen);
+      pgno = load<std::uint16_t>(node) | (std::uint64_t{load<std::uint16_t>(node + 2)} << 16) |
+             (std::uint64_t{load<std::uint16_t>(node + 4)} << 32);
+    }
+  }
 
  private:
   void problem(const std::string& what, std::uint64_t pgno, const std::string& text) {
@@ -89,8 +118,11 @@ class Walker {
 
   // Keys of one page (or sub-page) within [base, base + size): checks the
   // header and every node's bounds; returns false when a node is unusable.
+  // leaf2_width: the value size of a DUPFIXED sub-tree (its MDB_db md_pad,
+  // which LMDB reads its packed leaves with); 0 elsewhere, where packed
+  // leaves have no place.
   void page(std::uint64_t pgno, const std::string& what, int depth, bool overflow_headers, std::string& last_key,
-            bool& have_last, bool descend) {
+            bool& have_last, bool descend, std::size_t leaf2_width) {
     if (depth > kMaxDepth) return problem(what, pgno, "tree deeper than " + std::to_string(kMaxDepth));
     if (!page_in_file(pgno)) return problem(what, pgno, "beyond the file's last page " + std::to_string(last_));
     if (!visited_.insert(pgno).second) return problem(what, pgno, "reached twice (a loop, or a page shared)");
@@ -101,13 +133,16 @@ class Walker {
     const std::uint16_t flags = load<std::uint16_t>(p + 10) & ~kIgnoredFlags;
     if (flags != kBranch && flags != kLeaf && flags != (kLeaf | kLeaf2))
       return problem(what, pgno, "page type " + std::to_string(flags) + " is not a tree page");
+    if ((flags & kLeaf2) && (leaf2_width == 0 || load<std::uint16_t>(p + 8) != leaf2_width))
+      return problem(what, pgno, "a packed leaf outside a fixed-size value tree, or of another value size");
     const unsigned char* end = p + psize_;
     std::vector<std::uint64_t> children;
     if (!nodes(p, end, flags, pgno, what, /*sub=*/false, overflow_headers, last_key, have_last, children, depth,
                descend))
       return;
     if (!descend) return;
-    for (std::uint64_t child : children) page(child, what, depth + 1, overflow_headers, last_key, have_last, true);
+    for (std::uint64_t child : children)
+      page(child, what, depth + 1, overflow_headers, last_key, have_last, true, leaf2_width);
   }
 
   bool nodes(const unsigned char* p, const unsigned char* end, std::uint16_t flags, std::uint64_t pgno,
@@ -122,6 +157,11 @@ class Walker {
       return false;
     }
     const std::size_t count = (lower - kPageHeader) / 2;
+    // LMDB asserts that a branch page has two children (outside the free list).
+    if ((flags & kBranch) && count < 2 && ordered_keys_) {
+      problem(what, pgno, "a branch page of " + std::to_string(count) + " children");
+      return false;
+    }
     if (flags & kLeaf2) {  // DUPFIXED values packed after the header, mp_pad bytes each
       const std::size_t width = load<std::uint16_t>(p + 8);
       if (width == 0 || kPageHeader + count * width > size) {
@@ -176,8 +216,10 @@ class Walker {
         if (overflow_headers) {
           const unsigned char* op = map_ + first * psize_;
           ++out_.pages;
+          // A longer run than needed is legitimate (LMDB reuses one in place), past the file is not.
+          const std::uint32_t run = load<std::uint32_t>(op + 12);
           if (load<std::uint64_t>(op) != first || (load<std::uint16_t>(op + 10) & ~kIgnoredFlags) != kOverflow ||
-              load<std::uint32_t>(op + 12) < pages) {
+              run < pages || run > last_ - first + 1) {
             problem(what, first, "not the overflow page of " + std::to_string(pages) + " pages that page " +
                                      std::to_string(pgno) + " names");
             return false;
@@ -200,7 +242,8 @@ class Walker {
         if ((nflags & kDupData) && descend && root != kNoRoot) {
           std::string values_last;
           bool values_have = false;
-          page(root, what, depth + 1, overflow_headers, values_last, values_have, true);
+          const std::uint32_t width = load<std::uint32_t>(data);  // md_pad: the values' size, if fixed
+          page(root, what, depth + 1, overflow_headers, values_last, values_have, true, width);
         }
         continue;
       }
@@ -291,6 +334,33 @@ Status view_map(MDB_env* env, MapView& v) {
   return Status::OK();
 }
 
+// The map found from a pointer LMDB returned into it (a catalog record),
+// where /proc/self/maps does not name the file (btrfs subvolumes report
+// another device there): the pointer's page names its own number, so the
+// map starts that many pages before it; accepted when both meta pages are
+// mapped there and carry LMDB's magic.
+bool view_map_from(MDB_env* env, const unsigned char* inside, MapView& v) {
+  MDB_stat st;
+  if (mdb_env_stat(env, &st) != 0) return false;
+  const std::uint64_t psize = st.ms_psize;
+  const auto page = reinterpret_cast<std::uintptr_t>(inside) / psize * psize;
+  const std::uint64_t pgno = load<std::uint64_t>(reinterpret_cast<const unsigned char*>(page));
+  if (pgno > page / psize) return false;
+  const std::uintptr_t base = page - pgno * psize;
+  unsigned char resident[2];
+  if (::mincore(reinterpret_cast<void*>(base), 2 * psize, resident) != 0) return false;  // not mapped there
+  const auto* map = reinterpret_cast<const unsigned char*>(base);
+  if (load<std::uint32_t>(map + kPageHeader) != 0xBEEFC0DEu || load<std::uint32_t>(map + psize + kPageHeader) != 0xBEEFC0DEu)
+    return false;
+  int fd = -1;
+  struct stat fst;
+  if (mdb_env_get_fd(env, &fd) != 0 || ::fstat(fd, &fst) != 0) return false;
+  v.map = map;
+  v.psize = psize;
+  v.file_pages = static_cast<std::uint64_t>(fst.st_size) / psize;  // LMDB maps at least the file
+  return true;
+}
+
 // A core tree's root (0: the free list, 1: the table catalog) from this
 // snapshot's meta page, if no later commit has rewritten it yet (LMDB
 // alternates two meta pages).
@@ -308,7 +378,7 @@ bool core_root(const MapView& v, std::uint64_t snapshot, int which, std::uint64_
 Status check_core_tree(MDB_env* env, MDB_txn* txn, int which, PageCheck& out, bool& found) {
   found = false;
   MapView v;
-  MOCAPDB_RETURN_IF_ERROR(view_map(env, v));
+  if (!view_map(env, v).ok()) return Status::OK();  // the map not located: nothing checked (found stays false)
   std::uint64_t root = kNoRoot;
   if (v.file_pages < 3 || !core_root(v, mdb_txn_id(txn), which, root)) return Status::OK();
   found = true;
@@ -333,11 +403,6 @@ Status ReadTxn::check_catalog(PageCheck& out, bool& found) const {
 
 Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageCheck& out) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  MapView view;
-  MOCAPDB_RETURN_IF_ERROR(view_map(env_->env_, view));
-  const unsigned char* map = view.map;
-  const std::uint64_t psize = view.psize, file_pages = view.file_pages;
-  if (file_pages < 3) return Status::OK();  // meta pages only: nothing stored
   // The tables' tree records, as this snapshot's catalog holds them. The
   // snapshot's meta page may be rewritten by later commits, so the records
   // come from lookups, and the catalog leaf that holds each is checked.
@@ -370,6 +435,15 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
     mdb_cursor_close(c);
     if (rc != MDB_NOTFOUND) return lmdb_status(rc, "check pages: the table catalog");
   }
+  MapView view;
+  if (!view_map(env_->env_, view).ok() &&
+      (records.empty() || !view_map_from(env_->env_, records.front().second, view))) {
+    out.skipped = true;  // the map cannot be found: nothing checked (reads go on as LMDB's)
+    return Status::OK();
+  }
+  const unsigned char* map = view.map;
+  const std::uint64_t psize = view.psize, file_pages = view.file_pages;
+  if (file_pages < 3) return Status::OK();  // meta pages only: nothing stored
   Walker walk(map, psize, file_pages - 1, out);
   std::set<std::uint64_t> catalog_leaves;
   for (const auto& [name, rec] : records) {
@@ -382,6 +456,32 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
     bool found = false;
     return check_free_list(out, found);
   }
+  return Status::OK();
+}
+
+Status ReadTxn::check_path(std::string_view table, std::string_view key, PageCheck& out) const {
+  if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
+  MDB_val k{table.size(), const_cast<char*>(table.data())}, v;
+  const int rc = mdb_get(state_->txn, env_->main_dbi_, &k, &v);
+  if (rc == MDB_NOTFOUND) {
+    out.problems.push_back(std::string(table) + ": not in the table catalog");
+    return Status::OK();
+  }
+  if (rc != 0) return lmdb_status(rc, "check pages: the table catalog");
+  if (v.mv_size != kDbRecord) {
+    out.problems.push_back("the table catalog: " + std::string(table) + "'s tree record is " +
+                           std::to_string(v.mv_size) + " bytes");
+    return Status::OK();
+  }
+  const auto* rec = static_cast<const unsigned char*>(v.mv_data);
+  MapView view;
+  if (!view_map(env_->env_, view).ok() && !view_map_from(env_->env_, rec, view)) {
+    out.skipped = true;
+    return Status::OK();
+  }
+  if (view.file_pages < 3) return Status::OK();
+  Walker walk(view.map, view.psize, view.file_pages - 1, out);
+  walk.path(load<std::uint64_t>(rec + kDbRoot), key, std::string(table));
   return Status::OK();
 }
 

@@ -42,6 +42,7 @@ struct TxnState {
 struct PageCheck {
   std::uint64_t pages = 0;            // tree pages read (and overflow headers, when asked)
   std::vector<std::string> problems;  // "table: page N: what is wrong" (at most 20)
+  bool skipped = false;               // the file's map could not be located: nothing was checked
 };
 
 // A read-only snapshot. Move-only; the destructor ends the transaction.
@@ -83,6 +84,10 @@ class ReadTxn {
   // The same for the table catalog (LMDB's list of named tables, which
   // opening a table searches), found from the meta page as above.
   Status check_catalog(PageCheck& out, bool& found) const;
+  // Only the pages a lookup of `key` in `table` passes, root to leaf (each
+  // checked whole): for reading a table that fails check_pages around its
+  // damage (salvage), with an unchecked() handle once this found nothing.
+  Status check_path(std::string_view table, std::string_view key, PageCheck& out) const;
   bool active() const { return state_ && state_->txn != nullptr; }
   // Ends the transaction now (releases the snapshot); idempotent.
   void end();

@@ -44,6 +44,18 @@ std::string id_label(std::string_view table, ClipId id) { return std::string(tab
 class SourceReader {
  public:
   explicit SourceReader(storage::Environment& env) : env_(env) {}
+  // Checks every table's pages once (ReadTxn::check_pages); a table that
+  // fails is read around its damage from then on: each lookup's own path
+  // is checked first (check_path) and a damaged one is that key's loss.
+  void find_damaged_tables(const Tables& src, SalvageReport& report) {
+    if (!txn_ && !begin().ok()) return;
+    for (const auto& [name, table] : src.all()) {
+      storage::PageCheck check;
+      if (!txn_->check_pages(name, false, check).ok() || check.problems.empty()) continue;
+      damaged_.insert(table.dbi());
+      report.problems.push_back(check.problems.front() + " (the table is read around the damage)");
+    }
+  }
   Status begin() {
     txn_.reset();
     auto t = env_.begin_read();
@@ -53,6 +65,11 @@ class SourceReader {
   }
   Result<std::string_view> get(const storage::Table& table, std::string_view key) {
     if (!txn_) MOCAPDB_RETURN_IF_ERROR(begin());
+    if (damaged_.count(table.dbi())) {
+      storage::PageCheck path;
+      MOCAPDB_RETURN_IF_ERROR(txn_->check_path(table.name(), key, path));
+      if (!path.problems.empty()) return Status::Corruption(path.problems.front());
+    }
     auto v = txn_->get(table, key);
     if (!v.ok() && !v.status().IsNotFound()) {
       const Status failed = v.status();
@@ -65,6 +82,7 @@ class SourceReader {
   // last leaf is read.
   ClipId last_id(const storage::Table& table) {
     if (!txn_ && !begin().ok()) return 0;
+    if (damaged_.count(table.dbi())) return 0;  // a cursor could follow the damage
     ClipId id = 0;
     {
       auto c = txn_->cursor(table.with_seal(storage::SealMode::kNone));
@@ -79,6 +97,7 @@ class SourceReader {
  private:
   storage::Environment& env_;
   std::optional<storage::ReadTxn> txn_;
+  std::set<unsigned int> damaged_;  // dbis of the tables that failed their page check
 };
 
 // What the source holds beside its clips, read once.
@@ -159,8 +178,9 @@ constexpr ClipId kMaxProbedId = ClipId{1} << 26;
 // tables) is looked up.
 std::map<ClipId, ClipInfo> read_clip_records(SourceReader& txn, const Tables& src,
                                              const std::optional<db::StateRec>& state,
-                                             std::map<ClipId, SalvageReport::Lost>& lost, SalvageReport& report) {
-  ClipId highest = 0;
+                                             std::map<ClipId, SalvageReport::Lost>& lost, SalvageReport& report,
+                                             ClipId& highest) {
+  highest = 0;
   if (state) {
     highest = state->next_clip_id - 1;
   } else {
@@ -278,7 +298,7 @@ Status publish(const fs::path& tmp, const fs::path& dest) {
 
 Status write_copy(SourceReader& txn, const Tables& src, const SourceMeta& meta,
                   const std::map<ClipId, ClipInfo>& clips, std::map<ClipId, SalvageReport::Lost>& lost,
-                  const fs::path& tmp, const SalvageOptions& options, SalvageReport& report) {
+                  ClipId highest, const fs::path& tmp, const SalvageOptions& options, SalvageReport& report) {
   Options o;
   o.create_if_missing = true;
   auto opened = DatabaseImpl::open_impl(tmp, o);
@@ -329,13 +349,15 @@ Status write_copy(SourceReader& txn, const Tables& src, const SourceMeta& meta,
     report.clips_salvaged += batch.size() - refused.size();
     for (auto& r : refused) lost[r.id] = std::move(r);
   }
-  // The copy never reuses an id the source handed out.
-  if (meta.state)
-    MOCAPDB_RETURN_IF_ERROR(copy.write_with_state([&](storage::WriteTxn&, db::StateRec& s) -> Status {
-      s.next_clip_id = std::max(s.next_clip_id, meta.state->next_clip_id);
-      return Status::OK();
-    }));
-  return Status::OK();
+  // The copy never reuses an id the source handed out: the state's next id,
+  // or with the state damaged, one past every id found (lost ones too; an
+  // id removed above the largest stored key cannot be known then).
+  ClipId next = meta.state ? meta.state->next_clip_id : highest + 1;
+  if (!lost.empty()) next = std::max(next, lost.rbegin()->first + 1);
+  return copy.write_with_state([&](storage::WriteTxn&, db::StateRec& s) -> Status {
+    s.next_clip_id = std::max(s.next_clip_id, next);
+    return Status::OK();
+  });
 }
 
 }  // namespace
@@ -384,14 +406,16 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   for (storage::Table* t : {&src.meta, &src.clips, &src.checksums, &src.motion, &src.features, &src.embeddings,
                             &src.models, &src.index, &src.refdist, &src.far, &src.near, &src.refseq, &src.tags})
     *t = t->unchecked();  // a table with a damaged page is read around it, not refused
+  txn.find_damaged_tables(src, report);
 
   const SourceMeta meta = read_meta(txn, src, options, report);
   std::map<ClipId, SalvageReport::Lost> lost;
-  const std::map<ClipId, ClipInfo> clips = read_clip_records(txn, src, meta.state, lost, report);
+  ClipId highest = 0;
+  const std::map<ClipId, ClipInfo> clips = read_clip_records(txn, src, meta.state, lost, report, highest);
 
   const fs::path tmp = dest.string() + ".salvage-tmp";
   remove_database_files(tmp);  // a crashed salvage's leftover
-  Status written = write_copy(txn, src, meta, clips, lost, tmp, options, report);
+  Status written = write_copy(txn, src, meta, clips, lost, highest, tmp, options, report);
   if (written.ok()) written = publish(tmp, dest);
   if (!written.ok()) {
     remove_database_files(tmp);

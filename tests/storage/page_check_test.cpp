@@ -227,6 +227,30 @@ TEST_CASE("check_pages: a page copied over another, a repeated key and a bad ove
     REQUIRE_FALSE(problems.empty());
     CHECK(problems[0].find("page " + std::to_string(leaf->pgno)) != std::string::npos);
   }
+  SUBCASE("a branch page left with one child (LMDB asserts two)") {
+    std::string copy = image;
+    const Page* branch = nullptr;
+    for (const auto& p : pages)
+      if ((p.flags & 0x23) == 0x01) branch = &p;
+    REQUIRE(branch != nullptr);
+    const std::uint16_t lower = 18;  // one node pointer
+    std::memcpy(copy.data() + branch->pgno * 4096 + 12, &lower, 2);
+    const auto problems = check_copy(copy, false);
+    REQUIRE_FALSE(problems.empty());
+    CHECK(problems[0].find("a branch page of 1 children") != std::string::npos);
+  }
+  SUBCASE("an overflow run claimed past the end of the file") {
+    std::string copy = image;
+    std::size_t ov = 0;
+    for (std::size_t off = 2 * 4096; off + 4096 <= image.size() && ov == 0; off += 4096)
+      if (at<std::uint64_t>(image, off) == off / 4096 && (at<std::uint16_t>(image, off + 10) & 0x04)) ov = off;
+    REQUIRE(ov != 0);
+    const std::uint32_t run = 0x800000;
+    std::memcpy(copy.data() + ov + 12, &run, 4);
+    const auto problems = check_copy(copy, true);
+    REQUIRE_FALSE(problems.empty());
+    CHECK(problems[0].find("overflow") != std::string::npos);
+  }
   SUBCASE("an overflow page's header: found when asked for") {
     std::string copy = image;
     std::size_t ov = 0;
