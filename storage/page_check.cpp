@@ -388,6 +388,24 @@ Status check_core_tree(MDB_env* env, MDB_txn* txn, int which, PageCheck& out, bo
   return Status::OK();
 }
 
+// One table's tree record in the catalog (a pointer into the map), or
+// null with a problem (not in the catalog, a record of the wrong size).
+Result<const unsigned char*> table_record(MDB_txn* txn, MDB_dbi catalog, std::string_view table, PageCheck& out) {
+  MDB_val k{table.size(), const_cast<char*>(table.data())}, v;
+  const int rc = mdb_get(txn, catalog, &k, &v);
+  if (rc == MDB_NOTFOUND) {
+    out.problems.push_back(std::string(table) + ": not in the table catalog");
+    return static_cast<const unsigned char*>(nullptr);
+  }
+  if (rc != 0) return lmdb_status(rc, "check pages: the table catalog");
+  if (v.mv_size != kDbRecord) {
+    out.problems.push_back("the table catalog: " + std::string(table) + "'s tree record is " +
+                           std::to_string(v.mv_size) + " bytes");
+    return static_cast<const unsigned char*>(nullptr);
+  }
+  return static_cast<const unsigned char*>(v.mv_data);
+}
+
 }  // namespace
 
 Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
@@ -416,14 +434,10 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
     records.emplace_back(std::string(name), static_cast<const unsigned char*>(v.mv_data));
   };
   if (!table.empty()) {
-    MDB_val k{table.size(), const_cast<char*>(table.data())}, v;
-    const int rc = mdb_get(state_->txn, env_->main_dbi_, &k, &v);
-    if (rc == MDB_NOTFOUND) {
-      out.problems.push_back(std::string(table) + ": not in the table catalog");
-      return Status::OK();
-    }
-    if (rc != 0) return lmdb_status(rc, "check pages: the table catalog");
-    record(table, v);
+    auto rec = table_record(state_->txn, env_->main_dbi_, table, out);
+    if (!rec.ok()) return rec.status();
+    if (*rec == nullptr) return Status::OK();
+    records.emplace_back(std::string(table), *rec);
   } else {
     MDB_cursor* c = nullptr;
     if (int rc = mdb_cursor_open(state_->txn, env_->main_dbi_, &c); rc != 0)
@@ -461,19 +475,10 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
 
 Status ReadTxn::check_path(std::string_view table, std::string_view key, PageCheck& out) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  MDB_val k{table.size(), const_cast<char*>(table.data())}, v;
-  const int rc = mdb_get(state_->txn, env_->main_dbi_, &k, &v);
-  if (rc == MDB_NOTFOUND) {
-    out.problems.push_back(std::string(table) + ": not in the table catalog");
-    return Status::OK();
-  }
-  if (rc != 0) return lmdb_status(rc, "check pages: the table catalog");
-  if (v.mv_size != kDbRecord) {
-    out.problems.push_back("the table catalog: " + std::string(table) + "'s tree record is " +
-                           std::to_string(v.mv_size) + " bytes");
-    return Status::OK();
-  }
-  const auto* rec = static_cast<const unsigned char*>(v.mv_data);
+  auto found = table_record(state_->txn, env_->main_dbi_, table, out);
+  if (!found.ok()) return found.status();
+  const unsigned char* rec = *found;
+  if (rec == nullptr) return Status::OK();
   MapView view;
   if (!view_map(env_->env_, view).ok() && !view_map_from(env_->env_, rec, view)) {
     out.skipped = true;
