@@ -373,11 +373,54 @@ Status DatabaseImpl::remove(ClipId id) {
   return write_with_state([&](storage::WriteTxn& txn, StateRec& state) { return remove_in(txn, state, id); });
 }
 
+namespace {
+
+// A clip record read as it is stored, its embedding's fields from the
+// embedding record's header when that is of the current model (else left
+// unset): what listing gives when the search state cannot load (a damaged
+// embedding or index record), so the clips stay visible.
+Status read_clip_record(const storage::ReadTxn& txn, const Tables& t, std::uint32_t model_version, ClipId id,
+                        std::string_view bytes, ClipInfo& out) {
+  auto info = decode_clip(bytes, "clips/" + std::to_string(id));
+  if (!info.ok()) return info.status();
+  out = std::move(info).value();
+  if (model_version == 0) return Status::OK();
+  auto e = txn.get(t.embeddings, encode_u64(id));
+  if (!e.ok()) return Status::OK();
+  auto head = peek_embedding(*e, "embeddings/" + std::to_string(id));
+  if (!head.ok() || head->model_version != model_version) return Status::OK();
+  out.model_version = head->model_version;
+  out.embedded_frames = head->frames;
+  out.residual_mean = head->residual_mean;
+  out.trim_begin = head->trim_begin;
+  return Status::OK();
+}
+
+Result<std::uint32_t> current_model_version(const storage::ReadTxn& txn, const Tables& t) {
+  auto bytes = txn.get(t.meta, kMetaState);
+  if (!bytes.ok()) return bytes.status().WithContext("meta/state");
+  auto state = decode_state(*bytes);
+  if (!state.ok()) return state.status();
+  return state->model_version;
+}
+
+}  // namespace
+
 Result<ClipInfo> DatabaseImpl::clip(ClipId id) const {
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
   auto s = search_state(*txn);
-  if (!s.ok()) return s.status();
+  if (!s.ok()) {
+    if (!s.status().IsCorruption()) return s.status();
+    // Read the one record instead (the state's damage may lie elsewhere).
+    auto version = current_model_version(*txn, t(*txn));
+    if (!version.ok()) return s.status();
+    auto bytes = txn->get(t(*txn).clips, encode_u64(id));
+    if (!bytes.ok()) return bytes.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : bytes.status();
+    ClipInfo info;
+    MOCAPDB_RETURN_IF_ERROR(read_clip_record(*txn, t(*txn), *version, id, *bytes, info));
+    return info;
+  }
   auto it = (*s)->clips.find(id);
   if (it == (*s)->clips.end()) return Status::NotFound("clip " + std::to_string(id));
   return it->second;
@@ -387,16 +430,34 @@ Result<std::vector<ClipInfo>> DatabaseImpl::clips(const std::map<std::string, st
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
   auto s = search_state(*txn);
-  if (!s.ok()) return s.status();
-  std::vector<ClipInfo> out;
-  for (const auto& [id, info] : (*s)->clips) {
-    bool keep = true;
-    for (const auto& [k, v] : filter) {
-      auto it = info.tags.find(k);
-      if (it == info.tags.end() || it->second != v) keep = false;
+  std::map<ClipId, ClipInfo> read;  // when the state cannot load: the clip records as stored
+  if (!s.ok()) {
+    if (!s.status().IsCorruption()) return s.status();
+    auto version = current_model_version(*txn, t(*txn));
+    if (!version.ok()) return s.status();
+    auto c = txn->cursor(t(*txn).clips);
+    for (bool more = c.first(); more; more = c.next()) {
+      auto id = storage::decode_u64(c.key());
+      if (!id.ok() || !c.value_status().ok()) return s.status();  // the clip table itself: nothing to list by
+      MOCAPDB_RETURN_IF_ERROR(read_clip_record(*txn, t(*txn), *version, *id, c.value(), read[*id]));
     }
-    if (keep) out.push_back(info);
+    if (!c.status().ok()) return c.status();
   }
+  std::vector<ClipInfo> out;
+  const auto take = [&](const auto& all) {
+    for (const auto& [id, info] : all) {
+      bool keep = true;
+      for (const auto& [k, v] : filter) {
+        auto it = info.tags.find(k);
+        if (it == info.tags.end() || it->second != v) keep = false;
+      }
+      if (keep) out.push_back(info);
+    }
+  };
+  if (s.ok())
+    take((*s)->clips);
+  else
+    take(read);
   std::sort(out.begin(), out.end(), [](const ClipInfo& a, const ClipInfo& b) { return a.id < b.id; });
   return out;
 }

@@ -404,3 +404,31 @@ TEST_CASE("salvage: the CLI writes the copy, names what was lost and exits 3") {
   CHECK(again == 1);
   CHECK(err.find("already exists") != std::string::npos);
 }
+
+TEST_CASE("a damaged embedding or index record leaves the clips listed (from their records); queries name it") {
+  TempDir dir;
+  const auto source = make_source(dir);
+  std::map<ClipId, std::string> clips;
+  {
+    auto db = open_db(source);
+    clips = clips_of(*db);
+  }
+  damage(source, {"embeddings/6"});
+  auto db = open_db(source, true, true);
+  QueryInput q;
+  q.id = 2;
+  auto k = db->knn(q, 3, QueryParams{});
+  REQUIRE_FALSE(k.ok());
+  CHECK(k.status().ToString().find("embeddings/6") != std::string::npos);
+  auto listed = clips_of(*db);
+  REQUIRE(listed.size() == clips.size());
+  for (const auto& [id, row] : clips)
+    if (id != 6) CHECK_MESSAGE(listed.at(id) == row, "clip " << id);
+  auto six = db->clip(6);
+  REQUIRE(six.ok());
+  CHECK(six->model_version == 0);  // its embedding's fields unknown
+  CHECK(clips.at(6).rfind("6|" + six->name + "|", 0) == 0);  // the record itself as stored
+  auto two = db->clip(2);
+  REQUIRE(two.ok());
+  CHECK(render(*two) == clips.at(2));
+}
