@@ -256,6 +256,7 @@ Status Environment::checked_pages(const ReadTxn& txn, Table table) const {
   PageCheck check;
   Status s = txn.check_pages(table.name(), false, check);
   if (!s.ok()) return s;  // the check itself failed (not cached: it may pass next time)
+  if (check.skipped) return Status::OK();  // the map not located: read as LMDB reads (not cached either)
   if (!check.problems.empty())
     s = Status::Corruption(check.problems.front() +
                            (check.problems.size() > 1 ? " (and " + std::to_string(check.problems.size() - 1) +

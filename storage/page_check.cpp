@@ -175,6 +175,7 @@ class Walker {
           return false;
       return true;
     }
+    std::string_view branch_last;
     for (std::size_t i = 0; i < count; ++i) {
       const std::uint16_t at = load<std::uint16_t>(p + kPageHeader + 2 * i);
       if (at < upper || at % 2 != 0 || at + kNodeHeader > size) {
@@ -193,7 +194,13 @@ class Walker {
       }
       const std::string_view k(reinterpret_cast<const char*>(key), ksize);
       if (flags & kBranch) {
-        // A branch's first key is not used (every key below it sorts after the parent's).
+        // A branch's first key is not used (every key below it sorts after
+        // the parent's); the others ascend, as LMDB's binary search needs.
+        if (i >= 2 && ordered_keys_ && compare_keys(branch_last, k) >= 0) {
+          problem(what, pgno, where + "branch keys out of order at node " + std::to_string(i));
+          return false;
+        }
+        branch_last = k;
         const std::uint64_t child = lo | (std::uint64_t{hi} << 16) | (std::uint64_t{nflags} << 32);
         children.push_back(child);
         continue;
@@ -354,10 +361,12 @@ bool view_map_from(MDB_env* env, const unsigned char* inside, MapView& v) {
     return false;
   int fd = -1;
   struct stat fst;
-  if (mdb_env_get_fd(env, &fd) != 0 || ::fstat(fd, &fst) != 0) return false;
+  MDB_envinfo info;
+  if (mdb_env_get_fd(env, &fd) != 0 || ::fstat(fd, &fst) != 0 || mdb_env_info(env, &info) != 0) return false;
   v.map = map;
   v.psize = psize;
-  v.file_pages = static_cast<std::uint64_t>(fst.st_size) / psize;  // LMDB maps at least the file
+  // The file may have grown past this process's map (another writer): the smaller bounds.
+  v.file_pages = std::min<std::uint64_t>(static_cast<std::uint64_t>(fst.st_size), info.me_mapsize) / psize;
   return true;
 }
 

@@ -67,7 +67,10 @@ class SourceReader {
     if (!txn_) MOCAPDB_RETURN_IF_ERROR(begin());
     if (damaged_.count(table.dbi())) {
       storage::PageCheck path;
-      MOCAPDB_RETURN_IF_ERROR(txn_->check_path(table.name(), key, path));
+      if (Status checked = txn_->check_path(table.name(), key, path); !checked.ok()) {
+        if (Status again = begin(); !again.ok()) return again;  // LMDB may have marked the transaction failed
+        return checked;
+      }
       if (!path.problems.empty()) return Status::Corruption(path.problems.front());
     }
     auto v = txn_->get(table, key);
@@ -82,7 +85,14 @@ class SourceReader {
   // last leaf is read.
   ClipId last_id(const storage::Table& table) {
     if (!txn_ && !begin().ok()) return 0;
-    if (damaged_.count(table.dbi())) return 0;  // a cursor could follow the damage
+    if (damaged_.count(table.dbi())) {  // the cursor below follows the rightmost path: check that one
+      storage::PageCheck path;
+      if (!txn_->check_path(table.name(), std::string(9, '\xff'), path).ok()) {
+        (void)begin();
+        return 0;
+      }
+      if (!path.problems.empty()) return 0;
+    }
     ClipId id = 0;
     {
       auto c = txn_->cursor(table.with_seal(storage::SealMode::kNone));
@@ -185,6 +195,8 @@ std::map<ClipId, ClipInfo> read_clip_records(SourceReader& txn, const Tables& sr
     highest = state->next_clip_id - 1;
   } else {
     for (const auto& table : {src.clips, src.motion, src.features}) highest = std::max(highest, txn.last_id(table));
+    if (highest == 0)
+      report.problems.push_back("clips: with the state record damaged, no table gave its largest id: none looked for");
     if (highest > kMaxProbedId) {
       report.problems.push_back("clips: the largest stored key names clip " + std::to_string(highest) +
                                 ", with the state record damaged: clips above " + std::to_string(kMaxProbedId) +

@@ -94,6 +94,11 @@ Status AmcParser::parse_header() {
       if (parse_double(value, &fps) != NumberError::kOk || !(fps > 0) || fps > 1e6) {
         return cur_.error(":SAMPLES-PER-SECOND needs a positive rate, got " + quote_token(value));
       }
+      // The frame-time bounds a BVH's Frame Time has (reader_limits.h).
+      if (1.0 / fps < limits_.min_frame_time || 1.0 / fps > limits_.max_frame_time)
+        return cur_.error(":SAMPLES-PER-SECOND " + std::string(value) + " is outside " +
+                          std::to_string(1.0 / limits_.max_frame_time) + ".." +
+                          std::to_string(1.0 / limits_.min_frame_time) + " frames per second");
       motion_.frame_time = 1.0 / fps;
     }
     cur_.skip_line();  // :FULLY-SPECIFIED and other flags carry no data we need

@@ -344,6 +344,12 @@ TEST_CASE("salvage: damaged meta records lose the model, not the clips") {
   auto b = db->build(small_build(300));
   REQUIRE_MESSAGE(b.ok(), b.status().ToString());
   CHECK(b->clips_embedded == count);
+  // No id the source handed out is given again (the state's next id is lost with it).
+  const auto extra = generate_clips(dir / "extra", 1, 99);
+  auto added = db->import(extra, ImportOptions{});
+  REQUIRE(added.ok());
+  REQUIRE(added->inserted.size() == 1);
+  CHECK(added->inserted[0] > count);
 }
 
 TEST_CASE("salvage: refusals and failures leave no file and the source as it was") {

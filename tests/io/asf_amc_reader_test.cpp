@@ -191,6 +191,14 @@ TEST_CASE("asf/amc: :SAMPLES-PER-SECOND sets the frame time; bones may come in a
   REQUIRE_MESSAGE(r.ok(), r.status().ToString());
   CHECK(r->frame_time == 1.0 / 60);
   CHECK(r->values == std::vector<double>{5, 6, 7, 10, 9, 8, 4, 3, 2, 1});
+  // The BVH Frame Time's bounds (10 kHz to a frame a minute) hold here too.
+  for (const char* rate : {"1e-300", "20000"}) {
+    Result<Motion> bad = parse_asf_amc(
+        asf, std::string(":SAMPLES-PER-SECOND ") + rate + "\n:DEGREES\n7\nknee 1\nhip 2 3 4\nroot 5 6 7 8 9 10\n",
+        "s.asf", "m.amc");
+    REQUIRE_FALSE(bad.ok());
+    CHECK(bad.status().message().find("m.amc:1: :SAMPLES-PER-SECOND " + std::string(rate) + " is outside") == 0);
+  }
 }
 
 TEST_CASE("asf/amc: limits on bones, depth and frames") {

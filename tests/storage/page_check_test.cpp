@@ -292,3 +292,50 @@ TEST_CASE("check_pages: a damaged table catalog is refused at open, before LMDB 
   CHECK(env.status().code() == Status::Code::kCorruption);
   CHECK(env.status().ToString().find("the table catalog: page") != std::string::npos);
 }
+
+TEST_CASE("check_path: only the lookups whose root-to-leaf path crosses a damaged leaf fail") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  std::string image = read_all(file);
+  {
+    auto env = open_env(file);
+    auto txn = env->begin_read();
+    REQUIRE(txn.ok());
+    for (std::uint64_t k : {0ull, 777ull, 1999ull, 5000ull}) {
+      PageCheck c;
+      REQUIRE(txn->check_path("rows", encode_u64(k), c).ok());
+      CHECK(c.problems.empty());
+    }
+  }
+  // A leaf of `rows` (many nodes; keys are 8-byte big-endian ids) loses its page type.
+  std::size_t leaf = 0;
+  for (std::size_t off = 2 * 4096; off + 4096 <= image.size() && leaf == 0; off += 4096)
+    if (at<std::uint64_t>(image, off) == off / 4096 && (at<std::uint16_t>(image, off + 10) & 0x23) == 0x02 &&
+        (at<std::uint16_t>(image, off + 12) - 16) / 2 > 20)
+      leaf = off;
+  REQUIRE(leaf != 0);
+  image[leaf + 10] = 0;
+  auto damaged = dir / "damaged";
+  write_all(damaged, image);
+  auto env = open_env(damaged);
+  auto txn = env->begin_read();
+  REQUIRE(txn.ok());
+  std::vector<std::uint64_t> failed;
+  for (std::uint64_t k = 0; k < 2000; ++k) {
+    PageCheck c;
+    REQUIRE(txn->check_path("rows", encode_u64(k), c).ok());
+    if (!c.problems.empty()) failed.push_back(k);
+  }
+  if (failed.empty()) {  // the leaf found was another table's: `rows` must still check clean
+    PageCheck all;
+    REQUIRE(txn->check_pages("rows", false, all).ok());
+    CHECK(all.problems.empty());
+    return;
+  }
+  CHECK(failed.size() < 2000);
+  CHECK(failed.back() - failed.front() + 1 == failed.size());  // one leaf: a run of keys
+  PageCheck all;
+  REQUIRE(txn->check_pages("rows", false, all).ok());
+  CHECK_FALSE(all.problems.empty());
+}
