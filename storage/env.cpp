@@ -323,6 +323,12 @@ Environment::Attempt Environment::write_once(const std::function<Status(WriteTxn
   result = begin_raw(true, *state);
   if (!result.ok()) return Attempt::kDone;
   WriteTxn txn(this, state);
+  // The free list and catalog this commit will read and rewrite.
+  if (Status checked = checked_core(txn); !checked.ok()) {
+    end_txn(*state);
+    result = checked;
+    return Attempt::kDone;
+  }
   struct WritingScope {
     explicit WritingScope(const Environment* e) { tl_writing_env = e; }
     ~WritingScope() { tl_writing_env = nullptr; }

@@ -176,6 +176,11 @@ class Environment {
   // ReadTxn::check_pages of `table` for txn's snapshot, cached per table:
   // OK, or Corruption naming the first problem.
   Status checked_pages(const ReadTxn& txn, Table table) const;
+  // The same for LMDB's free list and table catalog (a write transaction
+  // reads and rewrites both when it commits).
+  Status checked_core(const ReadTxn& txn) const;
+  // The cache behind both: `tree` is a table's dbi, or 0 / 1 for LMDB's own.
+  Status checked(const ReadTxn& txn, unsigned int tree, const std::function<Status(PageCheck&)>& run) const;
 
   MDB_env* env_;
   std::filesystem::path path_;
@@ -189,7 +194,7 @@ class Environment {
   mutable ResizeGate gate_;
   mutable std::mutex tables_mu_;
   std::map<std::string, std::unique_ptr<TableEntry>, std::less<>> tables_;
-  // checked_pages' results: (table dbi, snapshot id) -> OK or Corruption.
+  // checked()'s results: (tree, snapshot id) -> OK or Corruption.
   static constexpr std::size_t kCheckedEntries = 64;
   mutable std::mutex checked_mu_;
   mutable std::map<std::pair<unsigned int, uint64_t>, Status> checked_;

@@ -247,14 +247,31 @@ int fsync_parent_dir(const std::filesystem::path& file) {
 }  // namespace
 
 Status Environment::checked_pages(const ReadTxn& txn, Table table) const {
-  const uint64_t snapshot = txn.snapshot_id();
-  const std::pair<unsigned int, uint64_t> key{table.dbi(), snapshot};
+  return checked(txn, table.dbi(), [&](PageCheck& check) { return txn.check_pages(table.name(), false, check); });
+}
+
+Status Environment::checked_core(const ReadTxn& txn) const {
+  // LMDB's own trees under their own ids (FREE_DBI 0, MAIN_DBI 1; tables are 2 and up).
+  for (unsigned int which : {0u, 1u}) {
+    MOCAPDB_RETURN_IF_ERROR(checked(txn, which, [&](PageCheck& check) {
+      bool found = false;
+      Status s = which == 0 ? txn.check_free_list(check, found) : txn.check_catalog(check, found);
+      if (s.ok() && !found) check.skipped = true;
+      return s;
+    }));
+  }
+  return Status::OK();
+}
+
+Status Environment::checked(const ReadTxn& txn, unsigned int tree, const std::function<Status(PageCheck&)>& run) const {
+  const uint64_t snapshot = txn.base_snapshot();
+  const std::pair<unsigned int, uint64_t> key{tree, snapshot};
   {
     std::lock_guard<std::mutex> lock(checked_mu_);
     if (auto it = checked_.find(key); it != checked_.end()) return it->second;
   }
   PageCheck check;
-  Status s = txn.check_pages(table.name(), false, check);
+  Status s = run(check);
   if (!s.ok()) return s;  // the check itself failed (not cached: it may pass next time)
   if (check.skipped) return Status::OK();  // the map not located: read as LMDB reads (not cached either)
   if (!check.problems.empty())

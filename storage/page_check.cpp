@@ -384,12 +384,12 @@ bool core_root(const MapView& v, std::uint64_t snapshot, int which, std::uint64_
   return false;
 }
 
-Status check_core_tree(MDB_env* env, MDB_txn* txn, int which, PageCheck& out, bool& found) {
+Status check_core_tree(MDB_env* env, std::uint64_t snapshot, int which, PageCheck& out, bool& found) {
   found = false;
   MapView v;
   if (!view_map(env, v).ok()) return Status::OK();  // the map not located: nothing checked (found stays false)
   std::uint64_t root = kNoRoot;
-  if (v.file_pages < 3 || !core_root(v, mdb_txn_id(txn), which, root)) return Status::OK();
+  if (v.file_pages < 3 || !core_root(v, snapshot, which, root)) return Status::OK();
   found = true;
   Walker walk(v.map, v.psize, v.file_pages - 1, out);
   // The free list's keys are native integers, not in memcmp order.
@@ -419,12 +419,12 @@ Result<const unsigned char*> table_record(MDB_txn* txn, MDB_dbi catalog, std::st
 
 Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, state_->txn, 0, out, found);
+  return check_core_tree(env_->env_, base_snapshot(), 0, out, found);
 }
 
 Status ReadTxn::check_catalog(PageCheck& out, bool& found) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, state_->txn, 1, out, found);
+  return check_core_tree(env_->env_, base_snapshot(), 1, out, found);
 }
 
 
@@ -459,17 +459,24 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
     if (rc != MDB_NOTFOUND) return lmdb_status(rc, "check pages: the table catalog");
   }
   MapView view;
-  if (!view_map(env_->env_, view).ok() &&
-      (records.empty() || !view_map_from(env_->env_, records.front().second, view))) {
+  bool mapped = view_map(env_->env_, view).ok();
+  for (std::size_t i = 0; !mapped && i < records.size(); ++i) mapped = view_map_from(env_->env_, records[i].second, view);
+  if (!mapped) {
     out.skipped = true;  // the map cannot be found: nothing checked (reads go on as LMDB's)
     return Status::OK();
   }
   const unsigned char* map = view.map;
   const std::uint64_t psize = view.psize, file_pages = view.file_pages;
   if (file_pages < 3) return Status::OK();  // meta pages only: nothing stored
+  // A write transaction that has changed a table holds the catalog's path
+  // to it as a dirty copy outside the map (LMDB touches it then): records
+  // read from there are LMDB's own copy and hold the roots it began from.
+  const unsigned char* map_end = map + file_pages * psize;
+  const auto in_map = [&](const unsigned char* rec) { return rec >= map && rec + kDbRecord <= map_end; };
   Walker walk(map, psize, file_pages - 1, out);
   std::set<std::uint64_t> catalog_leaves;
   for (const auto& [name, rec] : records) {
+    if (!in_map(rec)) continue;
     const std::uint64_t leaf = static_cast<std::uint64_t>(rec - map) / psize;
     if (catalog_leaves.insert(leaf).second) walk.single_page(leaf, "the table catalog");
   }

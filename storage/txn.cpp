@@ -2,6 +2,8 @@
 
 #include <lmdb.h>
 
+#include <algorithm>
+
 #include "storage/env.h"
 #include "storage/keys.h"
 #include "storage/lmdb_status.h"
@@ -60,8 +62,13 @@ Status ReadTxn::check_usable(Table table) const {
 
 Status ReadTxn::check_readable(Table table) const {
   MOCAPDB_RETURN_IF_ERROR(check_usable(table));
-  if (state_->write || !table.checked()) return Status::OK();
-  return env_->checked_pages(*this, table);
+  if (!table.checked()) return Status::OK();
+  if (!state_->write) return env_->checked_pages(*this, table);
+  std::vector<unsigned int>& done = state_->checked_dbis;
+  if (std::find(done.begin(), done.end(), table.dbi()) != done.end()) return Status::OK();
+  MOCAPDB_RETURN_IF_ERROR(env_->checked_pages(*this, table));
+  done.push_back(table.dbi());
+  return Status::OK();
 }
 
 Result<std::string_view> ReadTxn::get(Table table, std::string_view key) const {
@@ -87,6 +94,11 @@ Result<uint64_t> ReadTxn::entries(Table table) const {
 
 uint64_t ReadTxn::snapshot_id() const { return active() ? mdb_txn_id(state_->txn) : 0; }
 
+uint64_t ReadTxn::base_snapshot() const {
+  const uint64_t id = snapshot_id();
+  return state_ && state_->write && id > 0 ? id - 1 : id;
+}
+
 Cursor ReadTxn::cursor(Table table) const {
   Status s = check_readable(table);
   if (!s.ok()) return Cursor(nullptr, nullptr, s);
@@ -104,7 +116,7 @@ Cursor ReadTxn::cursor(Table table) const {
 
 Status WriteTxn::before_write(Table table, bool is_put) {
   if (map_full_) return Status::ResourceExhausted("map full; write() retries the transaction");
-  MOCAPDB_RETURN_IF_ERROR(check_usable(table));
+  MOCAPDB_RETURN_IF_ERROR(check_readable(table));
   FaultInjector* faults = env_->faults();
   if (faults == nullptr) return Status::OK();
   MOCAPDB_RETURN_IF_ERROR(faults->before_put(table.name()));

@@ -35,6 +35,7 @@ struct TxnState {
   MDB_txn* txn = nullptr;
   bool write = false;
   std::vector<MDB_cursor*> cursors;  // open cursors, closed when the txn ends
+  std::vector<unsigned int> checked_dbis;  // write txns: tables whose pages were checked
 };
 }  // namespace detail
 
@@ -61,8 +62,12 @@ class ReadTxn {
   Cursor cursor(Table table) const;
   // Number of entries (key/value pairs, counting duplicates).
   Result<uint64_t> entries(Table table) const;
-  // LMDB's transaction id: the snapshot this transaction sees.
+  // LMDB's transaction id: the snapshot this transaction sees (a write
+  // transaction: the id it will commit as).
   uint64_t snapshot_id() const;
+  // The committed snapshot whose pages this transaction reads from the map:
+  // snapshot_id(), or for a write transaction the one it began from.
+  uint64_t base_snapshot() const;
   // Checks the B-tree pages of this snapshot that reading `table` ("" =
   // every table) goes through: the table catalog's and the table's own, each
   // page's header, node bounds and key order, and that every value's
@@ -70,11 +75,13 @@ class ReadTxn {
   // their headers say so; one more page read per large value). LMDB keeps
   // no page checksums and its cursors trust those bounds: a damaged page
   // header or node pointer makes them read out of the page or abort. Every
-  // get() and cursor of a read transaction runs this first, once per table
-  // and snapshot (cached by the Environment), and fails with the first
-  // problem as Corruption; write transactions do not (their pages may be
-  // dirty copies outside the map). Problems go to `out`; the Status is for
-  // the check itself.
+  // get() and cursor runs this first, once per table and snapshot (cached
+  // by the Environment), and fails with the first problem as Corruption. A
+  // write transaction checks the snapshot it began from (base_snapshot()),
+  // before its first get, cursor, put, del or clear of each table, and the
+  // catalog and free list when it begins: the pages it copies and changes
+  // are those, and its own dirty copies are LMDB's. Problems go to `out`;
+  // the Status is for the check itself.
   Status check_pages(std::string_view table, bool overflow_headers, PageCheck& out) const;
   // The same for LMDB's free list (its table of reusable pages; check_pages
   // with "" includes it). Its root is read from this snapshot's meta page,
@@ -95,7 +102,8 @@ class ReadTxn {
  protected:
   ReadTxn(const Environment* env, std::shared_ptr<detail::TxnState> state);
   Status check_usable(Table table) const;
-  // check_usable, then (read transactions) the table's pages, once per snapshot.
+  // check_usable, then the table's pages, once per snapshot (and, in a
+  // write transaction, once per transaction).
   Status check_readable(Table table) const;
 
   const Environment* env_ = nullptr;

@@ -339,3 +339,102 @@ TEST_CASE("check_path: only the lookups whose root-to-leaf path crosses a damage
   REQUIRE(txn->check_pages("rows", false, all).ok());
   CHECK_FALSE(all.problems.empty());
 }
+
+namespace {
+
+// One write touching every table (and, at commit, the free list and the
+// catalog): a put into `rows` and `big`, a value added to and one removed
+// from `sets`, a delete in `rows`.
+Status write_everything(const std::filesystem::path& file) {
+  auto env = Environment::open(file, fast_options());
+  if (!env.ok()) return env.status();
+  Table t[3];
+  const char* names[3] = {"rows", "big", "sets"};
+  for (int i = 0; i < 3; ++i) {
+    auto opened = (*env)->table(names[i], i == 2 ? TableFlags::kDupFixed : TableFlags::kNone);
+    if (!opened.ok()) return opened.status();
+    t[i] = *opened;
+  }
+  return (*env)->write([&](WriteTxn& w) {
+    MOCAPDB_RETURN_IF_ERROR(w.put(t[0], encode_u64(7), std::string(300, 'w')));
+    MOCAPDB_RETURN_IF_ERROR(w.put(t[1], encode_u64(3), std::string(9000, 'b')));
+    MOCAPDB_RETURN_IF_ERROR(w.put(t[2], encode_u64(0), encode_u64(99999)));
+    Status d = w.del_dup(t[2], encode_u64(0), encode_u64(5));
+    if (!d.ok() && !d.IsNotFound()) return d;
+    d = w.del(t[0], encode_u64(1500));
+    if (!d.ok() && !d.IsNotFound()) return d;
+    return Status::OK();
+  });
+}
+
+}  // namespace
+
+TEST_CASE("write transactions: a damaged page is refused before LMDB writes through it, and nothing is written") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  // A second generation, so the free list holds pages.
+  {
+    const Status first = write_everything(file);
+    REQUIRE_MESSAGE(first.ok(), first.ToString());
+  }
+  const std::string image = read_all(file);
+  const auto pages = tree_pages(image);
+  REQUIRE(pages.size() > 20);
+  auto damaged = dir / "damaged";
+  int trials = 0, refused = 0;
+  for (const auto& p : pages) {
+    const std::size_t base = p.pgno * 4096;
+    std::vector<std::pair<std::size_t, unsigned char>> flips = {{10, 0x03}, {12, 0x02}, {13, 0x01},
+                                                                {14, 0x02}, {15, 0x80}, {17, 0x01}};
+    if (p.upper + 8 <= 4096) flips.push_back({p.upper + 6, 0x40});
+    if (p.upper + 8 <= 4096) flips.push_back({p.upper + 2, 0x10});
+    for (const auto& [off, bits] : flips) {
+      std::string copy = image;
+      copy[base + off] = static_cast<char>(copy[base + off] ^ bits);
+      write_all(damaged, copy);
+      std::filesystem::remove(damaged.string() + "-lock");
+      const Status s = write_everything(damaged);  // in this process: a crash fails the suite
+      ++trials;
+      if (s.ok()) continue;
+      ++refused;
+      CHECK_MESSAGE(s.code() == Status::Code::kCorruption, "page " << p.pgno << " +" << off << ": " << s.ToString());
+      // Refused before the commit: the file is byte for byte as it was.
+      CHECK_MESSAGE(read_all(damaged) == copy, "page " << p.pgno << " +" << off << " was written: " << s.ToString());
+    }
+  }
+  MESSAGE("write through damage: " << trials << " trials, " << refused << " refused with a named problem");
+  CHECK(refused > trials / 2);
+
+}
+
+TEST_CASE("write transactions: the damaged table is named; the intact file still writes") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  REQUIRE(write_everything(file).ok());
+  const std::string image = read_all(file);
+  auto damaged = dir / "damaged";
+  // A live leaf of many nodes (a freed older copy would not be read).
+  for (const auto& p : tree_pages(image)) {
+    if ((p.flags & 0x23) != 0x02 || (p.lower - 16) / 2 <= 30) continue;
+    std::string copy = image;
+    copy[p.pgno * 4096 + 10] = 0;  // no longer a tree page
+    write_all(damaged, copy);
+    std::filesystem::remove(damaged.string() + "-lock");
+    std::string err;
+    read_everything(damaged, &err);
+    if (err.empty()) continue;
+    std::filesystem::remove(damaged.string() + "-lock");
+    const Status s = write_everything(damaged);
+    REQUIRE_FALSE(s.ok());
+    CHECK(s.code() == Status::Code::kCorruption);
+    CHECK_MESSAGE(s.ToString().find("page " + std::to_string(p.pgno) + ": page type 0 is not a tree page") !=
+                      std::string::npos,
+                  s.ToString());
+    CHECK(read_all(damaged) == copy);
+    CHECK(write_everything(file).ok());
+    return;
+  }
+  FAIL("no live leaf found");
+}
