@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <charconv>
+#include <string>
+#include <unordered_map>
 #include <vector>
 
 #include "engine/io/file_text.h"
@@ -68,6 +70,7 @@ class BvhParser {
   TextCursor cur_;
   const ReaderLimits& limits_;
   Motion motion_;
+  std::unordered_map<std::string, std::uint64_t> joint_lines_;  // name -> line: names are unique
 };
 
 Result<Motion> BvhParser::run() {
@@ -133,6 +136,11 @@ Status BvhParser::open_joint(std::int32_t parent, std::vector<OpenJoint>* open) 
   if (motion_.joints.size() >= limits_.max_joints) {
     return cur_.error("more joints than the limit of " + std::to_string(limits_.max_joints));
   }
+  // Joints are found by name (the mapping, --mapping files, show): two of
+  // one name would leave one of them unreachable.
+  if (auto [it, added] = joint_lines_.emplace(name, name_line); !added)
+    return cur_.error_at(name_line, "joint name " + quote_token(name) + " is used twice (first on line " +
+                                        std::to_string(it->second) + ")");
   JointDef joint;
   joint.name = name;
   joint.parent = parent;
@@ -337,6 +345,7 @@ Status BvhParser::parse_row(std::uint64_t row) {
 }  // namespace
 
 Result<Motion> parse_bvh(std::string_view text, std::string_view source_name, const ReaderLimits& limits) {
+  if (auto lf = lone_cr_as_newline(text)) return BvhParser(*lf, source_name, limits).run();
   return BvhParser(text, source_name, limits).run();
 }
 

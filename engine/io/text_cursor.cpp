@@ -47,6 +47,19 @@ std::string quote_token(std::string_view token) {
   return out;
 }
 
+std::optional<std::string> lone_cr_as_newline(std::string_view text) {
+  const auto lone_at = [&](std::size_t from) {
+    for (std::size_t i = text.find('\r', from); i != std::string_view::npos; i = text.find('\r', i + 1))
+      if (i + 1 == text.size() || text[i + 1] != '\n') return i;
+    return std::string_view::npos;
+  };
+  std::size_t i = lone_at(0);
+  if (i == std::string_view::npos) return std::nullopt;
+  std::string out(text);
+  for (; i != std::string_view::npos; i = lone_at(i + 1)) out[i] = '\n';
+  return out;
+}
+
 Status input_error(std::string_view source, std::uint64_t line, std::string_view problem) {
   std::string msg(source);
   msg += ':';

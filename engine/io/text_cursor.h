@@ -3,12 +3,14 @@
 // allocates; tokens are views into the text and live as long as the text.
 //
 // Whitespace is space, tab, CR, VT and FF; '\n' ends a line (so CRLF and LF
-// files read the same). Errors are formatted "<source>:<line>: <problem>".
+// files read the same; the readers turn CR-only files into LF ones first,
+// lone_cr_as_newline). Errors are formatted "<source>:<line>: <problem>".
 //
 // Thread-safety: a TextCursor belongs to one thread.
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <string>
 #include <string_view>
 
@@ -32,6 +34,11 @@ NumberError parse_double_prefix(const char** p, const char* end, double* out);
 // Quotes `token` for an error message: at most 40 characters, bytes outside
 // printable ASCII shown as \xHH, so binary garbage yields one clean line.
 std::string quote_token(std::string_view token);
+
+// A copy of `text` with every CR that is not followed by LF made a '\n'
+// (files from classic Mac OS end their lines with CR alone); the same
+// length, so offsets and line numbers hold. Empty when there is none.
+std::optional<std::string> lone_cr_as_newline(std::string_view text);
 
 class TextCursor {
  public:

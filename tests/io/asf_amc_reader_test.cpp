@@ -201,6 +201,32 @@ TEST_CASE("asf/amc: :SAMPLES-PER-SECOND sets the frame time; bones may come in a
   }
 }
 
+TEST_CASE("asf/amc: files whose lines end in CR alone read as LF files") {
+  const std::string asf = slurp(fixture("bad/tiny.asf"));
+  const std::string amc = slurp(fixture("bad/tiny.amc"));
+  auto cr_only = [](std::string text) {
+    std::string out;
+    for (std::size_t i = 0; i < text.size(); ++i) {
+      if (text[i] == '\r' && i + 1 < text.size() && text[i + 1] == '\n') continue;
+      out += text[i] == '\n' ? '\r' : text[i];
+    }
+    return out;
+  };
+  Result<Motion> lf = parse_asf_amc(asf, amc, "t.asf", "t.amc");
+  Result<Motion> cr = parse_asf_amc(cr_only(asf), cr_only(amc), "t.asf", "t.amc");
+  REQUIRE(lf.ok());
+  REQUIRE_MESSAGE(cr.ok(), cr.status().ToString());
+  CHECK(cr->values == lf->values);
+  CHECK(cr->joints.size() == lf->joints.size());
+  std::string bad = cr_only(amc);
+  const std::size_t at = bad.find("knee");
+  REQUIRE(at != std::string::npos);
+  bad.replace(at, 4, "kne3");
+  Result<Motion> r = parse_asf_amc(asf, bad, "t.asf", "t.amc");
+  REQUIRE_FALSE(r.ok());
+  CHECK(r.status().message().find("t.amc:" + std::to_string(line_of(amc, "knee")) + ": bone 'kne3'") == 0);
+}
+
 TEST_CASE("asf/amc: limits on bones, depth and frames") {
   const std::string asf = slurp(fixture("bad/tiny.asf"));
   ReaderLimits limits;

@@ -6,6 +6,7 @@
 
 #include "engine/io/bvh_reader.h"
 #include "engine/io/bvh_writer.h"
+#include "engine/io/text_cursor.h"
 #include "io_test_util.h"
 #include "test_support.h"
 
@@ -186,6 +187,42 @@ TEST_CASE("bvh: structural errors") {
   CHECK(error_of(two_roots) == "mem.bvh:7: a second ROOT: files with several skeletons are not supported");
   CHECK(error_of("HIERARCHY\n") == "mem.bvh:2: unexpected end of file: expected 'ROOT' after HIERARCHY");
   CHECK(error_of("   \n\n") == "mem.bvh:3: empty file (expected HIERARCHY)");
+}
+
+TEST_CASE("bvh: a joint name used twice is refused with both lines") {
+  std::string text =
+      "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 1 Yrotation\nJOINT Leg\n{\nOFFSET 0 1 0\nCHANNELS 0\n"
+      "JOINT Foot\n{\nOFFSET 0 1 0\nCHANNELS 0\n}\n}\nJOINT Leg\n{\nOFFSET 0 1 0\nCHANNELS 0\n}\n}\n"
+      "MOTION\nFrames: 1\nFrame Time: 0.5\n4\n";
+  CHECK(error_of(text) == "mem.bvh:16: joint name 'Leg' is used twice (first on line 6)");
+  // Names differing in case or spacing are distinct joints.
+  std::string other = text;
+  other.replace(other.rfind("JOINT Leg"), 9, "JOINT leg");
+  CHECK(parse_bvh(other, "mem.bvh").ok());
+}
+
+TEST_CASE("bvh: lines ended by CR alone (classic Mac OS) read as LF lines, errors on the right line") {
+  std::string lf = std::string(kHierarchy) + "MOTION\nFrames: 2\nFrame Time: 0.5\n1 2 3\n4 5 6\n";
+  std::string cr = lf;
+  for (char& c : cr)
+    if (c == '\n') c = '\r';
+  Result<Motion> a = parse_bvh(lf, "lf.bvh");
+  Result<Motion> b = parse_bvh(cr, "cr.bvh");
+  REQUIRE(a.ok());
+  REQUIRE_MESSAGE(b.ok(), b.status().ToString());
+  CHECK(b->values == a->values);
+  CHECK(b->frame_time == a->frame_time);
+  // Mixed: CRLF lines and CR lines in one file.
+  std::string mixed = lf;
+  mixed.replace(mixed.find("MOTION\n"), 7, "MOTION\r\n");
+  mixed.replace(mixed.find("Frames: 2\n"), 10, "Frames: 2\r");
+  REQUIRE(parse_bvh(mixed, "mixed.bvh").ok());
+  std::string bad = cr;
+  bad.replace(bad.find("4 5 6"), 5, "4 x 6");
+  CHECK(error_of(bad) == "mem.bvh:11: not a number: 'x' in frame 2");
+  CHECK_FALSE(lone_cr_as_newline(lf).has_value());
+  CHECK_FALSE(lone_cr_as_newline("a\r\nb\r\n").has_value());
+  CHECK(lone_cr_as_newline("a\rb\r\nc\r") == std::string("a\nb\r\nc\n"));
 }
 
 TEST_CASE("bvh: number syntax accepted in frame rows") {
