@@ -275,6 +275,7 @@ int Environment::commit_txn(detail::TxnState& state) const {
 
 Status Environment::adopt_resized_map() const {
   return gate_.exclusive([this]() -> Status {
+    map_generation_.fetch_add(1);
     int rc = mdb_env_set_mapsize(env_, 0);
     if (rc != 0) return lmdb_status(rc, "adopt the map size another process set");
     MDB_envinfo info;
@@ -293,6 +294,7 @@ Status Environment::grow_map(uint64_t seen_size) {
                                        std::to_string(current) + " bytes (max_map_size)");
     }
     uint64_t next = std::min(options_.max_map_size, round_up_to_page(current * 2));
+    map_generation_.fetch_add(1);
     int rc = mdb_env_set_mapsize(env_, next);
     if (rc != 0) return lmdb_status(rc, "grow the map of " + path_.string());
     MDB_envinfo info;

@@ -22,6 +22,7 @@
 #include <mutex>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 #include "mocapdb/status.h"
@@ -179,6 +180,9 @@ class Environment {
   // The same for LMDB's free list and table catalog (a write transaction
   // reads and rewrites both when it commits).
   Status checked_core(const ReadTxn& txn) const;
+  // Where the file is mapped, from /proc/self/maps (page_check.cpp), cached
+  // until the next remap. REQUIRES: a transaction is active (no remap runs).
+  Result<std::pair<const unsigned char*, uint64_t>> map_region() const;
   // The cache behind both: `tree` is a table's dbi, or 0 / 1 for LMDB's own.
   Status checked(const ReadTxn& txn, unsigned int tree, const std::function<Status(PageCheck&)>& run) const;
 
@@ -197,6 +201,16 @@ class Environment {
   // checked()'s results: (tree, snapshot id) -> OK or Corruption.
   static constexpr std::size_t kCheckedEntries = 64;
   mutable std::mutex checked_mu_;
+  // map_region()'s cache, valid while map_generation_ (bumped under gate_
+  // exclusive, before every remap) is the one it was found for.
+  struct MapRegion {
+    std::mutex mu;
+    uint64_t generation = ~uint64_t{0};
+    const unsigned char* base = nullptr;
+    uint64_t size = 0;
+  };
+  mutable MapRegion map_region_;
+  mutable std::atomic<uint64_t> map_generation_{0};
   mutable std::map<std::pair<unsigned int, uint64_t>, Status> checked_;
 };
 

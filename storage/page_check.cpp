@@ -23,6 +23,7 @@
 #include <vector>
 
 #include "storage/env.h"
+#include "storage/keys.h"
 #include "storage/lmdb_status.h"
 #include "storage/txn.h"
 
@@ -35,7 +36,9 @@ constexpr std::size_t kNodeHeader = 8;   // mn_lo, mn_hi, mn_flags, mn_ksize (u1
 constexpr std::size_t kDbRecord = 48;    // MDB_db
 constexpr std::size_t kDbRoot = 40;      // MDB_db::md_root
 constexpr std::uint16_t kBranch = 0x01, kLeaf = 0x02, kOverflow = 0x04, kLeaf2 = 0x20, kSubPage = 0x40;
-constexpr std::uint16_t kIgnoredFlags = 0x10 | 0x4000 | 0x8000;  // P_DIRTY, P_LOOSE, P_KEEP: in-memory states
+// P_DIRTY, P_LOOSE, P_KEEP: in-memory states, never on a page of the file
+// (a sub-page inside a node keeps the P_DIRTY it was made with).
+constexpr std::uint16_t kMemoryFlags = 0x10 | 0x4000 | 0x8000;
 constexpr std::uint16_t kBigData = 0x01, kSubData = 0x02, kDupData = 0x04;
 constexpr std::uint64_t kNoRoot = ~std::uint64_t{0};
 constexpr int kMaxDepth = 64;
@@ -130,7 +133,13 @@ class Walker {
     const unsigned char* p = map_ + pgno * psize_;
     if (load<std::uint64_t>(p) != pgno)
       return problem(what, pgno, "its header names page " + std::to_string(load<std::uint64_t>(p)));
-    const std::uint16_t flags = load<std::uint16_t>(p + 10) & ~kIgnoredFlags;
+    // LMDB clears its in-memory marks before it writes a page; a page of
+    // the file marked dirty would be changed in place by a write (in the
+    // read-only map: a crash).
+    if (load<std::uint16_t>(p + 10) & kMemoryFlags)
+      return problem(what, pgno,
+                     "flags " + std::to_string(load<std::uint16_t>(p + 10)) + " mark a page in memory (dirty, loose or kept)");
+    const std::uint16_t flags = load<std::uint16_t>(p + 10);
     if (flags != kBranch && flags != kLeaf && flags != (kLeaf | kLeaf2))
       return problem(what, pgno, "page type " + std::to_string(flags) + " is not a tree page");
     if ((flags & kLeaf2) && (leaf2_width == 0 || load<std::uint16_t>(p + 8) != leaf2_width))
@@ -225,7 +234,7 @@ class Walker {
           ++out_.pages;
           // A longer run than needed is legitimate (LMDB reuses one in place), past the file is not.
           const std::uint32_t run = load<std::uint32_t>(op + 12);
-          if (load<std::uint64_t>(op) != first || (load<std::uint16_t>(op + 10) & ~kIgnoredFlags) != kOverflow ||
+          if (load<std::uint64_t>(op) != first || load<std::uint16_t>(op + 10) != kOverflow ||
               run < pages || run > last_ - first + 1) {
             problem(what, first, "not the overflow page of " + std::to_string(pages) + " pages that page " +
                                      std::to_string(pgno) + " names");
@@ -255,7 +264,7 @@ class Walker {
         continue;
       }
       if (nflags & kDupData) {  // a key's values inline, as a sub-page
-        const std::uint16_t sflags = load<std::uint16_t>(data + 10) & ~kIgnoredFlags;
+        const std::uint16_t sflags = load<std::uint16_t>(data + 10) & ~kMemoryFlags;
         if (dsize < kPageHeader || (sflags != (kLeaf | kSubPage) && sflags != (kLeaf | kLeaf2 | kSubPage))) {
           problem(what, pgno, where + "node " + std::to_string(i) + " holds no valid sub-page");
           return false;
@@ -328,11 +337,13 @@ struct MapView {
   std::uint64_t psize = 0, file_pages = 0;
 };
 
-Status view_map(MDB_env* env, MapView& v) {
+// `region`: Environment::map_region's result (the map's start and length).
+Status view_map(MDB_env* env, const Result<std::pair<const unsigned char*, std::uint64_t>>& region, MapView& v) {
+  if (!region.ok()) return region.status();
   MDB_stat st;
   if (int rc = mdb_env_stat(env, &st); rc != 0) return lmdb_status(rc, "check pages");
-  std::uint64_t map_size = 0;
-  MOCAPDB_RETURN_IF_ERROR(find_map(env, v.map, map_size));
+  v.map = region->first;
+  const std::uint64_t map_size = region->second;
   v.psize = st.ms_psize;
   int fd = -1;
   struct stat fst;
@@ -384,10 +395,11 @@ bool core_root(const MapView& v, std::uint64_t snapshot, int which, std::uint64_
   return false;
 }
 
-Status check_core_tree(MDB_env* env, std::uint64_t snapshot, int which, PageCheck& out, bool& found) {
+Status check_core_tree(MDB_env* env, const Result<std::pair<const unsigned char*, std::uint64_t>>& region,
+                       std::uint64_t snapshot, int which, PageCheck& out, bool& found) {
   found = false;
   MapView v;
-  if (!view_map(env, v).ok()) return Status::OK();  // the map not located: nothing checked (found stays false)
+  if (!view_map(env, region, v).ok()) return Status::OK();  // the map not located: nothing checked (found stays false)
   std::uint64_t root = kNoRoot;
   if (v.file_pages < 3 || !core_root(v, snapshot, which, root)) return Status::OK();
   found = true;
@@ -417,14 +429,24 @@ Result<const unsigned char*> table_record(MDB_txn* txn, MDB_dbi catalog, std::st
 
 }  // namespace
 
+Result<std::pair<const unsigned char*, std::uint64_t>> Environment::map_region() const {
+  std::lock_guard<std::mutex> lock(map_region_.mu);
+  const std::uint64_t generation = map_generation_.load();
+  if (map_region_.generation != generation) {
+    MOCAPDB_RETURN_IF_ERROR(find_map(env_, map_region_.base, map_region_.size));
+    map_region_.generation = generation;
+  }
+  return std::pair<const unsigned char*, std::uint64_t>{map_region_.base, map_region_.size};
+}
+
 Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, base_snapshot(), 0, out, found);
+  return check_core_tree(env_->env_, env_->map_region(), base_snapshot(), 0, out, found);
 }
 
 Status ReadTxn::check_catalog(PageCheck& out, bool& found) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, base_snapshot(), 1, out, found);
+  return check_core_tree(env_->env_, env_->map_region(), base_snapshot(), 1, out, found);
 }
 
 
@@ -459,7 +481,7 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
     if (rc != MDB_NOTFOUND) return lmdb_status(rc, "check pages: the table catalog");
   }
   MapView view;
-  bool mapped = view_map(env_->env_, view).ok();
+  bool mapped = view_map(env_->env_, env_->map_region(), view).ok();
   for (std::size_t i = 0; !mapped && i < records.size(); ++i) mapped = view_map_from(env_->env_, records[i].second, view);
   if (!mapped) {
     out.skipped = true;  // the map cannot be found: nothing checked (reads go on as LMDB's)
@@ -496,7 +518,7 @@ Status ReadTxn::check_path(std::string_view table, std::string_view key, PageChe
   const unsigned char* rec = *found;
   if (rec == nullptr) return Status::OK();
   MapView view;
-  if (!view_map(env_->env_, view).ok() && !view_map_from(env_->env_, rec, view)) {
+  if (!view_map(env_->env_, env_->map_region(), view).ok() && !view_map_from(env_->env_, rec, view)) {
     out.skipped = true;
     return Status::OK();
   }
@@ -504,6 +526,39 @@ Status ReadTxn::check_path(std::string_view table, std::string_view key, PageChe
   Walker walk(view.map, view.psize, view.file_pages - 1, out);
   walk.path(load<std::uint64_t>(rec + kDbRoot), key, std::string(table));
   return Status::OK();
+}
+
+}  // namespace mocapdb::storage
+
+namespace mocapdb::storage {
+
+Status WriteTxn::check_replaced_value(Table table, std::string_view key) {
+  if (!table.checked() || has_flag(table.flags(), TableFlags::kDupSort) ||
+      has_flag(table.flags(), TableFlags::kDupFixed))
+    return Status::OK();
+  MDB_val k{key.size(), const_cast<char*>(key.data())}, v;
+  const int rc = mdb_get(state_->txn, table.dbi(), &k, &v);
+  if (rc == MDB_NOTFOUND) return Status::OK();
+  if (rc != 0) return lmdb_status(rc, "check pages: table '" + std::string(table.name()) + "'");
+  MapView view;
+  if (!view_map(env_->env_, env_->map_region(), view).ok()) return Status::OK();  // not located: as LMDB reads
+  const auto* value = static_cast<const unsigned char*>(v.mv_data);
+  // A value on overflow pages starts right after its first page's header;
+  // one inside a leaf never does (node header and key come first). Outside
+  // the file's pages: this transaction's own copy.
+  if (value < view.map || value >= view.map + view.file_pages * view.psize) return Status::OK();
+  const auto offset = static_cast<std::uint64_t>(value - view.map);
+  if (offset % view.psize != kPageHeader) return Status::OK();
+  const std::uint64_t first = offset / view.psize;
+  const unsigned char* op = view.map + first * view.psize;
+  const std::uint64_t pages = (kPageHeader + v.mv_size + view.psize - 1) / view.psize;
+  const std::uint32_t run = load<std::uint32_t>(op + 12);
+  if (load<std::uint64_t>(op) == first && load<std::uint16_t>(op + 10) == kOverflow && run >= pages &&
+      run <= view.file_pages - first)
+    return Status::OK();
+  return Status::Corruption(std::string(table.name()) + ": page " + std::to_string(first) +
+                            ": not the overflow page of " + std::to_string(pages) + " pages that the value of " +
+                            describe_key(key) + " lies on");
 }
 
 }  // namespace mocapdb::storage

@@ -134,6 +134,7 @@ Status WriteTxn::note(int rc, std::string_view what) {
 
 Status WriteTxn::put(Table table, std::string_view key, std::string_view value, PutFlags flags) {
   MOCAPDB_RETURN_IF_ERROR(before_write(table, true));
+  if (flags == PutFlags::kOverwrite) MOCAPDB_RETURN_IF_ERROR(check_replaced_value(table, key));
   MDB_val k = to_val(key);
   MDB_val v = to_val(value);
   if (table.seal() != SealMode::kRequire) {  // kAccept writes what builds before seals read
@@ -153,6 +154,7 @@ Status WriteTxn::put(Table table, std::string_view key, std::string_view value, 
 
 Status WriteTxn::del(Table table, std::string_view key) {
   MOCAPDB_RETURN_IF_ERROR(before_write(table, false));
+  MOCAPDB_RETURN_IF_ERROR(check_replaced_value(table, key));
   MDB_val k = to_val(key);
   int rc = mdb_del(state_->txn, table.dbi(), &k, nullptr);
   return note(rc, rc == 0 ? std::string_view() : where("delete", table, key));
@@ -168,6 +170,12 @@ Status WriteTxn::del_dup(Table table, std::string_view key, std::string_view val
 
 Status WriteTxn::clear(Table table) {
   MOCAPDB_RETURN_IF_ERROR(before_write(table, false));
+  // mdb_drop frees every overflow run the table holds, by their headers.
+  if (table.checked()) {
+    PageCheck check;
+    MOCAPDB_RETURN_IF_ERROR(check_pages(table.name(), /*overflow_headers=*/true, check));
+    if (!check.problems.empty()) return Status::Corruption(check.problems.front());
+  }
   int rc = mdb_drop(state_->txn, table.dbi(), 0);
   return note(rc, rc == 0 ? std::string_view() : "clear table '" + std::string(table.name()) + "'");
 }

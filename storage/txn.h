@@ -154,6 +154,11 @@ class WriteTxn : public ReadTxn {
   WriteTxn(const Environment* env, std::shared_ptr<detail::TxnState> state)
       : ReadTxn(env, std::move(state)) {}
   Status before_write(Table table, bool is_put);
+  // Before a put or del replaces the value under `key` (not a kDupSort
+  // table's: its values are small): when that value lies on overflow pages
+  // of the file, their header, whose run LMDB frees or rewrites in place
+  // (page_check.cpp). Corruption names the page.
+  Status check_replaced_value(Table table, std::string_view key);
   Status note(int rc, std::string_view what);  // maps rc, remembers a full map
 
   bool map_full_ = false;

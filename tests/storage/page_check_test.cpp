@@ -385,7 +385,8 @@ TEST_CASE("write transactions: a damaged page is refused before LMDB writes thro
   int trials = 0, refused = 0;
   for (const auto& p : pages) {
     const std::size_t base = p.pgno * 4096;
-    std::vector<std::pair<std::size_t, unsigned char>> flips = {{10, 0x03}, {12, 0x02}, {13, 0x01},
+    // The page type (0x10: marked dirty, which a write would change in place), bounds, a pointer.
+    std::vector<std::pair<std::size_t, unsigned char>> flips = {{10, 0x03}, {10, 0x10}, {12, 0x02}, {13, 0x01},
                                                                 {14, 0x02}, {15, 0x80}, {17, 0x01}};
     if (p.upper + 8 <= 4096) flips.push_back({p.upper + 6, 0x40});
     if (p.upper + 8 <= 4096) flips.push_back({p.upper + 2, 0x10});
@@ -405,6 +406,28 @@ TEST_CASE("write transactions: a damaged page is refused before LMDB writes thro
   }
   MESSAGE("write through damage: " << trials << " trials, " << refused << " refused with a named problem");
   CHECK(refused > trials / 2);
+  // Overflow pages' headers: the value a put replaces has its run freed (or
+  // rewritten in place when LMDB thinks it dirty) by that header.
+  int overflow_trials = 0, overflow_refused = 0;
+  for (std::size_t off = 2 * 4096; off + 4096 <= image.size(); off += 4096) {
+    if (at<std::uint64_t>(image, off) != off / 4096 || at<std::uint16_t>(image, off + 10) != 0x04) continue;
+    for (const auto& [at_byte, bits] : std::vector<std::pair<std::size_t, unsigned char>>{
+             {0, 0x01}, {10, 0x10}, {10, 0x02}, {12, 0x80}, {14, 0x10}, {13, 0x01}}) {
+      std::string copy = image;
+      copy[off + at_byte] = static_cast<char>(copy[off + at_byte] ^ bits);
+      write_all(damaged, copy);
+      std::filesystem::remove(damaged.string() + "-lock");
+      const Status s = write_everything(damaged);
+      ++overflow_trials;
+      if (s.ok()) continue;
+      ++overflow_refused;
+      CHECK_MESSAGE(s.code() == Status::Code::kCorruption, "overflow page " << off / 4096 << ": " << s.ToString());
+      CHECK(read_all(damaged) == copy);
+    }
+  }
+  MESSAGE("overflow headers: " << overflow_trials << " trials, " << overflow_refused << " refused");
+  CHECK(overflow_trials >= 20 * 6);
+  CHECK(overflow_refused >= 5);  // at least the replaced value's run, each way it can be damaged
 
 }
 
