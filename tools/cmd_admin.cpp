@@ -166,8 +166,19 @@ void cmd_stats(const AdminArgs& a) {
                       {"overflow_pages", t.overflow_pages}, {"bytes", t.bytes}});
   j["tables"] = tables;
   j["tags"] = s.tag_counts;
+  j["search_state_problem"] = s.search_state_problem;
+  // A damaged embedding or index record: the counts still print (from the
+  // clip records), the problem goes to stderr and the exit status is 3.
+  const auto warn_damage = [&] {
+    if (s.search_state_problem.empty()) return;
+    throw CommandError{"the search state cannot load: " + s.search_state_problem +
+                           "\n  (counts from the clip records alone; queries fail until `mocapdb salvage` or "
+                           "`mocapdb build --retrain` mends it; `mocapdb verify` lists every damaged record)",
+                       3};
+  };
   if (a.json_out) {
-    std::cout << text(j) << "\n";
+    std::cout << text(j) << "\n" << std::flush;
+    warn_damage();
     return;
   }
   std::printf("clips %llu, frames %llu, %.1f s of motion, file %.1f MiB (map %.1f MiB), generation %llu, format %u%s\n",
@@ -207,6 +218,8 @@ void cmd_stats(const AdminArgs& a) {
     }
     std::printf("\n");
   }
+  std::fflush(stdout);
+  warn_damage();
 }
 
 void cmd_export(const AdminArgs& a) {

@@ -200,11 +200,37 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
     out.tables.push_back({t.name, t.entries, t.depth, t.branch_pages, t.leaf_pages, t.overflow_pages, t.bytes});
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
-  auto st = search_state(*txn);
-  if (!st.ok()) return st.status();
-  const SearchState& s = **st;
   if (auto f = txn->get(t(*txn).meta, kMetaFormat); f.ok())
     if (auto v = decode_format(*f); v.ok()) out.format = *v;
+  std::vector<double> residuals;
+  const auto count_clip = [&](const ClipInfo& c) {
+    out.frames += c.frames;
+    if (c.fps > 0) out.seconds_of_motion += static_cast<double>(c.frames) / c.fps;
+    for (const auto& [k, v] : c.tags) ++out.tag_counts[k][v];
+    if (c.model_version) residuals.push_back(c.residual_mean);
+  };
+  auto st = search_state(*txn);
+  if (!st.ok()) {
+    // A damaged embedding or index record: what the clip records and
+    // meta/state say, as listing does (clips()), and the problem named.
+    if (!st.status().IsCorruption()) return st.status();
+    auto state_bytes = txn->get(t(*txn).meta, kMetaState);
+    if (!state_bytes.ok()) return st.status();
+    auto state = decode_state(*state_bytes);
+    if (!state.ok()) return st.status();
+    txn->end();
+    auto listed = clips({});
+    if (!listed.ok()) return st.status();
+    out.search_state_problem = st.status().ToString();
+    out.clips = listed->size();
+    out.generation = state->generation;
+    out.model_version = state->model_version;
+    out.index_version = state->index_version;
+    out.clips_since_index = state->clips_since_index;
+    for (const ClipInfo& c : *listed) count_clip(c);
+    return out;
+  }
+  const SearchState& s = **st;
   out.clips = s.clips.size();
   out.generation = s.state.generation;
   out.model_version = s.state.model_version;
@@ -213,13 +239,7 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
   out.distance = std::string(distance::distance_name(static_cast<distance::DistanceKind>(s.params.distance)));
   out.erp_weight = s.params.erp_weight;
   out.erp_scale = s.params.erp_scale;
-  std::vector<double> residuals;
-  for (const auto& [id, c] : s.clips) {
-    out.frames += c.frames;
-    if (c.fps > 0) out.seconds_of_motion += static_cast<double>(c.frames) / c.fps;
-    for (const auto& [k, v] : c.tags) ++out.tag_counts[k][v];
-    if (c.model_version) residuals.push_back(c.residual_mean);
-  }
+  for (const auto& [id, c] : s.clips) count_clip(c);
   if (!residuals.empty()) {
     std::sort(residuals.begin(), residuals.end());
     auto at = [&](double q) { return residuals[static_cast<std::size_t>(q * static_cast<double>(residuals.size() - 1))]; };

@@ -415,9 +415,14 @@ TEST_CASE("a damaged embedding or index record leaves the clips listed (from the
   TempDir dir;
   const auto source = make_source(dir);
   std::map<ClipId, std::string> clips;
+  std::uint64_t frames = 0;
   {
     auto db = open_db(source);
     clips = clips_of(*db);
+    auto st = db->stats();
+    REQUIRE(st.ok());
+    CHECK(st->search_state_problem.empty());
+    frames = st->frames;
   }
   damage(source, {"embeddings/6"});
   auto db = open_db(source, true, true);
@@ -430,6 +435,14 @@ TEST_CASE("a damaged embedding or index record leaves the clips listed (from the
   REQUIRE(listed.size() == clips.size());
   for (const auto& [id, row] : clips)
     if (id != 6) CHECK_MESSAGE(listed.at(id) == row, "clip " << id);
+  // stats: the counts from the clip records, the problem named.
+  auto st = db->stats();
+  REQUIRE_MESSAGE(st.ok(), st.status().ToString());
+  CHECK(st->clips == clips.size());
+  CHECK(st->frames == frames);
+  CHECK(st->model_version > 0);
+  CHECK(st->search_state_problem.find("embeddings/6") != std::string::npos);
+  CHECK_FALSE(st->tag_counts.empty());
   auto six = db->clip(6);
   REQUIRE(six.ok());
   CHECK(six->model_version == 0);  // its embedding's fields unknown

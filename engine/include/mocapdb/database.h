@@ -82,6 +82,11 @@ struct DatabaseStats {
   std::uint32_t hub_neighbors = 0;
   double hub_weight = 0;
   std::uint64_t clips_without_hub_radius = 0;
+  // Set when the search state (embeddings, index) cannot load because a
+  // record is damaged: the counts above then come from the clip records
+  // and meta/state alone (no distance, drift or index shape), and queries
+  // fail naming the record until `salvage` (or `build --retrain`) mends it.
+  std::string search_state_problem;
 };
 
 struct VerifyReport {
