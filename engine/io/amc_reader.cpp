@@ -1,6 +1,7 @@
 // AMC motion parsing on top of an ASF skeleton; the public ASF/AMC entry
 // points and the ASF lookup for an AMC file.
 #include <algorithm>
+#include <cmath>
 #include <charconv>
 #include <string>
 #include <unordered_map>
@@ -168,6 +169,9 @@ Status AmcParser::parse_bone_line(std::string_view name) {
     NumberError e = parse_double(tok, &v);
     if (e == NumberError::kNotFinite) return cur_.error("non-finite value " + quote_token(tok) + " for bone " + quote_token(name));
     if (e != NumberError::kOk) return cur_.error("not a number: " + quote_token(tok) + " for bone " + quote_token(name));
+    if (std::fabs(v) > limits_.max_abs_value)
+      return cur_.error("value " + quote_token(tok) + " for bone " + quote_token(name) + " is beyond +-" +
+                        bound_text(limits_.max_abs_value));
     row_[targets[i].column] = (targets[i].is_angle && !degrees_) ? v * kRadToDeg : v;
   }
   if (!cur_.at_line_end() && *cur_.pos() != '#') {

@@ -1,5 +1,6 @@
 // ASF (Acclaim skeleton) parsing; conventions in asf_skeleton.h.
 #include <algorithm>
+#include <cmath>
 #include <string>
 #include <unordered_map>
 
@@ -140,6 +141,9 @@ Status AsfParser::parse_numbers(std::string_view what, double* out, int count) {
     NumberError e = parse_double(tok, &out[i]);
     if (e == NumberError::kNotFinite) return cur_.error("non-finite number " + quote_token(tok) + " in " + std::string(what));
     if (e != NumberError::kOk) return cur_.error("not a number: " + quote_token(tok) + " in " + std::string(what));
+    if (std::fabs(out[i]) > limits_.max_abs_value)
+      return cur_.error(std::string(what) + " value " + quote_token(tok) + " is beyond +-" +
+                        bound_text(limits_.max_abs_value));
   }
   return Status::OK();
 }
@@ -148,7 +152,8 @@ Status AsfParser::parse_units_line(std::string_view key) {
   std::string k = lower(key);
   if (k == "length") {
     MOCAPDB_RETURN_IF_ERROR(parse_numbers("length", &length_scale_, 1));
-    if (!(length_scale_ > 0)) return cur_.error("units length must be positive");
+    if (!(length_scale_ >= limits_.min_length_unit))
+      return cur_.error("units length must be at least " + bound_text(limits_.min_length_unit));
   } else if (k == "angle") {
     std::string unit = lower(cur_.line_token());
     if (unit != "deg" && unit != "rad") return cur_.error("units angle must be 'deg' or 'rad'");

@@ -3,9 +3,8 @@
 #include <cstdio>
 
 #include <algorithm>
+#include <cmath>
 #include <charconv>
-#include <string>
-#include <unordered_map>
 #include <vector>
 
 #include "engine/io/file_text.h"
@@ -70,7 +69,6 @@ class BvhParser {
   TextCursor cur_;
   const ReaderLimits& limits_;
   Motion motion_;
-  std::unordered_map<std::string, std::uint64_t> joint_lines_;  // name -> line: names are unique
 };
 
 Result<Motion> BvhParser::run() {
@@ -136,11 +134,6 @@ Status BvhParser::open_joint(std::int32_t parent, std::vector<OpenJoint>* open) 
   if (motion_.joints.size() >= limits_.max_joints) {
     return cur_.error("more joints than the limit of " + std::to_string(limits_.max_joints));
   }
-  // Joints are found by name (the mapping, --mapping files, show): two of
-  // one name would leave one of them unreachable.
-  if (auto [it, added] = joint_lines_.emplace(name, name_line); !added)
-    return cur_.error_at(name_line, "joint name " + quote_token(name) + " is used twice (first on line " +
-                                        std::to_string(it->second) + ")");
   JointDef joint;
   joint.name = name;
   joint.parent = parent;
@@ -194,6 +187,9 @@ Status BvhParser::parse_vector(std::string_view what, std::array<double, 3>* out
     NumberError e = parse_double(tok, &v);
     if (e == NumberError::kNotFinite) return cur_.error("non-finite number " + quote_token(tok) + " in " + std::string(what));
     if (e != NumberError::kOk) return cur_.error("not a number: " + quote_token(tok) + " in " + std::string(what));
+    if (std::fabs(v) > limits_.max_abs_value)
+      return cur_.error(std::string(what) + " value " + quote_token(tok) + " is beyond +-" +
+                        bound_text(limits_.max_abs_value));
   }
   return Status::OK();
 }
@@ -331,6 +327,11 @@ Status BvhParser::parse_row(std::uint64_t row) {
       cur_.advance_to(start, 0);
       return cur_.error(std::string(e == NumberError::kNotFinite ? "non-finite value " : "not a number: ") +
                         quote_token(token_at(start, end)) + " in frame " + std::to_string(row + 1));
+    }
+    if (std::fabs(v) > limits_.max_abs_value) {
+      cur_.advance_to(start, 0);
+      return cur_.error("value " + quote_token(token_at(start, end)) + " in frame " + std::to_string(row + 1) +
+                        " is beyond +-" + bound_text(limits_.max_abs_value));
     }
     motion_.values.push_back(v);
   }

@@ -17,6 +17,14 @@ struct ReaderLimits {
   // it would not end sensibly).
   double min_frame_time = 1e-4;
   double max_frame_time = 60;
+  // Every number of a file (offsets, lengths, channel values): no capture
+  // comes near 1e9 in any unit (a billion millimetres or degrees); a larger
+  // one is damage, and it would overflow forward kinematics into
+  // non-finite positions far from the line that caused them.
+  double max_abs_value = 1e9;
+  // ASF `:units length`: the inverse scale of every length (0.45 in CMU's
+  // files); one below this would blow the offsets up past the bound above.
+  double min_length_unit = 1e-6;
 };
 
 }  // namespace mocapdb::io

@@ -2,6 +2,7 @@
 
 #include <charconv>
 #include <cmath>
+#include <cstdio>
 
 namespace mocapdb::io {
 
@@ -28,6 +29,12 @@ NumberError parse_double(std::string_view token, double* out) {
   return e;
 }
 
+std::string bound_text(double bound) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%g", bound);
+  return text;
+}
+
 std::string quote_token(std::string_view token) {
   static constexpr char kHex[] = "0123456789abcdef";
   constexpr std::size_t kMax = 40;
@@ -48,15 +55,12 @@ std::string quote_token(std::string_view token) {
 }
 
 std::optional<std::string> lone_cr_as_newline(std::string_view text) {
-  const auto lone_at = [&](std::size_t from) {
-    for (std::size_t i = text.find('\r', from); i != std::string_view::npos; i = text.find('\r', i + 1))
-      if (i + 1 == text.size() || text[i + 1] != '\n') return i;
-    return std::string_view::npos;
-  };
-  std::size_t i = lone_at(0);
-  if (i == std::string_view::npos) return std::nullopt;
+  // Only a file without a single LF: in LF and CRLF files (and one that
+  // doubles its CRs, "\r\r\n") a CR stays a blank, as it always was.
+  if (text.find('\r') == std::string_view::npos || text.find('\n') != std::string_view::npos) return std::nullopt;
   std::string out(text);
-  for (; i != std::string_view::npos; i = lone_at(i + 1)) out[i] = '\n';
+  for (char& c : out)
+    if (c == '\r') c = '\n';
   return out;
 }
 

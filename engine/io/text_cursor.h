@@ -31,13 +31,17 @@ NumberError parse_double(std::string_view token, double* out);
 // success stores the value, advances `*p` past it and returns kOk.
 NumberError parse_double_prefix(const char** p, const char* end, double* out);
 
+// "1e+09" style text of a bound, for messages.
+std::string bound_text(double bound);
+
 // Quotes `token` for an error message: at most 40 characters, bytes outside
 // printable ASCII shown as \xHH, so binary garbage yields one clean line.
 std::string quote_token(std::string_view token);
 
-// A copy of `text` with every CR that is not followed by LF made a '\n'
-// (files from classic Mac OS end their lines with CR alone); the same
-// length, so offsets and line numbers hold. Empty when there is none.
+// For a text whose lines end in CR alone (classic Mac OS: a CR and no LF
+// anywhere), a copy with each CR made a '\n' (the same length, so offsets
+// and line numbers hold); empty for every other text, whose CRs stay
+// blanks (so CRLF, "\r\r\n" and a stray CR in an LF file read as before).
 std::optional<std::string> lone_cr_as_newline(std::string_view text);
 
 class TextCursor {

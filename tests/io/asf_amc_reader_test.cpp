@@ -227,6 +227,26 @@ TEST_CASE("asf/amc: files whose lines end in CR alone read as LF files") {
   CHECK(r.status().message().find("t.amc:" + std::to_string(line_of(amc, "knee")) + ": bone 'kne3'") == 0);
 }
 
+TEST_CASE("asf/amc: numbers beyond any capture, and a vanishing length unit, are refused with their line") {
+  const std::string asf = slurp(fixture("bad/tiny.asf"));
+  const std::string amc = ":DEGREES\n1\nknee 1\nhip 2 3 4\nroot 5 6 7 8 9 10\n";
+  REQUIRE(parse_asf_amc(asf, amc, "s.asf", "m.amc").ok());
+  std::string big = amc;
+  big.replace(big.find("hip 2"), 5, "hip 3e12");
+  Result<Motion> r = parse_asf_amc(asf, big, "s.asf", "m.amc");
+  REQUIRE_FALSE(r.ok());
+  CHECK(r.status().message() == "m.amc:4: value '3e12' for bone 'hip' is beyond +-1e+09");
+  std::string units = asf;
+  const std::size_t at = units.find("length");
+  REQUIRE(at != std::string::npos);
+  const std::size_t eol = units.find('\n', at);
+  units.replace(at, eol - at, "length 1e-300");
+  r = parse_asf_amc(units, amc, "s.asf", "m.amc");
+  REQUIRE_FALSE(r.ok());
+  CHECK(r.status().message() ==
+        "s.asf:" + std::to_string(line_of(asf, "length")) + ": units length must be at least 1e-06");
+}
+
 TEST_CASE("asf/amc: limits on bones, depth and frames") {
   const std::string asf = slurp(fixture("bad/tiny.asf"));
   ReaderLimits limits;

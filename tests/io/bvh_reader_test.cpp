@@ -189,19 +189,19 @@ TEST_CASE("bvh: structural errors") {
   CHECK(error_of("   \n\n") == "mem.bvh:3: empty file (expected HIERARCHY)");
 }
 
-TEST_CASE("bvh: a joint name used twice is refused with both lines") {
+TEST_CASE("bvh: a joint name may repeat (the mapping decides whether that matters)") {
   std::string text =
       "HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 1 Yrotation\nJOINT Leg\n{\nOFFSET 0 1 0\nCHANNELS 0\n"
       "JOINT Foot\n{\nOFFSET 0 1 0\nCHANNELS 0\n}\n}\nJOINT Leg\n{\nOFFSET 0 1 0\nCHANNELS 0\n}\n}\n"
       "MOTION\nFrames: 1\nFrame Time: 0.5\n4\n";
-  CHECK(error_of(text) == "mem.bvh:16: joint name 'Leg' is used twice (first on line 6)");
-  // Names differing in case or spacing are distinct joints.
-  std::string other = text;
-  other.replace(other.rfind("JOINT Leg"), 9, "JOINT leg");
-  CHECK(parse_bvh(other, "mem.bvh").ok());
+  Result<Motion> r = parse_bvh(text, "mem.bvh");
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  REQUIRE(r->joints.size() == 4);
+  CHECK(r->joints[1].name == "Leg");
+  CHECK(r->joints[3].name == "Leg");
 }
 
-TEST_CASE("bvh: lines ended by CR alone (classic Mac OS) read as LF lines, errors on the right line") {
+TEST_CASE("bvh: a file whose lines end in CR alone (classic Mac OS) reads as an LF file, errors on the right line") {
   std::string lf = std::string(kHierarchy) + "MOTION\nFrames: 2\nFrame Time: 0.5\n1 2 3\n4 5 6\n";
   std::string cr = lf;
   for (char& c : cr)
@@ -212,17 +212,24 @@ TEST_CASE("bvh: lines ended by CR alone (classic Mac OS) read as LF lines, error
   REQUIRE_MESSAGE(b.ok(), b.status().ToString());
   CHECK(b->values == a->values);
   CHECK(b->frame_time == a->frame_time);
-  // Mixed: CRLF lines and CR lines in one file.
-  std::string mixed = lf;
-  mixed.replace(mixed.find("MOTION\n"), 7, "MOTION\r\n");
-  mixed.replace(mixed.find("Frames: 2\n"), 10, "Frames: 2\r");
-  REQUIRE(parse_bvh(mixed, "mixed.bvh").ok());
+  // A file with LFs keeps its CRs as blanks: doubled CRs before an LF, a
+  // stray CR inside a row.
+  std::string doubled = lf;
+  doubled.replace(doubled.find("MOTION\n"), 7, "MOTION\r\r\n");
+  doubled.replace(doubled.find("4 5 6"), 5, "4\r5 6");
+  Result<Motion> d = parse_bvh(doubled, "doubled.bvh");
+  REQUIRE_MESSAGE(d.ok(), d.status().ToString());
+  CHECK(d->values == a->values);
+  std::string doubled_bad = doubled;
+  doubled_bad.replace(doubled_bad.find("1 2 3"), 5, "1 y 3");
+  CHECK(error_of(doubled_bad) == "mem.bvh:10: not a number: 'y' in frame 1");
   std::string bad = cr;
   bad.replace(bad.find("4 5 6"), 5, "4 x 6");
   CHECK(error_of(bad) == "mem.bvh:11: not a number: 'x' in frame 2");
   CHECK_FALSE(lone_cr_as_newline(lf).has_value());
   CHECK_FALSE(lone_cr_as_newline("a\r\nb\r\n").has_value());
-  CHECK(lone_cr_as_newline("a\rb\r\nc\r") == std::string("a\nb\r\nc\n"));
+  CHECK_FALSE(lone_cr_as_newline("a\rb\nc").has_value());
+  CHECK(lone_cr_as_newline("a\rb\r\rc\r") == std::string("a\nb\n\nc\n"));
 }
 
 TEST_CASE("bvh: number syntax accepted in frame rows") {
@@ -238,6 +245,15 @@ TEST_CASE("bvh: number syntax accepted in frame rows") {
         "mem.bvh:10: non-finite value '1e999' in frame 1");
   CHECK(error_of(std::string(kHierarchy) + "MOTION\nFrames: 1\nFrame Time: 0.01\n1 2 +-3\n") ==
         "mem.bvh:10: not a number: '+-3' in frame 1");
+  // Finite but beyond any capture (1e308 used to be stored, its positions
+  // overflowing only in forward kinematics, far from this line).
+  CHECK(error_of(std::string(kHierarchy) + "MOTION\nFrames: 2\nFrame Time: 0.01\n1 2 3\n4 -1.5e10 6\n") ==
+        "mem.bvh:11: value '-1.5e10' in frame 2 is beyond +-1e+09");
+  CHECK(error_of(std::string(kHierarchy) + "MOTION\nFrames: 1\nFrame Time: 0.01\n1 2 1e308\n") ==
+        "mem.bvh:10: value '1e308' in frame 1 is beyond +-1e+09");
+  CHECK(parse_bvh(std::string(kHierarchy) + "MOTION\nFrames: 1\nFrame Time: 0.01\n1e9 -1e9 36000\n", "ok.bvh").ok());
+  CHECK(error_of("HIERARCHY\nROOT A\n{\n OFFSET 0 2e9 0\n CHANNELS 1 Xrotation\n}\nMOTION\nFrames: 1\nFrame Time: 0.01\n1\n") ==
+        "mem.bvh:4: OFFSET value '2e9' is beyond +-1e+09");
 }
 
 TEST_CASE("bvh: a UTF-8 byte-order mark and CHANNELS 0 joints are accepted") {

@@ -2,6 +2,7 @@
 // that keep their forward kinematics, and rejection of inconsistent input.
 #include <doctest/doctest.h>
 
+#include <limits>
 #include <random>
 
 #include "engine/io/asf_amc_reader.h"
@@ -45,7 +46,11 @@ void check_identical(const Motion& a, const Motion& b) {
 Motion round_trip(const Motion& m) {
   Result<std::string> text = write_bvh(m);
   REQUIRE_MESSAGE(text.ok(), text.status().ToString());
-  Result<Motion> back = parse_bvh(*text, "written.bvh");
+  // The text's precision is under test, not the reader's bounds (the
+  // random values reach 1.8e308, far past ReaderLimits::max_abs_value).
+  ReaderLimits unbounded;
+  unbounded.max_abs_value = std::numeric_limits<double>::infinity();
+  Result<Motion> back = parse_bvh(*text, "written.bvh", unbounded);
   REQUIRE_MESSAGE(back.ok(), back.status().ToString());
   return std::move(back).value();
 }

@@ -288,6 +288,52 @@ TEST_CASE("an unmappable joint is an error naming the joint, the names tried and
   CHECK(msg.find("right_wrist") == std::string::npos);  // only the joints that failed
 }
 
+TEST_CASE("a name the file repeats: no matter off the mapped chain, never a guess on it") {
+  // Fingers of one name under both hands (Maya's short names) map as before.
+  io::Motion fingers = skeleton_from(
+      {{"joint_Root", ""}, {"Hips", "joint_Root"}, {"Spine", "Hips"}, {"Chest", "Spine"}, {"Neck", "Chest"},
+       {"Head", "Neck"}, {"Shoulder_L", "Chest"}, {"UpperArm_L", "Shoulder_L"}, {"LowerArm_L", "UpperArm_L"},
+       {"Hand_L", "LowerArm_L"}, {"ThumbA", "Hand_L"}, {"Shoulder_R", "Chest"}, {"UpperArm_R", "Shoulder_R"},
+       {"LowerArm_R", "UpperArm_R"}, {"Hand_R", "LowerArm_R"}, {"ThumbB", "Hand_R"}, {"UpperLeg_L", "Hips"},
+       {"LowerLeg_L", "UpperLeg_L"}, {"Foot_L", "LowerLeg_L"}, {"Toes_L", "Foot_L"}, {"UpperLeg_R", "Hips"},
+       {"LowerLeg_R", "UpperLeg_R"}, {"Foot_R", "LowerLeg_R"}, {"Toes_R", "Foot_R"}});
+  for (auto& j : fingers.joints)
+    if (j.name == "ThumbA" || j.name == "ThumbB") j.name = "Thumb1";
+  auto map = map_to_canonical(fingers, "fingers.bvh");
+  REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+  CHECK(map->convention == "bandai");
+  CHECK(mapped_name(fingers, *map, CanonicalJoint::kLeftWrist) == "Hand_L");
+
+  // Two joints named Foot_R below the right knee: the table cannot tell the
+  // ankle, so it does not map that slot (and says why, if nothing else maps it).
+  io::Motion feet = bandai_skeleton();
+  std::int32_t ankle = -1;
+  for (std::size_t j = 0; j < feet.joints.size(); ++j) {
+    if (feet.joints[j].name == "Foot_R") ankle = static_cast<std::int32_t>(j);
+    if (feet.joints[j].name == "Toes_R") feet.joints[j].name = "Foot_R";
+  }
+  auto feet_map = map_to_canonical(feet, "feet.bvh");
+  if (feet_map.ok()) {
+    CHECK(feet_map->convention != "bandai");
+    CHECK(feet_map->joint_index[index_of(CanonicalJoint::kRightAnkle)] == ankle);
+  } else {
+    CHECK(feet_map.status().message().find("two joints of that name") != std::string::npos);
+  }
+  // A mapping file that names the repeated joint is refused.
+  const std::string mapping = R"({"root":"Hips","chest":"Chest","neck":"Neck","head":"Head",
+    "left_shoulder":"UpperArm_L","left_elbow":"LowerArm_L","left_wrist":"Hand_L",
+    "right_shoulder":"UpperArm_R","right_elbow":"LowerArm_R","right_wrist":"Hand_R",
+    "left_hip":"UpperLeg_L","left_knee":"LowerLeg_L","left_ankle":"Foot_L",
+    "right_hip":"UpperLeg_R","right_knee":"LowerLeg_R","right_ankle":"Foot_R"})";
+  auto user = skeleton::parse_mapping_json(mapping, "map.json");
+  REQUIRE(user.ok());
+  auto by_user = map_to_canonical(feet, "feet.bvh", &*user);
+  REQUIRE_FALSE(by_user.ok());
+  CHECK(by_user.status().message() ==
+        "feet.bvh: mapping names joint \"Foot_R\" for \"right_ankle\" but the skeleton has two joints of that name");
+  CHECK(map_to_canonical(bandai_skeleton(), "ok.bvh", &*user).ok());
+}
+
 TEST_CASE("names in the wrong place in the hierarchy are not accepted") {
   // Hand_L hangs off the chest, not below LowerArm_L: the bandai table must not take it.
   io::Motion m = skeleton_from(
