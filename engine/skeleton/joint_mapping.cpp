@@ -137,16 +137,20 @@ bool is_descendant(const io::Motion& motion, int32_t joint, int32_t ancestor) {
 constexpr int32_t kAmbiguous = -3;
 
 // The joint named `name` (same_name, after prefix stripping) that sits below
-// `ancestor` (or anywhere when ancestor < 0); -1 when none, kAmbiguous when
-// two do (a file may repeat a name, e.g. a finger's under both hands, which
-// is no matter unless the mapping needs that name).
+// `ancestor` (or anywhere when ancestor < 0), the one nearest the root when
+// others of the name lie below it (CMU's "lhand" under "Bip01 L Hand"); -1
+// when none; kAmbiguous when two lie side by side (a file may repeat a name,
+// e.g. a finger's under both hands: no matter unless the mapping needs it).
 int32_t find_joint(const io::Motion& motion, std::string_view name, Prefix prefix, int32_t ancestor) {
-  int32_t found = -1;
+  int32_t found = -1;  // parents come first: the first match is not below a later one
   for (size_t j = 0; j < motion.joints.size(); ++j) {
     if (!same_name(strip_prefix(motion.joints[j].name, prefix), name)) continue;
     if (ancestor >= 0 && !is_descendant(motion, static_cast<int32_t>(j), ancestor)) continue;
-    if (found >= 0) return kAmbiguous;
-    found = static_cast<int32_t>(j);
+    if (found < 0) {
+      found = static_cast<int32_t>(j);
+    } else if (!is_descendant(motion, static_cast<int32_t>(j), found)) {
+      return kAmbiguous;
+    }
   }
   return found;
 }
@@ -497,18 +501,22 @@ Result<JointMapping> map_with_user(const io::Motion& motion, std::string_view so
   mapping.convention = "user";
   for (int c = 0; c < kCanonicalJointCount; ++c) {
     const std::string& want = user.source_names[c];
-    const auto named = [&](const io::JointDef& j) { return j.name == want; };
-    auto exact = std::find_if(motion.joints.begin(), motion.joints.end(), named);
-    if (exact != motion.joints.end() && std::find_if(exact + 1, motion.joints.end(), named) != motion.joints.end())
-      return Status::InvalidArgument(std::string(source_name) + ": mapping names joint \"" + want + "\" for \"" +
-                                     std::string(canonical_name(joint_at(c))) +
-                                     "\" but the skeleton has two joints of that name");
-    int32_t found = exact != motion.joints.end() ? static_cast<int32_t>(exact - motion.joints.begin())
-                                                 : find_joint(motion, want, Prefix::kNone, -1);
+    // The exact name first, nearest the root as find_joint does; then by same_name.
+    int32_t found = -1;
+    for (size_t j = 0; j < motion.joints.size(); ++j) {
+      if (motion.joints[j].name != want) continue;
+      if (found < 0) {
+        found = static_cast<int32_t>(j);
+      } else if (!is_descendant(motion, static_cast<int32_t>(j), found)) {
+        found = kAmbiguous;
+        break;
+      }
+    }
+    if (found == -1) found = find_joint(motion, want, Prefix::kNone, -1);
     if (found == kAmbiguous)
       return Status::InvalidArgument(std::string(source_name) + ": mapping names joint \"" + want + "\" for \"" +
                                      std::string(canonical_name(joint_at(c))) +
-                                     "\" but the skeleton has two joints of that name (apart from case or separators)");
+                                     "\" but the skeleton has two joints of that name side by side");
     if (found < 0) {
       return Status::InvalidArgument(std::string(source_name) + ": mapping names joint \"" + want + "\" for \"" +
                                      std::string(canonical_name(joint_at(c))) + "\" but the skeleton has no such joint");

@@ -304,8 +304,7 @@ TEST_CASE("a name the file repeats: no matter off the mapped chain, never a gues
   CHECK(map->convention == "bandai");
   CHECK(mapped_name(fingers, *map, CanonicalJoint::kLeftWrist) == "Hand_L");
 
-  // Two joints named Foot_R below the right knee: the table cannot tell the
-  // ankle, so it does not map that slot (and says why, if nothing else maps it).
+  // A second Foot_R below the first (a toe so named): the one nearer the root is the ankle.
   io::Motion feet = bandai_skeleton();
   std::int32_t ankle = -1;
   for (std::size_t j = 0; j < feet.joints.size(); ++j) {
@@ -313,13 +312,27 @@ TEST_CASE("a name the file repeats: no matter off the mapped chain, never a gues
     if (feet.joints[j].name == "Toes_R") feet.joints[j].name = "Foot_R";
   }
   auto feet_map = map_to_canonical(feet, "feet.bvh");
-  if (feet_map.ok()) {
-    CHECK(feet_map->convention != "bandai");
-    CHECK(feet_map->joint_index[index_of(CanonicalJoint::kRightAnkle)] == ankle);
+  REQUIRE_MESSAGE(feet_map.ok(), feet_map.status().ToString());
+  CHECK(feet_map->convention == "bandai");
+  CHECK(feet_map->joint_index[index_of(CanonicalJoint::kRightAnkle)] == ankle);
+  // Two side by side below the knee: the table cannot tell the ankle and
+  // leaves that slot (saying why, if nothing else maps the file).
+  io::Motion twins = skeleton_from(
+      {{"joint_Root", ""}, {"Hips", "joint_Root"}, {"Spine", "Hips"}, {"Chest", "Spine"}, {"Neck", "Chest"},
+       {"Head", "Neck"}, {"Shoulder_L", "Chest"}, {"UpperArm_L", "Shoulder_L"}, {"LowerArm_L", "UpperArm_L"},
+       {"Hand_L", "LowerArm_L"}, {"Shoulder_R", "Chest"}, {"UpperArm_R", "Shoulder_R"},
+       {"LowerArm_R", "UpperArm_R"}, {"Hand_R", "LowerArm_R"}, {"UpperLeg_L", "Hips"},
+       {"LowerLeg_L", "UpperLeg_L"}, {"Foot_L", "LowerLeg_L"}, {"UpperLeg_R", "Hips"},
+       {"LowerLeg_R", "UpperLeg_R"}, {"Foot_R", "LowerLeg_R"}, {"FootB_R", "LowerLeg_R"}});
+  for (auto& j : twins.joints)
+    if (j.name == "FootB_R") j.name = "Foot_R";
+  auto twins_map = map_to_canonical(twins, "twins.bvh");
+  if (twins_map.ok()) {
+    CHECK(twins_map->convention != "bandai");
   } else {
-    CHECK(feet_map.status().message().find("two joints of that name") != std::string::npos);
+    CHECK(twins_map.status().message().find("two joints of that name") != std::string::npos);
   }
-  // A mapping file that names the repeated joint is refused.
+  // A mapping file: the nearest the root of a chain, refused for two side by side.
   const std::string mapping = R"({"root":"Hips","chest":"Chest","neck":"Neck","head":"Head",
     "left_shoulder":"UpperArm_L","left_elbow":"LowerArm_L","left_wrist":"Hand_L",
     "right_shoulder":"UpperArm_R","right_elbow":"LowerArm_R","right_wrist":"Hand_R",
@@ -328,9 +341,12 @@ TEST_CASE("a name the file repeats: no matter off the mapped chain, never a gues
   auto user = skeleton::parse_mapping_json(mapping, "map.json");
   REQUIRE(user.ok());
   auto by_user = map_to_canonical(feet, "feet.bvh", &*user);
-  REQUIRE_FALSE(by_user.ok());
-  CHECK(by_user.status().message() ==
-        "feet.bvh: mapping names joint \"Foot_R\" for \"right_ankle\" but the skeleton has two joints of that name");
+  REQUIRE_MESSAGE(by_user.ok(), by_user.status().ToString());
+  CHECK(by_user->joint_index[index_of(CanonicalJoint::kRightAnkle)] == ankle);
+  auto twins_user = map_to_canonical(twins, "twins.bvh", &*user);
+  REQUIRE_FALSE(twins_user.ok());
+  CHECK(twins_user.status().message() == "twins.bvh: mapping names joint \"Foot_R\" for \"right_ankle\" but the "
+                                         "skeleton has two joints of that name side by side");
   CHECK(map_to_canonical(bandai_skeleton(), "ok.bvh", &*user).ok());
 }
 
