@@ -158,6 +158,7 @@ Status Environment::finish_open() {
   MOCAPDB_RETURN_IF_ERROR(check_not_truncated(info));
   uint64_t wanted = round_up_to_page(options_.initial_map_size);
   if (!options_.read_only && info.me_mapsize < wanted) {
+    map_generation_.fetch_add(1);  // remapped (no transaction yet; map_region() must not keep an older find)
     int rc = mdb_env_set_mapsize(env_, wanted);
     if (rc != 0) return lmdb_status(rc, "set map size of " + path_.string());
     mdb_env_info(env_, &info);
@@ -353,8 +354,10 @@ Environment::Attempt Environment::write_once(const std::function<Status(WriteTxn
     result = fn_status;
     return Attempt::kDone;
   }
+  const uint64_t base = txn.base_snapshot();
   int rc = commit_txn(*state);
   if (rc == MDB_MAP_FULL) return Attempt::kMapFull;
+  if (rc == 0) carry_checks(base);
   result = rc == 0 ? Status::OK() : explain_write_failure(rc, "commit to " + path_.string());
   if (result.ok() && faults_ != nullptr) faults_->after_commit();
   return Attempt::kDone;

@@ -180,9 +180,19 @@ class Environment {
   // The same for LMDB's free list and table catalog (a write transaction
   // reads and rewrites both when it commits).
   Status checked_core(const ReadTxn& txn) const;
-  // Where the file is mapped, from /proc/self/maps (page_check.cpp), cached
-  // until the next remap. REQUIRES: a transaction is active (no remap runs).
-  Result<std::pair<const unsigned char*, uint64_t>> map_region() const;
+  // Where the file is mapped: from /proc/self/maps, or else from a catalog
+  // record `txn` reads from the map (page_check.cpp); found (or not) once
+  // per remap. REQUIRES: txn is active (so no remap runs).
+  Result<std::pair<const unsigned char*, uint64_t>> map_region(MDB_txn* txn) const;
+  // After a commit of this process from snapshot `base`: the trees checked
+  // at base hold at base + 1 too (LMDB wrote the new pages from memory).
+  void carry_checks(uint64_t base) const;
+  // checked()'s results: (tree, snapshot id) -> OK or Corruption, for
+  // reads and for writes (PageCheck::write_hazards count only there).
+  struct CheckedTree {
+    Status read, write;
+  };
+  void remember_check(const std::pair<unsigned int, uint64_t>& key, const CheckedTree& result) const;
   // The cache behind both: `tree` is a table's dbi, or 0 / 1 for LMDB's own.
   Status checked(const ReadTxn& txn, unsigned int tree, const std::function<Status(PageCheck&)>& run) const;
 
@@ -198,9 +208,9 @@ class Environment {
   mutable ResizeGate gate_;
   mutable std::mutex tables_mu_;
   std::map<std::string, std::unique_ptr<TableEntry>, std::less<>> tables_;
-  // checked()'s results: (tree, snapshot id) -> OK or Corruption.
   static constexpr std::size_t kCheckedEntries = 64;
   mutable std::mutex checked_mu_;
+  mutable std::map<std::pair<unsigned int, uint64_t>, CheckedTree> checked_;
   // map_region()'s cache, valid while map_generation_ (bumped under gate_
   // exclusive, before every remap) is the one it was found for.
   struct MapRegion {
@@ -211,7 +221,6 @@ class Environment {
   };
   mutable MapRegion map_region_;
   mutable std::atomic<uint64_t> map_generation_{0};
-  mutable std::map<std::pair<unsigned int, uint64_t>, Status> checked_;
 };
 
 }  // namespace mocapdb::storage

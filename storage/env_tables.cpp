@@ -212,7 +212,7 @@ Result<EnvStats> Environment::stats() const {
   if (!txn.ok()) return txn.status();
   PageCheck free_list;
   bool found = false;
-  MOCAPDB_RETURN_IF_ERROR(txn->check_free_list(free_list, found));
+  MOCAPDB_RETURN_IF_ERROR(txn->check_free_list(free_list, found));  // a read: write hazards do not count
   if (!free_list.problems.empty()) return Status::Corruption(free_list.problems.front());
   Status s = add_table_stats(txn->state_->txn, *tables, found, out);
   MDB_envinfo info;
@@ -265,31 +265,49 @@ Status Environment::checked_core(const ReadTxn& txn) const {
 
 Status Environment::checked(const ReadTxn& txn, unsigned int tree, const std::function<Status(PageCheck&)>& run) const {
   const uint64_t snapshot = txn.base_snapshot();
+  const bool write = txn.state_->write;
   const std::pair<unsigned int, uint64_t> key{tree, snapshot};
   {
     std::lock_guard<std::mutex> lock(checked_mu_);
-    if (auto it = checked_.find(key); it != checked_.end()) return it->second;
+    if (auto it = checked_.find(key); it != checked_.end()) return write ? it->second.write : it->second.read;
   }
   PageCheck check;
   Status s = run(check);
   if (!s.ok()) return s;  // the check itself failed (not cached: it may pass next time)
   if (check.skipped) return Status::OK();  // the map not located: read as LMDB reads (not cached either)
-  if (!check.problems.empty())
-    s = Status::Corruption(check.problems.front() +
-                           (check.problems.size() > 1 ? " (and " + std::to_string(check.problems.size() - 1) +
-                                                            " more problems)"
-                                                      : std::string()));
+  const auto first_of = [](const std::vector<std::string>& problems) {
+    if (problems.empty()) return Status::OK();
+    return Status::Corruption(problems.front() + (problems.size() > 1 ? " (and " + std::to_string(problems.size() - 1) +
+                                                                            " more problems)"
+                                                                      : std::string()));
+  };
+  CheckedTree result;
+  result.read = first_of(check.problems);
+  result.write = !result.read.ok() ? result.read : first_of(check.write_hazards);
   std::lock_guard<std::mutex> lock(checked_mu_);
-  // A few snapshots per table: readers of an older snapshot and of the
-  // newest one do not evict each other; the oldest entries go first.
-  checked_[key] = s;
+  remember_check(key, result);
+  return write ? result.write : result.read;
+}
+
+// REQUIRES: checked_mu_ held. A few snapshots per table: readers of an
+// older snapshot and of the newest one do not evict each other; the oldest
+// entries go first.
+void Environment::remember_check(const std::pair<unsigned int, uint64_t>& key, const CheckedTree& result) const {
+  checked_[key] = result;
   while (checked_.size() > kCheckedEntries) {
     auto oldest = checked_.begin();
     for (auto it = checked_.begin(); it != checked_.end(); ++it)
       if (it->first.second < oldest->first.second) oldest = it;
     checked_.erase(oldest);
   }
-  return s;
+}
+
+void Environment::carry_checks(uint64_t base) const {
+  std::lock_guard<std::mutex> lock(checked_mu_);
+  std::vector<std::pair<unsigned int, CheckedTree>> passed;
+  for (const auto& [key, result] : checked_)
+    if (key.second == base && result.write.ok()) passed.emplace_back(key.first, result);
+  for (const auto& [tree, result] : passed) remember_check({tree, base + 1}, result);
 }
 
 Status Environment::copy_compact(const std::filesystem::path& dest) const {
@@ -302,6 +320,8 @@ Status Environment::copy_compact(const std::filesystem::path& dest) const {
     MOCAPDB_RETURN_IF_ERROR(txn->check_pages("", false, check));
     if (!check.problems.empty())
       return Status::Corruption("compacting copy refused: " + check.problems.front());
+    if (!check.write_hazards.empty())  // the copy would carry them (LMDB copies the flags)
+      return Status::Corruption("compacting copy refused: " + check.write_hazards.front());
   }
   // Created here, not by LMDB (which would use mode 0666 minus umask).
   int fd = ::open(dest.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0664);

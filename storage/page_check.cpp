@@ -71,6 +71,7 @@ class Walker {
   void tree(std::uint64_t root, const std::string& what, bool overflow_headers, bool ordered_keys = true) {
     if (root == kNoRoot) return;
     ordered_keys_ = ordered_keys;
+    page_lists_ = !ordered_keys;  // the free list: each value a count and that many page numbers
     std::string last_key;
     bool have_last = false;
     page(root, what, 0, overflow_headers, last_key, have_last, /*descend=*/true, /*leaf2_width=*/0);
@@ -136,10 +137,11 @@ class Walker {
     // LMDB clears its in-memory marks before it writes a page; a page of
     // the file marked dirty would be changed in place by a write (in the
     // read-only map: a crash).
-    if (load<std::uint16_t>(p + 10) & kMemoryFlags)
-      return problem(what, pgno,
-                     "flags " + std::to_string(load<std::uint16_t>(p + 10)) + " mark a page in memory (dirty, loose or kept)");
-    const std::uint16_t flags = load<std::uint16_t>(p + 10);
+    if ((load<std::uint16_t>(p + 10) & kMemoryFlags) && out_.write_hazards.size() < kMaxProblems)
+      out_.write_hazards.push_back(what + ": page " + std::to_string(pgno) + ": flags " +
+                                   std::to_string(load<std::uint16_t>(p + 10)) +
+                                   " mark a page in memory (dirty, loose or kept)");
+    const std::uint16_t flags = load<std::uint16_t>(p + 10) & ~kMemoryFlags;
     if (flags != kBranch && flags != kLeaf && flags != (kLeaf | kLeaf2))
       return problem(what, pgno, "page type " + std::to_string(flags) + " is not a tree page");
     if ((flags & kLeaf2) && (leaf2_width == 0 || load<std::uint16_t>(p + 8) != leaf2_width))
@@ -229,7 +231,7 @@ class Walker {
                                   " bytes on page " + std::to_string(first) + " runs past the file");
           return false;
         }
-        if (overflow_headers) {
+        if (overflow_headers || page_lists_) {
           const unsigned char* op = map_ + first * psize_;
           ++out_.pages;
           // A longer run than needed is legitimate (LMDB reuses one in place), past the file is not.
@@ -241,6 +243,7 @@ class Walker {
             return false;
           }
         }
+        if (page_lists_ && !page_list(map_ + first * psize_ + kPageHeader, dsize, what, pgno, i)) return false;
         continue;
       }
       if (at + kNodeHeader + ksize + dsize > size) {
@@ -248,6 +251,7 @@ class Walker {
                                 " bytes runs past the page");
         return false;
       }
+      if (page_lists_ && !page_list(data, dsize, what, pgno, i)) return false;
       if (nflags & kSubData) {  // a table of the catalog, or a key's values kept as a tree of their own
         if (dsize != kDbRecord) {
           problem(what, pgno, where + "node " + std::to_string(i) + " holds a tree record of " +
@@ -280,6 +284,27 @@ class Walker {
     return true;
   }
 
+  // A free-list record: a count, then that many page numbers of the file
+  // (LMDB takes pages to reuse from these, and frees none it was not given).
+  bool page_list(const unsigned char* value, std::uint64_t size, const std::string& what, std::uint64_t pgno,
+                 std::size_t node) {
+    const std::uint64_t count = size >= 8 ? load<std::uint64_t>(value) : ~std::uint64_t{0};
+    if (count > size / 8 - 1 || size < 8) {
+      problem(what, pgno, "node " + std::to_string(node) + " lists " + std::to_string(count) + " pages in " +
+                              std::to_string(size) + " bytes");
+      return false;
+    }
+    for (std::uint64_t i = 1; i <= count; ++i) {
+      const std::uint64_t listed = load<std::uint64_t>(value + 8 * i);
+      if (!page_in_file(listed)) {
+        problem(what, pgno, "node " + std::to_string(node) + " lists page " + std::to_string(listed) +
+                                ", not a page of the file");
+        return false;
+      }
+    }
+    return true;
+  }
+
   bool ordered(std::string_view key, const std::string& what, std::uint64_t pgno, std::string& last_key,
                bool& have_last) {
     if (!ordered_keys_) return true;
@@ -297,6 +322,7 @@ class Walker {
   PageCheck& out_;
   std::set<std::uint64_t> visited_;
   bool ordered_keys_ = true;
+  bool page_lists_ = false;
 };
 
 // Where the database file is mapped: LMDB does not say (mdb_env_info's
@@ -429,24 +455,44 @@ Result<const unsigned char*> table_record(MDB_txn* txn, MDB_dbi catalog, std::st
 
 }  // namespace
 
-Result<std::pair<const unsigned char*, std::uint64_t>> Environment::map_region() const {
+Result<std::pair<const unsigned char*, std::uint64_t>> Environment::map_region(MDB_txn* txn) const {
   std::lock_guard<std::mutex> lock(map_region_.mu);
   const std::uint64_t generation = map_generation_.load();
   if (map_region_.generation != generation) {
-    MOCAPDB_RETURN_IF_ERROR(find_map(env_, map_region_.base, map_region_.size));
     map_region_.generation = generation;
+    map_region_.base = nullptr;
+    if (!find_map(env_, map_region_.base, map_region_.size).ok()) {
+      // Not named in /proc/self/maps (btrfs): from a catalog record LMDB
+      // returns from the map (the first; read before any write dirties it).
+      map_region_.base = nullptr;
+      MDB_cursor* c = nullptr;
+      MDB_val k, v;
+      MapView found;
+      if (mdb_cursor_open(txn, main_dbi_, &c) == 0) {
+        if (mdb_cursor_get(c, &k, &v, MDB_FIRST) == 0 &&
+            view_map_from(env_, static_cast<const unsigned char*>(v.mv_data), found)) {
+          MDB_envinfo info;
+          mdb_env_info(env_, &info);
+          map_region_.base = found.map;
+          map_region_.size = info.me_mapsize;
+        }
+        mdb_cursor_close(c);
+      }
+    }
   }
+  // A failure is kept as well, until the next remap (not looked for per check).
+  if (map_region_.base == nullptr) return Status::IOError("check pages: the database file's map cannot be located");
   return std::pair<const unsigned char*, std::uint64_t>{map_region_.base, map_region_.size};
 }
 
 Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, env_->map_region(), base_snapshot(), 0, out, found);
+  return check_core_tree(env_->env_, env_->map_region(state_->txn), base_snapshot(), 0, out, found);
 }
 
 Status ReadTxn::check_catalog(PageCheck& out, bool& found) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, env_->map_region(), base_snapshot(), 1, out, found);
+  return check_core_tree(env_->env_, env_->map_region(state_->txn), base_snapshot(), 1, out, found);
 }
 
 
@@ -481,7 +527,7 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
     if (rc != MDB_NOTFOUND) return lmdb_status(rc, "check pages: the table catalog");
   }
   MapView view;
-  bool mapped = view_map(env_->env_, env_->map_region(), view).ok();
+  bool mapped = view_map(env_->env_, env_->map_region(state_->txn), view).ok();
   for (std::size_t i = 0; !mapped && i < records.size(); ++i) mapped = view_map_from(env_->env_, records[i].second, view);
   if (!mapped) {
     out.skipped = true;  // the map cannot be found: nothing checked (reads go on as LMDB's)
@@ -518,7 +564,7 @@ Status ReadTxn::check_path(std::string_view table, std::string_view key, PageChe
   const unsigned char* rec = *found;
   if (rec == nullptr) return Status::OK();
   MapView view;
-  if (!view_map(env_->env_, env_->map_region(), view).ok() && !view_map_from(env_->env_, rec, view)) {
+  if (!view_map(env_->env_, env_->map_region(state_->txn), view).ok() && !view_map_from(env_->env_, rec, view)) {
     out.skipped = true;
     return Status::OK();
   }
@@ -541,7 +587,7 @@ Status WriteTxn::check_replaced_value(Table table, std::string_view key) {
   if (rc == MDB_NOTFOUND) return Status::OK();
   if (rc != 0) return lmdb_status(rc, "check pages: table '" + std::string(table.name()) + "'");
   MapView view;
-  if (!view_map(env_->env_, env_->map_region(), view).ok()) return Status::OK();  // not located: as LMDB reads
+  if (!view_map(env_->env_, env_->map_region(state_->txn), view).ok()) return Status::OK();  // not located: as LMDB reads
   const auto* value = static_cast<const unsigned char*>(v.mv_data);
   // A value on overflow pages starts right after its first page's header;
   // one inside a leaf never does (node header and key come first). Outside

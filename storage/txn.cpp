@@ -175,6 +175,7 @@ Status WriteTxn::clear(Table table) {
     PageCheck check;
     MOCAPDB_RETURN_IF_ERROR(check_pages(table.name(), /*overflow_headers=*/true, check));
     if (!check.problems.empty()) return Status::Corruption(check.problems.front());
+    if (!check.write_hazards.empty()) return Status::Corruption(check.write_hazards.front());
   }
   int rc = mdb_drop(state_->txn, table.dbi(), 0);
   return note(rc, rc == 0 ? std::string_view() : "clear table '" + std::string(table.name()) + "'");

@@ -43,6 +43,10 @@ struct TxnState {
 struct PageCheck {
   std::uint64_t pages = 0;            // tree pages read (and overflow headers, when asked)
   std::vector<std::string> problems;  // "table: page N: what is wrong" (at most 20)
+  // Damage that only a write would act on (a page of the file carrying
+  // LMDB's in-memory marks: a write would change it in place in the
+  // read-only map). Reads go on; writes, verify and compact refuse.
+  std::vector<std::string> write_hazards;
   bool skipped = false;               // the file's map could not be located: nothing was checked
 };
 

@@ -1,6 +1,6 @@
 // mocapdb — the command-line tool. Thin: every command is a call into the
 // public API. Exit codes: 0 success, 1 failure (one line on stderr),
-// 2 usage error, 3 verify found problems.
+// 2 usage error, 3 problems found (verify; salvage lost clips; stats without the search state).
 #include <cstdio>
 
 #include "cli.h"

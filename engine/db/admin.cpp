@@ -218,8 +218,7 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
     if (!state_bytes.ok()) return st.status();
     auto state = decode_state(*state_bytes);
     if (!state.ok()) return st.status();
-    txn->end();
-    auto listed = clips({});
+    auto listed = clips_in(*txn, {});  // the same snapshot as the state's counts
     if (!listed.ok()) return st.status();
     out.search_state_problem = st.status().ToString();
     out.clips = listed->size();

@@ -429,17 +429,22 @@ Result<ClipInfo> DatabaseImpl::clip(ClipId id) const {
 Result<std::vector<ClipInfo>> DatabaseImpl::clips(const std::map<std::string, std::string>& filter) const {
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
-  auto s = search_state(*txn);
+  return clips_in(*txn, filter);
+}
+
+Result<std::vector<ClipInfo>> DatabaseImpl::clips_in(const storage::ReadTxn& txn,
+                                                     const std::map<std::string, std::string>& filter) const {
+  auto s = search_state(txn);
   std::map<ClipId, ClipInfo> read;  // when the state cannot load: the clip records as stored
   if (!s.ok()) {
     if (!s.status().IsCorruption()) return s.status();
-    auto version = current_model_version(*txn, t(*txn));
+    auto version = current_model_version(txn, t(txn));
     if (!version.ok()) return s.status();
-    auto c = txn->cursor(t(*txn).clips);
+    auto c = txn.cursor(t(txn).clips);
     for (bool more = c.first(); more; more = c.next()) {
       auto id = storage::decode_u64(c.key());
       if (!id.ok() || !c.value_status().ok()) return s.status();  // the clip table itself: nothing to list by
-      MOCAPDB_RETURN_IF_ERROR(read_clip_record(*txn, t(*txn), *version, *id, c.value(), read[*id]));
+      MOCAPDB_RETURN_IF_ERROR(read_clip_record(txn, t(txn), *version, *id, c.value(), read[*id]));
     }
     if (!c.status().ok()) return c.status();
   }

@@ -82,6 +82,9 @@ class DatabaseImpl final : public Database {
   Status remove(ClipId id) override;
   Result<ClipInfo> clip(ClipId id) const override;
   Result<std::vector<ClipInfo>> clips(const std::map<std::string, std::string>& tag_filter) const override;
+  // clips() within `txn`'s snapshot.
+  Result<std::vector<ClipInfo>> clips_in(const storage::ReadTxn& txn,
+                                         const std::map<std::string, std::string>& tag_filter) const;
   Result<std::string> export_bvh(ClipId id) const override;
   Result<std::vector<std::string>> mapped_joints(ClipId id) const override;
   Result<BuildReport> build(const BuildOptions& options) override;

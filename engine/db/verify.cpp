@@ -91,6 +91,7 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   // LMDB, which trusts its pages.
   storage::PageCheck pages;
   MOCAPDB_RETURN_IF_ERROR(txn->check_pages("", true, pages));
+  for (const auto& h : pages.write_hazards) ck.problem(h);  // damage a write would act on; records still readable
   if (!pages.problems.empty()) {
     for (const auto& p : pages.problems) ck.problem(p);
     ck.problem("records not checked: the pages above are damaged (`mocapdb salvage DB COPY` copies the intact clips)");

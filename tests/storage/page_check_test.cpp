@@ -461,3 +461,94 @@ TEST_CASE("write transactions: the damaged table is named; the intact file still
   }
   FAIL("no live leaf found");
 }
+
+TEST_CASE("write transactions: a free-list record on overflow pages is checked (count, pages, header)") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  {
+    // Free ~1000 pages in one commit: the free list's record of them needs overflow pages.
+    auto env = open_env(file);
+    Table big = open_table(*env, "big");
+    Table pad = open_table(*env, "pad");
+    REQUIRE(env->write([&](WriteTxn& w) {
+      for (std::uint64_t k = 0; k < 1000; ++k) MOCAPDB_RETURN_IF_ERROR(w.put(pad, encode_u64(k), std::string(3000, 'p')));
+      return Status::OK();
+    }).ok());
+    REQUIRE(env->write([&](WriteTxn& w) { return w.clear(pad); }).ok());
+    (void)big;
+  }
+  const std::string image = read_all(file);
+  // The free list's overflow run: an overflow page whose first value word is
+  // a count followed by that many page numbers of the file, ascending or not.
+  std::size_t run = 0;
+  for (std::size_t off = 2 * 4096; off + 4096 <= image.size() && run == 0; off += 4096) {
+    if (at<std::uint64_t>(image, off) != off / 4096 || at<std::uint16_t>(image, off + 10) != 0x04) continue;
+    const std::uint64_t count = at<std::uint64_t>(image, off + 16);
+    if (count < 500 || count > 5000) continue;
+    bool pages = true;
+    for (std::uint64_t i = 1; i <= 8 && pages; ++i) pages = at<std::uint64_t>(image, off + 16 + 8 * i) < image.size() / 4096;
+    if (pages) run = off;
+  }
+  REQUIRE_MESSAGE(run != 0, "no free-list record on overflow pages");
+  auto damaged = dir / "damaged";
+  const auto refused = [&](std::size_t off, std::uint64_t value, std::size_t width) {
+    std::string copy = image;
+    std::memcpy(copy.data() + off, &value, width);
+    write_all(damaged, copy);
+    std::filesystem::remove(damaged.string() + "-lock");
+    std::string err;
+    read_everything(damaged, &err);
+    CHECK_MESSAGE(err.empty(), err);  // reads do not use the free list
+    std::filesystem::remove(damaged.string() + "-lock");
+    const Status s = write_everything(damaged);
+    CHECK(read_all(damaged) == copy);
+    return s;
+  };
+  Status s = refused(run + 16, 1u << 30, 8);  // the count: more pages than the record holds
+  CHECK(s.code() == Status::Code::kCorruption);
+  CHECK_MESSAGE(s.ToString().find("the free list: page") != std::string::npos, s.ToString());
+  s = refused(run + 16 + 8 * 3, 1u << 30, 8);  // a listed page far past the file
+  CHECK_MESSAGE(s.ToString().find("not a page of the file") != std::string::npos, s.ToString());
+  s = refused(run + 10, 0x14, 2);  // the run's header marked dirty
+  CHECK_MESSAGE(s.ToString().find("not the overflow page") != std::string::npos, s.ToString());
+  CHECK(write_everything(file).ok());
+}
+
+TEST_CASE("a page marked dirty in the file: reads go on, writes, verify-style checks and compact refuse") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  const std::string image = read_all(file);
+  auto damaged = dir / "damaged";
+  for (const auto& p : tree_pages(image)) {
+    if ((p.flags & 0x23) != 0x02 || (p.lower - 16) / 2 <= 30) continue;
+    std::string copy = image;
+    copy[p.pgno * 4096 + 10] = static_cast<char>(copy[p.pgno * 4096 + 10] | 0x10);  // P_DIRTY
+    write_all(damaged, copy);
+    std::filesystem::remove(damaged.string() + "-lock");
+    {
+      auto env = open_env(damaged);
+      auto txn = env->begin_read();
+      REQUIRE(txn.ok());
+      PageCheck c;
+      REQUIRE(txn->check_pages("", false, c).ok());
+      if (c.write_hazards.empty()) continue;  // a freed copy: not in the tree
+      CHECK(c.problems.empty());
+      CHECK(c.write_hazards.front().find("page " + std::to_string(p.pgno) + ": flags 18 mark a page in memory") !=
+            std::string::npos);
+      txn->end();
+      CHECK(env->copy_compact(dir / "copy").code() == Status::Code::kCorruption);
+    }
+    std::string err;
+    const auto got = read_everything(damaged, &err);
+    CHECK_MESSAGE(err.empty(), err);
+    std::filesystem::remove(damaged.string() + "-lock");
+    const Status s = write_everything(damaged);
+    REQUIRE_FALSE(s.ok());
+    CHECK(s.ToString().find("mark a page in memory") != std::string::npos);
+    CHECK(read_all(damaged) == copy);
+    return;
+  }
+  FAIL("no live leaf found");
+}
