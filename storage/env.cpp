@@ -355,9 +355,12 @@ Environment::Attempt Environment::write_once(const std::function<Status(WriteTxn
     return Attempt::kDone;
   }
   const uint64_t base = txn.base_snapshot();
+  // LMDB commits a transaction that changed nothing without a new snapshot:
+  // then base + 1 is some later writer's, and nothing is carried to it.
+  const bool makes_snapshot = state->wrote;
   int rc = commit_txn(*state);
   if (rc == MDB_MAP_FULL) return Attempt::kMapFull;
-  if (rc == 0) carry_checks(base);
+  if (rc == 0 && makes_snapshot) carry_checks(base);
   result = rc == 0 ? Status::OK() : explain_write_failure(rc, "commit to " + path_.string());
   if (result.ok() && faults_ != nullptr) faults_->after_commit();
   return Attempt::kDone;

@@ -181,9 +181,10 @@ class Environment {
   // reads and rewrites both when it commits).
   Status checked_core(const ReadTxn& txn) const;
   // Where the file is mapped: from /proc/self/maps, or else from a catalog
-  // record `txn` reads from the map (page_check.cpp); found (or not) once
-  // per remap. REQUIRES: txn is active (so no remap runs).
-  Result<std::pair<const unsigned char*, uint64_t>> map_region(MDB_txn* txn) const;
+  // record read in a read transaction of its own (page_check.cpp); a find
+  // is kept until the next remap. REQUIRES: a transaction of this
+  // Environment is active (so no remap runs).
+  Result<std::pair<const unsigned char*, uint64_t>> map_region() const;
   // After a commit of this process from snapshot `base`: the trees checked
   // at base hold at base + 1 too (LMDB wrote the new pages from memory).
   void carry_checks(uint64_t base) const;

@@ -307,7 +307,8 @@ void Environment::carry_checks(uint64_t base) const {
   std::vector<std::pair<unsigned int, CheckedTree>> passed;
   for (const auto& [key, result] : checked_)
     if (key.second == base && result.write.ok()) passed.emplace_back(key.first, result);
-  for (const auto& [tree, result] : passed) remember_check({tree, base + 1}, result);
+  for (const auto& [tree, result] : passed)  // an entry a reader of base + 1 made meanwhile stays
+    if (checked_.find({tree, base + 1}) == checked_.end()) remember_check({tree, base + 1}, result);
 }
 
 Status Environment::copy_compact(const std::filesystem::path& dest) const {

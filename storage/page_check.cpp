@@ -15,6 +15,7 @@
 #include <sys/stat.h>
 #include <sys/sysmacros.h>
 
+#include <atomic>
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
@@ -83,6 +84,8 @@ class Walker {
     page(pgno, what, 0, false, last_key, have_last, /*descend=*/false, /*leaf2_width=*/0);
   }
   bool ok() const { return out_.problems.empty(); }
+  // The last page a free-list record may name (default: the file's last).
+  void listed_pages_up_to(std::uint64_t last) { listed_last_ = last; }
 
   // The pages a lookup of `key` passes from `root` down to its leaf, each
   // checked whole (header and nodes; sub-trees not entered) before the
@@ -296,9 +299,9 @@ class Walker {
     }
     for (std::uint64_t i = 1; i <= count; ++i) {
       const std::uint64_t listed = load<std::uint64_t>(value + 8 * i);
-      if (!page_in_file(listed)) {
+      if (listed < 2 || listed > listed_last_) {
         problem(what, pgno, "node " + std::to_string(node) + " lists page " + std::to_string(listed) +
-                                ", not a page of the file");
+                                ", not a page of the file (its last is " + std::to_string(listed_last_) + ")");
         return false;
       }
     }
@@ -323,12 +326,16 @@ class Walker {
   std::set<std::uint64_t> visited_;
   bool ordered_keys_ = true;
   bool page_lists_ = false;
+  std::uint64_t listed_last_ = last_;
 };
 
 // Where the database file is mapped: LMDB does not say (mdb_env_info's
 // me_mapaddr is only a fixed map's), the kernel does, by the file's
 // device and inode in /proc/self/maps (the mapping at file offset 0).
+std::atomic<bool> g_proc_maps_hidden{false};
+
 Status find_map(MDB_env* env, const unsigned char*& base, std::uint64_t& size) {
+  if (g_proc_maps_hidden.load()) return Status::IOError("check pages: /proc/self/maps hidden (test seam)");
   int fd = -1;
   if (int rc = mdb_env_get_fd(env, &fd); rc != 0) return lmdb_status(rc, "check pages: the file");
   struct stat st;
@@ -360,7 +367,7 @@ Status find_map(MDB_env* env, const unsigned char*& base, std::uint64_t& size) {
 // still inside it, so reading them is safe).
 struct MapView {
   const unsigned char* map = nullptr;
-  std::uint64_t psize = 0, file_pages = 0;
+  std::uint64_t psize = 0, file_pages = 0, map_pages = 0;
 };
 
 // `region`: Environment::map_region's result (the map's start and length).
@@ -375,6 +382,7 @@ Status view_map(MDB_env* env, const Result<std::pair<const unsigned char*, std::
   struct stat fst;
   if (mdb_env_get_fd(env, &fd) != 0 || ::fstat(fd, &fst) != 0) return Status::IOError("check pages: the file's size");
   v.file_pages = std::min<std::uint64_t>(static_cast<std::uint64_t>(fst.st_size), map_size) / v.psize;
+  v.map_pages = map_size / v.psize;
   return Status::OK();
 }
 
@@ -404,17 +412,22 @@ bool view_map_from(MDB_env* env, const unsigned char* inside, MapView& v) {
   v.psize = psize;
   // The file may have grown past this process's map (another writer): the smaller bounds.
   v.file_pages = std::min<std::uint64_t>(static_cast<std::uint64_t>(fst.st_size), info.me_mapsize) / psize;
+  v.map_pages = info.me_mapsize / psize;
   return true;
 }
 
 // A core tree's root (0: the free list, 1: the table catalog) from this
 // snapshot's meta page, if no later commit has rewritten it yet (LMDB
 // alternates two meta pages).
-bool core_root(const MapView& v, std::uint64_t snapshot, int which, std::uint64_t& root) {
+// Also the snapshot's last page number (mm_last_pg): the free list may
+// name pages up to it that were never written (loose pages, a freed run
+// of the same transaction), past the end of the file.
+bool core_root(const MapView& v, std::uint64_t snapshot, int which, std::uint64_t& root, std::uint64_t& last_pg) {
   for (int m = 0; m < 2; ++m) {
     const unsigned char* meta = v.map + m * v.psize + kPageHeader;
     if (load<std::uint32_t>(meta) == 0xBEEFC0DEu && load<std::uint64_t>(meta + 128) == snapshot) {
       root = load<std::uint64_t>(meta + 24 + which * kDbRecord + kDbRoot);  // mm_dbs[which]
+      last_pg = load<std::uint64_t>(meta + 120);
       return true;
     }
   }
@@ -426,10 +439,12 @@ Status check_core_tree(MDB_env* env, const Result<std::pair<const unsigned char*
   found = false;
   MapView v;
   if (!view_map(env, region, v).ok()) return Status::OK();  // the map not located: nothing checked (found stays false)
-  std::uint64_t root = kNoRoot;
-  if (v.file_pages < 3 || !core_root(v, snapshot, which, root)) return Status::OK();
+  std::uint64_t root = kNoRoot, last_pg = 0;
+  if (v.file_pages < 3 || !core_root(v, snapshot, which, root, last_pg)) return Status::OK();
   found = true;
   Walker walk(v.map, v.psize, v.file_pages - 1, out);
+  // Pages a free-list record may name: up to the snapshot's last page, within the map.
+  walk.listed_pages_up_to(std::min(last_pg, v.map_pages - 1));
   // The free list's keys are native integers, not in memcmp order.
   walk.tree(root, which == 0 ? "the free list" : "the table catalog", false, /*ordered_keys=*/which != 0);
   return Status::OK();
@@ -455,44 +470,54 @@ Result<const unsigned char*> table_record(MDB_txn* txn, MDB_dbi catalog, std::st
 
 }  // namespace
 
-Result<std::pair<const unsigned char*, std::uint64_t>> Environment::map_region(MDB_txn* txn) const {
+void hide_proc_maps_for_testing(bool hidden) { g_proc_maps_hidden.store(hidden); }
+
+Result<std::pair<const unsigned char*, std::uint64_t>> Environment::map_region() const {
   std::lock_guard<std::mutex> lock(map_region_.mu);
   const std::uint64_t generation = map_generation_.load();
-  if (map_region_.generation != generation) {
-    map_region_.generation = generation;
-    map_region_.base = nullptr;
-    if (!find_map(env_, map_region_.base, map_region_.size).ok()) {
-      // Not named in /proc/self/maps (btrfs): from a catalog record LMDB
-      // returns from the map (the first; read before any write dirties it).
-      map_region_.base = nullptr;
+  if (map_region_.generation == generation)
+    return std::pair<const unsigned char*, std::uint64_t>{map_region_.base, map_region_.size};
+  const unsigned char* base = nullptr;
+  std::uint64_t size = 0;
+  if (!find_map(env_, base, size).ok()) {
+    // Not named in /proc/self/maps (btrfs reports another device): from a
+    // catalog record (LMDB's MAIN_DBI, 1) read in a transaction of its own,
+    // so the pointer lies in the map and never in a writer's dirty copy
+    // (MDB_NOTLS allows it beside this thread's other transaction).
+    MDB_txn* txn = nullptr;
+    if (mdb_txn_begin(env_, nullptr, MDB_RDONLY, &txn) == 0) {
       MDB_cursor* c = nullptr;
       MDB_val k, v;
       MapView found;
-      if (mdb_cursor_open(txn, main_dbi_, &c) == 0) {
+      if (mdb_cursor_open(txn, 1, &c) == 0) {
         if (mdb_cursor_get(c, &k, &v, MDB_FIRST) == 0 &&
             view_map_from(env_, static_cast<const unsigned char*>(v.mv_data), found)) {
           MDB_envinfo info;
           mdb_env_info(env_, &info);
-          map_region_.base = found.map;
-          map_region_.size = info.me_mapsize;
+          base = found.map;
+          size = info.me_mapsize;
         }
         mdb_cursor_close(c);
       }
+      mdb_txn_abort(txn);
     }
   }
-  // A failure is kept as well, until the next remap (not looked for per check).
-  if (map_region_.base == nullptr) return Status::IOError("check pages: the database file's map cannot be located");
-  return std::pair<const unsigned char*, std::uint64_t>{map_region_.base, map_region_.size};
+  // Only a success is kept (until the next remap): a failure is looked for again.
+  if (base == nullptr) return Status::IOError("check pages: the database file's map cannot be located");
+  map_region_.generation = generation;
+  map_region_.base = base;
+  map_region_.size = size;
+  return std::pair<const unsigned char*, std::uint64_t>{base, size};
 }
 
 Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, env_->map_region(state_->txn), base_snapshot(), 0, out, found);
+  return check_core_tree(env_->env_, env_->map_region(), base_snapshot(), 0, out, found);
 }
 
 Status ReadTxn::check_catalog(PageCheck& out, bool& found) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, env_->map_region(state_->txn), base_snapshot(), 1, out, found);
+  return check_core_tree(env_->env_, env_->map_region(), base_snapshot(), 1, out, found);
 }
 
 
@@ -527,9 +552,7 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
     if (rc != MDB_NOTFOUND) return lmdb_status(rc, "check pages: the table catalog");
   }
   MapView view;
-  bool mapped = view_map(env_->env_, env_->map_region(state_->txn), view).ok();
-  for (std::size_t i = 0; !mapped && i < records.size(); ++i) mapped = view_map_from(env_->env_, records[i].second, view);
-  if (!mapped) {
+  if (!view_map(env_->env_, env_->map_region(), view).ok()) {
     out.skipped = true;  // the map cannot be found: nothing checked (reads go on as LMDB's)
     return Status::OK();
   }
@@ -564,7 +587,7 @@ Status ReadTxn::check_path(std::string_view table, std::string_view key, PageChe
   const unsigned char* rec = *found;
   if (rec == nullptr) return Status::OK();
   MapView view;
-  if (!view_map(env_->env_, env_->map_region(state_->txn), view).ok() && !view_map_from(env_->env_, rec, view)) {
+  if (!view_map(env_->env_, env_->map_region(), view).ok()) {
     out.skipped = true;
     return Status::OK();
   }
@@ -587,7 +610,7 @@ Status WriteTxn::check_replaced_value(Table table, std::string_view key) {
   if (rc == MDB_NOTFOUND) return Status::OK();
   if (rc != 0) return lmdb_status(rc, "check pages: table '" + std::string(table.name()) + "'");
   MapView view;
-  if (!view_map(env_->env_, env_->map_region(state_->txn), view).ok()) return Status::OK();  // not located: as LMDB reads
+  if (!view_map(env_->env_, env_->map_region(), view).ok()) return Status::OK();  // not located: as LMDB reads
   const auto* value = static_cast<const unsigned char*>(v.mv_data);
   // A value on overflow pages starts right after its first page's header;
   // one inside a leaf never does (node header and key come first). Outside

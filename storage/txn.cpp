@@ -129,6 +129,7 @@ Status WriteTxn::before_write(Table table, bool is_put) {
 
 Status WriteTxn::note(int rc, std::string_view what) {
   if (rc == MDB_MAP_FULL) map_full_ = true;
+  if (rc == 0) state_->wrote = true;
   return lmdb_status(rc, what);
 }
 

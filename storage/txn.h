@@ -36,6 +36,7 @@ struct TxnState {
   bool write = false;
   std::vector<MDB_cursor*> cursors;  // open cursors, closed when the txn ends
   std::vector<unsigned int> checked_dbis;  // write txns: tables whose pages were checked
+  bool wrote = false;                      // write txns: a put, del or clear succeeded (the commit makes a snapshot)
 };
 }  // namespace detail
 
@@ -49,6 +50,11 @@ struct PageCheck {
   std::vector<std::string> write_hazards;
   bool skipped = false;               // the file's map could not be located: nothing was checked
 };
+
+// Test seam: the page check finds the map as on btrfs, where
+// /proc/self/maps does not name the file (from a catalog record instead).
+// Affects Environments whose map is looked up after the call.
+void hide_proc_maps_for_testing(bool hidden);
 
 // A read-only snapshot. Move-only; the destructor ends the transaction.
 class ReadTxn {

@@ -22,8 +22,9 @@ struct ReaderLimits {
   // one is damage, and it would overflow forward kinematics into
   // non-finite positions far from the line that caused them.
   double max_abs_value = 1e9;
-  // ASF `:units length`: the inverse scale of every length (0.45 in CMU's
-  // files); one below this would blow the offsets up past the bound above.
+  // ASF `:units length` (0.45 in CMU's files; metres per unit = 0.0254 /
+  // it): one below this is a typo or damage (1e-6 already makes a unit of
+  // 25 km).
   double min_length_unit = 1e-6;
 };
 

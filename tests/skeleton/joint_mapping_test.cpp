@@ -329,6 +329,9 @@ TEST_CASE("a name the file repeats: no matter off the mapped chain, never a gues
   auto twins_map = map_to_canonical(twins, "twins.bvh");
   if (twins_map.ok()) {
     CHECK(twins_map->convention != "bandai");
+    // Whatever mapped it did not take one of the twins on a guess between them by name.
+    const std::int32_t got = twins_map->joint_index[index_of(CanonicalJoint::kRightAnkle)];
+    CHECK(twins.joints[static_cast<std::size_t>(got)].name != "Foot_R");
   } else {
     CHECK(twins_map.status().message().find("two joints of that name") != std::string::npos);
   }

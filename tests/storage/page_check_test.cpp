@@ -552,3 +552,40 @@ TEST_CASE("a page marked dirty in the file: reads go on, writes, verify-style ch
   }
   FAIL("no live leaf found");
 }
+
+TEST_CASE("without /proc/self/maps (btrfs) the map is found from a catalog record: writes and reads still checked") {
+  hide_proc_maps_for_testing(true);
+  struct Restore {
+    ~Restore() { hide_proc_maps_for_testing(false); }
+  } restore;
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);  // a fresh file: its free list is empty
+  const std::string image = read_all(file);
+  auto damaged = dir / "damaged";
+  int refused_writes = 0, refused_reads = 0, leaves = 0;
+  for (const auto& p : tree_pages(image)) {
+    if ((p.flags & 0x23) != 0x02 || (p.lower - 16) / 2 <= 10) continue;
+    ++leaves;
+    std::string copy = image;
+    copy[p.pgno * 4096 + 10] = 0;  // no longer a tree page
+    write_all(damaged, copy);
+    std::filesystem::remove(damaged.string() + "-lock");
+    std::string err;
+    read_everything(damaged, &err);
+    refused_reads += err.find("page type 0") != std::string::npos;
+    std::filesystem::remove(damaged.string() + "-lock");
+    const Status s = write_everything(damaged);
+    if (!s.ok()) {
+      ++refused_writes;
+      CHECK_MESSAGE(s.ToString().find("page " + std::to_string(p.pgno) + ": page type 0") != std::string::npos,
+                    s.ToString());
+      CHECK(read_all(damaged) == copy);
+    }
+  }
+  MESSAGE(leaves << " leaves damaged: " << refused_reads << " reads and " << refused_writes << " writes refused");
+  CHECK(refused_reads >= 3);
+  CHECK(refused_writes >= 3);
+  // A fresh file (nothing but the catalog) writes and reads as ever.
+  CHECK(write_everything(dir / "fresh").ok());
+}
