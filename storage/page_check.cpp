@@ -8,8 +8,11 @@
 // own reads rely on before any cursor or lookup of the engine reads there.
 // The catalog is read through LMDB (its leaf holding each table's record is
 // checked after): a damaged catalog branch page is beyond this check.
-// What it cannot see: a value's bytes (the engine's seals cover those) and
-// damage that leaves every bound plausible.
+// Every page has one owner within a walk (a tree page, a page of one
+// overflow run, a free-list entry), so a pointer moved to another live page
+// or a run lengthened over one is found; a whole-file walk also finds pages
+// nothing owns. What it cannot see: a value's bytes (the engine's seals
+// cover those) and damage that leaves every bound and owner plausible.
 #include <lmdb.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
@@ -64,7 +67,7 @@ int compare_keys(std::string_view a, std::string_view b) {  // LMDB's default or
 class Walker {
  public:
   Walker(const unsigned char* map, std::uint64_t page_size, std::uint64_t last_page, PageCheck& out)
-      : map_(map), psize_(page_size), last_(last_page), out_(out) {}
+      : map_(map), psize_(page_size), last_(last_page), out_(&out), used_((last_page + 64) / 64, 0) {}
 
   // The tree rooted at `root`, named `what` in problems. ordered_keys:
   // LMDB's default key order holds (every engine table; not the free
@@ -83,9 +86,28 @@ class Walker {
     bool have_last = false;
     page(pgno, what, 0, false, last_key, have_last, /*descend=*/false, /*leaf2_width=*/0);
   }
-  bool ok() const { return out_.problems.empty(); }
+  bool ok() const { return out_->problems.empty(); }
+  bool claimed(std::uint64_t pgno) const {
+    return pgno / 64 < used_.size() && (used_[pgno / 64] >> (pgno % 64) & 1) != 0;
+  }
+  // The tables a catalog walk passes (name, root), from here on.
+  void collect_tables(std::vector<std::pair<std::string, std::uint64_t>>* tables) { tables_ = tables; }
+  // Problems found from here on go to `out` (the pages claimed so far stay claimed).
+  void report_to(PageCheck& out) { out_ = &out; }
+  // Pages 2..last not claimed in this walk, and the first of them.
+  std::uint64_t unclaimed_up_to(std::uint64_t last, std::uint64_t& first) const {
+    std::uint64_t n = 0;
+    for (std::uint64_t pgno = 2; pgno <= last; ++pgno)
+      if (pgno / 64 >= used_.size() || (used_[pgno / 64] >> (pgno % 64) & 1) == 0) {
+        if (n++ == 0) first = pgno;
+      }
+    return n;
+  }
   // The last page a free-list record may name (default: the file's last).
-  void listed_pages_up_to(std::uint64_t last) { listed_last_ = last; }
+  void listed_pages_up_to(std::uint64_t last) {
+    listed_last_ = last;
+    if (used_.size() < (last + 64) / 64) used_.resize((last + 64) / 64, 0);
+  }
 
   // The pages a lookup of `key` passes from `root` down to its leaf, each
   // checked whole (header and nodes; sub-trees not entered) before the
@@ -94,11 +116,11 @@ class Walker {
   void path(std::uint64_t root, std::string_view key, const std::string& what) {
     std::uint64_t pgno = root;
     for (int depth = 0; pgno != kNoRoot; ++depth) {
-      const std::size_t before = out_.problems.size();
+      const std::size_t before = out_->problems.size();
       std::string last_key;
       bool have_last = false;
       page(pgno, what, depth, false, last_key, have_last, /*descend=*/false, /*leaf2_width=*/0);
-      if (out_.problems.size() != before) return;
+      if (out_->problems.size() != before) return;
       const unsigned char* p = map_ + pgno * psize_;
       if ((load<std::uint16_t>(p + 10) & kBranch) == 0) return;  // the leaf: checked
       const std::size_t count = (load<std::uint16_t>(p + 12) - kPageHeader) / 2;
@@ -117,11 +139,34 @@ class Walker {
 
  private:
   void problem(const std::string& what, std::uint64_t pgno, const std::string& text) {
-    if (out_.problems.size() < kMaxProblems)
-      out_.problems.push_back(what + ": page " + std::to_string(pgno) + ": " + text);
+    if (out_->problems.size() < kMaxProblems)
+      out_->problems.push_back(what + ": page " + std::to_string(pgno) + ": " + text);
   }
 
   bool page_in_file(std::uint64_t pgno) const { return pgno >= 2 && pgno <= last_; }
+
+  // Every page has one owner: a tree page, a page of one overflow run, or
+  // a place in the free list. False when the page was claimed before in
+  // this walk (a loop, a pointer to another live page, a run made longer
+  // over its neighbour's pages, a live page also listed as free).
+  // REQUIRES: pgno <= the last page a free-list record may name.
+  bool claim(std::uint64_t pgno) {
+    std::uint64_t& word = used_[pgno / 64];
+    const std::uint64_t bit = std::uint64_t{1} << (pgno % 64);
+    if (word & bit) return false;
+    word |= bit;
+    return true;
+  }
+  bool claim_run(std::uint64_t first, std::uint64_t pages, const std::string& what, std::uint64_t named_by) {
+    for (std::uint64_t i = 0; i < pages; ++i)
+      if (!claim(first + i)) {
+        problem(what, first + i,
+                "page " + std::to_string(i) + " of the overflow run at page " + std::to_string(first) +
+                    " (named by page " + std::to_string(named_by) + ") is used elsewhere too");
+        return false;
+      }
+    return true;
+  }
 
   // Keys of one page (or sub-page) within [base, base + size): checks the
   // header and every node's bounds; returns false when a node is unusable.
@@ -132,16 +177,16 @@ class Walker {
             bool& have_last, bool descend, std::size_t leaf2_width) {
     if (depth > kMaxDepth) return problem(what, pgno, "tree deeper than " + std::to_string(kMaxDepth));
     if (!page_in_file(pgno)) return problem(what, pgno, "beyond the file's last page " + std::to_string(last_));
-    if (!visited_.insert(pgno).second) return problem(what, pgno, "reached twice (a loop, or a page shared)");
-    ++out_.pages;
+    if (!claim(pgno)) return problem(what, pgno, "reached twice (a loop, a page shared, or a live page listed as free)");
+    ++out_->pages;
     const unsigned char* p = map_ + pgno * psize_;
     if (load<std::uint64_t>(p) != pgno)
       return problem(what, pgno, "its header names page " + std::to_string(load<std::uint64_t>(p)));
     // LMDB clears its in-memory marks before it writes a page; a page of
     // the file marked dirty would be changed in place by a write (in the
     // read-only map: a crash).
-    if ((load<std::uint16_t>(p + 10) & kMemoryFlags) && out_.write_hazards.size() < kMaxProblems)
-      out_.write_hazards.push_back(what + ": page " + std::to_string(pgno) + ": flags " +
+    if ((load<std::uint16_t>(p + 10) & kMemoryFlags) && out_->write_hazards.size() < kMaxProblems)
+      out_->write_hazards.push_back(what + ": page " + std::to_string(pgno) + ": flags " +
                                    std::to_string(load<std::uint16_t>(p + 10)) +
                                    " mark a page in memory (dirty, loose or kept)");
     const std::uint16_t flags = load<std::uint16_t>(p + 10) & ~kMemoryFlags;
@@ -236,7 +281,7 @@ class Walker {
         }
         if (overflow_headers || page_lists_) {
           const unsigned char* op = map_ + first * psize_;
-          ++out_.pages;
+          ++out_->pages;
           // A longer run than needed is legitimate (LMDB reuses one in place), past the file is not.
           const std::uint32_t run = load<std::uint32_t>(op + 12);
           if (load<std::uint64_t>(op) != first || load<std::uint16_t>(op + 10) != kOverflow ||
@@ -246,6 +291,10 @@ class Walker {
             return false;
           }
         }
+        // The run's own length when its header was read (LMDB frees that many), else the value's.
+        const std::uint64_t owned = (overflow_headers || page_lists_) ? load<std::uint32_t>(map_ + first * psize_ + 12) : pages;
+        if (owned > pages) out_->longer_runs.emplace_back(first + pages, owned - pages);
+        if (!claim_run(first, owned, what, pgno)) return false;
         if (page_lists_ && !page_list(map_ + first * psize_ + kPageHeader, dsize, what, pgno, i)) return false;
         continue;
       }
@@ -262,6 +311,7 @@ class Walker {
           return false;
         }
         const std::uint64_t root = load<std::uint64_t>(data + kDbRoot);
+        if (!(nflags & kDupData) && tables_ != nullptr) tables_->emplace_back(std::string(k), root);
         if ((nflags & kDupData) && descend && root != kNoRoot) {
           std::string values_last;
           bool values_have = false;
@@ -304,6 +354,11 @@ class Walker {
                                 ", not a page of the file (its last is " + std::to_string(listed_last_) + ")");
         return false;
       }
+      if (!claim(listed)) {
+        problem(what, pgno, "node " + std::to_string(node) + " lists page " + std::to_string(listed) +
+                                " as free, which is in use or listed before");
+        return false;
+      }
     }
     return true;
   }
@@ -322,8 +377,9 @@ class Walker {
 
   const unsigned char* map_;
   std::uint64_t psize_, last_;
-  PageCheck& out_;
-  std::set<std::uint64_t> visited_;
+  PageCheck* out_;  // where problems go (report_to)
+  std::vector<std::pair<std::string, std::uint64_t>>* tables_ = nullptr;
+  std::vector<std::uint64_t> used_;  // a bit per page: claimed in this walk
   bool ordered_keys_ = true;
   bool page_lists_ = false;
   std::uint64_t listed_last_ = last_;
@@ -434,19 +490,38 @@ bool core_root(const MapView& v, std::uint64_t snapshot, int which, std::uint64_
   return false;
 }
 
+// Walks core tree `which` with `walk` (whose claims it adds to); false
+// when this snapshot's meta page no longer says where the tree is.
+bool walk_core_tree(const MapView& v, std::uint64_t snapshot, int which, Walker& walk) {
+  std::uint64_t root = kNoRoot, last_pg = 0;
+  if (v.file_pages < 3 || !core_root(v, snapshot, which, root, last_pg)) return false;
+  // Pages a free-list record may name: up to the snapshot's last page, within the map.
+  walk.listed_pages_up_to(std::min(last_pg, v.map_pages - 1));
+  // The free list's keys are native integers, not in memcmp order.
+  walk.tree(root, which == 0 ? "the free list" : "the table catalog", false, /*ordered_keys=*/which != 0);
+  return true;
+}
+
+// Claims the pages in use in `snapshot` (the catalog and every table it
+// names, read from the map; values by their lengths, not their runs'
+// headers). Problems go where `walk` reports them.
+void claim_in_use(const MapView& v, std::uint64_t snapshot, Walker& walk) {
+  std::vector<std::pair<std::string, std::uint64_t>> tables;
+  walk.collect_tables(&tables);
+  const bool catalog = walk_core_tree(v, snapshot, 1, walk) && walk.ok();  // a damaged catalog names no table to trust
+  walk.collect_tables(nullptr);
+  if (!catalog) return;
+  for (const auto& [name, root] : tables) walk.tree(root, name, /*overflow_headers=*/false);
+}
+
 Status check_core_tree(MDB_env* env, const Result<std::pair<const unsigned char*, std::uint64_t>>& region,
                        std::uint64_t snapshot, int which, PageCheck& out, bool& found) {
   found = false;
   MapView v;
   if (!view_map(env, region, v).ok()) return Status::OK();  // the map not located: nothing checked (found stays false)
-  std::uint64_t root = kNoRoot, last_pg = 0;
-  if (v.file_pages < 3 || !core_root(v, snapshot, which, root, last_pg)) return Status::OK();
-  found = true;
+  if (v.file_pages < 3) return Status::OK();
   Walker walk(v.map, v.psize, v.file_pages - 1, out);
-  // Pages a free-list record may name: up to the snapshot's last page, within the map.
-  walk.listed_pages_up_to(std::min(last_pg, v.map_pages - 1));
-  // The free list's keys are native integers, not in memcmp order.
-  walk.tree(root, which == 0 ? "the free list" : "the table catalog", false, /*ordered_keys=*/which != 0);
+  found = walk_core_tree(v, snapshot, which, walk);
   return Status::OK();
 }
 
@@ -511,8 +586,42 @@ Result<std::pair<const unsigned char*, std::uint64_t>> Environment::map_region()
 }
 
 Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
+  found = false;
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, env_->map_region(), base_snapshot(), 0, out, found);
+  MapView v;
+  if (!view_map(env_->env_, env_->map_region(), v).ok() || v.file_pages < 3) return Status::OK();
+  // The pages in use first (the catalog and every table it names, read
+  // from the map, values by their lengths), so that a free-list entry
+  // naming one of them is found: LMDB would hand that page out again and a
+  // write would overwrite live data. Their own damage is not this check's
+  // (each table's check reports it); it only leaves pages unclaimed.
+  PageCheck in_use;
+  Walker walk(v.map, v.psize, v.file_pages - 1, in_use);
+  claim_in_use(v, base_snapshot(), walk);
+  walk.report_to(out);
+  found = walk_core_tree(v, base_snapshot(), 0, walk);
+  return Status::OK();
+}
+
+Status ReadTxn::check_longer_runs(const std::vector<std::pair<std::uint64_t, std::uint64_t>>& runs,
+                                  std::string_view what, PageCheck& out) const {
+  if (runs.empty()) return Status::OK();
+  if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
+  MapView v;
+  if (!view_map(env_->env_, env_->map_region(), v).ok() || v.file_pages < 3) return Status::OK();
+  PageCheck scratch;  // the trees' own damage is their checks' to report
+  Walker walk(v.map, v.psize, v.file_pages - 1, scratch);
+  claim_in_use(v, base_snapshot(), walk);
+  walk_core_tree(v, base_snapshot(), 0, walk);
+  for (const auto& [from, count] : runs)
+    for (std::uint64_t pgno = from; pgno < from + count; ++pgno)
+      if (walk.claimed(pgno)) {
+        out.problems.push_back(std::string(what) + ": page " + std::to_string(pgno) +
+                               ": past the value of the overflow run before it, but in use or listed as free"
+                               " (the run's length is damaged; LMDB would free the page with it)");
+        return Status::OK();
+      }
+  return Status::OK();
 }
 
 Status ReadTxn::check_catalog(PageCheck& out, bool& found) const {
@@ -565,17 +674,32 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
   const unsigned char* map_end = map + file_pages * psize;
   const auto in_map = [&](const unsigned char* rec) { return rec >= map && rec + kDbRecord <= map_end; };
   Walker walk(map, psize, file_pages - 1, out);
+  // The whole file: one walk over the catalog, every table and the free
+  // list, each page claimed once (see Walker::claim), when this snapshot's
+  // meta page still says where LMDB's own trees are.
+  const bool whole = table.empty();
+  const bool catalog_walked = whole && walk_core_tree(view, base_snapshot(), 1, walk);
   std::set<std::uint64_t> catalog_leaves;
   for (const auto& [name, rec] : records) {
-    if (!in_map(rec)) continue;
+    if (!in_map(rec) || catalog_walked) continue;
     const std::uint64_t leaf = static_cast<std::uint64_t>(rec - map) / psize;
     if (catalog_leaves.insert(leaf).second) walk.single_page(leaf, "the table catalog");
   }
   if (!walk.ok()) return Status::OK();  // the catalog itself: no table can be trusted
   for (const auto& [name, rec] : records) walk.tree(load<std::uint64_t>(rec + kDbRoot), name, overflow_headers);
-  if (table.empty()) {  // and LMDB's own, when this snapshot's meta page still says where it is
-    bool found = false;
-    return check_free_list(out, found);
+  // LMDB accounts for every page up to the snapshot's last: in use, or
+  // listed as free. One neither is a subtree or run cut off (a pointer
+  // redirected, a run shortened): its records are lost or a stale copy is
+  // read instead. Counted with the runs' own lengths (overflow headers).
+  if (whole && walk_core_tree(view, base_snapshot(), 0, walk) && catalog_walked && overflow_headers && walk.ok()) {
+    std::uint64_t root = kNoRoot, last_pg = 0, first = 0;
+    core_root(view, base_snapshot(), 0, root, last_pg);
+    out.unowned_pages = walk.unclaimed_up_to(last_pg, first);
+    out.pages_accounted = true;
+    if (out.unowned_pages > 0)
+      out.problems.push_back("the file: " + std::to_string(out.unowned_pages) + " of its pages up to page " +
+                             std::to_string(last_pg) + " are neither in use nor listed as free (the first: page " +
+                             std::to_string(first) + "; a pointer redirected or a run shortened)");
   }
   return Status::OK();
 }
@@ -623,8 +747,14 @@ Status WriteTxn::check_replaced_value(Table table, std::string_view key) {
   const std::uint64_t pages = (kPageHeader + v.mv_size + view.psize - 1) / view.psize;
   const std::uint32_t run = load<std::uint32_t>(op + 12);
   if (load<std::uint64_t>(op) == first && load<std::uint16_t>(op + 10) == kOverflow && run >= pages &&
-      run <= view.file_pages - first)
-    return Status::OK();
+      run <= view.file_pages - first) {
+    // A run longer than its value (LMDB rewrote a smaller one in place) owns
+    // the rest: unless its length was damaged over pages of others.
+    if (run == pages) return Status::OK();
+    PageCheck check;
+    MOCAPDB_RETURN_IF_ERROR(check_longer_runs({{first + pages, run - pages}}, table.name(), check));
+    return check.problems.empty() ? Status::OK() : Status::Corruption(check.problems.front());
+  }
   return Status::Corruption(std::string(table.name()) + ": page " + std::to_string(first) +
                             ": not the overflow page of " + std::to_string(pages) + " pages that the value of " +
                             describe_key(key) + " lies on");

@@ -175,6 +175,7 @@ Status WriteTxn::clear(Table table) {
   if (table.checked()) {
     PageCheck check;
     MOCAPDB_RETURN_IF_ERROR(check_pages(table.name(), /*overflow_headers=*/true, check));
+    if (check.problems.empty()) MOCAPDB_RETURN_IF_ERROR(check_longer_runs(check.longer_runs, table.name(), check));
     if (!check.problems.empty()) return Status::Corruption(check.problems.front());
     if (!check.write_hazards.empty()) return Status::Corruption(check.write_hazards.front());
   }

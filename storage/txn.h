@@ -49,6 +49,14 @@ struct PageCheck {
   // read-only map). Reads go on; writes, verify and compact refuse.
   std::vector<std::string> write_hazards;
   bool skipped = false;               // the file's map could not be located: nothing was checked
+  // A whole-file check with overflow headers (check_pages("", true, ..)):
+  // the pages up to the snapshot's last that no tree, overflow run or
+  // free-list record claims (pages_accounted: when counted).
+  bool pages_accounted = false;
+  std::uint64_t unowned_pages = 0;
+  // Overflow runs longer than their values (first page past the value,
+  // count), when headers were read: LMDB frees them whole.
+  std::vector<std::pair<std::uint64_t, std::uint64_t>> longer_runs;
 };
 
 // Test seam: the page check finds the map as on btrfs, where
@@ -90,17 +98,31 @@ class ReadTxn {
   // write transaction checks the snapshot it began from (base_snapshot()),
   // before its first get, cursor, put, del or clear of each table, and the
   // catalog and free list when it begins: the pages it copies and changes
-  // are those, and its own dirty copies are LMDB's. Problems go to `out`;
-  // the Status is for the check itself.
+  // are those, and its own dirty copies are LMDB's. Every page has one
+  // owner within a walk (a tree page, a page of one overflow run by its
+  // header's length when read, or a free-list entry): a page reached twice
+  // is a problem. With "" and overflow_headers, while this snapshot's meta
+  // page names the catalog and free list, the walk covers the whole file
+  // and a page up to the snapshot's last that nothing owns is one too (a
+  // healthy LMDB file has none). Problems go to `out`; the Status is for
+  // the check itself.
   Status check_pages(std::string_view table, bool overflow_headers, PageCheck& out) const;
   // The same for LMDB's free list (its table of reusable pages; check_pages
-  // with "" includes it). Its root is read from this snapshot's meta page,
-  // which a commit two transactions later rewrites: found is false then,
-  // and nothing was checked.
+  // with "" includes it), and that it names no page in use (every tree is
+  // walked for that, values by length; their own damage is not reported
+  // here). Its root is read from this snapshot's meta page, which a commit
+  // two transactions later rewrites: found is false then, and nothing was
+  // checked.
   Status check_free_list(PageCheck& out, bool& found) const;
   // The same for the table catalog (LMDB's list of named tables, which
   // opening a table searches), found from the meta page as above.
   Status check_catalog(PageCheck& out, bool& found) const;
+  // That each page range of `runs` (from check_pages' longer_runs: the
+  // pages of an overflow run past its value) is owned by nothing else in
+  // the snapshot: no tree page, no other value, no free-list entry; else a
+  // problem, named under `what`. Walks every tree (values by length).
+  Status check_longer_runs(const std::vector<std::pair<std::uint64_t, std::uint64_t>>& runs, std::string_view what,
+                           PageCheck& out) const;
   // Only the pages a lookup of `key` in `table` passes, root to leaf (each
   // checked whole): for reading a table that fails check_pages around its
   // damage (salvage), with an unchecked() handle once this found nothing.

@@ -589,3 +589,162 @@ TEST_CASE("without /proc/self/maps (btrfs) the map is found from a catalog recor
   // A fresh file (nothing but the catalog) writes and reads as ever.
   CHECK(write_everything(dir / "fresh").ok());
 }
+
+namespace {
+
+// The newest meta page's field at `off` (from the page start): 80 the free
+// list's root, 128 the catalog's root, 136 the last page.
+std::uint64_t newest_meta(const std::string& image, std::size_t off) {
+  const std::size_t m = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+  return at<std::uint64_t>(image, m + off);
+}
+
+// The whole-file check on a copy of the image (overflow headers read).
+PageCheck whole_check(const std::filesystem::path& file) {
+  auto env = open_env(file);
+  auto txn = env->begin_read();
+  REQUIRE(txn.ok());
+  PageCheck c;
+  REQUIRE(txn->check_pages("", true, c).ok());
+  return c;
+}
+
+}  // namespace
+
+TEST_CASE("every page has one owner: many transactions, readers held, values growing and shrinking") {
+  TempDir dir;
+  auto file = dir / "db";
+  auto env = open_env(file);
+  Table rows = open_table(*env, "rows");
+  Table big = open_table(*env, "big");
+  Table sets = open_table(*env, "sets", TableFlags::kDupFixed);
+  std::uint64_t seed = 12345;
+  const auto next = [&] { return seed = seed * 6364136223846793005ULL + 1442695040888963407ULL, seed >> 33; };
+  std::vector<ReadTxn> held;  // readers keep freed pages from reuse, as a query beside an import does
+  std::uint64_t checked = 0;
+  for (int round = 0; round < 120; ++round) {
+    REQUIRE(env->write([&](WriteTxn& w) {
+      for (int i = 0; i < 40; ++i) {
+        const std::uint64_t k = next() % 400, op = next() % 10;
+        if (op < 4) MOCAPDB_RETURN_IF_ERROR(w.put(rows, encode_u64(k), std::string(20 + next() % 300, 'r')));
+        else if (op < 6) MOCAPDB_RETURN_IF_ERROR(w.put(big, encode_u64(k % 60), std::string(3000 + next() % 30000, 'b')));
+        else if (op < 8) MOCAPDB_RETURN_IF_ERROR(w.put(sets, encode_u64(k % 30), encode_u64(next() % 5000)));
+        else {
+          Status d = w.del(op == 8 ? rows : big, encode_u64(op == 8 ? k : k % 60));
+          if (!d.ok() && !d.IsNotFound()) return d;
+        }
+      }
+      if (round % 17 == 16) MOCAPDB_RETURN_IF_ERROR(w.clear(sets));
+      return Status::OK();
+    }).ok());
+    if (round % 5 == 0) {
+      auto r = env->begin_read();
+      REQUIRE(r.ok());
+      held.push_back(std::move(r).value());
+    }
+    if (held.size() > 3) held.erase(held.begin());
+    auto txn = env->begin_read();
+    REQUIRE(txn.ok());
+    PageCheck all;
+    REQUIRE(txn->check_pages("", true, all).ok());
+    CHECK_MESSAGE(all.problems.empty(), "round " << round << ": " << (all.problems.empty() ? "" : all.problems[0]));
+    CHECK(all.pages_accounted);
+    CHECK(all.unowned_pages == 0);
+    PageCheck free_list;
+    bool found = false;
+    REQUIRE(txn->check_free_list(free_list, found).ok());
+    CHECK(found);
+    CHECK_MESSAGE(free_list.problems.empty(), (free_list.problems.empty() ? "" : free_list.problems[0]));
+    checked += all.pages;
+  }
+  MESSAGE("pages checked over 120 snapshots: " << checked);
+}
+
+TEST_CASE("a page of two owners or of none is found: a run lengthened, a live page listed as free, an entry dropped") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  REQUIRE(write_everything(file).ok());  // a second generation: the free list holds pages
+  const std::string image = read_all(file);
+  REQUIRE(whole_check(file).problems.empty());
+  auto damaged = dir / "damaged";
+  const auto install = [&](const std::string& copy) {
+    write_all(damaged, copy);
+    std::filesystem::remove(damaged.string() + "-lock");
+  };
+  // A write refused before it changes anything; reads go on.
+  const auto write_refused = [&](const std::string& copy, const std::string& expect) {
+    install(copy);
+    std::string err;
+    read_everything(damaged, &err);
+    CHECK_MESSAGE(err.empty(), err);
+    std::filesystem::remove(damaged.string() + "-lock");
+    const Status s = write_everything(damaged);
+    CHECK(s.code() == Status::Code::kCorruption);
+    CHECK_MESSAGE(s.ToString().find(expect) != std::string::npos, s.ToString());
+    CHECK(read_all(damaged) == copy);
+  };
+  SUBCASE("an overflow run made one page longer, over the page after it") {
+    // The run of the value write_everything replaces (`big` 3: 9000 bytes of 'b', 3 pages).
+    std::size_t off = 0;
+    for (std::size_t o = 2 * 4096; o + 4 * 4096 <= image.size() && off == 0; o += 4096)
+      if (at<std::uint64_t>(image, o) == o / 4096 && at<std::uint16_t>(image, o + 10) == 0x04 &&
+          at<std::uint32_t>(image, o + 12) == 3 && image.compare(o + 16, 9000, std::string(9000, 'b')) == 0)
+        off = o;
+    REQUIRE_MESSAGE(off != 0, "the run of big/3 is not followed by a page of the file");
+    std::string copy = image;
+    const std::uint32_t longer = 4;
+    std::memcpy(copy.data() + off + 12, &longer, 4);
+    install(copy);
+    // The page after it is some tree's, some run's or the free list's: owned twice now.
+    const auto problems = whole_check(damaged).problems;
+    REQUIRE_FALSE(problems.empty());
+    CHECK_MESSAGE((problems[0].find("is used elsewhere too") != std::string::npos ||
+                   problems[0].find("reached twice") != std::string::npos ||
+                   problems[0].find("as free, which is in use") != std::string::npos),
+                  problems[0]);
+    // LMDB would free that page with the value it replaces: the write refuses.
+    write_refused(copy, "page " + std::to_string(off / 4096 + 3) + ": past the value of the overflow run");
+  }
+  SUBCASE("a free-list entry naming a live page (the catalog's root)") {
+    const std::uint64_t free_root = newest_meta(image, 80), catalog_root = newest_meta(image, 128);
+    REQUIRE(free_root != ~std::uint64_t{0});
+    const std::size_t leaf = free_root * 4096;
+    REQUIRE(at<std::uint16_t>(image, leaf + 10) == 0x02);  // one leaf: a few records
+    const std::size_t node = leaf + at<std::uint16_t>(image, leaf + 16);
+    REQUIRE(at<std::uint16_t>(image, node + 4) == 0);  // the record inline
+    const std::size_t record = node + 8 + at<std::uint16_t>(image, node + 6);
+    REQUIRE(at<std::uint64_t>(image, record) >= 1);
+    std::string copy = image;
+    std::memcpy(copy.data() + record + 8, &catalog_root, 8);
+    install(copy);
+    const auto problems = whole_check(damaged).problems;
+    REQUIRE_FALSE(problems.empty());
+    CHECK_MESSAGE(problems[0].find("lists page " + std::to_string(catalog_root) + " as free, which is in use") !=
+                      std::string::npos,
+                  problems[0]);
+    // LMDB would hand the catalog's root out as a new page: the write refuses when it begins.
+    write_refused(copy, "as free, which is in use");
+  }
+  SUBCASE("a free-list entry dropped (its count one less): a page nothing owns") {
+    const std::uint64_t free_root = newest_meta(image, 80);
+    const std::size_t leaf = free_root * 4096;
+    REQUIRE(at<std::uint16_t>(image, leaf + 10) == 0x02);
+    const std::size_t node = leaf + at<std::uint16_t>(image, leaf + 16);
+    REQUIRE(at<std::uint16_t>(image, node + 4) == 0);
+    const std::size_t record = node + 8 + at<std::uint16_t>(image, node + 6);
+    const std::uint64_t count = at<std::uint64_t>(image, record);
+    REQUIRE(count >= 1);
+    const std::uint64_t dropped = at<std::uint64_t>(image, record + 8 * count);  // the last listed page
+    std::string copy = image;
+    const std::uint64_t fewer = count - 1;
+    std::memcpy(copy.data() + record, &fewer, 8);
+    install(copy);
+    const PageCheck c = whole_check(damaged);
+    REQUIRE(c.problems.size() == 1);
+    CHECK(c.pages_accounted);
+    CHECK(c.unowned_pages == 1);
+    CHECK_MESSAGE(c.problems[0].find("1 of its pages up to page") != std::string::npos, c.problems[0]);
+    CHECK_MESSAGE(c.problems[0].find("the first: page " + std::to_string(dropped)) != std::string::npos, c.problems[0]);
+  }
+}
