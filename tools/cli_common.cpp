@@ -113,6 +113,7 @@ json to_json(const ClipInfo& c) {
   // rate; null when the embedding predates it.
   j["trim_begin"] = c.trim_begin == kUnknownTrimBegin ? json(nullptr) : json(c.trim_begin);
   j["residual"] = c.residual_mean;
+  if (!c.embedding_problem.empty()) j["embedding_problem"] = c.embedding_problem;  // only when listed from a damaged state
   return j;
 }
 

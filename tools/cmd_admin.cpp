@@ -48,13 +48,23 @@ void print_clip_line(const ClipInfo& c) {
 void cmd_ls(const AdminArgs& a) {
   auto db = open_or_fail(a.db, read_only_options());
   auto clips = take(db->clips(parse_tags(a.tags)), "ls");
+  std::size_t damaged = 0;
+  const ClipInfo* first_damaged = nullptr;
   for (const auto& c : clips) {
+    if (!c.embedding_problem.empty() && damaged++ == 0) first_damaged = &c;
     if (a.json_out)
       std::cout << text(to_json(c)) << "\n";
     else
       print_clip_line(c);
   }
   if (!a.json_out) std::printf("%zu clips\n", clips.size());
+  // Listed from the clip records (the search state cannot load): a clip
+  // whose embedding is damaged shows as not embedded; say so (the exit
+  // code stays 0, as show's: verify is the check).
+  if (damaged > 0)
+    std::cerr << "ls: " << damaged << " clip(s) listed with a damaged embedding record, shown as not embedded (the "
+              << "first: " << first_damaged->embedding_problem
+              << ")\n  (`mocapdb build --retrain` re-embeds them; `mocapdb verify` lists every damaged record)\n";
 }
 
 struct MapArgs {
@@ -131,6 +141,9 @@ void cmd_show(const AdminArgs& a) {
       j["mapped_joints"] = by_canonical;
     }
     std::cout << text(j, a.json_out ? -1 : 2) << "\n";
+    if (!c.embedding_problem.empty())
+      std::cerr << "show " << id << ": its embedding record is damaged (" << c.embedding_problem
+                << "): shown as not embedded (`mocapdb build --retrain` re-embeds it)\n";
   }
 }
 

@@ -386,9 +386,16 @@ Status read_clip_record(const storage::ReadTxn& txn, const Tables& t, std::uint3
   out = std::move(info).value();
   if (model_version == 0) return Status::OK();
   auto e = txn.get(t.embeddings, encode_u64(id));
-  if (!e.ok()) return Status::OK();
+  if (!e.ok()) {
+    if (!e.status().IsNotFound()) out.embedding_problem = e.status().WithContext("embeddings/" + std::to_string(id)).ToString();
+    return Status::OK();
+  }
   auto head = peek_embedding(*e, "embeddings/" + std::to_string(id));
-  if (!head.ok() || head->model_version != model_version) return Status::OK();
+  if (!head.ok()) {
+    out.embedding_problem = head.status().ToString();
+    return Status::OK();
+  }
+  if (head->model_version != model_version) return Status::OK();
   out.model_version = head->model_version;
   out.embedded_frames = head->frames;
   out.residual_mean = head->residual_mean;

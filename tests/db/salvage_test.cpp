@@ -445,9 +445,28 @@ TEST_CASE("a damaged embedding or index record leaves the clips listed (from the
   CHECK_FALSE(st->tag_counts.empty());
   auto six = db->clip(6);
   REQUIRE(six.ok());
-  CHECK(six->model_version == 0);  // its embedding's fields unknown
+  CHECK(six->model_version == 0);  // its embedding's fields unknown, and said to be
+  CHECK_MESSAGE(six->embedding_problem.find("embeddings/6") != std::string::npos, six->embedding_problem);
   CHECK(clips.at(6).rfind("6|" + six->name + "|", 0) == 0);  // the record itself as stored
   auto two = db->clip(2);
   REQUIRE(two.ok());
   CHECK(render(*two) == clips.at(2));
+  CHECK(two->embedding_problem.empty());
+  auto all = db->clips({});
+  REQUIRE(all.ok());
+  for (const auto& c : *all) CHECK_MESSAGE(c.embedding_problem.empty() == (c.id != 6), "clip " << c.id);
+  if (!std::filesystem::exists(cli_binary())) return;  // the tool is not built in this tree
+  // The CLI lists and shows every clip and names the damaged one on stderr (exit 0, as for a damaged motion).
+  db.reset();
+  std::string out, err;
+  CHECK(run_cli(dir.path(), {"ls", source.string()}, out, &err) == 0);
+  CHECK(out.find(std::to_string(clips.size()) + " clips") != std::string::npos);
+  CHECK_MESSAGE(err.find("1 clip(s) listed with a damaged embedding record") != std::string::npos, err);
+  CHECK(run_cli(dir.path(), {"ls", source.string(), "--json"}, out, &err) == 0);
+  CHECK(out.find("\"embedding_problem\"") != std::string::npos);
+  CHECK(run_cli(dir.path(), {"show", source.string(), "6", "2"}, out, &err) == 0);
+  CHECK(out.find("\"id\": 2") != std::string::npos);  // the clip after the damaged one shown too
+  CHECK(err.find("show 6: its embedding record is damaged") != std::string::npos);
+  CHECK(run_cli(dir.path(), {"show", source.string(), "2"}, out, &err) == 0);
+  CHECK(err.find("damaged") == std::string::npos);
 }

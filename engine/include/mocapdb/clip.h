@@ -42,6 +42,10 @@ struct ClipInfo {
   // start counting. kUnknownTrimBegin for embeddings written before it was
   // stored (any `build` rewrites them) and for clips without one.
   std::uint32_t trim_begin = kUnknownTrimBegin;
+  // Set only when the clip was listed from its record alone (the search
+  // state could not load) and its embedding record is there but cannot be
+  // read: the embedding fields above are then unknown, not absent.
+  std::string embedding_problem;
 };
 
 // The canonical skeleton's joints: "root", "chest", "neck", "head",
