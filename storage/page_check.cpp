@@ -76,13 +76,13 @@ class Walker {
     if (root == kNoRoot) return;
     ordered_keys_ = ordered_keys;
     page_lists_ = !ordered_keys;  // the free list: each value a count and that many page numbers
-    std::string last_key;
+    std::string_view last_key;  // into the map, which outlives the walk
     bool have_last = false;
     page(root, what, 0, overflow_headers, last_key, have_last, /*descend=*/true, /*leaf2_width=*/0);
   }
   // One page's header and nodes, its children not visited (a catalog leaf).
   void single_page(std::uint64_t pgno, const std::string& what) {
-    std::string last_key;
+    std::string_view last_key;  // into the map, which outlives the walk
     bool have_last = false;
     page(pgno, what, 0, false, last_key, have_last, /*descend=*/false, /*leaf2_width=*/0);
   }
@@ -117,7 +117,7 @@ class Walker {
     std::uint64_t pgno = root;
     for (int depth = 0; pgno != kNoRoot; ++depth) {
       const std::size_t before = out_->problems.size();
-      std::string last_key;
+      std::string_view last_key;  // into the map, which outlives the walk
       bool have_last = false;
       page(pgno, what, depth, false, last_key, have_last, /*descend=*/false, /*leaf2_width=*/0);
       if (out_->problems.size() != before) return;
@@ -173,7 +173,7 @@ class Walker {
   // leaf2_width: the value size of a DUPFIXED sub-tree (its MDB_db md_pad,
   // which LMDB reads its packed leaves with); 0 elsewhere, where packed
   // leaves have no place.
-  void page(std::uint64_t pgno, const std::string& what, int depth, bool overflow_headers, std::string& last_key,
+  void page(std::uint64_t pgno, const std::string& what, int depth, bool overflow_headers, std::string_view& last_key,
             bool& have_last, bool descend, std::size_t leaf2_width) {
     if (depth > kMaxDepth) return problem(what, pgno, "tree deeper than " + std::to_string(kMaxDepth));
     if (!page_in_file(pgno)) return problem(what, pgno, "beyond the file's last page " + std::to_string(last_));
@@ -205,7 +205,7 @@ class Walker {
   }
 
   bool nodes(const unsigned char* p, const unsigned char* end, std::uint16_t flags, std::uint64_t pgno,
-             const std::string& what, bool sub, bool overflow_headers, std::string& last_key, bool& have_last,
+             const std::string& what, bool sub, bool overflow_headers, std::string_view& last_key, bool& have_last,
              std::vector<std::uint64_t>& children, int depth, bool descend) {
     const std::size_t size = static_cast<std::size_t>(end - p);
     const std::uint16_t lower = load<std::uint16_t>(p + 12), upper = load<std::uint16_t>(p + 14);
@@ -313,7 +313,7 @@ class Walker {
         const std::uint64_t root = load<std::uint64_t>(data + kDbRoot);
         if (!(nflags & kDupData) && tables_ != nullptr) tables_->emplace_back(std::string(k), root);
         if ((nflags & kDupData) && descend && root != kNoRoot) {
-          std::string values_last;
+          std::string_view values_last;
           bool values_have = false;
           const std::uint32_t width = load<std::uint32_t>(data);  // md_pad: the values' size, if fixed
           page(root, what, depth + 1, overflow_headers, values_last, values_have, true, width);
@@ -326,7 +326,7 @@ class Walker {
           problem(what, pgno, where + "node " + std::to_string(i) + " holds no valid sub-page");
           return false;
         }
-        std::string values_last;
+        std::string_view values_last;
         bool values_have = false;
         std::vector<std::uint64_t> none;
         if (!nodes(data, data + dsize, sflags & ~kSubPage, pgno, what, true, overflow_headers, values_last,
@@ -363,14 +363,14 @@ class Walker {
     return true;
   }
 
-  bool ordered(std::string_view key, const std::string& what, std::uint64_t pgno, std::string& last_key,
+  bool ordered(std::string_view key, const std::string& what, std::uint64_t pgno, std::string_view& last_key,
                bool& have_last) {
     if (!ordered_keys_) return true;
     if (have_last && compare_keys(last_key, key) >= 0) {
       problem(what, pgno, "keys out of order (a key repeats, or sorts before the one before it)");
       return false;
     }
-    last_key.assign(key);
+    last_key = key;
     have_last = true;
     return true;
   }
