@@ -13,6 +13,7 @@
 #include <set>
 
 #include "storage/lmdb_status.h"
+#include "storage/txn.h"
 
 namespace mocapdb::storage {
 
@@ -85,6 +86,13 @@ Result<MDB_env*> open_lmdb(const std::filesystem::path& file, const EnvOptions& 
   if (rc == 0) rc = mdb_env_set_maxreaders(env, o.max_readers);
   // An existing file keeps its recorded map size (LMDB reads it when none is set).
   if (rc == 0 && !exists) rc = mdb_env_set_mapsize(env, round_up_to_page(o.initial_map_size));
+  if (rc == 0 && exists) {
+    Status meta = check_meta_pages(file);
+    if (!meta.ok()) {
+      mdb_env_close(env);
+      return meta;
+    }
+  }
   if (rc == 0) rc = mdb_env_open(env, file.c_str(), env_flags(o), 0664);
   if (rc != 0) {
     mdb_env_close(env);

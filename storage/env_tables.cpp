@@ -317,8 +317,10 @@ Status Environment::copy_compact(const std::filesystem::path& dest) const {
   {
     auto txn = begin_read();
     if (!txn.ok()) return txn.status();
+    // With the overflow headers: the copy needs every page accounted for
+    // (LMDB's own count fails it with a bare MDB_INCOMPATIBLE otherwise).
     PageCheck check;
-    MOCAPDB_RETURN_IF_ERROR(txn->check_pages("", false, check));
+    MOCAPDB_RETURN_IF_ERROR(txn->check_pages("", true, check));
     if (!check.problems.empty())
       return Status::Corruption("compacting copy refused: " + check.problems.front());
     if (!check.write_hazards.empty())  // the copy would carry them (LMDB copies the flags)

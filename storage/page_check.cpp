@@ -13,17 +13,21 @@
 // or a run lengthened over one is found; a whole-file walk also finds pages
 // nothing owns. What it cannot see: a value's bytes (the engine's seals
 // cover those) and damage that leaves every bound and owner plausible.
+#include <fcntl.h>
 #include <lmdb.h>
 #include <sys/mman.h>
 #include <sys/stat.h>
 #include <sys/sysmacros.h>
+#include <unistd.h>
 
 #include <atomic>
 #include <cerrno>
+#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <set>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "storage/env.h"
@@ -47,7 +51,6 @@ constexpr std::uint16_t kBigData = 0x01, kSubData = 0x02, kDupData = 0x04;
 constexpr std::uint64_t kNoRoot = ~std::uint64_t{0};
 constexpr int kMaxDepth = 64;
 constexpr std::size_t kMaxProblems = 20;
-
 template <typename T>
 T load(const unsigned char* p) {
   T v;
@@ -55,8 +58,29 @@ T load(const unsigned char* p) {
   return v;
 }
 
+std::uint16_t load_u16_at(const unsigned char* p, std::size_t off) { return load<std::uint16_t>(p + off); }
+
 unsigned int major_of(dev_t d) { return major(d); }
 unsigned int minor_of(dev_t d) { return minor(d); }
+
+constexpr std::uint16_t kDupSortFlag = 0x04;  // MDB_DUPSORT in an MDB_db's md_flags
+
+// What a tree holds, which decides the node flags LMDB accepts in it: a
+// node marked as duplicates in a table without them sends LMDB's cursor
+// through a sub-cursor it never made (a crash, found by fuzz/pages_fuzz).
+enum class Kind { kTable, kDupTable, kCatalog, kFreeList };
+
+Kind kind_of_record(const unsigned char* rec) {
+  return (load_u16_at(rec, 4) & kDupSortFlag) ? Kind::kDupTable : Kind::kTable;
+}
+
+// A table found in a catalog walk.
+struct FoundTable {
+  std::string name;
+  std::uint64_t root;
+  Kind kind;
+};
+
 
 int compare_keys(std::string_view a, std::string_view b) {  // LMDB's default order (memcmp, then length)
   const int c = std::memcmp(a.data(), b.data(), std::min(a.size(), b.size()));
@@ -66,22 +90,30 @@ int compare_keys(std::string_view a, std::string_view b) {  // LMDB's default or
 
 class Walker {
  public:
-  Walker(const unsigned char* map, std::uint64_t page_size, std::uint64_t last_page, PageCheck& out)
-      : map_(map), psize_(page_size), last_(last_page), out_(&out), used_((last_page + 64) / 64, 0) {}
+  // owners: claim every page in a bitmap (not for a lookup's path, which
+  // depth bounds, and whose callers would pay the bitmap per key).
+  Walker(const unsigned char* map, std::uint64_t page_size, std::uint64_t last_page, PageCheck& out, bool owners = true)
+      : map_(map), psize_(page_size), last_(last_page), out_(&out), owners_(owners) {
+    if (owners_) used_.assign((last_page + 64) / 64, 0);
+  }
 
   // The tree rooted at `root`, named `what` in problems. ordered_keys:
   // LMDB's default key order holds (every engine table; not the free
   // list's integer keys).
-  void tree(std::uint64_t root, const std::string& what, bool overflow_headers, bool ordered_keys = true) {
+  void tree(std::uint64_t root, const std::string& what, bool overflow_headers, Kind kind) {
     if (root == kNoRoot) return;
-    ordered_keys_ = ordered_keys;
-    page_lists_ = !ordered_keys;  // the free list: each value a count and that many page numbers
+    kind_ = kind;
+    ordered_keys_ = kind != Kind::kFreeList;  // the free list's keys are native integers
+    page_lists_ = kind == Kind::kFreeList;    // the free list: each value a count and that many page numbers
     std::string_view last_key;  // into the map, which outlives the walk
     bool have_last = false;
     page(root, what, 0, overflow_headers, last_key, have_last, /*descend=*/true, /*leaf2_width=*/0);
   }
   // One page's header and nodes, its children not visited (a catalog leaf).
   void single_page(std::uint64_t pgno, const std::string& what) {
+    kind_ = Kind::kCatalog;
+    ordered_keys_ = true;
+    page_lists_ = false;
     std::string_view last_key;  // into the map, which outlives the walk
     bool have_last = false;
     page(pgno, what, 0, false, last_key, have_last, /*descend=*/false, /*leaf2_width=*/0);
@@ -91,7 +123,10 @@ class Walker {
     return pgno / 64 < used_.size() && (used_[pgno / 64] >> (pgno % 64) & 1) != 0;
   }
   // The tables a catalog walk passes (name, root), from here on.
-  void collect_tables(std::vector<std::pair<std::string, std::uint64_t>>* tables) { tables_ = tables; }
+  void collect_tables(std::vector<FoundTable>* tables) { tables_ = tables; }
+  std::vector<std::uint64_t> take_claims() { return std::move(used_); }
+  // The highest page claimed by a tree or a run (free-list entries aside: they are bounded on their own).
+  std::uint64_t highest_in_use() const { return highest_; }
   // Problems found from here on go to `out` (the pages claimed so far stay claimed).
   void report_to(PageCheck& out) { out_ = &out; }
   // Pages 2..last not claimed in this walk, and the first of them.
@@ -106,14 +141,17 @@ class Walker {
   // The last page a free-list record may name (default: the file's last).
   void listed_pages_up_to(std::uint64_t last) {
     listed_last_ = last;
-    if (used_.size() < (last + 64) / 64) used_.resize((last + 64) / 64, 0);
+    if (owners_ && used_.size() < (last + 64) / 64) used_.resize((last + 64) / 64, 0);
   }
 
   // The pages a lookup of `key` passes from `root` down to its leaf, each
   // checked whole (header and nodes; sub-trees not entered) before the
   // next is chosen as LMDB's search chooses it: the last branch node whose
   // key is <= `key` (node 0 standing for every smaller key).
-  void path(std::uint64_t root, std::string_view key, const std::string& what) {
+  void path(std::uint64_t root, std::string_view key, const std::string& what, Kind kind) {
+    kind_ = kind;
+    ordered_keys_ = true;
+    page_lists_ = false;
     std::uint64_t pgno = root;
     for (int depth = 0; pgno != kNoRoot; ++depth) {
       const std::size_t before = out_->problems.size();
@@ -151,6 +189,7 @@ class Walker {
   // over its neighbour's pages, a live page also listed as free).
   // REQUIRES: pgno <= the last page a free-list record may name.
   bool claim(std::uint64_t pgno) {
+    if (!owners_) return true;
     std::uint64_t& word = used_[pgno / 64];
     const std::uint64_t bit = std::uint64_t{1} << (pgno % 64);
     if (word & bit) return false;
@@ -158,6 +197,7 @@ class Walker {
     return true;
   }
   bool claim_run(std::uint64_t first, std::uint64_t pages, const std::string& what, std::uint64_t named_by) {
+    if (pages > 0) highest_ = std::max(highest_, first + pages - 1);
     for (std::uint64_t i = 0; i < pages; ++i)
       if (!claim(first + i)) {
         problem(what, first + i,
@@ -178,6 +218,7 @@ class Walker {
     if (depth > kMaxDepth) return problem(what, pgno, "tree deeper than " + std::to_string(kMaxDepth));
     if (!page_in_file(pgno)) return problem(what, pgno, "beyond the file's last page " + std::to_string(last_));
     if (!claim(pgno)) return problem(what, pgno, "reached twice (a loop, a page shared, or a live page listed as free)");
+    highest_ = std::max(highest_, pgno);
     ++out_->pages;
     const unsigned char* p = map_ + pgno * psize_;
     if (load<std::uint64_t>(p) != pgno)
@@ -265,6 +306,7 @@ class Walker {
         continue;
       }
       if (!ordered(k, what, pgno, last_key, have_last)) return false;
+      if (!node_flags_fit(nflags, sub, what, pgno, i)) return false;
       const std::uint64_t dsize = lo | (std::uint64_t{hi} << 16);
       const unsigned char* data = key + ksize;
       if (nflags & kBigData) {
@@ -311,12 +353,15 @@ class Walker {
           return false;
         }
         const std::uint64_t root = load<std::uint64_t>(data + kDbRoot);
-        if (!(nflags & kDupData) && tables_ != nullptr) tables_->emplace_back(std::string(k), root);
+        if (!(nflags & kDupData) && tables_ != nullptr) tables_->push_back({std::string(k), root, kind_of_record(data)});
         if ((nflags & kDupData) && descend && root != kNoRoot) {
           std::string_view values_last;
           bool values_have = false;
           const std::uint32_t width = load<std::uint32_t>(data);  // md_pad: the values' size, if fixed
+          const bool outer = in_values_;
+          in_values_ = true;
           page(root, what, depth + 1, overflow_headers, values_last, values_have, true, width);
+          in_values_ = outer;
         }
         continue;
       }
@@ -335,6 +380,26 @@ class Walker {
       }
     }
     return true;
+  }
+
+  // The flags a node of this tree may carry: none among a key's values
+  // (sub-page or sub-tree), a value on overflow pages in a table or the free
+  // list, a key's values (inline or as a tree) in a table with duplicates,
+  // a table's record in the catalog.
+  bool node_flags_fit(std::uint16_t nflags, bool sub, const std::string& what, std::uint64_t pgno, std::size_t i) {
+    const std::uint16_t marks = nflags & (kBigData | kSubData | kDupData);
+    bool fits = true;
+    if (sub || in_values_) fits = marks == 0;
+    else if (kind_ == Kind::kTable || kind_ == Kind::kFreeList) fits = (marks & ~kBigData) == 0;
+    else if (kind_ == Kind::kDupTable) fits = (marks & kBigData) == 0 && (marks == 0 || (marks & kDupData));
+    else fits = marks == kSubData;  // the catalog
+    if (!fits)
+      problem(what, pgno, "node " + std::to_string(i) + "'s flags " + std::to_string(nflags) + " do not belong in " +
+                              (sub || in_values_ ? "a key's values"
+                               : kind_ == Kind::kDupTable ? "a table with duplicate values"
+                               : kind_ == Kind::kCatalog  ? "the table catalog"
+                                                          : "a table without duplicate values"));
+    return fits;
   }
 
   // A free-list record: a count, then that many page numbers of the file
@@ -356,7 +421,7 @@ class Walker {
       }
       if (!claim(listed)) {
         problem(what, pgno, "node " + std::to_string(node) + " lists page " + std::to_string(listed) +
-                                " as free, which is in use or listed before");
+                                " as free, which a tree, a run or another entry also claims (in use, listed twice, or a damaged tree points there)");
         return false;
       }
     }
@@ -378,8 +443,12 @@ class Walker {
   const unsigned char* map_;
   std::uint64_t psize_, last_;
   PageCheck* out_;  // where problems go (report_to)
-  std::vector<std::pair<std::string, std::uint64_t>>* tables_ = nullptr;
-  std::vector<std::uint64_t> used_;  // a bit per page: claimed in this walk
+  std::vector<FoundTable>* tables_ = nullptr;
+  bool owners_ = true;
+  std::vector<std::uint64_t> used_;  // a bit per page: claimed in this walk (owners_)
+  std::uint64_t highest_ = 0;
+  Kind kind_ = Kind::kTable;
+  bool in_values_ = false;  // inside a key's values tree
   bool ordered_keys_ = true;
   bool page_lists_ = false;
   std::uint64_t listed_last_ = last_;
@@ -478,50 +547,80 @@ bool view_map_from(MDB_env* env, const unsigned char* inside, MapView& v) {
 // Also the snapshot's last page number (mm_last_pg): the free list may
 // name pages up to it that were never written (loose pages, a freed run
 // of the same transaction), past the end of the file.
-bool core_root(const MapView& v, std::uint64_t snapshot, int which, std::uint64_t& root, std::uint64_t& last_pg) {
+// The record must also match the transaction's own copy of it (LMDB's
+// mdb_stat of tree 0 or 1: depth, page counts, entries): a later commit
+// rewriting this meta page in place while it is read would pair this
+// snapshot's id with another's roots.
+bool core_root(const MapView& v, MDB_txn* txn, std::uint64_t snapshot, int which, std::uint64_t& root,
+               std::uint64_t& last_pg) {
+  MDB_stat st;
+  if (mdb_stat(txn, static_cast<MDB_dbi>(which), &st) != 0) return false;
   for (int m = 0; m < 2; ++m) {
     const unsigned char* meta = v.map + m * v.psize + kPageHeader;
-    if (load<std::uint32_t>(meta) == 0xBEEFC0DEu && load<std::uint64_t>(meta + 128) == snapshot) {
-      root = load<std::uint64_t>(meta + 24 + which * kDbRecord + kDbRoot);  // mm_dbs[which]
-      last_pg = load<std::uint64_t>(meta + 120);
-      return true;
-    }
+    if (load<std::uint32_t>(meta) != 0xBEEFC0DEu || load<std::uint64_t>(meta + 128) != snapshot) continue;
+    const unsigned char* rec = meta + 24 + which * kDbRecord;  // mm_dbs[which]
+    if (load<std::uint16_t>(rec + 6) != st.ms_depth || load<std::uint64_t>(rec + 8) != st.ms_branch_pages ||
+        load<std::uint64_t>(rec + 16) != st.ms_leaf_pages || load<std::uint64_t>(rec + 24) != st.ms_overflow_pages ||
+        load<std::uint64_t>(rec + 32) != st.ms_entries)
+      return false;
+    root = load<std::uint64_t>(rec + kDbRoot);
+    last_pg = load<std::uint64_t>(meta + 120);
+    return true;
   }
   return false;
 }
 
 // Walks core tree `which` with `walk` (whose claims it adds to); false
 // when this snapshot's meta page no longer says where the tree is.
-bool walk_core_tree(const MapView& v, std::uint64_t snapshot, int which, Walker& walk) {
+bool walk_core_tree(const MapView& v, MDB_txn* txn, std::uint64_t snapshot, int which, Walker& walk) {
   std::uint64_t root = kNoRoot, last_pg = 0;
-  if (v.file_pages < 3 || !core_root(v, snapshot, which, root, last_pg)) return false;
+  if (v.file_pages < 3 || !core_root(v, txn, snapshot, which, root, last_pg)) return false;
   // Pages a free-list record may name: up to the snapshot's last page, within the map.
   walk.listed_pages_up_to(std::min(last_pg, v.map_pages - 1));
-  // The free list's keys are native integers, not in memcmp order.
-  walk.tree(root, which == 0 ? "the free list" : "the table catalog", false, /*ordered_keys=*/which != 0);
+  walk.tree(root, which == 0 ? "the free list" : "the table catalog", false,
+            which == 0 ? Kind::kFreeList : Kind::kCatalog);
   return true;
+}
+
+// The snapshot's last page (mm_last_pg) within the map, or false as core_root.
+bool snapshot_last_page(const MapView& v, MDB_txn* txn, std::uint64_t snapshot, std::uint64_t& last) {
+  std::uint64_t root = kNoRoot;
+  if (!core_root(v, txn, snapshot, 0, root, last)) return false;
+  last = std::min(last, v.map_pages - 1);
+  return true;
+}
+
+// Every page a snapshot's trees use lies at or below its last page (LMDB
+// allocates past it): one above means a damaged pointer or meta page, and a
+// write would allocate over it.
+void check_in_use_bound(const Walker& walk, std::uint64_t last, PageCheck& out) {
+  if (walk.highest_in_use() > last && out.problems.size() < kMaxProblems)
+    out.problems.push_back("the file: page " + std::to_string(walk.highest_in_use()) +
+                           " is in use past the snapshot's last page " + std::to_string(last) +
+                           " (a damaged pointer or meta page; a write would allocate over it)");
 }
 
 // Claims the pages in use in `snapshot` (the catalog and every table it
 // names, read from the map; values by their lengths, not their runs'
 // headers). Problems go where `walk` reports them.
-void claim_in_use(const MapView& v, std::uint64_t snapshot, Walker& walk) {
-  std::vector<std::pair<std::string, std::uint64_t>> tables;
+bool claim_in_use(const MapView& v, MDB_txn* txn, std::uint64_t snapshot, Walker& walk) {
+  std::vector<FoundTable> tables;
   walk.collect_tables(&tables);
-  const bool catalog = walk_core_tree(v, snapshot, 1, walk) && walk.ok();  // a damaged catalog names no table to trust
+  const bool catalog = walk_core_tree(v, txn, snapshot, 1, walk) && walk.ok();  // a damaged catalog names no table to trust
   walk.collect_tables(nullptr);
-  if (!catalog) return;
-  for (const auto& [name, root] : tables) walk.tree(root, name, /*overflow_headers=*/false);
+  if (!catalog) return false;
+  for (const auto& t : tables) walk.tree(t.root, t.name, /*overflow_headers=*/false, t.kind);
+  return true;
 }
 
-Status check_core_tree(MDB_env* env, const Result<std::pair<const unsigned char*, std::uint64_t>>& region,
+Status check_core_tree(MDB_env* env, MDB_txn* txn, const Result<std::pair<const unsigned char*, std::uint64_t>>& region,
                        std::uint64_t snapshot, int which, PageCheck& out, bool& found) {
   found = false;
   MapView v;
   if (!view_map(env, region, v).ok()) return Status::OK();  // the map not located: nothing checked (found stays false)
   if (v.file_pages < 3) return Status::OK();
   Walker walk(v.map, v.psize, v.file_pages - 1, out);
-  found = walk_core_tree(v, snapshot, which, walk);
+  found = walk_core_tree(v, txn, snapshot, which, walk);
   return Status::OK();
 }
 
@@ -543,7 +642,106 @@ Result<const unsigned char*> table_record(MDB_txn* txn, MDB_dbi catalog, std::st
   return static_cast<const unsigned char*>(v.mv_data);
 }
 
+// One meta page's fields (MDB_meta after the page header).
+struct Meta {
+  std::uint16_t flags = 0;
+  std::uint32_t magic = 0, version = 0, psize = 0;
+  std::uint64_t mapsize = 0, free_root = 0, main_root = 0, last_pg = 0, txnid = 0;
+};
+constexpr std::size_t kMetaBytes = kPageHeader + 136;
+constexpr std::uint16_t kMetaFlag = 0x08;
+
+Meta parse_meta(const unsigned char* p) {
+  Meta m;
+  m.flags = load<std::uint16_t>(p + 10);
+  m.magic = load<std::uint32_t>(p + kPageHeader);
+  m.version = load<std::uint32_t>(p + kPageHeader + 4);
+  m.mapsize = load<std::uint64_t>(p + kPageHeader + 16);
+  m.psize = load<std::uint32_t>(p + kPageHeader + 24);  // mm_dbs[FREE_DBI].md_pad
+  m.free_root = load<std::uint64_t>(p + kPageHeader + 24 + kDbRoot);
+  m.main_root = load<std::uint64_t>(p + kPageHeader + 24 + kDbRecord + kDbRoot);
+  m.last_pg = load<std::uint64_t>(p + kPageHeader + 120);
+  m.txnid = load<std::uint64_t>(p + kPageHeader + 128);
+  return m;
+}
+
+// The two meta pages as LMDB 0.9 reads them (the second at the first's page
+// size), each checked for what LMDB trusts: the page size it maps the file
+// with, the roots and last page it reads and allocates from, and the
+// transaction id it picks the newer meta by (meta i holds the ids of
+// parity i, the two one apart: a flipped id would open the older snapshot
+// and lose the last commit without a word). Empty: the metas hold.
+std::string meta_problem(int fd, std::uint64_t file_size, Status& read_error) {
+  unsigned char buf[2][kMetaBytes];
+  Meta m[2];
+  std::uint64_t offset = 0;
+  for (int i = 0; i < 2; ++i) {
+    if (offset + kMetaBytes > file_size)
+      return "meta page " + std::to_string(i) + " lies past the file's end (" + std::to_string(file_size) + " bytes)";
+    if (::pread(fd, buf[i], kMetaBytes, static_cast<off_t>(offset)) != static_cast<ssize_t>(kMetaBytes)) {
+      read_error = Status::IOError(std::string("read the meta pages: ") + std::strerror(errno));
+      return {};
+    }
+    m[i] = parse_meta(buf[i]);
+    const std::string which = "meta page " + std::to_string(i);
+    if (!(m[i].flags & kMetaFlag) || m[i].magic != 0xBEEFC0DEu)
+      return "not an LMDB file (" + which + " lacks LMDB's mark)";
+    if (m[i].version != 1) return which + ": LMDB data version " + std::to_string(m[i].version) + ", not 1";
+    const std::uint32_t ps = m[i].psize;
+    if (ps < 512 || ps > 65536 || (ps & (ps - 1)) != 0)
+      return which + ": page size " + std::to_string(ps) + " is not a power of two in 512..65536";
+    if (i == 0) offset = ps;
+  }
+  const std::uint64_t ps = m[0].psize;
+  if (m[1].psize != ps)
+    return "the meta pages disagree on the page size (" + std::to_string(ps) + " and " + std::to_string(m[1].psize) + ")";
+  const std::uint64_t file_pages = file_size / ps;
+  for (int i = 0; i < 2; ++i) {
+    const std::string which = "meta page " + std::to_string(i);
+    if (m[i].last_pg < 1 || m[i].last_pg > (std::uint64_t{1} << 48))
+      return which + ": last page " + std::to_string(m[i].last_pg) + " is out of range";
+    for (const auto& [name, root] : {std::pair<const char*, std::uint64_t>{"free list", m[i].free_root},
+                                     std::pair<const char*, std::uint64_t>{"table catalog", m[i].main_root}}) {
+      if (root == kNoRoot) continue;
+      if (root < 2 || root > m[i].last_pg || root >= file_pages)
+        return which + ": the " + name + "'s root page " + std::to_string(root) + " is not a page of the file (" +
+               std::to_string(file_pages) + " pages, the snapshot's last " + std::to_string(m[i].last_pg) + ")";
+    }
+  }
+  const std::uint64_t t0 = m[0].txnid, t1 = m[1].txnid;
+  const bool fresh = t0 == 0 && t1 == 0;  // a new file: nothing committed
+  if (!fresh && (t0 % 2 != 0 || t1 % 2 != 1 || (t0 > t1 ? t0 - t1 : t1 - t0) != 1))
+    return "the meta pages' transaction ids " + std::to_string(t0) + " and " + std::to_string(t1) +
+           " are not two consecutive ones, even in meta page 0 (one is damaged: LMDB would open the wrong snapshot)";
+  return {};
+}
+
 }  // namespace
+
+Status check_meta_pages(const std::filesystem::path& file) {
+  const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return Status::OK();  // LMDB's open reports why
+  std::string problem;
+  Status read_error;
+  // A writer commits by rewriting one meta page in place: a read racing it
+  // may see a mix, so a problem must hold on three reads.
+  for (int attempt = 0; attempt < 3; ++attempt) {
+    struct stat st;
+    if (::fstat(fd, &st) != 0 || st.st_size == 0) {  // a new file: LMDB writes the metas
+      ::close(fd);
+      return Status::OK();
+    }
+    read_error = Status::OK();
+    problem = meta_problem(fd, static_cast<std::uint64_t>(st.st_size), read_error);
+    if (problem.empty() || !read_error.ok()) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  ::close(fd);
+  if (!read_error.ok()) return read_error.WithContext(file.string());
+  if (problem.empty()) return Status::OK();
+  if (problem.find("LMDB data version") != std::string::npos) return Status::NotSupported(file.string() + ": " + problem);
+  return Status::Corruption(file.string() + ": " + problem);
+}
 
 void hide_proc_maps_for_testing(bool hidden) { g_proc_maps_hidden.store(hidden); }
 
@@ -597,9 +795,11 @@ Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
   // (each table's check reports it); it only leaves pages unclaimed.
   PageCheck in_use;
   Walker walk(v.map, v.psize, v.file_pages - 1, in_use);
-  claim_in_use(v, base_snapshot(), walk);
+  const bool claimed = claim_in_use(v, state_->txn, base_snapshot(), walk);
   walk.report_to(out);
-  found = walk_core_tree(v, base_snapshot(), 0, walk);
+  found = walk_core_tree(v, state_->txn, base_snapshot(), 0, walk);
+  std::uint64_t last = 0;
+  if (found && claimed && snapshot_last_page(v, state_->txn, base_snapshot(), last)) check_in_use_bound(walk, last, out);
   return Status::OK();
 }
 
@@ -609,24 +809,39 @@ Status ReadTxn::check_longer_runs(const std::vector<std::pair<std::uint64_t, std
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
   MapView v;
   if (!view_map(env_->env_, env_->map_region(), v).ok() || v.file_pages < 3) return Status::OK();
-  PageCheck scratch;  // the trees' own damage is their checks' to report
-  Walker walk(v.map, v.psize, v.file_pages - 1, scratch);
-  claim_in_use(v, base_snapshot(), walk);
-  walk_core_tree(v, base_snapshot(), 0, walk);
-  for (const auto& [from, count] : runs)
+  // The base snapshot's owners, once per transaction (the base does not
+  // change under it): trees by value length, then the free list's entries
+  // (skipped once this transaction has taken records from it: LMDB's copy
+  // then differs from the meta page's, see core_root).
+  detail::TxnState& st = *state_;
+  if (!st.base_owners_ready) {
+    PageCheck scratch;  // the trees' own damage is their checks' to report
+    Walker walk(v.map, v.psize, v.file_pages - 1, scratch);
+    if (claim_in_use(v, st.txn, base_snapshot(), walk)) walk_core_tree(v, st.txn, base_snapshot(), 0, walk);
+    st.base_owners = walk.take_claims();
+    st.base_owners_ready = true;
+  }
+  const auto owned = [&](std::uint64_t pgno) {
+    return pgno / 64 < st.base_owners.size() && (st.base_owners[pgno / 64] >> (pgno % 64) & 1) != 0;
+  };
+  for (const auto& [from, count] : runs) {
+    // A run that is not the base's (its value's last page unclaimed there):
+    // this transaction's own copy, spilled to the file; LMDB's to manage.
+    if (from == 0 || !owned(from - 1)) continue;
     for (std::uint64_t pgno = from; pgno < from + count; ++pgno)
-      if (walk.claimed(pgno)) {
+      if (owned(pgno)) {
         out.problems.push_back(std::string(what) + ": page " + std::to_string(pgno) +
                                ": past the value of the overflow run before it, but in use or listed as free"
                                " (the run's length is damaged; LMDB would free the page with it)");
         return Status::OK();
       }
+  }
   return Status::OK();
 }
 
 Status ReadTxn::check_catalog(PageCheck& out, bool& found) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, env_->map_region(), base_snapshot(), 1, out, found);
+  return check_core_tree(env_->env_, state_->txn, env_->map_region(), base_snapshot(), 1, out, found);
 }
 
 
@@ -636,7 +851,7 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
   // snapshot's meta page may be rewritten by later commits, so the records
   // come from lookups, and the catalog leaf that holds each is checked.
   std::vector<std::pair<std::string, const unsigned char*>> records;
-  const auto record = [&](std::string_view name, const MDB_val& v) {
+  const auto record = [&](std::string_view name, const MDB_val& v) {  // a catalog entry
     if (v.mv_size != kDbRecord) {
       out.problems.push_back("the table catalog: " + std::string(name) + "'s tree record is " +
                              std::to_string(v.mv_size) + " bytes");
@@ -678,7 +893,7 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
   // list, each page claimed once (see Walker::claim), when this snapshot's
   // meta page still says where LMDB's own trees are.
   const bool whole = table.empty();
-  const bool catalog_walked = whole && walk_core_tree(view, base_snapshot(), 1, walk);
+  const bool catalog_walked = whole && walk_core_tree(view, state_->txn, base_snapshot(), 1, walk);
   std::set<std::uint64_t> catalog_leaves;
   for (const auto& [name, rec] : records) {
     if (!in_map(rec) || catalog_walked) continue;
@@ -686,21 +901,30 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
     if (catalog_leaves.insert(leaf).second) walk.single_page(leaf, "the table catalog");
   }
   if (!walk.ok()) return Status::OK();  // the catalog itself: no table can be trusted
-  for (const auto& [name, rec] : records) walk.tree(load<std::uint64_t>(rec + kDbRoot), name, overflow_headers);
+  for (const auto& [name, rec] : records)
+    walk.tree(load<std::uint64_t>(rec + kDbRoot), name, overflow_headers, kind_of_record(rec));
+  if (!whole || !catalog_walked) return Status::OK();
+  const std::size_t tree_problems = out.problems.size();
+  const bool free_walked = walk_core_tree(view, state_->txn, base_snapshot(), 0, walk);
+  std::uint64_t last_pg = 0;
+  if (!free_walked || !snapshot_last_page(view, state_->txn, base_snapshot(), last_pg)) return Status::OK();
+  check_in_use_bound(walk, last_pg, out);
   // LMDB accounts for every page up to the snapshot's last: in use, or
   // listed as free. One neither is a subtree or run cut off (a pointer
   // redirected, a run shortened): its records are lost or a stale copy is
   // read instead. Counted with the runs' own lengths (overflow headers).
-  if (whole && walk_core_tree(view, base_snapshot(), 0, walk) && catalog_walked && overflow_headers && walk.ok()) {
-    std::uint64_t root = kNoRoot, last_pg = 0, first = 0;
-    core_root(view, base_snapshot(), 0, root, last_pg);
+  if (overflow_headers && tree_problems == 0) {
+    std::uint64_t first = 0;
     out.unowned_pages = walk.unclaimed_up_to(last_pg, first);
     out.pages_accounted = true;
-    if (out.unowned_pages > 0)
+    if (out.unowned_pages > 0 && out.problems.size() < kMaxProblems)
       out.problems.push_back("the file: " + std::to_string(out.unowned_pages) + " of its pages up to page " +
                              std::to_string(last_pg) + " are neither in use nor listed as free (the first: page " +
                              std::to_string(first) + "; a pointer redirected or a run shortened)");
   }
+  // Found by ownership alone (the trees' own pages hold): every record is
+  // still readable, so verify goes on to check them.
+  out.ownership_only = tree_problems == 0 && !out.problems.empty();
   return Status::OK();
 }
 
@@ -716,8 +940,8 @@ Status ReadTxn::check_path(std::string_view table, std::string_view key, PageChe
     return Status::OK();
   }
   if (view.file_pages < 3) return Status::OK();
-  Walker walk(view.map, view.psize, view.file_pages - 1, out);
-  walk.path(load<std::uint64_t>(rec + kDbRoot), key, std::string(table));
+  Walker walk(view.map, view.psize, view.file_pages - 1, out, /*owners=*/false);
+  walk.path(load<std::uint64_t>(rec + kDbRoot), key, std::string(table), kind_of_record(rec));
   return Status::OK();
 }
 

@@ -15,6 +15,7 @@
 #include <memory>
 #include <string>
 #include <string_view>
+#include <filesystem>
 #include <vector>
 
 #include "mocapdb/status.h"
@@ -37,6 +38,9 @@ struct TxnState {
   std::vector<MDB_cursor*> cursors;  // open cursors, closed when the txn ends
   std::vector<unsigned int> checked_dbis;  // write txns: tables whose pages were checked
   bool wrote = false;                      // write txns: a put, del or clear succeeded (the commit makes a snapshot)
+  // write txns: the base snapshot's page owners (check_longer_runs), built once.
+  std::vector<std::uint64_t> base_owners;
+  bool base_owners_ready = false;
 };
 }  // namespace detail
 
@@ -57,7 +61,20 @@ struct PageCheck {
   // Overflow runs longer than their values (first page past the value,
   // count), when headers were read: LMDB frees them whole.
   std::vector<std::pair<std::uint64_t, std::uint64_t>> longer_runs;
+  // The whole-file check's problems all come from ownership (a page of two
+  // owners through the free list, pages nothing owns, a page past the
+  // snapshot's last): the trees themselves hold and their records can be read.
+  bool ownership_only = false;
 };
+
+// The file's two LMDB meta pages, read before LMDB opens it (LMDB 0.9 maps
+// the file with the newer one's page size and reads its roots unchecked: a
+// damaged meta page stopped the process inside mdb_env_open): LMDB's mark
+// and version, a page size both share, roots within the file and the
+// snapshot's last page, transaction ids of the right parity one apart.
+// Corruption naming the meta page (NotSupported for another data version);
+// OK for a missing or empty file (LMDB creates or reports it).
+Status check_meta_pages(const std::filesystem::path& file);
 
 // Test seam: the page check finds the map as on btrfs, where
 // /proc/self/maps does not name the file (from a catalog record instead).

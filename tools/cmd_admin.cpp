@@ -62,7 +62,7 @@ void cmd_ls(const AdminArgs& a) {
   // whose embedding is damaged shows as not embedded; say so (the exit
   // code stays 0, as show's: verify is the check).
   if (damaged > 0)
-    std::cerr << "ls: " << damaged << " clip(s) listed with a damaged embedding record, shown as not embedded (the "
+    std::cerr << "ls: " << damaged << " clip(s) listed whose embedding record cannot be read, shown as not embedded (the "
               << "first: " << first_damaged->embedding_problem
               << ")\n  (`mocapdb build --retrain` re-embeds them; `mocapdb verify` lists every damaged record)\n";
 }
@@ -142,7 +142,7 @@ void cmd_show(const AdminArgs& a) {
     }
     std::cout << text(j, a.json_out ? -1 : 2) << "\n";
     if (!c.embedding_problem.empty())
-      std::cerr << "show " << id << ": its embedding record is damaged (" << c.embedding_problem
+      std::cerr << "show " << id << ": its embedding record cannot be read (" << c.embedding_problem
                 << "): shown as not embedded (`mocapdb build --retrain` re-embeds it)\n";
   }
 }

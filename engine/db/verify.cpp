@@ -92,7 +92,11 @@ Result<VerifyReport> DatabaseImpl::verify() const {
   storage::PageCheck pages;
   MOCAPDB_RETURN_IF_ERROR(txn->check_pages("", true, pages));
   for (const auto& h : pages.write_hazards) ck.problem(h);  // damage a write would act on; records still readable
-  if (!pages.problems.empty()) {
+  if (!pages.problems.empty() && pages.ownership_only) {
+    // Pages of two owners through the free list, or of none: the trees
+    // hold, so the records are checked too (a write would act on it: writes refuse).
+    for (const auto& p : pages.problems) ck.problem(p);
+  } else if (!pages.problems.empty()) {
     for (const auto& p : pages.problems) ck.problem(p);
     ck.problem("records not checked: the pages above are damaged (`mocapdb salvage DB COPY` copies the intact clips)");
     return report;

@@ -461,12 +461,12 @@ TEST_CASE("a damaged embedding or index record leaves the clips listed (from the
   std::string out, err;
   CHECK(run_cli(dir.path(), {"ls", source.string()}, out, &err) == 0);
   CHECK(out.find(std::to_string(clips.size()) + " clips") != std::string::npos);
-  CHECK_MESSAGE(err.find("1 clip(s) listed with a damaged embedding record") != std::string::npos, err);
+  CHECK_MESSAGE(err.find("1 clip(s) listed whose embedding record cannot be read") != std::string::npos, err);
   CHECK(run_cli(dir.path(), {"ls", source.string(), "--json"}, out, &err) == 0);
   CHECK(out.find("\"embedding_problem\"") != std::string::npos);
   CHECK(run_cli(dir.path(), {"show", source.string(), "6", "2"}, out, &err) == 0);
   CHECK(out.find("\"id\": 2") != std::string::npos);  // the clip after the damaged one shown too
-  CHECK(err.find("show 6: its embedding record is damaged") != std::string::npos);
+  CHECK(err.find("show 6: its embedding record cannot be read") != std::string::npos);
   CHECK(run_cli(dir.path(), {"show", source.string(), "2"}, out, &err) == 0);
-  CHECK(err.find("damaged") == std::string::npos);
+  CHECK(err.find("cannot be read") == std::string::npos);
 }

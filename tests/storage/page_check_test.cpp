@@ -701,7 +701,7 @@ TEST_CASE("a page of two owners or of none is found: a run lengthened, a live pa
     REQUIRE_FALSE(problems.empty());
     CHECK_MESSAGE((problems[0].find("is used elsewhere too") != std::string::npos ||
                    problems[0].find("reached twice") != std::string::npos ||
-                   problems[0].find("as free, which is in use") != std::string::npos),
+                   problems[0].find("as free, which a tree") != std::string::npos),
                   problems[0]);
     // LMDB would free that page with the value it replaces: the write refuses.
     write_refused(copy, "page " + std::to_string(off / 4096 + 3) + ": past the value of the overflow run");
@@ -720,11 +720,11 @@ TEST_CASE("a page of two owners or of none is found: a run lengthened, a live pa
     install(copy);
     const auto problems = whole_check(damaged).problems;
     REQUIRE_FALSE(problems.empty());
-    CHECK_MESSAGE(problems[0].find("lists page " + std::to_string(catalog_root) + " as free, which is in use") !=
+    CHECK_MESSAGE(problems[0].find("lists page " + std::to_string(catalog_root) + " as free, which a tree") !=
                       std::string::npos,
                   problems[0]);
     // LMDB would hand the catalog's root out as a new page: the write refuses when it begins.
-    write_refused(copy, "as free, which is in use");
+    write_refused(copy, "as free, which a tree");
   }
   SUBCASE("a free-list entry dropped (its count one less): a page nothing owns") {
     const std::uint64_t free_root = newest_meta(image, 80);
@@ -747,4 +747,117 @@ TEST_CASE("a page of two owners or of none is found: a run lengthened, a live pa
     CHECK_MESSAGE(c.problems[0].find("1 of its pages up to page") != std::string::npos, c.problems[0]);
     CHECK_MESSAGE(c.problems[0].find("the first: page " + std::to_string(dropped)) != std::string::npos, c.problems[0]);
   }
+}
+
+TEST_CASE("node flags LMDB would follow into a sub-cursor it never made are refused (found by fuzz_pages)") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  const std::string image = read_all(file);
+  auto damaged = dir / "damaged";
+  int tried = 0;
+  for (const auto& p : tree_pages(image)) {
+    if ((p.flags & 0x23) != 0x02 || (p.lower - 16) / 2 <= 30) continue;  // a `rows` leaf: many small values
+    std::string copy = image;
+    const std::size_t node = p.pgno * 4096 + at<std::uint16_t>(image, p.pgno * 4096 + 16 + 2 * 3);
+    if (at<std::uint16_t>(image, node + 4) != 0) continue;
+    copy[node + 4] = 0x04;  // F_DUPDATA: "this key's values are a sub-page"
+    write_all(damaged, copy);
+    std::filesystem::remove(damaged.string() + "-lock");
+    std::string err;
+    const auto counts = read_everything(damaged, &err);  // in this process: a crash fails the suite
+    ++tried;
+    if (err.empty()) continue;  // a freed copy of a leaf: not read
+    CHECK_MESSAGE(err.find("do not belong in a table without duplicate values") != std::string::npos, err);
+    CHECK(counts.at("rows") == -1);
+    return;
+  }
+  FAIL("no live leaf found among " << tried);
+}
+
+TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, last page, transaction ids") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  // Generations until LMDB reuses freed pages for the roots (below the last page).
+  std::string image;
+  for (int generation = 0; generation < 8; ++generation) {
+    REQUIRE(write_everything(file).ok());
+    image = read_all(file);
+    const std::size_t m = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+    if (std::max(at<std::uint64_t>(image, m + 80), at<std::uint64_t>(image, m + 128)) < at<std::uint64_t>(image, m + 136))
+      break;
+  }
+  REQUIRE(check_meta_pages(file).ok());
+  auto damaged = dir / "damaged";
+  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+  const std::size_t older = 4096 - newest;
+  const auto open_with = [&](std::size_t off, std::uint64_t value, std::size_t width) {
+    std::string copy = image;
+    std::memcpy(copy.data() + off, &value, width);
+    write_all(damaged, copy);
+    std::filesystem::remove(damaged.string() + "-lock");
+    auto env = Environment::open(damaged, fast_options());  // in this process: a crash fails the suite
+    return env.ok() ? Status::OK() : env.status();
+  };
+  const auto refused = [&](const Status& s, const std::string& expect) {
+    CHECK(s.code() == Status::Code::kCorruption);
+    CHECK_MESSAGE(s.ToString().find(expect) != std::string::npos, s.ToString());
+  };
+  // The newer meta's page size (LMDB maps the file with it: it read past the file, SIGBUS).
+  refused(open_with(newest + 40, 4096 + (1u << 20), 4), "page size");
+  refused(open_with(newest + 40, 8192, 4), "disagree on the page size");
+  // A root past the file, or past the snapshot's last page.
+  refused(open_with(newest + 128, 1u << 30, 8), "table catalog's root page");
+  refused(open_with(newest + 80, at<std::uint64_t>(image, newest + 136) + 1, 8), "free list's root page");
+  // The older meta's id made the newest: LMDB would open the snapshot before the last commit.
+  refused(open_with(older + 144, at<std::uint64_t>(image, newest + 144) + 2, 8), "transaction ids");
+  refused(open_with(newest + 144, at<std::uint64_t>(image, newest + 144) ^ (1u << 20), 8), "transaction ids");
+  refused(open_with(newest + 16, 0x12345678, 4), "not an LMDB file");
+  {
+    const Status v = open_with(older + 20, 2, 4);
+    CHECK(v.code() == Status::Code::kNotSupported);
+  }
+  // The newest snapshot's last page lowered under pages it uses (roots still below it):
+  // LMDB would allocate the next pages over live ones. LMDB's reads refuse pages past it
+  // (MDB_PAGE_NOTFOUND); the write refuses before it allocates, nothing written.
+  {
+    std::string copy = image;
+    std::uint64_t roots = std::max(at<std::uint64_t>(image, newest + 80), at<std::uint64_t>(image, newest + 128));
+    const std::uint64_t last = at<std::uint64_t>(image, newest + 136);
+    REQUIRE(roots < last);
+    std::memcpy(copy.data() + newest + 136, &roots, 8);
+    write_all(damaged, copy);
+    std::filesystem::remove(damaged.string() + "-lock");
+    std::string err;
+    read_everything(damaged, &err);  // no crash; reads past the last page fail
+    std::filesystem::remove(damaged.string() + "-lock");
+    const Status s = write_everything(damaged);
+    CHECK(s.code() == Status::Code::kCorruption);
+    CHECK_MESSAGE((s.ToString().find("in use past the snapshot's last page") != std::string::npos ||
+                   s.ToString().find("not a page of the file (its last is " + std::to_string(roots) + ")") !=
+                       std::string::npos),
+                  s.ToString());
+    CHECK(read_all(damaged) == copy);
+    // The whole-file check names it.
+    {
+      auto env = open_env(damaged);
+      auto txn = env->begin_read();
+      REQUIRE(txn.ok());
+      PageCheck c;
+      REQUIRE(txn->check_pages("", true, c).ok());
+      REQUIRE_FALSE(c.problems.empty());
+    }
+  }
+  // Healthy files of every shape open: fresh, one commit, a compacted copy.
+  auto fresh = dir / "fresh";
+  { auto env = open_env(fresh); }
+  CHECK(check_meta_pages(fresh).ok());
+  { auto env = open_env(fresh); }
+  auto env = open_env(file);
+  REQUIRE(env->copy_compact(dir / "compact").ok());
+  CHECK(check_meta_pages(dir / "compact").ok());
+  EnvOptions ro = fast_options();
+  ro.read_only = true;
+  CHECK(Environment::open(dir / "compact", ro).ok());
 }
