@@ -11,7 +11,7 @@
 // there. The file is built once per process (3 tables: small values over
 // several leaves, values on overflow pages, a fixed-size duplicate set with
 // an inline sub-page and a sub-tree; two generations, so the free list holds
-// pages), ~40 pages of 4 KiB.
+// pages), ~55 pages of 4 KiB.
 #include <unistd.h>
 
 #include <cstddef>

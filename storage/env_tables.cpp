@@ -89,8 +89,13 @@ Result<Table> Environment::open_table_locked(const std::string& name, const Tabl
 
 Result<Table> Environment::open_table_once(const std::string& name, const TableFlags* wanted,
                                            bool create) {
-  detail::TxnState state;
+  auto shared = std::make_shared<detail::TxnState>();
+  detail::TxnState& state = *shared;
   MOCAPDB_RETURN_IF_ERROR(begin_raw(create, state));
+  // Creating writes the catalog and the free list at commit: checked first,
+  // as every write transaction's are (LMDB writes through a damaged page).
+  WriteTxn checks(this, shared);  // aborts the transaction if it is still open when this returns
+  if (create) MOCAPDB_RETURN_IF_ERROR(checked_core(checks));
   unsigned int open_flags = create ? MDB_CREATE | to_lmdb(*wanted) : 0;
   MDB_dbi dbi = 0;
   int rc = mdb_dbi_open(state.txn, name.c_str(), open_flags, &dbi);

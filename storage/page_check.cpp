@@ -68,10 +68,14 @@ constexpr std::uint16_t kDupSortFlag = 0x04;  // MDB_DUPSORT in an MDB_db's md_f
 // What a tree holds, which decides the node flags LMDB accepts in it: a
 // node marked as duplicates in a table without them sends LMDB's cursor
 // through a sub-cursor it never made (a crash, found by fuzz/pages_fuzz).
-enum class Kind { kTable, kDupTable, kCatalog, kFreeList };
+// kDupFixedTable: duplicates of one size (MDB_DUPFIXED), kept packed.
+enum class Kind { kTable, kDupTable, kDupFixedTable, kCatalog, kFreeList };
+constexpr std::uint16_t kDupFixedFlag = 0x10;  // MDB_DUPFIXED
 
 Kind kind_of_record(const unsigned char* rec) {
-  return (load_u16_at(rec, 4) & kDupSortFlag) ? Kind::kDupTable : Kind::kTable;
+  const std::uint16_t flags = load_u16_at(rec, 4);
+  if (!(flags & kDupSortFlag)) return Kind::kTable;
+  return (flags & kDupFixedFlag) ? Kind::kDupFixedTable : Kind::kDupTable;
 }
 
 // A table found in a catalog walk.
@@ -353,6 +357,7 @@ class Walker {
           return false;
         }
         const std::uint64_t root = load<std::uint64_t>(data + kDbRoot);
+        if ((nflags & kDupData) && !values_record_fits(data, what, pgno, i)) return false;
         if (!(nflags & kDupData) && tables_ != nullptr) tables_->push_back({std::string(k), root, kind_of_record(data)});
         if ((nflags & kDupData) && descend && root != kNoRoot) {
           std::string_view values_last;
@@ -367,7 +372,9 @@ class Walker {
       }
       if (nflags & kDupData) {  // a key's values inline, as a sub-page
         const std::uint16_t sflags = load<std::uint16_t>(data + 10) & ~kMemoryFlags;
-        if (dsize < kPageHeader || (sflags != (kLeaf | kSubPage) && sflags != (kLeaf | kLeaf2 | kSubPage))) {
+        // Packed (LEAF2) exactly in a table of fixed-size duplicates: LMDB reads the sub-page by the table's flags.
+        const std::uint16_t expected = kind_ == Kind::kDupFixedTable ? (kLeaf | kLeaf2 | kSubPage) : (kLeaf | kSubPage);
+        if (dsize < kPageHeader || sflags != expected) {
           problem(what, pgno, where + "node " + std::to_string(i) + " holds no valid sub-page");
           return false;
         }
@@ -382,6 +389,21 @@ class Walker {
     return true;
   }
 
+  // A key's values kept as a tree: LMDB's sub-cursor takes its flags from
+  // this record (one marked as duplicates again would need a sub-cursor of
+  // its own, which it lacks: a crash found by fuzz/pages_fuzz.cpp). Only key
+  // order flags, and packed values exactly when the table's are, of a size.
+  bool values_record_fits(const unsigned char* rec, const std::string& what, std::uint64_t pgno, std::size_t i) {
+    const std::uint16_t flags = load<std::uint16_t>(rec + 4);
+    const bool packed = (flags & kDupFixedFlag) != 0;
+    if ((flags & ~(kDupFixedFlag | 0x08 | 0x02)) == 0 && packed == (kind_ == Kind::kDupFixedTable) &&
+        (!packed || load<std::uint32_t>(rec) != 0))
+      return true;
+    problem(what, pgno, "node " + std::to_string(i) + "'s tree of values has flags " + std::to_string(flags) +
+                            " and value size " + std::to_string(load<std::uint32_t>(rec)) + ", not its table's kind");
+    return false;
+  }
+
   // The flags a node of this tree may carry: none among a key's values
   // (sub-page or sub-tree), a value on overflow pages in a table or the free
   // list, a key's values (inline or as a tree) in a table with duplicates,
@@ -391,12 +413,13 @@ class Walker {
     bool fits = true;
     if (sub || in_values_) fits = marks == 0;
     else if (kind_ == Kind::kTable || kind_ == Kind::kFreeList) fits = (marks & ~kBigData) == 0;
-    else if (kind_ == Kind::kDupTable) fits = (marks & kBigData) == 0 && (marks == 0 || (marks & kDupData));
+    else if (kind_ == Kind::kDupTable || kind_ == Kind::kDupFixedTable)
+      fits = (marks & kBigData) == 0 && (marks == 0 || (marks & kDupData));
     else fits = marks == kSubData;  // the catalog
     if (!fits)
       problem(what, pgno, "node " + std::to_string(i) + "'s flags " + std::to_string(nflags) + " do not belong in " +
                               (sub || in_values_ ? "a key's values"
-                               : kind_ == Kind::kDupTable ? "a table with duplicate values"
+                               : kind_ == Kind::kDupTable || kind_ == Kind::kDupFixedTable ? "a table with duplicate values"
                                : kind_ == Kind::kCatalog  ? "the table catalog"
                                                           : "a table without duplicate values"));
     return fits;
@@ -647,6 +670,7 @@ struct Meta {
   std::uint16_t flags = 0;
   std::uint32_t magic = 0, version = 0, psize = 0;
   std::uint64_t mapsize = 0, free_root = 0, main_root = 0, last_pg = 0, txnid = 0;
+  std::uint16_t free_flags = 0, main_flags = 0;
 };
 constexpr std::size_t kMetaBytes = kPageHeader + 136;
 constexpr std::uint16_t kMetaFlag = 0x08;
@@ -658,6 +682,8 @@ Meta parse_meta(const unsigned char* p) {
   m.version = load<std::uint32_t>(p + kPageHeader + 4);
   m.mapsize = load<std::uint64_t>(p + kPageHeader + 16);
   m.psize = load<std::uint32_t>(p + kPageHeader + 24);  // mm_dbs[FREE_DBI].md_pad
+  m.free_flags = load<std::uint16_t>(p + kPageHeader + 24 + 4);
+  m.main_flags = load<std::uint16_t>(p + kPageHeader + 24 + kDbRecord + 4);
   m.free_root = load<std::uint64_t>(p + kPageHeader + 24 + kDbRoot);
   m.main_root = load<std::uint64_t>(p + kPageHeader + 24 + kDbRecord + kDbRoot);
   m.last_pg = load<std::uint64_t>(p + kPageHeader + 120);
@@ -691,6 +717,12 @@ std::string meta_problem(int fd, std::uint64_t file_size, Status& read_error) {
     if (ps < 512 || ps > 65536 || (ps & (ps - 1)) != 0)
       return which + ": page size " + std::to_string(ps) + " is not a power of two in 512..65536";
     if (i == 0) offset = ps;
+    // Key order and duplicates of LMDB's own trees (MDB_REVERSEKEY, MDB_DUPSORT, MDB_INTEGERKEY on
+    // the catalog, MDB_DUPFIXED, MDB_INTEGERDUP, MDB_REVERSEDUP): a cursor on a tree marked as
+    // holding duplicates asserts in mdb_cursor_init (found by fuzz/pages_fuzz.cpp).
+    if ((m[i].free_flags & 0x76) != 0 || (m[i].main_flags & 0x7e) != 0)
+      return which + ": LMDB's own trees carry flags " + std::to_string(m[i].free_flags) + " and " +
+             std::to_string(m[i].main_flags) + " (key order or duplicate values they never have)";
   }
   const std::uint64_t ps = m[0].psize;
   if (m[1].psize != ps)

@@ -814,6 +814,9 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   refused(open_with(older + 144, at<std::uint64_t>(image, newest + 144) + 2, 8), "transaction ids");
   refused(open_with(newest + 144, at<std::uint64_t>(image, newest + 144) ^ (1u << 20), 8), "transaction ids");
   refused(open_with(newest + 16, 0x12345678, 4), "not an LMDB file");
+  // The catalog's or the free list's record marked as a tree of duplicates (LMDB asserts on its cursor).
+  refused(open_with(newest + 16 + 24 + 48 + 4, 0x04, 2), "LMDB's own trees carry flags");
+  refused(open_with(newest + 16 + 24 + 4, 0x4008 | 0x04, 2), "LMDB's own trees carry flags");
   {
     const Status v = open_with(older + 20, 2, 4);
     CHECK(v.code() == Status::Code::kNotSupported);
@@ -860,4 +863,42 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   EnvOptions ro = fast_options();
   ro.read_only = true;
   CHECK(Environment::open(dir / "compact", ro).ok());
+}
+
+TEST_CASE("a key's tree of values marked as holding duplicates itself is refused (found by fuzz_pages)") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  const std::string image = read_all(file);
+  auto damaged = dir / "damaged";
+  // A `sets` leaf node of F_SUBDATA | F_DUPDATA (key 0: 2 000 values) and its 48-byte tree record;
+  // the live one (a page LMDB freed inside the build's transaction is never read).
+  int refused = 0;
+  for (const auto& p : tree_pages(image)) {
+    if ((p.flags & 0x23) != 0x02) continue;
+    for (std::size_t i = 0; i < static_cast<std::size_t>(p.lower - 16) / 2; ++i) {
+      const std::size_t node = p.pgno * 4096 + at<std::uint16_t>(image, p.pgno * 4096 + 16 + 2 * i);
+      if (at<std::uint16_t>(image, node + 4) != 0x06) continue;
+      const std::size_t record = node + 8 + at<std::uint16_t>(image, node + 6);
+      for (std::uint16_t flags : {std::uint16_t{0x14}, std::uint16_t{0x00}}) {  // + MDB_DUPSORT; packed values lost
+        std::string copy = image;
+        std::memcpy(copy.data() + record + 4, &flags, 2);
+        write_all(damaged, copy);
+        std::filesystem::remove(damaged.string() + "-lock");
+        const auto counts = read_everything(damaged, nullptr);  // in this process: a crash fails the suite
+        if (counts.at("sets") != -1) continue;
+        ++refused;
+        std::filesystem::remove(damaged.string() + "-lock");
+        auto env = open_env(damaged);
+        auto txn = env->begin_read();
+        REQUIRE(txn.ok());
+        PageCheck c;
+        REQUIRE(txn->check_pages("sets", false, c).ok());
+        REQUIRE(c.problems.size() == 1);
+        CHECK_MESSAGE(c.problems[0].find("tree of values has flags " + std::to_string(flags)) != std::string::npos,
+                      c.problems[0]);
+      }
+    }
+  }
+  CHECK(refused == 2);
 }
