@@ -78,6 +78,10 @@ void build_seed() {
   std::string dir = std::string(tmp && *tmp ? tmp : "/tmp") + "/mocapdb-pages-fuzz-XXXXXX";
   if (::mkdtemp(dir.data()) == nullptr) std::abort();
   g_dir = dir;
+  std::atexit([] {
+    std::error_code ec;
+    std::filesystem::remove_all(g_dir, ec);
+  });
   auto env = Environment::open(file(), options(false));
   if (!env.ok()) std::abort();
   Table t[3];

@@ -92,13 +92,16 @@ Result<Table> Environment::open_table_once(const std::string& name, const TableF
   auto shared = std::make_shared<detail::TxnState>();
   detail::TxnState& state = *shared;
   MOCAPDB_RETURN_IF_ERROR(begin_raw(create, state));
-  // Creating writes the catalog and the free list at commit: checked first,
-  // as every write transaction's are (LMDB writes through a damaged page).
   WriteTxn checks(this, shared);  // aborts the transaction if it is still open when this returns
-  if (create) MOCAPDB_RETURN_IF_ERROR(checked_core(checks));
-  unsigned int open_flags = create ? MDB_CREATE | to_lmdb(*wanted) : 0;
   MDB_dbi dbi = 0;
-  int rc = mdb_dbi_open(state.txn, name.c_str(), open_flags, &dbi);
+  int rc = mdb_dbi_open(state.txn, name.c_str(), 0, &dbi);
+  if (rc == MDB_NOTFOUND && create) {
+    // Creating writes the catalog and the free list at commit: checked
+    // first, as every write transaction's are (LMDB writes through a
+    // damaged page). An existing table's open writes nothing.
+    MOCAPDB_RETURN_IF_ERROR(checked_core(checks));
+    rc = mdb_dbi_open(state.txn, name.c_str(), MDB_CREATE | to_lmdb(*wanted), &dbi);
+  }
   unsigned int stored = 0;
   if (rc == 0) rc = mdb_dbi_flags(state.txn, dbi, &stored);
   if (rc != 0) {

@@ -129,6 +129,13 @@ class Walker {
   // The tables a catalog walk passes (name, root), from here on.
   void collect_tables(std::vector<FoundTable>* tables) { tables_ = tables; }
   std::vector<std::uint64_t> take_claims() { return std::move(used_); }
+  const std::vector<std::uint64_t>& claims() const { return used_; }
+  // Problems of ownership alone (see PageCheck::ownership_problems).
+  void ownership_problem(const std::string& what, std::uint64_t pgno, const std::string& text) {
+    const std::size_t before = out_->problems.size();
+    problem(what, pgno, text);
+    if (out_->problems.size() > before) ++out_->ownership_problems;
+  }
   // The highest page claimed by a tree or a run (free-list entries aside: they are bounded on their own).
   std::uint64_t highest_in_use() const { return highest_; }
   // Problems found from here on go to `out` (the pages claimed so far stay claimed).
@@ -443,7 +450,7 @@ class Walker {
         return false;
       }
       if (!claim(listed)) {
-        problem(what, pgno, "node " + std::to_string(node) + " lists page " + std::to_string(listed) +
+        ownership_problem(what, pgno, "node " + std::to_string(node) + " lists page " + std::to_string(listed) +
                                 " as free, which a tree, a run or another entry also claims (in use, listed twice, or a damaged tree points there)");
         return false;
       }
@@ -617,7 +624,7 @@ bool snapshot_last_page(const MapView& v, MDB_txn* txn, std::uint64_t snapshot, 
 // allocates past it): one above means a damaged pointer or meta page, and a
 // write would allocate over it.
 void check_in_use_bound(const Walker& walk, std::uint64_t last, PageCheck& out) {
-  if (walk.highest_in_use() > last && out.problems.size() < kMaxProblems)
+  if (walk.highest_in_use() > last && out.problems.size() < kMaxProblems && ++out.ownership_problems)
     out.problems.push_back("the file: page " + std::to_string(walk.highest_in_use()) +
                            " is in use past the snapshot's last page " + std::to_string(last) +
                            " (a damaged pointer or meta page; a write would allocate over it)");
@@ -692,22 +699,26 @@ Meta parse_meta(const unsigned char* p) {
 }
 
 // The two meta pages as LMDB 0.9 reads them (the second at the first's page
-// size), each checked for what LMDB trusts: the page size it maps the file
-// with, the roots and last page it reads and allocates from, and the
-// transaction id it picks the newer meta by (meta i holds the ids of
-// parity i, the two one apart: a flipped id would open the older snapshot
-// and lose the last commit without a word). Empty: the metas hold.
-std::string meta_problem(int fd, std::uint64_t file_size, Status& read_error) {
+// size). Both: LMDB's mark and version and the page size it maps the file
+// with, transaction ids of meta i's parity one apart (a flipped id would
+// open the older snapshot and lose the last commit without a word). The
+// newer only (LMDB opens that one; a failed meta write can leave the older
+// with the newer's roots and its own last page): the roots and last page it
+// reads and allocates from, and its own trees' flags. Empty: the metas hold.
+// `changed`: meta page 0 read again differs (a commit raced the reads).
+std::string meta_problem(int fd, Status& read_error, bool& changed) {
   unsigned char buf[2][kMetaBytes];
   Meta m[2];
   std::uint64_t offset = 0;
+  changed = false;
   for (int i = 0; i < 2; ++i) {
-    if (offset + kMetaBytes > file_size)
-      return "meta page " + std::to_string(i) + " lies past the file's end (" + std::to_string(file_size) + " bytes)";
-    if (::pread(fd, buf[i], kMetaBytes, static_cast<off_t>(offset)) != static_cast<ssize_t>(kMetaBytes)) {
+    const ssize_t got = ::pread(fd, buf[i], kMetaBytes, static_cast<off_t>(offset));
+    if (got < 0) {
       read_error = Status::IOError(std::string("read the meta pages: ") + std::strerror(errno));
       return {};
     }
+    if (got != static_cast<ssize_t>(kMetaBytes))
+      return "meta page " + std::to_string(i) + " lies past the file's end";
     m[i] = parse_meta(buf[i]);
     const std::string which = "meta page " + std::to_string(i);
     if (!(m[i].flags & kMetaFlag) || m[i].magic != 0xBEEFC0DEu)
@@ -717,56 +728,65 @@ std::string meta_problem(int fd, std::uint64_t file_size, Status& read_error) {
     if (ps < 512 || ps > 65536 || (ps & (ps - 1)) != 0)
       return which + ": page size " + std::to_string(ps) + " is not a power of two in 512..65536";
     if (i == 0) offset = ps;
-    // Key order and duplicates of LMDB's own trees (MDB_REVERSEKEY, MDB_DUPSORT, MDB_INTEGERKEY on
-    // the catalog, MDB_DUPFIXED, MDB_INTEGERDUP, MDB_REVERSEDUP): a cursor on a tree marked as
-    // holding duplicates asserts in mdb_cursor_init (found by fuzz/pages_fuzz.cpp).
-    if ((m[i].free_flags & 0x76) != 0 || (m[i].main_flags & 0x7e) != 0)
-      return which + ": LMDB's own trees carry flags " + std::to_string(m[i].free_flags) + " and " +
-             std::to_string(m[i].main_flags) + " (key order or duplicate values they never have)";
+  }
+  // The size after the metas: a file only grows, and a commit writes its pages before its meta.
+  struct stat st;
+  if (::fstat(fd, &st) != 0) {
+    read_error = Status::IOError(std::string("stat: ") + std::strerror(errno));
+    return {};
+  }
+  unsigned char again[kMetaBytes];
+  if (::pread(fd, again, kMetaBytes, 0) != static_cast<ssize_t>(kMetaBytes) || std::memcmp(again, buf[0], kMetaBytes) != 0) {
+    changed = true;
+    return "meta page 0 changed while it was read";
   }
   const std::uint64_t ps = m[0].psize;
   if (m[1].psize != ps)
     return "the meta pages disagree on the page size (" + std::to_string(ps) + " and " + std::to_string(m[1].psize) + ")";
-  const std::uint64_t file_pages = file_size / ps;
-  for (int i = 0; i < 2; ++i) {
-    const std::string which = "meta page " + std::to_string(i);
-    if (m[i].last_pg < 1 || m[i].last_pg > (std::uint64_t{1} << 48))
-      return which + ": last page " + std::to_string(m[i].last_pg) + " is out of range";
-    for (const auto& [name, root] : {std::pair<const char*, std::uint64_t>{"free list", m[i].free_root},
-                                     std::pair<const char*, std::uint64_t>{"table catalog", m[i].main_root}}) {
-      if (root == kNoRoot) continue;
-      if (root < 2 || root > m[i].last_pg || root >= file_pages)
-        return which + ": the " + name + "'s root page " + std::to_string(root) + " is not a page of the file (" +
-               std::to_string(file_pages) + " pages, the snapshot's last " + std::to_string(m[i].last_pg) + ")";
-    }
-  }
   const std::uint64_t t0 = m[0].txnid, t1 = m[1].txnid;
   const bool fresh = t0 == 0 && t1 == 0;  // a new file: nothing committed
   if (!fresh && (t0 % 2 != 0 || t1 % 2 != 1 || (t0 > t1 ? t0 - t1 : t1 - t0) != 1))
     return "the meta pages' transaction ids " + std::to_string(t0) + " and " + std::to_string(t1) +
            " are not two consecutive ones, even in meta page 0 (one is damaged: LMDB would open the wrong snapshot)";
+  const int i = t1 > t0 ? 1 : 0;  // the one LMDB opens
+  const std::string which = "meta page " + std::to_string(i);
+  const std::uint64_t file_pages = static_cast<std::uint64_t>(st.st_size) / ps;
+  if (m[i].last_pg < 1 || m[i].last_pg > (std::uint64_t{1} << 48))
+    return which + ": last page " + std::to_string(m[i].last_pg) + " is out of range";
+  for (const auto& [name, root] : {std::pair<const char*, std::uint64_t>{"free list", m[i].free_root},
+                                   std::pair<const char*, std::uint64_t>{"table catalog", m[i].main_root}}) {
+    if (root == kNoRoot) continue;
+    if (root < 2 || root > m[i].last_pg || root >= file_pages)
+      return which + ": the " + name + "'s root page " + std::to_string(root) + " is not a page of the file (" +
+             std::to_string(file_pages) + " pages, the snapshot's last " + std::to_string(m[i].last_pg) + ")";
+  }
+  // Key order and duplicates of LMDB's own trees (MDB_REVERSEKEY, MDB_DUPSORT, MDB_INTEGERKEY on
+  // the catalog, MDB_DUPFIXED, MDB_INTEGERDUP, MDB_REVERSEDUP): a cursor on a tree marked as
+  // holding duplicates asserts in mdb_cursor_init (found by fuzz/pages_fuzz.cpp).
+  if ((m[i].free_flags & 0x76) != 0 || (m[i].main_flags & 0x7e) != 0)
+    return which + ": LMDB's own trees carry flags " + std::to_string(m[i].free_flags) + " and " +
+           std::to_string(m[i].main_flags) + " (key order or duplicate values they never have)";
   return {};
 }
 
 }  // namespace
 
 Status check_meta_pages(const std::filesystem::path& file) {
-  const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC);
-  if (fd < 0) return Status::OK();  // LMDB's open reports why
+  struct stat st;
+  // Not a regular file (a FIFO would block an open), missing or empty: LMDB creates it or says why.
+  if (::stat(file.c_str(), &st) != 0 || !S_ISREG(st.st_mode) || st.st_size == 0) return Status::OK();
+  const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
+  if (fd < 0) return Status::OK();
   std::string problem;
   Status read_error;
-  // A writer commits by rewriting one meta page in place: a read racing it
-  // may see a mix, so a problem must hold on three reads.
+  // A writer of another process commits by rewriting one meta page in place:
+  // a problem must hold on three reads, 2 ms apart.
   for (int attempt = 0; attempt < 3; ++attempt) {
-    struct stat st;
-    if (::fstat(fd, &st) != 0 || st.st_size == 0) {  // a new file: LMDB writes the metas
-      ::close(fd);
-      return Status::OK();
-    }
+    if (attempt > 0) std::this_thread::sleep_for(std::chrono::milliseconds(2));
     read_error = Status::OK();
-    problem = meta_problem(fd, static_cast<std::uint64_t>(st.st_size), read_error);
+    bool changed = false;
+    problem = meta_problem(fd, read_error, changed);
     if (problem.empty() || !read_error.ok()) break;
-    std::this_thread::sleep_for(std::chrono::milliseconds(2));
   }
   ::close(fd);
   if (!read_error.ok()) return read_error.WithContext(file.string());
@@ -842,26 +862,29 @@ Status ReadTxn::check_longer_runs(const std::vector<std::pair<std::uint64_t, std
   MapView v;
   if (!view_map(env_->env_, env_->map_region(), v).ok() || v.file_pages < 3) return Status::OK();
   // The base snapshot's owners, once per transaction (the base does not
-  // change under it): trees by value length, then the free list's entries
-  // (skipped once this transaction has taken records from it: LMDB's copy
-  // then differs from the meta page's, see core_root).
+  // change under it): its trees' pages (values by length), and those plus
+  // the free list's entries.
   detail::TxnState& st = *state_;
   if (!st.base_owners_ready) {
     PageCheck scratch;  // the trees' own damage is their checks' to report
     Walker walk(v.map, v.psize, v.file_pages - 1, scratch);
-    if (claim_in_use(v, st.txn, base_snapshot(), walk)) walk_core_tree(v, st.txn, base_snapshot(), 0, walk);
+    if (claim_in_use(v, st.txn, base_snapshot(), walk)) {
+      st.base_tree_pages = walk.claims();
+      walk_core_tree(v, st.txn, base_snapshot(), 0, walk);
+    }
     st.base_owners = walk.take_claims();
     st.base_owners_ready = true;
   }
-  const auto owned = [&](std::uint64_t pgno) {
-    return pgno / 64 < st.base_owners.size() && (st.base_owners[pgno / 64] >> (pgno % 64) & 1) != 0;
+  const auto bit = [](const std::vector<std::uint64_t>& bits, std::uint64_t pgno) {
+    return pgno / 64 < bits.size() && (bits[pgno / 64] >> (pgno % 64) & 1) != 0;
   };
   for (const auto& [from, count] : runs) {
-    // A run that is not the base's (its value's last page unclaimed there):
-    // this transaction's own copy, spilled to the file; LMDB's to manage.
-    if (from == 0 || !owned(from - 1)) continue;
+    // A run whose value's last page is no tree's of the base: this
+    // transaction's own copy, spilled to the file (perhaps onto pages the
+    // base lists as free); LMDB's to manage.
+    if (from == 0 || !bit(st.base_tree_pages, from - 1)) continue;
     for (std::uint64_t pgno = from; pgno < from + count; ++pgno)
-      if (owned(pgno)) {
+      if (bit(st.base_owners, pgno)) {
         out.problems.push_back(std::string(what) + ": page " + std::to_string(pgno) +
                                ": past the value of the overflow run before it, but in use or listed as free"
                                " (the run's length is damaged; LMDB would free the page with it)");
@@ -936,7 +959,6 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
   for (const auto& [name, rec] : records)
     walk.tree(load<std::uint64_t>(rec + kDbRoot), name, overflow_headers, kind_of_record(rec));
   if (!whole || !catalog_walked) return Status::OK();
-  const std::size_t tree_problems = out.problems.size();
   const bool free_walked = walk_core_tree(view, state_->txn, base_snapshot(), 0, walk);
   std::uint64_t last_pg = 0;
   if (!free_walked || !snapshot_last_page(view, state_->txn, base_snapshot(), last_pg)) return Status::OK();
@@ -945,18 +967,20 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
   // listed as free. One neither is a subtree or run cut off (a pointer
   // redirected, a run shortened): its records are lost or a stale copy is
   // read instead. Counted with the runs' own lengths (overflow headers).
-  if (overflow_headers && tree_problems == 0) {
+  // Only over whole walks: a walk stopped by damage leaves pages unreached.
+  const bool structural = out.problems.size() > out.ownership_problems;
+  if (overflow_headers && !structural) {
     std::uint64_t first = 0;
     out.unowned_pages = walk.unclaimed_up_to(last_pg, first);
     out.pages_accounted = true;
-    if (out.unowned_pages > 0 && out.problems.size() < kMaxProblems)
+    if (out.unowned_pages > 0 && out.problems.size() < kMaxProblems && ++out.ownership_problems)
       out.problems.push_back("the file: " + std::to_string(out.unowned_pages) + " of its pages up to page " +
                              std::to_string(last_pg) + " are neither in use nor listed as free (the first: page " +
                              std::to_string(first) + "; a pointer redirected or a run shortened)");
   }
   // Found by ownership alone (the trees' own pages hold): every record is
   // still readable, so verify goes on to check them.
-  out.ownership_only = tree_problems == 0 && !out.problems.empty();
+  out.ownership_only = !out.problems.empty() && out.problems.size() == out.ownership_problems;
   return Status::OK();
 }
 

@@ -38,8 +38,10 @@ struct TxnState {
   std::vector<MDB_cursor*> cursors;  // open cursors, closed when the txn ends
   std::vector<unsigned int> checked_dbis;  // write txns: tables whose pages were checked
   bool wrote = false;                      // write txns: a put, del or clear succeeded (the commit makes a snapshot)
-  // write txns: the base snapshot's page owners (check_longer_runs), built once.
-  std::vector<std::uint64_t> base_owners;
+  // Write txns only (one thread): the base snapshot's page owners for
+  // check_longer_runs, built once: its trees' pages, and those plus the
+  // free list's entries.
+  std::vector<std::uint64_t> base_tree_pages, base_owners;
   bool base_owners_ready = false;
 };
 }  // namespace detail
@@ -65,6 +67,7 @@ struct PageCheck {
   // owners through the free list, pages nothing owns, a page past the
   // snapshot's last): the trees themselves hold and their records can be read.
   bool ownership_only = false;
+  std::size_t ownership_problems = 0;  // of `problems`: a live page listed as free, one past the last, pages unowned
 };
 
 // The file's two LMDB meta pages, read before LMDB opens it (LMDB 0.9 maps

@@ -501,6 +501,12 @@ TEST_CASE("write transactions: a free-list record on overflow pages is checked (
     read_everything(damaged, &err);
     CHECK_MESSAGE(err.empty(), err);  // reads do not use the free list
     std::filesystem::remove(damaged.string() + "-lock");
+    {
+      // A writable open of the existing tables writes nothing: it goes on too.
+      auto env = Environment::open(damaged, fast_options());
+      REQUIRE_MESSAGE(env.ok(), env.status().ToString());
+      for (const char* name : {"rows", "big"}) CHECK_MESSAGE((*env)->table(name).ok(), name);
+    }
     const Status s = write_everything(damaged);
     CHECK(read_all(damaged) == copy);
     return s;
@@ -851,6 +857,13 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
       REQUIRE(txn->check_pages("", true, c).ok());
       REQUIRE_FALSE(c.problems.empty());
     }
+  }
+  // The older meta is never opened: a failed meta write can leave it with the newer's roots
+  // over its own last page (LMDB restores it so); it opens, and reads and writes go on.
+  {
+    CHECK(open_with(older + 128, at<std::uint64_t>(image, older + 136) + 1, 8).ok());
+    std::filesystem::remove(damaged.string() + "-lock");
+    CHECK(write_everything(damaged).ok());
   }
   // Healthy files of every shape open: fresh, one commit, a compacted copy.
   auto fresh = dir / "fresh";
