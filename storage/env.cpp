@@ -54,6 +54,8 @@ Status validate(const EnvOptions& o) {
   if (o.max_map_size < o.initial_map_size) {
     return Status::InvalidArgument("max_map_size is smaller than initial_map_size");
   }
+  // check_meta_pages refuses a recorded map size past 2^46 bytes as damage.
+  if (o.max_map_size > (1ull << 46)) return Status::InvalidArgument("max_map_size is past 2^46 bytes (64 TiB)");
   if (o.max_tables == 0 || o.max_readers == 0) {
     return Status::InvalidArgument("max_tables and max_readers must be positive");
   }

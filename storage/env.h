@@ -48,8 +48,8 @@ struct EnvOptions {
   // An existing file keeps its recorded size if that is larger. Cheap:
   // address space only, the file grows with the data.
   uint64_t initial_map_size = 64ull << 20;
-  // Growth stops here; a transaction that still does not fit gets
-  // ResourceExhausted and nothing of it is written.
+  // Growth stops here (at most 2^46 bytes); a transaction that still does
+  // not fit gets ResourceExhausted and nothing of it is written.
   uint64_t max_map_size = 1ull << 40;
   // Most named tables this Environment can open (LMDB maxdbs). Fixed at open.
   uint32_t max_tables = 32;

@@ -22,12 +22,10 @@
 
 #include <atomic>
 #include <cerrno>
-#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <set>
 #include <string>
-#include <thread>
 #include <vector>
 
 #include "storage/env.h"
@@ -672,128 +670,7 @@ Result<const unsigned char*> table_record(MDB_txn* txn, MDB_dbi catalog, std::st
   return static_cast<const unsigned char*>(v.mv_data);
 }
 
-// One meta page's fields (MDB_meta after the page header).
-struct Meta {
-  std::uint16_t flags = 0;
-  std::uint32_t magic = 0, version = 0, psize = 0;
-  std::uint64_t mapsize = 0, free_root = 0, main_root = 0, last_pg = 0, txnid = 0;
-  std::uint16_t free_flags = 0, main_flags = 0;
-};
-constexpr std::size_t kMetaBytes = kPageHeader + 136;
-constexpr std::uint16_t kMetaFlag = 0x08;
-
-Meta parse_meta(const unsigned char* p) {
-  Meta m;
-  m.flags = load<std::uint16_t>(p + 10);
-  m.magic = load<std::uint32_t>(p + kPageHeader);
-  m.version = load<std::uint32_t>(p + kPageHeader + 4);
-  m.mapsize = load<std::uint64_t>(p + kPageHeader + 16);
-  m.psize = load<std::uint32_t>(p + kPageHeader + 24);  // mm_dbs[FREE_DBI].md_pad
-  m.free_flags = load<std::uint16_t>(p + kPageHeader + 24 + 4);
-  m.main_flags = load<std::uint16_t>(p + kPageHeader + 24 + kDbRecord + 4);
-  m.free_root = load<std::uint64_t>(p + kPageHeader + 24 + kDbRoot);
-  m.main_root = load<std::uint64_t>(p + kPageHeader + 24 + kDbRecord + kDbRoot);
-  m.last_pg = load<std::uint64_t>(p + kPageHeader + 120);
-  m.txnid = load<std::uint64_t>(p + kPageHeader + 128);
-  return m;
-}
-
-// The two meta pages as LMDB 0.9 reads them (the second at the first's page
-// size). Both: LMDB's mark and version and the page size it maps the file
-// with, transaction ids of meta i's parity one apart (a flipped id would
-// open the older snapshot and lose the last commit without a word). The
-// newer only (LMDB opens that one; a failed meta write can leave the older
-// with the newer's roots and its own last page): the roots and last page it
-// reads and allocates from, and its own trees' flags. Empty: the metas hold.
-// `changed`: meta page 0 read again differs (a commit raced the reads).
-std::string meta_problem(int fd, Status& read_error, bool& changed) {
-  unsigned char buf[2][kMetaBytes];
-  Meta m[2];
-  std::uint64_t offset = 0;
-  changed = false;
-  for (int i = 0; i < 2; ++i) {
-    const ssize_t got = ::pread(fd, buf[i], kMetaBytes, static_cast<off_t>(offset));
-    if (got < 0) {
-      read_error = Status::IOError(std::string("read the meta pages: ") + std::strerror(errno));
-      return {};
-    }
-    if (got != static_cast<ssize_t>(kMetaBytes))
-      return "meta page " + std::to_string(i) + " lies past the file's end";
-    m[i] = parse_meta(buf[i]);
-    const std::string which = "meta page " + std::to_string(i);
-    if (!(m[i].flags & kMetaFlag) || m[i].magic != 0xBEEFC0DEu)
-      return "not an LMDB file (" + which + " lacks LMDB's mark)";
-    if (m[i].version != 1) return which + ": LMDB data version " + std::to_string(m[i].version) + ", not 1";
-    const std::uint32_t ps = m[i].psize;
-    if (ps < 512 || ps > 65536 || (ps & (ps - 1)) != 0)
-      return which + ": page size " + std::to_string(ps) + " is not a power of two in 512..65536";
-    if (i == 0) offset = ps;
-  }
-  // The size after the metas: a file only grows, and a commit writes its pages before its meta.
-  struct stat st;
-  if (::fstat(fd, &st) != 0) {
-    read_error = Status::IOError(std::string("stat: ") + std::strerror(errno));
-    return {};
-  }
-  unsigned char again[kMetaBytes];
-  if (::pread(fd, again, kMetaBytes, 0) != static_cast<ssize_t>(kMetaBytes) || std::memcmp(again, buf[0], kMetaBytes) != 0) {
-    changed = true;
-    return "meta page 0 changed while it was read";
-  }
-  const std::uint64_t ps = m[0].psize;
-  if (m[1].psize != ps)
-    return "the meta pages disagree on the page size (" + std::to_string(ps) + " and " + std::to_string(m[1].psize) + ")";
-  const std::uint64_t t0 = m[0].txnid, t1 = m[1].txnid;
-  const bool fresh = t0 == 0 && t1 == 0;  // a new file: nothing committed
-  if (!fresh && (t0 % 2 != 0 || t1 % 2 != 1 || (t0 > t1 ? t0 - t1 : t1 - t0) != 1))
-    return "the meta pages' transaction ids " + std::to_string(t0) + " and " + std::to_string(t1) +
-           " are not two consecutive ones, even in meta page 0 (one is damaged: LMDB would open the wrong snapshot)";
-  const int i = t1 > t0 ? 1 : 0;  // the one LMDB opens
-  const std::string which = "meta page " + std::to_string(i);
-  const std::uint64_t file_pages = static_cast<std::uint64_t>(st.st_size) / ps;
-  if (m[i].last_pg < 1 || m[i].last_pg > (std::uint64_t{1} << 48))
-    return which + ": last page " + std::to_string(m[i].last_pg) + " is out of range";
-  for (const auto& [name, root] : {std::pair<const char*, std::uint64_t>{"free list", m[i].free_root},
-                                   std::pair<const char*, std::uint64_t>{"table catalog", m[i].main_root}}) {
-    if (root == kNoRoot) continue;
-    if (root < 2 || root > m[i].last_pg || root >= file_pages)
-      return which + ": the " + name + "'s root page " + std::to_string(root) + " is not a page of the file (" +
-             std::to_string(file_pages) + " pages, the snapshot's last " + std::to_string(m[i].last_pg) + ")";
-  }
-  // Key order and duplicates of LMDB's own trees (MDB_REVERSEKEY, MDB_DUPSORT, MDB_INTEGERKEY on
-  // the catalog, MDB_DUPFIXED, MDB_INTEGERDUP, MDB_REVERSEDUP): a cursor on a tree marked as
-  // holding duplicates asserts in mdb_cursor_init (found by fuzz/pages_fuzz.cpp).
-  if ((m[i].free_flags & 0x76) != 0 || (m[i].main_flags & 0x7e) != 0)
-    return which + ": LMDB's own trees carry flags " + std::to_string(m[i].free_flags) + " and " +
-           std::to_string(m[i].main_flags) + " (key order or duplicate values they never have)";
-  return {};
-}
-
 }  // namespace
-
-Status check_meta_pages(const std::filesystem::path& file) {
-  struct stat st;
-  // Not a regular file (a FIFO would block an open), missing or empty: LMDB creates it or says why.
-  if (::stat(file.c_str(), &st) != 0 || !S_ISREG(st.st_mode) || st.st_size == 0) return Status::OK();
-  const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
-  if (fd < 0) return Status::OK();
-  std::string problem;
-  Status read_error;
-  // A writer of another process commits by rewriting one meta page in place:
-  // a problem must hold on three reads, 2 ms apart.
-  for (int attempt = 0; attempt < 3; ++attempt) {
-    if (attempt > 0) std::this_thread::sleep_for(std::chrono::milliseconds(2));
-    read_error = Status::OK();
-    bool changed = false;
-    problem = meta_problem(fd, read_error, changed);
-    if (problem.empty() || !read_error.ok()) break;
-  }
-  ::close(fd);
-  if (!read_error.ok()) return read_error.WithContext(file.string());
-  if (problem.empty()) return Status::OK();
-  if (problem.find("LMDB data version") != std::string::npos) return Status::NotSupported(file.string() + ": " + problem);
-  return Status::Corruption(file.string() + ": " + problem);
-}
 
 void hide_proc_maps_for_testing(bool hidden) { g_proc_maps_hidden.store(hidden); }
 

@@ -79,6 +79,37 @@ struct PageCheck {
 // OK for a missing or empty file (LMDB creates or reports it).
 Status check_meta_pages(const std::filesystem::path& file);
 
+// What restore_meta_pages found and kept.
+struct MetaRestore {
+  std::string damage;             // what check_meta_pages found in the source
+  int used = -1;                  // the meta page (0 or 1) whose snapshot the copy opens
+  std::uint64_t txnid = 0;        // its transaction id
+  bool mended = false;            // LMDB's constants in that page were wrong and are set right
+  bool whole_file_checks = false; // the copy's whole-file page check found nothing
+  bool id_from_free_list = false; // the ids no pair: txnid is its free list's last key, not the id it read
+  bool other_read = false;        // the other page could be read: other_txnid is its id as it reads
+  std::uint64_t other_txnid = 0;  // (perhaps the damage itself)
+};
+
+// For a file check_meta_pages refuses: writes `copy` (created; AlreadyExists
+// if present), the file's bytes with both meta pages rebuilt from one of
+// them, so that LMDB opens that page's snapshot. LMDB's constants in a page
+// (mark, version, meta flag, and the page size: where meta page 1 lies) are
+// set right; a page whose roots or last page lie outside the file is no
+// candidate. With the two ids a pair (each of its page's parity, one
+// apart) the newer is tried first (the last commit); else each page's id
+// is taken from its free list's last key (commit T lists the pages it
+// freed under T) and the later tried first, or without those keys, a page
+// needing no mending, of its page's parity, the later last page, the higher id.
+// The first whose copy passes the whole-file page check is kept (else the
+// first LMDB opens). The older page's snapshot is the commit before the
+// newer one, whose pages no later commit reuses, so it is whole in the
+// copy; when it is kept, the newer commit is not in the copy (compare
+// txnid with other_txnid). Never writes `source`. FailedPrecondition when
+// the metas hold, Corruption when no page can be restored (no copy left).
+[[nodiscard]] Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source,
+                                                     const std::filesystem::path& copy);
+
 // Test seam: the page check finds the map as on btrfs, where
 // /proc/self/maps does not name the file (from a catalog record instead).
 // Affects Environments whose map is looked up after the call.

@@ -271,7 +271,21 @@ void cmd_dump(const AdminArgs& a) {
 }
 
 void cmd_verify(const AdminArgs& a) {
-  auto db = open_or_fail(a.db, read_only_options());
+  auto opened = Database::open(a.db, read_only_options());
+  if (!opened.ok() && opened.status().IsCorruption()) {
+    // Damage that stops the open (a meta page, the tables' catalog) is a finding, as any other.
+    const std::string problem = opened.status().message();
+    if (a.json_out)
+      std::cout << text(json{{"records_checked", 0}, {"problems", json::array({problem})}, {"ok", false},
+                             {"format", 0}, {"unsealed_records", 0}})
+                << "\n";
+    else
+      std::printf("problem: %s\nFAILED: the file cannot be opened; `mocapdb salvage %s COPY` writes its intact clips to a new file\n",
+                  problem.c_str(), a.db.c_str());
+    throw CommandError{"1 problem found", 3};
+  }
+  if (!opened.ok()) throw CommandError{a.db + ": " + opened.status().ToString()};
+  auto db = std::move(opened).value();
   auto r = take(db->verify(), "verify");
   if (a.json_out) {
     std::cout << text(json{{"records_checked", r.records_checked}, {"problems", r.problems}, {"ok", r.ok()},
@@ -314,7 +328,8 @@ void cmd_salvage(const AdminArgs& a) {
                            {"clips_found", r.clips_found}, {"clips_salvaged", r.clips_salvaged},
                            {"features_recomputed", r.features_recomputed}, {"embeddings_reused", r.embeddings_reused},
                            {"model_version", r.model_version}, {"lost", lost}, {"problems", r.problems},
-                           {"seconds", r.seconds}})
+                           {"meta_damage", r.meta_damage}, {"meta_page_used", r.meta_page_used},
+                           {"snapshot_txnid", r.snapshot_txnid}, {"seconds", r.seconds}})
               << "\n";
   } else {
     for (const auto& p : r.problems) std::printf("problem: %s\n", p.c_str());

@@ -389,7 +389,40 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   storage::EnvOptions eo;
   eo.read_only = true;
   eo.create_if_missing = false;
+  // A damaged meta page (LMDB would not open the file): read a copy whose
+  // meta pages are rebuilt from the one that holds, beside the copy (removed
+  // after the environment reading it is closed: declared before it).
+  const fs::path restored = dest.string() + ".meta-tmp";
+  struct Cleanup {
+    const fs::path* file = nullptr;
+    ~Cleanup() {
+      if (file != nullptr) remove_database_files(*file);
+    }
+  } cleanup;
   auto env = storage::Environment::open(source, eo);
+  if (!env.ok() && env.status().IsCorruption() && !storage::check_meta_pages(source).ok()) {
+    remove_database_files(restored);  // a crashed salvage's leftover
+    auto r = storage::restore_meta_pages(source, restored);
+    if (!r.ok()) return r.status();
+    cleanup.file = &restored;
+    report.meta_damage = r->damage;
+    report.meta_page_used = r->used;
+    report.snapshot_txnid = r->txnid;
+    std::string what = "the meta pages: " + r->damage + "; read from meta page " + std::to_string(r->used) +
+                       "'s snapshot (transaction " + std::to_string(r->txnid) + (r->mended ? ", LMDB's constants in it mended" : "") +
+                       (r->whole_file_checks ? "" : ", its pages damaged too") + ")";
+    if (!r->other_read)
+      what += "; the other page is past the file's end";
+    else if (r->txnid == r->other_txnid + 1)
+      what += ": the last commit, nothing lost";
+    else if (r->other_txnid == r->txnid + 1)
+      what += ": the newer commit, transaction " + std::to_string(r->other_txnid) + ", is not in the copy";
+    else
+      what += "; the other page's id reads " + std::to_string(r->other_txnid) +
+              ": if it held a newer commit, that commit is not in the copy";
+    report.problems.push_back(std::move(what));
+    env = storage::Environment::open(restored, eo);
+  }
   if (!env.ok()) return env.status();
   auto handles = Tables::open_handles(**env);
   if (!handles.ok())

@@ -4,6 +4,7 @@
 #include <doctest/doctest.h>
 
 #include <cstdlib>
+#include <cstring>
 #include <map>
 #include <set>
 
@@ -391,6 +392,72 @@ TEST_CASE("salvage: refusals and failures leave no file and the source as it was
     CHECK(clips_of(*db).size() == r->clips_salvaged);
   }
   CHECK(read_file(source) == image);
+}
+
+TEST_CASE("salvage: a damaged LMDB meta page: the last commit mended, or the one before it") {
+  TempDir dir;
+  const auto source = make_source(dir);
+  std::map<ClipId, std::string> before, after;
+  {
+    auto db = open_db(source);
+    before = clips_of(*db);
+    REQUIRE(db->write([](WriteBatch& b) { return b.set_tag(5, "late", "yes"); }).ok());  // the last commit
+    after = clips_of(*db);
+  }
+  REQUIRE(before != after);
+  const std::string image = read_file(source);
+  const auto id_at = [&](std::size_t off) {
+    std::uint64_t v;
+    std::memcpy(&v, image.data() + off, 8);
+    return v;
+  };
+  const std::size_t newest = id_at(16 + 128) > id_at(4096 + 16 + 128) ? 0 : 4096;
+  const auto salvaged = [&](std::size_t off, std::uint32_t value) {
+    std::string bytes = image;
+    std::memcpy(bytes.data() + off, &value, sizeof value);
+    write_file(source, bytes);
+    REQUIRE_FALSE(Database::open(source, Options{}).ok());  // LMDB would not open it (or open it wrongly)
+    auto r = salvage_database(source, dir / "copy.mocapdb");
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    CHECK(read_file(source) == bytes);
+    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.meta-tmp"));
+    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.meta-tmp-lock"));
+    CHECK(r->lost.empty());
+    REQUIRE(r->problems.size() == 1);
+    CHECK(r->meta_page_used >= 0);
+    auto db = open_db(dir / "copy.mocapdb");
+    auto clips = clips_of(*db);
+    return std::pair{*r, clips};
+  };
+  SUBCASE("the newer page's mark: nothing lost") {
+    auto [r, clips] = salvaged(newest + 16, 0);
+    CHECK(r.meta_page_used == static_cast<int>(newest / 4096));
+    CHECK(r.problems[0].find("the last commit, nothing lost") != std::string::npos);
+    CHECK(clips == after);
+  }
+  SUBCASE("the newer page's catalog root past the file: the commit before the tag") {
+    auto [r, clips] = salvaged(newest + 16 + 24 + 48 + 40, 0x7fffffff);
+    CHECK(r.meta_page_used == static_cast<int>((4096 - newest) / 4096));
+    CHECK_MESSAGE(r.problems[0].find("is not in the copy") != std::string::npos, r.problems[0]);
+    CHECK(clips == before);
+  }
+  if (std::filesystem::exists(cli_binary())) {
+    // verify names the damage and points at salvage, exit 3 (a finding, not a failure to run).
+    std::string bytes = image;
+    std::memset(bytes.data() + newest + 16, 0, 4);
+    write_file(source, bytes);
+    std::filesystem::remove(dir / "copy.mocapdb");
+    std::filesystem::remove(dir / "copy.mocapdb-lock");
+    std::string out, err;
+    CHECK(run_cli(dir.path(), {"verify", source.string()}, out, &err) == 3);
+    CHECK(out.find("lacks LMDB's mark") != std::string::npos);
+    CHECK(out.find("mocapdb salvage") != std::string::npos);
+    CHECK(run_cli(dir.path(), {"verify", source.string(), "--json"}, out, &err) == 3);
+    CHECK(out.find("\"ok\":false") != std::string::npos);
+    CHECK(run_cli(dir.path(), {"salvage", source.string(), (dir / "copy.mocapdb").string()}, out, &err) == 3);
+    CHECK(out.find("nothing lost") != std::string::npos);
+    CHECK(run_cli(dir.path(), {"verify", (dir / "copy.mocapdb").string()}, out, &err) == 0);
+  }
 }
 
 TEST_CASE("salvage: the CLI writes the copy, names what was lost and exits 3") {

@@ -238,6 +238,9 @@ TEST_CASE("opening: missing file, not an LMDB file, double open, options") {
   bad.max_map_size = 1 << 20;
   CHECK(Environment::open(dir / "db2", bad).status().IsInvalidArgument());
   bad = fast_options();
+  bad.max_map_size = (1ull << 46) + 4096;  // a recorded map size past 2^46 reads as a damaged meta page
+  CHECK(Environment::open(dir / "db2", bad).status().IsInvalidArgument());
+  bad = fast_options();
   bad.no_lock = true;
   CHECK(Environment::open(dir / "db2", bad).status().IsInvalidArgument());
 }

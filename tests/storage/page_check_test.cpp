@@ -915,3 +915,165 @@ TEST_CASE("a key's tree of values marked as holding duplicates itself is refused
   }
   CHECK(refused == 2);
 }
+
+namespace {
+
+// The marker the last commit of restore_fixture writes (absent before it).
+bool has_marker(const std::filesystem::path& file) {
+  EnvOptions o = fast_options();
+  o.read_only = true;
+  auto env = Environment::open(file, o);
+  REQUIRE_MESSAGE(env.ok(), env.status().ToString());
+  auto t = (*env)->table("rows");
+  REQUIRE(t.ok());
+  auto txn = (*env)->begin_read();
+  REQUIRE(txn.ok());
+  auto g = txn->get(*t, encode_u64(777777));
+  return g.ok() && *g == "last";
+}
+
+// A file of several generations whose last commit adds the marker.
+std::string restore_fixture(const std::filesystem::path& file) {
+  build(file);
+  for (int generation = 0; generation < 3; ++generation) REQUIRE(write_everything(file).ok());
+  auto env = open_env(file);
+  auto rows = env->table("rows");
+  REQUIRE(rows.ok());
+  REQUIRE(env->write([&](WriteTxn& w) { return w.put(*rows, encode_u64(777777), "last"); }).ok());
+  return read_all(file);
+}
+
+}  // namespace
+
+TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else the one before; the source untouched") {
+  TempDir dir;
+  auto file = dir / "db";
+  const std::string image = restore_fixture(file);
+  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+  const std::size_t older = 4096 - newest;
+  const std::uint64_t last_id = at<std::uint64_t>(image, newest + 144);
+  REQUIRE(has_marker(file));
+  CHECK(restore_meta_pages(file, dir / "none").status().code() == Status::Code::kFailedPrecondition);
+  CHECK_FALSE(std::filesystem::exists(dir / "none"));
+
+  auto damaged = dir / "damaged";
+  int n = 0;
+  // Restores the damaged image into a new copy: what was kept, and whether the copy holds the marker.
+  const auto restore = [&](std::size_t off, std::uint64_t value, std::size_t width) {
+    std::string bytes = image;
+    std::memcpy(bytes.data() + off, &value, width);
+    write_all(damaged, bytes);
+    std::filesystem::remove(damaged.string() + "-lock");
+    REQUIRE_FALSE(check_meta_pages(damaged).ok());
+    const auto copy = dir / ("copy" + std::to_string(n++));
+    auto r = restore_meta_pages(damaged, copy);
+    CHECK(read_all(damaged) == bytes);  // the source never written
+    if (r.ok()) {
+      CHECK(check_meta_pages(copy).ok());
+      std::string err;
+      const auto counts = read_everything(copy, &err);
+      CHECK_MESSAGE(err.empty(), err);
+      CHECK(counts.at("rows") > 0);
+      CHECK(whole_check(copy).problems.empty());
+    } else {
+      CHECK_FALSE(std::filesystem::exists(copy));
+    }
+    return std::pair{r, copy};
+  };
+
+  SUBCASE("the newer page's mark: mended, the last commit kept") {
+    auto [r, copy] = restore(newest + 16, 0x12345678, 4);
+    REQUIRE(r.ok());
+    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->mended);
+    CHECK(r->whole_file_checks);
+    CHECK(r->txnid == last_id);
+    CHECK(r->other_txnid + 1 == last_id);
+    CHECK(r->damage.find("lacks LMDB's mark") != std::string::npos);
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("meta page 0's page size (meta page 1 found where it lies)") {
+    auto [r, copy] = restore(40, 8192, 4);
+    REQUIRE(r.ok());
+    CHECK(r->txnid == last_id);
+    CHECK(r->whole_file_checks);
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("meta page 1's version and mark") {
+    auto [r, copy] = restore(4096 + 16, 0, 8);
+    REQUIRE(r.ok());
+    CHECK(r->txnid == last_id);
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("the newer page's catalog root past the file: the commit before, without the marker") {
+    auto [r, copy] = restore(newest + 128, 1u << 30, 8);
+    REQUIRE(r.ok());
+    CHECK(r->used == static_cast<int>(older / 4096));
+    CHECK_FALSE(r->mended);
+    CHECK(r->txnid + 1 == last_id);
+    CHECK(r->other_txnid == last_id);
+    CHECK_FALSE(has_marker(copy));
+  }
+  SUBCASE("the newer page's id flipped: the ids no pair, the page of its parity and later last page") {
+    auto [r, copy] = restore(newest + 144, last_id ^ (1u << 20), 8);
+    REQUIRE(r.ok());
+    CHECK(r->whole_file_checks);
+    CHECK(has_marker(copy) == (r->used == static_cast<int>(newest / 4096)));
+  }
+  SUBCASE("the newer page's mark and id: its id from its free list's last key, the last commit kept") {
+    std::string bytes = image;
+    const std::uint64_t wrong = 55573;  // no pair with the other page's id
+    std::memset(bytes.data() + newest + 16, 0, 4);
+    std::memcpy(bytes.data() + newest + 144, &wrong, 8);
+    write_all(damaged, bytes);
+    auto r = restore_meta_pages(damaged, dir / "copy-ids");
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    CHECK(r->mended);
+    CHECK(r->id_from_free_list);
+    CHECK(r->txnid == last_id);
+    CHECK(r->whole_file_checks);
+    CHECK(has_marker(dir / "copy-ids"));
+  }
+  SUBCASE("the newer page's map size past any address space (LMDB's open: ENOMEM), and its last page") {
+    const std::uint64_t huge = std::uint64_t{1} << 60;
+    {
+      auto [r, copy] = restore(newest + 32, huge, 8);
+      REQUIRE(r.ok());
+      CHECK(r->damage.find("map size") != std::string::npos);
+      CHECK(r->mended);
+      CHECK(r->txnid == last_id);
+      CHECK(has_marker(copy));
+    }
+    auto [r, copy] = restore(newest + 136, huge, 8);
+    REQUIRE(r.ok());
+    CHECK(r->mended);
+    CHECK(r->txnid == last_id);
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("the older page's mark: the newer kept as it is") {
+    auto [r, copy] = restore(older + 16, 0, 4);
+    REQUIRE(r.ok());
+    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK_FALSE(r->mended);
+    CHECK(r->txnid == last_id);
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("both pages' roots past the file: no copy") {
+    std::string bytes = image;
+    const std::uint64_t far = 1u << 30;
+    std::memcpy(bytes.data() + 128, &far, 8);
+    std::memcpy(bytes.data() + 4096 + 128, &far, 8);
+    write_all(damaged, bytes);
+    auto r = restore_meta_pages(damaged, dir / "copy-none");
+    CHECK(r.status().code() == Status::Code::kCorruption);
+    CHECK_FALSE(std::filesystem::exists(dir / "copy-none"));
+  }
+  SUBCASE("an existing copy is never overwritten") {
+    write_all(dir / "taken", "x");
+    std::string bytes = image;
+    std::memset(bytes.data() + newest + 16, 0, 4);
+    write_all(damaged, bytes);
+    CHECK(restore_meta_pages(damaged, dir / "taken").status().code() == Status::Code::kAlreadyExists);
+    CHECK(read_all(dir / "taken") == "x");
+  }
+}

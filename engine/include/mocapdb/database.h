@@ -135,6 +135,12 @@ struct SalvageReport {
   };
   std::vector<Lost> lost;              // clips not salvaged, by id
   std::vector<std::string> problems;   // damage not of one clip (meta records, a model, a table unreadable past a key)
+  // A damaged LMDB meta page (the file would not open): what was wrong, the
+  // meta page whose snapshot was read instead and its transaction id; also
+  // in `problems`, saying whether the newer commit is lost. "" / -1: none.
+  std::string meta_damage;
+  int meta_page_used = -1;
+  std::uint64_t snapshot_txnid = 0;
   double seconds = 0;
 };
 
@@ -251,7 +257,10 @@ struct FileCheck {
 // rebuilt). The source's model and parameters are kept as
 // SalvageOptions::keep_model says; the index is not copied (run `build` on
 // the copy). Reads `source` in one read-only snapshot and never writes it
-// (it must not be open in this process: Busy). The copy is written under a
+// (it must not be open in this process: Busy). A source whose LMDB meta
+// page is damaged is read through a copy with its meta pages rebuilt from
+// the other (LMDB's previous commit when the damaged one was the newer),
+// written beside `dest` and removed after (it takes the source's size). The copy is written under a
 // temporary name beside `dest` and renamed when complete, so a failed
 // salvage leaves no file. Damage is reported, not returned: Lost entries
 // name each clip left out and why. Errors: AlreadyExists (dest exists),

@@ -18,7 +18,7 @@ struct Options {
   // Open with MDB_RDONLY: queries only; writes return FailedPrecondition.
   bool read_only = false;
   // Initial LMDB map size in bytes; grows automatically (doubling) when full,
-  // up to max_map_size. Cheap: the file is sparse until written.
+  // up to max_map_size (at most 2^46). Cheap: the file is sparse until written.
   std::uint64_t initial_map_size = 256ull << 20;
   std::uint64_t max_map_size = 1ull << 40;
   // Threads for import parsing, embedding, scans and loading the search

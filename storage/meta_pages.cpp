@@ -1,0 +1,448 @@
+// The LMDB meta pages: check_meta_pages and restore_meta_pages (storage/txn.h).
+//
+// LMDB 0.9 keeps two meta pages (pages 0 and 1), each naming a snapshot's
+// roots; a commit rewrites the older in place. It trusts both: a damaged
+// page size maps the file wrongly, a damaged root is read unchecked. These
+// read them with mdb.c's layout (MDB_meta after the page header, 64-bit
+// pgno_t) before LMDB opens the file.
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <algorithm>
+#include <cstring>
+#include <string>
+#include <thread>
+#include <utility>
+#include <vector>
+
+#include "storage/env.h"
+#include "storage/txn.h"
+
+namespace mocapdb::storage {
+namespace {
+
+constexpr std::size_t kPageHeader = 16;  // mp_pgno u64, mp_pad u16, mp_flags u16, mp_lower u16, mp_upper u16
+constexpr std::size_t kDbRecord = 48;    // MDB_db
+constexpr std::size_t kDbRoot = 40;      // MDB_db::md_root
+constexpr std::uint64_t kNoRoot = ~std::uint64_t{0};
+constexpr std::uint64_t kMaxMapSize = std::uint64_t{1} << 46;
+
+template <typename T>
+T load(const unsigned char* p) {
+  T v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+
+// One meta page's fields (MDB_meta after the page header).
+struct Meta {
+  std::uint16_t flags = 0;
+  std::uint32_t magic = 0, version = 0, psize = 0;
+  std::uint64_t mapsize = 0, free_root = 0, main_root = 0, last_pg = 0, txnid = 0;
+  std::uint16_t free_flags = 0, main_flags = 0;
+  bool operator==(const Meta&) const = default;
+};
+constexpr std::size_t kMetaBytes = kPageHeader + 136;
+constexpr std::uint16_t kMetaFlag = 0x08;
+
+Meta parse_meta(const unsigned char* p) {
+  Meta m;
+  m.flags = load<std::uint16_t>(p + 10);
+  m.magic = load<std::uint32_t>(p + kPageHeader);
+  m.version = load<std::uint32_t>(p + kPageHeader + 4);
+  m.mapsize = load<std::uint64_t>(p + kPageHeader + 16);
+  m.psize = load<std::uint32_t>(p + kPageHeader + 24);  // mm_dbs[FREE_DBI].md_pad
+  m.free_flags = load<std::uint16_t>(p + kPageHeader + 24 + 4);
+  m.main_flags = load<std::uint16_t>(p + kPageHeader + 24 + kDbRecord + 4);
+  m.free_root = load<std::uint64_t>(p + kPageHeader + 24 + kDbRoot);
+  m.main_root = load<std::uint64_t>(p + kPageHeader + 24 + kDbRecord + kDbRoot);
+  m.last_pg = load<std::uint64_t>(p + kPageHeader + 120);
+  m.txnid = load<std::uint64_t>(p + kPageHeader + 128);
+  return m;
+}
+
+// LMDB's mark and version and a page size LMDB 0.9 can map: what makes
+// page `slot` an LMDB meta page at all.
+std::string mark_problem(const Meta& m, int slot) {
+  const std::string which = "meta page " + std::to_string(slot);
+  if (!(m.flags & kMetaFlag) || m.magic != 0xBEEFC0DEu) return "not an LMDB file (" + which + " lacks LMDB's mark)";
+  if (m.version != 1) return which + ": LMDB data version " + std::to_string(m.version) + ", not 1";
+  const std::uint32_t ps = m.psize;
+  if (ps < 512 || ps > 65536 || (ps & (ps - 1)) != 0)
+    return which + ": page size " + std::to_string(ps) + " is not a power of two in 512..65536";
+  return {};
+}
+
+// What LMDB reads and allocates from when it opens meta page `slot`'s
+// snapshot: its last page, its two roots within the file's `file_pages`
+// and that last page, and its own trees' flags.
+std::string snapshot_problem(const Meta& m, int slot, std::uint64_t file_pages) {
+  const std::string which = "meta page " + std::to_string(slot);
+  // LMDB maps the file with the newer page's map size: past a process's
+  // address space its open fails (ENOMEM) without naming the page.
+  if (m.mapsize > kMaxMapSize)
+    return which + ": map size " + std::to_string(m.mapsize) + " is past any address space (2^46 bytes)";
+  if (m.last_pg < 1 || m.last_pg > (std::uint64_t{1} << 48))
+    return which + ": last page " + std::to_string(m.last_pg) + " is out of range";
+  for (const auto& [name, root] : {std::pair<const char*, std::uint64_t>{"free list", m.free_root},
+                                   std::pair<const char*, std::uint64_t>{"table catalog", m.main_root}}) {
+    if (root == kNoRoot) continue;
+    if (root < 2 || root > m.last_pg || root >= file_pages)
+      return which + ": the " + name + "'s root page " + std::to_string(root) + " is not a page of the file (" +
+             std::to_string(file_pages) + " pages, the snapshot's last " + std::to_string(m.last_pg) + ")";
+  }
+  // Key order and duplicates of LMDB's own trees (MDB_REVERSEKEY, MDB_DUPSORT, MDB_INTEGERKEY on
+  // the catalog, MDB_DUPFIXED, MDB_INTEGERDUP, MDB_REVERSEDUP): a cursor on a tree marked as
+  // holding duplicates asserts in mdb_cursor_init (found by fuzz/pages_fuzz.cpp).
+  if ((m.free_flags & 0x76) != 0 || (m.main_flags & 0x7e) != 0)
+    return which + ": LMDB's own trees carry flags " + std::to_string(m.free_flags) + " and " +
+           std::to_string(m.main_flags) + " (key order or duplicate values they never have)";
+  return {};
+}
+
+// The two meta pages as LMDB 0.9 reads them (the second at the first's page
+// size). Both: LMDB's mark and version and the page size it maps the file
+// with, transaction ids of meta i's parity one apart (a flipped id would
+// open the older snapshot and lose the last commit without a word). The
+// newer only (LMDB opens that one; a failed meta write can leave the older
+// with the newer's roots and its own last page): the roots and last page it
+// reads and allocates from, and its own trees' flags. Empty: the metas hold.
+// `changed`: meta page 0 read again differs (a commit raced the reads).
+std::string meta_problem(int fd, Status& read_error, bool& changed) {
+  unsigned char buf[2][kMetaBytes];
+  Meta m[2];
+  std::uint64_t offset = 0;
+  changed = false;
+  for (int i = 0; i < 2; ++i) {
+    const ssize_t got = ::pread(fd, buf[i], kMetaBytes, static_cast<off_t>(offset));
+    if (got < 0) {
+      read_error = Status::IOError(std::string("read the meta pages: ") + std::strerror(errno));
+      return {};
+    }
+    if (got != static_cast<ssize_t>(kMetaBytes))
+      return "meta page " + std::to_string(i) + " lies past the file's end";
+    m[i] = parse_meta(buf[i]);
+    if (std::string p = mark_problem(m[i], i); !p.empty()) return p;
+    if (i == 0) offset = m[i].psize;
+  }
+  // The size after the metas: a file only grows, and a commit writes its pages before its meta.
+  struct stat st;
+  if (::fstat(fd, &st) != 0) {
+    read_error = Status::IOError(std::string("stat: ") + std::strerror(errno));
+    return {};
+  }
+  unsigned char again[kMetaBytes];
+  if (::pread(fd, again, kMetaBytes, 0) != static_cast<ssize_t>(kMetaBytes) || std::memcmp(again, buf[0], kMetaBytes) != 0) {
+    changed = true;
+    return "meta page 0 changed while it was read";
+  }
+  const std::uint64_t ps = m[0].psize;
+  if (m[1].psize != ps)
+    return "the meta pages disagree on the page size (" + std::to_string(ps) + " and " + std::to_string(m[1].psize) + ")";
+  const std::uint64_t t0 = m[0].txnid, t1 = m[1].txnid;
+  const bool fresh = t0 == 0 && t1 == 0;  // a new file: nothing committed
+  if (!fresh && (t0 % 2 != 0 || t1 % 2 != 1 || (t0 > t1 ? t0 - t1 : t1 - t0) != 1))
+    return "the meta pages' transaction ids " + std::to_string(t0) + " and " + std::to_string(t1) +
+           " are not two consecutive ones, even in meta page 0 (one is damaged: LMDB would open the wrong snapshot)";
+  const int i = t1 > t0 ? 1 : 0;  // the one LMDB opens
+  return snapshot_problem(m[i], i, static_cast<std::uint64_t>(st.st_size) / ps);
+}
+
+// A meta page of the file for restore_meta_pages, its LMDB constants mended.
+struct Found {
+  int slot = 0;
+  unsigned char bytes[kMetaBytes] = {};
+  Meta meta;
+  bool mended = false;   // a constant was wrong: the mark, the version, the meta flag, the page size
+  std::uint64_t free_key = 0;      // its free list's last key (0: none read)
+  bool id_from_free_list = false;  // the id read was not that key: the key taken
+  std::string problem;   // snapshot_problem after mending (empty: LMDB could open it)
+};
+
+bool read_exact(int fd, unsigned char* out, std::size_t n, std::uint64_t offset) {
+  return ::pread(fd, out, n, static_cast<off_t>(offset)) == static_cast<ssize_t>(n);
+}
+
+// Meta page 1's offset, the file's page size (meta 0's may be the damage):
+// the first power of two whose page is numbered 1 and records it as its
+// page size, marked as LMDB's meta page if any is; 0 when none.
+std::uint64_t find_meta_1(int fd) {
+  std::uint64_t loose = 0;
+  for (std::uint64_t ps = 512; ps <= 65536; ps *= 2) {
+    unsigned char page[kMetaBytes];
+    if (!read_exact(fd, page, kMetaBytes, ps)) break;
+    const Meta m = parse_meta(page);
+    if (load<std::uint64_t>(page) != 1 || m.psize != ps) continue;
+    if ((m.flags & kMetaFlag) && m.magic == 0xBEEFC0DEu) return ps;
+    if (loose == 0) loose = ps;
+  }
+  return loose;
+}
+
+// The last key of the free list under `root` (a transaction id: commit T
+// writes the pages it freed under key T, and every commit frees the pages
+// it copied, so snapshot T's free list ends with T); 0 when it is empty or
+// any page on the way is not a free-list page.
+std::uint64_t free_list_last_key(int fd, std::uint64_t root, std::uint64_t psize, std::uint64_t file_pages) {
+  std::vector<unsigned char> page(psize);
+  std::uint64_t pgno = root;
+  for (int depth = 0; depth < 64 && pgno != kNoRoot; ++depth) {
+    if (pgno < 2 || pgno >= file_pages || !read_exact(fd, page.data(), psize, pgno * psize)) return 0;
+    const auto flags = load<std::uint16_t>(page.data() + 10);
+    const auto lower = load<std::uint16_t>(page.data() + 12);
+    if (load<std::uint64_t>(page.data()) != pgno || lower < kPageHeader + 2 || lower > psize) return 0;
+    const std::size_t n = (lower - kPageHeader) / 2;
+    const auto node = load<std::uint16_t>(page.data() + kPageHeader + 2 * (n - 1));
+    if (node < lower || node + 8u + 8u > psize) return 0;
+    const unsigned char* nd = page.data() + node;
+    if ((flags & 0x03) == 0x01) {  // a branch: its last child
+      pgno = load<std::uint16_t>(nd) | std::uint64_t{load<std::uint16_t>(nd + 2)} << 16 |
+             std::uint64_t{load<std::uint16_t>(nd + 4)} << 32;
+      continue;
+    }
+    if ((flags & 0x03) != 0x02 || load<std::uint16_t>(nd + 6) != 8) return 0;
+    return load<std::uint64_t>(nd + 8);
+  }
+  return 0;
+}
+
+// Sets a page's constants to LMDB's, its page size to the file's; a map
+// size past any address space, and a last page out of the file or below
+// the page's roots, to the file's (LMDB's last page is the file's last:
+// a file grows only, by whole pages, and never past its last commit).
+void mend(Found& f, std::uint32_t psize, std::uint64_t file_bytes) {
+  const Meta before = parse_meta(f.bytes);
+  const std::uint16_t flags = static_cast<std::uint16_t>(before.flags | kMetaFlag);
+  const std::uint32_t magic = 0xBEEFC0DEu, version = 1;
+  std::memcpy(f.bytes + 10, &flags, sizeof flags);
+  std::memcpy(f.bytes + kPageHeader, &magic, sizeof magic);
+  std::memcpy(f.bytes + kPageHeader + 4, &version, sizeof version);
+  std::memcpy(f.bytes + kPageHeader + 24, &psize, sizeof psize);
+  if (before.mapsize > kMaxMapSize) std::memcpy(f.bytes + kPageHeader + 16, &file_bytes, sizeof file_bytes);
+  const std::uint64_t file_last = file_bytes / psize - 1;
+  const auto root_above = [&](std::uint64_t root) { return root != kNoRoot && root > before.last_pg; };
+  if (file_bytes / psize >= 3 && (before.last_pg > file_last || before.last_pg < 1 ||
+                                  root_above(before.free_root) || root_above(before.main_root)))
+    std::memcpy(f.bytes + kPageHeader + 120, &file_last, sizeof file_last);
+  f.meta = parse_meta(f.bytes);
+  f.mended = !(before == f.meta);
+}
+
+Status copy_file_bytes(int from, int to, std::uint64_t size) {
+  std::uint64_t done = 0;
+  while (done < size) {
+    // copy_file_range shares extents where the file system can (a reflink).
+    const ssize_t n = ::copy_file_range(from, nullptr, to, nullptr, size - done, 0);
+    if (n > 0) {
+      done += static_cast<std::uint64_t>(n);
+      continue;
+    }
+    if (n == 0) return Status::IOError("the file shrank while it was copied");
+    if (errno == EINTR) continue;
+    if (errno != EXDEV && errno != ENOSYS && errno != EOPNOTSUPP && errno != EINVAL)
+      return Status::IOError(std::string("copy: ") + std::strerror(errno));
+    std::vector<unsigned char> buf(1 << 20);  // no copy_file_range across these files: by reads
+    while (done < size) {
+      const ssize_t got = ::pread(from, buf.data(), std::min<std::uint64_t>(buf.size(), size - done),
+                                  static_cast<off_t>(done));
+      if (got <= 0) return Status::IOError(std::string("copy: read: ") + (got == 0 ? "end of file" : std::strerror(errno)));
+      for (ssize_t put = 0; put < got;) {
+        const ssize_t w = ::pwrite(to, buf.data() + put, static_cast<std::size_t>(got - put),
+                                   static_cast<off_t>(done + static_cast<std::uint64_t>(put)));
+        if (w < 0 && errno == EINTR) continue;
+        if (w <= 0) return Status::IOError(std::string("copy: write: ") + std::strerror(errno));
+        put += w;
+      }
+      done += static_cast<std::uint64_t>(got);
+    }
+  }
+  return Status::OK();
+}
+
+// The order candidates are tried in when the two ids are not a pair (one
+// is damaged): a page needing no mending first, then one whose id has its
+// page's parity (meta i holds ids of parity i), then the later last page
+// (a file's last page never moves back), then the higher id.
+bool better(const Found& a, const Found& b) {
+  if (a.mended != b.mended) return !a.mended;
+  const bool pa = a.meta.txnid % 2 == static_cast<std::uint64_t>(a.slot), pb = b.meta.txnid % 2 == static_cast<std::uint64_t>(b.slot);
+  if (pa != pb) return pa;
+  if (a.meta.last_pg != b.meta.last_pg) return a.meta.last_pg > b.meta.last_pg;
+  return a.meta.txnid > b.meta.txnid;
+}
+
+// Both meta pages of the copy from `kept`, numbered 0 and 1: its id in the
+// page of its parity, one less in the other (the ids check_meta_pages
+// wants), so LMDB opens the kept snapshot. The older page names the same
+// roots, as a failed meta write leaves it; LMDB reads it only after a commit.
+Status write_metas(int to, const std::filesystem::path& copy, const Found& kept) {
+  const std::uint64_t ps = kept.meta.psize;
+  for (std::uint64_t slot = 0; slot < 2; ++slot) {
+    unsigned char page[kMetaBytes];
+    std::memcpy(page, kept.bytes, kMetaBytes);
+    std::uint64_t id = kept.meta.txnid;
+    if (id % 2 != slot) id = id == 0 ? 0 : id - 1;
+    std::memcpy(page, &slot, sizeof slot);
+    std::memcpy(page + kPageHeader + 128, &id, sizeof id);
+    if (::pwrite(to, page, kMetaBytes, static_cast<off_t>(slot * ps)) != static_cast<ssize_t>(kMetaBytes))
+      return Status::IOError(copy.string() + ": write meta page " + std::to_string(slot) + ": " + std::strerror(errno));
+  }
+  return Status::OK();
+}
+
+// The whole-file page check of the copy's snapshot finds nothing.
+bool whole_file_holds(const std::filesystem::path& copy) {
+  EnvOptions o;
+  o.read_only = true;
+  o.no_lock = true;
+  o.create_if_missing = false;
+  auto env = Environment::open(copy, o);
+  if (!env.ok()) return false;
+  auto txn = (*env)->begin_read();
+  if (!txn.ok()) return false;
+  PageCheck check;
+  return txn->check_pages("", /*overflow_headers=*/true, check).ok() && check.problems.empty();
+}
+
+}  // namespace
+
+Status check_meta_pages(const std::filesystem::path& file) {
+  struct stat st;
+  // Not a regular file (a FIFO would block an open), missing or empty: LMDB creates it or says why.
+  if (::stat(file.c_str(), &st) != 0 || !S_ISREG(st.st_mode) || st.st_size == 0) return Status::OK();
+  const int fd = ::open(file.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
+  if (fd < 0) return Status::OK();
+  std::string problem;
+  Status read_error;
+  // A writer of another process commits by rewriting one meta page in place:
+  // a problem must hold on three reads, 2 ms apart.
+  for (int attempt = 0; attempt < 3; ++attempt) {
+    if (attempt > 0) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    read_error = Status::OK();
+    bool changed = false;
+    problem = meta_problem(fd, read_error, changed);
+    if (problem.empty() || !read_error.ok()) break;
+  }
+  ::close(fd);
+  if (!read_error.ok()) return read_error.WithContext(file.string());
+  if (problem.empty()) return Status::OK();
+  if (problem.find("LMDB data version") != std::string::npos) return Status::NotSupported(file.string() + ": " + problem);
+  return Status::Corruption(file.string() + ": " + problem);
+}
+
+Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, const std::filesystem::path& copy) {
+  MetaRestore out;
+  Status damage = check_meta_pages(source);
+  if (damage.ok()) {
+    std::error_code ec;
+    if (!std::filesystem::is_regular_file(source, ec)) return Status::NotFound(source.string() + ": no such database file");
+    return Status::FailedPrecondition(source.string() + ": both meta pages hold; nothing to restore");
+  }
+  if (!damage.IsCorruption()) return damage;
+  out.damage = damage.message();
+  const int fd = ::open(source.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) return Status::IOError(source.string() + ": " + std::strerror(errno));
+  struct stat st;
+  if (::fstat(fd, &st) != 0) {
+    ::close(fd);
+    return Status::IOError(source.string() + ": stat: " + std::strerror(errno));
+  }
+  const auto size = static_cast<std::uint64_t>(st.st_size);
+  // The file's page size: where meta page 1 lies, else meta page 0's.
+  std::uint64_t psize = find_meta_1(fd);
+  Found page[2];
+  page[1].slot = 1;
+  const bool read0 = read_exact(fd, page[0].bytes, kMetaBytes, 0);
+  if (read0 && psize == 0) {
+    const std::uint32_t ps0 = parse_meta(page[0].bytes).psize;
+    if (ps0 >= 512 && ps0 <= 65536 && (ps0 & (ps0 - 1)) == 0) psize = ps0;
+  }
+  const bool read1 = psize != 0 && read_exact(fd, page[1].bytes, kMetaBytes, psize);
+  if (!read0 || psize == 0) {
+    ::close(fd);
+    return Status::Corruption(source.string() + ": no meta page found (" + (read0 ? "no page size" : "the file is too short") + ")");
+  }
+  // Every page read, its constants mended; the roots and last page as they read.
+  std::vector<Found*> candidates;
+  for (int slot = 0; slot < 2; ++slot) {
+    if (slot == 1 && !read1) continue;
+    Found& f = page[slot];
+    mend(f, static_cast<std::uint32_t>(psize), size);
+    f.problem = snapshot_problem(f.meta, slot, size / psize);
+    if (f.problem.empty()) candidates.push_back(&f);
+  }
+  if (candidates.empty()) {
+    ::close(fd);
+    std::string why = page[0].problem;
+    if (read1) why += "; " + page[1].problem;
+    return Status::Corruption(source.string() + ": neither meta page names a snapshot in the file (" + why + ")");
+  }
+  // Ids a pair (each of its page's parity, one apart): the newer first, the
+  // last commit. Else one is damaged: each page's id is its free list's last
+  // key where it has one, the later first, then in the order of `better`.
+  const std::uint64_t t0 = page[0].meta.txnid, t1 = page[1].meta.txnid;
+  const bool pair = read1 && t0 % 2 == 0 && t1 % 2 == 1 && (t0 > t1 ? t0 - t1 : t1 - t0) == 1;
+  if (!pair)
+    for (Found* c : candidates) {
+      c->free_key = free_list_last_key(fd, c->meta.free_root, psize, size / psize);
+      if (c->free_key != 0 && c->free_key != c->meta.txnid) {
+        std::memcpy(c->bytes + kPageHeader + 128, &c->free_key, sizeof c->free_key);
+        c->meta.txnid = c->free_key;
+        c->id_from_free_list = true;
+      }
+    }
+  std::sort(candidates.begin(), candidates.end(), [&](const Found* a, const Found* b) {
+    if (pair) return a->meta.txnid > b->meta.txnid;
+    if (a->free_key != 0 && b->free_key != 0 && a->free_key != b->free_key) return a->free_key > b->free_key;
+    return better(*a, *b);
+  });
+  out.other_read = read1;
+
+  const int to = ::open(copy.c_str(), O_RDWR | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
+  if (to < 0) {
+    ::close(fd);
+    const int e = errno;
+    if (e == EEXIST) return Status::AlreadyExists(copy.string() + ": already exists");
+    return Status::IOError(copy.string() + ": " + std::strerror(e));
+  }
+  Status s = copy_file_bytes(fd, to, size);
+  ::close(fd);
+  // Each candidate in turn, kept when the copy's whole file then checks
+  // (its trees, overflow runs and free list: one owner per page); failing
+  // that, the first one LMDB opens (salvage reads around the damage).
+  const Found* kept = nullptr;
+  for (const Found* c : candidates) {
+    if (!s.ok()) break;
+    s = write_metas(to, copy, *c);
+    if (s.ok() && ::fdatasync(to) != 0) s = Status::IOError(copy.string() + ": fdatasync: " + std::strerror(errno));
+    if (!s.ok()) break;
+    if (!check_meta_pages(copy).ok()) continue;
+    if (kept == nullptr) kept = c;
+    if (whole_file_holds(copy)) {
+      kept = c;
+      out.whole_file_checks = true;
+      break;
+    }
+  }
+  if (s.ok() && kept == nullptr) s = Status::Corruption(source.string() + ": no meta page restored opens");
+  if (s.ok() && !out.whole_file_checks && kept != candidates.back()) s = write_metas(to, copy, *kept);
+  if (s.ok() && ::fsync(to) != 0) s = Status::IOError(copy.string() + ": fsync: " + std::strerror(errno));
+  ::close(to);
+  if (s.ok()) s = check_meta_pages(copy);
+  if (!s.ok()) {
+    std::error_code ec;
+    std::filesystem::remove(copy, ec);
+    return s.WithContext("restore the meta pages");
+  }
+  out.used = kept->slot;
+  out.txnid = kept->meta.txnid;
+  out.mended = kept->mended;
+  out.id_from_free_list = kept->id_from_free_list;
+  out.other_txnid = page[1 - kept->slot].meta.txnid;
+  out.other_read = kept->slot == 1 || read1;
+  return out;
+}
+}  // namespace mocapdb::storage
