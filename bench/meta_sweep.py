@@ -5,9 +5,9 @@
 # sweep=last, so a salvaged copy holds that tag exactly when it holds the last commit.
 # Each trial XORs 1-4 random bytes into the 152 bytes LMDB reads of one meta page (the newer
 # or the older, alternately), or overwrites one field: the mark, the page size, a root, the
-# last page, the id. Per binary: trials verify refuses (exit 3) or fails to run (other exit),
+# last page, the id; every eighth trial cuts 1-5 pages off the file's end instead. Per binary: trials verify refuses (exit 3) or fails to run (other exit),
 # salvages that succeed, clips in them, and those holding the last commit.
-# storage/FORMAT.md "Meta pages" has the results.
+# docs/CLI.md (`salvage`) has the results.
 import os, random, shutil, struct, subprocess, sys
 
 P = 4096
@@ -42,7 +42,11 @@ def main():
     for t in range(trials):
         page = newest if t % 2 == 0 else P - newest
         damaged = bytearray(open(base, 'rb').read())
-        if t % 4 < 2:
+        if t % 8 == 7:
+            cut = rnd.randint(1, 5)
+            del damaged[len(damaged) - cut * P:]
+            kind = f'cut'
+        elif t % 4 < 2:
             for _ in range(rnd.randint(1, 4)):
                 damaged[page + rnd.randrange(152)] ^= rnd.randint(1, 255)
             kind = 'bytes'
@@ -50,7 +54,7 @@ def main():
             off, width, kind = fields[rnd.randrange(len(fields))]
             v = rnd.getrandbits(8 * width) if rnd.random() < 0.5 else u64(damaged, page + off) ^ (1 << rnd.randrange(8 * width))
             damaged[page + off:page + off + width] = (v & ((1 << (8 * width)) - 1)).to_bytes(width, 'little')
-        kind = ('newer ' if page == newest else 'older ') + kind
+        if kind != 'cut': kind = ('newer ' if page == newest else 'older ') + kind
         kinds[kind] = kinds.get(kind, 0) + 1
         dpath = os.path.join(work, 'damaged.mocapdb')
         open(dpath, 'wb').write(damaged)

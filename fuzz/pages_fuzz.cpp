@@ -3,7 +3,9 @@
 // through every table, checked (check_pages, stats) and written, all through
 // storage::Environment. LMDB trusts its pages; the engine's page check must
 // turn every damage into a Status before LMDB reads or writes through it:
-// any crash, hang or sanitizer report here is a bug.
+// any crash, hang or sanitizer report here is a bug. A file whose meta
+// pages are refused is restored (restore_meta_pages, what salvage reads)
+// and the copy exercised instead.
 //
 // Input layout: byte 0 the mode (bit 0: open read-only, bit 1: also write,
 // bit 2: the write clears a table), then edits of 4 bytes each: a 3-byte
@@ -106,8 +108,8 @@ void build_seed() {
   if (g_image.size() < 3 * 4096) std::abort();
 }
 
-void exercise(bool read_only, bool write, bool clear) {
-  auto env = Environment::open(file(), options(read_only));
+void exercise(const std::filesystem::path& path, bool read_only, bool write, bool clear) {
+  auto env = Environment::open(path, options(read_only));
   if (!env.ok()) return;
   Table t[3];
   bool have[3] = {false, false, false};
@@ -150,6 +152,18 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     copy[off] = static_cast<char>(copy[off] ^ data[i + 3]);
   }
   write_file(copy);
-  exercise(/*read_only=*/mode & 1, /*write=*/mode & 2, /*clear=*/mode & 4);
+  if (check_meta_pages(file()).ok()) {
+    exercise(file(), /*read_only=*/mode & 1, /*write=*/mode & 2, /*clear=*/mode & 4);
+    return 0;
+  }
+  // A damaged meta page: the copy salvage would read, restored from the other.
+  const std::filesystem::path restored = g_dir / "restored";
+  std::error_code ec;
+  std::filesystem::remove(restored, ec);
+  std::filesystem::remove(restored.string() + "-lock", ec);
+  if (restore_meta_pages(file(), restored).ok())
+    exercise(restored, /*read_only=*/mode & 1, /*write=*/mode & 2, /*clear=*/mode & 4);
+  std::filesystem::remove(restored, ec);
+  std::filesystem::remove(restored.string() + "-lock", ec);
   return 0;
 }

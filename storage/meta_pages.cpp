@@ -64,12 +64,42 @@ Meta parse_meta(const unsigned char* p) {
   return m;
 }
 
-// LMDB's mark and version and a page size LMDB 0.9 can map: what makes
-// page `slot` an LMDB meta page at all.
+bool read_exact(int fd, unsigned char* out, std::size_t n, std::uint64_t offset) {
+  return ::pread(fd, out, n, static_cast<off_t>(offset)) == static_cast<ssize_t>(n);
+}
+
+// The last key of the free list under `root` (a transaction id: commit T
+// writes the pages it freed under key T, and every commit frees the pages
+// it copied, so snapshot T's free list ends with T); 0 when it is empty or
+// any page on the way is not a free-list page.
+std::uint64_t free_list_last_key(int fd, std::uint64_t root, std::uint64_t psize, std::uint64_t file_pages) {
+  std::vector<unsigned char> page(psize);
+  std::uint64_t pgno = root;
+  for (int depth = 0; depth < 64 && pgno != kNoRoot; ++depth) {
+    if (pgno < 2 || pgno >= file_pages || !read_exact(fd, page.data(), psize, pgno * psize)) return 0;
+    const auto flags = load<std::uint16_t>(page.data() + 10);
+    const auto lower = load<std::uint16_t>(page.data() + 12);
+    if (load<std::uint64_t>(page.data()) != pgno || lower < kPageHeader + 2 || lower > psize) return 0;
+    const std::size_t n = (lower - kPageHeader) / 2;
+    const auto node = load<std::uint16_t>(page.data() + kPageHeader + 2 * (n - 1));
+    if (node < lower || node + 8u + 8u > psize) return 0;
+    const unsigned char* nd = page.data() + node;
+    if ((flags & 0x03) == 0x01) {  // a branch: its last child
+      pgno = load<std::uint16_t>(nd) | std::uint64_t{load<std::uint16_t>(nd + 2)} << 16 |
+             std::uint64_t{load<std::uint16_t>(nd + 4)} << 32;
+      continue;
+    }
+    if ((flags & 0x03) != 0x02 || load<std::uint16_t>(nd + 6) != 8) return 0;
+    return load<std::uint64_t>(nd + 8);
+  }
+  return 0;
+}
+
+// LMDB's mark and a page size LMDB 0.9 can map: what makes page `slot` an
+// LMDB meta page at all (the version is compared across both pages).
 std::string mark_problem(const Meta& m, int slot) {
   const std::string which = "meta page " + std::to_string(slot);
   if (!(m.flags & kMetaFlag) || m.magic != 0xBEEFC0DEu) return "not an LMDB file (" + which + " lacks LMDB's mark)";
-  if (m.version != 1) return which + ": LMDB data version " + std::to_string(m.version) + ", not 1";
   const std::uint32_t ps = m.psize;
   if (ps < 512 || ps > 65536 || (ps & (ps - 1)) != 0)
     return which + ": page size " + std::to_string(ps) + " is not a power of two in 512..65536";
@@ -87,6 +117,10 @@ std::string snapshot_problem(const Meta& m, int slot, std::uint64_t file_pages) 
     return which + ": map size " + std::to_string(m.mapsize) + " is past any address space (2^46 bytes)";
   if (m.last_pg < 1 || m.last_pg > (std::uint64_t{1} << 48))
     return which + ": last page " + std::to_string(m.last_pg) + " is out of range";
+  // A commit writes its pages before its meta page: the file holds them all.
+  if (m.last_pg >= file_pages)
+    return which + ": the snapshot's last page " + std::to_string(m.last_pg) + " lies past the file's end (" +
+           std::to_string(file_pages) + " pages: truncated, or the meta page damaged)";
   for (const auto& [name, root] : {std::pair<const char*, std::uint64_t>{"free list", m.free_root},
                                    std::pair<const char*, std::uint64_t>{"table catalog", m.main_root}}) {
     if (root == kNoRoot) continue;
@@ -139,6 +173,14 @@ std::string meta_problem(int fd, Status& read_error, bool& changed) {
     changed = true;
     return "meta page 0 changed while it was read";
   }
+  // Another data version in both: NotSupported; in one: that page damaged.
+  if (m[0].version != 1 || m[1].version != 1) {
+    if (m[0].version == m[1].version)
+      return "meta page 0: LMDB data version " + std::to_string(m[0].version) + ", not 1";
+    const int bad = m[0].version != 1 ? 0 : 1;
+    return "meta page " + std::to_string(bad) + ": version " + std::to_string(m[bad].version) + " where meta page " +
+           std::to_string(1 - bad) + " has " + std::to_string(m[1 - bad].version) + " (damaged)";
+  }
   const std::uint64_t ps = m[0].psize;
   if (m[1].psize != ps)
     return "the meta pages disagree on the page size (" + std::to_string(ps) + " and " + std::to_string(m[1].psize) + ")";
@@ -147,8 +189,26 @@ std::string meta_problem(int fd, Status& read_error, bool& changed) {
   if (!fresh && (t0 % 2 != 0 || t1 % 2 != 1 || (t0 > t1 ? t0 - t1 : t1 - t0) != 1))
     return "the meta pages' transaction ids " + std::to_string(t0) + " and " + std::to_string(t1) +
            " are not two consecutive ones, even in meta page 0 (one is damaged: LMDB would open the wrong snapshot)";
+  const std::uint64_t file_pages = static_cast<std::uint64_t>(st.st_size) / ps;
+  if (fresh) {
+    // A new file's metas name no tree: roots mean an id damaged to 0.
+    for (int j = 0; j < 2; ++j)
+      if (m[j].free_root != kNoRoot || m[j].main_root != kNoRoot)
+        return "meta page " + std::to_string(j) + ": transaction id 0 (a new file's) but it names trees (the id is damaged)";
+    return {};
+  }
   const int i = t1 > t0 ? 1 : 0;  // the one LMDB opens
-  return snapshot_problem(m[i], i, static_cast<std::uint64_t>(st.st_size) / ps);
+  if (std::string p = snapshot_problem(m[i], i, file_pages); !p.empty()) return p;
+  // No free list in the file names a commit after the newest (commit T
+  // lists what it freed under T): a larger key means an id is damaged.
+  // An id T lowered to T-2 (one bit) still pairs with T-1 and would open
+  // the older snapshot. (The older page may name the newer's roots after a
+  // failed meta write: its keys then end at the newer's id, no later.)
+  for (const int j : {i, 1 - i})
+    if (const std::uint64_t k = free_list_last_key(fd, m[j].free_root, ps, file_pages); k > m[i].txnid)
+      return "meta page " + std::to_string(j) + ": its free list names pages freed by transaction " + std::to_string(k) +
+             ", after the newest id " + std::to_string(m[i].txnid) + " (an id is damaged: LMDB would open the wrong snapshot)";
+  return {};
 }
 
 // A meta page of the file for restore_meta_pages, its LMDB constants mended.
@@ -157,14 +217,13 @@ struct Found {
   unsigned char bytes[kMetaBytes] = {};
   Meta meta;
   bool mended = false;   // a constant was wrong: the mark, the version, the meta flag, the page size
+  bool free_list_dropped = false;  // its free list's root was damaged: the snapshot without a free list
+  std::uint64_t read_txnid = 0;    // the id as the page reads
   std::uint64_t free_key = 0;      // its free list's last key (0: none read)
   bool id_from_free_list = false;  // the id read was not that key: the key taken
   std::string problem;   // snapshot_problem after mending (empty: LMDB could open it)
 };
 
-bool read_exact(int fd, unsigned char* out, std::size_t n, std::uint64_t offset) {
-  return ::pread(fd, out, n, static_cast<off_t>(offset)) == static_cast<ssize_t>(n);
-}
 
 // Meta page 1's offset, the file's page size (meta 0's may be the damage):
 // the first power of two whose page is numbered 1 and records it as its
@@ -180,33 +239,6 @@ std::uint64_t find_meta_1(int fd) {
     if (loose == 0) loose = ps;
   }
   return loose;
-}
-
-// The last key of the free list under `root` (a transaction id: commit T
-// writes the pages it freed under key T, and every commit frees the pages
-// it copied, so snapshot T's free list ends with T); 0 when it is empty or
-// any page on the way is not a free-list page.
-std::uint64_t free_list_last_key(int fd, std::uint64_t root, std::uint64_t psize, std::uint64_t file_pages) {
-  std::vector<unsigned char> page(psize);
-  std::uint64_t pgno = root;
-  for (int depth = 0; depth < 64 && pgno != kNoRoot; ++depth) {
-    if (pgno < 2 || pgno >= file_pages || !read_exact(fd, page.data(), psize, pgno * psize)) return 0;
-    const auto flags = load<std::uint16_t>(page.data() + 10);
-    const auto lower = load<std::uint16_t>(page.data() + 12);
-    if (load<std::uint64_t>(page.data()) != pgno || lower < kPageHeader + 2 || lower > psize) return 0;
-    const std::size_t n = (lower - kPageHeader) / 2;
-    const auto node = load<std::uint16_t>(page.data() + kPageHeader + 2 * (n - 1));
-    if (node < lower || node + 8u + 8u > psize) return 0;
-    const unsigned char* nd = page.data() + node;
-    if ((flags & 0x03) == 0x01) {  // a branch: its last child
-      pgno = load<std::uint16_t>(nd) | std::uint64_t{load<std::uint16_t>(nd + 2)} << 16 |
-             std::uint64_t{load<std::uint16_t>(nd + 4)} << 32;
-      continue;
-    }
-    if ((flags & 0x03) != 0x02 || load<std::uint16_t>(nd + 6) != 8) return 0;
-    return load<std::uint64_t>(nd + 8);
-  }
-  return 0;
 }
 
 // Sets a page's constants to LMDB's, its page size to the file's; a map
@@ -262,6 +294,13 @@ Status copy_file_bytes(int from, int to, std::uint64_t size) {
   return Status::OK();
 }
 
+// The page's id replaced by its free list's last key.
+void take_free_key(Found& f) {
+  std::memcpy(f.bytes + kPageHeader + 128, &f.free_key, sizeof f.free_key);
+  f.meta.txnid = f.free_key;
+  f.id_from_free_list = true;
+}
+
 // The order candidates are tried in when the two ids are not a pair (one
 // is damaged): a page needing no mending first, then one whose id has its
 // page's parity (meta i holds ids of parity i), then the later last page
@@ -293,18 +332,32 @@ Status write_metas(int to, const std::filesystem::path& copy, const Found& kept)
   return Status::OK();
 }
 
-// The whole-file page check of the copy's snapshot finds nothing.
-bool whole_file_holds(const std::filesystem::path& copy) {
+// How far a copy's snapshot holds, worst to best: LMDB does not open it;
+// it opens; its catalog and free list hold (what every read and write goes
+// through); its whole file holds (every tree, overflow run and free-list
+// entry, one owner per page; with the free list dropped, nothing but the
+// pages it listed, now nothing's, is found).
+enum class CopyHolds { kNot, kOpens, kCore, kWholeFile };
+
+CopyHolds check_copy(const std::filesystem::path& copy, bool free_list_dropped) {
+  if (!check_meta_pages(copy).ok()) return CopyHolds::kNot;
   EnvOptions o;
   o.read_only = true;
   o.no_lock = true;
   o.create_if_missing = false;
   auto env = Environment::open(copy, o);
-  if (!env.ok()) return false;
+  if (!env.ok()) return CopyHolds::kNot;
   auto txn = (*env)->begin_read();
-  if (!txn.ok()) return false;
-  PageCheck check;
-  return txn->check_pages("", /*overflow_headers=*/true, check).ok() && check.problems.empty();
+  if (!txn.ok()) return CopyHolds::kOpens;
+  PageCheck core;
+  bool found_catalog = false, found_free = false;
+  if (!txn->check_catalog(core, found_catalog).ok() || !txn->check_free_list(core, found_free).ok() ||
+      !core.problems.empty())
+    return CopyHolds::kOpens;
+  PageCheck whole;
+  if (!txn->check_pages("", /*overflow_headers=*/true, whole).ok()) return CopyHolds::kCore;
+  return whole.problems.empty() || (free_list_dropped && whole.ownership_only) ? CopyHolds::kWholeFile
+                                                                                : CopyHolds::kCore;
 }
 
 }  // namespace
@@ -370,9 +423,23 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
   for (int slot = 0; slot < 2; ++slot) {
     if (slot == 1 && !read1) continue;
     Found& f = page[slot];
+    f.read_txnid = parse_meta(f.bytes).txnid;
     mend(f, static_cast<std::uint32_t>(psize), size);
     f.problem = snapshot_problem(f.meta, slot, size / psize);
-    if (f.problem.empty()) candidates.push_back(&f);
+    if (!f.problem.empty() && f.problem.find("free list's root") != std::string::npos) {
+      // Only the free list lost (what a write reuses, never read for the
+      // tables): that snapshot without it, its free pages left unused.
+      Found dropped = f;
+      const std::uint64_t none = kNoRoot;
+      std::memset(dropped.bytes + kPageHeader + 24 + 6, 0, kDbRecord - 6);  // depth, page counts, entries
+      std::memcpy(dropped.bytes + kPageHeader + 24 + kDbRoot, &none, sizeof none);
+      dropped.meta = parse_meta(dropped.bytes);
+      if (snapshot_problem(dropped.meta, slot, size / psize).empty()) {
+        dropped.mended = dropped.free_list_dropped = true;
+        f = dropped;
+      }
+    }
+    if (f.problem.empty() || f.free_list_dropped) candidates.push_back(&f);
   }
   if (candidates.empty()) {
     ::close(fd);
@@ -380,20 +447,21 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
     if (read1) why += "; " + page[1].problem;
     return Status::Corruption(source.string() + ": neither meta page names a snapshot in the file (" + why + ")");
   }
+  // Each page's id against its free list's last key K (commit T lists what
+  // it freed under T, so snapshot T's free list ends at T, or below when
+  // commit T freed nothing): K above the id means the id is damaged, K is it.
+  for (Found* c : candidates) {
+    c->free_key = free_list_last_key(fd, c->meta.free_root, psize, size / psize);
+    if (c->free_key > c->meta.txnid) take_free_key(*c);
+  }
   // Ids a pair (each of its page's parity, one apart): the newer first, the
-  // last commit. Else one is damaged: each page's id is its free list's last
-  // key where it has one, the later first, then in the order of `better`.
+  // last commit. Else one is damaged: each page's id is its free list's
+  // last key where it has one, the later first, then in the order of `better`.
   const std::uint64_t t0 = page[0].meta.txnid, t1 = page[1].meta.txnid;
   const bool pair = read1 && t0 % 2 == 0 && t1 % 2 == 1 && (t0 > t1 ? t0 - t1 : t1 - t0) == 1;
   if (!pair)
-    for (Found* c : candidates) {
-      c->free_key = free_list_last_key(fd, c->meta.free_root, psize, size / psize);
-      if (c->free_key != 0 && c->free_key != c->meta.txnid) {
-        std::memcpy(c->bytes + kPageHeader + 128, &c->free_key, sizeof c->free_key);
-        c->meta.txnid = c->free_key;
-        c->id_from_free_list = true;
-      }
-    }
+    for (Found* c : candidates)
+      if (c->free_key != 0 && c->free_key != c->meta.txnid) take_free_key(*c);
   std::sort(candidates.begin(), candidates.end(), [&](const Found* a, const Found* b) {
     if (pair) return a->meta.txnid > b->meta.txnid;
     if (a->free_key != 0 && b->free_key != 0 && a->free_key != b->free_key) return a->free_key > b->free_key;
@@ -410,25 +478,26 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
   }
   Status s = copy_file_bytes(fd, to, size);
   ::close(fd);
-  // Each candidate in turn, kept when the copy's whole file then checks
-  // (its trees, overflow runs and free list: one owner per page); failing
-  // that, the first one LMDB opens (salvage reads around the damage).
+  // Each candidate in turn, in order: the first whose catalog and free list
+  // hold (a damaged page elsewhere costs salvage only what lies under it,
+  // not the commit), else the first LMDB opens.
   const Found* kept = nullptr;
+  const Found* written = nullptr;
+  CopyHolds best = CopyHolds::kNot;
   for (const Found* c : candidates) {
-    if (!s.ok()) break;
     s = write_metas(to, copy, *c);
-    if (s.ok() && ::fdatasync(to) != 0) s = Status::IOError(copy.string() + ": fdatasync: " + std::strerror(errno));
     if (!s.ok()) break;
-    if (!check_meta_pages(copy).ok()) continue;
-    if (kept == nullptr) kept = c;
-    if (whole_file_holds(copy)) {
+    written = c;
+    const CopyHolds holds = check_copy(copy, c->free_list_dropped);
+    if (holds > best && (best < CopyHolds::kCore)) {
+      best = holds;
       kept = c;
-      out.whole_file_checks = true;
-      break;
     }
+    if (best >= CopyHolds::kCore) break;
   }
+  out.whole_file_checks = best == CopyHolds::kWholeFile;
   if (s.ok() && kept == nullptr) s = Status::Corruption(source.string() + ": no meta page restored opens");
-  if (s.ok() && !out.whole_file_checks && kept != candidates.back()) s = write_metas(to, copy, *kept);
+  if (s.ok() && kept != written) s = write_metas(to, copy, *kept);
   if (s.ok() && ::fsync(to) != 0) s = Status::IOError(copy.string() + ": fsync: " + std::strerror(errno));
   ::close(to);
   if (s.ok()) s = check_meta_pages(copy);
@@ -440,8 +509,9 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
   out.used = kept->slot;
   out.txnid = kept->meta.txnid;
   out.mended = kept->mended;
+  out.free_list_dropped = kept->free_list_dropped;
   out.id_from_free_list = kept->id_from_free_list;
-  out.other_txnid = page[1 - kept->slot].meta.txnid;
+  out.other_txnid = page[1 - kept->slot].read_txnid;
   out.other_read = kept->slot == 1 || read1;
   return out;
 }

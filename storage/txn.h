@@ -85,7 +85,8 @@ struct MetaRestore {
   int used = -1;                  // the meta page (0 or 1) whose snapshot the copy opens
   std::uint64_t txnid = 0;        // its transaction id
   bool mended = false;            // LMDB's constants in that page were wrong and are set right
-  bool whole_file_checks = false; // the copy's whole-file page check found nothing
+  bool free_list_dropped = false; // its free list's root was damaged: the copy has no free list (its pages unused)
+  bool whole_file_checks = false; // the copy's whole-file page check found nothing (but the dropped free list's pages)
   bool id_from_free_list = false; // the ids no pair: txnid is its free list's last key, not the id it read
   bool other_read = false;        // the other page could be read: other_txnid is its id as it reads
   std::uint64_t other_txnid = 0;  // (perhaps the damage itself)
@@ -94,19 +95,22 @@ struct MetaRestore {
 // For a file check_meta_pages refuses: writes `copy` (created; AlreadyExists
 // if present), the file's bytes with both meta pages rebuilt from one of
 // them, so that LMDB opens that page's snapshot. LMDB's constants in a page
-// (mark, version, meta flag, and the page size: where meta page 1 lies) are
-// set right; a page whose roots or last page lie outside the file is no
-// candidate. With the two ids a pair (each of its page's parity, one
-// apart) the newer is tried first (the last commit); else each page's id
-// is taken from its free list's last key (commit T lists the pages it
-// freed under T) and the later tried first, or without those keys, a page
-// needing no mending, of its page's parity, the later last page, the higher id.
-// The first whose copy passes the whole-file page check is kept (else the
-// first LMDB opens). The older page's snapshot is the commit before the
-// newer one, whose pages no later commit reuses, so it is whole in the
-// copy; when it is kept, the newer commit is not in the copy (compare
-// txnid with other_txnid). Never writes `source`. FailedPrecondition when
-// the metas hold, Corruption when no page can be restored (no copy left).
+// are set right (mark, version, meta flag; the page size: where meta page
+// 1 lies; a map size past 2^46 and a last page outside the file: the
+// file's). A page whose catalog root lies outside the file is no
+// candidate; one whose free list's root does is taken without a free list
+// (its pages stay unused; the tables are whole). With the ids a pair (each
+// of its page's parity, one apart) the newer is tried first, the last
+// commit; else each page's id is its free list's last key (commit T lists
+// the pages it freed under T), the later first, or without those keys: a
+// page needing no mending, of its page's parity, the later last page, the
+// higher id. The first whose copy passes the whole-file page check is kept
+// (else the first LMDB opens). The older page's snapshot is the commit
+// before the newer one, whose pages no later commit reuses, so it is whole
+// in the copy; when it is kept, the newer commit is not in the copy
+// (compare txnid with other_txnid). Never writes `source`.
+// FailedPrecondition when the metas hold, Corruption when no page can be
+// restored (no copy left).
 [[nodiscard]] Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source,
                                                      const std::filesystem::path& copy);
 

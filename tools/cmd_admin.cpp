@@ -5,6 +5,7 @@
 #include <iostream>
 
 #include "cli.h"
+#include "storage/txn.h"
 
 namespace mocapdb::cli {
 namespace {
@@ -279,9 +280,11 @@ void cmd_verify(const AdminArgs& a) {
       std::cout << text(json{{"records_checked", 0}, {"problems", json::array({problem})}, {"ok", false},
                              {"format", 0}, {"unsealed_records", 0}})
                 << "\n";
-    else
+    else if (!storage::check_meta_pages(a.db).ok())
       std::printf("problem: %s\nFAILED: the file cannot be opened; `mocapdb salvage %s COPY` writes its intact clips to a new file\n",
                   problem.c_str(), a.db.c_str());
+    else
+      std::printf("problem: %s\nFAILED: the file cannot be opened\n", problem.c_str());
     throw CommandError{"1 problem found", 3};
   }
   if (!opened.ok()) throw CommandError{a.db + ": " + opened.status().ToString()};

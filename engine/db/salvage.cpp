@@ -383,8 +383,13 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   if (there.type() != fs::file_type::not_found) return Status::AlreadyExists(dest.string() + ": already exists");
   const fs::path dir = dest.parent_path().empty() ? fs::path(".") : dest.parent_path();
   if (!fs::is_directory(dir, ec)) return Status::NotFound(dir.string() + ": no such folder");
-  if (fs::weakly_canonical(source, ec) == fs::weakly_canonical(dest, ec))
-    return Status::InvalidArgument("salvage writes a new file: the copy must not be the source");
+  // The copy and the files written beside it (removed as leftovers of a
+  // crashed salvage) are never the source.
+  const fs::path restored = dest.string() + ".meta-tmp", tmp = dest.string() + ".salvage-tmp";
+  const fs::path source_path = fs::weakly_canonical(source, ec);
+  for (const fs::path& mine : {dest, restored, tmp, fs::path(restored.string() + "-lock"), fs::path(tmp.string() + "-lock")})
+    if (fs::weakly_canonical(mine, ec) == source_path)
+      return Status::InvalidArgument("salvage writes a new file: " + mine.string() + " must not be the source");
 
   storage::EnvOptions eo;
   eo.read_only = true;
@@ -392,7 +397,6 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   // A damaged meta page (LMDB would not open the file): read a copy whose
   // meta pages are rebuilt from the one that holds, beside the copy (removed
   // after the environment reading it is closed: declared before it).
-  const fs::path restored = dest.string() + ".meta-tmp";
   struct Cleanup {
     const fs::path* file = nullptr;
     ~Cleanup() {
@@ -410,6 +414,7 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
     report.snapshot_txnid = r->txnid;
     std::string what = "the meta pages: " + r->damage + "; read from meta page " + std::to_string(r->used) +
                        "'s snapshot (transaction " + std::to_string(r->txnid) + (r->mended ? ", LMDB's constants in it mended" : "") +
+                       (r->free_list_dropped ? ", without its free list" : "") +
                        (r->whole_file_checks ? "" : ", its pages damaged too") + ")";
     if (!r->other_read)
       what += "; the other page is past the file's end";
@@ -458,7 +463,6 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   ClipId highest = 0;
   const std::map<ClipId, ClipInfo> clips = read_clip_records(txn, src, meta.state, lost, report, highest);
 
-  const fs::path tmp = dest.string() + ".salvage-tmp";
   remove_database_files(tmp);  // a crashed salvage's leftover
   Status written = write_copy(txn, src, meta, clips, lost, highest, tmp, options, report);
   if (written.ok()) written = publish(tmp, dest);

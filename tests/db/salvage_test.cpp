@@ -364,6 +364,18 @@ TEST_CASE("salvage: refusals and failures leave no file and the source as it was
     CHECK(r.status().code() == Status::Code::kAlreadyExists);
     CHECK(read_file(dir / "taken.mocapdb") == "x");
   }
+  SUBCASE("a source named as one of the files written beside the copy is refused, never removed") {
+    const auto named = dir / "x.mocapdb.meta-tmp";
+    std::filesystem::copy_file(source, named);
+    for (const char* suffix : {".meta-tmp", ".salvage-tmp"}) {
+      const auto as = dir / ("x.mocapdb" + std::string(suffix));
+      if (!std::filesystem::exists(as)) std::filesystem::copy_file(source, as);
+      auto r = salvage_database(as, dir / "x.mocapdb");
+      CHECK(r.status().code() == Status::Code::kInvalidArgument);
+      CHECK(read_file(as) == image);
+    }
+    CHECK_FALSE(std::filesystem::exists(dir / "x.mocapdb"));
+  }
   SUBCASE("no such folder, no such source, the source itself") {
     CHECK(salvage_database(source, dir / "none" / "copy.mocapdb").status().IsNotFound());
     CHECK(salvage_database(dir / "missing.mocapdb", dir / "copy.mocapdb").status().IsNotFound());

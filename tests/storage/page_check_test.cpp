@@ -823,9 +823,27 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   // The catalog's or the free list's record marked as a tree of duplicates (LMDB asserts on its cursor).
   refused(open_with(newest + 16 + 24 + 48 + 4, 0x04, 2), "LMDB's own trees carry flags");
   refused(open_with(newest + 16 + 24 + 4, 0x4008 | 0x04, 2), "LMDB's own trees carry flags");
+  // Another data version in both pages: NotSupported; in one: that page damaged.
+  refused(open_with(older + 20, 2, 4), "version 2 where meta page");
   {
-    const Status v = open_with(older + 20, 2, 4);
-    CHECK(v.code() == Status::Code::kNotSupported);
+    std::string copy = image;
+    const std::uint32_t two = 2;
+    std::memcpy(copy.data() + 20, &two, 4);
+    std::memcpy(copy.data() + 4096 + 20, &two, 4);
+    write_all(damaged, copy);
+    std::filesystem::remove(damaged.string() + "-lock");
+    CHECK(check_meta_pages(damaged).code() == Status::Code::kNotSupported);
+  }
+  // The newer id lowered by two (one bit when its bit 1 is set): the ids still a pair, LMDB
+  // would open the older snapshot; the newer's free list ends at its true id.
+  refused(open_with(newest + 144, at<std::uint64_t>(image, newest + 144) - 2, 8), "its free list names pages freed by transaction");
+  // Pages cut off the end: the snapshot's last page past the file.
+  {
+    write_all(damaged, image.substr(0, image.size() - 3 * 4096));
+    std::filesystem::remove(damaged.string() + "-lock");
+    const Status t = check_meta_pages(damaged);
+    CHECK(t.code() == Status::Code::kCorruption);
+    CHECK_MESSAGE(t.ToString().find("lies past the file's end") != std::string::npos, t.ToString());
   }
   // The newest snapshot's last page lowered under pages it uses (roots still below it):
   // LMDB would allocate the next pages over live ones. LMDB's reads refuse pages past it
@@ -869,6 +887,17 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   auto fresh = dir / "fresh";
   { auto env = open_env(fresh); }
   CHECK(check_meta_pages(fresh).ok());
+  {
+    // A new file's ids (0 and 0) with a tree named: an id damaged to 0.
+    std::string bytes = read_all(fresh);
+    if (at<std::uint64_t>(bytes, 144) == 0 && at<std::uint64_t>(bytes, 4096 + 144) == 0) {
+      const std::uint64_t root = 2;
+      std::memcpy(bytes.data() + 4096 + 128, &root, 8);
+      write_all(damaged, bytes);
+      std::filesystem::remove(damaged.string() + "-lock");
+      CHECK(check_meta_pages(damaged).ToString().find("transaction id 0") != std::string::npos);
+    }
+  }
   { auto env = open_env(fresh); }
   auto env = open_env(file);
   REQUIRE(env->copy_compact(dir / "compact").ok());
@@ -974,7 +1003,8 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
       const auto counts = read_everything(copy, &err);
       CHECK_MESSAGE(err.empty(), err);
       CHECK(counts.at("rows") > 0);
-      CHECK(whole_check(copy).problems.empty());
+      const PageCheck whole = whole_check(copy);
+      CHECK((whole.problems.empty() || (r->free_list_dropped && whole.ownership_only)));
     } else {
       CHECK_FALSE(std::filesystem::exists(copy));
     }
@@ -1014,11 +1044,69 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
     CHECK(r->other_txnid == last_id);
     CHECK_FALSE(has_marker(copy));
   }
-  SUBCASE("the newer page's id flipped: the ids no pair, the page of its parity and later last page") {
+  SUBCASE("the newer page's free-list root past the file: that snapshot without a free list, the marker kept") {
+    auto [r, copy] = restore(newest + 16 + 24 + 40, std::uint64_t{1} << 40, 8);
+    REQUIRE(r.ok());
+    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->free_list_dropped);
+    CHECK(r->txnid == last_id);
+    CHECK(has_marker(copy));
+    CHECK(write_everything(copy).ok());  // writable: LMDB allocates past the file's end
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("the newer page's id flipped: the ids no pair, each id its free list's last key") {
     auto [r, copy] = restore(newest + 144, last_id ^ (1u << 20), 8);
     REQUIRE(r.ok());
     CHECK(r->whole_file_checks);
-    CHECK(has_marker(copy) == (r->used == static_cast<int>(newest / 4096)));
+    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->id_from_free_list);
+    CHECK(r->txnid == last_id);
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("the newer page's id lowered by two (the ids a pair that opens the older snapshot)") {
+    auto [r, copy] = restore(newest + 144, last_id - 2, 8);
+    REQUIRE(r.ok());
+    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->id_from_free_list);
+    CHECK(r->txnid == last_id);
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("one page's version: mended, the last commit kept") {
+    auto [r, copy] = restore(newest + 20, 7, 4);
+    REQUIRE(r.ok());
+    CHECK(r->damage.find("version 7 where") != std::string::npos);
+    CHECK(r->mended);
+    CHECK(r->txnid == last_id);
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("a data page of the last commit damaged as well: the last commit still kept (its catalog holds)") {
+    std::string bytes = image;
+    std::memset(bytes.data() + newest + 16, 0, 4);  // the newer page's mark
+    // A leaf of `rows` that only the newer snapshot uses: the marker's (the last page LMDB wrote).
+    std::size_t leaf = 0;
+    for (const auto& pg : tree_pages(image))
+      if ((pg.flags & 0x02) && image.find("last", pg.pgno * 4096) < (pg.pgno + 1) * 4096 &&
+          image.find(encode_u64(777777), pg.pgno * 4096) < (pg.pgno + 1) * 4096)
+        leaf = pg.pgno;
+    REQUIRE(leaf > 0);
+    bytes[leaf * 4096 + 12] = static_cast<char>(0xff);  // its mp_lower: past the page
+    write_all(damaged, bytes);
+    auto r = restore_meta_pages(damaged, dir / "copy-data");
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->txnid == last_id);
+    CHECK_FALSE(r->whole_file_checks);
+    std::string err;
+    read_everything(dir / "copy-data", &err);  // no crash; the damaged leaf refused
+    CHECK_FALSE(err.empty());
+  }
+  SUBCASE("pages cut off the end: the last page mended to the file's, the copy read without a crash") {
+    write_all(damaged, image.substr(0, image.size() - 3 * 4096));
+    auto r = restore_meta_pages(damaged, dir / "copy-cut");
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    CHECK(r->mended);
+    std::string err;
+    read_everything(dir / "copy-cut", &err);  // in this process: a read past the file would be SIGBUS
   }
   SUBCASE("the newer page's mark and id: its id from its free list's last key, the last commit kept") {
     std::string bytes = image;
