@@ -512,6 +512,14 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
   out.free_list_dropped = kept->free_list_dropped;
   out.id_from_free_list = kept->id_from_free_list;
   out.other_txnid = page[1 - kept->slot].read_txnid;
+  if (read1 || kept->slot == 1) {
+    const Meta& o = page[1 - kept->slot].meta;
+    const int from = ::open(copy.c_str(), O_RDONLY | O_CLOEXEC);  // the source's bytes, the metas aside
+    if (from >= 0) {
+      out.other_free_key = free_list_last_key(from, o.free_root, psize, size / psize);
+      ::close(from);
+    }
+  }
   out.other_read = kept->slot == 1 || read1;
   return out;
 }

@@ -90,6 +90,7 @@ struct MetaRestore {
   bool id_from_free_list = false; // the ids no pair: txnid is its free list's last key, not the id it read
   bool other_read = false;        // the other page could be read: other_txnid is its id as it reads
   std::uint64_t other_txnid = 0;  // (perhaps the damage itself)
+  std::uint64_t other_free_key = 0;  // the other page's free list's last key (its commit when it freed pages; 0: none)
 };
 
 // For a file check_meta_pages refuses: writes `copy` (created; AlreadyExists

@@ -418,7 +418,7 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
                        (r->whole_file_checks ? "" : ", its pages damaged too") + ")";
     if (!r->other_read)
       what += "; the other page is past the file's end";
-    else if (r->txnid == r->other_txnid + 1)
+    else if (r->txnid == r->other_txnid + 1 || (r->other_free_key != 0 && r->txnid == r->other_free_key + 1))
       what += ": the last commit, nothing lost";
     else if (r->other_txnid == r->txnid + 1)
       what += ": the newer commit, transaction " + std::to_string(r->other_txnid) + ", is not in the copy";
