@@ -220,7 +220,9 @@ Result<EnvStats> Environment::stats() const {
   if (!txn.ok()) return txn.status();
   PageCheck free_list;
   bool found = false;
-  MOCAPDB_RETURN_IF_ERROR(txn->check_free_list(free_list, found));  // a read: write hazards do not count
+  // A read of the free list's pages: its entries naming pages in use (a
+  // write's hazard, which verify reports) need not walk every tree here.
+  MOCAPDB_RETURN_IF_ERROR(txn->check_free_list_tree(free_list, found));
   if (!free_list.problems.empty()) return Status::Corruption(free_list.problems.front());
   Status s = add_table_stats(txn->state_->txn, *tables, found, out);
   MDB_envinfo info;

@@ -732,6 +732,12 @@ Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
   return Status::OK();
 }
 
+Status ReadTxn::check_free_list_tree(PageCheck& out, bool& found) const {
+  found = false;
+  if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
+  return check_core_tree(env_->env_, state_->txn, env_->map_region(), base_snapshot(), 0, out, found);
+}
+
 Status ReadTxn::check_longer_runs(const std::vector<std::pair<std::uint64_t, std::uint64_t>>& runs,
                                   std::string_view what, PageCheck& out) const {
   if (runs.empty()) return Status::OK();

@@ -170,6 +170,9 @@ class ReadTxn {
   // two transactions later rewrites: found is false then, and nothing was
   // checked.
   Status check_free_list(PageCheck& out, bool& found) const;
+  // Only the free list's own pages (what a read of it follows), as above
+  // but without walking the trees in use: for reads that count it.
+  Status check_free_list_tree(PageCheck& out, bool& found) const;
   // The same for the table catalog (LMDB's list of named tables, which
   // opening a table searches), found from the meta page as above.
   Status check_catalog(PageCheck& out, bool& found) const;
