@@ -165,7 +165,6 @@ Status Environment::finish_open() {
   }
   MDB_envinfo info;
   mdb_env_info(env_, &info);
-  MOCAPDB_RETURN_IF_ERROR(check_not_truncated(info));
   uint64_t wanted = round_up_to_page(options_.initial_map_size);
   if (!options_.read_only && info.me_mapsize < wanted) {
     map_generation_.fetch_add(1);  // remapped (no transaction yet; map_region() must not keep an older find)
@@ -184,11 +183,15 @@ Status Environment::finish_open() {
     MOCAPDB_RETURN_IF_ERROR(txn->check_catalog(catalog, found));
     if (!catalog.problems.empty()) return Status::Corruption(path_.string() + ": " + catalog.problems.front());
   }
-  return open_main_dbi();
+  MOCAPDB_RETURN_IF_ERROR(open_main_dbi());
+  return check_not_truncated(info);  // its walk reads the catalog through the table list
 }
 
-// LMDB maps the file and would die of SIGBUS reading a page past its end;
-// a file shorter than its last committed page is refused up front.
+// LMDB maps the file and would die of SIGBUS reading a page past its end.
+// A healthy file can end before its last page: LMDB frees a dirty overflow
+// run taken from the end without writing it (mdb_ovpage_free), so the free
+// list names pages past the file. A file shorter than its last page is
+// therefore walked whole: a tree page past its end means it was cut short.
 Status Environment::check_not_truncated(const MDB_envinfo& info) const {
   MDB_stat st;
   int rc = mdb_env_stat(env_, &st);
@@ -197,11 +200,16 @@ Status Environment::check_not_truncated(const MDB_envinfo& info) const {
   uint64_t file_size = std::filesystem::file_size(path_, ec);
   if (ec) return Status::IOError(path_.string() + ": " + ec.message());
   uint64_t needed = (uint64_t{info.me_last_pgno} + 1) * st.ms_psize;
-  if (file_size < needed) {
-    return Status::Corruption(path_.string() + ": file is " + std::to_string(file_size) +
-                              " bytes but its last committed page ends at " + std::to_string(needed) +
-                              " (truncated)");
-  }
+  if (file_size >= needed) return Status::OK();
+  auto txn = begin_read();
+  if (!txn.ok()) return txn.status();
+  PageCheck whole;
+  MOCAPDB_RETURN_IF_ERROR(txn->check_pages("", /*overflow_headers=*/false, whole));
+  for (const std::string& problem : whole.problems)
+    if (problem.find("beyond the file's last page") != std::string::npos || problem.find("runs past the file") != std::string::npos)
+      return Status::Corruption(path_.string() + ": file is " + std::to_string(file_size) +
+                                " bytes but its last committed page ends at " + std::to_string(needed) +
+                                " and a tree reaches past its end (truncated): " + problem);
   return Status::OK();
 }
 

@@ -90,6 +90,13 @@ std::uint64_t free_list_last_key(int fd, std::uint64_t root, std::uint64_t psize
       continue;
     }
     if ((flags & 0x03) != 0x02 || load<std::uint16_t>(nd + 6) != 8) return 0;
+    // A free-list record: a page list (a count, then that many page numbers) inline or on overflow pages.
+    if (!(load<std::uint16_t>(nd + 4) & 0x01)) {
+      const std::uint64_t dsize = load<std::uint16_t>(nd) | std::uint64_t{load<std::uint16_t>(nd + 2)} << 16;
+      if (dsize < 8 || dsize % 8 != 0 || node + 16u + 8u > psize ||
+          (load<std::uint64_t>(nd + 16) + 1) * 8 != dsize)
+        return 0;
+    }
     return load<std::uint64_t>(nd + 8);
   }
   return 0;
@@ -117,10 +124,9 @@ std::string snapshot_problem(const Meta& m, int slot, std::uint64_t file_pages) 
     return which + ": map size " + std::to_string(m.mapsize) + " is past any address space (2^46 bytes)";
   if (m.last_pg < 1 || m.last_pg > (std::uint64_t{1} << 48))
     return which + ": last page " + std::to_string(m.last_pg) + " is out of range";
-  // A commit writes its pages before its meta page: the file holds them all.
-  if (m.last_pg >= file_pages)
-    return which + ": the snapshot's last page " + std::to_string(m.last_pg) + " lies past the file's end (" +
-           std::to_string(file_pages) + " pages: truncated, or the meta page damaged)";
+  // The last page may lie past the file's end: LMDB frees a dirty overflow
+  // run taken from the end without writing it (Environment checks a file
+  // shorter than its last page for trees reaching past its end).
   for (const auto& [name, root] : {std::pair<const char*, std::uint64_t>{"free list", m.free_root},
                                    std::pair<const char*, std::uint64_t>{"table catalog", m.main_root}}) {
     if (root == kNoRoot) continue;
@@ -135,6 +141,14 @@ std::string snapshot_problem(const Meta& m, int slot, std::uint64_t file_pages) 
     return which + ": LMDB's own trees carry flags " + std::to_string(m.free_flags) + " and " +
            std::to_string(m.main_flags) + " (key order or duplicate values they never have)";
   return {};
+}
+
+std::string which_page(int slot) { return "meta page " + std::to_string(slot); }
+
+// Page `other`, whose free list ends at key `k`, holds a commit after
+// `newer`'s id: its own id is damaged (see meta_problem).
+bool id_lowered(std::uint64_t k, const Meta& other, const Meta& newer) {
+  return k > newer.txnid + 1 || (k == newer.txnid + 1 && other.last_pg > newer.last_pg);
 }
 
 // The two meta pages as LMDB 0.9 reads them (the second at the first's page
@@ -190,24 +204,23 @@ std::string meta_problem(int fd, Status& read_error, bool& changed) {
     return "the meta pages' transaction ids " + std::to_string(t0) + " and " + std::to_string(t1) +
            " are not two consecutive ones, even in meta page 0 (one is damaged: LMDB would open the wrong snapshot)";
   const std::uint64_t file_pages = static_cast<std::uint64_t>(st.st_size) / ps;
-  if (fresh) {
-    // A new file's metas name no tree: roots mean an id damaged to 0.
-    for (int j = 0; j < 2; ++j)
-      if (m[j].free_root != kNoRoot || m[j].main_root != kNoRoot)
-        return "meta page " + std::to_string(j) + ": transaction id 0 (a new file's) but it names trees (the id is damaged)";
-    return {};
-  }
   const int i = t1 > t0 ? 1 : 0;  // the one LMDB opens
   if (std::string p = snapshot_problem(m[i], i, file_pages); !p.empty()) return p;
-  // No free list in the file names a commit after the newest (commit T
-  // lists what it freed under T): a larger key means an id is damaged.
-  // An id T lowered to T-2 (one bit) still pairs with T-1 and would open
-  // the older snapshot. (The older page may name the newer's roots after a
-  // failed meta write: its keys then end at the newer's id, no later.)
-  for (const int j : {i, 1 - i})
-    if (const std::uint64_t k = free_list_last_key(fd, m[j].free_root, ps, file_pages); k > m[i].txnid)
-      return "meta page " + std::to_string(j) + ": its free list names pages freed by transaction " + std::to_string(k) +
-             ", after the newest id " + std::to_string(m[i].txnid) + " (an id is damaged: LMDB would open the wrong snapshot)";
+  // Snapshot T's free list ends at T at most (commit T lists what it freed
+  // under key T): a later key in the newer page's means its id is damaged.
+  // The older page's may end one past the newer's id after a failed meta
+  // write (LMDB writes the failed commit's roots back under the old id and
+  // last page); further past, or one past with its last page beyond the
+  // newer's (the file grew in that commit), the older page holds the newest
+  // commit under a damaged id: an id T lowered to T-2 (one bit) still
+  // pairs with T-1 and would open the older snapshot.
+  const std::uint64_t newest_key = free_list_last_key(fd, m[i].free_root, ps, file_pages);
+  if (newest_key > m[i].txnid)
+    return which_page(i) + ": transaction id " + std::to_string(m[i].txnid) + " but its free list names pages freed by transaction " +
+           std::to_string(newest_key) + " (the id is damaged)";
+  if (id_lowered(free_list_last_key(fd, m[1 - i].free_root, ps, file_pages), m[1 - i], m[i]))
+    return which_page(1 - i) + ": its free list names pages freed after the newest id " + std::to_string(m[i].txnid) +
+           " (its own id is damaged: LMDB would open the older snapshot)";
   return {};
 }
 
@@ -242,9 +255,8 @@ std::uint64_t find_meta_1(int fd) {
 }
 
 // Sets a page's constants to LMDB's, its page size to the file's; a map
-// size past any address space, and a last page out of the file or below
-// the page's roots, to the file's (LMDB's last page is the file's last:
-// a file grows only, by whole pages, and never past its last commit).
+// size past any address space, and a last page out of range or below the
+// page's roots, to the file's (a file grows only, by whole pages).
 void mend(Found& f, std::uint32_t psize, std::uint64_t file_bytes) {
   const Meta before = parse_meta(f.bytes);
   const std::uint16_t flags = static_cast<std::uint16_t>(before.flags | kMetaFlag);
@@ -254,9 +266,10 @@ void mend(Found& f, std::uint32_t psize, std::uint64_t file_bytes) {
   std::memcpy(f.bytes + kPageHeader + 4, &version, sizeof version);
   std::memcpy(f.bytes + kPageHeader + 24, &psize, sizeof psize);
   if (before.mapsize > kMaxMapSize) std::memcpy(f.bytes + kPageHeader + 16, &file_bytes, sizeof file_bytes);
+  // (A last page past the file's end alone is LMDB's own: pages it freed without writing them.)
   const std::uint64_t file_last = file_bytes / psize - 1;
   const auto root_above = [&](std::uint64_t root) { return root != kNoRoot && root > before.last_pg; };
-  if (file_bytes / psize >= 3 && (before.last_pg > file_last || before.last_pg < 1 ||
+  if (file_bytes / psize >= 3 && (before.last_pg > (std::uint64_t{1} << 48) || before.last_pg < 1 ||
                                   root_above(before.free_root) || root_above(before.main_root)))
     std::memcpy(f.bytes + kPageHeader + 120, &file_last, sizeof file_last);
   f.meta = parse_meta(f.bytes);
@@ -292,6 +305,15 @@ Status copy_file_bytes(int from, int to, std::uint64_t size) {
     }
   }
   return Status::OK();
+}
+
+// The page's free-list record emptied: its snapshot without a free list.
+void drop_free_list(Found& f) {
+  const std::uint64_t none = kNoRoot;
+  std::memset(f.bytes + kPageHeader + 24 + 6, 0, kDbRecord - 6);  // depth, page counts, entries
+  std::memcpy(f.bytes + kPageHeader + 24 + kDbRoot, &none, sizeof none);
+  f.meta = parse_meta(f.bytes);
+  f.mended = f.free_list_dropped = true;
 }
 
 // The page's id replaced by its free list's last key.
@@ -339,7 +361,8 @@ Status write_metas(int to, const std::filesystem::path& copy, const Found& kept)
 // pages it listed, now nothing's, is found).
 enum class CopyHolds { kNot, kOpens, kCore, kWholeFile };
 
-CopyHolds check_copy(const std::filesystem::path& copy, bool free_list_dropped) {
+CopyHolds check_copy(const std::filesystem::path& copy, bool free_list_dropped, bool& free_tree_holds) {
+  free_tree_holds = false;
   if (!check_meta_pages(copy).ok()) return CopyHolds::kNot;
   EnvOptions o;
   o.read_only = true;
@@ -349,6 +372,9 @@ CopyHolds check_copy(const std::filesystem::path& copy, bool free_list_dropped) 
   if (!env.ok()) return CopyHolds::kNot;
   auto txn = (*env)->begin_read();
   if (!txn.ok()) return CopyHolds::kOpens;
+  PageCheck tree;
+  bool found_tree = false;
+  free_tree_holds = txn->check_free_list_tree(tree, found_tree).ok() && tree.problems.empty();
   PageCheck core;
   bool found_catalog = false, found_free = false;
   if (!txn->check_catalog(core, found_catalog).ok() || !txn->check_free_list(core, found_free).ok() ||
@@ -370,18 +396,33 @@ Status check_meta_pages(const std::filesystem::path& file) {
   if (fd < 0) return Status::OK();
   std::string problem;
   Status read_error;
-  // A writer of another process commits by rewriting one meta page in place:
-  // a problem must hold on three reads, 2 ms apart.
+  // Both meta pages' bytes as they read now (meta page 1 at meta page 0's page size, if it has one).
+  const auto metas_now = [&]() {
+    std::string bytes(2 * kMetaBytes, '\0');
+    auto* p = reinterpret_cast<unsigned char*>(bytes.data());
+    if (read_exact(fd, p, kMetaBytes, 0)) {
+      const std::uint32_t ps = parse_meta(p).psize;
+      if (ps >= 512 && ps <= 65536) (void)read_exact(fd, p + kMetaBytes, kMetaBytes, ps);
+    }
+    return bytes;
+  };
+  // A writer of another process commits by rewriting one meta page in place
+  // (and, three commits on, reuses pages of the snapshot read): a problem
+  // must hold on three reads, 2 ms apart, with the meta pages unchanged
+  // around each. A writer racing every read is a live database's: left to LMDB.
+  bool changed = false;
   for (int attempt = 0; attempt < 3; ++attempt) {
     if (attempt > 0) std::this_thread::sleep_for(std::chrono::milliseconds(2));
     read_error = Status::OK();
-    bool changed = false;
+    changed = false;
+    const std::string before = metas_now();
     problem = meta_problem(fd, read_error, changed);
     if (problem.empty() || !read_error.ok()) break;
+    if (metas_now() != before) changed = true;
   }
   ::close(fd);
   if (!read_error.ok()) return read_error.WithContext(file.string());
-  if (problem.empty()) return Status::OK();
+  if (problem.empty() || changed) return Status::OK();
   if (problem.find("LMDB data version") != std::string::npos) return Status::NotSupported(file.string() + ": " + problem);
   return Status::Corruption(file.string() + ": " + problem);
 }
@@ -430,14 +471,8 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
       // Only the free list lost (what a write reuses, never read for the
       // tables): that snapshot without it, its free pages left unused.
       Found dropped = f;
-      const std::uint64_t none = kNoRoot;
-      std::memset(dropped.bytes + kPageHeader + 24 + 6, 0, kDbRecord - 6);  // depth, page counts, entries
-      std::memcpy(dropped.bytes + kPageHeader + 24 + kDbRoot, &none, sizeof none);
-      dropped.meta = parse_meta(dropped.bytes);
-      if (snapshot_problem(dropped.meta, slot, size / psize).empty()) {
-        dropped.mended = dropped.free_list_dropped = true;
-        f = dropped;
-      }
+      drop_free_list(dropped);
+      if (snapshot_problem(dropped.meta, slot, size / psize).empty()) f = dropped;
     }
     if (f.problem.empty() || f.free_list_dropped) candidates.push_back(&f);
   }
@@ -450,9 +485,13 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
   // Each page's id against its free list's last key K (commit T lists what
   // it freed under T, so snapshot T's free list ends at T, or below when
   // commit T freed nothing): K above the id means the id is damaged, K is it.
+  // (As check_meta_pages: one past the other's id is a failed meta write's
+  // page unless its last page lies beyond the other's; that id is kept.)
   for (Found* c : candidates) {
     c->free_key = free_list_last_key(fd, c->meta.free_root, psize, size / psize);
-    if (c->free_key > c->meta.txnid) take_free_key(*c);
+    const bool other_read = c->slot == 0 ? read1 : true;
+    if (c->free_key > c->meta.txnid && other_read && id_lowered(c->free_key, c->meta, page[1 - c->slot].meta))
+      take_free_key(*c);
   }
   // Ids a pair (each of its page's parity, one apart): the newer first, the
   // last commit. Else one is damaged: each page's id is its free list's
@@ -468,6 +507,17 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
     return better(*a, *b);
   });
   out.other_read = read1;
+  // Each followed by itself without its free list: a free list damaged
+  // inside the file costs only the free list, not the snapshot.
+  Found dropped[2];
+  std::vector<Found*> tried;
+  for (Found* c : candidates) {
+    tried.push_back(c);
+    if (c->free_list_dropped || c->meta.free_root == kNoRoot) continue;
+    dropped[c->slot] = *c;
+    drop_free_list(dropped[c->slot]);
+    tried.push_back(&dropped[c->slot]);
+  }
 
   const int to = ::open(copy.c_str(), O_RDWR | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
   if (to < 0) {
@@ -484,11 +534,17 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
   const Found* kept = nullptr;
   const Found* written = nullptr;
   CopyHolds best = CopyHolds::kNot;
-  for (const Found* c : candidates) {
+  bool free_tree_held = false;
+  for (const Found* c : tried) {
+    if (!s.ok()) break;  // the copy itself failed
+    // Without its free list only when the free list's own pages are damaged:
+    // one that holds but names a page in use (a stale catalog root, say)
+    // is evidence against the snapshot, not to be dropped.
+    if (c == &dropped[c->slot] && free_tree_held) continue;
     s = write_metas(to, copy, *c);
     if (!s.ok()) break;
     written = c;
-    const CopyHolds holds = check_copy(copy, c->free_list_dropped);
+    const CopyHolds holds = check_copy(copy, c->free_list_dropped, free_tree_held);
     if (holds > best && (best < CopyHolds::kCore)) {
       best = holds;
       kept = c;

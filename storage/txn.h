@@ -97,21 +97,23 @@ struct MetaRestore {
 // if present), the file's bytes with both meta pages rebuilt from one of
 // them, so that LMDB opens that page's snapshot. LMDB's constants in a page
 // are set right (mark, version, meta flag; the page size: where meta page
-// 1 lies; a map size past 2^46 and a last page outside the file: the
-// file's). A page whose catalog root lies outside the file is no
-// candidate; one whose free list's root does is taken without a free list
-// (its pages stay unused; the tables are whole). With the ids a pair (each
-// of its page's parity, one apart) the newer is tried first, the last
-// commit; else each page's id is its free list's last key (commit T lists
-// the pages it freed under T), the later first, or without those keys: a
-// page needing no mending, of its page's parity, the later last page, the
-// higher id. The first whose copy passes the whole-file page check is kept
-// (else the first LMDB opens). The older page's snapshot is the commit
-// before the newer one, whose pages no later commit reuses, so it is whole
-// in the copy; when it is kept, the newer commit is not in the copy
-// (compare txnid with other_txnid). Never writes `source`.
-// FailedPrecondition when the metas hold, Corruption when no page can be
-// restored (no copy left).
+// 1 lies; a map size past 2^46, a last page out of range or below the
+// roots: the file's). A page whose catalog root lies outside the file is
+// no candidate; one whose free list's root does is taken without a free
+// list (its pages stay unused; the tables are whole). An id below its free
+// list's last key is taken as damaged as check_meta_pages decides. With
+// the ids a pair (each of its page's parity, one apart) the newer is tried
+// first, the last commit; else each page's id is its free list's last key,
+// the later first (without those keys: a page needing no mending, of its
+// page's parity, the later last page, the higher id). Each is followed by
+// itself without its free list when that list's own pages are damaged.
+// The first whose catalog and free list hold in the copy is kept (else
+// the first LMDB opens). The older page's snapshot is the commit before
+// the newer one, whose pages no later commit reuses, so it is whole in the
+// copy; when it is kept, the newer commit is not in the copy. Never writes
+// `source`. NotFound (no source), NotSupported (both pages of another data
+// version), FailedPrecondition when the metas hold, Corruption when no
+// page can be restored (no copy left), IOError writing the copy.
 [[nodiscard]] Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source,
                                                      const std::filesystem::path& copy);
 

@@ -386,9 +386,14 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   // The copy and the files written beside it (removed as leftovers of a
   // crashed salvage) are never the source.
   const fs::path restored = dest.string() + ".meta-tmp", tmp = dest.string() + ".salvage-tmp";
-  const fs::path source_path = fs::weakly_canonical(source, ec);
+  const auto canonical = [](const fs::path& p) {
+    std::error_code e;
+    fs::path c = fs::weakly_canonical(p, e);
+    return e ? fs::absolute(p, e).lexically_normal() : c;
+  };
+  const fs::path source_path = canonical(source);
   for (const fs::path& mine : {dest, restored, tmp, fs::path(restored.string() + "-lock"), fs::path(tmp.string() + "-lock")})
-    if (fs::weakly_canonical(mine, ec) == source_path)
+    if (canonical(mine) == source_path)
       return Status::InvalidArgument("salvage writes a new file: " + mine.string() + " must not be the source");
 
   storage::EnvOptions eo;
@@ -418,6 +423,9 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
                        (r->whole_file_checks ? "" : ", its pages damaged too") + ")";
     if (!r->other_read)
       what += "; the other page is past the file's end";
+    else if (r->other_free_key > r->txnid)
+      what += ": the other page's free list ends at transaction " + std::to_string(r->other_free_key) +
+              ", a later commit, which is not in the copy";
     else if (r->txnid == r->other_txnid + 1 || (r->other_free_key != 0 && r->txnid == r->other_free_key + 1))
       what += ": the last commit, nothing lost";
     else if (r->other_txnid == r->txnid + 1)

@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <atomic>
+#include <fstream>
 #include <thread>
 #include <vector>
 
@@ -180,6 +181,40 @@ TEST_CASE("a reader process sees consistent snapshots while this process writes"
   CHECK(WIFEXITED(status));
   CHECK(WEXITSTATUS(status) == 0);
   CHECK(env->map_size() > (256u << 10));
+}
+
+TEST_CASE("the meta-page check never refuses a file another process is committing to") {
+  TempDir dir;
+  auto file = dir / "db";
+  auto env = open_env(file, fast_options());  // no_sync: commits as fast as LMDB makes them
+  Table items = open_table(*env, "items");
+  Table meta = open_table(*env, "meta");
+  REQUIRE(write_item(*env, items, meta, 0).ok());
+  int ready[2];
+  REQUIRE(::pipe(ready) == 0);
+  pid_t child = ::fork();
+  REQUIRE(child >= 0);
+  if (child == 0) {
+    // Child: checks the file as every open does, until the parent's commits end; exit 0 = never refused.
+    ::close(ready[0]);
+    (void)!::write(ready[1], "r", 1);
+    for (int i = 0; i < 20000; ++i) {
+      if (!check_meta_pages(file).ok()) ::_exit(20);
+      if (std::filesystem::exists(dir / "done")) ::_exit(0);
+    }
+    ::_exit(0);
+  }
+  ::close(ready[1]);
+  char byte;
+  REQUIRE(::read(ready[0], &byte, 1) == 1);
+  ::close(ready[0]);
+  for (uint64_t n = 1; n <= 1500; ++n) REQUIRE(write_item(*env, items, meta, n).ok());
+  { std::ofstream(dir / "done") << "1"; }
+  int status = 0;
+  REQUIRE(::waitpid(child, &status, 0) == child);
+  CHECK(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == 0);
+  CHECK(check_meta_pages(file).ok());
 }
 
 TEST_CASE("reader slots of a killed process are cleared") {

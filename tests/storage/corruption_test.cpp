@@ -114,7 +114,7 @@ bool wait_with_deadline(pid_t child, int& status) {
 
 }  // namespace
 
-TEST_CASE("damaged files: truncation is refused at open; a damaged value is never returned as good") {
+TEST_CASE("damaged files: truncation is refused at open (or cut only free pages); a damaged value is never returned as good") {
   const char* env_trials = std::getenv("MOCAPDB_CORRUPTION_TRIALS");
   const int trials = env_trials ? std::atoi(env_trials) : 100;
   const unsigned seed = std::random_device{}();
@@ -170,8 +170,10 @@ TEST_CASE("damaged files: truncation is refused at open; a damaged value is neve
                         << ", moved value " << counts[kValueMoved] << ", set damage unseen " << counts[kSetDamaged]
                         << ", crashed " << crashes << ", hung " << hangs);
     if (kind == 2) {
+      // Refused at open, or intact when the cut took only free pages (a healthy
+      // file may end before its last page: LMDB frees some runs unwritten).
       CHECK(crashes == 0);
-      CHECK(counts[kOpenRefused] == trials);
+      CHECK(counts[kOpenRefused] + counts[kIntact] == trials);
     }
   }
 }

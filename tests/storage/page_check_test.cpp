@@ -836,14 +836,23 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   }
   // The newer id lowered by two (one bit when its bit 1 is set): the ids still a pair, LMDB
   // would open the older snapshot; the newer's free list ends at its true id.
-  refused(open_with(newest + 144, at<std::uint64_t>(image, newest + 144) - 2, 8), "its free list names pages freed by transaction");
-  // Pages cut off the end: the snapshot's last page past the file.
-  {
-    write_all(damaged, image.substr(0, image.size() - 3 * 4096));
+  // (Caught when the file grew in the last commit, as here: its last page lies beyond the older's.)
+  REQUIRE(at<std::uint64_t>(image, newest + 136) > at<std::uint64_t>(image, older + 136));
+  refused(open_with(newest + 144, at<std::uint64_t>(image, newest + 144) - 2, 8), "freed after the newest id");
+  // Pages cut off the end: refused at open when a tree reaches past the end (a root, a page, a
+  // run), else (only free pages cut) read whole; never a read past the file.
+  for (std::size_t cut : {1, 3, 8, 20}) {
+    write_all(damaged, image.substr(0, image.size() - cut * 4096));
     std::filesystem::remove(damaged.string() + "-lock");
-    const Status t = check_meta_pages(damaged);
-    CHECK(t.code() == Status::Code::kCorruption);
-    CHECK_MESSAGE(t.ToString().find("lies past the file's end") != std::string::npos, t.ToString());
+    auto env = Environment::open(damaged, fast_options());
+    if (!env.ok()) {
+      CHECK(env.status().code() == Status::Code::kCorruption);
+      continue;
+    }
+    env->reset();
+    std::string err;
+    const auto counts = read_everything(damaged, &err);  // in this process
+    CHECK_MESSAGE(err.empty(), err);
   }
   // The newest snapshot's last page lowered under pages it uses (roots still below it):
   // LMDB would allocate the next pages over live ones. LMDB's reads refuse pages past it
@@ -888,15 +897,32 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   { auto env = open_env(fresh); }
   CHECK(check_meta_pages(fresh).ok());
   {
-    // A new file's ids (0 and 0) with a tree named: an id damaged to 0.
+    // A failed first commit's meta write leaves ids 0 and 0 with its roots in meta page 1: LMDB opens it.
     std::string bytes = read_all(fresh);
     if (at<std::uint64_t>(bytes, 144) == 0 && at<std::uint64_t>(bytes, 4096 + 144) == 0) {
       const std::uint64_t root = 2;
       std::memcpy(bytes.data() + 4096 + 128, &root, 8);
       write_all(damaged, bytes);
       std::filesystem::remove(damaged.string() + "-lock");
-      CHECK(check_meta_pages(damaged).ToString().find("transaction id 0") != std::string::npos);
+      CHECK(check_meta_pages(damaged).ok());
     }
+  }
+  {
+    // A failed meta write (LMDB's mdb_env_write_meta error path): the older page gets the failed
+    // commit's roots (its free list ends one past the newest id) under its own id and last page.
+    auto later = dir / "later";
+    write_all(later, image);
+    REQUIRE(write_everything(later).ok());
+    const std::string next = read_all(later);
+    std::string bytes = image;
+    std::memcpy(bytes.data() + older + 16, next.data() + older + 16, 136);  // the failed commit's page...
+    std::memcpy(bytes.data() + older + 136, image.data() + older + 136, 16);  // ...under the old last page and id
+    write_all(damaged, bytes + next.substr(std::min(bytes.size(), next.size())));
+    std::filesystem::remove(damaged.string() + "-lock");
+    CHECK_MESSAGE(check_meta_pages(damaged).ok(), check_meta_pages(damaged).ToString());
+    std::string err;
+    read_everything(damaged, &err);
+    CHECK_MESSAGE(err.empty(), err);
   }
   { auto env = open_env(fresh); }
   auto env = open_env(file);
@@ -968,7 +994,11 @@ std::string restore_fixture(const std::filesystem::path& file) {
   auto env = open_env(file);
   auto rows = env->table("rows");
   REQUIRE(rows.ok());
-  REQUIRE(env->write([&](WriteTxn& w) { return w.put(*rows, encode_u64(777777), "last"); }).ok());
+  // The marker, and a value large enough that the file grows (its last page beyond the older's).
+  REQUIRE(env->write([&](WriteTxn& w) {
+    MOCAPDB_RETURN_IF_ERROR(w.put(*rows, encode_u64(777778), std::string(64 << 10, 'g')));
+    return w.put(*rows, encode_u64(777777), "last");
+  }).ok());
   return read_all(file);
 }
 
@@ -1100,13 +1130,21 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
     read_everything(dir / "copy-data", &err);  // no crash; the damaged leaf refused
     CHECK_FALSE(err.empty());
   }
-  SUBCASE("pages cut off the end: the last page mended to the file's, the copy read without a crash") {
+  SUBCASE("pages cut off the end: the meta pages hold or the roots are gone; nothing restored reads past the file") {
     write_all(damaged, image.substr(0, image.size() - 3 * 4096));
     auto r = restore_meta_pages(damaged, dir / "copy-cut");
-    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
-    CHECK(r->mended);
-    std::string err;
-    read_everything(dir / "copy-cut", &err);  // in this process: a read past the file would be SIGBUS
+    if (r.ok()) {
+      std::string err;
+      read_everything(dir / "copy-cut", &err);  // in this process: a read past the file would be SIGBUS
+    } else {
+      CHECK((r.status().code() == Status::Code::kFailedPrecondition || r.status().IsCorruption()));
+    }
+    std::filesystem::remove(damaged.string() + "-lock");
+    if (auto env = Environment::open(damaged, fast_options()); env.ok()) {
+      env->reset();
+      std::string err;
+      read_everything(damaged, &err);  // no crash
+    }
   }
   SUBCASE("the newer page's mark and id: its id from its free list's last key, the last commit kept") {
     std::string bytes = image;
@@ -1164,4 +1202,32 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
     CHECK(restore_meta_pages(damaged, dir / "taken").status().code() == Status::Code::kAlreadyExists);
     CHECK(read_all(dir / "taken") == "x");
   }
+}
+
+TEST_CASE("a healthy file may end before its last page (LMDB frees a dirty overflow run unwritten): it opens") {
+  TempDir dir;
+  auto file = dir / "db";
+  build(file);
+  for (int generation = 0; generation < 4; ++generation) REQUIRE(write_everything(file).ok());
+  {
+    auto env = open_env(file);
+    auto rows = env->table("rows");
+    REQUIRE(rows.ok());
+    // A run taken from the end and freed in the same transaction: LMDB never writes it.
+    REQUIRE(env->write([&](WriteTxn& w) {
+      MOCAPDB_RETURN_IF_ERROR(w.put(*rows, encode_u64(900000), std::string(1 << 20, 'r')));
+      MOCAPDB_RETURN_IF_ERROR(w.del(*rows, encode_u64(900000)));
+      return w.put(*rows, encode_u64(7), "after");
+    }).ok());
+  }
+  const std::string image = read_all(file);
+  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+  REQUIRE((at<std::uint64_t>(image, newest + 136) + 1) * 4096 > image.size());  // the file ends before its last page
+  CHECK(check_meta_pages(file).ok());
+  std::string err;
+  const auto counts = read_everything(file, &err);
+  CHECK_MESSAGE(err.empty(), err);
+  CHECK(counts.at("rows") > 0);
+  CHECK(whole_check(file).problems.empty());
+  CHECK(write_everything(file).ok());
 }
