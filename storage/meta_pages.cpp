@@ -122,8 +122,9 @@ std::string snapshot_problem(const Meta& m, int slot, std::uint64_t file_pages) 
   // address space its open fails (ENOMEM) without naming the page.
   if (m.mapsize > kMaxMapSize)
     return which + ": map size " + std::to_string(m.mapsize) + " is past any address space (2^46 bytes)";
-  if (m.last_pg < 1 || m.last_pg > (std::uint64_t{1} << 48))
-    return which + ": last page " + std::to_string(m.last_pg) + " is out of range";
+  // LMDB maps at least up to the last page: past 2^46 bytes its open fails (ENOMEM).
+  if (m.psize == 0 || m.last_pg < 1 || m.last_pg >= kMaxMapSize / m.psize)
+    return which + ": last page " + std::to_string(m.last_pg) + " is out of range (the map would pass 2^46 bytes)";
   // The last page may lie past the file's end: LMDB frees a dirty overflow
   // run taken from the end without writing it (Environment checks a file
   // shorter than its last page for trees reaching past its end).
@@ -269,7 +270,7 @@ void mend(Found& f, std::uint32_t psize, std::uint64_t file_bytes) {
   // (A last page past the file's end alone is LMDB's own: pages it freed without writing them.)
   const std::uint64_t file_last = file_bytes / psize - 1;
   const auto root_above = [&](std::uint64_t root) { return root != kNoRoot && root > before.last_pg; };
-  if (file_bytes / psize >= 3 && (before.last_pg > (std::uint64_t{1} << 48) || before.last_pg < 1 ||
+  if (file_bytes / psize >= 3 && (before.last_pg >= kMaxMapSize / psize || before.last_pg < 1 ||
                                   root_above(before.free_root) || root_above(before.main_root)))
     std::memcpy(f.bytes + kPageHeader + 120, &file_last, sizeof file_last);
   f.meta = parse_meta(f.bytes);

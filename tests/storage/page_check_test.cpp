@@ -816,6 +816,8 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   // A root past the file, or past the snapshot's last page.
   refused(open_with(newest + 128, 1u << 30, 8), "table catalog's root page");
   refused(open_with(newest + 80, at<std::uint64_t>(image, newest + 136) + 1, 8), "free list's root page");
+  // A last page whose map would pass 2^46 bytes (LMDB's open failed with ENOMEM).
+  refused(open_with(newest + 136, (std::uint64_t{1} << 46) / 4096, 8), "the map would pass 2^46 bytes");
   // The older meta's id made the newest: LMDB would open the snapshot before the last commit.
   refused(open_with(older + 144, at<std::uint64_t>(image, newest + 144) + 2, 8), "transaction ids");
   refused(open_with(newest + 144, at<std::uint64_t>(image, newest + 144) ^ (1u << 20), 8), "transaction ids");
