@@ -428,16 +428,22 @@ Status check_meta_pages(const std::filesystem::path& file) {
   return Status::Corruption(file.string() + ": " + problem);
 }
 
-Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, const std::filesystem::path& copy) {
+namespace {
+
+Result<MetaRestore> restore(const std::filesystem::path& source, const std::filesystem::path& copy,
+                            bool meta_damage_required) {
   MetaRestore out;
   Status damage = check_meta_pages(source);
   if (damage.ok()) {
     std::error_code ec;
     if (!std::filesystem::is_regular_file(source, ec)) return Status::NotFound(source.string() + ": no such database file");
-    return Status::FailedPrecondition(source.string() + ": both meta pages hold; nothing to restore");
+    if (meta_damage_required)
+      return Status::FailedPrecondition(source.string() + ": both meta pages hold; nothing to restore");
+  } else if (!damage.IsCorruption()) {
+    return damage;
+  } else {
+    out.damage = damage.message();
   }
-  if (!damage.IsCorruption()) return damage;
-  out.damage = damage.message();
   const int fd = ::open(source.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) return Status::IOError(source.string() + ": " + std::strerror(errno));
   struct stat st;
@@ -446,6 +452,7 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
     return Status::IOError(source.string() + ": stat: " + std::strerror(errno));
   }
   const auto size = static_cast<std::uint64_t>(st.st_size);
+  out.source_bytes = size;
   // The file's page size: where meta page 1 lies, else meta page 0's.
   std::uint64_t psize = find_meta_1(fd);
   Found page[2];
@@ -536,6 +543,7 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
   const Found* written = nullptr;
   CopyHolds best = CopyHolds::kNot;
   bool free_tree_held = false;
+  std::uint64_t copy_bytes = size;
   for (const Found* c : tried) {
     if (!s.ok()) break;  // the copy itself failed
     // Without its free list only when the free list's own pages are damaged:
@@ -545,7 +553,18 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
     s = write_metas(to, copy, *c);
     if (!s.ok()) break;
     written = c;
-    const CopyHolds holds = check_copy(copy, c->free_list_dropped, free_tree_held);
+    CopyHolds holds = check_copy(copy, c->free_list_dropped, free_tree_held);
+    // Cut short, a tree reaching past the end (which LMDB would read past
+    // the map, the open refuses): grown to the snapshot's last page, the
+    // missing pages read as zeros, which every page check refuses (a page
+    // names its own number), so reads lose only what lay under them.
+    const std::uint64_t last_end = (c->meta.last_pg + 1) * psize;
+    if (holds < CopyHolds::kCore && last_end > copy_bytes) {
+      if (::ftruncate(to, static_cast<off_t>(last_end)) == 0) {
+        copy_bytes = last_end;
+        holds = check_copy(copy, c->free_list_dropped, free_tree_held);
+      }
+    }
     if (holds > best && (best < CopyHolds::kCore)) {
       best = holds;
       kept = c;
@@ -578,6 +597,18 @@ Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, cons
     }
   }
   out.other_read = kept->slot == 1 || read1;
+  if (copy_bytes > size) out.grown_to = copy_bytes;
   return out;
 }
+
+}  // namespace
+
+Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, const std::filesystem::path& copy) {
+  return restore(source, copy, /*meta_damage_required=*/true);
+}
+
+Result<MetaRestore> restore_snapshot(const std::filesystem::path& source, const std::filesystem::path& copy) {
+  return restore(source, copy, /*meta_damage_required=*/false);
+}
+
 }  // namespace mocapdb::storage

@@ -91,6 +91,12 @@ struct MetaRestore {
   bool other_read = false;        // the other page could be read: other_txnid is its id as it reads
   std::uint64_t other_txnid = 0;  // (perhaps the damage itself)
   std::uint64_t other_free_key = 0;  // the other page's free list's last key (its commit when it freed pages; 0: none)
+  std::uint64_t source_bytes = 0;    // the source's size
+  // The copy grown past the source's size to the kept snapshot's last page
+  // (the source was cut short and a tree reached past its end): its size,
+  // the pages past the source's end read as zeros, which every page check
+  // refuses (their records are lost). 0: the copy is the source's size.
+  std::uint64_t grown_to = 0;
 };
 
 // For a file check_meta_pages refuses: writes `copy` (created; AlreadyExists
@@ -116,6 +122,15 @@ struct MetaRestore {
 // page can be restored (no copy left), IOError writing the copy.
 [[nodiscard]] Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source,
                                                      const std::filesystem::path& copy);
+
+// restore_meta_pages for any file LMDB cannot read as it is, its meta pages
+// damaged or not (then `damage` is empty and the newer page is tried
+// first): a file cut short (a tree reaching past its end: the copy is
+// grown to the snapshot's last page, see grown_to), or a newer snapshot
+// whose catalog or free list is damaged (the older one is kept, and the
+// newer commit is not in the copy). The same errors, but FailedPrecondition.
+[[nodiscard]] Result<MetaRestore> restore_snapshot(const std::filesystem::path& source,
+                                                   const std::filesystem::path& copy);
 
 // Test seam: the page check finds the map as on btrfs, where
 // /proc/self/maps does not name the file (from a catalog record instead).

@@ -5,7 +5,6 @@
 #include <iostream>
 
 #include "cli.h"
-#include "storage/txn.h"
 
 namespace mocapdb::cli {
 namespace {
@@ -280,11 +279,9 @@ void cmd_verify(const AdminArgs& a) {
       std::cout << text(json{{"records_checked", 0}, {"problems", json::array({problem})}, {"ok", false},
                              {"format", 0}, {"unsealed_records", 0}})
                 << "\n";
-    else if (!storage::check_meta_pages(a.db).ok())
+    else  // salvage reads another snapshot, or a cut file's intact pages
       std::printf("problem: %s\nFAILED: the file cannot be opened; `mocapdb salvage %s COPY` writes its intact clips to a new file\n",
                   problem.c_str(), a.db.c_str());
-    else
-      std::printf("problem: %s\nFAILED: the file cannot be opened\n", problem.c_str());
     throw CommandError{"1 problem found", 3};
   }
   if (!opened.ok()) throw CommandError{a.db + ": " + opened.status().ToString()};
@@ -332,7 +329,8 @@ void cmd_salvage(const AdminArgs& a) {
                            {"features_recomputed", r.features_recomputed}, {"embeddings_reused", r.embeddings_reused},
                            {"model_version", r.model_version}, {"lost", lost}, {"problems", r.problems},
                            {"meta_damage", r.meta_damage}, {"meta_page_used", r.meta_page_used},
-                           {"snapshot_txnid", r.snapshot_txnid}, {"seconds", r.seconds}})
+                           {"snapshot_txnid", r.snapshot_txnid}, {"open_damage", r.open_damage},
+                           {"bytes_missing", r.bytes_missing}, {"seconds", r.seconds}})
               << "\n";
   } else {
     for (const auto& p : r.problems) std::printf("problem: %s\n", p.c_str());

@@ -409,25 +409,38 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
     }
   } cleanup;
   auto env = storage::Environment::open(source, eo);
-  if (!env.ok() && env.status().IsCorruption() && !storage::check_meta_pages(source).ok()) {
+  if (!env.ok() && env.status().IsCorruption()) {
+    // LMDB cannot read the file as it is: a meta page, a file cut short, the
+    // newest snapshot's catalog. Read a copy opening the snapshot that holds.
+    const Status refused = env.status();
+    const bool meta_damaged = !storage::check_meta_pages(source).ok();
     remove_database_files(restored);  // a crashed salvage's leftover
-    auto r = storage::restore_meta_pages(source, restored);
-    if (!r.ok()) return r.status();
+    auto r = storage::restore_snapshot(source, restored);
+    if (!r.ok()) {
+      if (meta_damaged || !r.status().IsCorruption()) return r.status();
+      return Status::Corruption(refused.message() + "; no snapshot of it could be restored (" + r.status().message() + ")");
+    }
     cleanup.file = &restored;
     report.meta_damage = r->damage;
+    if (!meta_damaged) report.open_damage = refused.message();
     report.meta_page_used = r->used;
     report.snapshot_txnid = r->txnid;
-    std::string what = "the meta pages: " + r->damage + "; read from meta page " + std::to_string(r->used) +
-                       "'s snapshot (transaction " + std::to_string(r->txnid) + (r->mended ? ", LMDB's constants in it mended" : "") +
+    if (r->grown_to > r->source_bytes) report.bytes_missing = r->grown_to - r->source_bytes;
+    std::string what = (meta_damaged ? "the meta pages: " + r->damage : "the file cannot be read as it is: " + refused.message()) +
+                       "; read from meta page " + std::to_string(r->used) + "'s snapshot (transaction " +
+                       std::to_string(r->txnid) + (r->mended ? ", LMDB's constants in it mended" : "") +
                        (r->free_list_dropped ? ", without its free list" : "") +
                        (r->whole_file_checks ? "" : ", its pages damaged too") + ")";
+    if (report.bytes_missing != 0)
+      what += "; the file ends " + std::to_string(report.bytes_missing) +
+              " bytes before that snapshot's last page, read as empty pages";
     if (!r->other_read)
       what += "; the other page is past the file's end";
     else if (r->other_free_key > r->txnid)
       what += ": the other page's free list ends at transaction " + std::to_string(r->other_free_key) +
               ", a later commit, which is not in the copy";
     else if (r->txnid == r->other_txnid + 1 || (r->other_free_key != 0 && r->txnid == r->other_free_key + 1))
-      what += ": the last commit, nothing lost";
+      what += report.bytes_missing != 0 ? ": the last commit" : ": the last commit, nothing lost";
     else if (r->other_txnid == r->txnid + 1)
       what += ": the newer commit, transaction " + std::to_string(r->other_txnid) + ", is not in the copy";
     else

@@ -50,12 +50,58 @@ std::string render(const ClipInfo& c) {
   return s;
 }
 
+// A rendered clip as before any model embedded it (render's fields 12-15).
+std::string without_embedding(const std::string& rendered) {
+  std::vector<std::string> f;
+  std::size_t from = 0;
+  for (std::size_t bar; (bar = rendered.find('|', from)) != std::string::npos; from = bar + 1)
+    f.push_back(rendered.substr(from, bar - from));
+  f.push_back(rendered.substr(from));
+  REQUIRE(f.size() >= 15);
+  f[11] = "0";
+  f[12] = "0";
+  f[13] = std::to_string(0.0);
+  f[14] = std::to_string(kUnknownTrimBegin);
+  std::string out = f[0];
+  for (std::size_t i = 1; i < f.size(); ++i) out += "|" + f[i];
+  return out;
+}
+
 std::map<ClipId, std::string> clips_of(Database& db) {
   auto all = db.clips({});
   REQUIRE(all.ok());
   std::map<ClipId, std::string> out;
   for (const auto& c : *all) out[c.id] = render(c);
   return out;
+}
+
+// make_source, then a last commit tagging clip 5: its clips before and
+// after that commit, the file's bytes and the newer meta page's offset.
+struct TwoCommits {
+  std::filesystem::path source;
+  std::map<ClipId, std::string> before, after;
+  std::string image;
+  std::size_t newest = 0;
+  std::uint64_t u64_at(std::size_t off) const {
+    std::uint64_t v;
+    std::memcpy(&v, image.data() + off, 8);
+    return v;
+  }
+};
+
+TwoCommits two_commit_source(const TempDir& dir) {
+  TwoCommits t;
+  t.source = make_source(dir);
+  {
+    auto db = open_db(t.source);
+    t.before = clips_of(*db);
+    REQUIRE(db->write([](WriteBatch& b) { return b.set_tag(5, "late", "yes"); }).ok());  // the last commit
+    t.after = clips_of(*db);
+  }
+  REQUIRE(t.before != t.after);
+  t.image = read_file(t.source);
+  t.newest = t.u64_at(16 + 128) > t.u64_at(4096 + 16 + 128) ? 0 : 4096;
+  return t;
 }
 
 // k-NN by id of every clip: (id, distance) per hit.
@@ -408,22 +454,8 @@ TEST_CASE("salvage: refusals and failures leave no file and the source as it was
 
 TEST_CASE("salvage: a damaged LMDB meta page: the last commit mended, or the one before it") {
   TempDir dir;
-  const auto source = make_source(dir);
-  std::map<ClipId, std::string> before, after;
-  {
-    auto db = open_db(source);
-    before = clips_of(*db);
-    REQUIRE(db->write([](WriteBatch& b) { return b.set_tag(5, "late", "yes"); }).ok());  // the last commit
-    after = clips_of(*db);
-  }
-  REQUIRE(before != after);
-  const std::string image = read_file(source);
-  const auto id_at = [&](std::size_t off) {
-    std::uint64_t v;
-    std::memcpy(&v, image.data() + off, 8);
-    return v;
-  };
-  const std::size_t newest = id_at(16 + 128) > id_at(4096 + 16 + 128) ? 0 : 4096;
+  const TwoCommits t = two_commit_source(dir);
+  const auto& [source, before, after, image, newest] = t;
   const auto salvaged = [&](std::size_t off, std::uint32_t value) {
     std::string bytes = image;
     std::memcpy(bytes.data() + off, &value, sizeof value);
@@ -469,6 +501,78 @@ TEST_CASE("salvage: a damaged LMDB meta page: the last commit mended, or the one
     CHECK(run_cli(dir.path(), {"salvage", source.string(), (dir / "copy.mocapdb").string()}, out, &err) == 3);
     CHECK(out.find("nothing lost") != std::string::npos);
     CHECK(run_cli(dir.path(), {"verify", (dir / "copy.mocapdb").string()}, out, &err) == 0);
+  }
+}
+
+TEST_CASE("salvage: a file cut short loses the clips past its end; one whose newest catalog is damaged, the last commit") {
+  TempDir dir;
+  const TwoCommits t = two_commit_source(dir);
+  const auto& [source, before, after, image, newest] = t;
+  const auto copy = dir / "copy.mocapdb";
+  SUBCASE("cut short: what is read equals the source, every other clip named") {
+    // A third of the file cut: a tree reaches past the end, the open refuses it.
+    const std::string cut = image.substr(0, image.size() / 3 / 4096 * 4096);
+    write_file(source, cut);
+    auto refused = Database::open(source, Options{});
+    REQUIRE_FALSE(refused.ok());
+    CHECK(refused.status().IsCorruption());  // a tree past the end, or a root (a meta page's damage)
+    auto r = salvage_database(source, copy);
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    CHECK(read_file(source) == cut);
+    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.meta-tmp"));
+    CHECK(r->bytes_missing > 0);
+    CHECK(r->bytes_missing <= image.size() - cut.size() + 64 * 4096);
+    REQUIRE_FALSE(r->problems.empty());
+    CHECK_MESSAGE(r->problems[0].find("read as empty pages") != std::string::npos, r->problems[0]);
+    CHECK(r->problems[0].find("nothing lost") == std::string::npos);
+    std::set<ClipId> lost;
+    for (const auto& l : r->lost) lost.insert(l.id);
+    CHECK(r->clips_salvaged + lost.size() == after.size());
+    auto db = open_db(copy);
+    auto v = db->verify();
+    REQUIRE(v.ok());
+    CHECK_MESSAGE(v->ok(), first_problem(*v));
+    // Every clip salvaged reads as in one of the two last snapshots (the tag is the last commit's).
+    const auto got = clips_of(*db);
+    CHECK(got.size() == r->clips_salvaged);
+    for (const auto& [id, text] : got) {
+      CAPTURE(id);
+      CHECK_FALSE(lost.count(id));
+      // Without the model (its record on a missing page) the copy's clips are not embedded yet.
+      const auto as_read = [&](const std::string& rendered) { return r->model_version != 0 ? rendered : without_embedding(rendered); };
+      CHECK_MESSAGE((text == as_read(after.at(id)) || text == as_read(before.at(id))), text);
+    }
+  }
+  SUBCASE("the newest snapshot's table catalog damaged (the meta pages whole): the commit before the tag") {
+    std::string bytes = image;
+    const std::uint64_t root = t.u64_at(newest + 16 + 24 + 48 + 40);
+    std::memset(bytes.data() + root * 4096, 0, 4096);
+    write_file(source, bytes);
+    REQUIRE_FALSE(Database::open(source, Options{}).ok());
+    auto r = salvage_database(source, copy);
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    CHECK(r->meta_damage.empty());
+    CHECK(r->open_damage.find("the table catalog") != std::string::npos);
+    CHECK(r->meta_page_used == static_cast<int>((4096 - newest) / 4096));
+    CHECK(r->bytes_missing == 0);
+    CHECK(r->lost.empty());
+    REQUIRE(r->problems.size() == 1);
+    CHECK_MESSAGE(r->problems[0].find("not in the copy") != std::string::npos, r->problems[0]);
+    auto db = open_db(copy);
+    CHECK(clips_of(*db) == before);
+  }
+  SUBCASE("both snapshots' catalogs damaged: the open's refusal, no copy") {
+    std::string bytes = image;
+    for (std::size_t meta : {std::size_t{0}, std::size_t{4096}})
+      std::memset(bytes.data() + t.u64_at(meta + 16 + 24 + 48 + 40) * 4096, 0, 4096);
+    write_file(source, bytes);
+    auto r = salvage_database(source, copy);
+    REQUIRE_FALSE(r.ok());
+    CHECK(r.status().IsCorruption());
+    CHECK(r.status().ToString().find("no snapshot of it could be restored") != std::string::npos);
+    CHECK_FALSE(std::filesystem::exists(copy));
+    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.meta-tmp"));
+    CHECK(read_file(source) == bytes);
   }
 }
 

@@ -1206,6 +1206,83 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
   }
 }
 
+TEST_CASE("restore_snapshot: meta pages whole, the file unreadable as it is: cut short (a copy grown to its last page), a catalog damaged (the commit before)") {
+  TempDir dir;
+  auto file = dir / "db";
+  const std::string image = restore_fixture(file);
+  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+  const std::uint64_t last_id = at<std::uint64_t>(image, newest + 144);
+  const std::uint64_t last_end = (at<std::uint64_t>(image, newest + 16 + 120) + 1) * 4096;
+  auto damaged = dir / "damaged";
+  SUBCASE("a healthy file: the newest snapshot, the pages as they are") {
+    auto r = restore_snapshot(file, dir / "copy");
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    CHECK(r->damage.empty());
+    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->txnid == last_id);
+    CHECK(r->grown_to == 0);
+    CHECK(r->whole_file_checks);
+    CHECK(read_all(dir / "copy").substr(2 * 4096) == image.substr(2 * 4096));
+    CHECK(has_marker(dir / "copy"));
+  }
+  SUBCASE("cut short through a tree: refused at open; the copy grown, read without a fault") {
+    int refused = 0, grown = 0;
+    for (std::size_t pages = 1; pages <= 24 && pages * 4096 + 3 * 4096 < image.size(); ++pages) {
+      CAPTURE(pages);
+      const std::string cut = image.substr(0, image.size() - pages * 4096);
+      write_all(damaged, cut);
+      std::filesystem::remove(damaged.string() + "-lock");
+      if (Environment::open(damaged, fast_options()).ok()) continue;  // only free pages cut
+      ++refused;
+      const auto copy = dir / ("copy-cut" + std::to_string(pages));
+      auto r = restore_snapshot(damaged, copy);
+      REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+      CHECK(read_all(damaged) == cut);  // the source never written
+      CHECK(r->source_bytes == cut.size());
+      if (r->grown_to != 0) {
+        ++grown;
+        CHECK(r->grown_to > cut.size());
+        CHECK(std::filesystem::file_size(copy) == r->grown_to);
+        CHECK(r->grown_to <= last_end);
+      }
+      // The pages past the cut read as zeros, refused by every check: no fault in this process.
+      std::string err;
+      read_everything(copy, &err);
+      CHECK(r->txnid + 1 >= last_id);
+    }
+    CHECK(refused > 0);
+    CHECK(grown > 0);
+  }
+  SUBCASE("the newest snapshot's catalog root zeroed: the one before, without the marker") {
+    std::string bytes = image;
+    const std::uint64_t root = at<std::uint64_t>(image, newest + 16 + 24 + 48 + 40);
+    std::memset(bytes.data() + root * 4096, 0, 4096);
+    write_all(damaged, bytes);
+    REQUIRE(check_meta_pages(damaged).ok());
+    REQUIRE_FALSE(Environment::open(damaged, fast_options()).ok());
+    std::filesystem::remove(damaged.string() + "-lock");
+    auto r = restore_snapshot(damaged, dir / "copy-catalog");
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    CHECK(r->used == static_cast<int>((4096 - newest) / 4096));
+    CHECK(r->txnid + 1 == last_id);
+    CHECK(r->grown_to == 0);
+    std::string err;
+    const auto counts = read_everything(dir / "copy-catalog", &err);
+    CHECK_MESSAGE(err.empty(), err);
+    CHECK(counts.at("rows") > 0);
+    CHECK_FALSE(has_marker(dir / "copy-catalog"));
+  }
+  SUBCASE("both snapshots' catalogs zeroed: Corruption, no copy") {
+    std::string bytes = image;
+    for (std::size_t meta : {std::size_t{0}, std::size_t{4096}})
+      std::memset(bytes.data() + at<std::uint64_t>(image, meta + 16 + 24 + 48 + 40) * 4096, 0, 4096);
+    write_all(damaged, bytes);
+    auto r = restore_snapshot(damaged, dir / "copy-none");
+    CHECK(r.status().IsCorruption());
+    CHECK_FALSE(std::filesystem::exists(dir / "copy-none"));
+  }
+}
+
 TEST_CASE("a healthy file may end before its last page (LMDB frees a dirty overflow run unwritten): it opens") {
   TempDir dir;
   auto file = dir / "db";

@@ -136,11 +136,18 @@ struct SalvageReport {
   std::vector<Lost> lost;              // clips not salvaged, by id
   std::vector<std::string> problems;   // damage not of one clip (meta records, a model, a table unreadable past a key)
   // A damaged LMDB meta page (the file would not open): what was wrong, the
-  // meta page whose snapshot was read instead and its transaction id; also
-  // in `problems`, saying whether the newer commit is lost. "" / -1: none.
+  // meta page whose snapshot was read instead and its transaction id (also
+  // set for open_damage); also in `problems`, saying whether the newer
+  // commit is lost. "" / -1: none.
   std::string meta_damage;
   int meta_page_used = -1;
   std::uint64_t snapshot_txnid = 0;
+  // The meta pages hold but the file could not be read as it is (cut short,
+  // its newest snapshot's table catalog damaged): why; read as above.
+  std::string open_damage;
+  // Cut short: the bytes missing up to the snapshot's last page, read as
+  // empty pages (the clips on them are in `lost`). 0: none.
+  std::uint64_t bytes_missing = 0;
   double seconds = 0;
 };
 
