@@ -3,12 +3,13 @@
 // through every table, checked (check_pages, stats) and written, all through
 // storage::Environment. LMDB trusts its pages; the engine's page check must
 // turn every damage into a Status before LMDB reads or writes through it:
-// any crash, hang or sanitizer report here is a bug. A file whose meta
-// pages are refused is restored (restore_meta_pages, what salvage reads)
-// and the copy exercised instead.
+// any crash, hang or sanitizer report here is a bug. A file whose open is
+// refused as damaged (a meta page, a cut through a tree, a catalog) is
+// restored (restore_snapshot, what salvage reads) and the copy exercised.
 //
 // Input layout: byte 0 the mode (bit 0: open read-only, bit 1: also write,
-// bit 2: the write clears a table), then edits of 4 bytes each: a 3-byte
+// bit 2: the write clears a table, bit 3: the file cut short by 1 + the
+// high 4 bits pages, after the edits), then edits of 4 bytes each: a 3-byte
 // little-endian offset into the file (modulo its size) and a byte XORed
 // there. The file is built once per process (3 tables: small values over
 // several leaves, values on overflow pages, a fixed-size duplicate set with
@@ -16,6 +17,7 @@
 // pages), ~55 pages of 4 KiB.
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
@@ -108,9 +110,10 @@ void build_seed() {
   if (g_image.size() < 3 * 4096) std::abort();
 }
 
-void exercise(const std::filesystem::path& path, bool read_only, bool write, bool clear) {
+// The open's status (the rest runs only when it opened).
+Status exercise(const std::filesystem::path& path, bool read_only, bool write, bool clear) {
   auto env = Environment::open(path, options(read_only));
-  if (!env.ok()) return;
+  if (!env.ok()) return env.status();
   Table t[3];
   bool have[3] = {false, false, false};
   for (int i = 0; i < 3; ++i) {
@@ -119,7 +122,7 @@ void exercise(const std::filesystem::path& path, bool read_only, bool write, boo
   }
   {
     auto txn = (*env)->begin_read();
-    if (!txn.ok()) return;
+    if (!txn.ok()) return Status::OK();
     for (int i = 0; i < 3; ++i) {
       if (!have[i]) continue;
       std::size_t bytes = 0;
@@ -134,6 +137,7 @@ void exercise(const std::filesystem::path& path, bool read_only, bool write, boo
   }
   (void)(*env)->stats();
   if (write && !read_only && have[0] && have[1] && have[2]) (void)write_all(**env, t, clear);
+  return Status::OK();
 }
 
 }  // namespace
@@ -151,18 +155,18 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const std::size_t off = (data[i] | data[i + 1] << 8 | std::size_t{data[i + 2]} << 16) % copy.size();
     copy[off] = static_cast<char>(copy[off] ^ data[i + 3]);
   }
+  if (mode & 8) copy.resize(copy.size() - std::min(copy.size() - 4096, std::size_t{4096} * (1 + (mode >> 4))));
   write_file(copy);
-  if (check_meta_pages(file()).ok()) {
-    exercise(file(), /*read_only=*/mode & 1, /*write=*/mode & 2, /*clear=*/mode & 4);
+  if (check_meta_pages(file()).ok() &&
+      !exercise(file(), /*read_only=*/mode & 1, /*write=*/mode & 2, /*clear=*/mode & 4).IsCorruption())
     return 0;
-  }
-  // A damaged meta page: the copy salvage would read, restored from the other.
+  // Refused as damaged: the copy salvage would read (another snapshot, or grown past a cut).
   const std::filesystem::path restored = g_dir / "restored";
   std::error_code ec;
   std::filesystem::remove(restored, ec);
   std::filesystem::remove(restored.string() + "-lock", ec);
-  if (restore_meta_pages(file(), restored).ok())
-    exercise(restored, /*read_only=*/mode & 1, /*write=*/mode & 2, /*clear=*/mode & 4);
+  if (restore_snapshot(file(), restored).ok())
+    (void)exercise(restored, /*read_only=*/mode & 1, /*write=*/mode & 2, /*clear=*/mode & 4);
   std::filesystem::remove(restored, ec);
   std::filesystem::remove(restored.string() + "-lock", ec);
   return 0;

@@ -63,6 +63,12 @@ struct EnvOptions {
   // no process writes (e.g. on read-only media where the folder is not
   // writable). REQUIRES: read_only.
   bool no_lock = false;
+  // A file grown past what it holds (salvage's copy of a file cut short,
+  // restore_snapshot): the bytes from its start that hold its pages; every
+  // page check takes the pages at or past this as outside the file, so a
+  // tree page or overflow run there is refused before LMDB reads its
+  // zeros. 0: the whole file.
+  uint64_t readable_bytes = 0;
   // Test seam, not owned; must outlive the Environment. When null, the
   // MOCAPDB_FAULT environment variable is read (see ScriptedFaults).
   FaultInjector* faults = nullptr;
@@ -145,6 +151,7 @@ class Environment {
   uint64_t map_size() const;
   const std::filesystem::path& path() const { return path_; }
   bool read_only() const { return options_.read_only; }
+  uint64_t readable_bytes() const { return options_.readable_bytes; }
   FaultInjector* faults() const { return faults_; }
 
  private:

@@ -133,7 +133,8 @@ std::string snapshot_problem(const Meta& m, int slot, std::uint64_t file_pages) 
     if (root == kNoRoot) continue;
     if (root < 2 || root > m.last_pg || root >= file_pages)
       return which + ": the " + name + "'s root page " + std::to_string(root) + " is not a page of the file (" +
-             std::to_string(file_pages) + " pages, the snapshot's last " + std::to_string(m.last_pg) + ")";
+             std::to_string(file_pages) + " pages, the snapshot's last " + std::to_string(m.last_pg) +
+             (root >= file_pages && root >= 2 && root <= m.last_pg ? ": the file is cut short, or the root damaged)" : ")");
   }
   // Key order and duplicates of LMDB's own trees (MDB_REVERSEKEY, MDB_DUPSORT, MDB_INTEGERKEY on
   // the catalog, MDB_DUPFIXED, MDB_INTEGERDUP, MDB_REVERSEDUP): a cursor on a tree marked as
@@ -362,10 +363,12 @@ Status write_metas(int to, const std::filesystem::path& copy, const Found& kept)
 // pages it listed, now nothing's, is found).
 enum class CopyHolds { kNot, kOpens, kCore, kWholeFile };
 
-CopyHolds check_copy(const std::filesystem::path& copy, bool free_list_dropped, bool& free_tree_holds) {
+CopyHolds check_copy(const std::filesystem::path& copy, bool free_list_dropped, bool& free_tree_holds,
+                     std::uint64_t readable_bytes) {
   free_tree_holds = false;
   if (!check_meta_pages(copy).ok()) return CopyHolds::kNot;
   EnvOptions o;
+  o.readable_bytes = readable_bytes;
   o.read_only = true;
   o.no_lock = true;
   o.create_if_missing = false;
@@ -431,7 +434,7 @@ Status check_meta_pages(const std::filesystem::path& file) {
 namespace {
 
 Result<MetaRestore> restore(const std::filesystem::path& source, const std::filesystem::path& copy,
-                            bool meta_damage_required) {
+                            bool meta_damage_required, const char* context) {
   MetaRestore out;
   Status damage = check_meta_pages(source);
   if (damage.ok()) {
@@ -538,41 +541,57 @@ Result<MetaRestore> restore(const std::filesystem::path& source, const std::file
   ::close(fd);
   // Each candidate in turn, in order: the first whose catalog and free list
   // hold (a damaged page elsewhere costs salvage only what lies under it,
-  // not the commit), else the first LMDB opens.
+  // not the commit), else the first LMDB opens. First the file as it is;
+  // only when no snapshot holds so, again with the copy grown to each
+  // candidate's last page: a file cut short through a tree (LMDB would
+  // read past the map; the open refuses it) is read with the missing
+  // pages as zeros, taken as outside the file by every page check
+  // (EnvOptions::readable_bytes = the source's size), so reads lose only
+  // what lay on them. A snapshot whole in the file beats one that lost pages.
   const Found* kept = nullptr;
   const Found* written = nullptr;
   CopyHolds best = CopyHolds::kNot;
-  bool free_tree_held = false;
   std::uint64_t copy_bytes = size;
-  for (const Found* c : tried) {
-    if (!s.ok()) break;  // the copy itself failed
-    // Without its free list only when the free list's own pages are damaged:
-    // one that holds but names a page in use (a stale catalog root, say)
-    // is evidence against the snapshot, not to be dropped.
-    if (c == &dropped[c->slot] && free_tree_held) continue;
-    s = write_metas(to, copy, *c);
-    if (!s.ok()) break;
-    written = c;
-    CopyHolds holds = check_copy(copy, c->free_list_dropped, free_tree_held);
-    // Cut short, a tree reaching past the end (which LMDB would read past
-    // the map, the open refuses): grown to the snapshot's last page, the
-    // missing pages read as zeros, which every page check refuses (a page
-    // names its own number), so reads lose only what lay under them.
-    const std::uint64_t last_end = (c->meta.last_pg + 1) * psize;
-    if (holds < CopyHolds::kCore && last_end > copy_bytes) {
-      if (::ftruncate(to, static_cast<off_t>(last_end)) == 0) {
-        copy_bytes = last_end;
-        holds = check_copy(copy, c->free_list_dropped, free_tree_held);
+  bool kept_grown = false;
+  std::string grow_error;
+  for (int pass = 0; pass < 2 && s.ok() && best < CopyHolds::kCore; ++pass) {
+    bool free_tree_held = false;
+    for (const Found* c : tried) {
+      if (!s.ok()) break;  // the copy itself failed
+      // Without its free list only when the free list's own pages are damaged:
+      // one that holds but names a page in use (a stale catalog root, say)
+      // is evidence against the snapshot, not to be dropped.
+      if (c == &dropped[c->slot] && free_tree_held) continue;
+      const std::uint64_t last_end = (c->meta.last_pg + 1) * psize;
+      if (pass == 1) {
+        if (last_end <= size) continue;  // tried as it is already
+        if (last_end > copy_bytes) {
+          if (::ftruncate(to, static_cast<off_t>(last_end)) != 0) {
+            grow_error = "grow the copy to " + std::to_string(last_end) + " bytes: " + std::strerror(errno);
+            continue;
+          }
+          copy_bytes = last_end;
+        }
       }
+      s = write_metas(to, copy, *c);
+      if (!s.ok()) break;
+      written = c;
+      const CopyHolds holds = check_copy(copy, c->free_list_dropped, free_tree_held, pass == 1 ? size : 0);
+      if (holds > best) {
+        best = holds;
+        kept = c;
+        kept_grown = pass == 1;
+      }
+      if (best >= CopyHolds::kCore) break;
     }
-    if (holds > best && (best < CopyHolds::kCore)) {
-      best = holds;
-      kept = c;
-    }
-    if (best >= CopyHolds::kCore) break;
   }
+  // The copy as long as the kept snapshot needs: the source's size, or its last page when grown for it.
+  const std::uint64_t final_bytes = kept != nullptr && kept_grown ? std::max(size, (kept->meta.last_pg + 1) * psize) : size;
+  if (s.ok() && kept != nullptr && final_bytes != copy_bytes && ::ftruncate(to, static_cast<off_t>(final_bytes)) != 0)
+    s = Status::IOError(copy.string() + ": truncate: " + std::strerror(errno));
   out.whole_file_checks = best == CopyHolds::kWholeFile;
-  if (s.ok() && kept == nullptr) s = Status::Corruption(source.string() + ": no meta page restored opens");
+  if (s.ok() && kept == nullptr)
+    s = Status::Corruption(source.string() + ": no meta page restored opens" + (grow_error.empty() ? "" : " (" + grow_error + ")"));
   if (s.ok() && kept != written) s = write_metas(to, copy, *kept);
   if (s.ok() && ::fsync(to) != 0) s = Status::IOError(copy.string() + ": fsync: " + std::strerror(errno));
   ::close(to);
@@ -580,7 +599,7 @@ Result<MetaRestore> restore(const std::filesystem::path& source, const std::file
   if (!s.ok()) {
     std::error_code ec;
     std::filesystem::remove(copy, ec);
-    return s.WithContext("restore the meta pages");
+    return s.WithContext(context);
   }
   out.used = kept->slot;
   out.txnid = kept->meta.txnid;
@@ -597,18 +616,18 @@ Result<MetaRestore> restore(const std::filesystem::path& source, const std::file
     }
   }
   out.other_read = kept->slot == 1 || read1;
-  if (copy_bytes > size) out.grown_to = copy_bytes;
+  if (final_bytes > size) out.grown_to = final_bytes;
   return out;
 }
 
 }  // namespace
 
 Result<MetaRestore> restore_meta_pages(const std::filesystem::path& source, const std::filesystem::path& copy) {
-  return restore(source, copy, /*meta_damage_required=*/true);
+  return restore(source, copy, /*meta_damage_required=*/true, "restore the meta pages");
 }
 
 Result<MetaRestore> restore_snapshot(const std::filesystem::path& source, const std::filesystem::path& copy) {
-  return restore(source, copy, /*meta_damage_required=*/false);
+  return restore(source, copy, /*meta_damage_required=*/false, "restore a snapshot");
 }
 
 }  // namespace mocapdb::storage

@@ -158,6 +158,11 @@ class Walker {
   // next is chosen as LMDB's search chooses it: the last branch node whose
   // key is <= `key` (node 0 standing for every smaller key).
   void path(std::uint64_t root, std::string_view key, const std::string& what, Kind kind) {
+    path_key_ = &key;
+    struct Reset {
+      const std::string_view*& key;
+      ~Reset() { key = nullptr; }
+    } reset{path_key_};
     kind_ = kind;
     ordered_keys_ = true;
     page_lists_ = false;
@@ -326,6 +331,9 @@ class Walker {
         const std::uint64_t first = load<std::uint64_t>(data);
         const std::uint64_t pages = (kPageHeader + dsize + psize_ - 1) / psize_;
         if (!page_in_file(first) || pages > last_ - first + 1) {
+          // On a lookup's path only the value looked up is lost: LMDB reads
+          // no other value of the leaf (a file cut short through a run).
+          if (path_key_ != nullptr && k != *path_key_) continue;
           problem(what, pgno, where + "node " + std::to_string(i) + "'s value of " + std::to_string(dsize) +
                                   " bytes on page " + std::to_string(first) + " runs past the file");
           return false;
@@ -480,6 +488,7 @@ class Walker {
   bool ordered_keys_ = true;
   bool page_lists_ = false;
   std::uint64_t listed_last_ = last_;
+  const std::string_view* path_key_ = nullptr;  // during path(): the key looked up
 };
 
 // Where the database file is mapped: LMDB does not say (mdb_env_info's
@@ -524,7 +533,9 @@ struct MapView {
 };
 
 // `region`: Environment::map_region's result (the map's start and length).
-Status view_map(MDB_env* env, const Result<std::pair<const unsigned char*, std::uint64_t>>& region, MapView& v) {
+// `readable`: EnvOptions::readable_bytes (0: the whole file).
+Status view_map(MDB_env* env, const Result<std::pair<const unsigned char*, std::uint64_t>>& region,
+                std::uint64_t readable, MapView& v) {
   if (!region.ok()) return region.status();
   MDB_stat st;
   if (int rc = mdb_env_stat(env, &st); rc != 0) return lmdb_status(rc, "check pages");
@@ -534,7 +545,9 @@ Status view_map(MDB_env* env, const Result<std::pair<const unsigned char*, std::
   int fd = -1;
   struct stat fst;
   if (mdb_env_get_fd(env, &fd) != 0 || ::fstat(fd, &fst) != 0) return Status::IOError("check pages: the file's size");
-  v.file_pages = std::min<std::uint64_t>(static_cast<std::uint64_t>(fst.st_size), map_size) / v.psize;
+  std::uint64_t bytes = std::min<std::uint64_t>(static_cast<std::uint64_t>(fst.st_size), map_size);
+  if (readable != 0) bytes = std::min(bytes, readable);
+  v.file_pages = bytes / v.psize;
   v.map_pages = map_size / v.psize;
   return Status::OK();
 }
@@ -642,10 +655,10 @@ bool claim_in_use(const MapView& v, MDB_txn* txn, std::uint64_t snapshot, Walker
 }
 
 Status check_core_tree(MDB_env* env, MDB_txn* txn, const Result<std::pair<const unsigned char*, std::uint64_t>>& region,
-                       std::uint64_t snapshot, int which, PageCheck& out, bool& found) {
+                       std::uint64_t readable, std::uint64_t snapshot, int which, PageCheck& out, bool& found) {
   found = false;
   MapView v;
-  if (!view_map(env, region, v).ok()) return Status::OK();  // the map not located: nothing checked (found stays false)
+  if (!view_map(env, region, readable, v).ok()) return Status::OK();  // the map not located: nothing checked (found stays false)
   if (v.file_pages < 3) return Status::OK();
   Walker walk(v.map, v.psize, v.file_pages - 1, out);
   found = walk_core_tree(v, txn, snapshot, which, walk);
@@ -716,7 +729,7 @@ Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
   found = false;
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
   MapView v;
-  if (!view_map(env_->env_, env_->map_region(), v).ok() || v.file_pages < 3) return Status::OK();
+  if (!view_map(env_->env_, env_->map_region(), env_->readable_bytes(), v).ok() || v.file_pages < 3) return Status::OK();
   // The pages in use first (the catalog and every table it names, read
   // from the map, values by their lengths), so that a free-list entry
   // naming one of them is found: LMDB would hand that page out again and a
@@ -735,7 +748,7 @@ Status ReadTxn::check_free_list(PageCheck& out, bool& found) const {
 Status ReadTxn::check_free_list_tree(PageCheck& out, bool& found) const {
   found = false;
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, state_->txn, env_->map_region(), base_snapshot(), 0, out, found);
+  return check_core_tree(env_->env_, state_->txn, env_->map_region(), env_->readable_bytes(), base_snapshot(), 0, out, found);
 }
 
 Status ReadTxn::check_longer_runs(const std::vector<std::pair<std::uint64_t, std::uint64_t>>& runs,
@@ -743,7 +756,7 @@ Status ReadTxn::check_longer_runs(const std::vector<std::pair<std::uint64_t, std
   if (runs.empty()) return Status::OK();
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
   MapView v;
-  if (!view_map(env_->env_, env_->map_region(), v).ok() || v.file_pages < 3) return Status::OK();
+  if (!view_map(env_->env_, env_->map_region(), env_->readable_bytes(), v).ok() || v.file_pages < 3) return Status::OK();
   // The base snapshot's owners, once per transaction (the base does not
   // change under it): its trees' pages (values by length), and those plus
   // the free list's entries.
@@ -779,7 +792,7 @@ Status ReadTxn::check_longer_runs(const std::vector<std::pair<std::uint64_t, std
 
 Status ReadTxn::check_catalog(PageCheck& out, bool& found) const {
   if (!active()) return Status::FailedPrecondition("check pages: the transaction has ended");
-  return check_core_tree(env_->env_, state_->txn, env_->map_region(), base_snapshot(), 1, out, found);
+  return check_core_tree(env_->env_, state_->txn, env_->map_region(), env_->readable_bytes(), base_snapshot(), 1, out, found);
 }
 
 
@@ -814,7 +827,7 @@ Status ReadTxn::check_pages(std::string_view table, bool overflow_headers, PageC
     if (rc != MDB_NOTFOUND) return lmdb_status(rc, "check pages: the table catalog");
   }
   MapView view;
-  if (!view_map(env_->env_, env_->map_region(), view).ok()) {
+  if (!view_map(env_->env_, env_->map_region(), env_->readable_bytes(), view).ok()) {
     out.skipped = true;  // the map cannot be found: nothing checked (reads go on as LMDB's)
     return Status::OK();
   }
@@ -874,7 +887,7 @@ Status ReadTxn::check_path(std::string_view table, std::string_view key, PageChe
   const unsigned char* rec = *found;
   if (rec == nullptr) return Status::OK();
   MapView view;
-  if (!view_map(env_->env_, env_->map_region(), view).ok()) {
+  if (!view_map(env_->env_, env_->map_region(), env_->readable_bytes(), view).ok()) {
     out.skipped = true;
     return Status::OK();
   }
@@ -897,7 +910,7 @@ Status WriteTxn::check_replaced_value(Table table, std::string_view key) {
   if (rc == MDB_NOTFOUND) return Status::OK();
   if (rc != 0) return lmdb_status(rc, "check pages: table '" + std::string(table.name()) + "'");
   MapView view;
-  if (!view_map(env_->env_, env_->map_region(), view).ok()) return Status::OK();  // not located: as LMDB reads
+  if (!view_map(env_->env_, env_->map_region(), env_->readable_bytes(), view).ok()) return Status::OK();  // not located: as LMDB reads
   const auto* value = static_cast<const unsigned char*>(v.mv_data);
   // A value on overflow pages starts right after its first page's header;
   // one inside a leaf never does (node header and key come first). Outside

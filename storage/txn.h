@@ -93,9 +93,10 @@ struct MetaRestore {
   std::uint64_t other_free_key = 0;  // the other page's free list's last key (its commit when it freed pages; 0: none)
   std::uint64_t source_bytes = 0;    // the source's size
   // The copy grown past the source's size to the kept snapshot's last page
-  // (the source was cut short and a tree reached past its end): its size,
-  // the pages past the source's end read as zeros, which every page check
-  // refuses (their records are lost). 0: the copy is the source's size.
+  // (the source was cut short and no snapshot held as it is): its size.
+  // Open it with EnvOptions::readable_bytes = source_bytes, so that every
+  // page check takes the pages past the source's end (zeros) as outside
+  // the file. 0: the copy is the source's size.
   std::uint64_t grown_to = 0;
 };
 
@@ -125,10 +126,13 @@ struct MetaRestore {
 
 // restore_meta_pages for any file LMDB cannot read as it is, its meta pages
 // damaged or not (then `damage` is empty and the newer page is tried
-// first): a file cut short (a tree reaching past its end: the copy is
-// grown to the snapshot's last page, see grown_to), or a newer snapshot
-// whose catalog or free list is damaged (the older one is kept, and the
-// newer commit is not in the copy). The same errors, but FailedPrecondition.
+// first): a newer snapshot whose catalog is damaged (the older one is
+// kept: the newer commit is not in the copy; a damaged free list costs
+// only the free list, as above), or a file cut short through a tree. Every
+// candidate is tried on the file as it is first; only when none holds so,
+// each again in a copy grown to its last page (see grown_to), to be opened
+// with EnvOptions::readable_bytes = source_bytes. The same errors, but
+// FailedPrecondition.
 [[nodiscard]] Result<MetaRestore> restore_snapshot(const std::filesystem::path& source,
                                                    const std::filesystem::path& copy);
 

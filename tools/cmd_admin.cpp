@@ -280,7 +280,7 @@ void cmd_verify(const AdminArgs& a) {
                              {"format", 0}, {"unsealed_records", 0}})
                 << "\n";
     else  // salvage reads another snapshot, or a cut file's intact pages
-      std::printf("problem: %s\nFAILED: the file cannot be opened; `mocapdb salvage %s COPY` writes its intact clips to a new file\n",
+      std::printf("problem: %s\nFAILED: the file cannot be opened; `mocapdb salvage %s COPY` reads what it can of it into a new file\n",
                   problem.c_str(), a.db.c_str());
     throw CommandError{"1 problem found", 3};
   }

@@ -417,8 +417,8 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
     remove_database_files(restored);  // a crashed salvage's leftover
     auto r = storage::restore_snapshot(source, restored);
     if (!r.ok()) {
-      if (meta_damaged || !r.status().IsCorruption()) return r.status();
-      return Status::Corruption(refused.message() + "; no snapshot of it could be restored (" + r.status().message() + ")");
+      if (meta_damaged) return r.status();
+      return r.status().WithContext(refused.message() + "; no snapshot of it could be restored");
     }
     cleanup.file = &restored;
     report.meta_damage = r->damage;
@@ -433,20 +433,22 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
                        (r->whole_file_checks ? "" : ", its pages damaged too") + ")";
     if (report.bytes_missing != 0)
       what += "; the file ends " + std::to_string(report.bytes_missing) +
-              " bytes before that snapshot's last page, read as empty pages";
+              " bytes before that snapshot's last page: what lay there is lost";
     if (!r->other_read)
       what += "; the other page is past the file's end";
     else if (r->other_free_key > r->txnid)
       what += ": the other page's free list ends at transaction " + std::to_string(r->other_free_key) +
               ", a later commit, which is not in the copy";
     else if (r->txnid == r->other_txnid + 1 || (r->other_free_key != 0 && r->txnid == r->other_free_key + 1))
-      what += report.bytes_missing != 0 ? ": the last commit" : ": the last commit, nothing lost";
+      what += report.bytes_missing != 0 ? ": the last commit, but for what lay past the file's end" : ": the last commit, nothing lost";
     else if (r->other_txnid == r->txnid + 1)
       what += ": the newer commit, transaction " + std::to_string(r->other_txnid) + ", is not in the copy";
     else
       what += "; the other page's id reads " + std::to_string(r->other_txnid) +
               ": if it held a newer commit, that commit is not in the copy";
     report.problems.push_back(std::move(what));
+    // A copy grown past the source's end: its pages there are outside the file to every check.
+    if (r->grown_to != 0) eo.readable_bytes = r->source_bytes;
     env = storage::Environment::open(restored, eo);
   }
   if (!env.ok()) return env.status();

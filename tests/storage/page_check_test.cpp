@@ -1226,7 +1226,7 @@ TEST_CASE("restore_snapshot: meta pages whole, the file unreadable as it is: cut
     CHECK(has_marker(dir / "copy"));
   }
   SUBCASE("cut short through a tree: refused at open; the copy grown, read without a fault") {
-    int refused = 0, grown = 0;
+    int refused = 0, grown = 0, metas_whole = 0;
     for (std::size_t pages = 1; pages <= 24 && pages * 4096 + 3 * 4096 < image.size(); ++pages) {
       CAPTURE(pages);
       const std::string cut = image.substr(0, image.size() - pages * 4096);
@@ -1234,24 +1234,44 @@ TEST_CASE("restore_snapshot: meta pages whole, the file unreadable as it is: cut
       std::filesystem::remove(damaged.string() + "-lock");
       if (Environment::open(damaged, fast_options()).ok()) continue;  // only free pages cut
       ++refused;
+      if (check_meta_pages(damaged).ok()) ++metas_whole;
       const auto copy = dir / ("copy-cut" + std::to_string(pages));
       auto r = restore_snapshot(damaged, copy);
       REQUIRE_MESSAGE(r.ok(), r.status().ToString());
       CHECK(read_all(damaged) == cut);  // the source never written
       CHECK(r->source_bytes == cut.size());
-      if (r->grown_to != 0) {
+      CHECK(std::filesystem::file_size(copy) == (r->grown_to != 0 ? r->grown_to : cut.size()));
+      if (r->grown_to == 0) {
+        // A snapshot whole in the file beats one that lost pages: read in full.
+        std::string err;
+        read_everything(copy, &err);
+        CHECK_MESSAGE(err.empty(), err);
+        CHECK(r->whole_file_checks);
+        if (pages <= 16) CHECK(r->txnid + 1 == last_id);  // only the last commit's appended run cut: the one before
+      } else {
         ++grown;
         CHECK(r->grown_to > cut.size());
-        CHECK(std::filesystem::file_size(copy) == r->grown_to);
         CHECK(r->grown_to <= last_end);
+        CHECK_FALSE(r->whole_file_checks);
+        // The pages past the cut are outside the file to every check: no
+        // fault in this process, and what is read is the source's.
+        EnvOptions o = fast_options();
+        o.read_only = true;
+        o.readable_bytes = cut.size();
+        auto env = Environment::open(copy, o);
+        REQUIRE_MESSAGE(env.ok(), env.status().ToString());
+        auto rows = (*env)->table("rows");
+        if (rows.ok()) {
+          auto txn = (*env)->begin_read();
+          REQUIRE(txn.ok());
+          auto v = txn->get(*rows, encode_u64(777778));
+          CHECK((!v.ok() || *v == std::string(64 << 10, 'g')));
+        }
       }
-      // The pages past the cut read as zeros, refused by every check: no fault in this process.
-      std::string err;
-      read_everything(copy, &err);
-      CHECK(r->txnid + 1 >= last_id);
     }
     CHECK(refused > 0);
     CHECK(grown > 0);
+    MESSAGE("refused " << refused << ", the meta pages whole " << metas_whole << ", grown " << grown);
   }
   SUBCASE("the newest snapshot's catalog root zeroed: the one before, without the marker") {
     std::string bytes = image;

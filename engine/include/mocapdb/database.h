@@ -145,8 +145,9 @@ struct SalvageReport {
   // The meta pages hold but the file could not be read as it is (cut short,
   // its newest snapshot's table catalog damaged): why; read as above.
   std::string open_damage;
-  // Cut short: the bytes missing up to the snapshot's last page, read as
-  // empty pages (the clips on them are in `lost`). 0: none.
+  // Cut short, and no snapshot whole in what remains: the bytes from the
+  // file's end to the snapshot's last page, none of which is read (the
+  // clips whose records lay there are in `lost`). 0: none.
   std::uint64_t bytes_missing = 0;
   double seconds = 0;
 };
