@@ -60,6 +60,8 @@ Status validate(const EnvOptions& o) {
     return Status::InvalidArgument("max_tables and max_readers must be positive");
   }
   if (o.no_lock && !o.read_only) return Status::InvalidArgument("no_lock requires read_only");
+  // A write would allocate over the pages taken as outside the file.
+  if (o.readable_bytes != 0 && !o.read_only) return Status::InvalidArgument("readable_bytes requires read_only");
   return Status::OK();
 }
 

@@ -48,6 +48,19 @@ TEST_CASE("put/get/del round trip and survive reopening") {
   CHECK(*txn->entries(t) == 2);
 }
 
+TEST_CASE("options that need read_only are refused without it") {
+  TempDir dir;
+  EnvOptions o;
+  o.no_lock = true;
+  CHECK(Environment::open(dir / "db", o).status().IsInvalidArgument());
+  o.no_lock = false;
+  o.readable_bytes = 1 << 20;
+  CHECK(Environment::open(dir / "db", o).status().IsInvalidArgument());
+  CHECK_FALSE(std::filesystem::exists(dir / "db"));
+  o.readable_bytes = 0;
+  CHECK(Environment::open(dir / "db", o).ok());
+}
+
 TEST_CASE("put flags: no_overwrite and append") {
   TempDir dir;
   auto env = open_env(dir / "db");
