@@ -110,9 +110,14 @@ void build_seed() {
   if (g_image.size() < 3 * 4096) std::abort();
 }
 
-// The open's status (the rest runs only when it opened).
-Status exercise(const std::filesystem::path& path, bool read_only, bool write, bool clear) {
-  auto env = Environment::open(path, options(read_only));
+// The open's status (the rest runs only when it opened). readable_bytes:
+// a restored copy grown past its source (opened read-only, as salvage does).
+Status exercise(const std::filesystem::path& path, bool read_only, bool write, bool clear,
+                std::uint64_t readable_bytes = 0) {
+  EnvOptions o = options(read_only || readable_bytes != 0);
+  o.readable_bytes = readable_bytes;
+  if (readable_bytes != 0) write = false;
+  auto env = Environment::open(path, o);
   if (!env.ok()) return env.status();
   Table t[3];
   bool have[3] = {false, false, false};
@@ -130,6 +135,14 @@ Status exercise(const std::filesystem::path& path, bool read_only, bool write, b
       for (bool more = c.first(); more; more = c.next()) bytes += c.key().size() + c.value().size();
       (void)bytes;
       (void)txn->get(t[i], encode_u64(7));
+      // Salvage's read of a damaged table: a lookup's own path checked, then LMDB's get unchecked.
+      if (i < 2) {
+        for (std::uint64_t key : {std::uint64_t{3}, std::uint64_t{7}, std::uint64_t{150}, std::uint64_t{399}}) {
+          PageCheck path;
+          if (txn->check_path(kNames[i], encode_u64(key), path).ok() && path.problems.empty() && !path.skipped)
+            (void)txn->get(t[i].unchecked(), encode_u64(key));
+        }
+      }
       (void)txn->entries(t[i]);
     }
     PageCheck whole;
@@ -165,8 +178,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   std::error_code ec;
   std::filesystem::remove(restored, ec);
   std::filesystem::remove(restored.string() + "-lock", ec);
-  if (restore_snapshot(file(), restored).ok())
-    (void)exercise(restored, /*read_only=*/mode & 1, /*write=*/mode & 2, /*clear=*/mode & 4);
+  if (auto r = restore_snapshot(file(), restored); r.ok())
+    (void)exercise(restored, /*read_only=*/mode & 1, /*write=*/mode & 2, /*clear=*/mode & 4,
+                   r->grown_to != 0 ? r->source_bytes : 0);
   std::filesystem::remove(restored, ec);
   std::filesystem::remove(restored.string() + "-lock", ec);
   return 0;

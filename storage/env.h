@@ -67,7 +67,8 @@ struct EnvOptions {
   // restore_snapshot): the bytes from its start that hold its pages; every
   // page check takes the pages at or past this as outside the file, so a
   // tree page or overflow run there is refused before LMDB reads its
-  // zeros. 0: the whole file. REQUIRES: read_only.
+  // zeros. The open itself does not refuse a tree reaching past it (each
+  // read's check does). 0: the whole file. REQUIRES: read_only.
   uint64_t readable_bytes = 0;
   // Test seam, not owned; must outlive the Environment. When null, the
   // MOCAPDB_FAULT environment variable is read (see ScriptedFaults).

@@ -554,7 +554,8 @@ Result<MetaRestore> restore(const std::filesystem::path& source, const std::file
   std::uint64_t copy_bytes = size;
   bool kept_grown = false;
   std::string grow_error;
-  for (int pass = 0; pass < 2 && s.ok() && best < CopyHolds::kCore; ++pass) {
+  const int passes = meta_damage_required ? 1 : 2;  // restore_meta_pages: the file's bytes only
+  for (int pass = 0; pass < passes && s.ok() && best < CopyHolds::kCore; ++pass) {
     bool free_tree_held = false;
     for (const Found* c : tried) {
       if (!s.ok()) break;  // the copy itself failed

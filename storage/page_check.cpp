@@ -76,6 +76,11 @@ Kind kind_of_record(const unsigned char* rec) {
   return (flags & kDupFixedFlag) ? Kind::kDupFixedTable : Kind::kDupTable;
 }
 
+// A table's record in the catalog names only the flags the engine creates
+// tables with (MDB_DUPSORT, MDB_DUPFIXED): LMDB takes its key comparison
+// from them, and every check here compares as LMDB's default order does.
+bool table_flags_fit(const unsigned char* rec) { return (load_u16_at(rec, 4) & ~(kDupSortFlag | kDupFixedFlag)) == 0; }
+
 // A table found in a catalog walk.
 struct FoundTable {
   std::string name;
@@ -371,6 +376,11 @@ class Walker {
         }
         const std::uint64_t root = load<std::uint64_t>(data + kDbRoot);
         if ((nflags & kDupData) && !values_record_fits(data, what, pgno, i)) return false;
+        if (kind_ == Kind::kCatalog && !(nflags & kDupData) && !table_flags_fit(data)) {
+          problem(what, pgno, where + "node " + std::to_string(i) + "'s table carries flags " +
+                                  std::to_string(load_u16_at(data, 4)) + " (a key or value order it never has)");
+          return false;
+        }
         if (!(nflags & kDupData) && tables_ != nullptr) tables_->push_back({std::string(k), root, kind_of_record(data)});
         if ((nflags & kDupData) && descend && root != kNoRoot) {
           std::string_view values_last;
@@ -678,6 +688,12 @@ Result<const unsigned char*> table_record(MDB_txn* txn, MDB_dbi catalog, std::st
   if (v.mv_size != kDbRecord) {
     out.problems.push_back("the table catalog: " + std::string(table) + "'s tree record is " +
                            std::to_string(v.mv_size) + " bytes");
+    return static_cast<const unsigned char*>(nullptr);
+  }
+  if (!table_flags_fit(static_cast<const unsigned char*>(v.mv_data))) {
+    out.problems.push_back("the table catalog: " + std::string(table) + " carries flags " +
+                           std::to_string(load_u16_at(static_cast<const unsigned char*>(v.mv_data), 4)) +
+                           " (a key or value order it never has)");
     return static_cast<const unsigned char*>(nullptr);
   }
   return static_cast<const unsigned char*>(v.mv_data);

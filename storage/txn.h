@@ -130,9 +130,9 @@ struct MetaRestore {
 // kept: the newer commit is not in the copy; a damaged free list costs
 // only the free list, as above), or a file cut short through a tree. Every
 // candidate is tried on the file as it is first; only when none holds so,
-// each again in a copy grown to its last page (see grown_to), to be opened
-// with EnvOptions::readable_bytes = source_bytes. The same errors, but
-// FailedPrecondition.
+// each again in a copy grown to its last page (see grown_to; restore_meta_pages
+// never grows its copy), to be opened with EnvOptions::readable_bytes =
+// source_bytes. The same errors, but FailedPrecondition.
 [[nodiscard]] Result<MetaRestore> restore_snapshot(const std::filesystem::path& source,
                                                    const std::filesystem::path& copy);
 

@@ -51,9 +51,15 @@ class SourceReader {
     if (!txn_ && !begin().ok()) return;
     for (const auto& [name, table] : src.all()) {
       storage::PageCheck check;
-      if (!txn_->check_pages(name, false, check).ok() || check.problems.empty()) continue;
+      const Status checked = txn_->check_pages(name, false, check);
+      // A check that could not run (an error, the map not located) is no evidence the table holds.
+      if (checked.ok() && !check.skipped && check.problems.empty()) continue;
       damaged_.insert(table.dbi());
-      report.problems.push_back(check.problems.front() + " (the table is read around the damage)");
+      const std::string what = !checked.ok() ? checked.ToString()
+                               : check.skipped ? std::string(name) + ": its pages could not be checked (the map not located)"
+                                               : check.problems.front();
+      report.problems.push_back(what + " (the table is read around the damage)");
+      if (!checked.ok() && !begin().ok()) return;  // LMDB may have marked the transaction failed
     }
   }
   Status begin() {
@@ -72,6 +78,8 @@ class SourceReader {
         return checked;
       }
       if (!path.problems.empty()) return Status::Corruption(path.problems.front());
+      if (path.skipped)  // not checked: a damaged table is never read unchecked
+        return Status::Corruption(std::string(table.name()) + ": the lookup's pages could not be checked (the map not located)");
     }
     auto v = txn_->get(table, key);
     if (!v.ok() && !v.status().IsNotFound()) {
@@ -91,7 +99,7 @@ class SourceReader {
         (void)begin();
         return 0;
       }
-      if (!path.problems.empty()) return 0;
+      if (!path.problems.empty() || path.skipped) return 0;
     }
     ClipId id = 0;
     {
@@ -459,6 +467,8 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
                : handles.status();
   SourceReader txn(**env);
   MOCAPDB_RETURN_IF_ERROR(txn.begin());
+  // Every table's pages checked first: the format record below is read around damage too.
+  txn.find_damaged_tables(*handles, report);
 
   // The format says how records are sealed; a damaged format record is read
   // as a sealed file's (every new file is), so nothing unsealed is trusted.
@@ -479,7 +489,6 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   for (storage::Table* t : {&src.meta, &src.clips, &src.checksums, &src.motion, &src.features, &src.embeddings,
                             &src.models, &src.index, &src.refdist, &src.far, &src.near, &src.refseq, &src.tags})
     *t = t->unchecked();  // a table with a damaged page is read around it, not refused
-  txn.find_damaged_tables(src, report);
 
   const SourceMeta meta = read_meta(txn, src, options, report);
   std::map<ClipId, SalvageReport::Lost> lost;

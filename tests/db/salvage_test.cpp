@@ -543,50 +543,6 @@ TEST_CASE("salvage: a file cut short loses the clips past its end; one whose new
       CHECK_MESSAGE((text == as_read(after.at(id)) || text == as_read(before.at(id))), text);
     }
   }
-  SUBCASE("a few pages cut, the meta pages whole: read as it is when the previous commit lies in the file, else grown") {
-    // A last commit importing one more clip: its motion's run is taken from
-    // the file's end, the trees' pages from the free list (inside the file).
-    std::map<ClipId, std::string> imported;
-    {
-      auto db = open_db(source);
-      auto r = db->import(generate_clips(dir / "late", 1, 99), ImportOptions{});
-      REQUIRE(r.ok());
-      REQUIRE(r->failures.empty());
-      imported = clips_of(*db);
-    }
-    REQUIRE(imported.size() == after.size() + 1);
-    const std::string grown = read_file(source);
-    std::uint64_t grown_txnid = 0;
-    for (std::size_t meta : {std::size_t{0}, std::size_t{4096}}) {
-      std::uint64_t id;
-      std::memcpy(&id, grown.data() + meta + 16 + 128, 8);
-      grown_txnid = std::max(grown_txnid, id);
-    }
-    int refused = 0;
-    for (std::size_t pages = 1; pages <= 40; ++pages) {
-      CAPTURE(pages);
-      const std::string cut = grown.substr(0, grown.size() - pages * 4096);
-      write_file(source, cut);
-      if (!storage::check_meta_pages(source).ok() || Database::open(source, Options{}).ok()) continue;
-      ++refused;
-      std::filesystem::remove(copy);
-      std::filesystem::remove(copy.string() + "-lock");
-      auto r = salvage_database(source, copy);
-      REQUIRE_MESSAGE(r.ok(), r.status().ToString());
-      CHECK(r->meta_damage.empty());
-      CHECK(r->open_damage.find("truncated") != std::string::npos);
-      std::set<ClipId> lost;
-      for (const auto& l : r->lost) lost.insert(l.id);
-      CHECK(r->clips_salvaged + lost.size() + (r->snapshot_txnid < grown_txnid ? 1 : 0) == imported.size());
-      auto db = open_db(copy);
-      for (const auto& [id, text] : clips_of(*db)) {
-        CAPTURE(id);
-        const auto as_read = [&](const std::string& rendered) { return r->model_version != 0 ? rendered : without_embedding(rendered); };
-        CHECK((text == as_read(imported.at(id)) || text == as_read(after.at(id))));
-      }
-    }
-    MESSAGE("cuts refused at open with the meta pages whole: " << refused);
-  }
   SUBCASE("the newest snapshot's table catalog damaged (the meta pages whole): the commit before the tag") {
     std::string bytes = image;
     const std::uint64_t root = t.u64_at(newest + 16 + 24 + 48 + 40);

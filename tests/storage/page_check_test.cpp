@@ -1226,7 +1226,7 @@ TEST_CASE("restore_snapshot: meta pages whole, the file unreadable as it is: cut
     CHECK(has_marker(dir / "copy"));
   }
   SUBCASE("cut short through a tree: refused at open; the copy grown, read without a fault") {
-    int refused = 0, grown = 0, metas_whole = 0;
+    int refused = 0, grown = 0, metas_whole = 0, only_its_key = 0;
     for (std::size_t pages = 1; pages <= 24 && pages * 4096 + 3 * 4096 < image.size(); ++pages) {
       CAPTURE(pages);
       const std::string cut = image.substr(0, image.size() - pages * 4096);
@@ -1247,7 +1247,8 @@ TEST_CASE("restore_snapshot: meta pages whole, the file unreadable as it is: cut
         read_everything(copy, &err);
         CHECK_MESSAGE(err.empty(), err);
         CHECK(r->whole_file_checks);
-        if (pages <= 16) CHECK(r->txnid + 1 == last_id);  // only the last commit's appended run cut: the one before
+        // The fixture's last commit appends a 17-page run: a cut within it leaves the one before whole.
+        if (pages <= 16) CHECK(r->txnid + 1 == last_id);
       } else {
         ++grown;
         CHECK(r->grown_to > cut.size());
@@ -1261,17 +1262,61 @@ TEST_CASE("restore_snapshot: meta pages whole, the file unreadable as it is: cut
         auto env = Environment::open(copy, o);
         REQUIRE_MESSAGE(env.ok(), env.status().ToString());
         auto rows = (*env)->table("rows");
+        bool blind_check = false;
         if (rows.ok()) {
           auto txn = (*env)->begin_read();
           REQUIRE(txn.ok());
           auto v = txn->get(*rows, encode_u64(777778));
           CHECK((!v.ok() || *v == std::string(64 << 10, 'g')));
+          // Salvage's read: a lookup's path checked, then LMDB's get unchecked. What
+          // passes is the source's value; the big value's run past the cut is refused
+          // on its own key, its leaf's other values still read.
+          PageCheck big_path, marker_path;
+          REQUIRE(txn->check_path("rows", encode_u64(777778), big_path).ok());
+          REQUIRE(txn->check_path("rows", encode_u64(777777), marker_path).ok());
+          if (big_path.problems.empty()) {
+            auto got = txn->get(rows->unchecked(), encode_u64(777778));
+            CHECK((!got.ok() || *got == std::string(64 << 10, 'g')));
+          } else if (r->txnid == last_id) {
+            CHECK(big_path.problems.front().find("runs past the file") != std::string::npos);
+            if (marker_path.problems.empty()) {
+              ++only_its_key;
+              auto got = txn->get(rows->unchecked(), encode_u64(777777));
+              CHECK((got.ok() && *got == "last"));
+              blind_check = true;
+            }
+          }
+          if (marker_path.problems.empty()) {
+            auto got = txn->get(rows->unchecked(), encode_u64(777777));
+            CHECK((!got.ok() || *got == "last"));
+          }
+        }
+        if (blind_check) {
+          env->reset();  // one Environment per file and process
+          // Without readable_bytes the same lookup passes and LMDB returns the zeros.
+          EnvOptions all = fast_options();
+          all.read_only = true;
+          auto blind = Environment::open(copy, all);
+          REQUIRE(blind.ok());
+          auto blind_rows = (*blind)->table("rows");
+          REQUIRE(blind_rows.ok());
+          auto blind_txn = (*blind)->begin_read();
+          REQUIRE(blind_txn.ok());
+          PageCheck blind_path;
+          REQUIRE(blind_txn->check_path("rows", encode_u64(777778), blind_path).ok());
+          CHECK(blind_path.problems.empty());
+          auto zeros = blind_txn->get(blind_rows->unchecked(), encode_u64(777778));
+          REQUIRE(zeros.ok());
+          CHECK(zeros->size() == std::size_t{64} << 10);
+          CHECK(*zeros != std::string(64 << 10, 'g'));
         }
       }
     }
     CHECK(refused > 0);
     CHECK(grown > 0);
-    MESSAGE("refused " << refused << ", the meta pages whole " << metas_whole << ", grown " << grown);
+    CHECK(only_its_key > 0);
+    MESSAGE("refused " << refused << ", the meta pages whole " << metas_whole << ", grown " << grown
+                       << ", a run refused on its own key only " << only_its_key);
   }
   SUBCASE("the newest snapshot's catalog root zeroed: the one before, without the marker") {
     std::string bytes = image;

@@ -146,8 +146,9 @@ struct SalvageReport {
   // its newest snapshot's table catalog damaged): why; read as above.
   std::string open_damage;
   // Cut short, and no snapshot whole in what remains: the bytes from the
-  // file's end to the snapshot's last page, none of which is read (the
-  // clips whose records lay there are in `lost`). 0: none.
+  // file's end to the snapshot's last page, none of which is read (a clip
+  // whose clip or motion record lay there is in `lost`; features and
+  // embeddings there are remade). 0: none.
   std::uint64_t bytes_missing = 0;
   double seconds = 0;
 };
