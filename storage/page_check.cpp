@@ -378,7 +378,7 @@ class Walker {
         if ((nflags & kDupData) && !values_record_fits(data, what, pgno, i)) return false;
         if (kind_ == Kind::kCatalog && !(nflags & kDupData) && !table_flags_fit(data)) {
           problem(what, pgno, where + "node " + std::to_string(i) + "'s table carries flags " +
-                                  std::to_string(load_u16_at(data, 4)) + " (a key or value order it never has)");
+                                  std::to_string(load_u16_at(data, 4)) + " (flags it never creates tables with: LMDB would order its keys otherwise)");
           return false;
         }
         if (!(nflags & kDupData) && tables_ != nullptr) tables_->push_back({std::string(k), root, kind_of_record(data)});
@@ -693,7 +693,7 @@ Result<const unsigned char*> table_record(MDB_txn* txn, MDB_dbi catalog, std::st
   if (!table_flags_fit(static_cast<const unsigned char*>(v.mv_data))) {
     out.problems.push_back("the table catalog: " + std::string(table) + " carries flags " +
                            std::to_string(load_u16_at(static_cast<const unsigned char*>(v.mv_data), 4)) +
-                           " (a key or value order it never has)");
+                           " (flags it never creates tables with: LMDB would order its keys otherwise)");
     return static_cast<const unsigned char*>(nullptr);
   }
   return static_cast<const unsigned char*>(v.mv_data);

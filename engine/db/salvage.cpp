@@ -47,20 +47,32 @@ class SourceReader {
   // Checks every table's pages once (ReadTxn::check_pages); a table that
   // fails is read around its damage from then on: each lookup's own path
   // is checked first (check_path) and a damaged one is that key's loss.
-  void find_damaged_tables(const Tables& src, SalvageReport& report) {
-    if (!txn_ && !begin().ok()) return;
-    for (const auto& [name, table] : src.all()) {
+  // Every table counts as damaged until its check passes. FailedPrecondition
+  // when no table's pages could be checked (the file's map not located):
+  // nothing would be read, and nothing is read unchecked.
+  Status find_damaged_tables(const Tables& src, SalvageReport& report) {
+    const auto all = src.all();
+    for (const auto& [name, table] : all) damaged_.insert(table.dbi());
+    if (!txn_) MOCAPDB_RETURN_IF_ERROR(begin());
+    std::size_t skipped = 0;
+    for (const auto& [name, table] : all) {
       storage::PageCheck check;
       const Status checked = txn_->check_pages(name, false, check);
       // A check that could not run (an error, the map not located) is no evidence the table holds.
-      if (checked.ok() && !check.skipped && check.problems.empty()) continue;
-      damaged_.insert(table.dbi());
-      const std::string what = !checked.ok() ? checked.ToString()
+      if (checked.ok() && !check.skipped && check.problems.empty()) {
+        damaged_.erase(table.dbi());
+        continue;
+      }
+      skipped += checked.ok() && check.skipped;
+      const std::string what = !checked.ok() ? std::string(name) + ": " + checked.ToString()
                                : check.skipped ? std::string(name) + ": its pages could not be checked (the map not located)"
                                                : check.problems.front();
       report.problems.push_back(what + " (the table is read around the damage)");
-      if (!checked.ok() && !begin().ok()) return;  // LMDB may have marked the transaction failed
+      if (!checked.ok()) MOCAPDB_RETURN_IF_ERROR(begin());  // LMDB may have marked the transaction failed
     }
+    if (skipped == all.size())
+      return Status::FailedPrecondition("the file's pages cannot be checked (its map not located): salvage reads nothing unchecked");
+    return Status::OK();
   }
   Status begin() {
     txn_.reset();
@@ -468,7 +480,7 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   SourceReader txn(**env);
   MOCAPDB_RETURN_IF_ERROR(txn.begin());
   // Every table's pages checked first: the format record below is read around damage too.
-  txn.find_damaged_tables(*handles, report);
+  MOCAPDB_RETURN_IF_ERROR(txn.find_damaged_tables(*handles, report));
 
   // The format says how records are sealed; a damaged format record is read
   // as a sealed file's (every new file is), so nothing unsealed is trusted.

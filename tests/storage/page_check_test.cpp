@@ -1206,6 +1206,36 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
   }
 }
 
+TEST_CASE("a catalog table record with a key order the engine never creates is refused at open") {
+  TempDir dir;
+  auto file = dir / "db";
+  const std::string image = restore_fixture(file);
+  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+  const std::uint64_t root = at<std::uint64_t>(image, newest + 16 + 24 + 48 + 40);
+  // The catalog's leaf: the node of table "rows" (key size 4, then the key, then its 48-byte record).
+  std::size_t key_at = std::string::npos;
+  for (std::size_t pos = image.find("rows", root * 4096); pos < (root + 1) * 4096; pos = image.find("rows", pos + 1))
+    if (at<std::uint16_t>(image, pos - 2) == 4) key_at = pos;
+  REQUIRE(key_at != std::string::npos);
+  const std::size_t flags_at = key_at + 4 + 4;  // md_pad, then md_flags
+  REQUIRE(at<std::uint16_t>(image, flags_at) == 0);
+  for (std::uint16_t flag : {std::uint16_t{0x08}, std::uint16_t{0x02}}) {  // MDB_INTEGERKEY, MDB_REVERSEKEY
+    CAPTURE(flag);
+    std::string bytes = image;
+    std::memcpy(bytes.data() + flags_at, &flag, 2);
+    write_all(file, bytes);
+    std::filesystem::remove(file.string() + "-lock");
+    auto env = Environment::open(file, fast_options());
+    REQUIRE_FALSE(env.ok());
+    CHECK(env.status().IsCorruption());
+    CHECK_MESSAGE(env.status().message().find("flags it never creates tables with") != std::string::npos,
+                  env.status().message());
+  }
+  write_all(file, image);  // the record as LMDB wrote it opens
+  std::filesystem::remove(file.string() + "-lock");
+  CHECK(Environment::open(file, fast_options()).ok());
+}
+
 TEST_CASE("restore_snapshot: meta pages whole, the file unreadable as it is: cut short (a copy grown to its last page), a catalog damaged (the commit before)") {
   TempDir dir;
   auto file = dir / "db";
