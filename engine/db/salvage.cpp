@@ -70,7 +70,7 @@ class SourceReader {
       report.problems.push_back(what + " (the table is read around the damage)");
       if (!checked.ok()) MOCAPDB_RETURN_IF_ERROR(begin());  // LMDB may have marked the transaction failed
     }
-    if (skipped == all.size())
+    if (!all.empty() && skipped == all.size())
       return Status::FailedPrecondition("the file's pages cannot be checked (its map not located): salvage reads nothing unchecked");
     return Status::OK();
   }
