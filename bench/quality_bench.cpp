@@ -45,6 +45,13 @@
 // dataset-2 are neither trained on nor stored; each is a query against the
 // rest, relevant = same content): P@1 / P@10 overall and per dataset.
 //
+// --hub with --holdout (round 15): the same schemes on the held-out
+// queries, the kept clips' rows (holdout_rankings) giving the neighbourhoods.
+//
+// --fuse (round 15; with or without --holdout): each query's full ranking
+// re-ranked by the plain distance plus a weighted distance between clip
+// descriptors of the embedded sequences (fuse_sweep()).
+//
 // --expand (round 9; with or without --holdout): query expansion in
 // distance space, scored like the plain ranking (expand_sweep(): q's m
 // nearest stored clips as extra queries, distances or ranks fused).
@@ -1089,6 +1096,116 @@ Ranking expand_rerank(const std::vector<Ranking>& rows, const std::vector<float>
   return out;
 }
 
+// Clip-descriptor fusion (--fuse, round 15): each clip's embedded sequence
+// summarised as one vector (per-dimension mean; "ms" adds the standard
+// deviation; "pyr" adds the means of the clip's thirds), every component
+// z-scored over the stored (kept) clips; q's full plain ranking re-ranked by
+// d(q, c) / s_d + w * |desc(q) - desc(c)| / s_desc, s_d and s_desc the
+// median plain and descriptor distances over the stored clips' pairs.
+struct FuseScheme {
+  int kind = 0;  // 0 mean, 1 ms, 2 pyr
+  double w = 0;
+  std::string name() const {
+    static const char* kinds[] = {"mean", "ms", "pyr"};
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "fuse %s w%.2f", kinds[kind], w);
+    return buf;
+  }
+};
+
+std::vector<FuseScheme> fuse_sweep() {
+  std::vector<FuseScheme> out;
+  for (int kind : {0, 1, 2})
+    for (double w : {0.05, 0.1, 0.2, 0.35, 0.5, 1.0}) out.push_back({kind, w});
+  return out;
+}
+
+std::vector<std::vector<float>> clip_descriptors(const std::vector<Clip>& clips,
+                                                 const std::vector<Result<db::Embedded>>& embedded, int kind) {
+  std::vector<std::vector<float>> out(clips.size());
+  for (std::size_t i = 0; i < clips.size(); ++i) {
+    const auto& e = *embedded[i];
+    const std::size_t d = e.dims, t = e.frames;
+    auto mean_of = [&](std::size_t from, std::size_t to, std::vector<float>& dst) {
+      to = std::max(to, from + 1);
+      for (std::size_t j = 0; j < d; ++j) {
+        double s = 0;
+        for (std::size_t f = from; f < to && f < t; ++f) s += e.values[f * d + j];
+        dst.push_back(static_cast<float>(s / static_cast<double>(std::min(to, t) - std::min(from, t - 1))));
+      }
+    };
+    auto& v = out[i];
+    mean_of(0, t, v);
+    if (kind >= 1)
+      for (std::size_t j = 0; j < d; ++j) {
+        double s = 0;
+        for (std::size_t f = 0; f < t; ++f) {
+          const double x = e.values[f * d + j] - v[j];
+          s += x * x;
+        }
+        v.push_back(static_cast<float>(std::sqrt(s / static_cast<double>(t))));
+      }
+    if (kind == 2)
+      for (int part = 0; part < 3; ++part) mean_of(t * part / 3, t * (part + 1) / 3, v);
+  }
+  const std::size_t m = out[0].size();
+  for (std::size_t j = 0; j < m; ++j) {
+    double s = 0, s2 = 0, n = 0;
+    for (std::size_t i = 0; i < clips.size(); ++i)
+      if (!clips[i].held_out) s += out[i][j], s2 += double(out[i][j]) * out[i][j], n += 1;
+    const double mu = s / n, sd = std::sqrt(std::max(s2 / n - mu * mu, 1e-12));
+    for (auto& v : out) v[j] = static_cast<float>((v[j] - mu) / sd);
+  }
+  return out;
+}
+
+double descriptor_distance(const std::vector<float>& a, const std::vector<float>& b) {
+  double s = 0;
+  for (std::size_t j = 0; j < a.size(); ++j) s += (a[j] - b[j]) * (a[j] - b[j]);
+  return std::sqrt(s);
+}
+
+double median_of(std::vector<double> x) {
+  if (x.empty()) return 1;
+  std::nth_element(x.begin(), x.begin() + static_cast<std::ptrdiff_t>(x.size() / 2), x.end());
+  return std::max(x[x.size() / 2], 1e-12);
+}
+
+// The fused re-rankings of every row in `which`, one set per scheme.
+std::vector<std::pair<std::string, std::vector<Ranking>>> fuse_rerankings(
+    const std::vector<Clip>& clips, const std::vector<Result<db::Embedded>>& embedded,
+    const std::vector<Ranking>& rows, const std::vector<bool>& which, int threads) {
+  std::vector<double> plain;
+  for (std::size_t q = 0; q < rows.size(); ++q)
+    if (which[q])
+      for (const auto& h : rows[q]) plain.push_back(h.distance);
+  const double s_d = median_of(plain);
+  std::vector<std::pair<std::string, std::vector<Ranking>>> out;
+  for (int kind : {0, 1, 2}) {
+    const auto desc = clip_descriptors(clips, embedded, kind);
+    std::vector<double> dd;
+    for (std::size_t i = 0; i < clips.size(); i += 3)
+      for (std::size_t j = i + 1; j < clips.size(); j += 3)
+        if (!clips[i].held_out && !clips[j].held_out) dd.push_back(descriptor_distance(desc[i], desc[j]));
+    const double s_desc = median_of(dd);
+    for (const auto& scheme : fuse_sweep()) {
+      if (scheme.kind != kind) continue;
+      std::vector<Ranking> re(rows.size());
+      parallel_for(rows.size(), threads, [&](std::size_t q) {
+        if (!which[q]) return;
+        std::vector<std::pair<double, std::size_t>> key(rows[q].size());
+        for (std::size_t i = 0; i < rows[q].size(); ++i)
+          key[i] = {rows[q][i].distance / s_d + scheme.w * descriptor_distance(desc[q], desc[rows[q][i].id]) / s_desc, i};
+        std::sort(key.begin(), key.end());
+        re[q].resize(key.size());
+        for (std::size_t i = 0; i < key.size(); ++i) re[q][i] = rows[q][key[i].second];
+      });
+      out.emplace_back(scheme.name(), std::move(re));
+    }
+  }
+  return out;
+}
+
 std::vector<HubScheme> hub_sweep() {
   std::vector<HubScheme> out;
   for (int kr : {5, 10, 20})
@@ -1272,7 +1389,7 @@ void print_row(const std::string& name, const Report& rep, double seconds) {
 int run(int argc, char** argv) {
   fs::path data = std::getenv("MOCAPDB_DATA") ? std::getenv("MOCAPDB_DATA") : "/work/shared/data";
   int threads = 2;
-  bool classes = false, root_motion = false, relations = false, hub = false, holdout = false, expand = false;
+  bool classes = false, root_motion = false, relations = false, hub = false, holdout = false, expand = false, fuse = false;
   int folds = 0;
   std::vector<Variant> variants;
   for (int i = 1; i < argc; ++i) {
@@ -1290,6 +1407,7 @@ int run(int argc, char** argv) {
       for (std::string style; std::getline(list, style, ',');) g_holdout_styles.push_back(style);
     }
     else if (a == "--expand") expand = true;
+    else if (a == "--fuse") fuse = true;
     else if (a == "--folds" && i + 1 < argc) folds = std::atoi(argv[++i]);
     else {
       Variant v;
@@ -1403,6 +1521,24 @@ int run(int argc, char** argv) {
       if (classes)
         for (const auto& [c, sc] : hrep.per_class)
           std::printf("    %-32s n=%3.0f P@1 %.3f P@10 %.3f\n", c.c_str(), sc.n, sc.p1 / sc.n, sc.pk / sc.n);
+      if (hub) {  // the stored (kept) clips' rows give their neighbourhoods
+        const auto rows = holdout_rankings(clips, embedded, v, threads);
+        for (const auto& scheme : hub_sweep()) {
+          std::vector<Ranking> reranked(clips.size());
+          parallel_for(clips.size(), threads, [&](std::size_t q) {
+            if (clips[q].held_out) reranked[q] = rerank(rows, q, scheme);
+          });
+          print_holdout(v.name + " " + scheme.name(), score_holdout(clips, reranked, 10), 0);
+        }
+      }
+      if (fuse) {
+        const auto rows = holdout_rankings(clips, embedded, v, threads);
+        std::vector<bool> which(clips.size());
+        for (std::size_t q = 0; q < clips.size(); ++q) which[q] = clips[q].held_out;
+        print_holdout(v.name + " plain", score_holdout(clips, rows, 10), 0);
+        for (const auto& [name, re] : fuse_rerankings(clips, embedded, rows, which, threads))
+          print_holdout(v.name + " " + name, score_holdout(clips, re, 10), 0);
+      }
       if (expand) {
         const auto rows = holdout_rankings(clips, embedded, v, threads);
         const auto dense = dense_distances(rows);
@@ -1429,6 +1565,11 @@ int run(int argc, char** argv) {
     const Report rep = evaluate(clips, ranks, 10);
     print_row(v.name, rep, now() - t0);
     if (classes) print_classes(rep);
+    if (fuse)
+      for (const auto& [name, re] : fuse_rerankings(clips, embedded, ranks, query_clips(clips), threads)) {
+        print_row(v.name + " " + name, evaluate(clips, re, 10), 0);
+        if (classes) print_classes(evaluate(clips, re, 10));
+      }
     if (expand) {
       const auto dense = dense_distances(ranks);
       const auto is_query = query_clips(clips);
