@@ -11,6 +11,8 @@
 #include <map>
 #include <set>
 
+#include <unistd.h>
+
 #include "storage/keys.h"
 #include "storage_test_util.h"
 
@@ -20,6 +22,9 @@ using mocapdb::Status;
 using mocapdb::testing::TempDir;
 
 namespace {
+
+// LMDB's page size is the system's: every page offset below is in it.
+const std::size_t kPage = static_cast<std::size_t>(::sysconf(_SC_PAGESIZE));
 
 struct Page {
   std::uint64_t pgno = 0;
@@ -65,10 +70,10 @@ void build(const std::filesystem::path& file) {
 // Every page of the image whose header names its own place and a tree type.
 std::vector<Page> tree_pages(const std::string& image) {
   std::vector<Page> out;
-  for (std::size_t off = 2 * 4096; off + 4096 <= image.size(); off += 4096) {
+  for (std::size_t off = 2 * kPage; off + kPage <= image.size(); off += kPage) {
     Page p{at<std::uint64_t>(image, off), at<std::uint16_t>(image, off + 10), at<std::uint16_t>(image, off + 12),
            at<std::uint16_t>(image, off + 14)};
-    if (p.pgno == off / 4096 && (p.flags & 0x3) != 0) out.push_back(p);
+    if (p.pgno == off / kPage && (p.flags & 0x3) != 0) out.push_back(p);
   }
   return out;
 }
@@ -153,11 +158,11 @@ TEST_CASE("check_pages: damaged headers and node pointers are named; reads fail 
   // Each tree page: its type, free-space bounds, first node pointers and
   // the first node's header, each bit pattern alone.
   for (const auto& p : pages) {
-    const std::size_t base = p.pgno * 4096;
+    const std::size_t base = p.pgno * kPage;
     std::vector<std::pair<std::size_t, unsigned char>> flips = {
         {10, 0x03}, {11, 0x80}, {12, 0x02}, {13, 0x01}, {14, 0x02}, {15, 0x80}, {16, 0x80}, {17, 0x01}, {19, 0x10}};
-    if (p.upper + 8 <= 4096) flips.push_back({p.upper + 6, 0x40});  // a node's key size
-    if (p.upper + 8 <= 4096) flips.push_back({p.upper + 2, 0x10});  // a node's data size or child page
+    if (p.upper + 8u <= kPage) flips.push_back({p.upper + 6, 0x40});  // a node's key size
+    if (p.upper + 8u <= kPage) flips.push_back({p.upper + 2, 0x10});  // a node's data size or child page
     for (const auto& [off, bits] : flips) {
       std::string copy = image;
       copy[base + off] = static_cast<char>(copy[base + off] ^ bits);
@@ -210,7 +215,7 @@ TEST_CASE("check_pages: a page copied over another, a repeated key and a bad ove
     REQUIRE(a != nullptr);
     REQUIRE(b != nullptr);
     std::string copy = image;
-    std::memcpy(copy.data() + b->pgno * 4096, image.data() + a->pgno * 4096, 4096);
+    std::memcpy(copy.data() + b->pgno * kPage, image.data() + a->pgno * kPage, kPage);
     const auto problems = check_copy(copy, false);
     REQUIRE_FALSE(problems.empty());
     CHECK(problems[0].find("names page " + std::to_string(a->pgno)) != std::string::npos);
@@ -222,7 +227,7 @@ TEST_CASE("check_pages: a page copied over another, a repeated key and a bad ove
       if ((p.flags & 0x23) == 0x02 && (p.lower - 16) / 2 > 10 && p.upper > p.lower + 2) leaf = &p;
     REQUIRE(leaf != nullptr);
     const std::uint16_t lower = leaf->lower + 2;
-    std::memcpy(copy.data() + leaf->pgno * 4096 + 12, &lower, 2);
+    std::memcpy(copy.data() + leaf->pgno * kPage + 12, &lower, 2);
     const auto problems = check_copy(copy, false);
     REQUIRE_FALSE(problems.empty());
     CHECK(problems[0].find("page " + std::to_string(leaf->pgno)) != std::string::npos);
@@ -234,7 +239,7 @@ TEST_CASE("check_pages: a page copied over another, a repeated key and a bad ove
       if ((p.flags & 0x23) == 0x01) branch = &p;
     REQUIRE(branch != nullptr);
     const std::uint16_t lower = 18;  // one node pointer
-    std::memcpy(copy.data() + branch->pgno * 4096 + 12, &lower, 2);
+    std::memcpy(copy.data() + branch->pgno * kPage + 12, &lower, 2);
     const auto problems = check_copy(copy, false);
     REQUIRE_FALSE(problems.empty());
     CHECK(problems[0].find("a branch page of 1 children") != std::string::npos);
@@ -242,8 +247,8 @@ TEST_CASE("check_pages: a page copied over another, a repeated key and a bad ove
   SUBCASE("an overflow run claimed past the end of the file") {
     std::string copy = image;
     std::size_t ov = 0;
-    for (std::size_t off = 2 * 4096; off + 4096 <= image.size() && ov == 0; off += 4096)
-      if (at<std::uint64_t>(image, off) == off / 4096 && (at<std::uint16_t>(image, off + 10) & 0x04)) ov = off;
+    for (std::size_t off = 2 * kPage; off + kPage <= image.size() && ov == 0; off += kPage)
+      if (at<std::uint64_t>(image, off) == off / kPage && (at<std::uint16_t>(image, off + 10) & 0x04)) ov = off;
     REQUIRE(ov != 0);
     const std::uint32_t run = 0x800000;
     std::memcpy(copy.data() + ov + 12, &run, 4);
@@ -254,8 +259,8 @@ TEST_CASE("check_pages: a page copied over another, a repeated key and a bad ove
   SUBCASE("an overflow page's header: found when asked for") {
     std::string copy = image;
     std::size_t ov = 0;
-    for (std::size_t off = 2 * 4096; off + 4096 <= image.size() && ov == 0; off += 4096)
-      if (at<std::uint64_t>(image, off) == off / 4096 && (at<std::uint16_t>(image, off + 10) & 0x04)) ov = off;
+    for (std::size_t off = 2 * kPage; off + kPage <= image.size() && ov == 0; off += kPage)
+      if (at<std::uint64_t>(image, off) == off / kPage && (at<std::uint16_t>(image, off + 10) & 0x04)) ov = off;
     REQUIRE(ov != 0);
     copy[ov + 10] = 0;  // no longer an overflow page
     CHECK(check_copy(copy, false).empty());  // the values' bounds alone still hold
@@ -273,9 +278,9 @@ TEST_CASE("check_pages: a damaged table catalog is refused at open, before LMDB 
   // The catalog's leaf: the tree page listing the three tables by name
   // (every copy: a freed older one may remain).
   int damaged_pages = 0;
-  for (std::size_t off = 2 * 4096; off + 4096 <= image.size(); off += 4096) {
-    const std::string_view page(image.data() + off, 4096);
-    if (at<std::uint64_t>(image, off) != off / 4096 || (at<std::uint16_t>(image, off + 10) & 0x02) == 0) continue;
+  for (std::size_t off = 2 * kPage; off + kPage <= image.size(); off += kPage) {
+    const std::string_view page(image.data() + off, kPage);
+    if (at<std::uint64_t>(image, off) != off / kPage || (at<std::uint16_t>(image, off + 10) & 0x02) == 0) continue;
     if (page.find("rows") == std::string_view::npos || page.find("sets") == std::string_view::npos ||
         page.find("big") == std::string_view::npos)
       continue;
@@ -310,8 +315,8 @@ TEST_CASE("check_path: only the lookups whose root-to-leaf path crosses a damage
   }
   // A leaf of `rows` (many nodes; keys are 8-byte big-endian ids) loses its page type.
   std::size_t leaf = 0;
-  for (std::size_t off = 2 * 4096; off + 4096 <= image.size() && leaf == 0; off += 4096)
-    if (at<std::uint64_t>(image, off) == off / 4096 && (at<std::uint16_t>(image, off + 10) & 0x23) == 0x02 &&
+  for (std::size_t off = 2 * kPage; off + kPage <= image.size() && leaf == 0; off += kPage)
+    if (at<std::uint64_t>(image, off) == off / kPage && (at<std::uint16_t>(image, off + 10) & 0x23) == 0x02 &&
         (at<std::uint16_t>(image, off + 12) - 16) / 2 > 20)
       leaf = off;
   REQUIRE(leaf != 0);
@@ -384,12 +389,12 @@ TEST_CASE("write transactions: a damaged page is refused before LMDB writes thro
   auto damaged = dir / "damaged";
   int trials = 0, refused = 0;
   for (const auto& p : pages) {
-    const std::size_t base = p.pgno * 4096;
+    const std::size_t base = p.pgno * kPage;
     // The page type (0x10: marked dirty, which a write would change in place), bounds, a pointer.
     std::vector<std::pair<std::size_t, unsigned char>> flips = {{10, 0x03}, {10, 0x10}, {12, 0x02}, {13, 0x01},
                                                                 {14, 0x02}, {15, 0x80}, {17, 0x01}};
-    if (p.upper + 8 <= 4096) flips.push_back({p.upper + 6, 0x40});
-    if (p.upper + 8 <= 4096) flips.push_back({p.upper + 2, 0x10});
+    if (p.upper + 8u <= kPage) flips.push_back({p.upper + 6, 0x40});
+    if (p.upper + 8u <= kPage) flips.push_back({p.upper + 2, 0x10});
     for (const auto& [off, bits] : flips) {
       std::string copy = image;
       copy[base + off] = static_cast<char>(copy[base + off] ^ bits);
@@ -409,8 +414,8 @@ TEST_CASE("write transactions: a damaged page is refused before LMDB writes thro
   // Overflow pages' headers: the value a put replaces has its run freed (or
   // rewritten in place when LMDB thinks it dirty) by that header.
   int overflow_trials = 0, overflow_refused = 0;
-  for (std::size_t off = 2 * 4096; off + 4096 <= image.size(); off += 4096) {
-    if (at<std::uint64_t>(image, off) != off / 4096 || at<std::uint16_t>(image, off + 10) != 0x04) continue;
+  for (std::size_t off = 2 * kPage; off + kPage <= image.size(); off += kPage) {
+    if (at<std::uint64_t>(image, off) != off / kPage || at<std::uint16_t>(image, off + 10) != 0x04) continue;
     for (const auto& [at_byte, bits] : std::vector<std::pair<std::size_t, unsigned char>>{
              {0, 0x01}, {10, 0x10}, {10, 0x02}, {12, 0x80}, {14, 0x10}, {13, 0x01}}) {
       std::string copy = image;
@@ -421,7 +426,7 @@ TEST_CASE("write transactions: a damaged page is refused before LMDB writes thro
       ++overflow_trials;
       if (s.ok()) continue;
       ++overflow_refused;
-      CHECK_MESSAGE(s.code() == Status::Code::kCorruption, "overflow page " << off / 4096 << ": " << s.ToString());
+      CHECK_MESSAGE(s.code() == Status::Code::kCorruption, "overflow page " << off / kPage << ": " << s.ToString());
       CHECK(read_all(damaged) == copy);
     }
   }
@@ -442,7 +447,7 @@ TEST_CASE("write transactions: the damaged table is named; the intact file still
   for (const auto& p : tree_pages(image)) {
     if ((p.flags & 0x23) != 0x02 || (p.lower - 16) / 2 <= 30) continue;
     std::string copy = image;
-    copy[p.pgno * 4096 + 10] = 0;  // no longer a tree page
+    copy[p.pgno * kPage + 10] = 0;  // no longer a tree page
     write_all(damaged, copy);
     std::filesystem::remove(damaged.string() + "-lock");
     std::string err;
@@ -482,12 +487,12 @@ TEST_CASE("write transactions: a free-list record on overflow pages is checked (
   // The free list's overflow run: an overflow page whose first value word is
   // a count followed by that many page numbers of the file, ascending or not.
   std::size_t run = 0;
-  for (std::size_t off = 2 * 4096; off + 4096 <= image.size() && run == 0; off += 4096) {
-    if (at<std::uint64_t>(image, off) != off / 4096 || at<std::uint16_t>(image, off + 10) != 0x04) continue;
+  for (std::size_t off = 2 * kPage; off + kPage <= image.size() && run == 0; off += kPage) {
+    if (at<std::uint64_t>(image, off) != off / kPage || at<std::uint16_t>(image, off + 10) != 0x04) continue;
     const std::uint64_t count = at<std::uint64_t>(image, off + 16);
     if (count < 500 || count > 5000) continue;
     bool pages = true;
-    for (std::uint64_t i = 1; i <= 8 && pages; ++i) pages = at<std::uint64_t>(image, off + 16 + 8 * i) < image.size() / 4096;
+    for (std::uint64_t i = 1; i <= 8 && pages; ++i) pages = at<std::uint64_t>(image, off + 16 + 8 * i) < image.size() / kPage;
     if (pages) run = off;
   }
   REQUIRE_MESSAGE(run != 0, "no free-list record on overflow pages");
@@ -530,7 +535,7 @@ TEST_CASE("a page marked dirty in the file: reads go on, writes, verify-style ch
   for (const auto& p : tree_pages(image)) {
     if ((p.flags & 0x23) != 0x02 || (p.lower - 16) / 2 <= 30) continue;
     std::string copy = image;
-    copy[p.pgno * 4096 + 10] = static_cast<char>(copy[p.pgno * 4096 + 10] | 0x10);  // P_DIRTY
+    copy[p.pgno * kPage + 10] = static_cast<char>(copy[p.pgno * kPage + 10] | 0x10);  // P_DIRTY
     write_all(damaged, copy);
     std::filesystem::remove(damaged.string() + "-lock");
     {
@@ -574,7 +579,7 @@ TEST_CASE("without /proc/self/maps (btrfs) the map is found from a catalog recor
     if ((p.flags & 0x23) != 0x02 || (p.lower - 16) / 2 <= 10) continue;
     ++leaves;
     std::string copy = image;
-    copy[p.pgno * 4096 + 10] = 0;  // no longer a tree page
+    copy[p.pgno * kPage + 10] = 0;  // no longer a tree page
     write_all(damaged, copy);
     std::filesystem::remove(damaged.string() + "-lock");
     std::string err;
@@ -601,7 +606,7 @@ namespace {
 // The newest meta page's field at `off` (from the page start): 80 the free
 // list's root, 128 the catalog's root, 136 the last page.
 std::uint64_t newest_meta(const std::string& image, std::size_t off) {
-  const std::size_t m = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+  const std::size_t m = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, kPage + 144) ? 0 : kPage;
   return at<std::uint64_t>(image, m + off);
 }
 
@@ -693,8 +698,8 @@ TEST_CASE("a page of two owners or of none is found: a run lengthened, a live pa
   SUBCASE("an overflow run made one page longer, over the page after it") {
     // The run of the value write_everything replaces (`big` 3: 9000 bytes of 'b', 3 pages).
     std::size_t off = 0;
-    for (std::size_t o = 2 * 4096; o + 4 * 4096 <= image.size() && off == 0; o += 4096)
-      if (at<std::uint64_t>(image, o) == o / 4096 && at<std::uint16_t>(image, o + 10) == 0x04 &&
+    for (std::size_t o = 2 * kPage; o + 4 * kPage <= image.size() && off == 0; o += kPage)
+      if (at<std::uint64_t>(image, o) == o / kPage && at<std::uint16_t>(image, o + 10) == 0x04 &&
           at<std::uint32_t>(image, o + 12) == 3 && image.compare(o + 16, 9000, std::string(9000, 'b')) == 0)
         off = o;
     REQUIRE_MESSAGE(off != 0, "the run of big/3 is not followed by a page of the file");
@@ -710,12 +715,12 @@ TEST_CASE("a page of two owners or of none is found: a run lengthened, a live pa
                    problems[0].find("as free, which a tree") != std::string::npos),
                   problems[0]);
     // LMDB would free that page with the value it replaces: the write refuses.
-    write_refused(copy, "page " + std::to_string(off / 4096 + 3) + ": past the value of the overflow run");
+    write_refused(copy, "page " + std::to_string(off / kPage + 3) + ": past the value of the overflow run");
   }
   SUBCASE("a free-list entry naming a live page (the catalog's root)") {
     const std::uint64_t free_root = newest_meta(image, 80), catalog_root = newest_meta(image, 128);
     REQUIRE(free_root != ~std::uint64_t{0});
-    const std::size_t leaf = free_root * 4096;
+    const std::size_t leaf = free_root * kPage;
     REQUIRE(at<std::uint16_t>(image, leaf + 10) == 0x02);  // one leaf: a few records
     const std::size_t node = leaf + at<std::uint16_t>(image, leaf + 16);
     REQUIRE(at<std::uint16_t>(image, node + 4) == 0);  // the record inline
@@ -734,7 +739,7 @@ TEST_CASE("a page of two owners or of none is found: a run lengthened, a live pa
   }
   SUBCASE("a free-list entry dropped (its count one less): a page nothing owns") {
     const std::uint64_t free_root = newest_meta(image, 80);
-    const std::size_t leaf = free_root * 4096;
+    const std::size_t leaf = free_root * kPage;
     REQUIRE(at<std::uint16_t>(image, leaf + 10) == 0x02);
     const std::size_t node = leaf + at<std::uint16_t>(image, leaf + 16);
     REQUIRE(at<std::uint16_t>(image, node + 4) == 0);
@@ -765,7 +770,7 @@ TEST_CASE("node flags LMDB would follow into a sub-cursor it never made are refu
   for (const auto& p : tree_pages(image)) {
     if ((p.flags & 0x23) != 0x02 || (p.lower - 16) / 2 <= 30) continue;  // a `rows` leaf: many small values
     std::string copy = image;
-    const std::size_t node = p.pgno * 4096 + at<std::uint16_t>(image, p.pgno * 4096 + 16 + 2 * 3);
+    const std::size_t node = p.pgno * kPage + at<std::uint16_t>(image, p.pgno * kPage + 16 + 2 * 3);
     if (at<std::uint16_t>(image, node + 4) != 0) continue;
     copy[node + 4] = 0x04;  // F_DUPDATA: "this key's values are a sub-page"
     write_all(damaged, copy);
@@ -790,14 +795,14 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   for (int generation = 0; generation < 8; ++generation) {
     REQUIRE(write_everything(file).ok());
     image = read_all(file);
-    const std::size_t m = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+    const std::size_t m = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, kPage + 144) ? 0 : kPage;
     if (std::max(at<std::uint64_t>(image, m + 80), at<std::uint64_t>(image, m + 128)) < at<std::uint64_t>(image, m + 136))
       break;
   }
   REQUIRE(check_meta_pages(file).ok());
   auto damaged = dir / "damaged";
-  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
-  const std::size_t older = 4096 - newest;
+  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, kPage + 144) ? 0 : kPage;
+  const std::size_t older = kPage - newest;
   const auto open_with = [&](std::size_t off, std::uint64_t value, std::size_t width) {
     std::string copy = image;
     std::memcpy(copy.data() + off, &value, width);
@@ -811,13 +816,13 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
     CHECK_MESSAGE(s.ToString().find(expect) != std::string::npos, s.ToString());
   };
   // The newer meta's page size (LMDB maps the file with it: it read past the file, SIGBUS).
-  refused(open_with(newest + 40, 4096 + (1u << 20), 4), "page size");
+  refused(open_with(newest + 40, kPage + (1u << 20), 4), "page size");
   refused(open_with(newest + 40, 8192, 4), "disagree on the page size");
   // A root past the file, or past the snapshot's last page.
   refused(open_with(newest + 128, 1u << 30, 8), "table catalog's root page");
   refused(open_with(newest + 80, at<std::uint64_t>(image, newest + 136) + 1, 8), "free list's root page");
   // A last page whose map would pass 2^46 bytes (LMDB's open failed with ENOMEM).
-  refused(open_with(newest + 136, (std::uint64_t{1} << 46) / 4096, 8), "the map would pass 2^46 bytes");
+  refused(open_with(newest + 136, (std::uint64_t{1} << 46) / kPage, 8), "the map would pass 2^46 bytes");
   // The older meta's id made the newest: LMDB would open the snapshot before the last commit.
   refused(open_with(older + 144, at<std::uint64_t>(image, newest + 144) + 2, 8), "transaction ids");
   refused(open_with(newest + 144, at<std::uint64_t>(image, newest + 144) ^ (1u << 20), 8), "transaction ids");
@@ -831,7 +836,7 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
     std::string copy = image;
     const std::uint32_t two = 2;
     std::memcpy(copy.data() + 20, &two, 4);
-    std::memcpy(copy.data() + 4096 + 20, &two, 4);
+    std::memcpy(copy.data() + kPage + 20, &two, 4);
     write_all(damaged, copy);
     std::filesystem::remove(damaged.string() + "-lock");
     CHECK(check_meta_pages(damaged).code() == Status::Code::kNotSupported);
@@ -844,7 +849,7 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   // Pages cut off the end: refused at open when a tree reaches past the end (a root, a page, a
   // run), else (only free pages cut) read whole; never a read past the file.
   for (std::size_t cut : {1, 3, 8, 20}) {
-    write_all(damaged, image.substr(0, image.size() - cut * 4096));
+    write_all(damaged, image.substr(0, image.size() - cut * kPage));
     std::filesystem::remove(damaged.string() + "-lock");
     auto env = Environment::open(damaged, fast_options());
     if (!env.ok()) {
@@ -901,9 +906,9 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   {
     // A failed first commit's meta write leaves ids 0 and 0 with its roots in meta page 1: LMDB opens it.
     std::string bytes = read_all(fresh);
-    if (at<std::uint64_t>(bytes, 144) == 0 && at<std::uint64_t>(bytes, 4096 + 144) == 0) {
+    if (at<std::uint64_t>(bytes, 144) == 0 && at<std::uint64_t>(bytes, kPage + 144) == 0) {
       const std::uint64_t root = 2;
-      std::memcpy(bytes.data() + 4096 + 128, &root, 8);
+      std::memcpy(bytes.data() + kPage + 128, &root, 8);
       write_all(damaged, bytes);
       std::filesystem::remove(damaged.string() + "-lock");
       CHECK(check_meta_pages(damaged).ok());
@@ -947,7 +952,7 @@ TEST_CASE("a key's tree of values marked as holding duplicates itself is refused
   for (const auto& p : tree_pages(image)) {
     if ((p.flags & 0x23) != 0x02) continue;
     for (std::size_t i = 0; i < static_cast<std::size_t>(p.lower - 16) / 2; ++i) {
-      const std::size_t node = p.pgno * 4096 + at<std::uint16_t>(image, p.pgno * 4096 + 16 + 2 * i);
+      const std::size_t node = p.pgno * kPage + at<std::uint16_t>(image, p.pgno * kPage + 16 + 2 * i);
       if (at<std::uint16_t>(image, node + 4) != 0x06) continue;
       const std::size_t record = node + 8 + at<std::uint16_t>(image, node + 6);
       for (std::uint16_t flags : {std::uint16_t{0x14}, std::uint16_t{0x00}}) {  // + MDB_DUPSORT; packed values lost
@@ -1010,8 +1015,8 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
   TempDir dir;
   auto file = dir / "db";
   const std::string image = restore_fixture(file);
-  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
-  const std::size_t older = 4096 - newest;
+  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, kPage + 144) ? 0 : kPage;
+  const std::size_t older = kPage - newest;
   const std::uint64_t last_id = at<std::uint64_t>(image, newest + 144);
   REQUIRE(has_marker(file));
   CHECK(restore_meta_pages(file, dir / "none").status().code() == Status::Code::kFailedPrecondition);
@@ -1046,7 +1051,7 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
   SUBCASE("the newer page's mark: mended, the last commit kept") {
     auto [r, copy] = restore(newest + 16, 0x12345678, 4);
     REQUIRE(r.ok());
-    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->used == static_cast<int>(newest / kPage));
     CHECK(r->mended);
     CHECK(r->whole_file_checks);
     CHECK(r->txnid == last_id);
@@ -1062,7 +1067,7 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
     CHECK(has_marker(copy));
   }
   SUBCASE("meta page 1's version and mark") {
-    auto [r, copy] = restore(4096 + 16, 0, 8);
+    auto [r, copy] = restore(kPage + 16, 0, 8);
     REQUIRE(r.ok());
     CHECK(r->txnid == last_id);
     CHECK(has_marker(copy));
@@ -1070,7 +1075,7 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
   SUBCASE("the newer page's catalog root past the file: the commit before, without the marker") {
     auto [r, copy] = restore(newest + 128, 1u << 30, 8);
     REQUIRE(r.ok());
-    CHECK(r->used == static_cast<int>(older / 4096));
+    CHECK(r->used == static_cast<int>(older / kPage));
     CHECK_FALSE(r->mended);
     CHECK(r->txnid + 1 == last_id);
     CHECK(r->other_txnid == last_id);
@@ -1079,7 +1084,7 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
   SUBCASE("the newer page's free-list root past the file: that snapshot without a free list, the marker kept") {
     auto [r, copy] = restore(newest + 16 + 24 + 40, std::uint64_t{1} << 40, 8);
     REQUIRE(r.ok());
-    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->used == static_cast<int>(newest / kPage));
     CHECK(r->free_list_dropped);
     CHECK(r->txnid == last_id);
     CHECK(has_marker(copy));
@@ -1090,7 +1095,7 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
     auto [r, copy] = restore(newest + 144, last_id ^ (1u << 20), 8);
     REQUIRE(r.ok());
     CHECK(r->whole_file_checks);
-    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->used == static_cast<int>(newest / kPage));
     CHECK(r->id_from_free_list);
     CHECK(r->txnid == last_id);
     CHECK(has_marker(copy));
@@ -1098,7 +1103,7 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
   SUBCASE("the newer page's id lowered by two (the ids a pair that opens the older snapshot)") {
     auto [r, copy] = restore(newest + 144, last_id - 2, 8);
     REQUIRE(r.ok());
-    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->used == static_cast<int>(newest / kPage));
     CHECK(r->id_from_free_list);
     CHECK(r->txnid == last_id);
     CHECK(has_marker(copy));
@@ -1117,15 +1122,15 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
     // A leaf of `rows` that only the newer snapshot uses: the marker's (the last page LMDB wrote).
     std::size_t leaf = 0;
     for (const auto& pg : tree_pages(image))
-      if ((pg.flags & 0x02) && image.find("last", pg.pgno * 4096) < (pg.pgno + 1) * 4096 &&
-          image.find(encode_u64(777777), pg.pgno * 4096) < (pg.pgno + 1) * 4096)
+      if ((pg.flags & 0x02) && image.find("last", pg.pgno * kPage) < (pg.pgno + 1) * kPage &&
+          image.find(encode_u64(777777), pg.pgno * kPage) < (pg.pgno + 1) * kPage)
         leaf = pg.pgno;
     REQUIRE(leaf > 0);
-    bytes[leaf * 4096 + 12] = static_cast<char>(0xff);  // its mp_lower: past the page
+    bytes[leaf * kPage + 12] = static_cast<char>(0xff);  // its mp_lower: past the page
     write_all(damaged, bytes);
     auto r = restore_meta_pages(damaged, dir / "copy-data");
     REQUIRE_MESSAGE(r.ok(), r.status().ToString());
-    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->used == static_cast<int>(newest / kPage));
     CHECK(r->txnid == last_id);
     CHECK_FALSE(r->whole_file_checks);
     std::string err;
@@ -1133,7 +1138,7 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
     CHECK_FALSE(err.empty());
   }
   SUBCASE("pages cut off the end: the meta pages hold or the roots are gone; nothing restored reads past the file") {
-    write_all(damaged, image.substr(0, image.size() - 3 * 4096));
+    write_all(damaged, image.substr(0, image.size() - 3 * kPage));
     auto r = restore_meta_pages(damaged, dir / "copy-cut");
     if (r.ok()) {
       std::string err;
@@ -1181,7 +1186,7 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
   SUBCASE("the older page's mark: the newer kept as it is") {
     auto [r, copy] = restore(older + 16, 0, 4);
     REQUIRE(r.ok());
-    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->used == static_cast<int>(newest / kPage));
     CHECK_FALSE(r->mended);
     CHECK(r->txnid == last_id);
     CHECK(has_marker(copy));
@@ -1190,7 +1195,7 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
     std::string bytes = image;
     const std::uint64_t far = 1u << 30;
     std::memcpy(bytes.data() + 128, &far, 8);
-    std::memcpy(bytes.data() + 4096 + 128, &far, 8);
+    std::memcpy(bytes.data() + kPage + 128, &far, 8);
     write_all(damaged, bytes);
     auto r = restore_meta_pages(damaged, dir / "copy-none");
     CHECK(r.status().code() == Status::Code::kCorruption);
@@ -1210,11 +1215,11 @@ TEST_CASE("a catalog table record with a key order the engine never creates is r
   TempDir dir;
   auto file = dir / "db";
   const std::string image = restore_fixture(file);
-  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, kPage + 144) ? 0 : kPage;
   const std::uint64_t root = at<std::uint64_t>(image, newest + 16 + 24 + 48 + 40);
   // The catalog's leaf: the node of table "rows" (key size 4, then the key, then its 48-byte record).
   std::size_t key_at = std::string::npos;
-  for (std::size_t pos = image.find("rows", root * 4096); pos < (root + 1) * 4096; pos = image.find("rows", pos + 1))
+  for (std::size_t pos = image.find("rows", root * kPage); pos < (root + 1) * kPage; pos = image.find("rows", pos + 1))
     if (at<std::uint16_t>(image, pos - 2) == 4) key_at = pos;
   REQUIRE(key_at != std::string::npos);
   const std::size_t flags_at = key_at + 4 + 4;  // md_pad, then md_flags
@@ -1240,26 +1245,26 @@ TEST_CASE("restore_snapshot: meta pages whole, the file unreadable as it is: cut
   TempDir dir;
   auto file = dir / "db";
   const std::string image = restore_fixture(file);
-  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
+  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, kPage + 144) ? 0 : kPage;
   const std::uint64_t last_id = at<std::uint64_t>(image, newest + 144);
-  const std::uint64_t last_end = (at<std::uint64_t>(image, newest + 16 + 120) + 1) * 4096;
+  const std::uint64_t last_end = (at<std::uint64_t>(image, newest + 16 + 120) + 1) * kPage;
   auto damaged = dir / "damaged";
   SUBCASE("a healthy file: the newest snapshot, the pages as they are") {
     auto r = restore_snapshot(file, dir / "copy");
     REQUIRE_MESSAGE(r.ok(), r.status().ToString());
     CHECK(r->damage.empty());
-    CHECK(r->used == static_cast<int>(newest / 4096));
+    CHECK(r->used == static_cast<int>(newest / kPage));
     CHECK(r->txnid == last_id);
     CHECK(r->grown_to == 0);
     CHECK(r->whole_file_checks);
-    CHECK(read_all(dir / "copy").substr(2 * 4096) == image.substr(2 * 4096));
+    CHECK(read_all(dir / "copy").substr(2 * kPage) == image.substr(2 * kPage));
     CHECK(has_marker(dir / "copy"));
   }
   SUBCASE("cut short through a tree: refused at open; the copy grown, read without a fault") {
     int refused = 0, grown = 0, metas_whole = 0, only_its_key = 0;
-    for (std::size_t pages = 1; pages <= 24 && pages * 4096 + 3 * 4096 < image.size(); ++pages) {
+    for (std::size_t pages = 1; pages <= 24 && pages * kPage + 3 * kPage < image.size(); ++pages) {
       CAPTURE(pages);
-      const std::string cut = image.substr(0, image.size() - pages * 4096);
+      const std::string cut = image.substr(0, image.size() - pages * kPage);
       write_all(damaged, cut);
       std::filesystem::remove(damaged.string() + "-lock");
       if (Environment::open(damaged, fast_options()).ok()) continue;  // only free pages cut
@@ -1351,14 +1356,14 @@ TEST_CASE("restore_snapshot: meta pages whole, the file unreadable as it is: cut
   SUBCASE("the newest snapshot's catalog root zeroed: the one before, without the marker") {
     std::string bytes = image;
     const std::uint64_t root = at<std::uint64_t>(image, newest + 16 + 24 + 48 + 40);
-    std::memset(bytes.data() + root * 4096, 0, 4096);
+    std::memset(bytes.data() + root * kPage, 0, kPage);
     write_all(damaged, bytes);
     REQUIRE(check_meta_pages(damaged).ok());
     REQUIRE_FALSE(Environment::open(damaged, fast_options()).ok());
     std::filesystem::remove(damaged.string() + "-lock");
     auto r = restore_snapshot(damaged, dir / "copy-catalog");
     REQUIRE_MESSAGE(r.ok(), r.status().ToString());
-    CHECK(r->used == static_cast<int>((4096 - newest) / 4096));
+    CHECK(r->used == static_cast<int>((kPage - newest) / kPage));
     CHECK(r->txnid + 1 == last_id);
     CHECK(r->grown_to == 0);
     std::string err;
@@ -1369,8 +1374,8 @@ TEST_CASE("restore_snapshot: meta pages whole, the file unreadable as it is: cut
   }
   SUBCASE("both snapshots' catalogs zeroed: Corruption, no copy") {
     std::string bytes = image;
-    for (std::size_t meta : {std::size_t{0}, std::size_t{4096}})
-      std::memset(bytes.data() + at<std::uint64_t>(image, meta + 16 + 24 + 48 + 40) * 4096, 0, 4096);
+    for (std::size_t meta : {std::size_t{0}, std::size_t{kPage}})
+      std::memset(bytes.data() + at<std::uint64_t>(image, meta + 16 + 24 + 48 + 40) * kPage, 0, kPage);
     write_all(damaged, bytes);
     auto r = restore_snapshot(damaged, dir / "copy-none");
     CHECK(r.status().IsCorruption());
@@ -1395,8 +1400,8 @@ TEST_CASE("a healthy file may end before its last page (LMDB frees a dirty overf
     }).ok());
   }
   const std::string image = read_all(file);
-  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, 4096 + 144) ? 0 : 4096;
-  REQUIRE((at<std::uint64_t>(image, newest + 136) + 1) * 4096 > image.size());  // the file ends before its last page
+  const std::size_t newest = at<std::uint64_t>(image, 144) >= at<std::uint64_t>(image, kPage + 144) ? 0 : kPage;
+  REQUIRE((at<std::uint64_t>(image, newest + 136) + 1) * kPage > image.size());  // the file ends before its last page
   CHECK(check_meta_pages(file).ok());
   std::string err;
   const auto counts = read_everything(file, &err);
