@@ -83,7 +83,12 @@ struct ClipData {
 Status validate(const BuildOptions& o) {
   if (o.sample_frames < 2) return Status::InvalidArgument("--sample-frames must be at least 2");
   if (o.neighbors < 1) return Status::InvalidArgument("--neighbors must be at least 1");
-  if (o.dims < 1) return Status::InvalidArgument("--dims must be at least 1");
+  if (o.dims < 1 || static_cast<std::size_t>(o.dims) > embed::IsomapModel::kMaxDims)
+    return Status::InvalidArgument("--dims must be in [1, " + std::to_string(embed::IsomapModel::kMaxDims) + "]");
+  if (o.method == "isomap" && o.sample_frames > embed::IsomapModel::kMaxTrainingRows)
+    return Status::InvalidArgument("--sample-frames must be at most " +
+                                   std::to_string(embed::IsomapModel::kMaxTrainingRows) +
+                                   " with isomap (the model keeps their n x n geodesic distances)");
   if (!(o.fps > 0 && o.fps <= 1000)) return Status::InvalidArgument("--fps must be in (0, 1000]");
   if (!(o.band >= 0 && o.band <= 1)) return Status::InvalidArgument("--band must be in [0, 1]");
   if (!(o.erp_weight >= 0 && o.erp_weight <= 1e6)) return Status::InvalidArgument("--erp-weight must be in [0, 1e6]");

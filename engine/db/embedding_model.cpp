@@ -10,6 +10,7 @@
 #include "engine/db/records.h"
 #include "schema/mocapdb_generated.h"
 #include "storage/blob.h"
+#include "storage/flatbuf.h"
 
 namespace mocapdb::db {
 namespace fbs = mocapdb::schema;
@@ -61,6 +62,7 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
     p.threads = spec.threads;
     auto iso = embed::IsomapModel::train(raw_rows.data(), n, kFeatureDim, p);
     if (!iso.ok()) return iso.status().WithContext("isomap");
+    if (model->training_rows_ == 0) model->training_rows_ = n;
     model->isomap_.emplace(std::move(iso).value());
   } else if (spec.method == EmbedMethod::kPca) {
     auto pca = embed::PcaModel::train(raw_rows.data(), n, kFeatureDim, spec.dims);
@@ -90,6 +92,7 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
     };
     const std::uint32_t yaw_window = features::yaw_half_window(spec.features.fps, spec.yaw_smoothing_seconds);
     std::vector<float> yaw;
+    std::size_t skip = 0;  // the stride runs across clips (at most kMaxDiscriminantFrames in all)
     for (std::size_t i = 0; i < labelled.size(); ++i) {
       if (yaw_window > 0) {
         yaw.resize(ranges[i].size());
@@ -99,13 +102,16 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
       const double scale = spec.speed_normalize ? features::speed_scale(labelled[i].raw + std::size_t{ranges[i].begin} * kFeatureDim,
                                                                          ranges[i].size())
                                                 : 1.0;
-      for (std::uint32_t t = ranges[i].begin; t < ranges[i].end; t += static_cast<std::uint32_t>(stride)) {
-        const float* row = labelled[i].raw + std::size_t{t} * kFeatureDim;
+      const std::size_t size = ranges[i].size();
+      std::size_t t = skip;  // frames past the range's start
+      for (; t < size; t += stride) {
+        const float* row = labelled[i].raw + (std::size_t{ranges[i].begin} + t) * kFeatureDim;
         rows.insert(rows.end(), row, row + kFeatureDim);
         if (spec.speed_normalize) features::apply_speed_scale(rows.data() + rows.size() - kFeatureDim, 1, scale);
-        if (yaw_window > 0) rows[rows.size() - kFeatureDim + features::kVelocityOffset + 1] = yaw[t - ranges[i].begin];
+        if (yaw_window > 0) rows[rows.size() - kFeatureDim + features::kVelocityOffset + 1] = yaw[t];
         if (rows.size() == kBlock * kFeatureDim) MOCAPDB_RETURN_IF_ERROR(flush(labelled[i].label).WithContext("discriminant"));
       }
+      skip = t - size;
       MOCAPDB_RETURN_IF_ERROR(flush(labelled[i].label).WithContext("discriminant"));
     }
     auto lda = embed::LdaModel::fit(acc, spec.discriminant.dims, spec.discriminant.regularization,
@@ -167,6 +173,16 @@ Result<Embedded> EmbeddingModel::embed(const float* raw, std::uint32_t all_frame
   e.residual_mean = frames ? static_cast<float>(sum / frames) : 0.f;
   return e;
 }
+
+// The largest Isomap record (every array at its bound, stored raw: a blob is
+// never larger than its values plus a header) fits one FlatBuffer, so
+// encode() cannot pass FlatBuffers' 2 GiB (a larger buffer aborts in its
+// builder or writes a record no verifier accepts).
+constexpr std::uint64_t kMaxIsomapRecordBytes = [] {
+  constexpr std::uint64_t n = embed::IsomapModel::kMaxTrainingRows, d = embed::IsomapModel::kMaxDims;
+  return 4 * n * n + 4 * n * kFeatureDim + 8 * n * d + 4 * n * d + 8 * (n + d) + (std::uint64_t{1} << 20);
+}();
+static_assert(kMaxIsomapRecordBytes < FLATBUFFERS_MAX_BUFFER_SIZE, "an Isomap model at its bounds must fit one record");
 
 std::string EmbeddingModel::encode() const {
   flatbuffers::FlatBufferBuilder fb(1 << 20);
@@ -232,6 +248,7 @@ std::string EmbeddingModel::encode() const {
     b.add_pca_residual_rms(pca_->residual_rms());
   }
   if (spec_.speed_normalize) b.add_speed_normalize(true);
+  b.add_training_frames(training_rows_);
   if (spec_.yaw_smoothing_seconds > 0) b.add_yaw_smoothing_seconds(spec_.yaw_smoothing_seconds);
   if (spec_.trim.threshold > 0) {
     b.add_idle_trim_threshold(spec_.trim.threshold);
@@ -275,9 +292,9 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
   AlignedBytes aligned(raw_bytes);
   std::string_view bytes = aligned.view();
   auto bad = [&](const std::string& what) { return Status::Corruption(std::string(context) + ": " + what); };
-  flatbuffers::Verifier v(reinterpret_cast<const std::uint8_t*>(bytes.data()), bytes.size());
-  if (bytes.size() < 8 || !v.VerifyBuffer<fbs::ModelRecord>(nullptr)) return bad("record failed verification");
-  const auto* r = flatbuffers::GetRoot<fbs::ModelRecord>(bytes.data());
+  auto root = storage::verified_root<fbs::ModelRecord>(bytes, context);  // refuses 2 GiB and more too
+  if (!root.ok()) return root.status();
+  const auto* r = root->get();
   auto model = std::make_shared<EmbeddingModel>();
   model->version_ = r->version();
   if (r->kind() > 2) return bad("unknown model kind");
@@ -286,6 +303,7 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
   model->spec_.dims = static_cast<int>(r->dims());
   model->spec_.threads = threads;
   model->spec_.seed = r->seed();
+  model->training_rows_ = r->training_frames();  // 0 in a record written before the field
   model->spec_.features.fps = r->feature_fps();
   model->spec_.features.position_weight = r->position_weight();
   model->spec_.features.angle_weight = r->angle_weight();
@@ -314,7 +332,7 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
     std::size_t n = r->n();
     if (n < 2 || n > embed::IsomapModel::kMaxTrainingRows) return bad("training rows " + std::to_string(n));
     std::size_t d = r->dims();
-    if (d < 1 || d >= n) return bad("dims");
+    if (d < 1 || d >= n || d > embed::IsomapModel::kMaxDims) return bad("dims");
     std::vector<float> training, geodesic, emb;
     std::vector<double> eigvecs;
     MOCAPDB_RETURN_IF_ERROR(storage::decode_array<float>(view(r->training_blob()), n * kFeatureDim, training, context));
@@ -329,7 +347,6 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
     auto iso = embed::IsomapModel::from_arrays(p, n, kFeatureDim, training, geodesic, eigvals, eigvecs, colmean,
                                                r->knn_radius(), emb);
     if (!iso.ok()) return iso.status().WithContext(context);
-    model->training_rows_ = n;
     model->isomap_.emplace(std::move(iso).value());
   } else if (model->spec_.method == EmbedMethod::kPca) {
     std::size_t d = r->dims();

@@ -77,6 +77,9 @@ Status check_params(const IsomapParams& p, size_t rows, size_t input_rows) {
   if (static_cast<size_t>(p.dims) >= rows)
     return Status::InvalidArgument("isomap: dims=" + std::to_string(p.dims) +
                                    " must be smaller than the " + distinct);
+  if (static_cast<size_t>(p.dims) > IsomapModel::kMaxDims)
+    return Status::InvalidArgument("isomap: dims=" + std::to_string(p.dims) + " exceeds the limit of " +
+                                   std::to_string(IsomapModel::kMaxDims));
   if (p.threads < 0) return Status::InvalidArgument("isomap: threads must be >= 0");
   if (rows > IsomapModel::kMaxTrainingRows)
     return Status::InvalidArgument("isomap: " + distinct + " exceed the limit of " +

@@ -54,13 +54,16 @@ class IsomapModel {
   // Largest number of distinct training rows. Memory: the model keeps n^2
   // floats (geodesics); training needs little more (~4 n^2 bytes plus O(n k)
   // scratch: MDS works on the float matrix in place), e.g. 0.26 GB at
-  // n = 8 000.
-  static constexpr size_t kMaxTrainingRows = 32768;
+  // n = 8 000. The bound keeps a stored model (one FlatBuffer holding the
+  // geodesics, 1 GiB at the bound) under FlatBuffers' 2 GiB.
+  static constexpr size_t kMaxTrainingRows = 16384;
+  // Largest embedding dimension (the eigenvectors are n x dims doubles).
+  static constexpr size_t kMaxDims = 1024;
 
   // X: n x D row-major training features.
   // Errors (InvalidArgument, with the reason): n < 2, D == 0, non-finite
   // value (row and column named), k < 1, k >= distinct rows, dims < 1,
-  // dims >= distinct rows, dims beyond the positive spectrum, threads < 0,
+  // dims >= distinct rows, dims > kMaxDims, dims beyond the positive spectrum, threads < 0,
   // more than kMaxTrainingRows distinct rows. Aborted if the eigensolver
   // fails to converge.
   static Result<IsomapModel> train(const float* X, size_t n, size_t D, const IsomapParams& params,
@@ -85,8 +88,10 @@ class IsomapModel {
   // residual (optional, m entries): distance to the nearest training row
   // divided by knn_radius() — ~1 or below on the training manifold, large
   // for data the model has not seen (drift).
-  // Errors: InvalidArgument for null pointers with m > 0 or a non-finite
-  // value (row named); out is then unspecified.
+  // Errors: InvalidArgument for null pointers with m > 0, a non-finite
+  // value or one beyond 1e17 in magnitude, or a row so far from the training
+  // rows that its coordinates pass float's range (row named); out is then
+  // unspecified.
   Status extend(const float* X, size_t m, float* out, float* residual = nullptr) const;
 
   size_t n() const { return n_; }

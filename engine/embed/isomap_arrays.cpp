@@ -28,7 +28,8 @@ Status check_shapes(const IsomapParams& p, size_t n, size_t D) {
   if (D == 0 || D > (size_t{1} << 20)) return corrupt("input_dims=" + std::to_string(D) + " out of range");
   if (p.n_neighbors < 1 || static_cast<size_t>(p.n_neighbors) >= n)
     return corrupt("n_neighbors=" + std::to_string(p.n_neighbors) + " out of range");
-  if (p.dims < 1 || static_cast<size_t>(p.dims) >= n) return corrupt("dims=" + std::to_string(p.dims) + " out of range");
+  if (p.dims < 1 || static_cast<size_t>(p.dims) >= n || static_cast<size_t>(p.dims) > IsomapModel::kMaxDims)
+    return corrupt("dims=" + std::to_string(p.dims) + " out of range");
   if (p.threads < 0) return Status::InvalidArgument("isomap model: threads must be >= 0");
   return Status::OK();
 }

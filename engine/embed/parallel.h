@@ -8,6 +8,7 @@
 #include <algorithm>
 #include <atomic>
 #include <cstddef>
+#include <system_error>
 #include <thread>
 #include <vector>
 
@@ -23,7 +24,8 @@ inline int resolve_threads(int requested) {
 // Calls fn(begin, end, worker) for consecutive chunks of at most `chunk`
 // items; worker is in [0, workers) where workers = min(threads, chunks).
 // Returns the number of workers used so callers can size per-worker scratch
-// beforehand with worker_count().
+// beforehand with worker_count(). A thread that cannot be started leaves its
+// chunks to the workers running (same results, fewer threads).
 inline size_t worker_count(size_t count, size_t chunk, int threads) {
   size_t chunks = (count + chunk - 1) / chunk;
   return std::max<size_t>(1, std::min<size_t>(chunks, static_cast<size_t>(resolve_threads(threads))));
@@ -44,7 +46,13 @@ void parallel_for(size_t count, size_t chunk, int threads, Fn&& fn) {
   };
   std::vector<std::thread> pool;
   pool.reserve(workers - 1);
-  for (size_t w = 1; w < workers; ++w) pool.emplace_back(run, w);
+  for (size_t w = 1; w < workers; ++w) {
+    try {
+      pool.emplace_back(run, w);
+    } catch (const std::system_error&) {
+      break;  // no thread to be had (EAGAIN): fewer workers share the chunks
+    }
+  }
   run(0);
   for (auto& t : pool) t.join();
 }

@@ -367,6 +367,19 @@ TEST_CASE("build rejects impossible parameters with clear errors") {
   b = small_build();
   b.distance = "cosine";
   CHECK(db->build(b).status().IsInvalidArgument());
+  // Bounds that keep a stored Isomap model within one record: refused
+  // before any feature is computed, naming the option.
+  b = small_build();
+  b.method = "isomap";
+  b.sample_frames = 20000;
+  Status many = db->build(b).status();
+  CHECK(many.IsInvalidArgument());
+  CHECK(many.message().find("--sample-frames must be at most 16384") != std::string::npos);
+  b = small_build();
+  b.dims = 5000;
+  Status wide = db->build(b).status();
+  CHECK(wide.IsInvalidArgument());
+  CHECK(wide.message().find("--dims") != std::string::npos);
 }
 
 TEST_CASE("insert_bvh_text stores in-memory motion like a file, embeds and indexes it, and names bad text") {

@@ -432,3 +432,25 @@ TEST_CASE("EmbeddingModel: with the raw method the part follows the 144 standard
   REQUIRE(again.ok());
   CHECK(again->values == e->values);
 }
+
+TEST_CASE("EmbeddingModel: training_rows() survives encode/decode (duplicates counted, every kind)") {
+  auto pca = pca_model(0);
+  CHECK(pca->training_rows() == 400);
+  auto pca_back = db::EmbeddingModel::decode(pca->encode(), "model", 1);
+  REQUIRE(pca_back.ok());
+  CHECK((*pca_back)->training_rows() == 400);
+
+  std::vector<float> rows = training_rows(150);
+  rows.insert(rows.end(), rows.begin(), rows.begin() + 50 * kFeatureDim);  // 50 duplicated rows
+  db::EmbeddingModel::TrainSpec spec;
+  spec.method = db::EmbedMethod::kIsomap;
+  spec.dims = 4;
+  spec.neighbors = 8;
+  spec.threads = 1;
+  auto iso = db::EmbeddingModel::train(rows, 200, spec, 1);
+  REQUIRE(iso.ok());
+  CHECK((*iso)->training_rows() == 200);
+  auto iso_back = db::EmbeddingModel::decode((*iso)->encode(), "model", 1);
+  REQUIRE(iso_back.ok());
+  CHECK((*iso_back)->training_rows() == 200);
+}

@@ -179,4 +179,30 @@ TEST_CASE("bad parameters and inputs give InvalidArgument with the reason") {
   CHECK(model->extend(nan_row, 1, out.data()).IsInvalidArgument());
   CHECK(model->extend(nullptr, 1, out.data()).IsInvalidArgument());
   CHECK(model->extend(nullptr, 0, nullptr).ok());
+
+  // Finite rows far enough out to overflow the float kNN screen or the
+  // coordinates: refused (naming the row), never embedded as inf or NaN.
+  // 1e16 is still embedded, finitely.
+  for (float big : {1e30f, 3e37f, 1e18f}) {
+    float rows[2 * 3] = {roll.points[0], roll.points[1], roll.points[2], big, -big, big};
+    std::vector<float> two(2 * 2);
+    Status far = model->extend(rows, 2, two.data());
+    CHECK(far.IsInvalidArgument());
+    CHECK(far.message().find("row 1") != std::string::npos);
+  }
+  float large[3] = {1e16f, -1e16f, 1e16f};
+  Status s_large = model->extend(large, 1, out.data());
+  if (s_large.ok()) {
+    CHECK(std::isfinite(out[0]));
+    CHECK(std::isfinite(out[1]));
+  } else {
+    CHECK(s_large.message().find("float's range") != std::string::npos);
+  }
+
+  // The dimension bound (a stored model must fit one record).
+  auto wide_roll = t::make_swiss_roll(1100, 9);
+  Status wide = IsomapModel::train(wide_roll.points.data(), 1100, 3,
+                                   IsomapParams{5, static_cast<int>(IsomapModel::kMaxDims) + 1, 1}).status();
+  CHECK(wide.IsInvalidArgument());
+  CHECK(wide.message().find("limit") != std::string::npos);
 }
