@@ -186,8 +186,10 @@ struct QueryOptions {
 Result<std::vector<Hit>> range_query(const DriIndex& idx, std::span<const float> query_ref_dist, double eps,
                                      const QueryDistance& dist, const QueryOptions& options, QueryStats* stats);
 
-// k nearest: best-first by lower bound with a shrinking radius, FAR/NEAR
-// pruning re-applied as the radius shrinks. Fewer than k when fewer eligible clips.
+// k nearest: best-first by lower bound with a shrinking radius; the FAR/NEAR
+// sets are applied at the starting radius and again at the one the
+// candidates' upper bounds tighten it to (each candidate's lower bound over
+// all M references drops the rest). Fewer than k when fewer eligible clips.
 Result<std::vector<Hit>> knn_query(const DriIndex& idx, std::span<const float> query_ref_dist, size_t k,
                                    const QueryDistance& dist, const QueryOptions& options, QueryStats* stats);
 

@@ -102,11 +102,16 @@ class KnnSearch {
     radius_ = seed_radius(idx_, cols_, qd_, k_, options_);
     st.dropped_by_sets = shrink_sets();
     collect_candidates(st);
-    std::vector<double> ubs;
-    ubs.reserve(candidates_.size());
-    for (const Candidate& c : candidates_) ubs.push_back(c.ub);
-    radius_ = std::min(radius_, kth_smallest(ubs, k_));
-    shrink_sets();  // clips it drops are counted when their candidate is skipped
+    // The k-th smallest upper bound tightens the radius only when it can drop
+    // a candidate: with k candidates or fewer each is an answer, and under
+    // slack (bounds that may not hold) the tightened radius could lose one.
+    if (candidates_.size() > k_) {
+      std::vector<double> ubs;
+      ubs.reserve(candidates_.size());
+      for (const Candidate& c : candidates_) ubs.push_back(c.ub);
+      radius_ = std::min(radius_, kth_smallest(ubs, k_));
+      shrink_sets();  // clips it drops are counted when their candidate is skipped
+    }
     // Drop what the tightened radius excludes, then visit in increasing lower
     // bound, sorted a chunk at a time (the visit usually stops well before
     // the end; a sorted run lets it prefetch the clips a few places ahead).

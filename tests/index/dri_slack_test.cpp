@@ -123,6 +123,40 @@ double far_recall(const PointCloud& cloud, const DriIndex& idx, double slack, ui
   return recall / queries;
 }
 
+TEST_CASE("k-NN with k at the eligible count returns every eligible clip, whatever the slack's bounds miss") {
+  // Squared Euclidean at slack 0: upper bounds that are not ones. With as
+  // many candidates as k, every candidate is an answer, so the radius must
+  // not be tightened to their largest upper bound (a clip beyond it would
+  // be abandoned and the answer come back short).
+  for (uint64_t seed = 1; seed <= 3; ++seed) {
+    CAPTURE(seed);
+    const PointCloud cloud = make_cloud(seed, 1500, 6, 15, Metric::kSquaredEuclidean);
+    DriParams p;
+    p.seed = seed;
+    p.sample_queries = 64;
+    auto idx = build_dri(cloud.ids, cloud.pair(), p);
+    REQUIRE(idx.ok());
+    std::set<ClipId> kept;
+    for (size_t i = 0; i < cloud.ids.size(); i += 250) kept.insert(cloud.ids[i]);
+    QueryOptions options;
+    options.slack = 0;
+    options.filter = [&](ClipId c) { return kept.count(c) > 0; };
+    std::mt19937_64 rng(seed + 5);
+    for (int t = 0; t < 60; ++t) {
+      const Point q = make_query(cloud, rng);
+      const std::vector<float> qd = cloud.ref_dist(*idx, q);
+      for (size_t k : {kept.size(), kept.size() + 2}) {
+        QueryStats st;
+        auto knn = knn_query(*idx, qd, k, cloud.to(q), options, &st);
+        REQUIRE(knn.ok());
+        CAPTURE(k);
+        CAPTURE(st.dropped_by_lower_bound);
+        CHECK(knn->size() == kept.size());
+      }
+    }
+  }
+}
+
 TEST_CASE("Calibration with far_skip keeps the target for queries whose nearest clips are filtered out") {
   double plain_worst = 1;
   for (uint64_t seed = 1; seed <= 3; ++seed) {
