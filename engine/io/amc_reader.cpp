@@ -190,6 +190,7 @@ Result<Motion> parse_asf_amc(std::string_view asf_text, std::string_view amc_tex
   // no motion to store (and no BVH to export).
   if (skeleton->motion.channel_count == 0)
     return Status::InvalidArgument(std::string(asf_name) + ": the skeleton declares no degrees of freedom");
+  amc_text = without_utf8_bom(amc_text);
   const std::optional<std::string> amc_lf = lone_cr_as_newline(amc_text);
   MOCAPDB_RETURN_IF_ERROR(
       AmcParser(&skeleton.value(), amc_lf ? std::string_view(*amc_lf) : amc_text, amc_name, asf_name, limits).run());

@@ -363,6 +363,7 @@ Status AsfParser::build(AsfSkeleton* out) {
 }  // namespace
 
 Result<AsfSkeleton> parse_asf(std::string_view text, std::string_view source, const ReaderLimits& limits) {
+  text = without_utf8_bom(text);
   if (auto lf = lone_cr_as_newline(text)) return AsfParser(*lf, source, limits).run();
   return AsfParser(text, source, limits).run();
 }

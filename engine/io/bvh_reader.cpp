@@ -89,8 +89,7 @@ Status BvhParser::expect(std::string_view keyword, std::string_view context) {
 }
 
 Status BvhParser::parse_hierarchy() {
-  std::string_view first = cur_.next_token();
-  if (first.substr(0, 3) == "\xEF\xBB\xBF") first.remove_prefix(3);
+  std::string_view first = cur_.next_token();  // a byte-order mark is gone (parse_bvh)
   if (first.empty() && cur_.at_end()) return cur_.error("empty file (expected HIERARCHY)");
   if (first != "HIERARCHY") return cur_.error("expected HIERARCHY at the start of a BVH file, got " + quote_token(first));
   MOCAPDB_RETURN_IF_ERROR(expect("ROOT", "after HIERARCHY"));
@@ -346,6 +345,7 @@ Status BvhParser::parse_row(std::uint64_t row) {
 }  // namespace
 
 Result<Motion> parse_bvh(std::string_view text, std::string_view source_name, const ReaderLimits& limits) {
+  text = without_utf8_bom(text);
   if (auto lf = lone_cr_as_newline(text)) return BvhParser(*lf, source_name, limits).run();
   return BvhParser(text, source_name, limits).run();
 }

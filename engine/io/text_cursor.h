@@ -44,6 +44,12 @@ std::string quote_token(std::string_view token);
 // blanks (so CRLF, "\r\r\n" and a stray CR in an LF file read as before).
 std::optional<std::string> lone_cr_as_newline(std::string_view text);
 
+// The text after a leading UTF-8 byte-order mark (editors on Windows save
+// one), or the text itself; line numbers are unchanged.
+inline std::string_view without_utf8_bom(std::string_view text) {
+  return text.substr(0, 3) == "\xEF\xBB\xBF" ? text.substr(3) : text;
+}
+
 class TextCursor {
  public:
   TextCursor(std::string_view text, std::string_view source_name)

@@ -11,7 +11,7 @@ namespace {
 
 // Up to five alternative names per canonical joint, most specific first; empty
 // strings end the list.
-using Alternatives = std::array<std::string_view, 5>;
+using Alternatives = std::array<std::string_view, 7>;
 // A prefix the source tool puts before every joint name, removed before comparing.
 enum class Prefix { kNone, kMixamo, kBiped, kAsset };
 struct NameTable {
@@ -23,7 +23,7 @@ struct NameTable {
 // Order of the rows follows CanonicalJoint.
 constexpr NameTable kTables[] = {
     {"cmu_bvh", Prefix::kNone,
-     {{{"Hips"}, {"Chest2", "Spine2", "Spine1", "Chest", "Spine"}, {"Neck", "Neck1"}, {"Head"},
+     {{{"Hips"}, {"Spine4", "Spine3", "Chest2", "Spine2", "Spine1", "Chest", "Spine"}, {"Neck", "Neck1"}, {"Head"},
        {"LeftArm", "LeftUpArm", "LeftShoulder"}, {"LeftForeArm", "LeftElbow", "LeftLowArm"}, {"LeftWrist", "LeftHand"},
        {"RightArm", "RightUpArm", "RightShoulder"}, {"RightForeArm", "RightElbow", "RightLowArm"},
        {"RightWrist", "RightHand"}, {"LeftUpLeg", "LeftHip"}, {"LeftLeg", "LeftKnee", "LeftLowLeg"},
@@ -42,7 +42,7 @@ constexpr NameTable kTables[] = {
        {"LeftArm"}, {"LeftForeArm"}, {"LeftHand"}, {"RightArm"}, {"RightForeArm"}, {"RightHand"},
        {"LeftUpLeg"}, {"LeftLeg"}, {"LeftFoot"}, {"RightUpLeg"}, {"RightLeg"}, {"RightFoot"}}}},
     {"unreal", Prefix::kNone,
-     {{{"pelvis"}, {"spine_03", "spine_02"}, {"neck_01"}, {"head"},
+     {{{"pelvis"}, {"spine_05", "spine_04", "spine_03", "spine_02"}, {"neck_01"}, {"head"},
        {"upperarm_l"}, {"lowerarm_l"}, {"hand_l"}, {"upperarm_r"}, {"lowerarm_r"}, {"hand_r"},
        {"thigh_l"}, {"calf_l"}, {"foot_l"}, {"thigh_r"}, {"calf_r"}, {"foot_r"}}}},
     {"biped", Prefix::kBiped,
@@ -161,13 +161,31 @@ struct TableAttempt {
   std::string unmapped;  // "left_wrist (tried Hand_L), ..."
 };
 
+// True when every canonical child of slot c has a name of the table below
+// joint `at` (a spine joint above the arms' branch is not the chest).
+bool children_below(const io::Motion& motion, const NameTable& table, int c, int32_t at) {
+  for (int child = 0; child < kCanonicalJointCount; ++child) {
+    if (child == 0 || index_of(canonical_parent(joint_at(child))) != c) continue;
+    bool any = false;
+    for (std::string_view name : table.names[child]) {
+      if (name.empty()) break;
+      if (find_joint(motion, name, table.prefix, at) >= 0) {
+        any = true;
+        break;
+      }
+    }
+    if (!any) return false;
+  }
+  return true;
+}
+
 TableAttempt try_table(const io::Motion& motion, const NameTable& table) {
   TableAttempt attempt;
   attempt.mapping.convention = std::string(table.convention);
   for (int c = 0; c < kCanonicalJointCount; ++c) {
     const int parent_slot = index_of(canonical_parent(joint_at(c)));
     const int32_t ancestor = c == 0 ? -1 : attempt.mapping.joint_index[parent_slot];
-    int32_t found = -1;
+    int32_t found = -1, first_found = -1;
     std::string tried;
     for (std::string_view name : table.names[c]) {
       if (name.empty()) break;
@@ -175,8 +193,13 @@ TableAttempt try_table(const io::Motion& motion, const NameTable& table) {
       if (ancestor < -1) break;  // parent unmapped: nothing below it can be checked
       found = find_joint(motion, name, table.prefix, ancestor);
       if (found == kAmbiguous) tried += " (two joints of that name)";
-      if (found >= 0) break;
+      if (found >= 0 && first_found < 0) first_found = found;
+      // The first alternative with the joints below it that the mapping
+      // needs; else the first found (whose children then fail, named).
+      if (found >= 0 && children_below(motion, table, c, found)) break;
+      found = -1;
     }
+    if (found < 0 && first_found >= 0) found = first_found;
     attempt.mapping.joint_index[c] = found >= 0 ? found : -2;
     if (found >= 0) {
       ++attempt.mapped;

@@ -184,6 +184,20 @@ TEST_CASE("asf/amc: in-memory structural errors") {
   CHECK(error_of(translate, head).find("translation dof 'tx' on a bone is not supported") != std::string::npos);
 }
 
+TEST_CASE("asf/amc: a UTF-8 byte-order mark on either file reads as without it") {
+  const std::string asf = slurp(fixture("bad/tiny.asf"));
+  const std::string amc = ":FULLY-SPECIFIED\n:DEGREES\n1\nroot 1 2 3 10 20 30\nhip 4 5 6\nknee 7\n";
+  const std::string bom = "\xEF\xBB\xBF";
+  Result<Motion> plain = parse_asf_amc(asf, amc, "s.asf", "m.amc");
+  REQUIRE_MESSAGE(plain.ok(), plain.status().ToString());
+  Result<Motion> marked = parse_asf_amc(bom + asf, bom + amc, "s.asf", "m.amc");
+  REQUIRE_MESSAGE(marked.ok(), marked.status().ToString());
+  CHECK(marked->values == plain->values);
+  CHECK(marked->joints.size() == plain->joints.size());
+  // Line numbers still count from the mark's line.
+  CHECK(error_of(bom + asf, bom + ":DEGREES\n1\nknee x\n") == "m.amc:3: not a number: 'x' for bone 'knee'");
+}
+
 TEST_CASE("asf/amc: :SAMPLES-PER-SECOND sets the frame time; bones may come in any order") {
   const std::string asf = slurp(fixture("bad/tiny.asf"));
   Result<Motion> r = parse_asf_amc(asf, ":FULLY-SPECIFIED\n:SAMPLES-PER-SECOND 60\n:DEGREES\n7\nknee 1\nhip 2 3 4\nroot 5 6 7 8 9 10\n",

@@ -268,6 +268,10 @@ TEST_CASE("bvh: a UTF-8 byte-order mark and CHANNELS 0 joints are accepted") {
   CHECK(r->joints[2].channel_begin == 1);
   CHECK(r->joints[2].parent == 1);
   CHECK(r->values == std::vector<double>{4, 5});
+  // A mark alone on the first line (the hierarchy starts on the next).
+  Result<Motion> own_line = parse_bvh("\xEF\xBB\xBF\r\n" + text.substr(3), "bom2.bvh");
+  REQUIRE_MESSAGE(own_line.ok(), own_line.status().ToString());
+  CHECK(own_line->values == r->values);
 }
 
 TEST_CASE("bvh: joint names of several words (3ds Max Biped), with '{' on their line or the next") {

@@ -132,6 +132,49 @@ TEST_CASE("unreal table") {
   REQUIRE_MESSAGE(map.ok(), map.status().ToString());
   CHECK(map->convention == "unreal");
   CHECK(mapped_name(m, *map, CanonicalJoint::kRoot) == "pelvis");
+  CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "spine_03");
+}
+
+TEST_CASE("chest is where the arms part on rigs with more spine joints (UE5 spine_05, MotionBuilder Spine3)") {
+  {
+    io::Motion m = skeleton_from(
+        {{"root", ""}, {"pelvis", "root"}, {"spine_01", "pelvis"}, {"spine_02", "spine_01"}, {"spine_03", "spine_02"},
+         {"spine_04", "spine_03"}, {"spine_05", "spine_04"}, {"neck_01", "spine_05"}, {"head", "neck_01"},
+         {"clavicle_l", "spine_05"}, {"upperarm_l", "clavicle_l"}, {"lowerarm_l", "upperarm_l"}, {"hand_l", "lowerarm_l"},
+         {"clavicle_r", "spine_05"}, {"upperarm_r", "clavicle_r"}, {"lowerarm_r", "upperarm_r"}, {"hand_r", "lowerarm_r"},
+         {"thigh_l", "pelvis"}, {"calf_l", "thigh_l"}, {"foot_l", "calf_l"}, {"thigh_r", "pelvis"},
+         {"calf_r", "thigh_r"}, {"foot_r", "calf_r"}});
+    auto map = map_to_canonical(m, "ue5.bvh");
+    REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+    CHECK(map->convention == "unreal");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "spine_05");
+  }
+  {
+    io::Motion m = skeleton_from(
+        {{"Hips", ""}, {"Spine", "Hips"}, {"Spine1", "Spine"}, {"Spine2", "Spine1"}, {"Spine3", "Spine2"},
+         {"Neck", "Spine3"}, {"Head", "Neck"}, {"LeftShoulder", "Spine3"}, {"LeftArm", "LeftShoulder"},
+         {"LeftForeArm", "LeftArm"}, {"LeftHand", "LeftForeArm"}, {"RightShoulder", "Spine3"},
+         {"RightArm", "RightShoulder"}, {"RightForeArm", "RightArm"}, {"RightHand", "RightForeArm"},
+         {"LeftUpLeg", "Hips"}, {"LeftLeg", "LeftUpLeg"}, {"LeftFoot", "LeftLeg"}, {"RightUpLeg", "Hips"},
+         {"RightLeg", "RightUpLeg"}, {"RightFoot", "RightLeg"}});
+    auto map = map_to_canonical(m, "mobu.bvh");
+    REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+    CHECK(map->convention == "cmu_bvh");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "Spine3");
+  }
+  {  // a Spine3 above the arms' branch (shoulders on Spine2) is passed over
+    io::Motion m = skeleton_from(
+        {{"Hips", ""}, {"Spine", "Hips"}, {"Spine1", "Spine"}, {"Spine2", "Spine1"}, {"Spine3", "Spine2"},
+         {"Neck", "Spine3"}, {"Head", "Neck"}, {"LeftShoulder", "Spine2"}, {"LeftArm", "LeftShoulder"},
+         {"LeftForeArm", "LeftArm"}, {"LeftHand", "LeftForeArm"}, {"RightShoulder", "Spine2"},
+         {"RightArm", "RightShoulder"}, {"RightForeArm", "RightArm"}, {"RightHand", "RightForeArm"},
+         {"LeftUpLeg", "Hips"}, {"LeftLeg", "LeftUpLeg"}, {"LeftFoot", "LeftLeg"}, {"RightUpLeg", "Hips"},
+         {"RightLeg", "RightUpLeg"}, {"RightFoot", "RightLeg"}});
+    auto map = map_to_canonical(m, "mobu2.bvh");
+    REQUIRE_MESSAGE(map.ok(), map.status().ToString());
+    CHECK(map->convention == "cmu_bvh");
+    CHECK(mapped_name(m, *map, CanonicalJoint::kChest) == "Spine2");
+  }
 }
 
 TEST_CASE("biped table: 3ds Max names with a Bip01 / Bip001 prefix, spaces or underscores") {
