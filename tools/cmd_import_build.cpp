@@ -82,7 +82,7 @@ void cmd_build(const BuildArgs& a) {
                       {"eigenvalues", r.eigenvalues},      {"discriminant_tag", r.discriminant_tag},
                       {"discriminant_dims", r.discriminant_dims},
                       {"discriminant_classes", r.discriminant_classes},
-                      {"discriminant_clips", r.discriminant_clips}}
+                      {"discriminant_clips", r.discriminant_clips}, {"index_stale", r.index_stale}}
                      .dump(-1, ' ', false, kJsonReplace)
               << "\n";
     return;
@@ -102,8 +102,9 @@ void cmd_build(const BuildArgs& a) {
     std::printf("  note: --discriminant-tag applies to a new model (add --retrain); the kept model's part: %s\n",
                 r.discriminant_dims ? r.discriminant_tag.c_str() : "none");
   if (r.index_version)
-    std::printf("index v%u: %zu references, slack %.4g, built in %.2f s (hub radii %.2f s)\n", r.index_version,
-                r.references, r.slack, r.seconds_index, r.seconds_hubs);
+    std::printf("index v%u: %zu references, slack %.4g, built in %.2f s (hub radii %.2f s)%s\n", r.index_version,
+                r.references, r.slack, r.seconds_index, r.seconds_hubs,
+                r.index_stale ? "; rebuilt: clips embedded otherwise than when it was built" : "");
   if (r.erp_scale > 0)
     std::printf("distance: DTW + %g x %.4g x ERP (band %g)\n", a.opts.erp_weight, r.erp_scale, a.opts.band);
 }

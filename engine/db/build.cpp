@@ -126,6 +126,24 @@ Status load_classes(const storage::ReadTxn& txn, const Tables& t, const std::vec
 
 // Reads every clip's features, recomputing them from the stored motion when
 // they were made at another frame rate than `fps`.
+// True when a clip's new embedding differs from the one stored (or none
+// is stored): a kept index's distances were measured between the stored ones.
+Result<bool> embeddings_differ(const storage::ReadTxn& txn, const Tables& t, const std::vector<ClipData>& clips) {
+  FramesRec stored;
+  std::vector<std::uint64_t> scratch;
+  for (const auto& c : clips) {
+    auto bytes = txn.get(t.embeddings, storage::encode_u64(c.id));
+    if (bytes.status().IsNotFound()) return true;
+    if (!bytes.ok()) return bytes.status();
+    // A record that does not decode counts as different (the rewrite replaces it).
+    if (!decode_embedding_into(*bytes, "embeddings/" + std::to_string(c.id), stored, scratch).ok()) return true;
+    if (stored.frames != c.embedded.frames || stored.dims != c.embedded.dims ||
+        stored.trim_begin != c.embedded.trim_begin || stored.values != c.embedded.values)
+      return true;
+  }
+  return false;
+}
+
 Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, std::vector<ClipData>& out) {
   auto c = txn.cursor(t.features);
   for (bool ok = c.first(); ok; ok = c.next()) {
@@ -464,6 +482,16 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   params.band = o.band;
   bool want_index =
       !o.skip_index && (new_model || o.reindex || o.index_only || state.index_version == 0 || distance_changed);
+  if (!want_index && !o.skip_index && state.index_version != 0) {
+    // A kept index holds distances between the stored embeddings: if this
+    // build embeds any clip otherwise (features recomputed, or a build of
+    // other code under the same model), its bounds no longer hold.
+    auto txn = env_->begin_read();
+    if (!txn.ok()) return txn.status();
+    auto changed = embeddings_differ(*txn, t(*txn), clips);
+    if (!changed.ok()) return changed.status();
+    if (*changed) want_index = true, report.index_stale = true;
+  }
   if (erp_weight > 0) {
     params.erp_weight = erp_weight;
     if (want_index || !(kept_erp_scale > 0)) {

@@ -1718,3 +1718,52 @@ TEST_CASE("build's discriminant part: trained from the tag when 2+ values have 2
   o.discriminant_weight = 2e6f;
   CHECK(db->build(o).status().IsInvalidArgument());
 }
+
+TEST_CASE("a plain build that embeds a clip otherwise than stored rebuilds the kept index (its distances no longer hold)") {
+  TempDir dir;
+  const auto file = dir / "db.mocapdb";
+  ClipId changed = 0;
+  std::uint32_t first_index = 0;
+  {
+    auto db = open_db(file);
+    REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+    auto built = db->build(small_build());
+    REQUIRE(built.ok());
+    CHECK_FALSE(built->index_stale);
+    first_index = built->index_version;
+    REQUIRE(first_index > 0);
+    auto again = db->build(small_build());  // same code, same model: the same embeddings, the index kept
+    REQUIRE(again.ok());
+    CHECK_FALSE(again->index_stale);
+    CHECK(again->index_version == 0);
+    changed = db->clips()->front().id;
+  }
+  {  // One stored embedding as other code would have written it.
+    auto env = storage::Environment::open(file, storage::EnvOptions{});
+    REQUIRE(env.ok());
+    auto t = db::Tables::open(**env);
+    REQUIRE(t.ok());
+    Status s = (*env)->write([&](storage::WriteTxn& w) -> Status {
+      const std::string key = storage::encode_u64(changed);
+      auto bytes = w.get(t->embeddings, key);
+      if (!bytes.ok()) return bytes.status();
+      auto rec = db::decode_embedding(*bytes, "embeddings");
+      if (!rec.ok()) return rec.status();
+      for (auto& v : rec->values) v = v * 1.25f + 0.5f;
+      return w.put(t->embeddings, key, db::encode_embedding(*rec));
+    });
+    REQUIRE_MESSAGE(s.ok(), s.ToString());
+  }
+  auto db = open_db(file);
+  auto rebuilt = db->build(small_build());
+  REQUIRE(rebuilt.ok());
+  CHECK(rebuilt->index_stale);
+  CHECK(rebuilt->index_version == first_index + 1);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK(v->ok());
+  auto after = db->build(small_build());
+  REQUIRE(after.ok());
+  CHECK_FALSE(after->index_stale);
+  CHECK(after->index_version == 0);
+}

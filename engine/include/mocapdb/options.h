@@ -203,6 +203,9 @@ struct BuildReport {
   std::string discriminant_tag;
   double slack = 0;
   double erp_scale = 0;  // the DTW's ERP term's scale (0 = plain DTW or another distance)
+  // The index was rebuilt because this build embedded some clip otherwise
+  // than the stored embedding (the kept index's distances no longer held).
+  bool index_stale = false;
   std::vector<double> eigenvalues;
 };
 
