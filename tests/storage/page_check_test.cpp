@@ -846,6 +846,11 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   // (Caught when the file grew in the last commit, as here: its last page lies beyond the older's.)
   REQUIRE(at<std::uint64_t>(image, newest + 136) > at<std::uint64_t>(image, older + 136));
   refused(open_with(newest + 144, at<std::uint64_t>(image, newest + 144) - 2, 8), "freed after the newest id");
+  // The older id raised by two (T-1 to T+1, one bit when its bit 1 is clear): a pair again, LMDB
+  // would open the older snapshot; its last page lies before the true newest's.
+  refused(open_with(older + 144, at<std::uint64_t>(image, newest + 144) + 1, 8), "its id is damaged");
+  // The newer's last page lowered below the older's: the same disorder, its own commit's free list.
+  refused(open_with(newest + 136, at<std::uint64_t>(image, older + 136) - 1, 8), "the last page is damaged");
   // Pages cut off the end: refused at open when a tree reaches past the end (a root, a page, a
   // run), else (only free pages cut) read whole; never a read past the file.
   for (std::size_t cut : {1, 3, 8, 20}) {
@@ -861,12 +866,14 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
     const auto counts = read_everything(damaged, &err);  // in this process
     CHECK_MESSAGE(err.empty(), err);
   }
-  // The newest snapshot's last page lowered under pages it uses (roots still below it):
-  // LMDB would allocate the next pages over live ones. LMDB's reads refuse pages past it
-  // (MDB_PAGE_NOTFOUND); the write refuses before it allocates, nothing written.
+  // The newest snapshot's last page lowered under pages it uses (roots still below it, and
+  // not below the older's: the meta pages pass): LMDB would allocate the next pages over
+  // live ones. LMDB's reads refuse pages past it (MDB_PAGE_NOTFOUND); the write refuses
+  // before it allocates, nothing written.
   {
     std::string copy = image;
-    std::uint64_t roots = std::max(at<std::uint64_t>(image, newest + 80), at<std::uint64_t>(image, newest + 128));
+    std::uint64_t roots = std::max({at<std::uint64_t>(image, newest + 80), at<std::uint64_t>(image, newest + 128),
+                                    at<std::uint64_t>(image, older + 136)});
     const std::uint64_t last = at<std::uint64_t>(image, newest + 136);
     REQUIRE(roots < last);
     std::memcpy(copy.data() + newest + 136, &roots, 8);
@@ -1097,6 +1104,20 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
     CHECK(r->whole_file_checks);
     CHECK(r->used == static_cast<int>(newest / kPage));
     CHECK(r->id_from_free_list);
+    CHECK(r->txnid == last_id);
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("the older page's id raised by two (a pair that opens the older snapshot): the later last page first") {
+    auto [r, copy] = restore(older + 144, last_id + 1, 8);
+    REQUIRE(r.ok());
+    CHECK(r->used == static_cast<int>(newest / kPage));
+    CHECK(r->txnid == last_id);
+    CHECK(has_marker(copy));
+  }
+  SUBCASE("the newer page's last page lowered below the older's (its own commit's free list): the newer kept") {
+    auto [r, copy] = restore(newest + 136, at<std::uint64_t>(image, older + 136) - 1, 8);
+    REQUIRE(r.ok());
+    CHECK(r->used == static_cast<int>(newest / kPage));
     CHECK(r->txnid == last_id);
     CHECK(has_marker(copy));
   }
