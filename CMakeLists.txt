@@ -99,9 +99,14 @@ set_source_files_properties(engine/index/ref_columns.cpp PROPERTIES COMPILE_OPTI
 set_source_files_properties(engine/distance/subsequence.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 # The endpoint table's block bounds equal the per-entry ones (lower_bounds.cpp,
 # Cascade::endpoint_bound in cascade.cpp) bit for bit, also under
-# MOCAPDB_NATIVE: no FMA contraction in any of the three.
+# MOCAPDB_NATIVE: no FMA contraction in any of the three. Nor in the DP's
+# frame costs (dtw.cpp, and ERP/TWED's in metric_distances.cpp): a fused
+# t*t+s rounds up to an ulp below the bounds' unfused sum, so an LB_Kim or
+# LB_Keogh at the margin would exceed the distance it bounds (an answer of
+# the naive scan pruned by the exact one).
 set_source_files_properties(engine/distance/endpoint_table.cpp engine/distance/lower_bounds.cpp
-                            engine/distance/cascade.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
+                            engine/distance/cascade.cpp engine/distance/dtw.cpp
+                            engine/distance/metric_distances.cpp PROPERTIES COMPILE_OPTIONS -ffp-contract=off)
 mocapdb_module(db       engine/db   mocapdb_storage mocapdb_features mocapdb_embed mocapdb_index nlohmann_json::nlohmann_json)
 
 # The installed library: one shared libmocapdb built from the modules.

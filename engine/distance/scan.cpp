@@ -216,6 +216,10 @@ std::vector<ScanHit> naive_knn_scan(const SequenceSet& set, SeqView q, size_t k,
                                     const DistanceParams& params, const ScanOptions& options,
                                     ScanStats* stats) {
   std::vector<ScanHit> hits = all_distances(set, q, params, options, true, stats);
+  // A distance past double's range (frame costs overflowing) is no neighbour,
+  // as knn_scan never offers one: the two answer alike.
+  hits.erase(std::remove_if(hits.begin(), hits.end(), [](const ScanHit& h) { return !(h.distance < kInfinity); }),
+             hits.end());
   if (hits.size() > k) hits.resize(k);
   return hits;
 }

@@ -105,7 +105,8 @@ std::vector<ScanHit> range_scan(const SequenceSet& set, SeqView q, double eps,
 
 // Baselines: the full distance to every eligible candidate, no bounds, no
 // abandoning (options.cascade and options.order are ignored; options.threads
-// is honoured, the answer does not depend on it).
+// is honoured, the answer does not depend on it). k-NN leaves out a
+// candidate whose distance is +inf (it overflowed), as knn_scan does.
 std::vector<ScanHit> naive_knn_scan(const SequenceSet& set, SeqView q, size_t k,
                                     const DistanceParams& params, const ScanOptions& options,
                                     ScanStats* stats);

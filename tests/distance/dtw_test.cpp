@@ -130,6 +130,25 @@ TEST_CASE("abandoning returns +inf or the exact value, never anything else") {
   CHECK(kept > 50);
 }
 
+TEST_CASE("bounds and the DP round alike: on 1-4 frames LB_Kim is the DTW itself, never above it") {
+  // The frame costs of the bounds and of the DP must round the same way
+  // (no FMA contraction in either: CMakeLists.txt), or a bound equal to the
+  // distance by construction exceeds it by an ulp under -march=native.
+  std::mt19937_64 rng(99);
+  std::uniform_int_distribution<uint32_t> len(1, 4);
+  Workspace ws;
+  for (int trial = 0; trial < 4000; ++trial) {
+    const uint32_t dims = trial % 2 ? 8 : 2;
+    const OwnedSeq x = random_walk(rng, len(rng), dims), y = random_walk(rng, len(rng), dims);
+    DistanceParams p;
+    p.band = kBands[trial % 4];
+    const double exact_sq = dtw_squared(x.view(), y.view(), p.band, kInfinity, nullptr, ws);
+    INFO("n=", x.frames, " m=", y.frames, " d=", dims);
+    CHECK(lb_kim_sq(x.view(), y.view()) <= exact_sq);
+    CHECK(lower_bound(x.view(), y.view(), summarize(y.view(), p), p, kInfinity) <= std::sqrt(exact_sq));
+  }
+}
+
 TEST_CASE("lower bounds never exceed the distance, for any pair of lengths") {
   std::mt19937_64 rng(4242);
   std::uniform_int_distribution<uint32_t> len(1, 90);

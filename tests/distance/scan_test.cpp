@@ -106,6 +106,23 @@ TEST_CASE("knn_scan and range_scan equal the naive scans") {
   }
 }
 
+TEST_CASE("a stored clip whose distance overflows to +inf is no k-NN answer of either scan") {
+  std::mt19937_64 rng(5);
+  std::vector<OwnedSeq> store;
+  DistanceParams p;
+  const SequenceSet small = make_set(rng, 2, p, &store);
+  OwnedSeq huge = random_walk(rng, 30, kDims);
+  for (float& v : huge.data) v = 3e19f;  // finite, but its squared frame costs pass float's range
+  SequenceSet set(kDims);
+  for (size_t i = 0; i < small.size(); ++i) REQUIRE(set.checked_add(small.id(i), small.view(i), summarize(small.view(i), p)).ok());
+  REQUIRE(set.checked_add(77, huge.view(), summarize(huge.view(), p)).ok());
+  const OwnedSeq q = random_walk(rng, 25, kDims);
+  ScanOptions o;
+  const auto want = naive_knn_scan(set, q.view(), 3, p, o, nullptr);
+  CHECK(want.size() == 2);
+  check_same(knn_scan(set, q.view(), 3, p, o, nullptr), want);
+}
+
 TEST_CASE("A caller's parallel_for runs the scans' tasks: the same answers in any order, on any threads") {
   std::mt19937_64 rng(77);
   DistanceParams p;
