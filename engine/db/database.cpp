@@ -292,8 +292,7 @@ Status DatabaseImpl::remove_in(storage::WriteTxn& txn, StateRec& state, ClipId i
 }
 
 Status DatabaseImpl::set_tag_in(storage::WriteTxn& txn, ClipId id, const std::string& key, const std::string& value) {
-  auto tag = parse_tag(key + "=" + value);
-  if (!tag.ok() && !value.empty()) return tag.status();
+  if (Status tag = check_tag(key, value); !tag.ok() && !value.empty()) return tag;
   std::string k = encode_u64(id);
   auto bytes = txn.get(t().clips, k);
   if (!bytes.ok()) return bytes.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : bytes.status();

@@ -92,13 +92,15 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
   std::vector<ClipId> stored_queries;
   for (std::size_t i = 0; i < st.seqs.size(); ++i) {
     ClipId id = st.seqs.id(i);
-    auto c = tag_class(st.clips.at(id).tags, keys);
+    const auto clip = st.clips.find(id);
+    if (clip == st.clips.end()) continue;  // an embedding without its clip record (damage): no class, no query
+    auto c = tag_class(clip->second.tags, keys);
     if (c.empty()) continue;
     cls[id] = c;
     ++class_size[c];
     if (!o.across.empty()) {
-      auto a = st.clips.at(id).tags.find(o.across);
-      if (a == st.clips.at(id).tags.end()) continue;  // no condition to cross: not a query
+      auto a = clip->second.tags.find(o.across);
+      if (a == clip->second.tags.end()) continue;  // no condition to cross: not a query
       ++same_condition[{c, a->second}];
     }
     stored_queries.push_back(id);

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <fstream>
 #include <sstream>
+#include <system_error>
 #include <thread>
 
 #include "engine/db/database_impl.h"
@@ -220,7 +221,13 @@ Result<ImportReport> DatabaseImpl::import(std::span<const std::filesystem::path>
       }
     };
     std::vector<std::thread> pool;
-    for (int j = 1; j < jobs; ++j) pool.emplace_back(worker);
+    for (int j = 1; j < jobs; ++j) {
+      try {
+        pool.emplace_back(worker);
+      } catch (const std::system_error&) {
+        break;  // no thread to be had: the workers running share the files
+      }
+    }
     worker();
     for (auto& t : pool) t.join();
     parse_seconds += now() - tp;

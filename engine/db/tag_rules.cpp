@@ -110,6 +110,14 @@ Result<std::pair<std::string, std::string>> parse_tag(std::string_view text) {
   return std::make_pair(std::move(key), std::move(value));
 }
 
+Status check_tag(std::string_view key, std::string_view value) {
+  if (!valid_key(key))
+    return Status::InvalidArgument("tag key '" + std::string(key) + "': must be [A-Za-z0-9_.-]+");
+  if (value.find('\n') != std::string_view::npos || value.find('\r') != std::string_view::npos)
+    return Status::InvalidArgument("tag '" + std::string(key) + "': value contains a newline");
+  return Status::OK();
+}
+
 namespace {
 
 // Splits one CSV record; returns false on an unterminated quote.
@@ -194,8 +202,7 @@ TagMap Manifest::lookup(const std::filesystem::path& file) const {
 Result<TagRulesCompiled> TagRulesCompiled::compile(const TagRules& rules) {
   TagRulesCompiled c;
   for (const auto& [k, v] : rules.fixed) {
-    auto tag = parse_tag(k + "=" + v);
-    if (!tag.ok()) return tag.status();
+    MOCAPDB_RETURN_IF_ERROR(check_tag(k, v));
     c.fixed_[k] = v;
   }
   if (!rules.name_pattern.empty()) {

@@ -34,6 +34,10 @@ class NamePattern {
 // "key=value" -> pair; InvalidArgument naming the text otherwise. Keys are
 // [A-Za-z0-9_.-]+; values any text without newlines.
 Result<std::pair<std::string, std::string>> parse_tag(std::string_view text);
+// A key and a value given apart (an API call, not "key=value" text): the
+// same rules, the key checked whole (a key "a=b" is refused, where
+// parse_tag("a=b=c") would read key a).
+Status check_tag(std::string_view key, std::string_view value);
 
 // CSV manifest: header "file,key1,key2,...", one row per clip; the file
 // column matches a clip's file name or stem. Quoted fields ("a,b", "say ""x""")

@@ -1767,3 +1767,22 @@ TEST_CASE("a plain build that embeds a clip otherwise than stored rebuilds the k
   CHECK_FALSE(after->index_stale);
   CHECK(after->index_version == 0);
 }
+
+TEST_CASE("a tag key given apart from its value is checked whole: 'a=b' is refused, by set_tag and by import") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  const ClipId id = db->clips()->front().id;
+  Status s = db->write([&](WriteBatch& b) { return b.set_tag(id, "a=b", "c"); });
+  CHECK(s.IsInvalidArgument());
+  CHECK(s.message().find("tag key 'a=b'") != std::string::npos);
+  CHECK(db->clip(id)->tags.count("a=b") == 0);
+  CHECK(db->clip(id)->tags.count("a") == 0);
+  ImportOptions io;
+  io.tags.fixed["x=y"] = "z";
+  const std::filesystem::path more[] = {fixture("cmu/asf-amc/lambada.amc")};
+  CHECK(db->import(more, io).status().IsInvalidArgument());
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK(v->ok());
+}
