@@ -29,3 +29,10 @@ mocapdb_test_suite(distance mocapdb_distance)
 mocapdb_test_suite(index    mocapdb_index mocapdb_distance)
 mocapdb_test_suite(db       mocapdb_db)
 mocapdb_test_suite(tools    mocapdb_db)
+
+# The command line itself (argument checks, exit codes, notes) on the fixtures.
+if(TARGET mocapdb_cli)
+  add_test(NAME cli COMMAND bash ${CMAKE_CURRENT_SOURCE_DIR}/cli/cli_test.sh $<TARGET_FILE:mocapdb_cli>
+                            ${CMAKE_CURRENT_SOURCE_DIR}/fixtures)
+  set_tests_properties(cli PROPERTIES TIMEOUT 600)
+endif()

@@ -52,6 +52,9 @@ std::string distance_label(const DatabaseStats& stats);
 // wrap-around); a finite number >= 0.
 CLI::Validator whole_number(unsigned long long least);
 CLI::Validator non_negative_number();
+// A finite number in [low, high] (or [low, high) when high_open).
+CLI::Validator number_in(double low, double high, bool high_open = false);
+CLI::Validator finite_number();
 
 // "key=value" arguments (CommandError otherwise), in order, repeats kept.
 std::vector<std::pair<std::string, std::string>> parse_tag_list(const std::vector<std::string>& tags);

@@ -30,10 +30,37 @@ CLI::Validator whole_number(unsigned long long least) {
   return CLI::Validator(
       [least](std::string& text) {
         const bool digits = !text.empty() && text.size() <= 19 && text.find_first_not_of("0123456789") == std::string::npos;
-        if (digits && std::stoull(text) >= least) return std::string();
+        if (digits && std::stoull(text) >= least) {
+          // CLI11 converts with base 0: "010" would be octal 8 (rm 010 removed clip 8).
+          text = std::to_string(std::stoull(text));
+          return std::string();
+        }
         return "a whole number of at least " + std::to_string(least) + " expected, got " + text;
       },
       "N");
+}
+
+CLI::Validator number_in(double low, double high, bool high_open) {
+  return CLI::Validator(
+      [=](std::string& text) {
+        double x = 0;
+        if (CLI::detail::lexical_cast(text, x) && std::isfinite(x) && x >= low && (high_open ? x < high : x <= high))
+          return std::string();
+        char buf[96];
+        std::snprintf(buf, sizeof buf, "a number in [%g, %g%s expected, got ", low, high, high_open ? ")" : "]");
+        return buf + text;
+      },
+      "X");
+}
+
+CLI::Validator finite_number() {
+  return CLI::Validator(
+      [](std::string& text) {
+        double x = 0;
+        if (CLI::detail::lexical_cast(text, x) && std::isfinite(x)) return std::string();
+        return "a finite number expected, got " + text;
+      },
+      "X");
 }
 
 CLI::Validator non_negative_number() {
@@ -90,7 +117,9 @@ std::vector<std::pair<std::string, std::string>> parse_tag_list(const std::vecto
 
 std::map<std::string, std::string> parse_tags(const std::vector<std::string>& tags) {
   std::map<std::string, std::string> out;
-  for (auto& [k, v] : parse_tag_list(tags)) out[k] = v;
+  for (auto& [k, v] : parse_tag_list(tags))
+    if (!out.emplace(k, v).second)  // a clip has one value per key: two would match nothing, or be dropped
+      throw CommandError{"tag key '" + k + "' given twice ('" + out[k] + "' and '" + v + "'): one value per key", 2};
   return out;
 }
 

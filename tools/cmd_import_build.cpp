@@ -66,13 +66,32 @@ struct BuildArgs {
   std::string db;
   BuildOptions opts;
   bool json_out = false;
+  std::vector<std::string> model_options, index_options;  // given on the command line
 };
+
+std::string joined(const std::vector<std::string>& names) {
+  std::string out;
+  for (const auto& n : names) out += (out.empty() ? "" : ", ") + n;
+  return out;
+}
+
+// What a build kept although options for a new model or index were given
+// (stderr: --json's stdout stays one object).
+void note_kept(const BuildArgs& a, const BuildReport& r) {
+  if (!r.training_frames && !a.model_options.empty())
+    std::fprintf(stderr, "note: %s apply to a new model (add --retrain); the kept model v%u is unchanged\n",
+                 joined(a.model_options).c_str(), r.model_version);
+  if (!r.index_version && !a.opts.skip_index && !a.index_options.empty())
+    std::fprintf(stderr, "note: %s apply to a new index (add --reindex); the kept index is unchanged\n",
+                 joined(a.index_options).c_str());
+}
 
 void cmd_build(const BuildArgs& a) {
   Options o;
   o.create_if_missing = false;
   auto db = open_or_fail(a.db, o);
   auto r = take(db->build(a.opts), "build");
+  note_kept(a, r);
   if (a.json_out) {
     std::cout << json{{"model_version", r.model_version}, {"index_version", r.index_version},
                       {"training_frames", r.training_frames}, {"clips_embedded", r.clips_embedded},
@@ -109,6 +128,7 @@ void cmd_build(const BuildArgs& a) {
     std::printf("distance: DTW + %g x %.4g x ERP (band %g)\n", a.opts.erp_weight, r.erp_scale, a.opts.band);
 }
 
+
 }  // namespace
 
 void add_import_command(CLI::App& app) {
@@ -123,7 +143,7 @@ void add_import_command(CLI::App& app) {
   c->add_option("--asf", a->asf, "ASF skeleton for every .amc (default: longest-prefix .asf beside it)");
   c->add_option("--mapping", a->mapping, "JSON joint mapping canonical -> source name");
   c->add_flag("--strict", a->strict, "abort on the first bad file, database unchanged");
-  c->add_option("-j,--jobs", a->jobs, "parsing threads (default: all cores)");
+  c->add_option("-j,--jobs", a->jobs, "parsing threads (default: all cores)")->check(CLI::Range(0, 256));
   c->add_flag("--json", a->json_out, "summary as JSON");
   c->callback([a] { cmd_import(*a); });
 }
@@ -134,25 +154,27 @@ void add_build_command(CLI::App& app) {
   auto* c = app.add_subcommand("build", "Train the embedding, embed all clips, build the reference index");
   c->add_option("db", a->db)->required();
   c->add_flag("--retrain", o.retrain, "new model version even if one exists");
-  c->add_flag("--reindex", o.reindex, "re-select references even if an index exists");
-  c->add_flag("--index-only", o.index_only, "keep the model; (re)build the index");
-  c->add_flag("--no-index", o.skip_index, "train and embed only");
-  c->add_option("--method", o.method, "isomap | pca | raw")->capture_default_str();
-  c->add_option("--sample-frames", o.sample_frames, "Isomap training frames n")->capture_default_str();
-  c->add_option("--neighbors", o.neighbors, "Isomap k")->capture_default_str();
-  c->add_option("--dims", o.dims, "embedding dimension d")->capture_default_str();
-  c->add_option("--fps", o.fps, "feature frame rate")->capture_default_str();
-  c->add_option("--position-weight", o.position_weight)->capture_default_str();
-  c->add_option("--angle-weight", o.angle_weight)->capture_default_str();
-  c->add_option("--velocity-weight", o.velocity_weight)->capture_default_str();
+  auto* reindex = c->add_flag("--reindex", o.reindex, "re-select references even if an index exists");
+  auto* index_only = c->add_flag("--index-only", o.index_only, "keep the model; (re)build the index");
+  auto* no_index = c->add_flag("--no-index", o.skip_index, "train and embed only");
+  c->add_option("--method", o.method, "isomap | pca | raw")->check(CLI::IsMember({"isomap", "pca", "raw"}))->capture_default_str();
+  c->add_option("--sample-frames", o.sample_frames, "Isomap training frames n")->check(whole_number(2))->capture_default_str();
+  c->add_option("--neighbors", o.neighbors, "Isomap k")->check(CLI::Range(1, 100000))->capture_default_str();
+  c->add_option("--dims", o.dims, "embedding dimension d")->check(CLI::Range(1, 1024))->capture_default_str();
+  c->add_option("--fps", o.fps, "feature frame rate")->check(number_in(0.001, 1000))->capture_default_str();
+  c->add_option("--position-weight", o.position_weight)->check(non_negative_number())->capture_default_str();
+  c->add_option("--angle-weight", o.angle_weight)->check(non_negative_number())->capture_default_str();
+  c->add_option("--velocity-weight", o.velocity_weight)->check(non_negative_number())->capture_default_str();
   c->add_option("--idle-trim", o.idle_trim,
                 "skip leading/trailing frames below this fraction of the clip's motion energy (0 = off)")
+      ->check(number_in(0, 1))
       ->capture_default_str();
   c->add_option("--speed-normalize", o.speed_normalize,
                 "divide each clip's pose velocities by their median norm (true | false)")
       ->capture_default_str();
   c->add_option("--yaw-smoothing", o.yaw_smoothing,
                 "blend the root's yaw rate with its mean over +- this many seconds (0 = off)")
+      ->check(number_in(0, 60))
       ->capture_default_str();
   c->add_option("--discriminant-tag", o.discriminant_tag,
                 "tag key(s) whose values train the supervised part of the embedding, e.g. content or dataset,content "
@@ -166,25 +188,40 @@ void add_build_command(CLI::App& app) {
                 "added to the within-class scatter, as a fraction of its mean variance")
       ->capture_default_str();
   c->add_option("--seed", o.seed)->capture_default_str();
-  c->add_option("--distance", o.distance, "dtw | erp | twed | euclidean")->capture_default_str();
-  c->add_option("--band", o.band, "DTW Sakoe-Chiba band (fraction of length)")->capture_default_str();
+  c->add_option("--distance", o.distance, "dtw | erp | twed | euclidean")
+      ->check(CLI::IsMember({"dtw", "erp", "twed", "euclidean"}))
+      ->capture_default_str();
+  c->add_option("--band", o.band, "DTW Sakoe-Chiba band (fraction of length)")->check(number_in(0, 1))->capture_default_str();
   c->add_option("--erp-weight", o.erp_weight,
                 "DTW + this x scale x ERP in the same band (0 = plain DTW; the scale is measured with each index)")
+      ->check(number_in(0, 1e6))
       ->capture_default_str();
-  c->add_option("--references", o.references, "index references M")->capture_default_str();
-  c->add_option("--per-clip-refs", o.per_clip_refs, "references per clip m_s")->capture_default_str();
-  c->add_option("--omega", o.omega, "FAR/NEAR margin (<0: default)")->capture_default_str();
-  c->add_option("--recall-target", o.recall_target, "DTW slack calibration target")->capture_default_str();
+  c->add_option("--references", o.references, "index references M")->check(CLI::Range(1, 4096))->capture_default_str();
+  c->add_option("--per-clip-refs", o.per_clip_refs, "references per clip m_s")->check(CLI::Range(1, 4096))->capture_default_str();
+  c->add_option("--omega", o.omega, "FAR/NEAR margin (<0: default)")->check(finite_number())->capture_default_str();
+  c->add_option("--recall-target", o.recall_target, "DTW slack calibration target")->check(number_in(1e-9, 1))->capture_default_str();
   c->add_option("--hub-neighbors", o.hub_neighbors,
                 "neighbours of each clip's hub radius, one index k-NN per clip (0 = no hub reduction; 10 turns it on)")
       ->capture_default_str();
   auto* hub_weight =
       c->add_option("--hub-weight", o.hub_weight, "the queries' default hub reduction weight (with --hub-neighbors > 0)")
+          ->check(number_in(0, 1, true))
           ->capture_default_str();
+  no_index->excludes(index_only)->excludes(reindex);
   c->add_flag("--json", a->json_out);
-  c->callback([a, hub_weight] {
+  c->callback([a, c, hub_weight] {
     if (hub_weight->count() > 0 && a->opts.hub_neighbors == 0)
       throw CommandError{"--hub-weight needs --hub-neighbors > 0 (the radii it weights; hub reduction is off by default)", 2};
+    auto given = [c](std::initializer_list<const char*> names) {
+      std::vector<std::string> out;
+      for (const char* n : names)
+        if (c->get_option(n)->count() > 0) out.emplace_back(n);
+      return out;
+    };
+    a->model_options = given({"--method", "--sample-frames", "--neighbors", "--dims", "--fps", "--position-weight",
+                              "--angle-weight", "--velocity-weight", "--idle-trim", "--speed-normalize",
+                              "--yaw-smoothing"});
+    a->index_options = given({"--references", "--per-clip-refs", "--omega", "--recall-target", "--hub-neighbors", "--hub-weight"});
     cmd_build(*a);
   });
 }

@@ -267,15 +267,21 @@ void cmd_eval(EvalArgs& a) {
 }
 
 void add_query_params(CLI::App* c, QueryParams& p) {
-  c->add_option("--distance", p.distance, "dtw | erp | twed | euclidean (default: the database's)");
-  c->add_option("--band", p.band, "DTW band fraction (default: the database's)");
+  c->add_option("--distance", p.distance, "dtw | erp | twed | euclidean (default: the database's)")
+      ->check(CLI::IsMember({"dtw", "erp", "twed", "euclidean"}));
+  c->add_option("--band", p.band, "DTW band fraction (default: the database's)")->check(number_in(0, 1));
   c->add_option("--erp-weight", p.erp_weight,
-                "weight of DTW's ERP term (0 = plain DTW; default: the database's; another than the index's scans)");
-  c->add_option("--mode", p.mode, "auto | exact | naive | one_way | dri")->capture_default_str();
-  c->add_option("--slack", p.slack, "DTW reference-bound slack in [0, 1), relative (default: calibrated)");
+                "weight of DTW's ERP term (0 = plain DTW; default: the database's; another than the index's scans)")
+      ->check(number_in(0, 1e6));
+  c->add_option("--mode", p.mode, "auto | exact | naive | one_way | dri")
+      ->check(CLI::IsMember({"auto", "exact", "naive", "one_way", "dri"}))
+      ->capture_default_str();
+  c->add_option("--slack", p.slack, "DTW reference-bound slack in [0, 1), relative (default: calibrated)")
+      ->check(number_in(0, 1, true));
   c->add_option("--hub-weight", p.hub_weight,
                 "k-NN hub reduction: rank by distance - w * the clip's neighbourhood radius (0 = plain distance; "
-                "default: the index's)");
+                "default: the index's)")
+      ->check(number_in(0, 1, true));
   c->add_option("--threads", p.threads,
                  "cores per query (0 = the database's setting: all cores; answers are the same for any value)")
       ->check(CLI::Range(0, 256))

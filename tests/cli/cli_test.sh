@@ -1,0 +1,62 @@
+#!/usr/bin/env bash
+# The mocapdb command line on the CMU fixtures: what tools/ decides itself
+# (argument checks, exit codes, notes), which the engine's suites cannot see.
+# Usage: cli_test.sh MOCAPDB_BINARY FIXTURES_DIR
+set -u
+bin=$1
+fixtures=$2
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+db=$work/t.mocapdb
+failed=0
+
+fail() { echo "FAIL: $*"; failed=1; }
+# expect CODE CMD...: the command exits CODE (stdout/stderr kept in $work/out, $work/err)
+expect() {
+  local want=$1; shift
+  "$@" >"$work/out" 2>"$work/err"
+  local got=$?
+  [ "$got" = "$want" ] || fail "exit $got, expected $want: $* ($(head -c 300 "$work/err"))"
+}
+
+expect 0 "$bin" import "$db" "$fixtures/cmu/bvh" --tag kind=cmu
+expect 0 "$bin" build "$db"
+n=$("$bin" ls "$db" --json | grep -c '"id":')
+[ "$n" -ge 3 ] || fail "expected at least 3 clips, got $n"
+
+# A leading zero is decimal: "03" is clip 3, never octal (rm 010 once removed clip 8).
+expect 0 "$bin" show "$db" 03 --json
+grep -q '^{"id":3,' "$work/out" || fail "show 03 did not show clip 3: $(head -c 200 "$work/out")"
+expect 0 "$bin" query "$db" --id 0003 --k 02 --json
+grep -q '^{"query":{"id":3},' "$work/out" || fail "query --id 0003: $(head -c 200 "$work/out")"
+[ "$(grep -o '"decided_by"' "$work/out" | wc -l)" = 2 ] || fail "query --k 02: not 2 hits: $(head -c 300 "$work/out")"
+
+# A key given twice is a usage error, not the last value silently.
+expect 2 "$bin" query "$db" --id 1 --k 2 --tag kind=a --tag kind=b
+grep -q "given twice" "$work/err" || fail "repeated --tag: $(cat "$work/err")"
+
+# Values out of range are usage errors (exit 2), before any work.
+expect 2 "$bin" build "$db" --band 2
+expect 2 "$bin" build "$db" --dims 0
+expect 2 "$bin" build "$db" --method tsne
+expect 2 "$bin" build "$db" --sample-frames -1
+expect 2 "$bin" build "$db" --no-index --index-only
+expect 2 "$bin" query "$db" --id 1 --k 2 --slack 5
+expect 2 "$bin" query "$db" --id 1 --k 2 --mode fast
+expect 2 "$bin" query "$db" --id 1 --k 2 --hub-weight 1
+expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" -j 100000
+
+# Options of a new model or index, given to a build that keeps both: a note names them.
+expect 0 "$bin" build "$db" --dims 4 --references 2
+grep -q "note: --dims apply to a new model (add --retrain)" "$work/err" || fail "no model note: $(cat "$work/err")"
+grep -q "note: --references apply to a new index (add --reindex)" "$work/err" || fail "no index note: $(cat "$work/err")"
+expect 0 "$bin" build "$db" --retrain --dims 4 --json
+grep -q "note:" "$work/err" && fail "a note although the model was retrained: $(cat "$work/err")"
+[ "$(grep -c '^{.*}$' "$work/out")" = 1 ] || fail "build --json is not one JSON object: $(head -c 300 "$work/out")"
+
+# Nothing of the above changed the clips.
+expect 0 "$bin" verify "$db"
+[ "$("$bin" ls "$db" --json | wc -l)" = "$n" ] || fail "clip count changed"
+
+[ "$failed" = 0 ] && echo "cli: all checks passed"
+exit "$failed"
