@@ -213,25 +213,39 @@ Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, co
     info.imported_unix = static_cast<std::int64_t>(std::time(nullptr));
   }
   std::string key = encode_u64(info.id);
-  MOCAPDB_RETURN_IF_ERROR(txn.put(t().clips, key, encode_clip(info, p.format), storage::PutFlags::kNoOverwrite));
-  MOCAPDB_RETURN_IF_ERROR(txn.put(t().checksums, sum, key));
-  MOCAPDB_RETURN_IF_ERROR(txn.put(t().motion, key, encode_motion(p.motion)));
-  MOCAPDB_RETURN_IF_ERROR(txn.put(t().features, key, encode_features(p.features)));
-  for (const auto& [k, v] : info.tags) MOCAPDB_RETURN_IF_ERROR(txn.put(t().tags, tag_key(k, v), key));
+  // Features and embedding first (nothing written yet when they fail): a
+  // model trained since the clip was prepared (another thread's build, at
+  // another frame rate) gets features recomputed at its rate, as build does.
+  std::shared_ptr<const EmbeddingModel> mdl;
+  const FramesRec* features = &p.features;
+  FramesRec recomputed;
+  Embedded e;
   if (state.model_version != 0) {
     auto m = model(txn, state.model_version);
     if (!m.ok()) return m.status();
-    Embedded e;
+    mdl = *m;
     if (p.embedded && p.embedded_with == state.model_version) {
       e = *p.embedded;
     } else {
-      if (p.features.fps != (*m)->spec().features.fps)
-        return Status::FailedPrecondition(p.path.string() + ": features at " + std::to_string(p.features.fps) +
-                                          " fps, the model wants " + std::to_string((*m)->spec().features.fps));
-      auto got = (*m)->embed(p.features.values.data(), p.features.frames);
+      if (p.features.fps != mdl->spec().features.fps) {
+        features::FeatureOptions fo;  // as build recomputes a stored clip's (the model's weights act later)
+        fo.fps = mdl->spec().features.fps;
+        auto f = features_from_motion(info, p.motion, fo, p.features.fps);
+        if (!f.ok()) return f.status().WithContext(p.path.string());
+        recomputed = std::move(f).value();
+        features = &recomputed;
+      }
+      auto got = mdl->embed(features->values.data(), features->frames);
       if (!got.ok()) return got.status().WithContext(p.path.string());
       e = std::move(got).value();
     }
+  }
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t().clips, key, encode_clip(info, p.format), storage::PutFlags::kNoOverwrite));
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t().checksums, sum, key));
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t().motion, key, encode_motion(p.motion)));
+  MOCAPDB_RETURN_IF_ERROR(txn.put(t().features, key, encode_features(*features)));
+  for (const auto& [k, v] : info.tags) MOCAPDB_RETURN_IF_ERROR(txn.put(t().tags, tag_key(k, v), key));
+  if (state.model_version != 0) {
     FramesRec rec;
     rec.frames = e.frames;
     rec.dims = e.dims;

@@ -248,6 +248,11 @@ Result<ImportReport> DatabaseImpl::import(std::span<const std::filesystem::path>
       return Status::InvalidArgument(report.failures.front().error + " (strict: nothing imported)");
     }
     Status s = import_batch(good, report, options.strict);
+    if (!s.ok() && !report.inserted.empty())  // earlier batches were committed (ImportOptions::batch)
+      return s.WithContext("import stopped after the " + std::to_string(report.inserted.size()) +
+                           " clips of its earlier batches were committed (ids " +
+                           std::to_string(report.inserted.front()) + "-" + std::to_string(report.inserted.back()) +
+                           "; they stay)");
     if (!s.ok()) return s;
   }
   report.seconds_parse = parse_seconds;

@@ -1786,3 +1786,34 @@ TEST_CASE("a tag key given apart from its value is checked whole: 'a=b' is refus
   REQUIRE(v.ok());
   CHECK(v->ok());
 }
+
+TEST_CASE("a model trained at another frame rate during an import: the later batches' features are recomputed at its rate") {
+  TempDir dir;
+  const auto file = dir / "db.mocapdb";
+  auto db = open_db(file);
+  const std::filesystem::path first[] = {fixture("cmu/bvh/131_01.bvh"), fixture("cmu/bvh/131_02.bvh"),
+                                         fixture("cmu/asf-amc/lambada.amc")};
+  REQUIRE(db->import(first, ImportOptions{}).ok());
+  REQUIRE(db->build(small_build()).ok());  // a model at 10 fps
+  ImportOptions io;
+  io.batch = 1;
+  const std::filesystem::path more[] = {fixture("cmu/bvh/131_03.bvh"), fixture("cmu/asf-amc/zombie.amc")};
+  bool retrained = false;
+  auto r = db->import(more, io, [&](const ImportProgress& p) {
+    if (p.done == 2 && !retrained) {  // the second batch is parsed and embedded under the old model
+      BuildOptions b = small_build();
+      b.retrain = true;
+      b.fps = 20;
+      REQUIRE(db->build(b).ok());
+      retrained = true;
+    }
+  });
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  CHECK(retrained);
+  REQUIRE(r->inserted.size() == 2);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK(v->ok());
+  db.reset();
+  CHECK(stored_features(file, r->inserted[1]).fps == 20);
+}
