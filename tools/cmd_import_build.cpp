@@ -22,9 +22,11 @@ void cmd_import(const ImportArgs& a) {
   if (files.empty()) throw CommandError{"no .bvh or .amc files in the given inputs"};
   Options o;
   o.create_if_missing = true;
-  auto db = open_or_fail(a.db, o);
   ImportOptions opts;
   opts.tags.fixed = parse_tags(a.tags);
+  for (const auto& [k, v] : opts.tags.fixed)
+    if (v.empty()) throw CommandError{"--tag " + k + "=: an empty value (on a clip, tag " + k + "= removes the tag)", 2};
+  auto db = open_or_fail(a.db, o);
   if (!a.name_pattern.empty()) opts.tags.name_pattern = preset_pattern(a.name_pattern);
   if (!a.manifest.empty()) opts.tags.manifest = a.manifest;
   if (!a.asf.empty()) opts.asf = a.asf;

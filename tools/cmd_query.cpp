@@ -94,9 +94,11 @@ void cmd_query(QueryArgs& a) {
   Options o;
   o.read_only = true;
   o.create_if_missing = false;
-  auto db = open_or_fail(a.db, o);
+  if (a.exact && a.params.mode != "auto" && a.params.mode != "exact")
+    throw CommandError{"--exact and --mode " + a.params.mode + " contradict each other", 2};
   a.params.tag_filter = parse_tags(a.tags);
   a.params.tag_exclude = parse_tag_list(a.not_tags);
+  auto db = open_or_fail(a.db, o);
   a.params.include_self = a.include_self;
   if (a.exact) a.params.mode = "exact";
   int failures = 0;
@@ -161,6 +163,8 @@ void cmd_eval(EvalArgs& a) {
   Options o;
   o.read_only = true;
   o.create_if_missing = false;
+  if (a.exact && a.opts.params.mode != "auto" && a.opts.params.mode != "exact")
+    throw CommandError{"--exact and --mode " + a.opts.params.mode + " contradict each other", 2};
   auto db = open_or_fail(a.db, o);
   if (a.exact) a.opts.params.mode = "exact";
   if (!a.queries_from.empty()) {  // one path per line ('#' comments), after --queries
@@ -335,7 +339,10 @@ void add_query_commands(CLI::App& app) {
   ev->add_option("--across", e->opts.across,
                  "rank each query only against clips whose value of this tag differs from its own (e.g. style)");
   ev->add_option("--k", e->opts.k)->check(whole_number(1))->capture_default_str();
-  ev->add_option("--range", e->opts.range, "also evaluate range queries of this radius")->check(non_negative_number());
+  ev->add_option("--range", e->opts.range, "also evaluate range queries of this radius")
+      ->check(number_in(0, 1e300).description("") & CLI::Validator(
+                  [](std::string& text) { return std::stod(text) > 0 ? std::string() : "a radius above 0 expected, got " + text; },
+                  "X"));
   ev->add_option("--sample", e->opts.sample, "evaluate a seeded sample of N queries (0 = all)")->check(whole_number(0));
   ev->add_option("--seed", e->opts.seed)->capture_default_str();
   ev->add_option("--queries", e->query_inputs,

@@ -45,6 +45,10 @@ expect 2 "$bin" query "$db" --id 1 --k 2 --slack 5
 expect 2 "$bin" query "$db" --id 1 --k 2 --mode fast
 expect 2 "$bin" query "$db" --id 1 --k 2 --hub-weight 1
 expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" -j 100000
+expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" --tag kind=
+expect 2 "$bin" query "$db" --id 1 --k 2 --exact --mode dri
+expect 2 "$bin" eval "$db" --tag kind --range 0
+expect 0 "$bin" eval "$db" --tag kind --range 100 --json
 
 # Options of a new model or index, given to a build that keeps both: a note names them.
 expect 0 "$bin" build "$db" --dims 4 --references 2
