@@ -3,6 +3,8 @@
 #include <charconv>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
+#include <cstring>
 
 namespace mocapdb::io {
 
@@ -12,7 +14,18 @@ NumberError parse_double_prefix(const char** p, const char* end, double* out) {
   if (s != end && *s == '+' && s + 1 != end && s[1] != '-') ++s;
   double v = 0;
   auto [next, ec] = std::from_chars(s, end, v, std::chars_format::general);
-  if (ec == std::errc::result_out_of_range) return NumberError::kNotFinite;
+  if (ec == std::errc::result_out_of_range) {
+    // Too small for a double (1e-400) reads as 0, as strtod reads it; too
+    // large is not finite. from_chars tells neither apart: strtod does.
+    char text[64];
+    const std::size_t n = static_cast<std::size_t>(next - s);
+    if (n >= sizeof text) return NumberError::kNotFinite;
+    std::memcpy(text, s, n);
+    text[n] = '\0';
+    if (!(std::fabs(std::strtod(text, nullptr)) < 1.0)) return NumberError::kNotFinite;
+    v = 0;
+    ec = std::errc();
+  }
   if (ec != std::errc() || (next != end && !is_space(*next))) return NumberError::kNotANumber;
   if (!std::isfinite(v)) return NumberError::kNotFinite;
   *out = v;

@@ -243,6 +243,10 @@ TEST_CASE("bvh: number syntax accepted in frame rows") {
         "mem.bvh:10: not a number: '3x' in frame 1");
   CHECK(error_of(std::string(kHierarchy) + "MOTION\nFrames: 1\nFrame Time: 0.01\n1 2 1e999\n") ==
         "mem.bvh:10: non-finite value '1e999' in frame 1");
+  // Too small for a double: 0, as strtod reads it (not "non-finite").
+  Result<Motion> tiny = parse_bvh(std::string(kHierarchy) + "MOTION\nFrames: 1\nFrame Time: 0.01\n1e-400 2 -3e-999\n", "tiny.bvh");
+  REQUIRE_MESSAGE(tiny.ok(), tiny.status().ToString());
+  CHECK(tiny->values == std::vector<double>{0, 2, 0});
   CHECK(error_of(std::string(kHierarchy) + "MOTION\nFrames: 1\nFrame Time: 0.01\n1 2 +-3\n") ==
         "mem.bvh:10: not a number: '+-3' in frame 1");
   // Finite but beyond any capture (1e308 used to be stored, its positions
