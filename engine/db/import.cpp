@@ -2,8 +2,6 @@
 // any transaction, then batched write transactions.
 #include <atomic>
 #include <chrono>
-#include <fstream>
-#include <sstream>
 #include <system_error>
 #include <thread>
 
@@ -11,6 +9,7 @@
 #include "engine/features/features.h"
 #include "engine/io/asf_amc_reader.h"
 #include "engine/io/bvh_reader.h"
+#include "engine/io/file_text.h"
 #include "engine/io/motion_reader.h"
 #include "engine/skeleton/joint_mapping.h"
 
@@ -18,15 +17,6 @@ namespace mocapdb::db {
 namespace {
 
 double now() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
-
-Result<std::string> read_bytes(const std::filesystem::path& file) {
-  std::ifstream in(file, std::ios::binary);
-  if (!in) return Status::IOError(file.string() + ": cannot open");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  if (in.bad()) return Status::IOError(file.string() + ": read failed");
-  return ss.str();
-}
 
 std::string lower_ext(const std::filesystem::path& p) {
   std::string e = p.extension().string();
@@ -105,21 +95,31 @@ Result<PreparedClip> finish_prepare(PreparedClip p, std::uint64_t hash, const st
 Result<PreparedClip> prepare_clip(const std::filesystem::path& file, const PrepareContext& ctx) {
   PreparedClip p;
   p.path = file;
-  auto bytes = read_bytes(file);
+  const std::string ext = lower_ext(file);
+  if (ext != ".bvh" && ext != ".amc") {  // its refusal: an .asf skeleton, an unknown type
+    auto motion = io::read_motion_file(file, ctx.asf);
+    if (!motion.ok()) return motion.status();
+  }
+  // Read once (a regular file only: a FIFO could be read forever): the
+  // bytes hashed are the bytes parsed, even if the file changes meanwhile.
+  auto bytes = io::read_file_text(file);
   if (!bytes.ok()) return bytes.status();
   p.bytes = bytes->size();
   std::uint64_t hash = content_hash(*bytes);
-  auto motion = io::read_motion_file(file, ctx.asf);
-  if (!motion.ok()) return motion.status();
-  p.motion = std::move(motion).value();
-  if (lower_ext(file) == ".amc") {
+  Result<io::Motion> motion = Status::Aborted("not read");
+  if (ext == ".bvh") {
+    motion = io::parse_bvh(*bytes, file.string());
+  } else {
     // The skeleton is part of the clip's identity: hash the ASF too.
     auto asf = ctx.asf ? Result<std::filesystem::path>(*ctx.asf) : io::find_asf_for_amc(file);
-    if (asf.ok()) {
-      auto asf_bytes = read_bytes(*asf);
-      if (asf_bytes.ok()) hash = content_hash(*asf_bytes, hash);
-    }
+    if (!asf.ok()) return asf.status();
+    auto asf_bytes = io::read_file_text(*asf);
+    if (!asf_bytes.ok()) return asf_bytes.status();
+    hash = content_hash(*asf_bytes, hash);
+    motion = io::parse_asf_amc(*asf_bytes, *bytes, asf->string(), file.string());
   }
+  if (!motion.ok()) return motion.status();
+  p.motion = std::move(motion).value();
   return finish_prepare(std::move(p), hash, file.stem().string(), file.string(), ctx);
 }
 

@@ -2,6 +2,8 @@
 // verify, export, remove, strict imports and bad input.
 #include <doctest/doctest.h>
 
+#include <sys/stat.h>
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
@@ -1816,4 +1818,18 @@ TEST_CASE("a model trained at another frame rate during an import: the later bat
   CHECK(v->ok());
   db.reset();
   CHECK(stored_features(file, r->inserted[1]).fps == 20);
+}
+
+TEST_CASE("import reads each file once, and never a FIFO named .bvh (it could be read forever)") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  const auto pipe = dir / "pipe.bvh";
+  REQUIRE(::mkfifo(pipe.c_str(), 0600) == 0);
+  const std::filesystem::path files[] = {pipe, fixture("cmu/bvh/131_01.bvh")};
+  auto r = db->import(files, ImportOptions{});
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  CHECK(r->inserted.size() == 1);
+  REQUIRE(r->failures.size() == 1);
+  CHECK(r->failures[0].file == pipe.string());
+  CHECK(r->failures[0].error.find("not a regular file") != std::string::npos);
 }
