@@ -224,20 +224,19 @@ std::string meta_problem(int fd, Status& read_error, bool& changed) {
     return which_page(1 - i) + ": its free list names pages freed after the newest id " + std::to_string(m[i].txnid) +
            " (its own id is damaged: LMDB would open the older snapshot)";
   // A file's last page never moves back (a commit allocates past the one
-  // before; a failed meta write leaves the older page its own): the older
-  // page's beyond the newer's means one field of the newer is damaged. Its
-  // last page, when its free list names pages freed under its own id (a
-  // commit that changed a page freed its old copy: the snapshot is that
-  // commit's); else its id (an id T-1 raised to T+1 still pairs with T).
-  if (!fresh && m[1 - i].last_pg > m[i].last_pg) {
-    const std::string where = "its last page " + std::to_string(m[i].last_pg) + " lies before " + which_page(1 - i) +
-                              "'s " + std::to_string(m[1 - i].last_pg);
-    if (newest_key == m[i].txnid)
-      return which_page(i) + ": " + where + " (the last page is damaged: LMDB would allocate over live pages)";
-    return which_page(i) + ": transaction id " + std::to_string(m[i].txnid) + " but " + where +
-           " and its free list ends at " + std::to_string(newest_key) +
+  // before; a failed meta write leaves the older page its own). The older
+  // page's beyond the newer's, and the newer's free list naming nothing
+  // freed under its id (a commit that changed a page freed its old copy,
+  // listed under its id): the newer holds the commit before under a raised
+  // id (T-1 raised to T+1 still pairs with T). With its own commit's free
+  // list the newer is the last commit, and one of the two last pages is
+  // damaged: the older's (never read) or the newer's (a write refuses pages
+  // in use past it), left to those checks.
+  if (!fresh && m[1 - i].last_pg > m[i].last_pg && newest_key != m[i].txnid)
+    return which_page(i) + ": transaction id " + std::to_string(m[i].txnid) + " but its last page " +
+           std::to_string(m[i].last_pg) + " lies before " + which_page(1 - i) + "'s " +
+           std::to_string(m[1 - i].last_pg) + " and its free list ends at " + std::to_string(newest_key) +
            " (its id is damaged: LMDB would open the older snapshot)";
-  }
   return {};
 }
 
@@ -522,24 +521,11 @@ Result<MetaRestore> restore(const std::filesystem::path& source, const std::file
   // Ids a pair (each of its page's parity, one apart): the newer first, the
   // last commit, unless the older's last page lies beyond the newer's and the
   // newer's free list names nothing freed under its id (a raised id, as
-  // check_meta_pages tells it from a lowered last page): then the older.
+  // check_meta_pages finds it): then the older.
   // Else one is damaged: each page's id is its free list's last key where it
   // has one, the later first, then in the order of `better`.
   const std::uint64_t t0 = page[0].meta.txnid, t1 = page[1].meta.txnid;
   const bool pair = read1 && t0 % 2 == 0 && t1 % 2 == 1 && (t0 > t1 ? t0 - t1 : t1 - t0) == 1;
-  if (pair) {
-    // The newer's last page before the older's while its free list names its
-    // own commit: the last page is the damage (check_meta_pages); it is set
-    // to the file's, at least the older's, as mend() sets one below the roots.
-    Found& newer = page[t1 > t0 ? 1 : 0];
-    const Found& other = page[t1 > t0 ? 0 : 1];
-    if (other.meta.last_pg > newer.meta.last_pg && newer.free_key != 0 && newer.free_key == newer.meta.txnid) {
-      const std::uint64_t last = std::max(size / psize - 1, other.meta.last_pg);
-      std::memcpy(newer.bytes + kPageHeader + 120, &last, sizeof last);
-      newer.meta = parse_meta(newer.bytes);
-      newer.mended = true;
-    }
-  }
   if (!pair)
     for (Found* c : candidates)
       if (c->free_key != 0 && c->free_key != c->meta.txnid) take_free_key(*c);

@@ -849,8 +849,11 @@ TEST_CASE("meta pages are checked before LMDB opens the file: page size, roots, 
   // The older id raised by two (T-1 to T+1, one bit when its bit 1 is clear): a pair again, LMDB
   // would open the older snapshot; its last page lies before the true newest's.
   refused(open_with(older + 144, at<std::uint64_t>(image, newest + 144) + 1, 8), "its id is damaged");
-  // The newer's last page lowered below the older's: the same disorder, its own commit's free list.
-  refused(open_with(newest + 136, at<std::uint64_t>(image, older + 136) - 1, 8), "the last page is damaged");
+  // The same disorder with the newer's free list naming its own commit: the newer is the last
+  // commit, one last page damaged. The older's raised (never read): the file opens, writes go on.
+  CHECK(open_with(older + 136, at<std::uint64_t>(image, newest + 136) + 5, 8).ok());
+  std::filesystem::remove(damaged.string() + "-lock");
+  CHECK(write_everything(damaged).ok());
   // Pages cut off the end: refused at open when a tree reaches past the end (a root, a page, a
   // run), else (only free pages cut) read whole; never a read past the file.
   for (std::size_t cut : {1, 3, 8, 20}) {
@@ -1109,13 +1112,6 @@ TEST_CASE("restore_meta_pages: a copy opening the last commit when it can, else 
   }
   SUBCASE("the older page's id raised by two (a pair that opens the older snapshot): the later last page first") {
     auto [r, copy] = restore(older + 144, last_id + 1, 8);
-    REQUIRE(r.ok());
-    CHECK(r->used == static_cast<int>(newest / kPage));
-    CHECK(r->txnid == last_id);
-    CHECK(has_marker(copy));
-  }
-  SUBCASE("the newer page's last page lowered below the older's (its own commit's free list): the newer kept") {
-    auto [r, copy] = restore(newest + 136, at<std::uint64_t>(image, older + 136) - 1, 8);
     REQUIRE(r.ok());
     CHECK(r->used == static_cast<int>(newest / kPage));
     CHECK(r->txnid == last_id);
