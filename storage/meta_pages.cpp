@@ -531,6 +531,7 @@ Result<MetaRestore> restore(const std::filesystem::path& source, const std::file
       if (c->free_key != 0 && c->free_key != c->meta.txnid) take_free_key(*c);
   std::sort(candidates.begin(), candidates.end(), [&](const Found* a, const Found* b) {
     if (pair) {
+      if (a == b) return false;  // a strict weak order
       const Found* newer = a->meta.txnid > b->meta.txnid ? a : b;
       const Found* other = newer == a ? b : a;
       if (other->meta.last_pg > newer->meta.last_pg && newer->free_key != newer->meta.txnid) return a == other;

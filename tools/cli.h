@@ -8,6 +8,7 @@
 
 #include <filesystem>
 #include <memory>
+#include <climits>
 #include <string>
 #include <vector>
 
@@ -50,13 +51,17 @@ std::string distance_label(const DatabaseStats& stats);
 // Option checks (usage errors, exit 2): a whole number >= `least` written
 // as digits only (CLI11 would otherwise read "-1" into an unsigned as its
 // wrap-around); a finite number >= 0.
-CLI::Validator whole_number(unsigned long long least);
+// A decimal whole number in [least, most], rewritten to canonical decimal:
+// use with ->transform() (->check() runs on a copy, and CLI11 would read
+// a leading 0 as octal).
+CLI::Validator whole_number(unsigned long long least, unsigned long long most = ULLONG_MAX);
 CLI::Validator non_negative_number();
 // A finite number in [low, high] (or [low, high) when high_open).
 CLI::Validator number_in(double low, double high, bool high_open = false);
 CLI::Validator finite_number();
 
-// "key=value" arguments (CommandError otherwise), in order, repeats kept.
+// "key=value" arguments (CommandError otherwise), in order, repeats kept
+// (parse_tags refuses a repeated key instead, exit 2).
 std::vector<std::pair<std::string, std::string>> parse_tag_list(const std::vector<std::string>& tags);
 // The same into a map (CommandError on a malformed one; a repeated key keeps its last value).
 std::map<std::string, std::string> parse_tags(const std::vector<std::string>& tags);

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cstdio>
 
+#include <climits>
 #include <cmath>
 
 #include "cli.h"
@@ -26,16 +27,19 @@ std::string distance_label(const DatabaseStats& s) {
   return buf;
 }
 
-CLI::Validator whole_number(unsigned long long least) {
+CLI::Validator whole_number(unsigned long long least, unsigned long long most) {
   return CLI::Validator(
-      [least](std::string& text) {
+      [least, most](std::string& text) {
         const bool digits = !text.empty() && text.size() <= 19 && text.find_first_not_of("0123456789") == std::string::npos;
-        if (digits && std::stoull(text) >= least) {
-          // CLI11 converts with base 0: "010" would be octal 8 (rm 010 removed clip 8).
+        if (digits && std::stoull(text) >= least && std::stoull(text) <= most) {
+          // Canonical decimal: CLI11 converts with base 0, so "010" would be
+          // octal 8 (rm 010 removed clip 8) and "08" refused.
           text = std::to_string(std::stoull(text));
           return std::string();
         }
-        return "a whole number of at least " + std::to_string(least) + " expected, got " + text;
+        return most == ULLONG_MAX
+                   ? "a whole number of at least " + std::to_string(least) + " expected, got " + text
+                   : "a whole number in [" + std::to_string(least) + ", " + std::to_string(most) + "] expected, got " + text;
       },
       "N");
 }

@@ -414,7 +414,7 @@ void add_admin_commands(CLI::App& app) {
 
   auto* show = app.add_subcommand("show", "Show clips by id");
   show->add_option("db", args->db)->required();
-  show->add_option("ids", args->ids)->required()->check(whole_number(1));
+  show->add_option("ids", args->ids)->required()->transform(whole_number(1));
   show->add_flag("--json", args->json_out);
   show->callback([args] { cmd_show(*args); });
 
@@ -434,7 +434,7 @@ void add_admin_commands(CLI::App& app) {
 
   auto* exp = app.add_subcommand("export", "Write a clip back as BVH");
   exp->add_option("db", args->db)->required();
-  exp->add_option("id", args->ids)->required()->check(whole_number(1));
+  exp->add_option("id", args->ids)->required()->transform(whole_number(1));
   exp->add_option("-o,--output", args->out, "output file (default: stdout)");
   exp->callback([args] { cmd_export(*args); });
 
@@ -473,12 +473,12 @@ void add_admin_commands(CLI::App& app) {
 
   auto* rm = app.add_subcommand("rm", "Remove clips (one transaction)");
   rm->add_option("db", args->db)->required();
-  rm->add_option("ids", args->ids)->required()->check(whole_number(1));
+  rm->add_option("ids", args->ids)->required()->transform(whole_number(1));
   rm->callback([args] { cmd_rm(*args); });
 
   auto* tag = app.add_subcommand("tag", "Set tags on clips (empty value removes)");
   tag->add_option("db", args->db)->required();
-  tag->add_option("ids", args->ids)->required()->check(whole_number(1));
+  tag->add_option("ids", args->ids)->required()->transform(whole_number(1));
   tag->add_option("--tag", args->tags, "key=value")->required();
   tag->callback([args] { cmd_tag(*args); });
 }

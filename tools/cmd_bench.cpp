@@ -345,7 +345,7 @@ void add_bench_commands(CLI::App& app) {
   auto* bq = bench->add_subcommand("query", "k-NN or range latency, distances per query and recall: naive/exact/one_way/dri");
   bq->add_option("db", qa->db)->required();
   bq->add_option("--queries", qa->queries)->capture_default_str();
-  auto* k_option = bq->add_option("--k", qa->k)->check(whole_number(1))->capture_default_str();
+  auto* k_option = bq->add_option("--k", qa->k)->transform(whole_number(1))->capture_default_str();
   bq->add_option("--range", qa->range,
                  "range queries at this radius instead of k-NN (recall against the exact scan's answers; "
                  "the hits column shows how many each query returns)")

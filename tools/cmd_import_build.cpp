@@ -86,6 +86,12 @@ void note_kept(const BuildArgs& a, const BuildReport& r) {
   if (!r.index_version && !a.opts.skip_index && !a.index_options.empty())
     std::fprintf(stderr, "note: %s apply to a new index (add --reindex); the kept index is unchanged\n",
                  joined(a.index_options).c_str());
+  if (r.index_stale)
+    std::fprintf(stderr,
+                 "note: the index was rebuilt (clips embedded otherwise than when it was built) with this build's "
+                 "index options: %s\n",
+                 a.index_options.empty() ? "the defaults (give --references, --hub-neighbors, ... to keep others)"
+                                         : joined(a.index_options).c_str());
 }
 
 void cmd_build(const BuildArgs& a) {
@@ -145,7 +151,7 @@ void add_import_command(CLI::App& app) {
   c->add_option("--asf", a->asf, "ASF skeleton for every .amc (default: longest-prefix .asf beside it)");
   c->add_option("--mapping", a->mapping, "JSON joint mapping canonical -> source name");
   c->add_flag("--strict", a->strict, "abort on the first bad file, database unchanged");
-  c->add_option("-j,--jobs", a->jobs, "parsing threads (default: all cores)")->check(CLI::Range(0, 256));
+  c->add_option("-j,--jobs", a->jobs, "parsing threads (default: all cores)")->transform(whole_number(0, 256));
   c->add_flag("--json", a->json_out, "summary as JSON");
   c->callback([a] { cmd_import(*a); });
 }
@@ -160,9 +166,9 @@ void add_build_command(CLI::App& app) {
   auto* index_only = c->add_flag("--index-only", o.index_only, "keep the model; (re)build the index");
   auto* no_index = c->add_flag("--no-index", o.skip_index, "train and embed only");
   c->add_option("--method", o.method, "isomap | pca | raw")->check(CLI::IsMember({"isomap", "pca", "raw"}))->capture_default_str();
-  c->add_option("--sample-frames", o.sample_frames, "Isomap training frames n")->check(whole_number(2))->capture_default_str();
-  c->add_option("--neighbors", o.neighbors, "Isomap k")->check(CLI::Range(1, 100000))->capture_default_str();
-  c->add_option("--dims", o.dims, "embedding dimension d")->check(CLI::Range(1, 1024))->capture_default_str();
+  c->add_option("--sample-frames", o.sample_frames, "Isomap training frames n")->transform(whole_number(2))->capture_default_str();
+  c->add_option("--neighbors", o.neighbors, "Isomap k")->transform(whole_number(1, 100000))->capture_default_str();
+  c->add_option("--dims", o.dims, "embedding dimension d")->transform(whole_number(1, 1024))->capture_default_str();
   c->add_option("--fps", o.fps, "feature frame rate")->check(number_in(0.001, 1000))->capture_default_str();
   c->add_option("--position-weight", o.position_weight)->check(non_negative_number())->capture_default_str();
   c->add_option("--angle-weight", o.angle_weight)->check(non_negative_number())->capture_default_str();
@@ -183,13 +189,14 @@ void add_build_command(CLI::App& app) {
                 "(none = off)")
       ->capture_default_str();
   c->add_option("--discriminant-dims", o.discriminant_dims, "its dimensions (at most classes - 1; 0 = off)")
+      ->transform(whole_number(0, 64))
       ->capture_default_str();
   c->add_option("--discriminant-weight", o.discriminant_weight, "its weight against the reduction's dimensions")
       ->capture_default_str();
   c->add_option("--discriminant-regularization", o.discriminant_regularization,
                 "added to the within-class scatter, as a fraction of its mean variance")
       ->capture_default_str();
-  c->add_option("--seed", o.seed)->capture_default_str();
+  c->add_option("--seed", o.seed)->transform(whole_number(0))->capture_default_str();
   c->add_option("--distance", o.distance, "dtw | erp | twed | euclidean")
       ->check(CLI::IsMember({"dtw", "erp", "twed", "euclidean"}))
       ->capture_default_str();
@@ -198,12 +205,13 @@ void add_build_command(CLI::App& app) {
                 "DTW + this x scale x ERP in the same band (0 = plain DTW; the scale is measured with each index)")
       ->check(number_in(0, 1e6))
       ->capture_default_str();
-  c->add_option("--references", o.references, "index references M")->check(CLI::Range(1, 4096))->capture_default_str();
-  c->add_option("--per-clip-refs", o.per_clip_refs, "references per clip m_s")->check(CLI::Range(1, 4096))->capture_default_str();
+  c->add_option("--references", o.references, "index references M")->transform(whole_number(1, 4096))->capture_default_str();
+  c->add_option("--per-clip-refs", o.per_clip_refs, "references per clip m_s")->transform(whole_number(1, 4096))->capture_default_str();
   c->add_option("--omega", o.omega, "FAR/NEAR margin (<0: default)")->check(finite_number())->capture_default_str();
   c->add_option("--recall-target", o.recall_target, "DTW slack calibration target")->check(number_in(1e-9, 1))->capture_default_str();
   c->add_option("--hub-neighbors", o.hub_neighbors,
                 "neighbours of each clip's hub radius, one index k-NN per clip (0 = no hub reduction; 10 turns it on)")
+      ->transform(whole_number(0, 1000))
       ->capture_default_str();
   auto* hub_weight =
       c->add_option("--hub-weight", o.hub_weight, "the queries' default hub reduction weight (with --hub-neighbors > 0)")

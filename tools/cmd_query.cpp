@@ -288,7 +288,7 @@ void add_query_params(CLI::App* c, QueryParams& p) {
       ->check(number_in(0, 1, true));
   c->add_option("--threads", p.threads,
                  "cores per query (0 = the database's setting: all cores; answers are the same for any value)")
-      ->check(CLI::Range(0, 256))
+      ->transform(whole_number(0, 256))
       ->capture_default_str();
 }
 
@@ -299,9 +299,9 @@ void add_query_commands(CLI::App& app) {
   auto* q = app.add_subcommand("query", "k-NN or range queries by example (files or stored clip ids)");
   q->add_option("db", a->db)->required();
   q->add_option("files", a->files, "query motion files (not stored)");
-  q->add_option("--id", a->ids, "stored clip ids (repeatable)")->check(whole_number(1));
+  q->add_option("--id", a->ids, "stored clip ids (repeatable)")->transform(whole_number(1));
   q->add_option("--ids-from", a->ids_from, "file with one clip id per line");
-  q->add_option("--k", a->k, "k nearest neighbours")->check(whole_number(1));
+  q->add_option("--k", a->k, "k nearest neighbours")->transform(whole_number(1));
   q->add_option("--range", a->range, "all clips within this distance")->check(non_negative_number());
   q->add_option("--tag", a->tags, "key=value filter (repeatable)");
   q->add_option("--not-tag", a->not_tags, "key=value: never a clip with this tag (repeatable)");
@@ -316,7 +316,7 @@ void add_query_commands(CLI::App& app) {
               "each hit gives the matched seconds)");
   q->add_option("--matches-per-clip", a->matches_per_clip,
                 "with --subsequence: up to N non-overlapping matches per clip (default 1)")
-      ->check(CLI::Range(1u, 1000000u));
+      ->transform(whole_number(1, 1000000));
   const CLI::Validator seconds(
       [](std::string& text) {
         double x = -1;
@@ -338,13 +338,17 @@ void add_query_commands(CLI::App& app) {
   ev->add_option("--tag", e->opts.tag, "relevance = same value of this tag (a,b = both)")->capture_default_str();
   ev->add_option("--across", e->opts.across,
                  "rank each query only against clips whose value of this tag differs from its own (e.g. style)");
-  ev->add_option("--k", e->opts.k)->check(whole_number(1))->capture_default_str();
+  ev->add_option("--k", e->opts.k)->transform(whole_number(1))->capture_default_str();
   ev->add_option("--range", e->opts.range, "also evaluate range queries of this radius")
-      ->check(number_in(0, 1e300).description("") & CLI::Validator(
-                  [](std::string& text) { return std::stod(text) > 0 ? std::string() : "a radius above 0 expected, got " + text; },
-                  "X"));
-  ev->add_option("--sample", e->opts.sample, "evaluate a seeded sample of N queries (0 = all)")->check(whole_number(0));
-  ev->add_option("--seed", e->opts.seed)->capture_default_str();
+      ->check(CLI::Validator(
+          [](std::string& text) {
+            double x = 0;
+            if (CLI::detail::lexical_cast(text, x) && std::isfinite(x) && x > 0) return std::string();
+            return "a radius above 0 expected, got " + text;
+          },
+          "X"));
+  ev->add_option("--sample", e->opts.sample, "evaluate a seeded sample of N queries (0 = all)")->transform(whole_number(0));
+  ev->add_option("--seed", e->opts.seed)->transform(whole_number(0))->capture_default_str();
   ev->add_option("--queries", e->query_inputs,
                  "held-out query files or folders (never stored) instead of leave-one-out; relevant = every "
                  "stored clip of the file's class");

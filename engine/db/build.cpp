@@ -124,8 +124,6 @@ Status load_classes(const storage::ReadTxn& txn, const Tables& t, const std::vec
   return Status::OK();
 }
 
-// Reads every clip's features, recomputing them from the stored motion when
-// they were made at another frame rate than `fps`.
 // True when a clip's new embedding differs from the one stored (or none
 // is stored): a kept index's distances were measured between the stored ones.
 Result<bool> embeddings_differ(const storage::ReadTxn& txn, const Tables& t, const std::vector<ClipData>& clips) {
@@ -144,6 +142,8 @@ Result<bool> embeddings_differ(const storage::ReadTxn& txn, const Tables& t, con
   return false;
 }
 
+// Reads every clip's features, recomputing them from the stored motion when
+// they were made at another frame rate than `fps`.
 Status load_features(const storage::ReadTxn& txn, const Tables& t, double fps, std::vector<ClipData>& out) {
   auto c = txn.cursor(t.features);
   for (bool ok = c.first(); ok; ok = c.next()) {

@@ -62,7 +62,6 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::train(std::vector<
     p.threads = spec.threads;
     auto iso = embed::IsomapModel::train(raw_rows.data(), n, kFeatureDim, p);
     if (!iso.ok()) return iso.status().WithContext("isomap");
-    if (model->training_rows_ == 0) model->training_rows_ = n;
     model->isomap_.emplace(std::move(iso).value());
   } else if (spec.method == EmbedMethod::kPca) {
     auto pca = embed::PcaModel::train(raw_rows.data(), n, kFeatureDim, spec.dims);
@@ -347,6 +346,7 @@ Result<std::shared_ptr<const EmbeddingModel>> EmbeddingModel::decode(std::string
     auto iso = embed::IsomapModel::from_arrays(p, n, kFeatureDim, training, geodesic, eigvals, eigvecs, colmean,
                                                r->knn_radius(), emb);
     if (!iso.ok()) return iso.status().WithContext(context);
+    if (model->training_rows_ == 0) model->training_rows_ = n;  // an older record: its distinct rows
     model->isomap_.emplace(std::move(iso).value());
   } else if (model->spec_.method == EmbedMethod::kPca) {
     std::size_t d = r->dims();

@@ -34,8 +34,8 @@ class Cascade {
   // share (its factor x the ERP sums bound; O(dims), the set's frame sums
   // only): what a caller can take for many candidates before touching their
   // frames. The LB_Kim part is shrunk by 1e-6 for the DTW's own summation
-  // order (and FMA contraction in a -march=native build) against this
-  // float-cost sum, the ERP part as evaluate() shrinks it.
+  // order against this float-cost sum (neither contracts to FMA:
+  // CMakeLists.txt), the ERP part as evaluate() shrinks it.
   double endpoint_bound(const EndpointTable& table, size_t entry, size_t i) const;
 
   // out[l] = endpoint_bound(table, block * kLanes + l, i) for the block's

@@ -68,13 +68,13 @@ void pick_matches(const double* d, const double* s, uint32_t m, double thr_sq, u
   }
 }
 
-// The box bounds (this file: FMA contraction off, CMakeLists.txt) and the
-// DP's frame costs (sq_dist_row, which a MOCAPDB_NATIVE build may fuse into
-// FMAs) sum floats in different loops: a bound is taken this much lower
-// before it is compared. Unfused, each box term is at most the frame's term
-// and both sums run in the same order, so no margin would be needed; fused,
-// the costs round differently, by under n x 2^-24 relative for n dims at
-// worst (6e-5 at 1 024) and far less in practice.
+// The box bounds and the DP's frame costs (sq_dist_row) sum floats in
+// different loops, both without FMA contraction (CMakeLists.txt): each box
+// term is then at most the frame's term and both sums run in the same
+// order, so no margin is needed; a bound is still taken this much lower
+// before it is compared, a margin against a fused build (a compiler or
+// flags that contract anyway round by under n x 2^-24 relative for n dims
+// at worst, 6e-5 at 1 024).
 constexpr double kBoxRounding = 1.0 - 1e-4;
 
 // Sum over q's frames of the squared distance from the frame to the box

@@ -54,6 +54,9 @@ struct QueryStats {
   // (bounds.h); above the slack used when a bound overshot an answer.
   uint64_t references_missed = 0;
   double answer_slack_needed = 0;
+  // k-NN: answers fewer than min(k, eligible clips) (bounds that did not
+  // hold pruned or abandoned clips the answer needed; 0 for a metric).
+  uint64_t answers_short = 0;
   double seconds = 0;
 };
 
@@ -68,7 +71,7 @@ inline constexpr size_t kAnswersChecked = 10;
 // them failed on others; docs/INDEX.md, session 16).
 inline constexpr double kAnswerCheckSlackShare = 0.9;
 inline bool answer_check_failed(const QueryStats& st, double slack) {
-  return st.references_missed > 0 || st.answer_slack_needed > kAnswerCheckSlackShare * slack;
+  return st.references_missed > 0 || st.answers_short > 0 || st.answer_slack_needed > kAnswerCheckSlackShare * slack;
 }
 
 struct Hit {
@@ -188,8 +191,11 @@ Result<std::vector<Hit>> range_query(const DriIndex& idx, std::span<const float>
 
 // k nearest: best-first by lower bound with a shrinking radius; the FAR/NEAR
 // sets are applied at the starting radius and again at the one the
-// candidates' upper bounds tighten it to (each candidate's lower bound over
-// all M references drops the rest). Fewer than k when fewer eligible clips.
+// candidates' upper bounds tighten it to when there are more than k
+// candidates (each candidate's lower bound over all M references drops the
+// rest). Fewer than k when fewer eligible clips, or (under slack, bounds
+// that did not hold) short: QueryStats::answers_short says so and fails the
+// answer check.
 Result<std::vector<Hit>> knn_query(const DriIndex& idx, std::span<const float> query_ref_dist, size_t k,
                                    const QueryDistance& dist, const QueryOptions& options, QueryStats* stats);
 

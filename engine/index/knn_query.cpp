@@ -142,7 +142,13 @@ class KnnSearch {
     st.dropped_by_lower_bound += static_cast<uint64_t>(candidates_.end() - kept);
     candidates_.erase(kept, candidates_.end());
     visit_candidates(st);
-    return std::move(best_).sorted();
+    std::vector<Hit> hits = std::move(best_).sorted();
+    if (hits.size() < k_) {  // rare: count the eligible clips only then
+      size_t eligible_rows = 0;
+      for (size_t row = 0; row < cols_.rows && eligible_rows < k_; ++row) eligible_rows += eligible(options_, cols_.ids[row]);
+      if (eligible_rows > hits.size()) st.answers_short = std::min(k_, eligible_rows) - hits.size();
+    }
+    return hits;
   }
 
  private:

@@ -9,7 +9,7 @@
 namespace mocapdb::skeleton {
 namespace {
 
-// Up to five alternative names per canonical joint, most specific first; empty
+// Up to seven alternative names per canonical joint, most specific first; empty
 // strings end the list.
 using Alternatives = std::array<std::string_view, 7>;
 // A prefix the source tool puts before every joint name, removed before comparing.

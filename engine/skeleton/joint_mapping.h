@@ -1,7 +1,7 @@
 // Which joint of a Motion plays each canonical role (METHOD.md §1).
 //
 // Built-in name tables, tried in this order, first complete match wins:
-//   "cmu_bvh"  Hips, Chest2|Spine2|Spine1|Chest|Spine, Neck|Neck1, Head,
+//   "cmu_bvh"  Hips, Spine4|Spine3|Chest2|Spine2|Spine1|Chest|Spine, Neck|Neck1, Head,
 //              LeftArm|LeftShoulder, LeftForeArm|LeftElbow, LeftWrist|LeftHand,
 //              LeftUpLeg|LeftHip, LeftLeg|LeftKnee, LeftAnkle|LeftFoot, Right...
 //              (both CMU BVH conversions: the bvh11 one with LeftCollar/
@@ -13,7 +13,7 @@
 //   "mixamo"   mixamorig:Hips, Spine2|Spine1|Spine, Neck, Head, LeftArm,
 //              LeftForeArm, LeftHand, LeftUpLeg, LeftLeg, LeftFoot (the prefix
 //              may also be "mixamorigN:" or "mixamorig_")
-//   "unreal"   pelvis, spine_03|spine_02, neck_01, head, upperarm_l, lowerarm_l,
+//   "unreal"   pelvis, spine_05|spine_04|spine_03|spine_02, neck_01, head, upperarm_l, lowerarm_l,
 //              hand_l, thigh_l, calf_l, foot_l, ..._r
 //   "biped"    (3ds Max; prefix "Bip01 ", "Bip001 " or "Bip01_") Pelvis,
 //              Spine3|Spine2|Spine1|Spine, Neck, Head, L UpperArm, L Forearm,
@@ -37,9 +37,12 @@
 // Names compare ignoring case and the separators ' ', '_', '-', '.'
 // ("Left_Arm" = "left arm" = "LeftArm"). Where a table lists alternatives, the
 // first one present that also sits below the joint already chosen for the
-// canonical parent wins (e.g. cmu_bvh picks LeftArm over LeftShoulder because
-// in the cgspeed naming LeftShoulder is the clavicle, and picks LeftShoulder
-// when the hierarchy shows it is the upper arm below LeftCollar).
+// canonical parent, and has a name of the table for each of its canonical
+// children below it, wins (else the first present, whose children are then
+// named as missing): cmu_bvh picks LeftArm over LeftShoulder because in the
+// cgspeed naming LeftShoulder is the clavicle, LeftShoulder when the
+// hierarchy shows it is the upper arm below LeftCollar, and Spine3 for the
+// chest only where the arms part below it.
 //
 // When no table maps all 16 joints (or a complete one breaks the hierarchy
 // rule below), a structural fallback ("generic") reads the hierarchy and the

@@ -24,7 +24,13 @@ expect 0 "$bin" build "$db"
 n=$("$bin" ls "$db" --json | grep -c '"id":')
 [ "$n" -ge 3 ] || fail "expected at least 3 clips, got $n"
 
-# A leading zero is decimal: "03" is clip 3, never octal (rm 010 once removed clip 8).
+# A leading zero is decimal: "010" is clip 10, never octal 8 (rm 010 once removed clip 8),
+# and "08" is 8, not a conversion error.
+expect 1 "$bin" show "$db" 010
+grep -q "clip 10" "$work/err" || fail "show 010 did not look for clip 10: $(cat "$work/err")"
+expect 1 "$bin" show "$db" 08
+grep -q "clip 8" "$work/err" || fail "show 08 did not look for clip 8: $(cat "$work/err")"
+expect 2 "$bin" build "$db" --dims 0100000
 expect 0 "$bin" show "$db" 03 --json
 grep -q '^{"id":3,' "$work/out" || fail "show 03 did not show clip 3: $(head -c 200 "$work/out")"
 expect 0 "$bin" query "$db" --id 0003 --k 02 --json
@@ -48,6 +54,8 @@ expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" -j 100000
 expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" --tag kind=
 expect 2 "$bin" query "$db" --id 1 --k 2 --exact --mode dri
 expect 2 "$bin" eval "$db" --tag kind --range 0
+expect 2 "$bin" eval "$db" --tag kind --range abc
+expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" -j -3
 expect 0 "$bin" eval "$db" --tag kind --range 100 --json
 
 # Options of a new model or index, given to a build that keeps both: a note names them.

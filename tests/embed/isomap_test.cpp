@@ -191,13 +191,9 @@ TEST_CASE("bad parameters and inputs give InvalidArgument with the reason") {
     CHECK(far.message().find("row 1") != std::string::npos);
   }
   float large[3] = {1e16f, -1e16f, 1e16f};
-  Status s_large = model->extend(large, 1, out.data());
-  if (s_large.ok()) {
-    CHECK(std::isfinite(out[0]));
-    CHECK(std::isfinite(out[1]));
-  } else {
-    CHECK(s_large.message().find("float's range") != std::string::npos);
-  }
+  REQUIRE(model->extend(large, 1, out.data()).ok());
+  CHECK(std::isfinite(out[0]));
+  CHECK(std::isfinite(out[1]));
 
   // The dimension bound (a stored model must fit one record).
   auto wide_roll = t::make_swiss_roll(1100, 9);

@@ -142,6 +142,7 @@ TEST_CASE("k-NN with k at the eligible count returns every eligible clip, whatev
     options.slack = 0;
     options.filter = [&](ClipId c) { return kept.count(c) > 0; };
     std::mt19937_64 rng(seed + 5);
+    int short_answers = 0;
     for (int t = 0; t < 60; ++t) {
       const Point q = make_query(cloud, rng);
       const std::vector<float> qd = cloud.ref_dist(*idx, q);
@@ -152,8 +153,21 @@ TEST_CASE("k-NN with k at the eligible count returns every eligible clip, whatev
         CAPTURE(k);
         CAPTURE(st.dropped_by_lower_bound);
         CHECK(knn->size() == kept.size());
+        CHECK(st.answers_short == 0);
+      }
+      // One fewer than the eligible: the tightened radius may lose answers here
+      // (the bounds are not ones); the answer then says it is short and the
+      // check fails (mode auto answers by the exact scan).
+      QueryStats st;
+      auto knn = knn_query(*idx, qd, kept.size() - 1, cloud.to(q), options, &st);
+      REQUIRE(knn.ok());
+      CHECK(knn->size() + st.answers_short == kept.size() - 1);
+      if (knn->size() < kept.size() - 1) {
+        ++short_answers;
+        CHECK(answer_check_failed(st, 0));
       }
     }
+    MESSAGE("seed ", seed, ": ", short_answers, " of 60 queries at k = eligible - 1 came back short (and said so)");
   }
 }
 
