@@ -41,7 +41,8 @@ CLI::Validator whole_number(unsigned long long least, unsigned long long most) {
                    ? "a whole number of at least " + std::to_string(least) + " expected, got " + text
                    : "a whole number in [" + std::to_string(least) + ", " + std::to_string(most) + "] expected, got " + text;
       },
-      "N");
+      most == ULLONG_MAX ? "N >= " + std::to_string(least)
+                         : "N in [" + std::to_string(least) + ", " + std::to_string(most) + "]");
 }
 
 CLI::Validator number_in(double low, double high, bool high_open) {
@@ -180,6 +181,7 @@ json to_json(const QueryStats& s) {
               {"hub_weight", s.hub_weight},
               {"references_missed", s.references_missed},
               {"answer_slack_needed", s.answer_slack_needed},
+              {"answers_short", s.answers_short},
               {"fallback", s.fallback}};
 }
 

@@ -338,26 +338,27 @@ void add_bench_commands(CLI::App& app) {
   auto* bi = bench->add_subcommand("import", "Parse and import throughput, database size vs text size");
   bi->add_option("inputs", ia->inputs)->required();
   bi->add_option("--db", ia->db, "scratch database file (overwritten)")->capture_default_str();
-  bi->add_option("-j,--jobs", ia->jobs);
+  bi->add_option("-j,--jobs", ia->jobs)->transform(whole_number(0, 256));
   bi->callback([ia] { cmd_bench_import(*ia); });
 
   auto qa = std::make_shared<BenchQueryArgs>();
   auto* bq = bench->add_subcommand("query", "k-NN or range latency, distances per query and recall: naive/exact/one_way/dri");
   bq->add_option("db", qa->db)->required();
-  bq->add_option("--queries", qa->queries)->capture_default_str();
+  bq->add_option("--queries", qa->queries)->transform(whole_number(1))->capture_default_str();
   auto* k_option = bq->add_option("--k", qa->k)->transform(whole_number(1))->capture_default_str();
   bq->add_option("--range", qa->range,
                  "range queries at this radius instead of k-NN (recall against the exact scan's answers; "
                  "the hits column shows how many each query returns)")
       ->check(CLI::NonNegativeNumber)
       ->excludes(k_option);
-  bq->add_option("--seed", qa->seed)->capture_default_str();
+  bq->add_option("--seed", qa->seed)->transform(whole_number(0))->capture_default_str();
   bq->add_option("--distance", qa->distance);
   bq->add_option("--modes", qa->modes,
                  "naive exact one_way dri, each optionally with :THREADS (e.g. dri:1 dri:2); ratios are "
                  "against the modes without a suffix")
       ->capture_default_str();
   bq->add_option("--threads", qa->threads, "threads per query (0 = all cores); 1 gives the per-core cost")
+      ->transform(whole_number(0, 256))
       ->capture_default_str();
   bq->add_option("--hub-weight", qa->hub_weight, "k-NN hub reduction weight of every mode (< 0: the index's default)")
       ->capture_default_str();
@@ -374,10 +375,10 @@ void add_bench_commands(CLI::App& app) {
   bs->add_option("--query-files", sa->query_files,
                  "held-out query files or folders (never stored; e.g. short clips against long takes) instead of "
                  "stored clips; the kernel section still pairs stored clips");
-  bs->add_option("--k", sa->k)->check(CLI::PositiveNumber)->capture_default_str();
-  bs->add_option("--matches-per-clip", sa->matches_per_clip)->check(CLI::PositiveNumber)->capture_default_str();
-  bs->add_option("--seed", sa->seed)->capture_default_str();
-  bs->add_option("--threads", sa->threads, "threads per query (0 = all cores)")->capture_default_str();
+  bs->add_option("--k", sa->k)->transform(whole_number(1))->capture_default_str();
+  bs->add_option("--matches-per-clip", sa->matches_per_clip)->transform(whole_number(1, 1000000))->capture_default_str();
+  bs->add_option("--seed", sa->seed)->transform(whole_number(0))->capture_default_str();
+  bs->add_option("--threads", sa->threads, "threads per query (0 = all cores)")->transform(whole_number(0, 256))->capture_default_str();
   bs->add_flag("!--no-kernel", sa->kernel, "skip the kernel section (ns per cell vs a scalar baseline)");
   bs->callback([sa] { cmd_bench_subsequence(*sa); });
   add_bench_augment_command(*bench);

@@ -202,10 +202,10 @@ void add_bench_augment_command(CLI::App& bench) {
   auto* c = bench.add_subcommand("augment", "Scratch database of N clips augmented from a real one, built and timed");
   c->add_option("source", a->source, "database holding the real clips")->required();
   c->add_option("target", a->target, "scratch database (overwritten; keep it outside the repository)")->required();
-  c->add_option("--clips", a->clips, "clips to generate before the build")->capture_default_str();
-  c->add_option("--inserts", a->inserts, "clips inserted one by one after the build (timed)")->capture_default_str();
-  c->add_option("--seed", a->seed)->capture_default_str();
-  c->add_option("-j,--jobs", a->jobs, "threads generating clips")->capture_default_str();
+  c->add_option("--clips", a->clips, "clips to generate before the build")->transform(whole_number(0))->capture_default_str();
+  c->add_option("--inserts", a->inserts, "clips inserted one by one after the build (timed)")->transform(whole_number(0))->capture_default_str();
+  c->add_option("--seed", a->seed)->transform(whole_number(0))->capture_default_str();
+  c->add_option("-j,--jobs", a->jobs, "threads generating clips")->transform(whole_number(0, 256))->capture_default_str();
   c->add_option("--distance", a->distance, "database distance for the build")->capture_default_str();
   c->add_flag("--keep", a->keep, "reuse the scratch database if it exists: only the timed inserts and queries");
   c->callback([a] { cmd_bench_augment(*a); });

@@ -418,6 +418,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
     result.stats.distances_abandoned = qs.distances_abandoned - cascade_pruned;
     result.stats.references_missed = qs.references_missed;
     result.stats.answer_slack_needed = qs.answer_slack_needed;
+    result.stats.answers_short = qs.answers_short;
     // The index's answers rest on the slack's relaxed bounds, calibrated on
     // queries like the stored clips. Where this query's own answers show
     // those bounds failing, auto answers by the exact scan instead (the

@@ -142,6 +142,9 @@ struct QueryStats {
   // answers needed (> the index's slack: a bound overshot an answer).
   std::uint64_t references_missed = 0;
   double answer_slack_needed = 0;
+  // k-NN on an index path: answers fewer than min(k, eligible clips) (bounds
+  // of the slack that did not hold pruned some); fails the check too.
+  std::uint64_t answers_short = 0;
   // Mode auto only, why the exact scan answered although the index could
   // have (path "exact_scan"; "" when it did not): "query_length", a DTW
   // query shorter than half the 1st percentile of the indexed clips'
