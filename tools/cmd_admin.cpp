@@ -443,6 +443,8 @@ void add_admin_commands(CLI::App& app) {
   dump->add_option("--table", args->table, "only this table");
   dump->add_flag("--raw", args->raw, "hex bytes instead of decoded records");
   dump->add_flag("--stat", args->stat, "mdb_stat-style sizes and counts per table instead of records");
+  // Accepted as every command's --json is; dump prints JSON lines either way.
+  dump->add_flag("--json", args->json_out, "(the default: dump always prints JSON lines)");
   dump->callback([args] { cmd_dump(*args); });
 
   auto* verify = app.add_subcommand("verify", "Decode every record and check invariants (exit 3 on problems)");

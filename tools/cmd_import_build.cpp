@@ -17,6 +17,36 @@ struct ImportArgs {
   int jobs = 0;
 };
 
+// A database file this import created is removed again (with its lock file)
+// when the import commits no clip: a failed first import leaves no file
+// behind, as a failed later one leaves the file as it was. Only a file that
+// still holds no clip and no model is removed.
+class CreatedDatabase {
+ public:
+  CreatedDatabase(const std::string& path, std::unique_ptr<Database>& db)
+      : path_(path), db_(db), created_(!std::filesystem::exists(std::filesystem::symlink_status(path))) {}
+  CreatedDatabase(const CreatedDatabase&) = delete;
+  CreatedDatabase& operator=(const CreatedDatabase&) = delete;
+  void keep() { created_ = false; }
+  ~CreatedDatabase() {
+    if (!created_ || !db_) return;
+    try {
+      auto s = db_->stats();
+      if (!s.ok() || s->clips != 0 || s->model_version != 0) return;
+      db_.reset();  // closes the environment before its files go
+      std::error_code ignored;
+      std::filesystem::remove(path_, ignored);
+      std::filesystem::remove(path_ + "-lock", ignored);
+    } catch (...) {  // runs while a CommandError unwinds: keep the file rather than end the program
+    }
+  }
+
+ private:
+  std::string path_;
+  std::unique_ptr<Database>& db_;
+  bool created_;
+};
+
 void cmd_import(const ImportArgs& a) {
   auto files = expand_inputs(a.inputs);
   if (files.empty()) throw CommandError{"no .bvh or .amc files in the given inputs"};
@@ -26,7 +56,9 @@ void cmd_import(const ImportArgs& a) {
   opts.tags.fixed = parse_tags(a.tags);
   for (const auto& [k, v] : opts.tags.fixed)
     if (v.empty()) throw CommandError{"--tag " + k + "=: an empty value (on a clip, tag " + k + "= removes the tag)", 2};
-  auto db = open_or_fail(a.db, o);
+  std::unique_ptr<Database> db;
+  CreatedDatabase created(a.db, db);
+  db = open_or_fail(a.db, o);
   if (!a.name_pattern.empty()) opts.tags.name_pattern = preset_pattern(a.name_pattern);
   if (!a.manifest.empty()) opts.tags.manifest = a.manifest;
   if (!a.asf.empty()) opts.asf = a.asf;
@@ -37,6 +69,7 @@ void cmd_import(const ImportArgs& a) {
   auto report = db->import(files, opts, [&](const ImportProgress& p) { progress.update(p.done, p.total); });
   progress.finish();
   auto r = take(std::move(report), "import");
+  if (!r.inserted.empty()) created.keep();
   for (const auto& f : r.failures) std::fprintf(stderr, "skipped: %s\n", f.error.c_str());
   if (a.json_out) {
     json fails = json::array();

@@ -66,6 +66,24 @@ expect 0 "$bin" build "$db" --retrain --dims 4 --json
 grep -q "note:" "$work/err" && fail "a note although the model was retrained: $(cat "$work/err")"
 [ "$(grep -c '^{.*}$' "$work/out")" = 1 ] || fail "build --json is not one JSON object: $(head -c 300 "$work/out")"
 
+# A first import that commits nothing leaves no database file (nor its lock file) behind;
+# one that commits a clip keeps it.
+printf 'garbage\n' > "$work/bad.bvh"
+fresh=$work/fresh.mocapdb
+expect 1 "$bin" import "$fresh" "$work/bad.bvh"
+grep -q "bad.bvh:1: expected HIERARCHY" "$work/err" || fail "no file:line error: $(cat "$work/err")"
+[ -e "$fresh" ] || [ -e "$fresh-lock" ] && fail "a failed first import left $(ls "$work" | grep fresh)"
+expect 1 "$bin" import "$fresh" "$work/bad.bvh" --strict
+[ -e "$fresh" ] && fail "a failed strict first import left the database file"
+expect 0 "$bin" import "$fresh" "$work/bad.bvh" "$fixtures/cmu/bvh"
+[ -e "$fresh" ] || fail "an import that committed clips left no database file"
+expect 1 "$bin" import "$db" "$work/bad.bvh"
+[ -e "$db" ] || fail "a failed import into an existing database removed it"
+
+# dump takes --json as the other commands do; its lines are JSON either way.
+expect 0 "$bin" dump "$db" --json --table clips
+head -1 "$work/out" | grep -q '^{"table":"clips",' || fail "dump --json: $(head -c 200 "$work/out")"
+
 # Nothing of the above changed the clips.
 expect 0 "$bin" verify "$db"
 [ "$("$bin" ls "$db" --json | wc -l)" = "$n" ] || fail "clip count changed"
