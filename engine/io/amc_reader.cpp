@@ -199,9 +199,9 @@ Result<Motion> parse_asf_amc(std::string_view asf_text, std::string_view amc_tex
 
 Result<Motion> read_asf_amc_files(const std::filesystem::path& asf, const std::filesystem::path& amc,
                                   const ReaderLimits& limits) {
-  Result<std::string> asf_text = read_file_text(asf);
+  Result<std::string> asf_text = read_file_text(asf, limits.max_file_bytes);
   if (!asf_text.ok()) return asf_text.status();
-  Result<std::string> amc_text = read_file_text(amc);
+  Result<std::string> amc_text = read_file_text(amc, limits.max_file_bytes);
   if (!amc_text.ok()) return amc_text.status();
   return parse_asf_amc(*asf_text, *amc_text, asf.string(), amc.string(), limits);
 }

@@ -351,7 +351,7 @@ Result<Motion> parse_bvh(std::string_view text, std::string_view source_name, co
 }
 
 Result<Motion> read_bvh_file(const std::filesystem::path& path, const ReaderLimits& limits) {
-  Result<std::string> text = read_file_text(path);
+  Result<std::string> text = read_file_text(path, limits.max_file_bytes);
   if (!text.ok()) return text.status();
   return parse_bvh(*text, path.string(), limits);
 }

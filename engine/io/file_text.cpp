@@ -23,7 +23,7 @@ Status os_error(const std::filesystem::path& path, std::string_view what, int er
 
 }  // namespace
 
-Result<std::string> read_file_text(const std::filesystem::path& path) {
+Result<std::string> read_file_text(const std::filesystem::path& path, std::uint64_t max_bytes) {
   std::error_code ec;
   auto type = std::filesystem::status(path, ec).type();
   if (type == std::filesystem::file_type::directory) {
@@ -38,11 +38,17 @@ Result<std::string> read_file_text(const std::filesystem::path& path) {
   std::string text;
   // Size from the file itself (not from its contents), grown as read so a
   // file that changes size while being read is still read correctly.
+  const auto too_large = [&] {
+    return Status::InvalidArgument(path.string() + ": larger than " + std::to_string(max_bytes) +
+                                   " bytes (ReaderLimits::max_file_bytes): not read");
+  };
   auto size = std::filesystem::file_size(path, ec);
+  if (!ec && size > max_bytes) return too_large();
   if (!ec) text.reserve(static_cast<std::size_t>(size));
   char buffer[1 << 16];
   for (;;) {
     std::size_t n = std::fread(buffer, 1, sizeof buffer, file.get());
+    if (text.size() + n > max_bytes) return too_large();  // grew while read
     text.append(buffer, n);
     if (n < sizeof buffer) break;
   }

@@ -8,6 +8,10 @@
 namespace mocapdb::io {
 
 struct ReaderLimits {
+  // A file's bytes, checked before it is read into memory (and again while
+  // it is read, should it grow): a 60-channel BVH at 120 fps reaches 2 GiB
+  // after about 9 hours; a larger "motion file" is a wrong path or hostile.
+  std::uint64_t max_file_bytes = std::uint64_t{1} << 31;
   std::uint32_t max_joints = 1024;          // joints (BVH) / bones + root (ASF)
   std::uint32_t max_depth = 128;            // nesting depth of the hierarchy
   std::uint64_t max_frames = 10'000'000;    // frames in one clip

@@ -1833,3 +1833,18 @@ TEST_CASE("import reads each file once, and never a FIFO named .bvh (it could be
   CHECK(r->failures[0].file == pipe.string());
   CHECK(r->failures[0].error.find("not a regular file") != std::string::npos);
 }
+
+TEST_CASE("import refuses a file past the readers' byte bound before reading it, and keeps the others") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  const auto huge = dir / "huge.bvh";
+  { std::ofstream(huge) << "HIERARCHY\n"; }
+  std::filesystem::resize_file(huge, io::ReaderLimits{}.max_file_bytes + 1);  // sparse: no disk used
+  const std::filesystem::path files[] = {huge, fixture("cmu/bvh/131_01.bvh")};
+  auto r = db->import(files, ImportOptions{});
+  REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+  CHECK(r->inserted.size() == 1);
+  REQUIRE(r->failures.size() == 1);
+  CHECK(r->failures[0].file == huge.string());
+  CHECK(r->failures[0].error.find("huge.bvh: larger than 2147483648 bytes") != std::string::npos);
+}

@@ -316,6 +316,28 @@ TEST_CASE("read_motion_file dispatches on the extension") {
   CHECK(read_bvh_file("/dev/zero").status().message() == "/dev/zero: not a regular file");
   CHECK(read_bvh_file(fixture("bad")).status().message() == fixture("bad").string() + ": is a directory, not a motion file");
   CHECK(is_motion_file("a/B.BVH"));
+}
+
+TEST_CASE("a file larger than ReaderLimits::max_file_bytes is refused before it is read") {
+  testing::TempDir dir;
+  ReaderLimits small;
+  small.max_file_bytes = 100;
+  const auto bvh = fixture("cmu/bvh/131_01.bvh");
+  REQUIRE(std::filesystem::file_size(bvh) > 100);
+  Result<Motion> refused = read_bvh_file(bvh, small);
+  CHECK(refused.status().IsInvalidArgument());
+  CHECK(refused.status().message() ==
+        bvh.string() + ": larger than 100 bytes (ReaderLimits::max_file_bytes): not read");
+  small.max_file_bytes = std::filesystem::file_size(bvh);
+  CHECK(read_bvh_file(bvh, small).ok());  // the bound itself is allowed
+  // A sparse file past the default bound (no disk used): refused at once, not read for minutes.
+  const auto huge = dir / "huge.bvh";
+  { std::ofstream(huge) << "HIERARCHY\n"; }
+  std::filesystem::resize_file(huge, ReaderLimits{}.max_file_bytes + 1);
+  Result<Motion> big = read_motion_file(huge);
+  CHECK(big.status().IsInvalidArgument());
+  CHECK(big.status().message().find("huge.bvh: larger than 2147483648 bytes") != std::string::npos);
+  CHECK(read_asf_amc_files(fixture("bad/tiny.asf"), huge).status().message().find("larger than") != std::string::npos);
   CHECK(is_motion_file("x.amc"));
   CHECK_FALSE(is_motion_file("x.asf"));
 }
