@@ -236,10 +236,20 @@ std::vector<std::string> split_tag_keys(const std::string& keys) {
 
 std::string tag_class(const TagMap& tags, const std::vector<std::string>& keys) {
   std::string out;
-  for (const auto& k : keys) {
-    auto it = tags.find(k);
+  for (std::size_t i = 0; i < keys.size(); ++i) {
+    auto it = tags.find(keys[i]);
     if (it == tags.end()) return "";
-    out += (out.empty() ? "" : "/") + it->second;
+    if (i) out += '/';
+    if (keys.size() == 1) {
+      out += it->second;
+      continue;
+    }
+    // Of several values, '/' and '\' are escaped so that ("a/b", "c") and
+    // ("a", "b/c") stay two classes.
+    for (char ch : it->second) {
+      if (ch == '/' || ch == '\\') out += '\\';
+      out += ch;
+    }
   }
   return out;
 }

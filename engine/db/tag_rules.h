@@ -71,7 +71,9 @@ class TagRulesCompiled {
 std::vector<std::string> split_tag_keys(const std::string& keys);
 
 // A clip's class under those keys: its values joined by '/', or "" when it
-// lacks one of them.
+// lacks one of them. Of two or more keys, a value's '/' and '\' are written
+// "\/" and "\\" (one key: the value itself), so distinct value tuples never
+// share a class.
 std::string tag_class(const TagMap& tags, const std::vector<std::string>& keys);
 
 }  // namespace mocapdb::db

@@ -118,3 +118,18 @@ TEST_CASE("Manifest: quoted cells, lookup by name or stem, errors name the line"
   CHECK(bad.status().message().find("m.csv:2:") != std::string::npos);
   CHECK(Manifest::parse("name,content\n", "m.csv").status().IsInvalidArgument());
 }
+
+TEST_CASE("tag_class: one key is its value; of several, distinct value tuples never share a class") {
+  const std::vector<std::string> one{"content"}, two{"dataset", "content"};
+  CHECK(tag_class({{"dataset", "d1"}, {"content", "walk"}}, two) == "d1/walk");
+  CHECK(tag_class({{"content", "a/b"}}, one) == "a/b");
+  CHECK(tag_class({{"content", "walk"}}, two).empty());  // lacks dataset
+  const std::string left = tag_class({{"dataset", "a/b"}, {"content", "c"}}, two);
+  const std::string right = tag_class({{"dataset", "a"}, {"content", "b/c"}}, two);
+  CHECK(left == "a\\/b/c");
+  CHECK(right == "a/b\\/c");
+  CHECK(left != right);
+  CHECK(tag_class({{"dataset", "a\\"}, {"content", "/c"}}, two) !=
+        tag_class({{"dataset", "a\\/"}, {"content", "c"}}, two));
+  CHECK(split_tag_keys(",dataset,,content,") == two);
+}
