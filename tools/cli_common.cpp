@@ -1,10 +1,10 @@
 #include <unistd.h>
 
 #include <algorithm>
-#include <cstdio>
-
+#include <charconv>
 #include <climits>
 #include <cmath>
+#include <cstdio>
 
 #include "cli.h"
 
@@ -30,11 +30,15 @@ std::string distance_label(const DatabaseStats& s) {
 CLI::Validator whole_number(unsigned long long least, unsigned long long most) {
   return CLI::Validator(
       [least, most](std::string& text) {
-        const bool digits = !text.empty() && text.size() <= 19 && text.find_first_not_of("0123456789") == std::string::npos;
-        if (digits && std::stoull(text) >= least && std::stoull(text) <= most) {
+        unsigned long long value = 0;
+        const bool digits = !text.empty() && text.find_first_not_of("0123456789") == std::string::npos;
+        // from_chars refuses what overflows 64 bits (a seed may use all 20 digits).
+        const bool fits =
+            digits && std::from_chars(text.data(), text.data() + text.size(), value).ec == std::errc();
+        if (fits && value >= least && value <= most) {
           // Canonical decimal: CLI11 converts with base 0, so "010" would be
           // octal 8 (rm 010 removed clip 8) and "08" refused.
-          text = std::to_string(std::stoull(text));
+          text = std::to_string(value);
           return std::string();
         }
         return most == ULLONG_MAX

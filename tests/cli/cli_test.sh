@@ -57,6 +57,11 @@ expect 2 "$bin" eval "$db" --tag kind --range 0
 expect 2 "$bin" eval "$db" --tag kind --range abc
 expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" -j -3
 expect 0 "$bin" eval "$db" --tag kind --range 100 --json
+# A seed may use all 64 bits (20 digits); one past them is a usage error; leading zeros are decimal.
+expect 0 "$bin" eval "$db" --tag kind --sample 2 --seed 18446744073709551615 --json
+expect 2 "$bin" eval "$db" --tag kind --sample 2 --seed 18446744073709551616
+expect 0 "$bin" show "$db" 0000000000000000000000003 --json
+grep -q '^{"id":3,' "$work/out" || fail "show 0000000000000000000000003 did not show clip 3"
 
 # Options of a new model or index, given to a build that keeps both: a note names them.
 expect 0 "$bin" build "$db" --dims 4 --references 2
