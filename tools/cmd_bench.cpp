@@ -11,6 +11,7 @@
 #include <tuple>
 
 #include "cli.h"
+#include "engine/core/portable_random.h"
 
 namespace mocapdb::cli {
 namespace {
@@ -112,9 +113,9 @@ BenchDb open_bench_db(const std::string& file, int threads, std::size_t queries,
   b.db = open_or_fail(file, o);
   b.clips = take(b.db->clips(), "clips");
   if (b.clips.empty()) throw CommandError{"empty database"};
-  std::mt19937_64 rng(seed);
+  SeededRng rng(seed);
   for (const auto& c : b.clips) b.ids.push_back(c.id);
-  std::shuffle(b.ids.begin(), b.ids.end(), rng);
+  seeded_shuffle(b.ids.begin(), b.ids.end(), rng);
   b.ids.resize(std::min(queries, b.ids.size()));
   return b;
 }
@@ -269,7 +270,8 @@ void cmd_bench_subsequence(const BenchSubsequenceArgs& a) {
   if (!a.query_files.empty()) {
     std::vector<std::filesystem::path> files = expand_inputs(a.query_files);
     if (files.empty()) throw CommandError{"--query-files: no .bvh or .amc files in the given inputs"};
-    std::shuffle(files.begin(), files.end(), std::mt19937_64(a.seed));
+    SeededRng rng(a.seed);
+    seeded_shuffle(files.begin(), files.end(), rng);
     files.resize(std::min(a.queries, files.size()));
     for (const auto& f : files) {
       QueryInput q;

@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "cli.h"
+#include "engine/core/portable_random.h"
 #include "engine/io/augment.h"
 #include "engine/io/bvh_reader.h"
 #include "engine/io/bvh_writer.h"
@@ -52,7 +53,7 @@ Take make_take(const std::vector<Source>& sources, std::size_t ordinal, std::uin
     return {s.info.name + ".bvh", std::move(*text), &s.info, false};
   }
   std::mt19937_64 rng(seed * 0x9E3779B97F4A7C15ull + ordinal);
-  const Source& s = sources[rng() % sources.size()];
+  const Source& s = sources[uniform_below(rng, sources.size())];
   auto m = io::augment_motion(s.motion, io::AugmentOptions{}, rng());
   if (!m.ok()) throw CommandError{s.info.name + ": " + m.status().ToString()};
   auto text = io::write_bvh(*m);
@@ -116,7 +117,8 @@ void cmd_bench_augment(const AugmentArgs& a) {
   auto src = open_or_fail(a.source, ro);
   auto sources = load_sources(*src);
   src.reset();
-  std::shuffle(sources.begin(), sources.end(), std::mt19937_64(a.seed));
+  SeededRng order(a.seed);
+  seeded_shuffle(sources.begin(), sources.end(), order);
   std::unique_ptr<Database> db;
   double fill_s = 0, build_s = 0;
   BuildReport rep;

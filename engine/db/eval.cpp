@@ -24,6 +24,7 @@
 #include <set>
 #include <sstream>
 
+#include "engine/core/portable_random.h"
 #include "engine/db/database_impl.h"
 #include "engine/db/tag_rules.h"
 #include "engine/distance/scan.h"
@@ -265,8 +266,8 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     if (o.sample && o.sample < queries.size()) {
       std::vector<std::size_t> order(queries.size());
       std::iota(order.begin(), order.end(), std::size_t{0});
-      std::mt19937_64 rng(o.seed);
-      std::shuffle(order.begin(), order.end(), rng);
+      SeededRng rng(o.seed);
+      seeded_shuffle(order.begin(), order.end(), rng);
       order.resize(o.sample);
       std::sort(order.begin(), order.end());
       std::vector<Query> drawn;
@@ -282,7 +283,8 @@ Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
     if (!ctx.ok()) return ctx.status();
     std::vector<std::size_t> order(o.query_files.size());
     std::iota(order.begin(), order.end(), std::size_t{0});
-    if (o.sample) std::shuffle(order.begin(), order.end(), std::mt19937_64(o.seed));
+    SeededRng rng(o.seed);
+    if (o.sample) seeded_shuffle(order.begin(), order.end(), rng);
     for (std::size_t i : order) {
       if (o.sample && overall.s.queries == o.sample) break;
       const auto& file = o.query_files[i];

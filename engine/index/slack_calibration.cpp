@@ -6,6 +6,7 @@
 #include <random>
 #include <string>
 
+#include "engine/core/portable_random.h"
 #include "engine/index/bounds.h"
 #include "engine/index/dri_query.h"
 
@@ -82,8 +83,8 @@ Result<SlackCalibration> calibrate_slack(const DriIndex& idx, const PairDistance
   std::vector<size_t> order;
   for (size_t i = 0; i < idx.rows.size(); ++i)
     if (!std::binary_search(refs.begin(), refs.end(), idx.rows[i].clip)) order.push_back(i);
-  std::mt19937_64 rng(options.seed);
-  std::shuffle(order.begin(), order.end(), rng);
+  SeededRng rng(options.seed);
+  seeded_shuffle(order.begin(), order.end(), rng);
   if (options.max_queries != 0 && order.size() > options.max_queries) order.resize(options.max_queries);
   SlackCalibration out;
   std::vector<double> required;

@@ -4,6 +4,8 @@
 #include <cmath>
 #include <random>
 
+#include "engine/core/portable_random.h"
+
 namespace mocapdb::io {
 namespace {
 
@@ -26,14 +28,15 @@ Status check(const Motion& m, const AugmentOptions& o) {
 
 // Smooth noise for one channel: knots every `period` frames, linear between.
 void add_tremor(double* column, std::size_t stride, std::uint64_t frames, std::uint32_t period, double sigma,
-                std::mt19937_64& rng) {
-  std::normal_distribution<double> noise(0, sigma);
-  double left = noise(rng), right = noise(rng);
+                SeededRng& rng) {
+  const auto noise = [&] { return sigma * standard_normal(rng); };
+  double left = noise();
+  double right = noise();
   for (std::uint64_t f = 0; f < frames; ++f) {
     const std::uint64_t phase = f % period;
     if (phase == 0 && f > 0) {
       left = right;
-      right = noise(rng);
+      right = noise();
     }
     const double t = static_cast<double>(phase) / period;
     column[f * stride] += left + (right - left) * t;
@@ -44,29 +47,28 @@ void add_tremor(double* column, std::size_t stride, std::uint64_t frames, std::u
 
 Result<Motion> augment_motion(const Motion& source, const AugmentOptions& options, std::uint64_t seed) {
   MOCAPDB_RETURN_IF_ERROR(check(source, options));
-  std::mt19937_64 rng(seed);
-  std::uniform_real_distribution<double> unit(0, 1);
+  SeededRng rng(seed);
+  const auto unit = [&] { return uniform_unit(rng); };
   Motion out = source;
   out.values.clear();
   // Crop.
-  const double keep = options.min_keep + (1 - options.min_keep) * unit(rng);
+  const double keep = options.min_keep + (1 - options.min_keep) * unit();
   const std::uint64_t frames =
       std::max<std::uint64_t>(1, static_cast<std::uint64_t>(std::llround(keep * static_cast<double>(source.frame_count))));
-  const std::uint64_t first = static_cast<std::uint64_t>(unit(rng) * static_cast<double>(source.frame_count - frames));
+  const std::uint64_t first = static_cast<std::uint64_t>(unit() * static_cast<double>(source.frame_count - frames));
   const std::size_t cc = source.channel_count;
   out.frame_count = frames;
   out.values.assign(source.values.begin() + static_cast<std::ptrdiff_t>(first * cc),
                     source.values.begin() + static_cast<std::ptrdiff_t>((first + frames) * cc));
   // Tempo: log-uniform so faster and slower are equally likely.
-  const double log_tempo = std::log(options.max_tempo) * (2 * unit(rng) - 1);
+  const double log_tempo = std::log(options.max_tempo) * (2 * unit() - 1);
   out.frame_time = source.frame_time * std::exp(log_tempo);
   // Posture and tremor on every rotation channel.
-  std::normal_distribution<double> posture(0, options.posture_deg);
   for (const JointDef& j : source.joints) {
     for (std::size_t c = 0; c < j.channels.size(); ++c) {
       if (!is_rotation(j.channels[c])) continue;
       double* column = out.values.data() + j.channel_begin + c;
-      const double offset = options.posture_deg > 0 ? posture(rng) : 0;
+      const double offset = options.posture_deg > 0 ? options.posture_deg * standard_normal(rng) : 0;
       for (std::uint64_t f = 0; f < frames; ++f) column[f * cc] += offset;
       if (options.tremor_deg > 0) add_tremor(column, cc, frames, options.tremor_period, options.tremor_deg, rng);
     }
