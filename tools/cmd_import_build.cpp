@@ -1,5 +1,10 @@
 // import and build.
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <cstdio>
+#include <cstring>
 #include <iostream>
 #include <string>
 
@@ -17,59 +22,99 @@ struct ImportArgs {
   int jobs = 0;
 };
 
-// A database file this import created is removed again (with its lock file)
-// when the import commits no clip: a failed first import leaves no file
-// behind, as a failed later one leaves the file as it was. Only a file that
-// still holds no clip and no model is removed.
-class CreatedDatabase {
- public:
-  CreatedDatabase(const std::string& path, std::unique_ptr<Database>& db)
-      : path_(path), db_(db), created_(!std::filesystem::exists(std::filesystem::symlink_status(path))) {}
-  CreatedDatabase(const CreatedDatabase&) = delete;
-  CreatedDatabase& operator=(const CreatedDatabase&) = delete;
-  void keep() { created_ = false; }
-  ~CreatedDatabase() {
-    if (!created_ || !db_) return;
-    try {
-      auto s = db_->stats();
-      if (!s.ok() || s->clips != 0 || s->model_version != 0) return;
-      db_.reset();  // closes the environment before its files go
-      std::error_code ignored;
-      std::filesystem::remove(path_, ignored);
-      std::filesystem::remove(path_ + "-lock", ignored);
-    } catch (...) {  // runs while a CommandError unwinds: keep the file rather than end the program
+namespace fs = std::filesystem;
+
+void remove_database_files(const std::string& path) {
+  std::error_code ignored;
+  fs::remove(path, ignored);
+  fs::remove(path + "-lock", ignored);
+}
+
+// Renames `from` to `to` unless `to` exists (false then). A file system
+// without RENAME_NOREPLACE gets a hard link and an unlink instead.
+bool publish_new(const std::string& from, const std::string& to) {
+  if (::renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_NOREPLACE) == 0) return true;
+  if (errno == EINVAL || errno == ENOSYS || errno == ENOTSUP) {
+    if (::link(from.c_str(), to.c_str()) == 0) {
+      ::unlink(from.c_str());
+      return true;
     }
   }
+  if (errno == EEXIST) return false;
+  throw CommandError{"cannot name the new database " + to + " (the imported clips are in " + from +
+                     "): " + std::strerror(errno)};
+}
 
- private:
-  std::string path_;
-  std::unique_ptr<Database>& db_;
-  bool created_;
+struct ImportRun {
+  Result<ImportReport> report = Status::Aborted("not run");
+  std::uint64_t clips_after = 0;  // clips the file holds when the import ends (committed batches)
 };
+
+ImportRun import_into(const std::string& path, const std::vector<fs::path>& files, const ImportOptions& opts) {
+  Options o;
+  o.create_if_missing = true;
+  auto db = open_or_fail(path, o);
+  Progress progress("import");
+  ImportRun run;
+  run.report = db->import(files, opts, [&](const ImportProgress& p) { progress.update(p.done, p.total); });
+  progress.finish();
+  auto s = db->stats();
+  run.clips_after = s.ok() ? s->clips : 1;  // unknown: keep the file
+  return run;
+}
+
+// A first import (no file at DB) writes a private file beside it, named
+// DB.import-PID, and gives it DB's name only once it holds a clip: a failed
+// first import leaves no file behind (as a failed later one leaves the file
+// as it was), and no other process can have opened the private file, so
+// removing it loses nobody's clips. When another process created DB in the
+// meantime, the private file goes and the files are imported into DB
+// (clips that process stored from the same files are duplicates there).
+ImportRun first_import(const std::string& db, const std::vector<fs::path>& files, const ImportOptions& opts) {
+  const std::string own = db + ".import-" + std::to_string(::getpid());
+  remove_database_files(own);  // a crashed import of an earlier process with this id
+  const int fd = ::open(own.c_str(), O_CREAT | O_EXCL | O_WRONLY | O_CLOEXEC, 0644);
+  if (fd < 0) throw CommandError{db + ": cannot create " + own + ": " + std::strerror(errno)};
+  ::close(fd);  // LMDB makes a new database of the empty file
+  ImportRun run;
+  try {
+    run = import_into(own, files, opts);
+  } catch (...) {
+    remove_database_files(own);
+    throw;
+  }
+  if (run.clips_after == 0) {
+    remove_database_files(own);
+  } else if (publish_new(own, db)) {
+    std::error_code ignored;
+    fs::remove(own + "-lock", ignored);
+  } else {
+    remove_database_files(own);
+    std::fprintf(stderr, "note: %s was created by another process during this import: importing into it\n",
+                 db.c_str());
+    run = import_into(db, files, opts);
+  }
+  return run;
+}
 
 void cmd_import(const ImportArgs& a) {
   auto files = expand_inputs(a.inputs);
   if (files.empty()) throw CommandError{"no .bvh or .amc files in the given inputs"};
-  Options o;
-  o.create_if_missing = true;
   ImportOptions opts;
   opts.tags.fixed = parse_tags(a.tags);
   for (const auto& [k, v] : opts.tags.fixed)
     if (v.empty()) throw CommandError{"--tag " + k + "=: an empty value (on a clip, tag " + k + "= removes the tag)", 2};
-  std::unique_ptr<Database> db;
-  CreatedDatabase created(a.db, db);
-  db = open_or_fail(a.db, o);
   if (!a.name_pattern.empty()) opts.tags.name_pattern = preset_pattern(a.name_pattern);
   if (!a.manifest.empty()) opts.tags.manifest = a.manifest;
   if (!a.asf.empty()) opts.asf = a.asf;
   if (!a.mapping.empty()) opts.mapping_file = a.mapping;
   opts.strict = a.strict;
   opts.jobs = a.jobs;
-  Progress progress("import");
-  auto report = db->import(files, opts, [&](const ImportProgress& p) { progress.update(p.done, p.total); });
-  progress.finish();
-  auto r = take(std::move(report), "import");
-  if (!r.inserted.empty()) created.keep();
+  std::error_code ec;  // set for not-found too; any other error: the open names it
+  const bool first = fs::symlink_status(a.db, ec).type() == fs::file_type::not_found;
+  ImportRun run = first ? first_import(a.db, files, opts) : import_into(a.db, files, opts);
+  const std::string unchanged = first && run.clips_after == 0 ? "no database file created" : "database unchanged";
+  auto r = take(std::move(run.report), "import");
   for (const auto& f : r.failures) std::fprintf(stderr, "skipped: %s\n", f.error.c_str());
   if (a.json_out) {
     json fails = json::array();
@@ -90,11 +135,11 @@ void cmd_import(const ImportArgs& a) {
     if (r.indexed) std::printf(", %zu indexed", r.indexed);
     std::printf("\n");
   }
-  if (!r.failures.empty() && a.strict) throw CommandError{"strict import failed; database unchanged"};
+  if (!r.failures.empty() && a.strict) throw CommandError{"strict import failed; " + unchanged};
   // Not strict: bad files are skipped while good ones land (exit 0); when
   // none could be read there is nothing to show for the run.
   if (!r.failures.empty() && r.inserted.empty() && r.duplicates.empty())
-    throw CommandError{"no file imported: all " + std::to_string(r.failures.size()) + " failed; database unchanged"};
+    throw CommandError{"no file imported: all " + std::to_string(r.failures.size()) + " failed; " + unchanged};
 }
 
 struct BuildArgs {

@@ -78,12 +78,30 @@ fresh=$work/fresh.mocapdb
 expect 1 "$bin" import "$fresh" "$work/bad.bvh"
 grep -q "bad.bvh:1: expected HIERARCHY" "$work/err" || fail "no file:line error: $(cat "$work/err")"
 [ -e "$fresh" ] || [ -e "$fresh-lock" ] && fail "a failed first import left $(ls "$work" | grep fresh)"
+grep -q "no database file created" "$work/err" || fail "no 'no database file created': $(cat "$work/err")"
 expect 1 "$bin" import "$fresh" "$work/bad.bvh" --strict
 [ -e "$fresh" ] && fail "a failed strict first import left the database file"
 expect 0 "$bin" import "$fresh" "$work/bad.bvh" "$fixtures/cmu/bvh"
 [ -e "$fresh" ] || fail "an import that committed clips left no database file"
+grep -q "no database file created" "$work/err" && fail "a first import that committed clips said none: $(cat "$work/err")"
+ls "$work" | grep -q 'import-' && fail "a private import file was left: $(ls "$work")"
 expect 1 "$bin" import "$db" "$work/bad.bvh"
 [ -e "$db" ] || fail "a failed import into an existing database removed it"
+grep -q "database unchanged" "$work/err" || fail "no 'database unchanged': $(cat "$work/err")"
+# An empty database made by init is kept by a failed import (it existed before).
+expect 0 "$bin" init "$work/empty.mocapdb"
+expect 1 "$bin" import "$work/empty.mocapdb" "$work/bad.bvh"
+[ -e "$work/empty.mocapdb" ] || fail "a failed import removed a database made by init"
+# A path the system refuses is an error naming it, not an abort.
+expect 1 "$bin" import "$work/$(printf 'a%.0s' $(seq 300)).mocapdb" "$work/bad.bvh"
+# Two first imports of one new path at once: both succeed, the clips land once, nothing private is left.
+both=$work/both.mocapdb
+"$bin" import "$both" "$fixtures/cmu/bvh" >"$work/out1" 2>&1 & pid1=$!
+"$bin" import "$both" "$fixtures/cmu/bvh" >"$work/out2" 2>&1 & pid2=$!
+wait $pid1 || fail "concurrent first import 1: $(cat "$work/out1")"
+wait $pid2 || fail "concurrent first import 2: $(cat "$work/out2")"
+[ "$("$bin" ls "$both" --json | grep -c '"id":')" = 3 ] || fail "concurrent first imports: not 3 clips"
+ls "$work" | grep -q 'import-' && fail "a private import file was left: $(ls "$work")"
 
 # dump takes --json as the other commands do; its lines are JSON either way.
 expect 0 "$bin" dump "$db" --json --table clips
