@@ -1,6 +1,7 @@
 // ReaderLimits: the stated bounds every reader checks before it allocates, so
 // that a number in a hostile file cannot drive a huge allocation. A file that
-// exceeds a limit is rejected with InvalidArgument("<file>:<line>: ...").
+// exceeds a limit is rejected with InvalidArgument("<file>:<line>: ..."),
+// one over max_file_bytes with InvalidArgument("<file>: larger than ...").
 #pragma once
 
 #include <cstdint>

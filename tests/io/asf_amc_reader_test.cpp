@@ -11,6 +11,7 @@
 
 #include "engine/io/asf_amc_reader.h"
 #include "engine/io/bvh_reader.h"
+#include "engine/io/file_text.h"
 #include "engine/io/motion_reader.h"
 #include "io_test_util.h"
 #include "test_support.h"
@@ -316,6 +317,8 @@ TEST_CASE("read_motion_file dispatches on the extension") {
   CHECK(read_bvh_file("/dev/zero").status().message() == "/dev/zero: not a regular file");
   CHECK(read_bvh_file(fixture("bad")).status().message() == fixture("bad").string() + ": is a directory, not a motion file");
   CHECK(is_motion_file("a/B.BVH"));
+  CHECK(is_motion_file("x.amc"));
+  CHECK_FALSE(is_motion_file("x.asf"));
 }
 
 TEST_CASE("a file larger than ReaderLimits::max_file_bytes is refused before it is read") {
@@ -338,8 +341,12 @@ TEST_CASE("a file larger than ReaderLimits::max_file_bytes is refused before it 
   CHECK(big.status().IsInvalidArgument());
   CHECK(big.status().message().find("huge.bvh: larger than 2147483648 bytes") != std::string::npos);
   CHECK(read_asf_amc_files(fixture("bad/tiny.asf"), huge).status().message().find("larger than") != std::string::npos);
-  CHECK(is_motion_file("x.amc"));
-  CHECK_FALSE(is_motion_file("x.asf"));
+  // A file whose size says 0 (as /proc's do) is refused once the bytes read pass the bound.
+  REQUIRE(std::filesystem::file_size("/proc/self/maps") == 0);
+  auto grown = read_file_text("/proc/self/maps", 10);
+  CHECK(grown.status().IsInvalidArgument());
+  CHECK(grown.status().message() == "/proc/self/maps: larger than 10 bytes (ReaderLimits::max_file_bytes): not read");
+  CHECK(read_file_text("/proc/self/maps").ok());
 }
 
 }  // namespace
