@@ -115,9 +115,23 @@ int DatabaseImpl::threads() const {
   return static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
 }
 
+namespace {
+// The handle whose write this thread is inside: a write called from a
+// write's callback (import or remove inside write()) would lock write_mu_
+// twice on one thread.
+thread_local const DatabaseImpl* tl_writing_db = nullptr;
+}  // namespace
+
 Status DatabaseImpl::write_with_state(const std::function<Status(storage::WriteTxn&, StateRec&)>& fn) {
   if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
+  if (tl_writing_db == this)
+    return Status::FailedPrecondition("a write (import, remove, build, write) called inside write()'s callback: "
+                                      "use the WriteBatch it was given");
   std::lock_guard<std::mutex> lock(write_mu_);
+  struct Writing {
+    explicit Writing(const DatabaseImpl* db) { tl_writing_db = db; }
+    ~Writing() { tl_writing_db = nullptr; }
+  } writing(this);
   return env_->write([&](storage::WriteTxn& txn) -> Status {
     // Another handle or process may have upgraded the file since we looked:
     // its puts must then seal (the writer's lock is held from here).

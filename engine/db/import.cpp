@@ -81,6 +81,9 @@ Result<PreparedClip> finish_prepare(PreparedClip p, std::uint64_t hash, const st
   info.joint_map.assign(mapping->joint_index.begin(), mapping->joint_index.end());
   info.height_m = feats->height_m;
   info.tags = ctx.tags.tags_for(std::filesystem::path(source));
+  // Checked before anything is written: a bad value (a file stem too long for
+  // a tag, say) fails this file only, never a write midway.
+  for (const auto& [k, v] : info.tags) MOCAPDB_RETURN_IF_ERROR(check_tag(k, v).WithContext(source));
   if (ctx.model) {
     auto e = ctx.model->embed(p.features.values.data(), p.features.frames);
     if (!e.ok()) return e.status().WithContext(source);

@@ -1,7 +1,8 @@
 #include "engine/db/tag_rules.h"
 
-#include <fstream>
 #include <sstream>
+
+#include "engine/io/file_text.h"
 
 namespace mocapdb::db {
 namespace {
@@ -105,8 +106,7 @@ Result<std::pair<std::string, std::string>> parse_tag(std::string_view text) {
   std::string key(text.substr(0, eq)), value(text.substr(eq + 1));
   if (!valid_key(key))
     return Status::InvalidArgument("tag '" + std::string(text) + "': key must be [A-Za-z0-9_.-]+");
-  if (value.find('\n') != std::string::npos || value.find('\r') != std::string::npos)
-    return Status::InvalidArgument("tag '" + key + "': value contains a newline");
+  MOCAPDB_RETURN_IF_ERROR(check_tag(key, value));
   return std::make_pair(std::move(key), std::move(value));
 }
 
@@ -115,6 +115,9 @@ Status check_tag(std::string_view key, std::string_view value) {
     return Status::InvalidArgument("tag key '" + std::string(key) + "': must be [A-Za-z0-9_.-]+");
   if (value.find('\n') != std::string_view::npos || value.find('\r') != std::string_view::npos)
     return Status::InvalidArgument("tag '" + std::string(key) + "': value contains a newline");
+  if (value.size() > kMaxTagValueBytes)
+    return Status::InvalidArgument("tag '" + std::string(key) + "': value of " + std::to_string(value.size()) +
+                                   " bytes (at most " + std::to_string(kMaxTagValueBytes) + ")");
   return Status::OK();
 }
 
@@ -177,8 +180,11 @@ Result<Manifest> Manifest::parse(std::string_view text, std::string_view source_
       return Status::InvalidArgument(where() + "expected " + std::to_string(header.size()) + " fields, found " +
                                      std::to_string(cells.size()));
     TagMap tags;
-    for (std::size_t i = 1; i < cells.size(); ++i)
-      if (!cells[i].empty()) tags[header[i]] = cells[i];
+    for (std::size_t i = 1; i < cells.size(); ++i) {
+      if (cells[i].empty()) continue;
+      if (Status bad = check_tag(header[i], cells[i]); !bad.ok()) return Status::InvalidArgument(where() + bad.message());
+      tags[header[i]] = cells[i];
+    }
     m.rows_[cells[0]] = std::move(tags);
   }
   if (header.empty()) return Status::InvalidArgument(std::string(source_name) + ": empty manifest");
@@ -186,11 +192,14 @@ Result<Manifest> Manifest::parse(std::string_view text, std::string_view source_
 }
 
 Result<Manifest> Manifest::load(const std::filesystem::path& file) {
-  std::ifstream in(file, std::ios::binary);
-  if (!in) return Status::NotFound("manifest " + file.string() + ": cannot open");
-  std::ostringstream ss;
-  ss << in.rdbuf();
-  return parse(ss.str(), file.string());
+  // A regular file of bounded size (a FIFO or /dev/zero would be read forever).
+  auto text = io::read_file_text(file, kMaxManifestBytes);
+  if (!text.ok()) {
+    std::error_code ec;
+    if (!std::filesystem::exists(file, ec)) return Status::NotFound("manifest " + file.string() + ": cannot open");
+    return text.status().WithContext("manifest");
+  }
+  return parse(*text, file.string());
 }
 
 TagMap Manifest::lookup(const std::filesystem::path& file) const {

@@ -2,6 +2,8 @@
 // {field} placeholders, and a CSV manifest. Pure functions, no storage.
 #pragma once
 
+#include <cstdint>
+#include <filesystem>
 #include <map>
 #include <string>
 #include <string_view>
@@ -31,8 +33,13 @@ class NamePattern {
   std::vector<std::string> fields_;
 };
 
+// A tag is stored under the LMDB key "key=value" (at most 511 bytes): keys
+// take at most 128, values at most this many bytes.
+inline constexpr std::size_t kMaxTagValueBytes = 256;
+
 // "key=value" -> pair; InvalidArgument naming the text otherwise. Keys are
-// [A-Za-z0-9_.-]+; values any text without newlines.
+// [A-Za-z0-9_.-]+ of at most 128 characters; values any text without
+// newlines, of at most kMaxTagValueBytes.
 Result<std::pair<std::string, std::string>> parse_tag(std::string_view text);
 // A key and a value given apart (an API call, not "key=value" text): the
 // same rules, the key checked whole (a key "a=b" is refused, where
@@ -44,7 +51,12 @@ Status check_tag(std::string_view key, std::string_view value);
 // are supported. Errors name the manifest and the line.
 class Manifest {
  public:
+  // A manifest of 1 million rows of 250 bytes fits; a larger file is refused unread.
+  static constexpr std::uint64_t kMaxManifestBytes = std::uint64_t{256} << 20;
+  // Every value is checked as check_tag checks it (errors name the line).
   static Result<Manifest> parse(std::string_view text, std::string_view source_name);
+  // NotFound when the file does not exist; InvalidArgument for a directory,
+  // FIFO or device, or a file over kMaxManifestBytes.
   static Result<Manifest> load(const std::filesystem::path& file);
   // Tags for a file (looked up by file name, then by stem); empty if absent.
   TagMap lookup(const std::filesystem::path& file) const;

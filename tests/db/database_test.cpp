@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <cmath>
 #include <fstream>
+#include <iterator>
 #include <limits>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -217,6 +218,54 @@ TEST_CASE("write() is all or nothing") {
   auto clips = db->clips();
   REQUIRE(clips.ok());
   CHECK(clips->empty());
+}
+
+TEST_CASE("a write called inside write()'s callback is refused, not a deadlock") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  const ClipId id = clips->front().id;
+  Status inner;
+  Status outer = db->write([&](WriteBatch& b) -> Status {
+    inner = db->remove(id);
+    return b.set_tag(id, "kind", "kept");
+  });
+  REQUIRE_MESSAGE(outer.ok(), outer.ToString());
+  CHECK(inner.code() == Status::Code::kFailedPrecondition);
+  CHECK(inner.message().find("inside write()'s callback") != std::string::npos);
+  auto clip = db->clip(id);
+  REQUIRE(clip.ok());  // the refused remove removed nothing
+  CHECK(clip->tags.at("kind") == "kept");
+  CHECK(db->remove(id).ok());  // and the next write on this thread works
+}
+
+TEST_CASE("a tag value too long for the tag table fails its clip before anything of it is written") {
+  TempDir dir;
+  auto db = open_db(dir / "db.mocapdb");
+  std::ifstream in(fixture("cmu/bvh/131_01.bvh"), std::ios::binary);
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ImportOptions io;
+  io.tags.name_pattern = "{take}";
+  Status s = db->write([&](WriteBatch& b) -> Status {
+    auto r = b.insert_bvh_text(text, std::string(300, 't') + ".bvh", io);
+    CHECK(r.status().IsInvalidArgument());
+    CHECK(r.status().message().find("tag 'take': value of 300 bytes (at most 256)") != std::string::npos);
+    auto ok = b.insert_bvh_text(text, "short.bvh", io);  // the caller goes on: nothing of the first was written
+    return ok.status();
+  });
+  REQUIRE_MESSAGE(s.ok(), s.ToString());
+  auto clips = db->clips();
+  REQUIRE(clips.ok());
+  REQUIRE(clips->size() == 1);
+  CHECK(clips->front().tags.at("take") == "short");
+  CHECK(db->write([&](WriteBatch& b) { return b.set_tag(clips->front().id, "take", std::string(257, 'x')); })
+            .IsInvalidArgument());
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK(v->ok());
+  CHECK(db->clip(clips->front().id)->tags.at("take") == "short");
 }
 
 TEST_CASE("build --method pca and raw store a model that queries and survives a reopen") {

@@ -133,3 +133,18 @@ TEST_CASE("tag_class: one key is its value; of several, distinct value tuples ne
         tag_class({{"dataset", "a\\/"}, {"content", "c"}}, two));
   CHECK(split_tag_keys(",dataset,,content,") == two);
 }
+
+TEST_CASE("tag values are bounded so that key=value fits an LMDB key; the manifest checks its cells") {
+  const std::string longest(kMaxTagValueBytes, 'v'), too_long(kMaxTagValueBytes + 1, 'v');
+  CHECK(check_tag(std::string(128, 'k'), longest).ok());  // 128 + 1 + 256 = 385 bytes, under 511
+  mocapdb::Status refused = check_tag("note", too_long);
+  CHECK(refused.IsInvalidArgument());
+  CHECK(refused.message() == "tag 'note': value of 257 bytes (at most 256)");
+  CHECK(parse_tag("note=" + too_long).status().IsInvalidArgument());
+  CHECK(parse_tag("note=" + longest).ok());
+  auto bad = Manifest::parse("file,note\nclip1,short\nclip2," + too_long + "\n", "m.csv");
+  REQUIRE_FALSE(bad.ok());
+  CHECK(bad.status().message() == "m.csv:3: tag 'note': value of 257 bytes (at most 256)");
+  CHECK(Manifest::load("/dev/zero").status().message() == "manifest: /dev/zero: not a regular file");
+  CHECK(Manifest::load("/no/such/manifest.csv").status().IsNotFound());
+}
