@@ -412,7 +412,29 @@ Result<IndexState> build_index(const std::vector<ClipData>& clips, const BuildOp
 
 }  // namespace
 
+namespace {
+// What a build reads from its snapshot and rewrites: the clip set (ids are
+// never reused, so next_clip_id and clip_count name it), the model, the
+// index and the embeddings. A commit that changed none of it (a tag, an
+// empty write) lets the build land; it then came after the tag change.
+bool same_build_inputs(const StateRec& a, const StateRec& b) {
+  return a.next_clip_id == b.next_clip_id && a.clip_count == b.clip_count && a.model_version == b.model_version &&
+         a.index_version == b.index_version && a.embedding_epoch == b.embedding_epoch;
+}
+constexpr const char* kBuildInputsChanged = "clips were imported or removed, or another build landed, while building";
+constexpr int kBuildAttempts = 3;
+}  // namespace
+
 Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
+  for (int attempt = 1;; ++attempt) {
+    auto r = build_once(o);
+    if (r.ok() || attempt == kBuildAttempts || r.status().code() != Status::Code::kAborted ||
+        r.status().message().find(kBuildInputsChanged) == std::string::npos)
+      return r;
+  }
+}
+
+Result<BuildReport> DatabaseImpl::build_once(const BuildOptions& o) {
   if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
   MOCAPDB_RETURN_IF_ERROR(validate(o));
   auto method = parse_embed_method(o.method);
@@ -512,10 +534,10 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
     idx = std::move(built).value();
   }
   const double t3 = now();
-  const std::uint64_t seen_generation = state.generation;
   Status written = write_with_state([&](storage::WriteTxn& txn, StateRec& s) -> Status {
-    if (s.generation != seen_generation)
-      return Status::Aborted("the database changed while building; run build again");
+    if (!same_build_inputs(s, state))
+      return Status::Aborted(std::string(kBuildInputsChanged) + " (" + std::to_string(kBuildAttempts) +
+                             " attempts); run build again");
     // Older builds must refuse the file rather than drop a model part they
     // do not know (format.h).
     const std::uint32_t need = format_needed(*mdl, params);

@@ -88,6 +88,7 @@ class DatabaseImpl final : public Database {
   Result<std::string> export_bvh(ClipId id) const override;
   Result<std::vector<std::string>> mapped_joints(ClipId id) const override;
   Result<BuildReport> build(const BuildOptions& options) override;
+  Result<BuildReport> build_once(const BuildOptions& options);  // one snapshot, one commit attempt
   Result<QueryResult> knn(const QueryInput& query, std::size_t k, const QueryParams& params) const override;
   Result<QueryResult> range(const QueryInput& query, double eps, const QueryParams& params) const override;
   Result<DatabaseStats> stats() const override;

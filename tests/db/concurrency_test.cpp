@@ -214,6 +214,47 @@ TEST_CASE("concurrency: reader threads see consistent snapshots while a writer i
   CHECK(hit->hits[0].distance < 1e-3);
 }
 
+TEST_CASE("concurrency: a build lands although tags were written while it ran, and keeps them") {
+  TempDir dir;
+  auto file = make_database(dir, generate_clips(dir / "base", 12, 31));
+  Options o;
+  o.no_sync = true;
+  o.threads = 1;
+  auto opened = Database::open(file, o);
+  REQUIRE(opened.ok());
+  Database& db = **opened;
+  auto clips = db.clips();
+  REQUIRE(clips.ok());
+  const ClipId id = clips->front().id;
+  std::atomic<bool> building{true};
+  std::atomic<int> during{0};
+  std::string last;
+  std::thread tagger([&] {
+    for (int i = 0; building; ++i) {
+      const std::string value = std::to_string(i);
+      if (db.write([&](WriteBatch& b) { return b.set_tag(id, "pass", value); }).ok()) {
+        last = value;
+        if (building) ++during;
+      }
+    }
+  });
+  BuildOptions b = small_build(60);
+  b.retrain = true;  // a build of some length: trains, embeds and indexes again
+  auto built = db.build(b);
+  building = false;
+  tagger.join();
+  REQUIRE_MESSAGE(built.ok(), built.status().ToString());  // before: Aborted, "the database changed while building"
+  CHECK(built->model_version == 2);
+  MESSAGE("tag commits while the build ran: " << during.load());
+  CHECK(during.load() > 0);
+  auto clip = db.clip(id);
+  REQUIRE(clip.ok());
+  CHECK(clip->tags.at("pass") == last);  // the build rewrote no clip record
+  auto v = db.verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+}
+
 namespace {
 
 // A reader in another process: checks each snapshot's consistency and that

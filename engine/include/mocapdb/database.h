@@ -281,9 +281,14 @@ struct FileCheck {
 
 class Database {
  public:
-  // Opens (or, with create_if_missing, creates) the database file.
+  // Opens (or, with create_if_missing, creates) the database file. One
+  // Database per file per process: share it between threads (a second open
+  // of the same file in one process is Busy). Writers of other processes
+  // are waited for (LMDB's writer lock), never refused.
   // Errors: NotFound (no file and !create_if_missing), NotSupported (format
-  // version this build cannot read), Corruption, IOError, Busy.
+  // version this build cannot read), Corruption, IOError, Busy,
+  // InvalidArgument (map sizes; a malformed MOCAPDB_FAULT), ResourceExhausted
+  // (no reader slot left).
   [[nodiscard]] static Result<std::unique_ptr<Database>> open(const std::filesystem::path& file,
                                                               const Options& options);
   virtual ~Database() = default;
@@ -313,7 +318,11 @@ class Database {
 
   // Trains the embedding model (if none or options.retrain), embeds every
   // clip, and builds the reference index — in one write transaction that
-  // readers never see half done.
+  // readers never see half done. The work runs on a snapshot, outside the
+  // writer's lock: a commit meanwhile that changes only tags lets the build
+  // land after it (a discriminant model learnt the snapshot's tags); one
+  // that imports or removes clips, or another build, makes it start again
+  // from a new snapshot, at most 3 times in all (then Aborted).
   virtual Result<BuildReport> build(const BuildOptions& options) = 0;
 
   // k nearest neighbours / all clips within eps. FailedPrecondition before a

@@ -25,8 +25,8 @@ class [[nodiscard]] Status {
     kNotSupported,     // format version or feature this build cannot handle
     kAlreadyExists,    // e.g. re-importing a file with the same checksum
     kResourceExhausted,// disk full, map cannot grow, stated limit exceeded
-    kBusy,             // another writer holds the database
-    kAborted,          // the caller's callback asked to roll back
+    kBusy,             // the file is already open in this process (share one Database), or salvage's source is open
+    kAborted,          // the caller's callback asked to roll back; a build whose inputs kept changing
     kFailedPrecondition, // e.g. querying before a model is built
   };
 
