@@ -447,6 +447,7 @@ Result<BuildReport> DatabaseImpl::build_once(const BuildOptions& o) {
   std::shared_ptr<const EmbeddingModel> mdl;
   bool new_model = false;
   bool distance_changed = false;
+  bool index_damaged = false;  // the kept index's records fail to load (Corruption): rebuilt
   // The ERP term is measured with each new index; a kept index keeps its scale.
   const double erp_weight = *kind == distance::DistanceKind::kDtw ? o.erp_weight : 0.0;
   double kept_erp_scale = 0;
@@ -479,6 +480,20 @@ Result<BuildReport> DatabaseImpl::build_once(const BuildOptions& o) {
                            (erp_weight > 0 && !(header.dparams.erp_scale > 0))));
       if (!distance_changed) kept_erp_scale = header.dparams.erp_scale;
     }
+    // Damage a build cannot mend is refused rather than built around (queries
+    // would still fail on it); a damaged kept index is rebuilt below.
+    if (auto listed = clips_in(*txn, {}); !listed.ok())
+      return listed.status().WithContext(
+          "build (verify lists every damaged record; salvage writes the intact clips into a new file)");
+    if (!new_model && state.index_version != 0 && !o.skip_index && !o.reindex && !o.index_only && !distance_changed) {
+      IndexState full;
+      Status loaded = load_index_full(*txn, t(*txn), full);
+      if (loaded.IsCorruption()) {
+        index_damaged = true;
+      } else if (!loaded.ok()) {
+        return loaded;
+      }
+    }
     double fps = new_model ? o.fps : mdl->spec().features.fps;
     MOCAPDB_RETURN_IF_ERROR(load_features(*txn, t(*txn), fps, clips));
     const auto keys = o.discriminant_tag == "none" ? std::vector<std::string>{} : split_tag_keys(o.discriminant_tag);
@@ -502,8 +517,9 @@ Result<BuildReport> DatabaseImpl::build_once(const BuildOptions& o) {
   ParamsRec params;
   params.distance = static_cast<std::uint8_t>(*kind);
   params.band = o.band;
-  bool want_index =
-      !o.skip_index && (new_model || o.reindex || o.index_only || state.index_version == 0 || distance_changed);
+  bool want_index = !o.skip_index && (new_model || o.reindex || o.index_only || state.index_version == 0 ||
+                                      distance_changed || index_damaged);
+  report.index_damaged = index_damaged;
   if (!want_index && !o.skip_index && state.index_version != 0) {
     // A kept index holds distances between the stored embeddings: if this
     // build embeds any clip otherwise (features recomputed, or a build of

@@ -555,3 +555,60 @@ TEST_CASE("corruption: damaged database files never crash the engine's readers s
   // (storage/FORMAT.md measures ~0.3-2 %); more than 5 % is a regression.
   CHECK_MESSAGE(crashed * 20 <= total, "seed " << seed);
 }
+
+namespace {
+
+// Flips one byte in the middle of the record `label` of a closed database file.
+void damage_record(const std::filesystem::path& file, const std::string& label) {
+  const std::string image = read_file(file);
+  for (const Located& l : locate_records(file, image)) {
+    if (l.label != label) continue;
+    std::string damaged = image;
+    damaged[l.offset + l.size / 2] = static_cast<char>(damaged[l.offset + l.size / 2] ^ 0x10);
+    write_file(file, damaged);
+    return;
+  }
+  FAIL("no located record " << label);
+}
+
+}  // namespace
+
+TEST_CASE("corruption: build rebuilds a damaged kept index, and refuses a damaged clip record it cannot mend") {
+  TempDir dir;
+  const auto file = dir / "db.mocapdb";
+  ClipId victim = 0;
+  {
+    auto db = open_db(file);
+    REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+    REQUIRE(db->build(small_build()).ok());
+    victim = db->clips()->back().id;
+  }
+  damage_record(file, "refdist/" + std::to_string(victim));
+  {
+    auto db = open_db(file);
+    auto before = db->verify();
+    REQUIRE(before.ok());
+    REQUIRE_FALSE(before->ok());
+    auto built = db->build(small_build());
+    REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+    CHECK(built->index_damaged);  // before: a build kept the damaged index, and queries went on failing
+    CHECK(built->index_version == 2);
+    auto after = db->verify();
+    REQUIRE(after.ok());
+    CHECK_MESSAGE(after->ok(), first_problem(*after));
+    QueryInput q;
+    q.id = victim;
+    auto hit = db->knn(q, 1, QueryParams{});
+    CHECK_MESSAGE(hit.ok(), hit.status().ToString());
+    auto again = db->build(small_build());
+    REQUIRE(again.ok());
+    CHECK_FALSE(again->index_damaged);
+  }
+  damage_record(file, "clips/" + std::to_string(victim));
+  auto db = open_db(file);
+  auto refused = db->build(small_build());
+  REQUIRE_FALSE(refused.ok());
+  CHECK(refused.status().IsCorruption());
+  CHECK(refused.status().message().find("clips/" + std::to_string(victim)) != std::string::npos);
+  CHECK(refused.status().message().find("salvage") != std::string::npos);
+}

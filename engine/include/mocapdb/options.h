@@ -8,7 +8,10 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
+
+#include "mocapdb/status.h"
 
 namespace mocapdb {
 
@@ -28,6 +31,12 @@ struct Options {
   // last transactions, never corrupt older ones). Default false.
   bool no_sync = false;
 };
+
+// A tag as clips store it: a key of 1-128 characters [A-Za-z0-9_.-], a value
+// without newlines of at most 256 bytes (key=value is an LMDB key, at most
+// 511 bytes). InvalidArgument naming the problem otherwise; an empty value
+// passes here (WriteBatch::set_tag takes it as "remove the tag").
+Status check_tag(std::string_view key, std::string_view value);
 
 // How tags are derived for imported clips (all optional, combined).
 struct TagRules {
@@ -206,6 +215,9 @@ struct BuildReport {
   // The index was rebuilt because this build embedded some clip otherwise
   // than the stored embedding (the kept index's distances no longer held).
   bool index_stale = false;
+  // The index was rebuilt because a record of the kept one failed to load
+  // (Corruption: a damaged page or record, as verify reports it).
+  bool index_damaged = false;
   std::vector<double> eigenvalues;
 };
 
