@@ -126,6 +126,9 @@ Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::pa
   if (!exists && (options.read_only || !options.create_if_missing)) {
     return Status::NotFound(file.string() + ": no such database file");
   }
+  // LMDB would create "<file>-lock" beside a directory before failing on it.
+  if (exists && std::filesystem::is_directory(file, ec))
+    return Status::InvalidArgument(file.string() + ": is a directory, not a database file");
   std::filesystem::path canonical = std::filesystem::weakly_canonical(file, ec);
   if (ec) canonical = std::filesystem::absolute(file);
   std::string key = std::to_string(::getpid()) + ":" + canonical.string();

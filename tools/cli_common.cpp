@@ -119,6 +119,7 @@ std::vector<std::pair<std::string, std::string>> parse_tag_list(const std::vecto
   for (const auto& t : tags) {
     auto eq = t.find('=');
     if (eq == std::string::npos || eq == 0) throw CommandError{"tag '" + t + "': expected key=value", 2};
+    if (Status bad = check_tag(t.substr(0, eq), t.substr(eq + 1)); !bad.ok()) throw CommandError{bad.message(), 2};
     out.emplace_back(t.substr(0, eq), t.substr(eq + 1));
   }
   return out;

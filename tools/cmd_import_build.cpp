@@ -164,10 +164,11 @@ void note_kept(const BuildArgs& a, const BuildReport& r) {
   if (!r.index_version && !a.opts.skip_index && !a.index_options.empty())
     std::fprintf(stderr, "note: %s apply to a new index (add --reindex); the kept index is unchanged\n",
                  joined(a.index_options).c_str());
-  if (r.index_stale)
+  if (r.index_stale || r.index_damaged)
     std::fprintf(stderr,
-                 "note: the index was rebuilt (clips embedded otherwise than when it was built) with this build's "
+                 "note: the index was rebuilt (%s) with this build's "
                  "index options: %s\n",
+                 r.index_stale ? "clips embedded otherwise than when it was built" : "a record of it was damaged",
                  a.index_options.empty() ? "the defaults (give --references, --hub-neighbors, ... to keep others)"
                                          : joined(a.index_options).c_str());
 }
@@ -187,7 +188,8 @@ void cmd_build(const BuildArgs& a) {
                       {"eigenvalues", r.eigenvalues},      {"discriminant_tag", r.discriminant_tag},
                       {"discriminant_dims", r.discriminant_dims},
                       {"discriminant_classes", r.discriminant_classes},
-                      {"discriminant_clips", r.discriminant_clips}, {"index_stale", r.index_stale}}
+                      {"discriminant_clips", r.discriminant_clips}, {"index_stale", r.index_stale},
+                      {"index_damaged", r.index_damaged}}
                      .dump(-1, ' ', false, kJsonReplace)
               << "\n";
     return;
@@ -209,7 +211,9 @@ void cmd_build(const BuildArgs& a) {
   if (r.index_version)
     std::printf("index v%u: %zu references, slack %.4g, built in %.2f s (hub radii %.2f s)%s\n", r.index_version,
                 r.references, r.slack, r.seconds_index, r.seconds_hubs,
-                r.index_stale ? "; rebuilt: clips embedded otherwise than when it was built" : "");
+                r.index_stale     ? "; rebuilt: clips embedded otherwise than when it was built"
+                : r.index_damaged ? "; rebuilt: a record of the kept index was damaged"
+                                  : "");
   if (r.erp_scale > 0)
     std::printf("distance: DTW + %g x %.4g x ERP (band %g)\n", a.opts.erp_weight, r.erp_scale, a.opts.band);
 }
@@ -225,7 +229,7 @@ void add_import_command(CLI::App& app) {
   c->add_option("--tag", a->tags, "key=value on every clip (repeatable)");
   c->add_option("--tags-from-name", a->name_pattern,
                 "file-stem pattern with {field} placeholders, or a preset: bandai, cmu");
-  c->add_option("--manifest", a->manifest, "CSV: file,key1,key2,...");
+  c->add_option("--manifest", a->manifest, "CSV: file,key1,key2,... (file: a name, stem or path)");
   c->add_option("--asf", a->asf, "ASF skeleton for every .amc (default: longest-prefix .asf beside it)");
   c->add_option("--mapping", a->mapping, "JSON joint mapping canonical -> source name");
   c->add_flag("--strict", a->strict, "abort on the first bad file, database unchanged");

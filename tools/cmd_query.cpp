@@ -79,6 +79,10 @@ void cmd_query(QueryArgs& a) {
   if ((a.k == 0) == (a.range < 0)) throw CommandError{"give exactly one of --k K or --range EPS", 2};
   if (a.from_seconds && a.to_seconds && !(*a.from_seconds < *a.to_seconds))
     throw CommandError{"--from must come before --to", 2};
+  if (a.params.hub_weight > 0 && a.range >= 0)
+    throw CommandError{"--hub-weight applies to k-NN queries (--k), not --range", 2};
+  if (a.params.hub_weight > 0 && a.params.subsequence)
+    throw CommandError{"--hub-weight does not apply to --subsequence queries", 2};
   if (a.matches_per_clip != 0 && !a.params.subsequence)
     throw CommandError{"--matches-per-clip applies to --subsequence queries", 2};
   if (a.matches_per_clip != 0) a.params.matches_per_clip = a.matches_per_clip;

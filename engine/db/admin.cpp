@@ -15,15 +15,16 @@ namespace mocapdb::db {
 using json = nlohmann::ordered_json;
 namespace {
 
-std::string hex(std::string_view bytes, std::size_t max = 4096) {
+// Every byte (dump --raw promises the value as stored, its seal at the end included).
+std::string hex(std::string_view bytes) {
   static const char* digits = "0123456789abcdef";
   std::string out;
-  for (std::size_t i = 0; i < bytes.size() && i < max; ++i) {
-    auto c = static_cast<unsigned char>(bytes[i]);
+  out.reserve(2 * bytes.size());
+  for (char b : bytes) {
+    auto c = static_cast<unsigned char>(b);
     out += digits[c >> 4];
     out += digits[c & 15];
   }
-  if (bytes.size() > max) out += "...";
   return out;
 }
 

@@ -1,5 +1,6 @@
 #include "engine/db/tag_rules.h"
 
+#include <algorithm>
 #include <sstream>
 
 #include "engine/io/file_text.h"
@@ -104,13 +105,13 @@ Result<std::pair<std::string, std::string>> parse_tag(std::string_view text) {
   if (eq == std::string_view::npos)
     return Status::InvalidArgument("tag '" + std::string(text) + "': expected key=value");
   std::string key(text.substr(0, eq)), value(text.substr(eq + 1));
-  if (!valid_key(key))
-    return Status::InvalidArgument("tag '" + std::string(text) + "': key must be [A-Za-z0-9_.-]+");
   MOCAPDB_RETURN_IF_ERROR(check_tag(key, value));
   return std::make_pair(std::move(key), std::move(value));
 }
 
 Status check_tag(std::string_view key, std::string_view value) {
+  if (key.size() > 128)
+    return Status::InvalidArgument("tag key of " + std::to_string(key.size()) + " characters (at most 128)");
   if (!valid_key(key))
     return Status::InvalidArgument("tag key '" + std::string(key) + "': must be [A-Za-z0-9_.-]+");
   if (value.find('\n') != std::string_view::npos || value.find('\r') != std::string_view::npos)
@@ -165,6 +166,7 @@ Result<Manifest> Manifest::parse(std::string_view text, std::string_view source_
     std::string_view line = text.substr(pos, end - pos);
     pos = end + 1;
     ++line_no;
+    if (line_no == 1 && line.starts_with("\xEF\xBB\xBF")) line.remove_prefix(3);  // a UTF-8 BOM (spreadsheets write one)
     if (!line.empty() && line.back() == '\r') line.remove_suffix(1);
     if (line.empty()) continue;
     if (!split_csv_line(line, cells)) return Status::InvalidArgument(where() + "unterminated quote");
@@ -172,8 +174,12 @@ Result<Manifest> Manifest::parse(std::string_view text, std::string_view source_
       header = cells;
       if (header.size() < 2 || header[0] != "file")
         return Status::InvalidArgument(where() + "header must be 'file,<tag>,...'");
-      for (std::size_t i = 1; i < header.size(); ++i)
+      for (std::size_t i = 1; i < header.size(); ++i) {
         if (!valid_key(header[i])) return Status::InvalidArgument(where() + "bad tag name '" + header[i] + "'");
+        if (std::find(header.begin() + 1, header.begin() + static_cast<std::ptrdiff_t>(i), header[i]) !=
+            header.begin() + static_cast<std::ptrdiff_t>(i))
+          return Status::InvalidArgument(where() + "tag column '" + header[i] + "' given twice");
+      }
       continue;
     }
     if (cells.size() != header.size())
@@ -185,7 +191,17 @@ Result<Manifest> Manifest::parse(std::string_view text, std::string_view source_
       if (Status bad = check_tag(header[i], cells[i]); !bad.ok()) return Status::InvalidArgument(where() + bad.message());
       tags[header[i]] = cells[i];
     }
-    m.rows_[cells[0]] = std::move(tags);
+    const std::filesystem::path named = std::filesystem::path(cells[0]).lexically_normal();
+    if (named.empty() || !named.has_filename())
+      return Status::InvalidArgument(where() + "no file name in '" + cells[0] + "'");
+    const std::string key = named.has_parent_path() ? named.string() : named.filename().string();
+    if (!m.lines_.emplace(key, line_no).second)
+      return Status::InvalidArgument(where() + "'" + cells[0] + "' listed again (line " +
+                                     std::to_string(m.lines_[key]) + ")");
+    if (named.has_parent_path())
+      m.path_rows_[named.filename().string()].push_back({named, std::move(tags)});
+    else
+      m.rows_[key] = std::move(tags);
   }
   if (header.empty()) return Status::InvalidArgument(std::string(source_name) + ": empty manifest");
   return m;
@@ -202,7 +218,28 @@ Result<Manifest> Manifest::load(const std::filesystem::path& file) {
   return parse(*text, file.string());
 }
 
+namespace {
+// `row` names `file`: the same absolute path, or (a relative row) the last
+// components of the file's path.
+bool names_file(const std::filesystem::path& row, const std::filesystem::path& file) {
+  if (row.is_absolute()) return row == file;
+  auto f = file.end(), r = row.end();
+  while (r != row.begin()) {
+    if (f == file.begin()) return false;
+    if (*--r != *--f) return false;
+  }
+  return true;
+}
+}  // namespace
+
 TagMap Manifest::lookup(const std::filesystem::path& file) const {
+  if (auto it = path_rows_.find(file.filename().string()); it != path_rows_.end()) {
+    std::error_code ec;
+    std::filesystem::path whole = std::filesystem::absolute(file, ec);
+    whole = (ec ? file : whole).lexically_normal();
+    for (const PathRow& row : it->second)
+      if (names_file(row.path, whole)) return row.tags;
+  }
   if (auto it = rows_.find(file.filename().string()); it != rows_.end()) return it->second;
   if (auto it = rows_.find(file.stem().string()); it != rows_.end()) return it->second;
   return {};
@@ -264,3 +301,7 @@ std::string tag_class(const TagMap& tags, const std::vector<std::string>& keys) 
 }
 
 }  // namespace mocapdb::db
+
+namespace mocapdb {
+Status check_tag(std::string_view key, std::string_view value) { return db::check_tag(key, value); }
+}  // namespace mocapdb

@@ -47,8 +47,10 @@ Result<std::pair<std::string, std::string>> parse_tag(std::string_view text);
 Status check_tag(std::string_view key, std::string_view value);
 
 // CSV manifest: header "file,key1,key2,...", one row per clip; the file
-// column matches a clip's file name or stem. Quoted fields ("a,b", "say ""x""")
-// are supported. Errors name the manifest and the line.
+// column is a clip's file name, its stem or a path (lookup). Quoted fields
+// ("a,b", "say ""x""") are supported, and a UTF-8 byte-order mark. Refused,
+// naming the manifest and the line: a tag column given twice, a file listed
+// twice, a row with another number of fields, a bad value (check_tag).
 class Manifest {
  public:
   // A manifest of 1 million rows of 250 bytes fits; a larger file is refused unread.
@@ -58,12 +60,20 @@ class Manifest {
   // NotFound when the file does not exist; InvalidArgument for a directory,
   // FIFO or device, or a file over kMaxManifestBytes.
   static Result<Manifest> load(const std::filesystem::path& file);
-  // Tags for a file (looked up by file name, then by stem); empty if absent.
+  // Tags for a file: a row naming its path first (an absolute path, or a
+  // relative one its path ends with: "bvh/131_02.bvh"), then its file name,
+  // then its stem; empty if absent.
   TagMap lookup(const std::filesystem::path& file) const;
-  std::size_t size() const { return rows_.size(); }
+  std::size_t size() const { return lines_.size(); }
 
  private:
-  std::map<std::string, TagMap> rows_;
+  struct PathRow {
+    std::filesystem::path path;  // lexically normal
+    TagMap tags;
+  };
+  std::map<std::string, TagMap> rows_;                     // by file name or stem
+  std::map<std::string, std::vector<PathRow>> path_rows_;  // by the path's file name
+  std::map<std::string, std::size_t> lines_;               // every row's name -> its line (repeats refused)
 };
 
 // All rules combined, in order fixed < pattern < manifest (later wins).

@@ -107,6 +107,34 @@ ls "$work" | grep -q 'import-' && fail "a private import file was left: $(ls "$w
 expect 0 "$bin" dump "$db" --json --table clips
 head -1 "$work/out" | grep -q '^{"table":"clips",' || fail "dump --json: $(head -c 200 "$work/out")"
 
+# dump --raw gives every byte of a value: a motion record ends in its seal ("MSL1" and a CRC).
+expect 0 "$bin" dump "$db" --table motion --raw
+head -1 "$work/out" | grep -q '4d534c31[0-9a-f]\{8\}"}$' || fail "dump --raw cut a value: $(head -c 100 "$work/out")"
+grep -q '\.\.\."' "$work/out" && fail "dump --raw still ends a value in ..."
+
+# Output that cannot be written is a failure (a full disk under export > clip.bvh).
+"$bin" export "$db" 1 > /dev/full 2>"$work/err"; rc=$?
+[ "$rc" = 1 ] || fail "export to a full disk: exit $rc"
+grep -q "writing the standard output failed" "$work/err" || fail "no stdout error: $(cat "$work/err")"
+"$bin" ls "$db" --json > /dev/full 2>/dev/null && fail "ls --json to a full disk: exit 0"
+
+# Usage errors caught once, before any query: exit 2.
+expect 2 "$bin" query "$db" --id 1 2 3 --range 5 --hub-weight 0.5
+[ "$(grep -c hub "$work/err")" = 1 ] || fail "--range with --hub-weight: not one line: $(cat "$work/err")"
+expect 2 "$bin" tag "$db" 1 --tag 'x y=z'
+expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" --tag 'x y=z'
+expect 2 "$bin" ls "$db" --tag 'bad key=x'
+expect 2 "$bin" tag "$db" 1 --tag "$(printf 'k%.0s' $(seq 200))=v"
+grep -q "tag key of 200 characters (at most 128)" "$work/err" || fail "long key: $(cat "$work/err")"
+expect 2 "$bin" tag "$db" 1 --tag "note=$(printf 'v%.0s' $(seq 300))"
+grep -q "value of 300 bytes (at most 256)" "$work/err" || fail "long value: $(cat "$work/err")"
+
+# A directory given as the database is refused without leaving a lock file beside it.
+mkdir "$work/folder.mocapdb"
+expect 1 "$bin" stats "$work/folder.mocapdb"
+grep -q "is a directory" "$work/err" || fail "directory as database: $(cat "$work/err")"
+[ -e "$work/folder.mocapdb-lock" ] && fail "a lock file was left beside a directory"
+
 # Nothing of the above changed the clips.
 expect 0 "$bin" verify "$db"
 [ "$("$bin" ls "$db" --json | wc -l)" = "$n" ] || fail "clip count changed"

@@ -148,3 +148,25 @@ TEST_CASE("tag values are bounded so that key=value fits an LMDB key; the manife
   CHECK(Manifest::load("/dev/zero").status().message() == "manifest: /dev/zero: not a regular file");
   CHECK(Manifest::load("/no/such/manifest.csv").status().IsNotFound());
 }
+
+TEST_CASE("Manifest: a row may name a file by path; a BOM is accepted; a repeated column or file is refused") {
+  auto m = Manifest::parse("\xEF\xBB\xBF" "file,content\n"
+                           "/data/cmu/bvh/131_02.bvh,walk\n"
+                           "bvh/131_03.bvh,hop\n"
+                           "./131_01.bvh,start\n"
+                           "131_03,other\n",
+                           "m.csv");
+  REQUIRE_MESSAGE(m.ok(), m.status().ToString());
+  CHECK(m->size() == 4);
+  CHECK(m->lookup("/data/cmu/bvh/131_02.bvh")["content"] == "walk");
+  CHECK(m->lookup("/data/cmu/bvh/../bvh/131_02.bvh")["content"] == "walk");
+  CHECK(m->lookup("/elsewhere/131_02.bvh").empty());             // an absolute row names one file
+  CHECK(m->lookup("/x/cmu/bvh/131_03.bvh")["content"] == "hop");  // a relative row: the path's last parts
+  CHECK(m->lookup("/x/cmu/131_03.bvh")["content"] == "other");    // not under bvh/: the stem row
+  CHECK(m->lookup("/y/131_01.bvh")["content"] == "start");        // ./ is a plain name
+  auto twice = Manifest::parse("file,content,content\nx,a,b\n", "m.csv");
+  CHECK(twice.status().message() == "m.csv:1: tag column 'content' given twice");
+  auto again = Manifest::parse("file,content\nx.bvh,a\n./x.bvh,b\n", "m.csv");
+  CHECK(again.status().message() == "m.csv:3: './x.bvh' listed again (line 2)");
+  CHECK(Manifest::parse("file,content\n/,a\n", "m.csv").status().IsInvalidArgument());
+}

@@ -48,3 +48,16 @@ TEST_CASE("running out of reader slots is ResourceExhausted, and slots come back
   r1->end();
   CHECK(env->begin_read().ok());
 }
+
+TEST_CASE("a directory given as the database file is refused before LMDB leaves a lock file beside it") {
+  TempDir dir;
+  const auto folder = dir / "db.mocapdb";
+  std::filesystem::create_directory(folder);
+  EnvOptions o;
+  o.create_if_missing = true;
+  auto env = Environment::open(folder, o);
+  REQUIRE_FALSE(env.ok());
+  CHECK(env.status().IsInvalidArgument());
+  CHECK(env.status().message() == folder.string() + ": is a directory, not a database file");
+  CHECK_FALSE(std::filesystem::exists(folder.string() + "-lock"));
+}
