@@ -7,9 +7,9 @@
 #include <cmath>
 #include <chrono>
 #include <map>
-#include <system_error>
 #include <thread>
 
+#include "engine/core/worker_threads.h"
 #include "engine/db/database_impl.h"
 #include "engine/db/format.h"
 #include "engine/db/records.h"
@@ -268,16 +268,7 @@ Status embed_all(const EmbeddingModel& model, std::vector<ClipData>& clips, int 
       clips[i].embedded = std::move(e).value();
     }
   };
-  std::vector<std::thread> pool;
-  for (int w = 1; w < threads; ++w) {
-    try {
-      pool.emplace_back(worker, w);
-    } catch (const std::system_error&) {
-      break;  // the workers share one counter: fewer threads still do all the work
-    }
-  }
-  worker(0);
-  for (auto& t : pool) t.join();
+  run_worker_threads(threads, worker);  // the workers share one counter
   for (auto& s : errors) MOCAPDB_RETURN_IF_ERROR(s);
   return Status::OK();
 }
@@ -335,16 +326,7 @@ Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::Dis
       radius[i] = hits->empty() ? 0.0f : static_cast<float>(sum / static_cast<double>(hits->size()));
     }
   };
-  std::vector<std::thread> pool;
-  for (int w = 1; w < threads; ++w) {
-    try {
-      pool.emplace_back(worker, w);
-    } catch (const std::system_error&) {
-      break;  // the workers share one counter: fewer threads still do all the work
-    }
-  }
-  worker(0);
-  for (auto& t : pool) t.join();
+  run_worker_threads(threads, worker);  // the workers share one counter
   for (auto& e : errors) MOCAPDB_RETURN_IF_ERROR(e.WithContext("hub radii"));
   for (std::size_t i = 0; i < dri.rows.size(); ++i) dri.rows[i].hub_radius = radius[i];
   std::nth_element(radius.begin(), radius.begin() + static_cast<std::ptrdiff_t>(radius.size() / 2), radius.end());
@@ -426,12 +408,14 @@ constexpr int kBuildAttempts = 3;
 }  // namespace
 
 Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
-  for (int attempt = 1;; ++attempt) {
-    auto r = build_once(o);
-    if (r.ok() || attempt == kBuildAttempts || r.status().code() != Status::Code::kAborted ||
-        r.status().message().find(kBuildInputsChanged) == std::string::npos)
-      return r;
-  }
+  return out_of_memory_is_status("build", [&]() -> Result<BuildReport> {
+    for (int attempt = 1;; ++attempt) {
+      auto r = build_once(o);
+      if (r.ok() || attempt == kBuildAttempts || r.status().code() != Status::Code::kAborted ||
+          r.status().message().find(kBuildInputsChanged) == std::string::npos)
+        return r;
+    }
+  });
 }
 
 Result<BuildReport> DatabaseImpl::build_once(const BuildOptions& o) {

@@ -6,8 +6,10 @@
 #include <atomic>
 #include <memory>
 #include <mutex>
+#include <new>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 #include "engine/db/embedding_model.h"
@@ -72,6 +74,18 @@ std::uint32_t format_needed(const EmbeddingModel& model, const ParamsRec& params
 // a security hash).
 std::uint64_t content_hash(std::string_view bytes, std::uint64_t seed = 1469598103934665603ull);
 
+// A failed allocation in the engine's own work is a status, never an
+// exception through the public API (a worker thread's reaches the caller's
+// thread through run_worker_threads or RoundWorkers first).
+template <typename F>
+auto out_of_memory_is_status(std::string_view what, F&& f) -> decltype(f()) {
+  try {
+    return f();
+  } catch (const std::bad_alloc&) {
+    return Status::ResourceExhausted(std::string(what) + ": out of memory");
+  }
+}
+
 class DatabaseImpl final : public Database {
  public:
   static Result<std::unique_ptr<Database>> open_impl(const std::filesystem::path& file, const Options& options);
@@ -89,6 +103,10 @@ class DatabaseImpl final : public Database {
   Result<std::vector<std::string>> mapped_joints(ClipId id) const override;
   Result<BuildReport> build(const BuildOptions& options) override;
   Result<BuildReport> build_once(const BuildOptions& options);  // one snapshot, one commit attempt
+  Result<ImportReport> import_files(std::span<const std::filesystem::path> files, const ImportOptions& options,
+                                    const ProgressFn& progress);
+  Result<VerifyReport> verify_all() const;
+  Result<EvalReport> evaluate_all(const EvalOptions& options) const;
   Result<QueryResult> knn(const QueryInput& query, std::size_t k, const QueryParams& params) const override;
   Result<QueryResult> range(const QueryInput& query, double eps, const QueryParams& params) const override;
   Result<DatabaseStats> stats() const override;

@@ -65,6 +65,10 @@ struct Acc {
 }  // namespace
 
 Result<EvalReport> DatabaseImpl::evaluate(const EvalOptions& o) const {
+  return out_of_memory_is_status("eval", [&] { return evaluate_all(o); });
+}
+
+Result<EvalReport> DatabaseImpl::evaluate_all(const EvalOptions& o) const {
   if (o.k == 0) return Status::InvalidArgument("k must be at least 1");
   if (!std::isfinite(o.range)) return Status::InvalidArgument("range must be a finite number");
   auto keys = split_tag_keys(o.tag);

@@ -5,6 +5,7 @@
 #include <system_error>
 #include <thread>
 
+#include "engine/core/worker_threads.h"
 #include "engine/db/database_impl.h"
 #include "engine/features/features.h"
 #include "engine/io/asf_amc_reader.h"
@@ -194,6 +195,11 @@ Status DatabaseImpl::import_batch(std::vector<PreparedClip>& prepared, ImportRep
 
 Result<ImportReport> DatabaseImpl::import(std::span<const std::filesystem::path> files, const ImportOptions& options,
                                           const ProgressFn& progress) {
+  return out_of_memory_is_status("import", [&] { return import_files(files, options, progress); });
+}
+
+Result<ImportReport> DatabaseImpl::import_files(std::span<const std::filesystem::path> files, const ImportOptions& options,
+                                          const ProgressFn& progress) {
   if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
   const double t0 = now();
   ImportReport report;
@@ -223,16 +229,7 @@ Result<ImportReport> DatabaseImpl::import(std::span<const std::filesystem::path>
         (void)d;
       }
     };
-    std::vector<std::thread> pool;
-    for (int j = 1; j < jobs; ++j) {
-      try {
-        pool.emplace_back(worker);
-      } catch (const std::system_error&) {
-        break;  // no thread to be had: the workers running share the files
-      }
-    }
-    worker();
-    for (auto& t : pool) t.join();
+    run_worker_threads(jobs, [&](int) { worker(); });
     parse_seconds += now() - tp;
     if (progress) progress(ImportProgress{done.load(), files.size()});
     std::vector<PreparedClip> good;

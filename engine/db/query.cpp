@@ -451,11 +451,7 @@ Result<QueryResult> DatabaseImpl::run_query(const QueryInput& q, std::size_t k, 
 // crash of the embedding application.
 Result<QueryResult> DatabaseImpl::run_query_or_status(const QueryInput& q, std::size_t k, double eps,
                                                       const QueryParams& params, const EmbeddedQuery* embedded) const {
-  try {
-    return run_query(q, k, eps, params, embedded);
-  } catch (const std::bad_alloc&) {
-    return Status::ResourceExhausted("query: out of memory");
-  }
+  return out_of_memory_is_status("query", [&] { return run_query(q, k, eps, params, embedded); });
 }
 
 Result<QueryResult> DatabaseImpl::knn(const QueryInput& q, std::size_t k, const QueryParams& params) const {

@@ -77,6 +77,10 @@ Status check_ref_distances(const storage::ReadTxn& txn, const Tables& t, const I
 }  // namespace
 
 Result<VerifyReport> DatabaseImpl::verify() const {
+  return out_of_memory_is_status("verify", [&] { return verify_all(); });
+}
+
+Result<VerifyReport> DatabaseImpl::verify_all() const {
   VerifyReport report;
   Checker ck{report, {}, {}};
   auto txn = env_->begin_read();

@@ -8,9 +8,9 @@
 #include <algorithm>
 #include <atomic>
 #include <cstddef>
-#include <system_error>
 #include <thread>
-#include <vector>
+
+#include "engine/core/worker_threads.h"
 
 namespace mocapdb::embed {
 
@@ -25,7 +25,8 @@ inline int resolve_threads(int requested) {
 // items; worker is in [0, workers) where workers = min(threads, chunks).
 // Returns the number of workers used so callers can size per-worker scratch
 // beforehand with worker_count(). A thread that cannot be started leaves its
-// chunks to the workers running (same results, fewer threads).
+// chunks to the workers running (same results, fewer threads). An exception
+// of fn reaches the caller once every worker has returned (run_worker_threads).
 inline size_t worker_count(size_t count, size_t chunk, int threads) {
   size_t chunks = (count + chunk - 1) / chunk;
   return std::max<size_t>(1, std::min<size_t>(chunks, static_cast<size_t>(resolve_threads(threads))));
@@ -44,17 +45,7 @@ void parallel_for(size_t count, size_t chunk, int threads, Fn&& fn) {
       fn(begin, std::min(count, begin + chunk), worker);
     }
   };
-  std::vector<std::thread> pool;
-  pool.reserve(workers - 1);
-  for (size_t w = 1; w < workers; ++w) {
-    try {
-      pool.emplace_back(run, w);
-    } catch (const std::system_error&) {
-      break;  // no thread to be had (EAGAIN): fewer workers share the chunks
-    }
-  }
-  run(0);
-  for (auto& t : pool) t.join();
+  run_worker_threads(static_cast<int>(workers), [&](int w) { run(static_cast<size_t>(w)); });
 }
 
 }  // namespace mocapdb::embed

@@ -1,5 +1,9 @@
 // Errors are values: every fallible call in mocapdb returns a Status or a
-// Result<T>. No exception crosses the public API.
+// Result<T>. No exception of the engine's crosses the public API: a failed
+// allocation in import, build, verify, eval or a query, on any of its
+// threads, is ResourceExhausted. An exception thrown by the caller's own
+// callback (write()'s fn, a progress or dump callback) reaches the caller,
+// after the transaction it ran in was rolled back.
 //
 // Thread-safety: Status and Result are plain values; distinct objects may be
 // used from distinct threads freely.
