@@ -217,10 +217,12 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
                                          : 1.0);
     total += range.size();
   }
-  std::size_t n = std::min<std::size_t>(o.sample_frames, total);
-  if (method == EmbedMethod::kIsomap && o.sample_frames > total)
-    return Status::InvalidArgument("--sample-frames " + std::to_string(o.sample_frames) + " exceeds the " +
-                                   std::to_string(total) + " frames in the database");
+  // A database with fewer frames than the sample trains on all of them.
+  const std::size_t n = std::min<std::size_t>(o.sample_frames, total);
+  if (method != EmbedMethod::kRaw && n <= static_cast<std::size_t>(o.dims))
+    return Status::FailedPrecondition("the clips hold " + std::to_string(n) + " training frames at " +
+                                      std::to_string(o.fps).substr(0, 6) + " fps, too few for " +
+                                      std::to_string(o.dims) + " dims: import more clips, raise --fps or lower --dims");
   auto sample = embed::sample_frames(frames, n, o.seed);
   if (!sample.ok()) return sample.status();
   std::vector<float> rows;

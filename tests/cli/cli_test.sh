@@ -135,6 +135,13 @@ expect 1 "$bin" stats "$work/folder.mocapdb"
 grep -q "is a directory" "$work/err" || fail "directory as database: $(cat "$work/err")"
 [ -e "$work/folder.mocapdb-lock" ] && fail "a lock file was left beside a directory"
 
+# A database with fewer frames than --sample-frames trains Isomap on all of them; too few for the dims is named.
+small=$work/small.mocapdb
+expect 0 "$bin" import "$small" "$fixtures/cmu/bvh"
+expect 0 "$bin" build "$small" --method isomap
+expect 1 "$bin" build "$small" --retrain --fps 0.1
+grep -q "training frames at 0.1000 fps, too few for 16 dims" "$work/err" || fail "few frames: $(cat "$work/err")"
+
 # Nothing of the above changed the clips.
 expect 0 "$bin" verify "$db"
 [ "$("$bin" ls "$db" --json | wc -l)" = "$n" ] || fail "clip count changed"

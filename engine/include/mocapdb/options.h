@@ -108,7 +108,7 @@ struct BuildOptions {
   // weighted 2, which scored 1 point higher leave-one-out (velocities also
   // carry the style: an active performer moves faster).
   std::string method = "pca";        // "isomap" | "pca" | "raw" (raw = standardised features, no reduction)
-  std::size_t sample_frames = 3000;  // training frames (n)
+  std::size_t sample_frames = 3000;  // training frames (n); all of them when the clips hold fewer
   int neighbors = 10;                // Isomap k
   int dims = 16;                     // d (Round 12: 12 -> 16 with speed normalisation)
   // Feature frame rate (Hz). Clips whose features were made at another rate
