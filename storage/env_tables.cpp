@@ -4,6 +4,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdio>
 #include <cstring>
 
 #include "storage/env.h"
@@ -254,6 +255,16 @@ int fsync_parent_dir(const std::filesystem::path& file) {
   return rc;
 }
 
+// Gives `from` the name `to` unless `to` exists: 0, EEXIST or an errno. A
+// file system without RENAME_NOREPLACE gets link + unlink (just as atomic).
+int rename_no_replace(const std::filesystem::path& from, const std::filesystem::path& to) {
+  if (::renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_NOREPLACE) == 0) return 0;
+  if (errno != EINVAL && errno != ENOSYS && errno != ENOTSUP) return errno;
+  if (::link(from.c_str(), to.c_str()) != 0) return errno;
+  ::unlink(from.c_str());
+  return 0;
+}
+
 }  // namespace
 
 Status Environment::checked_pages(const ReadTxn& txn, Table table) const {
@@ -336,21 +347,27 @@ Status Environment::copy_compact(const std::filesystem::path& dest) const {
     if (!check.write_hazards.empty())  // the copy would carry them (LMDB copies the flags)
       return Status::Corruption("compacting copy refused: " + check.write_hazards.front());
   }
-  // Created here, not by LMDB (which would use mode 0666 minus umask).
-  int fd = ::open(dest.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
-  if (fd < 0) {
-    int err = errno;
-    if (err == EEXIST) return Status::AlreadyExists(dest.string() + " already exists");
-    return lmdb_status(err, "create " + dest.string());
-  }
+  std::error_code ec;
+  if (std::filesystem::symlink_status(dest, ec).type() != std::filesystem::file_type::not_found)
+    return ec && ec != std::errc::no_such_file_or_directory ? lmdb_status(ec.value(), "create " + dest.string())
+                                                           : Status::AlreadyExists(dest.string() + " already exists");
+  // Written under a private name and given dest's only when whole: a crash
+  // or a full disk midway never leaves a partial copy under dest. Created
+  // here, not by LMDB (which would use mode 0666 minus umask).
+  const std::filesystem::path partial = dest.string() + ".partial-" + std::to_string(::getpid());
+  ::unlink(partial.c_str());  // a crashed copy of an earlier process with this id
+  int fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
+  if (fd < 0) return lmdb_status(errno, "create " + partial.string());
   gate_.enter_shared();
   int rc = mdb_env_copyfd2(env_, fd, MDB_CP_COMPACT);
   gate_.leave_shared();
   if (rc == 0 && ::fsync(fd) != 0) rc = errno;
   if (::close(fd) != 0 && rc == 0) rc = errno;
-  if (rc == 0) rc = fsync_parent_dir(dest);  // the new name survives a crash too
+  if (rc == 0) rc = rename_no_replace(partial, dest);
+  if (rc == 0 && (rc = fsync_parent_dir(dest)) != 0) ::unlink(dest.c_str());  // the new name survives a crash too
   if (rc != 0) {
-    ::unlink(dest.c_str());
+    ::unlink(partial.c_str());
+    if (rc == EEXIST) return Status::AlreadyExists(dest.string() + " already exists (created during the copy)");
     return lmdb_status(rc, "compacting copy to " + dest.string());
   }
   return Status::OK();

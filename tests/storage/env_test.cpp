@@ -2,6 +2,7 @@
 #include <doctest/doctest.h>
 
 #include <sys/stat.h>
+#include <unistd.h>
 
 #include <fstream>
 #include <map>
@@ -332,9 +333,13 @@ TEST_CASE("stats list every table; compact copy opens with the same data") {
   CHECK(st->map_size == env->map_size());
   CHECK(st->file_size >= st->used_pages * st->page_size);
   CHECK(st->free_pages > 0);
+  // A stale partial copy of this process id (a crash) is replaced; none is left after a copy.
+  { std::ofstream((dir / "copy").string() + ".partial-" + std::to_string(::getpid())) << "stale"; }
   CHECK(env->copy_compact(dir / "copy").ok());
   CHECK(env->copy_compact(dir / "copy").code() == Status::Code::kAlreadyExists);
   CHECK(std::filesystem::file_size(dir / "copy") < st->file_size);
+  for (const auto& entry : std::filesystem::directory_iterator(dir.path()))
+    CHECK_MESSAGE(entry.path().filename().string().find(".partial-") == std::string::npos, entry.path());
   env.reset();
   auto copy = open_env(dir / "copy");
   Table ca = open_table(*copy, "a");
