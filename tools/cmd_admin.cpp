@@ -124,8 +124,17 @@ void cmd_map(const MapArgs& a) {
 
 void cmd_show(const AdminArgs& a) {
   auto db = open_or_fail(a.db, read_only_options());
+  std::size_t missing = 0;  // every id is shown that can be; the command fails after
+  std::string first_error;
   for (ClipId id : a.ids) {
-    auto c = take(db->clip(id), "show " + std::to_string(id));
+    auto got = db->clip(id);
+    if (!got.ok()) {
+      const std::string line = "show " + std::to_string(id) + ": " + got.status().ToString();
+      if (missing++ == 0) first_error = line;
+      if (a.ids.size() > 1) std::fprintf(stderr, "mocapdb: %s\n", line.c_str());
+      continue;
+    }
+    const ClipInfo& c = *got;
     json j = to_json(c);
     // Which source joint became each canonical joint (absent for clips
     // imported before the map was stored). A clip verify would report is
@@ -145,6 +154,8 @@ void cmd_show(const AdminArgs& a) {
       std::cerr << "show " << id << ": its embedding record cannot be read (" << c.embedding_problem
                 << "): shown as not embedded (`mocapdb build --retrain` re-embeds it)\n";
   }
+  if (missing == 1 && a.ids.size() == 1) throw CommandError{first_error};
+  if (missing) throw CommandError{std::to_string(missing) + " of " + std::to_string(a.ids.size()) + " ids not shown"};
 }
 
 void cmd_stats(const AdminArgs& a) {
@@ -299,7 +310,9 @@ void cmd_verify(const AdminArgs& a) {
       std::printf("format %u: %llu records without a seal (written by older builds); `mocapdb upgrade` seals them\n",
                   r.format, static_cast<unsigned long long>(r.unsealed_records));
   }
-  if (!r.ok()) throw CommandError{std::to_string(r.problems.size()) + " problems found", 3};
+  if (!r.ok())
+    throw CommandError{std::to_string(r.problems.size()) + (r.problems.size() == 1 ? " problem" : " problems") + " found",
+                       3};
 }
 
 void cmd_compact(const AdminArgs& a) {

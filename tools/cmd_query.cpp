@@ -102,6 +102,9 @@ void cmd_query(QueryArgs& a) {
     throw CommandError{"--exact and --mode " + a.params.mode + " contradict each other", 2};
   a.params.tag_filter = parse_tags(a.tags);
   a.params.tag_exclude = parse_tag_list(a.not_tags);
+  for (const auto& [k, v] : a.params.tag_exclude)
+    if (auto it = a.params.tag_filter.find(k); it != a.params.tag_filter.end() && it->second == v)
+      throw CommandError{"--tag " + k + "=" + v + " and --not-tag " + k + "=" + v + " contradict each other", 2};
   auto db = open_or_fail(a.db, o);
   a.params.include_self = a.include_self;
   if (a.exact) a.params.mode = "exact";

@@ -531,7 +531,7 @@ Result<std::vector<std::string>> DatabaseImpl::mapped_joints(ClipId id) const {
   if (info->joint_map.empty()) return std::vector<std::string>();
   auto mb = txn->get(t(*txn).motion, key);
   if (mb.status().IsNotFound()) return Status::Corruption("motion/" + std::to_string(id) + ": missing (its clip record is there)");
-  if (!mb.ok()) return mb.status().WithContext("motion/" + std::to_string(id));
+  if (!mb.ok()) return mb.status();  // names the table and key itself
   auto m = decode_motion(*mb, "motion/" + std::to_string(id));
   if (!m.ok()) return m.status();
   auto mapping = stored_joint_mapping(*info, *m, context);

@@ -31,6 +31,11 @@ grep -q "clip 10" "$work/err" || fail "show 010 did not look for clip 10: $(cat 
 expect 1 "$bin" show "$db" 08
 grep -q "clip 8" "$work/err" || fail "show 08 did not look for clip 8: $(cat "$work/err")"
 expect 2 "$bin" build "$db" --dims 0100000
+expect 1 "$bin" show "$db" 999 3 --json
+grep -q '^{"id":3,' "$work/out" || fail "show 999 3 did not show clip 3 after the missing one"
+grep -q "show 999: NotFound" "$work/err" || fail "show 999 3: $(cat "$work/err")"
+grep -q "1 of 2 ids not shown" "$work/err" || fail "show 999 3: $(cat "$work/err")"
+expect 2 "$bin" query "$db" --id 1 --k 2 --tag kind=cmu --not-tag kind=cmu
 expect 0 "$bin" show "$db" 03 --json
 grep -q '^{"id":3,' "$work/out" || fail "show 03 did not show clip 3: $(head -c 200 "$work/out")"
 expect 0 "$bin" query "$db" --id 0003 --k 02 --json
