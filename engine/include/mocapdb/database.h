@@ -291,17 +291,36 @@ class Database {
   // (no reader slot left).
   [[nodiscard]] static Result<std::unique_ptr<Database>> open(const std::filesystem::path& file,
                                                               const Options& options);
+  // Destroy only after every call on every thread has returned (there is no
+  // separate close: the destructor closes the file).
   virtual ~Database() = default;
 
   // Imports files (folders are expanded by the caller, see tools/). Parsing
   // runs on `jobs` threads outside any transaction; writing is one
-  // transaction per batch, or one for everything when strict.
+  // transaction per batch, or one for everything when strict. `progress`
+  // runs on the calling thread once per batch, after its files were parsed
+  // and before they are written, holding no lock (it may call const
+  // methods). Not strict: a bad file is skipped and reported, the others
+  // land; an error of a later batch returns that error, the earlier
+  // batches staying committed (its message names them). Strict: the first
+  // bad file (a duplicate too: AlreadyExists) fails the whole import, nothing
+  // written. Errors besides: FailedPrecondition (read-only open; a damaged
+  // search state, until build or salvage), a bad manifest, mapping or ASF
+  // (InvalidArgument / NotFound naming it), ResourceExhausted.
   virtual Result<ImportReport> import(std::span<const std::filesystem::path> files,
                                       const ImportOptions& options, const ProgressFn& progress = {}) = 0;
 
   // All or nothing: `fn`'s changes commit together, or not at all when it
   // returns non-OK. `fn` may be run more than once (the map grows and the
-  // transaction is retried), so it must have no effects outside `batch`.
+  // transaction is retried), so it must have no effects outside `batch`
+  // (reset what it records at its start). A batch call refused for its
+  // input (a bad file or tag: InvalidArgument; a duplicate file:
+  // AlreadyExists; a missing clip: NotFound) wrote nothing, so fn may go
+  // on; after any other failure fn must return an error (the call may have
+  // written part of its changes). Inside fn, const methods
+  // see the snapshot before this transaction, and another write (import,
+  // remove, build, write) on this thread is FailedPrecondition. A commit
+  // whose fn changed nothing still counts as a write (a new generation).
   virtual Status write(const std::function<Status(WriteBatch& batch)>& fn) = 0;
   virtual Status remove(ClipId id) = 0;
 
@@ -325,8 +344,19 @@ class Database {
   // from a new snapshot, at most 3 times in all (then Aborted).
   virtual Result<BuildReport> build(const BuildOptions& options) = 0;
 
-  // k nearest neighbours / all clips within eps. FailedPrecondition before a
-  // model exists (run build first).
+  // k nearest neighbours / all clips within eps. Errors: FailedPrecondition
+  // (no model yet: run build; a stored query clip without an embedding;
+  // mode dri without an index; a hub weight without hub radii),
+  // NotFound (no such stored clip), InvalidArgument (k = 0, a negative or
+  // non-finite eps, an unknown mode, a query file the readers refuse),
+  // NotSupported (a query file of an unknown type), ResourceExhausted,
+  // Corruption (a damaged record the query needs). A query whose id is set
+  // is the stored clip; its file is then ignored.
+  //
+  // Every read call holds a snapshot while it runs: a write in this process
+  // that must grow the map waits for the read calls running, and read calls
+  // started meanwhile wait behind it. Do not block a read call's callback
+  // (dump's line) on another thread's read call.
   virtual Result<QueryResult> knn(const QueryInput& query, std::size_t k, const QueryParams& params) const = 0;
   virtual Result<QueryResult> range(const QueryInput& query, double eps, const QueryParams& params) const = 0;
 
