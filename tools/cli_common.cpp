@@ -85,6 +85,7 @@ CLI::Validator non_negative_number() {
 std::string preset_pattern(const std::string& name) {
   if (name == "bandai") return "dataset-{dataset}_{content}_{style}_{id}";
   if (name == "cmu") return "{subject}_{take}";
+  if (Status bad = check_name_pattern(name); !bad.ok()) throw CommandError{"--tags-from-name: " + bad.message(), 2};
   return name;
 }
 

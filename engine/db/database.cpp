@@ -290,18 +290,47 @@ Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, co
   return Status::OK();
 }
 
+Status DatabaseImpl::remove_references_to(storage::WriteTxn& txn, const std::string& key) {
+  std::vector<std::pair<std::string, std::string>> tag_entries;  // (tag key, id key)
+  std::vector<std::string> checksums;
+  {
+    auto c = txn.cursor(t().tags);
+    for (bool ok = c.first(); ok; ok = c.next())
+      if (c.value() == key) tag_entries.emplace_back(c.key(), c.value());
+    MOCAPDB_RETURN_IF_ERROR(c.status());
+  }
+  {
+    auto c = txn.cursor(t().checksums);
+    for (bool ok = c.first(); ok; ok = c.next())
+      if (c.value_status().ok() && c.value() == key) checksums.emplace_back(c.key());
+    MOCAPDB_RETURN_IF_ERROR(c.status());
+  }
+  for (const auto& [tag, id] : tag_entries) MOCAPDB_RETURN_IF_ERROR(txn.del_dup(t().tags, tag, id));
+  for (const auto& sum : checksums) MOCAPDB_RETURN_IF_ERROR(txn.del(t().checksums, sum));
+  return Status::OK();
+}
+
 Status DatabaseImpl::remove_in(storage::WriteTxn& txn, StateRec& state, ClipId id) {
   std::string key = encode_u64(id);
   auto bytes = txn.get(t().clips, key);
-  if (!bytes.ok()) return bytes.status().IsNotFound() ? Status::NotFound("clip " + std::to_string(id)) : bytes.status();
-  auto info = decode_clip(*bytes, "clips/" + std::to_string(id));
-  if (!info.ok()) return info.status();
-  for (const auto& [k, v] : info->tags) {
-    Status s = txn.del_dup(t().tags, tag_key(k, v), key);
+  if (bytes.status().IsNotFound()) return Status::NotFound("clip " + std::to_string(id));
+  // A record failing its seal or its decoding is Corruption either way.
+  auto info = bytes.ok() ? decode_clip(*bytes, "clips/" + std::to_string(id)) : Result<ClipInfo>(bytes.status());
+  if (info.ok()) {
+    for (const auto& [k, v] : info->tags) {
+      Status s = txn.del_dup(t().tags, tag_key(k, v), key);
+      if (!s.ok() && !s.IsNotFound()) return s;
+    }
+    Status s = txn.del(t().checksums, encode_u64(info->checksum));
     if (!s.ok() && !s.IsNotFound()) return s;
+  } else if (info.status().IsCorruption()) {
+    // A damaged clip record cannot name its tags and checksum: the entries
+    // pointing at this id are found by scanning those tables, so that rm
+    // mends the file instead of refusing (salvage is the other way).
+    MOCAPDB_RETURN_IF_ERROR(remove_references_to(txn, key));
+  } else {
+    return info.status();
   }
-  Status s = txn.del(t().checksums, encode_u64(info->checksum));
-  if (!s.ok() && !s.IsNotFound()) return s;
   for (auto table : {t().clips, t().motion, t().features, t().embeddings}) {
     Status d = txn.del(table, key);
     if (!d.ok() && !d.IsNotFound()) return d;

@@ -122,6 +122,9 @@ class DatabaseImpl final : public Database {
   // row and FAR/NEAR sets when an index exists). AlreadyExists for a
   // duplicate checksum.
   Status insert_prepared(storage::WriteTxn& txn, StateRec& state, const PreparedClip& clip, ClipId* id);
+  // The tag and checksum entries naming a clip key, for a clip whose record
+  // is too damaged to name them (a scan of both tables).
+  Status remove_references_to(storage::WriteTxn& txn, const std::string& key);
   Status remove_in(storage::WriteTxn& txn, StateRec& state, ClipId id);
   Status set_tag_in(storage::WriteTxn& txn, ClipId id, const std::string& key, const std::string& value);
   // The model of `version` (cached; decoded once).

@@ -304,4 +304,5 @@ std::string tag_class(const TagMap& tags, const std::vector<std::string>& keys) 
 
 namespace mocapdb {
 Status check_tag(std::string_view key, std::string_view value) { return db::check_tag(key, value); }
+Status check_name_pattern(std::string_view pattern) { return db::NamePattern::compile(pattern).status(); }
 }  // namespace mocapdb

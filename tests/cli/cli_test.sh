@@ -129,6 +129,9 @@ expect 2 "$bin" query "$db" --id 1 2 3 --range 5 --hub-weight 0.5
 expect 2 "$bin" tag "$db" 1 --tag 'x y=z'
 expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" --tag 'x y=z'
 expect 2 "$bin" ls "$db" --tag 'bad key=x'
+expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" --tags-from-name '{a'
+grep -q "unbalanced '{'" "$work/err" || fail "pattern: $(cat "$work/err")"
+expect 2 "$bin" import "$db" "$fixtures/cmu/bvh" --tags-from-name '{a}{b}'
 expect 2 "$bin" tag "$db" 1 --tag "$(printf 'k%.0s' $(seq 200))=v"
 grep -q "tag key of 200 characters (at most 128)" "$work/err" || fail "long key: $(cat "$work/err")"
 expect 2 "$bin" tag "$db" 1 --tag "note=$(printf 'v%.0s' $(seq 300))"

@@ -611,4 +611,15 @@ TEST_CASE("corruption: build rebuilds a damaged kept index, and refuses a damage
   CHECK(refused.status().IsCorruption());
   CHECK(refused.status().message().find("clips/" + std::to_string(victim)) != std::string::npos);
   CHECK(refused.status().message().find("salvage") != std::string::npos);
+  // rm mends it: the entries the damaged record cannot name are found by a scan.
+  CHECK_FALSE(db->stats().ok());  // stats reads every clip record
+  Status removed = db->remove(victim);
+  REQUIRE_MESSAGE(removed.ok(), removed.ToString());  // before: Corruption, only salvage could drop it
+  auto mended = db->verify();
+  REQUIRE(mended.ok());
+  CHECK_MESSAGE(mended->ok(), first_problem(*mended));
+  auto st = db->stats();
+  REQUIRE(st.ok());
+  CHECK(st->clips == cmu_files().size() - 1);
+  CHECK(db->build(small_build()).ok());
 }

@@ -42,7 +42,9 @@ class WriteBatch {
   // name, it is matched by options.tags, and errors read "name:line: problem".
   virtual Result<ClipId> insert_bvh_text(std::string_view text, const std::string& name,
                                          const ImportOptions& options) = 0;
-  // Removes the clip from every table, its tags and the index. NotFound if absent.
+  // Removes the clip from every table, its tags and the index. NotFound if
+  // absent. A clip whose record is damaged is removed too (the tag and
+  // checksum entries naming it are found by scanning those tables).
   virtual Status remove(ClipId id) = 0;
   // Sets (or with an empty value removes) one tag.
   virtual Status set_tag(ClipId id, const std::string& key, const std::string& value) = 0;

@@ -38,6 +38,11 @@ struct Options {
 // passes here (WriteBatch::set_tag takes it as "remove the tag").
 Status check_tag(std::string_view key, std::string_view value);
 
+// A file-stem pattern (TagRules::name_pattern): literal text and {field}
+// placeholders, each field a valid tag key named once, no two placeholders
+// side by side. InvalidArgument naming the problem otherwise.
+Status check_name_pattern(std::string_view pattern);
+
 // How tags are derived for imported clips (all optional, combined).
 struct TagRules {
   std::map<std::string, std::string> fixed;  // --tag key=value on every clip
