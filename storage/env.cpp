@@ -126,9 +126,15 @@ Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::pa
   if (!exists && (options.read_only || !options.create_if_missing)) {
     return Status::NotFound(file.string() + ": no such database file");
   }
-  // LMDB would create "<file>-lock" beside a directory before failing on it.
-  if (exists && std::filesystem::is_directory(file, ec))
-    return Status::InvalidArgument(file.string() + ": is a directory, not a database file");
+  // LMDB would create "<file>-lock" beside a directory or device before
+  // failing on it, and wait forever on a FIFO.
+  if (exists) {
+    const auto type = std::filesystem::status(file, ec).type();
+    if (type == std::filesystem::file_type::directory)
+      return Status::InvalidArgument(file.string() + ": is a directory, not a database file");
+    if (!ec && type != std::filesystem::file_type::regular)
+      return Status::InvalidArgument(file.string() + ": not a regular file (a FIFO, device or socket), not a database file");
+  }
   std::filesystem::path canonical = std::filesystem::weakly_canonical(file, ec);
   if (ec) canonical = std::filesystem::absolute(file);
   std::string key = std::to_string(::getpid()) + ":" + canonical.string();
@@ -355,9 +361,10 @@ Environment::Attempt Environment::write_once(const std::function<Status(WriteTxn
     result = checked;
     return Attempt::kDone;
   }
-  struct WritingScope {
-    explicit WritingScope(const Environment* e) { tl_writing_env = e; }
-    ~WritingScope() { tl_writing_env = nullptr; }
+  struct WritingScope {  // restores the mark of another environment's write this one runs inside
+    explicit WritingScope(const Environment* e) : outer(tl_writing_env) { tl_writing_env = e; }
+    ~WritingScope() { tl_writing_env = outer; }
+    const Environment* outer;
   };
   Status fn_status;
   {

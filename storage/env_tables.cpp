@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
+#include <random>
 
 #include "storage/env.h"
 #include "storage/lmdb_status.h"
@@ -354,10 +355,16 @@ Status Environment::copy_compact(const std::filesystem::path& dest) const {
   // Written under a private name and given dest's only when whole: a crash
   // or a full disk midway never leaves a partial copy under dest. Created
   // here, not by LMDB (which would use mode 0666 minus umask).
-  const std::filesystem::path partial = dest.string() + ".partial-" + std::to_string(::getpid());
-  ::unlink(partial.c_str());  // a crashed copy of an earlier process with this id
-  int fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
-  if (fd < 0) return lmdb_status(errno, "create " + partial.string());
+  // The name: the pid and a random part (processes of other pid namespaces
+  // may share the folder), created exclusively, never removed before use.
+  std::filesystem::path partial;
+  int fd = -1;
+  std::random_device entropy;
+  for (int attempt = 0; fd < 0; ++attempt) {
+    partial = dest.string() + ".partial-" + std::to_string(::getpid()) + "-" + std::to_string(entropy() % 1000000);
+    fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
+    if (fd < 0 && (errno != EEXIST || attempt == 100)) return lmdb_status(errno, "create " + partial.string());
+  }
   gate_.enter_shared();
   int rc = mdb_env_copyfd2(env_, fd, MDB_CP_COMPACT);
   gate_.leave_shared();

@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <cstring>
 #include <iostream>
+#include <random>
 #include <string>
 
 #include "cli.h"
@@ -64,18 +65,27 @@ ImportRun import_into(const std::string& path, const std::vector<fs::path>& file
 }
 
 // A first import (no file at DB) writes a private file beside it, named
-// DB.import-PID, and gives it DB's name only once it holds a clip: a failed
+// DB.import-PID-N, and gives it DB's name only once it holds a clip: a failed
 // first import leaves no file behind (as a failed later one leaves the file
 // as it was), and no other process can have opened the private file, so
 // removing it loses nobody's clips. When another process created DB in the
 // meantime, the private file goes and the files are imported into DB
 // (clips that process stored from the same files are duplicates there).
 ImportRun first_import(const std::string& db, const std::vector<fs::path>& files, const ImportOptions& opts) {
-  const std::string own = db + ".import-" + std::to_string(::getpid());
-  remove_database_files(own);  // a crashed import of an earlier process with this id
-  const int fd = ::open(own.c_str(), O_CREAT | O_EXCL | O_WRONLY | O_CLOEXEC, 0644);
-  if (fd < 0) throw CommandError{db + ": cannot create " + own + ": " + std::strerror(errno)};
-  ::close(fd);  // LMDB makes a new database of the empty file
+  // A name no other process uses (O_EXCL; the pid and a random part, as
+  // processes of other pid namespaces may share the folder): never removed
+  // before use. The mode is the one LMDB and compact give a file.
+  std::string own;
+  std::random_device entropy;
+  for (int attempt = 0;; ++attempt) {
+    own = db + ".import-" + std::to_string(::getpid()) + "-" + std::to_string(entropy() % 1000000);
+    const int fd = ::open(own.c_str(), O_CREAT | O_EXCL | O_WRONLY | O_CLOEXEC, 0664);
+    if (fd >= 0) {
+      ::close(fd);  // LMDB makes a new database of the empty file
+      break;
+    }
+    if (errno != EEXIST || attempt == 100) throw CommandError{db + ": cannot create " + own + ": " + std::strerror(errno)};
+  }
   ImportRun run;
   try {
     run = import_into(own, files, opts);
@@ -111,8 +121,14 @@ void cmd_import(const ImportArgs& a) {
   opts.strict = a.strict;
   opts.jobs = a.jobs;
   std::error_code ec;  // set for not-found too; any other error: the open names it
-  const bool first = fs::symlink_status(a.db, ec).type() == fs::file_type::not_found;
-  ImportRun run = first ? first_import(a.db, files, opts) : import_into(a.db, files, opts);
+  std::string target = a.db;  // a symbolic link to a file not there yet: that file is the one created
+  if (fs::symlink_status(a.db, ec).type() == fs::file_type::symlink &&
+      fs::status(a.db, ec).type() == fs::file_type::not_found) {
+    const fs::path to = fs::read_symlink(a.db, ec);
+    if (!ec) target = (to.is_absolute() ? to : fs::path(a.db).parent_path() / to).string();
+  }
+  const bool first = fs::symlink_status(target, ec).type() == fs::file_type::not_found;
+  ImportRun run = first ? first_import(target, files, opts) : import_into(a.db, files, opts);
   const std::string unchanged = first && run.clips_after == 0 ? "no database file created" : "database unchanged";
   auto r = take(std::move(run.report), "import");
   for (const auto& f : r.failures) std::fprintf(stderr, "skipped: %s\n", f.error.c_str());

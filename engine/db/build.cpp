@@ -219,10 +219,14 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
   }
   // A database with fewer frames than the sample trains on all of them.
   const std::size_t n = std::min<std::size_t>(o.sample_frames, total);
-  if (method != EmbedMethod::kRaw && n <= static_cast<std::size_t>(o.dims))
+  const auto too_few = [&](int needed, const std::string& what, const std::string& option) {
     return Status::FailedPrecondition("the clips hold " + std::to_string(n) + " training frames at " +
-                                      std::to_string(o.fps).substr(0, 6) + " fps, too few for " +
-                                      std::to_string(o.dims) + " dims: import more clips, raise --fps or lower --dims");
+                                      std::to_string(o.fps).substr(0, 6) + " fps, too few for " + std::to_string(needed) +
+                                      " " + what + ": import more clips, raise --fps or lower " + option);
+  };
+  if (method != EmbedMethod::kRaw && n <= static_cast<std::size_t>(o.dims)) return too_few(o.dims, "dims", "--dims");
+  if (method == EmbedMethod::kIsomap && n <= static_cast<std::size_t>(o.neighbors))
+    return too_few(o.neighbors, "Isomap neighbours", "--neighbors");
   auto sample = embed::sample_frames(frames, n, o.seed);
   if (!sample.ok()) return sample.status();
   std::vector<float> rows;
@@ -400,7 +404,8 @@ namespace {
 // What a build reads from its snapshot and rewrites: the clip set (ids are
 // never reused, so next_clip_id and clip_count name it), the model, the
 // index and the embeddings. A commit that changed none of it (a tag, an
-// empty write) lets the build land; it then came after the tag change.
+// empty write) lets the build land after it (a discriminant model learnt
+// the snapshot's tags).
 bool same_build_inputs(const StateRec& a, const StateRec& b) {
   return a.next_clip_id == b.next_clip_id && a.clip_count == b.clip_count && a.model_version == b.model_version &&
          a.index_version == b.index_version && a.embedding_epoch == b.embedding_epoch;
@@ -460,7 +465,9 @@ Result<BuildReport> DatabaseImpl::build_once(const BuildOptions& o) {
     // rebuilt too (as --reindex would: write_index replaces every record).
     if (!new_model && state.index_version != 0 && !o.skip_index && !o.reindex && !o.index_only) {
       IndexState header;
-      distance_changed = !load_index_header(*txn, t(*txn), header).ok() || header.kind != *kind ||
+      const Status header_loaded = load_index_header(*txn, t(*txn), header);
+      index_damaged = header_loaded.IsCorruption();
+      distance_changed = !header_loaded.ok() || header.kind != *kind ||
                          (*kind == distance::DistanceKind::kDtw &&
                           (header.dparams.band != o.band || header.dparams.erp_weight != erp_weight ||
                            (erp_weight > 0 && !(header.dparams.erp_scale > 0))));

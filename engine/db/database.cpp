@@ -128,9 +128,10 @@ Status DatabaseImpl::write_with_state(const std::function<Status(storage::WriteT
     return Status::FailedPrecondition("a write (import, remove, build, write) called inside write()'s callback: "
                                       "use the WriteBatch it was given");
   std::lock_guard<std::mutex> lock(write_mu_);
-  struct Writing {
-    explicit Writing(const DatabaseImpl* db) { tl_writing_db = db; }
-    ~Writing() { tl_writing_db = nullptr; }
+  struct Writing {  // restores the mark of a write of another handle this one runs inside
+    explicit Writing(const DatabaseImpl* db) : outer(tl_writing_db) { tl_writing_db = db; }
+    ~Writing() { tl_writing_db = outer; }
+    const DatabaseImpl* outer;
   } writing(this);
   return env_->write([&](storage::WriteTxn& txn) -> Status {
     // Another handle or process may have upgraded the file since we looked:

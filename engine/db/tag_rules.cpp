@@ -194,6 +194,8 @@ Result<Manifest> Manifest::parse(std::string_view text, std::string_view source_
     const std::filesystem::path named = std::filesystem::path(cells[0]).lexically_normal();
     if (named.empty() || !named.has_filename())
       return Status::InvalidArgument(where() + "no file name in '" + cells[0] + "'");
+    if (!named.is_absolute() && *named.begin() == "..")
+      return Status::InvalidArgument(where() + "'" + cells[0] + "': a relative path names the file's last folders (no '..')");
     const std::string key = named.has_parent_path() ? named.string() : named.filename().string();
     if (!m.lines_.emplace(key, line_no).second)
       return Status::InvalidArgument(where() + "'" + cells[0] + "' listed again (line " +
@@ -237,8 +239,13 @@ TagMap Manifest::lookup(const std::filesystem::path& file) const {
     std::error_code ec;
     std::filesystem::path whole = std::filesystem::absolute(file, ec);
     whole = (ec ? file : whole).lexically_normal();
-    for (const PathRow& row : it->second)
-      if (names_file(row.path, whole)) return row.tags;
+    const PathRow* best = nullptr;  // the most specific row: the longest path that names the file
+    std::size_t best_parts = 0;
+    for (const PathRow& row : it->second) {
+      const auto parts = static_cast<std::size_t>(std::distance(row.path.begin(), row.path.end()));
+      if (parts > best_parts && names_file(row.path, whole)) best = &row, best_parts = parts;
+    }
+    if (best) return best->tags;
   }
   if (auto it = rows_.find(file.filename().string()); it != rows_.end()) return it->second;
   if (auto it = rows_.find(file.stem().string()); it != rows_.end()) return it->second;

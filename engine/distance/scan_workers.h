@@ -6,10 +6,10 @@
 #include <algorithm>
 #include <atomic>
 #include <cstdint>
-#include <system_error>
 #include <thread>
 #include <vector>
 
+#include "engine/core/worker_threads.h"
 #include "engine/distance/scan.h"
 
 namespace mocapdb::distance {
@@ -37,24 +37,16 @@ inline int thread_count(const ScanOptions& o, size_t work) {
 // given, else on up to n threads started here (the calling thread is worker
 // 0). Workers claim blocks from a shared counter, so if the system refuses
 // a thread (or a worker starts late) the others still do all the work.
-// Threads started here let no exception escape; through parallel_for an
-// exception of a task (bad_alloc) reaches the caller as that hook rethrows.
+// An exception of a worker (bad_alloc) reaches the caller: from threads
+// started here through run_worker_threads, through parallel_for as that
+// hook rethrows.
 template <typename Body>
 void run_workers(const ScanOptions& o, int n, Body body) {
   if (o.parallel_for && n > 1) {
     o.parallel_for(static_cast<size_t>(n), [&](size_t w) { body(static_cast<int>(w)); });
     return;
   }
-  std::vector<std::thread> pool;
-  for (int w = 1; w < n; ++w) {
-    try {
-      pool.emplace_back(body, w);
-    } catch (const std::system_error&) {
-      break;
-    }
-  }
-  body(0);
-  for (auto& t : pool) t.join();
+  run_worker_threads(n, body);
 }
 
 // Lowers `bound` to `value` if smaller (shared k-th distance across threads).

@@ -40,7 +40,7 @@ Result<std::string> read_file_text(const std::filesystem::path& path, std::uint6
   // file that changes size while being read is still read correctly.
   const auto too_large = [&] {
     return Status::InvalidArgument(path.string() + ": larger than " + std::to_string(max_bytes) +
-                                   " bytes (ReaderLimits::max_file_bytes): not read");
+                                   " bytes: not read");
   };
   auto size = std::filesystem::file_size(path, ec);
   if (!ec && size > max_bytes) return too_large();

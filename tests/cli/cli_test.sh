@@ -93,6 +93,16 @@ ls "$work" | grep -q 'import-' && fail "a private import file was left: $(ls "$w
 expect 1 "$bin" import "$db" "$work/bad.bvh"
 [ -e "$db" ] || fail "a failed import into an existing database removed it"
 grep -q "database unchanged" "$work/err" || fail "no 'database unchanged': $(cat "$work/err")"
+# A first import gives the file the mode init and LMDB give one (0664 less the umask).
+(umask 002; "$bin" import "$work/mode.mocapdb" "$fixtures/cmu/bvh/131_01.bvh" >/dev/null 2>&1)
+[ "$(stat -c %a "$work/mode.mocapdb")" = 664 ] || fail "first import mode $(stat -c %a "$work/mode.mocapdb")"
+# A database path that is a symbolic link to a file not there yet: a failed import creates nothing there.
+ln -s "$work/target.mocapdb" "$work/link.mocapdb"
+expect 1 "$bin" import "$work/link.mocapdb" "$work/bad.bvh"
+[ -e "$work/target.mocapdb" ] && fail "a failed import through a dangling link created its target"
+[ -e "$work/link.mocapdb-lock" ] && fail "a failed import through a dangling link left a lock file"
+expect 0 "$bin" import "$work/link.mocapdb" "$fixtures/cmu/bvh/131_01.bvh"
+[ -f "$work/target.mocapdb" ] && [ -L "$work/link.mocapdb" ] || fail "an import through a dangling link did not create its target"
 # An empty database made by init is kept by a failed import (it existed before).
 expect 0 "$bin" init "$work/empty.mocapdb"
 expect 1 "$bin" import "$work/empty.mocapdb" "$work/bad.bvh"

@@ -236,6 +236,7 @@ TEST_CASE("concurrency: a build lands although tags were written while it ran, a
         last = value;
         if (building) ++during;
       }
+      std::this_thread::sleep_for(std::chrono::milliseconds(2));  // the build's commit is never starved
     }
   });
   BuildOptions b = small_build(60);

@@ -239,6 +239,17 @@ TEST_CASE("a write called inside write()'s callback is refused, not a deadlock")
   REQUIRE(clip.ok());  // the refused remove removed nothing
   CHECK(clip->tags.at("kind") == "kept");
   CHECK(db->remove(id).ok());  // and the next write on this thread works
+  // A write of another database inside the callback leaves this one's mark in place.
+  auto other = open_db(dir / "other.mocapdb");
+  Status nested_other, after_other;
+  REQUIRE(db->write([&](WriteBatch&) -> Status {
+              nested_other = other->write([](WriteBatch&) { return Status::OK(); });
+              after_other = db->remove(clips->back().id);
+              return Status::OK();
+            })
+              .ok());
+  CHECK(nested_other.ok());
+  CHECK(after_other.code() == Status::Code::kFailedPrecondition);  // before: a second lock of write_mu_, a deadlock
 }
 
 TEST_CASE("a tag value too long for the tag table fails its clip before anything of it is written") {

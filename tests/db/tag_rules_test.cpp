@@ -169,4 +169,10 @@ TEST_CASE("Manifest: a row may name a file by path; a BOM is accepted; a repeate
   auto again = Manifest::parse("file,content\nx.bvh,a\n./x.bvh,b\n", "m.csv");
   CHECK(again.status().message() == "m.csv:3: './x.bvh' listed again (line 2)");
   CHECK(Manifest::parse("file,content\n/,a\n", "m.csv").status().IsInvalidArgument());
+  CHECK(Manifest::parse("file,content\n../bvh/x.bvh,a\n", "m.csv").status().message().find("no '..'") !=
+        std::string::npos);
+  auto nested = Manifest::parse("file,content\nbvh/131_01.bvh,short\ncmu/bvh/131_01.bvh,long\n", "m.csv");
+  REQUIRE(nested.ok());
+  CHECK(nested->lookup("/d/cmu/bvh/131_01.bvh")["content"] == "long");  // the most specific row
+  CHECK(nested->lookup("/d/other/bvh/131_01.bvh")["content"] == "short");
 }

@@ -330,7 +330,7 @@ TEST_CASE("a file larger than ReaderLimits::max_file_bytes is refused before it 
   Result<Motion> refused = read_bvh_file(bvh, small);
   CHECK(refused.status().IsInvalidArgument());
   CHECK(refused.status().message() ==
-        bvh.string() + ": larger than 100 bytes (ReaderLimits::max_file_bytes): not read");
+        bvh.string() + ": larger than 100 bytes: not read");
   small.max_file_bytes = std::filesystem::file_size(bvh);
   CHECK(read_bvh_file(bvh, small).ok());  // the bound itself is allowed
   // A sparse file past the default bound (no disk used): refused at once, not read for minutes.
@@ -345,7 +345,7 @@ TEST_CASE("a file larger than ReaderLimits::max_file_bytes is refused before it 
   REQUIRE(std::filesystem::file_size("/proc/self/maps") == 0);
   auto grown = read_file_text("/proc/self/maps", 10);
   CHECK(grown.status().IsInvalidArgument());
-  CHECK(grown.status().message() == "/proc/self/maps: larger than 10 bytes (ReaderLimits::max_file_bytes): not read");
+  CHECK(grown.status().message() == "/proc/self/maps: larger than 10 bytes: not read");
   CHECK(read_file_text("/proc/self/maps").ok());
 }
 

@@ -333,13 +333,15 @@ TEST_CASE("stats list every table; compact copy opens with the same data") {
   CHECK(st->map_size == env->map_size());
   CHECK(st->file_size >= st->used_pages * st->page_size);
   CHECK(st->free_pages > 0);
-  // A stale partial copy of this process id (a crash) is replaced; none is left after a copy.
-  { std::ofstream((dir / "copy").string() + ".partial-" + std::to_string(::getpid())) << "stale"; }
+  // A partial copy another process left (a crash) is not touched; the copy leaves none of its own.
+  const std::string stale = (dir / "copy").string() + ".partial-" + std::to_string(::getpid());
+  { std::ofstream(stale) << "stale"; }
   CHECK(env->copy_compact(dir / "copy").ok());
   CHECK(env->copy_compact(dir / "copy").code() == Status::Code::kAlreadyExists);
   CHECK(std::filesystem::file_size(dir / "copy") < st->file_size);
   for (const auto& entry : std::filesystem::directory_iterator(dir.path()))
-    CHECK_MESSAGE(entry.path().filename().string().find(".partial-") == std::string::npos, entry.path());
+    if (entry.path().filename().string().find(".partial-") != std::string::npos) CHECK(entry.path() == stale);
+  CHECK(std::filesystem::file_size(stale) == 5);
   env.reset();
   auto copy = open_env(dir / "copy");
   Table ca = open_table(*copy, "a");

@@ -2,6 +2,7 @@
 #include <doctest/doctest.h>
 
 #include <lmdb.h>
+#include <sys/stat.h>
 
 #include <cerrno>
 #include <vector>
@@ -60,4 +61,10 @@ TEST_CASE("a directory given as the database file is refused before LMDB leaves 
   CHECK(env.status().IsInvalidArgument());
   CHECK(env.status().message() == folder.string() + ": is a directory, not a database file");
   CHECK_FALSE(std::filesystem::exists(folder.string() + "-lock"));
+  const auto fifo = dir / "fifo.mocapdb";  // LMDB would wait on it forever
+  REQUIRE(::mkfifo(fifo.c_str(), 0600) == 0);
+  auto on_fifo = Environment::open(fifo, o);
+  REQUIRE_FALSE(on_fifo.ok());
+  CHECK(on_fifo.status().message().find("not a regular file") != std::string::npos);
+  CHECK_FALSE(std::filesystem::exists(fifo.string() + "-lock"));
 }

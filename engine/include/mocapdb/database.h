@@ -376,10 +376,9 @@ class Database {
   // copy), except that a write in this process that must grow the map
   // waits for the copy to finish, and queries started meanwhile wait behind
   // it. To compact in place, copy, then replace the file while nothing has
-  // it open. The copy is written as "<dest>.partial-PID" and renamed to dest
-  // only when whole: a failed or interrupted copy leaves nothing under dest
-  // (a crash leaves the partial file, which the next copy of the same
-  // process id replaces). The B-tree pages are checked first (Corruption);
+  // it open. The copy is written as "<dest>.partial-PID-N" (a new name each
+  // time) and renamed to dest only when whole: a failed or interrupted copy
+  // leaves nothing under dest (a crash leaves the partial file). The B-tree pages are checked first (Corruption);
   // records are copied as stored, so a damaged record's seal still fails in
   // the copy (verify either file to see).
   // Errors: AlreadyExists if dest exists (any file, link or directory;
