@@ -11,6 +11,7 @@
 #include <cerrno>
 #include <cstdlib>
 #include <set>
+#include <vector>
 
 #include "storage/lmdb_status.h"
 #include "storage/txn.h"
@@ -19,8 +20,12 @@ namespace mocapdb::storage {
 
 namespace {
 
-// Environments of this process whose write() is running on this thread.
-thread_local const Environment* tl_writing_env = nullptr;
+// Environments of this process whose write() is running on this thread (a
+// write of one may run inside another's callback, A -> B -> A included).
+thread_local std::vector<const Environment*> tl_writing_envs;
+bool writing_here(const Environment* e) {
+  return std::find(tl_writing_envs.begin(), tl_writing_envs.end(), e) != tl_writing_envs.end();
+}
 
 constexpr uint64_t kMinMapSize = 32ull << 10;
 constexpr int kMaxWriteAttempts = 80;  // > doublings from 32 KiB to 2^64
@@ -256,7 +261,7 @@ Status Environment::explain_write_failure(int rc, const std::string& what) const
   return s;
 }
 
-bool Environment::writing_on_this_thread() const { return tl_writing_env == this; }
+bool Environment::writing_on_this_thread() const { return writing_here(this); }
 
 uint64_t Environment::map_size() const { return mapped_size_.load(); }
 
@@ -336,7 +341,7 @@ Status Environment::grow_map(uint64_t seen_size) {
 
 Status Environment::write(const std::function<Status(WriteTxn&)>& fn) {
   if (options_.read_only) return Status::NotSupported(path_.string() + " is open read-only");
-  if (tl_writing_env == this) {
+  if (writing_here(this)) {
     return Status::FailedPrecondition("write() called inside write(): nested transactions are not supported");
   }
   for (int attempt = 0; attempt < kMaxWriteAttempts; ++attempt) {
@@ -361,10 +366,9 @@ Environment::Attempt Environment::write_once(const std::function<Status(WriteTxn
     result = checked;
     return Attempt::kDone;
   }
-  struct WritingScope {  // restores the mark of another environment's write this one runs inside
-    explicit WritingScope(const Environment* e) : outer(tl_writing_env) { tl_writing_env = e; }
-    ~WritingScope() { tl_writing_env = outer; }
-    const Environment* outer;
+  struct WritingScope {
+    explicit WritingScope(const Environment* e) { tl_writing_envs.push_back(e); }
+    ~WritingScope() { tl_writing_envs.pop_back(); }
   };
   Status fn_status;
   {

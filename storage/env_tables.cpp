@@ -6,6 +6,7 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
+#include <chrono>
 #include <random>
 
 #include "storage/env.h"
@@ -359,9 +360,13 @@ Status Environment::copy_compact(const std::filesystem::path& dest) const {
   // may share the folder), created exclusively, never removed before use.
   std::filesystem::path partial;
   int fd = -1;
-  std::random_device entropy;
-  for (int attempt = 0; fd < 0; ++attempt) {
-    partial = dest.string() + ".partial-" + std::to_string(::getpid()) + "-" + std::to_string(entropy() % 1000000);
+  std::uint64_t noise = static_cast<std::uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count());
+  try {
+    noise ^= std::random_device{}();
+  } catch (...) {  // no entropy source: the clock alone (the exclusive create still decides)
+  }
+  for (int attempt = 0; fd < 0; ++attempt, noise = noise * 6364136223846793005ull + 1442695040888963407ull) {
+    partial = dest.string() + ".partial-" + std::to_string(::getpid()) + "-" + std::to_string(noise % 1000000);
     fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
     if (fd < 0 && (errno != EEXIST || attempt == 100)) return lmdb_status(errno, "create " + partial.string());
   }

@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <chrono>
 #include <cstdio>
 #include <cstring>
 #include <iostream>
@@ -46,6 +47,16 @@ bool publish_new(const std::string& from, const std::string& to) {
                      "): " + std::strerror(errno)};
 }
 
+// A random part for private names (random_device may throw where the
+// system has no source: the clock then, the exclusive create still decides).
+std::uint64_t name_noise() {
+  try {
+    return std::random_device{}();
+  } catch (...) {
+    return static_cast<std::uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count());
+  }
+}
+
 struct ImportRun {
   Result<ImportReport> report = Status::Aborted("not run");
   std::uint64_t clips_after = 0;  // clips the file holds when the import ends (committed batches)
@@ -76,9 +87,8 @@ ImportRun first_import(const std::string& db, const std::vector<fs::path>& files
   // processes of other pid namespaces may share the folder): never removed
   // before use. The mode is the one LMDB and compact give a file.
   std::string own;
-  std::random_device entropy;
   for (int attempt = 0;; ++attempt) {
-    own = db + ".import-" + std::to_string(::getpid()) + "-" + std::to_string(entropy() % 1000000);
+    own = db + ".import-" + std::to_string(::getpid()) + "-" + std::to_string(name_noise() % 1000000);
     const int fd = ::open(own.c_str(), O_CREAT | O_EXCL | O_WRONLY | O_CLOEXEC, 0664);
     if (fd >= 0) {
       ::close(fd);  // LMDB makes a new database of the empty file
@@ -121,11 +131,15 @@ void cmd_import(const ImportArgs& a) {
   opts.strict = a.strict;
   opts.jobs = a.jobs;
   std::error_code ec;  // set for not-found too; any other error: the open names it
-  std::string target = a.db;  // a symbolic link to a file not there yet: that file is the one created
-  if (fs::symlink_status(a.db, ec).type() == fs::file_type::symlink &&
-      fs::status(a.db, ec).type() == fs::file_type::not_found) {
-    const fs::path to = fs::read_symlink(a.db, ec);
-    if (!ec) target = (to.is_absolute() ? to : fs::path(a.db).parent_path() / to).string();
+  // A symbolic link (or a chain of them) to a file not there yet: that
+  // file is the one created.
+  std::string target = a.db;
+  for (int hops = 0; hops < 40 && fs::symlink_status(target, ec).type() == fs::file_type::symlink &&
+                     fs::status(target, ec).type() == fs::file_type::not_found;
+       ++hops) {
+    const fs::path to = fs::read_symlink(target, ec);
+    if (ec) break;
+    target = (to.is_absolute() ? to : fs::path(target).parent_path() / to).string();
   }
   const bool first = fs::symlink_status(target, ec).type() == fs::file_type::not_found;
   ImportRun run = first ? first_import(target, files, opts) : import_into(a.db, files, opts);

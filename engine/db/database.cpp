@@ -116,22 +116,21 @@ int DatabaseImpl::threads() const {
 }
 
 namespace {
-// The handle whose write this thread is inside: a write called from a
-// write's callback (import or remove inside write()) would lock write_mu_
-// twice on one thread.
-thread_local const DatabaseImpl* tl_writing_db = nullptr;
+// The handles whose write this thread is inside (A -> B -> A included): a
+// write called from a write's callback (import or remove inside write())
+// would lock write_mu_ twice on one thread.
+thread_local std::vector<const DatabaseImpl*> tl_writing_dbs;
 }  // namespace
 
 Status DatabaseImpl::write_with_state(const std::function<Status(storage::WriteTxn&, StateRec&)>& fn) {
   if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
-  if (tl_writing_db == this)
+  if (std::find(tl_writing_dbs.begin(), tl_writing_dbs.end(), this) != tl_writing_dbs.end())
     return Status::FailedPrecondition("a write (import, remove, build, write) called inside write()'s callback: "
                                       "use the WriteBatch it was given");
   std::lock_guard<std::mutex> lock(write_mu_);
-  struct Writing {  // restores the mark of a write of another handle this one runs inside
-    explicit Writing(const DatabaseImpl* db) : outer(tl_writing_db) { tl_writing_db = db; }
-    ~Writing() { tl_writing_db = outer; }
-    const DatabaseImpl* outer;
+  struct Writing {
+    explicit Writing(const DatabaseImpl* db) { tl_writing_dbs.push_back(db); }
+    ~Writing() { tl_writing_dbs.pop_back(); }
   } writing(this);
   return env_->write([&](storage::WriteTxn& txn) -> Status {
     // Another handle or process may have upgraded the file since we looked:
@@ -327,7 +326,11 @@ Status DatabaseImpl::remove_in(storage::WriteTxn& txn, StateRec& state, ClipId i
   } else if (info.status().IsCorruption()) {
     // A damaged clip record cannot name its tags and checksum: the entries
     // pointing at this id are found by scanning those tables, so that rm
-    // mends the file instead of refusing (salvage is the other way).
+    // mends the file instead of refusing (salvage is the other way). The
+    // keyed records go first: a damaged page of the clips table fails here
+    // before anything is written.
+    Status d = txn.del(t().clips, key);
+    if (!d.ok() && !d.IsNotFound()) return d;
     MOCAPDB_RETURN_IF_ERROR(remove_references_to(txn, key));
   } else {
     return info.status();

@@ -101,6 +101,12 @@ ln -s "$work/target.mocapdb" "$work/link.mocapdb"
 expect 1 "$bin" import "$work/link.mocapdb" "$work/bad.bvh"
 [ -e "$work/target.mocapdb" ] && fail "a failed import through a dangling link created its target"
 [ -e "$work/link.mocapdb-lock" ] && fail "a failed import through a dangling link left a lock file"
+ln -s "$work/link.mocapdb" "$work/chain.mocapdb"  # a chain of links: to chain -> link -> target2
+rm "$work/link.mocapdb"; ln -s "$work/target2.mocapdb" "$work/link.mocapdb"
+expect 1 "$bin" import "$work/chain.mocapdb" "$work/bad.bvh"
+[ -e "$work/target2.mocapdb" ] && fail "a failed import through a chain of links created its target"
+[ -e "$work/chain.mocapdb-lock" ] && fail "a failed import through a chain of links left a lock file"
+rm "$work/link.mocapdb"; ln -s "$work/target.mocapdb" "$work/link.mocapdb"
 expect 0 "$bin" import "$work/link.mocapdb" "$fixtures/cmu/bvh/131_01.bvh"
 [ -f "$work/target.mocapdb" ] && [ -L "$work/link.mocapdb" ] || fail "an import through a dangling link did not create its target"
 # An empty database made by init is kept by a failed import (it existed before).
@@ -159,6 +165,8 @@ expect 0 "$bin" import "$small" "$fixtures/cmu/bvh"
 expect 0 "$bin" build "$small" --method isomap
 expect 1 "$bin" build "$small" --retrain --fps 0.1
 grep -q "training frames at 0.1000 fps, too few for 16 dims" "$work/err" || fail "few frames: $(cat "$work/err")"
+expect 1 "$bin" build "$small" --retrain --fps 0.1 --method isomap --dims 2
+grep -q "too few for 10 Isomap neighbours" "$work/err" || fail "few frames for the neighbours: $(cat "$work/err")"
 
 # Nothing of the above changed the clips.
 expect 0 "$bin" verify "$db"

@@ -579,7 +579,9 @@ TEST_CASE("corruption: build rebuilds a damaged kept index, and refuses a damage
   ClipId victim = 0;
   {
     auto db = open_db(file);
-    REQUIRE(db->import(cmu_files(), ImportOptions{}).ok());
+    ImportOptions tagged;
+    tagged.tags.fixed["set"] = "cmu";  // tag entries name every clip: rm must find the victim's by a scan
+    REQUIRE(db->import(cmu_files(), tagged).ok());
     REQUIRE(db->build(small_build()).ok());
     victim = db->clips()->back().id;
   }

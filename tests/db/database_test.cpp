@@ -250,6 +250,16 @@ TEST_CASE("a write called inside write()'s callback is refused, not a deadlock")
               .ok());
   CHECK(nested_other.ok());
   CHECK(after_other.code() == Status::Code::kFailedPrecondition);  // before: a second lock of write_mu_, a deadlock
+  // A -> B -> A: the innermost write of A is refused too.
+  Status innermost;
+  REQUIRE(db->write([&](WriteBatch&) -> Status {
+              return other->write([&](WriteBatch&) -> Status {
+                innermost = db->remove(clips->back().id);
+                return Status::OK();
+              });
+            })
+              .ok());
+  CHECK(innermost.code() == Status::Code::kFailedPrecondition);
 }
 
 TEST_CASE("a tag value too long for the tag table fails its clip before anything of it is written") {
