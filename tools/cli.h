@@ -6,6 +6,7 @@
 #include <CLI/CLI.hpp>
 #include <nlohmann/json.hpp>
 
+#include <atomic>
 #include <filesystem>
 #include <memory>
 #include <climits>
@@ -28,12 +29,24 @@ struct CommandError {
   int code = 1;
 };
 
+// A flag set by the first SIGINT or SIGTERM once this was called (the
+// handler is installed then, and only for commands that poll the flag, as
+// ImportOptions/BuildOptions/EvalOptions::cancel); a second signal ends the
+// process as before, and a signal the process was started ignoring stays
+// ignored. interrupted_exit_code(): 128 + the signal's number
+// (130 for SIGINT), the shell's code for a process the signal ended.
+const std::atomic<bool>& interrupt_flag();
+int interrupted_exit_code();
+
+// The exit code of a failed call: interrupted_exit_code() for Cancelled, else 1.
+int exit_code_for(const Status& s);
+
 // Opens the database or throws CommandError with the status text.
 std::unique_ptr<Database> open_or_fail(const std::string& path, const Options& options);
 // value or CommandError.
 template <typename T>
 T take(Result<T> r, const std::string& what) {
-  if (!r.ok()) throw CommandError{what + ": " + r.status().ToString()};
+  if (!r.ok()) throw CommandError{what + ": " + r.status().ToString(), exit_code_for(r.status())};
   return std::move(r).value();
 }
 void check(const Status& s, const std::string& what);

@@ -1,3 +1,4 @@
+#include <signal.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -10,14 +11,48 @@
 
 namespace mocapdb::cli {
 
+namespace {
+std::atomic<bool> g_interrupted{false};  // lock-free: safe to store from a signal handler
+volatile sig_atomic_t g_signal = 0;
+static_assert(std::atomic<bool>::is_always_lock_free);
+
+extern "C" void on_interrupt(int signal) {
+  g_signal = signal;
+  g_interrupted.store(true, std::memory_order_relaxed);
+}
+}  // namespace
+
+const std::atomic<bool>& interrupt_flag() {
+  static const bool installed = [] {
+    struct sigaction action {};
+    action.sa_handler = on_interrupt;
+    sigemptyset(&action.sa_mask);
+    action.sa_flags = SA_RESETHAND;  // the second signal takes its default action: the process ends
+    for (int signal : {SIGINT, SIGTERM}) {
+      struct sigaction old {};
+      // A signal the process was started ignoring (a background job of a
+      // script ignores SIGINT, nohup SIGHUP) stays ignored.
+      if (::sigaction(signal, nullptr, &old) == 0 && old.sa_handler == SIG_IGN) continue;
+      ::sigaction(signal, &action, nullptr);
+    }
+    return true;
+  }();
+  (void)installed;
+  return g_interrupted;
+}
+
+int interrupted_exit_code() { return 128 + (g_signal ? static_cast<int>(g_signal) : SIGINT); }
+
 std::unique_ptr<Database> open_or_fail(const std::string& path, const Options& options) {
   auto db = Database::open(path, options);
   if (!db.ok()) throw CommandError{path + ": " + db.status().ToString()};
   return std::move(db).value();
 }
 
+int exit_code_for(const Status& s) { return s.code() == Status::Code::kCancelled ? interrupted_exit_code() : 1; }
+
 void check(const Status& s, const std::string& what) {
-  if (!s.ok()) throw CommandError{what + ": " + s.ToString()};
+  if (!s.ok()) throw CommandError{what + ": " + s.ToString(), exit_code_for(s)};
 }
 
 std::string distance_label(const DatabaseStats& s) {

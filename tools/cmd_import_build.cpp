@@ -59,6 +59,7 @@ std::uint64_t name_noise() {
 
 struct ImportRun {
   Result<ImportReport> report = Status::Aborted("not run");
+  ImportReport partial;           // what was done, also when report is an error
   std::uint64_t clips_after = 0;  // clips the file holds when the import ends (committed batches)
 };
 
@@ -68,7 +69,8 @@ ImportRun import_into(const std::string& path, const std::vector<fs::path>& file
   auto db = open_or_fail(path, o);
   Progress progress("import");
   ImportRun run;
-  run.report = db->import(files, opts, [&](const ImportProgress& p) { progress.update(p.done, p.total); });
+  run.report = db->import(
+      files, opts, [&](const ImportProgress& p) { progress.update(p.done, p.total); }, &run.partial);
   progress.finish();
   auto s = db->stats();
   run.clips_after = s.ok() ? s->clips : 1;  // unknown: keep the file
@@ -130,6 +132,7 @@ void cmd_import(const ImportArgs& a) {
   if (!a.mapping.empty()) opts.mapping_file = a.mapping;
   opts.strict = a.strict;
   opts.jobs = a.jobs;
+  opts.cancel = &interrupt_flag();
   std::error_code ec;  // set for not-found too; any other error: the open names it
   // A symbolic link (or a chain of them) to a file not there yet: that
   // file is the one created.
@@ -144,26 +147,53 @@ void cmd_import(const ImportArgs& a) {
   const bool first = fs::symlink_status(target, ec).type() == fs::file_type::not_found;
   ImportRun run = first ? first_import(target, files, opts) : import_into(a.db, files, opts);
   const std::string unchanged = first && run.clips_after == 0 ? "no database file created" : "database unchanged";
-  auto r = take(std::move(run.report), "import");
-  for (const auto& f : r.failures) std::fprintf(stderr, "skipped: %s\n", f.error.c_str());
+  const ImportReport& r = run.partial;  // the report, or what was done before an error
+  for (const auto& f : r.failures) std::fprintf(stderr, "%s: %s\n", a.strict ? "bad file" : "skipped", f.error.c_str());
+  for (const auto& w : r.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
+  auto name_some = [](const std::vector<std::string>& names) {
+    std::string out = names.front();
+    if (names.size() > 1) out += " and " + std::to_string(names.size() - 1) + " more";
+    return out;
+  };
+  if (const std::size_t n = r.without_manifest_row.size())
+    std::fprintf(stderr, "warning: %zu of the files %s no manifest row (no manifest tags): %s\n", n,
+                 n == 1 ? "has" : "have", name_some(r.without_manifest_row).c_str());
+  if (const std::size_t n = r.unused_manifest_rows.size())
+    std::fprintf(stderr, "warning: %zu manifest %s none of the files: %s\n", n, n == 1 ? "row names" : "rows name",
+                 name_some(r.unused_manifest_rows).c_str());
   if (a.json_out) {
     json fails = json::array();
     for (const auto& f : r.failures) fails.push_back({{"file", f.file}, {"error", f.error}});
-    std::cout << json{{"files", files.size()},       {"inserted", r.inserted.size()},
-                      {"inserted_ids", r.inserted},   {"duplicates", r.duplicates},
-                      {"failures", fails},            {"bytes", r.bytes_parsed},
-                      {"bytes_parsed", r.bytes_parsed}, {"seconds_parse", r.seconds_parse},
-                      {"seconds_total", r.seconds_total}, {"embedded", r.embedded},
-                      {"indexed", r.indexed}}
-                     .dump(-1, ' ', false, kJsonReplace)
-              << "\n";
-  } else {
+    json out{{"files", files.size()},       {"inserted", r.inserted.size()},
+             {"inserted_ids", r.inserted},   {"duplicates", r.duplicates},
+             {"failures", fails},            {"bytes", r.bytes_parsed},
+             {"bytes_parsed", r.bytes_parsed}, {"seconds_parse", r.seconds_parse},
+             {"seconds_total", r.seconds_total}, {"embedded", r.embedded},
+             {"indexed", r.indexed},         {"not_written", r.not_written},
+             {"without_manifest_row", r.without_manifest_row}, {"unused_manifest_rows", r.unused_manifest_rows},
+             {"warnings", r.warnings}};
+    out["error"] = run.report.ok() ? json(nullptr) : json(run.report.status().ToString());
+    std::cout << out.dump(-1, ' ', false, kJsonReplace) << "\n";
+  } else if (run.report.ok() || !r.inserted.empty()) {
     std::printf("imported %zu of %zu files (%zu duplicates, %zu failed), %.1f MB in %.2f s (%.1f MB/s parse)",
                 r.inserted.size(), files.size(), r.duplicates.size(), r.failures.size(), r.bytes_parsed / 1e6,
                 r.seconds_total, r.seconds_parse > 0 ? r.bytes_parsed / 1e6 / r.seconds_parse : 0.0);
     if (r.embedded) std::printf(", %zu embedded", r.embedded);
     if (r.indexed) std::printf(", %zu indexed", r.indexed);
     std::printf("\n");
+  }
+  if (!run.report.ok()) {
+    const Status& s = run.report.status();
+    std::string msg = "import: " + s.ToString();
+    if (!r.inserted.empty())
+      msg += " (ids " + std::to_string(r.inserted.front()) +
+             (r.inserted.size() > 1 ? " .. " + std::to_string(r.inserted.back()) : "") + ")";
+    else
+      msg += "; " + unchanged;
+    if (!r.not_written.empty())
+      msg += "; " + std::to_string(r.not_written.size()) + " files not written (import them again), from " +
+             r.not_written.front();
+    throw CommandError{msg, exit_code_for(s)};
   }
   if (!r.failures.empty() && a.strict) throw CommandError{"strict import failed; " + unchanged};
   // Not strict: bad files are skipped while good ones land (exit 0); when
@@ -207,7 +237,9 @@ void cmd_build(const BuildArgs& a) {
   Options o;
   o.create_if_missing = false;
   auto db = open_or_fail(a.db, o);
-  auto r = take(db->build(a.opts), "build");
+  BuildOptions opts = a.opts;
+  opts.cancel = &interrupt_flag();
+  auto r = take(db->build(opts), "build");
   note_kept(a, r);
   if (a.json_out) {
     std::cout << json{{"model_version", r.model_version}, {"index_version", r.index_version},

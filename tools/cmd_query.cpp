@@ -201,6 +201,7 @@ void cmd_eval(EvalArgs& a) {
       a.opts.query_import.mapping_file = *a.mapping;
     }
   }
+  a.opts.cancel = &interrupt_flag();
   auto r = take(db->evaluate(a.opts), "eval");
   for (const auto& f : r.failures) std::fprintf(stderr, "query file failed: %s\n", f.error.c_str());
   if (a.json_out) {

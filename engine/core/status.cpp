@@ -15,6 +15,7 @@ std::string_view Status::CodeName(Code c) {
     case Code::kBusy: return "Busy";
     case Code::kAborted: return "Aborted";
     case Code::kFailedPrecondition: return "FailedPrecondition";
+    case Code::kCancelled: return "Cancelled";
   }
   return "Unknown";
 }

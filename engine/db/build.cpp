@@ -261,11 +261,14 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
   return model;
 }
 
-Status embed_all(const EmbeddingModel& model, std::vector<ClipData>& clips, int threads) {
+constexpr const char* kBuildCancelled = "build cancelled (the database is unchanged)";
+
+Status embed_all(const EmbeddingModel& model, std::vector<ClipData>& clips, int threads,
+                 const std::atomic<bool>* cancel) {
   std::atomic<std::size_t> next{0};
   std::vector<Status> errors(static_cast<std::size_t>(threads));
   auto worker = [&](int w) {
-    for (std::size_t i; (i = next.fetch_add(1)) < clips.size();) {
+    for (std::size_t i; !cancel_requested(cancel) && (i = next.fetch_add(1)) < clips.size();) {
       auto e = model.embed(clips[i].features.values.data(), clips[i].features.frames);
       if (!e.ok()) {
         errors[static_cast<std::size_t>(w)] = e.status().WithContext("clip " + std::to_string(clips[i].id));
@@ -276,6 +279,7 @@ Status embed_all(const EmbeddingModel& model, std::vector<ClipData>& clips, int 
   };
   run_worker_threads(threads, worker);  // the workers share one counter
   for (auto& s : errors) MOCAPDB_RETURN_IF_ERROR(s);
+  if (cancel_requested(cancel)) return Status::Cancelled(kBuildCancelled);
   return Status::OK();
 }
 
@@ -285,7 +289,8 @@ Status embed_all(const EmbeddingModel& model, std::vector<ClipData>& clips, int 
 // mean of its neighbours' distances. On `threads` threads; the rows are
 // written in place, the fill is their median.
 Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::DistanceParams& dp,
-                         std::uint32_t neighbors, int threads, index::DriIndex& dri) {
+                         std::uint32_t neighbors, int threads, const std::atomic<bool>* cancel,
+                         index::DriIndex& dri) {
   if (neighbors == 0 || dri.rows.empty() || clips.empty()) return Status::OK();
   distance::SequenceSet set(clips.front().embedded.dims);
   std::unordered_map<ClipId, std::uint32_t> seq_of;
@@ -307,7 +312,7 @@ Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::Dis
   auto worker = [&](int w) {
     distance::Workspace ws;
     distance::CascadeCounters counters;
-    for (std::size_t i; (i = next.fetch_add(1)) < dri.rows.size();) {
+    for (std::size_t i; !cancel_requested(cancel) && (i = next.fetch_add(1)) < dri.rows.size();) {
       const index::ClipRow& row = dri.rows[i];
       const distance::SeqView q = set.view(seq_of.at(row.clip));
       const distance::Cascade cascade(set, q, dp,
@@ -334,6 +339,7 @@ Status measure_hub_radii(const std::vector<ClipData>& clips, const distance::Dis
   };
   run_worker_threads(threads, worker);  // the workers share one counter
   for (auto& e : errors) MOCAPDB_RETURN_IF_ERROR(e.WithContext("hub radii"));
+  if (cancel_requested(cancel)) return Status::Cancelled(kBuildCancelled);
   for (std::size_t i = 0; i < dri.rows.size(); ++i) dri.rows[i].hub_radius = radius[i];
   std::nth_element(radius.begin(), radius.begin() + static_cast<std::ptrdiff_t>(radius.size() / 2), radius.end());
   dri.hub_fill = radius[radius.size() / 2];
@@ -359,7 +365,12 @@ Result<IndexState> build_index(const std::vector<ClipData>& clips, const BuildOp
     const auto& e = clips[pos.at(id)].embedded;
     return distance::SeqView{e.values.data(), e.frames, e.dims};
   };
+  // A cancel stops the index build at its next distance: the index code
+  // (one thread, no resources but its own containers) is unwound by this
+  // private exception, caught below.
+  struct IndexBuildCancelled {};
   index::PairDistance pair = [&](ClipId a, ClipId b, double abandon) {
+    if (cancel_requested(o.cancel)) throw IndexBuildCancelled{};
     thread_local distance::Workspace ws;
     return distance::compute(view(a), view(b), dp, abandon, ws);
   };
@@ -368,19 +379,23 @@ Result<IndexState> build_index(const std::vector<ClipData>& clips, const BuildOp
   p.per_clip_refs = std::min(o.per_clip_refs, p.references);
   if (o.omega >= 0) p.omega = o.omega;
   p.seed = o.seed;
-  auto dri = index::build_dri(ids, pair, p);
-  if (!dri.ok()) return dri.status();
-  s.dri = std::move(dri).value();
-  report.slack = 0;
-  if (!distance::is_metric(dp.kind)) {
-    auto cal = index::calibrate_slack(s.dri, pair, o.recall_target);
-    if (!cal.ok()) return cal.status();
-    s.dri.params.slack = cal->slack;
-    report.slack = cal->slack;
+  try {
+    auto dri = index::build_dri(ids, pair, p);
+    if (!dri.ok()) return dri.status();
+    s.dri = std::move(dri).value();
+    report.slack = 0;
+    if (!distance::is_metric(dp.kind)) {
+      auto cal = index::calibrate_slack(s.dri, pair, o.recall_target);
+      if (!cal.ok()) return cal.status();
+      s.dri.params.slack = cal->slack;
+      report.slack = cal->slack;
+    }
+  } catch (const IndexBuildCancelled&) {
+    return Status::Cancelled(kBuildCancelled);
   }
   if (o.hub_neighbors > 0) {
     const double t_hubs = now();
-    MOCAPDB_RETURN_IF_ERROR(measure_hub_radii(clips, dp, o.hub_neighbors, threads, s.dri));
+    MOCAPDB_RETURN_IF_ERROR(measure_hub_radii(clips, dp, o.hub_neighbors, threads, o.cancel, s.dri));
     report.seconds_hubs = now() - t_hubs;
   }
   s.dri.hub_weight = o.hub_neighbors > 0 ? o.hub_weight : 0;
@@ -466,7 +481,9 @@ Result<BuildReport> DatabaseImpl::build_once(const BuildOptions& o) {
     if (!new_model && state.index_version != 0 && !o.skip_index && !o.reindex && !o.index_only) {
       IndexState header;
       const Status header_loaded = load_index_header(*txn, t(*txn), header);
-      index_damaged = header_loaded.IsCorruption();
+      // The state names an index: a header missing is damage as much as one failing to decode.
+      index_damaged = header_loaded.IsCorruption() || header_loaded.IsNotFound();
+      if (!header_loaded.ok() && !index_damaged) return header_loaded;
       distance_changed = !header_loaded.ok() || header.kind != *kind ||
                          (*kind == distance::DistanceKind::kDtw &&
                           (header.dparams.band != o.band || header.dparams.erp_weight != erp_weight ||
@@ -493,6 +510,7 @@ Result<BuildReport> DatabaseImpl::build_once(const BuildOptions& o) {
     if (new_model && o.discriminant_dims > 0 && !keys.empty())
       MOCAPDB_RETURN_IF_ERROR(load_classes(*txn, t(*txn), keys, clips));
   }
+  if (cancel_requested(o.cancel)) return Status::Cancelled(kBuildCancelled);
   const double t0 = now();
   if (new_model) {
     auto m = train_model(clips, o, *method, state.model_version + 1, threads(), report);
@@ -505,7 +523,8 @@ Result<BuildReport> DatabaseImpl::build_once(const BuildOptions& o) {
     report.discriminant_tag = mdl->spec().discriminant.tag;
   }
   const double t1 = now();
-  MOCAPDB_RETURN_IF_ERROR(embed_all(*mdl, clips, threads()));
+  if (cancel_requested(o.cancel)) return Status::Cancelled(kBuildCancelled);
+  MOCAPDB_RETURN_IF_ERROR(embed_all(*mdl, clips, threads(), o.cancel));
   const double t2 = now();
   ParamsRec params;
   params.distance = static_cast<std::uint8_t>(*kind);
@@ -539,11 +558,14 @@ Result<BuildReport> DatabaseImpl::build_once(const BuildOptions& o) {
   std::optional<IndexState> idx;
   if (want_index) {
     auto built = build_index(clips, o, dp, state.index_version + 1, mdl->version(), threads(), report);
+    if (built.status().code() == Status::Code::kCancelled) return built.status();
     if (!built.ok()) return built.status().WithContext("index");
     idx = std::move(built).value();
   }
   const double t3 = now();
   Status written = write_with_state([&](storage::WriteTxn& txn, StateRec& s) -> Status {
+    // The last moment a cancel takes effect: this transaction is the build's only write.
+    if (cancel_requested(o.cancel)) return Status::Cancelled(kBuildCancelled);
     if (!same_build_inputs(s, state))
       return Status::Aborted(std::string(kBuildInputsChanged) + " (" + std::to_string(kBuildAttempts) +
                              " attempts); run build again");

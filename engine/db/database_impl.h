@@ -42,6 +42,11 @@ struct PreparedClip {
   std::int64_t keep_imported_unix = 0;
 };
 
+// A caller's cancel flag (ImportOptions, BuildOptions, EvalOptions::cancel) is set.
+inline bool cancel_requested(const std::atomic<bool>* flag) {
+  return flag && flag->load(std::memory_order_relaxed);
+}
+
 struct PrepareContext {
   TagRulesCompiled tags;
   std::optional<skeleton::UserMapping> mapping;
@@ -91,7 +96,7 @@ class DatabaseImpl final : public Database {
   static Result<std::unique_ptr<Database>> open_impl(const std::filesystem::path& file, const Options& options);
 
   Result<ImportReport> import(std::span<const std::filesystem::path> files, const ImportOptions& options,
-                              const ProgressFn& progress) override;
+                              const ProgressFn& progress, ImportReport* partial) override;
   Status write(const std::function<Status(WriteBatch& batch)>& fn) override;
   Status remove(ClipId id) override;
   Result<ClipInfo> clip(ClipId id) const override;
@@ -103,8 +108,9 @@ class DatabaseImpl final : public Database {
   Result<std::vector<std::string>> mapped_joints(ClipId id) const override;
   Result<BuildReport> build(const BuildOptions& options) override;
   Result<BuildReport> build_once(const BuildOptions& options);  // one snapshot, one commit attempt
-  Result<ImportReport> import_files(std::span<const std::filesystem::path> files, const ImportOptions& options,
-                                    const ProgressFn& progress);
+  // Fills `report` as it goes (it holds what was done when an error returns).
+  Status import_files(std::span<const std::filesystem::path> files, const ImportOptions& options,
+                      const ProgressFn& progress, ImportReport& report);
   Result<VerifyReport> verify_all() const;
   Result<EvalReport> evaluate_all(const EvalOptions& options) const;
   Result<QueryResult> knn(const QueryInput& query, std::size_t k, const QueryParams& params) const override;

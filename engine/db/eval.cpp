@@ -149,6 +149,7 @@ Result<EvalReport> DatabaseImpl::evaluate_all(const EvalOptions& o) const {
   std::vector<std::uint8_t> mask;  // with `across`: the clips a query is ranked against
   std::vector<std::size_t> miss_positions;  // Query::position of each miss
   const auto score = [&](const Query& q) -> Status {
+    if (cancel_requested(o.cancel)) return Status::Cancelled("eval cancelled");
     const std::string& c = q.cls;
     QueryParams qp = o.params;
     qp.include_self = false;

@@ -1,6 +1,8 @@
 // The import pipeline: parallel parse -> map -> features (-> embed) outside
 // any transaction, then batched write transactions.
+#include <algorithm>
 #include <atomic>
+#include <map>
 #include <chrono>
 #include <system_error>
 #include <thread>
@@ -46,6 +48,13 @@ Result<PrepareContext> make_prepare_context(const ImportOptions& options, double
     auto m = skeleton::load_mapping_file(*options.mapping_file);
     if (!m.ok()) return m.status();
     ctx.mapping = *m;
+  }
+  if (options.asf) {  // checked once here: a missing ASF would otherwise fail every .amc file alike
+    auto asf = io::read_file_text(*options.asf);
+    std::error_code ec;
+    if (!asf.ok() && !std::filesystem::exists(*options.asf, ec))
+      return Status::NotFound("ASF " + options.asf->string() + ": no such file");
+    if (!asf.ok()) return asf.status().WithContext("ASF");
   }
   ctx.asf = options.asf;
   ctx.features.fps = fps;
@@ -194,15 +203,42 @@ Status DatabaseImpl::import_batch(std::vector<PreparedClip>& prepared, ImportRep
 }
 
 Result<ImportReport> DatabaseImpl::import(std::span<const std::filesystem::path> files, const ImportOptions& options,
-                                          const ProgressFn& progress) {
-  return out_of_memory_is_status("import", [&] { return import_files(files, options, progress); });
+                                          const ProgressFn& progress, ImportReport* partial) {
+  ImportReport local;
+  ImportReport& report = partial ? *partial : local;
+  report = ImportReport{};
+  return out_of_memory_is_status("import", [&]() -> Result<ImportReport> {
+    MOCAPDB_RETURN_IF_ERROR(import_files(files, options, progress, report));
+    return report;
+  });
 }
 
-Result<ImportReport> DatabaseImpl::import_files(std::span<const std::filesystem::path> files, const ImportOptions& options,
-                                          const ProgressFn& progress) {
+namespace {
+
+bool cancelled(const ImportOptions& options) { return cancel_requested(options.cancel); }
+
+// The manifest's coverage of the given files (ImportReport's
+// without_manifest_row and unused_manifest_rows).
+void report_manifest_coverage(const Manifest& manifest, std::span<const std::filesystem::path> files,
+                              ImportReport& report) {
+  std::map<std::size_t, std::string> unused = manifest.row_names();
+  for (const auto& file : files) {
+    if (const std::size_t line = manifest.line_for(file))
+      unused.erase(line);
+    else
+      report.without_manifest_row.push_back(file.string());
+  }
+  for (auto& [line, name] : unused) report.unused_manifest_rows.push_back(std::move(name));
+}
+
+bool is_amc(const std::filesystem::path& file) { return lower_ext(file) == ".amc"; }
+
+}  // namespace
+
+Status DatabaseImpl::import_files(std::span<const std::filesystem::path> files, const ImportOptions& options,
+                                  const ProgressFn& progress, ImportReport& report) {
   if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
   const double t0 = now();
-  ImportReport report;
   std::shared_ptr<const EmbeddingModel> m;
   {
     auto txn = env_->begin_read();
@@ -213,51 +249,69 @@ Result<ImportReport> DatabaseImpl::import_files(std::span<const std::filesystem:
   }
   auto ctx = make_prepare_context(options, features::FeatureOptions{}.fps, m);
   if (!ctx.ok()) return ctx.status();
+  if (const Manifest* manifest = ctx->tags.manifest()) report_manifest_coverage(*manifest, files, report);
+  if (options.asf && std::none_of(files.begin(), files.end(), is_amc))
+    report.warnings.push_back("ASF " + options.asf->string() + " unused: no .amc file among the " +
+                              std::to_string(files.size()) + " given");
   const int jobs = options.jobs > 0 ? options.jobs : threads();
   const std::size_t batch = options.strict ? files.size() : std::max<std::size_t>(1, options.batch);
   std::atomic<std::size_t> done{0};
   double parse_seconds = 0;
+  auto finish = [&] {
+    report.seconds_parse = parse_seconds;
+    report.seconds_total = now() - t0;
+  };
+  // The import stops: `unwritten` (a batch's readable files) and the files
+  // from `from` on are not written.
+  auto stop = [&](const std::vector<PreparedClip>& unwritten, std::size_t from, const Status& why) {
+    for (const auto& p : unwritten) report.not_written.push_back(p.path.string());
+    for (std::size_t i = from; i < files.size(); ++i) report.not_written.push_back(files[i].string());
+    finish();
+    if (report.inserted.empty()) return why;
+    const std::string kept = std::to_string(report.inserted.size()) + " clips of its earlier batches";
+    if (why.code() == Status::Code::kCancelled)
+      return Status::Cancelled("import cancelled; the " + kept + " stay committed");
+    return why.WithContext("import stopped after the " + kept + " were committed (they stay)");
+  };
+  const Status kCancelled = Status::Cancelled("import cancelled");
   for (std::size_t begin = 0; begin < files.size(); begin += batch) {
     const std::size_t end = std::min(files.size(), begin + batch);
+    if (cancelled(options)) return stop({}, begin, kCancelled);
     std::vector<std::optional<Result<PreparedClip>>> slots(end - begin);
     std::atomic<std::size_t> next{begin};
     const double tp = now();
     auto worker = [&] {
-      for (std::size_t i; (i = next.fetch_add(1)) < end;) {
+      for (std::size_t i; !cancelled(options) && (i = next.fetch_add(1)) < end;) {
         slots[i - begin].emplace(prepare_clip(files[i], *ctx));
-        std::size_t d = ++done;
-        (void)d;
+        ++done;
       }
     };
     run_worker_threads(jobs, [&](int) { worker(); });
     parse_seconds += now() - tp;
     if (progress) progress(ImportProgress{done.load(), files.size()});
     std::vector<PreparedClip> good;
+    std::vector<ImportReport::Failure> failed;
     for (std::size_t i = 0; i < slots.size(); ++i) {
+      if (!slots[i]) continue;  // cancelled before it was read
       auto& r = *slots[i];
       if (r.ok()) {
         report.bytes_parsed += r->bytes;
         good.push_back(std::move(r).value());
       } else {
-        report.failures.push_back({files[begin + i].string(), r.status().message()});
+        failed.push_back({files[begin + i].string(), r.status().message()});
       }
     }
+    if (cancelled(options)) return stop({}, begin, kCancelled);  // this batch's files too, read or not
+    report.failures.insert(report.failures.end(), failed.begin(), failed.end());
     if (options.strict && !report.failures.empty()) {
-      report.seconds_parse = parse_seconds;
-      report.seconds_total = now() - t0;
+      finish();
       return Status::InvalidArgument(report.failures.front().error + " (strict: nothing imported)");
     }
     Status s = import_batch(good, report, options.strict);
-    if (!s.ok() && !report.inserted.empty())  // earlier batches were committed (ImportOptions::batch)
-      return s.WithContext("import stopped after the " + std::to_string(report.inserted.size()) +
-                           " clips of its earlier batches were committed (ids " +
-                           std::to_string(report.inserted.front()) + "-" + std::to_string(report.inserted.back()) +
-                           "; they stay)");
-    if (!s.ok()) return s;
+    if (!s.ok()) return stop(good, end, s);
   }
-  report.seconds_parse = parse_seconds;
-  report.seconds_total = now() - t0;
-  return report;
+  finish();
+  return Status::OK();
 }
 
 }  // namespace mocapdb::db

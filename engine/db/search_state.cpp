@@ -391,7 +391,10 @@ Result<std::shared_ptr<const SearchState>> load_search_state(const storage::Read
   MOCAPDB_RETURN_IF_ERROR(embeddings_read);
   if (state.index_version != 0) {
     IndexState idx;
-    MOCAPDB_RETURN_IF_ERROR(load_index_rows(txn, t, idx));
+    Status rows = load_index_rows(txn, t, idx);
+    // The state names an index: its header missing is damage (build rebuilds it).
+    if (rows.IsNotFound()) return Status::Corruption("index v" + std::to_string(state.index_version) + ": " + rows.message());
+    MOCAPDB_RETURN_IF_ERROR(rows);
     if (idx.model_version == state.model_version) {
       derive_sets(idx.dri);
       idx.columns = index::make_ref_columns(idx.dri);

@@ -201,10 +201,11 @@ Result<Manifest> Manifest::parse(std::string_view text, std::string_view source_
       return Status::InvalidArgument(where() + "'" + cells[0] + "' listed again (line " +
                                      std::to_string(m.lines_[key]) + ")");
     if (named.has_parent_path())
-      m.path_rows_[named.filename().string()].push_back({named, std::move(tags)});
+      m.path_rows_[named.filename().string()].push_back({named, {std::move(tags), line_no}});
     else
-      m.rows_[key] = std::move(tags);
+      m.rows_[key] = {std::move(tags), line_no};
   }
+  m.source_ = source_name;
   if (header.empty()) return Status::InvalidArgument(std::string(source_name) + ": empty manifest");
   return m;
 }
@@ -234,7 +235,7 @@ bool names_file(const std::filesystem::path& row, const std::filesystem::path& f
 }
 }  // namespace
 
-TagMap Manifest::lookup(const std::filesystem::path& file) const {
+const Manifest::Row* Manifest::find(const std::filesystem::path& file) const {
   if (auto it = path_rows_.find(file.filename().string()); it != path_rows_.end()) {
     std::error_code ec;
     std::filesystem::path whole = std::filesystem::absolute(file, ec);
@@ -245,11 +246,27 @@ TagMap Manifest::lookup(const std::filesystem::path& file) const {
       const auto parts = static_cast<std::size_t>(std::distance(row.path.begin(), row.path.end()));
       if (parts > best_parts && names_file(row.path, whole)) best = &row, best_parts = parts;
     }
-    if (best) return best->tags;
+    if (best) return &best->row;
   }
-  if (auto it = rows_.find(file.filename().string()); it != rows_.end()) return it->second;
-  if (auto it = rows_.find(file.stem().string()); it != rows_.end()) return it->second;
-  return {};
+  if (auto it = rows_.find(file.filename().string()); it != rows_.end()) return &it->second;
+  if (auto it = rows_.find(file.stem().string()); it != rows_.end()) return &it->second;
+  return nullptr;
+}
+
+TagMap Manifest::lookup(const std::filesystem::path& file) const {
+  const Row* row = find(file);
+  return row ? row->tags : TagMap{};
+}
+
+std::size_t Manifest::line_for(const std::filesystem::path& file) const {
+  const Row* row = find(file);
+  return row ? row->line : 0;
+}
+
+std::map<std::size_t, std::string> Manifest::row_names() const {
+  std::map<std::size_t, std::string> out;
+  for (const auto& [name, line] : lines_) out[line] = source_ + ":" + std::to_string(line) + ": " + name;
+  return out;
 }
 
 Result<TagRulesCompiled> TagRulesCompiled::compile(const TagRules& rules) {

@@ -64,14 +64,25 @@ class Manifest {
   // relative one its path ends with: "bvh/131_02.bvh"), then its file name,
   // then its stem; empty if absent.
   TagMap lookup(const std::filesystem::path& file) const;
+  // The line of the row lookup() takes the file's tags from; 0 for none.
+  std::size_t line_for(const std::filesystem::path& file) const;
+  // Every row as "SOURCE:LINE: NAME" (NAME as the row gives it, normalised),
+  // keyed by line.
+  std::map<std::size_t, std::string> row_names() const;
   std::size_t size() const { return lines_.size(); }
 
  private:
+  struct Row {
+    TagMap tags;
+    std::size_t line = 0;
+  };
   struct PathRow {
     std::filesystem::path path;  // lexically normal
-    TagMap tags;
+    Row row;
   };
-  std::map<std::string, TagMap> rows_;                     // by file name or stem
+  const Row* find(const std::filesystem::path& file) const;
+  std::string source_;
+  std::map<std::string, Row> rows_;                        // by file name or stem
   std::map<std::string, std::vector<PathRow>> path_rows_;  // by the path's file name
   std::map<std::string, std::size_t> lines_;               // every row's name -> its line (repeats refused)
 };
@@ -81,6 +92,8 @@ class TagRulesCompiled {
  public:
   static Result<TagRulesCompiled> compile(const TagRules& rules);
   TagMap tags_for(const std::filesystem::path& file) const;
+  // The manifest, or null when the rules have none.
+  const Manifest* manifest() const { return manifest_ ? &*manifest_ : nullptr; }
 
  private:
   TagMap fixed_;

@@ -168,6 +168,32 @@ grep -q "training frames at 0.1000 fps, too few for 16 dims" "$work/err" || fail
 expect 1 "$bin" build "$small" --retrain --fps 0.1 --method isomap --dims 2
 grep -q "too few for 10 Isomap neighbours" "$work/err" || fail "few frames for the neighbours: $(cat "$work/err")"
 
+# Import names what a manifest did not cover and options that had no effect.
+man=$work/man.mocapdb
+printf 'file,content\n131_01,walk\nnowhere,run\n' > "$work/tags.csv"
+expect 0 "$bin" import "$man" "$fixtures/cmu/bvh" --manifest "$work/tags.csv" --asf "$fixtures/cmu/asf-amc/backflip.asf" --json
+grep -q "2 of the files have no manifest row (no manifest tags): .*131_02.bvh and 1 more" "$work/err" || fail "manifest coverage: $(cat "$work/err")"
+grep -q "1 manifest row names none of the files: .*tags.csv:3: nowhere" "$work/err" || fail "unused row: $(cat "$work/err")"
+grep -q "warning: ASF .*backflip.asf unused: no .amc file among the 3 given" "$work/err" || fail "unused ASF: $(cat "$work/err")"
+grep -q '"unused_manifest_rows":\[".*tags.csv:3: nowhere"\],"warnings":\["ASF .*"\],"error":null}$' "$work/out" || fail "import --json: $(cat "$work/out")"
+# A missing ASF is refused once, up front; a first import creates no file then.
+expect 1 "$bin" import "$work/noasf.mocapdb" "$fixtures/cmu/asf-amc" --asf "$work/none.asf"
+grep -q "NotFound: ASF .*none.asf: no such file; no database file created" "$work/err" || fail "missing ASF: $(cat "$work/err")"
+[ "$(ls "$work" | grep -c noasf)" = 0 ] || fail "a failed first import left a file: $(ls "$work")"
+
+# SIGTERM (or SIGINT, which a script's background job ignores) during a first import:
+# it stops cleanly (exit 143), and leaves no file behind.
+mkdir "$work/many"
+clip=$(cd "$fixtures/cmu/bvh" && pwd)/131_02.bvh
+for i in $(seq 1 400); do ln -s "$clip" "$work/many/c$i.bvh"; done
+"$bin" import "$work/int.mocapdb" "$work/many" -j 1 >"$work/out" 2>"$work/err" &
+pid=$!
+for _ in $(seq 1 200); do ls "$work" | grep -q "int.mocapdb.import-" && break; sleep 0.05; done
+kill -TERM "$pid"; wait "$pid"; rc=$?
+[ "$rc" = 143 ] || fail "import after SIGTERM: exit $rc ($(cat "$work/err"))"
+grep -q "import: Cancelled: import cancelled" "$work/err" || fail "SIGTERM: $(cat "$work/err")"
+[ "$(ls "$work" | grep -c int.mocapdb)" = 0 ] || fail "an interrupted first import left a file: $(ls "$work")"
+
 # Nothing of the above changed the clips.
 expect 0 "$bin" verify "$db"
 [ "$("$bin" ls "$db" --json | wc -l)" = "$n" ] || fail "clip count changed"

@@ -389,6 +389,24 @@ struct Planted {
 
 }  // namespace
 
+TEST_CASE("crash: an index whose header record is missing is rebuilt by build and reported as damaged") {
+  Planted p;
+  p.edit([&](storage::WriteTxn& w, const db::Tables& t) { return w.del(t.index, db::kIndexCurrent); });
+  auto db = open_db(p.file);
+  BuildOptions b = small_build();
+  b.sample_frames = 100;
+  auto built = db->build(b);
+  REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+  CHECK(built->index_damaged);  // before: rebuilt as if its distance had changed, not reported
+  CHECK(built->index_version == 2);
+  auto v = db->verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+  auto again = db->build(b);
+  REQUIRE(again.ok());
+  CHECK_FALSE(again->index_damaged);
+}
+
 TEST_CASE("crash: verify names every kind of half-inserted clip") {
   const auto id_key = [](ClipId id) { return storage::encode_u64(id); };
   // Rewrites the victim's clip record after `change`.

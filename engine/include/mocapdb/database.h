@@ -197,6 +197,9 @@ struct EvalOptions {
   // have been imported with the same rules, only carry the same tag.
   std::vector<std::filesystem::path> query_files;
   ImportOptions query_import;  // its tags, asf and mapping_file apply to query_files; the rest is ignored
+  // When not null and set (by any thread): evaluate() returns Cancelled
+  // before its next query. Owned by the caller.
+  const std::atomic<bool>* cancel = nullptr;
 };
 
 struct EvalClassScores {
@@ -304,13 +307,18 @@ class Database {
   // and before they are written, holding no lock (it may call const
   // methods). Not strict: a bad file is skipped and reported, the others
   // land; an error of a later batch returns that error, the earlier
-  // batches staying committed (its message names them). Strict: the first
-  // bad file (a duplicate too: AlreadyExists) fails the whole import, nothing
-  // written. Errors besides: FailedPrecondition (read-only open; a damaged
-  // search state, until build or salvage), a bad manifest, mapping or ASF
-  // (InvalidArgument / NotFound naming it), ResourceExhausted.
+  // batches staying committed. Strict: the first bad file (a duplicate
+  // too: AlreadyExists) fails the whole import, nothing written. Errors
+  // besides: FailedPrecondition (read-only open; a damaged search state,
+  // until build or salvage), a bad manifest, mapping or ASF
+  // (InvalidArgument / NotFound naming it), ResourceExhausted, Cancelled
+  // (ImportOptions::cancel). When `partial` is not null it receives the
+  // report whatever import returns: after an error, the ids committed,
+  // the failures and duplicates so far and the files not written; on
+  // success, the report returned. Owned by the caller.
   virtual Result<ImportReport> import(std::span<const std::filesystem::path> files,
-                                      const ImportOptions& options, const ProgressFn& progress = {}) = 0;
+                                      const ImportOptions& options, const ProgressFn& progress = {},
+                                      ImportReport* partial = nullptr) = 0;
 
   // All or nothing: `fn`'s changes commit together, or not at all when it
   // returns non-OK. `fn` may be run more than once (the map grows and the

@@ -2,6 +2,7 @@
 // its default, unit and whether it can change after the database is created.
 #pragma once
 
+#include <atomic>
 #include <cstdint>
 #include <filesystem>
 #include <functional>
@@ -71,6 +72,11 @@ struct ImportOptions {
   int jobs = 0;
   // Files per write transaction when not strict (bounds memory). Default 256.
   std::size_t batch = 256;
+  // When not null and set (by any thread) during the import: it stops
+  // before the next batch is written and returns Cancelled. The batches
+  // written before stay (ImportReport `partial` names them); a strict
+  // import writes nothing. Owned by the caller, read with relaxed loads.
+  const std::atomic<bool>* cancel = nullptr;
 };
 
 struct ImportProgress {
@@ -90,6 +96,16 @@ struct ImportReport {
   double seconds_parse = 0, seconds_total = 0;
   std::size_t embedded = 0;                  // clips embedded with the stored model
   std::size_t indexed = 0;                   // clips added to the reference index
+  // After an error or a cancel stopped a non-strict import: the files not
+  // stored because it stopped (the readable files of the batch it stopped
+  // at, every file after it). Import them again to finish.
+  std::vector<std::string> not_written;
+  // With a manifest: given files that no row names (they got no manifest
+  // tags), and rows naming none of the given files, as "MANIFEST:LINE: NAME".
+  std::vector<std::string> without_manifest_row;
+  std::vector<std::string> unused_manifest_rows;
+  // Options that had no effect, e.g. an ASF given with no .amc file.
+  std::vector<std::string> warnings;
 };
 
 // Parameters of `build`: the embedding model and the reference index.
@@ -203,6 +219,11 @@ struct BuildOptions {
   // then the queries' default w (QueryParams::hub_weight overrides).
   std::uint32_t hub_neighbors = 0;
   double hub_weight = 0.25;
+  // When not null and set (by any thread) during the build: build returns
+  // Cancelled, the database unchanged (checked between stages, per clip
+  // embedded and per distance of the index build; a stage that cannot stop
+  // midway, Isomap's eigenproblem, ends first). Owned by the caller.
+  const std::atomic<bool>* cancel = nullptr;
 };
 
 struct BuildReport {

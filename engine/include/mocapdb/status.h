@@ -32,6 +32,7 @@ class [[nodiscard]] Status {
     kBusy,             // the file is already open in this process (share one Database), or salvage's source is open
     kAborted,          // the caller's callback asked to roll back; a build whose inputs kept changing
     kFailedPrecondition, // e.g. querying before a model is built
+    kCancelled,        // the caller's cancel flag was set (ImportOptions, BuildOptions, EvalOptions::cancel)
   };
 
   Status() = default;  // OK
@@ -46,6 +47,7 @@ class [[nodiscard]] Status {
   static Status Busy(std::string msg) { return {Code::kBusy, std::move(msg)}; }
   static Status Aborted(std::string msg) { return {Code::kAborted, std::move(msg)}; }
   static Status FailedPrecondition(std::string msg) { return {Code::kFailedPrecondition, std::move(msg)}; }
+  static Status Cancelled(std::string msg) { return {Code::kCancelled, std::move(msg)}; }
 
   bool ok() const { return code_ == Code::kOk; }
   Code code() const { return code_; }
