@@ -6,11 +6,10 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
-#include <chrono>
-#include <random>
 
 #include "storage/env.h"
 #include "storage/lmdb_status.h"
+#include "storage/private_file.h"
 
 namespace mocapdb::storage {
 
@@ -245,29 +244,6 @@ Result<EnvStats> Environment::stats() const {
   return out;
 }
 
-namespace {
-
-// 0 or an errno.
-int fsync_parent_dir(const std::filesystem::path& file) {
-  const std::filesystem::path parent = file.has_parent_path() ? file.parent_path() : std::filesystem::path(".");
-  const int dir = ::open(parent.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (dir < 0) return errno;
-  const int rc = ::fsync(dir) != 0 ? errno : 0;
-  ::close(dir);
-  return rc;
-}
-
-// Gives `from` the name `to` unless `to` exists: 0, EEXIST or an errno. A
-// file system without RENAME_NOREPLACE gets link + unlink (just as atomic).
-int rename_no_replace(const std::filesystem::path& from, const std::filesystem::path& to) {
-  if (::renameat2(AT_FDCWD, from.c_str(), AT_FDCWD, to.c_str(), RENAME_NOREPLACE) == 0) return 0;
-  if (errno != EINVAL && errno != ENOSYS && errno != ENOTSUP) return errno;
-  if (::link(from.c_str(), to.c_str()) != 0) return errno;
-  ::unlink(from.c_str());
-  return 0;
-}
-
-}  // namespace
 
 Status Environment::checked_pages(const ReadTxn& txn, Table table) const {
   return checked(txn, table.dbi(), [&](PageCheck& check) { return txn.check_pages(table.name(), false, check); });
@@ -356,17 +332,11 @@ Status Environment::copy_compact(const std::filesystem::path& dest) const {
   // Written under a private name and given dest's only when whole: a crash
   // or a full disk midway never leaves a partial copy under dest. Created
   // here, not by LMDB (which would use mode 0666 minus umask).
-  // The name: the pid and a random part (processes of other pid namespaces
-  // may share the folder), created exclusively, never removed before use.
+  // A name of its own (private_file.h), created exclusively, never removed before use.
   std::filesystem::path partial;
   int fd = -1;
-  std::uint64_t noise = static_cast<std::uint64_t>(std::chrono::steady_clock::now().time_since_epoch().count());
-  try {
-    noise ^= std::random_device{}();
-  } catch (...) {  // no entropy source: the clock alone (the exclusive create still decides)
-  }
-  for (int attempt = 0; fd < 0; ++attempt, noise = noise * 6364136223846793005ull + 1442695040888963407ull) {
-    partial = dest.string() + ".partial-" + std::to_string(::getpid()) + "-" + std::to_string(noise % 1000000);
+  for (int attempt = 0; fd < 0; ++attempt) {
+    partial = private_name(dest, "partial");
     fd = ::open(partial.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0664);
     if (fd < 0 && (errno != EEXIST || attempt == 100)) return lmdb_status(errno, "create " + partial.string());
   }

@@ -12,13 +12,19 @@
 namespace mocapdb::cli {
 
 namespace {
-std::atomic<bool> g_interrupted{false};  // lock-free: safe to store from a signal handler
-volatile sig_atomic_t g_signal = 0;
-static_assert(std::atomic<bool>::is_always_lock_free);
+// Lock-free atomics: safe to store from a signal handler, and read by any thread.
+std::atomic<bool> g_interrupted{false};
+std::atomic<int> g_signal{0};
+std::atomic<bool> g_handled[2] = {false, false};  // SIGINT, SIGTERM: the handler is installed
+constexpr int kHandledSignals[2] = {SIGINT, SIGTERM};
+static_assert(std::atomic<bool>::is_always_lock_free && std::atomic<int>::is_always_lock_free);
 
 extern "C" void on_interrupt(int signal) {
-  g_signal = signal;
-  g_interrupted.store(true, std::memory_order_relaxed);
+  g_signal.store(signal, std::memory_order_release);
+  g_interrupted.store(true, std::memory_order_release);
+  // The next SIGINT or SIGTERM, of either kind, ends the process.
+  for (int i = 0; i < 2; ++i)
+    if (g_handled[i].load(std::memory_order_relaxed)) ::signal(kHandledSignals[i], SIG_DFL);
 }
 }  // namespace
 
@@ -27,13 +33,15 @@ const std::atomic<bool>& interrupt_flag() {
     struct sigaction action {};
     action.sa_handler = on_interrupt;
     sigemptyset(&action.sa_mask);
-    action.sa_flags = SA_RESETHAND;  // the second signal takes its default action: the process ends
-    for (int signal : {SIGINT, SIGTERM}) {
+    for (int signal : kHandledSignals) sigaddset(&action.sa_mask, signal);  // one handler at a time
+    action.sa_flags = SA_RESTART;  // reads and writes in progress go on (the flag is polled)
+    for (int i = 0; i < 2; ++i) {
       struct sigaction old {};
       // A signal the process was started ignoring (a background job of a
       // script ignores SIGINT, nohup SIGHUP) stays ignored.
-      if (::sigaction(signal, nullptr, &old) == 0 && old.sa_handler == SIG_IGN) continue;
-      ::sigaction(signal, &action, nullptr);
+      if (::sigaction(kHandledSignals[i], nullptr, &old) == 0 && old.sa_handler == SIG_IGN) continue;
+      g_handled[i].store(true);
+      ::sigaction(kHandledSignals[i], &action, nullptr);
     }
     return true;
   }();
@@ -41,7 +49,10 @@ const std::atomic<bool>& interrupt_flag() {
   return g_interrupted;
 }
 
-int interrupted_exit_code() { return 128 + (g_signal ? static_cast<int>(g_signal) : SIGINT); }
+int interrupted_exit_code() {
+  const int signal = g_signal.load(std::memory_order_acquire);
+  return 128 + (signal ? signal : SIGINT);
+}
 
 std::unique_ptr<Database> open_or_fail(const std::string& path, const Options& options) {
   auto db = Database::open(path, options);

@@ -220,6 +220,11 @@ Result<std::shared_ptr<const EmbeddingModel>> train_model(const std::vector<Clip
   // A database with fewer frames than the sample trains on all of them.
   const std::size_t n = std::min<std::size_t>(o.sample_frames, total);
   const auto too_few = [&](int needed, const std::string& what, const std::string& option) {
+    // The limit is --sample-frames when the clips hold more frames than it.
+    if (n < total)
+      return Status::FailedPrecondition("--sample-frames " + std::to_string(n) + " is too few training frames for " +
+                                        std::to_string(needed) + " " + what + ": raise --sample-frames or lower " +
+                                        option);
     return Status::FailedPrecondition("the clips hold " + std::to_string(n) + " training frames at " +
                                       std::to_string(o.fps).substr(0, 6) + " fps, too few for " + std::to_string(needed) +
                                       " " + what + ": import more clips, raise --fps or lower " + option);

@@ -271,7 +271,11 @@ Status DatabaseImpl::insert_prepared(storage::WriteTxn& txn, StateRec& state, co
     MOCAPDB_RETURN_IF_ERROR(txn.put(t().embeddings, key, encode_embedding(rec)));
     if (state.index_version != 0) {
       IndexState idx;
-      MOCAPDB_RETURN_IF_ERROR(load_index_header(txn, t(), idx));
+      Status header = load_index_header(txn, t(), idx);
+      if (header.IsNotFound())  // the state names an index: damage, which build mends
+        return Status::Corruption("index v" + std::to_string(state.index_version) + ": " + header.message() +
+                                  " (run build)");
+      MOCAPDB_RETURN_IF_ERROR(header);
       if (idx.model_version == state.model_version) {
         distance::Workspace ws;
         distance::SeqView view{rec.values.data(), rec.frames, rec.dims};

@@ -108,9 +108,11 @@ class DatabaseImpl final : public Database {
   Result<std::vector<std::string>> mapped_joints(ClipId id) const override;
   Result<BuildReport> build(const BuildOptions& options) override;
   Result<BuildReport> build_once(const BuildOptions& options);  // one snapshot, one commit attempt
-  // Fills `report` as it goes (it holds what was done when an error returns).
+  // Fills `report` as it goes (it holds what was done when an error
+  // returns); `unwritten_from`: the first file of the batches not yet
+  // written (the files before it are stored, duplicates or failed).
   Status import_files(std::span<const std::filesystem::path> files, const ImportOptions& options,
-                      const ProgressFn& progress, ImportReport& report);
+                      const ProgressFn& progress, ImportReport& report, std::size_t& unwritten_from);
   Result<VerifyReport> verify_all() const;
   Result<EvalReport> evaluate_all(const EvalOptions& options) const;
   Result<QueryResult> knn(const QueryInput& query, std::size_t k, const QueryParams& params) const override;

@@ -207,10 +207,15 @@ Result<ImportReport> DatabaseImpl::import(std::span<const std::filesystem::path>
   ImportReport local;
   ImportReport& report = partial ? *partial : local;
   report = ImportReport{};
-  return out_of_memory_is_status("import", [&]() -> Result<ImportReport> {
-    MOCAPDB_RETURN_IF_ERROR(import_files(files, options, progress, report));
-    return report;
+  std::size_t unwritten_from = 0;  // the files before it are stored, duplicates or failed
+  auto r = out_of_memory_is_status("import", [&]() -> Result<ImportReport> {
+    MOCAPDB_RETURN_IF_ERROR(import_files(files, options, progress, report, unwritten_from));
+    return partial ? report : std::move(local);
   });
+  // Out of memory midway: the files not written, as the other stops name them.
+  if (r.status().code() == Status::Code::kResourceExhausted && !options.strict && report.not_written.empty())
+    for (std::size_t i = unwritten_from; i < files.size(); ++i) report.not_written.push_back(files[i].string());
+  return r;
 }
 
 namespace {
@@ -236,7 +241,7 @@ bool is_amc(const std::filesystem::path& file) { return lower_ext(file) == ".amc
 }  // namespace
 
 Status DatabaseImpl::import_files(std::span<const std::filesystem::path> files, const ImportOptions& options,
-                                  const ProgressFn& progress, ImportReport& report) {
+                                  const ProgressFn& progress, ImportReport& report, std::size_t& unwritten_from) {
   if (options_.read_only) return Status::FailedPrecondition("database opened read-only");
   const double t0 = now();
   std::shared_ptr<const EmbeddingModel> m;
@@ -264,8 +269,10 @@ Status DatabaseImpl::import_files(std::span<const std::filesystem::path> files, 
   // The import stops: `unwritten` (a batch's readable files) and the files
   // from `from` on are not written.
   auto stop = [&](const std::vector<PreparedClip>& unwritten, std::size_t from, const Status& why) {
-    for (const auto& p : unwritten) report.not_written.push_back(p.path.string());
-    for (std::size_t i = from; i < files.size(); ++i) report.not_written.push_back(files[i].string());
+    if (!options.strict) {  // strict: the import as a whole was refused
+      for (const auto& p : unwritten) report.not_written.push_back(p.path.string());
+      for (std::size_t i = from; i < files.size(); ++i) report.not_written.push_back(files[i].string());
+    }
     finish();
     if (report.inserted.empty()) return why;
     const std::string kept = std::to_string(report.inserted.size()) + " clips of its earlier batches";
@@ -309,6 +316,7 @@ Status DatabaseImpl::import_files(std::span<const std::filesystem::path> files, 
     }
     Status s = import_batch(good, report, options.strict);
     if (!s.ok()) return stop(good, end, s);
+    unwritten_from = end;
   }
   finish();
   return Status::OK();

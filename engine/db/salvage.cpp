@@ -20,6 +20,7 @@
 
 #include "engine/db/database_impl.h"
 #include "engine/db/format.h"
+#include "storage/private_file.h"
 #include "storage/keys.h"
 
 namespace mocapdb {
@@ -310,21 +311,15 @@ void remove_database_files(const fs::path& file) {
   fs::remove(fs::path(file.string() + "-lock"), ec);
 }
 
-// dest's name made to point at the finished copy, never over a file that
-// appeared meanwhile (link fails with EEXIST), then made durable.
+// dest's name given to the finished copy, never over a file that appeared
+// meanwhile (EEXIST), then made durable.
 Status publish(const fs::path& tmp, const fs::path& dest) {
-  if (::link(tmp.c_str(), dest.c_str()) != 0) {
-    const int err = errno;
+  if (const int err = storage::rename_no_replace(tmp, dest); err != 0) {
     if (err == EEXIST) return Status::AlreadyExists(dest.string() + ": already exists");
     return Status::IOError(dest.string() + ": " + std::strerror(err));
   }
-  remove_database_files(tmp);
-  const fs::path dir = dest.parent_path().empty() ? fs::path(".") : dest.parent_path();
-  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
-  if (fd >= 0) {
-    ::fsync(fd);
-    ::close(fd);
-  }
+  remove_database_files(tmp);  // its -lock file
+  storage::fsync_parent_dir(dest);
   return Status::OK();
 }
 
@@ -403,18 +398,18 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   if (there.type() != fs::file_type::not_found) return Status::AlreadyExists(dest.string() + ": already exists");
   const fs::path dir = dest.parent_path().empty() ? fs::path(".") : dest.parent_path();
   if (!fs::is_directory(dir, ec)) return Status::NotFound(dir.string() + ": no such folder");
-  // The copy and the files written beside it (removed as leftovers of a
-  // crashed salvage) are never the source.
-  const fs::path restored = dest.string() + ".meta-tmp", tmp = dest.string() + ".salvage-tmp";
+  // The copy is never the source. It is written as DEST.salvage-PID-N, a
+  // snapshot restored from a damaged source as DEST.snapshot-PID-N (private
+  // names, created exclusively: two salvages into one folder never share
+  // one), and both are removed when salvage returns.
   const auto canonical = [](const fs::path& p) {
     std::error_code e;
     fs::path c = fs::weakly_canonical(p, e);
     return e ? fs::absolute(p, e).lexically_normal() : c;
   };
-  const fs::path source_path = canonical(source);
-  for (const fs::path& mine : {dest, restored, tmp, fs::path(restored.string() + "-lock"), fs::path(tmp.string() + "-lock")})
-    if (canonical(mine) == source_path)
-      return Status::InvalidArgument("salvage writes a new file: " + mine.string() + " must not be the source");
+  if (canonical(dest) == canonical(source))
+    return Status::InvalidArgument("salvage writes a new file: " + dest.string() + " must not be the source");
+  fs::path restored;
 
   storage::EnvOptions eo;
   eo.read_only = true;
@@ -434,8 +429,12 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
     // newest snapshot's catalog. Read a copy opening the snapshot that holds.
     const Status refused = env.status();
     const bool meta_damaged = !storage::check_meta_pages(source).ok();
-    remove_database_files(restored);  // a crashed salvage's leftover
-    auto r = storage::restore_snapshot(source, restored);
+    Result<storage::MetaRestore> r = Status::Aborted("not run");
+    for (int attempt = 0; attempt < 100; ++attempt) {  // restore_snapshot creates its copy exclusively
+      restored = storage::private_name(dest, "snapshot");
+      r = storage::restore_snapshot(source, restored);
+      if (r.ok() || r.status().code() != Status::Code::kAlreadyExists) break;
+    }
     if (!r.ok()) {
       if (meta_damaged) return r.status();
       return r.status().WithContext(refused.message() + "; no snapshot of it could be restored");
@@ -507,7 +506,9 @@ Result<SalvageReport> salvage_database(const fs::path& source, const fs::path& d
   ClipId highest = 0;
   const std::map<ClipId, ClipInfo> clips = read_clip_records(txn, src, meta.state, lost, report, highest);
 
-  remove_database_files(tmp);  // a crashed salvage's leftover
+  auto own = storage::create_private_file(dest, "salvage");
+  if (!own.ok()) return own.status();
+  const fs::path tmp = *own;
   Status written = write_copy(txn, src, meta, clips, lost, highest, tmp, options, report);
   if (written.ok()) written = publish(tmp, dest);
   if (!written.ok()) {

@@ -167,6 +167,8 @@ expect 1 "$bin" build "$small" --retrain --fps 0.1
 grep -q "training frames at 0.1000 fps, too few for 16 dims" "$work/err" || fail "few frames: $(cat "$work/err")"
 expect 1 "$bin" build "$small" --retrain --fps 0.1 --method isomap --dims 2
 grep -q "too few for 10 Isomap neighbours" "$work/err" || fail "few frames for the neighbours: $(cat "$work/err")"
+expect 1 "$bin" build "$small" --retrain --sample-frames 10
+grep -q -- "--sample-frames 10 is too few training frames for 16 dims: raise --sample-frames or lower --dims" "$work/err" || fail "sample-frames limit: $(cat "$work/err")"
 
 # Import names what a manifest did not cover and options that had no effect.
 man=$work/man.mocapdb

@@ -397,7 +397,7 @@ TEST_CASE("crash: an index whose header record is missing is rebuilt by build an
   b.sample_frames = 100;
   auto built = db->build(b);
   REQUIRE_MESSAGE(built.ok(), built.status().ToString());
-  CHECK(built->index_damaged);  // before: rebuilt as if its distance had changed, not reported
+  CHECK(built->index_damaged);  // before: build failed with the header's NotFound, which no command mended
   CHECK(built->index_version == 2);
   auto v = db->verify();
   REQUIRE(v.ok());

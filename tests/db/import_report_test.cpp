@@ -79,7 +79,9 @@ TEST_CASE("an import cancelled between batches keeps the batches written and nam
   CHECK(none.not_written == names(more));
   ImportOptions strict = o;
   strict.strict = true;
-  CHECK(db->import(more, strict).status().code() == Status::Code::kCancelled);
+  ImportReport strict_report;
+  CHECK(db->import(more, strict, {}, &strict_report).status().code() == Status::Code::kCancelled);
+  CHECK(strict_report.not_written.empty());  // strict: the import as a whole was refused, nothing to resume
   CHECK(db->clips()->size() == 12);
 }
 

@@ -20,6 +20,16 @@ using mocapdb::testing::TempDir;
 
 namespace {
 
+// Files beside `dest` that a salvage into it wrote under private names
+// (DEST.salvage-PID-N, DEST.snapshot-PID-N and their -lock files).
+std::size_t private_files_beside(const std::filesystem::path& dest) {
+  std::size_t n = 0;
+  const std::string prefix = dest.filename().string() + ".";
+  for (const auto& e : std::filesystem::directory_iterator(dest.parent_path()))
+    if (e.path().filename().string().rfind(prefix, 0) == 0) ++n;
+  return n;
+}
+
 // A source with generated BVH clips and the CMU fixtures (an ASF/AMC clip
 // among them), tagged at import and after, with a model and an index.
 std::filesystem::path make_source(const TempDir& dir) {
@@ -183,7 +193,7 @@ TEST_CASE("salvage: an intact database is copied clip for clip, with its model; 
   CHECK(r->model_version == 1);
   CHECK(r->source_format >= db::kFormatSealed);
   CHECK(read_file(source) == image);  // never written
-  CHECK_FALSE(std::filesystem::exists(copy.string() + ".salvage-tmp"));
+  CHECK(private_files_beside(copy) == 0);
 
   auto db = open_db(copy);
   auto v = db->verify();
@@ -410,17 +420,16 @@ TEST_CASE("salvage: refusals and failures leave no file and the source as it was
     CHECK(r.status().code() == Status::Code::kAlreadyExists);
     CHECK(read_file(dir / "taken.mocapdb") == "x");
   }
-  SUBCASE("a source named as one of the files written beside the copy is refused, never removed") {
-    const auto named = dir / "x.mocapdb.meta-tmp";
-    std::filesystem::copy_file(source, named);
-    for (const char* suffix : {".meta-tmp", ".salvage-tmp"}) {
-      const auto as = dir / ("x.mocapdb" + std::string(suffix));
-      if (!std::filesystem::exists(as)) std::filesystem::copy_file(source, as);
-      auto r = salvage_database(as, dir / "x.mocapdb");
-      CHECK(r.status().code() == Status::Code::kInvalidArgument);
-      CHECK(read_file(as) == image);
-    }
-    CHECK_FALSE(std::filesystem::exists(dir / "x.mocapdb"));
+  SUBCASE("files beside the copy named as an older salvage's leftovers are never touched") {
+    // Before private names, salvage removed DEST.salvage-tmp and DEST.meta-tmp
+    // first: a second salvage into the same destination lost the first's.
+    for (const char* suffix : {".meta-tmp", ".salvage-tmp", ".salvage-1-1", ".snapshot-1-1"})
+      write_file(dir / ("x.mocapdb" + std::string(suffix)), "theirs");
+    auto r = salvage_database(source, dir / "x.mocapdb");
+    REQUIRE_MESSAGE(r.ok(), r.status().ToString());
+    for (const char* suffix : {".meta-tmp", ".salvage-tmp", ".salvage-1-1", ".snapshot-1-1"})
+      CHECK(read_file(dir / ("x.mocapdb" + std::string(suffix))) == "theirs");
+    CHECK(private_files_beside(dir / "x.mocapdb") == 4);
   }
   SUBCASE("no such folder, no such source, the source itself") {
     CHECK(salvage_database(source, dir / "none" / "copy.mocapdb").status().IsNotFound());
@@ -436,8 +445,7 @@ TEST_CASE("salvage: refusals and failures leave no file and the source as it was
     REQUIRE_FALSE(r.ok());
     CHECK(r.status().ToString().find("injected commit failure") != std::string::npos);
     CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb"));
-    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.salvage-tmp"));
-    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.salvage-tmp-lock"));
+    CHECK(private_files_beside(dir / "copy.mocapdb") == 0);
   }
   SUBCASE("a full map midway reruns the transaction without counting a clip twice") {
     SalvageOptions o;
@@ -464,8 +472,7 @@ TEST_CASE("salvage: a damaged LMDB meta page: the last commit mended, or the one
     auto r = salvage_database(source, dir / "copy.mocapdb");
     REQUIRE_MESSAGE(r.ok(), r.status().ToString());
     CHECK(read_file(source) == bytes);
-    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.meta-tmp"));
-    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.meta-tmp-lock"));
+    CHECK(private_files_beside(dir / "copy.mocapdb") == 0);
     CHECK(r->lost.empty());
     REQUIRE(r->problems.size() == 1);
     CHECK(r->meta_page_used >= 0);
@@ -519,7 +526,7 @@ TEST_CASE("salvage: a file cut short loses the clips past its end; one whose new
     auto r = salvage_database(source, copy);
     REQUIRE_MESSAGE(r.ok(), r.status().ToString());
     CHECK(read_file(source) == cut);
-    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.meta-tmp"));
+    CHECK(private_files_beside(dir / "copy.mocapdb") == 0);
     CHECK(r->bytes_missing > 0);
     CHECK(r->bytes_missing <= image.size() - cut.size() + 64 * 4096);
     REQUIRE_FALSE(r->problems.empty());
@@ -571,7 +578,7 @@ TEST_CASE("salvage: a file cut short loses the clips past its end; one whose new
     CHECK(r.status().IsCorruption());
     CHECK(r.status().ToString().find("no snapshot of it could be restored") != std::string::npos);
     CHECK_FALSE(std::filesystem::exists(copy));
-    CHECK_FALSE(std::filesystem::exists(dir / "copy.mocapdb.meta-tmp"));
+    CHECK(private_files_beside(dir / "copy.mocapdb") == 0);
     CHECK(read_file(source) == bytes);
   }
 }

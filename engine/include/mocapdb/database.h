@@ -274,9 +274,11 @@ struct FileCheck {
 // (it must not be open in this process: Busy). A source whose LMDB meta
 // page is damaged is read through a copy with its meta pages rebuilt from
 // the other (LMDB's previous commit when the damaged one was the newer),
-// written beside `dest` and removed after (it takes the source's size). The copy is written under a
-// temporary name beside `dest` and renamed when complete, so a failed
-// salvage leaves no file. Damage is reported, not returned: Lost entries
+// written beside `dest` (DEST.snapshot-PID-N) and removed after (it takes
+// the source's size). The copy is written under a private name beside
+// `dest` (DEST.salvage-PID-N, created exclusively) and renamed when
+// complete, never over a file that appeared meanwhile, so a failed salvage
+// leaves no file and concurrent salvages never share one. Damage is reported, not returned: Lost entries
 // name each clip left out and why. Errors: AlreadyExists (dest exists),
 // NotFound (source, or dest's folder), Corruption when the source's tables
 // cannot be opened at all, what writing the copy returns. Thread-safe.

@@ -74,8 +74,10 @@ struct ImportOptions {
   std::size_t batch = 256;
   // When not null and set (by any thread) during the import: it stops
   // before the next batch is written and returns Cancelled. The batches
-  // written before stay (ImportReport `partial` names them); a strict
-  // import writes nothing. Owned by the caller, read with relaxed loads.
+  // written before stay (import's `partial` report names them, and every
+  // file of the batch it stopped at, read or not, as not_written; its
+  // bytes_parsed counts what was read); a strict import writes nothing.
+  // Owned by the caller, read with relaxed loads.
   const std::atomic<bool>* cancel = nullptr;
 };
 
@@ -96,9 +98,10 @@ struct ImportReport {
   double seconds_parse = 0, seconds_total = 0;
   std::size_t embedded = 0;                  // clips embedded with the stored model
   std::size_t indexed = 0;                   // clips added to the reference index
-  // After an error or a cancel stopped a non-strict import: the files not
-  // stored because it stopped (the readable files of the batch it stopped
-  // at, every file after it). Import them again to finish.
+  // After an error, a cancel or running out of memory stopped a non-strict
+  // import: the files not stored because it stopped (the readable files of
+  // the batch whose write failed, every file after it). Import them again
+  // to finish.
   std::vector<std::string> not_written;
   // With a manifest: given files that no row names (they got no manifest
   // tags), and rows naming none of the given files, as "MANIFEST:LINE: NAME".
@@ -221,8 +224,8 @@ struct BuildOptions {
   double hub_weight = 0.25;
   // When not null and set (by any thread) during the build: build returns
   // Cancelled, the database unchanged (checked between stages, per clip
-  // embedded and per distance of the index build; a stage that cannot stop
-  // midway, Isomap's eigenproblem, ends first). Owned by the caller.
+  // embedded, per distance of the index build and per hub radius; training
+  // and ERP's scale, once started, end first). Owned by the caller.
   const std::atomic<bool>* cancel = nullptr;
 };
 
