@@ -151,7 +151,12 @@ Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::pa
     if (reg.open.count(key) != 0) {
       return Status::Busy(file.string() + ": already open in this process (share the Environment)");
     }
-    Result<MDB_env*> lmdb = open_lmdb(file, options, exists);
+    // An existing file is opened by its real path: LMDB puts "-lock" beside
+    // the name it is given, and processes opening the file through a
+    // symbolic link and through its target must share one lock file.
+    std::filesystem::path real = exists ? std::filesystem::canonical(file, ec) : file;
+    if (ec) real = file;
+    Result<MDB_env*> lmdb = open_lmdb(real, options, exists);
     if (!lmdb.ok()) return lmdb.status();
     env.reset(new Environment(*lmdb, file, options));
     env->registry_key_ = key;

@@ -49,6 +49,27 @@ TEST_CASE("put/get/del round trip and survive reopening") {
   CHECK(*txn->entries(t) == 2);
 }
 
+TEST_CASE("a file opened through a symbolic link keeps its lock file beside the target, which every process shares") {
+  TempDir dir;
+  std::filesystem::create_directories(dir / "real");
+  const auto target = dir / "real" / "db.mdb";
+  { auto env = open_env(target); }
+  std::filesystem::create_symlink(target, dir / "link.mdb");
+  std::filesystem::create_symlink("link.mdb", dir / "chain.mdb");  // relative, through another link
+  std::filesystem::remove(target.string() + "-lock");
+  for (const char* name : {"link.mdb", "chain.mdb"}) {
+    auto env = open_env(dir / name);
+    Table t = open_table(*env, "clips");
+    REQUIRE(env->write([&](WriteTxn& w) { return w.put(t, encode_u64(1), name); }).ok());
+    CHECK(env->path() == dir / name);  // messages keep the name given
+  }
+  CHECK(std::filesystem::exists(target.string() + "-lock"));
+  CHECK_FALSE(std::filesystem::exists(dir / "link.mdb-lock"));  // before: a lock of its own, not the target's
+  CHECK_FALSE(std::filesystem::exists(dir / "chain.mdb-lock"));
+  auto env = open_env(target);
+  CHECK(get_or(*env, open_table(*env, "clips"), encode_u64(1)) == "chain.mdb");
+}
+
 TEST_CASE("options that need read_only are refused without it") {
   TempDir dir;
   EnvOptions o;
