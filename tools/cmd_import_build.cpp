@@ -218,6 +218,9 @@ std::string joined(const std::vector<std::string>& names) {
 // What a build kept although options for a new model or index were given
 // (stderr: --json's stdout stays one object).
 void note_kept(const BuildArgs& a, const BuildReport& r) {
+  if (r.attempts > 1)
+    std::fprintf(stderr, "note: clips were imported or removed while building: built %u times, from the last snapshot\n",
+                 r.attempts);
   if (!r.training_frames && !a.model_options.empty())
     std::fprintf(stderr, "note: %s apply to a new model (add --retrain); the kept model v%u is unchanged\n",
                  joined(a.model_options).c_str(), r.model_version);
@@ -251,7 +254,7 @@ void cmd_build(const BuildArgs& a) {
                       {"discriminant_dims", r.discriminant_dims},
                       {"discriminant_classes", r.discriminant_classes},
                       {"discriminant_clips", r.discriminant_clips}, {"index_stale", r.index_stale},
-                      {"index_damaged", r.index_damaged}}
+                      {"index_damaged", r.index_damaged}, {"attempts", r.attempts}}
                      .dump(-1, ' ', false, kJsonReplace)
               << "\n";
     return;

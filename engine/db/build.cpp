@@ -438,6 +438,7 @@ Result<BuildReport> DatabaseImpl::build(const BuildOptions& o) {
   return out_of_memory_is_status("build", [&]() -> Result<BuildReport> {
     for (int attempt = 1;; ++attempt) {
       auto r = build_once(o);
+      if (r.ok()) r->attempts = static_cast<std::uint32_t>(attempt);
       if (r.ok() || attempt == kBuildAttempts || r.status().code() != Status::Code::kAborted ||
           r.status().message().find(kBuildInputsChanged) == std::string::npos)
         return r;

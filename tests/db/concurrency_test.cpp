@@ -256,6 +256,68 @@ TEST_CASE("concurrency: a build lands although tags were written while it ran, a
   CHECK_MESSAGE(v->ok(), first_problem(*v));
 }
 
+TEST_CASE("concurrency: a build starts again from a new snapshot when clips land while it runs, 3 times at most") {
+  TempDir dir;
+  auto file = make_database(dir, generate_clips(dir / "base", 12, 33));
+  const auto pool = generate_clips(dir / "pool", 120, 34);
+  Options o;
+  o.no_sync = true;
+  o.threads = 1;
+  auto opened = Database::open(file, o);
+  REQUIRE(opened.ok());
+  Database& db = **opened;
+  BuildOptions b = small_build(60);
+  b.retrain = true;
+  std::size_t next = 0, retried = 0, exhausted = 0;
+  // Imports `pool` clips one at a time while the build runs (pause_ms
+  // between them; the last import may land after the build returned).
+  const auto build_during_imports = [&](int pause_ms, std::size_t at_most) {
+    std::atomic<bool> building{true};
+    std::thread importer([&] {
+      for (std::size_t n = 0; building && n < at_most && next < pool.size(); ++n) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(pause_ms));
+        auto r = db.import(std::span(pool).subspan(next++, 1), tagged_import());
+        CHECK_MESSAGE(r.ok(), r.status().ToString());  // CHECK: a REQUIRE would throw on this thread
+      }
+    });
+    auto built = db.build(b);
+    building = false;
+    importer.join();
+    return built;
+  };
+  // One clip lands early in the build: it lands then, built from the
+  // snapshot holding that clip (started again if it had read the one before).
+  for (int round = 0; round < 3; ++round) {
+    auto built = build_during_imports(1, 1);
+    REQUIRE_MESSAGE(built.ok(), built.status().ToString());
+    CHECK(built->attempts >= 1);
+    CHECK(built->attempts <= 2);
+    retried += built->attempts > 1;
+    CHECK(built->clips_embedded == db.stats()->clips);  // every clip, the new one too
+  }
+  // Clips landing all the time: 3 attempts, then Aborted naming them, the
+  // database as the imports left it (or, between two imports, it lands).
+  for (int round = 0; round < 2; ++round) {
+    auto built = build_during_imports(0, 1000);
+    if (built.ok()) {
+      retried += built->attempts > 1;
+      continue;
+    }
+    CHECK(built.status().code() == Status::Code::kAborted);
+    CHECK(built.status().message().find("while building (3 attempts); run build again") != std::string::npos);
+    ++exhausted;
+  }
+  MESSAGE("builds started again " << retried << ", out of attempts " << exhausted << ", clips imported " << next);
+  CHECK(retried + exhausted > 0);
+  auto v = db.verify();
+  REQUIRE(v.ok());
+  CHECK_MESSAGE(v->ok(), first_problem(*v));
+  auto last = db.build(b);  // quiet again: one attempt
+  REQUIRE(last.ok());
+  CHECK(last->attempts == 1);
+  CHECK(last->clips_embedded == 12 + next);
+}
+
 namespace {
 
 // A reader in another process: checks each snapshot's consistency and that

@@ -245,8 +245,12 @@ struct BuildReport {
   // than the stored embedding (the kept index's distances no longer held).
   bool index_stale = false;
   // The index was rebuilt because a record of the kept one failed to load
-  // (Corruption: a damaged page or record, as verify reports it).
+  // (Corruption: a damaged page or record, as verify reports it; or its
+  // header missing).
   bool index_damaged = false;
+  // Snapshots computed: 1, or more when clips were imported or removed (or
+  // another build landed) while this one computed, and it started again.
+  std::uint32_t attempts = 1;
   std::vector<double> eigenvalues;
 };
 
