@@ -260,12 +260,8 @@ TEST_CASE("concurrency: a build starts again from a new snapshot when clips land
   TempDir dir;
   auto file = make_database(dir, generate_clips(dir / "base", 12, 33));
   const auto pool = generate_clips(dir / "pool", 120, 34);
-  Options o;
-  o.no_sync = true;
-  o.threads = 1;
-  auto opened = Database::open(file, o);
-  REQUIRE(opened.ok());
-  Database& db = **opened;
+  auto opened = open_db(file);
+  Database& db = *opened;
   BuildOptions b = small_build(60);
   b.retrain = true;
   std::size_t next = 0, retried = 0, exhausted = 0;
