@@ -47,7 +47,8 @@ void print_clip_line(const ClipInfo& c) {
 
 void cmd_ls(const AdminArgs& a) {
   auto db = open_or_fail(a.db, read_only_options());
-  auto clips = take(db->clips(parse_tags(a.tags)), "ls");
+  std::vector<ClipId> damaged_records;
+  auto clips = take(db->clips(parse_tags(a.tags), &damaged_records), "ls");
   std::size_t damaged = 0;
   const ClipInfo* first_damaged = nullptr;
   for (const auto& c : clips) {
@@ -65,6 +66,16 @@ void cmd_ls(const AdminArgs& a) {
     std::cerr << "ls: " << damaged << " clip(s) listed whose embedding record cannot be read, shown as not embedded (the "
               << "first: " << first_damaged->embedding_problem
               << ")\n  (`mocapdb build --retrain` re-embeds them; `mocapdb verify` lists every damaged record)\n";
+  // Clip records that cannot be read at all: the others were listed.
+  if (!damaged_records.empty()) {
+    std::string ids;
+    for (ClipId id : damaged_records) ids += (ids.empty() ? "" : ", ") + std::to_string(id);
+    throw CommandError{"ls: " + std::to_string(damaged_records.size()) + " clip record" +
+                           (damaged_records.size() == 1 ? "" : "s") + " damaged, not listed (id " + ids +
+                           ")\n  (`mocapdb rm ID` removes such a clip, `mocapdb salvage` copies the others; "
+                           "`mocapdb verify` lists every damaged record)",
+                       3};
+  }
 }
 
 struct MapArgs {
@@ -191,10 +202,20 @@ void cmd_stats(const AdminArgs& a) {
   j["tables"] = tables;
   j["tags"] = s.tag_counts;
   j["search_state_problem"] = s.search_state_problem;
+  j["damaged_clip_records"] = s.damaged_clip_records;
   // A damaged embedding or index record: the counts still print (from the
   // clip records), the problem goes to stderr and the exit status is 3.
   const auto warn_damage = [&] {
     if (s.search_state_problem.empty()) return;
+    std::string records;
+    for (ClipId id : s.damaged_clip_records) records += (records.empty() ? "" : ", ") + std::to_string(id);
+    if (!records.empty())
+      throw CommandError{"the search state cannot load: " + s.search_state_problem + "\n  (" +
+                             std::to_string(s.damaged_clip_records.size()) + " clip record" +
+                             (s.damaged_clip_records.size() == 1 ? "" : "s") + " damaged, id " + records +
+                             ": counted, their frames and tags not; `mocapdb rm ID` removes such a clip, "
+                             "`mocapdb salvage` copies the others; `mocapdb verify` lists every damaged record)",
+                         3};
     throw CommandError{"the search state cannot load: " + s.search_state_problem +
                            "\n  (counts from the clip records alone; queries fail until `mocapdb salvage` or "
                            "`mocapdb build --retrain` mends it; `mocapdb verify` lists every damaged record)",

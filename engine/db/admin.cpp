@@ -219,10 +219,11 @@ Result<DatabaseStats> DatabaseImpl::stats() const {
     if (!state_bytes.ok()) return st.status();
     auto state = decode_state(*state_bytes);
     if (!state.ok()) return st.status();
-    auto listed = clips_in(*txn, {});  // the same snapshot as the state's counts
+    // The same snapshot as the state's counts; damaged clip records named.
+    auto listed = clips_in(*txn, {}, &out.damaged_clip_records);
     if (!listed.ok()) return st.status();
     out.search_state_problem = st.status().ToString();
-    out.clips = listed->size();
+    out.clips = listed->size() + out.damaged_clip_records.size();
     out.generation = state->generation;
     out.model_version = state->model_version;
     out.index_version = state->index_version;

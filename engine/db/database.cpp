@@ -497,14 +497,16 @@ Result<ClipInfo> DatabaseImpl::clip(ClipId id) const {
   return it->second;
 }
 
-Result<std::vector<ClipInfo>> DatabaseImpl::clips(const std::map<std::string, std::string>& filter) const {
+Result<std::vector<ClipInfo>> DatabaseImpl::clips(const std::map<std::string, std::string>& filter,
+                                                  std::vector<ClipId>* damaged) const {
   auto txn = env_->begin_read();
   if (!txn.ok()) return txn.status();
-  return clips_in(*txn, filter);
+  return clips_in(*txn, filter, damaged);
 }
 
 Result<std::vector<ClipInfo>> DatabaseImpl::clips_in(const storage::ReadTxn& txn,
-                                                     const std::map<std::string, std::string>& filter) const {
+                                                     const std::map<std::string, std::string>& filter,
+                                                     std::vector<ClipId>* damaged) const {
   auto s = search_state(txn);
   std::map<ClipId, ClipInfo> read;  // when the state cannot load: the clip records as stored
   if (!s.ok()) {
@@ -514,8 +516,15 @@ Result<std::vector<ClipInfo>> DatabaseImpl::clips_in(const storage::ReadTxn& txn
     auto c = txn.cursor(t(txn).clips);
     for (bool more = c.first(); more; more = c.next()) {
       auto id = storage::decode_u64(c.key());
-      if (!id.ok() || !c.value_status().ok()) return s.status();  // the clip table itself: nothing to list by
-      MOCAPDB_RETURN_IF_ERROR(read_clip_record(txn, t(txn), *version, *id, c.value(), read[*id]));
+      if (!id.ok()) return s.status();  // the clip table itself: nothing to list by
+      Status record = c.value_status();
+      if (record.ok()) record = read_clip_record(txn, t(txn), *version, *id, c.value(), read[*id]);
+      if (!record.ok() && damaged && record.IsCorruption()) {
+        read.erase(*id);
+        damaged->push_back(*id);
+        continue;
+      }
+      if (!record.ok()) return c.value_status().ok() ? record : s.status();
     }
     if (!c.status().ok()) return c.status();
   }

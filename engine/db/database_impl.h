@@ -100,10 +100,12 @@ class DatabaseImpl final : public Database {
   Status write(const std::function<Status(WriteBatch& batch)>& fn) override;
   Status remove(ClipId id) override;
   Result<ClipInfo> clip(ClipId id) const override;
-  Result<std::vector<ClipInfo>> clips(const std::map<std::string, std::string>& tag_filter) const override;
-  // clips() within `txn`'s snapshot.
+  Result<std::vector<ClipInfo>> clips(const std::map<std::string, std::string>& tag_filter,
+                                      std::vector<ClipId>* damaged) const override;
+  // clips() in `txn`'s snapshot (damaged: as clips() takes it).
   Result<std::vector<ClipInfo>> clips_in(const storage::ReadTxn& txn,
-                                         const std::map<std::string, std::string>& tag_filter) const;
+                                         const std::map<std::string, std::string>& filter,
+                                         std::vector<ClipId>* damaged = nullptr) const;
   Result<std::string> export_bvh(ClipId id) const override;
   Result<std::vector<std::string>> mapped_joints(ClipId id) const override;
   Result<BuildReport> build(const BuildOptions& options) override;

@@ -196,6 +196,21 @@ kill -TERM "$pid"; wait "$pid"; rc=$?
 grep -q "import: Cancelled: import cancelled" "$work/err" || fail "SIGTERM: $(cat "$work/err")"
 [ "$(ls "$work" | grep -c int.mocapdb)" = 0 ] || fail "an interrupted first import left a file: $(ls "$work")"
 
+# A damaged clip record: ls and stats go on around it (exit 3, naming it); rm mends the file.
+dmg=$work/dmg.mocapdb
+expect 0 "$bin" import "$dmg" "$fixtures/cmu/bvh"
+expect 0 "$bin" build "$dmg"
+off=$(grep -boa "131_02" "$dmg" | head -1 | cut -d: -f1)
+printf 'X' | dd of="$dmg" bs=1 seek=$((off + 2)) conv=notrunc 2>/dev/null
+expect 3 "$bin" ls "$dmg"
+grep -q "^2 clips$" "$work/out" || fail "ls around a damaged record: $(cat "$work/out")"
+grep -q "1 clip record damaged, not listed (id 2)" "$work/err" || fail "ls damaged: $(cat "$work/err")"
+expect 3 "$bin" stats "$dmg" --json
+grep -q '"damaged_clip_records":\[2\]' "$work/out" || fail "stats damaged: $(head -c 300 "$work/out")"
+expect 0 "$bin" rm "$dmg" 2
+expect 0 "$bin" ls "$dmg"
+expect 0 "$bin" verify "$dmg"
+
 # Nothing of the above changed the clips.
 expect 0 "$bin" verify "$db"
 [ "$("$bin" ls "$db" --json | wc -l)" = "$n" ] || fail "clip count changed"

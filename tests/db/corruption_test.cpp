@@ -614,7 +614,24 @@ TEST_CASE("corruption: build rebuilds a damaged kept index, and refuses a damage
   CHECK(refused.status().message().find("clips/" + std::to_string(victim)) != std::string::npos);
   CHECK(refused.status().message().find("salvage") != std::string::npos);
   // rm mends it: the entries the damaged record cannot name are found by a scan.
-  CHECK_FALSE(db->stats().ok());  // stats reads every clip record
+  // Listing and stats go on around it, naming it (before: both failed).
+  CHECK(db->clips().status().IsCorruption());  // unless the caller takes the damaged ids
+  std::vector<ClipId> damaged;
+  auto listed = db->clips({}, &damaged);
+  REQUIRE_MESSAGE(listed.ok(), listed.status().ToString());
+  CHECK(listed->size() == cmu_files().size() - 1);
+  CHECK(damaged == std::vector<ClipId>{victim});
+  for (const ClipInfo& c : *listed) CHECK(c.id != victim);
+  std::vector<ClipId> damaged_filtered;
+  auto tagged_only = db->clips({{"set", "cmu"}}, &damaged_filtered);
+  REQUIRE(tagged_only.ok());
+  CHECK(tagged_only->size() == cmu_files().size() - 1);
+  CHECK(damaged_filtered == std::vector<ClipId>{victim});  // its tags are unknown: named whatever the filter
+  auto counted = db->stats();
+  REQUIRE_MESSAGE(counted.ok(), counted.status().ToString());
+  CHECK(counted->clips == cmu_files().size());
+  CHECK(counted->damaged_clip_records == std::vector<ClipId>{victim});
+  CHECK(counted->search_state_problem.find("clips/" + std::to_string(victim)) != std::string::npos);
   Status removed = db->remove(victim);
   REQUIRE_MESSAGE(removed.ok(), removed.ToString());  // before: Corruption, only salvage could drop it
   auto mended = db->verify();
@@ -623,5 +640,6 @@ TEST_CASE("corruption: build rebuilds a damaged kept index, and refuses a damage
   auto st = db->stats();
   REQUIRE(st.ok());
   CHECK(st->clips == cmu_files().size() - 1);
+  CHECK(st->damaged_clip_records.empty());
   CHECK(db->build(small_build()).ok());
 }

@@ -89,6 +89,9 @@ struct DatabaseStats {
   // and meta/state alone (no distance, drift or index shape), and queries
   // fail naming the record until `salvage` (or `build --retrain`) mends it.
   std::string search_state_problem;
+  // Clip records that fail to decode (counted in `clips`, not in frames or
+  // tags): `rm ID` removes each, salvage copies the others.
+  std::vector<ClipId> damaged_clip_records;
 };
 
 struct VerifyReport {
@@ -338,7 +341,12 @@ class Database {
 
   virtual Result<ClipInfo> clip(ClipId id) const = 0;
   // Clips having all the given tags (all clips for an empty filter), by id.
-  virtual Result<std::vector<ClipInfo>> clips(const std::map<std::string, std::string>& tag_filter = {}) const = 0;
+  // A clip record that fails to decode fails the call (Corruption naming
+  // it), unless `damaged` is not null: its id is appended there instead and
+  // the other clips are listed (whatever the filter: its tags are unknown).
+  // `rm ID` removes such a clip; salvage copies the others.
+  virtual Result<std::vector<ClipInfo>> clips(const std::map<std::string, std::string>& tag_filter = {},
+                                              std::vector<ClipId>* damaged = nullptr) const = 0;
   // BVH text reproducing the stored hierarchy and channel values.
   virtual Result<std::string> export_bvh(ClipId id) const = 0;
   // The source joints the 16 canonical joints were mapped from at import, by
