@@ -194,6 +194,19 @@ TEST_CASE("bad parameters and inputs give InvalidArgument with the reason") {
   REQUIRE(model->extend(large, 1, out.data()).ok());
   CHECK(std::isfinite(out[0]));
   CHECK(std::isfinite(out[1]));
+  // Under the input bound, far from training rows of a tiny spread (tiny
+  // eigenvalues, so a huge scale): still finite. Such a row's squared
+  // geodesic distances are nearly equal, and the eigenvectors sum to zero,
+  // so they project out; the float-range guard after the projection is
+  // defensive (not reached under the 1e17 input bound).
+  std::vector<float> tiny(roll.points.begin(), roll.points.begin() + 50 * 3);
+  for (float& v : tiny) v *= 1e-12f;
+  auto narrow = IsomapModel::train(tiny.data(), 50, 3, IsomapParams{5, 2, 1});
+  REQUIRE_MESSAGE(narrow.ok(), narrow.status().ToString());
+  float rows[2 * 3] = {tiny[0], tiny[1], tiny[2], 1e16f, -1e16f, 1e16f};
+  std::vector<float> two(2 * 2);
+  REQUIRE(narrow->extend(rows, 2, two.data()).ok());
+  for (float v : two) CHECK(std::isfinite(v));
 
   // The dimension bound (a stored model must fit one record).
   auto wide_roll = t::make_swiss_roll(1100, 9);
