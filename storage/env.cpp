@@ -86,8 +86,31 @@ unsigned int env_flags(const EnvOptions& o) {
   return flags;
 }
 
-// Creates and opens the LMDB handle; closes it again on any failure.
-Result<MDB_env*> open_lmdb(const std::filesystem::path& file, const EnvOptions& o, bool exists) {
+// The file LMDB opens for `file`: its real path when it exists, and when
+// it is a symbolic link (or a chain) to a file not there yet, the path the
+// links end at (LMDB's "-lock" goes beside the name it is given, and every
+// process must use the same one).
+std::filesystem::path real_path(const std::filesystem::path& file, bool exists) {
+  std::error_code ec;
+  if (exists) {
+    std::filesystem::path real = std::filesystem::canonical(file, ec);
+    return ec ? file : real;
+  }
+  std::filesystem::path at = file;
+  for (int hops = 0; hops < 40 && std::filesystem::symlink_status(at, ec).type() == std::filesystem::file_type::symlink;
+       ++hops) {
+    const std::filesystem::path to = std::filesystem::read_symlink(at, ec);
+    if (ec) return file;
+    at = to.is_absolute() ? to : at.parent_path() / to;
+  }
+  std::filesystem::path real = std::filesystem::weakly_canonical(at, ec);
+  return ec ? std::filesystem::absolute(at, ec) : real;
+}
+
+// Creates and opens the LMDB handle on `file` (named `shown` in errors);
+// closes it again on any failure.
+Result<MDB_env*> open_lmdb(const std::filesystem::path& file, const std::filesystem::path& shown, const EnvOptions& o,
+                           bool exists) {
   MDB_env* env = nullptr;
   int rc = mdb_env_create(&env);
   if (rc != 0) return lmdb_status(rc, "create LMDB environment");
@@ -99,13 +122,13 @@ Result<MDB_env*> open_lmdb(const std::filesystem::path& file, const EnvOptions& 
     Status meta = check_meta_pages(file);
     if (!meta.ok()) {
       mdb_env_close(env);
-      return meta;
+      return shown == file ? meta : meta.WithContext(shown.string());
     }
   }
   if (rc == 0) rc = mdb_env_open(env, file.c_str(), env_flags(o), 0664);
   if (rc != 0) {
     mdb_env_close(env);
-    Status s = lmdb_status(rc, "open " + file.string());
+    Status s = lmdb_status(rc, "open " + shown.string());
     if (o.read_only && (rc == EACCES || rc == EROFS)) {
       s = s.WithContext("read-only open needs a writable lock file beside the database, or no_lock");
     }
@@ -140,9 +163,9 @@ Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::pa
     if (!ec && type != std::filesystem::file_type::regular)
       return Status::InvalidArgument(file.string() + ": not a regular file (a FIFO, device or socket), not a database file");
   }
-  std::filesystem::path canonical = std::filesystem::weakly_canonical(file, ec);
-  if (ec) canonical = std::filesystem::absolute(file);
-  std::string key = std::to_string(::getpid()) + ":" + canonical.string();
+  // One name per file for the lock and for this process's registry (see real_path).
+  const std::filesystem::path real = real_path(file, exists);
+  std::string key = std::to_string(::getpid()) + ":" + real.string();
 
   std::unique_ptr<Environment> env;
   {
@@ -151,12 +174,7 @@ Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::pa
     if (reg.open.count(key) != 0) {
       return Status::Busy(file.string() + ": already open in this process (share the Environment)");
     }
-    // An existing file is opened by its real path: LMDB puts "-lock" beside
-    // the name it is given, and processes opening the file through a
-    // symbolic link and through its target must share one lock file.
-    std::filesystem::path real = exists ? std::filesystem::canonical(file, ec) : file;
-    if (ec) real = file;
-    Result<MDB_env*> lmdb = open_lmdb(real, options, exists);
+    Result<MDB_env*> lmdb = open_lmdb(real, file, options, exists);
     if (!lmdb.ok()) return lmdb.status();
     env.reset(new Environment(*lmdb, file, options));
     env->registry_key_ = key;

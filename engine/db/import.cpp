@@ -3,7 +3,10 @@
 #include <algorithm>
 #include <atomic>
 #include <map>
+#include <new>
+#include <set>
 #include <chrono>
+#include <iterator>
 #include <system_error>
 #include <thread>
 
@@ -174,6 +177,12 @@ Status DatabaseImpl::import_batch(std::vector<PreparedClip>& prepared, ImportRep
   // A batch of duplicates only is rolled back, so the file (and its
   // generation, which readers' cached states follow) stays as it was.
   static const std::string kNothingNew = "import: nothing new in this batch";
+  // Nothing allocates after the commit (reserved here, moved in below), so
+  // running out of memory never hides a committed batch from the report.
+  report.inserted.reserve(report.inserted.size() + prepared.size());
+  report.duplicates.reserve(report.duplicates.size() + prepared.size());
+  ids.reserve(prepared.size());
+  dups.reserve(prepared.size());
   Status s = write_with_state([&](storage::WriteTxn& txn, StateRec& state) -> Status {
     ids.clear();  // the callback may be re-run after map growth
     dups.clear();
@@ -196,7 +205,8 @@ Status DatabaseImpl::import_batch(std::vector<PreparedClip>& prepared, ImportRep
   if (s.code() == Status::Code::kAborted && s.message() == kNothingNew) s = Status::OK();
   if (!s.ok()) return s;
   report.inserted.insert(report.inserted.end(), ids.begin(), ids.end());
-  report.duplicates.insert(report.duplicates.end(), dups.begin(), dups.end());
+  report.duplicates.insert(report.duplicates.end(), std::make_move_iterator(dups.begin()),
+                           std::make_move_iterator(dups.end()));
   report.embedded += embedded;
   report.indexed += indexed;
   return Status::OK();
@@ -212,9 +222,18 @@ Result<ImportReport> DatabaseImpl::import(std::span<const std::filesystem::path>
     MOCAPDB_RETURN_IF_ERROR(import_files(files, options, progress, report, unwritten_from));
     return partial ? report : std::move(local);
   });
-  // Out of memory midway: the files not written, as the other stops name them.
-  if (r.status().code() == Status::Code::kResourceExhausted && !options.strict && report.not_written.empty())
-    for (std::size_t i = unwritten_from; i < files.size(); ++i) report.not_written.push_back(files[i].string());
+  // Out of memory midway: the files not written, as the other stops name
+  // them (best effort: this may run out of memory too).
+  if (r.status().code() == Status::Code::kResourceExhausted && !options.strict && report.not_written.empty()) {
+    try {
+      std::set<std::string> failed;
+      for (const auto& f : report.failures) failed.insert(f.file);
+      for (std::size_t i = unwritten_from; i < files.size(); ++i)
+        if (!failed.count(files[i].string())) report.not_written.push_back(files[i].string());
+    } catch (const std::bad_alloc&) {
+      report.not_written.clear();
+    }
+  }
   return r;
 }
 

@@ -201,6 +201,8 @@ dmg=$work/dmg.mocapdb
 expect 0 "$bin" import "$dmg" "$fixtures/cmu/bvh"
 expect 0 "$bin" build "$dmg"
 off=$(grep -boa "131_02" "$dmg" | head -1 | cut -d: -f1)
+# The clip record holds the name twice (name, source path); no other record names it.
+[ "$(grep -boa "131_02" "$dmg" | wc -l)" = 2 ] || fail "clip 2's name not found twice in the file"
 printf 'X' | dd of="$dmg" bs=1 seek=$((off + 2)) conv=notrunc 2>/dev/null
 expect 3 "$bin" ls "$dmg"
 grep -q "^2 clips$" "$work/out" || fail "ls around a damaged record: $(cat "$work/out")"

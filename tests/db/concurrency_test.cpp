@@ -284,12 +284,18 @@ TEST_CASE("concurrency: a build starts again from a new snapshot when clips land
   // One clip lands early in the build: it lands then, built from the
   // snapshot holding that clip (started again if it had read the one before).
   for (int round = 0; round < 3; ++round) {
+    const std::size_t before = db.stats()->clips;
     auto built = build_during_imports(1, 1);
     REQUIRE_MESSAGE(built.ok(), built.status().ToString());
     CHECK(built->attempts >= 1);
     CHECK(built->attempts <= 2);
     retried += built->attempts > 1;
-    CHECK(built->clips_embedded == db.stats()->clips);  // every clip, the new one too
+    // Started again: the snapshot with the new clip. Once: with it (it
+    // landed before the build read), or without it (it landed after).
+    if (built->attempts > 1)
+      CHECK(built->clips_embedded == before + 1);
+    else
+      CHECK((built->clips_embedded == before || built->clips_embedded == before + 1));
   }
   // Clips landing all the time: 3 attempts, then Aborted naming them, the
   // database as the imports left it (or, between two imports, it lands).

@@ -68,6 +68,24 @@ TEST_CASE("a file opened through a symbolic link keeps its lock file beside the 
   CHECK_FALSE(std::filesystem::exists(dir / "chain.mdb-lock"));
   auto env = open_env(target);
   CHECK(get_or(*env, open_table(*env, "clips"), encode_u64(1)) == "chain.mdb");
+  // Through the link the file is already open in this process: the same file.
+  CHECK(Environment::open(dir / "link.mdb", EnvOptions{}).status().code() == Status::Code::kBusy);
+}
+
+TEST_CASE("a file created through a symbolic link to a missing file has its lock beside the target") {
+  TempDir dir;
+  std::filesystem::create_directories(dir / "real");
+  std::filesystem::create_symlink(dir / "real" / "new.mdb", dir / "link.mdb");
+  std::filesystem::create_symlink("link.mdb", dir / "chain.mdb");
+  {
+    auto env = open_env(dir / "chain.mdb");  // created through two links
+    CHECK(std::filesystem::is_regular_file(dir / "real" / "new.mdb"));
+    CHECK(std::filesystem::exists(dir / "real" / "new.mdb-lock"));
+    CHECK_FALSE(std::filesystem::exists(dir / "chain.mdb-lock"));  // before: the creator's own lock file
+    CHECK_FALSE(std::filesystem::exists(dir / "link.mdb-lock"));
+    // While open, the target is the same file to this process.
+    CHECK(Environment::open(dir / "real" / "new.mdb", EnvOptions{}).status().code() == Status::Code::kBusy);
+  }
 }
 
 TEST_CASE("options that need read_only are refused without it") {
