@@ -5,6 +5,7 @@
 #include <lmdb.h>
 #include <sys/resource.h>
 #include <sys/statvfs.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -146,6 +147,10 @@ Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::pa
   if (!env_faults.ok()) return env_faults.status();
   std::error_code ec;
   bool exists = std::filesystem::exists(file, ec);
+  // A loop of symbolic links (ELOOP), a folder that cannot be searched:
+  // named, before LMDB would create a lock file beside the name.
+  if (ec && ec != std::errc::no_such_file_or_directory)
+    return lmdb_status(ec.value(), file.string());
   // LMDB starts a new file in an empty one when it may write; read-only it
   // fails with an errno ("Bad file descriptor") that names nothing.
   if (exists && options.read_only && std::filesystem::is_regular_file(file, ec) &&
@@ -162,6 +167,15 @@ Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::pa
       return Status::InvalidArgument(file.string() + ": is a directory, not a database file");
     if (!ec && type != std::filesystem::file_type::regular)
       return Status::InvalidArgument(file.string() + ": not a regular file (a FIFO, device or socket), not a database file");
+    // LMDB's lock file is per name: two hard-linked names would lock
+    // apart, and two writers could run at once. Readers are safe while
+    // every write open is refused.
+    struct stat st {};
+    if (!options.read_only && ::stat(file.c_str(), &st) == 0 && st.st_nlink > 1)
+      return Status::FailedPrecondition(file.string() + ": the file has " + std::to_string(st.st_nlink) +
+                                        " hard links; LMDB locks each name apart, so writes through two names "
+                                        "could run at once: keep one name (remove the other links) to write, "
+                                        "or open it read-only");
   }
   // One name per file for the lock and for this process's registry (see real_path).
   const std::filesystem::path real = real_path(file, exists);

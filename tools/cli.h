@@ -37,6 +37,10 @@ struct CommandError {
 // (130 for SIGINT), the shell's code for a process the signal ended.
 const std::atomic<bool>& interrupt_flag();
 int interrupted_exit_code();
+// After a command that polls the flag finished anyway (the signal came
+// during its last write, which a cancel does not stop): a note on stderr
+// that it was seen and the command completed.
+void note_late_interrupt(const std::string& command);
 
 // The exit code of a failed call: interrupted_exit_code() for Cancelled, else 1.
 int exit_code_for(const Status& s);

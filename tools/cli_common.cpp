@@ -60,6 +60,13 @@ std::unique_ptr<Database> open_or_fail(const std::string& path, const Options& o
   return std::move(db).value();
 }
 
+void note_late_interrupt(const std::string& command) {
+  if (!g_interrupted.load(std::memory_order_acquire)) return;
+  const int signal = g_signal.load(std::memory_order_acquire);
+  std::fprintf(stderr, "note: %s arrived during %s's last write, which it does not stop: %s completed\n",
+               signal == SIGTERM ? "SIGTERM" : "SIGINT", command.c_str(), command.c_str());
+}
+
 int exit_code_for(const Status& s) { return s.code() == Status::Code::kCancelled ? interrupted_exit_code() : 1; }
 
 void check(const Status& s, const std::string& what) {

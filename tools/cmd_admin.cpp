@@ -382,8 +382,9 @@ void cmd_salvage(const AdminArgs& a) {
                 r.model_version != 0 ? "adds it (queries meanwhile use the exact scan)" : "trains a model and adds it");
   }
   if (!r.lost.empty() || !r.problems.empty())
-    throw CommandError{std::to_string(r.lost.size()) + " clips lost, " + std::to_string(r.problems.size()) +
-                           " other problems (the copy holds the rest)",
+    throw CommandError{std::to_string(r.lost.size()) + (r.lost.size() == 1 ? " clip" : " clips") + " lost, " +
+                           std::to_string(r.problems.size()) +
+                           (r.problems.size() == 1 ? " other problem" : " other problems") + " (the copy holds the rest)",
                        3};
 }
 

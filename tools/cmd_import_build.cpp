@@ -195,6 +195,7 @@ void cmd_import(const ImportArgs& a) {
              r.not_written.front();
     throw CommandError{msg, exit_code_for(s)};
   }
+  note_late_interrupt("import");
   if (!r.failures.empty() && a.strict) throw CommandError{"strict import failed; " + unchanged};
   // Not strict: bad files are skipped while good ones land (exit 0); when
   // none could be read there is nothing to show for the run.
@@ -243,6 +244,7 @@ void cmd_build(const BuildArgs& a) {
   BuildOptions opts = a.opts;
   opts.cancel = &interrupt_flag();
   auto r = take(db->build(opts), "build");
+  note_late_interrupt("build");
   note_kept(a, r);
   if (a.json_out) {
     std::cout << json{{"model_version", r.model_version}, {"index_version", r.index_version},

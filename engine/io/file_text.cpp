@@ -27,7 +27,7 @@ Result<std::string> read_file_text(const std::filesystem::path& path, std::uint6
   std::error_code ec;
   auto type = std::filesystem::status(path, ec).type();
   if (type == std::filesystem::file_type::directory) {
-    return Status::InvalidArgument(path.string() + ": is a directory, not a motion file");
+    return Status::InvalidArgument(path.string() + ": is a directory, not a file");
   }
   // A FIFO or device (/dev/zero) could be read forever.
   if (!ec && type != std::filesystem::file_type::regular) {

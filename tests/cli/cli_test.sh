@@ -213,6 +213,15 @@ expect 0 "$bin" rm "$dmg" 2
 expect 0 "$bin" ls "$dmg"
 expect 0 "$bin" verify "$dmg"
 
+# A database with a second hard link is refused for writing (LMDB locks each name apart); read-only it opens.
+ln "$dmg" "$work/hard.mocapdb"
+expect 1 "$bin" import "$work/hard.mocapdb" "$fixtures/cmu/bvh/131_02.bvh"
+grep -q "2 hard links" "$work/err" || fail "hard link: $(cat "$work/err")"
+expect 1 "$bin" build "$dmg"
+expect 0 "$bin" ls "$work/hard.mocapdb"
+rm "$work/hard.mocapdb"
+expect 0 "$bin" import "$dmg" "$fixtures/cmu/bvh/131_02.bvh"
+
 # Nothing of the above changed the clips.
 expect 0 "$bin" verify "$db"
 [ "$("$bin" ls "$db" --json | wc -l)" = "$n" ] || fail "clip count changed"

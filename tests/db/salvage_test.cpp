@@ -594,7 +594,7 @@ TEST_CASE("salvage: the CLI writes the copy, names what was lost and exits 3") {
   CHECK(out.find("lost: clip 4 (") != std::string::npos);
   CHECK(out.find("motion/4") != std::string::npos);
   CHECK(out.find("salvaged ") != std::string::npos);
-  CHECK(err.find("1 clips lost") != std::string::npos);
+  CHECK(err.find("1 clip lost") != std::string::npos);
   CHECK(std::filesystem::exists(dir / "copy.mocapdb"));
   const int again = run_cli(dir.path(), {"salvage", source.string(), (dir / "copy.mocapdb").string(), "--json"}, out, &err);
   CHECK(again == 1);

@@ -315,7 +315,7 @@ TEST_CASE("read_motion_file dispatches on the extension") {
   CHECK(read_motion_file("/dev/null.bvh").status().code() == Status::Code::kIOError);
   CHECK(read_motion_file(fixture("bad")).status().code() == Status::Code::kNotSupported);
   CHECK(read_bvh_file("/dev/zero").status().message() == "/dev/zero: not a regular file");
-  CHECK(read_bvh_file(fixture("bad")).status().message() == fixture("bad").string() + ": is a directory, not a motion file");
+  CHECK(read_bvh_file(fixture("bad")).status().message() == fixture("bad").string() + ": is a directory, not a file");
   CHECK(is_motion_file("a/B.BVH"));
   CHECK(is_motion_file("x.amc"));
   CHECK_FALSE(is_motion_file("x.asf"));

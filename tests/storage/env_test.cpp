@@ -88,6 +88,45 @@ TEST_CASE("a file created through a symbolic link to a missing file has its lock
   }
 }
 
+TEST_CASE("a file with two hard links is refused for writing (each name would lock apart), read-only it opens") {
+  TempDir dir;
+  const auto file = dir / "db.mdb";
+  {
+    auto env = open_env(file);
+    Table t = open_table(*env, "clips");
+    REQUIRE(env->write([&](WriteTxn& w) { return w.put(t, encode_u64(1), "one"); }).ok());
+  }
+  std::filesystem::create_hard_link(file, dir / "other.mdb");
+  for (const char* name : {"db.mdb", "other.mdb"}) {
+    auto refused = Environment::open(dir / name, fast_options());
+    REQUIRE_FALSE(refused.ok());  // before: two writers, one per name, could commit at once (clips were lost)
+    CHECK(refused.status().code() == Status::Code::kFailedPrecondition);
+    CHECK(refused.status().message().find("2 hard links") != std::string::npos);
+  }
+  EnvOptions ro = fast_options();
+  ro.read_only = true;
+  {
+    auto env = open_env(dir / "other.mdb", ro);
+    CHECK(get_or(*env, open_table(*env, "clips"), encode_u64(1)) == "one");
+  }
+  std::filesystem::remove(dir / "other.mdb");
+  auto env = open_env(file);
+  CHECK(get_or(*env, open_table(*env, "clips"), encode_u64(1)) == "one");
+}
+
+TEST_CASE("a loop of symbolic links is named, and no lock file is left beside it") {
+  TempDir dir;
+  std::filesystem::create_symlink("b.mdb", dir / "a.mdb");
+  std::filesystem::create_symlink("a.mdb", dir / "b.mdb");
+  auto refused = Environment::open(dir / "a.mdb", fast_options());
+  REQUIRE_FALSE(refused.ok());
+  CHECK(refused.status().message().find("symbolic links") != std::string::npos);
+  CHECK_FALSE(std::filesystem::exists(dir / "a.mdb-lock"));
+  EnvOptions ro = fast_options();
+  ro.read_only = true;
+  CHECK(Environment::open(dir / "a.mdb", ro).status().message().find("symbolic links") != std::string::npos);
+}
+
 TEST_CASE("options that need read_only are refused without it") {
   TempDir dir;
   EnvOptions o;
