@@ -108,6 +108,28 @@ std::filesystem::path real_path(const std::filesystem::path& file, bool exists) 
   return ec ? std::filesystem::absolute(at, ec) : real;
 }
 
+// The other names of `file` (same device and inode) in its folder, for the
+// hard-link refusal: " (also NAME, ...)", or "" when none is there. A
+// crash between the link and the unlink of a publish leaves one (an
+// import's DB.import-*, a salvage's DB.salvage-*, a compact's COPY.partial-*).
+std::string other_links(const std::filesystem::path& file, const struct stat& st) {
+  std::error_code ec;
+  const std::filesystem::path real = std::filesystem::canonical(file, ec);
+  if (ec) return "";
+  std::string names;
+  std::size_t shown = 0;
+  for (auto it = std::filesystem::directory_iterator(real.parent_path(), ec);
+       !ec && it != std::filesystem::directory_iterator() && shown < 3; it.increment(ec)) {
+    struct stat other {};
+    if (it->path() == real || ::lstat(it->path().c_str(), &other) != 0) continue;
+    if (other.st_dev == st.st_dev && other.st_ino == st.st_ino) {
+      names += (names.empty() ? "" : ", ") + it->path().string();
+      ++shown;
+    }
+  }
+  return names.empty() ? "" : " (also " + names + ")";
+}
+
 // Creates and opens the LMDB handle on `file` (named `shown` in errors);
 // closes it again on any failure.
 Result<MDB_env*> open_lmdb(const std::filesystem::path& file, const std::filesystem::path& shown, const EnvOptions& o,
@@ -173,9 +195,10 @@ Result<std::unique_ptr<Environment>> Environment::open(const std::filesystem::pa
     struct stat st {};
     if (!options.read_only && ::stat(file.c_str(), &st) == 0 && st.st_nlink > 1)
       return Status::FailedPrecondition(file.string() + ": the file has " + std::to_string(st.st_nlink) +
-                                        " hard links; LMDB locks each name apart, so writes through two names "
-                                        "could run at once: keep one name (remove the other links) to write, "
-                                        "or open it read-only");
+                                        " hard links" + other_links(file, st) +
+                                        "; LMDB locks each name apart, so writes through two names could run "
+                                        "at once: keep one name (remove the other links) to write, or open it "
+                                        "read-only");
   }
   // One name per file for the lock and for this process's registry (see real_path).
   const std::filesystem::path real = real_path(file, exists);

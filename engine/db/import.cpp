@@ -268,6 +268,10 @@ Status DatabaseImpl::import_files(std::span<const std::filesystem::path> files, 
     auto txn = env_->begin_read();
     if (!txn.ok()) return txn.status();
     auto st = search_state(*txn);
+    if (st.status().IsCorruption())
+      return st.status().WithContext(
+          "import (verify lists every damaged record; rm ID removes a clip whose record is damaged, build mends a "
+          "damaged index or embedding, salvage writes the intact clips into a new file)");
     if (!st.ok()) return st.status();
     m = (*st)->model;
   }

@@ -102,6 +102,8 @@ TEST_CASE("a file with two hard links is refused for writing (each name would lo
     REQUIRE_FALSE(refused.ok());  // before: two writers, one per name, could commit at once (clips were lost)
     CHECK(refused.status().code() == Status::Code::kFailedPrecondition);
     CHECK(refused.status().message().find("2 hard links") != std::string::npos);
+    const char* other = std::string(name) == "db.mdb" ? "other.mdb" : "db.mdb";
+    CHECK(refused.status().message().find("(also " + (dir / other).string() + ")") != std::string::npos);
   }
   EnvOptions ro = fast_options();
   ro.read_only = true;
