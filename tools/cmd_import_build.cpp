@@ -110,6 +110,14 @@ ImportRun first_import(const std::string& db, const std::vector<fs::path>& files
   } else if (publish_new(own, db)) {
     std::error_code ignored;
     fs::remove(own + "-lock", ignored);
+  } else if (!run.report.ok()) {
+    // Stopped (cancelled, a later batch failed) and DB appeared meanwhile:
+    // the clips stored stay where they are, named (importing again into DB
+    // would run under the same stop).
+    throw CommandError{"import: " + run.report.status().ToString() + "; " + db +
+                           " was created by another process meanwhile: the " + std::to_string(run.clips_after) +
+                           " clips stored are in " + own + " (import its files into " + db + " again, then remove it)",
+                       exit_code_for(run.report.status())};
   } else {
     remove_database_files(own);
     std::fprintf(stderr, "note: %s was created by another process during this import: importing into it\n",

@@ -203,6 +203,7 @@ void cmd_eval(EvalArgs& a) {
   }
   a.opts.cancel = &interrupt_flag();
   auto r = take(db->evaluate(a.opts), "eval");
+  note_late_interrupt("eval");
   for (const auto& f : r.failures) std::fprintf(stderr, "query file failed: %s\n", f.error.c_str());
   if (a.json_out) {
     json classes = json::object();

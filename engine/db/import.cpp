@@ -52,13 +52,6 @@ Result<PrepareContext> make_prepare_context(const ImportOptions& options, double
     if (!m.ok()) return m.status();
     ctx.mapping = *m;
   }
-  if (options.asf) {  // checked once here: a missing ASF would otherwise fail every .amc file alike
-    auto asf = io::read_file_text(*options.asf);
-    std::error_code ec;
-    if (!asf.ok() && !std::filesystem::exists(*options.asf, ec))
-      return Status::NotFound("ASF " + options.asf->string() + ": no such file");
-    if (!asf.ok()) return asf.status().WithContext("ASF");
-  }
   ctx.asf = options.asf;
   ctx.features.fps = fps;
   if (model) ctx.features = model->spec().features;
@@ -274,6 +267,13 @@ Status DatabaseImpl::import_files(std::span<const std::filesystem::path> files, 
           "damaged index or embedding, salvage writes the intact clips into a new file)");
     if (!st.ok()) return st.status();
     m = (*st)->model;
+  }
+  if (options.asf) {  // checked once here: a missing ASF would otherwise fail every .amc file alike
+    auto asf = io::read_file_text(*options.asf);
+    std::error_code ec;
+    if (!asf.ok() && !std::filesystem::exists(*options.asf, ec))
+      return Status::NotFound("ASF " + options.asf->string() + ": no such file");
+    if (!asf.ok()) return asf.status().WithContext("ASF");
   }
   auto ctx = make_prepare_context(options, features::FeatureOptions{}.fps, m);
   if (!ctx.ok()) return ctx.status();

@@ -293,12 +293,15 @@ class Database {
  public:
   // Opens (or, with create_if_missing, creates) the database file. One
   // Database per file per process: share it between threads (a second open
-  // of the same file in one process is Busy). Writers of other processes
-  // are waited for (LMDB's writer lock), never refused.
+  // of the same file in one process is Busy, through a symbolic link too).
+  // Writers of other processes are waited for (LMDB's writer lock), never
+  // refused.
   // Errors: NotFound (no file and !create_if_missing), NotSupported (format
-  // version this build cannot read), Corruption, IOError, Busy,
-  // InvalidArgument (map sizes; a malformed MOCAPDB_FAULT), ResourceExhausted
-  // (no reader slot left).
+  // version this build cannot read), Corruption, IOError (a loop of
+  // symbolic links too), Busy, InvalidArgument (map sizes; a malformed
+  // MOCAPDB_FAULT), ResourceExhausted (no reader slot left),
+  // FailedPrecondition (a writing open of a file with a second hard link:
+  // LMDB's lock is per name).
   [[nodiscard]] static Result<std::unique_ptr<Database>> open(const std::filesystem::path& file,
                                                               const Options& options);
   // Destroy only after every call on every thread has returned (there is no
@@ -314,8 +317,8 @@ class Database {
   // land; an error of a later batch returns that error, the earlier
   // batches staying committed. Strict: the first bad file (a duplicate
   // too: AlreadyExists) fails the whole import, nothing written. Errors
-  // besides: FailedPrecondition (read-only open; a damaged search state,
-  // until build or salvage), a bad manifest, mapping or ASF
+  // besides: FailedPrecondition (read-only open), Corruption (a damaged
+  // search state, until rm, build or salvage), a bad manifest, mapping or ASF
   // (InvalidArgument / NotFound naming it), ResourceExhausted, Cancelled
   // (ImportOptions::cancel). When `partial` is not null it receives the
   // report whatever import returns: after an error, the ids committed,
